@@ -1,0 +1,45 @@
+cmake_minimum_required(VERSION 3.25)
+# C is enabled because find_package(HDF5 COMPONENTS C) needs it.
+project(granflow VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+# Warnings are errors in CI (CI=true) unless asked otherwise.
+if(DEFINED ENV{CI} AND "$ENV{CI}" STREQUAL "true")
+  set(_werror_default ON)
+else()
+  set(_werror_default OFF)
+endif()
+option(GRANFLOW_WERROR "Treat warnings as errors" ${_werror_default})
+option(GRANFLOW_NATIVE "Tune for this machine's CPU (-march=native)" ON)
+
+add_library(granflow_warnings INTERFACE)
+target_compile_options(granflow_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
+                                                   -Wnon-virtual-dtor -Wconversion-null)
+if(GRANFLOW_WERROR)
+  target_compile_options(granflow_warnings INTERFACE -Werror)
+endif()
+if(GRANFLOW_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(spdlog REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(Protobuf REQUIRED)
+find_package(GTest REQUIRED)
+find_package(benchmark QUIET)
+
+enable_testing()
+
+add_subdirectory(proto)
+add_subdirectory(engine)
+add_subdirectory(tests)
+add_subdirectory(bench)

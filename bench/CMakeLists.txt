@@ -1,0 +1,3 @@
+# Benchmarks print figures; they are never part of the test suite.
+add_executable(bench_packing bench_packing.cpp)
+target_link_libraries(bench_packing PRIVATE granflow_engine granflow_warnings)

@@ -1,0 +1,21 @@
+# granflow_engine: the DEM library. No gRPC and no protobuf in it.
+add_library(granflow_engine
+  src/world.cpp
+  src/scene.cpp
+  src/assemble.cpp
+  src/neighbor.cpp
+  src/simulation.cpp
+  src/guard.cpp
+  src/random_fill.cpp
+  src/h5md_writer.cpp
+)
+target_include_directories(granflow_engine PUBLIC include)
+target_link_libraries(granflow_engine
+  PUBLIC Eigen3::Eigen spdlog::spdlog OpenMP::OpenMP_CXX
+  PRIVATE granflow_warnings HDF5::HDF5)
+
+# granflow_scenefile: the one converter from the protobuf schema to the engine scene.
+add_subdirectory(scenefile)
+
+add_executable(granflow-engine cli/main.cpp)
+target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)

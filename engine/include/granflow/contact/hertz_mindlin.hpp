@@ -1,0 +1,86 @@
+// Hertz-Mindlin: Hertz normal force f_n = 4/3 E* sqrt(R* delta) delta, Mindlin's
+// tangential stiffness k_t = 8 G* sqrt(R* delta), and damping from the
+// restitution coefficient e as in Tsuji et al. (1992), the form EDEM and
+// LIGGGHTS (model hertz) use:
+//   beta = ln(e) / sqrt(ln(e)^2 + pi^2),
+//   c_n = -2 sqrt(5/6) beta sqrt(S_n m_eff), S_n = 2 E* sqrt(R* delta),
+//   c_t = -2 sqrt(5/6) beta sqrt(S_t m_eff), S_t = 8 G* sqrt(R* delta).
+// For equal materials 1/E* = 2 (1 - nu^2) / E and 1/G* = 2 (2 - nu) / G with
+// G = E / (2 (1 + nu)); a wall is made of the same material.
+#pragma once
+
+#include <cmath>
+#include <numbers>
+
+#include "granflow/contact/law.hpp"
+
+namespace granflow {
+
+struct HertzMindlin {
+  static constexpr const char* name = "hertz_mindlin";
+
+  double youngs_modulus = 1e7;
+  double poisson_ratio = 0.3;
+  double restitution = 0.9;
+  double mu = 0.5;
+
+  struct Params {
+    double e_star, g_star;
+    double damping;  // -2 sqrt(5/6) beta >= 0
+    double mu;
+  };
+
+  // Both bodies (grain-grain, or grain and wall) are of the spec's material.
+  static Params params(const HertzMindlin& m) {
+    const double nu = m.poisson_ratio;
+    const double shear_modulus = m.youngs_modulus / (2.0 * (1.0 + nu));
+    Params p{};
+    p.e_star = m.youngs_modulus / (2.0 * (1.0 - nu * nu));
+    p.g_star = shear_modulus / (2.0 * (2.0 - nu));
+    const double ln_e = std::log(m.restitution);
+    const double beta = ln_e / std::sqrt(ln_e * ln_e + std::numbers::pi * std::numbers::pi);
+    p.damping = -2.0 * std::sqrt(5.0 / 6.0) * beta;
+    p.mu = m.mu;
+    return p;
+  }
+
+  template <bool kFriction>
+  static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
+    const double root = std::sqrt(s.r_eff * s.delta);
+    const double s_n = 2.0 * p.e_star * root;
+    const double v_n = s.v_rel.dot(s.n);
+    const double f_n = (2.0 / 3.0) * s_n * s.delta - p.damping * std::sqrt(s_n * s.m_eff) * v_n;
+    ContactForce out{f_n * s.n, Vec3::Zero()};
+    if constexpr (kFriction) {
+      const double s_t = 8.0 * p.g_star * root;
+      const Vec3 v_t = s.v_rel - v_n * s.n;
+      out.f_t = tangential_force(xi, v_t, s_t, p.damping * std::sqrt(s_t * s.m_eff),
+                                 p.mu * std::abs(f_n), s.n, s.dt);
+      out.f += out.f_t;
+    }
+    return out;
+  }
+
+  // Normal: integral of 4/3 E* sqrt(R*) delta^(3/2) = 8/15 E* sqrt(R*) delta^(5/2).
+  static double elastic_energy(const Params& p, const ContactState& s, const Vec3& xi) {
+    const double root = std::sqrt(s.r_eff * s.delta);
+    return (8.0 / 15.0) * p.e_star * root * s.delta * s.delta +
+           0.5 * 8.0 * p.g_star * root * xi.squaredNorm();
+  }
+
+  // Elastic impact at speed v: delta_max = (15 m v^2 / (16 E* sqrt(R*)))^(2/5),
+  // t_c = 2.9432 delta_max / v (Timoshenko and Goodier; Johnson, Contact
+  // Mechanics, sec. 11.4). The stiffest moment is at delta_max, where
+  // omega^2 = (dF/ddelta) / m_eff = 2 E* sqrt(R* delta_max) / m_eff.
+  static ContactTiming timing(const Params& p, double m_eff, double r_eff, double speed) {
+    const double delta_max =
+        std::pow(15.0 * m_eff * speed * speed / (16.0 * p.e_star * std::sqrt(r_eff)), 0.4);
+    const double t_c = 2.9432 * delta_max / speed;
+    const double omega_max = std::sqrt(2.0 * p.e_star * std::sqrt(r_eff * delta_max) / m_eff);
+    return {t_c, std::numbers::pi / omega_max};
+  }
+
+  static double friction(const Params& p) { return p.mu; }
+};
+
+}  // namespace granflow

@@ -1,0 +1,99 @@
+// Linear spring-dashpot with Coulomb friction and tangential history, in the
+// convention of LAMMPS pair gran/hooke/history: f_n = k_n delta - m_eff gamma_n v_n,
+// f_t = -k_t xi - m_eff gamma_t v_t, capped at mu |f_n|. The normal force may go
+// tensile at the end of a damped contact, as in LAMMPS; the contact ends when
+// the overlap does. Either the springs are given, or a restitution coefficient
+// e and duration t_c, for which each contact's stiffness follows from its own
+// effective mass so that e and t_c hold for every pair:
+//   omega = pi / t_c, beta = -ln(e) / t_c, k_n = m_eff (omega^2 + beta^2),
+//   gamma_n = 2 beta.
+#pragma once
+
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <optional>
+
+#include "granflow/contact/law.hpp"
+
+namespace granflow {
+
+struct LinearSpringDashpot {
+  static constexpr const char* name = "linear";
+
+  double k_n = 2e5;
+  std::optional<double> k_t;  // default 2/7 k_n (Silbert et al. 2001)
+  double gamma_n = 50.0;
+  double gamma_t = 0.0;
+  double mu = 0.5;
+  std::optional<double> restitution;   // with contact_time, replaces k_n and gamma_n
+  std::optional<double> contact_time;
+  double tangential_stiffness_ratio = 2.0 / 7.0;  // k_t / k_n when e, t_c given
+
+  // k = k_fixed + m_eff k_per_mass: one of the two is zero, so the force is the
+  // same expression for both parameterisations.
+  struct Params {
+    double k_n, k_n_per_mass;
+    double k_t, k_t_per_mass;
+    double gamma_n, gamma_t;
+    double mu;
+  };
+
+  static Params params(const LinearSpringDashpot& s) {
+    Params p{};
+    p.mu = s.mu;
+    p.gamma_t = s.gamma_t;
+    if (s.restitution && s.contact_time) {
+      const double omega = std::numbers::pi / *s.contact_time;
+      const double beta = -std::log(*s.restitution) / *s.contact_time;
+      p.k_n_per_mass = omega * omega + beta * beta;
+      p.k_t_per_mass = s.tangential_stiffness_ratio * p.k_n_per_mass;
+      p.gamma_n = 2.0 * beta;
+    } else {
+      p.k_n = s.k_n;
+      p.k_t = s.k_t.value_or(2.0 / 7.0 * s.k_n);
+      p.gamma_n = s.gamma_n;
+    }
+    return p;
+  }
+
+  template <bool kFriction>
+  static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
+    const double v_n = s.v_rel.dot(s.n);
+    const double k_n = p.k_n + p.k_n_per_mass * s.m_eff;
+    const double f_n = k_n * s.delta - s.m_eff * p.gamma_n * v_n;
+    ContactForce out{f_n * s.n, Vec3::Zero()};
+    if constexpr (kFriction) {
+      const Vec3 v_t = s.v_rel - v_n * s.n;
+      const double k_t = p.k_t + p.k_t_per_mass * s.m_eff;
+      out.f_t = tangential_force(xi, v_t, k_t, s.m_eff * p.gamma_t, p.mu * std::abs(f_n), s.n, s.dt);
+      out.f += out.f_t;
+    }
+    return out;
+  }
+
+  static double elastic_energy(const Params& p, const ContactState& s, const Vec3& xi) {
+    const double k_n = p.k_n + p.k_n_per_mass * s.m_eff;
+    const double k_t = p.k_t + p.k_t_per_mass * s.m_eff;
+    return 0.5 * k_n * s.delta * s.delta + 0.5 * k_t * xi.squaredNorm();
+  }
+
+  // Damped oscillator m_eff delta'' + m_eff gamma_n delta' + k_n delta = 0:
+  // t_c = pi / sqrt(omega0^2 - beta^2), omega0^2 = k_n / m_eff, beta = gamma_n / 2.
+  // The integrator must resolve 1/omega0 whatever the damping (damping makes the
+  // contact longer but the explicit scheme's stable region smaller), so the
+  // guard's time scale is the undamped duration pi / omega0.
+  static ContactTiming timing(const Params& p, double m_eff, double /*r_eff*/, double /*speed*/) {
+    const double omega0_sq = (p.k_n + p.k_n_per_mass * m_eff) / m_eff;
+    const double beta = 0.5 * p.gamma_n;
+    const double omega_sq = omega0_sq - beta * beta;
+    const double t_undamped = std::numbers::pi / std::sqrt(omega0_sq);
+    const double t_c = omega_sq > 0.0 ? std::numbers::pi / std::sqrt(omega_sq)
+                                       : std::numeric_limits<double>::infinity();
+    return {t_c, t_undamped};
+  }
+
+  static double friction(const Params& p) { return p.mu; }
+};
+
+}  // namespace granflow

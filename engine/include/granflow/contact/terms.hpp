@@ -1,0 +1,367 @@
+// Contact terms: the families of contacts a world is assembled from (grain
+// pairs, grains against planar walls, ...). Each term owns its contact list and
+// the tangential history beside it, and evaluates every contact through one
+// law. The term is chosen once, at assembly, for the scene's law and for
+// whether it has friction at all: the step loop makes one virtual call per
+// term, never one per contact, and a frictionless scene keeps no history.
+#pragma once
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "granflow/contact/law.hpp"
+#include "granflow/history.hpp"
+#include "granflow/neighbor.hpp"
+#include "granflow/world.hpp"
+
+namespace granflow {
+
+struct ContactStats {
+  std::size_t contacts = 0;        // touching pairs
+  double elastic_energy = 0.0;     // normal and tangential springs
+  double max_overlap_ratio = 0.0;  // largest overlap / smaller diameter of the pair
+};
+
+class ContactTerm {
+ public:
+  virtual ~ContactTerm() = default;
+  virtual const char* name() const = 0;
+  // Before the neighbour search rebuilds (and may reorder grains): keep the
+  // tangential history of touching contacts by grain id.
+  virtual void stash(const Grains& g) = 0;
+  // After it: rebuild the contact list and restore the stashed history.
+  virtual void rebuild(const Grains& g, const NeighborSearch& search) = 0;
+  // Adds this term's forces and torques to the grains.
+  virtual void compute(Grains& g, double dt) = 0;
+  virtual ContactStats stats(const Grains& g) const = 0;
+  // Candidate contacts in the list (touching or within the skin).
+  virtual std::size_t list_size() const = 0;
+  // The listed grain pairs as (id, id), for checks against brute force; terms
+  // that are not grain pairs list nothing.
+  virtual void list_pairs(const Grains&, std::vector<std::pair<std::int64_t, std::int64_t>>&) const {}
+};
+
+// Derived law parameters for every species pair, and for each species against
+// a wall.
+template <ContactLaw L>
+struct LawTable {
+  int species = 1;
+  std::vector<typename L::Params> grain;  // species x species, symmetric
+  std::vector<typename L::Params> wall;   // per species
+  const typename L::Params& between(int a, int b) const { return grain[a * species + b]; }
+  bool frictional() const {
+    for (const auto& p : grain)
+      if (L::friction(p) > 0.0) return true;
+    for (const auto& p : wall)
+      if (L::friction(p) > 0.0) return true;
+    return false;
+  }
+};
+
+// Grain-grain contacts over the neighbour search's half list.
+template <ContactLaw L, bool kFriction>
+class PairTerm final : public ContactTerm {
+ public:
+  PairTerm(LawTable<L> table, double max_diameter) : table_(std::move(table)), dmax_(max_diameter) {}
+
+  const char* name() const override { return "grain-grain"; }
+  std::size_t list_size() const override { return partner_.size(); }
+
+  void list_pairs(const Grains& g,
+                  std::vector<std::pair<std::int64_t, std::int64_t>>& out) const override {
+    for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
+      for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
+        out.emplace_back(g.id[i], g.id[partner_[k]]);
+  }
+
+  void stash(const Grains& g) override {
+    if constexpr (kFriction) {
+      stash_.begin(g.size());
+      for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
+        for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
+          if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
+            stash_.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
+      stash_.seal();
+    }
+  }
+
+  void rebuild(const Grains& g, const NeighborSearch& search) override {
+    const std::size_t n = g.size();
+    const double skin = search.skin();
+    const int threads = omp_get_max_threads();
+    chunks_.resize(threads);
+    // Each thread lists a contiguous range of grains; the concatenation is the
+    // same whatever the thread count, so runs differ only in summation order.
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      Chunk& c = chunks_[t];
+      c.partner.clear(), c.image.clear(), c.count.clear();
+      const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+      for (std::size_t i = begin; i < end; ++i) {
+        std::int32_t count = 0;
+        const double ri = g.radius[i];
+        search.for_each_near(g, i, dmax_ + skin, [&](std::size_t j, std::uint8_t code, double d2) {
+          if (!NeighborSearch::owns_pair(i, j)) return;
+          const double cut = ri + g.radius[j] + skin;
+          if (d2 >= cut * cut) return;
+          c.partner.push_back(static_cast<std::int32_t>(j));
+          c.image.push_back(code);
+          ++count;
+        });
+        c.count.push_back(count);
+      }
+    }
+    offsets_.resize(n + 1);
+    offsets_[0] = 0;
+    partner_.clear(), image_.clear();
+    std::size_t i = 0;
+    for (const Chunk& c : chunks_) {
+      for (std::int32_t cnt : c.count) offsets_[i + 1] = offsets_[i] + cnt, ++i;
+      partner_.insert(partner_.end(), c.partner.begin(), c.partner.end());
+      image_.insert(image_.end(), c.image.begin(), c.image.end());
+    }
+    if constexpr (kFriction) {
+      const std::size_t m = partner_.size();
+      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
+      if (stash_.size() > 0) {
+#pragma omp parallel for schedule(static)
+        for (std::size_t a = 0; a < n; ++a)
+          for (std::int32_t k = offsets_[a]; k < offsets_[a + 1]; ++k) {
+            const std::int64_t ia = g.id[a], ib = g.id[partner_[k]];
+            Vec3 xi = stash_.find(ia, ib);
+            if (xi.isZero(0.0)) xi = -stash_.find(ib, ia);  // listed the other way round before
+            hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
+          }
+      }
+    }
+    shifts_ = search.shifts();
+  }
+
+  void compute(Grains& g, double dt) override {
+    const std::size_t n = g.size();
+    const int threads = omp_get_max_threads();
+    if (buffers_.size() + 1 < static_cast<std::size_t>(threads)) buffers_.resize(threads - 1);
+    for (auto& b : buffers_) b.resize(n);
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      ForceBuffer* own = t == 0 ? nullptr : &buffers_[t - 1];
+      if (own) own->zero();
+      double* fx = own ? own->fx.data() : g.fx.data();
+      double* fy = own ? own->fy.data() : g.fy.data();
+      double* fz = own ? own->fz.data() : g.fz.data();
+      double* tx = own ? own->tx.data() : g.tx.data();
+      double* ty = own ? own->ty.data() : g.ty.data();
+      double* tz = own ? own->tz.data() : g.tz.data();
+#pragma omp for schedule(static)
+      for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 xi(g.x[i], g.y[i], g.z[i]);
+        const Vec3 vi(g.vx[i], g.vy[i], g.vz[i]);
+        const Vec3 wi(g.wx[i], g.wy[i], g.wz[i]);
+        const double ri = g.radius[i], mi = g.mass[i];
+        const int si = g.species[i];
+        Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
+        for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k) {
+          const std::int32_t j = partner_[k];
+          const Vec3 d = xi - Vec3(g.x[j], g.y[j], g.z[j]) - shifts_[image_[k]];
+          const double rs = ri + g.radius[j];
+          const double r2 = d.squaredNorm();
+          if (r2 >= rs * rs) {
+            if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;  // contact ended
+            continue;
+          }
+          const double r = std::sqrt(r2);
+          const double rj = g.radius[j], mj = g.mass[j];
+          ContactState s;
+          s.n = d / r;
+          s.delta = rs - r;
+          // Surface velocities at the contact point: v_i - r_i w_i x n and v_j + r_j w_j x n.
+          s.v_rel = vi - Vec3(g.vx[j], g.vy[j], g.vz[j]) -
+                    (ri * wi + rj * Vec3(g.wx[j], g.wy[j], g.wz[j])).cross(s.n);
+          s.m_eff = mi * mj / (mi + mj);
+          s.r_eff = ri * rj / rs;
+          s.dt = dt;
+          Vec3 h;
+          if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
+          const ContactForce c = L::template force<kFriction>(table_.between(si, g.species[j]), s, h);
+          fi += c.f;
+          fx[j] -= c.f.x(), fy[j] -= c.f.y(), fz[j] -= c.f.z();
+          if constexpr (kFriction) {
+            hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
+            const Vec3 nxf = s.n.cross(c.f_t);
+            ti -= ri * nxf;
+            tx[j] -= rj * nxf.x(), ty[j] -= rj * nxf.y(), tz[j] -= rj * nxf.z();
+          }
+        }
+        fx[i] += fi.x(), fy[i] += fi.y(), fz[i] += fi.z();
+        tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
+      }
+    }
+    if (threads > 1) {
+#pragma omp parallel for schedule(static)
+      for (std::size_t i = 0; i < n; ++i)
+        for (int t = 1; t < threads; ++t) {
+          const ForceBuffer& b = buffers_[t - 1];
+          g.fx[i] += b.fx[i], g.fy[i] += b.fy[i], g.fz[i] += b.fz[i];
+          g.tx[i] += b.tx[i], g.ty[i] += b.ty[i], g.tz[i] += b.tz[i];
+        }
+    }
+  }
+
+  ContactStats stats(const Grains& g) const override {
+    ContactStats out;
+    for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
+      for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k) {
+        const std::int32_t j = partner_[k];
+        const Vec3 d = g.position(i) - g.position(j) - shifts_[image_[k]];
+        const double rs = g.radius[i] + g.radius[j];
+        const double r = d.norm();
+        if (r >= rs) continue;
+        ContactState s;
+        s.n = d / r, s.delta = rs - r, s.v_rel = Vec3::Zero(), s.dt = 0.0;
+        s.m_eff = g.mass[i] * g.mass[j] / (g.mass[i] + g.mass[j]);
+        s.r_eff = g.radius[i] * g.radius[j] / rs;
+        const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
+        ++out.contacts;
+        out.elastic_energy += L::elastic_energy(table_.between(g.species[i], g.species[j]), s, h);
+        out.max_overlap_ratio =
+            std::max(out.max_overlap_ratio, s.delta / (2.0 * std::min(g.radius[i], g.radius[j])));
+      }
+    return out;
+  }
+
+ private:
+  struct Chunk {
+    std::vector<std::int32_t> partner, count;
+    std::vector<std::uint8_t> image;
+  };
+  struct ForceBuffer {
+    std::vector<double> fx, fy, fz, tx, ty, tz;
+    void resize(std::size_t n) {
+      for (auto* v : {&fx, &fy, &fz, &tx, &ty, &tz}) v->resize(n);
+    }
+    void zero() {
+      for (auto* v : {&fx, &fy, &fz, &tx, &ty, &tz}) std::fill(v->begin(), v->end(), 0.0);
+    }
+  };
+
+  LawTable<L> table_;
+  double dmax_;
+  std::array<Vec3, 27> shifts_{};
+  std::vector<std::int32_t> offsets_{0};
+  std::vector<std::int32_t> partner_;
+  std::vector<std::uint8_t> image_;
+  std::vector<double> hx_, hy_, hz_;  // empty when frictionless
+  HistoryStash stash_;
+  std::vector<Chunk> chunks_;
+  std::vector<ForceBuffer> buffers_;
+};
+
+// Grains against flat walls. A wall is the plane n . x = c with the domain on
+// the side n points to. The list holds every grain within its radius plus the
+// skin of a wall; few grains touch walls, so this runs on one thread.
+template <ContactLaw L, bool kFriction>
+class PlaneWallTerm final : public ContactTerm {
+ public:
+  struct Plane {
+    Vec3 n;
+    double c;
+  };
+  PlaneWallTerm(LawTable<L> table, std::vector<Plane> planes)
+      : table_(std::move(table)), planes_(std::move(planes)) {}
+
+  const char* name() const override { return "grain-wall"; }
+  std::size_t list_size() const override { return grain_.size(); }
+
+  void stash(const Grains& g) override {
+    if constexpr (kFriction) {
+      stash_.begin(g.size());
+      for (std::size_t k = 0; k < grain_.size(); ++k)
+        if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
+          stash_.add(g.id[grain_[k]], -1 - wall_[k], Vec3(hx_[k], hy_[k], hz_[k]));
+      stash_.seal();
+    }
+  }
+
+  void rebuild(const Grains& g, const NeighborSearch& search) override {
+    grain_.clear(), wall_.clear();
+    for (std::size_t i = 0; i < g.size(); ++i)
+      for (std::size_t w = 0; w < planes_.size(); ++w) {
+        const double dist = planes_[w].n.dot(g.position(i)) - planes_[w].c;
+        if (dist < g.radius[i] + search.skin()) {
+          grain_.push_back(static_cast<std::int32_t>(i));
+          wall_.push_back(static_cast<std::int32_t>(w));
+        }
+      }
+    if constexpr (kFriction) {
+      const std::size_t m = grain_.size();
+      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
+      if (stash_.size() > 0)
+        for (std::size_t k = 0; k < m; ++k) {
+          const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - wall_[k]);
+          hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
+        }
+    }
+  }
+
+  void compute(Grains& g, double dt) override {
+    for (std::size_t k = 0; k < grain_.size(); ++k) {
+      const std::int32_t i = grain_[k];
+      const Plane& p = planes_[wall_[k]];
+      const double ri = g.radius[i];
+      const double delta = ri - (p.n.dot(g.position(i)) - p.c);
+      if (delta <= 0.0) {
+        if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;
+        continue;
+      }
+      ContactState s;
+      s.n = p.n;
+      s.delta = delta;
+      s.v_rel = g.velocity(i) - ri * g.angular_velocity(i).cross(s.n);
+      s.m_eff = g.mass[i];
+      s.r_eff = ri;
+      s.dt = dt;
+      Vec3 h;
+      if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
+      const ContactForce c = L::template force<kFriction>(table_.wall[g.species[i]], s, h);
+      g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
+      if constexpr (kFriction) {
+        hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
+        const Vec3 t = -ri * s.n.cross(c.f_t);
+        g.tx[i] += t.x(), g.ty[i] += t.y(), g.tz[i] += t.z();
+      }
+    }
+  }
+
+  ContactStats stats(const Grains& g) const override {
+    ContactStats out;
+    for (std::size_t k = 0; k < grain_.size(); ++k) {
+      const std::int32_t i = grain_[k];
+      const Plane& p = planes_[wall_[k]];
+      const double delta = g.radius[i] - (p.n.dot(g.position(i)) - p.c);
+      if (delta <= 0.0) continue;
+      ContactState s;
+      s.n = p.n, s.delta = delta, s.v_rel = Vec3::Zero(), s.dt = 0.0;
+      s.m_eff = g.mass[i], s.r_eff = g.radius[i];
+      const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
+      ++out.contacts;
+      out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
+      out.max_overlap_ratio = std::max(out.max_overlap_ratio, delta / (2.0 * g.radius[i]));
+    }
+    return out;
+  }
+
+ private:
+  LawTable<L> table_;
+  std::vector<Plane> planes_;
+  std::vector<std::int32_t> grain_, wall_;
+  std::vector<double> hx_, hy_, hz_;
+  HistoryStash stash_;
+};
+
+}  // namespace granflow

@@ -1,0 +1,49 @@
+// Tangential spring history keyed by grain ids, used to carry each contact's
+// stored displacement across a neighbour-list rebuild (grain indices change
+// when grains are sorted; ids never do). The key b is the partner grain's id,
+// or a negative code for a boundary feature.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "granflow/vec.hpp"
+
+namespace granflow {
+
+class HistoryStash {
+ public:
+  // Starts a new stash for grain ids in [0, id_count).
+  void begin(std::size_t id_count) {
+    id_count_ = id_count;
+    a_.clear(), b_.clear(), h_.clear();
+  }
+  void add(std::int64_t a, std::int64_t b, const Vec3& xi) {
+    a_.push_back(a), b_.push_back(b), h_.push_back(xi);
+  }
+  // Groups the entries by a (a counting sort) so that find() scans a's few.
+  void seal() {
+    start_.assign(id_count_ + 1, 0);
+    for (std::int64_t a : a_) ++start_[a + 1];
+    for (std::size_t k = 0; k < id_count_; ++k) start_[k + 1] += start_[k];
+    slot_.resize(a_.size());
+    cursor_.assign(start_.begin(), start_.end() - 1);
+    for (std::size_t e = 0; e < a_.size(); ++e) slot_[cursor_[a_[e]]++] = static_cast<std::int32_t>(e);
+  }
+  // The stored displacement of pair (a, b), as seen from a; zero if none.
+  Vec3 find(std::int64_t a, std::int64_t b) const {
+    if (a_.empty()) return Vec3::Zero();
+    for (std::int32_t s = start_[a]; s < start_[a + 1]; ++s)
+      if (b_[slot_[s]] == b) return h_[slot_[s]];
+    return Vec3::Zero();
+  }
+  std::size_t size() const { return a_.size(); }
+
+ private:
+  std::size_t id_count_ = 0;
+  std::vector<std::int64_t> a_, b_;
+  std::vector<Vec3> h_;
+  std::vector<std::int32_t> start_, slot_, cursor_;
+};
+
+}  // namespace granflow

@@ -1,0 +1,91 @@
+// A simulation: the world assembled from a scene, and the step loop.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "granflow/contact/terms.hpp"
+#include "granflow/guard.hpp"
+#include "granflow/neighbor.hpp"
+#include "granflow/scene.hpp"
+#include "granflow/world.hpp"
+
+namespace granflow {
+
+struct Energies {
+  double translational = 0.0;  // sum 1/2 m v^2
+  double rotational = 0.0;     // sum 1/2 I w^2
+  double elastic = 0.0;        // springs of every contact
+  double potential = 0.0;      // -sum m g . x (gravity; zero at the origin)
+  double kinetic() const { return translational + rotational; }
+  double total() const { return kinetic() + elastic + potential; }
+};
+
+// Wall-clock seconds spent in each phase of the step loop.
+struct PhaseTimes {
+  double neighbor = 0.0;
+  double force = 0.0;
+  double integrate = 0.0;
+};
+
+class Simulation {
+ public:
+  // Validates the scene, places its grains, assembles the contact terms the
+  // scene needs and checks the time step; throws SceneError naming the field.
+  explicit Simulation(Scene scene);
+  ~Simulation();
+  Simulation(const Simulation&) = delete;
+  Simulation& operator=(const Simulation&) = delete;
+
+  // One velocity Verlet step:
+  void step();
+  void advance(std::int64_t steps);
+
+  const Scene& scene() const { return scene_; }
+  Grains& grains() { return grains_; }
+  const Grains& grains() const { return grains_; }
+  double time() const { return time_; }
+  std::int64_t step_index() const { return step_; }
+  double dt() const { return dt_; }
+
+  Energies energies() const;
+  ContactStats contact_stats() const;
+  const TimeStepReport& time_step_report() const { return timing_; }
+  const PhaseTimes& phase_times() const { return times_; }
+  long neighbor_rebuilds() const;
+  const NeighborSearch& neighbor_search() const { return *search_; }
+  // Names of the contact terms this world was assembled with.
+  std::vector<std::string> term_names() const;
+  bool frictional() const { return frictional_; }
+  const std::vector<std::unique_ptr<ContactTerm>>& terms() const { return terms_; }
+
+  // Rebuilds the neighbour lists now (after grains were moved by hand).
+  void rebuild_neighbors();
+  // Recomputes forces at the current state (after grains were moved by hand).
+  void refresh_forces();
+
+ private:
+  void compute_forces();
+  void first_half_kick_drift();
+  void second_half_kick();
+
+  Scene scene_;
+  Grains grains_;
+  Vec3 gravity_;
+  double dt_;
+  double time_ = 0.0;
+  std::int64_t step_ = 0;
+  bool frictional_ = false;
+  std::unique_ptr<NeighborSearch> search_;
+  std::vector<std::unique_ptr<ContactTerm>> terms_;
+  TimeStepReport timing_;
+  PhaseTimes times_;
+};
+
+// Places the scene's explicit grains and random fills into `grains`; throws
+// SceneError naming the fill that cannot be placed.
+void place_grains(const Scene& scene, Grains& grains);
+
+}  // namespace granflow

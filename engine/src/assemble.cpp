@@ -1,0 +1,117 @@
+// Assembly: the world is built from only the parts the scene declares.
+#include <algorithm>
+#include <limits>
+#include <variant>
+
+#include "granflow/simulation.hpp"
+
+namespace granflow {
+namespace {
+
+template <ContactLaw L>
+const L& law_of(const ContactLawSpec& spec, const std::string& field) {
+  if (const L* l = std::get_if<L>(&spec)) return *l;
+  throw SceneError(field, std::string("contact law differs from the scene's law '") + L::name +
+                              "'; one law per scene");
+}
+
+template <ContactLaw L>
+LawTable<L> make_table(const Scene& scene) {
+  const int ns = static_cast<int>(scene.species.size());
+  const L& fallback = law_of<L>(scene.contacts.default_law, "contacts.default_law");
+  LawTable<L> t;
+  t.species = ns;
+  t.grain.assign(static_cast<std::size_t>(ns) * ns, L::params(fallback));
+  t.wall.assign(ns, L::params(fallback));
+  for (std::size_t k = 0; k < scene.contacts.pairs.size(); ++k) {
+    const ContactPairSpec& pair = scene.contacts.pairs[k];
+    const auto params = L::params(law_of<L>(pair.law, "contacts.pairs[" + std::to_string(k) + "].law"));
+    const bool a_wall = pair.a == "wall", b_wall = pair.b == "wall";
+    if (a_wall && b_wall) continue;  // walls never touch each other
+    if (a_wall || b_wall) {
+      t.wall[species_index(scene, a_wall ? pair.b : pair.a)] = params;
+    } else {
+      const int a = species_index(scene, pair.a), b = species_index(scene, pair.b);
+      t.grain[a * ns + b] = t.grain[b * ns + a] = params;
+    }
+  }
+  return t;
+}
+
+// For each species the smallest mass and radius any of its grains has: the
+// pair of these is the stiffest contact the species pair can form.
+template <ContactLaw L>
+TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L>& t) {
+  const std::size_t ns = scene.species.size();
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> m(ns, inf), r(ns, inf);
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    m[g.species[i]] = std::min(m[g.species[i]], g.mass[i]);
+    r[g.species[i]] = std::min(r[g.species[i]], g.radius[i]);
+  }
+  TimeStepReport rep;
+  rep.fraction = scene.run.time_step_fraction;
+  rep.dt = scene.run.time_step;
+  const double speed = scene.run.guard_impact_speed;
+  auto add = [&](std::size_t a, const std::string& bname, double m_eff, double r_eff,
+                 const typename L::Params& p) {
+    const ContactTiming ct = L::timing(p, m_eff, r_eff, speed);
+    rep.pairs.push_back({scene.species[a].name, bname, m_eff, r_eff, ct.t_c, ct.t_limit});
+    if (ct.t_limit < rep.pairs[rep.shortest].t_limit) rep.shortest = rep.pairs.size() - 1;
+  };
+  for (std::size_t a = 0; a < ns; ++a) {
+    if (m[a] == inf) continue;
+    for (std::size_t b = a; b < ns; ++b) {
+      if (m[b] == inf) continue;
+      add(a, scene.species[b].name, m[a] * m[b] / (m[a] + m[b]), r[a] * r[b] / (r[a] + r[b]),
+          t.between(static_cast<int>(a), static_cast<int>(b)));
+    }
+    if (!scene.walls.empty()) add(a, "wall", m[a], r[a], t.wall[a]);
+  }
+  return rep;
+}
+
+template <ContactLaw L, bool kFriction>
+void add_terms(const Scene& scene, const LawTable<L>& table, double dmax,
+               std::vector<std::unique_ptr<ContactTerm>>& terms) {
+  terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table, dmax));
+  if (!scene.walls.empty()) {
+    std::vector<typename PlaneWallTerm<L, kFriction>::Plane> planes;
+    for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point)});
+    terms.push_back(std::make_unique<PlaneWallTerm<L, kFriction>>(table, std::move(planes)));
+  }
+}
+
+}  // namespace
+
+Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
+  validate(scene_);
+  place_grains(scene_, grains_);
+  gravity_ = scene_.gravity;
+  dt_ = scene_.run.time_step;
+
+  double dmax = 0.0;
+  for (double r : grains_.radius) dmax = std::max(dmax, 2.0 * r);
+  if (dmax == 0.0) dmax = 1.0;  // no grains: any positive range will do
+  search_ = std::make_unique<NeighborSearch>(scene_.box, dmax, scene_.run.skin * dmax,
+                                             scene_.run.sort_every_rebuilds);
+
+  std::visit(
+      [&](const auto& law) {
+        using L = std::decay_t<decltype(law)>;
+        const LawTable<L> table = make_table<L>(scene_);
+        frictional_ = table.frictional();
+        if (frictional_) add_terms<L, true>(scene_, table, dmax, terms_);
+        else add_terms<L, false>(scene_, table, dmax, terms_);
+        timing_ = time_scales<L>(scene_, grains_, table);
+      },
+      scene_.contacts.default_law);
+  enforce_time_step(timing_);
+
+  rebuild_neighbors();
+  compute_forces();
+}
+
+Simulation::~Simulation() = default;
+
+}  // namespace granflow

@@ -1,0 +1,147 @@
+#include "granflow/neighbor.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace granflow {
+
+NeighborSearch::NeighborSearch(const Box& box, double range, double skin, int sort_every)
+    : box_(box), range_(range), skin_(skin), sort_every_(sort_every) {
+  const Vec3 len = box.length();
+  for (int sz = -1; sz <= 1; ++sz)
+    for (int sy = -1; sy <= 1; ++sy)
+      for (int sx = -1; sx <= 1; ++sx)
+        shifts_[(sx + 1) + 3 * (sy + 1) + 9 * (sz + 1)] =
+            Vec3(sx * len.x(), sy * len.y(), sz * len.z());
+  cell_size_ = range_ + skin_;
+}
+
+bool NeighborSearch::needs_rebuild(const Grains& g) const {
+  const std::size_t n = g.size();
+  if (x0_.size() != n) return true;
+  const double limit2 = 0.25 * skin_ * skin_;
+  const double *x = g.x.data(), *y = g.y.data(), *z = g.z.data();
+  const double *x0 = x0_.data(), *y0 = y0_.data(), *z0 = z0_.data();
+  double worst = 0.0;
+#pragma omp parallel for simd reduction(max : worst) schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    const double dx = x[i] - x0[i], dy = y[i] - y0[i], dz = z[i] - z0[i];
+    worst = std::max(worst, dx * dx + dy * dy + dz * dz);
+  }
+  return worst > limit2;
+}
+
+int NeighborSearch::cell_coord(double v, int axis) const {
+  const int c = static_cast<int>(std::floor((v - origin_[axis]) / cell_size_));
+  return std::clamp(c, 0, ncell_[axis] - 1);
+}
+
+void NeighborSearch::rebuild(Grains& g) {
+  const std::size_t n = g.size();
+  const Vec3 len = box_.length();
+  const double reach = range_ + skin_;
+
+  // Wrap into the box on periodic axes.
+  for (int a = 0; a < 3; ++a) {
+    if (!box_.periodic[a]) continue;
+    std::vector<double>& c = a == 0 ? g.x : a == 1 ? g.y : g.z;
+    const double lo = box_.lo[a], l = len[a];
+    for (std::size_t i = 0; i < n; ++i) {
+      if (c[i] < lo || c[i] >= lo + l) {
+        c[i] -= l * std::floor((c[i] - lo) / l);
+        if (c[i] >= lo + l) c[i] = lo;  // floor round-off at the top face
+      }
+    }
+  }
+
+  // Grid over the box extended by the reach on periodic axes, and over the
+  // grains' extent on open ones; cells no smaller than the reach.
+  Vec3 lo, hi;
+  for (int a = 0; a < 3; ++a) {
+    if (box_.periodic[a]) {
+      lo[a] = box_.lo[a] - reach, hi[a] = box_.hi[a] + reach;
+    } else {
+      const std::vector<double>& c = a == 0 ? g.x : a == 1 ? g.y : g.z;
+      double cmin = box_.lo[a], cmax = box_.hi[a];
+      for (std::size_t i = 0; i < n; ++i) cmin = std::min(cmin, c[i]), cmax = std::max(cmax, c[i]);
+      lo[a] = cmin - reach, hi[a] = cmax + reach;
+    }
+  }
+  cell_size_ = reach;
+  for (;;) {
+    double cells = 1.0;
+    for (int a = 0; a < 3; ++a) cells *= std::max(1.0, std::floor((hi[a] - lo[a]) / cell_size_));
+    // A grain far outside the box must not blow up the grid.
+    if (cells <= 8.0 * static_cast<double>(n) + 4096.0) break;
+    cell_size_ *= 1.5;
+  }
+  origin_ = lo;
+  for (int a = 0; a < 3; ++a)
+    ncell_[a] = std::max(1, static_cast<int>(std::floor((hi[a] - lo[a]) / cell_size_)));
+  // Make the cells exactly cover [lo, hi] so every cell is at least reach wide.
+  // (cell_coord clamps, so the last cell absorbs the remainder.)
+
+  // Sort grains by cell for locality.
+  if (sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
+    const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
+    item_cell_.resize(n);
+    for (std::size_t i = 0; i < n; ++i)
+      item_cell_[i] = cell_coord(g.x[i], 0) +
+                      ncell_[0] * (cell_coord(g.y[i], 1) + ncell_[1] * cell_coord(g.z[i], 2));
+    cursor_.assign(ncells + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) ++cursor_[item_cell_[i] + 1];
+    for (std::size_t c = 0; c < ncells; ++c) cursor_[c + 1] += cursor_[c];
+    order_.resize(n);
+    for (std::size_t i = 0; i < n; ++i) order_[cursor_[item_cell_[i]]++] = static_cast<std::int32_t>(i);
+    g.permute(order_);
+  }
+
+  // Halo images of grains within reach of a periodic face.
+  image_owner_.clear(), image_code_.clear();
+  image_x_.clear(), image_y_.clear(), image_z_.clear();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 p = g.position(i);
+    std::array<int, 3> smin{0, 0, 0}, smax{0, 0, 0};
+    for (int a = 0; a < 3; ++a) {
+      if (!box_.periodic[a]) continue;
+      if (p[a] < box_.lo[a] + reach) smax[a] = 1;   // image at p + L lies within hi + reach
+      if (p[a] >= box_.hi[a] - reach) smin[a] = -1;  // image at p - L lies within lo - reach
+    }
+    for (int sz = smin[2]; sz <= smax[2]; ++sz)
+      for (int sy = smin[1]; sy <= smax[1]; ++sy)
+        for (int sx = smin[0]; sx <= smax[0]; ++sx) {
+          if (sx == 0 && sy == 0 && sz == 0) continue;
+          const std::uint8_t code = static_cast<std::uint8_t>((sx + 1) + 3 * (sy + 1) + 9 * (sz + 1));
+          const Vec3 q = p + shifts_[code];
+          image_owner_.push_back(static_cast<std::int32_t>(i));
+          image_code_.push_back(code);
+          image_x_.push_back(q.x()), image_y_.push_back(q.y()), image_z_.push_back(q.z());
+        }
+  }
+
+  bin(g);
+  x0_ = g.x, y0_ = g.y, z0_ = g.z;
+  ++rebuilds_;
+}
+
+void NeighborSearch::bin(const Grains& g) {
+  const std::size_t n = g.size();
+  const std::size_t m = image_owner_.size();
+  const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
+  item_cell_.resize(n + m);
+  for (std::size_t p = 0; p < n + m; ++p) {
+    const double px = p < n ? g.x[p] : image_x_[p - n];
+    const double py = p < n ? g.y[p] : image_y_[p - n];
+    const double pz = p < n ? g.z[p] : image_z_[p - n];
+    item_cell_[p] = cell_coord(px, 0) + ncell_[0] * (cell_coord(py, 1) + ncell_[1] * cell_coord(pz, 2));
+  }
+  cell_start_.assign(ncells + 1, 0);
+  for (std::size_t p = 0; p < n + m; ++p) ++cell_start_[item_cell_[p] + 1];
+  for (std::size_t c = 0; c < ncells; ++c) cell_start_[c + 1] += cell_start_[c];
+  cursor_.assign(cell_start_.begin(), cell_start_.end() - 1);
+  cell_items_.resize(n + m);
+  for (std::size_t p = 0; p < n + m; ++p) cell_items_[cursor_[item_cell_[p]]++] = static_cast<std::int32_t>(p);
+}
+
+}  // namespace granflow

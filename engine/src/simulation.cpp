@@ -1,0 +1,126 @@
+#include "granflow/simulation.hpp"
+
+#include <chrono>
+
+namespace granflow {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+}  // namespace
+
+// The step loop: its lines are the phases of velocity Verlet.
+void Simulation::step() {
+  auto t0 = Clock::now();
+  first_half_kick_drift();
+  times_.integrate += seconds_since(t0);
+
+  t0 = Clock::now();
+  if (search_->needs_rebuild(grains_)) rebuild_neighbors();
+  times_.neighbor += seconds_since(t0);
+
+  t0 = Clock::now();
+  compute_forces();
+  times_.force += seconds_since(t0);
+
+  t0 = Clock::now();
+  second_half_kick();
+  times_.integrate += seconds_since(t0);
+
+  ++step_;
+  time_ = static_cast<double>(step_) * dt_;
+}
+
+void Simulation::advance(std::int64_t steps) {
+  for (std::int64_t s = 0; s < steps; ++s) step();
+}
+
+void Simulation::rebuild_neighbors() {
+  for (auto& t : terms_) t->stash(grains_);
+  search_->rebuild(grains_);
+  for (auto& t : terms_) t->rebuild(grains_, *search_);
+}
+
+void Simulation::refresh_forces() {
+  rebuild_neighbors();
+  compute_forces();
+}
+
+void Simulation::compute_forces() {
+  grains_.clear_forces();
+  for (auto& t : terms_) t->compute(grains_, dt_);
+}
+
+// v(t + dt/2) = v(t) + dt/2 (f/m + g); w likewise with the torque; x += dt v(t + dt/2).
+void Simulation::first_half_kick_drift() {
+  Grains& g = grains_;
+  const std::size_t n = g.size();
+  const double h = 0.5 * dt_, dt = dt_;
+  const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
+#pragma omp parallel for simd schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    const double im = g.inv_mass[i], ii = g.inv_inertia[i];
+    g.vx[i] += h * (g.fx[i] * im + gx);
+    g.vy[i] += h * (g.fy[i] * im + gy);
+    g.vz[i] += h * (g.fz[i] * im + gz);
+    g.wx[i] += h * g.tx[i] * ii;
+    g.wy[i] += h * g.ty[i] * ii;
+    g.wz[i] += h * g.tz[i] * ii;
+    g.x[i] += dt * g.vx[i];
+    g.y[i] += dt * g.vy[i];
+    g.z[i] += dt * g.vz[i];
+  }
+}
+
+void Simulation::second_half_kick() {
+  Grains& g = grains_;
+  const std::size_t n = g.size();
+  const double h = 0.5 * dt_;
+  const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
+#pragma omp parallel for simd schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    const double im = g.inv_mass[i], ii = g.inv_inertia[i];
+    g.vx[i] += h * (g.fx[i] * im + gx);
+    g.vy[i] += h * (g.fy[i] * im + gy);
+    g.vz[i] += h * (g.fz[i] * im + gz);
+    g.wx[i] += h * g.tx[i] * ii;
+    g.wy[i] += h * g.ty[i] * ii;
+    g.wz[i] += h * g.tz[i] * ii;
+  }
+}
+
+Energies Simulation::energies() const {
+  const Grains& g = grains_;
+  Energies e;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    e.translational += 0.5 * g.mass[i] * (g.vx[i] * g.vx[i] + g.vy[i] * g.vy[i] + g.vz[i] * g.vz[i]);
+    e.rotational += 0.5 / g.inv_inertia[i] * (g.wx[i] * g.wx[i] + g.wy[i] * g.wy[i] + g.wz[i] * g.wz[i]);
+    e.potential -= g.mass[i] * gravity_.dot(g.position(i));
+  }
+  e.elastic = contact_stats().elastic_energy;
+  return e;
+}
+
+ContactStats Simulation::contact_stats() const {
+  ContactStats total;
+  for (const auto& t : terms_) {
+    const ContactStats s = t->stats(grains_);
+    total.contacts += s.contacts;
+    total.elastic_energy += s.elastic_energy;
+    total.max_overlap_ratio = std::max(total.max_overlap_ratio, s.max_overlap_ratio);
+  }
+  return total;
+}
+
+long Simulation::neighbor_rebuilds() const { return search_->rebuild_count(); }
+
+std::vector<std::string> Simulation::term_names() const {
+  std::vector<std::string> names;
+  for (const auto& t : terms_) names.emplace_back(t->name());
+  return names;
+}
+
+}  // namespace granflow

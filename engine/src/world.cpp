@@ -1,0 +1,53 @@
+#include "granflow/world.hpp"
+
+#include <cmath>
+#include <numbers>
+
+namespace granflow {
+
+std::size_t Grains::add(const Vec3& pos, const Vec3& vel, const Vec3& omega, double diameter,
+                        double density, int species_index) {
+  const std::size_t i = size();
+  x.push_back(pos.x()), y.push_back(pos.y()), z.push_back(pos.z());
+  vx.push_back(vel.x()), vy.push_back(vel.y()), vz.push_back(vel.z());
+  wx.push_back(omega.x()), wy.push_back(omega.y()), wz.push_back(omega.z());
+  fx.push_back(0), fy.push_back(0), fz.push_back(0);
+  tx.push_back(0), ty.push_back(0), tz.push_back(0);
+  const double r = 0.5 * diameter;
+  const double m = density * (4.0 / 3.0) * std::numbers::pi * r * r * r;
+  radius.push_back(r);
+  mass.push_back(m);
+  inv_mass.push_back(1.0 / m);
+  inv_inertia.push_back(1.0 / (0.4 * m * r * r));
+  species.push_back(species_index);
+  id.push_back(static_cast<std::int64_t>(i));
+  index_of_id.push_back(static_cast<std::int32_t>(i));
+  return i;
+}
+
+namespace {
+template <class T>
+void apply(std::vector<T>& v, const std::vector<std::int32_t>& order, std::vector<T>& scratch) {
+  scratch.resize(v.size());
+  for (std::size_t k = 0; k < order.size(); ++k) scratch[k] = v[order[k]];
+  v.swap(scratch);
+}
+}  // namespace
+
+void Grains::permute(const std::vector<std::int32_t>& order) {
+  std::vector<double> sd;
+  for (auto* v : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz,
+                  &radius, &mass, &inv_mass, &inv_inertia})
+    apply(*v, order, sd);
+  std::vector<std::int32_t> si;
+  apply(species, order, si);
+  std::vector<std::int64_t> sl;
+  apply(id, order, sl);
+  for (std::size_t k = 0; k < id.size(); ++k) index_of_id[id[k]] = static_cast<std::int32_t>(k);
+}
+
+void Grains::clear_forces() {
+  for (auto* v : {&fx, &fy, &fz, &tx, &ty, &tz}) std::fill(v->begin(), v->end(), 0.0);
+}
+
+}  // namespace granflow
