@@ -1,0 +1,151 @@
+// The neighbour list against brute force, and thread-count independence.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <set>
+
+#include "scene_builders.hpp"
+
+namespace granflow {
+namespace {
+
+using Pairs = std::set<std::pair<std::int64_t, std::int64_t>>;
+
+Pairs listed(const Simulation& sim) {
+  std::vector<std::pair<std::int64_t, std::int64_t>> v;
+  for (const auto& t : sim.terms()) t->list_pairs(sim.grains(), v);
+  Pairs out;
+  for (auto [a, b] : v) {
+    const bool fresh = out.insert({std::min(a, b), std::max(a, b)}).second;
+    EXPECT_TRUE(fresh) << "pair " << a << "-" << b << " listed twice";
+  }
+  return out;
+}
+
+// Every pair closer than r_i + r_j + extra, by the minimum image on periodic axes.
+Pairs brute_force(const Simulation& sim, double extra) {
+  const Grains& g = sim.grains();
+  const Box& box = sim.scene().box;
+  const Vec3 len = box.length();
+  Pairs out;
+  for (std::size_t i = 0; i < g.size(); ++i)
+    for (std::size_t j = i + 1; j < g.size(); ++j) {
+      Vec3 d = g.position(i) - g.position(j);
+      for (int a = 0; a < 3; ++a)
+        if (box.periodic[a]) d[a] -= len[a] * std::round(d[a] / len[a]);
+      const double cut = g.radius[i] + g.radius[j] + extra;
+      if (d.squaredNorm() < cut * cut) out.insert({std::min(g.id[i], g.id[j]), std::max(g.id[i], g.id[j])});
+    }
+  return out;
+}
+
+// A dense bidisperse gas in a box periodic on all three axes, with random
+// velocities: grains cross every face and move many skins.
+Scene periodic_gas(std::array<bool, 3> periodic) {
+  Scene s;
+  s.box.lo = Vec3(-3, 0, 1), s.box.hi = Vec3(4, 6.5, 6);
+  s.box.periodic = periodic;
+  s.gravity = Vec3::Zero();
+  s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
+  for (int a = 0; a < 3; ++a)
+    if (!periodic[a]) {
+      Vec3 n = Vec3::Zero();
+      n[a] = 1;
+      s.walls.push_back({"lo" + std::to_string(a), s.box.lo, n});
+      s.walls.push_back({"hi" + std::to_string(a), s.box.hi, -n});
+    }
+  LinearSpringDashpot l;
+  l.k_n = 1e4, l.gamma_n = 0, l.mu = 0.3;
+  s.contacts.default_law = l;
+  RandomFill f;
+  f.lo = s.box.lo, f.hi = s.box.hi;
+  f.counts = {{"large", 40}, {"small", 60}};
+  f.seed = 11;
+  s.fills = {f};
+  s.run.time_step = 2e-4;
+  s.run.skin = 0.2;
+  return s;
+}
+
+void kick(Simulation& sim, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> v(0.0, 3.0);
+  Grains& g = sim.grains();
+  for (std::size_t i = 0; i < g.size(); ++i) g.set_velocity(i, Vec3(v(rng), v(rng), v(rng)));
+}
+
+class NeighborList : public ::testing::TestWithParam<std::array<bool, 3>> {};
+
+TEST_P(NeighborList, EqualsBruteForceAcrossPeriodicFacesAndRebuilds) {
+  Simulation sim(periodic_gas(GetParam()));
+  kick(sim, 5);
+  const double skin = sim.neighbor_search().skin();
+  ASSERT_EQ(listed(sim), brute_force(sim, skin)) << "right after assembly";
+  long checked_rebuilds = 0;
+  long last = sim.neighbor_rebuilds();
+  for (int k = 0; k < 3000; ++k) {
+    sim.step();
+    if (sim.neighbor_rebuilds() != last) {
+      // Just rebuilt: the list is exactly the pairs within cutoff + skin.
+      last = sim.neighbor_rebuilds();
+      ASSERT_EQ(listed(sim), brute_force(sim, skin)) << "after rebuild " << last;
+      ++checked_rebuilds;
+    } else if (k % 7 == 0) {
+      // Between rebuilds: every touching pair is in the list.
+      const Pairs have = listed(sim);
+      for (const auto& p : brute_force(sim, 0.0))
+        ASSERT_TRUE(have.count(p)) << "touching pair " << p.first << "-" << p.second << " missing at step " << k;
+    }
+  }
+  // v ~ 3 sqrt(3), 0.6 time units: every grain travels ~3 box lengths' worth of skins.
+  EXPECT_GT(checked_rebuilds, 50);
+}
+
+INSTANTIATE_TEST_SUITE_P(Periodicity, NeighborList,
+                         ::testing::Values(std::array<bool, 3>{true, true, true},
+                                           std::array<bool, 3>{false, true, true},
+                                           std::array<bool, 3>{false, false, false}));
+
+// A grain sitting exactly on a periodic face touches its neighbour across it.
+TEST(NeighborList, GrainOnThePeriodicFaceMeetsItsImageNeighbour) {
+  Scene s = testing::empty_scene(5.0);
+  s.box.periodic = {true, false, false};
+  s.grains = {testing::grain(Vec3(-5.0, 0, 0), Vec3::Zero()),
+              testing::grain(Vec3(4.2, 0, 0), Vec3::Zero())};  // 0.8 apart through x = +-5
+  Simulation sim(s);
+  const Pairs have = listed(sim);
+  EXPECT_EQ(have.size(), 1u);
+  // The overlap 0.2 pushes them apart across the face: grain 0 towards +x.
+  EXPECT_GT(sim.grains().fx[testing::at(sim, 0)], 0.0);
+  EXPECT_LT(sim.grains().fx[testing::at(sim, 1)], 0.0);
+}
+
+// Runs with 1 and 2 threads agree to round-off: the lists are identical and
+// only the order in which forces are summed differs.
+TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
+  auto run = [](int threads) {
+    omp_set_num_threads(threads);
+    Scene s = periodic_gas({false, true, true});
+    s.gravity = Vec3(0, -1, 0);
+    Simulation sim(s);
+    kick(sim, 9);
+    sim.advance(300);
+    std::vector<Vec3> x(sim.grains().size());
+    for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
+    return x;
+  };
+  const auto one = run(1), two = run(2);
+  omp_set_num_threads(1);
+  double worst = 0.0;
+  for (std::size_t i = 0; i < one.size(); ++i) worst = std::max(worst, (one[i] - two[i]).norm());
+  // Round-off (1e-16 relative) amplified by ~300 steps of a colliding gas
+  // stays many orders below a grain diameter; a real difference (a pair
+  // missed or doubled by one thread) moves grains by ~1e-3 or more.
+  EXPECT_LT(worst, 1e-9);
+}
+
+}  // namespace
+}  // namespace granflow
