@@ -1,0 +1,538 @@
+// H5mdWriter: every dataset read back with the HDF5 C API and compared exactly
+// (values are copied, never computed, so equality is the right test), grains
+// permuted between frames to check id ordering, a run killed by SIGKILL, and
+// the errors.
+#include "granflow/h5md_writer.hpp"
+
+#include <gtest/gtest.h>
+#include <hdf5.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace granflow {
+namespace {
+
+// ---- reading helpers: throw on any HDF5 failure, which gtest reports ----------
+
+void ok(bool good, const std::string& what) {
+  if (!good) throw std::runtime_error("HDF5 read failed: " + what);
+}
+
+struct Id {
+  hid_t id;
+  herr_t (*close)(hid_t);
+  Id(hid_t i, herr_t (*c)(hid_t), const std::string& what) : id(i), close(c) { ok(i >= 0, what); }
+  ~Id() { close(id); }
+  Id(const Id&) = delete;
+  Id& operator=(const Id&) = delete;
+};
+
+struct File {
+  Id f;
+  explicit File(const std::string& path)
+      : f(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "open " + path) {}
+  hid_t get() const { return f.id; }
+};
+
+std::vector<hsize_t> dims_of(const File& file, const std::string& path) {
+  Id ds(H5Dopen2(file.get(), path.c_str(), H5P_DEFAULT), H5Dclose, "open " + path);
+  Id space(H5Dget_space(ds.id), H5Sclose, "space of " + path);
+  const int rank = H5Sget_simple_extent_ndims(space.id);
+  ok(rank >= 0, "rank of " + path);
+  std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
+  H5Sget_simple_extent_dims(space.id, dims.data(), nullptr);
+  return dims;
+}
+
+template <class T>
+std::vector<T> read(const File& file, const std::string& path, hid_t mem_type) {
+  std::size_t n = 1;
+  for (const hsize_t d : dims_of(file, path)) n *= d;
+  std::vector<T> out(n);
+  Id ds(H5Dopen2(file.get(), path.c_str(), H5P_DEFAULT), H5Dclose, "open " + path);
+  if (n > 0)
+    ok(H5Dread(ds.id, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) >= 0, "read " + path);
+  return out;
+}
+
+std::vector<double> doubles(const File& f, const std::string& p) {
+  return read<double>(f, p, H5T_NATIVE_DOUBLE);
+}
+std::vector<std::int64_t> int64s(const File& f, const std::string& p) {
+  return read<std::int64_t>(f, p, H5T_NATIVE_INT64);
+}
+
+H5T_class_t stored_type_class(const File& file, const std::string& path) {
+  Id ds(H5Dopen2(file.get(), path.c_str(), H5P_DEFAULT), H5Dclose, "open " + path);
+  Id type(H5Dget_type(ds.id), H5Tclose, "type of " + path);
+  return H5Tget_class(type.id);
+}
+
+std::size_t stored_type_size(const File& file, const std::string& path) {
+  Id ds(H5Dopen2(file.get(), path.c_str(), H5P_DEFAULT), H5Dclose, "open " + path);
+  Id type(H5Dget_type(ds.id), H5Tclose, "type of " + path);
+  return H5Tget_size(type.id);
+}
+
+// Fixed-length string attribute (scalar or 1-D), as the writer stores them.
+std::vector<std::string> string_attribute(const File& file, const std::string& object,
+                                          const std::string& name) {
+  const std::string what = object + "@" + name;
+  Id attr(H5Aopen_by_name(file.get(), object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+          H5Aclose, "open " + what);
+  Id type(H5Aget_type(attr.id), H5Tclose, "type of " + what);
+  ok(H5Tget_class(type.id) == H5T_STRING && H5Tis_variable_str(type.id) == 0,
+     what + " is a fixed-length string");
+  const std::size_t width = H5Tget_size(type.id);
+  Id space(H5Aget_space(attr.id), H5Sclose, "space of " + what);
+  const hssize_t n = H5Sget_simple_extent_npoints(space.id);
+  std::vector<char> buf(width * static_cast<std::size_t>(n) + 1, '\0');
+  ok(H5Aread(attr.id, type.id, buf.data()) >= 0, "read " + what);
+  std::vector<std::string> out;
+  for (hssize_t i = 0; i < n; ++i) {
+    const char* s = buf.data() + static_cast<std::size_t>(i) * width;
+    out.emplace_back(s, strnlen(s, width));
+  }
+  return out;
+}
+
+template <class T>
+std::vector<T> numeric_attribute(const File& file, const std::string& object,
+                                 const std::string& name, hid_t mem_type) {
+  const std::string what = object + "@" + name;
+  Id attr(H5Aopen_by_name(file.get(), object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+          H5Aclose, "open " + what);
+  Id space(H5Aget_space(attr.id), H5Sclose, "space of " + what);
+  std::vector<T> out(static_cast<std::size_t>(H5Sget_simple_extent_npoints(space.id)));
+  ok(H5Aread(attr.id, mem_type, out.data()) >= 0, "read " + what);
+  return out;
+}
+
+std::string vlen_string(const File& file, const std::string& path) {
+  Id ds(H5Dopen2(file.get(), path.c_str(), H5P_DEFAULT), H5Dclose, "open " + path);
+  Id type(H5Dget_type(ds.id), H5Tclose, "type of " + path);
+  ok(H5Tis_variable_str(type.id) > 0, path + " is a variable-length string");
+  char* text = nullptr;
+  ok(H5Dread(ds.id, type.id, H5S_ALL, H5S_ALL, H5P_DEFAULT, &text) >= 0, "read " + path);
+  std::string out = text == nullptr ? "" : text;
+  H5free_memory(text);
+  return out;
+}
+
+bool exists(const File& file, const std::string& path) {
+  return H5Lexists(file.get(), path.c_str(), H5P_DEFAULT) > 0;
+}
+
+// ---- the data written: every value a function of (id, frame) -------------------
+
+Vec3 pos_of(std::int64_t id, int frame) {
+  return {1.0 * id + 0.5 * frame, 2.0 * id - 0.25 * frame, -1.0 * id + 0.125 * frame};
+}
+Vec3 vel_of(std::int64_t id, int frame) {
+  return {0.1 * id + frame, 0.3 * id - frame, 1e-7 * id * (frame + 1)};
+}
+Vec3 omega_of(std::int64_t id, int frame) {
+  return {-3.5 * id, 1.0 / (id + 1.0) + frame, 1e300 * (frame - 1)};
+}
+std::int64_t step_of(int frame) { return 1000 * frame + 7; }
+double time_of(int frame) { return 1e-4 * static_cast<double>(step_of(frame)); }
+Observables observables_of(int frame) {
+  return {{"kinetic_energy", 0.5 * frame + 0.1}, {"exit_count", 3.0 * frame}};
+}
+
+// Grains of alternating diameters 1 and 0.5 and species 0 and 1.
+Grains make_grains(int n) {
+  Grains g;
+  for (int k = 0; k < n; ++k)
+    g.add(pos_of(k, 0), vel_of(k, 0), omega_of(k, 0), k % 2 == 0 ? 1.0 : 0.5, 1.0 + k, k % 2);
+  return g;
+}
+
+void set_frame_state(Grains& g, int frame) {
+  for (std::size_t k = 0; k < g.size(); ++k) {
+    const auto i = static_cast<std::size_t>(g.index_of_id[k]);
+    const auto id = static_cast<std::int64_t>(k);
+    g.set_position(i, pos_of(id, frame));
+    g.set_velocity(i, vel_of(id, frame));
+    g.set_angular_velocity(i, omega_of(id, frame));
+  }
+}
+
+Box test_box() {
+  Box b;
+  b.lo = {-1.0, 0.0, 2.5};
+  b.hi = {49.0, 60.0, 22.5};
+  b.periodic = {false, true, true};
+  return b;
+}
+
+const std::string kSceneJson =
+    "{\n  \"name\": \"channel \\\"two inserts\\\"\",\n  \"note\": \"\xc2\xb5-scale, tab\\t\","
+    "\n  \"box\": {\"lo\": [-1, 0, 2.5], \"hi\": [49, 60, 22.5]}\n}\n";
+
+// Writes `frames` frames of `n` grains, permuting them before frames 1 and 2.
+void write_run(H5mdWriter& w, Grains& g, int frames) {
+  const std::vector<std::vector<std::int32_t>> orders = {{3, 1, 0, 2}, {2, 0, 3, 1}};
+  for (int f = 0; f < frames; ++f) {
+    if (f >= 1 && f <= 2 && g.size() == 4) g.permute(orders[f - 1]);
+    set_frame_state(g, f);
+    w.write_frame(step_of(f), time_of(f), g, observables_of(f));
+  }
+}
+
+// Expects exactly `frames` frames of the data above, for grains made by make_grains(n).
+void expect_frames(const std::string& path, int n, int frames) {
+  File file(path);
+  const auto un = static_cast<hsize_t>(n);
+  const auto uf = static_cast<hsize_t>(frames);
+  const Grains reference = make_grains(n);  // unpermuted: index = id
+  struct Vector {
+    const char* name;
+    Vec3 (*of)(std::int64_t, int);
+  };
+  for (const Vector& v : {Vector{"position", pos_of}, Vector{"velocity", vel_of},
+                          Vector{"angular_velocity", omega_of}}) {
+    SCOPED_TRACE(v.name);
+    const std::string base = std::string("/particles/all/") + v.name;
+    EXPECT_EQ(dims_of(file, base + "/value"), (std::vector<hsize_t>{uf, un, 3}));
+    const auto value = doubles(file, base + "/value");
+    for (int f = 0; f < frames; ++f)
+      for (int k = 0; k < n; ++k)
+        for (int c = 0; c < 3; ++c)
+          EXPECT_EQ(value[(static_cast<std::size_t>(f) * un + static_cast<std::size_t>(k)) * 3 +
+                          static_cast<std::size_t>(c)],
+                    v.of(k, f)[c])
+              << "frame " << f << " id " << k << " component " << c;
+    const auto steps = int64s(file, base + "/step");
+    const auto times = doubles(file, base + "/time");
+    ASSERT_EQ(steps.size(), uf);
+    ASSERT_EQ(times.size(), uf);
+    for (int f = 0; f < frames; ++f) {
+      EXPECT_EQ(steps[static_cast<std::size_t>(f)], step_of(f));
+      EXPECT_EQ(times[static_cast<std::size_t>(f)], time_of(f));
+    }
+  }
+  const auto ids = int64s(file, "/particles/all/id");
+  const auto species = read<std::int32_t>(file, "/particles/all/species", H5T_NATIVE_INT32);
+  const auto diameter = doubles(file, "/particles/all/diameter");
+  const auto mass = doubles(file, "/particles/all/mass");
+  ASSERT_EQ(ids.size(), un);
+  ASSERT_EQ(species.size(), un);
+  ASSERT_EQ(diameter.size(), un);
+  ASSERT_EQ(mass.size(), un);
+  for (std::size_t k = 0; k < un; ++k) {
+    EXPECT_EQ(ids[k], static_cast<std::int64_t>(k));
+    EXPECT_EQ(species[k], static_cast<std::int32_t>(k % 2));
+    EXPECT_EQ(diameter[k], k % 2 == 0 ? 1.0 : 0.5);
+    EXPECT_EQ(mass[k], reference.mass[k]);
+  }
+  for (const auto& observable : observables_of(0)) {
+    const std::string& name = observable.first;
+    SCOPED_TRACE(name);
+    const std::string base = "/observables/" + name;
+    const auto value = doubles(file, base + "/value");
+    const auto steps = int64s(file, base + "/step");
+    const auto times = doubles(file, base + "/time");
+    ASSERT_EQ(value.size(), uf);
+    ASSERT_EQ(steps.size(), uf);
+    ASSERT_EQ(times.size(), uf);
+    for (int f = 0; f < frames; ++f) {
+      double expected = 0;
+      for (const auto& o : observables_of(f))
+        if (o.first == name) expected = o.second;
+      EXPECT_EQ(value[static_cast<std::size_t>(f)], expected);
+      EXPECT_EQ(steps[static_cast<std::size_t>(f)], step_of(f));
+      EXPECT_EQ(times[static_cast<std::size_t>(f)], time_of(f));
+    }
+  }
+}
+
+class H5mdWriterTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    path_ = ::testing::TempDir() + "granflow_h5md_" + info->name() + "_" +
+            std::to_string(::getpid()) + ".h5";
+    std::remove(path_.c_str());
+  }
+  void TearDown() override { std::remove(path_.c_str()); }
+  std::string path_;
+};
+
+TEST_F(H5mdWriterTest, ThreeFramesInIdOrderReadBackExactly) {
+  Grains g = make_grains(4);
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    EXPECT_EQ(w.path(), path_);
+    write_run(w, g, 3);
+    EXPECT_EQ(w.frames(), 3);
+    // The grains really were reordered: index no longer equals id.
+    EXPECT_NE(g.id, (std::vector<std::int64_t>{0, 1, 2, 3}));
+  }
+  expect_frames(path_, 4, 3);
+}
+
+TEST_F(H5mdWriterTest, DataIsReadableWhileTheWriterIsStillOpen) {
+  Grains g = make_grains(4);
+  H5mdWriter w(path_, test_box(), kSceneJson);
+  write_run(w, g, 2);
+  expect_frames(path_, 4, 2);
+}
+
+TEST_F(H5mdWriterTest, MetadataBoxUnitsAndChunking) {
+  Grains g = make_grains(4);
+  { H5mdWriter w(path_, test_box(), kSceneJson); write_run(w, g, 1); }
+  File file(path_);
+  EXPECT_EQ(numeric_attribute<std::int32_t>(file, "/h5md", "version", H5T_NATIVE_INT32),
+            (std::vector<std::int32_t>{1, 1}));
+  EXPECT_EQ(string_attribute(file, "/h5md/author", "name"), std::vector<std::string>{"granflow"});
+  EXPECT_EQ(string_attribute(file, "/h5md/creator", "name"), std::vector<std::string>{"granflow"});
+  EXPECT_EQ(string_attribute(file, "/h5md/creator", "version"), std::vector<std::string>{"0.1.0"});
+
+  const std::string box = "/particles/all/box";
+  EXPECT_EQ(numeric_attribute<std::int32_t>(file, box, "dimension", H5T_NATIVE_INT32),
+            std::vector<std::int32_t>{3});
+  EXPECT_EQ(string_attribute(file, box, "boundary"),
+            (std::vector<std::string>{"none", "periodic", "periodic"}));
+  EXPECT_EQ(doubles(file, box + "/edges"), (std::vector<double>{50.0, 60.0, 20.0}));
+  EXPECT_EQ(numeric_attribute<double>(file, box, "lo", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{-1.0, 0.0, 2.5}));
+
+  const std::vector<std::pair<std::string, std::string>> units = {
+      {box + "/edges", "d_p"},
+      {"/particles/all/position/value", "d_p"},
+      {"/particles/all/position/time", "sqrt(d_p/g)"},
+      {"/particles/all/velocity/value", "sqrt(g d_p)"},
+      {"/particles/all/angular_velocity/value", "sqrt(g/d_p)"},
+      {"/particles/all/diameter", "d_p"},
+      {"/particles/all/mass", "rho_p d_p^3"},
+      {"/observables/kinetic_energy/value", "reduced"},
+  };
+  for (const auto& [object, unit] : units)
+    EXPECT_EQ(string_attribute(file, object, "unit"), std::vector<std::string>{unit}) << object;
+
+  // Stored types: int64 steps and ids, int32 species, float64 everything else.
+  EXPECT_EQ(stored_type_class(file, "/particles/all/position/step"), H5T_INTEGER);
+  EXPECT_EQ(stored_type_size(file, "/particles/all/position/step"), 8u);
+  EXPECT_EQ(stored_type_size(file, "/particles/all/id"), 8u);
+  EXPECT_EQ(stored_type_size(file, "/particles/all/species"), 4u);
+  EXPECT_EQ(stored_type_class(file, "/particles/all/position/value"), H5T_FLOAT);
+  EXPECT_EQ(stored_type_size(file, "/particles/all/position/value"), 8u);
+
+  // Extendible along frames only; 4 grains are few, so frames are grouped into
+  // chunks of about 64 KiB (682 frames of 4 x 3 doubles).
+  Id ds(H5Dopen2(file.get(), "/particles/all/position/value", H5P_DEFAULT), H5Dclose, "open");
+  Id space(H5Dget_space(ds.id), H5Sclose, "space");
+  hsize_t dims[3], maxdims[3];
+  ASSERT_EQ(H5Sget_simple_extent_dims(space.id, dims, maxdims), 3);
+  EXPECT_EQ(maxdims[0], H5S_UNLIMITED);
+  EXPECT_EQ(maxdims[1], 4u);
+  EXPECT_EQ(maxdims[2], 3u);
+  Id dcpl(H5Dget_create_plist(ds.id), H5Pclose, "dcpl");
+  hsize_t chunk[3];
+  ASSERT_EQ(H5Pget_chunk(dcpl.id, 3, chunk), 3);
+  EXPECT_EQ(chunk[0], 682u);
+  EXPECT_EQ(chunk[1], 4u);
+  EXPECT_EQ(chunk[2], 3u);
+}
+
+TEST_F(H5mdWriterTest, SceneJsonRoundTripsVerbatim) {
+  { H5mdWriter w(path_, test_box(), kSceneJson); }
+  File file(path_);
+  EXPECT_EQ(vlen_string(file, "/parameters/scene"), kSceneJson);
+  // No frame written: the time-dependent groups are not there yet.
+  EXPECT_FALSE(exists(file, "/particles/all/position"));
+}
+
+TEST_F(H5mdWriterTest, EmptySceneJsonIsAnEmptyString) {
+  { H5mdWriter w(path_, test_box(), ""); }
+  File file(path_);
+  EXPECT_EQ(vlen_string(file, "/parameters/scene"), "");
+}
+
+TEST_F(H5mdWriterTest, KilledRunLeavesAFileWithEveryFlushedFrame) {
+  std::fflush(nullptr);  // nothing buffered is written twice by the child
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // No gtest assertions here: a child that fails exits 1, which the parent sees.
+    try {
+      Grains g = make_grains(4);
+      H5mdWriter w(path_, test_box(), kSceneJson);
+      write_run(w, g, 2);
+      std::raise(SIGKILL);  // no destructor, no H5Fclose, no atexit
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
+  ASSERT_EQ(WTERMSIG(status), SIGKILL);
+  expect_frames(path_, 4, 2);
+  File file(path_);
+  EXPECT_EQ(vlen_string(file, "/parameters/scene"), kSceneJson);
+}
+
+TEST_F(H5mdWriterTest, UnwritablePathThrowsNamingThePathAndPrintsNothing) {
+  const std::string bad = "/nonexistent-granflow-dir/sub/out.h5";
+  ::testing::internal::CaptureStderr();
+  std::string message;
+  try {
+    H5mdWriter w(bad, test_box(), kSceneJson);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    message = e.what();
+  }
+  const std::string printed = ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(message.find(bad), std::string::npos) << message;
+  EXPECT_NE(message.find("create file"), std::string::npos) << message;
+  EXPECT_EQ(printed, "") << "HDF5 printed its error stack";
+  // The writer restored HDF5's automatic error printing it found.
+  H5E_auto2_t func = nullptr;
+  void* data = nullptr;
+  H5Eget_auto2(H5E_DEFAULT, &func, &data);
+  EXPECT_NE(func, nullptr);
+}
+
+TEST_F(H5mdWriterTest, GrainCountChangeThrowsNamingBothCounts) {
+  H5mdWriter w(path_, test_box(), kSceneJson);
+  Grains g = make_grains(3);
+  w.write_frame(0, 0.0, g, {});
+  Grains more = make_grains(5);
+  try {
+    w.write_frame(1, 0.1, more, {});
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("from 3"), std::string::npos) << m;
+    EXPECT_NE(m.find("to 5"), std::string::npos) << m;
+  }
+  // Nothing was written for the refused frame, and the writer goes on.
+  w.write_frame(2, 0.2, g, {});
+  EXPECT_EQ(w.frames(), 2);
+  File file(path_);
+  EXPECT_EQ(dims_of(file, "/particles/all/position/value"), (std::vector<hsize_t>{2, 3, 3}));
+  EXPECT_FALSE(exists(file, "/observables"));
+}
+
+TEST_F(H5mdWriterTest, ObservableNamesChangingThrows) {
+  H5mdWriter w(path_, test_box(), kSceneJson);
+  Grains g = make_grains(2);
+  w.write_frame(0, 0.0, g, {{"a", 1.0}, {"b", 2.0}});
+  for (const Observables& wrong : {Observables{{"a", 1.0}, {"c", 2.0}}, Observables{{"a", 1.0}},
+                                   Observables{{"b", 2.0}, {"a", 1.0}}, Observables{}}) {
+    try {
+      w.write_frame(1, 0.1, g, wrong);
+      ADD_FAILURE() << "no exception for " << wrong.size() << " observables";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("[a, b]"), std::string::npos) << e.what();
+    }
+  }
+  w.write_frame(1, 0.1, g, {{"a", 3.0}, {"b", 4.0}});
+  File file(path_);
+  EXPECT_EQ(doubles(file, "/observables/a/value"), (std::vector<double>{1.0, 3.0}));
+  EXPECT_EQ(doubles(file, "/observables/b/value"), (std::vector<double>{2.0, 4.0}));
+}
+
+TEST_F(H5mdWriterTest, BadObservableNamesAndInconsistentGrainsThrow) {
+  H5mdWriter w(path_, test_box(), kSceneJson);
+  Grains g = make_grains(2);
+  EXPECT_THROW(w.write_frame(0, 0.0, g, {{"a/b", 1.0}}), std::invalid_argument);
+  EXPECT_THROW(w.write_frame(0, 0.0, g, {{"", 1.0}}), std::invalid_argument);
+  EXPECT_THROW(w.write_frame(0, 0.0, g, {{"a", 1.0}, {"a", 2.0}}), std::invalid_argument);
+  Grains broken = g;
+  broken.index_of_id[0] = 1;
+  EXPECT_THROW(w.write_frame(0, 0.0, broken, {}), std::invalid_argument);
+  EXPECT_EQ(w.frames(), 0);
+}
+
+TEST_F(H5mdWriterTest, NoGrainsGiveEmptyRows) {
+  Grains none;
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    w.write_frame(0, 0.0, none, {{"e", 1.0}});
+    w.write_frame(5, 0.5, none, {{"e", 2.0}});
+  }
+  File file(path_);
+  EXPECT_EQ(dims_of(file, "/particles/all/position/value"), (std::vector<hsize_t>{2, 0, 3}));
+  EXPECT_EQ(dims_of(file, "/particles/all/id"), std::vector<hsize_t>{0});
+  EXPECT_EQ(int64s(file, "/particles/all/velocity/step"), (std::vector<std::int64_t>{0, 5}));
+  EXPECT_EQ(doubles(file, "/observables/e/value"), (std::vector<double>{1.0, 2.0}));
+}
+
+TEST_F(H5mdWriterTest, ManyFramesCrossChunkBoundaries) {
+  // More frames than one step/time chunk (1024) or one value chunk (910 frames
+  // of 3 grains) holds.
+  Grains g = make_grains(3);
+  const int frames = 1500;
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    for (int f = 0; f < frames; ++f) {
+      set_frame_state(g, f);
+      w.write_frame(step_of(f), time_of(f), g, {{"f", static_cast<double>(f)}});
+    }
+  }
+  File file(path_);
+  const auto steps = int64s(file, "/particles/all/position/step");
+  const auto value = doubles(file, "/particles/all/position/value");
+  const auto obs = doubles(file, "/observables/f/value");
+  ASSERT_EQ(steps.size(), static_cast<std::size_t>(frames));
+  ASSERT_EQ(obs.size(), static_cast<std::size_t>(frames));
+  ASSERT_EQ(value.size(), static_cast<std::size_t>(frames) * 9);
+  for (int f = 0; f < frames; ++f) {
+    const auto uf = static_cast<std::size_t>(f);
+    ASSERT_EQ(steps[uf], step_of(f));
+    ASSERT_EQ(obs[uf], f);
+    ASSERT_EQ(value[uf * 9 + 3 * 2 + 1], pos_of(2, f).y());
+  }
+}
+
+TEST_F(H5mdWriterTest, ManyGrainsSplitIntoEqualChunks) {
+  // 70000 grains: three chunks of 23334 rows (not 32768 + 32768 + a mostly empty one).
+  const int n = 70000;
+  Grains g = make_grains(n);
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    set_frame_state(g, 0);
+    w.write_frame(step_of(0), time_of(0), g, observables_of(0));
+    std::vector<std::int32_t> reverse(static_cast<std::size_t>(n));
+    for (int k = 0; k < n; ++k) reverse[static_cast<std::size_t>(k)] = n - 1 - k;
+    g.permute(reverse);
+    set_frame_state(g, 1);
+    w.write_frame(step_of(1), time_of(1), g, observables_of(1));
+  }
+  expect_frames(path_, n, 2);
+  File file(path_);
+  Id ds(H5Dopen2(file.get(), "/particles/all/velocity/value", H5P_DEFAULT), H5Dclose, "open");
+  Id dcpl(H5Dget_create_plist(ds.id), H5Pclose, "dcpl");
+  hsize_t chunk[3];
+  ASSERT_EQ(H5Pget_chunk(dcpl.id, 3, chunk), 3);
+  EXPECT_EQ(chunk[0], 1u);  // a frame is 1.7 MB: one per chunk
+  EXPECT_EQ(chunk[1], 23334u);
+}
+
+// h5py (what the figure scripts use) reads the file and finds the layout;
+// skipped where python3 with h5py or the source tree is not at hand.
+TEST_F(H5mdWriterTest, H5pyReadsTheLayout) {
+  const char* source = std::getenv("GRANFLOW_SOURCE_DIR");
+  if (source == nullptr) GTEST_SKIP() << "GRANFLOW_SOURCE_DIR not set";
+  if (std::system("/usr/bin/python3 -c 'import h5py' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "python3 with h5py not available";
+  Grains g = make_grains(4);
+  { H5mdWriter w(path_, test_box(), kSceneJson); write_run(w, g, 3); }
+  const std::string command =
+      std::string("/usr/bin/python3 ") + source + "/tests/h5md_check.py " + path_;
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+}
+
+}  // namespace
+}  // namespace granflow
