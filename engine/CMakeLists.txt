@@ -19,3 +19,4 @@ add_subdirectory(scenefile)
 
 add_executable(granflow-engine cli/main.cpp)
 target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+

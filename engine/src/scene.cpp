@@ -1,0 +1,358 @@
+// validate(): everything a scene can get wrong, refused with the field's path in
+// the schema and the bound it breaks. Field paths use the proto's snake_case
+// names, so a message points at the line of the scene file to change.
+#include "granflow/scene.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <set>
+#include <utility>
+
+namespace granflow {
+namespace {
+
+constexpr const char* kAxis[3] = {"x", "y", "z"};
+
+// Random loose packing: a random sequential fill cannot place grains beyond
+// about this solids fraction.
+constexpr double kRandomLoosePacking = 0.58;
+
+// The name contact pairs use for the walls; no species may take it.
+constexpr const char* kWall = "wall";
+
+// Shortest text that reads back as the same double: 2e5 -> "200000", 0.1 -> "0.1".
+std::string num(double v) {
+  char buf[64];
+  const auto res = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, res.ptr);
+}
+
+std::string num(const Vec3& v) {
+  // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "(" + std::string.
+  std::string out = "(";
+  out.append(num(v.x())).append(", ").append(num(v.y())).append(", ").append(num(v.z()));
+  return out.append(")");
+}
+
+// Six significant digits, for derived quantities such as volumes.
+std::string approx(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+std::string quoted(const std::string& s) {
+  std::string out = "\"";
+  return out.append(s).append("\"");
+}
+
+std::string at(const std::string& base, std::size_t i) {
+  return base + "[" + std::to_string(i) + "]";
+}
+
+void check(bool ok, const std::string& field, const std::string& message) {
+  if (!ok) throw SceneError(field, message);
+}
+
+void finite(double v, const std::string& field) {
+  check(std::isfinite(v), field, num(v) + " must be a finite number");
+}
+
+void finite(const Vec3& v, const std::string& field) {
+  for (int k = 0; k < 3; ++k) finite(v[k], field + "." + kAxis[k]);
+}
+
+void positive(double v, const std::string& field) {
+  finite(v, field);
+  check(v > 0.0, field, num(v) + " must be > 0");
+}
+
+void non_negative(double v, const std::string& field) {
+  finite(v, field);
+  check(v >= 0.0, field, num(v) + " must be >= 0");
+}
+
+void restitution_range(double e, const std::string& field) {
+  finite(e, field);
+  check(e > 0.0 && e <= 1.0, field, num(e) + " must be in (0, 1]");
+}
+
+// One overload per contact law in the registry (contact/laws.hpp); a law without
+// one does not compile in validate_law's std::visit. `path` ends in the law's
+// oneof name, which is Law::name.
+void validate_params(const LinearSpringDashpot& law, const std::string& path) {
+  positive(law.k_n, path + ".k_n");
+  if (law.k_t) non_negative(*law.k_t, path + ".k_t");
+  non_negative(law.gamma_n, path + ".gamma_n");
+  non_negative(law.gamma_t, path + ".gamma_t");
+  non_negative(law.mu, path + ".mu");
+  const std::string together =
+      " is given, and restitution and contact_time replace k_n and gamma_n only together";
+  check(law.contact_time || !law.restitution, path + ".contact_time",
+        "missing: restitution = " + num(law.restitution.value_or(0.0)) + together);
+  check(law.restitution || !law.contact_time, path + ".restitution",
+        "missing: contact_time = " + num(law.contact_time.value_or(0.0)) + together);
+  if (law.restitution) restitution_range(*law.restitution, path + ".restitution");
+  if (law.contact_time) positive(*law.contact_time, path + ".contact_time");
+  non_negative(law.tangential_stiffness_ratio, path + ".tangential_stiffness_ratio");
+}
+
+void validate_params(const HertzMindlin& law, const std::string& path) {
+  positive(law.youngs_modulus, path + ".youngs_modulus");
+  const std::string nu = path + ".poisson_ratio";
+  finite(law.poisson_ratio, nu);
+  check(law.poisson_ratio > -1.0 && law.poisson_ratio < 0.5, nu,
+        num(law.poisson_ratio) + " must be in (-1, 0.5)");
+  restitution_range(law.restitution, path + ".restitution");
+  non_negative(law.mu, path + ".mu");
+}
+
+const char* law_name(const ContactLawSpec& law) {
+  return std::visit([](const auto& l) { return std::decay_t<decltype(l)>::name; }, law);
+}
+
+void validate_law(const ContactLawSpec& law, const std::string& path) {
+  std::visit([&](const auto& l) { validate_params(l, path + "." + law_name(law)); }, law);
+}
+
+std::string species_list(const Scene& scene) {
+  std::string out;
+  for (const Species& s : scene.species) out += (out.empty() ? "" : ", ") + quoted(s.name);
+  return out;
+}
+
+// The species a name refers to; `field` is where the name was given.
+const Species& species_named(const Scene& scene, const std::string& name,
+                             const std::string& field) {
+  if (name.empty()) return scene.species.front();
+  for (const Species& s : scene.species)
+    if (s.name == name) return s;
+  throw SceneError(field,
+                   quoted(name) + " names no species (species are " + species_list(scene) + ")");
+}
+
+void validate_run(const RunSpec& run) {
+  positive(run.time_step, "run.time_step");
+  non_negative(run.duration, "run.duration");
+  positive(run.output_interval, "run.output_interval");
+  positive(run.skin, "run.skin");
+  finite(run.time_step_fraction, "run.time_step_fraction");
+  check(run.time_step_fraction > 0.0 && run.time_step_fraction <= 1.0, "run.time_step_fraction",
+        num(run.time_step_fraction) + " must be in (0, 1]");
+  positive(run.guard_impact_speed, "run.guard_impact_speed");
+  check(run.sort_every_rebuilds >= 0, "run.sort_every_rebuilds",
+        std::to_string(run.sort_every_rebuilds) + " must be >= 0 (0: never sort)");
+}
+
+void validate_box(const Box& box) {
+  finite(box.lo, "box.lo");
+  finite(box.hi, "box.hi");
+  for (int k = 0; k < 3; ++k) {
+    check(box.hi[k] > box.lo[k], std::string("box.hi.") + kAxis[k],
+          num(box.hi[k]) + " must exceed box.lo." + kAxis[k] + " = " + num(box.lo[k]));
+  }
+}
+
+void validate_species(Scene& scene) {
+  if (scene.species.empty()) scene.species.push_back(Species{"default", 1.0, 1.0});
+  for (std::size_t i = 0; i < scene.species.size(); ++i) {
+    const Species& s = scene.species[i];
+    const std::string path = at("species", i);
+    check(!s.name.empty(), path + ".name", "must not be empty");
+    check(s.name != kWall, path + ".name",
+          "\"wall\" is reserved: contact pairs use it for the walls");
+    for (std::size_t j = 0; j < i; ++j) {
+      check(scene.species[j].name != s.name, path + ".name",
+            quoted(s.name) + " is taken by " + at("species", j) + "; names must be unique");
+    }
+    positive(s.diameter, path + ".diameter");
+    positive(s.density, path + ".density");
+  }
+}
+
+void validate_walls(Scene& scene) {
+  for (std::size_t i = 0; i < scene.walls.size(); ++i) {
+    PlaneWall& w = scene.walls[i];
+    const std::string path = at("walls", i);
+    finite(w.point, path + ".point");
+    finite(w.normal, path + ".normal");
+    const double length = w.normal.norm();
+    check(length > 0.0 && std::isfinite(length), path + ".normal",
+          num(w.normal) + " must be a non-zero vector");
+    w.normal /= length;
+    if (w.name.empty()) continue;
+    for (std::size_t j = 0; j < i; ++j) {
+      check(scene.walls[j].name != w.name, path + ".name",
+            quoted(w.name) + " is taken by " + at("walls", j) + "; names must be unique");
+    }
+  }
+}
+
+void validate_contacts(const Scene& scene) {
+  const ContactSpec& c = scene.contacts;
+  validate_law(c.default_law, "contacts.default_law");
+  std::set<std::pair<std::string, std::string>> seen;
+  for (std::size_t i = 0; i < c.pairs.size(); ++i) {
+    const ContactPairSpec& pair = c.pairs[i];
+    const std::string path = at("contacts.pairs", i);
+    for (const auto& [name, side] : {std::pair{&pair.a, ".a"}, std::pair{&pair.b, ".b"}}) {
+      if (*name == kWall) continue;
+      check(!name->empty(), path + side, "must name a species or \"wall\"");
+      species_named(scene, *name, path + side);
+    }
+    check(pair.a != kWall || pair.b != kWall, path, "a wall-wall pair never touches");
+    const auto key = std::minmax(pair.a, pair.b);
+    check(seen.insert({key.first, key.second}).second, path,
+          "the pair (" + quoted(pair.a) + ", " + quoted(pair.b) + ") is listed twice");
+    check(pair.law.index() == c.default_law.index(), path + ".law",
+          std::string("is ") + law_name(pair.law) + " but contacts.default_law is " +
+              law_name(c.default_law) + "; a scene uses one kind of contact law for all pairs");
+    validate_law(pair.law, path + ".law");
+  }
+}
+
+// Tolerance for "on the plane" when a point lies exactly on a wall.
+double wall_tolerance(const Box& box) { return 1e-9 * box.length().cwiseAbs().maxCoeff(); }
+
+// The position wrapped into the box on periodic axes.
+Vec3 wrapped(const Box& box, Vec3 r) {
+  for (int k = 0; k < 3; ++k) {
+    if (!box.periodic[k]) continue;
+    const double l = box.hi[k] - box.lo[k];
+    r[k] = box.lo[k] + (r[k] - box.lo[k]) - l * std::floor((r[k] - box.lo[k]) / l);
+  }
+  return r;
+}
+
+// Throws unless r is on the inside of every wall.
+void inside_walls(const Scene& scene, const Vec3& r, const std::string& field,
+                  const std::string& what) {
+  for (std::size_t j = 0; j < scene.walls.size(); ++j) {
+    const PlaneWall& w = scene.walls[j];
+    const double d = (r - w.point).dot(w.normal);
+    const std::string wall =
+        w.name.empty() ? at("walls", j) : "wall " + quoted(w.name) + " (" + at("walls", j) + ")";
+    check(d >= -wall_tolerance(scene.box), field,
+          what + " " + num(r) + " is behind " + wall + ": (r - point) . normal = " + num(d) +
+              " must be >= 0");
+  }
+}
+
+void validate_grains(const Scene& scene) {
+  const Box& box = scene.box;
+  for (std::size_t i = 0; i < scene.grains.size(); ++i) {
+    const ExplicitGrain& g = scene.grains[i];
+    const std::string path = at("grains", i);
+    finite(g.position, path + ".position");
+    finite(g.velocity, path + ".velocity");
+    finite(g.angular_velocity, path + ".angular_velocity");
+    positive(g.diameter, path + ".diameter");
+    positive(g.density, path + ".density");
+    species_named(scene, g.species, path + ".species");
+    for (int k = 0; k < 3; ++k) {
+      if (box.periodic[k]) continue;  // wrapped into the box when the world is assembled
+      const double x = g.position[k];
+      check(x >= box.lo[k] && x <= box.hi[k], path + ".position." + kAxis[k],
+            num(x) + " is outside the box [" + num(box.lo[k]) + ", " + num(box.hi[k]) +
+                "] on non-periodic axis " + kAxis[k]);
+    }
+    inside_walls(scene, wrapped(box, g.position), path + ".position", "centre");
+  }
+}
+
+void validate_fills(const Scene& scene) {
+  const Box& box = scene.box;
+  for (std::size_t i = 0; i < scene.fills.size(); ++i) {
+    const RandomFill& f = scene.fills[i];
+    const std::string path = at("fills", i);
+    finite(f.lo, path + ".lo");
+    finite(f.hi, path + ".hi");
+    for (int k = 0; k < 3; ++k) {
+      const std::string ax = std::string(".") + kAxis[k];
+      check(f.hi[k] > f.lo[k], path + ".hi" + ax,
+            num(f.hi[k]) + " must exceed " + path + ".lo" + ax + " = " + num(f.lo[k]) +
+                " (the region must not be empty)");
+      check(f.lo[k] >= box.lo[k], path + ".lo" + ax,
+            num(f.lo[k]) + " is outside the box: must be >= box.lo" + ax + " = " + num(box.lo[k]));
+      check(f.hi[k] <= box.hi[k], path + ".hi" + ax,
+            num(f.hi[k]) + " is outside the box: must be <= box.hi" + ax + " = " + num(box.hi[k]));
+    }
+    std::uint64_t total = 0;
+    double grain_volume = 0.0;
+    double d_max = 0.0;
+    for (std::size_t j = 0; j < f.counts.size(); ++j) {
+      const auto& [name, count] = f.counts[j];
+      const std::string cpath = at(path + ".counts", j);
+      check(!name.empty(), cpath + ".species", "must name a species");
+      const Species& s = species_named(scene, name, cpath + ".species");
+      total += count;
+      if (count == 0) continue;
+      grain_volume += static_cast<double>(count) * std::numbers::pi / 6.0 * std::pow(s.diameter, 3);
+      d_max = std::max(d_max, s.diameter);
+    }
+    check(total > 0, path + ".counts", "the fill places no grains: give at least one count > 0");
+    const Vec3 extent = f.hi - f.lo;
+    for (int k = 0; k < 3; ++k) {
+      check(extent[k] >= d_max, path + ".hi." + kAxis[k],
+            "the region is " + num(extent[k]) + " wide along " + kAxis[k] +
+                ", less than the largest grain diameter " + num(d_max) + " it must hold");
+    }
+    const double region_volume = extent.prod();
+    check(grain_volume <= kRandomLoosePacking * region_volume, path + ".counts",
+          "total grain volume " + approx(grain_volume) + " exceeds 0.58 x region volume " +
+              approx(region_volume) + " = " + approx(kRandomLoosePacking * region_volume) +
+              ", the random loose packing bound: a random fill cannot place more; enlarge the "
+              "region or place fewer grains");
+    // Grains placed behind a wall would start deep inside it: the whole region
+    // must be on the inside of every wall.
+    for (int corner = 0; corner < 8; ++corner) {
+      const Vec3 r{(corner & 1) ? f.hi.x() : f.lo.x(), (corner & 2) ? f.hi.y() : f.lo.y(),
+                   (corner & 4) ? f.hi.z() : f.lo.z()};
+      inside_walls(scene, r, path, "region corner");
+    }
+  }
+}
+
+// A grain must not meet its own periodic image within the neighbour cutoff.
+void validate_periodic_lengths(const Scene& scene) {
+  double d_max = 0.0;
+  for (const Species& s : scene.species) d_max = std::max(d_max, s.diameter);
+  for (const ExplicitGrain& g : scene.grains) d_max = std::max(d_max, g.diameter);
+  const double cutoff = d_max * (1.0 + scene.run.skin);
+  for (int k = 0; k < 3; ++k) {
+    if (!scene.box.periodic[k]) continue;
+    const double l = scene.box.hi[k] - scene.box.lo[k];
+    check(l > 2.0 * cutoff, std::string("box.hi.") + kAxis[k],
+          "periodic length " + num(l) + " along " + kAxis[k] +
+              " must exceed 2 x (largest diameter " + num(d_max) + " x (1 + run.skin " +
+              num(scene.run.skin) + ")) = " + num(2.0 * cutoff) +
+              ", or a grain's periodic images would meet the grain itself");
+  }
+}
+
+}  // namespace
+
+void validate(Scene& scene) {
+  validate_run(scene.run);
+  validate_box(scene.box);
+  finite(scene.gravity, "gravity");
+  validate_species(scene);
+  validate_walls(scene);
+  validate_contacts(scene);
+  validate_grains(scene);
+  validate_fills(scene);
+  validate_periodic_lengths(scene);
+}
+
+int species_index(const Scene& scene, const std::string& name) {
+  if (name.empty() && !scene.species.empty()) return 0;
+  for (std::size_t i = 0; i < scene.species.size(); ++i)
+    if (scene.species[i].name == name) return static_cast<int>(i);
+  throw SceneError("species",
+                   quoted(name) + " names no species (species are " + species_list(scene) + ")");
+}
+
+}  // namespace granflow

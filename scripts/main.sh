@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The main job: set up, build, run the default scene with the engine, and say
+# where the results went. Output goes to ${OUT_DIR:-out}/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+bash scripts/build.sh
+out="${OUT_DIR:-out}"
+mkdir -p "$out"
+./build/engine/granflow-engine run engine/scenes/settle.json -o "$out/settle.h5" --threads "$(nproc)"
+echo "results: $(realpath "$out/settle.h5")"

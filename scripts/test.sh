@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The whole test suite: set up, build with warnings as errors, run every test.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+BUILD_DIR="${BUILD_DIR:-build}" bash scripts/build.sh -DGRANFLOW_WERROR=ON
+# Tests run two at a time on one thread each (the thread test sets its own
+# count); passive waiting keeps idle OpenMP threads off the other test's core.
+export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive
+ctest --test-dir "${BUILD_DIR:-build}" --output-on-failure -j "$(nproc)" --timeout 900
