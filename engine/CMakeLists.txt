@@ -8,6 +8,11 @@ add_library(granflow_engine
   src/guard.cpp
   src/random_fill.cpp
   src/h5md_writer.cpp
+  src/channel.cpp
+  src/static_bodies.cpp
+  src/measure/stair_model.cpp
+  src/measure/exponential_fit.cpp
+  src/measure/fields.cpp
 )
 target_include_directories(granflow_engine PUBLIC include)
 target_link_libraries(granflow_engine
@@ -20,3 +25,6 @@ add_subdirectory(scenefile)
 add_executable(granflow-engine cli/main.cpp)
 target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)
 
+# granflow-stair: the rolling-and-bouncing stair model of the paper (sec. 3.1.1).
+add_executable(granflow-stair cli/stair_main.cpp)
+target_link_libraries(granflow-stair PRIVATE granflow_engine granflow_warnings)

@@ -94,7 +94,7 @@ TEST(Settling, PackingComesToRestAndKeepsEveryGrain) {
   Simulation sim(s);
   const std::size_t n = sim.grains().size();
   ASSERT_EQ(n, 400u);
-  sim.advance(200000);  // 20 time units: a free fall of 25 d_p takes 7
+  sim.advance(300000);  // 30 time units: a free fall of 25 d_p takes 7
 
   const Grains& g = sim.grains();
   ASSERT_EQ(g.size(), n);

@@ -349,6 +349,119 @@ TEST(SceneFile, ValidationErrorsCarrySchemaPaths) {
                       "fills[0].counts[0].species", "\"b\" names no species"));
 }
 
+// A channel scene with every channel field set.
+v1::Scene full_channel_scene() {
+  v1::Scene p;
+  p.set_name("channel");
+  auto* large = p.add_species();
+  large->set_name("large");
+  auto* small = p.add_species();
+  small->set_name("small");
+  small->set_diameter(0.5);
+  auto* c = p.mutable_channel();
+  c->set_width(40);
+  c->set_height(50);
+  c->set_depth(8);
+  c->set_slot_width(6);
+  auto* insert = c->add_inserts();
+  insert->set_x(10);
+  insert->set_height(20);
+  insert->set_diameter(12);
+  insert = c->add_inserts();
+  insert->set_x(30);
+  insert->set_height(35);
+  insert->set_diameter(8);
+  c->set_coating_diameter(0.8);
+  c->set_removal_margin(0.25);
+  auto* n = c->add_counts();
+  n->set_species("large");
+  n->set_count(2000);
+  n = c->add_counts();
+  n->set_species("small");
+  n->set_count(3000);
+  c->set_fill_height(30);
+  c->set_seed(9);
+  c->set_settle_kinetic_energy(1e-5);
+  c->set_settle_max_time(100);
+  c->set_settle_check_interval(0.5);
+  return p;
+}
+
+TEST(SceneFile, ChannelSceneRoundTripsAndConverts) {
+  const v1::Scene p = full_channel_scene();
+  const v1::Scene back = round_trip(p);
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(p, back))
+      << p.DebugString() << "\nvs\n"
+      << back.DebugString();
+  const Scene s = scene_from_proto(back);
+  ASSERT_TRUE(s.channel);
+  const ChannelSpec& c = *s.channel;
+  EXPECT_EQ(c.width, 40);
+  EXPECT_EQ(c.height, 50);
+  EXPECT_EQ(c.depth, 8);
+  EXPECT_EQ(c.slot_width, 6);
+  ASSERT_EQ(c.inserts.size(), 2u);
+  EXPECT_EQ(c.inserts[0].x, 10);
+  EXPECT_EQ(c.inserts[0].L, 20);
+  EXPECT_EQ(c.inserts[0].diameter, 12);
+  EXPECT_EQ(c.inserts[1].x, 30);
+  EXPECT_EQ(c.inserts[1].L, 35);
+  EXPECT_EQ(c.inserts[1].diameter, 8);
+  EXPECT_EQ(c.coating_diameter, 0.8);
+  EXPECT_EQ(c.removal_margin, 0.25);
+  ASSERT_EQ(c.counts.size(), 2u);
+  EXPECT_EQ(c.counts[0], (std::pair<std::string, std::uint64_t>{"large", 2000}));
+  EXPECT_EQ(c.counts[1], (std::pair<std::string, std::uint64_t>{"small", 3000}));
+  EXPECT_EQ(c.fill_height, 30);
+  EXPECT_EQ(c.seed, 9u);
+  EXPECT_EQ(c.settle_kinetic_energy, 1e-5);
+  EXPECT_EQ(c.settle_max_time, 100);
+  EXPECT_EQ(c.settle_check_interval, 0.5);
+  // The channel derives the rest: the converter leaves box, walls and fills alone.
+  EXPECT_EQ(s.box.hi, Vec3(1, 1, 1));
+  EXPECT_TRUE(s.walls.empty());
+  EXPECT_TRUE(s.fills.empty());
+  // No channel: none.
+  EXPECT_FALSE(scene_from_json("{}").channel);
+}
+
+TEST(SceneFile, ChannelAbsentFieldsTakeEngineDefaults) {
+  const Scene s = scene_from_json(R"({
+    "species": [{"name": "large"}],
+    "channel": {"inserts": [{}, {"x": 40, "height": 45}],
+                "counts": [{"species": "large", "count": 100}],
+                "removal_margin": 0}
+  })");
+  ASSERT_TRUE(s.channel);
+  const ChannelSpec& c = *s.channel;
+  const ChannelSpec defaults;
+  EXPECT_EQ(c.width, defaults.width);
+  EXPECT_EQ(c.height, defaults.height);
+  EXPECT_EQ(c.depth, defaults.depth);
+  EXPECT_EQ(c.slot_width, defaults.slot_width);
+  EXPECT_EQ(c.coating_diameter, defaults.coating_diameter);
+  EXPECT_EQ(c.removal_margin, 0);  // given as zero: zero, not the default 0.5
+  EXPECT_EQ(c.fill_height, 0);
+  EXPECT_EQ(c.seed, defaults.seed);
+  EXPECT_EQ(c.settle_kinetic_energy, defaults.settle_kinetic_energy);
+  EXPECT_EQ(c.settle_max_time, defaults.settle_max_time);
+  EXPECT_EQ(c.settle_check_interval, defaults.settle_check_interval);
+  ASSERT_EQ(c.inserts.size(), 2u);
+  const Insert insert;
+  EXPECT_EQ(c.inserts[0].x, insert.x);
+  EXPECT_EQ(c.inserts[0].L, insert.L);
+  EXPECT_EQ(c.inserts[0].diameter, insert.diameter);
+  EXPECT_EQ(c.inserts[1].x, 40);
+  EXPECT_EQ(c.inserts[1].L, 45);
+  EXPECT_EQ(c.inserts[1].diameter, insert.diameter);
+  // camelCase as well.
+  EXPECT_EQ(scene_from_json(R"({"species": [{"name": "a"}],
+                               "channel": {"slotWidth": 4, "fillHeight": 60,
+                                           "counts": [{"species": "a", "count": 10}]}})")
+                .channel->slot_width,
+            4);
+}
+
 class TempFile {
  public:
   explicit TempFile(const std::string& text)

@@ -3,6 +3,8 @@
 #include <limits>
 #include <variant>
 
+#include "granflow/channel.hpp"
+#include "granflow/contact/static_bodies.hpp"
 #include "granflow/simulation.hpp"
 
 namespace granflow {
@@ -76,9 +78,15 @@ void add_terms(const Scene& scene, const LawTable<L>& table, double dmax,
                std::vector<std::unique_ptr<ContactTerm>>& terms) {
   terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table, dmax));
   if (!scene.walls.empty()) {
-    std::vector<typename PlaneWallTerm<L, kFriction>::Plane> planes;
+    std::vector<PlaneWalls::Plane> planes;
     for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point)});
-    terms.push_back(std::make_unique<PlaneWallTerm<L, kFriction>>(table, std::move(planes)));
+    terms.push_back(std::make_unique<StaticBodyTerm<L, kFriction, PlaneWalls>>(
+        table, PlaneWalls(std::move(planes))));
+  }
+  if (scene.channel) {
+    const ChannelSpec& c = *scene.channel;
+    terms.push_back(std::make_unique<StaticBodyTerm<L, kFriction, SlotPlate>>(
+        table, SlotPlate(0.0, 0.0, c.width, 0.5 * c.width, c.slot_width)));
   }
 }
 
@@ -86,6 +94,10 @@ void add_terms(const Scene& scene, const LawTable<L>& table, double dmax,
 
 Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   validate(scene_);
+  if (scene_.channel) {
+    expand_channel(scene_);
+    validate(scene_);
+  }
   place_grains(scene_, grains_);
   gravity_ = scene_.gravity;
   dt_ = scene_.run.time_step;
@@ -93,6 +105,7 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   double dmax = 0.0;
   for (double r : grains_.radius) dmax = std::max(dmax, 2.0 * r);
   if (dmax == 0.0) dmax = 1.0;  // no grains: any positive range will do
+  max_diameter_ = dmax;
   search_ = std::make_unique<NeighborSearch>(scene_.box, dmax, scene_.run.skin * dmax,
                                              scene_.run.sort_every_rebuilds);
 
@@ -108,10 +121,26 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
       scene_.contacts.default_law);
   enforce_time_step(timing_);
 
+  for (auto& t : terms_) t->reconfigure(scene_.box, boundary_);
   rebuild_neighbors();
   compute_forces();
 }
 
 Simulation::~Simulation() = default;
+
+void Simulation::add_fixed_spheres(std::vector<Vec3> centres, double radius) {
+  std::visit(
+      [&](const auto& law) {
+        using L = std::decay_t<decltype(law)>;
+        const LawTable<L> table = make_table<L>(scene_);
+        FixedSpheres geo(std::move(centres), radius, scene_.box, 0.5 * max_diameter_);
+        if (frictional_)
+          terms_.push_back(std::make_unique<StaticBodyTerm<L, true, FixedSpheres>>(table, std::move(geo)));
+        else
+          terms_.push_back(std::make_unique<StaticBodyTerm<L, false, FixedSpheres>>(table, std::move(geo)));
+      },
+      scene_.contacts.default_law);
+  refresh_forces();
+}
 
 }  // namespace granflow

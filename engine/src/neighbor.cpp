@@ -7,14 +7,20 @@
 namespace granflow {
 
 NeighborSearch::NeighborSearch(const Box& box, double range, double skin, int sort_every)
-    : box_(box), range_(range), skin_(skin), sort_every_(sort_every) {
+    : range_(range), skin_(skin), sort_every_(sort_every) {
+  set_box(box);
+  cell_size_ = range_ + skin_;
+}
+
+void NeighborSearch::set_box(const Box& box) {
+  box_ = box;
   const Vec3 len = box.length();
   for (int sz = -1; sz <= 1; ++sz)
     for (int sy = -1; sy <= 1; ++sy)
       for (int sx = -1; sx <= 1; ++sx)
         shifts_[(sx + 1) + 3 * (sy + 1) + 9 * (sz + 1)] =
             Vec3(sx * len.x(), sy * len.y(), sz * len.z());
-  cell_size_ = range_ + skin_;
+  x0_.clear();  // forces the next rebuild
 }
 
 bool NeighborSearch::needs_rebuild(const Grains& g) const {
@@ -49,6 +55,9 @@ void NeighborSearch::rebuild(Grains& g) {
     const double lo = box_.lo[a], l = len[a];
     for (std::size_t i = 0; i < n; ++i) {
       if (c[i] < lo || c[i] >= lo + l) {
+        const int side = c[i] < lo ? 0 : 1;
+        ++wraps_[a][side];
+        wrap_mass_[a][side] += g.mass[i];
         c[i] -= l * std::floor((c[i] - lo) / l);
         if (c[i] >= lo + l) c[i] = lo;  // floor round-off at the top face
       }

@@ -20,6 +20,9 @@ constexpr const char* kAxis[3] = {"x", "y", "z"};
 // about this solids fraction.
 constexpr double kRandomLoosePacking = 0.58;
 
+// Random close packing: no settled bed of spheres is much denser than this.
+constexpr double kRandomClosePacking = 0.64;
+
 // The name contact pairs use for the walls; no species may take it.
 constexpr const char* kWall = "wall";
 
@@ -316,21 +319,155 @@ void validate_fills(const Scene& scene) {
   }
 }
 
-// A grain must not meet its own periodic image within the neighbour cutoff.
-void validate_periodic_lengths(const Scene& scene) {
+// The largest diameter of anything in the neighbour list: every species, every
+// explicit grain and, in a channel with inserts, the coating spheres.
+double largest_diameter(const Scene& scene) {
   double d_max = 0.0;
   for (const Species& s : scene.species) d_max = std::max(d_max, s.diameter);
   for (const ExplicitGrain& g : scene.grains) d_max = std::max(d_max, g.diameter);
+  if (scene.channel && !scene.channel->inserts.empty())
+    d_max = std::max(d_max, scene.channel->coating_diameter);
+  return d_max;
+}
+
+// A grain must not meet its own periodic image within the neighbour cutoff:
+// `what` (e.g. "periodic length 3 along z") must exceed twice the cutoff.
+void periodic_length(const Scene& scene, double l, const std::string& field,
+                     const std::string& what) {
+  const double d_max = largest_diameter(scene);
   const double cutoff = d_max * (1.0 + scene.run.skin);
+  check(l > 2.0 * cutoff, field,
+        what + " must exceed 2 x (largest diameter " + num(d_max) + " x (1 + run.skin " +
+            num(scene.run.skin) + ")) = " + num(2.0 * cutoff) +
+            ", or a grain's periodic images would meet the grain itself");
+}
+
+void validate_periodic_lengths(const Scene& scene) {
   for (int k = 0; k < 3; ++k) {
     if (!scene.box.periodic[k]) continue;
     const double l = scene.box.hi[k] - scene.box.lo[k];
-    check(l > 2.0 * cutoff, std::string("box.hi.") + kAxis[k],
-          "periodic length " + num(l) + " along " + kAxis[k] +
-              " must exceed 2 x (largest diameter " + num(d_max) + " x (1 + run.skin " +
-              num(scene.run.skin) + ")) = " + num(2.0 * cutoff) +
-              ", or a grain's periodic images would meet the grain itself");
+    periodic_length(scene, l, std::string("box.hi.") + kAxis[k],
+                    "periodic length " + num(l) + " along " + kAxis[k]);
   }
+}
+
+// The inserts of a channel: coated, wholly inside the channel (between the
+// walls, above the bottom plate, below the top of the periodic height) and
+// apart from one another.
+void validate_inserts(const ChannelSpec& c) {
+  const double slot_lo = c.width / 2.0 - c.slot_width / 2.0;
+  const double slot_hi = c.width / 2.0 + c.slot_width / 2.0;
+  for (std::size_t i = 0; i < c.inserts.size(); ++i) {
+    const Insert& in = c.inserts[i];
+    const std::string path = at("channel.inserts", i);
+    const std::string name = "insert " + std::to_string(i);
+    finite(in.x, path + ".x");
+    finite(in.L, path + ".height");
+    finite(in.diameter, path + ".diameter");
+    check(in.diameter > c.coating_diameter, path + ".diameter",
+          num(in.diameter) + " must exceed channel.coating_diameter = " + num(c.coating_diameter) +
+              ": the coating spheres sit on the insert's surface, centres at radius D/2 - "
+              "coating_diameter/2");
+    const double r = in.diameter / 2.0;
+    check(in.x - r > 0.0, path + ".x",
+          num(in.x) + " puts the left side of " + name + " (x - D/2 = " + num(in.x - r) +
+              ") into the wall at x = 0; x - D/2 must be > 0");
+    check(in.x + r < c.width, path + ".x",
+          num(in.x) + " puts the right side of " + name + " (x + D/2 = " + num(in.x + r) +
+              ") into the wall at x = 2W = " + num(c.width) + "; x + D/2 must be < " +
+              num(c.width));
+    if (in.L - r <= 0.0) {
+      const bool blocks_slot = in.x - r < slot_hi && in.x + r > slot_lo;
+      throw SceneError(path + ".height",
+                       num(in.L) + " puts the bottom of " + name + " (L - D/2 = " + num(in.L - r) +
+                           ") through the bottom plate at y = 0" +
+                           (blocks_slot ? ", where it blocks the exit slot x in [" + num(slot_lo) +
+                                              ", " + num(slot_hi) + "]"
+                                        : std::string()) +
+                           "; L - D/2 must be > 0");
+    }
+    check(in.L + r < c.height, path + ".height",
+          num(in.L) + " puts the top of " + name + " (L + D/2 = " + num(in.L + r) +
+              ") above the channel height H = " + num(c.height));
+    for (std::size_t j = 0; j < i; ++j) {
+      const Insert& other = c.inserts[j];
+      const double distance = std::hypot(in.x - other.x, in.L - other.L);
+      const double contact = other.diameter / 2.0 + r;
+      check(distance >= contact, path,
+            name + " at (x, L) = (" + num(in.x) + ", " + num(in.L) + ") overlaps insert " +
+                std::to_string(j) + " at (" + num(other.x) + ", " + num(other.L) +
+                "): centre distance " + approx(distance) + " < D_" + std::to_string(j) + "/2 + D_" +
+                std::to_string(i) + "/2 = " + num(contact));
+    }
+  }
+}
+
+// The channel of the paper. Its box, walls and fill are derived from it (and
+// the expanded scene validated again, channel included), so validate() does not
+// refuse a channel scene that also has them: the proto converter does.
+void validate_channel(const Scene& scene) {
+  const ChannelSpec& c = *scene.channel;
+  positive(c.width, "channel.width");
+  positive(c.height, "channel.height");
+  positive(c.depth, "channel.depth");
+  positive(c.slot_width, "channel.slot_width");
+  check(c.slot_width < c.width, "channel.slot_width",
+        num(c.slot_width) + " must be < channel.width = " + num(c.width) +
+            ": the exit slot lies in the bottom plate between the walls");
+  positive(c.coating_diameter, "channel.coating_diameter");
+  non_negative(c.removal_margin, "channel.removal_margin");
+  non_negative(c.fill_height, "channel.fill_height");
+  positive(c.settle_kinetic_energy, "channel.settle_kinetic_energy");
+  positive(c.settle_max_time, "channel.settle_max_time");
+  positive(c.settle_check_interval, "channel.settle_check_interval");
+
+  bool any = false;
+  double grain_volume = 0.0;
+  double d_max = 0.0;
+  for (std::size_t j = 0; j < c.counts.size(); ++j) {
+    const auto& [name, count] = c.counts[j];
+    const std::string cpath = at("channel.counts", j);
+    check(!name.empty(), cpath + ".species", "must name a species");
+    const Species& s = species_named(scene, name, cpath + ".species");
+    if (count == 0) continue;
+    any = true;
+    grain_volume += static_cast<double>(count) * std::numbers::pi / 6.0 * std::pow(s.diameter, 3);
+    d_max = std::max(d_max, s.diameter);
+  }
+  check(any, "channel.counts", "the channel holds no grains: give at least one count > 0");
+  check(c.width >= d_max, "channel.width",
+        num(c.width) + " is less than the largest grain diameter " + num(d_max) +
+            ": the grains cannot fit between the walls");
+
+  validate_inserts(c);
+
+  if (c.fill_height > 0.0) {
+    check(c.fill_height >= d_max, "channel.fill_height",
+          num(c.fill_height) + " is less than the largest grain diameter " + num(d_max) +
+              " the fill region must hold (0: chosen for a solids fraction of 0.25)");
+    const double region_volume = c.width * c.fill_height * c.depth;
+    check(grain_volume <= kRandomLoosePacking * region_volume, "channel.fill_height",
+          "total grain volume " + approx(grain_volume) +
+              " exceeds 0.58 x fill region volume (2W x fill_height x B = " + num(c.width) + " x " +
+              num(c.fill_height) + " x " + num(c.depth) + " = " + approx(region_volume) +
+              ") = " + approx(kRandomLoosePacking * region_volume) +
+              ", the random loose packing bound: a random fill cannot place more; raise "
+              "channel.fill_height (0: chosen for a solids fraction of 0.25) or place fewer "
+              "grains");
+  }
+  // The settled bed must lie below the top of the periodic height H.
+  const double channel_volume = c.width * c.height * c.depth;
+  check(grain_volume <= kRandomClosePacking * channel_volume, "channel.counts",
+        "total grain volume " + approx(grain_volume) +
+            " exceeds 0.64 x channel volume (2W x H x B = " + num(c.width) + " x " + num(c.height) +
+            " x " + num(c.depth) + " = " + approx(channel_volume) +
+            ") = " + approx(kRandomClosePacking * channel_volume) +
+            ", the random close packing bound: the settled bed would not fit below H; raise "
+            "channel.height or place fewer grains");
+
+  // Both y (during the flow) and z are periodic.
+  periodic_length(scene, c.depth, "channel.depth", "periodic depth B = " + num(c.depth));
+  periodic_length(scene, c.height, "channel.height", "periodic height H = " + num(c.height));
 }
 
 }  // namespace
@@ -342,6 +479,7 @@ void validate(Scene& scene) {
   validate_species(scene);
   validate_walls(scene);
   validate_contacts(scene);
+  if (scene.channel) validate_channel(scene);
   validate_grains(scene);
   validate_fills(scene);
   validate_periodic_lengths(scene);

@@ -44,6 +44,28 @@ void Simulation::rebuild_neighbors() {
   for (auto& t : terms_) t->rebuild(grains_, *search_);
 }
 
+void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
+  scene_.box = box;
+  boundary_ = state;
+  search_->set_box(box);
+  for (auto& t : terms_) t->reconfigure(box, state);
+  refresh_forces();
+}
+
+void Simulation::remove_grains(const std::vector<char>& drop) {
+  for (auto& t : terms_) t->stash(grains_);
+  const std::vector<std::int64_t> new_of_old = grains_.remove(drop);
+  for (auto& t : terms_) t->remap_stash(new_of_old, grains_.size());
+  search_->rebuild(grains_);
+  for (auto& t : terms_) t->rebuild(grains_, *search_);
+  compute_forces();
+}
+
+void Simulation::reset_clock() {
+  time_ = 0.0;
+  step_ = 0;
+}
+
 void Simulation::refresh_forces() {
   rebuild_neighbors();
   compute_forces();

@@ -28,7 +28,7 @@ std::size_t Grains::add(const Vec3& pos, const Vec3& vel, const Vec3& omega, dou
 namespace {
 template <class T>
 void apply(std::vector<T>& v, const std::vector<std::int32_t>& order, std::vector<T>& scratch) {
-  scratch.resize(v.size());
+  scratch.resize(order.size());
   for (std::size_t k = 0; k < order.size(); ++k) scratch[k] = v[order[k]];
   v.swap(scratch);
 }
@@ -44,6 +44,24 @@ void Grains::permute(const std::vector<std::int32_t>& order) {
   std::vector<std::int64_t> sl;
   apply(id, order, sl);
   for (std::size_t k = 0; k < id.size(); ++k) index_of_id[id[k]] = static_cast<std::int32_t>(k);
+}
+
+std::vector<std::int64_t> Grains::remove(const std::vector<char>& drop) {
+  // Keep the survivors in id order, so renumbering preserves it.
+  std::vector<std::int64_t> new_of_old(index_of_id.size(), -1);
+  std::vector<std::int32_t> keep;
+  for (std::size_t old = 0; old < index_of_id.size(); ++old) {
+    const std::int32_t i = index_of_id[old];
+    if (!drop[i]) {
+      new_of_old[old] = static_cast<std::int64_t>(keep.size());
+      keep.push_back(i);
+    }
+  }
+  permute(keep);  // now index k holds the survivor of new id k
+  for (std::size_t k = 0; k < keep.size(); ++k) id[k] = static_cast<std::int64_t>(k);
+  index_of_id.resize(keep.size());
+  for (std::size_t k = 0; k < keep.size(); ++k) index_of_id[k] = static_cast<std::int32_t>(k);
+  return new_of_old;
 }
 
 void Grains::clear_forces() {

@@ -39,6 +39,22 @@ class HistoryStash {
   }
   std::size_t size() const { return a_.size(); }
 
+  // Renames the grain ids after grains were removed: new_of_old[id] is the new
+  // id, or -1 for a removed grain, whose entries are dropped. Negative keys b
+  // (boundary features) are kept as they are.
+  void remap(const std::vector<std::int64_t>& new_of_old, std::size_t new_id_count) {
+    std::size_t w = 0;
+    for (std::size_t e = 0; e < a_.size(); ++e) {
+      const std::int64_t a = new_of_old[a_[e]];
+      const std::int64_t b = b_[e] >= 0 ? new_of_old[b_[e]] : b_[e];
+      if (a < 0 || (b_[e] >= 0 && b < 0)) continue;
+      a_[w] = a, b_[w] = b, h_[w] = h_[e], ++w;
+    }
+    a_.resize(w), b_.resize(w), h_.resize(w);
+    id_count_ = new_id_count;
+    seal();
+  }
+
  private:
   std::size_t id_count_ = 0;
   std::vector<std::int64_t> a_, b_;

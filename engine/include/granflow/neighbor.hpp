@@ -39,6 +39,16 @@ class NeighborSearch {
   // reference positions, and bins grains and their images.
   void rebuild(Grains& grains);
 
+  // A new box (a channel's height made periodic); the next rebuild uses it.
+  void set_box(const Box& box);
+
+  // Grains carried across each periodic axis by the wrap at rebuilds, from
+  // below lo to the top (index 0) and from above hi to the bottom (index 1):
+  // counts and masses since the start. For the channel, wraps from below in y
+  // are the grains that left through the slot.
+  const std::array<std::array<long, 2>, 3>& wrap_counts() const { return wraps_; }
+  const std::array<std::array<double, 2>, 3>& wrap_masses() const { return wrap_mass_; }
+
   // True once some grain has moved more than skin / 2 since the last rebuild.
   bool needs_rebuild(const Grains& grains) const;
 
@@ -70,6 +80,8 @@ class NeighborSearch {
   int sort_every_;
   long rebuilds_ = 0;
   std::array<Vec3, 27> shifts_;
+  std::array<std::array<long, 2>, 3> wraps_{};
+  std::array<std::array<double, 2>, 3> wrap_mass_{};
 
   // Cell grid over grains and images.
   double cell_size_ = 1.0;

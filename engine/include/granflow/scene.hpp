@@ -21,7 +21,8 @@ namespace granflow {
 class SceneError : public std::runtime_error {
  public:
   SceneError(std::string field, const std::string& message)
-      : std::runtime_error(field + ": " + message), field_(std::move(field)) {}
+      : std::runtime_error(field.empty() ? message : field + ": " + message),
+        field_(std::move(field)) {}
   const std::string& field() const { return field_; }
 
  private:
@@ -94,6 +95,54 @@ struct RunSpec {
   int sort_every_rebuilds = 1;
 };
 
+// A stationary cylindrical insert, axis along z through (x, L), spanning the
+// depth; its surface is coated with fixed spheres (see ChannelSpec).
+struct Insert {
+  double x = 25.0;         // axis position across the channel [d_p]
+  double L = 15.0;         // axis height above the bottom plate [d_p]
+  double diameter = 15.0;  // D, outer diameter of the coated insert [d_p]
+};
+
+// The channel of the paper (Debnath, sec. 2): width 2W between two flat
+// frictional walls at x = 0 and x = 2W, periodic height H (flow along -y) and
+// periodic depth B (z), a flat frictional bottom plate at y = 0 with an exit
+// slot of width d_E centred at x = W. Grains leaving through the slot re-enter
+// at the top (the periodic wrap in y): the feed stream.
+//
+// The protocol: the species are placed at random (slot closed) in a fill
+// region above the plate, fall and settle until the mean kinetic energy per
+// grain is below settle_kinetic_energy; the settled bed height is recorded;
+// inserts are placed (grains whose centres lie within D/2 + 0.5 d_p of an axis
+// are removed); the box is made periodic in y with height H, the slot is
+// opened, and the flow runs for run.duration.
+//
+// A scene with a channel derives its box, walls and fill from it: it may not
+// give box, walls or fills itself.
+struct ChannelSpec {
+  double width = 50.0;       // 2W [d_p]
+  double height = 60.0;      // H, periodic during the flow [d_p]
+  double depth = 20.0;       // B, periodic [d_p]
+  double slot_width = 10.0;  // d_E [d_p]
+  std::vector<Insert> inserts;
+  // Coating spheres: diameter d_p, centres on a close-packed hexagonal lattice
+  // wrapped on the cylinder of radius D/2 - coating_diameter/2 (so that the
+  // coated insert's outer diameter is D), seamless across the periodic depth.
+  double coating_diameter = 1.0;
+  // Grains removed around each insert: centres within D/2 + removal_margin.
+  double removal_margin = 0.5;
+  // Grain counts per species, placed at random in the fill region
+  // [0, 2W] x [0, fill_height] x [0, B]; fill_height 0: chosen so the grains
+  // take a solids fraction of 0.25 there (random placement stalls near 0.3).
+  std::vector<std::pair<std::string, std::uint64_t>> counts;
+  double fill_height = 0.0;
+  std::uint64_t seed = 1;
+  // Settled when the mean kinetic energy per grain is below this, in units of
+  // m g d_p of a grain of the largest species [rho g d_p^4 per grain].
+  double settle_kinetic_energy = 1e-4;
+  double settle_max_time = 300.0;  // give up (an error) after this [sqrt(d_p/g)]
+  double settle_check_interval = 1.0;  // how often the criterion is checked
+};
+
 struct Scene {
   std::string name = "scene";
   Box box;
@@ -104,13 +153,15 @@ struct Scene {
   std::vector<ExplicitGrain> grains;
   std::vector<RandomFill> fills;
   RunSpec run;
+  std::optional<ChannelSpec> channel;
 };
 
 // Checks every field and normalises wall normals; throws SceneError naming the
 // first field that is wrong and what bound it breaks.
 void validate(Scene& scene);
 
-// Index of a species by name; empty name means species 0.
+// Index of a species by name; empty name means species 0. Throws SceneError
+// when no species has that name (never after validate() for the scene's names).
 int species_index(const Scene& scene, const std::string& name);
 
 }  // namespace granflow

@@ -63,6 +63,18 @@ class Simulation {
 
   // Rebuilds the neighbour lists now (after grains were moved by hand).
   void rebuild_neighbors();
+
+  // Changes of the world during a protocol. Each rebuilds the lists and
+  // recomputes the forces, keeping every surviving contact's history.
+  // A new box (periodicity, height) and boundary state (the slot open).
+  void set_boundaries(const Box& box, const BoundaryState& state);
+  // Removes the grains with drop[index] set; ids are renumbered in order.
+  void remove_grains(const std::vector<char>& drop);
+  // Adds a set of fixed spheres (an insert's coating), a new contact term.
+  void add_fixed_spheres(std::vector<Vec3> centres, double radius);
+  // Restarts the clock at t = 0, step 0 (the flow starts when the slot opens).
+  void reset_clock();
+  const BoundaryState& boundary_state() const { return boundary_; }
   // Recomputes forces at the current state (after grains were moved by hand).
   void refresh_forces();
 
@@ -78,6 +90,8 @@ class Simulation {
   double time_ = 0.0;
   std::int64_t step_ = 0;
   bool frictional_ = false;
+  double max_diameter_ = 1.0;
+  BoundaryState boundary_;
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;
   TimeStepReport timing_;

@@ -45,6 +45,10 @@ struct Grains {
   // Reorders every array by `order` (new index k holds old grain order[k]).
   void permute(const std::vector<std::int32_t>& order);
 
+  // Removes the grains with drop[i] set and renumbers the ids 0..n-1 in their
+  // old order; returns the new id of each old id (-1 for a removed grain).
+  std::vector<std::int64_t> remove(const std::vector<char>& drop);
+
   void clear_forces();
 };
 

@@ -5,7 +5,10 @@
 
 #include <google/protobuf/util/json_util.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <charconv>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -96,6 +99,44 @@ RunSpec to_run(const v1::Scene& p) {
   return run;
 }
 
+ChannelSpec to_channel(const v1::ChannelScene& c) {
+  ChannelSpec out;
+  if (c.has_width()) out.width = c.width();
+  if (c.has_height()) out.height = c.height();
+  if (c.has_depth()) out.depth = c.depth();
+  if (c.has_slot_width()) out.slot_width = c.slot_width();
+  for (const v1::Insert& i : c.inserts()) {
+    Insert insert;
+    if (i.has_x()) insert.x = i.x();
+    if (i.has_height()) insert.L = i.height();
+    if (i.has_diameter()) insert.diameter = i.diameter();
+    out.inserts.push_back(insert);
+  }
+  if (c.has_coating_diameter()) out.coating_diameter = c.coating_diameter();
+  if (c.has_removal_margin()) out.removal_margin = c.removal_margin();
+  for (const v1::SpeciesCount& n : c.counts()) out.counts.emplace_back(n.species(), n.count());
+  out.fill_height = c.fill_height();
+  if (c.has_seed()) out.seed = c.seed();
+  if (c.has_settle_kinetic_energy()) out.settle_kinetic_energy = c.settle_kinetic_energy();
+  if (c.has_settle_max_time()) out.settle_max_time = c.settle_max_time();
+  if (c.has_settle_check_interval()) out.settle_check_interval = c.settle_check_interval();
+  return out;
+}
+
+// A channel scene derives these from its channel; giving them as well is refused.
+void refuse_beside_channel(const v1::Scene& p) {
+  const auto refuse = [](bool given, const std::string& field, const std::string& what) {
+    if (given) {
+      throw SceneError(field,
+                       "a channel scene derives its " + what + " from channel; remove " + field);
+    }
+  };
+  refuse(p.has_box(), "box", "box");
+  refuse(p.walls_size() > 0, "walls", "walls");
+  refuse(p.fills_size() > 0, "fills", "fill");
+  refuse(p.grains_size() > 0, "grains", "grains");
+}
+
 // The schema path protobuf's JSON parser names in its message, or "" when it
 // names none (a syntax error). protobuf 3.21 writes "(path): what" for a bad
 // value and "(parent) key: what" or "key: what" for an unknown key.
@@ -119,6 +160,7 @@ std::string field_from_parse_error(const std::string& message) {
 }  // namespace
 
 Scene scene_from_proto(const v1::Scene& p) {
+  if (p.has_channel()) refuse_beside_channel(p);
   Scene scene;
   if (p.has_name()) scene.name = p.name();
   scene.box = to_box(p);
@@ -180,6 +222,7 @@ Scene scene_from_proto(const v1::Scene& p) {
   }
 
   scene.run = to_run(p);
+  if (p.has_channel()) scene.channel = to_channel(p.channel());
   validate(scene);
   return scene;
 }
@@ -218,6 +261,114 @@ std::string scene_to_json(const v1::Scene& proto) {
   if (!status.ok())
     throw SceneError("", "cannot write scene JSON: " + std::string(status.message()));
   return out;
+}
+
+namespace {
+
+struct Preset {
+  const char* name;
+  std::vector<double> insert_x;  // axis positions across the channel
+  double insert_height;          // L
+};
+
+// The paper's channel: 2W = 50, H = 60, d_E = 10, D = 15.
+constexpr double kPaperWidth = 50.0;
+constexpr double kPaperHeight = 60.0;
+constexpr double kPaperDepth = 20.0;
+constexpr double kPaperSlotWidth = 10.0;
+constexpr double kPaperInsertDiameter = 15.0;
+constexpr double kPaperGrains = 1e5;  // at depth kPaperDepth
+
+const std::vector<Preset>& presets() {
+  constexpr double w = kPaperWidth / 2.0;
+  static const std::vector<Preset> all = {
+      {"no-insert", {}, 0.0},
+      {"one-insert-L15", {w}, 15.0},
+      {"one-insert-L30", {w}, 30.0},
+      {"one-insert-L45", {w}, 45.0},
+      {"two-inserts-L15", {w / 2.0, 3.0 * w / 2.0}, 15.0},
+      {"two-inserts-L30", {w / 2.0, 3.0 * w / 2.0}, 30.0},
+      {"two-inserts-L45", {w / 2.0, 3.0 * w / 2.0}, 45.0},
+  };
+  return all;
+}
+
+// Shortest text that reads back as the same double: 20 -> "20", 2.5 -> "2.5".
+std::string shortest(double v) {
+  char buf[64];
+  const auto res = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, res.ptr);
+}
+
+}  // namespace
+
+std::vector<std::string> preset_names() {
+  std::vector<std::string> names;
+  for (const Preset& p : presets()) names.emplace_back(p.name);
+  return names;
+}
+
+v1::Scene preset_scene(const std::string& name, const PresetOptions& options) {
+  const Preset* preset = nullptr;
+  for (const Preset& p : presets())
+    if (name == p.name) preset = &p;
+  if (!preset) {
+    std::string known;
+    for (const Preset& p : presets()) known.append(known.empty() ? "" : ", ").append(p.name);
+    throw SceneError("preset", "\"" + name + "\" is not a preset; the presets are " + known);
+  }
+  const double depth = options.depth.value_or(kPaperDepth);
+  if (!std::isfinite(depth) || depth <= 0.0) {
+    throw SceneError("depth", shortest(depth) + " must be a finite number > 0");
+  }
+
+  v1::Scene scene;
+  scene.set_name(std::string(preset->name) + "-B" + shortest(depth));
+  auto* gravity = scene.mutable_gravity();
+  gravity->set_y(-1.0);
+
+  auto* large = scene.add_species();
+  large->set_name("large");
+  large->set_diameter(1.0);
+  large->set_density(1.0);
+  auto* small = scene.add_species();
+  small->set_name("small");
+  small->set_diameter(0.5);
+  small->set_density(1.0);
+
+  // Silbert et al. (2001), the same law for grain, wall and insert contacts.
+  auto* law = scene.mutable_contacts()->mutable_default_law()->mutable_linear();
+  law->set_k_n(2e5);
+  law->set_k_t(2.0 / 7.0 * 2e5);
+  law->set_gamma_n(50.0);
+  law->set_gamma_t(0.0);
+  law->set_mu(0.5);
+
+  auto* channel = scene.mutable_channel();
+  channel->set_width(kPaperWidth);
+  channel->set_height(kPaperHeight);
+  channel->set_depth(depth);
+  channel->set_slot_width(kPaperSlotWidth);
+  for (double x : preset->insert_x) {
+    auto* insert = channel->add_inserts();
+    insert->set_x(x);
+    insert->set_height(preset->insert_height);
+    insert->set_diameter(kPaperInsertDiameter);
+  }
+  // 1:1 by number, the total scaled with the depth; at least one of each.
+  const double each = std::max(1.0, std::round(kPaperGrains * depth / kPaperDepth / 2.0));
+  for (const char* species : {"large", "small"}) {
+    auto* count = channel->add_counts();
+    count->set_species(species);
+    count->set_count(static_cast<std::uint64_t>(each));
+  }
+  channel->set_seed(options.seed.value_or(1));
+
+  auto* run = scene.mutable_run();
+  run->set_time_step(1e-4);
+  run->set_duration(options.duration.value_or(600.0));
+  run->set_output_interval(options.output_interval.value_or(5.0));
+  return scene;
 }
 
 }  // namespace granflow

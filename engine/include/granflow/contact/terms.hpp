@@ -26,6 +26,11 @@ struct ContactStats {
   double max_overlap_ratio = 0.0;  // largest overlap / smaller diameter of the pair
 };
 
+// What boundaries can change during a run.
+struct BoundaryState {
+  bool slot_open = false;
+};
+
 class ContactTerm {
  public:
   virtual ~ContactTerm() = default;
@@ -33,6 +38,8 @@ class ContactTerm {
   // Before the neighbour search rebuilds (and may reorder grains): keep the
   // tangential history of touching contacts by grain id.
   virtual void stash(const Grains& g) = 0;
+  // Grains were removed after stash(): rename the stashed ids.
+  virtual void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) = 0;
   // After it: rebuild the contact list and restore the stashed history.
   virtual void rebuild(const Grains& g, const NeighborSearch& search) = 0;
   // Adds this term's forces and torques to the grains.
@@ -40,6 +47,9 @@ class ContactTerm {
   virtual ContactStats stats(const Grains& g) const = 0;
   // Candidate contacts in the list (touching or within the skin).
   virtual std::size_t list_size() const = 0;
+  // The box or the boundaries changed (a channel's slot opened, its height
+  // made periodic); the next rebuild follows.
+  virtual void reconfigure(const Box& /*box*/, const BoundaryState& /*state*/) {}
   // The listed grain pairs as (id, id), for checks against brute force; terms
   // that are not grain pairs list nothing.
   virtual void list_pairs(const Grains&, std::vector<std::pair<std::int64_t, std::int64_t>>&) const {}
@@ -87,6 +97,10 @@ class PairTerm final : public ContactTerm {
             stash_.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
       stash_.seal();
     }
+  }
+
+  void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) override {
+    if constexpr (kFriction) stash_.remap(new_of_old, count);
   }
 
   void rebuild(const Grains& g, const NeighborSearch& search) override {
@@ -260,108 +274,6 @@ class PairTerm final : public ContactTerm {
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
   std::vector<ForceBuffer> buffers_;
-};
-
-// Grains against flat walls. A wall is the plane n . x = c with the domain on
-// the side n points to. The list holds every grain within its radius plus the
-// skin of a wall; few grains touch walls, so this runs on one thread.
-template <ContactLaw L, bool kFriction>
-class PlaneWallTerm final : public ContactTerm {
- public:
-  struct Plane {
-    Vec3 n;
-    double c;
-  };
-  PlaneWallTerm(LawTable<L> table, std::vector<Plane> planes)
-      : table_(std::move(table)), planes_(std::move(planes)) {}
-
-  const char* name() const override { return "grain-wall"; }
-  std::size_t list_size() const override { return grain_.size(); }
-
-  void stash(const Grains& g) override {
-    if constexpr (kFriction) {
-      stash_.begin(g.size());
-      for (std::size_t k = 0; k < grain_.size(); ++k)
-        if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
-          stash_.add(g.id[grain_[k]], -1 - wall_[k], Vec3(hx_[k], hy_[k], hz_[k]));
-      stash_.seal();
-    }
-  }
-
-  void rebuild(const Grains& g, const NeighborSearch& search) override {
-    grain_.clear(), wall_.clear();
-    for (std::size_t i = 0; i < g.size(); ++i)
-      for (std::size_t w = 0; w < planes_.size(); ++w) {
-        const double dist = planes_[w].n.dot(g.position(i)) - planes_[w].c;
-        if (dist < g.radius[i] + search.skin()) {
-          grain_.push_back(static_cast<std::int32_t>(i));
-          wall_.push_back(static_cast<std::int32_t>(w));
-        }
-      }
-    if constexpr (kFriction) {
-      const std::size_t m = grain_.size();
-      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
-      if (stash_.size() > 0)
-        for (std::size_t k = 0; k < m; ++k) {
-          const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - wall_[k]);
-          hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
-        }
-    }
-  }
-
-  void compute(Grains& g, double dt) override {
-    for (std::size_t k = 0; k < grain_.size(); ++k) {
-      const std::int32_t i = grain_[k];
-      const Plane& p = planes_[wall_[k]];
-      const double ri = g.radius[i];
-      const double delta = ri - (p.n.dot(g.position(i)) - p.c);
-      if (delta <= 0.0) {
-        if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;
-        continue;
-      }
-      ContactState s;
-      s.n = p.n;
-      s.delta = delta;
-      s.v_rel = g.velocity(i) - ri * g.angular_velocity(i).cross(s.n);
-      s.m_eff = g.mass[i];
-      s.r_eff = ri;
-      s.dt = dt;
-      Vec3 h;
-      if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
-      const ContactForce c = L::template force<kFriction>(table_.wall[g.species[i]], s, h);
-      g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
-      if constexpr (kFriction) {
-        hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
-        const Vec3 t = -ri * s.n.cross(c.f_t);
-        g.tx[i] += t.x(), g.ty[i] += t.y(), g.tz[i] += t.z();
-      }
-    }
-  }
-
-  ContactStats stats(const Grains& g) const override {
-    ContactStats out;
-    for (std::size_t k = 0; k < grain_.size(); ++k) {
-      const std::int32_t i = grain_[k];
-      const Plane& p = planes_[wall_[k]];
-      const double delta = g.radius[i] - (p.n.dot(g.position(i)) - p.c);
-      if (delta <= 0.0) continue;
-      ContactState s;
-      s.n = p.n, s.delta = delta, s.v_rel = Vec3::Zero(), s.dt = 0.0;
-      s.m_eff = g.mass[i], s.r_eff = g.radius[i];
-      const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
-      ++out.contacts;
-      out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
-      out.max_overlap_ratio = std::max(out.max_overlap_ratio, delta / (2.0 * g.radius[i]));
-    }
-    return out;
-  }
-
- private:
-  LawTable<L> table_;
-  std::vector<Plane> planes_;
-  std::vector<std::int32_t> grain_, wall_;
-  std::vector<double> hx_, hy_, hz_;
-  HistoryStash stash_;
 };
 
 }  // namespace granflow

@@ -3,7 +3,10 @@
 // field() is the path in the schema ("walls[1].normal", "contacts.pairs[0].a").
 #pragma once
 
+#include <cstdint>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "granflow/scene.hpp"
 
@@ -30,5 +33,30 @@ Scene load_scene_file(const std::string& path);
 // The proto scene as pretty-printed JSON with the schema's snake_case names,
 // readable back by parse_scene_json.
 std::string scene_to_json(const v1::Scene& proto);
+
+// The paper's scenes (Debnath, sec. 2), shared by the server and the CLI: the
+// channel 2W x H x B = 50 x 60 x 20 with an exit slot d_E = 10; inserts of
+// D = 15 at height L in {15, 30, 45}, one at x = W = 25 or two at W/2 = 12.5
+// and 3W/2 = 37.5; species "large" (d = 1) and "small" (d = 0.5), density 1,
+// 1:1 by number, 1e5 grains at B = 20 (scaled with the depth); the linear law
+// of Silbert et al. (2001) (k_n = 2e5, k_t = 2/7 k_n, gamma_n = 50,
+// gamma_t = 0, mu = 0.5); dt = 1e-4.
+struct PresetOptions {
+  std::optional<double> depth;            // B [d_p] > 0; absent: 20
+  std::optional<double> duration;         // run.duration; absent: 600
+  std::optional<double> output_interval;  // run.output_interval; absent: 5
+  std::optional<std::uint64_t> seed;      // channel.seed; absent: 1
+};
+
+// The preset names, in order: "no-insert", "one-insert-L15", "one-insert-L30",
+// "one-insert-L45", "two-inserts-L15", "two-inserts-L30", "two-inserts-L45".
+std::vector<std::string> preset_names();
+
+// The named preset as a proto scene named "<preset>-B<depth>" (e.g.
+// "one-insert-L30-B20"), with N = round(1e5 x B / 20) grains (an even number,
+// half of each species). Not validated: scene_from_proto does that. An unknown
+// name is a SceneError at "preset" listing the known ones; a depth that is not
+// a finite number > 0 is a SceneError at "depth".
+v1::Scene preset_scene(const std::string& name, const PresetOptions& options = {});
 
 }  // namespace granflow

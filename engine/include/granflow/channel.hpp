@@ -1,0 +1,69 @@
+// The channel scene of the paper and its protocol: fill with the slot closed,
+// settle, place the inserts, make the height periodic and open the slot, flow.
+#pragma once
+
+#include <functional>
+#include <vector>
+
+#include "granflow/scene.hpp"
+#include "granflow/simulation.hpp"
+
+namespace granflow {
+
+// Derives a channel scene's fill-phase box (periodic in z only, tall enough
+// for the fill), its two side walls and its random fill from scene.channel.
+void expand_channel(Scene& scene);
+
+// Centres of the coating spheres of one insert: a close-packed hexagonal
+// lattice of spheres of diameter d wrapped on the cylinder of radius
+// D/2 - d/2 about the axis (x, L), rows along z. The lattice closes without a
+// seam both ways: n_z spheres per row with n_z = floor(B / d) (spacing
+// a = B / n_z >= d), and an even number of rows around, the largest for which
+// neighbours in adjacent rows are at least d apart.
+std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d);
+
+// The height of the free surface: the y at which the solids fraction of
+// horizontal slabs one d_p thick (over the channel's width and depth) first
+// falls below half the bed's median slab fraction, interpolated in the slab.
+double bed_height(const Simulation& sim);
+
+// Solids fraction of the material between heights y0 and y1 over the whole
+// width and depth: grain volume in the slab (exact sphere-slab parts) over
+// the slab volume.
+double slab_solids_fraction(const Simulation& sim, double y0, double y1);
+
+struct SettleReport {
+  double time = 0.0;                // settling time [sqrt(d_p/g)]
+  double kinetic_per_grain = 0.0;   // mean kinetic energy per grain at the end
+  double threshold = 0.0;           // the criterion, absolute
+  double bed_height = 0.0;          // settled bed height [d_p]
+  std::size_t grains = 0;
+};
+
+class ChannelProtocol {
+ public:
+  // sim must hold a channel scene, freshly assembled (the fill phase).
+  explicit ChannelProtocol(Simulation& sim);
+
+  // Advances until the mean kinetic energy per grain falls below the scene's
+  // threshold, checking every settle_check_interval; `progress` is called at
+  // each check. Throws std::runtime_error if settle_max_time passes first.
+  SettleReport settle(const std::function<void(const Simulation&, double)>& progress = {});
+  // Places the inserts: removes grains within D/2 + removal_margin of each
+  // axis and adds the coating spheres. Returns how many grains were removed.
+  std::size_t place_inserts();
+  // Makes the box periodic in y with the channel height H, opens the slot and
+  // restarts the clock at 0. Throws if the bed reaches above H.
+  void open();
+  // Grains (count, mass) that have left through the slot since open().
+  long discharged() const;
+  double discharged_mass() const;
+
+ private:
+  Simulation& sim_;
+  const ChannelSpec spec_;
+  long wraps_at_open_ = 0;
+  double mass_at_open_ = 0.0;
+};
+
+}  // namespace granflow

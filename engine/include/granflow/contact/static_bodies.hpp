@@ -1,0 +1,296 @@
+// Grains against bodies that do not move: flat walls, the channel's bottom
+// plate with its slot, and the fixed spheres that coat an insert. One term,
+// StaticBodyTerm<Law, kFriction, Geometry>, holds the contact list and history
+// and evaluates every contact through the law; the Geometry says which grains
+// may touch which of its features and where (normal, overlap). A static body
+// has infinite mass: m_eff = m_i.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "granflow/contact/terms.hpp"
+
+namespace granflow {
+
+// Where a grain touches a feature of a static body.
+struct Touch {
+  Vec3 n;        // unit normal from the body towards the grain centre
+  double delta;  // overlap > 0
+  double r_eff;  // effective radius: r_i for a plane or an edge, r_i r_f / (r_i + r_f) for a sphere
+  double size;   // the smaller diameter involved, for the overlap ratio
+};
+
+// What a geometry provides (see the three below).
+template <class G>
+concept StaticGeometry = requires(const G& geo, G& mut, const Grains& g, std::size_t i,
+                                  std::int32_t f, double skin, std::vector<std::int32_t>& grain,
+                                  std::vector<std::int32_t>& feature, Touch& t, const Box& box,
+                                  const BoundaryState& state) {
+  { G::name } -> std::convertible_to<const char*>;
+  // Appends every (grain, feature) within the grain's radius plus skin.
+  geo.candidates(g, skin, grain, feature);
+  // Whether grain i touches feature f now, and where.
+  { geo.touch(g, i, f, t) } -> std::same_as<bool>;
+  // A key for the feature that survives rebuilds (history is stashed by it).
+  { geo.key(f) } -> std::convertible_to<std::int64_t>;
+  mut.reconfigure(box, state);
+};
+
+template <ContactLaw L, bool kFriction, StaticGeometry Geometry>
+class StaticBodyTerm final : public ContactTerm {
+ public:
+  StaticBodyTerm(LawTable<L> table, Geometry geometry)
+      : table_(std::move(table)), geo_(std::move(geometry)) {}
+
+  const char* name() const override { return Geometry::name; }
+  std::size_t list_size() const override { return grain_.size(); }
+  const Geometry& geometry() const { return geo_; }
+
+  void reconfigure(const Box& box, const BoundaryState& state) override {
+    geo_.reconfigure(box, state);
+  }
+
+  void stash(const Grains& g) override {
+    if constexpr (kFriction) {
+      stash_.begin(g.size());
+      for (std::size_t k = 0; k < grain_.size(); ++k)
+        if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
+          stash_.add(g.id[grain_[k]], -1 - geo_.key(feature_[k]), Vec3(hx_[k], hy_[k], hz_[k]));
+      stash_.seal();
+    }
+  }
+
+  void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) override {
+    if constexpr (kFriction) stash_.remap(new_of_old, count);
+  }
+
+  void rebuild(const Grains& g, const NeighborSearch& search) override {
+    grain_.clear(), feature_.clear();
+    geo_.candidates(g, search.skin(), grain_, feature_);
+    if constexpr (kFriction) {
+      const std::size_t m = grain_.size();
+      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
+      if (stash_.size() > 0)
+        for (std::size_t k = 0; k < m; ++k) {
+          const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - geo_.key(feature_[k]));
+          hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
+        }
+    }
+  }
+
+  // Few grains touch static bodies, and one grain may be listed against
+  // several features: one thread, no write conflicts.
+  void compute(Grains& g, double dt) override {
+    for (std::size_t k = 0; k < grain_.size(); ++k) {
+      const std::int32_t i = grain_[k];
+      Touch t;
+      if (!geo_.touch(g, i, feature_[k], t)) {
+        if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;
+        continue;
+      }
+      const double ri = g.radius[i];
+      ContactState s;
+      s.n = t.n;
+      s.delta = t.delta;
+      s.v_rel = g.velocity(i) - ri * g.angular_velocity(i).cross(s.n);
+      s.m_eff = g.mass[i];
+      s.r_eff = t.r_eff;
+      s.dt = dt;
+      Vec3 h;
+      if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
+      const ContactForce c = L::template force<kFriction>(table_.wall[g.species[i]], s, h);
+      g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
+      if constexpr (kFriction) {
+        hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
+        const Vec3 torque = -ri * s.n.cross(c.f_t);
+        g.tx[i] += torque.x(), g.ty[i] += torque.y(), g.tz[i] += torque.z();
+      }
+    }
+  }
+
+  ContactStats stats(const Grains& g) const override {
+    ContactStats out;
+    for (std::size_t k = 0; k < grain_.size(); ++k) {
+      const std::int32_t i = grain_[k];
+      Touch t;
+      if (!geo_.touch(g, i, feature_[k], t)) continue;
+      ContactState s;
+      s.n = t.n, s.delta = t.delta, s.v_rel = Vec3::Zero(), s.dt = 0.0;
+      s.m_eff = g.mass[i], s.r_eff = t.r_eff;
+      const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
+      ++out.contacts;
+      out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
+      out.max_overlap_ratio = std::max(out.max_overlap_ratio, t.delta / t.size);
+    }
+    return out;
+  }
+
+ private:
+  LawTable<L> table_;
+  Geometry geo_;
+  std::vector<std::int32_t> grain_, feature_;
+  std::vector<double> hx_, hy_, hz_;  // empty when frictionless
+  HistoryStash stash_;
+};
+
+// Flat walls: the planes n . x = c, the domain on the side n points to.
+class PlaneWalls {
+ public:
+  static constexpr const char* name = "grain-wall";
+  struct Plane {
+    Vec3 n;
+    double c;
+  };
+  explicit PlaneWalls(std::vector<Plane> planes) : planes_(std::move(planes)) {}
+
+  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
+                  std::vector<std::int32_t>& feature) const {
+    for (std::size_t i = 0; i < g.size(); ++i)
+      for (std::size_t w = 0; w < planes_.size(); ++w)
+        if (planes_[w].n.dot(g.position(i)) - planes_[w].c < g.radius[i] + skin) {
+          grain.push_back(static_cast<std::int32_t>(i));
+          feature.push_back(static_cast<std::int32_t>(w));
+        }
+  }
+  bool touch(const Grains& g, std::size_t i, std::int32_t w, Touch& t) const {
+    const Plane& p = planes_[w];
+    const double delta = g.radius[i] - (p.n.dot(g.position(i)) - p.c);
+    if (delta <= 0.0) return false;
+    t = {p.n, delta, g.radius[i], 2.0 * g.radius[i]};
+    return true;
+  }
+  std::int64_t key(std::int32_t w) const { return w; }
+  void reconfigure(const Box&, const BoundaryState&) {}
+
+ private:
+  std::vector<Plane> planes_;
+};
+
+// The channel's bottom plate: a sheet of zero thickness in the plane y = y0,
+// spanning x in [x_lo, x_hi] and all z, with the exit slot (x_c - w/2,
+// x_c + w/2) cut out when open. A grain meets the closest point of the plate:
+// on a face (normal +-y) or, beside the slot, on the rim, a straight edge along
+// z (normal from the edge towards the grain centre). When y is periodic the
+// plate is also the roof of the channel below (the grain's y distance is taken
+// by the minimum image), as in a series of channels.
+class SlotPlate {
+ public:
+  static constexpr const char* name = "grain-plate";
+  SlotPlate(double y0, double x_lo, double x_hi, double slot_centre, double slot_width)
+      : y0_(y0), x_lo_(x_lo), x_hi_(x_hi), centre_(slot_centre), half_(0.5 * slot_width) {
+    set_open(false);
+  }
+
+  void reconfigure(const Box& box, const BoundaryState& state) {
+    periodic_y_ = box.periodic[1];
+    height_ = box.length().y();
+    set_open(state.slot_open);
+  }
+  bool open() const { return segments_ == 2; }
+
+  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
+                  std::vector<std::int32_t>& feature) const {
+    for (std::size_t i = 0; i < g.size(); ++i)
+      if (std::abs(dy(g.y[i])) < g.radius[i] + skin) {
+        grain.push_back(static_cast<std::int32_t>(i));
+        feature.push_back(0);
+      }
+  }
+
+  bool touch(const Grains& g, std::size_t i, std::int32_t, Touch& t) const {
+    const double r = g.radius[i];
+    const double ey = dy(g.y[i]);
+    if (std::abs(ey) >= r) return false;
+    // Closest point of the plate: the nearest of its one or two segments.
+    double best = std::numeric_limits<double>::infinity(), ex_best = 0.0;
+    for (int s = 0; s < segments_; ++s) {
+      const double ex = g.x[i] - std::clamp(g.x[i], lo_[s], hi_[s]);
+      if (ex * ex < best) best = ex * ex, ex_best = ex;
+    }
+    const double d2 = best + ey * ey;
+    if (d2 >= r * r) return false;
+    const double d = std::sqrt(d2);
+    // A centre exactly on the sheet is pushed up, back into the channel.
+    t.n = d > 0.0 ? Vec3(ex_best / d, ey / d, 0.0) : Vec3(0.0, 1.0, 0.0);
+    t.delta = r - d;
+    t.r_eff = r;
+    t.size = 2.0 * r;
+    return true;
+  }
+  std::int64_t key(std::int32_t) const { return 0; }
+
+ private:
+  double dy(double y) const {
+    double e = y - y0_;
+    if (periodic_y_) e -= height_ * std::round(e / height_);
+    return e;
+  }
+  void set_open(bool open) {
+    if (open) {
+      segments_ = 2;
+      lo_ = {x_lo_, centre_ + half_};
+      hi_ = {centre_ - half_, x_hi_};
+    } else {
+      segments_ = 1;
+      lo_ = {x_lo_, x_lo_};
+      hi_ = {x_hi_, x_hi_};
+    }
+  }
+
+  double y0_, x_lo_, x_hi_, centre_, half_;
+  bool periodic_y_ = false;
+  double height_ = 0.0;
+  int segments_ = 1;
+  std::array<double, 2> lo_{}, hi_{};
+};
+
+// Fixed spheres (insert coatings) in a static cell grid, with their periodic
+// images, so that a grain finds the few it can touch at each rebuild.
+class FixedSpheres {
+ public:
+  static constexpr const char* name = "grain-insert";
+  // Positions and radius of the spheres; the box gives the periodic images.
+  FixedSpheres(std::vector<Vec3> centres, double radius, const Box& box, double max_grain_radius);
+
+  void reconfigure(const Box& box, const BoundaryState&);
+  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
+                  std::vector<std::int32_t>& feature) const;
+  bool touch(const Grains& g, std::size_t i, std::int32_t f, Touch& t) const {
+    const Vec3 d = g.position(i) - image_[f];
+    const double rs = g.radius[i] + radius_;
+    const double d2 = d.squaredNorm();
+    if (d2 >= rs * rs) return false;
+    const double r = std::sqrt(d2);
+    t.n = d / r;
+    t.delta = rs - r;
+    t.r_eff = g.radius[i] * radius_ / rs;
+    t.size = 2.0 * std::min(g.radius[i], radius_);
+    return true;
+  }
+  // Images of one sphere share its history key.
+  std::int64_t key(std::int32_t f) const { return owner_[f]; }
+
+  const std::vector<Vec3>& centres() const { return centres_; }
+  double radius() const { return radius_; }
+
+ private:
+  void build_grid();
+
+  std::vector<Vec3> centres_;
+  double radius_;
+  Box box_;
+  double max_grain_radius_;
+  // Spheres and their images within reach of the box, binned.
+  std::vector<Vec3> image_;
+  std::vector<std::int32_t> owner_;
+  double cell_ = 1.0;
+  Vec3 origin_{0, 0, 0};
+  std::array<int, 3> n_{1, 1, 1};
+  std::vector<std::int32_t> start_, items_;
+};
+
+}  // namespace granflow

@@ -1,0 +1,186 @@
+#include "granflow/channel.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+namespace granflow {
+namespace {
+
+// Volume of the sphere (centre yc, radius r) between the planes y0 < y1:
+// pi * integral of (r^2 - u^2) du over the overlap, u = y - yc.
+double sphere_slab_volume(double yc, double r, double y0, double y1) {
+  const double a = std::max(y0, yc - r) - yc, b = std::min(y1, yc + r) - yc;
+  if (b <= a) return 0.0;
+  return std::numbers::pi * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0);
+}
+
+double largest_diameter(const Scene& s) {
+  double d = 0.0;
+  for (const Species& sp : s.species) d = std::max(d, sp.diameter);
+  return d;
+}
+
+}  // namespace
+
+void expand_channel(Scene& scene) {
+  const ChannelSpec& c = *scene.channel;
+  double volume = 0.0;
+  for (const auto& [name, count] : c.counts) {
+    const double d = scene.species[species_index(scene, name)].diameter;
+    volume += static_cast<double>(count) * std::numbers::pi / 6.0 * d * d * d;
+  }
+  // Random placement stalls near a solids fraction of 0.3: fill at 0.25.
+  const double fill_height = c.fill_height > 0.0 ? c.fill_height : volume / (0.25 * c.width * c.depth);
+  scene.box.lo = Vec3(0, 0, 0);
+  scene.box.hi = Vec3(c.width, std::max(c.height, fill_height), c.depth);
+  scene.box.periodic = {false, false, true};
+  scene.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)},
+                 {"right", Vec3(c.width, 0, 0), Vec3(-1, 0, 0)}};
+  RandomFill fill;
+  fill.lo = Vec3(0, 0, 0);
+  fill.hi = Vec3(c.width, fill_height, c.depth);
+  fill.counts = c.counts;
+  fill.seed = c.seed;
+  scene.fills = {fill};
+  scene.grains.clear();
+}
+
+std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
+  const double rc = 0.5 * insert.diameter - 0.5 * d;
+  const int nz = std::max(1, static_cast<int>(std::floor(depth / d + 1e-9)));
+  const double a = depth / nz;
+  // Adjacent rows are a/2 apart in z, so their chord must be >= sqrt(d^2 - a^2/4).
+  const double chord = std::sqrt(std::max(0.0, d * d - 0.25 * a * a));
+  int rows = 2 * static_cast<int>(std::floor(std::numbers::pi / (2.0 * std::asin(std::min(1.0, chord / (2.0 * rc))))));
+  rows = std::max(rows, 2);
+  while (rows > 2 && 2.0 * rc * std::sin(std::numbers::pi / rows) < chord - 1e-12) rows -= 2;
+  std::vector<Vec3> out;
+  out.reserve(static_cast<std::size_t>(rows) * nz);
+  for (int j = 0; j < rows; ++j) {
+    const double phi = 2.0 * std::numbers::pi * j / rows;
+    const double z0 = (j % 2) ? 0.5 * a : 0.0;
+    for (int k = 0; k < nz; ++k)
+      out.emplace_back(insert.x + rc * std::cos(phi), insert.L + rc * std::sin(phi), z0 + k * a);
+  }
+  return out;
+}
+
+double slab_solids_fraction(const Simulation& sim, double y0, double y1) {
+  const Grains& g = sim.grains();
+  const Vec3 len = sim.scene().box.length();
+  double v = 0.0;
+  for (std::size_t i = 0; i < g.size(); ++i) v += sphere_slab_volume(g.y[i], g.radius[i], y0, y1);
+  return v / (len.x() * len.z() * (y1 - y0));
+}
+
+double bed_height(const Simulation& sim) {
+  const Grains& g = sim.grains();
+  if (g.size() == 0) return 0.0;
+  const double top = *std::max_element(g.y.begin(), g.y.end()) + 1.0;
+  const int n = std::max(1, static_cast<int>(std::ceil(top)));
+  const Vec3 len = sim.scene().box.length();
+  std::vector<double> phi(n, 0.0);
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    const double r = g.radius[i];
+    for (int k = std::max(0, static_cast<int>(std::floor(g.y[i] - r)));
+         k <= std::min(n - 1, static_cast<int>(std::floor(g.y[i] + r))); ++k)
+      phi[k] += sphere_slab_volume(g.y[i], r, k, k + 1.0);
+  }
+  for (double& p : phi) p /= len.x() * len.z();
+  std::vector<double> filled;
+  for (double p : phi)
+    if (p > 0.05) filled.push_back(p);
+  if (filled.empty()) return 0.0;
+  std::nth_element(filled.begin(), filled.begin() + filled.size() / 2, filled.end());
+  const double half = 0.5 * filled[filled.size() / 2];
+  for (int k = 1; k < n; ++k)
+    if (phi[k] < half && phi[k - 1] >= half)
+      return (k - 0.5) + (phi[k - 1] - half) / (phi[k - 1] - phi[k]);
+  return n;
+}
+
+ChannelProtocol::ChannelProtocol(Simulation& sim) : sim_(sim), spec_(*sim.scene().channel) {}
+
+SettleReport ChannelProtocol::settle(const std::function<void(const Simulation&, double)>& progress) {
+  const Scene& s = sim_.scene();
+  const double d = largest_diameter(s);
+  const double m = std::numbers::pi / 6.0 * d * d * d *
+                   std::max_element(s.species.begin(), s.species.end(), [](const Species& a, const Species& b) {
+                     return a.diameter < b.diameter;
+                   })->density;
+  SettleReport rep;
+  rep.threshold = spec_.settle_kinetic_energy * m * s.gravity.norm() * d;
+  rep.grains = sim_.grains().size();
+  const auto every = std::max<std::int64_t>(1, std::llround(spec_.settle_check_interval / sim_.dt()));
+  const double t0 = sim_.time();
+  for (;;) {
+    sim_.advance(every);
+    rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
+    if (progress) progress(sim_, rep.kinetic_per_grain);
+    if (rep.kinetic_per_grain < rep.threshold) break;
+    if (sim_.time() - t0 > spec_.settle_max_time)
+      throw std::runtime_error(
+          "channel.settle_max_time: the bed did not settle within " + std::to_string(spec_.settle_max_time) +
+          ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " is still above " +
+          std::to_string(rep.threshold) + " (channel.settle_kinetic_energy x m g d of a large grain)");
+  }
+  rep.time = sim_.time() - t0;
+  rep.bed_height = bed_height(sim_);
+  return rep;
+}
+
+std::size_t ChannelProtocol::place_inserts() {
+  if (spec_.inserts.empty()) return 0;
+  Grains& g = sim_.grains();
+  std::vector<char> drop(g.size(), 0);
+  std::size_t removed = 0;
+  for (std::size_t i = 0; i < g.size(); ++i)
+    for (const Insert& ins : spec_.inserts) {
+      const double reach = 0.5 * ins.diameter + spec_.removal_margin;
+      const double dx = g.x[i] - ins.x, dy = g.y[i] - ins.L;
+      if (dx * dx + dy * dy < reach * reach) {
+        drop[i] = 1;
+        ++removed;
+        break;
+      }
+    }
+  sim_.remove_grains(drop);
+  std::vector<Vec3> coating;
+  for (const Insert& ins : spec_.inserts) {
+    const std::vector<Vec3> c = coat_cylinder(ins, spec_.depth, spec_.coating_diameter);
+    coating.insert(coating.end(), c.begin(), c.end());
+  }
+  sim_.add_fixed_spheres(std::move(coating), 0.5 * spec_.coating_diameter);
+  return removed;
+}
+
+void ChannelProtocol::open() {
+  const Grains& g = sim_.grains();
+  const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
+  if (top >= spec_.height)
+    throw std::runtime_error("channel.height: the settled bed reaches y = " + std::to_string(top) +
+                             ", above the channel height H = " + std::to_string(spec_.height) +
+                             "; raise the height or use fewer grains");
+  Box box = sim_.scene().box;
+  box.hi.y() = box.lo.y() + spec_.height;
+  box.periodic = {false, true, true};
+  BoundaryState state = sim_.boundary_state();
+  state.slot_open = true;
+  sim_.set_boundaries(box, state);
+  sim_.reset_clock();
+  wraps_at_open_ = sim_.neighbor_search().wrap_counts()[1][0];
+  mass_at_open_ = sim_.neighbor_search().wrap_masses()[1][0];
+}
+
+long ChannelProtocol::discharged() const {
+  return sim_.neighbor_search().wrap_counts()[1][0] - wraps_at_open_;
+}
+
+double ChannelProtocol::discharged_mass() const {
+  return sim_.neighbor_search().wrap_masses()[1][0] - mass_at_open_;
+}
+
+}  // namespace granflow

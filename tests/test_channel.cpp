@@ -1,0 +1,202 @@
+// The channel scene: the plate and its slot, the feed stream through the
+// periodic wrap, the inserts and their coating, and the discharge rate.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <set>
+
+#include "granflow/channel.hpp"
+#include "scene_builders.hpp"
+
+namespace granflow {
+namespace {
+
+// A small channel: 2W = 16, H = 30, B = 3, d_E = 6, 2400 grains (1:1).
+Scene small_channel(std::uint64_t per_species = 1200) {
+  Scene s;
+  s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
+  ChannelSpec c;
+  c.width = 16, c.height = 30, c.depth = 3, c.slot_width = 6;
+  c.counts = {{"large", per_species}, {"small", per_species}};
+  c.seed = 4;
+  c.settle_kinetic_energy = 1e-3;
+  c.settle_max_time = 100;
+  s.channel = c;
+  s.run.time_step = 1e-4;
+  return s;
+}
+
+void expect_all_grains_accounted(const Simulation& sim, std::size_t n) {
+  const Grains& g = sim.grains();
+  ASSERT_EQ(g.size(), n);
+  std::set<std::int64_t> ids(g.id.begin(), g.id.end());
+  ASSERT_EQ(ids.size(), n) << "a grain was duplicated";
+  EXPECT_EQ(*ids.rbegin(), static_cast<std::int64_t>(n) - 1);
+  const Box& box = sim.scene().box;
+  // Positions are wrapped at rebuilds; between them a grain strays by less
+  // than half the skin (0.05) beyond a periodic face.
+  for (std::size_t i = 0; i < n; ++i) {
+    ASSERT_TRUE(std::isfinite(g.x[i]) && std::isfinite(g.y[i]) && std::isfinite(g.z[i]));
+    EXPECT_GT(g.x[i], box.lo.x()) << "grain " << g.id[i] << " left through a wall";
+    EXPECT_LT(g.x[i], box.hi.x()) << "grain " << g.id[i] << " left through a wall";
+    EXPECT_GT(g.y[i], box.lo.y() - 0.05);
+    EXPECT_LT(g.y[i], box.hi.y() + 0.05);
+    EXPECT_GT(g.z[i], box.lo.z() - 0.05);
+    EXPECT_LT(g.z[i], box.hi.z() + 0.05);
+  }
+}
+
+TEST(Channel, ClosedPlateHoldsTheBedAndTheFlowKeepsEveryGrain) {
+  Simulation sim(small_channel());
+  const std::size_t n = sim.grains().size();
+  ASSERT_EQ(n, 2400u);
+  ChannelProtocol protocol(sim);
+  const SettleReport settled = protocol.settle();
+  // Closed: nothing passed the plate, and the bed rests on it.
+  for (double y : sim.grains().y) ASSERT_GT(y, 0.0) << "a grain fell through the closed plate";
+  EXPECT_LT(settled.kinetic_per_grain, settled.threshold);
+  // The bed: 2400 grains of volume 1200 pi/6 (1 + 1/8) = 706.9 over 16 x 3
+  // at a random packing fraction 0.58-0.64 stands 23.0-25.4 high.
+  EXPECT_GT(settled.bed_height, 21.5);
+  EXPECT_LT(settled.bed_height, 26.5);
+  expect_all_grains_accounted(sim, n);
+
+  protocol.open();
+  sim.advance(100000);  // 10 time units of flow
+  EXPECT_GT(protocol.discharged(), 100) << "grains must leave through the slot";
+  expect_all_grains_accounted(sim, n);
+}
+
+// Beverloo's law for a slot of width d_E and length B (the 2-D form, e.g.
+// Nedderman, Statics and Kinematics of Granular Materials, 1992, ch. 10):
+//   Q = C rho_b sqrt(g) B (d_E - k d)^{3/2},
+// rho_b the bulk density (solids fraction x grain density). The free-fall arch
+// argument behind it (grains fall freely from an arch of span d_E, reaching
+// sqrt(g d_E)) gives C = 1 for a flat exit velocity profile and 2/3 for a
+// parabolic one; fits report k of 1 to 2 grain diameters (Beverloo et al.
+// 1961). With d the number-mean diameter 0.75 and k = 1.5 the measured C must
+// fall in [0.5, 1.2]: wide, because d_E = 6 d is small, the mixture bidisperse
+// and the channel narrow, all of which the law ignores.
+TEST(Channel, DischargeRateSettlesNearBeverloo) {
+  Scene s = small_channel();
+  Simulation sim(s);
+  ChannelProtocol protocol(sim);
+  protocol.settle();
+  const double phi = slab_solids_fraction(sim, 3.0, 15.0);
+  protocol.open();
+  sim.advance(50000);  // 5 time units for the flow to start
+  std::vector<double> rates;
+  for (int w = 0; w < 4; ++w) {
+    const double m0 = protocol.discharged_mass(), t0 = sim.time();
+    sim.advance(25000);
+    rates.push_back((protocol.discharged_mass() - m0) / (sim.time() - t0));
+  }
+  // Steady: the windows agree within 25% (each holds ~100 grains, a
+  // counting noise of ~10%, and the bed lowers by only ~2 d_p meanwhile).
+  const double mean = (rates[0] + rates[1] + rates[2] + rates[3]) / 4.0;
+  for (double r : rates) EXPECT_NEAR(r / mean, 1.0, 0.25) << "rate " << r << " mean " << mean;
+  const double d = 0.75, k = 1.5;
+  const double beverloo = phi * std::sqrt(1.0) * 3.0 * std::pow(6.0 - k * d, 1.5);
+  const double c = mean / beverloo;
+  EXPECT_GT(c, 0.5) << "mass rate " << mean << ", bulk fraction " << phi;
+  EXPECT_LT(c, 1.2) << "mass rate " << mean << ", bulk fraction " << phi;
+}
+
+// A grain falling through the open slot close to its rim touches the rim: it
+// is pushed towards the slot centre and passes without hitting a face.
+TEST(Channel, GrainPassingTheSlotTouchesTheRim) {
+  Scene s = small_channel(1);
+  s.channel->counts = {{"large", 1}};
+  Simulation sim(s);
+  ChannelProtocol protocol(sim);
+  Grains& g = sim.grains();
+  // The rim at x = 8 - 3 = 5; centre 0.2 inside the opening, radius 0.5.
+  g.set_position(0, Vec3(5.2, 1.0, 1.5));
+  g.set_velocity(0, Vec3(0, -1, 0));
+  protocol.open();
+  bool touched = false;
+  for (int k = 0; k < 30000 && g.y[0] > -1.0 && g.y[0] < 29.0; ++k) {
+    sim.step();
+    touched = touched || sim.contact_stats().contacts > 0;
+  }
+  EXPECT_TRUE(touched);
+  EXPECT_GT(g.vx[0], 0.0) << "the rim pushes the grain towards the slot centre";
+  EXPECT_LT(g.y[0], 0.0) << "the grain passed the slot";
+}
+
+TEST(Insert, CoatingIsAHexagonalLatticeWithoutSeams) {
+  const double d = 1.0, depth = 5.0;
+  const Insert ins{25.0, 15.0, 15.0};
+  const std::vector<Vec3> c = coat_cylinder(ins, depth, d);
+  const double rc = 0.5 * ins.diameter - 0.5 * d;
+  for (const Vec3& p : c) {
+    EXPECT_NEAR(std::hypot(p.x() - ins.x, p.y() - ins.L), rc, 1e-12);
+    EXPECT_GE(p.z(), 0.0);
+    EXPECT_LT(p.z(), depth);
+  }
+  // Every sphere has six neighbours at d to 1.03 d, counting across the z
+  // seam (periodic depth) and the angular seam: a close-packed lattice
+  // wrapped without a gap. Spacing along z is exactly depth / 5 = d.
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    int near = 0;
+    double closest = 1e9;
+    for (std::size_t j = 0; j < c.size(); ++j) {
+      if (i == j) continue;
+      Vec3 dv = c[i] - c[j];
+      dv.z() -= depth * std::round(dv.z() / depth);
+      const double r = dv.norm();
+      closest = std::min(closest, r);
+      if (r < 1.03 * d) ++near;
+    }
+    EXPECT_EQ(near, 6) << "sphere " << i;
+    EXPECT_GE(closest, d - 1e-9) << "coating spheres overlap";
+  }
+  // Count per unit area of the cylinder through the centres: a close-packed
+  // layer of spacing d holds 2 / (sqrt(3) d^2); the wrapped one is stretched
+  // by at most 3% in each direction.
+  const double density = c.size() / (2.0 * std::numbers::pi * rc * depth);
+  EXPECT_NEAR(density / (2.0 / (std::sqrt(3.0) * d * d)), 1.0, 0.04);
+}
+
+TEST(Insert, StaysPutAndKeepsTheFlowOut) {
+  Scene s = small_channel();
+  s.channel->inserts = {{8.0, 10.0, 7.0}};
+  Simulation sim(s);
+  ChannelProtocol protocol(sim);
+  protocol.settle();
+  const std::size_t before = sim.grains().size();
+  const std::size_t removed = protocol.place_inserts();
+  EXPECT_GT(removed, 0u);
+  EXPECT_EQ(sim.grains().size(), before - removed);
+  const Insert ins = s.channel->inserts[0];
+  // Removal: no grain centre within D/2 + 0.5 of the axis.
+  for (std::size_t i = 0; i < sim.grains().size(); ++i)
+    ASSERT_GE(std::hypot(sim.grains().x[i] - ins.x, sim.grains().y[i] - ins.L), 0.5 * ins.diameter + 0.5);
+  const std::vector<Vec3> coating = coat_cylinder(ins, s.channel->depth, 1.0);
+  protocol.open();
+  sim.advance(50000);
+  expect_all_grains_accounted(sim, before - removed);
+  // The coating has not moved (it is never integrated) and no grain got
+  // through it: every centre stays outside the coating's outer surface less
+  // the grain radius and a small overlap.
+  const Grains& g = sim.grains();
+  for (std::size_t i = 0; i < g.size(); ++i)
+    ASSERT_GT(std::hypot(g.x[i] - ins.x, g.y[i] - ins.L), 0.5 * ins.diameter - 0.05) << "grain " << g.id[i];
+  bool found = false;
+  for (const auto& t : sim.terms())
+    if (std::string(t->name()) == "grain-insert") found = true;
+  EXPECT_TRUE(found);
+  EXPECT_EQ(coating, coat_cylinder(ins, s.channel->depth, 1.0));
+}
+
+// A scene without inserts has no insert term at all.
+TEST(Insert, SceneWithoutInsertsHasNoInsertCode) {
+  Simulation sim(small_channel(10));
+  std::set<std::string> names;
+  for (const auto& t : sim.terms()) names.insert(t->name());
+  EXPECT_EQ(names, (std::set<std::string>{"grain-grain", "grain-wall", "grain-plate"}));
+}
+
+}  // namespace
+}  // namespace granflow
