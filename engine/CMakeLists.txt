@@ -13,6 +13,7 @@ add_library(granflow_engine
   src/measure/stair_model.cpp
   src/measure/exponential_fit.cpp
   src/measure/fields.cpp
+  src/measure/free_surface.cpp
 )
 target_include_directories(granflow_engine PUBLIC include)
 target_link_libraries(granflow_engine

@@ -115,14 +115,16 @@ TEST(Channel, GrainPassingTheSlotTouchesTheRim) {
   g.set_position(0, Vec3(5.2, 1.0, 1.5));
   g.set_velocity(0, Vec3(0, -1, 0));
   protocol.open();
-  bool touched = false;
-  for (int k = 0; k < 30000 && g.y[0] > -1.0 && g.y[0] < 29.0; ++k) {
+  bool touched = false, passed = false;
+  for (int k = 0; k < 30000 && !passed; ++k) {
     sim.step();
     touched = touched || sim.contact_stats().contacts > 0;
+    // Through the slot it falls below y = 0 and re-enters at the top.
+    passed = g.y[0] < -0.6 || g.y[0] > 15.0;
   }
   EXPECT_TRUE(touched);
+  EXPECT_TRUE(passed) << "the grain did not pass the slot";
   EXPECT_GT(g.vx[0], 0.0) << "the rim pushes the grain towards the slot centre";
-  EXPECT_LT(g.y[0], 0.0) << "the grain passed the slot";
 }
 
 TEST(Insert, CoatingIsAHexagonalLatticeWithoutSeams) {
@@ -178,11 +180,15 @@ TEST(Insert, StaysPutAndKeepsTheFlowOut) {
   sim.advance(50000);
   expect_all_grains_accounted(sim, before - removed);
   // The coating has not moved (it is never integrated) and no grain got
-  // through it: every centre stays outside the coating's outer surface less
-  // the grain radius and a small overlap.
+  // through it. The closest a grain can come is a small one (r = 1/4) nested
+  // in the dimple of three coating spheres (r = 1/2) whose centres lie on the
+  // cylinder of radius rc = D/2 - 1/2 about 1.06 apart: its centre is
+  // sqrt(0.75^2 - 0.61^2) = 0.43 outside that cylinder. A grain squeezed
+  // between two coating spheres into the core would be closer than 0.3.
   const Grains& g = sim.grains();
+  const double rc = 0.5 * ins.diameter - 0.5;
   for (std::size_t i = 0; i < g.size(); ++i)
-    ASSERT_GT(std::hypot(g.x[i] - ins.x, g.y[i] - ins.L), 0.5 * ins.diameter - 0.05) << "grain " << g.id[i];
+    ASSERT_GT(std::hypot(g.x[i] - ins.x, g.y[i] - ins.L), rc + 0.3) << "grain " << g.id[i];
   bool found = false;
   for (const auto& t : sim.terms())
     if (std::string(t->name()) == "grain-insert") found = true;

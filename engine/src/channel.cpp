@@ -33,7 +33,10 @@ void expand_channel(Scene& scene) {
     volume += static_cast<double>(count) * std::numbers::pi / 6.0 * d * d * d;
   }
   // Random placement stalls near a solids fraction of 0.3: fill at 0.25.
-  const double fill_height = c.fill_height > 0.0 ? c.fill_height : volume / (0.25 * c.width * c.depth);
+  // (At least one largest grain high, for scenes of a few grains.)
+  const double fill_height = c.fill_height > 0.0
+                                 ? c.fill_height
+                                 : std::max(volume / (0.25 * c.width * c.depth), largest_diameter(scene));
   scene.box.lo = Vec3(0, 0, 0);
   scene.box.hi = Vec3(c.width, std::max(c.height, fill_height), c.depth);
   scene.box.periodic = {false, false, true};

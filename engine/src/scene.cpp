@@ -60,8 +60,11 @@ void check(bool ok, const std::string& field, const std::string& message) {
   if (!ok) throw SceneError(field, message);
 }
 
+// The number helpers test before they format: validation runs over every
+// grain of a scene, and formatting a message that is not thrown costs more
+// than the test itself.
 void finite(double v, const std::string& field) {
-  check(std::isfinite(v), field, num(v) + " must be a finite number");
+  if (!std::isfinite(v)) throw SceneError(field, num(v) + " must be a finite number");
 }
 
 void finite(const Vec3& v, const std::string& field) {
@@ -70,12 +73,12 @@ void finite(const Vec3& v, const std::string& field) {
 
 void positive(double v, const std::string& field) {
   finite(v, field);
-  check(v > 0.0, field, num(v) + " must be > 0");
+  if (!(v > 0.0)) throw SceneError(field, num(v) + " must be > 0");
 }
 
 void non_negative(double v, const std::string& field) {
   finite(v, field);
-  check(v >= 0.0, field, num(v) + " must be >= 0");
+  if (!(v >= 0.0)) throw SceneError(field, num(v) + " must be >= 0");
 }
 
 void restitution_range(double e, const std::string& field) {
@@ -236,11 +239,11 @@ void inside_walls(const Scene& scene, const Vec3& r, const std::string& field,
   for (std::size_t j = 0; j < scene.walls.size(); ++j) {
     const PlaneWall& w = scene.walls[j];
     const double d = (r - w.point).dot(w.normal);
+    if (d >= -wall_tolerance(scene.box)) continue;
     const std::string wall =
         w.name.empty() ? at("walls", j) : "wall " + quoted(w.name) + " (" + at("walls", j) + ")";
-    check(d >= -wall_tolerance(scene.box), field,
-          what + " " + num(r) + " is behind " + wall + ": (r - point) . normal = " + num(d) +
-              " must be >= 0");
+    throw SceneError(field, what + " " + num(r) + " is behind " + wall +
+                                ": (r - point) . normal = " + num(d) + " must be >= 0");
   }
 }
 
@@ -258,9 +261,10 @@ void validate_grains(const Scene& scene) {
     for (int k = 0; k < 3; ++k) {
       if (box.periodic[k]) continue;  // wrapped into the box when the world is assembled
       const double x = g.position[k];
-      check(x >= box.lo[k] && x <= box.hi[k], path + ".position." + kAxis[k],
-            num(x) + " is outside the box [" + num(box.lo[k]) + ", " + num(box.hi[k]) +
-                "] on non-periodic axis " + kAxis[k]);
+      if (x >= box.lo[k] && x <= box.hi[k]) continue;
+      throw SceneError(path + ".position." + kAxis[k],
+                       num(x) + " is outside the box [" + num(box.lo[k]) + ", " + num(box.hi[k]) +
+                           "] on non-periodic axis " + kAxis[k]);
     }
     inside_walls(scene, wrapped(box, g.position), path + ".position", "centre");
   }

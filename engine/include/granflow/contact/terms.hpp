@@ -156,57 +156,80 @@ class PairTerm final : public ContactTerm {
     shifts_ = search.shifts();
   }
 
+  // The hot loop. Arrays are read through restrict-qualified raw pointers
+  // hoisted out of the loop (the compiler cannot otherwise prove that the
+  // force stores leave the vectors' own pointers alone, and reloads them).
   void compute(Grains& g, double dt) override {
     const std::size_t n = g.size();
     const int threads = omp_get_max_threads();
     if (buffers_.size() + 1 < static_cast<std::size_t>(threads)) buffers_.resize(threads - 1);
     for (auto& b : buffers_) b.resize(n);
+    const double* __restrict x = g.x.data();
+    const double* __restrict y = g.y.data();
+    const double* __restrict z = g.z.data();
+    const double* __restrict vx = g.vx.data();
+    const double* __restrict vy = g.vy.data();
+    const double* __restrict vz = g.vz.data();
+    const double* __restrict wx = g.wx.data();
+    const double* __restrict wy = g.wy.data();
+    const double* __restrict wz = g.wz.data();
+    const double* __restrict rad = g.radius.data();
+    const double* __restrict mass = g.mass.data();
+    const std::int32_t* __restrict spec = g.species.data();
+    const std::int32_t* __restrict off = offsets_.data();
+    const std::int32_t* __restrict partner = partner_.data();
+    const std::uint8_t* __restrict image = image_.data();
+    double* __restrict hx = hx_.data();
+    double* __restrict hy = hy_.data();
+    double* __restrict hz = hz_.data();
+    const Vec3* __restrict shift = shifts_.data();
+    const typename L::Params* __restrict params = table_.grain.data();
+    const int ns = table_.species;
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
       ForceBuffer* own = t == 0 ? nullptr : &buffers_[t - 1];
       if (own) own->zero();
-      double* fx = own ? own->fx.data() : g.fx.data();
-      double* fy = own ? own->fy.data() : g.fy.data();
-      double* fz = own ? own->fz.data() : g.fz.data();
-      double* tx = own ? own->tx.data() : g.tx.data();
-      double* ty = own ? own->ty.data() : g.ty.data();
-      double* tz = own ? own->tz.data() : g.tz.data();
+      double* __restrict fx = own ? own->fx.data() : g.fx.data();
+      double* __restrict fy = own ? own->fy.data() : g.fy.data();
+      double* __restrict fz = own ? own->fz.data() : g.fz.data();
+      double* __restrict tx = own ? own->tx.data() : g.tx.data();
+      double* __restrict ty = own ? own->ty.data() : g.ty.data();
+      double* __restrict tz = own ? own->tz.data() : g.tz.data();
 #pragma omp for schedule(static)
       for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 xi(g.x[i], g.y[i], g.z[i]);
-        const Vec3 vi(g.vx[i], g.vy[i], g.vz[i]);
-        const Vec3 wi(g.wx[i], g.wy[i], g.wz[i]);
-        const double ri = g.radius[i], mi = g.mass[i];
-        const int si = g.species[i];
+        const Vec3 xi(x[i], y[i], z[i]);
+        const Vec3 vi(vx[i], vy[i], vz[i]);
+        const Vec3 wi(wx[i], wy[i], wz[i]);
+        const double ri = rad[i], mi = mass[i];
+        const typename L::Params* __restrict row = params + spec[i] * ns;
         Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
-        for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k) {
-          const std::int32_t j = partner_[k];
-          const Vec3 d = xi - Vec3(g.x[j], g.y[j], g.z[j]) - shifts_[image_[k]];
-          const double rs = ri + g.radius[j];
+        for (std::int32_t k = off[i]; k < off[i + 1]; ++k) {
+          const std::int32_t j = partner[k];
+          const Vec3 d = xi - Vec3(x[j], y[j], z[j]) - shift[image[k]];
+          const double rs = ri + rad[j];
           const double r2 = d.squaredNorm();
           if (r2 >= rs * rs) {
-            if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;  // contact ended
+            if constexpr (kFriction) hx[k] = hy[k] = hz[k] = 0.0;  // contact ended
             continue;
           }
           const double r = std::sqrt(r2);
-          const double rj = g.radius[j], mj = g.mass[j];
+          const double rj = rad[j], mj = mass[j];
           ContactState s;
-          s.n = d / r;
+          s.n = d * (1.0 / r);
           s.delta = rs - r;
           // Surface velocities at the contact point: v_i - r_i w_i x n and v_j + r_j w_j x n.
-          s.v_rel = vi - Vec3(g.vx[j], g.vy[j], g.vz[j]) -
-                    (ri * wi + rj * Vec3(g.wx[j], g.wy[j], g.wz[j])).cross(s.n);
+          s.v_rel = vi - Vec3(vx[j], vy[j], vz[j]) - (ri * wi + rj * Vec3(wx[j], wy[j], wz[j])).cross(s.n);
           s.m_eff = mi * mj / (mi + mj);
           s.r_eff = ri * rj / rs;
           s.dt = dt;
           Vec3 h;
-          if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
-          const ContactForce c = L::template force<kFriction>(table_.between(si, g.species[j]), s, h);
+          if constexpr (kFriction) h = Vec3(hx[k], hy[k], hz[k]);
+          const ContactForce c = L::template force<kFriction>(row[spec[j]], s, h);
           fi += c.f;
           fx[j] -= c.f.x(), fy[j] -= c.f.y(), fz[j] -= c.f.z();
           if constexpr (kFriction) {
-            hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
+            hx[k] = h.x(), hy[k] = h.y(), hz[k] = h.z();
             const Vec3 nxf = s.n.cross(c.f_t);
             ti -= ri * nxf;
             tx[j] -= rj * nxf.x(), ty[j] -= rj * nxf.y(), tz[j] -= rj * nxf.z();

@@ -1,0 +1,637 @@
+// Free-surface angle and feed-stream escapes (granflow/measure/free_surface.hpp,
+// paper sec. 3.1 and 3.1.2) against known answers: solids-fraction fields
+// synthesised with the exact area fraction below a known surface (a heap at
+// 12 and 30 deg, asymmetric, flat, with noise), least-squares lines of known
+// coefficients and known scatter, and hand-moved grains of known velocities
+// crossing the stream's edges.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <numbers>
+#include <numeric>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "granflow/measure/fields.hpp"
+#include "granflow/measure/free_surface.hpp"
+#include "granflow/measure/stair_model.hpp"
+#include "granflow/world.hpp"
+
+namespace granflow::measure {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+double deg(double rad) { return rad * 180.0 / kPi; }
+double rad(double deg) { return deg * kPi / 180.0; }
+
+// The worst binning error of one column's height (header of free_surface()).
+double height_bound(double dy) { return (1.5 - std::sqrt(2.0)) * dy; }
+
+BinGrid grid(double x0, double x1, double y0, double y1, int nx, int ny) {
+  BinGrid g;
+  g.x0 = x0, g.x1 = x1, g.y0 = y0, g.y1 = y1, g.nx = nx, g.ny = ny;
+  g.periodic_y = true;
+  return g;
+}
+
+// The paper's channel: 2W x H = 50 x 60 in bins of 2 x 2.
+BinGrid paper_grid() { return grid(0, 50, 0, 60, 25, 30); }
+
+// A heap with its apex at x = W: h(x) = h0 - tan(theta_l) (W - x) left of W,
+// h0 - tan(theta_r) (x - W) right of it.
+struct Heap {
+  double W = 25.0, h0 = 50.0, theta_left = 12.0, theta_right = 12.0;  // [deg]
+  double operator()(double x) const {
+    return x < W ? h0 - std::tan(rad(theta_left)) * (W - x)
+                 : h0 - std::tan(rad(theta_right)) * (x - W);
+  }
+};
+
+// Exact fraction of the rectangle [xa, xb] x [ya, yb] below y = h(x), for h
+// linear between the breakpoints `kinks`: the integrand clamp(h - ya, 0, dy)
+// is linear between the kinks and the points where h meets ya or yb, so the
+// trapezoid rule on those pieces is exact.
+double area_fraction_below(const std::function<double(double)>& h, std::vector<double> kinks,
+                           double xa, double xb, double ya, double yb) {
+  std::vector<double> pts{xa, xb};
+  for (double k : kinks)
+    if (k > xa && k < xb) pts.push_back(k);
+  std::sort(pts.begin(), pts.end());
+  std::vector<double> all = pts;
+  for (std::size_t p = 0; p + 1 < pts.size(); ++p) {
+    const double a = pts[p], b = pts[p + 1], ha = h(a), hb = h(b);
+    for (double level : {ya, yb}) {
+      if ((ha - level) * (hb - level) < 0.0) all.push_back(a + (level - ha) / (hb - ha) * (b - a));
+    }
+  }
+  std::sort(all.begin(), all.end());
+  auto f = [&](double x) { return std::clamp(h(x) - ya, 0.0, yb - ya); };
+  double s = 0.0;
+  for (std::size_t p = 0; p + 1 < all.size(); ++p)
+    s += 0.5 * (all[p + 1] - all[p]) * (f(all[p]) + f(all[p + 1]));
+  return s / ((xb - xa) * (yb - ya));
+}
+
+// Bed of fraction phi_b below the heap, empty above, except the feed-stream
+// columns (|x - W| < 5, the stream of d_E = 10), which hold a dilute stream of
+// fraction stream_phi above the heap.
+std::vector<double> heap_field(const BinGrid& g, const Heap& heap, double phi_b,
+                               double stream_phi = 0.1) {
+  std::vector<double> phi(g.size());
+  for (int j = 0; j < g.ny; ++j) {
+    for (int i = 0; i < g.nx; ++i) {
+      const double f = area_fraction_below(heap, {heap.W}, g.x_edge(i), g.x_edge(i + 1),
+                                           g.y_edge(j), g.y_edge(j + 1));
+      double v = phi_b * f;
+      if (std::abs(g.x_centre(i) - heap.W) < 5.0) v += stream_phi * (1.0 - f);
+      phi[g.index(i, j)] = v;
+    }
+  }
+  return phi;
+}
+
+// The largest |theta - theta_true| [deg] that a height error of at most
+// `bound` per column allows: the slope moves by at most
+// bound sum |x - xbar| / sum (x - xbar)^2.
+double theta_bound(const std::vector<double>& xs, double slope, double bound) {
+  const double xbar = std::accumulate(xs.begin(), xs.end(), 0.0) / static_cast<double>(xs.size());
+  double sabs = 0.0, sxx = 0.0;
+  for (double x : xs) sabs += std::abs(x - xbar), sxx += (x - xbar) * (x - xbar);
+  const double ds = bound * sabs / sxx;
+  return deg(
+      std::max(std::atan(slope + ds) - std::atan(slope), std::atan(slope) - std::atan(slope - ds)));
+}
+
+// The largest error of the fitted height at x_ref that a height error of at
+// most `bound` per column allows: the intercept is sum_k w_k h_k with
+// w_k = 1/n + (x_ref - xbar)(x_k - xbar) / Sxx.
+double intercept_bound(const std::vector<double>& xs, double x_ref, double bound) {
+  const double n = static_cast<double>(xs.size());
+  const double xbar = std::accumulate(xs.begin(), xs.end(), 0.0) / n;
+  double sxx = 0.0;
+  for (double x : xs) sxx += (x - xbar) * (x - xbar);
+  double s = 0.0;
+  for (double x : xs) s += std::abs(1.0 / n + (x_ref - xbar) * (x - xbar) / sxx);
+  return bound * s;
+}
+
+std::vector<double> xs_of(const FreeSurface& s, ColumnRole role) {
+  std::vector<double> xs;
+  for (const auto& c : s.columns)
+    if (c.role == role && c.found == SurfaceFound::found) xs.push_back(c.x);
+  return xs;
+}
+
+// Checks every fitted column's height against the heap and theta against
+// the bound derived from the bin size.
+void expect_recovers(const BinGrid& g, const Heap& heap, const FreeSurface& s) {
+  const double eh = height_bound(g.dy()) * (1.0 + 1e-9);
+  int fitted = 0;
+  for (const auto& c : s.columns) {
+    if (c.role != ColumnRole::left && c.role != ColumnRole::right) continue;
+    ASSERT_EQ(c.found, SurfaceFound::found) << "x = " << c.x;
+    EXPECT_LE(std::abs(c.height - heap(c.x)), eh) << "x = " << c.x;
+    ++fitted;
+  }
+  EXPECT_EQ(static_cast<std::size_t>(fitted), s.left.n + s.right.n);
+  const double tl = std::tan(rad(heap.theta_left)), tr = std::tan(rad(heap.theta_right));
+  const double bl = theta_bound(xs_of(s, ColumnRole::left), tl, eh);
+  const double br = theta_bound(xs_of(s, ColumnRole::right), tr, eh);
+  EXPECT_NEAR(s.theta_left_deg, heap.theta_left, bl);
+  EXPECT_NEAR(s.theta_right_deg, heap.theta_right, br);
+  // The lines, extrapolated, meet at the apex.
+  EXPECT_NEAR(s.left.intercept, heap.h0, intercept_bound(xs_of(s, ColumnRole::left), heap.W, eh));
+  EXPECT_NEAR(s.right.intercept, heap.h0, intercept_bound(xs_of(s, ColumnRole::right), heap.W, eh));
+}
+
+// --- Least-squares line ----------------------------------------------------
+
+TEST(FitLine, ExactLineAndHandComputedErrors) {
+  const std::vector<double> x{1, 2, 3, 4, 5};
+  std::vector<double> y;
+  for (double v : x) y.push_back(3.0 - 0.5 * v);
+  const LineFit f = fit_line(x, y, 2.0);
+  EXPECT_EQ(f.n, 5u);
+  EXPECT_NEAR(f.slope, -0.5, 1e-14);
+  EXPECT_NEAR(f.intercept, 2.0, 1e-14);  // h(2)
+  EXPECT_NEAR(f.at(10.0), -2.0, 1e-13);
+  EXPECT_NEAR(f.rss, 0.0, 1e-26);
+  EXPECT_NEAR(f.se_slope, 0.0, 1e-13);
+
+  // y = 0, 1, 1, 3 at x = 0..3: xbar 1.5, ybar 1.25, Sxx 5, Sxy 4.5, slope
+  // 0.9; residuals 0.1, 0.2, -0.7, 0.4, rss 0.7; s^2 = 0.35;
+  // se_slope = sqrt(0.35 / 5); at x_ref = 0: intercept -0.1,
+  // se = sqrt(0.35 (1/4 + 2.25 / 5)).
+  const std::vector<double> x2{0, 1, 2, 3}, y2{0, 1, 1, 3};
+  const LineFit g = fit_line(x2, y2);
+  EXPECT_NEAR(g.slope, 0.9, 1e-14);
+  EXPECT_NEAR(g.intercept, -0.1, 1e-14);
+  EXPECT_NEAR(g.rss, 0.7, 1e-14);
+  EXPECT_NEAR(g.se_slope, std::sqrt(0.35 / 5.0), 1e-14);
+  EXPECT_NEAR(g.se_intercept, std::sqrt(0.35 * (0.25 + 2.25 / 5.0)), 1e-14);
+}
+
+TEST(FitLine, TooFewPoints) {
+  const std::vector<double> one{1.0}, two_x{1.0, 2.0}, two_y{1.0, 3.0}, same{2.0, 2.0, 2.0},
+      three{1.0, 2.0, 3.0};
+  EXPECT_TRUE(std::isnan(fit_line({}, {}).slope));
+  EXPECT_TRUE(std::isnan(fit_line(one, one).slope));
+  const LineFit two = fit_line(two_x, two_y);
+  EXPECT_NEAR(two.slope, 2.0, 1e-15);
+  EXPECT_TRUE(std::isnan(two.se_slope));
+  EXPECT_TRUE(std::isnan(fit_line(same, three).slope));  // all x equal
+  EXPECT_THROW(fit_line(one, two_x), std::invalid_argument);
+}
+
+// Over many noisy copies of a line the slopes scatter by sigma / sqrt(Sxx)
+// and the mean of se_slope^2 is sigma^2 / Sxx.
+TEST(FitLine, StandardErrorMatchesScatter) {
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  const std::vector<double> x{3, 5, 7, 9, 11, 13, 15, 17, 19};
+  const double sxx = 240.0;
+  const int trials = 4000;
+  double sum = 0.0, sum2 = 0.0, se2 = 0.0;
+  std::vector<double> y(x.size());
+  for (int t = 0; t < trials; ++t) {
+    for (std::size_t k = 0; k < x.size(); ++k) y[k] = 40.0 + 0.2 * x[k] + noise(rng);
+    const LineFit f = fit_line(x, y, 25.0);
+    sum += f.slope, sum2 += f.slope * f.slope, se2 += f.se_slope * f.se_slope;
+  }
+  const double mean = sum / trials, var = sum2 / trials - mean * mean;
+  const double expected = 0.09 / sxx;  // sigma^2 / Sxx
+  EXPECT_NEAR(mean, 0.2, 5.0 * std::sqrt(expected / trials));
+  EXPECT_NEAR(var / expected, 1.0, 0.12);  // relative sd of a variance: sqrt(2 / 4000) = 2.2%
+  EXPECT_NEAR(se2 / trials / expected, 1.0, 0.06);
+}
+
+// --- Free surface ----------------------------------------------------------
+
+TEST(FreeSurface, ColumnRolesOfThePaperChannel) {
+  const BinGrid g = paper_grid();
+  const FreeSurface s = free_surface(g, heap_field(g, Heap{}, 0.6));
+  ASSERT_EQ(s.columns.size(), 25u);
+  // Centres 1, 3, ..., 49: wall margin 2 drops x = 1 and 49; the stream
+  // half-width 6 drops 21..29; left 3..19, right 31..47.
+  for (const auto& c : s.columns) {
+    ColumnRole want = ColumnRole::wall;
+    if (c.x >= 3 && c.x <= 19) want = ColumnRole::left;
+    if (c.x >= 31 && c.x <= 47) want = ColumnRole::right;
+    if (c.x > 19 && c.x < 31) want = ColumnRole::stream;
+    EXPECT_EQ(c.role, want) << "x = " << c.x;
+  }
+  EXPECT_EQ(s.left.n, 9u);
+  EXPECT_EQ(s.right.n, 9u);
+  EXPECT_DOUBLE_EQ(s.left.x_ref, 25.0);
+  EXPECT_DOUBLE_EQ(s.threshold, 0.3);
+}
+
+TEST(FreeSurface, HeapAt12And30Degrees) {
+  const BinGrid g = paper_grid();
+  for (double theta : {12.0, 30.0}) {
+    SCOPED_TRACE(theta);
+    const Heap heap{25.0, 50.0, theta, theta};
+    const FreeSurface s = free_surface(g, heap_field(g, heap, 0.6));
+    expect_recovers(g, heap, s);
+    EXPECT_TRUE(std::isfinite(s.se_theta_left_deg));
+    EXPECT_TRUE(std::isfinite(s.se_theta_right_deg));
+  }
+}
+
+// Various apex heights move the cut through every phase of the bins.
+TEST(FreeSurface, HeapAtManyHeightsAndAFinerGrid) {
+  for (const BinGrid& g : {paper_grid(), grid(0, 50, 0, 60, 50, 60)}) {
+    for (double h0 = 44.0; h0 < 48.0; h0 += 0.37) {
+      SCOPED_TRACE(h0);
+      const Heap heap{25.0, h0, 12.0, 12.0};
+      expect_recovers(g, heap, free_surface(g, heap_field(g, heap, 0.6)));
+    }
+  }
+}
+
+TEST(FreeSurface, AsymmetricSides) {
+  const BinGrid g = paper_grid();
+  const Heap heap{25.0, 52.0, 12.0, 30.0};
+  const FreeSurface s = free_surface(g, heap_field(g, heap, 0.6));
+  expect_recovers(g, heap, s);
+  EXPECT_GT(s.theta_right_deg - s.theta_left_deg, 15.0);
+  // A surface that falls towards the stream (a crater) gives negative angles.
+  const Heap crater{25.0, 30.0, -12.0, -20.0};
+  const FreeSurface c = free_surface(g, heap_field(g, crater, 0.6, 0.0));
+  expect_recovers(g, crater, c);
+  EXPECT_LT(c.theta_left_deg, 0.0);
+}
+
+TEST(FreeSurface, FlatSurfaceGivesZero) {
+  const BinGrid g = paper_grid();
+  for (double h : {40.0, 41.3, 43.0}) {
+    const Heap flat{25.0, h, 0.0, 0.0};
+    const FreeSurface s = free_surface(g, heap_field(g, flat, 0.6));
+    EXPECT_NEAR(s.theta_left_deg, 0.0, 1e-12);
+    EXPECT_NEAR(s.theta_right_deg, 0.0, 1e-12);
+    EXPECT_NEAR(s.left.rss, 0.0, 1e-20);
+    for (const auto& c : s.columns)
+      if (c.role == ColumnRole::left || c.role == ColumnRole::right) {
+        EXPECT_NEAR(c.height, h, height_bound(g.dy()));
+      }
+  }
+}
+
+// Gaussian noise on every bin: each estimate stays within the binning bound
+// plus a few of its own standard errors, and the mean over many copies
+// within the binning bound plus its own sampling error.
+TEST(FreeSurface, NoisyField) {
+  const BinGrid g = paper_grid();
+  const Heap heap{25.0, 50.0, 12.0, 12.0};
+  const std::vector<double> clean = heap_field(g, heap, 0.6);
+  const FreeSurface s0 = free_surface(g, clean);
+  const double bl =
+      theta_bound(xs_of(s0, ColumnRole::left), std::tan(rad(12.0)), height_bound(g.dy()));
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  const int trials = 300;
+  std::vector<double> thetas;
+  for (int t = 0; t < trials; ++t) {
+    std::vector<double> phi = clean;
+    for (double& v : phi) v += noise(rng);
+    const FreeSurface s = free_surface(g, phi);
+    ASSERT_EQ(s.left.n, 9u);
+    EXPECT_LE(std::abs(s.theta_left_deg - 12.0), bl + 5.0 * s.se_theta_left_deg);
+    EXPECT_LE(std::abs(s.theta_right_deg - 12.0), bl + 5.0 * s.se_theta_right_deg);
+    thetas.push_back(s.theta_left_deg);
+  }
+  const double mean = std::accumulate(thetas.begin(), thetas.end(), 0.0) / trials;
+  double var = 0.0;
+  for (double v : thetas) var += (v - mean) * (v - mean);
+  var /= trials - 1;
+  EXPECT_NEAR(mean, 12.0, bl + 4.0 * std::sqrt(var / trials));
+}
+
+// The scan starts above y_min and takes the first drop from below: a thin
+// layer on the plate, a gap inside the stream column and dense material near
+// the top of the grid (the feed stream's periodic image, a cluster in the
+// ballistic layer) change nothing.
+TEST(FreeSurface, ScansFromTheBulkUp) {
+  const BinGrid g = paper_grid();
+  const Heap heap{25.0, 50.0, 12.0, 12.0};
+  std::vector<double> phi = heap_field(g, heap, 0.6);
+  const FreeSurface ref = free_surface(g, phi);
+  for (int i = 0; i < g.nx; ++i) {
+    phi[g.index(i, 0)] = 0.1;         // the bins on the plate, below y_min = 2
+    phi[g.index(i, g.ny - 1)] = 0.6;  // dense at the top
+  }
+  phi[g.index(3, g.ny - 3)] = 0.55;  // a cluster above the surface at x = 7
+  const FreeSurface s = free_surface(g, phi);
+  for (std::size_t i = 0; i < s.columns.size(); ++i)
+    EXPECT_EQ(s.columns[i].height, ref.columns[i].height) << i;
+  EXPECT_EQ(s.theta_left_deg, ref.theta_left_deg);
+
+  // With y_min = 0 the layer on the plate is where the bed "ends".
+  FreeSurfaceOptions low;
+  low.y_min = 0.0;
+  const FreeSurface s_low = free_surface(g, phi, low);
+  for (const auto& c : s_low.columns) EXPECT_EQ(c.found, SurfaceFound::no_bed);
+  EXPECT_TRUE(std::isnan(s_low.theta_left_deg));
+}
+
+TEST(FreeSurface, ColumnsWithoutASurface) {
+  const BinGrid g = paper_grid();
+  std::vector<double> phi = heap_field(g, Heap{}, 0.6);
+  for (int j = 0; j < g.ny; ++j) {
+    phi[g.index(2, j)] = 0.6;  // x = 5: full to the top
+    phi[g.index(4, j)] = 0.0;  // x = 9: empty
+  }
+  phi[g.index(6, 5)] = kNaN;  // x = 13: a NaN inside the bed
+  const FreeSurface s = free_surface(g, phi);
+  EXPECT_EQ(s.columns[2].found, SurfaceFound::no_drop);
+  EXPECT_EQ(s.columns[4].found, SurfaceFound::no_bed);
+  EXPECT_EQ(s.columns[6].found, SurfaceFound::nonfinite);
+  for (int i : {2, 4, 6}) EXPECT_TRUE(std::isnan(s.columns[static_cast<std::size_t>(i)].height));
+  EXPECT_EQ(s.left.n, 6u);  // 9 minus the three
+  EXPECT_EQ(s.right.n, 9u);
+  EXPECT_NEAR(s.theta_left_deg, 12.0, 2.0);
+
+  // Below 2 fitted columns on a side: no angle.
+  std::vector<double> empty(g.size(), 0.0);
+  const FreeSurface e = free_surface(g, empty);
+  EXPECT_EQ(e.left.n, 0u);
+  EXPECT_TRUE(std::isnan(e.theta_left_deg));
+  EXPECT_TRUE(std::isnan(e.se_theta_right_deg));
+}
+
+TEST(FreeSurface, FromSampleAndAverage) {
+  const BinGrid g = paper_grid();
+  const Heap heap{25.0, 50.0, 12.0, 12.0};
+  const std::vector<double> phi = heap_field(g, heap, 0.6);
+  FieldSample sample;
+  sample.grid = g;
+  for (auto& v : sample.values) v.assign(g.size(), 0.0);
+  sample.values[static_cast<std::size_t>(Field::solids_fraction)] = phi;
+  FieldAverager avg(g);
+  avg.add(sample);
+  avg.add(sample);
+  const FreeSurface a = free_surface(g, phi);
+  const FreeSurface b = free_surface(sample);
+  const FreeSurface c = free_surface(avg.average());
+  EXPECT_EQ(a.theta_left_deg, b.theta_left_deg);
+  EXPECT_NEAR(a.theta_left_deg, c.theta_left_deg, 1e-12);
+  EXPECT_NEAR(a.theta_right_deg, c.theta_right_deg, 1e-12);
+}
+
+TEST(FreeSurface, OptionsForTheChannelAndValidation) {
+  ChannelSpec ch;
+  ch.width = 40.0;
+  ch.slot_width = 8.0;
+  const FreeSurfaceOptions o = FreeSurfaceOptions::for_channel(ch);
+  EXPECT_EQ(o.wall_left, 0.0);
+  EXPECT_EQ(o.wall_right, 40.0);
+  EXPECT_EQ(o.stream_centre, 20.0);
+  EXPECT_EQ(o.stream_half_width, 5.0);
+
+  const BinGrid g = paper_grid();
+  const std::vector<double> phi(g.size(), 0.6);
+  EXPECT_THROW(free_surface(g, std::vector<double>(3, 0.0)), std::invalid_argument);
+  auto bad = [&](auto change) {
+    FreeSurfaceOptions b;
+    change(b);
+    EXPECT_THROW(free_surface(g, phi, b), std::invalid_argument);
+  };
+  bad([](FreeSurfaceOptions& b) { b.threshold = 0.0; });
+  bad([](FreeSurfaceOptions& b) { b.stream_centre = 60.0; });
+  bad([](FreeSurfaceOptions& b) { b.stream_half_width = -1.0; });
+  bad([](FreeSurfaceOptions& b) { b.wall_margin = -1.0; });
+  bad([](FreeSurfaceOptions& b) { b.y_min = kNaN; });
+  BinGrid broken = g;
+  broken.nx = 0;
+  EXPECT_THROW(free_surface(broken, phi), std::invalid_argument);
+}
+
+// --- Escapes from the feed stream ------------------------------------------
+
+// Adds a grain of density 1 (species 0 large d = 1, species 1 small d = 1/2).
+std::size_t put(Grains& g, double x, double y, int species, double vx = 0.0) {
+  return g.add({x, y, 10.0}, {vx, 0.0, 0.0}, {0, 0, 0}, species == 0 ? 1.0 : 0.5, 1.0, species);
+}
+
+// Moves grain `id` to x with velocity vx (by id: the index may have changed).
+void move(Grains& g, std::int64_t id, double x, double vx) {
+  const auto i = static_cast<std::size_t>(g.index_of_id[static_cast<std::size_t>(id)]);
+  g.x[i] = x;
+  g.vx[i] = vx;
+}
+
+// Reverses the grains' order (as a locality sort would shuffle them).
+void reverse(Grains& g) {
+  std::vector<std::int32_t> order(g.size());
+  std::iota(order.rbegin(), order.rend(), 0);
+  g.permute(order);
+}
+
+TEST(EscapeTracker, RecordsExactlyTheGrainsLeavingAboveTheSurface) {
+  // Stream 20 < x < 30 (W = 25, w = 10); surface at y = 20 on both sides.
+  EscapeOptions o;
+  o.surface_left = o.surface_right = 20.0;
+  EscapeTracker tr(o);
+  EXPECT_EQ(tr.left_edge(), 20.0);
+  EXPECT_EQ(tr.right_edge(), 30.0);
+  Grains g;
+  put(g, 20.5, 30, 0);                // 0: leaves left, large
+  put(g, 20.2, 35, 1);                // 1: leaves left, small
+  put(g, 29.5, 25, 1);                // 2: leaves right, small
+  put(g, 20.5, 10, 0);                // 3: crosses left below the surface: ignored
+  put(g, 19.5, 30, 0);                // 4: enters the stream from the left: ignored
+  put(g, 30.5, 30, 1);                // 5: enters from the right: ignored
+  put(g, 22.0, 30, 0);                // 6: stays inside
+  put(g, 10.0, 30, 1);                // 7: outside, moves away
+  put(g, 29.9, 30, 0);                // 8: leaves right, large
+  EXPECT_EQ(tr.observe(g, 1.0), 0u);  // primes only
+  reverse(g);
+  move(g, 0, 19.5, -0.8);
+  move(g, 1, 19.9, -0.3);
+  move(g, 2, 30.5, 0.6);
+  move(g, 3, 19.5, -0.9);
+  move(g, 4, 20.5, 0.4);
+  move(g, 5, 29.5, -0.4);
+  move(g, 6, 23.0, 0.5);
+  move(g, 7, 5.0, -1.0);
+  move(g, 8, 30.1, 0.2);
+  EXPECT_EQ(tr.observe(g, 1.5), 4u);
+  ASSERT_EQ(tr.escapes().size(), 4u);
+  std::vector<std::int64_t> ids;
+  for (const Escape& e : tr.escapes()) {
+    ids.push_back(e.id);
+    EXPECT_EQ(e.time, 1.5);
+    const auto i = static_cast<std::size_t>(g.index_of_id[static_cast<std::size_t>(e.id)]);
+    EXPECT_EQ(e.vx, g.vx[i]);
+    EXPECT_EQ(e.x, g.x[i]);
+    EXPECT_EQ(e.y, g.y[i]);
+    EXPECT_EQ(e.species, g.species[i]);
+    EXPECT_EQ(e.edge, e.vx < 0 ? Edge::left : Edge::right);
+  }
+  std::sort(ids.begin(), ids.end());
+  EXPECT_EQ(ids, (std::vector<std::int64_t>{0, 1, 2, 8}));
+  EXPECT_EQ(tr.count(Edge::left, 0), 1u);
+  EXPECT_EQ(tr.count(Edge::left, 1), 1u);
+  EXPECT_EQ(tr.count(Edge::right, 0), 1u);
+  EXPECT_EQ(tr.count(Edge::right, 1), 1u);
+  EXPECT_EQ(tr.cdf(Edge::left, 0).values, std::vector<double>{-0.8});
+  EXPECT_EQ(tr.cdf(Edge::right, 1).values, std::vector<double>{0.6});
+
+  // No motion: nothing new. Back in and out again: a second escape.
+  EXPECT_EQ(tr.observe(g, 2.0), 0u);
+  move(g, 0, 20.1, 0.3);
+  EXPECT_EQ(tr.observe(g, 2.5), 0u);
+  move(g, 0, 19.0, -1.2);
+  EXPECT_EQ(tr.observe(g, 3.0), 1u);
+  EXPECT_EQ(tr.cdf(Edge::left, 0).values, (std::vector<double>{-1.2, -0.8}));
+}
+
+TEST(EscapeTracker, SurfacePerSideAndSetSurface) {
+  EscapeOptions o;
+  o.surface_left = 40.0;
+  o.surface_right = 20.0;
+  EscapeTracker tr(o);
+  Grains g;
+  put(g, 21.0, 30, 0);
+  put(g, 29.0, 30, 0);
+  tr.observe(g, 0.0);
+  move(g, 0, 19.0, -0.5);
+  move(g, 1, 31.0, 0.5);
+  EXPECT_EQ(tr.observe(g, 0.1), 1u);  // y = 30 is below 40 on the left
+  EXPECT_EQ(tr.escapes()[0].edge, Edge::right);
+  tr.set_surface(25.0, 35.0);
+  move(g, 0, 21.0, 0.5);
+  move(g, 1, 29.0, -0.5);
+  tr.observe(g, 0.2);
+  move(g, 0, 19.0, -0.5);
+  move(g, 1, 31.0, 0.5);
+  EXPECT_EQ(tr.observe(g, 0.3), 1u);
+  EXPECT_EQ(tr.escapes()[1].edge, Edge::left);
+  EXPECT_THROW(tr.set_surface(kNaN, 0.0), std::invalid_argument);
+}
+
+TEST(EscapeTracker, ResetAndChangedGrainCount) {
+  EscapeTracker tr;  // every height counts
+  Grains g;
+  put(g, 21.0, 30, 0);
+  tr.observe(g, 0.0);
+  move(g, 0, 19.0, -0.5);
+  EXPECT_EQ(tr.observe(g, 0.1), 1u);
+  tr.clear_escapes();  // keeps the positions
+  EXPECT_TRUE(tr.escapes().empty());
+  move(g, 0, 21.0, 0.5);
+  tr.observe(g, 0.2);
+  move(g, 0, 19.0, -0.5);
+  EXPECT_EQ(tr.observe(g, 0.3), 1u);
+  tr.reset();  // forgets the positions too
+  EXPECT_TRUE(tr.escapes().empty());
+  move(g, 0, 21.0, 0.5);
+  EXPECT_EQ(tr.observe(g, 0.4), 0u);
+  move(g, 0, 19.0, -0.5);
+  put(g, 40.0, 30, 1);  // a new grain: the call only primes
+  EXPECT_EQ(tr.observe(g, 0.5), 0u);
+  move(g, 0, 21.0, 0.5);
+  tr.observe(g, 0.6);
+  move(g, 0, 19.0, -0.5);
+  EXPECT_EQ(tr.observe(g, 0.7), 1u);
+
+  EscapeOptions bad;
+  bad.stream_width = 0.0;
+  EXPECT_THROW(EscapeTracker{bad}, std::invalid_argument);
+  bad.stream_width = 10.0;
+  bad.surface_left = kNaN;
+  EXPECT_THROW(EscapeTracker{bad}, std::invalid_argument);
+}
+
+// Many grains moving ballistically at constant vx from random places in the
+// stream, observed every call: exactly those whose path crosses an edge
+// between calls are recorded, each once, with its own vx.
+TEST(EscapeTracker, BallisticGrainsAreEachRecordedOnce) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> ux(20.0, 30.0), uv(-1.5, 1.5);
+  Grains g;
+  const int n = 2000;
+  for (int k = 0; k < n; ++k) put(g, ux(rng), 40.0, k % 2, uv(rng));
+  const std::vector<double> x0 = g.x, v0 = g.vx;
+  EscapeOptions o;
+  o.surface_left = o.surface_right = 30.0;
+  EscapeTracker tr(o);
+  const double dt = 0.01;
+  const int calls = 300;
+  for (int c = 0; c <= calls; ++c) {
+    for (int k = 0; k < n; ++k) g.x[static_cast<std::size_t>(k)] = x0[k] + v0[k] * c * dt;
+    tr.observe(g, c * dt);
+  }
+  for (int species : {0, 1}) {
+    std::vector<double> left, right;
+    for (int k = species; k < n; k += 2) {
+      const double x_end = x0[k] + v0[k] * calls * dt;
+      if (x_end < 20.0) left.push_back(v0[k]);
+      if (x_end > 30.0) right.push_back(v0[k]);
+    }
+    std::sort(left.begin(), left.end());
+    std::sort(right.begin(), right.end());
+    EXPECT_EQ(tr.cdf(Edge::left, species).values, left);
+    EXPECT_EQ(tr.cdf(Edge::right, species).values, right);
+    EXPECT_GT(left.size(), 50u);  // not vacuous
+  }
+}
+
+TEST(EmpiricalCdf, KnownSet) {
+  const EmpiricalCdf c({0.1, -0.5, -1.0, -0.2, -0.6});
+  EXPECT_EQ(c.values, (std::vector<double>{-1.0, -0.6, -0.5, -0.2, 0.1}));
+  EXPECT_DOUBLE_EQ(c.cdf(-0.5), 0.6);
+  EXPECT_DOUBLE_EQ(c.fraction_below(-0.5), 0.4);
+  EXPECT_DOUBLE_EQ(c.fraction_above(-0.5), 0.4);
+  EXPECT_DOUBLE_EQ(c.cdf(-2.0), 0.0);
+  EXPECT_DOUBLE_EQ(c.cdf(1.0), 1.0);
+  EXPECT_DOUBLE_EQ(c.fraction_above(0.0), 0.2);
+  const EmpiricalCdf e;
+  EXPECT_TRUE(std::isnan(e.cdf(0.0)));
+  EXPECT_TRUE(std::isnan(e.fraction_above(0.0)));
+}
+
+// The paper's test (sec. 3.1.2, figure 2g): the fraction of escapes faster
+// outwards than the critical speed sqrt(g d / 2), 0.5 for small grains and
+// 0.71 for large ones.
+TEST(EscapeTracker, FractionAboveTheCriticalSpeed) {
+  const double u_small = stair::critical_speed(0.5, 1.0), u_large = stair::critical_speed(1.0, 1.0);
+  EXPECT_NEAR(u_small, 0.5, 1e-15);
+  EXPECT_NEAR(u_large, std::sqrt(0.5), 1e-15);
+  const std::vector<double> small_v{-0.9, -0.7, -0.51, -0.5, -0.3, -0.1};
+  const std::vector<double> large_v{-0.8, -0.4, -0.3, -0.2, -0.1};
+  EscapeTracker tr;
+  Grains g;
+  for (std::size_t k = 0; k < small_v.size(); ++k) put(g, 20.5, 30, 1);
+  for (std::size_t k = 0; k < large_v.size(); ++k) put(g, 20.5, 30, 0);
+  put(g, 29.5, 30, 1);  // and two to the right
+  put(g, 29.5, 30, 1);
+  tr.observe(g, 3.0);
+  std::size_t k = 0;
+  for (double v : small_v) move(g, static_cast<std::int64_t>(k++), 19.5, v);
+  for (double v : large_v) move(g, static_cast<std::int64_t>(k++), 19.5, v);
+  move(g, static_cast<std::int64_t>(k++), 30.5, 0.7);
+  move(g, static_cast<std::int64_t>(k++), 30.5, 0.3);
+  tr.observe(g, 3.01);
+  EXPECT_DOUBLE_EQ(tr.fraction_outward_faster(Edge::left, 1, u_small), 0.5);  // 3 of 6
+  EXPECT_DOUBLE_EQ(tr.fraction_outward_faster(Edge::left, 0, u_large), 0.2);  // 1 of 5
+  EXPECT_DOUBLE_EQ(tr.fraction_outward_faster(Edge::right, 1, u_small), 0.5);
+  EXPECT_TRUE(std::isnan(tr.fraction_outward_faster(Edge::right, 0, u_large)));
+}
+
+TEST(EscapeTracker, OptionsForTheChannel) {
+  ChannelSpec ch;  // 2W = 50, d_E = 10
+  const EscapeOptions o = EscapeOptions::for_channel(ch, 44.0, 45.0);
+  EXPECT_EQ(o.stream_centre, 25.0);
+  EXPECT_EQ(o.stream_width, 10.0);
+  EXPECT_EQ(o.surface_left, 44.0);
+  EXPECT_EQ(o.surface_right, 45.0);
+}
+
+}  // namespace
+}  // namespace granflow::measure
