@@ -1,3 +1,6 @@
 # Benchmarks print figures; they are never part of the test suite.
 add_executable(bench_packing bench_packing.cpp)
 target_link_libraries(bench_packing PRIVATE granflow_engine granflow_warnings)
+
+add_executable(bench_channel bench_channel.cpp)
+target_link_libraries(bench_channel PRIVATE granflow_engine granflow_scenefile granflow_warnings)

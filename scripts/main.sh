@@ -7,5 +7,8 @@ bash scripts/setup.sh
 bash scripts/build.sh
 out="${OUT_DIR:-out}"
 mkdir -p "$out"
-./build/engine/granflow-engine run engine/scenes/settle.json -o "$out/settle.h5" --threads "$(nproc)"
-echo "results: $(realpath "$out/settle.h5")"
+# Passive waiting: an OpenMP thread that spins while the other core is busy
+# elsewhere stalls the step loop.
+OMP_WAIT_POLICY=passive ./build/engine/granflow-engine run engine/scenes/channel-reduced.json \
+  -o "$out/channel.h5" --threads "$(nproc)"
+echo "results: $(realpath "$out/channel.h5")"
