@@ -14,6 +14,8 @@
 #include "granflow/scene.hpp"
 #include "granflow/scenefile.hpp"
 
+#include "scene_errors.hpp"
+
 namespace granflow {
 namespace {
 
@@ -40,43 +42,13 @@ ChannelSpec& channel(Scene& s) { return *s.channel; }
 ::testing::AssertionResult refuses(Scene s, const std::string& field,
                                    const std::vector<std::string>& parts,
                                    const std::vector<std::string>& absent = {}) {
-  try {
-    validate(s);
-  } catch (const SceneError& e) {
-    const std::string what = e.what();
-    if (e.field() != field) {
-      return ::testing::AssertionFailure()
-             << "field() is \"" << e.field() << "\", expected \"" << field << "\": " << what;
-    }
-    for (const std::string& p : parts) {
-      if (what.find(p) == std::string::npos)
-        return ::testing::AssertionFailure() << "message lacks \"" << p << "\": " << what;
-    }
-    for (const std::string& p : absent) {
-      if (what.find(p) != std::string::npos)
-        return ::testing::AssertionFailure() << "message has \"" << p << "\": " << what;
-    }
-    return ::testing::AssertionSuccess() << what;
-  }
-  return ::testing::AssertionFailure() << "accepted; expected an error at " << field;
+  return testing::throws_scene_error([&] { validate(s); }, field, parts, absent);
 }
 
 // scene_from_json(json) throws a SceneError at `field` whose message contains `part`.
 ::testing::AssertionResult json_refuses(const std::string& json, const std::string& field,
                                         const std::string& part) {
-  try {
-    scene_from_json(json);
-  } catch (const SceneError& e) {
-    const std::string what = e.what();
-    if (e.field() != field) {
-      return ::testing::AssertionFailure()
-             << "field() is \"" << e.field() << "\", expected \"" << field << "\": " << what;
-    }
-    if (what.find(part) == std::string::npos)
-      return ::testing::AssertionFailure() << "message lacks \"" << part << "\": " << what;
-    return ::testing::AssertionSuccess() << what;
-  }
-  return ::testing::AssertionFailure() << "accepted; expected an error at " << field;
+  return testing::throws_scene_error([&] { scene_from_json(json); }, field, {part});
 }
 
 TEST(ChannelValidation, PaperScenePasses) {

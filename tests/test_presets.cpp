@@ -13,6 +13,8 @@
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
 
+#include "scene_errors.hpp"
+
 namespace granflow {
 namespace {
 
@@ -33,21 +35,7 @@ std::uint64_t count_of(const Scene& s, const std::string& species) {
 ::testing::AssertionResult refuses(const std::string& name, const PresetOptions& options,
                                    const std::string& field,
                                    const std::vector<std::string>& parts) {
-  try {
-    preset_scene(name, options);
-  } catch (const SceneError& e) {
-    const std::string what = e.what();
-    if (e.field() != field) {
-      return ::testing::AssertionFailure()
-             << "field() is \"" << e.field() << "\", expected \"" << field << "\": " << what;
-    }
-    for (const std::string& p : parts) {
-      if (what.find(p) == std::string::npos)
-        return ::testing::AssertionFailure() << "message lacks \"" << p << "\": " << what;
-    }
-    return ::testing::AssertionSuccess() << what;
-  }
-  return ::testing::AssertionFailure() << "accepted; expected an error at " << field;
+  return testing::throws_scene_error([&] { preset_scene(name, options); }, field, parts);
 }
 
 TEST(Presets, Names) { EXPECT_EQ(preset_names(), kNames); }

@@ -10,6 +10,8 @@
 
 #include "granflow/scene.hpp"
 
+#include "scene_errors.hpp"
+
 namespace granflow {
 namespace {
 
@@ -61,21 +63,7 @@ HertzMindlin& hertz_default(Scene& s) { return std::get<HertzMindlin>(s.contacts
 // contains every one of `parts`.
 ::testing::AssertionResult refuses(Scene s, const std::string& field,
                                    const std::vector<std::string>& parts) {
-  try {
-    validate(s);
-  } catch (const SceneError& e) {
-    const std::string what = e.what();
-    if (e.field() != field) {
-      return ::testing::AssertionFailure()
-             << "field() is \"" << e.field() << "\", expected \"" << field << "\": " << what;
-    }
-    for (const std::string& p : parts) {
-      if (what.find(p) == std::string::npos)
-        return ::testing::AssertionFailure() << "message lacks \"" << p << "\": " << what;
-    }
-    return ::testing::AssertionSuccess() << what;
-  }
-  return ::testing::AssertionFailure() << "accepted; expected an error at " << field;
+  return testing::throws_scene_error([&] { validate(s); }, field, parts);
 }
 
 TEST(SceneValidation, ValidScenePasses) {

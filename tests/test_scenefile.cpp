@@ -14,6 +14,8 @@
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
 
+#include "scene_errors.hpp"
+
 namespace granflow {
 namespace {
 
@@ -125,19 +127,7 @@ v1::Scene round_trip(const v1::Scene& p) { return parse_scene_json(scene_to_json
 // message contains `part`.
 ::testing::AssertionResult refuses(const std::string& json, const std::string& field,
                                    const std::string& part) {
-  try {
-    scene_from_json(json);
-  } catch (const SceneError& e) {
-    const std::string what = e.what();
-    if (e.field() != field) {
-      return ::testing::AssertionFailure()
-             << "field() is \"" << e.field() << "\", expected \"" << field << "\": " << what;
-    }
-    if (what.find(part) == std::string::npos)
-      return ::testing::AssertionFailure() << "message lacks \"" << part << "\": " << what;
-    return ::testing::AssertionSuccess() << what;
-  }
-  return ::testing::AssertionFailure() << "accepted; expected an error at " << field;
+  return testing::throws_scene_error([&] { scene_from_json(json); }, field, {part});
 }
 
 TEST(SceneFile, LinearSceneRoundTripsAndConverts) {
