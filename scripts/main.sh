@@ -11,4 +11,7 @@ mkdir -p "$out"
 # elsewhere stalls the step loop.
 OMP_WAIT_POLICY=passive ./build/engine/granflow-engine run engine/scenes/channel-reduced.json \
   -o "$out/channel.h5" --threads "$(nproc)"
-echo "results: $(realpath "$out/channel.h5")"
+echo "results: $(realpath "$out/channel.h5") (ParaView: $(realpath "$out/channel.xdmf"))"
+/usr/bin/python3 scripts/figures.py -o "$out/figures" --stair build/engine/granflow-stair \
+  "$out/channel.h5"
+echo "figures: $(realpath "$out/figures")"

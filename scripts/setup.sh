@@ -13,13 +13,16 @@ packages=(
   libsqlite3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
+  # ParaView and its pvpython (python3-paraview), for the test that opens the
+  # XDMF sidecar with ParaView's legacy XDMF reader; runs headless.
+  paraview python3-paraview
 )
-# Extra groups, asked for by name: `setup.sh paraview peers`.
+# Extra groups, asked for by name: `setup.sh peers` (the codes the peer
+# benchmark compares against).
 for extra in "$@"; do
   case "$extra" in
-    paraview) packages+=(paraview) ;;
     peers) packages+=(lammps liggghts openmpi-bin) ;;
-    *) echo "setup.sh: unknown package group '$extra' (known: paraview, peers)" >&2; exit 2 ;;
+    *) echo "setup.sh: unknown package group '$extra' (known: peers)" >&2; exit 2 ;;
   esac
 done
 

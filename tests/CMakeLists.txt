@@ -11,3 +11,118 @@ foreach(src ${granflow_test_sources})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
+
+# ---- output files opened by their consumers: ParaView and the figure script ----
+# make_sample_output writes small output files through the real writer, XDMF
+# and measurement code (a prescribed flow, no DEM), the fixture the checks use.
+add_executable(make_sample_output make_sample_output.cpp)
+target_link_libraries(make_sample_output PRIVATE granflow_engine granflow_warnings)
+set(granflow_sample_dir ${CMAKE_CURRENT_BINARY_DIR}/sample_output)
+add_test(NAME sample_output_setup
+         COMMAND ${CMAKE_COMMAND} -E make_directory ${granflow_sample_dir})
+add_test(NAME sample_output COMMAND make_sample_output ${granflow_sample_dir}/sample.h5)
+add_test(NAME sample_output_second
+         COMMAND make_sample_output ${granflow_sample_dir}/sample_fast.h5 0.25 0.6)
+set_tests_properties(sample_output_setup PROPERTIES FIXTURES_SETUP sample_dir)
+set_tests_properties(sample_output sample_output_second PROPERTIES
+                     FIXTURES_REQUIRED sample_dir FIXTURES_SETUP sample_output)
+
+# pvpython: Debian's paraview + python3-paraview (scripts/setup.sh). It runs
+# headless here with no display; QT_QPA_PLATFORM=offscreen keeps a stray
+# DISPLAY from mattering. Without pvpython the tests are skipped (exit 77),
+# loudly, not left out.
+find_program(GRANFLOW_PVPYTHON pvpython)
+set(granflow_pv_check ${CMAKE_CURRENT_SOURCE_DIR}/paraview_check.py)
+set(granflow_pv_tests paraview_opens_sample paraview_rejects_wrong_frame_count
+                      paraview_rejects_broken_sidecar)
+if(GRANFLOW_PVPYTHON)
+  add_test(NAME paraview_opens_sample
+           COMMAND ${GRANFLOW_PVPYTHON} ${granflow_pv_check} ${granflow_sample_dir}/sample.xdmf
+                   --frames 13 --grains 240 --bins 96
+                   --average ${granflow_sample_dir}/sample.average.xdmf --windows 3)
+  # The check fails when the file is not what it expects: a wrong frame count,
+  # and a sidecar whose positions are another dataset. (If making the broken
+  # copy fails, the test exits 0, which WILL_FAIL counts as a failure.)
+  add_test(NAME paraview_rejects_wrong_frame_count
+           COMMAND ${GRANFLOW_PVPYTHON} ${granflow_pv_check} ${granflow_sample_dir}/sample.xdmf
+                   --frames 12 --grains 240 --bins 96)
+  add_test(NAME paraview_rejects_broken_sidecar
+           COMMAND sh -c "sed 's|/particles/all/position/value|/particles/all/velocity/value|' \
+\"$1/sample.xdmf\" > \"$1/broken.xdmf\" || exit 0; exec \"$2\" \"$3\" \"$1/broken.xdmf\" \
+--h5 \"$1/sample.h5\" --frames 13 --grains 240 --bins 96"
+                   -- ${granflow_sample_dir} ${GRANFLOW_PVPYTHON} ${granflow_pv_check})
+  set_tests_properties(paraview_rejects_wrong_frame_count paraview_rejects_broken_sidecar
+                       PROPERTIES WILL_FAIL TRUE)
+else()
+  foreach(t ${granflow_pv_tests})
+    add_test(NAME ${t} COMMAND sh -c
+             "echo 'pvpython not found: apt-get install paraview python3-paraview' >&2; exit 77")
+  endforeach()
+endif()
+set_tests_properties(${granflow_pv_tests} PROPERTIES
+                     FIXTURES_REQUIRED sample_output ENVIRONMENT "QT_QPA_PLATFORM=offscreen"
+                     SKIP_RETURN_CODE 77 TIMEOUT 120)
+
+# scripts/figures.py on the two sample files: every panel drawn into PNGs.
+add_test(NAME figures_from_sample
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/figures_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/figures.py ${granflow_sample_dir}/figures
+                 ${granflow_sample_dir}/sample.h5 ${granflow_sample_dir}/sample_fast.h5
+                 --stair $<TARGET_FILE:granflow-stair>)
+set_tests_properties(figures_from_sample PROPERTIES FIXTURES_REQUIRED sample_output
+                     ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
+
+# granflow-engine run end to end on a channel scene small enough to settle at
+# once (60 grains, the settling criterion met at the first check): the fields,
+# windows, exit observables and fit in the file, opened by ParaView and h5py.
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/quick_channel.json [=[
+{"name": "quick-channel", "gravity": {"y": -1},
+ "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
+ "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
+ "run": {"time_step": 0.001, "duration": 1.0, "output_interval": 0.1},
+ "channel": {"width": 8, "height": 12, "depth": 3, "slot_width": 2,
+   "counts": [{"species": "large", "count": "30"}, {"species": "small", "count": "30"}],
+   "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01}}
+]=])
+add_test(NAME cli_channel_measurements
+         COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/quick_channel.json
+                 -o ${granflow_sample_dir}/cli.h5 --threads 1 --average-window 0.45
+                 --bin-size 2 --exit-region 2,6,0,3)
+set_tests_properties(cli_channel_measurements PROPERTIES FIXTURES_REQUIRED sample_dir
+                     FIXTURES_SETUP cli_output TIMEOUT 60)
+# 11 frames at t = 0, 0.1, ..., 1; windows of 0.45 end at the samples 0.5 and
+# 0.9 (6 and 4 samples), the partial last one holds t = 1; 4 x 6 bins.
+add_test(NAME cli_channel_layout
+         COMMAND /usr/bin/python3 -c [=[
+import sys, h5py, numpy as np
+f = h5py.File(sys.argv[1], "r")
+assert f["fields/ux/value"].shape == (11, 6, 4), f["fields/ux/value"].shape
+a = f["fields_average/ux"]
+assert list(a["samples"][()]) == [6, 4, 1], list(a["samples"][()])
+assert np.isclose(a["t_last"][-1], 1.0) and np.isclose(a["t_first"][1], 0.6), a["t_last"][()]
+assert list(f["fields"].attrs["x_edges"]) == [0, 2, 4, 6, 8]
+for name in ("exit_n_large", "exit_n_small", "exit_difference"):
+    assert f[f"observables/{name}/value"].shape == (11,), name
+n_l, n_s = (f[f"observables/exit_n_{k}/value"][()] for k in ("large", "small"))
+d = f["observables/exit_difference/value"][()]
+ok = n_l + n_s > 0
+assert np.allclose(d[ok], ((n_l - n_s) / (n_l + n_s))[ok]) and np.all(np.isnan(d[~ok]))
+e = dict(f["observables/exit_difference"].attrs)
+for key in ("fit_model", "fit_samples", "fit_converged"):
+    assert key in e, key
+assert e["fit_converged"] == 0 or all(k in e for k in ("fit_a", "fit_b_lo", "fit_rss"))
+print("cli_channel_layout: fields, windows, exit observables and fit attributes as documented")
+]=] ${granflow_sample_dir}/cli.h5)
+add_test(NAME cli_channel_h5md_layout
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/h5md_check.py
+                 ${granflow_sample_dir}/cli.h5)
+set_tests_properties(cli_channel_layout cli_channel_h5md_layout PROPERTIES
+                     FIXTURES_REQUIRED cli_output)
+if(GRANFLOW_PVPYTHON)
+  add_test(NAME paraview_opens_cli_output
+           COMMAND ${GRANFLOW_PVPYTHON} ${granflow_pv_check} ${granflow_sample_dir}/cli.xdmf
+                   --frames 11 --grains 60 --bins 24
+                   --average ${granflow_sample_dir}/cli.average.xdmf --windows 3)
+  set_tests_properties(paraview_opens_cli_output PROPERTIES FIXTURES_REQUIRED cli_output
+                       ENVIRONMENT "QT_QPA_PLATFORM=offscreen" TIMEOUT 120)
+endif()

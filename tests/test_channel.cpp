@@ -204,5 +204,26 @@ TEST(Insert, SceneWithoutInsertsHasNoInsertCode) {
   EXPECT_EQ(names, (std::set<std::string>{"grain-grain", "grain-wall", "grain-plate"}));
 }
 
+// A frictionless scene keeps no tangential history anywhere; a frictional one
+// keeps one entry per listed contact.
+TEST(Assembly, FrictionlessSceneKeepsNoTangentialHistory) {
+  for (double mu : {0.0, 0.5}) {
+    Scene s = small_channel(50);
+    s.channel->inserts = {{8.0, 10.0, 5.0}};
+    LinearSpringDashpot l;
+    l.mu = mu;
+    s.contacts.default_law = l;
+    Simulation sim(s);
+    ChannelProtocol protocol(sim);
+    protocol.place_inserts();
+    sim.advance(2000);
+    EXPECT_EQ(sim.frictional(), mu > 0.0);
+    for (const auto& t : sim.terms()) {
+      if (mu == 0.0) EXPECT_EQ(t->history_size(), 0u) << t->name();
+      else EXPECT_EQ(t->history_size(), t->list_size()) << t->name();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace granflow

@@ -1,7 +1,8 @@
 // H5mdWriter: every dataset read back with the HDF5 C API and compared exactly
 // (values are copied, never computed, so equality is the right test), grains
 // permuted between frames to check id ordering, a run killed by SIGKILL, and
-// the errors.
+// the errors; binned fields and their window averages likewise, the XDMF
+// sidecars following every write, observable attributes, and no file lock.
 #include "granflow/h5md_writer.hpp"
 
 #include <gtest/gtest.h>
@@ -9,13 +10,19 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
+#include <limits>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "granflow/xdmf.hpp"
 
 namespace granflow {
 namespace {
@@ -531,6 +538,358 @@ TEST_F(H5mdWriterTest, H5pyReadsTheLayout) {
   { H5mdWriter w(path_, test_box(), kSceneJson); write_run(w, g, 3); }
   const std::string command =
       std::string("/usr/bin/python3 ") + source + "/tests/h5md_check.py " + path_;
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+}
+
+// ---- binned fields -------------------------------------------------------------
+
+// A 4 x 3 grid from (-1, 0); the test box is 50 x 60 x 20 (depth 20).
+measure::BinGrid field_grid() {
+  measure::BinGrid g;
+  g.x0 = -1.0;
+  g.x1 = 7.0;
+  g.y0 = 0.0;
+  g.y1 = 4.5;
+  g.nx = 4;
+  g.ny = 3;
+  g.periodic_y = true;
+  return g;
+}
+
+// Every value a function of (field, frame, bin); NaN in bin 5 of every field
+// but the counts (an empty bin), to see that NaN survives.
+double field_value(std::size_t field, int frame, std::size_t bin) {
+  if (bin == 5 && field > 2) return std::numeric_limits<double>::quiet_NaN();
+  return 100.0 * static_cast<double>(field) + frame + 1e-3 * static_cast<double>(bin) + 1.0 / 3.0;
+}
+
+measure::FieldSample make_sample(int frame) {
+  measure::FieldSample s;
+  s.grid = field_grid();
+  s.time = -1.0;  // not what the writer stores: it takes the time it is given
+  for (std::size_t f = 0; f < measure::kFieldCount; ++f) {
+    s.values[f].resize(s.grid.size());
+    for (std::size_t b = 0; b < s.grid.size(); ++b) s.values[f][b] = field_value(f, frame, b);
+  }
+  return s;
+}
+
+double field_time(int frame) { return 0.5 * frame + 0.1; }
+
+measure::FieldAverage make_average(int window) {
+  measure::FieldAverage a;
+  a.grid = field_grid();
+  a.samples = static_cast<std::size_t>(10 + window);
+  a.t_first = 125.0 * window;
+  a.t_last = 125.0 * window + 124.5;
+  a.confidence = 0.95;
+  const std::size_t n = a.grid.size();
+  for (std::size_t f = 0; f < measure::kFieldCount; ++f) {
+    a.count[f].resize(n);
+    a.mean[f].resize(n);
+    a.sem[f].resize(n);
+    a.half_width[f].resize(n);
+    for (std::size_t b = 0; b < n; ++b) {
+      a.count[f][b] = static_cast<std::int64_t>(f * 1000 + b) + window;
+      a.mean[f][b] = field_value(f, window, b);
+      a.sem[f][b] = 0.5 * field_value(f, window, b);
+      a.half_width[f][b] = 1.96 * field_value(f, window, b);
+    }
+  }
+  for (std::size_t b = 0; b < n; ++b) {
+    a.shear_rate_of_mean.push_back(-1.0 * static_cast<double>(b) - window);
+    a.fraction_large_of_counts.push_back(0.01 * static_cast<double>(b) + window);
+    a.fraction_small_of_counts.push_back(1.0 - 0.01 * static_cast<double>(b) + window);
+  }
+  return a;
+}
+
+// Expects exactly `frames` field frames as make_sample wrote them.
+void expect_fields(const File& file, int frames) {
+  const auto uf = static_cast<hsize_t>(frames);
+  const std::size_t bins = field_grid().size();
+  for (std::size_t f = 0; f < measure::kFieldCount; ++f) {
+    const std::string base = "/fields/" + std::string(measure::field_name(measure::kAllFields[f]));
+    SCOPED_TRACE(base);
+    ASSERT_EQ(dims_of(file, base + "/value"), (std::vector<hsize_t>{uf, 3, 4}));
+    const auto value = doubles(file, base + "/value");
+    for (int k = 0; k < frames; ++k)
+      for (std::size_t b = 0; b < bins; ++b) {
+        const double expected = field_value(f, k, b);
+        const double got = value[static_cast<std::size_t>(k) * bins + b];
+        if (std::isnan(expected))
+          EXPECT_TRUE(std::isnan(got)) << "frame " << k << " bin " << b;
+        else
+          EXPECT_EQ(got, expected) << "frame " << k << " bin " << b;
+      }
+    const auto steps = int64s(file, base + "/step");
+    const auto times = doubles(file, base + "/time");
+    ASSERT_EQ(steps.size(), uf);
+    ASSERT_EQ(times.size(), uf);
+    for (int k = 0; k < frames; ++k) {
+      EXPECT_EQ(steps[static_cast<std::size_t>(k)], step_of(k));
+      EXPECT_EQ(times[static_cast<std::size_t>(k)], field_time(k));
+    }
+  }
+}
+
+TEST_F(H5mdWriterTest, FieldsRoundTripExactlyWithTheGridAndUnits) {
+  Grains g = make_grains(4);
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    for (int k = 0; k < 3; ++k) {
+      set_frame_state(g, k);
+      w.write_frame(step_of(k), time_of(k), g, observables_of(k));
+      w.write_fields(step_of(k), field_time(k), make_sample(k));
+    }
+    EXPECT_EQ(w.field_frames(), 3);
+    EXPECT_EQ(w.frames(), 3);
+  }
+  expect_frames(path_, 4, 3);  // the particle frames are untouched by the fields
+  File file(path_);
+  expect_fields(file, 3);
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields", "x_edges", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{-1.0, 1.0, 3.0, 5.0, 7.0}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields", "y_edges", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{0.0, 1.5, 3.0, 4.5}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields", "bin_size", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{2.0, 1.5}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields", "depth", H5T_NATIVE_DOUBLE),
+            std::vector<double>{20.0});
+  const std::vector<std::pair<std::string, std::string>> units = {
+      {"/fields/count_large/value", "1"},    {"/fields/fraction_small/value", "1"},
+      {"/fields/solids_fraction/value", "1"}, {"/fields/uy/value", "sqrt(g d_p)"},
+      {"/fields/speed/value", "sqrt(g d_p)"}, {"/fields/T/value", "g d_p"},
+      {"/fields/Ty_minus_Tx/value", "g d_p"}, {"/fields/shear_rate/value", "sqrt(g/d_p)"},
+      {"/fields/ux/time", "sqrt(d_p/g)"}};
+  for (const auto& [object, unit] : units)
+    EXPECT_EQ(string_attribute(file, object, "unit"), std::vector<std::string>{unit}) << object;
+  EXPECT_EQ(stored_type_class(file, "/fields/ux/value"), H5T_FLOAT);
+  EXPECT_EQ(stored_type_size(file, "/fields/ux/value"), 8u);
+  EXPECT_FALSE(exists(file, "/fields_average"));
+}
+
+TEST_F(H5mdWriterTest, FieldAveragesRoundTripExactly) {
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    w.write_fields(step_of(0), field_time(0), make_sample(0));
+    w.write_field_average(make_average(0));
+    w.write_field_average(make_average(1));
+    EXPECT_EQ(w.average_windows(), 2);
+  }
+  File file(path_);
+  const std::size_t bins = field_grid().size();
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields_average", "confidence", H5T_NATIVE_DOUBLE),
+            std::vector<double>{0.95});
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields_average", "bin_size", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{2.0, 1.5}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/fields_average", "depth", H5T_NATIVE_DOUBLE),
+            std::vector<double>{20.0});
+  auto same = [](double got, double expected) {
+    return std::isnan(expected) ? std::isnan(got) : got == expected;
+  };
+  for (std::size_t f = 0; f < measure::kFieldCount; ++f) {
+    const std::string base =
+        "/fields_average/" + std::string(measure::field_name(measure::kAllFields[f]));
+    SCOPED_TRACE(base);
+    EXPECT_EQ(doubles(file, base + "/t_first"), (std::vector<double>{0.0, 125.0}));
+    EXPECT_EQ(doubles(file, base + "/t_last"), (std::vector<double>{124.5, 249.5}));
+    EXPECT_EQ(int64s(file, base + "/samples"), (std::vector<std::int64_t>{10, 11}));
+    for (const char* name : {"mean", "sem", "half_width", "count"})
+      ASSERT_EQ(dims_of(file, base + "/" + name), (std::vector<hsize_t>{2, 3, 4})) << name;
+    const auto mean = doubles(file, base + "/mean");
+    const auto sem = doubles(file, base + "/sem");
+    const auto half = doubles(file, base + "/half_width");
+    const auto count = int64s(file, base + "/count");
+    for (int w = 0; w < 2; ++w) {
+      const measure::FieldAverage a = make_average(w);
+      for (std::size_t b = 0; b < bins; ++b) {
+        const std::size_t at = static_cast<std::size_t>(w) * bins + b;
+        EXPECT_TRUE(same(mean[at], a.mean[f][b])) << "window " << w << " bin " << b;
+        EXPECT_TRUE(same(sem[at], a.sem[f][b])) << "window " << w << " bin " << b;
+        EXPECT_TRUE(same(half[at], a.half_width[f][b])) << "window " << w << " bin " << b;
+        EXPECT_EQ(count[at], a.count[f][b]) << "window " << w << " bin " << b;
+      }
+    }
+  }
+  struct Derived {
+    const char* name;
+    std::vector<double> measure::FieldAverage::*member;
+  };
+  using A = measure::FieldAverage;
+  for (const Derived& d : {Derived{"shear_rate_of_mean", &A::shear_rate_of_mean},
+                           Derived{"fraction_large_of_counts", &A::fraction_large_of_counts},
+                           Derived{"fraction_small_of_counts", &A::fraction_small_of_counts}}) {
+    const std::string base = std::string("/fields_average/") + d.name;
+    SCOPED_TRACE(base);
+    EXPECT_FALSE(exists(file, base + "/sem"));
+    EXPECT_EQ(int64s(file, base + "/samples"), (std::vector<std::int64_t>{10, 11}));
+    const auto mean = doubles(file, base + "/mean");
+    ASSERT_EQ(mean.size(), 2 * bins);
+    for (int w = 0; w < 2; ++w)
+      for (std::size_t b = 0; b < bins; ++b)
+        EXPECT_EQ(mean[static_cast<std::size_t>(w) * bins + b], (make_average(w).*d.member)[b]);
+  }
+  EXPECT_EQ(string_attribute(file, "/fields_average/shear_rate_of_mean/mean", "unit"),
+            std::vector<std::string>{"sqrt(g/d_p)"});
+}
+
+TEST_F(H5mdWriterTest, KilledRunAfterAFieldsFrameLeavesEveryFrame) {
+  std::fflush(nullptr);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      Grains g = make_grains(4);
+      H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.xdmf = true});
+      for (int k = 0; k < 2; ++k) {
+        set_frame_state(g, k);
+        w.write_frame(step_of(k), time_of(k), g, observables_of(k));
+        w.write_fields(step_of(k), field_time(k), make_sample(k));
+      }
+      w.write_field_average(make_average(0));
+      std::raise(SIGKILL);
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
+  ASSERT_EQ(WTERMSIG(status), SIGKILL);
+  expect_frames(path_, 4, 2);
+  File file(path_);
+  expect_fields(file, 2);
+  EXPECT_EQ(dims_of(file, "/fields_average/T/mean"), (std::vector<hsize_t>{1, 3, 4}));
+  // The sidecars name exactly what the file holds.
+  const std::string xdmf = xdmf::sidecar_path(path_);
+  std::ifstream in(xdmf);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string doc = ss.str();
+  EXPECT_NE(doc.find("Dimensions=\"2 4 3\" NumberType=\"Float\""), std::string::npos) << doc;
+  EXPECT_NE(doc.find("Dimensions=\"2 3 4\" NumberType=\"Float\""), std::string::npos) << doc;
+  std::remove(xdmf.c_str());
+  std::remove(xdmf::sidecar_path(path_, ".average.xdmf").c_str());
+}
+
+TEST_F(H5mdWriterTest, XdmfSidecarsFollowEveryWrite) {
+  const std::string xdmf = xdmf::sidecar_path(path_);
+  const std::string average = xdmf::sidecar_path(path_, ".average.xdmf");
+  auto text = [](const std::string& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  auto count = [](const std::string& t, const std::string& what) {
+    std::size_t n = 0;
+    for (std::size_t at = t.find(what); at != std::string::npos; at = t.find(what, at + 1)) ++n;
+    return n;
+  };
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.xdmf = true});
+    EXPECT_EQ(w.xdmf_path(), xdmf);
+    EXPECT_EQ(w.xdmf_average_path(), average);
+    EXPECT_EQ(count(text(xdmf), "<Grid"), 0u);  // written at once, empty
+    Grains g = make_grains(4);
+    w.write_frame(step_of(0), time_of(0), g, {});
+    EXPECT_EQ(count(text(xdmf), "<Grid Name=\"particles\" GridType=\"Uniform\""), 1u);
+    EXPECT_EQ(count(text(xdmf), "<Grid Name=\"fields\""), 0u);
+    w.write_fields(step_of(0), field_time(0), make_sample(0));
+    w.write_frame(step_of(1), time_of(1), g, {});
+    const std::string t = text(xdmf);
+    EXPECT_EQ(count(t, "<Grid Name=\"particles\" GridType=\"Uniform\""), 2u);
+    EXPECT_EQ(count(t, "<Grid Name=\"fields\" GridType=\"Uniform\""), 1u);
+    EXPECT_EQ(count(t, "Center=\"Cell\""), measure::kFieldCount);
+    // Bins from the grid, the depth and z origin from the box (lo.z = 2.5).
+    EXPECT_NE(t.find("Format=\"XML\">2.5 0 -1</DataItem>"), std::string::npos) << t;
+    EXPECT_NE(t.find("Format=\"XML\">20 1.5 2</DataItem>"), std::string::npos) << t;
+    EXPECT_NE(t.find(">" + xdmf::file_name(path_) + ":/fields/shear_rate/value<"),
+              std::string::npos);
+    EXPECT_EQ(::access(average.c_str(), F_OK), -1);  // no window yet
+    w.write_field_average(make_average(0));
+    const std::string a = text(average);
+    EXPECT_EQ(count(a, "<Grid Name=\"fields_average\" GridType=\"Uniform\""), 1u);
+    EXPECT_NE(a.find("<Time Value=\"62.25\"/>"), std::string::npos) << a;  // mid-window
+    EXPECT_EQ(count(a, "Center=\"Cell\""), measure::kFieldCount + 3);
+    EXPECT_NE(a.find(":/fields_average/fraction_large_of_counts/mean<"), std::string::npos);
+  }
+  EXPECT_EQ(::access((xdmf + ".tmp").c_str(), F_OK), -1);
+  std::remove(xdmf.c_str());
+  std::remove(average.c_str());
+}
+
+TEST_F(H5mdWriterTest, FieldGridChangesAndShortArraysThrowAndTheWriterGoesOn) {
+  H5mdWriter w(path_, test_box(), kSceneJson);
+  w.write_fields(0, 0.0, make_sample(0));
+  measure::FieldSample other = make_sample(1);
+  other.grid.nx = 8;
+  try {
+    w.write_fields(1, 0.1, other);
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("8 x 3"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("4 x 3"), std::string::npos) << e.what();
+  }
+  measure::FieldSample short_one = make_sample(1);
+  short_one.values[3].pop_back();
+  EXPECT_THROW(w.write_fields(1, 0.1, short_one), std::invalid_argument);
+  measure::FieldAverage bad = make_average(0);
+  bad.fraction_large_of_counts.clear();
+  EXPECT_THROW(w.write_field_average(bad), std::invalid_argument);
+  measure::FieldAverage other_grid = make_average(0);
+  other_grid.grid.y1 = 9.0;
+  EXPECT_THROW(w.write_field_average(other_grid), std::invalid_argument);
+  w.write_fields(1, field_time(1), make_sample(1));
+  EXPECT_EQ(w.field_frames(), 2);
+  File file(path_);
+  EXPECT_EQ(dims_of(file, "/fields/ux/value"), (std::vector<hsize_t>{2, 3, 4}));
+  EXPECT_FALSE(exists(file, "/fields_average"));
+}
+
+TEST_F(H5mdWriterTest, ObservableAttributesAreSetAndReplaced) {
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    Grains g = make_grains(2);
+    EXPECT_THROW(w.set_observable_attributes("kinetic_energy", {}), std::invalid_argument);
+    w.write_frame(0, 0.0, g, observables_of(0));
+    w.set_observable_attributes("exit_count", {{{"fit_a", 0.5}, {"fit_b", 2.0}},
+                                               {{"fit_model", "b (1 - exp(-a t))"}}});
+    w.set_observable_attributes("exit_count", {{{"fit_a", 0.25}}, {{"fit_b", "replaced"}}});
+    try {
+      w.set_observable_attributes("nonexistent", {{{"x", 1.0}}, {}});
+      ADD_FAILURE() << "no exception";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("nonexistent"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(w.set_observable_attributes("exit_count", {{{"", 1.0}}, {}}),
+                 std::invalid_argument);
+    w.write_frame(1, 0.1, g, observables_of(1));  // the writer goes on
+  }
+  File file(path_);
+  const std::string o = "/observables/exit_count";
+  EXPECT_EQ(numeric_attribute<double>(file, o, "fit_a", H5T_NATIVE_DOUBLE),
+            std::vector<double>{0.25});
+  EXPECT_EQ(string_attribute(file, o, "fit_b"), std::vector<std::string>{"replaced"});
+  EXPECT_EQ(string_attribute(file, o, "fit_model"),
+            std::vector<std::string>{"b (1 - exp(-a t))"});
+  EXPECT_EQ(doubles(file, o + "/value"), (std::vector<double>{0.0, 3.0}));
+}
+
+// Another process (h5py) opens the file while the writer still has it open,
+// with lock_file = false (as the CLI writes).
+TEST_F(H5mdWriterTest, AnotherProcessReadsWhileAnUnlockedWriterIsOpen) {
+  if (std::system("/usr/bin/python3 -c 'import h5py' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "python3 with h5py not available";
+  H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.lock_file = false});
+  Grains g = make_grains(4);
+  w.write_frame(0, 0.0, g, {});
+  w.write_fields(0, 0.0, make_sample(0));
+  const std::string command =
+      "env -u HDF5_USE_FILE_LOCKING /usr/bin/python3 -c \"import sys, h5py; "
+      "f = h5py.File(sys.argv[1], 'r'); "
+      "sys.exit(0 if f['fields/ux/value'].shape == (1, 3, 4) else 1)\" " + path_;
   EXPECT_EQ(std::system(command.c_str()), 0) << command;
 }
 

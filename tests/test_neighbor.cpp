@@ -7,6 +7,7 @@
 #include <random>
 #include <set>
 
+#include "granflow/parallel.hpp"
 #include "scene_builders.hpp"
 
 namespace granflow {
@@ -44,9 +45,9 @@ Pairs brute_force(const Simulation& sim, double extra) {
 
 // A dense bidisperse gas in a box periodic on all three axes, with random
 // velocities: grains cross every face and move many skins.
-Scene periodic_gas(std::array<bool, 3> periodic) {
+Scene periodic_gas(std::array<bool, 3> periodic, double scale = 1.0) {
   Scene s;
-  s.box.lo = Vec3(-3, 0, 1), s.box.hi = Vec3(4, 6.5, 6);
+  s.box.lo = Vec3(-3, 0, 1) * scale, s.box.hi = Vec3(4, 6.5, 6) * scale;
   s.box.periodic = periodic;
   s.gravity = Vec3::Zero();
   s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
@@ -62,7 +63,8 @@ Scene periodic_gas(std::array<bool, 3> periodic) {
   s.contacts.default_law = l;
   RandomFill f;
   f.lo = s.box.lo, f.hi = s.box.hi;
-  f.counts = {{"large", 40}, {"small", 60}};
+  const auto volume = static_cast<std::uint64_t>(scale * scale * scale);
+  f.counts = {{"large", 40 * volume}, {"small", 60 * volume}};
   f.seed = 11;
   s.fills = {f};
   s.run.time_step = 2e-4;
@@ -124,13 +126,16 @@ TEST(NeighborList, GrainOnThePeriodicFaceMeetsItsImageNeighbour) {
 }
 
 // Runs with 1 and 2 threads agree to round-off: the lists are identical and
-// only the order in which forces are summed differs.
+// only the order in which forces are summed differs. 4000 grains, so that the
+// engine does split the loops (it keeps worlds under kGrainsPerThread per
+// thread on one thread).
 TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
   auto run = [](int threads) {
     omp_set_num_threads(threads);
-    Scene s = periodic_gas({false, true, true});
+    Scene s = periodic_gas({false, true, true}, 3.42);
     s.gravity = Vec3(0, -1, 0);
     Simulation sim(s);
+    EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
     kick(sim, 9);
     sim.advance(300);
     std::vector<Vec3> x(sim.grains().size());

@@ -1,46 +1,72 @@
 // granflow-engine: runs a scene file with the engine alone, no server.
 //
-//   granflow-engine run SCENE.json -o OUT.h5 [--threads N]
+//   granflow-engine run SCENE.json -o OUT.h5 [--threads N] [MEASUREMENT FLAGS]
 //   granflow-engine run --preset NAME [--depth B] [--duration T] [--output-interval DT]
-//                       [--seed S] -o OUT.h5 [--threads N]
+//                       [--seed S] -o OUT.h5 [--threads N] [MEASUREMENT FLAGS]
 //   granflow-engine check SCENE.json       validate, print grains and time scales
 //   granflow-engine preset NAME [--depth B] [--duration T]   print the preset's scene JSON
 //   granflow-engine presets                list the presets
 //
 // A channel scene runs its protocol: fill and settle with the slot closed,
 // place the inserts, open the slot, then flow for run.duration (the output
-// clock starts when the slot opens).
+// clock starts when the slot opens). Every frame of the flow also records the
+// paper's measurements (docs/measurements.md): the binned fields, their
+// averages over windows, and the composition of the exit region, whose
+// (n_l - n_s)(t) is fitted with b (1 - e^{-a t}) at the end. Measurement flags
+// (channel scenes only):
+//   --bin-size D           bins of D x D in x-y [d_p] (default 2, the paper's)
+//   --average-window T     averaging window [sqrt(d_p/g)] (default 125, the paper's)
+//   --exit-region x0,x1,y0,y1   the exit region [d_p]
+//                          (default [W - d_E/2, W + d_E/2] x [0, d_E])
+// OUT.xdmf (and OUT.average.xdmf) beside OUT.h5 let ParaView open the file.
 //
 // Exit codes: 0 success, 1 the run failed, 2 bad command line or scene.
 #include <omp.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <functional>
+#include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "granflow/channel.hpp"
 #include "granflow/h5md_writer.hpp"
+#include "granflow/measure/exponential_fit.hpp"
+#include "granflow/measure/fields.hpp"
 #include "granflow/scenefile.hpp"
-#include "granflow/v1/scene.pb.h"
 #include "granflow/simulation.hpp"
+#include "granflow/v1/scene.pb.h"
 
 using namespace granflow;
 
 namespace {
 
+// What the flow of a channel scene measures (the measurement flags).
+struct MeasureOptions {
+  double bin_size = measure::kPaperBinSize;       // [d_p]
+  double average_window = measure::kPaperWindow;  // [sqrt(d_p/g)]
+  std::optional<measure::Region> exit_region;     // absent: default_exit_region()
+};
+
 int usage() {
-  std::fprintf(stderr,
-               "usage: granflow-engine run SCENE.json -o OUT.h5 [--threads N]\n"
-               "       granflow-engine run --preset NAME [--depth B] [--duration T]\n"
-               "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
-               "       granflow-engine check SCENE.json\n"
-               "       granflow-engine preset NAME [--depth B] [--duration T]\n"
-               "       granflow-engine presets\n");
+  std::fprintf(
+      stderr,
+      "usage: granflow-engine run SCENE.json -o OUT.h5 [--threads N]\n"
+      "       granflow-engine run --preset NAME [--depth B] [--duration T]\n"
+      "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
+      "       measurement flags of run (channel scenes): [--bin-size D]\n"
+      "                           [--average-window T] [--exit-region x0,x1,y0,y1]\n"
+      "       granflow-engine check SCENE.json\n"
+      "       granflow-engine preset NAME [--depth B] [--duration T]\n"
+      "       granflow-engine presets\n");
   return 2;
 }
 
@@ -55,20 +81,19 @@ std::string read_text(const std::string& path) {
 Observables observe(const Simulation& sim, const ChannelProtocol* channel) {
   const Energies e = sim.energies();
   const ContactStats c = sim.contact_stats();
-  Observables out = {{"kinetic_energy", e.kinetic()},
-          {"translational_energy", e.translational},
-          {"rotational_energy", e.rotational},
-          {"elastic_energy", e.elastic},
-          {"potential_energy", e.potential},
-          {"contacts", static_cast<double>(c.contacts)},
-          {"max_overlap_ratio", c.max_overlap_ratio}};
+  Observables out = {
+      {"kinetic_energy", e.kinetic()},           {"translational_energy", e.translational},
+      {"rotational_energy", e.rotational},       {"elastic_energy", e.elastic},
+      {"potential_energy", e.potential},         {"contacts", static_cast<double>(c.contacts)},
+      {"max_overlap_ratio", c.max_overlap_ratio}};
   if (channel) {
     const double h = bed_height(sim);
     out.emplace_back("discharged_grains", static_cast<double>(channel->discharged()));
     out.emplace_back("discharged_mass", channel->discharged_mass());
     out.emplace_back("bed_height", h);
     // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the surface.
-    out.emplace_back("bulk_solids_fraction", h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0) : 0.0);
+    out.emplace_back("bulk_solids_fraction",
+                     h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0) : 0.0);
   }
   return out;
 }
@@ -82,60 +107,226 @@ void print_time_scales(const Simulation& sim) {
                r.fraction, r.pairs.empty() ? 0.0 : r.pairs[r.shortest].t_limit);
 }
 
-int run(const std::string& json, const std::string& out_path, int threads) {
+// The paper's exit region (its fig. 8e, green): the exit stream just above the
+// slot, x in [W - d_E/2, W + d_E/2], y in [0, d_E], all z.
+measure::Region default_exit_region(const ChannelSpec& c) {
+  const double w = 0.5 * c.width, half = 0.5 * c.slot_width;
+  return {w - half, w + half, 0.0, c.slot_width};
+}
+
+// Large and small by diameter; a scene whose species all have one diameter has
+// neither (every species "other": fractions and the exit composition are NaN).
+measure::SpeciesClasses size_classes(const Scene& scene) {
+  try {
+    return measure::SpeciesClasses::by_diameter(scene.species);
+  } catch (const std::invalid_argument&) {
+    spdlog::warn(
+        "all species have one diameter: no large and small grains, so the number "
+        "fractions and the exit composition are NaN");
+    return {std::vector<measure::SizeClass>(scene.species.size(), measure::SizeClass::other)};
+  }
+}
+
+// Bins of the asked size over the box; stretched (and said so) when the box is
+// not a whole number of them.
+measure::BinGrid bin_grid(const Box& box, double size) {
+  try {
+    return measure::make_bin_grid(box, size, measure::BinFit::exact);
+  } catch (const std::invalid_argument&) {
+    const measure::BinGrid g = measure::make_bin_grid(box, size, measure::BinFit::stretch);
+    spdlog::warn("bin size {:.4g} does not divide the box {:.4g} x {:.4g}: bins of {:.4g} x {:.4g}",
+                 size, box.length().x(), box.length().y(), g.dx(), g.dy());
+    return g;
+  }
+}
+
+// The flow measurements of a channel scene: per frame the binned fields and
+// the exit region's composition; per window the fields' averages; at the end
+// the fit of (n_l - n_s)(t).
+class ChannelMeasurements {
+ public:
+  ChannelMeasurements(const Scene& scene, const MeasureOptions& options)
+      : classes_(size_classes(scene)),
+        sampler_(bin_grid(scene.box, options.bin_size), classes_, scene.box.length().z()),
+        averager_(sampler_.grid()),
+        window_(options.average_window),
+        window_end_(options.average_window),
+        exit_(options.exit_region.value_or(default_exit_region(*scene.channel))) {
+    const measure::BinGrid& g = sampler_.grid();
+    spdlog::info(
+        "fields: {} x {} bins of {:.4g} x {:.4g}, averaged over windows of {:.4g}; "
+        "exit region x [{:.4g}, {:.4g}) y [{:.4g}, {:.4g})",
+        g.nx, g.ny, g.dx(), g.dy(), window_, exit_.x0, exit_.x1, exit_.y0, exit_.y1);
+  }
+
+  // Appends the exit region's composition to `out` and keeps its series.
+  void observe(const Simulation& sim, Observables& out) {
+    const measure::RegionComposition c = measure::region_composition(sim.grains(), classes_, exit_);
+    out.emplace_back("exit_n_large", static_cast<double>(c.n_large));
+    out.emplace_back("exit_n_small", static_cast<double>(c.n_small));
+    out.emplace_back("exit_difference", c.difference);
+    if (std::isfinite(c.difference)) {
+      times_.push_back(sim.time());
+      difference_.push_back(c.difference);
+    }
+  }
+
+  // Samples and writes the fields; writes the window when this sample ends it.
+  void write_fields(const Simulation& sim, H5mdWriter& out) {
+    const measure::FieldSample& sample = sampler_.sample(sim.grains(), sim.time());
+    out.write_fields(sim.step_index(), sim.time(), sample);
+    averager_.add(sample);
+    // A window [k w, (k + 1) w] ends with the first sample at or after its end
+    // (to rounding of the clock); the sample at t = 0 opens the first.
+    const double tolerance = 1e-9 * std::max(1.0, window_);
+    if (sim.time() < window_end_ - tolerance) return;
+    write_window(out);
+    while (window_end_ <= sim.time() + tolerance) window_end_ += window_;
+  }
+
+  // The partial last window, if it has samples, and the fit of the exit series.
+  void finish(H5mdWriter& out) {
+    if (averager_.samples() > 0) write_window(out);
+    out.set_observable_attributes("exit_difference", fit_exit_difference());
+  }
+
+ private:
+  void write_window(H5mdWriter& out) {
+    const measure::FieldAverage avg = averager_.average(0.95);
+    out.write_field_average(avg);
+    spdlog::info("fields averaged over t [{:.4g}, {:.4g}]: {} samples", avg.t_first, avg.t_last,
+                 avg.samples);
+    averager_.reset();
+  }
+
+  // (n_l - n_s)(t) = b (1 - e^{-a t}), unweighted over every frame with a
+  // classified grain in the region. The limits treat frames as independent;
+  // successive frames are correlated, so they are optimistic.
+  ObservableAttributes fit_exit_difference() const {
+    ObservableAttributes a;
+    a.texts.emplace_back("fit_model", "b (1 - exp(-a t))");
+    try {
+      const fit::ExponentialFit f = fit::fit_saturating_exponential(times_, difference_);
+      a.numbers = {{"fit_a", f.a},
+                   {"fit_b", f.b},
+                   {"fit_a_lo", f.a_lo},
+                   {"fit_a_hi", f.a_hi},
+                   {"fit_b_lo", f.b_lo},
+                   {"fit_b_hi", f.b_hi},
+                   {"fit_se_a", f.se_a},
+                   {"fit_se_b", f.se_b},
+                   {"fit_rss", f.rss},
+                   {"fit_confidence", 0.95},
+                   {"fit_samples", static_cast<double>(f.n)},
+                   {"fit_converged", f.converged ? 1.0 : 0.0}};
+      if (!f.converged) a.texts.emplace_back("fit_reason", f.reason);
+      spdlog::info(
+          "exit region fit (n_l - n_s)(t) = b (1 - e^(-a t)) over {} frames: "
+          "a = {:.4g} [{:.4g}, {:.4g}], b = {:.4g} [{:.4g}, {:.4g}] (95%), rss {:.4g}{}",
+          f.n, f.a, f.a_lo, f.a_hi, f.b, f.b_lo, f.b_hi, f.rss,
+          f.converged ? "" : "; not converged: " + f.reason);
+    } catch (const std::invalid_argument& e) {
+      a.numbers = {{"fit_samples", static_cast<double>(times_.size())}, {"fit_converged", 0.0}};
+      a.texts.emplace_back("fit_reason", e.what());
+      spdlog::info("exit region: (n_l - n_s)(t) not fitted: {}", e.what());
+    }
+    return a;
+  }
+
+  measure::SpeciesClasses classes_;
+  measure::FieldSampler sampler_;
+  measure::FieldAverager averager_;
+  double window_, window_end_;
+  measure::Region exit_;
+  std::vector<double> times_, difference_;  // the finite exit_difference series
+};
+
+// The channel protocol up to the flow: settle with the slot closed, place the
+// inserts, open the slot.
+std::unique_ptr<ChannelProtocol> start_channel(Simulation& sim,
+                                               const std::function<double()>& wall) {
+  const Scene& scene = sim.scene();
+  auto channel = std::make_unique<ChannelProtocol>(sim);
+  spdlog::info("settling: slot closed, until kinetic energy per grain < {:.3g} m g d",
+               scene.channel->settle_kinetic_energy);
+  double next_log = 0.0;
+  const SettleReport rep = channel->settle([&](const Simulation& s, double ke) {
+    if (s.time() < next_log) return;
+    next_log = s.time() + 5.0;
+    spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", s.time(), ke,
+                 wall());
+  });
+  spdlog::info(
+      "settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
+      "< {:.3g}",
+      rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
+  const std::size_t removed = channel->place_inserts();
+  if (!scene.channel->inserts.empty())
+    spdlog::info("placed {} inserts, removed {} grains; {} grains flow",
+                 scene.channel->inserts.size(), removed, sim.grains().size());
+  channel->open();
+  spdlog::info("slot open: height {} periodic, flow for {:.4g}", scene.channel->height,
+               scene.run.duration);
+  return channel;
+}
+
+int run(const std::string& json, const std::string& out_path, int threads,
+        const MeasureOptions& measure_options) {
   if (threads > 0) omp_set_num_threads(threads);
   Simulation sim(scene_from_json(json));
   const Scene& scene = sim.scene();
-  spdlog::info("scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene.name,
-               sim.grains().size(), scene.walls.size(), scene.channel ? ", channel" : "",
-               std::visit([](const auto& l) { return std::string(l.name); }, scene.contacts.default_law),
-               sim.frictional() ? "on" : "off", omp_get_max_threads());
+  spdlog::info(
+      "scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene.name,
+      sim.grains().size(), scene.walls.size(), scene.channel ? ", channel" : "",
+      std::visit([](const auto& l) { return std::string(l.name); }, scene.contacts.default_law),
+      sim.frictional() ? "on" : "off", omp_get_max_threads());
   print_time_scales(sim);
 
   const auto t0 = std::chrono::steady_clock::now();
-  auto wall = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  const std::function<double()> wall = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  };
   std::unique_ptr<ChannelProtocol> channel;
+  std::optional<ChannelMeasurements> measurements;
   if (scene.channel) {
-    channel = std::make_unique<ChannelProtocol>(sim);
-    spdlog::info("settling: slot closed, until kinetic energy per grain < {:.3g} m g d",
-                 scene.channel->settle_kinetic_energy);
-    double next_log = 0.0;
-    const SettleReport rep = channel->settle([&](const Simulation& s, double ke) {
-      if (s.time() < next_log) return;
-      next_log = s.time() + 5.0;
-      spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", s.time(), ke, wall());
-    });
-    spdlog::info("settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
-                 "< {:.3g}", rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
-    const std::size_t removed = channel->place_inserts();
-    if (!scene.channel->inserts.empty())
-      spdlog::info("placed {} inserts, removed {} grains; {} grains flow", scene.channel->inserts.size(),
-                   removed, sim.grains().size());
-    channel->open();
-    spdlog::info("slot open: height {} periodic, flow for {:.4g}", scene.channel->height, scene.run.duration);
+    channel = start_channel(sim, wall);
+    measurements.emplace(sim.scene(), measure_options);  // the flow's box, periodic in y
   }
+  // Everything one frame records: the grains and observables, then the fields.
+  auto record = [&](H5mdWriter& out) {
+    Observables obs = observe(sim, channel.get());
+    if (measurements) measurements->observe(sim, obs);
+    out.write_frame(sim.step_index(), sim.time(), sim.grains(), obs);
+    if (measurements) measurements->write_fields(sim, out);
+    return obs;
+  };
 
   const auto total = static_cast<std::int64_t>(std::llround(scene.run.duration / sim.dt()));
-  const auto every =
-      std::max<std::int64_t>(1, std::llround(scene.run.output_interval / sim.dt()));
-  H5mdWriter out(out_path, sim.scene().box, json);
-  out.write_frame(sim.step_index(), sim.time(), sim.grains(), observe(sim, channel.get()));
+  const auto every = std::max<std::int64_t>(1, std::llround(scene.run.output_interval / sim.dt()));
+  // Unlocked, so that ParaView and h5py open the file while the run goes on.
+  H5mdWriter out(out_path, sim.scene().box, json, H5mdOptions{.xdmf = true, .lock_file = false});
+  record(out);
 
   const double t_flow = wall();
   while (sim.step_index() < total) {
     sim.advance(std::min(every, total - sim.step_index()));
-    const Observables obs = observe(sim, channel.get());
-    out.write_frame(sim.step_index(), sim.time(), sim.grains(), obs);
-    const double rate = static_cast<double>(sim.grains().size()) * sim.step_index() / (wall() - t_flow);
-    spdlog::info("t {:.4g} / {:.4g}  step {}  KE {:.4g}  max overlap {:.2e} d{}  {:.3g} particle-steps/s",
-                 sim.time(), scene.run.duration, sim.step_index(), obs[0].second, obs[6].second,
-                 channel ? fmt::format("  discharged {}", channel->discharged()) : std::string(), rate);
+    const Observables obs = record(out);
+    const double rate =
+        static_cast<double>(sim.grains().size()) * sim.step_index() / (wall() - t_flow);
+    spdlog::info(
+        "t {:.4g} / {:.4g}  step {}  KE {:.4g}  max overlap {:.2e} d{}  {:.3g} particle-steps/s",
+        sim.time(), scene.run.duration, sim.step_index(), obs[0].second, obs[6].second,
+        channel ? fmt::format("  discharged {}", channel->discharged()) : std::string(), rate);
   }
+  if (measurements) measurements->finish(out);
   const PhaseTimes& t = sim.phase_times();
-  spdlog::info("done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
-               "integrate {:.2f}", sim.step_index(), sim.neighbor_rebuilds(), t.neighbor, t.force,
-               t.integrate);
+  spdlog::info(
+      "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
+      "integrate {:.2f}",
+      sim.step_index(), sim.neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
   std::printf("output: %s\n", out_path.c_str());
+  std::printf("xdmf: %s\n", out.xdmf_path().c_str());
+  if (out.average_windows() > 0) std::printf("xdmf: %s\n", out.xdmf_average_path().c_str());
   return 0;
 }
 
@@ -153,6 +344,7 @@ int main(int argc, char** argv) {
   const std::string cmd = argv[1];
   std::string scene_path, out, preset;
   PresetOptions opts;
+  MeasureOptions measure_options;
   int threads = 0;
   int a = 2;
   if (a < argc && argv[a][0] != '-') scene_path = argv[a++];
@@ -164,6 +356,25 @@ int main(int argc, char** argv) {
       std::exit(2);
     }
     return v;
+  };
+  auto positive = [&](const char* flag, const char* text) {
+    const double v = number(flag, text);
+    if (!(v > 0.0 && std::isfinite(v))) {
+      std::fprintf(stderr, "%s: '%s' is not a positive number\n", flag, text);
+      std::exit(2);
+    }
+    return v;
+  };
+  // "x0,x1,y0,y1" with x0 < x1 and y0 < y1.
+  auto region = [&](const char* flag, const char* text) {
+    std::vector<double> v;
+    std::stringstream ss(text);
+    for (std::string item; std::getline(ss, item, ',');) v.push_back(number(flag, item.c_str()));
+    if (v.size() != 4 || !(v[0] < v[1]) || !(v[2] < v[3])) {
+      std::fprintf(stderr, "%s: '%s' is not x0,x1,y0,y1 with x0 < x1 and y0 < y1\n", flag, text);
+      std::exit(2);
+    }
+    return measure::Region{v[0], v[1], v[2], v[3]};
   };
   for (; a < argc; ++a) {
     const std::string flag = argv[a];
@@ -186,6 +397,12 @@ int main(int argc, char** argv) {
       opts.output_interval = number("--output-interval", argv[++a]);
     } else if (flag == "--seed" && has_value) {
       opts.seed = static_cast<std::uint64_t>(number("--seed", argv[++a]));
+    } else if (flag == "--bin-size" && has_value) {
+      measure_options.bin_size = positive("--bin-size", argv[++a]);
+    } else if (flag == "--average-window" && has_value) {
+      measure_options.average_window = positive("--average-window", argv[++a]);
+    } else if (flag == "--exit-region" && has_value) {
+      measure_options.exit_region = region("--exit-region", argv[++a]);
     } else {
       std::fprintf(stderr, "unknown argument '%s'\n", argv[a]);
       return usage();
@@ -206,7 +423,7 @@ int main(int argc, char** argv) {
       if (out.empty() || scene_path.empty() == preset.empty()) return usage();
       const std::string json =
           preset.empty() ? read_text(scene_path) : scene_to_json(preset_scene(preset, opts));
-      return run(json, out, threads);
+      return run(json, out, threads, measure_options);
     }
     if (cmd == "check" && !scene_path.empty()) return check(scene_path);
     return usage();

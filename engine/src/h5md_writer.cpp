@@ -5,9 +5,13 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
+#include <optional>
 #include <stdexcept>
 #include <string_view>
 #include <utility>
+
+#include "granflow/xdmf.hpp"
 
 namespace granflow {
 
@@ -23,6 +27,33 @@ constexpr const char* kTime = "sqrt(d_p/g)";
 constexpr const char* kVelocity = "sqrt(g d_p)";
 constexpr const char* kAngularVelocity = "sqrt(g/d_p)";
 constexpr const char* kMass = "rho_p d_p^3";
+constexpr const char* kTemperature = "g d_p";  // per unit mass
+constexpr const char* kRate = "sqrt(g/d_p)";
+constexpr const char* kOne = "1";
+constexpr hsize_t kMaxChunkBytes = 786432;  // 768 KiB: a chunk fits the 1 MiB chunk cache
+
+const char* field_unit(measure::Field f) {
+  using measure::Field;
+  switch (f) {
+    case Field::ux: case Field::uy: case Field::uz: case Field::speed: return kVelocity;
+    case Field::Tx: case Field::Ty: case Field::Tz: case Field::T: case Field::Ty_minus_Tx:
+      return kTemperature;
+    case Field::shear_rate:
+      return kRate;
+    default:
+      return kOne;  // counts, number fractions, solids fraction
+  }
+}
+
+// Chunk of a frames x ny x nx dataset of `bytes`-sized elements: whole frames
+// grouped up to kSmallChunkBytes, or one frame split into rows of y when a
+// frame is larger than kMaxChunkBytes.
+std::array<hsize_t, 3> bins_chunk(hsize_t ny, hsize_t nx, hsize_t bytes) {
+  const hsize_t frame = ny * nx * bytes;
+  if (frame <= kSmallChunkBytes)
+    return {std::clamp<hsize_t>(kSmallChunkBytes / frame, 1, kStepChunk), ny, nx};
+  return {1, std::clamp<hsize_t>(kMaxChunkBytes / (nx * bytes), 1, ny), nx};
+}
 
 // Grains per chunk for n grains: n split into equal chunks of at most
 // kMaxGrainChunk, so the last chunk wastes at most a few rows (a plain cap
@@ -116,10 +147,20 @@ struct Element {
   Handle group, step, time, value;
 };
 
+// One field's group in /fields_average: a row per window in each dataset. The
+// derived fields have no sem, half_width, count (their handles stay empty).
+struct AverageElement {
+  std::string path;  // e.g. "/fields_average/ux"
+  Handle group, t_first, t_last, samples, mean, sem, half_width, count;
+};
+
 }  // namespace
 
 struct H5mdWriter::Impl {
   std::string path;
+  Box file_box;  // as given to the constructor: the fields' depth and z origin
+  H5mdOptions options;
+  std::string xdmf_path, xdmf_average_path;  // empty without options.xdmf
   // Declared before the handles of the objects in it, so closed after them.
   Handle file;
   Handle particles;  // /particles/all
@@ -130,6 +171,14 @@ struct H5mdWriter::Impl {
   hsize_t frames = 0;
   bool broken = false;  // an HDF5 error left the datasets in an unknown state
   std::vector<double> scratch;  // 3 N doubles, reused by every frame
+  // Binned fields: the grid fixed by the first write_fields or
+  // write_field_average, the elements, and the rows written.
+  std::optional<measure::BinGrid> grid;
+  std::vector<Element> field_elements;          // in kAllFields order
+  std::vector<AverageElement> average_elements;  // kAllFields order, then the derived
+  hsize_t field_frames = 0, windows = 0;
+  // What the XDMF sidecars describe: times of every row written.
+  std::vector<double> frame_times, field_times, window_times;
 
   // `object` + `leaf` is the HDF5 path of the object; they are joined only on
   // failure so that the per-frame path allocates no strings.
@@ -197,25 +246,57 @@ struct H5mdWriter::Impl {
     attribute(object, object_path, name, t.get(), t.get(), 1, &n, packed.data());
   }
 
-  // A dataset extendible along its first (frame) axis, created empty: rank 1
-  // for step, time and scalar values, rank 3 (F x n x 3) for per-grain vectors.
-  Handle series_dataset(const Element& e, const char* name, hid_t file_type, int rank,
-                        hsize_t n) const {
-    const std::string full = e.path + "/" + name;
-    const hsize_t dims[3] = {0, n, 3};
-    // A fixed axis may not be shorter than its chunk; with no grains let it grow.
-    const hsize_t maxdims[3] = {H5S_UNLIMITED, n == 0 ? H5S_UNLIMITED : n, 3};
-    const hsize_t rows = grain_chunk(n);
-    const hsize_t chunk[3] = {rank == 1 ? kStepChunk : frame_chunk(rows), rows, 3};
+  // A dataset `group_path/name` extendible along its first (frame) axis,
+  // created empty, rows of row_dims[1..] (a fixed axis of 0 may grow too: an
+  // axis may not be shorter than its chunk), chunked as `chunk`.
+  Handle extendible(hid_t group, const std::string& group_path, const char* name,
+                    hid_t file_type, int rank, const hsize_t* row_dims,
+                    const hsize_t* chunk) const {
+    const std::string full = group_path + "/" + name;
+    hsize_t dims[3] = {0, 0, 0}, maxdims[3] = {H5S_UNLIMITED, 0, 0};
+    for (int r = 1; r < rank; ++r) {
+      dims[r] = row_dims[r];
+      maxdims[r] = row_dims[r] == 0 ? H5S_UNLIMITED : row_dims[r];
+    }
     Handle space{check_id(H5Screate_simple(rank, dims, maxdims), "create dataspace for", full),
                  H5Sclose};
     Handle dcpl{check_id(H5Pcreate(H5P_DATASET_CREATE), "create property list for", full),
                 H5Pclose};
     check(H5Pset_chunk(dcpl.get(), rank, chunk), "set chunking of", full);
-    return {check_id(H5Dcreate2(e.group.get(), name, file_type, space.get(), H5P_DEFAULT,
-                                dcpl.get(), H5P_DEFAULT),
+    return {check_id(H5Dcreate2(group, name, file_type, space.get(), H5P_DEFAULT, dcpl.get(),
+                                H5P_DEFAULT),
                      "create dataset", full),
             H5Dclose};
+  }
+
+  // Rank 1 for step, time and scalar values, rank 3 (F x n x 3) for per-grain vectors.
+  Handle series_dataset(const Element& e, const char* name, hid_t file_type, int rank,
+                        hsize_t n) const {
+    const hsize_t rows = grain_chunk(n);
+    const hsize_t row_dims[3] = {0, n, 3};
+    const hsize_t chunk[3] = {rank == 1 ? kStepChunk : frame_chunk(rows), rows, 3};
+    return extendible(e.group.get(), e.path, name, file_type, rank, row_dims, chunk);
+  }
+
+  // A frames x ny x nx dataset of the bins of `grid`.
+  Handle bins_dataset(hid_t group, const std::string& group_path, const char* name,
+                      hid_t file_type, const measure::BinGrid& g, const char* unit) const {
+    const auto ny = static_cast<hsize_t>(g.ny), nx = static_cast<hsize_t>(g.nx);
+    const hsize_t row_dims[3] = {0, ny, nx};
+    const std::array<hsize_t, 3> chunk = bins_chunk(ny, nx, 8);
+    Handle ds = extendible(group, group_path, name, file_type, 3, row_dims, chunk.data());
+    if (unit != nullptr) string_attribute(ds.get(), group_path + "/" + name, "unit", unit);
+    return ds;
+  }
+
+  // A rank-1 series (one value per window) in `group`.
+  Handle scalar_series(hid_t group, const std::string& group_path, const char* name,
+                       hid_t file_type, const char* unit) const {
+    const hsize_t row_dims[1] = {0};
+    const hsize_t chunk[1] = {kStepChunk};
+    Handle ds = extendible(group, group_path, name, file_type, 1, row_dims, chunk);
+    if (unit != nullptr) string_attribute(ds.get(), group_path + "/" + name, "unit", unit);
+    return ds;
   }
 
   // Creates the element group `parent_path/name` with its step, time and a
@@ -233,12 +314,13 @@ struct H5mdWriter::Impl {
     return e;
   }
 
-  // Appends the row `data` (row_rank dims, row_dims) at frame `frames` to the
-  // dataset `ds` named object + leaf.
-  void append(const Handle& ds, std::string_view object, std::string_view leaf, int row_rank,
-              const hsize_t* row_dims, hid_t mem_type, const void* data) const {
-    hsize_t dims[3] = {frames + 1, 0, 0};
-    hsize_t start[3] = {frames, 0, 0};
+  // Writes the row `data` (row_rank dims, row_dims) as row `row` (the last
+  // row so far, extending the dataset to row + 1 rows) of the dataset `ds`
+  // named object + leaf.
+  void append(const Handle& ds, hsize_t row, std::string_view object, std::string_view leaf,
+              int row_rank, const hsize_t* row_dims, hid_t mem_type, const void* data) const {
+    hsize_t dims[3] = {row + 1, 0, 0};
+    hsize_t start[3] = {row, 0, 0};
     hsize_t count[3] = {1, 0, 0};
     hsize_t elements = 1;
     for (int r = 0; r < row_rank; ++r) {
@@ -259,9 +341,16 @@ struct H5mdWriter::Impl {
           "write", object, leaf);
   }
 
-  void append_time(const Element& e, std::int64_t step, double time) const {
-    append(e.step, e.path, "/step", 0, nullptr, H5T_NATIVE_INT64, &step);
-    append(e.time, e.path, "/time", 0, nullptr, H5T_NATIVE_DOUBLE, &time);
+  void append_time(const Element& e, hsize_t row, std::int64_t step, double time) const {
+    append(e.step, row, e.path, "/step", 0, nullptr, H5T_NATIVE_INT64, &step);
+    append(e.time, row, e.path, "/time", 0, nullptr, H5T_NATIVE_DOUBLE, &time);
+  }
+
+  // Appends one frame of bins (ny x nx values in `data`) as row `row`.
+  void append_bins(const Handle& ds, hsize_t row, std::string_view object, std::string_view leaf,
+                   hid_t mem_type, const void* data) const {
+    const hsize_t bins[2] = {static_cast<hsize_t>(grid->ny), static_cast<hsize_t>(grid->nx)};
+    append(ds, row, object, leaf, 2, bins, mem_type, data);
   }
 
   // A time-independent per-grain dataset /particles/all/<name> of n values.
@@ -282,6 +371,12 @@ struct H5mdWriter::Impl {
   void write_header(const Box& box, const std::string& scene_json);
   void first_frame(const Grains& grains, const Observables& observables);
   void validate(const Grains& grains, const Observables& observables) const;
+  void check_grid(const measure::BinGrid& g, const char* what) const;
+  void grid_attributes(hid_t group, const std::string& group_path) const;
+  void create_fields();
+  void create_averages(double confidence);
+  void flush() const { check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flush file", ""); }
+  void write_sidecars(bool average) const;
   void append_vectors(const Element& e, const Grains& g, const std::vector<double>& a,
                       const std::vector<double>& b, const std::vector<double>& c);
 };
@@ -293,6 +388,12 @@ void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_jso
   // without h5clear.
   check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_V18),
         "set file format version", "");
+#if H5_VERSION_GE(1, 10, 7)
+  // Without a lock, other processes open the file while the run writes it
+  // (HDF5 1.10 holds an exclusive lock until close otherwise).
+  if (!options.lock_file)
+    check(H5Pset_file_locking(fapl.get(), false, true), "switch off file locking", "");
+#endif
   file = Handle{check_id(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()),
                          "create file", ""),
                 H5Fclose};
@@ -452,14 +553,123 @@ void H5mdWriter::Impl::append_vectors(const Element& e, const Grains& g,
     scratch[3 * k + 2] = c[i];
   }
   const hsize_t row[2] = {n, 3};
-  append(e.value, e.path, "/value", 2, row, H5T_NATIVE_DOUBLE, scratch.data());
+  append(e.value, frames, e.path, "/value", 2, row, H5T_NATIVE_DOUBLE, scratch.data());
 }
 
-H5mdWriter::H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json)
+void H5mdWriter::Impl::check_grid(const measure::BinGrid& g, const char* what) const {
+  g.validate();
+  if (grid && !(*grid == g))
+    throw std::invalid_argument("H5mdWriter: " + path + ": " + what + ": the bin grid (" +
+                                std::to_string(g.nx) + " x " + std::to_string(g.ny) +
+                                " bins) differs from the file's (" + std::to_string(grid->nx) +
+                                " x " + std::to_string(grid->ny) + "); it is fixed for a file");
+}
+
+void H5mdWriter::Impl::grid_attributes(hid_t group, const std::string& group_path) const {
+  const measure::BinGrid& g = *grid;
+  std::vector<double> x(static_cast<std::size_t>(g.nx) + 1), y(static_cast<std::size_t>(g.ny) + 1);
+  for (int i = 0; i <= g.nx; ++i) x[static_cast<std::size_t>(i)] = g.x_edge(i);
+  for (int j = 0; j <= g.ny; ++j) y[static_cast<std::size_t>(j)] = g.y_edge(j);
+  const hsize_t nx = x.size(), ny = y.size(), two = 2;
+  attribute(group, group_path, "x_edges", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &nx, x.data());
+  attribute(group, group_path, "y_edges", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &ny, y.data());
+  const double size[2] = {g.dx(), g.dy()};
+  attribute(group, group_path, "bin_size", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &two, size);
+  const double depth = file_box.length().z();
+  attribute(group, group_path, "depth", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr, &depth);
+}
+
+void H5mdWriter::Impl::create_fields() {
+  Handle root = group(file.get(), "", "fields");
+  grid_attributes(root.get(), "/fields");
+  for (const measure::Field f : measure::kAllFields) {
+    Element e;
+    const std::string name(measure::field_name(f));
+    e.path = "/fields/" + name;
+    e.group = group(root.get(), "/fields", name);
+    e.step = series_dataset(e, "step", H5T_STD_I64LE, 1, 0);
+    e.time = series_dataset(e, "time", H5T_IEEE_F64LE, 1, 0);
+    string_attribute(e.time.get(), e.path + "/time", "unit", kTime);
+    e.value = bins_dataset(e.group.get(), e.path, "value", H5T_IEEE_F64LE, *grid, field_unit(f));
+    field_elements.push_back(std::move(e));
+  }
+}
+
+void H5mdWriter::Impl::create_averages(double confidence) {
+  Handle root = group(file.get(), "", "fields_average");
+  grid_attributes(root.get(), "/fields_average");
+  attribute(root.get(), "/fields_average", "confidence", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0,
+            nullptr, &confidence);
+  auto make = [&](const std::string& name, const char* unit, bool full) {
+    AverageElement e;
+    e.path = "/fields_average/" + name;
+    e.group = group(root.get(), "/fields_average", name);
+    const hid_t g = e.group.get();
+    e.t_first = scalar_series(g, e.path, "t_first", H5T_IEEE_F64LE, kTime);
+    e.t_last = scalar_series(g, e.path, "t_last", H5T_IEEE_F64LE, kTime);
+    e.samples = scalar_series(g, e.path, "samples", H5T_STD_I64LE, nullptr);
+    e.mean = bins_dataset(g, e.path, "mean", H5T_IEEE_F64LE, *grid, unit);
+    if (full) {
+      e.sem = bins_dataset(g, e.path, "sem", H5T_IEEE_F64LE, *grid, unit);
+      e.half_width = bins_dataset(g, e.path, "half_width", H5T_IEEE_F64LE, *grid, unit);
+      e.count = bins_dataset(g, e.path, "count", H5T_STD_I64LE, *grid, nullptr);
+    }
+    average_elements.push_back(std::move(e));
+  };
+  for (const measure::Field f : measure::kAllFields)
+    make(std::string(measure::field_name(f)), field_unit(f), true);
+  make("shear_rate_of_mean", kRate, false);
+  make("fraction_large_of_counts", kOne, false);
+  make("fraction_small_of_counts", kOne, false);
+}
+
+void H5mdWriter::Impl::write_sidecars(bool average) const {
+  if (!options.xdmf) return;
+  const std::string h5 = xdmf::file_name(path);
+  xdmf::FieldSeries fields;
+  if (grid) {
+    fields.grid = *grid;
+    fields.z0 = file_box.lo.z();
+    fields.depth = file_box.length().z();
+  }
+  if (!average) {
+    xdmf::Content c;
+    c.h5_file = h5;
+    c.particles.grains = static_cast<std::int64_t>(grain_count);
+    c.particles.times = frame_times;
+    if (!field_times.empty()) {
+      fields.name = "fields";
+      for (const Element& e : field_elements)
+        fields.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + "/value");
+      fields.times = field_times;
+      c.fields.push_back(fields);
+    }
+    xdmf::write_atomically(xdmf_path, xdmf::document(c));
+    return;
+  }
+  xdmf::Content c;
+  c.h5_file = h5;
+  fields.name = "fields_average";
+  for (const AverageElement& e : average_elements)
+    fields.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + "/mean");
+  fields.times = window_times;
+  c.fields.push_back(fields);
+  xdmf::write_atomically(xdmf_average_path, xdmf::document(c));
+}
+
+H5mdWriter::H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json,
+                       const H5mdOptions& options)
     : impl_(std::make_unique<Impl>()) {
   const QuietErrors quiet;
   impl_->path = path;
+  impl_->file_box = box;
+  impl_->options = options;
+  if (options.xdmf) {
+    impl_->xdmf_path = xdmf::sidecar_path(path, ".xdmf");
+    impl_->xdmf_average_path = xdmf::sidecar_path(path, ".average.xdmf");
+  }
   impl_->write_header(box, scene_json);
+  impl_->write_sidecars(false);  // an empty Domain until the first frame
 }
 
 H5mdWriter::~H5mdWriter() {
@@ -479,27 +689,173 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
   const QuietErrors quiet;
   try {
     if (m.frames == 0) m.first_frame(grains, observables);
-    m.append_time(m.position, step, time);
+    const hsize_t row = m.frames;
+    m.append_time(m.position, row, step, time);
     m.append_vectors(m.position, grains, grains.x, grains.y, grains.z);
-    m.append_time(m.velocity, step, time);
+    m.append_time(m.velocity, row, step, time);
     m.append_vectors(m.velocity, grains, grains.vx, grains.vy, grains.vz);
-    m.append_time(m.angular_velocity, step, time);
+    m.append_time(m.angular_velocity, row, step, time);
     m.append_vectors(m.angular_velocity, grains, grains.wx, grains.wy, grains.wz);
     for (std::size_t a = 0; a < m.observable_elements.size(); ++a) {
       const Element& e = m.observable_elements[a];
-      m.append_time(e, step, time);
-      m.append(e.value, e.path, "/value", 0, nullptr, H5T_NATIVE_DOUBLE, &observables[a].second);
+      m.append_time(e, row, step, time);
+      m.append(e.value, row, e.path, "/value", 0, nullptr, H5T_NATIVE_DOUBLE,
+               &observables[a].second);
     }
-    m.check(H5Fflush(m.file.get(), H5F_SCOPE_GLOBAL), "flush file", "");
+    m.flush();
   } catch (...) {
     m.broken = true;
     throw;
   }
   ++m.frames;
+  m.frame_times.push_back(time);
+  m.write_sidecars(false);
+}
+
+void H5mdWriter::write_fields(std::int64_t step, double time, const measure::FieldSample& sample) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent; no more fields");
+  m.check_grid(sample.grid, "write_fields");
+  const measure::BinGrid& g = m.grid ? *m.grid : sample.grid;
+  for (const measure::Field f : measure::kAllFields)
+    if (sample[f].size() != g.size())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": write_fields: " +
+                                  std::string(measure::field_name(f)) + " has " +
+                                  std::to_string(sample[f].size()) + " values for " +
+                                  std::to_string(g.size()) + " bins");
+  const QuietErrors quiet;
+  try {
+    if (!m.grid) m.grid = sample.grid;
+    if (m.field_elements.empty()) m.create_fields();
+    const hsize_t row = m.field_frames;
+    for (std::size_t k = 0; k < measure::kFieldCount; ++k) {
+      const Element& e = m.field_elements[k];
+      m.append_time(e, row, step, time);
+      m.append_bins(e.value, row, e.path, "/value", H5T_NATIVE_DOUBLE,
+                    sample[measure::kAllFields[k]].data());
+    }
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+  ++m.field_frames;
+  m.field_times.push_back(time);
+  m.write_sidecars(false);
+}
+
+void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent; no more windows");
+  m.check_grid(a.grid, "write_field_average");
+  const std::size_t bins = a.grid.size();
+  auto expect_size = [&](std::size_t size, std::string_view what) {
+    if (size != bins)
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": write_field_average: " +
+                                  std::string(what) + " has " + std::to_string(size) +
+                                  " values for " + std::to_string(bins) + " bins");
+  };
+  for (std::size_t k = 0; k < measure::kFieldCount; ++k) {
+    const std::string_view name = measure::field_name(measure::kAllFields[k]);
+    expect_size(a.mean[k].size(), name);
+    expect_size(a.sem[k].size(), name);
+    expect_size(a.half_width[k].size(), name);
+    expect_size(a.count[k].size(), name);
+  }
+  expect_size(a.shear_rate_of_mean.size(), "shear_rate_of_mean");
+  expect_size(a.fraction_large_of_counts.size(), "fraction_large_of_counts");
+  expect_size(a.fraction_small_of_counts.size(), "fraction_small_of_counts");
+  const QuietErrors quiet;
+  try {
+    if (!m.grid) m.grid = a.grid;
+    if (m.average_elements.empty()) m.create_averages(a.confidence);
+    const hsize_t row = m.windows;
+    const auto samples = static_cast<std::int64_t>(a.samples);
+    const std::vector<double>* derived[3] = {&a.shear_rate_of_mean, &a.fraction_large_of_counts,
+                                             &a.fraction_small_of_counts};
+    for (std::size_t k = 0; k < m.average_elements.size(); ++k) {
+      const AverageElement& e = m.average_elements[k];
+      m.append(e.t_first, row, e.path, "/t_first", 0, nullptr, H5T_NATIVE_DOUBLE, &a.t_first);
+      m.append(e.t_last, row, e.path, "/t_last", 0, nullptr, H5T_NATIVE_DOUBLE, &a.t_last);
+      m.append(e.samples, row, e.path, "/samples", 0, nullptr, H5T_NATIVE_INT64, &samples);
+      if (k >= measure::kFieldCount) {
+        m.append_bins(e.mean, row, e.path, "/mean", H5T_NATIVE_DOUBLE,
+                      derived[k - measure::kFieldCount]->data());
+        continue;
+      }
+      m.append_bins(e.mean, row, e.path, "/mean", H5T_NATIVE_DOUBLE, a.mean[k].data());
+      m.append_bins(e.sem, row, e.path, "/sem", H5T_NATIVE_DOUBLE, a.sem[k].data());
+      m.append_bins(e.half_width, row, e.path, "/half_width", H5T_NATIVE_DOUBLE,
+                    a.half_width[k].data());
+      m.append_bins(e.count, row, e.path, "/count", H5T_NATIVE_INT64, a.count[k].data());
+    }
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+  ++m.windows;
+  m.window_times.push_back(0.5 * (a.t_first + a.t_last));
+  m.write_sidecars(true);
+}
+
+void H5mdWriter::set_observable_attributes(const std::string& name,
+                                           const ObservableAttributes& attributes) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent");
+  std::size_t index = m.observable_names.size();
+  for (std::size_t a = 0; a < m.observable_names.size(); ++a)
+    if (m.observable_names[a] == name) index = a;
+  if (index == m.observable_names.size())
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": no observable '" + name +
+                                "' has been written");
+  for (const auto& n : attributes.numbers)
+    if (n.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  for (const auto& t : attributes.texts)
+    if (t.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  const QuietErrors quiet;
+  const Element& e = m.observable_elements[index];
+  const hid_t g = e.group.get();
+  // Replaces an attribute of that name, whatever its type was.
+  auto clear = [&](const std::string& key) {
+    const htri_t exists = H5Aexists(g, key.c_str());
+    m.check(exists < 0 ? -1 : 0, "look up attribute", e.path + "@" + key);
+    if (exists > 0) m.check(H5Adelete(g, key.c_str()), "delete attribute", e.path + "@" + key);
+  };
+  try {
+    for (const auto& [key, value] : attributes.numbers) {
+      clear(key);
+      m.attribute(g, e.path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr, &value);
+    }
+    for (const auto& [key, value] : attributes.texts) {
+      clear(key);
+      m.string_attribute(g, e.path, key.c_str(), value);
+    }
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
 }
 
 std::int64_t H5mdWriter::frames() const { return static_cast<std::int64_t>(impl_->frames); }
+std::int64_t H5mdWriter::field_frames() const {
+  return static_cast<std::int64_t>(impl_->field_frames);
+}
+std::int64_t H5mdWriter::average_windows() const {
+  return static_cast<std::int64_t>(impl_->windows);
+}
 
 const std::string& H5mdWriter::path() const { return impl_->path; }
+const std::string& H5mdWriter::xdmf_path() const { return impl_->xdmf_path; }
+const std::string& H5mdWriter::xdmf_average_path() const { return impl_->xdmf_average_path; }
 
 }  // namespace granflow

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "granflow/parallel.hpp"
+
 namespace granflow {
 
 NeighborSearch::NeighborSearch(const Box& box, double range, double skin, int sort_every)
@@ -30,7 +32,7 @@ bool NeighborSearch::needs_rebuild(const Grains& g) const {
   const double *x = g.x.data(), *y = g.y.data(), *z = g.z.data();
   const double *x0 = x0_.data(), *y0 = y0_.data(), *z0 = z0_.data();
   double worst = 0.0;
-#pragma omp parallel for simd reduction(max : worst) schedule(static)
+#pragma omp parallel for simd reduction(max : worst) schedule(static) num_threads(threads_for(n))
   for (std::size_t i = 0; i < n; ++i) {
     const double dx = x[i] - x0[i], dy = y[i] - y0[i], dz = z[i] - z0[i];
     worst = std::max(worst, dx * dx + dy * dy + dz * dz);

@@ -2,6 +2,8 @@
 
 #include <chrono>
 
+#include "granflow/parallel.hpp"
+
 namespace granflow {
 namespace {
 
@@ -82,7 +84,7 @@ void Simulation::first_half_kick_drift() {
   const std::size_t n = g.size();
   const double h = 0.5 * dt_, dt = dt_;
   const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
-#pragma omp parallel for simd schedule(static)
+#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
   for (std::size_t i = 0; i < n; ++i) {
     const double im = g.inv_mass[i], ii = g.inv_inertia[i];
     g.vx[i] += h * (g.fx[i] * im + gx);
@@ -102,7 +104,7 @@ void Simulation::second_half_kick() {
   const std::size_t n = g.size();
   const double h = 0.5 * dt_;
   const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
-#pragma omp parallel for simd schedule(static)
+#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
   for (std::size_t i = 0; i < n; ++i) {
     const double im = g.inv_mass[i], ii = g.inv_inertia[i];
     g.vx[i] += h * (g.fx[i] * im + gx);

@@ -35,14 +35,11 @@ void apply(std::vector<T>& v, const std::vector<std::int32_t>& order, std::vecto
 }  // namespace
 
 void Grains::permute(const std::vector<std::int32_t>& order) {
-  std::vector<double> sd;
   for (auto* v : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz,
                   &radius, &mass, &inv_mass, &inv_inertia})
-    apply(*v, order, sd);
-  std::vector<std::int32_t> si;
-  apply(species, order, si);
-  std::vector<std::int64_t> sl;
-  apply(id, order, sl);
+    apply(*v, order, scratch_d_);
+  apply(species, order, scratch_i_);
+  apply(id, order, scratch_l_);
   for (std::size_t k = 0; k < id.size(); ++k) index_of_id[id[k]] = static_cast<std::int32_t>(k);
 }
 

@@ -24,6 +24,32 @@
 //     value                       float64[F], attr unit = "reduced"
 //   /parameters/scene             scalar variable-length UTF-8 string: the JSON
 //
+// Binned fields (measure/fields.hpp; written only when asked for), G frames of
+// nx x ny bins, W averaging windows:
+//
+//   /fields                       attrs x_edges: float64[nx + 1], y_edges:
+//                                   float64[ny + 1] (bin edges), bin_size:
+//                                   float64[2] = {dx, dy}, depth: float64 (B, the
+//                                   z extent every bin spans = the box's)
+//     <field>                     one group per measure::Field, by field_name():
+//       step, time                int64[G], float64[G], as above
+//       value                     float64[G][ny][nx], attr unit; bin (i, j) is
+//                                   value[g][j][i] (y outer, as in FieldSample)
+//   /fields_average               attrs x_edges, y_edges, bin_size, depth as
+//                                   /fields; confidence: float64 (of half_width)
+//     <field>                     one group per measure::Field:
+//       t_first, t_last           float64[W], times of a window's first and last
+//                                   sample, attr unit
+//       samples                   int64[W], samples added in the window
+//       mean, sem, half_width     float64[W][ny][nx], attr unit (FieldAverage)
+//       count                     int64[W][ny][nx], samples with a finite value
+//     shear_rate_of_mean,         t_first, t_last, samples and mean only: the
+//     fraction_large_of_counts,   FieldAverage members of those names
+//     fraction_small_of_counts
+//
+// Units of fields: counts, fractions, solids fraction "1"; u_x, u_y, u_z, S
+// "sqrt(g d_p)"; T_x, T_y, T_z, T, T_y - T_x "g d_p"; shear rate "sqrt(g/d_p)".
+//
 // Units are the engine's reduced units (d_p = 1, rho_p = 1, g = 1); the `unit`
 // attributes spell them: length "d_p", time "sqrt(d_p/g)", velocity
 // "sqrt(g d_p)", angular velocity "sqrt(g/d_p)", mass "rho_p d_p^3".
@@ -31,11 +57,21 @@
 // bytes); the file uses the HDF5 1.8 format (superblock v2), which H5MD
 // recommends and which, unlike 1.10's, does not mark a file as open for writing.
 //
+// XDMF sidecar (xdmf.hpp; with H5mdOptions::xdmf): OUT.xdmf beside OUT.h5 is
+// rewritten, atomically, after every write_frame and write_fields, and
+// OUT.average.xdmf after every write_field_average, each after the HDF5 flush,
+// so a sidecar never names a frame that the file lacks, and it lists every
+// frame written (a sidecar that cannot be written throws after the HDF5 data
+// is safe; the writer stays usable). Rewriting costs O(frames written): about
+// 8 KB of XML per frame with fields.
+//
 // Crash safety: step, time and value datasets are extendible along frames (the
 // grain axis is fixed) and chunked: step, time and scalar values 1024 frames a
 // chunk; per-grain values in equal slices of at most 32768 grains, one frame a
-// chunk, or up to ~64 KiB of frames when a frame is smaller. Every write_frame
-// appends to all of them and then flushes the whole file. A process killed after
+// chunk, or up to ~64 KiB of frames when a frame is smaller; field values one
+// frame of bins a chunk, or up to ~64 KiB of frames. Every write_frame (and
+// write_fields, write_field_average, set_observable_attributes) appends to all
+// of its datasets and then flushes the whole file. A process killed after
 // write_frame returns (even by SIGKILL) leaves a file that opens and holds every
 // frame written. One killed inside write_frame may leave a damaged file: HDF5
 // 1.10 without SWMR promises nothing about an interrupted write.
@@ -48,6 +84,14 @@
 // names differing from the first frame, bad names) throw std::invalid_argument
 // before anything is written, and the writer stays usable.
 //
+// File lock: HDF5 1.10 locks a file it writes until it is closed, so that
+// another process (h5py, ParaView) can open it meanwhile only with
+// HDF5_USE_FILE_LOCKING=FALSE in its environment. With H5mdOptions::lock_file
+// = false (HDF5 >= 1.10.7) the writer takes no lock and other processes open
+// the file as it is written, seeing every frame flushed so far; but then this
+// process can open the file again only with locking off as well (HDF5 refuses
+// an open whose locking differs from the writer's).
+//
 // Not thread-safe (neither is serial HDF5): one writer, one thread at a time.
 #pragma once
 
@@ -57,10 +101,25 @@
 #include <utility>
 #include <vector>
 
+#include "granflow/measure/fields.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow {
+
+struct H5mdOptions {
+  // Keep the XDMF sidecars (xdmf::sidecar_path(path), ".xdmf" and
+  // ".average.xdmf") up to date with the file.
+  bool xdmf = false;
+  // Lock the file while it is written (HDF5's default); see "File lock" above.
+  bool lock_file = true;
+};
+
+// Attributes set on an observable's group: numbers (float64 scalars) and texts.
+struct ObservableAttributes {
+  std::vector<std::pair<std::string, double>> numbers;
+  std::vector<std::pair<std::string, std::string>> texts;
+};
 
 // Named scalars recorded with each frame: (name, value in reduced units). A
 // name becomes an HDF5 group name: non-empty, no '/', not "." and unique.
@@ -71,7 +130,8 @@ class H5mdWriter {
   // Creates (truncates) `path` and writes /h5md, the box and /parameters/scene.
   // `scene_json` is stored verbatim. Throws std::runtime_error naming `path`
   // if the file cannot be created.
-  H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json);
+  H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json,
+             const H5mdOptions& options = {});
   // Closes the file (which flushes it); never throws.
   ~H5mdWriter();
   H5mdWriter(const H5mdWriter&) = delete;
@@ -85,10 +145,31 @@ class H5mdWriter {
   void write_frame(std::int64_t step, double time, const Grains& grains,
                    const Observables& observables);
 
-  // Frames written so far.
+  // Appends one frame of binned fields (every measure::Field) to /fields and
+  // flushes. The first call fixes the grid; later samples must have the same
+  // grid, else std::invalid_argument before anything is written. `time` in
+  // sqrt(d_p/g) (sample.time is not used). Independent of write_frame: fields
+  // may be sampled at other steps than particle frames.
+  void write_fields(std::int64_t step, double time, const measure::FieldSample& sample);
+
+  // Appends one averaging window to /fields_average and flushes. The grid is
+  // fixed as for write_fields (and must equal its grid if both are written).
+  void write_field_average(const measure::FieldAverage& average);
+
+  // Sets (or replaces) attributes of /observables/<name>, e.g. a fit of its
+  // series, and flushes. Throws std::invalid_argument for an observable that
+  // no frame has written or an attribute name that is empty.
+  void set_observable_attributes(const std::string& name, const ObservableAttributes& attributes);
+
+  // Frames written so far (particle frames; field frames, windows).
   std::int64_t frames() const;
+  std::int64_t field_frames() const;
+  std::int64_t average_windows() const;
 
   const std::string& path() const;
+  // The sidecars' paths; empty without H5mdOptions::xdmf.
+  const std::string& xdmf_path() const;
+  const std::string& xdmf_average_path() const;
 
  private:
   struct Impl;

@@ -50,6 +50,12 @@ struct Grains {
   std::vector<std::int64_t> remove(const std::vector<char>& drop);
 
   void clear_forces();
+
+ private:
+  // Reused by permute(), so that sorting at rebuilds allocates nothing once warm.
+  std::vector<double> scratch_d_;
+  std::vector<std::int32_t> scratch_i_;
+  std::vector<std::int64_t> scratch_l_;
 };
 
 }  // namespace granflow

@@ -48,6 +48,7 @@ class StaticBodyTerm final : public ContactTerm {
 
   const char* name() const override { return Geometry::name; }
   std::size_t list_size() const override { return grain_.size(); }
+  std::size_t history_size() const override { return hx_.size(); }
   const Geometry& geometry() const { return geo_; }
 
   void reconfigure(const Box& box, const BoundaryState& state) override {

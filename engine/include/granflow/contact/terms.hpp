@@ -16,6 +16,7 @@
 #include "granflow/contact/law.hpp"
 #include "granflow/history.hpp"
 #include "granflow/neighbor.hpp"
+#include "granflow/parallel.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow {
@@ -47,6 +48,8 @@ class ContactTerm {
   virtual ContactStats stats(const Grains& g) const = 0;
   // Candidate contacts in the list (touching or within the skin).
   virtual std::size_t list_size() const = 0;
+  // Tangential history entries held (0 when the scene is frictionless).
+  virtual std::size_t history_size() const = 0;
   // The box or the boundaries changed (a channel's slot opened, its height
   // made periodic); the next rebuild follows.
   virtual void reconfigure(const Box& /*box*/, const BoundaryState& /*state*/) {}
@@ -80,6 +83,7 @@ class PairTerm final : public ContactTerm {
 
   const char* name() const override { return "grain-grain"; }
   std::size_t list_size() const override { return partner_.size(); }
+  std::size_t history_size() const override { return hx_.size(); }
 
   void list_pairs(const Grains& g,
                   std::vector<std::pair<std::int64_t, std::int64_t>>& out) const override {
@@ -106,7 +110,7 @@ class PairTerm final : public ContactTerm {
   void rebuild(const Grains& g, const NeighborSearch& search) override {
     const std::size_t n = g.size();
     const double skin = search.skin();
-    const int threads = omp_get_max_threads();
+    const int threads = threads_for(n);
     chunks_.resize(threads);
     // Each thread lists a contiguous range of grains; the concatenation is the
     // same whatever the thread count, so runs differ only in summation order.
@@ -143,7 +147,7 @@ class PairTerm final : public ContactTerm {
       const std::size_t m = partner_.size();
       hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
       if (stash_.size() > 0) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t a = 0; a < n; ++a)
           for (std::int32_t k = offsets_[a]; k < offsets_[a + 1]; ++k) {
             const std::int64_t ia = g.id[a], ib = g.id[partner_[k]];
@@ -161,7 +165,7 @@ class PairTerm final : public ContactTerm {
   // force stores leave the vectors' own pointers alone, and reloads them).
   void compute(Grains& g, double dt) override {
     const std::size_t n = g.size();
-    const int threads = omp_get_max_threads();
+    const int threads = threads_for(n);
     if (buffers_.size() + 1 < static_cast<std::size_t>(threads)) buffers_.resize(threads - 1);
     for (auto& b : buffers_) b.resize(n);
     const double* __restrict x = g.x.data();
@@ -240,7 +244,7 @@ class PairTerm final : public ContactTerm {
       }
     }
     if (threads > 1) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) num_threads(threads)
       for (std::size_t i = 0; i < n; ++i)
         for (int t = 1; t < threads; ++t) {
           const ForceBuffer& b = buffers_[t - 1];

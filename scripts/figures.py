@@ -1,0 +1,415 @@
+#!/usr/bin/python3
+"""Redraws the paper's panels from granflow output files into PNGs.
+
+  /usr/bin/python3 scripts/figures.py [-o OUTDIR] [--stair PATH/granflow-stair]
+                                      RUN.h5 [RUN.h5 ...]
+
+Per run (file names start with the run's file stem):
+  STEM_fraction_large.png    n_l colour maps at several times (the window
+                             averages fraction_large_of_counts when the file
+                             has two or more windows, else instantaneous frames)
+  STEM_streamlines.png       streamlines of the time-averaged flow over log10 S,
+                             S = (u_x^2 + u_y^2)^(1/2) of the mean velocity
+  STEM_shear_temperature.png log10 shear rate (of the mean flow), log10 T, and
+                             T_y - T_x (diverging: it changes sign), time-averaged
+  STEM_temperature_midplane.png   T, T_x, T_y along y at x = W
+All runs together:
+  uy_profiles.png            time-averaged u_y along the vertical lines x = W,
+                             W/2 and W/4, one curve per run
+  exit_difference.png        (n_l - n_s)(t) in the exit region: window means with
+                             95% confidence error bars (Student t over the
+                             frames in each averaging window), the fit
+                             b (1 - e^{-a t}) stored with the file and a band
+                             spanned by its 95% limits of a and b
+  stair_delta_u.png          the stair model's (Delta u)^a and (Delta u)^d at
+                             theta = 12 and 30 deg, from `granflow-stair --csv`
+                             (only with --stair)
+  escape_velocity_cdf.png    CDFs of the horizontal velocities of grains escaping
+                             the feed stream's left edge, per species, when a
+                             file has a group whose path contains "escape" with a
+                             1-D "vx" (and optionally "species", "edge": 0 or
+                             "left" for the left edge) dataset
+
+"Time-averaged" is the last averaging window of /fields_average (the steady
+state of a long run). A panel whose data a file lacks is skipped with a note
+on stderr, never silently. Prints the path of every PNG written.
+"""
+import argparse
+import csv
+import io
+import math
+import os
+import subprocess
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import h5py  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import TwoSlopeNorm  # noqa: E402
+
+try:
+    from scipy.stats import t as student_t
+except ImportError:  # 1.96 for every window then; said once
+    student_t = None
+
+
+def note(message):
+    print(f"figures: note: {message}", file=sys.stderr)
+
+
+class Run:
+    """One output file: its name, grid, window averages and observables."""
+
+    def __init__(self, path):
+        self.path = path
+        self.stem = os.path.splitext(os.path.basename(path))[0]
+        self.file = h5py.File(path, "r")
+        f = self.file
+        self.has_fields = "fields" in f
+        self.has_average = "fields_average" in f and len(f["fields_average"]) > 0
+        g = f["fields"] if self.has_fields else f["fields_average"] if self.has_average else None
+        if g is not None:
+            self.x_edges = g.attrs["x_edges"][()]
+            self.y_edges = g.attrs["y_edges"][()]
+            self.xc = 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
+            self.yc = 0.5 * (self.y_edges[1:] + self.y_edges[:-1])
+        edges = f["particles/all/box/edges"][()]
+        lo = f["particles/all/box"].attrs["lo"][()]
+        self.half_width = 0.5 * edges[0]  # W: the channel is 2W wide
+        self.x_mid = lo[0] + self.half_width
+
+    def windows(self):
+        return self.file["fields_average/ux/t_first"].shape[0] if self.has_average else 0
+
+    def mean(self, name, window=-1):
+        """ny x nx time average of field `name` in a window (default: the last)."""
+        return self.file[f"fields_average/{name}/mean"][window]
+
+    def window_span(self, window=-1):
+        g = self.file["fields_average/ux"]
+        return g["t_first"][window], g["t_last"][window]
+
+    def observable(self, name):
+        if f"observables/{name}" not in self.file:
+            return None
+        g = self.file[f"observables/{name}"]
+        return g["time"][()], g["value"][()], dict(g.attrs)
+
+    def column(self, x):
+        """Index of the bin column holding x."""
+        return int(np.clip(np.searchsorted(self.x_edges, x, side="right") - 1, 0,
+                           len(self.xc) - 1))
+
+
+def save(fig, out_dir, name, written):
+    path = os.path.join(out_dir, name)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    written.append(path)
+
+
+def channel_axes(ax, run, title):
+    ax.set_xlim(run.x_edges[0], run.x_edges[-1])
+    ax.set_ylim(run.y_edges[0], run.y_edges[-1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x / d_p")
+    ax.set_ylabel("y / d_p")
+    ax.set_title(title, fontsize=9)
+
+
+def fraction_maps(run, out_dir, written):
+    if run.windows() >= 2:
+        count = run.windows()
+        picks = sorted(set(np.linspace(0, count - 1, min(4, count)).round().astype(int)))
+        maps = []
+        for w in picks:
+            t0, t1 = run.window_span(w)
+            maps.append((run.mean("fraction_large_of_counts", w), f"t in [{t0:.4g}, {t1:.4g}]"))
+    elif run.has_fields:
+        times = run.file["fields/fraction_large/time"][()]
+        picks = sorted(set(np.linspace(0, len(times) - 1, min(4, len(times))).round().astype(int)))
+        value = run.file["fields/fraction_large/value"]
+        maps = [(value[k], f"t = {times[k]:.4g}") for k in picks]
+    else:
+        note(f"{run.path}: no /fields or /fields_average: no n_l maps")
+        return
+    fig, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 4), squeeze=False)
+    for ax, (values, title) in zip(axes[0], maps):
+        mesh = ax.pcolormesh(run.x_edges, run.y_edges, values, cmap="viridis", vmin=0, vmax=1)
+        channel_axes(ax, run, title)
+    fig.colorbar(mesh, ax=axes[0].tolist(), label="n_l (number fraction of large grains)")
+    fig.suptitle(f"{run.stem}: n_l", fontsize=10)
+    save(fig, out_dir, f"{run.stem}_fraction_large.png", written)
+
+
+def positive_log10(values):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(values > 0, np.log10(values), np.nan)
+
+
+def streamlines(run, out_dir, written):
+    if not run.has_average:
+        note(f"{run.path}: no /fields_average: no streamlines")
+        return
+    ux, uy = run.mean("ux"), run.mean("uy")
+    t0, t1 = run.window_span()
+    fig, ax = plt.subplots(figsize=(4.5, 5))
+    speed = np.hypot(ux, uy)
+    mesh = ax.pcolormesh(run.x_edges, run.y_edges, positive_log10(speed), cmap="magma")
+    fig.colorbar(mesh, ax=ax, label="log10 S")
+    # Empty bins (NaN) carry no flow: streamlines stop there.
+    ax.streamplot(run.xc, run.yc, np.nan_to_num(ux), np.nan_to_num(uy), color="white",
+                  density=1.2, linewidth=0.7, arrowsize=0.7)
+    channel_axes(ax, run, f"{run.stem}: streamlines, t in [{t0:.4g}, {t1:.4g}]")
+    save(fig, out_dir, f"{run.stem}_streamlines.png", written)
+
+
+def shear_temperature(run, out_dir, written):
+    if not run.has_average:
+        note(f"{run.path}: no /fields_average: no shear rate or temperature maps")
+        return
+    t0, t1 = run.window_span()
+    panels = [
+        (positive_log10(run.mean("shear_rate_of_mean")), "log10 shear rate", "viridis", None),
+        (positive_log10(run.mean("T")), "log10 T", "inferno", None),
+    ]
+    diff = run.mean("Ty_minus_Tx")
+    bound = np.nanmax(np.abs(diff)) if np.any(np.isfinite(diff)) else 1.0
+    bound = bound if bound > 0 else 1.0
+    panels.append((diff, "T_y - T_x", "RdBu_r", TwoSlopeNorm(0.0, -bound, bound)))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.8), layout="constrained")
+    for ax, (values, label, cmap, norm) in zip(axes, panels):
+        limits = {}
+        if norm is None and np.any(np.isfinite(values)):
+            # A log map: a bin or two of near-zero values (a lone slow grain)
+            # would take the whole colour range; clip at the 2nd percentile.
+            limits = {"vmin": np.nanpercentile(values, 2), "vmax": np.nanmax(values)}
+        mesh = ax.pcolormesh(run.x_edges, run.y_edges, values, cmap=cmap, norm=norm, **limits)
+        fig.colorbar(mesh, ax=ax, label=label, shrink=0.9)
+        channel_axes(ax, run, label)
+    fig.suptitle(f"{run.stem}: time average over t in [{t0:.4g}, {t1:.4g}]", fontsize=10)
+    save(fig, out_dir, f"{run.stem}_shear_temperature.png", written)
+
+
+def temperature_midplane(run, out_dir, written):
+    if not run.has_average:
+        note(f"{run.path}: no /fields_average: no temperature profile")
+        return
+    i = run.column(run.x_mid)
+    fig, ax = plt.subplots(figsize=(4.5, 4))
+    for name, colour in (("T", "black"), ("Tx", "red"), ("Ty", "blue")):
+        ax.plot(run.yc, run.mean(name)[:, i], color=colour, marker="o", ms=3, label=name)
+    ax.set_xlabel("y / d_p")
+    ax.set_ylabel("granular temperature / g d_p")
+    ax.set_title(f"{run.stem}: x = {run.xc[i]:.4g} (bin column at W)", fontsize=9)
+    ax.legend()
+    save(fig, out_dir, f"{run.stem}_temperature_midplane.png", written)
+
+
+def uy_profiles(runs, out_dir, written):
+    runs = [r for r in runs if r.has_average]
+    if not runs:
+        note("no file has /fields_average: no u_y profiles")
+        return
+    fractions = (1.0, 0.5, 0.25)  # x = W, W/2, W/4
+    fig, axes = plt.subplots(1, len(fractions), figsize=(4 * len(fractions), 4), sharey=True)
+    for ax, fraction in zip(axes, fractions):
+        for run in runs:
+            x = run.x_edges[0] + fraction * run.half_width
+            i = run.column(x)
+            ax.plot(run.yc, run.mean("uy")[:, i], marker="o", ms=3,
+                    label=f"{run.stem} (x = {run.xc[i]:.4g})")
+        ax.set_title(f"x = {fraction:g} W", fontsize=9)
+        ax.set_xlabel("y / d_p")
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("u_y / (g d_p)^(1/2)")
+    fig.suptitle("time-averaged u_y along vertical lines", fontsize=10)
+    save(fig, out_dir, "uy_profiles.png", written)
+
+
+def window_means(run, t, y):
+    """Means and 95% half-widths of y over the run's averaging windows."""
+    g = run.file["fields_average/ux"]
+    out = []
+    for t0, t1 in zip(g["t_first"][()], g["t_last"][()]):
+        inside = np.isfinite(y) & (t >= t0) & (t <= t1)
+        n = int(inside.sum())
+        if n == 0:
+            continue
+        values = y[inside]
+        half = math.nan
+        if n >= 2:
+            q = student_t.ppf(0.975, n - 1) if student_t is not None else 1.96
+            half = q * values.std(ddof=1) / math.sqrt(n)
+        out.append((0.5 * (t0 + t1), values.mean(), half))
+    return np.array(out).reshape(-1, 3)
+
+
+def exit_difference(runs, out_dir, written):
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    drawn = 0
+    for k, run in enumerate(runs):
+        series = run.observable("exit_difference")
+        if series is None:
+            note(f"{run.path}: no /observables/exit_difference: left out of (n_l - n_s)(t)")
+            continue
+        t, y, attrs = series
+        colour = f"C{k % 10}"
+        ax.plot(t, y, color=colour, alpha=0.3, lw=0.8)
+        if run.has_average:
+            w = window_means(run, t, y)
+            ax.errorbar(w[:, 0], w[:, 1], yerr=np.nan_to_num(w[:, 2]), fmt="o", color=colour,
+                        capsize=3, label=f"{run.stem}: window means, 95% limits")
+        else:
+            note(f"{run.path}: no averaging windows: (n_l - n_s)(t) without error bars")
+        drawn += 1
+        if attrs.get("fit_converged", 0) != 1:
+            reason = attrs.get("fit_reason", b"no fit stored")
+            reason = reason.decode() if isinstance(reason, bytes) else str(reason)
+            note(f"{run.path}: no converged fit of exit_difference ({reason})")
+            continue
+        a, b = attrs["fit_a"], attrs["fit_b"]
+        tt = np.linspace(0, t.max(), 200)
+        ax.plot(tt, b * (1 - np.exp(-a * tt)), color=colour,
+                label=f"{run.stem}: b (1 - e^(-a t)), a = {a:.3g} [{attrs['fit_a_lo']:.3g}, "
+                      f"{attrs['fit_a_hi']:.3g}], b = {b:.3g} [{attrs['fit_b_lo']:.3g}, "
+                      f"{attrs['fit_b_hi']:.3g}]")
+        corners = [bb * (1 - np.exp(-aa * tt)) for aa in (attrs["fit_a_lo"], attrs["fit_a_hi"])
+                   for bb in (attrs["fit_b_lo"], attrs["fit_b_hi"])]
+        ax.fill_between(tt, np.min(corners, axis=0), np.max(corners, axis=0), color=colour,
+                        alpha=0.15, lw=0)
+    if drawn == 0:
+        plt.close(fig)
+        note("no file has exit_difference: no (n_l - n_s)(t) plot")
+        return
+    ax.set_xlabel("t / (d_p / g)^(1/2)")
+    ax.set_ylabel("n_l - n_s in the exit region")
+    ax.legend(fontsize=6)
+    save(fig, out_dir, "exit_difference.png", written)
+
+
+def stair_table(stair, theta):
+    text = subprocess.run([stair, "--csv", "--theta-deg", str(theta), "--points", "60"],
+                          check=True, capture_output=True, text=True).stdout
+    rows = list(csv.DictReader(io.StringIO(
+        "\n".join(line for line in text.splitlines() if not line.startswith("#")))))
+    return {key: np.array([float(r[key]) for r in rows])
+            for key in ("u0", "du_accel", "du_decel")}
+
+
+def stair_delta_u(stair, out_dir, written):
+    if stair is None:
+        note("no --stair PATH to granflow-stair: no Delta u curves of the stair model")
+        return
+    try:
+        low, high = stair_table(stair, 12), stair_table(stair, 30)
+    except (OSError, subprocess.CalledProcessError) as e:
+        note(f"granflow-stair failed ({e}): no Delta u curves")
+        return
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(low["u0"], low["du_accel"], color="black", label="(Delta u)^a")
+    ax.plot(low["u0"], low["du_decel"], color="blue", label="(Delta u)^d, theta = 12 deg")
+    ax.plot(high["u0"], high["du_decel"], color="blue", ls=":",
+            label="(Delta u)^d, theta = 30 deg")
+    ax.set_xlabel("u0_x,p / (g d_p)^(1/2)")
+    ax.set_ylabel("Delta u_x,p / (g d_p)^(1/2)")
+    ax.legend()
+    save(fig, out_dir, "stair_delta_u.png", written)
+
+
+def escape_groups(run):
+    """Groups whose path contains 'escape' and that hold a 1-D 'vx' dataset
+    (one row per escape; optional 'species' and 'edge' rows beside it)."""
+    found = []
+
+    def visit(name, obj):
+        if ("escape" in name.lower() and isinstance(obj, h5py.Group) and "vx" in obj
+                and obj["vx"].ndim == 1):
+            found.append((name, obj))
+    run.file.visititems(visit)
+    return found
+
+
+def species_diameters(run):
+    f = run.file
+    species, diameter = f["particles/all/species"][()], f["particles/all/diameter"][()]
+    return {int(k): float(diameter[species == k][0]) for k in np.unique(species)}
+
+
+def is_left(edge):
+    """Rows of the left edge, whether edges are stored as numbers (0 left) or names."""
+    if edge.dtype.kind in "SUO":
+        return np.array([(e.decode() if isinstance(e, bytes) else str(e)).lower().startswith("l")
+                         for e in edge])
+    return edge == 0
+
+
+def escape_velocity(runs, out_dir, written):
+    series = [(run, name, g) for run in runs for name, g in escape_groups(run)]
+    if not series:
+        note("no file has escape-velocity data (no group whose path contains 'escape' with a "
+             "'vx' dataset): no escape-velocity CDFs")
+        return
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    drawn = 0
+    for run, name, g in series:
+        vx = g["vx"][()]
+        keep = np.isfinite(vx)
+        side = "both edges"
+        if "edge" in g and g["edge"].shape == vx.shape:
+            keep &= is_left(g["edge"][()])  # the paper shows the left edge (the flow is symmetric)
+            side = "left edge"
+        if "species" in g and g["species"].shape == vx.shape:
+            species = g["species"][()]
+            groups = [(f"d = {d:g}", species == k) for k, d in species_diameters(run).items()]
+        else:
+            groups = [("all grains", np.ones_like(keep))]
+        for label, rows in groups:
+            v = np.sort(vx[keep & rows])
+            if v.size == 0:
+                continue
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post",
+                    label=f"{run.stem} {name}: {label}, {side} ({v.size})")
+            drawn += 1
+    if drawn == 0:
+        plt.close(fig)
+        note("the escape-velocity groups hold no finite velocities: no CDFs")
+        return
+    for critical in (-math.sqrt(0.5), -0.5):  # -(g d / 2)^(1/2) for d = 1 and d = 1/2
+        ax.axvline(critical, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("horizontal velocity u_x / (g d_p)^(1/2)")
+    ax.set_ylabel("CDF")
+    ax.legend(fontsize=6)
+    save(fig, out_dir, "escape_velocity_cdf.png", written)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("files", nargs="+", metavar="RUN.h5")
+    parser.add_argument("-o", "--out-dir", default="figures")
+    parser.add_argument("--stair", help="path of granflow-stair, for the Delta u curves")
+    args = parser.parse_args(argv)
+    if student_t is None:
+        note("scipy not found: window error bars use 1.96 instead of Student's t")
+    os.makedirs(args.out_dir, exist_ok=True)
+    runs = [Run(path) for path in args.files]
+    written = []
+    for run in runs:
+        fraction_maps(run, args.out_dir, written)
+        streamlines(run, args.out_dir, written)
+        shear_temperature(run, args.out_dir, written)
+        temperature_midplane(run, args.out_dir, written)
+    uy_profiles(runs, args.out_dir, written)
+    exit_difference(runs, args.out_dir, written)
+    stair_delta_u(args.stair, args.out_dir, written)
+    escape_velocity(runs, args.out_dir, written)
+    for path in written:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
