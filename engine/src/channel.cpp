@@ -123,12 +123,17 @@ SettleReport ChannelProtocol::settle(const std::function<void(const Simulation&,
     sim_.advance(every);
     rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
     if (progress) progress(sim_, rep.kinetic_per_grain);
-    if (rep.kinetic_per_grain < rep.threshold) break;
+    // Settled: quiet on average, and no stray grain still above the channel
+    // height (it would land inside the bed when y becomes periodic).
+    const Grains& g = sim_.grains();
+    const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
+    if (rep.kinetic_per_grain < rep.threshold && top < spec_.height - d) break;
     if (sim_.time() - t0 > spec_.settle_max_time)
       throw std::runtime_error(
           "channel.settle_max_time: the bed did not settle within " + std::to_string(spec_.settle_max_time) +
-          ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " is still above " +
-          std::to_string(rep.threshold) + " (channel.settle_kinetic_energy x m g d of a large grain)");
+          ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " (criterion " +
+          std::to_string(rep.threshold) + ", channel.settle_kinetic_energy x m g d of a large grain), "
+          "or a grain is still above the channel height less one diameter");
   }
   rep.time = sim_.time() - t0;
   rep.bed_height = bed_height(sim_);

@@ -46,8 +46,9 @@ class ChannelProtocol {
   explicit ChannelProtocol(Simulation& sim);
 
   // Advances until the mean kinetic energy per grain falls below the scene's
-  // threshold, checking every settle_check_interval; `progress` is called at
-  // each check. Throws std::runtime_error if settle_max_time passes first.
+  // threshold and every grain is below the channel height less one diameter,
+  // checking every settle_check_interval; `progress` is called at each check.
+  // Throws std::runtime_error if settle_max_time passes first.
   SettleReport settle(const std::function<void(const Simulation&, double)>& progress = {});
   // Places the inserts: removes grains within D/2 + removal_margin of each
   // axis and adds the coating spheres. Returns how many grains were removed.
