@@ -277,6 +277,13 @@ def exit_difference(runs, out_dir, written):
                 label=f"{run.stem}: b (1 - e^(-a t)), a = {a:.3g} [{attrs['fit_a_lo']:.3g}, "
                       f"{attrs['fit_a_hi']:.3g}], b = {b:.3g} [{attrs['fit_b_lo']:.3g}, "
                       f"{attrs['fit_b_hi']:.3g}]")
+        # The band spans the curves of the limits' corners; it means something
+        # only while a's interval stays positive (a run much shorter than 1/a
+        # does not resolve the time scale, and e^{-a t} of a negative a explodes).
+        if attrs["fit_a_lo"] <= 0:
+            note(f"{run.path}: the 95% interval of a includes 0 (the run is short beside 1/a): "
+                 "fit drawn without its band")
+            continue
         corners = [bb * (1 - np.exp(-aa * tt)) for aa in (attrs["fit_a_lo"], attrs["fit_a_hi"])
                    for bb in (attrs["fit_b_lo"], attrs["fit_b_hi"])]
         ax.fill_between(tt, np.min(corners, axis=0), np.max(corners, axis=0), color=colour,
