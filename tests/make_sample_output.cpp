@@ -23,6 +23,7 @@
 #include <utility>
 #include <vector>
 
+#include "granflow/fit_attributes.hpp"
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/exponential_fit.hpp"
 #include "granflow/measure/fields.hpp"
@@ -85,26 +86,6 @@ std::pair<int, int> exit_counts(double t, double b, double a) {
   return {n_large, kExitGrains - n_large};
 }
 
-// The attributes the CLI stores with /observables/exit_difference.
-ObservableAttributes fit_attributes(const std::vector<double>& t, const std::vector<double>& y) {
-  const fit::ExponentialFit f = fit::fit_saturating_exponential(t, y);
-  ObservableAttributes a;
-  a.texts = {{"fit_model", "b (1 - exp(-a t))"}};
-  a.numbers = {{"fit_a", f.a},
-               {"fit_b", f.b},
-               {"fit_a_lo", f.a_lo},
-               {"fit_a_hi", f.a_hi},
-               {"fit_b_lo", f.b_lo},
-               {"fit_b_hi", f.b_hi},
-               {"fit_se_a", f.se_a},
-               {"fit_se_b", f.se_b},
-               {"fit_rss", f.rss},
-               {"fit_confidence", 0.95},
-               {"fit_samples", static_cast<double>(f.n)},
-               {"fit_converged", f.converged ? 1.0 : 0.0}};
-  return a;
-}
-
 void write_sample(const std::string& path, double b, double a) {
   const Box box = sample_box();
   Grains g = lattice();
@@ -138,7 +119,7 @@ void write_sample(const std::string& path, double b, double a) {
     }
   }
   if (averager.samples() > 0) out.write_field_average(averager.average());
-  out.set_observable_attributes("exit_difference", fit_attributes(times, differences));
+  out.set_observable_attributes("exit_difference", fit_attributes(fit::fit_saturating_exponential(times, differences)));
   std::printf("wrote %s, %s, %s\n", path.c_str(), out.xdmf_path().c_str(),
               out.xdmf_average_path().c_str());
 }

@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "granflow/channel.hpp"
+#include "granflow/fit_attributes.hpp"
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/exponential_fit.hpp"
 #include "granflow/measure/fields.hpp"
@@ -204,28 +205,16 @@ class ChannelMeasurements {
   // successive frames are correlated, so they are optimistic.
   ObservableAttributes fit_exit_difference() const {
     ObservableAttributes a;
-    a.texts.emplace_back("fit_model", "b (1 - exp(-a t))");
     try {
       const fit::ExponentialFit f = fit::fit_saturating_exponential(times_, difference_);
-      a.numbers = {{"fit_a", f.a},
-                   {"fit_b", f.b},
-                   {"fit_a_lo", f.a_lo},
-                   {"fit_a_hi", f.a_hi},
-                   {"fit_b_lo", f.b_lo},
-                   {"fit_b_hi", f.b_hi},
-                   {"fit_se_a", f.se_a},
-                   {"fit_se_b", f.se_b},
-                   {"fit_rss", f.rss},
-                   {"fit_confidence", 0.95},
-                   {"fit_samples", static_cast<double>(f.n)},
-                   {"fit_converged", f.converged ? 1.0 : 0.0}};
-      if (!f.converged) a.texts.emplace_back("fit_reason", f.reason);
+      a = fit_attributes(f);
       spdlog::info(
           "exit region fit (n_l - n_s)(t) = b (1 - e^(-a t)) over {} frames: "
           "a = {:.4g} [{:.4g}, {:.4g}], b = {:.4g} [{:.4g}, {:.4g}] (95%), rss {:.4g}{}",
           f.n, f.a, f.a_lo, f.a_hi, f.b, f.b_lo, f.b_hi, f.rss,
           f.converged ? "" : "; not converged: " + f.reason);
     } catch (const std::invalid_argument& e) {
+      a.texts.emplace_back("fit_model", "b (1 - exp(-a t))");
       a.numbers = {{"fit_samples", static_cast<double>(times_.size())}, {"fit_converged", 0.0}};
       a.texts.emplace_back("fit_reason", e.what());
       spdlog::info("exit region: (n_l - n_s)(t) not fitted: {}", e.what());
