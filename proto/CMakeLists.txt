@@ -1,11 +1,7 @@
-# granflow_proto: the C++ code generated from the one schema, proto/granflow/v1/*.proto.
-# Generated headers land in the build tree as "granflow/v1/<name>.pb.h".
-#
-# gRPC services come later: add the service .proto files to the glob, and run
-# protobuf_generate a second time on the same target with
-#   LANGUAGE grpc GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
-#   PLUGIN protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
-# then link gRPC::grpc++ PUBLIC.
+# granflow_proto: the C++ messages generated from proto/granflow/v1/*.proto
+# (scene, service, engine_report); granflow_grpc: the gRPC service stubs of
+# service.proto on top of them. Generated headers land in the build tree as
+# "granflow/v1/<name>.pb.h" and "granflow/v1/<name>.grpc.pb.h".
 file(GLOB granflow_proto_files CONFIGURE_DEPENDS
      ${CMAKE_CURRENT_SOURCE_DIR}/granflow/v1/*.proto)
 
@@ -17,3 +13,12 @@ protobuf_generate(TARGET granflow_proto LANGUAGE cpp
 target_include_directories(granflow_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(granflow_proto PUBLIC protobuf::libprotobuf)
 set_target_properties(granflow_proto PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+add_library(granflow_grpc STATIC ${CMAKE_CURRENT_SOURCE_DIR}/granflow/v1/service.proto)
+protobuf_generate(TARGET granflow_grpc LANGUAGE grpc
+                  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+                  PLUGIN protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(granflow_grpc PUBLIC granflow_proto gRPC::grpc++)
+set_target_properties(granflow_grpc PROPERTIES POSITION_INDEPENDENT_CODE ON)

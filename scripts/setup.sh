@@ -10,7 +10,7 @@ packages=(
   libhdf5-dev hdf5-tools
   libprotobuf-dev protobuf-compiler
   libgrpc++-dev protobuf-compiler-grpc
-  libsqlite3-dev
+  libsqlite3-dev libssl-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
   # ParaView and its pvpython (python3-paraview), for the test that opens the
