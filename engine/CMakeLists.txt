@@ -10,6 +10,8 @@ add_library(granflow_engine
   src/h5md_writer.cpp
   src/channel.cpp
   src/static_bodies.cpp
+  src/simulation_state.cpp
+  src/state_io.cpp
   src/measure/stair_model.cpp
   src/measure/exponential_fit.cpp
   src/measure/fields.cpp

@@ -129,6 +129,12 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
 Simulation::~Simulation() = default;
 
 void Simulation::add_fixed_spheres(std::vector<Vec3> centres, double radius) {
+  fixed_sets_.push_back({centres, radius});
+  add_fixed_term(std::move(centres), radius);
+  refresh_forces();
+}
+
+void Simulation::add_fixed_term(std::vector<Vec3> centres, double radius) {
   std::visit(
       [&](const auto& law) {
         using L = std::decay_t<decltype(law)>;
@@ -140,7 +146,6 @@ void Simulation::add_fixed_spheres(std::vector<Vec3> centres, double radius) {
           terms_.push_back(std::make_unique<StaticBodyTerm<L, false, FixedSpheres>>(table, std::move(geo)));
       },
       scene_.contacts.default_law);
-  refresh_forces();
 }
 
 }  // namespace granflow

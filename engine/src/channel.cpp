@@ -105,39 +105,56 @@ double bed_height(const Simulation& sim) {
   return n;
 }
 
-ChannelProtocol::ChannelProtocol(Simulation& sim) : sim_(sim), spec_(*sim.scene().channel) {}
+double settle_energy_unit(const Scene& s) {
+  const Species* largest = nullptr;
+  for (const Species& sp : s.species)
+    if (!largest || sp.diameter > largest->diameter) largest = &sp;
+  if (!largest) return 1.0;
+  const double d = largest->diameter;
+  return std::numbers::pi / 6.0 * d * d * d * largest->density * s.gravity.norm() * d;
+}
 
-SettleReport ChannelProtocol::settle(const std::function<void(const Simulation&, double)>& progress) {
+ChannelProtocol::ChannelProtocol(Simulation& sim)
+    : sim_(sim), spec_(*sim.scene().channel), settle_start_(sim.time()) {}
+
+std::int64_t ChannelProtocol::settle_check_steps() const {
+  return std::max<std::int64_t>(1, std::llround(spec_.settle_check_interval / sim_.dt()));
+}
+
+bool ChannelProtocol::settle_check(SettleReport& rep) const {
   const Scene& s = sim_.scene();
   const double d = largest_diameter(s);
-  const double m = std::numbers::pi / 6.0 * d * d * d *
-                   std::max_element(s.species.begin(), s.species.end(), [](const Species& a, const Species& b) {
-                     return a.diameter < b.diameter;
-                   })->density;
-  SettleReport rep;
-  rep.threshold = spec_.settle_kinetic_energy * m * s.gravity.norm() * d;
+  rep.threshold = spec_.settle_kinetic_energy * settle_energy_unit(s);
   rep.grains = sim_.grains().size();
-  const auto every = std::max<std::int64_t>(1, std::llround(spec_.settle_check_interval / sim_.dt()));
-  const double t0 = sim_.time();
+  rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
+  rep.time = sim_.time() - settle_start_;
+  // Settled: quiet on average, and no stray grain still above the channel
+  // height (it would land inside the bed when y becomes periodic).
+  const Grains& g = sim_.grains();
+  const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
+  if (rep.kinetic_per_grain < rep.threshold && top < spec_.height - d) {
+    rep.bed_height = bed_height(sim_);
+    return true;
+  }
+  if (rep.time > spec_.settle_max_time)
+    throw std::runtime_error(
+        "channel.settle_max_time: the bed did not settle within " + std::to_string(spec_.settle_max_time) +
+        ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " (criterion " +
+        std::to_string(rep.threshold) + ", channel.settle_kinetic_energy x m g d of a large grain), "
+        "or a grain is still above the channel height less one diameter");
+  return false;
+}
+
+SettleReport ChannelProtocol::settle(const std::function<void(const Simulation&, double)>& progress) {
+  settle_start_ = sim_.time();
+  const std::int64_t every = settle_check_steps();
+  SettleReport rep;
   for (;;) {
     sim_.advance(every);
-    rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
+    const bool settled = settle_check(rep);
     if (progress) progress(sim_, rep.kinetic_per_grain);
-    // Settled: quiet on average, and no stray grain still above the channel
-    // height (it would land inside the bed when y becomes periodic).
-    const Grains& g = sim_.grains();
-    const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
-    if (rep.kinetic_per_grain < rep.threshold && top < spec_.height - d) break;
-    if (sim_.time() - t0 > spec_.settle_max_time)
-      throw std::runtime_error(
-          "channel.settle_max_time: the bed did not settle within " + std::to_string(spec_.settle_max_time) +
-          ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " (criterion " +
-          std::to_string(rep.threshold) + ", channel.settle_kinetic_energy x m g d of a large grain), "
-          "or a grain is still above the channel height less one diameter");
+    if (settled) return rep;
   }
-  rep.time = sim_.time() - t0;
-  rep.bed_height = bed_height(sim_);
-  return rep;
 }
 
 std::size_t ChannelProtocol::place_inserts() {
@@ -162,6 +179,7 @@ std::size_t ChannelProtocol::place_inserts() {
     coating.insert(coating.end(), c.begin(), c.end());
   }
   sim_.add_fixed_spheres(std::move(coating), 0.5 * spec_.coating_diameter);
+  inserts_placed_ = true;
   return removed;
 }
 
@@ -181,6 +199,7 @@ void ChannelProtocol::open() {
   sim_.reset_clock();
   wraps_at_open_ = sim_.neighbor_search().wrap_counts()[1][0];
   mass_at_open_ = sim_.neighbor_search().wrap_masses()[1][0];
+  phase_ = ChannelPhase::flowing;
 }
 
 long ChannelProtocol::discharged() const {
@@ -189,6 +208,28 @@ long ChannelProtocol::discharged() const {
 
 double ChannelProtocol::discharged_mass() const {
   return sim_.neighbor_search().wrap_masses()[1][0] - mass_at_open_;
+}
+
+// CHAN: u8 phase, f64 settle start, bool inserts placed, i64 wraps at open,
+// f64 mass at open.
+void ChannelProtocol::save_state(StateWriter& out) const {
+  out.u8(static_cast<std::uint8_t>(phase_));
+  out.f64(settle_start_);
+  out.boolean(inserts_placed_);
+  out.i64(wraps_at_open_);
+  out.f64(mass_at_open_);
+}
+
+void ChannelProtocol::restore_state(StateReader& in) {
+  const std::uint8_t phase = in.u8();
+  if (phase > static_cast<std::uint8_t>(ChannelPhase::flowing))
+    in.fail("channel phase " + std::to_string(phase) + " is not settling (0) or flowing (1)");
+  phase_ = static_cast<ChannelPhase>(phase);
+  settle_start_ = in.f64();
+  inserts_placed_ = in.boolean();
+  wraps_at_open_ = in.i64();
+  mass_at_open_ = in.f64();
+  in.expect_end();
 }
 
 }  // namespace granflow

@@ -45,7 +45,7 @@ int NeighborSearch::cell_coord(double v, int axis) const {
   return std::clamp(c, 0, ncell_[axis] - 1);
 }
 
-void NeighborSearch::rebuild(Grains& g) {
+void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
   const std::size_t n = g.size();
   const Vec3 len = box_.length();
   const double reach = range_ + skin_;
@@ -94,7 +94,7 @@ void NeighborSearch::rebuild(Grains& g) {
   // (cell_coord clamps, so the last cell absorbs the remainder.)
 
   // Sort grains by cell for locality.
-  if (sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
+  if (allow_sort && sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
     const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
     item_cell_.resize(n);
     for (std::size_t i = 0; i < n; ++i)

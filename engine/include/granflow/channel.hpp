@@ -2,11 +2,13 @@
 // settle, place the inserts, make the height periodic and open the slot, flow.
 #pragma once
 
+#include <cstdint>
 #include <functional>
 #include <vector>
 
 #include "granflow/scene.hpp"
 #include "granflow/simulation.hpp"
+#include "granflow/state_io.hpp"
 
 namespace granflow {
 
@@ -40,9 +42,20 @@ struct SettleReport {
   std::size_t grains = 0;
 };
 
+// The unit of the settling criterion and of kinetic energy per grain in
+// reports: m g d_p of a grain of the largest species (m from its diameter and
+// density, g = |gravity|).
+double settle_energy_unit(const Scene& scene);
+
+enum class ChannelPhase : std::uint8_t {
+  settling,  // slot closed, until settled
+  flowing,   // after open(): height periodic, slot open
+};
+
 class ChannelProtocol {
  public:
-  // sim must hold a channel scene, freshly assembled (the fill phase).
+  // sim must hold a channel scene, freshly assembled (the fill phase), or
+  // one restored from a checkpoint (then restore_state() follows).
   explicit ChannelProtocol(Simulation& sim);
 
   // Advances until the mean kinetic energy per grain falls below the scene's
@@ -50,6 +63,16 @@ class ChannelProtocol {
   // checking every settle_check_interval; `progress` is called at each check.
   // Throws std::runtime_error if settle_max_time passes first.
   SettleReport settle(const std::function<void(const Simulation&, double)>& progress = {});
+
+  // settle() in pieces, for a caller that steps the simulation itself (to
+  // stop, report or checkpoint between steps): the steps between checks,
+  // and one check of the criterion at the current state, counting the time
+  // from the protocol's construction (or its restored start). True when
+  // settled; `report` gets the kinetic energy per grain, the threshold and,
+  // when settled, the time and bed height. Throws std::runtime_error when
+  // settle_max_time has passed unsettled.
+  std::int64_t settle_check_steps() const;
+  bool settle_check(SettleReport& report) const;
   // Places the inserts: removes grains within D/2 + removal_margin of each
   // axis and adds the coating spheres. Returns how many grains were removed.
   std::size_t place_inserts();
@@ -60,9 +83,20 @@ class ChannelProtocol {
   long discharged() const;
   double discharged_mass() const;
 
+  ChannelPhase phase() const { return phase_; }
+  bool inserts_placed() const { return inserts_placed_; }
+
+  // Checkpoints (the CHAN section): phase, settling start, inserts placed,
+  // the wrap counts at open. The Simulation is saved on its own.
+  void save_state(StateWriter& out) const;
+  void restore_state(StateReader& in);
+
  private:
   Simulation& sim_;
   const ChannelSpec spec_;
+  ChannelPhase phase_ = ChannelPhase::settling;
+  double settle_start_ = 0.0;  // sim time when settling began
+  bool inserts_placed_ = false;
   long wraps_at_open_ = 0;
   double mass_at_open_ = 0.0;
 };

@@ -5,6 +5,8 @@
 #pragma once
 
 #include <cstdint>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "granflow/vec.hpp"
@@ -38,6 +40,26 @@ class HistoryStash {
     return Vec3::Zero();
   }
   std::size_t size() const { return a_.size(); }
+  std::size_t id_count() const { return id_count_; }
+
+  // The entries in the order they were added (checkpoints write them so).
+  const std::vector<std::int64_t>& keys_a() const { return a_; }
+  const std::vector<std::int64_t>& keys_b() const { return b_; }
+  const std::vector<Vec3>& values() const { return h_; }
+  // Replaces the entries (read back from a checkpoint) and seals. Throws
+  // std::invalid_argument for mismatched sizes or an a outside [0, id_count).
+  void assign(std::size_t id_count, std::vector<std::int64_t> a, std::vector<std::int64_t> b,
+              std::vector<Vec3> h) {
+    if (a.size() != b.size() || a.size() != h.size())
+      throw std::invalid_argument("HistoryStash::assign: key and value counts differ");
+    for (const std::int64_t k : a)
+      if (k < 0 || static_cast<std::size_t>(k) >= id_count)
+        throw std::invalid_argument("HistoryStash::assign: grain id " + std::to_string(k) +
+                                    " outside [0, " + std::to_string(id_count) + ")");
+    id_count_ = id_count;
+    a_ = std::move(a), b_ = std::move(b), h_ = std::move(h);
+    seal();
+  }
 
   // Renames the grain ids after grains were removed: new_of_old[id] is the new
   // id, or -1 for a removed grain, whose entries are dropped. Negative keys b

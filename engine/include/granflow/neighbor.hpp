@@ -36,8 +36,28 @@ class NeighborSearch {
 
   // Wraps positions on periodic axes, sorts grains by cell when due (grain
   // indices change: callers must have stashed anything held by index), records
-  // reference positions, and bins grains and their images.
-  void rebuild(Grains& grains);
+  // reference positions, and bins grains and their images. With allow_sort
+  // false the grains keep their order whatever is due (a restored checkpoint,
+  // whose grains are already in the order of the rebuild that saved it).
+  //
+  // The sort is a stable counting sort by cell index over a grid that depends
+  // only on the box and the positions, so it is deterministic, and idempotent:
+  // sorting grains that a rebuild at the same positions sorted leaves them
+  // in their order (tests/test_checkpoint.cpp checks both).
+  void rebuild(Grains& grains, bool allow_sort = true);
+
+  // What a checkpoint keeps of the search: the rebuild count (which rebuilds
+  // sort) and the wrap counters. The rest (grid, images, reference positions)
+  // is rebuilt from the grains.
+  struct Counters {
+    long rebuilds = 0;
+    std::array<std::array<long, 2>, 3> wraps{};
+    std::array<std::array<double, 2>, 3> wrap_mass{};
+  };
+  Counters counters() const { return {rebuilds_, wraps_, wrap_mass_}; }
+  void set_counters(const Counters& c) {
+    rebuilds_ = c.rebuilds, wraps_ = c.wraps, wrap_mass_ = c.wrap_mass;
+  }
 
   // A new box (a channel's height made periodic); the next rebuild uses it.
   void set_box(const Box& box);

@@ -10,6 +10,7 @@
 #include "granflow/guard.hpp"
 #include "granflow/neighbor.hpp"
 #include "granflow/scene.hpp"
+#include "granflow/state_io.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow {
@@ -78,7 +79,29 @@ class Simulation {
   // Recomputes forces at the current state (after grains were moved by hand).
   void refresh_forces();
 
+  // Checkpoints: everything needed to continue this world exactly, at a step
+  // boundary. The grains (every array, in their current order: positions,
+  // velocities, angular velocities, the forces and torques of the step's
+  // end that the next half kick uses, radius, masses, species, ids), the
+  // clock, the box and boundary state, the fixed-sphere sets added, the
+  // neighbour search's rebuild and wrap counters, and every contact term's
+  // tangential history by grain id.
+  //
+  // save_state() first rebuilds the neighbour lists (without recomputing
+  // forces), so that restore_state(), rebuilding at the same state, gets the
+  // same grain order and the same lists. The rebuild changes the trajectory
+  // in its last bits (a wrap, a reorder, other list entries), so a run that
+  // is to match a resumed one must save at the same steps: a schedule of
+  // step counts does that. With the same thread count a restored run is then
+  // bitwise identical to one that never stopped (tests/test_checkpoint.cpp).
+  void save_state(StateWriter& out);
+  // Into a Simulation freshly built from the same scene (its own grains are
+  // replaced); throws StateError when the state does not fit the scene (grain
+  // or species counts, time step, contact terms).
+  void restore_state(StateReader& in);
+
  private:
+  void add_fixed_term(std::vector<Vec3> centres, double radius);
   void compute_forces();
   void first_half_kick_drift();
   void second_half_kick();
@@ -94,6 +117,12 @@ class Simulation {
   BoundaryState boundary_;
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;
+  // The fixed-sphere sets added (add_fixed_spheres), for checkpoints.
+  struct FixedSet {
+    std::vector<Vec3> centres;
+    double radius;
+  };
+  std::vector<FixedSet> fixed_sets_;
   TimeStepReport timing_;
   PhaseTimes times_;
 };

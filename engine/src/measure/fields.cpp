@@ -483,6 +483,41 @@ void FieldAverager::reset() {
   t_first_ = t_last_ = kNaN;
 }
 
+// u64 nx, ny; f64 x0, x1, y0, y1 (checked); u64 samples; f64 t_first, t_last;
+// per field i64[bins] n, f64[bins] mean, f64[bins] m2.
+void FieldAverager::save_state(StateWriter& out) const {
+  out.u64(static_cast<std::uint64_t>(grid_.nx));
+  out.u64(static_cast<std::uint64_t>(grid_.ny));
+  out.f64(grid_.x0), out.f64(grid_.x1), out.f64(grid_.y0), out.f64(grid_.y1);
+  out.u64(samples_);
+  out.f64(t_first_), out.f64(t_last_);
+  for (std::size_t f = 0; f < kFieldCount; ++f) {
+    out.array(n_[f]);
+    out.array(mean_[f]);
+    out.array(m2_[f]);
+  }
+}
+
+void FieldAverager::restore_state(StateReader& in) {
+  const std::uint64_t nx = in.u64(), ny = in.u64();
+  const double x0 = in.f64(), x1 = in.f64(), y0 = in.f64(), y1 = in.f64();
+  if (nx != static_cast<std::uint64_t>(grid_.nx) || ny != static_cast<std::uint64_t>(grid_.ny) ||
+      x0 != grid_.x0 || x1 != grid_.x1 || y0 != grid_.y0 || y1 != grid_.y1)
+    in.fail("the averaged fields' grid " + std::to_string(nx) + " x " + std::to_string(ny) +
+            " over x [" + std::to_string(x0) + ", " + std::to_string(x1) + "), y [" +
+            std::to_string(y0) + ", " + std::to_string(y1) + ") differs from this run's " +
+            std::to_string(grid_.nx) + " x " + std::to_string(grid_.ny) +
+            " (another --bin-size?)");
+  const std::size_t nb = grid_.size();
+  samples_ = in.u64();
+  t_first_ = in.f64(), t_last_ = in.f64();
+  for (std::size_t f = 0; f < kFieldCount; ++f) {
+    n_[f] = in.array<std::int64_t>(nb, "a field's sample counts");
+    mean_[f] = in.array<double>(nb, "a field's means");
+    m2_[f] = in.array<double>(nb, "a field's M2");
+  }
+}
+
 FieldAverage FieldAverager::average(double confidence) const {
   if (!(confidence > 0.0 && confidence < 1.0))
     throw std::invalid_argument("FieldAverager: confidence must be in (0, 1)");

@@ -56,13 +56,21 @@ class StaticBodyTerm final : public ContactTerm {
   }
 
   void stash(const Grains& g) override {
+    if constexpr (kFriction) export_history(g, stash_);
+  }
+
+  void export_history(const Grains& g, HistoryStash& out) const override {
+    out.begin(g.size());
     if constexpr (kFriction) {
-      stash_.begin(g.size());
       for (std::size_t k = 0; k < grain_.size(); ++k)
         if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
-          stash_.add(g.id[grain_[k]], -1 - geo_.key(feature_[k]), Vec3(hx_[k], hy_[k], hz_[k]));
-      stash_.seal();
+          out.add(g.id[grain_[k]], -1 - geo_.key(feature_[k]), Vec3(hx_[k], hy_[k], hz_[k]));
     }
+    out.seal();
+  }
+
+  void import_history(HistoryStash in) override {
+    if constexpr (kFriction) stash_ = std::move(in);
   }
 
   void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) override {

@@ -39,6 +39,13 @@ class ContactTerm {
   // Before the neighbour search rebuilds (and may reorder grains): keep the
   // tangential history of touching contacts by grain id.
   virtual void stash(const Grains& g) = 0;
+  // Checkpoints: the tangential history of the current list by grain id, the
+  // entries stash() would keep, into `out` (emptied first; nothing for a
+  // frictionless term) ...
+  virtual void export_history(const Grains& g, HistoryStash& out) const = 0;
+  // ... and back: the next rebuild() restores the history from `in` instead
+  // of from its own list.
+  virtual void import_history(HistoryStash in) = 0;
   // Grains were removed after stash(): rename the stashed ids.
   virtual void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) = 0;
   // After it: rebuild the contact list and restore the stashed history.
@@ -93,14 +100,22 @@ class PairTerm final : public ContactTerm {
   }
 
   void stash(const Grains& g) override {
+    if constexpr (kFriction) export_history(g, stash_);
+  }
+
+  void export_history(const Grains& g, HistoryStash& out) const override {
+    out.begin(g.size());
     if constexpr (kFriction) {
-      stash_.begin(g.size());
       for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
         for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
           if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
-            stash_.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
-      stash_.seal();
+            out.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
     }
+    out.seal();
+  }
+
+  void import_history(HistoryStash in) override {
+    if constexpr (kFriction) stash_ = std::move(in);
   }
 
   void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) override {
@@ -152,7 +167,12 @@ class PairTerm final : public ContactTerm {
           for (std::int32_t k = offsets_[a]; k < offsets_[a + 1]; ++k) {
             const std::int64_t ia = g.id[a], ib = g.id[partner_[k]];
             Vec3 xi = stash_.find(ia, ib);
-            if (xi.isZero(0.0)) xi = -stash_.find(ib, ia);  // listed the other way round before
+            if (xi.isZero(0.0)) {  // listed the other way round before?
+              const Vec3 back = stash_.find(ib, ia);
+              // (A pair with no history gets +0, never -0, whichever stash
+              // it is restored from: a checkpoint's restores bit for bit.)
+              if (!back.isZero(0.0)) xi = -back;
+            }
             hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
           }
       }

@@ -39,6 +39,7 @@
 #include <vector>
 
 #include "granflow/scene.hpp"
+#include "granflow/state_io.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow::measure {
@@ -252,6 +253,12 @@ class FieldAverager {
 
   // The window's statistics; confidence in (0, 1), two-sided (Student's t).
   FieldAverage average(double confidence = 0.95) const;
+
+  // Checkpoints: the partial window (sample count, first and last times, and
+  // per field and bin the Welford count, mean and M2), bit for bit.
+  // restore_state() throws StateError when the saved grid differs.
+  void save_state(StateWriter& out) const;
+  void restore_state(StateReader& in);
 
  private:
   BinGrid grid_;

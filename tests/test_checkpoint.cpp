@@ -1,0 +1,343 @@
+// Checkpoints of the engine library: a world saved at a step, continued, and
+// the same world restored into a fresh Simulation and continued, must agree
+// bit for bit (same thread count); and broken checkpoints are refused.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "granflow/channel.hpp"
+#include "granflow/measure/fields.hpp"
+#include "granflow/state_io.hpp"
+#include "scene_builders.hpp"
+
+namespace granflow {
+namespace {
+
+// Bitwise equality of two double arrays (NaN, -0 and all), with the first
+// differing index in the message.
+::testing::AssertionResult same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size())
+    return ::testing::AssertionFailure() << "sizes " << a.size() << " and " << b.size();
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (std::memcmp(&a[i], &b[i], sizeof(double)) != 0)
+      return ::testing::AssertionFailure()
+             << "first difference at " << i << ": " << a[i] << " vs " << b[i] << " (of "
+             << a.size() << ")";
+  return ::testing::AssertionSuccess();
+}
+
+std::vector<double> flat(const std::vector<Vec3>& v) {
+  std::vector<double> out;
+  for (const Vec3& p : v) out.insert(out.end(), {p.x(), p.y(), p.z()});
+  return out;
+}
+
+// Every grain array, the clock and each term's history, bit for bit; returns
+// the history entries compared (so a test can see it compared something).
+std::size_t expect_same_world(const Simulation& a, const Simulation& b) {
+  EXPECT_EQ(a.step_index(), b.step_index());
+  EXPECT_TRUE(same_bits({a.time()}, {b.time()})) << "time";
+  const Grains &ga = a.grains(), &gb = b.grains();
+  EXPECT_EQ(ga.id, gb.id) << "grain order differs";
+  EXPECT_EQ(ga.species, gb.species);
+  EXPECT_TRUE(same_bits(ga.x, gb.x)) << "x";
+  EXPECT_TRUE(same_bits(ga.y, gb.y)) << "y";
+  EXPECT_TRUE(same_bits(ga.z, gb.z)) << "z";
+  EXPECT_TRUE(same_bits(ga.vx, gb.vx)) << "vx";
+  EXPECT_TRUE(same_bits(ga.vy, gb.vy)) << "vy";
+  EXPECT_TRUE(same_bits(ga.vz, gb.vz)) << "vz";
+  EXPECT_TRUE(same_bits(ga.wx, gb.wx)) << "wx";
+  EXPECT_TRUE(same_bits(ga.wy, gb.wy)) << "wy";
+  EXPECT_TRUE(same_bits(ga.wz, gb.wz)) << "wz";
+  EXPECT_TRUE(same_bits(ga.fx, gb.fx)) << "fx";
+  EXPECT_TRUE(same_bits(ga.ty, gb.ty)) << "ty";
+  EXPECT_EQ(a.neighbor_rebuilds(), b.neighbor_rebuilds());
+  EXPECT_EQ(a.neighbor_search().wrap_counts(), b.neighbor_search().wrap_counts());
+  std::size_t entries = 0;
+  EXPECT_EQ(a.terms().size(), b.terms().size());
+  for (std::size_t t = 0; t < std::min(a.terms().size(), b.terms().size()); ++t) {
+    HistoryStash ha, hb;
+    a.terms()[t]->export_history(ga, ha);
+    b.terms()[t]->export_history(gb, hb);
+    EXPECT_EQ(ha.keys_a(), hb.keys_a()) << a.terms()[t]->name();
+    EXPECT_EQ(ha.keys_b(), hb.keys_b()) << a.terms()[t]->name();
+    EXPECT_TRUE(same_bits(flat(ha.values()), flat(hb.values()))) << a.terms()[t]->name();
+    EXPECT_EQ(a.terms()[t]->list_size(), b.terms()[t]->list_size()) << a.terms()[t]->name();
+    entries += ha.size();
+  }
+  return entries;
+}
+
+// A frictional bidisperse packing under gravity in a box with walls on x and
+// y, periodic in z: grains fall, collide, rest on each other and the floor.
+Scene packing() {
+  Scene s;
+  s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(8, 12, 3);
+  s.box.periodic = {false, false, true};
+  s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
+  s.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)},
+             {"right", Vec3(8, 0, 0), Vec3(-1, 0, 0)},
+             {"floor", Vec3(0, 0, 0), Vec3(0, 1, 0)}};
+  LinearSpringDashpot law;
+  law.k_n = 2000, law.gamma_n = 20, law.mu = 0.5;
+  s.contacts.default_law = law;
+  RandomFill fill;
+  fill.lo = Vec3(0, 0, 0), fill.hi = Vec3(8, 12, 3);
+  fill.counts = {{"large", 120}, {"small", 120}};
+  fill.seed = 7;
+  s.fills = {fill};
+  s.run.time_step = 1e-3;
+  return s;
+}
+
+// A small channel with one insert, quick to settle (the criterion is met at
+// the first check once no grain is above the channel height less one d).
+Scene small_channel() {
+  Scene s;
+  s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
+  LinearSpringDashpot law;
+  law.k_n = 2000, law.gamma_n = 20, law.mu = 0.5;
+  s.contacts.default_law = law;
+  ChannelSpec c;
+  c.width = 10, c.height = 16, c.depth = 3, c.slot_width = 3;
+  c.counts = {{"large", 150}, {"small", 150}};
+  c.seed = 5;
+  c.settle_kinetic_energy = 1e6;
+  c.settle_check_interval = 0.5;
+  Insert ins;
+  ins.x = 5, ins.L = 6, ins.diameter = 3;
+  c.inserts = {ins};
+  s.channel = c;
+  s.run.time_step = 1e-3;
+  return s;
+}
+
+TEST(Checkpoint, PackingRestoredContinuesBitForBit) {
+  const Scene scene = packing();
+  Simulation a(scene);
+  a.advance(1500);  // falling and colliding: contacts with history
+  StateWriter w;
+  a.save_state(w);
+  const Grains before = a.grains();
+  a.advance(2000);
+  Simulation b(scene);
+  StateReader r(w.bytes(), "state");
+  b.restore_state(r);
+  EXPECT_EQ(b.step_index(), 1500);
+  b.advance(2000);
+  const std::size_t entries = expect_same_world(a, b);
+  EXPECT_GT(entries, 100u) << "the packing should hold many contacts with history";
+  EXPECT_GT(a.neighbor_rebuilds(), 10) << "the continuation should rebuild the lists";
+  // The continuation moved the grains (the comparison is not of a still world).
+  EXPECT_FALSE(same_bits(before.y, a.grains().y));
+}
+
+TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
+  const Scene scene = small_channel();
+  Simulation a(scene);
+  ChannelProtocol pa(a);
+  pa.settle();
+  ASSERT_GT(pa.place_inserts(), 0u);
+  pa.open();
+  a.advance(3000);  // grains leave through the slot and re-enter at the top
+  StateWriter sw, cw;
+  a.save_state(sw);
+  pa.save_state(cw);
+  const long discharged_at_save = pa.discharged();
+  a.advance(3000);
+
+  Simulation b(scene);
+  ChannelProtocol pb(b);
+  StateReader sr(sw.bytes(), "SIM"), cr(cw.bytes(), "CHAN");
+  b.restore_state(sr);
+  pb.restore_state(cr);
+  EXPECT_EQ(pb.phase(), ChannelPhase::flowing);
+  EXPECT_TRUE(pb.inserts_placed());
+  EXPECT_EQ(pb.discharged(), discharged_at_save);
+  EXPECT_EQ(b.grains().size(), a.grains().size());
+  EXPECT_EQ(b.scene().box.periodic, a.scene().box.periodic);
+  b.advance(3000);
+  const std::size_t entries = expect_same_world(a, b);
+  EXPECT_GT(entries, 100u);
+  EXPECT_GT(pa.discharged(), discharged_at_save) << "grains should discharge meanwhile";
+  EXPECT_EQ(pa.discharged(), pb.discharged());
+  EXPECT_EQ(std::memcmp(&a.neighbor_search().wrap_masses(), &b.neighbor_search().wrap_masses(),
+                        sizeof(a.neighbor_search().wrap_masses())),
+            0);
+  ASSERT_EQ(a.terms().size(), 4u) << "grain-grain, walls, plate, insert";
+}
+
+// Saved while settling (slot closed, no insert yet): the restored run goes on
+// to place the insert and open the slot exactly as the original.
+TEST(Checkpoint, ChannelWhileSettlingRestoredThenOpened) {
+  Scene scene = small_channel();
+  scene.channel->settle_kinetic_energy = 1e-3;  // settles for real, over many checks
+  Simulation a(scene);
+  ChannelProtocol pa(a);
+  a.advance(2 * pa.settle_check_steps());
+  StateWriter sw, cw;
+  a.save_state(sw);
+  pa.save_state(cw);
+  auto finish = [](Simulation& sim, ChannelProtocol& p) {
+    SettleReport rep;
+    int checks = 0;
+    do {
+      sim.advance(p.settle_check_steps());
+      ++checks;
+    } while (!p.settle_check(rep) && checks < 4);
+    p.place_inserts();
+    p.open();
+    sim.advance(1000);
+    return rep;
+  };
+  const SettleReport ra = finish(a, pa);
+  Simulation b(scene);
+  ChannelProtocol pb(b);
+  StateReader sr(sw.bytes(), "SIM"), cr(cw.bytes(), "CHAN");
+  b.restore_state(sr);
+  pb.restore_state(cr);
+  EXPECT_EQ(pb.phase(), ChannelPhase::settling);
+  const SettleReport rb = finish(b, pb);
+  EXPECT_EQ(ra.kinetic_per_grain, rb.kinetic_per_grain);
+  expect_same_world(a, b);
+}
+
+// The grain sort at a rebuild is deterministic and idempotent: a rebuild at
+// the positions that a sorting rebuild left keeps the order and the lists.
+TEST(Checkpoint, SortAtRebuildIsIdempotent) {
+  Scene scene = packing();
+  scene.run.sort_every_rebuilds = 1;  // every rebuild sorts
+  Simulation a(scene);
+  a.advance(800);
+  a.rebuild_neighbors();
+  const std::vector<std::int64_t> order = a.grains().id;
+  std::vector<std::pair<std::int64_t, std::int64_t>> pairs1, pairs2;
+  a.terms()[0]->list_pairs(a.grains(), pairs1);
+  a.rebuild_neighbors();
+  a.terms()[0]->list_pairs(a.grains(), pairs2);
+  EXPECT_EQ(a.grains().id, order);
+  EXPECT_EQ(pairs1, pairs2);
+  // ... and the sort did reorder grains at some rebuild (it is not a no-op).
+  std::vector<std::int64_t> identity(order.size());
+  for (std::size_t k = 0; k < identity.size(); ++k) identity[k] = static_cast<std::int64_t>(k);
+  EXPECT_NE(order, identity);
+}
+
+TEST(Checkpoint, FieldAveragerRestoresItsPartialWindow) {
+  const Scene scene = small_channel();
+  Simulation sim(scene);
+  const measure::BinGrid grid = measure::make_bin_grid(sim.scene().box, 2.0);
+  measure::FieldSampler sampler(grid, measure::SpeciesClasses::by_diameter(scene.species), 3.0);
+  measure::FieldAverager a(grid);
+  a.add(sampler.sample(sim.grains(), 0.0));
+  sim.advance(200);
+  a.add(sampler.sample(sim.grains(), 0.2));
+  StateWriter w;
+  a.save_state(w);
+  measure::FieldAverager b(grid);
+  StateReader r(w.bytes(), "MEAS");
+  b.restore_state(r);
+  sim.advance(200);
+  a.add(sampler.sample(sim.grains(), 0.4));
+  b.add(sampler.sample(sim.grains(), 0.4));
+  const measure::FieldAverage ma = a.average(), mb = b.average();
+  EXPECT_EQ(mb.samples, 3u);
+  for (std::size_t f = 0; f < measure::kFieldCount; ++f) {
+    EXPECT_TRUE(same_bits(ma.mean[f], mb.mean[f])) << f;
+    EXPECT_TRUE(same_bits(ma.sem[f], mb.sem[f])) << f;
+  }
+  // Another grid is refused.
+  measure::FieldAverager c(measure::make_bin_grid(sim.scene().box, 1.0));
+  StateReader r2(w.bytes(), "MEAS");
+  EXPECT_THROW(c.restore_state(r2), StateError);
+}
+
+TEST(Checkpoint, StateOfAnotherSceneOrTruncatedIsRefused) {
+  Scene scene = packing();
+  Simulation a(scene);
+  a.advance(100);
+  StateWriter w;
+  a.save_state(w);
+  // Truncated anywhere: a StateError, never a crash or a half-restored world.
+  for (const std::size_t keep : {std::size_t{0}, std::size_t{10}, w.bytes().size() / 2,
+                                 w.bytes().size() - 1}) {
+    Simulation b(scene);
+    StateReader r(std::string_view(w.bytes()).substr(0, keep), "state");
+    EXPECT_THROW(b.restore_state(r), StateError) << "kept " << keep << " bytes";
+  }
+  // Another time step.
+  Scene other = scene;
+  other.run.time_step = 5e-4;
+  Simulation c(other);
+  StateReader r(w.bytes(), "state");
+  try {
+    c.restore_state(r);
+    ADD_FAILURE() << "a state of another time step was accepted";
+  } catch (const StateError& e) {
+    EXPECT_NE(std::string(e.what()).find("time step"), std::string::npos) << e.what();
+  }
+}
+
+class CheckpointFile : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    path_ = (std::filesystem::temp_directory_path() /
+             ("granflow_ckpt_" + std::to_string(::getpid()) + ".ckpt"))
+                .string();
+  }
+  void TearDown() override { std::filesystem::remove(path_); }
+  std::string read() const {
+    std::ifstream in(path_, std::ios::binary);
+    return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  }
+  void write(const std::string& bytes) const {
+    std::ofstream(path_, std::ios::binary | std::ios::trunc) << bytes;
+  }
+  std::string error() const {
+    try {
+      read_checkpoint_file(path_);
+    } catch (const StateError& e) {
+      return e.what();
+    }
+    return "";
+  }
+  std::string path_;
+};
+
+TEST_F(CheckpointFile, RoundTripsAndRefusesDamage) {
+  const CheckpointSections sections = {{"SIM ", std::string(1000, 'x')}, {"META", "abc"}};
+  const std::uint64_t bytes = write_checkpoint_file(path_, sections);
+  EXPECT_EQ(bytes, std::filesystem::file_size(path_));
+  EXPECT_FALSE(std::filesystem::exists(path_ + ".tmp"));
+  EXPECT_EQ(read_checkpoint_file(path_), sections);
+  const std::string good = read();
+
+  std::string flipped = good;
+  flipped[500] ^= 0x40;
+  write(flipped);
+  EXPECT_NE(error().find("corrupt"), std::string::npos) << error();
+
+  write(good.substr(0, good.size() - 7));
+  EXPECT_NE(error().find("truncated"), std::string::npos) << error();
+
+  write(good.substr(0, 20));
+  EXPECT_NE(error().find("not a granflow checkpoint"), std::string::npos) << error();
+
+  write("hello, this is not a checkpoint at all, but long enough");
+  EXPECT_NE(error().find("not a granflow checkpoint"), std::string::npos) << error();
+
+  std::string version = good;
+  version[8] = 9;
+  write(version);
+  EXPECT_NE(error().find("version 9"), std::string::npos) << error();
+
+  std::filesystem::remove(path_);
+  EXPECT_NE(error().find("cannot be opened"), std::string::npos) << error();
+}
+
+}  // namespace
+}  // namespace granflow
