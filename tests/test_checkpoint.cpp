@@ -10,8 +10,11 @@
 #include <fstream>
 
 #include "granflow/channel.hpp"
+#include "granflow/h5md_writer.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/state_io.hpp"
+#include "granflow/xdmf.hpp"
+#include "h5_dump.hpp"
 #include "scene_builders.hpp"
 
 namespace granflow {
@@ -337,6 +340,113 @@ TEST_F(CheckpointFile, RoundTripsAndRefusesDamage) {
 
   std::filesystem::remove(path_);
   EXPECT_NE(error().find("cannot be opened"), std::string::npos) << error();
+}
+
+// The output file cut back to a checkpoint's layout and written on equals,
+// dataset for dataset and attribute for attribute, the file written straight
+// through; the frames, field frames, windows and attributes written after
+// the layout was taken are gone before they are written again.
+TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
+  const Scene scene = packing();
+  Simulation sim(scene);
+  const measure::BinGrid grid = measure::make_bin_grid(sim.scene().box, 2.0);
+  measure::FieldSampler sampler(grid, measure::SpeciesClasses::by_diameter(scene.species), 3.0);
+  std::vector<Grains> states;
+  for (int k = 0; k < 7; ++k) {
+    states.push_back(sim.grains());
+    sim.advance(100);
+  }
+  // Frame k: grains, observables, fields; a window ends at frames 2 and 5;
+  // the fit-like attributes at the end.
+  auto write = [&](H5mdWriter& w, measure::FieldAverager& avg, int from, int to) {
+    for (int k = from; k < to; ++k) {
+      const Grains& g = states[static_cast<std::size_t>(k)];
+      w.write_frame(100 * k, 0.1 * k, g, {{"a", 1.0 * k}, {"b", g.y[0]}});
+      const measure::FieldSample& f = sampler.sample(g, 0.1 * k);
+      w.write_fields(100 * k, 0.1 * k, f);
+      avg.add(f);
+      if (k == 2 || k == 5) {
+        w.write_field_average(avg.average());
+        avg.reset();
+      }
+    }
+  };
+  auto finish = [](H5mdWriter& w, const std::string& which) {
+    w.set_observable_attributes("a", {{{"fit_a", 1.5}}, {{"fit_model", which}}});
+  };
+  const std::string straight = path_ + ".straight.h5", resumed = path_ + ".resumed.h5";
+  {
+    H5mdWriter w(straight, sim.scene().box, "{}", {.xdmf = true, .lock_file = false});
+    measure::FieldAverager avg(grid);
+    write(w, avg, 0, 7);
+    finish(w, "b (1 - exp(-a t))");
+  }
+  H5mdLayout layout;
+  std::string averager;
+  {
+    H5mdWriter w(resumed, sim.scene().box, "{}", {.xdmf = true, .lock_file = false});
+    measure::FieldAverager avg(grid);
+    write(w, avg, 0, 4);  // a checkpoint after frame 3: window 0 written, frame 3 in the next
+    layout = w.layout();
+    StateWriter sw;
+    avg.save_state(sw);
+    averager = sw.take();
+    write(w, avg, 4, 7);  // then the run goes on, and dies after finishing
+    finish(w, "another model");
+    w.set_observable_attributes("b", {{{"stray", 1.0}}, {}});
+  }
+  {
+    auto w = H5mdWriter::reopen(resumed, layout, {.xdmf = true, .lock_file = false});
+    EXPECT_EQ(w->frames(), 4);
+    EXPECT_EQ(w->field_frames(), 4);
+    EXPECT_EQ(w->average_windows(), 1);
+    measure::FieldAverager avg(grid);
+    StateReader sr(averager, "MEAS");
+    avg.restore_state(sr);
+    write(*w, avg, 4, 7);
+    finish(*w, "b (1 - exp(-a t))");
+  }
+  const auto a = testing::dump_h5(straight), b = testing::dump_h5(resumed);
+  EXPECT_GT(a.size(), 100u);
+  const std::vector<std::string> diff = testing::differences(a, b);
+  EXPECT_TRUE(diff.empty()) << diff.size() << " differences, the first " << diff.front();
+  // The sidecars list the same frames.
+  auto text = [](const std::string& p) {
+    std::ifstream in(p);
+    std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (std::size_t at; (at = s.find(".resumed.h5")) != std::string::npos;)
+      s.replace(at, 11, ".straight.h5");
+    return s;
+  };
+  EXPECT_EQ(text(xdmf::sidecar_path(straight)), text(xdmf::sidecar_path(resumed)));
+  EXPECT_EQ(text(xdmf::sidecar_path(straight, ".average.xdmf")),
+            text(xdmf::sidecar_path(resumed, ".average.xdmf")));
+  for (const std::string& p : {straight, resumed})
+    for (const char* suffix : {"", ".xdmf", ".average.xdmf"})
+      std::filesystem::remove(suffix[0] ? xdmf::sidecar_path(p, suffix) : p);
+}
+
+// A layout the file cannot meet (it lists more rows than the file has) is
+// refused with the dataset named.
+TEST_F(CheckpointFile, OutputFileShorterThanTheLayoutIsRefused) {
+  Simulation sim(packing());
+  const std::string h5 = path_ + ".h5";
+  H5mdLayout layout;
+  {
+    H5mdWriter w(h5, sim.scene().box, "{}", {.lock_file = false});
+    w.write_frame(0, 0.0, sim.grains(), {{"a", 1.0}});
+    layout = w.layout();
+  }
+  for (auto& o : layout.objects)
+    if (o.path == "/observables/a/value") o.rows = 5;
+  try {
+    H5mdWriter::reopen(h5, layout, {.lock_file = false});
+    ADD_FAILURE() << "reopened a file shorter than its layout";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("/observables/a/value has 1 rows"), std::string::npos)
+        << e.what();
+  }
+  std::filesystem::remove(h5);
 }
 
 }  // namespace

@@ -92,6 +92,17 @@
 // process can open the file again only with locking off as well (HDF5 refuses
 // an open whose locking differs from the writer's).
 //
+// Resuming (checkpoints): layout() lists the file's objects, the rows of each
+// extendible dataset and every object's attribute names; a checkpoint keeps
+// it. reopen() opens the file again and cuts it back to that layout: objects
+// and attributes made since are deleted, extendible datasets truncated to
+// their rows (the frames written after the checkpoint, which the resumed run
+// recomputes), and the writer goes on appending as if it had never stopped.
+// The grid of the binned fields and the observables' order are taken from the
+// first write after reopening, checked against the file. HDF5 does not give
+// the space of deleted or truncated data back: a file cut back and written
+// again may be larger than one written straight through, with the same data.
+//
 // Not thread-safe (neither is serial HDF5): one writer, one thread at a time.
 #pragma once
 
@@ -103,6 +114,7 @@
 
 #include "granflow/measure/fields.hpp"
 #include "granflow/scene.hpp"
+#include "granflow/state_io.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow {
@@ -125,6 +137,20 @@ struct ObservableAttributes {
 // name becomes an HDF5 group name: non-empty, no '/', not "." and unique.
 using Observables = std::vector<std::pair<std::string, double>>;
 
+// The objects of a file at a moment (H5mdWriter::layout()).
+struct H5mdLayout {
+  struct Object {
+    std::string path;         // e.g. "/particles/all/position/value"
+    bool dataset = false;     // else a group
+    std::int64_t rows = -1;   // an extendible dataset's length along its first axis; else -1
+    std::vector<std::string> attributes;
+  };
+  std::vector<Object> objects;  // in visiting order (a group before its members), root excluded
+
+  void save_state(StateWriter& out) const;
+  static H5mdLayout restore_state(StateReader& in);
+};
+
 class H5mdWriter {
  public:
   // Creates (truncates) `path` and writes /h5md, the box and /parameters/scene.
@@ -132,6 +158,13 @@ class H5mdWriter {
   // if the file cannot be created.
   H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json,
              const H5mdOptions& options = {});
+  // Opens `path`, a file an H5mdWriter wrote and flushed, and cuts it back to
+  // `layout` (an earlier layout() of it): see "Resuming" above. Throws
+  // std::runtime_error when the file cannot be opened or does not hold what
+  // the layout lists (fewer rows than it says, a missing object).
+  static std::unique_ptr<H5mdWriter> reopen(const std::string& path, const H5mdLayout& layout,
+                                            const H5mdOptions& options = {});
+
   // Closes the file (which flushes it); never throws.
   ~H5mdWriter();
   H5mdWriter(const H5mdWriter&) = delete;
@@ -166,12 +199,16 @@ class H5mdWriter {
   std::int64_t field_frames() const;
   std::int64_t average_windows() const;
 
+  // The file's objects now (after a flush every write does).
+  H5mdLayout layout() const;
+
   const std::string& path() const;
   // The sidecars' paths; empty without H5mdOptions::xdmf.
   const std::string& xdmf_path() const;
   const std::string& xdmf_average_path() const;
 
  private:
+  H5mdWriter();
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

@@ -199,6 +199,18 @@ SizeClass SpeciesClasses::of(std::int32_t species) const {
 // ---------------------------------------------------------------------------
 // Fields
 
+const char* field_unit(Field f) {
+  switch (f) {
+    case Field::ux: case Field::uy: case Field::uz: case Field::speed: return "sqrt(g d_p)";
+    case Field::Tx: case Field::Ty: case Field::Tz: case Field::T: case Field::Ty_minus_Tx:
+      return "g d_p";
+    case Field::shear_rate:
+      return "sqrt(g/d_p)";
+    default:
+      return "1";  // counts, number fractions, solids fraction
+  }
+}
+
 std::string_view field_name(Field f) {
   switch (f) {
     case Field::count_large: return "count_large";

@@ -148,6 +148,10 @@ inline constexpr std::array<Field, kFieldCount> kAllFields{
 
 // Short snake_case name ("solids_fraction", "Ty_minus_Tx"): for files and logs.
 std::string_view field_name(Field f);
+// Its unit in the reduced units, as the output file spells it: "1" (counts,
+// fractions, solids fraction), "sqrt(g d_p)" (u_x, u_y, u_z, S), "g d_p"
+// (temperatures), "sqrt(g/d_p)" (shear rate).
+const char* field_unit(Field f);
 
 struct FieldSample {
   BinGrid grid;
