@@ -24,11 +24,20 @@ All runs together:
   stair_delta_u.png          the stair model's (Delta u)^a and (Delta u)^d at
                              theta = 12 and 30 deg, from `granflow-stair --csv`
                              (only with --stair)
-  escape_velocity_cdf.png    CDFs of the horizontal velocities of grains escaping
-                             the feed stream's left edge, per species, when a
-                             file has a group whose path contains "escape" with a
-                             1-D "vx" (and optionally "species", "edge": 0 or
-                             "left" for the left edge) dataset
+  escape_velocity_cdf.png    CDFs of the outward horizontal velocity (-u_x at the
+                             left edge, +u_x at the right, both pooled) of grains
+                             escaping the feed stream, per species, with each
+                             species' critical speed (g d / 2)^(1/2) marked and
+                             the fraction beyond it in the legend, when a file
+                             has a group whose path contains "escape" with a 1-D
+                             "vx" (and optionally "species", "edge": 0 or "left"
+                             for the left edge) dataset, as /escapes of
+                             granflow-engine run
+  free_surface_angle.png     theta_left and theta_right (/observables/theta_*_deg,
+                             +- their standard errors) against time, the window
+                             averages' values
+                             (/fields_average/solids_fraction/free_surface), and
+                             the paper's ~12 deg
 
 "Time-averaged" is the last averaging window of /fields_average (the steady
 state of a long run). A panel whose data a file lacks is skipped with a note
@@ -340,10 +349,26 @@ def escape_groups(run):
     return found
 
 
-def species_diameters(run):
+def escape_species(run, g):
+    """{species index: (name, diameter, critical speed)} for an escape group: its
+    own table when it has one (granflow-engine writes the attributes
+    species_names, species_diameters, critical_speeds), else the species and
+    diameters of /particles/all with sqrt(g d / 2) for g = 1 (reduced units)."""
+    a = g.attrs
+    if "species_diameters" in a:
+        diameters = [float(d) for d in a["species_diameters"]]
+        names = ([n.decode() if isinstance(n, bytes) else str(n) for n in a["species_names"]]
+                 if "species_names" in a else [f"species {k}" for k in range(len(diameters))])
+        critical = ([float(u) for u in a["critical_speeds"]] if "critical_speeds" in a
+                    else [math.sqrt(d / 2) for d in diameters])
+        return {k: (names[k], diameters[k], critical[k]) for k in range(len(diameters))}
     f = run.file
     species, diameter = f["particles/all/species"][()], f["particles/all/diameter"][()]
-    return {int(k): float(diameter[species == k][0]) for k in np.unique(species)}
+    table = {}
+    for k in np.unique(species):
+        d = float(diameter[species == k][0])
+        table[int(k)] = (f"species {int(k)}", d, math.sqrt(d / 2))
+    return table
 
 
 def is_left(edge):
@@ -354,43 +379,103 @@ def is_left(edge):
     return edge == 0
 
 
+def escape_cdfs(run, g):
+    """The escapes of group g per species: a list of (name, diameter, critical
+    speed, sorted outward velocities, fraction faster outward than the critical
+    speed), and which edges they come from. Outward is away from the stream:
+    -u_x at the left edge, +u_x at the right; both edges pooled (the flow is
+    symmetric). Without an 'edge' row every escape is taken as the left edge's
+    (the paper's figure 2g shows that edge)."""
+    vx = g["vx"][()]
+    if "edge" in g and g["edge"].shape == vx.shape:
+        outward = np.where(is_left(g["edge"][()]), -vx, vx)
+        edges = "both edges"
+    else:
+        outward = -vx
+        edges = "left edge (no edge row)"
+    keep = np.isfinite(outward)
+    if "species" in g and g["species"].shape == vx.shape:
+        species = g["species"][()]
+        groups = [(name, d, u, species == k) for k, (name, d, u) in escape_species(run, g).items()]
+    else:
+        groups = [("all grains", math.nan, math.nan, np.ones_like(keep))]
+    out = []
+    for name, d, u, rows in groups:
+        v = np.sort(outward[keep & rows])
+        if v.size:
+            out.append((name, d, u, v, float(np.mean(v > u)) if math.isfinite(u) else math.nan))
+    return out, edges
+
+
 def escape_velocity(runs, out_dir, written):
     series = [(run, name, g) for run in runs for name, g in escape_groups(run)]
     if not series:
         note("no file has escape-velocity data (no group whose path contains 'escape' with a "
              "'vx' dataset): no escape-velocity CDFs")
         return
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = plt.subplots(figsize=(6, 4.5))
     drawn = 0
-    for run, name, g in series:
-        vx = g["vx"][()]
-        keep = np.isfinite(vx)
-        side = "both edges"
-        if "edge" in g and g["edge"].shape == vx.shape:
-            keep &= is_left(g["edge"][()])  # the paper shows the left edge (the flow is symmetric)
-            side = "left edge"
-        if "species" in g and g["species"].shape == vx.shape:
-            species = g["species"][()]
-            groups = [(f"d = {d:g}", species == k) for k, d in species_diameters(run).items()]
-        else:
-            groups = [("all grains", np.ones_like(keep))]
-        for label, rows in groups:
-            v = np.sort(vx[keep & rows])
-            if v.size == 0:
-                continue
-            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post",
-                    label=f"{run.stem} {name}: {label}, {side} ({v.size})")
+    styles = ["-", "--", "-.", ":"]
+    for r, (run, name, g) in enumerate(series):
+        cdfs, edges = escape_cdfs(run, g)
+        for k, (species, d, u, v, faster) in enumerate(cdfs):
+            colour = f"C{k % 10}"
+            label = f"{run.stem} {name}: {species}"
+            if math.isfinite(d):
+                label += f" (d = {d:g}), {v.size} escapes, {faster:.0%} > {u:.2f}"
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=colour,
+                    ls=styles[r % len(styles)], label=f"{label}; {edges}")
+            if math.isfinite(u) and r == 0:
+                ax.axvline(u, color=colour, ls=":", lw=1,
+                           label=f"(g d / 2)^(1/2) = {u:.2f} for d = {d:g}")
             drawn += 1
     if drawn == 0:
         plt.close(fig)
         note("the escape-velocity groups hold no finite velocities: no CDFs")
         return
-    for critical in (-math.sqrt(0.5), -0.5):  # -(g d / 2)^(1/2) for d = 1 and d = 1/2
-        ax.axvline(critical, color="grey", ls="--", lw=0.8)
-    ax.set_xlabel("horizontal velocity u_x / (g d_p)^(1/2)")
+    ax.set_xlabel("outward u_x / (g d_p)^(1/2)  (-u_x at the left edge, +u_x at the right)")
     ax.set_ylabel("CDF")
+    ax.set_title("grains escaping the feed stream's edges", fontsize=9)
     ax.legend(fontsize=6)
     save(fig, out_dir, "escape_velocity_cdf.png", written)
+
+
+def free_surface_angle(runs, out_dir, written):
+    """theta_left, theta_right per frame (a band of +- one standard error) and
+    per window (markers spanning the window) against time; 12 deg marked."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    drawn = 0
+    for r, run in enumerate(runs):
+        for side, ls, marker in (("left", "-", "o"), ("right", "--", "s")):
+            series = run.observable(f"theta_{side}_deg")
+            if series is None:
+                continue
+            t, theta, _ = series
+            if not np.any(np.isfinite(theta)):
+                note(f"{run.path}: theta_{side}_deg is NaN in every frame (no surface fitted)")
+                continue
+            colour = f"C{(2 * r + (side == 'right')) % 10}"
+            ax.plot(t, theta, color=colour, ls=ls, lw=1, label=f"{run.stem}: theta_{side}")
+            se = run.observable(f"theta_{side}_se_deg")
+            if se is not None:
+                ax.fill_between(t, theta - se[1], theta + se[1], color=colour, alpha=0.15, lw=0)
+            beside = f"fields_average/solids_fraction/free_surface/theta_{side}_deg"
+            if beside in run.file:
+                g = run.file["fields_average/solids_fraction"]
+                t0, t1 = g["t_first"][()], g["t_last"][()]
+                ax.errorbar(0.5 * (t0 + t1), run.file[beside][()], xerr=0.5 * (t1 - t0),
+                            fmt=marker, color=colour, ms=4, capsize=2,
+                            label=f"{run.stem}: theta_{side} of the window's mean")
+            drawn += 1
+    if drawn == 0:
+        plt.close(fig)
+        note("no file has a finite theta_left_deg or theta_right_deg: no free-surface angle plot")
+        return
+    ax.axhline(12.0, color="grey", ls=":", label="paper: theta ~ 12 deg")
+    ax.set_xlabel("t / (d_p / g)^(1/2)")
+    ax.set_ylabel("free-surface angle theta / deg")
+    ax.legend(fontsize=6)
+    save(fig, out_dir, "free_surface_angle.png", written)
 
 
 def main(argv=None):
@@ -413,6 +498,7 @@ def main(argv=None):
     exit_difference(runs, args.out_dir, written)
     stair_delta_u(args.stair, args.out_dir, written)
     escape_velocity(runs, args.out_dir, written)
+    free_surface_angle(runs, args.out_dir, written)
     for path in written:
         print(path)
     return 0

@@ -116,8 +116,48 @@ print("cli_channel_layout: fields, windows, exit observables and fit attributes 
 add_test(NAME cli_channel_h5md_layout
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/h5md_check.py
                  ${granflow_sample_dir}/cli.h5)
-set_tests_properties(cli_channel_layout cli_channel_h5md_layout PROPERTIES
-                     FIXTURES_REQUIRED cli_output)
+# The quick channel is too narrow for a fitted surface (no column outside the
+# stream and the wall margins): theta is NaN, and must still be what the
+# solids fraction gives; the escape group is there with consistent rows.
+add_test(NAME cli_channel_free_surface_layout
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/escapes_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/figures.py ${granflow_sample_dir}/cli.h5)
+set_tests_properties(cli_channel_layout cli_channel_h5md_layout cli_channel_free_surface_layout
+                     PROPERTIES FIXTURES_REQUIRED cli_output)
+
+# A channel wide enough for a free surface on each side of the feed stream
+# (20 d_p, slot 4: three fitted columns of 2 d_p per side) with a bed of
+# 1400 soft grains settled loosely, flowing for 30 time units (about 10 s on
+# one core): theta per frame and window, and a few hundred escapes.
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json [=[
+{"name": "escape-channel", "gravity": {"y": -1},
+ "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
+ "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
+ "run": {"time_step": 0.001, "duration": 30.0, "output_interval": 1},
+ "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4,
+   "counts": [{"species": "large", "count": "700"}, {"species": "small", "count": "700"}],
+   "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5}}
+]=])
+add_test(NAME cli_channel_escapes
+         COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json
+                 -o ${granflow_sample_dir}/cli_escapes.h5 --threads 1 --average-window 5)
+set_tests_properties(cli_channel_escapes PROPERTIES FIXTURES_REQUIRED sample_dir
+                     FIXTURES_SETUP cli_escapes_output TIMEOUT 120)
+# The surface recomputed from the fields, the escape rows against their
+# definition and the frames, figures.py's reading of them; then copies with one
+# thing wrong each must be rejected.
+add_test(NAME cli_channel_escapes_check
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/escapes_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/figures.py ${granflow_sample_dir}/cli_escapes.h5
+                 --min-escapes 50 --finite-theta 0.5
+                 --mutants ${granflow_sample_dir}/escape_mutants)
+add_test(NAME figures_from_cli_escapes
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/figures_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/figures.py ${granflow_sample_dir}/figures_escapes
+                 ${granflow_sample_dir}/cli_escapes.h5 --escapes)
+set_tests_properties(cli_channel_escapes_check figures_from_cli_escapes PROPERTIES
+                     FIXTURES_REQUIRED cli_escapes_output ENVIRONMENT "MPLBACKEND=Agg"
+                     TIMEOUT 120)
 if(GRANFLOW_PVPYTHON)
   add_test(NAME paraview_opens_cli_output
            COMMAND ${GRANFLOW_PVPYTHON} ${granflow_pv_check} ${granflow_sample_dir}/cli.xdmf

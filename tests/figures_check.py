@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Runs scripts/figures.py on sample output files and checks what it drew.
 
-  figures_check.py FIGURES.py OUTDIR RUN.h5 [RUN.h5 ...] [--stair PATH]
+  figures_check.py FIGURES.py OUTDIR RUN.h5 [RUN.h5 ...] [--stair PATH] [--escapes]
 
 Every PNG the script must draw for these files exists, is listed on its
 stdout, decodes, and is not blank (its pixels vary, and it is larger than a
@@ -9,6 +9,9 @@ near-empty figure); and the panels it cannot draw from these files (the
 escape-velocity CDFs) are named in a note on stderr, not silently left out.
 Then a copy of the first file with an /escapes group (vx, species, edge of
 made-up escapes, the layout figures.py reads) gets its CDF panel drawn.
+With --escapes the files are channel runs of granflow-engine that hold
+escapes and free-surface angles: the escape-velocity CDFs and the
+free-surface angle plot must be drawn from them, with no note about either.
 Exit status 0 when all hold, 1 naming the first that does not.
 """
 import os
@@ -76,6 +79,9 @@ def main(argv):
         fail("usage: figures_check.py FIGURES.py OUTDIR RUN.h5 [RUN.h5 ...] [--stair PATH]")
     script, out_dir, rest = argv[1], argv[2], argv[3:]
     stair = None
+    escapes = "--escapes" in rest
+    if escapes:
+        rest.remove("--escapes")
     if "--stair" in rest:
         k = rest.index("--stair")
         stair = rest[k + 1]
@@ -90,8 +96,18 @@ def main(argv):
     expected += ["uy_profiles.png", "exit_difference.png"]
     if stair:
         expected.append("stair_delta_u.png")
+    if escapes:
+        expected += ["escape_velocity_cdf.png", "free_surface_angle.png"]
     for name in expected:
         check_png(os.path.join(out_dir, name), listed)
+    if escapes:
+        # The notes figures.py gives when it skips or thins these panels.
+        for skipped in ("no escape-velocity CDFs", "hold no finite velocities",
+                        "no free-surface angle plot", "NaN in every frame"):
+            if skipped in notes:
+                fail(f"a note '{skipped}' although the files hold the data")
+        print(f"figures_check: {len(expected)} PNGs drawn and non-trivial in {out_dir}")
+        return
     if "escape" not in notes:
         fail("no note that the escape-velocity panel was skipped")
     check_escapes(script, out_dir, files[0])

@@ -504,6 +504,7 @@ TEST(EscapeTracker, SurfacePerSideAndSetSurface) {
   move(g, 1, 31.0, 0.5);
   EXPECT_EQ(tr.observe(g, 0.1), 1u);  // y = 30 is below 40 on the left
   EXPECT_EQ(tr.escapes()[0].edge, Edge::right);
+  EXPECT_EQ(tr.escapes()[0].surface, 20.0);  // the right side's height, not the left's
   tr.set_surface(25.0, 35.0);
   move(g, 0, 21.0, 0.5);
   move(g, 1, 29.0, -0.5);
@@ -512,6 +513,7 @@ TEST(EscapeTracker, SurfacePerSideAndSetSurface) {
   move(g, 1, 31.0, 0.5);
   EXPECT_EQ(tr.observe(g, 0.3), 1u);
   EXPECT_EQ(tr.escapes()[1].edge, Edge::left);
+  EXPECT_EQ(tr.escapes()[1].surface, 25.0);  // the height set since
   EXPECT_THROW(tr.set_surface(kNaN, 0.0), std::invalid_argument);
 }
 

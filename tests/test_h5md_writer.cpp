@@ -2,7 +2,8 @@
 // (values are copied, never computed, so equality is the right test), grains
 // permuted between frames to check id ordering, a run killed by SIGKILL, and
 // the errors; binned fields and their window averages likewise, the XDMF
-// sidecars following every write, observable attributes, and no file lock.
+// sidecars following every write, observable attributes and units, scalars
+// beside a window's average, the escape rows, and no file lock.
 #include "granflow/h5md_writer.hpp"
 
 #include <gtest/gtest.h>
@@ -875,6 +876,192 @@ TEST_F(H5mdWriterTest, ObservableAttributesAreSetAndReplaced) {
   EXPECT_EQ(string_attribute(file, o, "fit_model"),
             std::vector<std::string>{"b (1 - exp(-a t))"});
   EXPECT_EQ(doubles(file, o + "/value"), (std::vector<double>{0.0, 3.0}));
+}
+
+TEST_F(H5mdWriterTest, ObservableUnitIsReplaced) {
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    Grains g = make_grains(2);
+    EXPECT_THROW(w.set_observable_unit("exit_count", "deg"), std::invalid_argument);  // no frame
+    w.write_frame(0, 0.0, g, observables_of(0));
+    w.set_observable_unit("exit_count", "deg");
+    EXPECT_THROW(w.set_observable_unit("nonexistent", "deg"), std::invalid_argument);
+    EXPECT_THROW(w.set_observable_unit("exit_count", ""), std::invalid_argument);
+    w.write_frame(1, 0.1, g, observables_of(1));
+  }
+  File file(path_);
+  EXPECT_EQ(string_attribute(file, "/observables/exit_count/value", "unit"),
+            std::vector<std::string>{"deg"});
+  EXPECT_EQ(string_attribute(file, "/observables/kinetic_energy/value", "unit"),
+            std::vector<std::string>{"reduced"});
+  EXPECT_EQ(doubles(file, "/observables/exit_count/value"), (std::vector<double>{0.0, 3.0}));
+}
+
+// Scalars of a window, e.g. its free surface: theta per side, distinct per window.
+std::vector<AverageScalars> beside_of(int window) {
+  AverageScalars s;
+  s.field = measure::Field::solids_fraction;
+  s.group = "free_surface";
+  s.values = {
+      {"theta_left_deg", 12.0 + window, "deg"},
+      {"surface_left", window == 0 ? std::numeric_limits<double>::quiet_NaN() : 40.5, "d_p"}};
+  s.attributes.numbers = {{"threshold", 0.3}};
+  s.attributes.texts = {{"definition", "test"}};
+  return {s};
+}
+
+TEST_F(H5mdWriterTest, ScalarsBesideAnAverageGetARowPerWindow) {
+  const std::string average_xdmf = xdmf::sidecar_path(path_, ".average.xdmf");
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.xdmf = true});
+    std::vector<AverageScalars> bad = beside_of(0);
+    bad[0].group = "mean";  // a dataset of the average
+    EXPECT_THROW(w.write_field_average(make_average(0), bad), std::invalid_argument);
+    bad = beside_of(0);
+    bad[0].values[1].name = "theta_left_deg";
+    EXPECT_THROW(w.write_field_average(make_average(0), bad), std::invalid_argument);
+    EXPECT_EQ(w.average_windows(), 0);
+    w.write_field_average(make_average(0), beside_of(0));
+    w.write_field_average(make_average(1), beside_of(1));
+    // Later windows must give what the first gave.
+    std::vector<AverageScalars> other = beside_of(2);
+    other[0].values.pop_back();
+    EXPECT_THROW(w.write_field_average(make_average(2), other), std::invalid_argument);
+    EXPECT_THROW(w.write_field_average(make_average(2)), std::invalid_argument);
+    EXPECT_EQ(w.average_windows(), 2);
+  }
+  File file(path_);
+  const std::string g = "/fields_average/solids_fraction/free_surface";
+  EXPECT_EQ(doubles(file, g + "/theta_left_deg"), (std::vector<double>{12.0, 13.0}));
+  const auto surface = doubles(file, g + "/surface_left");
+  ASSERT_EQ(surface.size(), 2u);
+  EXPECT_TRUE(std::isnan(surface[0]));
+  EXPECT_EQ(surface[1], 40.5);
+  EXPECT_EQ(string_attribute(file, g + "/theta_left_deg", "unit"), std::vector<std::string>{"deg"});
+  EXPECT_EQ(string_attribute(file, g + "/surface_left", "unit"), std::vector<std::string>{"d_p"});
+  EXPECT_EQ(numeric_attribute<double>(file, g, "threshold", H5T_NATIVE_DOUBLE),
+            std::vector<double>{0.3});
+  EXPECT_EQ(string_attribute(file, g, "definition"), std::vector<std::string>{"test"});
+  // The average itself is as without them (two windows), and the sidecar
+  // lists only the fields' means.
+  EXPECT_EQ(dims_of(file, "/fields_average/solids_fraction/mean"), (std::vector<hsize_t>{2, 3, 4}));
+  std::ifstream in(average_xdmf);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  EXPECT_EQ(ss.str().find("free_surface"), std::string::npos);
+  std::remove(xdmf::sidecar_path(path_).c_str());
+  std::remove(average_xdmf.c_str());
+}
+
+measure::Escape escape_of(int k) {
+  const double inf = std::numeric_limits<double>::infinity();
+  return {k % 2 == 0 ? measure::Edge::left : measure::Edge::right,
+          static_cast<std::int64_t>(100 + k),
+          static_cast<std::int32_t>(k % 3),
+          0.01 * k,
+          20.0 - k,
+          30.0 + 0.5 * k,
+          k % 2 == 0 ? -0.1 * k : 0.2 * k,
+          k == 1 ? -inf : 10.0 + k};
+}
+
+EscapeTable escape_table() {
+  EscapeTable t;
+  t.species_names = {"large", "small", "tracer"};
+  t.species_diameters = {1.0, 0.5, 0.75};
+  t.critical_speeds = {std::sqrt(0.5), 0.5, std::sqrt(0.375)};
+  t.attributes.numbers = {{"left_edge", 20.0}};
+  t.attributes.texts = {{"definition", "test"}};
+  return t;
+}
+
+void expect_escapes(const File& file, int rows) {
+  const std::string g = "/escapes";
+  std::vector<double> time, x, y, vx, surface;
+  std::vector<std::int64_t> id, species, edge;
+  for (int k = 0; k < rows; ++k) {
+    const measure::Escape e = escape_of(k);
+    time.push_back(e.time);
+    x.push_back(e.x);
+    y.push_back(e.y);
+    vx.push_back(e.vx);
+    surface.push_back(e.surface);
+    id.push_back(e.id);
+    species.push_back(e.species);
+    edge.push_back(e.edge == measure::Edge::left ? 0 : 1);
+  }
+  EXPECT_EQ(doubles(file, g + "/time"), time);
+  EXPECT_EQ(doubles(file, g + "/x"), x);
+  EXPECT_EQ(doubles(file, g + "/y"), y);
+  EXPECT_EQ(doubles(file, g + "/vx"), vx);
+  EXPECT_EQ(doubles(file, g + "/surface"), surface);
+  EXPECT_EQ(int64s(file, g + "/id"), id);
+  EXPECT_EQ(int64s(file, g + "/species"), species);
+  EXPECT_EQ(int64s(file, g + "/edge"), edge);
+}
+
+TEST_F(H5mdWriterTest, EscapesAreAppendedRowsWithTheSpeciesTable) {
+  {
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    const measure::Escape none[1] = {escape_of(0)};
+    EXPECT_THROW(w.append_escapes(none), std::logic_error);  // before create_escapes
+    EscapeTable bad = escape_table();
+    bad.critical_speeds.pop_back();
+    EXPECT_THROW(w.create_escapes(bad), std::invalid_argument);
+    w.create_escapes(escape_table());
+    EXPECT_THROW(w.create_escapes(escape_table()), std::logic_error);
+    const std::vector<measure::Escape> first = {escape_of(0), escape_of(1), escape_of(2)};
+    const std::vector<measure::Escape> second = {escape_of(3), escape_of(4)};
+    w.append_escapes(first);
+    w.append_escapes({});  // nothing seen since the last frame
+    EXPECT_EQ(w.escape_rows(), 3);
+    w.append_escapes(second);
+    EXPECT_EQ(w.escape_rows(), 5);
+  }
+  File file(path_);
+  expect_escapes(file, 5);
+  EXPECT_EQ(stored_type_size(file, "/escapes/edge"), 1u);
+  EXPECT_EQ(stored_type_size(file, "/escapes/species"), 4u);
+  EXPECT_EQ(stored_type_class(file, "/escapes/edge"), H5T_INTEGER);
+  EXPECT_EQ(string_attribute(file, "/escapes", "species_names"),
+            (std::vector<std::string>{"large", "small", "tracer"}));
+  EXPECT_EQ(string_attribute(file, "/escapes", "edge_names"),
+            (std::vector<std::string>{"left", "right"}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/escapes", "species_diameters", H5T_NATIVE_DOUBLE),
+            (std::vector<double>{1.0, 0.5, 0.75}));
+  EXPECT_EQ(numeric_attribute<double>(file, "/escapes", "critical_speeds", H5T_NATIVE_DOUBLE),
+            escape_table().critical_speeds);
+  EXPECT_EQ(numeric_attribute<double>(file, "/escapes", "left_edge", H5T_NATIVE_DOUBLE),
+            std::vector<double>{20.0});
+  EXPECT_EQ(string_attribute(file, "/escapes", "definition"), std::vector<std::string>{"test"});
+  for (const auto& [name, unit] : std::vector<std::pair<std::string, std::string>>{
+           {"time", "sqrt(d_p/g)"}, {"x", "d_p"}, {"vx", "sqrt(g d_p)"}, {"surface", "d_p"}})
+    EXPECT_EQ(string_attribute(file, "/escapes/" + name, "unit"), std::vector<std::string>{unit})
+        << name;
+}
+
+TEST_F(H5mdWriterTest, KilledRunKeepsTheEscapesAppendedBeforeIt) {
+  std::fflush(nullptr);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      Grains g = make_grains(4);
+      H5mdWriter w(path_, test_box(), kSceneJson);
+      w.create_escapes(escape_table());
+      w.write_frame(step_of(0), time_of(0), g, observables_of(0));
+      const std::vector<measure::Escape> rows = {escape_of(0), escape_of(1), escape_of(2)};
+      w.append_escapes(rows);
+      std::raise(SIGKILL);
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
+  File file(path_);
+  expect_escapes(file, 3);
 }
 
 // Another process (h5py) opens the file while the writer still has it open,

@@ -12,8 +12,10 @@
 // clock starts when the slot opens). Every frame of the flow also records the
 // paper's measurements (docs/measurements.md): the binned fields, their
 // averages over windows, and the composition of the exit region, whose
-// (n_l - n_s)(t) is fitted with b (1 - e^{-a t}) at the end. Measurement flags
-// (channel scenes only):
+// (n_l - n_s)(t) is fitted with b (1 - e^{-a t}) at the end, the free-surface
+// angle on each side of the feed stream (per frame and per window), and the
+// grains escaping the feed stream's edges (/escapes, every 10 steps).
+// Measurement flags (channel scenes only):
 //   --bin-size D           bins of D x D in x-y [d_p] (default 2, the paper's)
 //   --average-window T     averaging window [sqrt(d_p/g)] (default 125, the paper's)
 //   --exit-region x0,x1,y0,y1   the exit region [d_p]
@@ -42,6 +44,8 @@
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/exponential_fit.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/measure/free_surface.hpp"
+#include "granflow/measure/stair_model.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/v1/scene.pb.h"
@@ -141,26 +145,51 @@ measure::BinGrid bin_grid(const Box& box, double size) {
   }
 }
 
-// The flow measurements of a channel scene: per frame the binned fields and
-// the exit region's composition; per window the fields' averages; at the end
-// the fit of (n_l - n_s)(t).
+// The flow measurements of a channel scene: per frame the binned fields, the
+// exit region's composition and the free surface; per window the fields'
+// averages and the free surface of the mean; between frames the escapes from
+// the feed stream; at the end the fit of (n_l - n_s)(t).
 class ChannelMeasurements {
  public:
+  // The escape tracker is called every kEscapeSteps steps. It sees positions
+  // only at its calls (free_surface.hpp, "Sampling"): a grain that crosses an
+  // edge and comes back in between is missed, and vx is taken at the call
+  // after the crossing. The time-step guard keeps dt <= 0.1 t_c of the
+  // stiffest contact (its default fraction), so 10 steps are at most one
+  // contact duration: a grain in the dilute layer above the surface has had
+  // at most about one collision between crossing and being seen, and at
+  // |vx| ~ 1 sqrt(g d_p) it moves 10 dt |vx| ~ 1e-3 d_p (the paper's dt =
+  // 1e-4), far less than the stream width, so a missed there-and-back is one
+  // that turned within about 1e-3 d_p of the edge. The cost, one O(N) pass
+  // per 10 steps, is small beside 10 force passes.
+  static constexpr std::int64_t kEscapeSteps = 10;
+
   ChannelMeasurements(const Scene& scene, const MeasureOptions& options)
-      : classes_(size_classes(scene)),
+      : species_(scene.species),
+        gravity_(scene.gravity.norm()),
+        classes_(size_classes(scene)),
         sampler_(bin_grid(scene.box, options.bin_size), classes_, scene.box.length().z()),
         averager_(sampler_.grid()),
         window_(options.average_window),
         window_end_(options.average_window),
-        exit_(options.exit_region.value_or(default_exit_region(*scene.channel))) {
+        exit_(options.exit_region.value_or(default_exit_region(*scene.channel))),
+        surface_options_(measure::FreeSurfaceOptions::for_channel(*scene.channel)),
+        plate_(scene.box.lo.y()),
+        tracker_(measure::EscapeOptions::for_channel(*scene.channel, plate_, plate_)),
+        escape_interval_(kEscapeSteps * scene.run.time_step),
+        tally_(2 * scene.species.size()) {
     const measure::BinGrid& g = sampler_.grid();
     spdlog::info(
         "fields: {} x {} bins of {:.4g} x {:.4g}, averaged over windows of {:.4g}; "
-        "exit region x [{:.4g}, {:.4g}) y [{:.4g}, {:.4g})",
-        g.nx, g.ny, g.dx(), g.dy(), window_, exit_.x0, exit_.x1, exit_.y0, exit_.y1);
+        "exit region x [{:.4g}, {:.4g}) y [{:.4g}, {:.4g}); escapes from the stream's edges "
+        "x = {:.4g}, {:.4g}, every {} steps",
+        g.nx, g.ny, g.dx(), g.dy(), window_, exit_.x0, exit_.x1, exit_.y0, exit_.y1,
+        tracker_.left_edge(), tracker_.right_edge(), kEscapeSteps);
   }
 
-  // Appends the exit region's composition to `out` and keeps its series.
+  // Samples the fields and finds the free surface of this frame; appends the
+  // exit region's composition, the surface and the escape counts to `out`.
+  // write() then writes the same frame's fields and escapes.
   void observe(const Simulation& sim, Observables& out) {
     const measure::RegionComposition c = measure::region_composition(sim.grains(), classes_, exit_);
     out.emplace_back("exit_n_large", static_cast<double>(c.n_large));
@@ -170,13 +199,30 @@ class ChannelMeasurements {
       times_.push_back(sim.time());
       difference_.push_back(c.difference);
     }
+    sample_ = &sampler_.sample(sim.grains(), sim.time());
+    surface_ = measure::free_surface(*sample_, surface_options_);
+    for (const UnitScalar& v : surface_scalars(surface_)) out.emplace_back(v.name, v.value);
+    // Escape rows up to this frame: those written and those write() appends.
+    std::size_t left = written_left_, right = written_right_;
+    for (const measure::Escape& e : tracker_.escapes())
+      ++(e.edge == measure::Edge::left ? left : right);
+    out.emplace_back("escapes_left", static_cast<double>(left));
+    out.emplace_back("escapes_right", static_cast<double>(right));
   }
 
-  // Samples and writes the fields; writes the window when this sample ends it.
-  void write_fields(const Simulation& sim, H5mdWriter& out) {
-    const measure::FieldSample& sample = sampler_.sample(sim.grains(), sim.time());
-    out.write_fields(sim.step_index(), sim.time(), sample);
-    averager_.add(sample);
+  // Between frames, every kEscapeSteps steps: the grains leaving the stream.
+  void track(const Simulation& sim) { tracker_.observe(sim.grains(), sim.time()); }
+
+  // Writes the frame's fields (sampled by observe()) and the escapes seen
+  // since the last frame; writes the window when this sample ends it. The
+  // tracker then compares with this frame's surface.
+  void write(const Simulation& sim, H5mdWriter& out) {
+    if (out.field_frames() == 0) describe(out);
+    out.write_fields(sim.step_index(), sim.time(), *sample_);
+    averager_.add(*sample_);
+    write_escapes(out);
+    tracker_.set_surface(edge_height(surface_.left, tracker_.left_edge()),
+                         edge_height(surface_.right, tracker_.right_edge()));
     // A window [k w, (k + 1) w] ends with the first sample at or after its end
     // (to rounding of the clock); the sample at t = 0 opens the first.
     const double tolerance = 1e-9 * std::max(1.0, window_);
@@ -189,14 +235,128 @@ class ChannelMeasurements {
   void finish(H5mdWriter& out) {
     if (averager_.samples() > 0) write_window(out);
     out.set_observable_attributes("exit_difference", fit_exit_difference());
+    log_escapes();
   }
 
  private:
+  // theta per side with its standard error, and the fitted lines' heights at
+  // the stream's edges (what the escape criterion uses; NaN when not fitted).
+  std::vector<UnitScalar> surface_scalars(const measure::FreeSurface& s) const {
+    return {{"theta_left_deg", s.theta_left_deg, "deg"},
+            {"theta_right_deg", s.theta_right_deg, "deg"},
+            {"theta_left_se_deg", s.se_theta_left_deg, "deg"},
+            {"theta_right_se_deg", s.se_theta_right_deg, "deg"},
+            {"surface_left", s.left.at(tracker_.left_edge()), "d_p"},
+            {"surface_right", s.right.at(tracker_.right_edge()), "d_p"}};
+  }
+
+  // How the free surface is found, as attributes of the groups holding it.
+  ObservableAttributes surface_attributes() const {
+    const measure::FreeSurfaceOptions& o = surface_options_;
+    ObservableAttributes a;
+    a.numbers = {{"threshold", o.threshold},
+                 {"y_min", o.y_min},
+                 {"wall_left", o.wall_left},
+                 {"wall_right", o.wall_right},
+                 {"wall_margin", o.wall_margin},
+                 {"stream_centre", o.stream_centre},
+                 {"stream_half_width", o.stream_half_width},
+                 {"left_edge", tracker_.left_edge()},
+                 {"right_edge", tracker_.right_edge()}};
+    a.texts = {{"definition",
+                "free surface per bin column where the solids fraction falls below threshold "
+                "(scanning up from y_min), a least-squares line per side; theta = atan(slope), "
+                "positive when the surface rises towards the stream; surface_left/right = the "
+                "line at left_edge/right_edge (docs/measurements.md)"}};
+    return a;
+  }
+
+  // The height of a fitted line at the stream's edge; where the fit is NaN
+  // (fewer than 2 columns found on that side: no bed there, or a bed up to
+  // the top) the plate, so that every crossing above the plate counts, and
+  // the escape's `surface` says so.
+  double edge_height(const measure::LineFit& line, double x) const {
+    const double h = line.at(x);
+    return std::isfinite(h) ? h : plate_;
+  }
+
+  // Units and definitions of the frame observables, and the empty /escapes
+  // group: once, at the first frame.
+  void describe(H5mdWriter& out) const {
+    const ObservableAttributes a = surface_attributes();
+    for (const UnitScalar& v : surface_scalars(surface_)) {
+      out.set_observable_attributes(v.name, a);
+      out.set_observable_unit(v.name, v.unit);
+    }
+    ObservableAttributes counts;
+    counts.texts = {{"definition", "rows of /escapes of this edge up to this frame"}};
+    for (const char* name : {"escapes_left", "escapes_right"}) {
+      out.set_observable_attributes(name, counts);
+      out.set_observable_unit(name, "1");
+    }
+
+    EscapeTable table;
+    for (const Species& s : species_) {
+      table.species_names.push_back(s.name);
+      table.species_diameters.push_back(s.diameter);
+      table.critical_speeds.push_back(stair::critical_speed(s.diameter, gravity_));
+    }
+    table.attributes.numbers = {{"left_edge", tracker_.left_edge()},
+                                {"right_edge", tracker_.right_edge()},
+                                {"sample_steps", static_cast<double>(kEscapeSteps)},
+                                {"sample_interval", escape_interval_},
+                                {"plate", plate_}};
+    table.attributes.texts = {
+        {"definition",
+         "a grain escapes the left edge when its x crosses left_edge going left between two "
+         "tracker calls (every sample_steps steps) with y above the left surface (the last "
+         "frame's fitted line at the edge, the plate where that is NaN; kept per row in "
+         "surface), likewise right; time, x, y, vx at the call after the crossing "
+         "(docs/measurements.md)"}};
+    out.create_escapes(table);
+  }
+
+  void write_escapes(H5mdWriter& out) {
+    const std::vector<measure::Escape>& rows = tracker_.escapes();
+    out.append_escapes(rows);
+    for (const measure::Escape& e : rows) {
+      const bool left = e.edge == measure::Edge::left;
+      ++(left ? written_left_ : written_right_);
+      Tally& t = tally_[2 * static_cast<std::size_t>(e.species) + (left ? 0 : 1)];
+      ++t.count;
+      const double u =
+          stair::critical_speed(species_[static_cast<std::size_t>(e.species)].diameter, gravity_);
+      if (left ? e.vx < -u : e.vx > u) ++t.faster;
+    }
+    tracker_.clear_escapes();
+  }
+
+  void log_escapes() const {
+    for (std::size_t s = 0; s < species_.size(); ++s) {
+      const double u = stair::critical_speed(species_[s].diameter, gravity_);
+      const Tally& l = tally_[2 * s];
+      const Tally& r = tally_[2 * s + 1];
+      auto share = [](const Tally& t) {
+        return t.count > 0 ? fmt::format("{:.0f}%", 100.0 * t.faster / t.count) : "-";
+      };
+      spdlog::info(
+          "escapes of {} (d = {:.3g}): left {}, right {}; faster outward than sqrt(g d / 2) = "
+          "{:.3g}: left {}, right {}",
+          species_[s].name, species_[s].diameter, l.count, r.count, u, share(l), share(r));
+    }
+  }
+
   void write_window(H5mdWriter& out) {
     const measure::FieldAverage avg = averager_.average(0.95);
-    out.write_field_average(avg);
-    spdlog::info("fields averaged over t [{:.4g}, {:.4g}]: {} samples", avg.t_first, avg.t_last,
-                 avg.samples);
+    const measure::FreeSurface s = measure::free_surface(avg, surface_options_);
+    const std::vector<AverageScalars> beside = {{measure::Field::solids_fraction, "free_surface",
+                                                 surface_scalars(s), surface_attributes()}};
+    out.write_field_average(avg, beside);
+    spdlog::info(
+        "fields averaged over t [{:.4g}, {:.4g}]: {} samples; free surface theta left {:.3g} "
+        "+- {:.2g}, right {:.3g} +- {:.2g} deg",
+        avg.t_first, avg.t_last, avg.samples, s.theta_left_deg, s.se_theta_left_deg,
+        s.theta_right_deg, s.se_theta_right_deg);
     averager_.reset();
   }
 
@@ -222,12 +382,29 @@ class ChannelMeasurements {
     return a;
   }
 
+  struct Tally {
+    std::size_t count = 0, faster = 0;  // escapes; those faster outward than sqrt(g d / 2)
+  };
+
+  std::vector<Species> species_;
+  double gravity_;  // |g|
   measure::SpeciesClasses classes_;
   measure::FieldSampler sampler_;
   measure::FieldAverager averager_;
   double window_, window_end_;
   measure::Region exit_;
   std::vector<double> times_, difference_;  // the finite exit_difference series
+  measure::FreeSurfaceOptions surface_options_;
+  double plate_;  // height of the bottom plate (the box's floor)
+  measure::EscapeTracker tracker_;
+  double escape_interval_;
+  // This frame's sample (it lives in sampler_ until the next) and surface,
+  // from observe() to write().
+  const measure::FieldSample* sample_ = nullptr;
+  measure::FreeSurface surface_;
+  std::size_t written_left_ = 0, written_right_ = 0;  // rows of /escapes per edge
+  // Escapes per species and edge, at [2 species + edge] (edge 0 left, 1 right).
+  std::vector<Tally> tally_;
 };
 
 // The channel protocol up to the flow: settle with the slot closed, place the
@@ -281,13 +458,23 @@ int run(const std::string& json, const std::string& out_path, int threads,
     channel = start_channel(sim, wall);
     measurements.emplace(sim.scene(), measure_options);  // the flow's box, periodic in y
   }
-  // Everything one frame records: the grains and observables, then the fields.
+  // Everything one frame records: the grains and observables, then the
+  // fields and the escapes since the last frame.
   auto record = [&](H5mdWriter& out) {
     Observables obs = observe(sim, channel.get());
     if (measurements) measurements->observe(sim, obs);
     out.write_frame(sim.step_index(), sim.time(), sim.grains(), obs);
-    if (measurements) measurements->write_fields(sim, out);
+    if (measurements) measurements->write(sim, out);
     return obs;
+  };
+  // Steps to `end`, calling the escape tracker at every multiple of its interval.
+  auto advance_to = [&](std::int64_t end) {
+    if (!measurements) return sim.advance(end - sim.step_index());
+    constexpr std::int64_t k = ChannelMeasurements::kEscapeSteps;
+    while (sim.step_index() < end) {
+      sim.advance(std::min(end, (sim.step_index() / k + 1) * k) - sim.step_index());
+      if (sim.step_index() % k == 0) measurements->track(sim);
+    }
   };
 
   const auto total = static_cast<std::int64_t>(std::llround(scene.run.duration / sim.dt()));
@@ -295,10 +482,11 @@ int run(const std::string& json, const std::string& out_path, int threads,
   // Unlocked, so that ParaView and h5py open the file while the run goes on.
   H5mdWriter out(out_path, sim.scene().box, json, H5mdOptions{.xdmf = true, .lock_file = false});
   record(out);
+  if (measurements) measurements->track(sim);  // primes the tracker at t = 0
 
   const double t_flow = wall();
   while (sim.step_index() < total) {
-    sim.advance(std::min(every, total - sim.step_index()));
+    advance_to(std::min(sim.step_index() + every, total));
     const Observables obs = record(out);
     const double rate =
         static_cast<double>(sim.grains().size()) * sim.step_index() / (wall() - t_flow);

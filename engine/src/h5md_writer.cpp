@@ -6,10 +6,13 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <iterator>
 #include <optional>
 #include <stdexcept>
+#include <string>
 #include <string_view>
 #include <utility>
+#include <vector>
 
 #include "granflow/xdmf.hpp"
 
@@ -154,6 +157,24 @@ struct AverageElement {
   Handle group, t_first, t_last, samples, mean, sem, half_width, count;
 };
 
+// A group of scalars beside one field's average (AverageScalars), a row per window.
+struct BesideElement {
+  std::string path;  // e.g. "/fields_average/solids_fraction/free_surface"
+  std::vector<std::string> names;
+  Handle group;
+  std::vector<Handle> values;  // in the order of names
+};
+
+// /escapes: one row per escape in each dataset.
+struct EscapeElement {
+  Handle group, time, id, species, edge, x, y, vx, surface;
+};
+
+// Non-empty, no '/', not ".": a name HDF5 takes for a link.
+bool hdf5_name(const std::string& name) {
+  return !name.empty() && name != "." && name.find('/') == std::string::npos;
+}
+
 }  // namespace
 
 struct H5mdWriter::Impl {
@@ -177,6 +198,11 @@ struct H5mdWriter::Impl {
   std::vector<Element> field_elements;          // in kAllFields order
   std::vector<AverageElement> average_elements;  // kAllFields order, then the derived
   hsize_t field_frames = 0, windows = 0;
+  std::vector<BesideElement> beside_elements;  // fixed by the first window
+  std::optional<EscapeElement> escapes;        // from create_escapes
+  hsize_t escape_rows = 0;
+  std::vector<double> escape_doubles;  // one column of a batch of escapes, reused
+  std::vector<std::int64_t> escape_ints;
   // What the XDMF sidecars describe: times of every row written.
   std::vector<double> frame_times, field_times, window_times;
 
@@ -341,6 +367,45 @@ struct H5mdWriter::Impl {
           "write", object, leaf);
   }
 
+  // Appends `n` values (`data`) to the rank-1 dataset `ds`, which holds
+  // `first` rows so far.
+  void append_rows(const Handle& ds, hsize_t first, hsize_t n, std::string_view object,
+                   std::string_view leaf, hid_t mem_type, const void* data) const {
+    const hsize_t dims[1] = {first + n};
+    check(H5Dset_extent(ds.get(), dims), "extend", object, leaf);
+    if (n == 0) return;
+    Handle file_space{check_id(H5Dget_space(ds.get()), "get dataspace of", object, leaf), H5Sclose};
+    const hsize_t start[1] = {first}, count[1] = {n};
+    check(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr),
+          "select rows in", object, leaf);
+    Handle mem_space{
+        check_id(H5Screate_simple(1, count, nullptr), "create memory space for", object, leaf),
+        H5Sclose};
+    check(H5Dwrite(ds.get(), mem_type, mem_space.get(), file_space.get(), H5P_DEFAULT, data),
+          "write", object, leaf);
+  }
+
+  // Replaces the attribute `key` of `object` (path `object_path`), whatever
+  // its type was, with a float64 or a string.
+  void clear_attribute(hid_t object, const std::string& object_path, const std::string& key) const {
+    const htri_t exists = H5Aexists(object, key.c_str());
+    check(exists < 0 ? -1 : 0, "look up attribute", object_path + "@" + key);
+    if (exists > 0)
+      check(H5Adelete(object, key.c_str()), "delete attribute", object_path + "@" + key);
+  }
+  void set_attributes(hid_t object, const std::string& object_path,
+                      const ObservableAttributes& attributes) const {
+    for (const auto& [key, value] : attributes.numbers) {
+      clear_attribute(object, object_path, key);
+      attribute(object, object_path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr,
+                &value);
+    }
+    for (const auto& [key, value] : attributes.texts) {
+      clear_attribute(object, object_path, key);
+      string_attribute(object, object_path, key.c_str(), value);
+    }
+  }
+
   void append_time(const Element& e, hsize_t row, std::int64_t step, double time) const {
     append(e.step, row, e.path, "/step", 0, nullptr, H5T_NATIVE_INT64, &step);
     append(e.time, row, e.path, "/time", 0, nullptr, H5T_NATIVE_DOUBLE, &time);
@@ -375,6 +440,8 @@ struct H5mdWriter::Impl {
   void grid_attributes(hid_t group, const std::string& group_path) const;
   void create_fields();
   void create_averages(double confidence);
+  void create_beside(const std::vector<AverageScalars>& beside);
+  void check_beside(const std::vector<AverageScalars>& beside) const;
   void flush() const { check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flush file", ""); }
   void write_sidecars(bool average) const;
   void append_vectors(const Element& e, const Grains& g, const std::vector<double>& a,
@@ -623,6 +690,72 @@ void H5mdWriter::Impl::create_averages(double confidence) {
   make("fraction_small_of_counts", kOne, false);
 }
 
+std::string beside_path(const AverageScalars& b) {
+  return "/fields_average/" + std::string(measure::field_name(b.field)) + "/" + b.group;
+}
+
+void H5mdWriter::Impl::check_beside(const std::vector<AverageScalars>& beside) const {
+  const std::string where = "H5mdWriter: " + path + ": write_field_average: ";
+  if (windows > 0) {
+    // Fixed by the first window: the same groups and names in the same order.
+    bool same = beside.size() == beside_elements.size();
+    for (std::size_t k = 0; same && k < beside.size(); ++k) {
+      const BesideElement& e = beside_elements[k];
+      same = beside_path(beside[k]) == e.path && beside[k].values.size() == e.names.size();
+      for (std::size_t v = 0; same && v < e.names.size(); ++v)
+        same = beside[k].values[v].name == e.names[v];
+    }
+    if (!same)
+      throw std::invalid_argument(where +
+                                  "the scalars beside the average differ from the first "
+                                  "window's; they are fixed by it");
+    return;
+  }
+  static constexpr std::string_view kTaken[] = {"t_first", "t_last",     "samples", "mean",
+                                                "sem",     "half_width", "count"};
+  for (std::size_t k = 0; k < beside.size(); ++k) {
+    const AverageScalars& b = beside[k];
+    if (!hdf5_name(b.group) ||
+        std::find(std::begin(kTaken), std::end(kTaken), b.group) != std::end(kTaken))
+      throw std::invalid_argument(where + "group name '" + b.group +
+                                  "' is empty, '.', has a '/' or is a dataset of the average");
+    for (std::size_t j = 0; j < k; ++j)
+      if (beside_path(beside[j]) == beside_path(b))
+        throw std::invalid_argument(where + beside_path(b) + " given twice");
+    for (std::size_t v = 0; v < b.values.size(); ++v) {
+      if (!hdf5_name(b.values[v].name))
+        throw std::invalid_argument(where + "scalar name '" + b.values[v].name + "' in " +
+                                    beside_path(b) + " cannot name an HDF5 dataset");
+      for (std::size_t u = 0; u < v; ++u)
+        if (b.values[u].name == b.values[v].name)
+          throw std::invalid_argument(where + "scalar '" + b.values[v].name + "' given twice in " +
+                                      beside_path(b));
+    }
+    for (const auto& n : b.attributes.numbers)
+      if (n.first.empty()) throw std::invalid_argument(where + "empty attribute name");
+    for (const auto& t : b.attributes.texts)
+      if (t.first.empty()) throw std::invalid_argument(where + "empty attribute name");
+  }
+}
+
+void H5mdWriter::Impl::create_beside(const std::vector<AverageScalars>& beside) {
+  for (const AverageScalars& b : beside) {
+    std::size_t k = 0;
+    while (k + 1 < measure::kFieldCount && measure::kAllFields[k] != b.field) ++k;
+    const AverageElement& parent = average_elements[k];
+    BesideElement e;
+    e.path = beside_path(b);
+    e.group = group(parent.group.get(), parent.path, b.group);
+    set_attributes(e.group.get(), e.path, b.attributes);
+    for (const UnitScalar& v : b.values) {
+      e.names.push_back(v.name);
+      e.values.push_back(scalar_series(e.group.get(), e.path, v.name.c_str(), H5T_IEEE_F64LE,
+                                       v.unit.empty() ? nullptr : v.unit.c_str()));
+    }
+    beside_elements.push_back(std::move(e));
+  }
+}
+
 void H5mdWriter::Impl::write_sidecars(bool average) const {
   if (!options.xdmf) return;
   const std::string h5 = xdmf::file_name(path);
@@ -746,7 +879,8 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
   m.write_sidecars(false);
 }
 
-void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
+void H5mdWriter::write_field_average(const measure::FieldAverage& a,
+                                     const std::vector<AverageScalars>& beside) {
   Impl& m = *impl_;
   if (m.broken)
     throw std::runtime_error("H5mdWriter: " + m.path +
@@ -769,10 +903,14 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
   expect_size(a.shear_rate_of_mean.size(), "shear_rate_of_mean");
   expect_size(a.fraction_large_of_counts.size(), "fraction_large_of_counts");
   expect_size(a.fraction_small_of_counts.size(), "fraction_small_of_counts");
+  m.check_beside(beside);
   const QuietErrors quiet;
   try {
     if (!m.grid) m.grid = a.grid;
-    if (m.average_elements.empty()) m.create_averages(a.confidence);
+    if (m.average_elements.empty()) {
+      m.create_averages(a.confidence);
+      m.create_beside(beside);
+    }
     const hsize_t row = m.windows;
     const auto samples = static_cast<std::int64_t>(a.samples);
     const std::vector<double>* derived[3] = {&a.shear_rate_of_mean, &a.fraction_large_of_counts,
@@ -792,6 +930,12 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
       m.append_bins(e.half_width, row, e.path, "/half_width", H5T_NATIVE_DOUBLE,
                     a.half_width[k].data());
       m.append_bins(e.count, row, e.path, "/count", H5T_NATIVE_INT64, a.count[k].data());
+    }
+    for (std::size_t k = 0; k < m.beside_elements.size(); ++k) {
+      const BesideElement& e = m.beside_elements[k];
+      for (std::size_t v = 0; v < e.values.size(); ++v)
+        m.append(e.values[v], row, e.path, "/" + e.names[v], 0, nullptr, H5T_NATIVE_DOUBLE,
+                 &beside[k].values[v].value);
     }
     m.flush();
   } catch (...) {
@@ -823,27 +967,132 @@ void H5mdWriter::set_observable_attributes(const std::string& name,
       throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
   const QuietErrors quiet;
   const Element& e = m.observable_elements[index];
-  const hid_t g = e.group.get();
-  // Replaces an attribute of that name, whatever its type was.
-  auto clear = [&](const std::string& key) {
-    const htri_t exists = H5Aexists(g, key.c_str());
-    m.check(exists < 0 ? -1 : 0, "look up attribute", e.path + "@" + key);
-    if (exists > 0) m.check(H5Adelete(g, key.c_str()), "delete attribute", e.path + "@" + key);
-  };
   try {
-    for (const auto& [key, value] : attributes.numbers) {
-      clear(key);
-      m.attribute(g, e.path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr, &value);
-    }
-    for (const auto& [key, value] : attributes.texts) {
-      clear(key);
-      m.string_attribute(g, e.path, key.c_str(), value);
-    }
+    m.set_attributes(e.group.get(), e.path, attributes);
     m.flush();
   } catch (...) {
     m.broken = true;
     throw;
   }
+}
+
+void H5mdWriter::set_observable_unit(const std::string& name, const std::string& unit) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent");
+  const auto it = std::find(m.observable_names.begin(), m.observable_names.end(), name);
+  if (it == m.observable_names.end())
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": no observable '" + name +
+                                "' has been written");
+  if (unit.empty()) throw std::invalid_argument("H5mdWriter: " + m.path + ": empty unit");
+  const QuietErrors quiet;
+  const Element& e =
+      m.observable_elements[static_cast<std::size_t>(it - m.observable_names.begin())];
+  try {
+    const std::string value_path = e.path + "/value";
+    m.clear_attribute(e.value.get(), value_path, "unit");
+    m.string_attribute(e.value.get(), value_path, "unit", unit);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+}
+
+void H5mdWriter::create_escapes(const EscapeTable& table) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent");
+  if (m.escapes) throw std::logic_error("H5mdWriter: " + m.path + ": /escapes exists already");
+  const std::size_t n = table.species_names.size();
+  if (table.species_diameters.size() != n || table.critical_speeds.size() != n)
+    throw std::invalid_argument("H5mdWriter: " + m.path +
+                                ": create_escapes: species names, diameters and critical speeds "
+                                "differ in number");
+  for (const auto& a : table.attributes.numbers)
+    if (a.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  for (const auto& a : table.attributes.texts)
+    if (a.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  const QuietErrors quiet;
+  try {
+    const std::string p = "/escapes";
+    EscapeElement e;
+    e.group = m.group(m.file.get(), "", "escapes");
+    const hid_t g = e.group.get();
+    const hsize_t species = n;
+    m.string_array_attribute(g, p, "species_names", table.species_names);
+    m.attribute(g, p, "species_diameters", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &species,
+                table.species_diameters.data());
+    m.attribute(g, p, "critical_speeds", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &species,
+                table.critical_speeds.data());
+    m.string_array_attribute(g, p, "edge_names", {"left", "right"});
+    m.set_attributes(g, p, table.attributes);
+    e.time = m.scalar_series(g, p, "time", H5T_IEEE_F64LE, kTime);
+    e.id = m.scalar_series(g, p, "id", H5T_STD_I64LE, nullptr);
+    e.species = m.scalar_series(g, p, "species", H5T_STD_I32LE, nullptr);
+    e.edge = m.scalar_series(g, p, "edge", H5T_STD_I8LE, nullptr);
+    e.x = m.scalar_series(g, p, "x", H5T_IEEE_F64LE, kLength);
+    e.y = m.scalar_series(g, p, "y", H5T_IEEE_F64LE, kLength);
+    e.vx = m.scalar_series(g, p, "vx", H5T_IEEE_F64LE, kVelocity);
+    e.surface = m.scalar_series(g, p, "surface", H5T_IEEE_F64LE, kLength);
+    m.escapes = std::move(e);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+}
+
+void H5mdWriter::append_escapes(std::span<const measure::Escape> rows) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent; no more escapes");
+  if (!m.escapes)
+    throw std::logic_error("H5mdWriter: " + m.path + ": append_escapes before create_escapes");
+  if (rows.empty()) return;
+  const QuietErrors quiet;
+  const EscapeElement& e = *m.escapes;
+  const hsize_t first = m.escape_rows, n = rows.size();
+  std::vector<double>& d = m.escape_doubles;
+  std::vector<std::int64_t>& ints = m.escape_ints;
+  d.resize(rows.size());
+  ints.resize(rows.size());
+  // One column at a time through the reused buffers; int32 and int8 columns
+  // are converted by HDF5 from int64 in memory.
+  auto doubles = [&](const Handle& ds, const char* leaf, auto member) {
+    for (std::size_t k = 0; k < rows.size(); ++k) d[k] = rows[k].*member;
+    m.append_rows(ds, first, n, "/escapes/", leaf, H5T_NATIVE_DOUBLE, d.data());
+  };
+  auto integers = [&](const Handle& ds, const char* leaf, auto value_of) {
+    for (std::size_t k = 0; k < rows.size(); ++k) ints[k] = value_of(rows[k]);
+    m.append_rows(ds, first, n, "/escapes/", leaf, H5T_NATIVE_INT64, ints.data());
+  };
+  using measure::Escape;
+  try {
+    doubles(e.time, "time", &Escape::time);
+    integers(e.id, "id", [](const Escape& r) { return r.id; });
+    integers(e.species, "species", [](const Escape& r) { return std::int64_t{r.species}; });
+    integers(e.edge, "edge",
+             [](const Escape& r) { return std::int64_t{r.edge == measure::Edge::left ? 0 : 1}; });
+    doubles(e.x, "x", &Escape::x);
+    doubles(e.y, "y", &Escape::y);
+    doubles(e.vx, "vx", &Escape::vx);
+    doubles(e.surface, "surface", &Escape::surface);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+  m.escape_rows += n;
+}
+
+std::int64_t H5mdWriter::escape_rows() const {
+  return static_cast<std::int64_t>(impl_->escape_rows);
 }
 
 std::int64_t H5mdWriter::frames() const { return static_cast<std::int64_t>(impl_->frames); }

@@ -50,6 +50,29 @@
 // Units of fields: counts, fractions, solids fraction "1"; u_x, u_y, u_z, S
 // "sqrt(g d_p)"; T_x, T_y, T_z, T, T_y - T_x "g d_p"; shear rate "sqrt(g/d_p)".
 //
+// Scalars derived from a window's average (AverageScalars; the CLI writes the
+// free surface of the mean solids fraction this way), beside that average:
+//
+//   /fields_average/<field>/<group>   attrs as given (AverageScalars::attributes)
+//     <name>                      float64[W], attr unit; row w is window w of
+//                                   /fields_average/<field> (its t_first, t_last)
+//
+// Escapes from the feed stream (measure::EscapeTracker's records; written only
+// when asked for), E rows so far, one per escape, appended by append_escapes:
+//
+//   /escapes                      attrs species_names: string[S], species_diameters:
+//                                   float64[S], critical_speeds: float64[S] (by
+//                                   species index), edge_names: string[2] =
+//                                   {"left", "right"}, and those of EscapeTable
+//     time                        float64[E], attr unit (the tracker call that saw it)
+//     id                          int64[E], the grain's id (its row in /particles/all)
+//     species                     int32[E], species index
+//     edge                        int8[E], 0 left, 1 right
+//     x, y                        float64[E], position at that call, attr unit
+//     vx                          float64[E], signed horizontal velocity, attr unit
+//     surface                     float64[E], the surface height y was compared
+//                                   with (-inf: every crossing counted), attr unit
+//
 // Units are the engine's reduced units (d_p = 1, rho_p = 1, g = 1); the `unit`
 // attributes spell them: length "d_p", time "sqrt(d_p/g)", velocity
 // "sqrt(g d_p)", angular velocity "sqrt(g/d_p)", mass "rho_p d_p^3".
@@ -69,9 +92,11 @@
 // grain axis is fixed) and chunked: step, time and scalar values 1024 frames a
 // chunk; per-grain values in equal slices of at most 32768 grains, one frame a
 // chunk, or up to ~64 KiB of frames when a frame is smaller; field values one
-// frame of bins a chunk, or up to ~64 KiB of frames. Every write_frame (and
-// write_fields, write_field_average, set_observable_attributes) appends to all
-// of its datasets and then flushes the whole file. A process killed after
+// frame of bins a chunk, or up to ~64 KiB of frames; derived window scalars
+// and escape columns 1024 rows a chunk. Every write_frame (and write_fields,
+// write_field_average, create_escapes, append_escapes,
+// set_observable_attributes) appends to all of its datasets and then flushes
+// the whole file. A process killed after
 // write_frame returns (even by SIGKILL) leaves a file that opens and holds every
 // frame written. One killed inside write_frame may leave a damaged file: HDF5
 // 1.10 without SWMR promises nothing about an interrupted write.
@@ -97,11 +122,13 @@
 
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "granflow/measure/fields.hpp"
+#include "granflow/measure/free_surface.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/world.hpp"
 
@@ -119,6 +146,30 @@ struct H5mdOptions {
 struct ObservableAttributes {
   std::vector<std::pair<std::string, double>> numbers;
   std::vector<std::pair<std::string, std::string>> texts;
+};
+
+// A named scalar with its unit (a `unit` attribute string).
+struct UnitScalar {
+  std::string name;
+  double value = 0.0;
+  std::string unit;
+};
+
+// Scalars computed from one window's average of a field, written beside it as
+// /fields_average/<field>/<group>/<name>, one row per window.
+struct AverageScalars {
+  measure::Field field = measure::Field::solids_fraction;
+  std::string group;                // an HDF5 name: non-empty, no '/', not "."
+  std::vector<UnitScalar> values;   // names: HDF5 names, unique in the group
+  ObservableAttributes attributes;  // set on the group by the first window
+};
+
+// What /escapes says beside its rows: the species table, by species index.
+struct EscapeTable {
+  std::vector<std::string> species_names;
+  std::vector<double> species_diameters;  // [d_p]
+  std::vector<double> critical_speeds;    // sqrt(g d / 2) [sqrt(g d_p)]
+  ObservableAttributes attributes;        // more attributes of /escapes
 };
 
 // Named scalars recorded with each frame: (name, value in reduced units). A
@@ -154,17 +205,35 @@ class H5mdWriter {
 
   // Appends one averaging window to /fields_average and flushes. The grid is
   // fixed as for write_fields (and must equal its grid if both are written).
-  void write_field_average(const measure::FieldAverage& average);
+  // `beside`: scalars derived from this window's average (see the layout);
+  // the first window fixes their fields, groups and names (in order), and
+  // every later window must give the same, else std::invalid_argument before
+  // anything is written.
+  void write_field_average(const measure::FieldAverage& average,
+                           const std::vector<AverageScalars>& beside = {});
+
+  // Creates the empty /escapes group with its attributes and flushes. Once
+  // per file (a second call throws std::logic_error); the three species
+  // vectors must have one length (else std::invalid_argument).
+  void create_escapes(const EscapeTable& table);
+  // Appends rows to every /escapes dataset and flushes (no rows: nothing is
+  // written). Throws std::logic_error before create_escapes.
+  void append_escapes(std::span<const measure::Escape> escapes);
 
   // Sets (or replaces) attributes of /observables/<name>, e.g. a fit of its
   // series, and flushes. Throws std::invalid_argument for an observable that
   // no frame has written or an attribute name that is empty.
   void set_observable_attributes(const std::string& name, const ObservableAttributes& attributes);
+  // Replaces the `unit` attribute of /observables/<name>/value ("reduced" by
+  // default), e.g. with "deg" for an angle, and flushes. Throws
+  // std::invalid_argument as set_observable_attributes, or for an empty unit.
+  void set_observable_unit(const std::string& name, const std::string& unit);
 
   // Frames written so far (particle frames; field frames, windows).
   std::int64_t frames() const;
   std::int64_t field_frames() const;
   std::int64_t average_windows() const;
+  std::int64_t escape_rows() const;  // rows of /escapes so far
 
   const std::string& path() const;
   // The sidecars' paths; empty without H5mdOptions::xdmf.

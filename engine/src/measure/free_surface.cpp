@@ -255,15 +255,17 @@ std::size_t EscapeTracker::observe(const Grains& grains, double time) {
     const double y = grains.y[i];
     bool escaped = false;
     Edge edge = Edge::left;
+    double surface = options_.surface_left;
     if (prev >= x_left_ && x < x_left_ && y > options_.surface_left) {
       escaped = true;
       edge = Edge::left;
     } else if (prev <= x_right_ && x > x_right_ && y > options_.surface_right) {
       escaped = true;
       edge = Edge::right;
+      surface = options_.surface_right;
     }
     if (escaped) {
-      escapes_.push_back({edge, id, grains.species[i], time, x, y, grains.vx[i]});
+      escapes_.push_back({edge, id, grains.species[i], time, x, y, grains.vx[i], surface});
       ++recorded;
     }
     prev = x;

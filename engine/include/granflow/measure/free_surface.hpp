@@ -180,6 +180,9 @@ struct Escape {
   double time = 0.0;        // of the call that saw the crossing
   double x = 0.0, y = 0.0;  // position at that call
   double vx = 0.0;          // horizontal velocity at that call, signed (< 0 leaving left)
+  // The surface height of that side y was compared with (EscapeOptions,
+  // set_surface()); -infinity when every crossing counted.
+  double surface = -std::numeric_limits<double>::infinity();
 };
 
 // Empirical distribution of a set of values.
