@@ -180,6 +180,9 @@ struct Escape {
   double time = 0.0;        // of the call that saw the crossing
   double x = 0.0, y = 0.0;  // position at that call
   double vx = 0.0;          // horizontal velocity at that call, signed (< 0 leaving left)
+  // The surface height of that side y was compared with (EscapeOptions,
+  // set_surface()); -infinity when every crossing counted.
+  double surface = -std::numeric_limits<double>::infinity();
 };
 
 // Empirical distribution of a set of values.
@@ -248,6 +251,12 @@ class EscapeTracker {
   double left_edge() const { return x_left_; }
   double right_edge() const { return x_right_; }
   const EscapeOptions& options() const { return options_; }
+
+  // Checkpoints: the surface heights, the previous positions by id, whether
+  // primed, and the records not yet cleared, bit for bit. restore_state()
+  // throws StateError when the saved edges differ from this tracker's.
+  void save_state(StateWriter& out) const;
+  void restore_state(StateReader& in);
 
  private:
   EscapeOptions options_;
