@@ -26,7 +26,7 @@ target_link_libraries(granflow_engine
 # granflow_scenefile: the one converter from the protobuf schema to the engine scene.
 add_subdirectory(scenefile)
 
-add_executable(granflow-engine cli/main.cpp)
+add_executable(granflow-engine cli/main.cpp cli/report.cpp)
 target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)
 
 # granflow-stair: the rolling-and-bouncing stair model of the paper (sec. 3.1.1).

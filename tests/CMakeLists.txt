@@ -12,6 +12,12 @@ foreach(src ${granflow_test_sources})
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
 
+# test_engine_cli runs the engine binary as the server does (a child process
+# with a report pipe, killed and resumed).
+target_compile_definitions(test_engine_cli PRIVATE
+                           GRANFLOW_ENGINE_EXE="$<TARGET_FILE:granflow-engine>")
+add_dependencies(test_engine_cli granflow-engine)
+
 # ---- output files opened by their consumers: ParaView and the figure script ----
 # make_sample_output writes small output files through the real writer, XDMF
 # and measurement code (a prescribed flow, no DEM), the fixture the checks use.

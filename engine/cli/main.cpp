@@ -22,15 +22,73 @@
 //                          (default [W - d_E/2, W + d_E/2] x [0, d_E])
 // OUT.xdmf (and OUT.average.xdmf) beside OUT.h5 let ParaView open the file.
 //
-// Exit codes: 0 success, 1 the run failed, 2 bad command line or scene.
+// Flags of run for a server that runs the engine as a child process:
+//   --report-fd N          write granflow.v1.EngineReport messages to fd N, each
+//                          preceded by its varint size (engine_report.proto):
+//                          `started` once after assembly (or after a resume,
+//                          resumed = true); `progress` at every settling check,
+//                          every flow frame and at least every 2 s of wall time
+//                          between; `snapshot` at every flow frame (with
+//                          --snapshot-fields); `checkpointed` after each
+//                          checkpoint is in place; `finished` at the end (ok; or
+//                          the error; or interrupted). If writing fails (EPIPE:
+//                          the reader died) reports stop and the run goes on.
+//   --snapshot-fields a,b  binned fields sent in each snapshot, by their names
+//                          under /fields in the file (ux, solids_fraction, ...)
+//   --checkpoint PATH      where checkpoints go (PATH.tmp, fsync, rename: PATH
+//                          always holds a whole one). Written every
+//                          --checkpoint-interval T (simulated time, both phases:
+//                          every round(T / dt) steps counted from the start of
+//                          the run, so the schedule is the same in every attempt)
+//                          and on SIGTERM / SIGINT.
+//   --resume               continue from PATH if it exists (else start afresh,
+//                          and say so): the output file is reopened and cut back
+//                          to the checkpoint (frames written after it are
+//                          dropped and recomputed). A run resumed with the same
+//                          flags and thread count writes the same file, bit for
+//                          bit, as a run never stopped, when the checkpoint it
+//                          resumed from was a scheduled one (see "Checkpoints"
+//                          below; a SIGTERM checkpoint is exact to round-off).
+//   --debug-stop-at-step N raise SIGSTOP after step N's work (tests use it to
+//                          kill the engine at a known point).
+// SIGTERM or SIGINT: at the next step boundary the engine writes a checkpoint
+// (with --checkpoint), flushes the file, reports finished {interrupted} and
+// exits with 75.
+//
+// Checkpoints (format: granflow/state_io.hpp; sections written by
+// write_checkpoint() below): META (the scene's hash and name, the
+// measurement flags, the interval), RUN (step, phase, the output file's
+// layout), SIM (Simulation::save_state: every grain array, the clock, box,
+// boundaries, inserts, neighbour counters, tangential history by grain id),
+// CHAN (the channel protocol's phase and counters), MEAS (the flow
+// measurements: the window's partial averages, the window's end, the exit
+// series for the fit, the escape tracker and its counts). Saving rebuilds the
+// neighbour lists, so a scheduled checkpoint is part of every attempt's
+// trajectory and a resumed run repeats the uninterrupted one exactly; an
+// unscheduled one (SIGTERM) adds a rebuild the uninterrupted run never did,
+// and the run resumed from it departs from that run in the last bits.
+// A checkpoint of another scene, or of other measurement flags, is refused
+// (exit 2); a damaged one is an error (exit 1). An exclusive lock on
+// PATH.lock, held while the run lives, keeps two engines off one checkpoint
+// (a second waits up to 60 s for it, then fails).
+//
+// Exit codes: 0 success, 1 the run failed, 2 bad command line or scene,
+// 75 interrupted by SIGTERM or SIGINT (EX_TEMPFAIL; resumable with --resume
+// when --checkpoint was given).
+#include <fcntl.h>
 #include <omp.h>
 #include <spdlog/spdlog.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <memory>
@@ -48,7 +106,9 @@
 #include "granflow/measure/stair_model.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
+#include "granflow/state_io.hpp"
 #include "granflow/v1/scene.pb.h"
+#include "report.hpp"
 
 using namespace granflow;
 
@@ -69,6 +129,8 @@ int usage() {
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
       "       measurement flags of run (channel scenes): [--bin-size D]\n"
       "                           [--average-window T] [--exit-region x0,x1,y0,y1]\n"
+      "       server flags of run: [--report-fd N] [--snapshot-fields a,b,...]\n"
+      "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
       "       granflow-engine check SCENE.json\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
       "       granflow-engine presets\n");
@@ -236,6 +298,36 @@ class ChannelMeasurements {
     if (averager_.samples() > 0) write_window(out);
     out.set_observable_attributes("exit_difference", fit_exit_difference());
     log_escapes();
+  }
+
+  // The last frame's sample (valid after observe(), until the next).
+  const measure::FieldSample* last_sample() const { return sample_; }
+
+  // Checkpoints (the MEAS section), at a step boundary after a frame's
+  // observe() and write(): the window's partial averages and its end, the
+  // exit series the fit uses, the escape tracker (positions, surfaces, the
+  // escapes since the last frame) and the counts of escapes written. The
+  // frame's sample and surface are not kept: write() has used them.
+  void save_state(StateWriter& out) const {
+    averager_.save_state(out);
+    out.f64(window_end_);
+    out.array(times_);
+    out.array(difference_);
+    tracker_.save_state(out);
+    out.u64(written_left_), out.u64(written_right_);
+    out.u64(tally_.size());
+    for (const Tally& t : tally_) out.u64(t.count), out.u64(t.faster);
+  }
+  void restore_state(StateReader& in) {
+    averager_.restore_state(in);
+    window_end_ = in.f64();
+    times_ = in.array<double>();
+    difference_ = in.array<double>(times_.size(), "the exit series");
+    tracker_.restore_state(in);
+    written_left_ = in.u64(), written_right_ = in.u64();
+    if (in.u64() != tally_.size()) in.fail("escape tallies for another number of species");
+    for (Tally& t : tally_) t.count = in.u64(), t.faster = in.u64();
+    in.expect_end();
   }
 
  private:
@@ -407,104 +499,528 @@ class ChannelMeasurements {
   std::vector<Tally> tally_;
 };
 
-// The channel protocol up to the flow: settle with the slot closed, place the
-// inserts, open the slot.
-std::unique_ptr<ChannelProtocol> start_channel(Simulation& sim,
-                                               const std::function<double()>& wall) {
-  const Scene& scene = sim.scene();
-  auto channel = std::make_unique<ChannelProtocol>(sim);
-  spdlog::info("settling: slot closed, until kinetic energy per grain < {:.3g} m g d",
-               scene.channel->settle_kinetic_energy);
-  double next_log = 0.0;
-  const SettleReport rep = channel->settle([&](const Simulation& s, double ke) {
-    if (s.time() < next_log) return;
-    next_log = s.time() + 5.0;
-    spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", s.time(), ke,
-                 wall());
-  });
-  spdlog::info(
-      "settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
-      "< {:.3g}",
-      rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
-  const std::size_t removed = channel->place_inserts();
-  if (!scene.channel->inserts.empty())
-    spdlog::info("placed {} inserts, removed {} grains; {} grains flow",
-                 scene.channel->inserts.size(), removed, sim.grains().size());
-  channel->open();
-  spdlog::info("slot open: height {} periodic, flow for {:.4g}", scene.channel->height,
-               scene.run.duration);
-  return channel;
+// ---------------------------------------------------------------------------
+// run: the step loop, reports, checkpoints and signals
+
+constexpr int kExitFailed = 1, kExitUsage = 2, kExitInterrupted = 75;  // EX_TEMPFAIL
+constexpr std::uint32_t kRunStateVersion = 1;  // of the META / RUN / MEAS sections
+constexpr double kProgressSeconds = 2.0;       // at least this often between events
+
+// A command line or checkpoint that does not fit the run: exit 2.
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The server's flags of run.
+struct RunOptions {
+  std::string out_path;
+  int threads = 0;
+  MeasureOptions measure;
+  int report_fd = -1;
+  std::vector<measure::Field> snapshot_fields;
+  std::string checkpoint;            // empty: no checkpoints
+  double checkpoint_interval = 0.0;  // 0: only on SIGTERM / SIGINT
+  bool resume = false;
+  std::int64_t debug_stop_at_step = -1;
+};
+
+volatile std::sig_atomic_t g_stop_signal = 0;
+extern "C" void on_stop_signal(int signal) { g_stop_signal = signal; }
+
+void install_signal_handlers() {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESTART;  // writes and HDF5 calls carry on; the loop looks at the flag
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  // A reader of --report-fd that has gone must not kill the run (Reporter).
+  std::signal(SIGPIPE, SIG_IGN);
 }
 
-int run(const std::string& json, const std::string& out_path, int threads,
-        const MeasureOptions& measure_options) {
-  if (threads > 0) omp_set_num_threads(threads);
-  Simulation sim(scene_from_json(json));
-  const Scene& scene = sim.scene();
-  spdlog::info(
-      "scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene.name,
-      sim.grains().size(), scene.walls.size(), scene.channel ? ", channel" : "",
-      std::visit([](const auto& l) { return std::string(l.name); }, scene.contacts.default_law),
-      sim.frictional() ? "on" : "off", omp_get_max_threads());
-  print_time_scales(sim);
-
-  const auto t0 = std::chrono::steady_clock::now();
-  const std::function<double()> wall = [&] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  };
-  std::unique_ptr<ChannelProtocol> channel;
-  std::optional<ChannelMeasurements> measurements;
-  if (scene.channel) {
-    channel = start_channel(sim, wall);
-    measurements.emplace(sim.scene(), measure_options);  // the flow's box, periodic in y
+// The exclusive lock on PATH.lock for the run's life (released by the kernel
+// however the process ends).
+void lock_checkpoint(const std::string& checkpoint) {
+  const std::string path = checkpoint + ".lock";
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0)
+    throw std::runtime_error("cannot open the checkpoint lock " + path + ": " +
+                             std::strerror(errno));
+  for (int waited = 0; ::flock(fd, LOCK_EX | LOCK_NB) != 0; ++waited) {
+    if (errno != EWOULDBLOCK && errno != EINTR)
+      throw std::runtime_error("cannot lock " + path + ": " + std::strerror(errno));
+    if (waited == 0) spdlog::warn("{} is locked by another engine; waiting up to 60 s", path);
+    if (waited >= 600)
+      throw std::runtime_error("another granflow-engine holds " + path +
+                               " (the same checkpoint); it did not end within 60 s");
+    ::usleep(100000);
   }
-  // Everything one frame records: the grains and observables, then the
-  // fields and the escapes since the last frame.
-  auto record = [&](H5mdWriter& out) {
-    Observables obs = observe(sim, channel.get());
-    if (measurements) measurements->observe(sim, obs);
-    out.write_frame(sim.step_index(), sim.time(), sim.grains(), obs);
-    if (measurements) measurements->write(sim, out);
-    return obs;
-  };
-  // Steps to `end`, calling the escape tracker at every multiple of its interval.
-  auto advance_to = [&](std::int64_t end) {
-    if (!measurements) return sim.advance(end - sim.step_index());
-    constexpr std::int64_t k = ChannelMeasurements::kEscapeSteps;
-    while (sim.step_index() < end) {
-      sim.advance(std::min(end, (sim.step_index() / k + 1) * k) - sim.step_index());
-      if (sim.step_index() % k == 0) measurements->track(sim);
+  // fd stays open: the lock lives as long as the process.
+}
+
+std::string hex(std::uint64_t v) { return fmt::format("{:016x}", v); }
+
+class Run {
+ public:
+  Run(const std::string& json, const RunOptions& options)
+      : json_(json),
+        options_(options),
+        reporter_(options.report_fd),
+        t0_(std::chrono::steady_clock::now()) {}
+
+  // Runs to the end; the exit code. Errors are thrown (main() maps them to
+  // exit codes) after the finished report that carries them.
+  int execute() {
+    try {
+      return execute_unguarded();
+    } catch (const std::exception& e) {
+      finish_report(false, e.what(), false);
+      throw;
     }
-  };
+  }
 
-  const auto total = static_cast<std::int64_t>(std::llround(scene.run.duration / sim.dt()));
-  const auto every = std::max<std::int64_t>(1, std::llround(scene.run.output_interval / sim.dt()));
-  // Unlocked, so that ParaView and h5py open the file while the run goes on.
-  H5mdWriter out(out_path, sim.scene().box, json, H5mdOptions{.xdmf = true, .lock_file = false});
-  record(out);
-  if (measurements) measurements->track(sim);  // primes the tracker at t = 0
+ private:
+  enum class Phase : std::uint8_t { settling, flow };
 
-  const double t_flow = wall();
-  while (sim.step_index() < total) {
-    advance_to(std::min(sim.step_index() + every, total));
-    const Observables obs = record(out);
-    const double rate =
-        static_cast<double>(sim.grains().size()) * sim.step_index() / (wall() - t_flow);
+  double wall() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+  }
+  bool checkpointing() const { return !options_.checkpoint.empty(); }
+  const Scene& scene() const { return sim_->scene(); }
+  std::int64_t flow_step() const { return sim_->step_index(); }  // in the flow phase
+
+  int execute_unguarded() {
+    if (options_.threads > 0) omp_set_num_threads(options_.threads);
+    sim_.emplace(scene_from_json(json_));
+    spdlog::info(
+        "scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene().name,
+        sim_->grains().size(), scene().walls.size(), scene().channel ? ", channel" : "",
+        std::visit([](const auto& l) { return std::string(l.name); }, scene().contacts.default_law),
+        sim_->frictional() ? "on" : "off", omp_get_max_threads());
+    print_time_scales(*sim_);
+    if (!options_.snapshot_fields.empty() && !scene().channel)
+      spdlog::warn("--snapshot-fields: a scene without a channel has no binned fields");
+    if (options_.checkpoint_interval > 0.0)
+      checkpoint_every_ =
+          std::max<std::int64_t>(1, std::llround(options_.checkpoint_interval / sim_->dt()));
+    total_ = static_cast<std::int64_t>(std::llround(scene().run.duration / sim_->dt()));
+    every_ = std::max<std::int64_t>(1, std::llround(scene().run.output_interval / sim_->dt()));
+    energy_unit_ = settle_energy_unit(scene());
+
+    bool resumed = false;
+    if (checkpointing()) {
+      lock_checkpoint(options_.checkpoint);
+      if (options_.resume && std::filesystem::exists(options_.checkpoint)) {
+        resume();
+        resumed = true;
+      } else if (options_.resume) {
+        spdlog::info("no checkpoint at {}: starting afresh", options_.checkpoint);
+      }
+    }
+    v1::EngineReport started;
+    v1::EngineStarted& s = *started.mutable_started();
+    s.set_grains(sim_->grains().size());
+    s.set_time_step(sim_->dt());
+    s.set_duration(scene().run.duration);
+    s.set_resumed(resumed);
+    s.set_resumed_step(resumed ? static_cast<std::uint64_t>(step_) : 0);
+    s.set_scene_name(scene().name);
+    reporter_.send(started);
+
+    if (!resumed) {
+      if (scene().channel) {
+        channel_ = std::make_unique<ChannelProtocol>(*sim_);
+        phase_ = Phase::settling;
+        spdlog::info("settling: slot closed, until kinetic energy per grain < {:.3g} m g d",
+                     scene().channel->settle_kinetic_energy);
+      } else {
+        start_flow();
+      }
+    }
+    phase_wall_ = wall(), phase_step_ = step_, last_progress_ = wall();
+
+    for (;;) {
+      if (g_stop_signal != 0) return interrupt();
+      if (phase_ == Phase::flow && flow_step() >= total_) break;
+      sim_->step();
+      ++step_;
+      boundary();
+    }
+    finish();
+    return 0;
+  }
+
+  // Everything due at the boundary after step step_, in a fixed order:
+  // the phase's work (settling check and the opening; the escape tracker,
+  // the frame), the checkpoint, a progress report if none for 2 s.
+  void boundary() {
+    if (phase_ == Phase::settling) {
+      if (sim_->step_index() % channel_->settle_check_steps() == 0) settle_check();
+    } else {
+      if (measurements_ && flow_step() % ChannelMeasurements::kEscapeSteps == 0)
+        measurements_->track(*sim_);
+      if (flow_step() % every_ == 0 || flow_step() == total_) frame();
+    }
+    if (checkpoint_every_ > 0 && step_ % checkpoint_every_ == 0) write_checkpoint();
+    if (wall() - last_progress_ >= kProgressSeconds) progress();
+    if (step_ == options_.debug_stop_at_step) {
+      spdlog::info("--debug-stop-at-step {}: stopping (SIGSTOP)", step_);
+      std::raise(SIGSTOP);
+    }
+  }
+
+  void settle_check() {
+    SettleReport rep;
+    const bool settled = channel_->settle_check(rep);
+    progress(rep.kinetic_per_grain * static_cast<double>(rep.grains));
+    if (sim_->time() >= next_settle_log_) {
+      next_settle_log_ = sim_->time() + 5.0;
+      spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", sim_->time(),
+                   rep.kinetic_per_grain, wall());
+    }
+    if (!settled) return;
+    spdlog::info(
+        "settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
+        "< {:.3g}",
+        rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
+    const std::size_t removed = channel_->place_inserts();
+    if (!scene().channel->inserts.empty())
+      spdlog::info("placed {} inserts, removed {} grains; {} grains flow",
+                   scene().channel->inserts.size(), removed, sim_->grains().size());
+    channel_->open();
+    spdlog::info("slot open: height {} periodic, flow for {:.4g}", scene().channel->height,
+                 scene().run.duration);
+    open_step_ = step_;
+    start_flow();
+  }
+
+  // The flow's start (t = 0): the measurements, the file, frame 0.
+  void start_flow() {
+    phase_ = Phase::flow;
+    phase_wall_ = wall(), phase_step_ = step_;
+    if (channel_) measurements_.emplace(scene(), options_.measure);  // the flow's box
+    // Unlocked, so that ParaView and h5py open the file while the run goes on.
+    out_ = std::make_unique<H5mdWriter>(options_.out_path, scene().box, json_, writer_options());
+    frame();
+    if (measurements_) measurements_->track(*sim_);  // primes the tracker at t = 0
+  }
+
+  static H5mdOptions writer_options() { return {.xdmf = true, .lock_file = false}; }
+
+  // Everything one frame records: the grains and observables, then the
+  // fields and the escapes since the last frame; its snapshot and progress.
+  void frame() {
+    Observables obs = observe(*sim_, channel_.get());
+    if (measurements_) measurements_->observe(*sim_, obs);
+    out_->write_frame(sim_->step_index(), sim_->time(), sim_->grains(), obs);
+    if (measurements_) measurements_->write(*sim_, *out_);
+    if (measurements_ && !options_.snapshot_fields.empty()) snapshot();
+    progress(obs[0].second, obs[6].second);
+    const double rate = particle_step_rate();
     spdlog::info(
         "t {:.4g} / {:.4g}  step {}  KE {:.4g}  max overlap {:.2e} d{}  {:.3g} particle-steps/s",
-        sim.time(), scene.run.duration, sim.step_index(), obs[0].second, obs[6].second,
-        channel ? fmt::format("  discharged {}", channel->discharged()) : std::string(), rate);
+        sim_->time(), scene().run.duration, sim_->step_index(), obs[0].second, obs[6].second,
+        channel_ ? fmt::format("  discharged {}", channel_->discharged()) : std::string(), rate);
   }
-  if (measurements) measurements->finish(out);
-  const PhaseTimes& t = sim.phase_times();
-  spdlog::info(
-      "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
-      "integrate {:.2f}",
-      sim.step_index(), sim.neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
-  std::printf("output: %s\n", out_path.c_str());
-  std::printf("xdmf: %s\n", out.xdmf_path().c_str());
-  if (out.average_windows() > 0) std::printf("xdmf: %s\n", out.xdmf_average_path().c_str());
-  return 0;
+
+  void snapshot() {
+    const measure::FieldSample* sample = measurements_->last_sample();
+    if (!sample) return;
+    const measure::BinGrid& g = sample->grid;
+    v1::EngineReport r;
+    v1::Snapshot& s = *r.mutable_snapshot();
+    s.set_frame(static_cast<std::uint64_t>(out_->field_frames() - 1));
+    s.set_time(sim_->time());
+    s.set_nx(static_cast<std::uint32_t>(g.nx));
+    s.set_ny(static_cast<std::uint32_t>(g.ny));
+    for (int i = 0; i <= g.nx; ++i) s.add_x_edges(g.x_edge(i));
+    for (int j = 0; j <= g.ny; ++j) s.add_y_edges(g.y_edge(j));
+    s.set_part_index(0);
+    s.set_part_count(1);
+    for (const measure::Field f : options_.snapshot_fields) {
+      v1::FieldPart& part = *s.add_fields();
+      part.set_name(std::string(measure::field_name(f)));
+      part.set_unit(measure::field_unit(f));
+      part.set_row_begin(0);
+      part.set_rows(static_cast<std::uint32_t>(g.ny));
+      const std::span<const double> v = (*sample)[f];
+      part.mutable_values()->Assign(v.begin(), v.end());
+    }
+    reporter_.send(r);
+  }
+
+  // Grain-steps per wall second in this phase of this attempt; 0 before any.
+  double particle_step_rate() const {
+    const double dt = wall() - phase_wall_;
+    const auto steps = static_cast<double>(step_ - phase_step_);
+    return dt > 0.0 && steps > 0.0 ? static_cast<double>(sim_->grains().size()) * steps / dt : 0.0;
+  }
+
+  // A progress report; the kinetic energy and the overlap are computed here
+  // unless the caller has them.
+  void progress(double kinetic = -1.0, double overlap = -1.0) {
+    last_progress_ = wall();
+    if (!reporter_.active()) return;
+    if (kinetic < 0.0) kinetic = sim_->energies().kinetic();
+    if (overlap < 0.0) overlap = sim_->contact_stats().max_overlap_ratio;
+    const double n = static_cast<double>(sim_->grains().size());
+    v1::EngineReport r;
+    v1::Progress& p = *r.mutable_progress();
+    const bool flow = phase_ == Phase::flow;
+    p.set_phase(flow ? "flow" : "settling");
+    p.set_step(static_cast<std::uint64_t>(step_));
+    p.set_time(sim_->time());
+    p.set_end_time(flow ? scene().run.duration : 0.0);
+    p.set_wall_seconds(wall());
+    const double rate = particle_step_rate();
+    // Steps left over the measured step rate; unknown while settling (its end
+    // is not known) and before any step of the flow.
+    p.set_eta_seconds(flow && rate > 0.0
+                          ? static_cast<double>(total_ - flow_step()) * n / rate
+                          : -1.0);
+    p.set_particle_steps_per_second(rate);
+    p.set_grains(sim_->grains().size());
+    p.set_max_overlap_ratio(overlap);
+    p.set_kinetic_energy(kinetic);
+    p.set_kinetic_per_grain(n > 0.0 ? kinetic / n / energy_unit_ : 0.0);
+    p.set_discharged(channel_ && flow ? static_cast<std::uint64_t>(channel_->discharged()) : 0);
+    reporter_.send(r);
+  }
+
+  void finish() {
+    if (measurements_) measurements_->finish(*out_);
+    const PhaseTimes& t = sim_->phase_times();
+    spdlog::info(
+        "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
+        "integrate {:.2f}",
+        step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+    std::printf("output: %s\n", options_.out_path.c_str());
+    std::printf("xdmf: %s\n", out_->xdmf_path().c_str());
+    if (out_->average_windows() > 0) std::printf("xdmf: %s\n", out_->xdmf_average_path().c_str());
+    std::fflush(stdout);
+    finish_report(true, "", false);
+  }
+
+  void finish_report(bool ok, const std::string& error, bool interrupted) {
+    if (finished_) return;
+    finished_ = true;
+    v1::EngineReport r;
+    v1::EngineFinished& f = *r.mutable_finished();
+    f.set_ok(ok);
+    f.set_error(error);
+    f.set_interrupted(interrupted);
+    reporter_.send(r);
+  }
+
+  // SIGTERM / SIGINT at a step boundary: checkpoint, close the file, report.
+  int interrupt() {
+    const char* name = g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM";
+    spdlog::warn("{} at step {}: stopping", name, step_);
+    std::string what = std::string("interrupted by ") + name + " at step " + std::to_string(step_);
+    if (checkpointing()) {
+      if (last_checkpoint_step_ != step_) write_checkpoint();
+      what += "; checkpoint " + options_.checkpoint + " resumes it (--resume)";
+    } else {
+      what += "; no --checkpoint: not resumable";
+    }
+    out_.reset();  // closes (flushes) the file
+    spdlog::warn("{}", what);
+    finish_report(false, what, true);
+    return kExitInterrupted;
+  }
+
+  // --------------------------------------------------------------- checkpoints
+
+  // META: u32 version, u64 scene hash, str scene name, f64 bin size, f64
+  // window, bool exit region given (+ 4 f64), i64 interval in steps, i64
+  // threads. RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
+  // output file exists, its layout (H5mdLayout) if it does.
+  void write_checkpoint() {
+    const auto t = std::chrono::steady_clock::now();
+    CheckpointSections sections;
+    {
+      StateWriter w;
+      sim_->save_state(w);  // first: it rebuilds the neighbour lists (and may wrap grains)
+      sections["SIM "] = w.take();
+    }
+    {
+      StateWriter w;
+      w.u32(kRunStateVersion);
+      w.u64(fnv1a64(json_));
+      w.str(scene().name);
+      w.f64(options_.measure.bin_size);
+      w.f64(options_.measure.average_window);
+      w.boolean(options_.measure.exit_region.has_value());
+      if (const auto& r = options_.measure.exit_region) w.f64(r->x0), w.f64(r->x1), w.f64(r->y0), w.f64(r->y1);
+      w.i64(checkpoint_every_);
+      w.i64(omp_get_max_threads());
+      sections["META"] = w.take();
+    }
+    {
+      StateWriter w;
+      w.u32(kRunStateVersion);
+      w.i64(step_);
+      w.u8(static_cast<std::uint8_t>(phase_));
+      w.i64(open_step_);
+      w.boolean(out_ != nullptr);
+      if (out_) out_->layout().save_state(w);
+      sections["RUN "] = w.take();
+    }
+    if (channel_) {
+      StateWriter w;
+      channel_->save_state(w);
+      sections["CHAN"] = w.take();
+    }
+    if (measurements_) {
+      StateWriter w;
+      measurements_->save_state(w);
+      sections["MEAS"] = w.take();
+    }
+    const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
+    last_checkpoint_step_ = step_;
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+    spdlog::info("checkpoint at step {} ({} t {:.4g}): {} bytes in {:.3f} s", step_,
+                 phase_ == Phase::flow ? "flow" : "settling", sim_->time(), bytes, seconds);
+    v1::EngineReport r;
+    v1::Checkpointed& c = *r.mutable_checkpointed();
+    c.set_step(static_cast<std::uint64_t>(step_));
+    c.set_phase(phase_ == Phase::flow ? "flow" : "settling");
+    c.set_time(sim_->time());
+    c.set_bytes(bytes);
+    reporter_.send(r);
+  }
+
+  static const std::string& section(const CheckpointSections& s, const std::string& tag,
+                                    const std::string& path) {
+    const auto it = s.find(tag);
+    if (it == s.end()) throw StateError("checkpoint " + path + ": no section '" + tag + "'");
+    return it->second;
+  }
+
+  void resume() {
+    const std::string& path = options_.checkpoint;
+    const CheckpointSections sections = read_checkpoint_file(path);
+    const std::string where = "checkpoint " + path;
+    {
+      StateReader r(section(sections, "META", path), where + ", META");
+      if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+        r.fail("run state version " + std::to_string(v) + ", this engine writes " +
+               std::to_string(kRunStateVersion));
+      const std::uint64_t hash = r.u64();
+      const std::string name = r.str();
+      if (hash != fnv1a64(json_))
+        throw UsageError(where + " is of another scene: its scene '" + name + "' has hash " +
+                         hex(hash) + ", this run's scene '" + scene().name + "' has hash " +
+                         hex(fnv1a64(json_)) + " (the hash of the scene JSON text)");
+      const double bin = r.f64(), window = r.f64();
+      std::optional<measure::Region> region;
+      if (r.boolean()) {
+        measure::Region g;
+        g.x0 = r.f64(), g.x1 = r.f64(), g.y0 = r.f64(), g.y1 = r.f64();
+        region = g;
+      }
+      const MeasureOptions& m = options_.measure;
+      if (bin != m.bin_size)
+        throw UsageError(where + " was written with --bin-size " + fmt::format("{}", bin) +
+                         ", this run has --bin-size " + fmt::format("{}", m.bin_size));
+      if (window != m.average_window)
+        throw UsageError(where + " was written with --average-window " + fmt::format("{}", window) +
+                         ", this run has --average-window " + fmt::format("{}", m.average_window));
+      const auto same_region = [](const std::optional<measure::Region>& a,
+                                  const std::optional<measure::Region>& b) {
+        if (a.has_value() != b.has_value()) return false;
+        return !a || (a->x0 == b->x0 && a->x1 == b->x1 && a->y0 == b->y0 && a->y1 == b->y1);
+      };
+      if (!same_region(region, m.exit_region))
+        throw UsageError(where + " was written with another --exit-region than this run's");
+      const std::int64_t every = r.i64(), threads = r.i64();
+      if (every != checkpoint_every_)
+        spdlog::warn(
+            "{} was written every {} steps, this run checkpoints every {}: the resumed run will "
+            "not repeat an uninterrupted run of either schedule bit for bit",
+            where, every, checkpoint_every_);
+      if (threads != omp_get_max_threads())
+        spdlog::warn(
+            "{} was written with {} threads, this run has {}: the sums of forces go in another "
+            "order, so the resumed run matches an uninterrupted one only to round-off",
+            where, threads, omp_get_max_threads());
+      r.expect_end();
+    }
+    bool has_file = false;
+    H5mdLayout layout;
+    {
+      StateReader r(section(sections, "RUN ", path), where + ", RUN");
+      if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+        r.fail("run state version " + std::to_string(v));
+      step_ = r.i64();
+      const std::uint8_t phase = r.u8();
+      if (phase > 1) r.fail("phase " + std::to_string(phase));
+      phase_ = static_cast<Phase>(phase);
+      open_step_ = r.i64();
+      has_file = r.boolean();
+      if (has_file) layout = H5mdLayout::restore_state(r);
+      r.expect_end();
+      if (phase_ == Phase::flow && !has_file) r.fail("a flow without an output file");
+      if (scene().channel.has_value() == (sections.count("CHAN") == 0))
+        r.fail("a channel section that does not fit the scene");
+    }
+    {
+      StateReader r(section(sections, "SIM ", path), where + ", SIM");
+      sim_->restore_state(r);
+    }
+    if (scene().channel) {
+      channel_ = std::make_unique<ChannelProtocol>(*sim_);
+      StateReader r(section(sections, "CHAN", path), where + ", CHAN");
+      channel_->restore_state(r);
+      if ((channel_->phase() == ChannelPhase::flowing) != (phase_ == Phase::flow))
+        r.fail("the channel's phase differs from the run's");
+    }
+    if (phase_ == Phase::flow) {
+      if (channel_) {
+        measurements_.emplace(scene(), options_.measure);
+        StateReader r(section(sections, "MEAS", path), where + ", MEAS");
+        measurements_->restore_state(r);
+      }
+      if (!std::filesystem::exists(options_.out_path))
+        throw std::runtime_error("cannot resume: the output file " + options_.out_path +
+                                 " of the checkpoint's run is missing");
+      out_ = H5mdWriter::reopen(options_.out_path, layout, writer_options());
+    }
+    last_checkpoint_step_ = step_;
+    spdlog::info(
+        "resuming from {} at step {} ({}, t {:.4g}){}", path, step_,
+        phase_ == Phase::flow ? "flow" : "settling", sim_->time(),
+        out_ ? fmt::format(": {} frames, {} field frames, {} windows kept in {}", out_->frames(),
+                           out_->field_frames(), out_->average_windows(), options_.out_path)
+             : std::string());
+  }
+
+  const std::string json_;
+  const RunOptions options_;
+  cli::Reporter reporter_;
+  const std::chrono::steady_clock::time_point t0_;
+  std::optional<Simulation> sim_;
+  std::unique_ptr<ChannelProtocol> channel_;
+  std::optional<ChannelMeasurements> measurements_;
+  std::unique_ptr<H5mdWriter> out_;
+  Phase phase_ = Phase::flow;
+  std::int64_t step_ = 0;        // steps since the start of the run, both phases
+  std::int64_t open_step_ = 0;   // step_ when the slot opened (the flow's step 0)
+  std::int64_t total_ = 0;       // flow steps
+  std::int64_t every_ = 1;       // flow steps per frame
+  std::int64_t checkpoint_every_ = 0;  // 0: none scheduled
+  std::int64_t last_checkpoint_step_ = -1;
+  double energy_unit_ = 1.0;     // m g d of the largest species
+  double next_settle_log_ = 0.0;
+  double phase_wall_ = 0.0, last_progress_ = 0.0;
+  std::int64_t phase_step_ = 0;
+  bool finished_ = false;
+};
+
+int run(const std::string& json, const RunOptions& options) {
+  Run r(json, options);
+  return r.execute();
 }
 
 int check(const std::string& scene_path) {
@@ -521,8 +1037,9 @@ int main(int argc, char** argv) {
   const std::string cmd = argv[1];
   std::string scene_path, out, preset;
   PresetOptions opts;
-  MeasureOptions measure_options;
-  int threads = 0;
+  RunOptions run_options;
+  MeasureOptions& measure_options = run_options.measure;
+  int& threads = run_options.threads;
   int a = 2;
   if (a < argc && argv[a][0] != '-') scene_path = argv[a++];
   auto number = [&](const char* flag, const char* text) {
@@ -580,6 +1097,37 @@ int main(int argc, char** argv) {
       measure_options.average_window = positive("--average-window", argv[++a]);
     } else if (flag == "--exit-region" && has_value) {
       measure_options.exit_region = region("--exit-region", argv[++a]);
+    } else if (flag == "--report-fd" && has_value) {
+      const double fd = number("--report-fd", argv[++a]);
+      if (fd < 0 || fd != std::floor(fd) || fd > 1e6 ||
+          ::fcntl(static_cast<int>(fd), F_GETFD) == -1) {
+        std::fprintf(stderr, "--report-fd: '%s' is not an open file descriptor\n", argv[a]);
+        return 2;
+      }
+      run_options.report_fd = static_cast<int>(fd);
+    } else if (flag == "--snapshot-fields" && has_value) {
+      std::stringstream ss(argv[++a]);
+      for (std::string name; std::getline(ss, name, ',');) {
+        const auto it = std::find_if(measure::kAllFields.begin(), measure::kAllFields.end(),
+                                     [&](measure::Field f) { return measure::field_name(f) == name; });
+        if (it == measure::kAllFields.end()) {
+          std::string known;
+          for (const measure::Field f : measure::kAllFields)
+            known += (known.empty() ? "" : ", ") + std::string(measure::field_name(f));
+          std::fprintf(stderr, "--snapshot-fields: no field '%s'; the fields are %s\n",
+                       name.c_str(), known.c_str());
+          return 2;
+        }
+        run_options.snapshot_fields.push_back(*it);
+      }
+    } else if (flag == "--checkpoint" && has_value) {
+      run_options.checkpoint = argv[++a];
+    } else if (flag == "--checkpoint-interval" && has_value) {
+      run_options.checkpoint_interval = positive("--checkpoint-interval", argv[++a]);
+    } else if (flag == "--resume") {
+      run_options.resume = true;
+    } else if (flag == "--debug-stop-at-step" && has_value) {
+      run_options.debug_stop_at_step = static_cast<std::int64_t>(positive("--debug-stop-at-step", argv[++a]));
     } else {
       std::fprintf(stderr, "unknown argument '%s'\n", argv[a]);
       return usage();
@@ -598,17 +1146,27 @@ int main(int argc, char** argv) {
     }
     if (cmd == "run") {
       if (out.empty() || scene_path.empty() == preset.empty()) return usage();
+      if (run_options.checkpoint.empty() &&
+          (run_options.resume || run_options.checkpoint_interval > 0.0)) {
+        std::fprintf(stderr, "--resume and --checkpoint-interval need --checkpoint PATH\n");
+        return 2;
+      }
+      run_options.out_path = out;
+      install_signal_handlers();
       const std::string json =
           preset.empty() ? read_text(scene_path) : scene_to_json(preset_scene(preset, opts));
-      return run(json, out, threads, measure_options);
+      return run(json, run_options);
     }
     if (cmd == "check" && !scene_path.empty()) return check(scene_path);
     return usage();
   } catch (const SceneError& e) {
     std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());
-    return 2;
+    return kExitUsage;
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return kExitUsage;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
-    return 1;
+    return kExitFailed;
   }
 }
