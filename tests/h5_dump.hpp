@@ -32,8 +32,10 @@ inline std::string read(hid_t obj, bool is_attr) {
   std::string out = shape_of(space) + ":";
   if (H5Tget_class(type) == H5T_STRING && H5Tis_variable_str(type) > 0) {
     std::vector<char*> p(static_cast<std::size_t>(n), nullptr);
-    if (is_attr) H5Aread(obj, type, p.data());
-    else H5Dread(obj, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data());
+    if (is_attr)
+      H5Aread(obj, type, p.data());
+    else
+      H5Dread(obj, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data());
     for (char* c : p) out += std::string(c ? c : "") + '\0';
     H5Dvlen_reclaim(type, space, H5P_DEFAULT, p.data());
   } else {
@@ -41,8 +43,10 @@ inline std::string read(hid_t obj, bool is_attr) {
     const std::size_t size = H5Tget_size(native);
     std::string bytes(static_cast<std::size_t>(n) * size, '\0');
     if (n > 0) {
-      if (is_attr) H5Aread(obj, native, bytes.data());
-      else H5Dread(obj, native, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data());
+      if (is_attr)
+        H5Aread(obj, native, bytes.data());
+      else
+        H5Dread(obj, native, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data());
     }
     out += bytes;
     H5Tclose(native);
@@ -89,8 +93,10 @@ inline std::map<std::string, std::string> dump_h5(const std::string& path) {
         auto* vis = static_cast<Visit*>(data);
         const hid_t obj = H5Oopen(group, name, H5P_DEFAULT);
         const std::string p = std::string("/") + name;
-        if (H5Iget_type(obj) == H5I_DATASET) (*vis->out)[p] = h5dump_detail::read(obj, false);
-        else (*vis->out)[p] = "group";
+        if (H5Iget_type(obj) == H5I_DATASET)
+          (*vis->out)[p] = h5dump_detail::read(obj, false);
+        else
+          (*vis->out)[p] = "group";
         (*vis->add_attrs)(obj, p);
         H5Oclose(obj);
         return 0;
@@ -106,8 +112,10 @@ inline std::vector<std::string> differences(const std::map<std::string, std::str
   std::vector<std::string> out;
   for (const auto& [k, v] : a) {
     const auto it = b.find(k);
-    if (it == b.end()) out.push_back(k + " (only in the first)");
-    else if (it->second != v) out.push_back(k);
+    if (it == b.end())
+      out.push_back(k + " (only in the first)");
+    else if (it->second != v)
+      out.push_back(k);
   }
   for (const auto& [k, v] : b)
     if (!a.count(k)) out.push_back(k + " (only in the second)");

@@ -27,9 +27,8 @@ namespace {
     return ::testing::AssertionFailure() << "sizes " << a.size() << " and " << b.size();
   for (std::size_t i = 0; i < a.size(); ++i)
     if (std::memcmp(&a[i], &b[i], sizeof(double)) != 0)
-      return ::testing::AssertionFailure()
-             << "first difference at " << i << ": " << a[i] << " vs " << b[i] << " (of "
-             << a.size() << ")";
+      return ::testing::AssertionFailure() << "first difference at " << i << ": " << a[i] << " vs "
+                                           << b[i] << " (of " << a.size() << ")";
   return ::testing::AssertionSuccess();
 }
 
@@ -266,8 +265,8 @@ TEST(Checkpoint, StateOfAnotherSceneOrTruncatedIsRefused) {
   StateWriter w;
   a.save_state(w);
   // Truncated anywhere: a StateError, never a crash or a half-restored world.
-  for (const std::size_t keep : {std::size_t{0}, std::size_t{10}, w.bytes().size() / 2,
-                                 w.bytes().size() - 1}) {
+  for (const std::size_t keep :
+       {std::size_t{0}, std::size_t{10}, w.bytes().size() / 2, w.bytes().size() - 1}) {
     Simulation b(scene);
     StateReader r(std::string_view(w.bytes()).substr(0, keep), "state");
     EXPECT_THROW(b.restore_state(r), StateError) << "kept " << keep << " bytes";

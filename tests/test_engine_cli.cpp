@@ -14,11 +14,11 @@
 
 #include <algorithm>
 #include <chrono>
-#include <functional>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -51,9 +51,9 @@ constexpr const char* kScene = R"({"name": "ckpt-channel", "gravity": {"y": -1},
    "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01}})";
 
 struct Result {
-  int status = -1;   // exit code, or 128 + signal
+  int status = -1;  // exit code, or 128 + signal
   std::vector<EngineReport> reports;
-  std::string log;   // stdout and stderr
+  std::string log;  // stdout and stderr
 };
 
 class EngineCli : public ::testing::Test {
@@ -78,8 +78,8 @@ class EngineCli : public ::testing::Test {
 
   // The flags every run here uses: one thread, the measurements small.
   std::vector<std::string> run_args(const std::string& out) const {
-    return {"run", scene_, "-o", out, "--threads", "1", "--bin-size", "2",
-            "--average-window", "0.45"};
+    return {"run", scene_, "-o", out, "--threads", "1", "--bin-size", "2", "--average-window",
+            "0.45"};
   }
 
   // Starts the engine with args, its reports on fd 3 (a pipe whose read end
@@ -179,10 +179,10 @@ void expect_same_file(const std::string& a, const std::string& b) {
 
 // The run the others are compared with: never stopped, checkpoints every 0.25.
 TEST_F(EngineCli, ReportStreamHoldsStartedProgressSnapshotsCheckpointsFinishedInOrder) {
-  const Result r = run(run_args(path("a.h5")) +
-                       std::vector<std::string>{"--checkpoint", path("a.ckpt"),
-                                                "--checkpoint-interval", "0.25",
-                                                "--snapshot-fields", "solids_fraction,ux"});
+  const Result r =
+      run(run_args(path("a.h5")) +
+          std::vector<std::string>{"--checkpoint", path("a.ckpt"), "--checkpoint-interval", "0.25",
+                                   "--snapshot-fields", "solids_fraction,ux"});
   ASSERT_EQ(r.status, 0) << r.log;
   ASSERT_GE(r.reports.size(), 3u);
   const EngineReport& first = r.reports.front();
@@ -265,7 +265,8 @@ TEST_F(EngineCli, ReportStreamHoldsStartedProgressSnapshotsCheckpointsFinishedIn
 // bit for bit.
 TEST_F(EngineCli, ResumedAfterSigkillEqualsTheRunNeverKilled) {
   const std::vector<std::string> ck = {"--checkpoint-interval", "0.25"};
-  const Result a = run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
+  const Result a =
+      run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
   ASSERT_EQ(a.status, 0) << a.log;
 
   const std::vector<std::string> b_args =
@@ -301,7 +302,8 @@ TEST_F(EngineCli, ResumedFromACheckpointWhileSettlingEqualsTheRunNeverKilled) {
   scene.replace(scene.find("\"duration\": 3.0"), 15, "\"duration\": 0.5");
   scene_ = write("settling.json", scene);
   const std::vector<std::string> ck = {"--checkpoint-interval", "0.3"};
-  const Result a = run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
+  const Result a =
+      run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
   ASSERT_EQ(a.status, 0) << a.log;
   std::uint64_t open_step = 0, settling_checkpoints = 0;
   for (const auto& e : a.reports) {
@@ -337,10 +339,10 @@ TEST_F(EngineCli, SigtermCheckpointsAndExits75AndTheCheckpointResumes) {
   const Result a = run(run_args(path("a.h5")));
   ASSERT_EQ(a.status, 0) << a.log;
 
-  const std::vector<std::string> args = run_args(path("b.h5")) +
-                                  std::vector<std::string>{"--checkpoint", path("b.ckpt"),
-                                                           "--report-fd", "3",
-                                                           "--debug-stop-at-step", "1500"};
+  const std::vector<std::string> args =
+      run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint",         path("b.ckpt"),
+                                                        "--report-fd",          "3",
+                                                        "--debug-stop-at-step", "1500"};
   int fd = -1;
   const pid_t pid = start(args, &fd);
   int st = 0;
@@ -399,7 +401,8 @@ TEST_F(EngineCli, BadCheckpointsAreRefused) {
   }
   auto resume_with = [&](const std::string& bytes, const std::string& scene) {
     std::ofstream(path("c.ckpt"), std::ios::binary | std::ios::trunc) << bytes;
-    std::vector<std::string> args = run_args(path("a.h5")) + ck + std::vector<std::string>{"--resume"};
+    std::vector<std::string> args =
+        run_args(path("a.h5")) + ck + std::vector<std::string>{"--resume"};
     args[1] = scene;
     return run(args);
   };
@@ -428,8 +431,7 @@ TEST_F(EngineCli, BadCheckpointsAreRefused) {
   EXPECT_NE(r.log.find("another scene"), std::string::npos) << r.log;
   // Other measurement flags than the checkpoint's: exit 2.
   std::ofstream(path("c.ckpt"), std::ios::binary | std::ios::trunc) << good;
-  r = run(run_args(path("a.h5")) + ck +
-          std::vector<std::string>{"--resume", "--bin-size", "1"});
+  r = run(run_args(path("a.h5")) + ck + std::vector<std::string>{"--resume", "--bin-size", "1"});
   EXPECT_EQ(r.status, 2) << r.log;
   EXPECT_NE(r.log.find("--bin-size"), std::string::npos) << r.log;
 }

@@ -776,9 +776,8 @@ class Run {
     const double rate = particle_step_rate();
     // Steps left over the measured step rate; unknown while settling (its end
     // is not known) and before any step of the flow.
-    p.set_eta_seconds(flow && rate > 0.0
-                          ? static_cast<double>(total_ - flow_step()) * n / rate
-                          : -1.0);
+    p.set_eta_seconds(flow && rate > 0.0 ? static_cast<double>(total_ - flow_step()) * n / rate
+                                         : -1.0);
     p.set_particle_steps_per_second(rate);
     p.set_grains(sim_->grains().size());
     p.set_max_overlap_ratio(overlap);
@@ -852,7 +851,8 @@ class Run {
       w.f64(options_.measure.bin_size);
       w.f64(options_.measure.average_window);
       w.boolean(options_.measure.exit_region.has_value());
-      if (const auto& r = options_.measure.exit_region) w.f64(r->x0), w.f64(r->x1), w.f64(r->y0), w.f64(r->y1);
+      if (const auto& r = options_.measure.exit_region)
+        w.f64(r->x0), w.f64(r->x1), w.f64(r->y0), w.f64(r->y1);
       w.i64(checkpoint_every_);
       w.i64(omp_get_max_threads());
       sections["META"] = w.take();
@@ -879,7 +879,8 @@ class Run {
     }
     const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
     last_checkpoint_step_ = step_;
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
     spdlog::info("checkpoint at step {} ({} t {:.4g}): {} bytes in {:.3f} s", step_,
                  phase_ == Phase::flow ? "flow" : "settling", sim_->time(), bytes, seconds);
     v1::EngineReport r;
@@ -1005,13 +1006,13 @@ class Run {
   std::optional<ChannelMeasurements> measurements_;
   std::unique_ptr<H5mdWriter> out_;
   Phase phase_ = Phase::flow;
-  std::int64_t step_ = 0;        // steps since the start of the run, both phases
-  std::int64_t open_step_ = 0;   // step_ when the slot opened (the flow's step 0)
-  std::int64_t total_ = 0;       // flow steps
-  std::int64_t every_ = 1;       // flow steps per frame
+  std::int64_t step_ = 0;              // steps since the start of the run, both phases
+  std::int64_t open_step_ = 0;         // step_ when the slot opened (the flow's step 0)
+  std::int64_t total_ = 0;             // flow steps
+  std::int64_t every_ = 1;             // flow steps per frame
   std::int64_t checkpoint_every_ = 0;  // 0: none scheduled
   std::int64_t last_checkpoint_step_ = -1;
-  double energy_unit_ = 1.0;     // m g d of the largest species
+  double energy_unit_ = 1.0;  // m g d of the largest species
   double next_settle_log_ = 0.0;
   double phase_wall_ = 0.0, last_progress_ = 0.0;
   std::int64_t phase_step_ = 0;
@@ -1108,8 +1109,9 @@ int main(int argc, char** argv) {
     } else if (flag == "--snapshot-fields" && has_value) {
       std::stringstream ss(argv[++a]);
       for (std::string name; std::getline(ss, name, ',');) {
-        const auto it = std::find_if(measure::kAllFields.begin(), measure::kAllFields.end(),
-                                     [&](measure::Field f) { return measure::field_name(f) == name; });
+        const auto it =
+            std::find_if(measure::kAllFields.begin(), measure::kAllFields.end(),
+                         [&](measure::Field f) { return measure::field_name(f) == name; });
         if (it == measure::kAllFields.end()) {
           std::string known;
           for (const measure::Field f : measure::kAllFields)
@@ -1127,7 +1129,8 @@ int main(int argc, char** argv) {
     } else if (flag == "--resume") {
       run_options.resume = true;
     } else if (flag == "--debug-stop-at-step" && has_value) {
-      run_options.debug_stop_at_step = static_cast<std::int64_t>(positive("--debug-stop-at-step", argv[++a]));
+      run_options.debug_stop_at_step =
+          static_cast<std::int64_t>(positive("--debug-stop-at-step", argv[++a]));
     } else {
       std::fprintf(stderr, "unknown argument '%s'\n", argv[a]);
       return usage();

@@ -138,14 +138,16 @@ bool ChannelProtocol::settle_check(SettleReport& rep) const {
   }
   if (rep.time > spec_.settle_max_time)
     throw std::runtime_error(
-        "channel.settle_max_time: the bed did not settle within " + std::to_string(spec_.settle_max_time) +
-        ": mean kinetic energy per grain " + std::to_string(rep.kinetic_per_grain) + " (criterion " +
-        std::to_string(rep.threshold) + ", channel.settle_kinetic_energy x m g d of a large grain), "
+        "channel.settle_max_time: the bed did not settle within " +
+        std::to_string(spec_.settle_max_time) + ": mean kinetic energy per grain " +
+        std::to_string(rep.kinetic_per_grain) + " (criterion " + std::to_string(rep.threshold) +
+        ", channel.settle_kinetic_energy x m g d of a large grain), "
         "or a grain is still above the channel height less one diameter");
   return false;
 }
 
-SettleReport ChannelProtocol::settle(const std::function<void(const Simulation&, double)>& progress) {
+SettleReport ChannelProtocol::settle(
+    const std::function<void(const Simulation&, double)>& progress) {
   settle_start_ = sim_.time();
   const std::int64_t every = settle_check_steps();
   SettleReport rep;

@@ -453,7 +453,8 @@ struct H5mdWriter::Impl {
     const int rank = H5Sget_simple_extent_ndims(space.get());
     if (rank < 0) fail("get rank of", full, "");
     std::vector<hsize_t> d(static_cast<std::size_t>(rank));
-    if (rank > 0) check(H5Sget_simple_extent_dims(space.get(), d.data(), nullptr), "get dims of", full);
+    if (rank > 0)
+      check(H5Sget_simple_extent_dims(space.get(), d.data(), nullptr), "get dims of", full);
     return d;
   }
   std::vector<double> read_doubles(const Handle& ds, const std::string& full) const {
@@ -974,8 +975,9 @@ void H5mdWriter::Impl::load() {
     if (lo.size() != 3 || edges.size() != 3)
       throw std::runtime_error("H5mdWriter: " + path + ": " + box_path + " is not a 3-D box");
     const std::string where = box_path + "@boundary";
-    Handle attr{check_id(H5Aopen(box_group.get(), "boundary", H5P_DEFAULT), "open attribute", where),
-                H5Aclose};
+    Handle attr{
+        check_id(H5Aopen(box_group.get(), "boundary", H5P_DEFAULT), "open attribute", where),
+        H5Aclose};
     Handle type{check_id(H5Aget_type(attr.get()), "get type of", where), H5Tclose};
     const std::size_t width = H5Tget_size(type.get());
     std::vector<char> text(3 * width + 1, '\0');
@@ -984,7 +986,8 @@ void H5mdWriter::Impl::load() {
       file_box.lo[a] = lo[static_cast<std::size_t>(a)];
       file_box.hi[a] = lo[static_cast<std::size_t>(a)] + edges[static_cast<std::size_t>(a)];
       file_box.periodic[static_cast<std::size_t>(a)] =
-          std::string(text.data() + a * width, strnlen(text.data() + a * width, width)) == "periodic";
+          std::string(text.data() + a * width, strnlen(text.data() + a * width, width)) ==
+          "periodic";
     }
   }
   if (exists("/particles/all/position")) {
@@ -1034,7 +1037,8 @@ void H5mdWriter::Impl::load() {
       }
       average_elements.push_back(std::move(e));
     };
-    for (const measure::Field f : measure::kAllFields) open(std::string(measure::field_name(f)), true);
+    for (const measure::Field f : measure::kAllFields)
+      open(std::string(measure::field_name(f)), true);
     open("shear_rate_of_mean", false);
     open("fraction_large_of_counts", false);
     open("fraction_small_of_counts", false);
@@ -1072,8 +1076,9 @@ void H5mdWriter::Impl::adopt_grid(const measure::BinGrid& g) {
   for (int j = 0; same && j <= g.ny; ++j) same = f.y_edge(j) == g.y_edge(j);
   if (!same)
     throw std::invalid_argument("H5mdWriter: " + path + ": the bin grid (" + std::to_string(g.nx) +
-                                " x " + std::to_string(g.ny) + " bins) differs from the reopened file's (" +
-                                std::to_string(f.nx) + " x " + std::to_string(f.ny) + ")");
+                                " x " + std::to_string(g.ny) +
+                                " bins) differs from the reopened file's (" + std::to_string(f.nx) +
+                                " x " + std::to_string(f.ny) + ")");
   grid = g;
   grid_from_file = false;
 }
@@ -1149,8 +1154,8 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
     for (const auto& o : observables) {
       const std::string full = "/observables/" + o.first;
       if (o.first.empty() || o.first.find('/') != std::string::npos || !m.exists(full))
-        throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no observable '" +
-                                    o.first + "'");
+        throw std::invalid_argument("H5mdWriter: " + m.path +
+                                    ": the reopened file has no observable '" + o.first + "'");
       elements.push_back(m.open_element(full));
       names.push_back(o.first);
     }
@@ -1257,7 +1262,8 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a,
       BesideElement e;
       e.path = beside_path(b);
       if (!m.exists(e.path))
-        throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no " + e.path);
+        throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no " +
+                                    e.path);
       e.group = m.open_group(e.path);
       for (const UnitScalar& v : b.values) {
         if (!hdf5_name(v.name) || !m.exists(e.path + "/" + v.name))

@@ -36,10 +36,10 @@ std::vector<Vec3> unflatten(const std::vector<double>& v, StateReader& in, const
 
 using DoubleArray = std::vector<double> Grains::*;
 constexpr DoubleArray kDoubleArrays[] = {
-    &Grains::x,  &Grains::y,  &Grains::z,  &Grains::vx,     &Grains::vy,   &Grains::vz,
-    &Grains::wx, &Grains::wy, &Grains::wz, &Grains::fx,     &Grains::fy,   &Grains::fz,
-    &Grains::tx, &Grains::ty, &Grains::tz, &Grains::radius, &Grains::mass, &Grains::inv_mass,
-    &Grains::inv_inertia};
+    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
+    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
+    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
+    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
 
 }  // namespace
 
@@ -156,9 +156,10 @@ void Simulation::restore_state(StateReader& in) {
     const std::uint64_t id_count = in.u64();
     std::vector<std::int64_t> a = in.array<std::int64_t>();
     std::vector<std::int64_t> b = in.array<std::int64_t>(a.size(), "history keys");
-    std::vector<Vec3> h = unflatten(in.array<double>(3 * a.size(), "history values"), in,
-                                    "history values");
-    if (id_count != n) in.fail("term '" + name + "': history for " + std::to_string(id_count) + " ids");
+    std::vector<Vec3> h =
+        unflatten(in.array<double>(3 * a.size(), "history values"), in, "history values");
+    if (id_count != n)
+      in.fail("term '" + name + "': history for " + std::to_string(id_count) + " ids");
     if (!frictional_ && !a.empty()) in.fail("term '" + name + "': history in a frictionless world");
     HistoryStash stash;
     try {

@@ -17,8 +17,7 @@ constexpr std::uint32_t kByteOrderMark = 0x01020304;
 constexpr std::size_t kHeaderBytes = 32;
 
 [[noreturn]] void sys_fail(const std::string& path, const char* call) {
-  throw std::runtime_error("checkpoint " + path + ": " + call + " failed: " +
-                           std::strerror(errno));
+  throw std::runtime_error("checkpoint " + path + ": " + call + " failed: " + std::strerror(errno));
 }
 
 void write_all(int fd, const std::string& path, const char* data, std::size_t n) {
@@ -49,7 +48,8 @@ std::uint64_t fnv1a64(std::string_view bytes) {
 std::uint64_t write_checkpoint_file(const std::string& path, const CheckpointSections& sections) {
   StateWriter payload;
   for (const auto& [tag, bytes] : sections) {
-    if (tag.size() != 4) throw std::invalid_argument("checkpoint section tag '" + tag + "' is not 4 characters");
+    if (tag.size() != 4)
+      throw std::invalid_argument("checkpoint section tag '" + tag + "' is not 4 characters");
     std::uint32_t t;
     std::memcpy(&t, tag.data(), 4);
     payload.u32(t);

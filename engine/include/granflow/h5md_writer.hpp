@@ -191,9 +191,9 @@ using Observables = std::vector<std::pair<std::string, double>>;
 // The objects of a file at a moment (H5mdWriter::layout()).
 struct H5mdLayout {
   struct Object {
-    std::string path;         // e.g. "/particles/all/position/value"
-    bool dataset = false;     // else a group
-    std::int64_t rows = -1;   // an extendible dataset's length along its first axis; else -1
+    std::string path;        // e.g. "/particles/all/position/value"
+    bool dataset = false;    // else a group
+    std::int64_t rows = -1;  // an extendible dataset's length along its first axis; else -1
     std::vector<std::string> attributes;
   };
   std::vector<Object> objects;  // in visiting order (a group before its members), root excluded

@@ -48,7 +48,7 @@ class StateError : public std::runtime_error {
 class StateWriter {
  public:
   template <class T>
-    requires std::is_trivially_copyable_v<T>
+  requires std::is_trivially_copyable_v<T>
   void put(const T& v) {
     const auto* p = reinterpret_cast<const char*>(&v);
     buf_.append(p, sizeof(T));
@@ -65,7 +65,7 @@ class StateWriter {
     buf_.append(s.data(), s.size());
   }
   template <class T>
-    requires std::is_trivially_copyable_v<T>
+  requires std::is_trivially_copyable_v<T>
   void array(const std::vector<T>& v) {
     u64(v.size());
     if (!v.empty()) buf_.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
@@ -84,8 +84,7 @@ class StateReader {
   StateReader(std::string_view data, std::string what) : data_(data), what_(std::move(what)) {}
 
   template <class T>
-    requires std::is_trivially_copyable_v<T>
-  T get() {
+  requires std::is_trivially_copyable_v<T> T get() {
     need(sizeof(T), "a value");
     T v;
     std::memcpy(&v, data_.data() + pos_, sizeof(T));
@@ -114,8 +113,7 @@ class StateReader {
     return s;
   }
   template <class T>
-    requires std::is_trivially_copyable_v<T>
-  std::vector<T> array() {
+  requires std::is_trivially_copyable_v<T> std::vector<T> array() {
     const std::uint64_t n = u64();
     if (n > remaining() / sizeof(T))
       fail("truncated: an array of " + std::to_string(n) + " elements of " +

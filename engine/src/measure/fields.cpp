@@ -201,8 +201,16 @@ SizeClass SpeciesClasses::of(std::int32_t species) const {
 
 const char* field_unit(Field f) {
   switch (f) {
-    case Field::ux: case Field::uy: case Field::uz: case Field::speed: return "sqrt(g d_p)";
-    case Field::Tx: case Field::Ty: case Field::Tz: case Field::T: case Field::Ty_minus_Tx:
+    case Field::ux:
+    case Field::uy:
+    case Field::uz:
+    case Field::speed:
+      return "sqrt(g d_p)";
+    case Field::Tx:
+    case Field::Ty:
+    case Field::Tz:
+    case Field::T:
+    case Field::Ty_minus_Tx:
       return "g d_p";
     case Field::shear_rate:
       return "sqrt(g/d_p)";
@@ -518,8 +526,7 @@ void FieldAverager::restore_state(StateReader& in) {
     in.fail("the averaged fields' grid " + std::to_string(nx) + " x " + std::to_string(ny) +
             " over x [" + std::to_string(x0) + ", " + std::to_string(x1) + "), y [" +
             std::to_string(y0) + ", " + std::to_string(y1) + ") differs from this run's " +
-            std::to_string(grid_.nx) + " x " + std::to_string(grid_.ny) +
-            " (another --bin-size?)");
+            std::to_string(grid_.nx) + " x " + std::to_string(grid_.ny) + " (another --bin-size?)");
   const std::size_t nb = grid_.size();
   samples_ = in.u64();
   t_first_ = in.f64(), t_last_ = in.f64();

@@ -315,8 +315,7 @@ void EscapeTracker::restore_state(StateReader& in) {
   const double left = in.f64(), right = in.f64();
   if (left != x_left_ || right != x_right_)
     in.fail("the escape tracker's edges " + std::to_string(left) + ", " + std::to_string(right) +
-            " differ from this run's " + std::to_string(x_left_) + ", " +
-            std::to_string(x_right_));
+            " differ from this run's " + std::to_string(x_left_) + ", " + std::to_string(x_right_));
   const double surface_left = in.f64(), surface_right = in.f64();
   set_surface(surface_left, surface_right);
   prev_n_ = in.u64();
