@@ -2,6 +2,7 @@
 // the same world restored into a fresh Simulation and continued, must agree
 // bit for bit (same thread count); and broken checkpoints are refused.
 #include <gtest/gtest.h>
+#include <omp.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -12,6 +13,7 @@
 #include "granflow/channel.hpp"
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/parallel.hpp"
 #include "granflow/state_io.hpp"
 #include "granflow/xdmf.hpp"
 #include "h5_dump.hpp"
@@ -136,6 +138,30 @@ TEST(Checkpoint, PackingRestoredContinuesBitForBit) {
   EXPECT_GT(a.neighbor_rebuilds(), 10) << "the continuation should rebuild the lists";
   // The continuation moved the grains (the comparison is not of a still world).
   EXPECT_FALSE(same_bits(before.y, a.grains().y));
+}
+
+// Two threads (enough grains for threads_for to give them): the force sums
+// go through per-thread buffers; the same thread count restores bit for bit.
+TEST(Checkpoint, PackingOnTwoThreadsRestoredContinuesBitForBit) {
+  Scene scene = packing();
+  scene.box.hi = Vec3(48, 16, 6);
+  scene.walls[1].point = Vec3(48, 0, 0);
+  scene.fills[0].hi = Vec3(48, 16, 6);
+  scene.fills[0].counts = {{"large", 2000}, {"small", 2000}};
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(2);
+  Simulation a(scene);
+  ASSERT_EQ(threads_for(a.grains().size()), 2);
+  a.advance(1200);  // the bottom layer has landed
+  StateWriter w;
+  a.save_state(w);
+  a.advance(300);
+  Simulation b(scene);
+  StateReader r(w.bytes(), "state");
+  b.restore_state(r);
+  b.advance(300);
+  omp_set_num_threads(saved);
+  EXPECT_GT(expect_same_world(a, b), 100u);
 }
 
 TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
