@@ -616,6 +616,9 @@ class Run {
         resumed = true;
       } else if (options_.resume) {
         spdlog::info("no checkpoint at {}: starting afresh", options_.checkpoint);
+      } else if (std::filesystem::exists(options_.checkpoint)) {
+        spdlog::warn("{} exists; without --resume the run starts afresh and overwrites it",
+                     options_.checkpoint);
       }
     }
     v1::EngineReport started;
