@@ -45,5 +45,6 @@ enable_testing()
 
 add_subdirectory(proto)
 add_subdirectory(engine)
+add_subdirectory(server)
 add_subdirectory(tests)
 add_subdirectory(bench)

@@ -1,0 +1,16 @@
+# granflow-server: the gRPC job server. The library holds everything but
+# main() so the server's parts can be tested on their own; the server knows
+# no physics (scenes are resolved by granflow_scenefile, runs are granflow-engine
+# child processes).
+add_library(granflow_server_lib STATIC
+  config.cpp engine_process.cpp job_manager.cpp journal.cpp resolve.cpp service.cpp sha256.cpp)
+target_include_directories(granflow_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(granflow_server_lib
+  PUBLIC granflow_grpc granflow_scenefile spdlog::spdlog SQLite::SQLite3 OpenSSL::Crypto
+  PRIVATE granflow_warnings)
+
+add_executable(granflow-server main.cpp)
+target_link_libraries(granflow-server PRIVATE granflow_server_lib gRPC::grpc++_reflection
+                                              granflow_warnings)
+# The engine is the server's child: build it with the server.
+add_dependencies(granflow-server granflow-engine)

@@ -1,0 +1,176 @@
+#include "config.hpp"
+
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdlib>
+#include <functional>
+#include <stdexcept>
+#include <thread>
+#include <vector>
+
+namespace granflow::server {
+namespace {
+
+struct Setting {
+  const char* flag;
+  const char* env;
+  const char* help;
+  std::function<void(Config&, const std::string& name, const std::string& value)> set;
+};
+
+std::int64_t parse_int(const std::string& name, const std::string& v, std::int64_t min) {
+  errno = 0;
+  char* end = nullptr;
+  const long long x = std::strtoll(v.c_str(), &end, 10);
+  if (v.empty() || *end != '\0' || errno != 0)
+    throw std::invalid_argument(name + ": expected an integer, got '" + v + "'");
+  if (x < min)
+    throw std::invalid_argument(name + ": must be at least " + std::to_string(min) + ", got " + v);
+  return x;
+}
+
+double parse_positive(const std::string& name, const std::string& v) {
+  errno = 0;
+  char* end = nullptr;
+  const double x = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || errno != 0)
+    throw std::invalid_argument(name + ": expected a number, got '" + v + "'");
+  if (!(x > 0.0)) throw std::invalid_argument(name + ": must be > 0, got " + v);
+  return x;
+}
+
+const std::vector<Setting>& settings() {
+  static const std::vector<Setting> s = {
+      {"--listen", "GRANFLOW_LISTEN", "address to serve on, HOST:PORT (port 0: any free port)",
+       [](Config& c, const std::string&, const std::string& v) { c.listen = v; }},
+      {"--data-dir", "GRANFLOW_DATA_DIR", "journal (journal.sqlite) and job directories (jobs/ID/)",
+       [](Config& c, const std::string&, const std::string& v) { c.data_dir = v; }},
+      {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_concurrent = static_cast<int>(parse_int(n, v, 1));
+       }},
+      {"--threads-per-job", "GRANFLOW_THREADS_PER_JOB",
+       "engine threads per job, and the most a job may ask (default cores / max-concurrent)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.threads_per_job = static_cast<int>(parse_int(n, v, 1));
+       }},
+      {"--max-queued", "GRANFLOW_MAX_QUEUED",
+       "queued jobs beyond which a submit is RESOURCE_EXHAUSTED (default 100)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_queued = static_cast<int>(parse_int(n, v, 1));
+       }},
+      {"--max-grains", "GRANFLOW_MAX_GRAINS", "most grains in one job (default 2000000)",
+       [](Config& c, const std::string& n, const std::string& v) { c.max_grains = parse_int(n, v, 1); }},
+      {"--max-steps", "GRANFLOW_MAX_STEPS",
+       "most time steps in one job, settling (at its limit) and flow (default 2e9)",
+       [](Config& c, const std::string& n, const std::string& v) { c.max_steps = parse_int(n, v, 1); }},
+      {"--max-output-bytes", "GRANFLOW_MAX_OUTPUT_BYTES",
+       "largest result file, estimated at submit and enforced while running (default 64 GiB)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_output_bytes = parse_int(n, v, 1);
+       }},
+      {"--checkpoint-interval", "GRANFLOW_CHECKPOINT_INTERVAL",
+       "simulated time between checkpoints of a running job [sqrt(d_p/g)] (default 10)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.checkpoint_interval = parse_positive(n, v);
+       }},
+      {"--shutdown-deadline", "GRANFLOW_SHUTDOWN_DEADLINE",
+       "seconds SIGTERM waits for running jobs to checkpoint before killing them (default 30)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.shutdown_deadline = parse_positive(n, v);
+       }},
+      {"--engine", "GRANFLOW_ENGINE",
+       "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",
+       [](Config& c, const std::string&, const std::string& v) { c.engine = v; }},
+      {"--log-level", "GRANFLOW_LOG_LEVEL", "trace, debug, info, warn, error (default info)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         static const char* levels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};
+         for (const char* l : levels)
+           if (v == l) {
+             c.log_level = v;
+             return;
+           }
+         throw std::invalid_argument(n + ": unknown level '" + v +
+                                     "' (trace, debug, info, warn, error, critical, off)");
+       }},
+      {"--port-file", "GRANFLOW_PORT_FILE", "file to write the bound port into once serving",
+       [](Config& c, const std::string&, const std::string& v) { c.port_file = v; }},
+  };
+  return s;
+}
+
+// The directory of this executable, from /proc/self/exe.
+std::string own_directory() {
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0) return ".";
+  std::string p(buf, static_cast<std::size_t>(n));
+  const auto slash = p.rfind('/');
+  return slash == std::string::npos ? "." : p.substr(0, slash);
+}
+
+}  // namespace
+
+Config parse_config(int argc, char** argv, bool* help) {
+  Config c;
+  *help = false;
+  for (const Setting& s : settings())
+    if (const char* v = std::getenv(s.env)) s.set(c, s.env, v);
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      *help = true;
+      return c;
+    }
+    std::string value;
+    bool have_value = false;
+    if (const auto eq = a.find('='); a.rfind("--", 0) == 0 && eq != std::string::npos) {
+      value = a.substr(eq + 1);
+      a = a.substr(0, eq);
+      have_value = true;
+    }
+    const Setting* found = nullptr;
+    for (const Setting& s : settings())
+      if (a == s.flag) found = &s;
+    if (!found) throw std::invalid_argument(a + ": unknown option (see --help)");
+    if (!have_value) {
+      if (i + 1 >= argc) throw std::invalid_argument(a + ": needs a value");
+      value = argv[++i];
+    }
+    found->set(c, a, value);
+  }
+  if (c.threads_per_job == 0) {
+    const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+    c.threads_per_job = std::max(1, static_cast<int>(cores) / c.max_concurrent);
+  }
+  if (c.engine.empty()) {
+    // Installed side by side; in the build tree, server/ beside engine/.
+    const std::string dir = own_directory();
+    c.engine = dir + "/granflow-engine";
+    if (::access(c.engine.c_str(), X_OK) != 0 &&
+        ::access((dir + "/../engine/granflow-engine").c_str(), X_OK) == 0)
+      c.engine = dir + "/../engine/granflow-engine";
+  }
+  return c;
+}
+
+std::string config_help() {
+  std::string out =
+      "usage: granflow-server [OPTION VALUE]...\n"
+      "Serves the granflow job API (granflow.v1.Granflow) with the gRPC health service and\n"
+      "server reflection. Each option may also be set by its environment variable.\n\n";
+  for (const Setting& s : settings()) {
+    std::string left = std::string("  ") + s.flag;
+    left.resize(24, ' ');
+    std::string env = s.env;
+    env.resize(30, ' ');
+    out += left + env + s.help + "\n";
+  }
+  out +=
+      "\nSIGTERM or SIGINT: health NOT_SERVING, no new submits, running jobs checkpoint\n"
+      "and stop (they resume on the next start), exit within --shutdown-deadline.\n";
+  return out;
+}
+
+}  // namespace granflow::server

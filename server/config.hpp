@@ -1,0 +1,34 @@
+// The server's settings, from flags and environment variables (a flag wins
+// over its variable, the variable over the default). docs/server.md holds the
+// table; `granflow-server --help` prints it.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace granflow::server {
+
+struct Config {
+  std::string listen = "127.0.0.1:50051";   // --listen, GRANFLOW_LISTEN (port 0: any free)
+  std::string data_dir = "granflow-data";   // --data-dir, GRANFLOW_DATA_DIR
+  int max_concurrent = 1;                   // --max-concurrent, GRANFLOW_MAX_CONCURRENT
+  int threads_per_job = 0;                  // --threads-per-job, GRANFLOW_THREADS_PER_JOB (0: cores / concurrent)
+  int max_queued = 100;                     // --max-queued, GRANFLOW_MAX_QUEUED
+  std::int64_t max_grains = 2000000;        // --max-grains, GRANFLOW_MAX_GRAINS
+  std::int64_t max_steps = 2000000000;      // --max-steps, GRANFLOW_MAX_STEPS
+  std::int64_t max_output_bytes = 64LL << 30;  // --max-output-bytes, GRANFLOW_MAX_OUTPUT_BYTES
+  double checkpoint_interval = 10.0;        // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
+  double shutdown_deadline = 30.0;          // --shutdown-deadline, GRANFLOW_SHUTDOWN_DEADLINE [s]
+  std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)
+  std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
+  std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port
+};
+
+// Parses argv and the environment. Throws std::invalid_argument naming the
+// flag (or variable) and what is wrong. Sets *help when --help is given.
+Config parse_config(int argc, char** argv, bool* help);
+
+// The table of settings, for --help.
+std::string config_help();
+
+}  // namespace granflow::server

@@ -1,0 +1,612 @@
+#include "job_manager.hpp"
+
+#include <google/protobuf/util/message_differencer.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "resolve.hpp"
+#include "sha256.hpp"
+
+namespace granflow::server {
+namespace fs = std::filesystem;
+
+// Events kept per job for watchers that fall behind; one further back
+// resynchronises with the job's state.
+constexpr std::size_t kEventsKept = 2048;
+// A snapshot part stays well under gRPC's 4 MiB default receive limit.
+constexpr std::size_t kSnapshotPartBytes = 1u << 20;
+// Progress is journaled at most this often (state changes always are) [s].
+constexpr double kProgressSaveInterval = 5.0;
+// Exit code of an engine stopped by SIGTERM after a checkpoint (EX_TEMPFAIL).
+constexpr int kEngineInterrupted = 75;
+
+struct JobManager::Active {
+  v1::Job job;
+  std::string request;  // serialized SubmitJobRequest
+  std::vector<std::string> engine_flags;
+  std::deque<v1::JobEvent> events;
+  std::uint64_t next_seq = 1;
+  mutable std::condition_variable cv;  // a new event, or stopping
+  std::unique_ptr<EngineProcess> proc;
+  bool cancel_requested = false;
+  bool killed_for_shutdown = false;
+  std::string limit_error;  // set when a limit stopped the engine
+  double last_progress_save = 0.0;
+  v1::EngineFinished finished;  // the engine's last word, if it had one
+  bool have_finished = false;
+};
+
+namespace {
+
+std::string new_job_id() {
+  static std::mutex m;
+  static std::mt19937_64 rng{std::random_device{}()};
+  std::lock_guard lock(m);
+  char buf[20];
+  std::snprintf(buf, sizeof buf, "j%012llx",
+                static_cast<unsigned long long>(rng() & 0xffffffffffffULL));
+  return buf;
+}
+
+ApiError not_found(const std::string& id) {
+  return {grpc::StatusCode::NOT_FOUND, "id: no job '" + id + "'"};
+}
+
+bool same_request(const std::string& a, const std::string& b) {
+  v1::SubmitJobRequest x, y;
+  x.ParseFromString(a);
+  y.ParseFromString(b);
+  return google::protobuf::util::MessageDifferencer::Equals(x, y);
+}
+
+// Splits a whole snapshot into parts of at most kSnapshotPartBytes of values.
+std::vector<v1::Snapshot> split_snapshot(const v1::Snapshot& whole) {
+  const std::size_t row_bytes = std::max<std::size_t>(1, whole.nx()) * sizeof(double);
+  const std::size_t rows_per_part = std::max<std::size_t>(1, kSnapshotPartBytes / row_bytes);
+  std::vector<v1::Snapshot> parts;
+  auto new_part = [&] {
+    v1::Snapshot p;
+    p.set_frame(whole.frame());
+    p.set_time(whole.time());
+    p.set_nx(whole.nx());
+    p.set_ny(whole.ny());
+    if (parts.empty()) {
+      *p.mutable_x_edges() = whole.x_edges();
+      *p.mutable_y_edges() = whole.y_edges();
+    }
+    parts.push_back(std::move(p));
+  };
+  new_part();
+  std::size_t rows_in_part = 0;
+  for (const v1::FieldPart& f : whole.fields()) {
+    const std::size_t nx = whole.nx();
+    const std::size_t rows = nx ? static_cast<std::size_t>(f.values_size()) / nx : 0;
+    std::size_t r = 0;
+    do {
+      if (rows_in_part >= rows_per_part) {
+        new_part();
+        rows_in_part = 0;
+      }
+      const std::size_t take = std::min(rows - r, rows_per_part - rows_in_part);
+      v1::FieldPart* out = parts.back().add_fields();
+      out->set_name(f.name());
+      out->set_unit(f.unit());
+      out->set_row_begin(static_cast<std::uint32_t>(f.row_begin() + r));
+      out->set_rows(static_cast<std::uint32_t>(take));
+      out->mutable_values()->Add(f.values().begin() + static_cast<int>(r * nx),
+                                 f.values().begin() + static_cast<int>((r + take) * nx));
+      r += take;
+      rows_in_part += take;
+    } while (r < rows);
+  }
+  for (std::size_t i = 0; i < parts.size(); ++i) {
+    parts[i].set_part_index(static_cast<std::uint32_t>(i));
+    parts[i].set_part_count(static_cast<std::uint32_t>(parts.size()));
+  }
+  return parts;
+}
+
+}  // namespace
+
+JobManager::JobManager(const Config& config, Journal& journal)
+    : config_(config), journal_(journal) {}
+
+JobManager::~JobManager() { shutdown(config_.shutdown_deadline); }
+
+std::string JobManager::job_dir(const std::string& id) const {
+  return config_.data_dir + "/jobs/" + id;
+}
+
+bool JobManager::accepting() const {
+  std::lock_guard lock(mu_);
+  return accepting_;
+}
+
+void JobManager::start() {
+  std::vector<JobRecord> unfinished = journal_.list({v1::RUNNING, v1::QUEUED}, 0, 1 << 30);
+  // Oldest first; the jobs that were running go first (they had their turn).
+  std::reverse(unfinished.begin(), unfinished.end());
+  std::stable_partition(unfinished.begin(), unfinished.end(),
+                        [](const JobRecord& r) { return r.job.state() == v1::RUNNING; });
+  std::lock_guard lock(mu_);
+  for (JobRecord& r : unfinished) {
+    auto a = std::make_shared<Active>();
+    a->job = r.job;
+    a->request = r.request;
+    active_[r.job.id()] = a;
+    v1::SubmitJobRequest req;
+    try {
+      if (!req.ParseFromString(r.request))
+        throw ApiError(grpc::StatusCode::INTERNAL, "the journaled request does not parse");
+      a->engine_flags = resolve(req, config_).engine_flags;
+    } catch (const ApiError& e) {
+      a->job.set_finished(unix_now());
+      a->job.set_error(std::string("cannot be restarted under this server's settings: ") + e.what());
+      set_state(*a, v1::FAILED, a->job.error());
+      active_.erase(r.job.id());
+      continue;
+    }
+    queue_.push_back(r.job.id());
+    spdlog::info("job {} {} from the journal: {}", r.job.id(), state_name(r.job.state()),
+                 r.job.state() == v1::RUNNING ? "resumes from its last checkpoint" : "stays queued");
+  }
+  started_ = true;
+  scheduler_ = std::thread([this] { scheduler_loop(); });
+}
+
+v1::Job JobManager::submit(const v1::SubmitJobRequest& request) {
+  if (!accepting())
+    throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
+  const std::string bytes = request.SerializeAsString();
+  if (!request.request_id().empty()) {
+    if (std::optional<JobRecord> r = journal_.find_by_request(request.request_id())) {
+      if (!same_request(r->request, bytes))
+        throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                       "request_id: '" + request.request_id() + "' was used for job " + r->job.id() +
+                           " with a different request; use a new request id");
+      return get(r->job.id());
+    }
+  }
+  const ResolvedJob resolved = resolve(request, config_);
+
+  std::lock_guard lock(mu_);
+  if (!accepting_)
+    throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
+  if (static_cast<int>(queue_.size()) >= config_.max_queued)
+    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                   "queue: full with " + std::to_string(queue_.size()) +
+                       " jobs waiting (the server's --max-queued); retry when some have started");
+  JobRecord rec;
+  v1::Job& j = rec.job;
+  j.set_id(new_job_id());
+  j.set_state(v1::QUEUED);
+  j.set_label(request.label());
+  j.set_scene_name(resolved.scene_name);
+  j.set_request_id(request.request_id());
+  j.set_created(unix_now());
+  j.set_grains(resolved.grains);
+  j.set_threads(static_cast<std::uint32_t>(resolved.threads));
+  rec.request = bytes;
+  rec.scene_json = resolved.scene_json;
+  bool inserted = false;
+  JobRecord stored = journal_.insert(rec, &inserted);
+  if (!inserted) {  // a concurrent submit with the same request id won
+    if (!same_request(stored.request, bytes))
+      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                     "request_id: '" + request.request_id() + "' was used for job " +
+                         stored.job.id() + " with a different request; use a new request id");
+    auto it = active_.find(stored.job.id());
+    return it != active_.end() ? it->second->job : stored.job;
+  }
+  fs::create_directories(job_dir(j.id()));
+  std::ofstream(job_dir(j.id()) + "/scene.json") << resolved.scene_json;
+  auto a = std::make_shared<Active>();
+  a->job = j;
+  a->request = bytes;
+  a->engine_flags = resolved.engine_flags;
+  active_[j.id()] = a;
+  queue_.push_back(j.id());
+  v1::JobEvent e;
+  *e.mutable_job() = j;
+  push_event(*a, e);
+  spdlog::info("job {} queued: scene '{}', {} grains, {} threads{}{}", j.id(), j.scene_name(),
+               j.grains(), j.threads(), j.label().empty() ? "" : ", label " + j.label(),
+               j.request_id().empty() ? "" : ", request id " + j.request_id());
+  sched_cv_.notify_all();
+  return j;
+}
+
+v1::Job JobManager::get(const std::string& id) const {
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = active_.find(id); it != active_.end()) return it->second->job;
+  }
+  if (std::optional<JobRecord> r = journal_.find(id)) return r->job;
+  throw not_found(id);
+}
+
+v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const {
+  if (request.page_size() > 1000)
+    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                   "page_size: at most 1000, got " + std::to_string(request.page_size()));
+  const int size = request.page_size() == 0 ? 50 : static_cast<int>(request.page_size());
+  std::int64_t before = 0;
+  if (!request.page_token().empty()) {
+    try {
+      std::size_t used = 0;
+      before = std::stoll(request.page_token(), &used);
+      if (used != request.page_token().size() || before <= 0) throw std::invalid_argument("");
+    } catch (const std::exception&) {
+      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                     "page_token: '" + request.page_token() + "' is not a token this server gave");
+    }
+  }
+  std::vector<v1::JobState> states;
+  for (int s : request.states()) {
+    if (!v1::JobState_IsValid(s) || s == v1::JOB_STATE_UNSPECIFIED)
+      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                     "states: unknown state " + std::to_string(s));
+    states.push_back(static_cast<v1::JobState>(s));
+  }
+  // One more than asked tells whether another page follows.
+  std::vector<JobRecord> rows = journal_.list(states, before, size + 1);
+  v1::ListJobsResponse out;
+  std::lock_guard lock(mu_);
+  for (int i = 0; i < std::min<int>(size, static_cast<int>(rows.size())); ++i) {
+    auto it = active_.find(rows[i].job.id());
+    *out.add_jobs() = it != active_.end() ? it->second->job : rows[i].job;
+  }
+  if (static_cast<int>(rows.size()) > size) out.set_next_page_token(std::to_string(rows[size - 1].seq));
+  return out;
+}
+
+v1::Job JobManager::cancel(const std::string& id) {
+  std::lock_guard lock(mu_);
+  auto it = active_.find(id);
+  if (it == active_.end()) {
+    std::optional<JobRecord> r = journal_.find(id);
+    if (!r) throw not_found(id);
+    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+                   "id: job " + id + " has already " +
+                       (r->job.state() == v1::CANCELLED ? std::string("been cancelled")
+                                                        : std::string(state_name(r->job.state()))) +
+                       "; a finished job does not change");
+  }
+  const ActivePtr a = it->second;
+  if (a->proc) {  // running: the monitor journals CANCELLED when the engine is gone
+    a->cancel_requested = true;
+    a->proc->signal(SIGKILL);
+    spdlog::info("job {} cancel requested: stopping its engine (pid {})", id, a->proc->pid());
+    return a->job;
+  }
+  queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
+  a->job.set_finished(unix_now());
+  a->job.set_error("cancelled by request before it started");
+  set_state(*a, v1::CANCELLED, a->job.error());
+  active_.erase(id);
+  return a->job;
+}
+
+void JobManager::push_event(Active& a, v1::JobEvent event) {
+  event.set_sequence(a.next_seq++);
+  a.events.push_back(std::move(event));
+  while (a.events.size() > kEventsKept) a.events.pop_front();
+  a.cv.notify_all();
+}
+
+bool JobManager::set_state(Active& a, v1::JobState state, const std::string& message) {
+  v1::Job next = a.job;
+  next.set_state(state);
+  if (!journal_.transition(next, message)) {
+    spdlog::warn("job {}: state change to {} refused: already {}", a.job.id(), state_name(state),
+                 state_name(a.job.state()));
+    return false;
+  }
+  a.job = next;
+  v1::JobEvent e;
+  *e.mutable_job() = a.job;
+  push_event(a, e);
+  spdlog::info("job {} {}{}", a.job.id(), state_name(state), message.empty() ? "" : ": " + message);
+  return true;
+}
+
+void JobManager::scheduler_loop() {
+  std::unique_lock lock(mu_);
+  for (;;) {
+    sched_cv_.wait_for(lock, std::chrono::seconds(1), [&] {
+      return stopping_ || !finished_monitors_.empty() ||
+             (running_ < config_.max_concurrent && !queue_.empty());
+    });
+    for (std::uint64_t t : finished_monitors_) {
+      auto it = monitors_.find(t);
+      if (it == monitors_.end()) continue;
+      std::thread th = std::move(it->second);
+      monitors_.erase(it);
+      lock.unlock();
+      th.join();
+      lock.lock();
+    }
+    finished_monitors_.clear();
+    if (stopping_) return;
+    while (running_ < config_.max_concurrent && !queue_.empty()) {
+      const std::string id = queue_.front();
+      queue_.pop_front();
+      auto it = active_.find(id);
+      if (it == active_.end()) continue;
+      launch(it->second);
+    }
+  }
+}
+
+void JobManager::launch(const ActivePtr& a) {
+  const std::string dir = job_dir(a->job.id());
+  const bool resuming = a->job.state() == v1::RUNNING;
+  try {
+    fs::create_directories(dir);
+    if (!fs::exists(dir + "/scene.json")) {
+      std::optional<JobRecord> r = journal_.find(a->job.id());
+      std::ofstream(dir + "/scene.json") << (r ? r->scene_json : std::string());
+    }
+    std::vector<std::string> argv = {config_.engine,
+                                     "run",
+                                     "scene.json",
+                                     "-o",
+                                     "result.h5",
+                                     "--threads",
+                                     std::to_string(std::max<std::uint32_t>(1, a->job.threads())),
+                                     "--report-fd",
+                                     "3",
+                                     "--checkpoint",
+                                     "checkpoint.bin",
+                                     "--checkpoint-interval",
+                                     std::to_string(config_.checkpoint_interval),
+                                     "--resume"};
+    argv.insert(argv.end(), a->engine_flags.begin(), a->engine_flags.end());
+    std::ofstream(dir + "/engine.log", std::ios::app)
+        << "--- granflow-server: start " << (a->job.attempts() + 1) << " of the engine\n";
+    a->proc = std::make_unique<EngineProcess>(argv, dir, dir + "/engine.log");
+  } catch (const std::exception& e) {
+    a->job.set_finished(unix_now());
+    a->job.set_error(std::string("the engine could not be started: ") + e.what());
+    set_state(*a, v1::FAILED, a->job.error());
+    active_.erase(a->job.id());
+    return;
+  }
+  a->job.set_attempts(a->job.attempts() + 1);
+  if (!resuming) a->job.set_started(unix_now());
+  a->have_finished = false;
+  set_state(*a, v1::RUNNING,
+            (resuming ? "resumed, start " : "started, start ") + std::to_string(a->job.attempts()) +
+                " (pid " + std::to_string(a->proc->pid()) + ")");
+  ++running_;
+  const std::uint64_t token = next_token_++;
+  monitors_[token] = std::thread([this, a, token] { monitor(a, token); });
+}
+
+void JobManager::on_report(Active& a, const v1::EngineReport& report) {
+  std::lock_guard lock(mu_);
+  switch (report.report_case()) {
+    case v1::EngineReport::kStarted:
+      a.job.set_grains(report.started().grains());
+      break;
+    case v1::EngineReport::kProgress: {
+      *a.job.mutable_progress() = report.progress();
+      v1::JobEvent e;
+      *e.mutable_progress() = report.progress();
+      push_event(a, e);
+      const double now = unix_now();
+      if (now - a.last_progress_save > kProgressSaveInterval) {
+        journal_.save_progress(a.job.id(), report.progress());
+        a.last_progress_save = now;
+      }
+      std::error_code ec;
+      const auto size = fs::file_size(job_dir(a.job.id()) + "/result.h5", ec);
+      if (!ec && static_cast<std::int64_t>(size) > config_.max_output_bytes && a.limit_error.empty()) {
+        a.limit_error = "the result file grew to " + std::to_string(size >> 20) +
+                        " MiB, over this server's limit of " +
+                        std::to_string(config_.max_output_bytes >> 20) + " MiB (--max-output-bytes)";
+        a.proc->signal(SIGKILL);
+      }
+      break;
+    }
+    case v1::EngineReport::kSnapshot:
+      for (v1::Snapshot& part : split_snapshot(report.snapshot())) {
+        v1::JobEvent e;
+        *e.mutable_snapshot() = std::move(part);
+        push_event(a, e);
+      }
+      break;
+    case v1::EngineReport::kCheckpointed:
+      spdlog::debug("job {} checkpoint at step {} ({} t = {:.4g}), {} bytes", a.job.id(),
+                    report.checkpointed().step(), report.checkpointed().phase(),
+                    report.checkpointed().time(), report.checkpointed().bytes());
+      break;
+    case v1::EngineReport::kFinished:
+      a.finished = report.finished();
+      a.have_finished = true;
+      break;
+    default:
+      break;
+  }
+}
+
+void JobManager::monitor(ActivePtr a, std::uint64_t token) {
+  const ExitStatus status = a->proc->run([&](const v1::EngineReport& r) { on_report(*a, r); });
+  const std::string dir = job_dir(a->job.id());
+  // The checksum of a good result is computed before taking the lock.
+  std::string sha;
+  std::uint64_t bytes = 0;
+  std::string hash_error;
+  if (status.exited && status.code == 0) {
+    try {
+      sha = sha256_file(dir + "/result.h5", &bytes);
+    } catch (const std::exception& e) {
+      hash_error = e.what();
+    }
+  }
+  std::lock_guard lock(mu_);
+  --running_;
+  a->proc.reset();
+  const bool shutdown_stop =
+      stopping_ && !a->cancel_requested &&
+      ((status.exited && status.code == kEngineInterrupted) || a->killed_for_shutdown);
+  if (shutdown_stop) {
+    // Still RUNNING in the journal: the next start resumes it.
+    spdlog::info("job {} stopped for the shutdown ({}); resumes from its checkpoint at the next start",
+                 a->job.id(), status.describe());
+  } else {
+    a->job.set_finished(unix_now());
+    if (a->cancel_requested) {
+      a->job.set_error("cancelled by request while running");
+      set_state(*a, v1::CANCELLED, a->job.error());
+    } else if (!a->limit_error.empty()) {
+      a->job.set_error(a->limit_error);
+      set_state(*a, v1::FAILED, a->job.error());
+    } else if (status.exited && status.code == 0 && hash_error.empty()) {
+      a->job.set_result_bytes(bytes);
+      a->job.set_result_sha256(sha);
+      set_state(*a, v1::SUCCEEDED,
+                "result.h5 " + std::to_string(bytes) + " bytes, sha256 " + sha.substr(0, 12) + "...");
+    } else {
+      std::string why;
+      if (!hash_error.empty())
+        why = "the engine finished but its result cannot be read: " + hash_error;
+      else if (status.bad_report)
+        why = "the engine sent a malformed report and was stopped";
+      else if (a->have_finished && !a->finished.error().empty())
+        why = a->finished.error() + " (engine " + status.describe() + ")";
+      else if (status.exited && status.code == kEngineInterrupted)
+        why = "the engine was interrupted (SIGTERM not sent by this server); its checkpoint is in " + dir;
+      else
+        why = "the engine died (" + status.describe() + "); last lines of its log:\n" +
+              tail_lines(dir + "/engine.log", 8);
+      a->job.set_error(why);
+      set_state(*a, v1::FAILED, why);
+    }
+    active_.erase(a->job.id());
+  }
+  finished_monitors_.push_back(token);
+  sched_cv_.notify_all();
+}
+
+void JobManager::watch(const std::string& id,
+                       const std::function<bool(const v1::JobEvent&)>& write,
+                       const std::function<bool()>& cancelled) const {
+  ActivePtr a;
+  v1::JobEvent first;
+  std::uint64_t next = 0;
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = active_.find(id); it != active_.end()) {
+      a = it->second;
+      // The state as of the last event; the stream goes on from the next one.
+      first.set_sequence(a->next_seq - 1);
+      *first.mutable_job() = a->job;
+      next = a->next_seq;
+    }
+  }
+  if (!a) {
+    std::optional<JobRecord> r = journal_.find(id);
+    if (!r) throw not_found(id);
+    *first.mutable_job() = r->job;
+    write(first);
+    return;
+  }
+  if (!write(first) || is_terminal(first.job().state())) return;
+  for (;;) {
+    std::vector<v1::JobEvent> batch;
+    {
+      std::unique_lock lock(mu_);
+      a->cv.wait_for(lock, std::chrono::milliseconds(250),
+                     [&] { return a->next_seq > next || stopping_; });
+      if (a->next_seq > next) {
+        if (a->events.empty() || a->events.front().sequence() > next) {
+          // Fell behind what is kept: resynchronise with the state.
+          v1::JobEvent sync;
+          sync.set_sequence(a->next_seq - 1);
+          *sync.mutable_job() = a->job;
+          batch.push_back(sync);
+        } else {
+          for (const v1::JobEvent& e : a->events)
+            if (e.sequence() >= next) batch.push_back(e);
+        }
+        next = a->next_seq;
+      } else if (stopping_) {
+        throw ApiError(grpc::StatusCode::UNAVAILABLE,
+                       "the server is shutting down; watch again when it is back (the job resumes)");
+      }
+    }
+    for (const v1::JobEvent& e : batch) {
+      if (!write(e)) return;
+      if (e.has_job() && is_terminal(e.job().state())) return;
+    }
+    if (cancelled()) return;
+  }
+}
+
+std::string JobManager::result_path(const std::string& id, const std::string& file,
+                                    v1::Job* job) const {
+  *job = get(id);
+  std::string name;
+  if (file.empty() || file == "h5") name = "result.h5";
+  else if (file == "xdmf") name = "result.xdmf";
+  else if (file == "average.xdmf") name = "result.average.xdmf";
+  else
+    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                   "file: '" + file + "' is not one of h5, xdmf, average.xdmf");
+  if (job->state() != v1::SUCCEEDED)
+    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+                   "id: job " + id + " is " + state_name(job->state()) +
+                       "; only a succeeded job has a result");
+  const std::string path = job_dir(id) + "/" + name;
+  if (!fs::exists(path))
+    throw ApiError(grpc::StatusCode::NOT_FOUND,
+                   "file: job " + id + " has no " + name + " (this scene writes none)");
+  return path;
+}
+
+void JobManager::shutdown(double deadline) {
+  std::unique_lock lock(mu_);
+  if (!started_ || stopping_) {
+    accepting_ = false;
+    return;
+  }
+  accepting_ = false;
+  stopping_ = true;
+  for (auto& [id, a] : active_) {
+    if (a->proc) {
+      spdlog::info("job {}: asking the engine (pid {}) to checkpoint and stop", id, a->proc->pid());
+      a->proc->signal(SIGTERM);
+    }
+    a->cv.notify_all();
+  }
+  sched_cv_.notify_all();
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(deadline);
+  // The monitors notify sched_cv_ as each engine ends.
+  while (running_ > 0 && std::chrono::steady_clock::now() < until)
+    sched_cv_.wait_until(lock, until);
+  for (auto& [id, a] : active_) {
+    if (a->proc) {
+      spdlog::warn("job {}: the engine did not stop within {:.3g} s; killed (its last checkpoint stays)",
+                   id, deadline);
+      a->killed_for_shutdown = true;
+      a->proc->signal(SIGKILL);
+    }
+  }
+  while (running_ > 0) sched_cv_.wait(lock);
+  lock.unlock();
+  if (scheduler_.joinable()) scheduler_.join();
+  lock.lock();
+  std::map<std::uint64_t, std::thread> monitors = std::move(monitors_);
+  lock.unlock();
+  for (auto& [t, th] : monitors)
+    if (th.joinable()) th.join();
+}
+
+}  // namespace granflow::server

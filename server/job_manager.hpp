@@ -1,0 +1,100 @@
+// The job queue: submit, run (each job's engine in a child process), watch,
+// cancel, recover after a restart. Every state change is journaled before it
+// is announced, so what a client was told survives any crash of the server.
+//
+// Lifecycle of a job and where its files are (DATA_DIR/jobs/ID/):
+//   submit   -> QUEUED      scene.json written at the first start
+//   start    -> RUNNING     granflow-engine run scene.json -o result.h5
+//                           --checkpoint checkpoint.bin --resume ... (engine.log)
+//   exit 0   -> SUCCEEDED   result.h5 (+ result.xdmf, result.average.xdmf), its SHA-256
+//   failure  -> FAILED      the engine's diagnostic, or how it died and its last log lines
+//   cancel   -> CANCELLED   (a queued job at once; a running engine is killed)
+// After a restart, QUEUED jobs stay queued and RUNNING jobs start again with
+// --resume, continuing from their last checkpoint (attempts counts the starts).
+//
+// Events: each active job keeps its recent events (state changes, progress,
+// snapshot parts) numbered per job; every watcher sees the same numbers, from
+// where it joined.
+#pragma once
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "config.hpp"
+#include "engine_process.hpp"
+#include "journal.hpp"
+#include "granflow/v1/service.pb.h"
+
+namespace granflow::server {
+
+class JobManager {
+ public:
+  JobManager(const Config& config, Journal& journal);
+  ~JobManager();  // shutdown() if not done
+  JobManager(const JobManager&) = delete;
+  JobManager& operator=(const JobManager&) = delete;
+
+  // Loads the unfinished jobs from the journal and starts the scheduler.
+  void start();
+
+  // Each throws ApiError (resolve.hpp) with the status code to return.
+  v1::Job submit(const v1::SubmitJobRequest& request);
+  v1::Job get(const std::string& id) const;
+  v1::ListJobsResponse list(const v1::ListJobsRequest& request) const;
+  v1::Job cancel(const std::string& id);
+
+  // Sends the job's current state, then its events as they come, through
+  // `write` (which returns false when the client has gone) until the job ends,
+  // `cancelled()` turns true, or the server stops (then throws UNAVAILABLE).
+  void watch(const std::string& id, const std::function<bool(const v1::JobEvent&)>& write,
+             const std::function<bool()>& cancelled) const;
+
+  // Path of a succeeded job's result file ("" or "h5", "xdmf",
+  // "average.xdmf"); *job gets the job. FAILED_PRECONDITION unless succeeded.
+  std::string result_path(const std::string& id, const std::string& file, v1::Job* job) const;
+
+  // Stops intake, asks running engines to checkpoint and stop (SIGTERM), waits
+  // up to `deadline` seconds, kills what is left (its last checkpoint stays),
+  // and stops the scheduler. Running jobs stay RUNNING in the journal.
+  void shutdown(double deadline);
+  bool accepting() const;
+
+ private:
+  struct Active;
+  using ActivePtr = std::shared_ptr<Active>;
+
+  void scheduler_loop();
+  void launch(const ActivePtr& a);             // with mu_ held
+  void monitor(ActivePtr a, std::uint64_t token);
+  void on_report(Active& a, const v1::EngineReport& report);
+  // Journals and announces a state change (with mu_ held); false when the job
+  // was terminal already.
+  bool set_state(Active& a, v1::JobState state, const std::string& message);
+  void push_event(Active& a, v1::JobEvent event);  // with mu_ held
+  std::string job_dir(const std::string& id) const;
+
+  const Config config_;
+  Journal& journal_;
+  mutable std::mutex mu_;
+  std::condition_variable sched_cv_;  // queue or running count changed, or stopping
+  std::map<std::string, ActivePtr> active_;  // queued and running jobs
+  std::deque<std::string> queue_;            // ids waiting to start, in order
+  int running_ = 0;
+  bool accepting_ = true;
+  bool stopping_ = false;
+  bool started_ = false;
+  std::thread scheduler_;
+  std::map<std::uint64_t, std::thread> monitors_;
+  std::vector<std::uint64_t> finished_monitors_;  // to join
+  std::uint64_t next_token_ = 0;
+};
+
+}  // namespace granflow::server

@@ -1,0 +1,311 @@
+#include "journal.hpp"
+
+#include <chrono>
+#include <stdexcept>
+
+namespace granflow::server {
+namespace {
+
+// A prepared statement that finalizes itself.
+class Statement {
+ public:
+  Statement(sqlite3* db, const char* sql) : db_(db) {
+    if (sqlite3_prepare_v2(db, sql, -1, &st_, nullptr) != SQLITE_OK)
+      throw std::runtime_error(std::string("journal: ") + sqlite3_errmsg(db) + " in: " + sql);
+  }
+  ~Statement() { sqlite3_finalize(st_); }
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+
+  Statement& text(int i, const std::string& s) {
+    check(sqlite3_bind_text(st_, i, s.data(), static_cast<int>(s.size()), SQLITE_TRANSIENT));
+    return *this;
+  }
+  Statement& blob(int i, const std::string& s) {
+    check(sqlite3_bind_blob(st_, i, s.data(), static_cast<int>(s.size()), SQLITE_TRANSIENT));
+    return *this;
+  }
+  Statement& real(int i, double v) {
+    check(sqlite3_bind_double(st_, i, v));
+    return *this;
+  }
+  Statement& integer(int i, std::int64_t v) {
+    check(sqlite3_bind_int64(st_, i, v));
+    return *this;
+  }
+  // SQLITE_ROW: true; SQLITE_DONE: false; anything else throws.
+  bool step() {
+    const int rc = sqlite3_step(st_);
+    if (rc == SQLITE_ROW) return true;
+    if (rc == SQLITE_DONE) return false;
+    throw std::runtime_error(std::string("journal: ") + sqlite3_errmsg(db_));
+  }
+  sqlite3_stmt* get() const { return st_; }
+
+ private:
+  void check(int rc) const {
+    if (rc != SQLITE_OK) throw std::runtime_error(std::string("journal: ") + sqlite3_errmsg(db_));
+  }
+  sqlite3* db_;
+  sqlite3_stmt* st_ = nullptr;
+};
+
+std::string column_text(sqlite3_stmt* st, int i) {
+  const auto* p = reinterpret_cast<const char*>(sqlite3_column_text(st, i));
+  return p ? std::string(p, static_cast<std::size_t>(sqlite3_column_bytes(st, i))) : std::string();
+}
+
+std::string column_blob(sqlite3_stmt* st, int i) {
+  const auto* p = static_cast<const char*>(sqlite3_column_blob(st, i));
+  return p ? std::string(p, static_cast<std::size_t>(sqlite3_column_bytes(st, i))) : std::string();
+}
+
+constexpr const char* kColumns =
+    "seq, id, request_id, state, label, scene_name, request, scene_json, created, started, "
+    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress";
+
+// BEGIN IMMEDIATE ... COMMIT, rolled back if an exception leaves the scope.
+class Transaction {
+ public:
+  explicit Transaction(sqlite3* db) : db_(db) { run("BEGIN IMMEDIATE"); }
+  ~Transaction() {
+    if (!done_) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+  }
+  void commit() {
+    run("COMMIT");
+    done_ = true;
+  }
+
+ private:
+  void run(const char* sql) {
+    char* err = nullptr;
+    if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+      const std::string msg = err ? err : "unknown error";
+      sqlite3_free(err);
+      throw std::runtime_error("journal: " + msg);
+    }
+  }
+  sqlite3* db_;
+  bool done_ = false;
+};
+
+}  // namespace
+
+bool is_terminal(v1::JobState s) {
+  return s == v1::SUCCEEDED || s == v1::FAILED || s == v1::CANCELLED;
+}
+
+const char* state_name(v1::JobState s) {
+  switch (s) {
+    case v1::QUEUED: return "queued";
+    case v1::RUNNING: return "running";
+    case v1::SUCCEEDED: return "succeeded";
+    case v1::FAILED: return "failed";
+    case v1::CANCELLED: return "cancelled";
+    default: return "unspecified";
+  }
+}
+
+double unix_now() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+Journal::Journal(const std::string& path) {
+  if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr) !=
+      SQLITE_OK) {
+    const std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
+    sqlite3_close(db_);
+    throw std::runtime_error("journal: cannot open '" + path + "': " + msg);
+  }
+  sqlite3_busy_timeout(db_, 5000);
+  exec("PRAGMA journal_mode=WAL");
+  exec("PRAGMA synchronous=FULL");
+  exec(
+      "CREATE TABLE IF NOT EXISTS jobs ("
+      " seq INTEGER PRIMARY KEY AUTOINCREMENT,"
+      " id TEXT NOT NULL UNIQUE,"
+      " request_id TEXT NOT NULL DEFAULT '',"
+      " state INTEGER NOT NULL,"
+      " label TEXT NOT NULL DEFAULT '',"
+      " scene_name TEXT NOT NULL DEFAULT '',"
+      " request BLOB NOT NULL,"
+      " scene_json TEXT NOT NULL,"
+      " created REAL NOT NULL, started REAL NOT NULL DEFAULT 0, finished REAL NOT NULL DEFAULT 0,"
+      " error TEXT NOT NULL DEFAULT '',"
+      " attempts INTEGER NOT NULL DEFAULT 0, grains INTEGER NOT NULL DEFAULT 0,"
+      " threads INTEGER NOT NULL DEFAULT 0, result_bytes INTEGER NOT NULL DEFAULT 0,"
+      " result_sha256 TEXT NOT NULL DEFAULT '', progress BLOB)");
+  exec(
+      "CREATE UNIQUE INDEX IF NOT EXISTS jobs_request_id ON jobs(request_id) "
+      "WHERE request_id <> ''");
+  exec("CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state)");
+  exec(
+      "CREATE TABLE IF NOT EXISTS transitions ("
+      " job_id TEXT NOT NULL, state INTEGER NOT NULL, time REAL NOT NULL,"
+      " message TEXT NOT NULL DEFAULT '')");
+}
+
+Journal::~Journal() { sqlite3_close(db_); }
+
+void Journal::exec(const char* sql) const {
+  char* err = nullptr;
+  if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+    const std::string msg = err ? err : "unknown error";
+    sqlite3_free(err);
+    throw std::runtime_error("journal: " + msg + " in: " + sql);
+  }
+}
+
+JobRecord Journal::read_row(sqlite3_stmt* st) const {
+  JobRecord r;
+  r.seq = sqlite3_column_int64(st, 0);
+  v1::Job& j = r.job;
+  j.set_id(column_text(st, 1));
+  j.set_request_id(column_text(st, 2));
+  j.set_state(static_cast<v1::JobState>(sqlite3_column_int(st, 3)));
+  j.set_label(column_text(st, 4));
+  j.set_scene_name(column_text(st, 5));
+  r.request = column_blob(st, 6);
+  r.scene_json = column_text(st, 7);
+  j.set_created(sqlite3_column_double(st, 8));
+  j.set_started(sqlite3_column_double(st, 9));
+  j.set_finished(sqlite3_column_double(st, 10));
+  j.set_error(column_text(st, 11));
+  j.set_attempts(static_cast<std::uint32_t>(sqlite3_column_int(st, 12)));
+  j.set_grains(static_cast<std::uint64_t>(sqlite3_column_int64(st, 13)));
+  j.set_threads(static_cast<std::uint32_t>(sqlite3_column_int(st, 14)));
+  j.set_result_bytes(static_cast<std::uint64_t>(sqlite3_column_int64(st, 15)));
+  j.set_result_sha256(column_text(st, 16));
+  const std::string progress = column_blob(st, 17);
+  if (!progress.empty()) j.mutable_progress()->ParseFromString(progress);
+  return r;
+}
+
+JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
+  std::lock_guard lock(mutex_);
+  Transaction tx(db_);
+  const v1::Job& j = record.job;
+  if (!j.request_id().empty()) {
+    Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE request_id = ?").c_str());
+    q.text(1, j.request_id());
+    if (q.step()) {
+      *inserted = false;
+      return read_row(q.get());
+    }
+  }
+  Statement ins(db_,
+                "INSERT INTO jobs (id, request_id, state, label, scene_name, request, scene_json,"
+                " created, grains, threads) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+  ins.text(1, j.id())
+      .text(2, j.request_id())
+      .integer(3, j.state())
+      .text(4, j.label())
+      .text(5, j.scene_name())
+      .blob(6, record.request)
+      .text(7, record.scene_json)
+      .real(8, j.created())
+      .integer(9, static_cast<std::int64_t>(j.grains()))
+      .integer(10, j.threads());
+  ins.step();
+  const std::int64_t seq = sqlite3_last_insert_rowid(db_);
+  Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");
+  tr.text(1, j.id()).integer(2, j.state()).real(3, j.created()).text(4, "submitted");
+  tr.step();
+  tx.commit();
+  *inserted = true;
+  JobRecord out = record;
+  out.seq = seq;
+  return out;
+}
+
+std::optional<JobRecord> Journal::find(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE id = ?").c_str());
+  q.text(1, id);
+  if (!q.step()) return std::nullopt;
+  return read_row(q.get());
+}
+
+std::optional<JobRecord> Journal::find_by_request(const std::string& request_id) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE request_id = ?").c_str());
+  q.text(1, request_id);
+  if (!q.step()) return std::nullopt;
+  return read_row(q.get());
+}
+
+bool Journal::transition(const v1::Job& j, const std::string& message) {
+  std::lock_guard lock(mutex_);
+  Transaction tx(db_);
+  Statement up(db_,
+               "UPDATE jobs SET state = ?, started = ?, finished = ?, error = ?, attempts = ?,"
+               " threads = ?, result_bytes = ?, result_sha256 = ?, progress = ?"
+               " WHERE id = ? AND state NOT IN (3, 4, 5)");
+  static_assert(v1::SUCCEEDED == 3 && v1::FAILED == 4 && v1::CANCELLED == 5);
+  up.integer(1, j.state())
+      .real(2, j.started())
+      .real(3, j.finished())
+      .text(4, j.error())
+      .integer(5, j.attempts())
+      .integer(6, j.threads())
+      .integer(7, static_cast<std::int64_t>(j.result_bytes()))
+      .text(8, j.result_sha256())
+      .blob(9, j.progress().SerializeAsString())
+      .text(10, j.id());
+  up.step();
+  if (sqlite3_changes(db_) == 0) return false;
+  Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");
+  tr.text(1, j.id()).integer(2, j.state()).real(3, unix_now()).text(4, message);
+  tr.step();
+  tx.commit();
+  return true;
+}
+
+void Journal::save_progress(const std::string& id, const v1::Progress& progress) {
+  std::lock_guard lock(mutex_);
+  Statement up(db_, "UPDATE jobs SET progress = ? WHERE id = ? AND state = 2");
+  up.blob(1, progress.SerializeAsString()).text(2, id);
+  up.step();
+}
+
+std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
+                                     std::int64_t before_seq, int limit) const {
+  std::lock_guard lock(mutex_);
+  std::string sql = std::string("SELECT ") + kColumns + " FROM jobs WHERE seq < ?";
+  if (!states.empty()) {
+    sql += " AND state IN (";
+    for (std::size_t i = 0; i < states.size(); ++i) sql += i ? ", ?" : "?";
+    sql += ")";
+  }
+  sql += " ORDER BY seq DESC LIMIT ?";
+  Statement q(db_, sql.c_str());
+  int k = 1;
+  q.integer(k++, before_seq > 0 ? before_seq : INT64_MAX);
+  for (v1::JobState s : states) q.integer(k++, s);
+  q.integer(k, limit);
+  std::vector<JobRecord> out;
+  while (q.step()) out.push_back(read_row(q.get()));
+  return out;
+}
+
+int Journal::count(v1::JobState state) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, "SELECT COUNT(*) FROM jobs WHERE state = ?");
+  q.integer(1, state);
+  q.step();
+  return sqlite3_column_int(q.get(), 0);
+}
+
+std::vector<Journal::Transition> Journal::transitions(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, "SELECT state, time, message FROM transitions WHERE job_id = ? ORDER BY rowid");
+  q.text(1, id);
+  std::vector<Transition> out;
+  while (q.step())
+    out.push_back({static_cast<v1::JobState>(sqlite3_column_int(q.get(), 0)),
+                   sqlite3_column_double(q.get(), 1), column_text(q.get(), 2)});
+  return out;
+}
+
+}  // namespace granflow::server

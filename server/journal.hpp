@@ -1,0 +1,91 @@
+// The job journal: every job, its request and its state changes, in an
+// embedded SQLite database (WAL mode, synchronous=FULL: a change is on disk
+// when the call returns, so a server killed at any moment loses nothing it
+// acknowledged).
+//
+// Tables:
+//   jobs(seq, id, request_id, state, label, scene_name, request, scene_json,
+//        created, started, finished, error, attempts, grains, threads,
+//        result_bytes, result_sha256, progress)
+//   transitions(job_id, state, time, message)   one row per state change
+// `request` is the SubmitJobRequest as sent (binary protobuf), `scene_json`
+// the resolved scene the engine runs, `progress` the latest Progress (binary),
+// saved at most every few seconds.
+//
+// Thread-safe: one connection behind a mutex.
+#pragma once
+
+#include <sqlite3.h>
+
+#include <cstdint>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "granflow/v1/service.pb.h"
+
+namespace granflow::server {
+
+// A job as journaled: the public Job plus what only the server needs.
+struct JobRecord {
+  v1::Job job;
+  std::string request;     // serialized v1::SubmitJobRequest
+  std::string scene_json;  // the resolved scene
+  std::int64_t seq = 0;    // insertion order (paging)
+};
+
+class Journal {
+ public:
+  // Opens (creating if absent) the database at `path`. Throws std::runtime_error.
+  explicit Journal(const std::string& path);
+  ~Journal();
+  Journal(const Journal&) = delete;
+  Journal& operator=(const Journal&) = delete;
+
+  // Inserts a new job (state QUEUED) unless its request id is already taken,
+  // atomically. Returns the record stored under that request id: the new one,
+  // or the existing one (`inserted` tells which).
+  JobRecord insert(const JobRecord& record, bool* inserted);
+
+  std::optional<JobRecord> find(const std::string& id) const;
+  std::optional<JobRecord> find_by_request(const std::string& request_id) const;
+
+  // Moves a job to `state` unless it is terminal already; records the
+  // transition with `message`. Returns false (and changes nothing) when the
+  // job is terminal or unknown. `job` carries the fields to store with it
+  // (started, finished, error, attempts, threads, result_*).
+  bool transition(const v1::Job& job, const std::string& message);
+
+  // The latest progress of a job (not a state change).
+  void save_progress(const std::string& id, const v1::Progress& progress);
+
+  // Jobs in the given states (all when empty), newest first, `limit` of them
+  // below `before_seq` (0: from the newest).
+  std::vector<JobRecord> list(const std::vector<v1::JobState>& states, std::int64_t before_seq,
+                              int limit) const;
+
+  // Counts jobs in the given state.
+  int count(v1::JobState state) const;
+
+  // One row per state change of a job, oldest first: (state, time, message).
+  struct Transition {
+    v1::JobState state;
+    double time;
+    std::string message;
+  };
+  std::vector<Transition> transitions(const std::string& id) const;
+
+ private:
+  void exec(const char* sql) const;
+  JobRecord read_row(sqlite3_stmt* st) const;
+
+  sqlite3* db_ = nullptr;
+  mutable std::mutex mutex_;
+};
+
+bool is_terminal(v1::JobState s);
+const char* state_name(v1::JobState s);  // "queued", "running", ...
+double unix_now();
+
+}  // namespace granflow::server

@@ -1,0 +1,47 @@
+// From a SubmitJobRequest to what the engine runs: the scene (a full scene, or
+// a preset with its overrides) converted and validated by the one scene
+// library (granflow_scenefile), its size against the server's limits, and the
+// engine's measurement flags. The server itself knows no physics: sizes come
+// from the validated scene (grains, steps = time / time step, frames).
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <grpcpp/support/status.h>
+
+#include "config.hpp"
+#include "granflow/v1/service.pb.h"
+
+namespace granflow::server {
+
+// An error for the client: a status code and a message that names the field.
+class ApiError : public std::runtime_error {
+ public:
+  ApiError(grpc::StatusCode code, const std::string& message)
+      : std::runtime_error(message), code_(code) {}
+  grpc::StatusCode code() const { return code_; }
+  grpc::Status status() const { return {code_, what()}; }
+
+ private:
+  grpc::StatusCode code_;
+};
+
+struct ResolvedJob {
+  std::string scene_json;  // the scene the engine runs (scene_to_json)
+  std::string scene_name;
+  std::uint64_t grains = 0;
+  std::int64_t steps = 0;                 // settling at its limit plus the flow
+  std::int64_t output_bytes_estimate = 0;
+  int threads = 1;
+  std::vector<std::string> engine_flags;  // measurement and snapshot flags of `run`
+};
+
+// Throws ApiError: INVALID_ARGUMENT with the field path ("scene.channel.depth:
+// ...", "preset.name: ...", "snapshot_fields[2]: ...") for a bad request,
+// RESOURCE_EXHAUSTED for a job over a limit (naming the limit and its flag).
+ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config);
+
+}  // namespace granflow::server

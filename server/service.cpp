@@ -1,0 +1,111 @@
+#include "service.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <fstream>
+#include <vector>
+
+#include "resolve.hpp"
+#include "sha256.hpp"
+
+namespace granflow::server {
+namespace {
+
+// Result chunks: 1 MiB of data per message, under gRPC's 4 MiB limit.
+constexpr std::size_t kChunkBytes = 1u << 20;
+
+// Runs `body`, mapping ApiError to its status and anything else to INTERNAL.
+template <class F>
+grpc::Status guarded(const char* method, F&& body) {
+  try {
+    body();
+    return grpc::Status::OK;
+  } catch (const ApiError& e) {
+    return e.status();
+  } catch (const std::exception& e) {
+    spdlog::error("{}: {}", method, e.what());
+    return {grpc::StatusCode::INTERNAL, std::string(method) + ": " + e.what()};
+  }
+}
+
+ApiError empty_id() { return {grpc::StatusCode::INVALID_ARGUMENT, "id: is empty"}; }
+
+}  // namespace
+
+grpc::Status GranflowService::SubmitJob(grpc::ServerContext*, const v1::SubmitJobRequest* req,
+                                        v1::Job* out) {
+  return guarded("SubmitJob", [&] { *out = jobs_.submit(*req); });
+}
+
+grpc::Status GranflowService::GetJob(grpc::ServerContext*, const v1::GetJobRequest* req,
+                                     v1::Job* out) {
+  return guarded("GetJob", [&] {
+    if (req->id().empty()) throw empty_id();
+    *out = jobs_.get(req->id());
+  });
+}
+
+grpc::Status GranflowService::ListJobs(grpc::ServerContext*, const v1::ListJobsRequest* req,
+                                       v1::ListJobsResponse* out) {
+  return guarded("ListJobs", [&] { *out = jobs_.list(*req); });
+}
+
+grpc::Status GranflowService::CancelJob(grpc::ServerContext*, const v1::CancelJobRequest* req,
+                                        v1::Job* out) {
+  return guarded("CancelJob", [&] {
+    if (req->id().empty()) throw empty_id();
+    *out = jobs_.cancel(req->id());
+  });
+}
+
+grpc::Status GranflowService::WatchJob(grpc::ServerContext* ctx, const v1::WatchJobRequest* req,
+                                       grpc::ServerWriter<v1::JobEvent>* writer) {
+  return guarded("WatchJob", [&] {
+    if (req->id().empty()) throw empty_id();
+    jobs_.watch(
+        req->id(), [&](const v1::JobEvent& e) { return writer->Write(e); },
+        [&] { return ctx->IsCancelled(); });
+  });
+}
+
+grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
+                                          const v1::FetchResultRequest* req,
+                                          grpc::ServerWriter<v1::ResultChunk>* writer) {
+  return guarded("FetchResult", [&] {
+    if (req->id().empty()) throw empty_id();
+    v1::Job job;
+    const std::string path = jobs_.result_path(req->id(), req->file(), &job);
+    std::ifstream in(path, std::ios::binary | std::ios::ate);
+    if (!in) throw ApiError(grpc::StatusCode::INTERNAL, "cannot read " + path);
+    const auto total = static_cast<std::uint64_t>(in.tellg());
+    in.seekg(0);
+    Sha256 hash;
+    std::vector<char> buf(kChunkBytes);
+    std::uint64_t offset = 0;
+    do {
+      in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+      const auto n = static_cast<std::size_t>(in.gcount());
+      if (n == 0 && offset < total)
+        throw ApiError(grpc::StatusCode::DATA_LOSS, path + " shrank while being sent");
+      hash.update(buf.data(), n);
+      v1::ResultChunk chunk;
+      chunk.set_data(buf.data(), n);
+      chunk.set_offset(offset);
+      chunk.set_total_bytes(total);
+      offset += n;
+      if (offset >= total) {
+        chunk.set_last(true);
+        chunk.set_sha256(hash.hex());
+        // The stored checksum guards against a file changed on disk since.
+        if ((req->file().empty() || req->file() == "h5") && !job.result_sha256().empty() &&
+            chunk.sha256() != job.result_sha256())
+          throw ApiError(grpc::StatusCode::DATA_LOSS,
+                         "result.h5 of job " + job.id() + " no longer matches its checksum " +
+                             job.result_sha256() + " (changed on disk)");
+      }
+      if (!writer->Write(chunk) || ctx->IsCancelled()) return;
+    } while (offset < total);
+  });
+}
+
+}  // namespace granflow::server

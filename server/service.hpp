@@ -1,0 +1,28 @@
+// granflow.v1.Granflow over gRPC (synchronous API): each call hands over to
+// the JobManager and turns its ApiError into the status.
+#pragma once
+
+#include "granflow/v1/service.grpc.pb.h"
+#include "job_manager.hpp"
+
+namespace granflow::server {
+
+class GranflowService final : public v1::Granflow::Service {
+ public:
+  explicit GranflowService(JobManager& jobs) : jobs_(jobs) {}
+
+  grpc::Status SubmitJob(grpc::ServerContext*, const v1::SubmitJobRequest*, v1::Job*) override;
+  grpc::Status GetJob(grpc::ServerContext*, const v1::GetJobRequest*, v1::Job*) override;
+  grpc::Status ListJobs(grpc::ServerContext*, const v1::ListJobsRequest*,
+                        v1::ListJobsResponse*) override;
+  grpc::Status CancelJob(grpc::ServerContext*, const v1::CancelJobRequest*, v1::Job*) override;
+  grpc::Status WatchJob(grpc::ServerContext*, const v1::WatchJobRequest*,
+                        grpc::ServerWriter<v1::JobEvent>*) override;
+  grpc::Status FetchResult(grpc::ServerContext*, const v1::FetchResultRequest*,
+                           grpc::ServerWriter<v1::ResultChunk>*) override;
+
+ private:
+  JobManager& jobs_;
+};
+
+}  // namespace granflow::server
