@@ -8,6 +8,9 @@ foreach(src ${granflow_test_sources})
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${name} PRIVATE granflow_engine granflow_scenefile granflow_warnings
                                         HDF5::HDF5 GTest::gtest GTest::gtest_main)
+  if(name MATCHES "^test_server_")
+    target_link_libraries(${name} PRIVATE granflow_server_lib)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
@@ -126,3 +129,4 @@ if(GRANFLOW_PVPYTHON)
   set_tests_properties(paraview_opens_cli_output PROPERTIES FIXTURES_REQUIRED cli_output
                        ENVIRONMENT "QT_QPA_PLATFORM=offscreen" TIMEOUT 120)
 endif()
+add_subdirectory(server)

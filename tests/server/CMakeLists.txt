@@ -1,0 +1,13 @@
+# End-to-end tests of granflow-server and the granflow client on loopback
+# (server_test.py: each scenario starts its own server on a free port).
+set(granflow_server_scenarios submit_watch_fetch watchers cancel errors kill_restart
+                              engine_crash sigterm_resume)
+if(TARGET granflow)  # TEMPORARY until the client lands
+foreach(s ${granflow_server_scenarios})
+  add_test(NAME server_${s}
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/server_test.py ${s}
+                   --server $<TARGET_FILE:granflow-server> --client $<TARGET_FILE:granflow>
+                   --workdir ${CMAKE_CURRENT_BINARY_DIR}/work)
+  set_tests_properties(server_${s} PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+endforeach()
+endif()

@@ -1,0 +1,405 @@
+#!/usr/bin/python3
+"""End-to-end tests of granflow-server with the real client on loopback.
+
+    server_test.py SCENARIO --server BIN --client BIN --workdir DIR
+
+Each scenario starts its own server (port 0, its own data directory under
+DIR/SCENARIO), drives it with the `granflow` client as a user's script would
+(exit codes and output), and checks the result files with h5py. Scenarios:
+submit_watch_fetch, watchers, cancel, errors, kill_restart, engine_crash,
+sigterm_resume.
+"""
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+
+# A channel small enough to run in seconds on one core: 8 x 12 x 3 with 60
+# grains that count as settled at once (the threshold is huge), flowing for
+# 1 time unit with frames every 0.1.
+QUICK = {
+    "name": "quick-channel", "gravity": {"y": -1},
+    "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
+    "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
+    "run": {"time_step": 0.001, "duration": 1.0, "output_interval": 0.1},
+    "channel": {"width": 8, "height": 12, "depth": 3, "slot_width": 2,
+                "counts": [{"species": "large", "count": "30"},
+                           {"species": "small", "count": "30"}],
+                "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01},
+}
+
+
+def long_scene(duration):
+    """The quick channel, wider and with more grains, flowing `duration`: about
+    4e5 particle-steps per time unit (a few seconds per 10 units on one core)."""
+    s = json.loads(json.dumps(QUICK))
+    s["name"] = "long-channel"
+    s["run"].update({"duration": duration, "output_interval": 1.0})
+    s["channel"].update({"width": 16, "height": 24, "slot_width": 3,
+                         "counts": [{"species": "large", "count": "200"},
+                                    {"species": "small", "count": "200"}]})
+    return s
+
+
+class Failure(Exception):
+    pass
+
+
+def check(cond, what):
+    if not cond:
+        raise Failure(what)
+
+
+class Server:
+    """granflow-server on 127.0.0.1, any free port, data in `data_dir`."""
+
+    def __init__(self, t, data_dir, *extra):
+        self.t, self.data_dir = t, data_dir
+        os.makedirs(data_dir, exist_ok=True)
+        port_file = os.path.join(data_dir, "port")
+        if os.path.exists(port_file):
+            os.remove(port_file)
+        self.log_path = os.path.join(data_dir, "server.log")
+        self.log = open(self.log_path, "a")
+        self.proc = subprocess.Popen(
+            [t.server_bin, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
+             "--port-file", port_file, "--threads-per-job", "1", *extra],
+            stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.time() + 30
+        while not os.path.exists(port_file):
+            if self.proc.poll() is not None:
+                raise Failure(f"server exited with {self.proc.returncode}:\n" + self.log_text())
+            check(time.time() < deadline, "server did not start within 30 s")
+            time.sleep(0.05)
+        self.address = "127.0.0.1:" + open(port_file).read().strip()
+
+    def log_text(self):
+        self.log.flush()
+        return open(self.log_path).read()
+
+    def children(self):
+        out = subprocess.run(["pgrep", "-P", str(self.proc.pid)], capture_output=True, text=True)
+        return [int(p) for p in out.stdout.split()]
+
+    def stop(self, sig=signal.SIGTERM, timeout=60):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            self.proc.wait(timeout=timeout)
+        self.log.close()
+        return self.proc.returncode
+
+
+class Test:
+    def __init__(self, args):
+        self.server_bin, self.client_bin = args.server, args.client
+        self.dir = os.path.join(args.workdir, args.scenario)
+        shutil.rmtree(self.dir, ignore_errors=True)
+        os.makedirs(self.dir)
+
+    def scene_file(self, name, scene):
+        path = os.path.join(self.dir, name)
+        with open(path, "w") as f:
+            json.dump(scene, f)
+        return path
+
+    def client(self, server, *args, expect=0, timeout=300):
+        """Runs the client; checks its exit code; returns (stdout, stderr)."""
+        r = subprocess.run([self.client_bin, "--server", server.address, *args],
+                           capture_output=True, text=True, timeout=timeout)
+        if expect is not None and r.returncode != expect:
+            raise Failure(f"granflow {' '.join(args)}: exit {r.returncode}, expected {expect}\n"
+                          f"stdout: {r.stdout}\nstderr: {r.stderr}\nserver log:\n"
+                          + server.log_text()[-3000:])
+        return r.stdout, r.stderr
+
+    def submit(self, server, scene_path, *args):
+        out, _ = self.client(server, "submit", scene_path, *args)
+        job = out.strip()
+        check(job and "\n" not in job, f"submit printed {out!r}, not one job id")
+        return job
+
+    def job(self, server, job_id):
+        out, _ = self.client(server, "get", job_id, "--json")
+        return json.loads(out)
+
+    def wait_state(self, server, job_id, states, timeout=120, also=lambda j: True):
+        deadline = time.time() + timeout
+        while True:
+            j = self.job(server, job_id)
+            if j.get("state") in states and also(j):
+                return j
+            check(time.time() < deadline,
+                  f"job {job_id} still {j.get('state')} after {timeout} s, waiting for {states}")
+            time.sleep(0.1)
+
+    def watch_events(self, server, job_id, expect=0):
+        out, _ = self.client(server, "watch", job_id, "--events", expect=expect)
+        return parse_events(out)
+
+
+def parse_events(text):
+    """`granflow watch --events` lines: seq=N kind=K key=value ..."""
+    events = []
+    for line in text.splitlines():
+        fields = dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
+        if "seq" in fields and "kind" in fields:
+            fields["seq"] = int(fields["seq"])
+            fields["line"] = line
+            events.append(fields)
+    return events
+
+
+def h5_datasets(path):
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                     if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+# ---------------------------------------------------------------------------
+
+def submit_watch_fetch(t):
+    s = Server(t, os.path.join(t.dir, "data"))
+    scene = t.scene_file("quick.json", QUICK)
+    job = t.submit(s, scene, "--snapshot-fields", "solids_fraction,ux", "--label", "e2e")
+    events = t.watch_events(s, job)
+    kinds = [e["kind"] for e in events]
+    check(kinds[0] == "job", f"the first event is {kinds[0]}, not the job's state")
+    check("progress" in kinds, "no progress event arrived")
+    check("snapshot" in kinds, "no snapshot event arrived")
+    check(events[-1]["kind"] == "job" and events[-1].get("state", "").lower() == "succeeded",
+          f"the last event is {events[-1]['line']}")
+    seqs = [e["seq"] for e in events[1:]]
+    check(seqs == sorted(seqs) and len(set(seqs)) == len(seqs), f"sequence numbers {seqs}")
+    out = os.path.join(t.dir, "result.h5")
+    t.client(s, "fetch", job, "-o", out)
+    j = t.job(s, job)
+    check(os.path.getsize(out) == int(j["resultBytes"] if "resultBytes" in j else j["result_bytes"]),
+          "fetched size differs from the job's result_bytes")
+    with h5py.File(out, "r") as f:
+        check("fields" in f and "solids_fraction" in f["fields"], "the file holds no fields")
+        frames = f["fields/solids_fraction/value"].shape[0]
+        check(frames == 11, f"{frames} field frames, expected 11 (t = 0, 0.1, ..., 1)")
+        check("particles" in f and "h5md" in f, "not an H5MD file")
+    listed, _ = t.client(s, "list")
+    check(job in listed, f"list does not show {job}:\n{listed}")
+    check(t.client(s, "list", "--state", "queued")[0].count(job) == 0, "list --state queued shows a succeeded job")
+    check(s.stop() == 0, "server did not exit 0 on SIGTERM")
+    print(f"submit_watch_fetch: {len(events)} events ({kinds.count('progress')} progress, "
+          f"{kinds.count('snapshot')} snapshot parts); fetched {os.path.getsize(out)} bytes, "
+          f"{frames} frames of fields")
+
+
+def watchers(t):
+    s = Server(t, os.path.join(t.dir, "data"))
+    scene = t.scene_file("long.json", long_scene(40.0))
+    job = t.submit(s, scene, "--snapshot-fields", "solids_fraction")
+    cmd = [t.client_bin, "--server", s.address, "watch", job, "--events"]
+    a = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    b = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    # The late watcher joins once the job has made progress.
+    t.wait_state(s, job, {"RUNNING", "running"}, also=lambda j: float(
+        j.get("progress", {}).get("time", 0)) > 5 and j.get("progress", {}).get("phase") == "flow")
+    c = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    outs = [p.communicate(timeout=600)[0] for p in (a, b, c)]
+    for p in (a, b, c):
+        check(p.returncode == 0, f"a watcher exited {p.returncode}")
+    ea, eb, ec = (parse_events(o) for o in outs)
+    join = ec[0]["seq"]
+    check(ec[0]["kind"] == "job", "the late watcher's first event is not the job's state")
+    after = lambda ev, s0: [e["line"] for e in ev if e["seq"] > s0]
+    # Two watchers from the start see the same events; the late one the same
+    # from where it joined.
+    common = max(ea[0]["seq"], eb[0]["seq"])
+    check(after(ea, common) == after(eb, common), "the two early watchers saw different events")
+    check(len(after(ec, join)) > 3, "the late watcher saw almost nothing")
+    check(after(ea, join) == after(ec, join), "the late watcher saw different events from its join")
+    check(ea[-1]["kind"] == "job" and ea[-1]["state"].lower() == "succeeded", "the job did not succeed")
+    s.stop()
+    print(f"watchers: early watchers {len(ea)} and {len(eb)} events, late watcher joined at "
+          f"seq {join} and saw {len(ec) - 1} events, identical to the early ones from there")
+
+
+def cancel(t):
+    s = Server(t, os.path.join(t.dir, "data"), "--max-concurrent", "1")
+    scene = t.scene_file("long.json", long_scene(1000.0))
+    running = t.submit(s, scene, "--label", "to-cancel-running")
+    queued = t.submit(s, scene, "--label", "to-cancel-queued")
+    t.wait_state(s, running, {"RUNNING", "running"})
+    check(t.job(s, queued)["state"].lower() == "queued", "second job not queued behind the first")
+    t.client(s, "cancel", queued)
+    check(t.job(s, queued)["state"].lower() == "cancelled", "cancelled queued job not CANCELLED")
+    t.client(s, "cancel", running)
+    j = t.wait_state(s, running, {"CANCELLED", "cancelled"}, timeout=30)
+    check(not s.children(), f"engine processes left after cancel: {s.children()}")
+    t.watch_events(s, running, expect=1)  # watching a cancelled job: exit 1
+    _, err = t.client(s, "cancel", running, expect=7)
+    check("FAILED_PRECONDITION" in err, f"second cancel: {err}")
+    _, err = t.client(s, "fetch", running, "-o", os.path.join(t.dir, "x.h5"), expect=7)
+    check(not os.path.exists(os.path.join(t.dir, "x.h5")), "fetch of a cancelled job left a file")
+    s.stop()
+    print(f"cancel: queued job cancelled at once, running job cancelled ({j.get('error')}); "
+          f"a second cancel is FAILED_PRECONDITION")
+
+
+def errors(t):
+    s = Server(t, os.path.join(t.dir, "data"), "--max-concurrent", "1", "--max-queued", "1",
+               "--max-grains", "50000")
+    bad = json.loads(json.dumps(QUICK))
+    bad["channel"]["depth"] = 1.0
+    _, err = t.client(s, "submit", t.scene_file("bad.json", bad), expect=5)
+    check("INVALID_ARGUMENT" in err and "channel.depth" in err, f"bad depth: {err}")
+    _, err = t.client(s, "submit", "--preset", "no-such-preset", expect=5)
+    check("INVALID_ARGUMENT" in err and "preset" in err, f"unknown preset: {err}")
+    _, err = t.client(s, "submit", "--preset", "no-insert", expect=6)  # 1e5 grains
+    check("RESOURCE_EXHAUSTED" in err and "--max-grains" in err, f"over the grain limit: {err}")
+    _, err = t.client(s, "submit", t.scene_file("q.json", QUICK), "--snapshot-fields", "nope",
+                      expect=5)
+    check("snapshot_fields[0]" in err, f"unknown field: {err}")
+    _, err = t.client(s, "get", "j000000000000", expect=4)
+    check("NOT_FOUND" in err and "j000000000000" in err, f"unknown job: {err}")
+    _, err = t.client(s, "watch", "j000000000000", expect=4)
+    # Idempotent submission: the same request id gives the same job; with a
+    # different request it is refused.
+    long_path = t.scene_file("long.json", long_scene(1000.0))
+    first = t.submit(s, long_path, "--request-id", "req-1")
+    again = t.submit(s, long_path, "--request-id", "req-1")
+    check(first == again, f"a retried submit made a second job: {first} {again}")
+    _, err = t.client(s, "submit", t.scene_file("q.json", QUICK), "--request-id", "req-1", expect=5)
+    check("request_id" in err, f"reused request id: {err}")
+    t.wait_state(s, first, {"RUNNING", "running"})
+    t.submit(s, long_path)  # queued: the queue (1) is now full
+    _, err = t.client(s, "submit", long_path, expect=6)
+    check("RESOURCE_EXHAUSTED" in err and "queue" in err, f"full queue: {err}")
+    # Nothing stored was lost: the jobs are all still there.
+    listed, _ = t.client(s, "list")
+    check(first in listed, "the first job disappeared")
+    s.stop()
+    print("errors: bad scene, unknown preset, unknown field -> INVALID_ARGUMENT with the field; "
+          "unknown job -> NOT_FOUND; grain limit and full queue -> RESOURCE_EXHAUSTED; "
+          "retried submit -> same job")
+
+
+def run_to_end(t, data_dir, scene_path, name):
+    s = Server(t, data_dir, "--checkpoint-interval", "5")
+    job = t.submit(s, scene_path)
+    t.watch_events(s, job)
+    out = os.path.join(t.dir, name)
+    t.client(s, "fetch", job, "-o", out)
+    s.stop()
+    return out
+
+
+def kill_restart(t):
+    scene = t.scene_file("long.json", long_scene(60.0))
+    reference = run_to_end(t, os.path.join(t.dir, "reference"), scene, "reference.h5")
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data, "--checkpoint-interval", "5")
+    job = t.submit(s, scene)
+    ckpt = os.path.join(data, "jobs", job, "checkpoint.bin")
+    t.wait_state(s, job, {"RUNNING", "running"}, timeout=60,
+                 also=lambda j: os.path.exists(ckpt) and j.get("progress", {}).get("phase") == "flow"
+                 and float(j["progress"].get("time", 0)) > 12)
+    engines = s.children()
+    check(engines, "no engine process under the server")
+    s.stop(signal.SIGKILL)
+    time.sleep(0.5)
+    alive = [p for p in engines if os.path.exists(f"/proc/{p}") and
+             open(f"/proc/{p}/stat").read().split()[2] != "Z"]
+    check(not alive, f"the engine outlived the killed server: {alive}")
+    s = Server(t, data, "--checkpoint-interval", "5")
+    events = t.watch_events(s, job)
+    check(events[-1]["state"].lower() == "succeeded", f"resumed job ended {events[-1]['line']}")
+    j = t.job(s, job)
+    check(int(j.get("attempts", 0)) == 2, f"attempts {j.get('attempts')}, expected 2")
+    out = os.path.join(t.dir, "resumed.h5")
+    t.client(s, "fetch", job, "-o", out)
+    s.stop()
+    ref, res = h5_datasets(reference), h5_datasets(out)
+    # Exact: the checkpoint holds the whole state and is taken at a neighbour
+    # rebuild that the uninterrupted run makes at the same step, so the resumed
+    # run repeats the same floating-point operations (same thread count, 1).
+    compared = 0
+    for name, value in ref.items():
+        check(name in res, f"{name} missing in the resumed file")
+        a, b = np.asarray(value), np.asarray(res[name])
+        check(a.shape == b.shape, f"{name}: shape {b.shape} after the kill, {a.shape} without")
+        if a.dtype.kind in "fc":
+            check(np.array_equal(a, b, equal_nan=True),
+                  f"{name}: differs by up to {np.nanmax(np.abs(a - b))}")
+        else:
+            check(np.array_equal(a, b), f"{name}: differs")
+        compared += 1
+    print(f"kill_restart: job {job} killed with the server (kill -9) in the flow, resumed "
+          f"(attempt 2), {compared} datasets identical to the uninterrupted run")
+
+
+def engine_crash(t):
+    s = Server(t, os.path.join(t.dir, "data"))
+    job = t.submit(s, t.scene_file("long.json", long_scene(1000.0)))
+    t.wait_state(s, job, {"RUNNING", "running"}, also=lambda j: "progress" in j)
+    engines = s.children()
+    check(len(engines) == 1, f"engine processes: {engines}")
+    os.kill(engines[0], signal.SIGSEGV)
+    j = t.wait_state(s, job, {"FAILED", "failed"}, timeout=30)
+    check("signal 11" in j.get("error", ""), f"error: {j.get('error')}")
+    t.watch_events(s, job, expect=1)
+    check(s.proc.poll() is None, "the server died with its engine")
+    ok = t.submit(s, t.scene_file("quick.json", QUICK))
+    t.watch_events(s, ok)
+    s.stop()
+    print(f"engine_crash: SIGSEGV in the engine failed job {job} ({j['error'].splitlines()[0]}); "
+          "the server ran the next job")
+
+
+def sigterm_resume(t):
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data, "--checkpoint-interval", "5", "--shutdown-deadline", "20")
+    job = t.submit(s, t.scene_file("long.json", long_scene(40.0)))
+    t.wait_state(s, job, {"RUNNING", "running"}, also=lambda j: j.get("progress", {}).get("phase") == "flow")
+    t0 = time.time()
+    code = s.stop(signal.SIGTERM)
+    took = time.time() - t0
+    check(code == 0, f"server exit {code} on SIGTERM")
+    check(took < 20, f"shutdown took {took:.1f} s, over the 20 s deadline")
+    check("checkpoint" in s.log_text(), "the log does not mention the checkpoint")
+    s = Server(t, data, "--checkpoint-interval", "5")
+    check(t.job(s, job)["state"].lower() in ("running", "succeeded"), "job not resumed")
+    events = t.watch_events(s, job)
+    check(events[-1]["state"].lower() == "succeeded", f"ended {events[-1]['line']}")
+    check(int(t.job(s, job).get("attempts", 0)) == 2, "not resumed as a second attempt")
+    s.stop()
+    print(f"sigterm_resume: SIGTERM stopped the server in {took:.2f} s with the job checkpointed; "
+          "after the restart it resumed and succeeded")
+
+
+SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, watchers, cancel, errors, kill_restart,
+                                      engine_crash, sigterm_resume)}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("scenario", choices=sorted(SCENARIOS))
+    p.add_argument("--server", required=True)
+    p.add_argument("--client", required=True)
+    p.add_argument("--workdir", required=True)
+    args = p.parse_args()
+    t = Test(args)
+    try:
+        SCENARIOS[args.scenario](t)
+    except Failure as e:
+        print(f"{args.scenario}: FAILED: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
