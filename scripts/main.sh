@@ -1,17 +1,43 @@
 #!/usr/bin/env bash
-# The main job: set up, build, run the default scene with the engine, and say
-# where the results went. Output goes to ${OUT_DIR:-out}/.
+# The main job: set up, build, start granflow-server on loopback, submit the
+# default scene with the client, watch it run, fetch the result and draw the
+# figures. Output goes to ${OUT_DIR:-out}/: result.h5 with its ParaView
+# sidecars result.xdmf and result.average.xdmf, figures/, and server/ (the
+# server's journal, job directories and log).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 bash scripts/build.sh
 out="${OUT_DIR:-out}"
 mkdir -p "$out"
+data="$out/server"
+mkdir -p "$data"
+rm -f "$data/port"
 # Passive waiting: an OpenMP thread that spins while the other core is busy
 # elsewhere stalls the step loop.
-OMP_WAIT_POLICY=passive ./build/engine/granflow-engine run engine/scenes/channel-reduced.json \
-  -o "$out/channel.h5" --threads "$(nproc)"
-echo "results: $(realpath "$out/channel.h5") (ParaView: $(realpath "$out/channel.xdmf"))"
+export OMP_WAIT_POLICY=passive
+./build/server/granflow-server --listen 127.0.0.1:0 --data-dir "$data" --port-file "$data/port" \
+  --threads-per-job "$(nproc)" >>"$data/server.log" 2>&1 &
+server_pid=$!
+trap 'kill -TERM $server_pid 2>/dev/null; wait $server_pid 2>/dev/null || true' EXIT
+for _ in $(seq 300); do
+  [ -s "$data/port" ] && break
+  kill -0 $server_pid 2>/dev/null || { cat "$data/server.log" >&2; exit 1; }
+  sleep 0.1
+done
+[ -s "$data/port" ] || { echo "main: the server did not start" >&2; exit 1; }
+export GRANFLOW_SERVER="127.0.0.1:$(cat "$data/port")"
+echo "server: $GRANFLOW_SERVER (log: $(realpath "$data/server.log"))"
+client=./build/client/granflow
+job=$($client submit engine/scenes/channel-reduced.json --label main-job \
+  --snapshot-fields fraction_large,solids_fraction)
+echo "job: $job"
+$client watch "$job"
+# The sidecars name the HDF5 file result.h5: keep the three side by side.
+$client fetch "$job" -o "$out/result.h5"
+$client fetch "$job" --file xdmf -o "$out/result.xdmf"
+$client fetch "$job" --file average.xdmf -o "$out/result.average.xdmf"
+echo "results: $(realpath "$out/result.h5") (ParaView: $(realpath "$out/result.xdmf"))"
 /usr/bin/python3 scripts/figures.py -o "$out/figures" --stair build/engine/granflow-stair \
-  "$out/channel.h5"
+  "$out/result.h5"
 echo "figures: $(realpath "$out/figures")"
