@@ -16,9 +16,10 @@
 namespace granflow::server {
 namespace fs = std::filesystem;
 
-// Events kept per job for watchers that fall behind; one further back
-// resynchronises with the job's state.
+// Events kept per job for watchers that fall behind (at most this many, and
+// this many bytes); one further back resynchronises with the job's state.
 constexpr std::size_t kEventsKept = 2048;
+constexpr std::size_t kEventBytesKept = 64u << 20;
 // A snapshot part stays well under gRPC's 4 MiB default receive limit.
 constexpr std::size_t kSnapshotPartBytes = 1u << 20;
 // Progress is journaled at most this often (state changes always are) [s].
@@ -31,6 +32,7 @@ struct JobManager::Active {
   std::string request;  // serialized SubmitJobRequest
   std::vector<std::string> engine_flags;
   std::deque<v1::JobEvent> events;
+  std::size_t event_bytes = 0;  // of `events`
   std::uint64_t next_seq = 1;
   mutable std::condition_variable cv;  // a new event, or stopping
   std::unique_ptr<EngineProcess> proc;
@@ -295,8 +297,13 @@ v1::Job JobManager::cancel(const std::string& id) {
 
 void JobManager::push_event(Active& a, v1::JobEvent event) {
   event.set_sequence(a.next_seq++);
+  a.event_bytes += event.ByteSizeLong();
   a.events.push_back(std::move(event));
-  while (a.events.size() > kEventsKept) a.events.pop_front();
+  while (a.events.size() > 1 &&
+         (a.events.size() > kEventsKept || a.event_bytes > kEventBytesKept)) {
+    a.event_bytes -= a.events.front().ByteSizeLong();
+    a.events.pop_front();
+  }
   a.cv.notify_all();
 }
 

@@ -1,6 +1,6 @@
 # End-to-end tests of granflow-server and the granflow client on loopback
 # (server_test.py: each scenario starts its own server on a free port).
-set(granflow_server_scenarios submit_watch_fetch watchers cancel errors kill_restart
+set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel errors kill_restart
                               engine_crash sigterm_resume)
 if(TARGET granflow)  # TEMPORARY until the client lands
 foreach(s ${granflow_server_scenarios})

@@ -198,6 +198,30 @@ def submit_watch_fetch(t):
           f"{frames} frames of fields")
 
 
+def big_snapshot(t):
+    """Snapshots over gRPC's 4 MiB receive limit arrive in parts and reassemble."""
+    s = Server(t, os.path.join(t.dir, "data"))
+    scene = json.loads(json.dumps(QUICK))
+    scene["run"].update({"duration": 0.2, "output_interval": 0.1})
+    # Bins of 0.03 over 8 x 12: 267 x 400 bins, 0.85 MB per field; five fields
+    # make 4.3 MB a frame.
+    fields = ["solids_fraction", "ux", "uy", "fraction_large", "T"]
+    job = t.submit(s, t.scene_file("fine.json", scene), "--bin-size", "0.03",
+                   "--snapshot-fields", ",".join(fields))
+    snap_dir = os.path.join(t.dir, "snapshots")
+    out, _ = t.client(s, "watch", job, "--events", "--snapshot-dir", snap_dir)
+    parts = [e for e in parse_events(out) if e["kind"] == "snapshot"]
+    check(parts, "no snapshot parts")
+    counts = {int(e["part"].split("/")[1]) for e in parts}
+    check(min(counts) >= 5, f"a 4.3 MB snapshot came in {counts} parts (1 MiB each expected)")
+    files = sorted(os.listdir(snap_dir))
+    check(len([f for f in files if f.endswith(".json")]) == 3,
+          f"expected 3 snapshots (t = 0, 0.1, 0.2), found {files}")
+    s.stop()
+    print(f"big_snapshot: 4.3 MB snapshots in {sorted(counts)} parts each, reassembled into "
+          f"{len(files)} files in {snap_dir}")
+
+
 def watchers(t):
     s = Server(t, os.path.join(t.dir, "data"))
     scene = t.scene_file("long.json", long_scene(40.0))
@@ -381,7 +405,7 @@ def sigterm_resume(t):
           "after the restart it resumed and succeeded")
 
 
-SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, watchers, cancel, errors, kill_restart,
+SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
                                       engine_crash, sigterm_resume)}
 
 
