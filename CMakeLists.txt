@@ -44,6 +44,7 @@ find_package(benchmark QUIET)
 enable_testing()
 
 add_subdirectory(proto)
+add_subdirectory(client)
 add_subdirectory(engine)
 add_subdirectory(tests)
 add_subdirectory(bench)

@@ -11,6 +11,9 @@ foreach(src ${granflow_test_sources})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
+# The client's tests link its libraries too (client/CMakeLists.txt).
+target_link_libraries(test_client_args PRIVATE granflow_client_args)
+target_link_libraries(test_client_streams PRIVATE granflow_client_streams)
 
 # ---- output files opened by their consumers: ParaView and the figure script ----
 # make_sample_output writes small output files through the real writer, XDMF

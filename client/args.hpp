@@ -1,0 +1,99 @@
+// The command line of the thin client `granflow`, parsed into what each command
+// sends (the request messages of proto/granflow/v1/service.proto) and how it
+// prints. No gRPC here and no I/O: parse_command_line is a pure function of the
+// arguments, so that tests/test_client_args.cpp can check every rule.
+//
+// The client checks only what a command line can get wrong: syntax, numbers,
+// flags that belong together. Whether a scene or a preset makes sense is the
+// server's to say (INVALID_ARGUMENT with the field path).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "granflow/v1/scene.pb.h"
+#include "granflow/v1/service.pb.h"
+
+namespace granflow::client {
+
+// A bad command line; what() names the flag and what is wrong with it, e.g.
+// "--depth: expected a number, got 'abc'". Exit code 2.
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// A scene file that is not the JSON form of granflow.v1.Scene. Exit code 5,
+// as if the server had refused it.
+class SceneJsonError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+inline constexpr std::string_view kDefaultServer = "127.0.0.1:50051";
+inline constexpr double kDefaultTimeoutSeconds = 10.0;
+
+enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch };
+
+struct GlobalOptions {
+  std::string server;  // HOST:PORT (--server, else $GRANFLOW_SERVER, else kDefaultServer)
+  double timeout_seconds = kDefaultTimeoutSeconds;  // connecting, and each unary call
+};
+
+struct WatchOptions {
+  bool events = false;       // --events: one machine-readable line per event
+  std::string snapshot_dir;  // --snapshot-dir: write completed snapshots here; empty: don't
+};
+
+struct Invocation {
+  Command command = Command::kHelp;
+  std::string help_topic;  // kHelp: a command name, or empty for the whole help
+  GlobalOptions global;
+
+  // kSubmit. The preset, when given, is already in `submit`; a scene file is
+  // read and parsed (scene_from_json) by the caller into submit.scene.
+  v1::SubmitJobRequest submit;
+  std::string scene_path;
+  bool watch_after_submit = false;  // --watch
+
+  WatchOptions watch;  // kWatch, and kSubmit with --watch
+
+  std::string job_id;  // kWatch, kGet, kCancel, kFetch
+  bool json = false;   // kGet --json
+
+  v1::ListJobsRequest list;  // kList
+  bool all_pages = false;    // kList --all
+
+  std::string output_path;  // kFetch -o FILE
+  std::string file;         // kFetch --file: "" (h5), "xdmf" or "average.xdmf"
+};
+
+// Parses argv[1..] (without the program name). `env_server` is
+// $GRANFLOW_SERVER, or nullopt when unset. Throws UsageError.
+Invocation parse_command_line(const std::vector<std::string>& args,
+                              std::optional<std::string> env_server = std::nullopt);
+
+// The JSON form of a granflow.v1.Scene (the files in engine/scenes/), parsed as
+// engine/scenefile does: a misspelt field is an error, not a default. Throws
+// SceneJsonError with protobuf's message, which names the field.
+v1::Scene scene_from_json(const std::string& json);
+
+// The help text: everything for an empty topic, else that command's part.
+// Throws UsageError for an unknown topic.
+std::string help_text(std::string_view topic = {});
+
+// Value parsers, each error naming `flag` (exposed for the tests).
+double parse_number(std::string_view flag, std::string_view text);    // finite
+double parse_positive(std::string_view flag, std::string_view text);  // finite, > 0
+std::uint64_t parse_unsigned(std::string_view flag, std::string_view text);
+std::uint32_t parse_uint32(std::string_view flag, std::string_view text);
+std::vector<double> parse_number_list(std::string_view flag, std::string_view text);
+std::vector<std::string> parse_name_list(std::string_view flag, std::string_view text);
+// "queued,running": JobState names in any case ("canceled" too).
+std::vector<v1::JobState> parse_states(std::string_view flag, std::string_view text);
+
+}  // namespace granflow::client

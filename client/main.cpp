@@ -1,0 +1,487 @@
+// granflow: the thin client of the granflow job server
+// (proto/granflow/v1/service.proto; usage in docs/client.md and `granflow --help`).
+//
+//   granflow [--server HOST:PORT] [--timeout SECONDS] COMMAND ...
+//   granflow submit SCENE.json | --preset NAME [overrides] [--watch ...]
+//   granflow watch ID [--events] [--snapshot-dir DIR]
+//   granflow get ID [--json]
+//   granflow list [--state S,...] [--page-size N] [--page-token T] [--all]
+//   granflow cancel ID
+//   granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf]
+//
+// The server comes from --server, else $GRANFLOW_SERVER, else 127.0.0.1:50051.
+// Every call has a deadline: --timeout (default 10 s) for connecting and for
+// each unary call; the watch and fetch streams run as long as they need, with
+// HTTP/2 keepalive pings to notice a server that went away.
+//
+// Exit codes (client/status.hpp):
+//   0 success (watch: the job SUCCEEDED)      5 INVALID_ARGUMENT
+//   1 the watched job FAILED or was CANCELLED 6 RESOURCE_EXHAUSTED
+//   2 usage error                             7 FAILED_PRECONDITION
+//   3 UNAVAILABLE or DEADLINE_EXCEEDED        8 any other error
+//   4 NOT_FOUND
+// Every gRPC error prints "granflow: <STATUS_CODE>: <message>" on stderr.
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/grpcpp.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <ctime>
+#include <fstream>
+#include <memory>
+#include <optional>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "args.hpp"
+#include "fetch.hpp"
+#include "granflow/v1/service.grpc.pb.h"
+#include "status.hpp"
+#include "watch.hpp"
+
+namespace {
+
+using namespace granflow::client;
+namespace v1 = granflow::v1;
+
+// A failure that ends the program with `code` after printing its message.
+class Failure : public std::runtime_error {
+ public:
+  Failure(int code, const std::string& message) : std::runtime_error(message), code_(code) {}
+  int code() const { return code_; }
+
+ private:
+  int code_;
+};
+
+// A call that returned a status other than OK.
+class RpcFailure : public std::runtime_error {
+ public:
+  explicit RpcFailure(grpc::Status status)
+      : std::runtime_error(status.error_message()), status_(std::move(status)) {}
+  const grpc::Status& status() const { return status_; }
+
+ private:
+  grpc::Status status_;
+};
+
+// Keepalive pings on an idle stream: a watch of a queued job can go minutes
+// without an event. Servers refuse pings more often than every 5 minutes
+// without data by default (GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS),
+// so ping every 6.
+constexpr int kKeepaliveTimeMs = 6 * 60 * 1000;
+constexpr int kKeepaliveTimeoutMs = 20 * 1000;
+
+class Connection {
+ public:
+  explicit Connection(const GlobalOptions& options)
+      : timeout_(std::chrono::duration_cast<std::chrono::milliseconds>(
+            // at most a year: a longer one would overflow the clock
+            std::chrono::duration<double>(std::min(options.timeout_seconds, 3.2e7)))) {
+    char seconds[32];
+    std::snprintf(seconds, sizeof seconds, "%g", options.timeout_seconds);
+    seconds_ = seconds;
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
+    channel_ = grpc::CreateCustomChannel(options.server, grpc::InsecureChannelCredentials(), args);
+    // Waits through the channel's reconnect backoff, so a server that is
+    // starting up is found if it listens within the timeout.
+    if (!channel_->WaitForConnected(std::chrono::system_clock::now() + timeout_)) {
+      throw RpcFailure(grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                                    "cannot reach the server at " + options.server + " within " +
+                                        seconds_ + " s (--server, --timeout)"));
+    }
+    stub_ = v1::Granflow::NewStub(channel_);
+  }
+
+  v1::Granflow::Stub& stub() { return *stub_; }
+
+  // A unary call with the deadline --timeout; throws RpcFailure unless OK.
+  template <typename Request, typename Response>
+  Response call(grpc::Status (v1::Granflow::Stub::*method)(grpc::ClientContext*, const Request&,
+                                                           Response*),
+                const Request& request) {
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + timeout_);
+    Response response;
+    grpc::Status status = (stub_.get()->*method)(&context, request, &response);
+    if (status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
+      status = grpc::Status(status.error_code(), status.error_message() + " (no answer within " +
+                                                     seconds_ + " s; --timeout)");
+    }
+    if (!status.ok()) throw RpcFailure(std::move(status));
+    return response;
+  }
+
+ private:
+  std::string seconds_;  // --timeout as given, for messages
+  std::chrono::milliseconds timeout_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::Granflow::Stub> stub_;
+};
+
+std::string local_time(double unix_seconds, const char* format) {
+  if (!(unix_seconds > 0.0)) return "-";
+  const auto t = static_cast<std::time_t>(unix_seconds);
+  std::tm tm{};
+  localtime_r(&t, &tm);
+  char buf[64];
+  std::strftime(buf, sizeof buf, format, &tm);
+  return buf;
+}
+
+// ---- watch ----
+
+int terminal_columns() {
+  winsize ws{};
+  if (::ioctl(STDOUT_FILENO, TIOCGWINSZ, &ws) == 0 && ws.ws_col > 0) return ws.ws_col;
+  if (const char* c = std::getenv("COLUMNS")) {
+    const int n = std::atoi(c);
+    if (n > 0) return n;
+  }
+  return 80;
+}
+
+// How watch prints: a bar redrawn in place (stdout a terminal), one line per
+// progress event (stdout not a terminal), or one line per event (--events).
+class WatchPrinter {
+ public:
+  enum class Mode { kBar, kLines, kEvents };
+
+  WatchPrinter(std::string id, Mode mode) : id_(std::move(id)), mode_(mode) {}
+
+  void event(const v1::JobEvent& e) {
+    if (mode_ == Mode::kEvents) {
+      std::printf("%s\n", event_line(e).c_str());
+      return;
+    }
+    if (e.has_job()) {
+      message("job " + id_ + ": " + v1::JobState_Name(e.job().state()));
+    } else if (e.has_progress()) {
+      if (mode_ == Mode::kLines) {
+        std::printf("%s\n", progress_line(e.progress()).c_str());
+      } else {
+        bar_ = progress_bar(e.progress(), terminal_columns());
+        std::printf("\r\033[K%s", bar_.c_str());
+        std::fflush(stdout);
+      }
+    }
+  }
+
+  // A line of its own; on a terminal above the bar, which is then redrawn.
+  void message(const std::string& text) {
+    if (mode_ == Mode::kEvents) return;
+    if (mode_ == Mode::kBar && !bar_.empty()) {
+      std::printf("\r\033[K%s\n%s", text.c_str(), bar_.c_str());
+      std::fflush(stdout);
+    } else {
+      std::printf("%s\n", text.c_str());
+    }
+  }
+
+  // "granflow: warning: ..." on stderr, off the bar's line.
+  void warn(const std::string& text) {
+    const bool redraw = mode_ == Mode::kBar && !bar_.empty();
+    if (redraw) std::printf("\r\033[K");
+    std::fflush(stdout);
+    std::fprintf(stderr, "granflow: warning: %s\n", text.c_str());
+    if (redraw) std::printf("%s", bar_.c_str());
+    std::fflush(stdout);
+  }
+
+  // Leaves the last bar on screen and the cursor on a fresh line.
+  void finish() {
+    if (mode_ == Mode::kBar && !bar_.empty()) std::printf("\n");
+    bar_.clear();
+    std::fflush(stdout);
+  }
+
+ private:
+  std::string id_;
+  Mode mode_;
+  std::string bar_;  // the bar on screen, empty if none
+};
+
+int watch(Connection& connection, const std::string& id, const WatchOptions& options) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // a reader of a pipe sees each line as it comes
+  const auto mode = options.events                 ? WatchPrinter::Mode::kEvents
+                    : ::isatty(STDOUT_FILENO) != 0 ? WatchPrinter::Mode::kBar
+                                                   : WatchPrinter::Mode::kLines;
+  WatchPrinter printer(id, mode);
+  SnapshotAssembler assembler;
+
+  grpc::ClientContext context;  // no deadline: a job runs as long as it runs
+  v1::WatchJobRequest request;
+  request.set_id(id);
+  std::unique_ptr<grpc::ClientReader<v1::JobEvent>> reader =
+      connection.stub().WatchJob(&context, request);
+  std::optional<v1::Job> job;
+  v1::JobEvent event;
+  while (reader->Read(&event)) {
+    printer.event(event);
+    if (event.has_job()) job = event.job();
+    if (!event.has_snapshot() || options.snapshot_dir.empty()) continue;
+    std::optional<AssembledSnapshot> snapshot;
+    try {
+      snapshot = assembler.add(event.snapshot());
+    } catch (const SnapshotError& e) {
+      printer.warn(std::string(e.what()) + "; not written");
+      continue;
+    }
+    if (!snapshot) continue;
+    try {
+      const auto path = write_snapshot(options.snapshot_dir, *snapshot);
+      printer.message("snapshot frame " + std::to_string(snapshot->frame) + " -> " + path.string());
+    } catch (const std::exception& e) {
+      printer.finish();
+      context.TryCancel();
+      reader->Finish();
+      throw Failure(kExitOther, e.what());
+    }
+  }
+  printer.finish();
+  grpc::Status status = reader->Finish();
+  if (!status.ok()) throw RpcFailure(std::move(status));
+  if (!options.snapshot_dir.empty()) {
+    for (const std::string& frame : assembler.incomplete())
+      std::fprintf(stderr, "granflow: snapshot %s incomplete, not written\n", frame.c_str());
+  }
+
+  if (!job) throw Failure(kExitOther, "the stream of job " + id + " ended without its state");
+  const std::string state = v1::JobState_Name(job->state());
+  switch (job->state()) {
+    case v1::SUCCEEDED:
+      return kExitOk;
+    case v1::FAILED:
+    case v1::CANCELLED:
+      std::fprintf(stderr, "granflow: job %s %s%s%s\n", id.c_str(), state.c_str(),
+                   job->error().empty() ? "" : ": ", job->error().c_str());
+      return kExitJobFailed;
+    default:
+      throw Failure(kExitOther, "the stream of job " + id + " ended while it was " + state +
+                                    "; watch it again");
+  }
+}
+
+// ---- the other commands ----
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    throw Failure(kExitUsage, "cannot read scene file '" + path + "': " + std::strerror(errno));
+  }
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw Failure(kExitUsage, "cannot read scene file '" + path + "'");
+  return text.str();
+}
+
+int submit(Invocation& inv) {
+  if (!inv.scene_path.empty()) {
+    try {
+      *inv.submit.mutable_scene() = scene_from_json(read_file(inv.scene_path));
+    } catch (const SceneJsonError& e) {
+      throw Failure(kExitInvalidArgument, inv.scene_path + ": " + e.what());
+    }
+  }
+  Connection connection(inv.global);
+  const v1::Job job = connection.call(&v1::Granflow::Stub::SubmitJob, inv.submit);
+  std::printf("%s\n", job.id().c_str());
+  std::fflush(stdout);
+  if (!inv.watch_after_submit) return kExitOk;
+  return watch(connection, job.id(), inv.watch);
+}
+
+v1::Job get_job(Connection& connection, const std::string& id) {
+  v1::GetJobRequest request;
+  request.set_id(id);
+  return connection.call(&v1::Granflow::Stub::GetJob, request);
+}
+
+int get(const Invocation& inv) {
+  Connection connection(inv.global);
+  const v1::Job job = get_job(connection, inv.job_id);
+  if (inv.json) {
+    google::protobuf::util::JsonPrintOptions options;
+    options.add_whitespace = true;
+    options.preserve_proto_field_names = true;
+    options.always_print_primitive_fields = true;
+    std::string out;
+    const auto status = google::protobuf::util::MessageToJsonString(job, &out, options);
+    if (!status.ok()) throw Failure(kExitOther, std::string(status.message()));
+    std::printf("%s", out.c_str());
+    return kExitOk;
+  }
+  auto row = [](const char* key, const std::string& value) {
+    std::printf("%-10s %s\n", key, value.c_str());
+  };
+  constexpr const char* kTime = "%Y-%m-%d %H:%M:%S";
+  row("id", job.id());
+  row("state", v1::JobState_Name(job.state()));
+  if (!job.label().empty()) row("label", job.label());
+  row("scene", job.scene_name().empty() ? "-" : job.scene_name());
+  if (!job.request_id().empty()) row("request", job.request_id());
+  row("created", local_time(job.created(), kTime));
+  row("started", local_time(job.started(), kTime));
+  row("finished", local_time(job.finished(), kTime));
+  row("attempts", std::to_string(job.attempts()));
+  row("grains", std::to_string(job.grains()));
+  row("threads", std::to_string(job.threads()));
+  if (job.has_progress()) row("progress", progress_line(job.progress()));
+  if (job.result_bytes() > 0 || !job.result_sha256().empty()) {
+    row("result", std::to_string(job.result_bytes()) + " bytes, sha256 " + job.result_sha256());
+  }
+  if (!job.error().empty()) row("error", job.error());
+  return kExitOk;
+}
+
+std::string progress_cell(const v1::Job& job) {
+  if (job.state() == v1::SUCCEEDED) return "done";
+  if (!job.has_progress()) return "-";
+  const v1::Progress& p = job.progress();
+  char buf[64];
+  if (const auto f = flow_fraction(p)) {
+    std::snprintf(buf, sizeof buf, "%.1f%%", 100.0 * *f);
+  } else {
+    std::snprintf(buf, sizeof buf, "%s t=%.1f", p.phase().empty() ? "?" : p.phase().c_str(),
+                  p.time());
+  }
+  return buf;
+}
+
+int list(Invocation& inv) {
+  Connection connection(inv.global);
+  std::vector<std::array<std::string, 5>> rows = {
+      {"ID", "STATE", "LABEL/SCENE", "CREATED", "PROGRESS"}};
+  std::set<std::string> tokens_seen;
+  for (;;) {
+    const v1::ListJobsResponse page = connection.call(&v1::Granflow::Stub::ListJobs, inv.list);
+    for (const v1::Job& job : page.jobs()) {
+      std::string name = job.label().empty() ? job.scene_name() : job.label();
+      if (name.size() > 40) name = name.substr(0, 37) + "...";
+      rows.push_back({job.id(), v1::JobState_Name(job.state()), name.empty() ? "-" : name,
+                      local_time(job.created(), "%Y-%m-%d %H:%M"), progress_cell(job)});
+    }
+    const std::string& next = page.next_page_token();
+    if (next.empty()) break;
+    if (!inv.all_pages) {
+      std::fprintf(stderr, "granflow: more jobs: --all, or --page-token %s\n", next.c_str());
+      break;
+    }
+    if (!tokens_seen.insert(next).second) {
+      throw Failure(kExitOther, "the server sent the page token '" + next + "' twice");
+    }
+    inv.list.set_page_token(next);
+  }
+  std::array<std::size_t, 5> width{};
+  for (const auto& r : rows)
+    for (std::size_t c = 0; c < r.size(); ++c) width[c] = std::max(width[c], r[c].size());
+  for (const auto& r : rows) {
+    std::string line;
+    for (std::size_t c = 0; c < r.size(); ++c) {
+      line += r[c];
+      if (c + 1 < r.size()) line += std::string(width[c] - r[c].size() + 2, ' ');
+    }
+    std::printf("%s\n", line.c_str());
+  }
+  return kExitOk;
+}
+
+int cancel(const Invocation& inv) {
+  Connection connection(inv.global);
+  v1::CancelJobRequest request;
+  request.set_id(inv.job_id);
+  const v1::Job job = connection.call(&v1::Granflow::Stub::CancelJob, request);
+  std::printf("%s %s\n", job.id().c_str(), v1::JobState_Name(job.state()).c_str());
+  return kExitOk;
+}
+
+int fetch(const Invocation& inv) {
+  Connection connection(inv.global);
+  ResultFile out(inv.output_path);
+  grpc::ClientContext context;  // no deadline: large files take as long as they take
+  v1::FetchResultRequest request;
+  request.set_id(inv.job_id);
+  request.set_file(inv.file);
+  std::unique_ptr<grpc::ClientReader<v1::ResultChunk>> reader =
+      connection.stub().FetchResult(&context, request);
+  v1::ResultChunk chunk;
+  while (reader->Read(&chunk)) {
+    try {
+      out.add(chunk);
+    } catch (const FetchError&) {
+      context.TryCancel();
+      reader->Finish();
+      throw;
+    }
+  }
+  grpc::Status status = reader->Finish();
+  if (!status.ok()) throw RpcFailure(std::move(status));
+  out.commit();
+  std::printf("%s: %llu bytes, sha256 %s\n", inv.output_path.c_str(),
+              static_cast<unsigned long long>(out.bytes()), out.sha256().c_str());
+  return kExitOk;
+}
+
+int run(Invocation& inv) {
+  switch (inv.command) {
+    case Command::kHelp:
+      std::printf("%s", help_text(inv.help_topic).c_str());
+      return kExitOk;
+    case Command::kSubmit:
+      return submit(inv);
+    case Command::kWatch: {
+      Connection connection(inv.global);
+      return watch(connection, inv.job_id, inv.watch);
+    }
+    case Command::kGet:
+      return get(inv);
+    case Command::kList:
+      return list(inv);
+    case Command::kCancel:
+      return cancel(inv);
+    case Command::kFetch:
+      return fetch(inv);
+  }
+  return kExitOther;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Invocation inv;
+  try {
+    const char* env = std::getenv("GRANFLOW_SERVER");
+    inv = parse_command_line(std::vector<std::string>(argv + 1, argv + argc),
+                             env ? std::optional<std::string>(env) : std::nullopt);
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "granflow: %s\n(granflow --help for usage)\n", e.what());
+    return kExitUsage;
+  }
+  try {
+    return run(inv);
+  } catch (const RpcFailure& e) {
+    std::fprintf(stderr, "granflow: %s: %s\n",
+                 std::string(status_code_name(e.status().error_code())).c_str(), e.what());
+    return exit_code_for(e.status().error_code());
+  } catch (const Failure& e) {
+    std::fprintf(stderr, "granflow: %s\n", e.what());
+    return e.code();
+  } catch (const FetchError& e) {
+    std::fprintf(stderr, "granflow: fetch: %s; %s not written\n", e.what(),
+                 inv.output_path.c_str());
+    return kExitOther;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "granflow: %s\n", e.what());
+    return kExitOther;
+  }
+}
