@@ -2,7 +2,7 @@
 # (server_test.py: each scenario starts its own server on a free port).
 set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel errors kill_restart
                               engine_crash sigterm_resume)
-if(TARGET granflow)  # TEMPORARY until the client lands
+
 foreach(s ${granflow_server_scenarios})
   add_test(NAME server_${s}
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/server_test.py ${s}
@@ -10,4 +10,3 @@ foreach(s ${granflow_server_scenarios})
                    --workdir ${CMAKE_CURRENT_BINARY_DIR}/work)
   set_tests_properties(server_${s} PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
 endforeach()
-endif()
