@@ -37,7 +37,7 @@ struct CommandHelp {
   std::string_view text;  // synopsis and description
 };
 
-constexpr std::array<CommandHelp, 6> kCommands = {{
+constexpr std::array<CommandHelp, 7> kCommands = {{
     {"submit", Command::kSubmit,
      "  granflow submit SCENE.json [COMMON]\n"
      "  granflow submit --preset NAME [--depth B] [--duration T] [--output-interval DT]\n"
@@ -84,6 +84,11 @@ constexpr std::array<CommandHelp, 6> kCommands = {{
      "    and SHA-256, then renames it to FILE (replacing FILE). On a mismatch it\n"
      "    removes FILE.part and fails. The XDMF sidecars refer to the HDF5 file as\n"
      "    result.h5: save it under that name beside them for ParaView.\n"},
+    {"health", Command::kHealth,
+     "  granflow health [--service NAME]\n"
+     "    Asks the server's gRPC health service (grpc.health.v1) whether it serves\n"
+     "    (NAME: e.g. granflow.v1.Granflow; default the server as a whole). Prints\n"
+     "    SERVING or NOT_SERVING; exit 0 when serving, 1 when not, 3 when unreachable.\n"},
 }};
 
 constexpr std::string_view kHelpHead =
@@ -285,6 +290,8 @@ const std::array kFlags = std::to_array<Flag>({
          fail(flag, "expected h5, xdmf or average.xdmf, got " + quoted(v));
        }
      }},
+    {"--service", "NAME", bit(Command::kHealth),
+     [](ParseState& s, auto, auto v) { s.inv.health_service = v; }},
 });
 
 const Flag* find_flag(std::string_view name) {
@@ -555,6 +562,10 @@ Invocation parse_command_line(const std::vector<std::string>& args,
       break;
     case Command::kList:
       if (!s.positionals.empty()) fail("list", "unexpected argument " + quoted(s.positionals[0]));
+      break;
+    case Command::kHealth:
+      if (!s.positionals.empty())
+        fail("health", "unexpected argument " + quoted(s.positionals[0]));
       break;
     case Command::kHelp:
       break;

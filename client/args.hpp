@@ -37,7 +37,7 @@ class SceneJsonError : public std::runtime_error {
 inline constexpr std::string_view kDefaultServer = "127.0.0.1:50051";
 inline constexpr double kDefaultTimeoutSeconds = 10.0;
 
-enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch };
+enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth };
 
 struct GlobalOptions {
   std::string server;  // HOST:PORT (--server, else $GRANFLOW_SERVER, else kDefaultServer)
@@ -70,6 +70,8 @@ struct Invocation {
 
   std::string output_path;  // kFetch -o FILE
   std::string file;         // kFetch --file: "" (h5), "xdmf" or "average.xdmf"
+
+  std::string health_service;  // kHealth --service: "" (the server) or a service name
 };
 
 // Parses argv[1..] (without the program name). `env_server` is

@@ -42,6 +42,7 @@
 #include <vector>
 
 #include "args.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "fetch.hpp"
 #include "granflow/v1/service.grpc.pb.h"
 #include "status.hpp"
@@ -104,6 +105,8 @@ class Connection {
   }
 
   v1::Granflow::Stub& stub() { return *stub_; }
+  const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
+  std::chrono::milliseconds timeout() const { return timeout_; }
 
   // A unary call with the deadline --timeout; throws RpcFailure unless OK.
   template <typename Request, typename Response>
@@ -405,6 +408,23 @@ int cancel(const Invocation& inv) {
   return kExitOk;
 }
 
+// grpc.health.v1.Health/Check: exit 0 when SERVING, 1 otherwise.
+int health(const Invocation& inv) {
+  Connection connection(inv.global);
+  auto stub = grpc::health::v1::Health::NewStub(connection.channel());
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + connection.timeout());
+  grpc::health::v1::HealthCheckRequest request;
+  request.set_service(inv.health_service);
+  grpc::health::v1::HealthCheckResponse response;
+  grpc::Status status = stub->Check(&context, request, &response);
+  if (!status.ok()) throw RpcFailure(std::move(status));
+  const std::string name = grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
+  std::printf("%s\n", name.c_str());
+  return response.status() == grpc::health::v1::HealthCheckResponse::SERVING ? kExitOk
+                                                                             : kExitJobFailed;
+}
+
 int fetch(const Invocation& inv) {
   Connection connection(inv.global);
   ResultFile out(inv.output_path);
@@ -451,6 +471,8 @@ int run(Invocation& inv) {
       return cancel(inv);
     case Command::kFetch:
       return fetch(inv);
+    case Command::kHealth:
+      return health(inv);
   }
   return kExitOther;
 }

@@ -168,6 +168,9 @@ def h5_datasets(path):
 
 def submit_watch_fetch(t):
     s = Server(t, os.path.join(t.dir, "data"))
+    for service in ([], ["--service", "granflow.v1.Granflow"]):
+        out, _ = t.client(s, "health", *service)
+        check(out.strip() == "SERVING", f"health {service}: {out!r}")
     scene = t.scene_file("quick.json", QUICK)
     job = t.submit(s, scene, "--snapshot-fields", "solids_fraction,ux", "--label", "e2e")
     events = t.watch_events(s, job)
