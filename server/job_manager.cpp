@@ -327,8 +327,8 @@ void JobManager::scheduler_loop() {
   std::unique_lock lock(mu_);
   for (;;) {
     sched_cv_.wait_for(lock, std::chrono::seconds(1), [&] {
-      return stopping_ || !finished_monitors_.empty() ||
-             (running_ < config_.max_concurrent && !queue_.empty());
+      return (stopping_ && running_ == 0) || !finished_monitors_.empty() ||
+             (!stopping_ && running_ < config_.max_concurrent && !queue_.empty());
     });
     for (std::uint64_t t : finished_monitors_) {
       auto it = monitors_.find(t);
@@ -340,7 +340,12 @@ void JobManager::scheduler_loop() {
       lock.lock();
     }
     finished_monitors_.clear();
-    if (stopping_) return;
+    // The engines were forked by this thread, and PR_SET_PDEATHSIG kills them
+    // when it exits: it stays until the last one has ended.
+    if (stopping_) {
+      if (running_ == 0) return;
+      continue;
+    }
     while (running_ < config_.max_concurrent && !queue_.empty()) {
       const std::string id = queue_.front();
       queue_.pop_front();

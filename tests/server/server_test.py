@@ -81,8 +81,10 @@ class Server:
         self.address = "127.0.0.1:" + open(port_file).read().strip()
 
     def log_text(self):
-        self.log.flush()
-        return open(self.log_path).read()
+        if not self.log.closed:
+            self.log.flush()
+        with open(self.log_path) as f:
+            return f.read()
 
     def children(self):
         out = subprocess.run(["pgrep", "-P", str(self.proc.pid)], capture_output=True, text=True)
@@ -360,8 +362,8 @@ def kill_restart(t):
         a, b = np.asarray(value), np.asarray(res[name])
         check(a.shape == b.shape, f"{name}: shape {b.shape} after the kill, {a.shape} without")
         if a.dtype.kind in "fc":
-            check(np.array_equal(a, b, equal_nan=True),
-                  f"{name}: differs by up to {np.nanmax(np.abs(a - b))}")
+            if not np.array_equal(a, b, equal_nan=True):
+                raise Failure(f"{name}: differs by up to {np.nanmax(np.abs(a - b))}")
         else:
             check(np.array_equal(a, b), f"{name}: differs")
         compared += 1
