@@ -205,8 +205,8 @@ struct EmpiricalCdf {
 // w / 2, when x_prev >= x_L > x, i.e. its x crosses x_L going left between two
 // calls, and its y (now) is above surface_left; the right edge, x_R = centre +
 // w / 2, when x_prev <= x_R < x and y > surface_right. Then its vx (now), time,
-// position, species and id are recorded. Crossings back into the stream are
-// not escapes and are ignored.
+// position, species and id are recorded, with the surface height of its side.
+// Crossings back into the stream are not escapes and are ignored.
 //
 // Sampling: only the positions at the calls are seen, so a grain that crosses
 // an edge and comes back between two calls is missed, and vx is the velocity
