@@ -18,11 +18,20 @@ packages=(
   paraview python3-paraview
 )
 # Extra groups, asked for by name: `setup.sh peers` (the codes the peer
-# benchmark compares against).
+# benchmark compares against); `setup.sh deploy` (deploy/: the container
+# image without a Docker engine, podman/buildah as root; kubectl for
+# `kubectl kustomize` and Node.js/npm for the manifest validation, each only
+# when none is on PATH already).
 for extra in "$@"; do
   case "$extra" in
     peers) packages+=(lammps liggghts openmpi-bin) ;;
-    *) echo "setup.sh: unknown package group '$extra' (known: peers)" >&2; exit 2 ;;
+    deploy)
+      packages+=(podman buildah runc conmon debootstrap fuse-overlayfs slirp4netns uidmap
+                 containernetworking-plugins git ca-certificates)
+      command -v kubectl >/dev/null 2>&1 || packages+=(kubernetes-client)
+      command -v node >/dev/null 2>&1 && command -v npm >/dev/null 2>&1 || packages+=(nodejs npm)
+      ;;
+    *) echo "setup.sh: unknown package group '$extra' (known: peers, deploy)" >&2; exit 2 ;;
   esac
 done
 
