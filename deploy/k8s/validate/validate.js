@@ -226,22 +226,13 @@ const workloads = [...byKind("StatefulSet"), ...byKind("Deployment")].filter(
   (o) => o.metadata && o.metadata.name === "granflow-server");
 
 // The settings the server knows, and how each must look (server/config.cpp).
+const settings = require("./settings");
 let knownVars = null;
 try {
-  knownVars = new Set([...fs.readFileSync(configCpp, "utf8").matchAll(/"(GRANFLOW_[A-Z0-9_]+)"/g)].map((m) => m[1]));
+  knownVars = settings.knownVariables(configCpp);
 } catch (e) {
   problems.push(`${configCpp}: cannot read the server's settings (${e.message})`);
 }
-const intAtLeast1 = (v) => /^[0-9]+$/.test(v) && Number(v) >= 1;
-const positive = (v) => /^[0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?$/.test(v) && Number(v) > 0;
-const valueRules = {
-  GRANFLOW_MAX_CONCURRENT: intAtLeast1, GRANFLOW_THREADS_PER_JOB: intAtLeast1,
-  GRANFLOW_MAX_QUEUED: intAtLeast1, GRANFLOW_MAX_GRAINS: intAtLeast1,
-  GRANFLOW_MAX_STEPS: intAtLeast1, GRANFLOW_MAX_OUTPUT_BYTES: intAtLeast1,
-  GRANFLOW_CHECKPOINT_INTERVAL: positive, GRANFLOW_SHUTDOWN_DEADLINE: positive,
-  GRANFLOW_LOG_LEVEL: (v) => ["trace", "debug", "info", "warn", "error", "critical", "off"].includes(v),
-  GRANFLOW_LISTEN: (v) => /^.+:[0-9]+$/.test(v),
-};
 
 // Kubernetes quantities: "4", "500m", "8Gi".
 function cpuCores(q) {
@@ -287,16 +278,10 @@ for (const w of workloads) {
     Object.assign(env, Object.fromEntries(Object.entries(cm.data || {}).map(([k, v]) => [(ef.prefix || "") + k, String(v)])));
   }
   for (const e of c.env || []) if (e.value !== undefined) env[e.name] = String(e.value);
-  for (const [k, v] of Object.entries(env)) {
-    if (!k.startsWith("GRANFLOW_")) continue;
-    if (knownVars && !knownVars.has(k)) problem(w, `${cw}/env ${k}`, "not a setting of granflow-server (server/config.cpp)");
-    else if (valueRules[k] && !valueRules[k](v)) problem(w, `${cw}/env ${k}`, `value '${v}' is not one the server accepts`);
-  }
+  for (const [k, msg] of settings.checkEnvironment(env, knownVars)) problem(w, `${cw}/env ${k}`, msg);
   if (env.GRANFLOW_LISTEN !== undefined) {
     const port = Number(env.GRANFLOW_LISTEN.split(":").pop());
     if (port !== GRPC_PORT) problem(w, `${cw}/env GRANFLOW_LISTEN`, `port ${port}, but the probes and Services use ${GRPC_PORT}`);
-    if (/^(127\.|localhost|\[::1\])/.test(env.GRANFLOW_LISTEN))
-      problem(w, `${cw}/env GRANFLOW_LISTEN`, "loopback only: neither the kubelet's probes nor the Service reach it");
   }
 
   // The port.

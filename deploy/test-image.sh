@@ -1,0 +1,216 @@
+#!/usr/bin/env bash
+# Tests the granflow-server image end to end, with the client of the host's
+# build (build-dp/client/granflow) talking to the container:
+#
+#   1. start the container (podman run) with a named volume for the data
+#      directory, its port published on 127.0.0.1; time it until
+#      `granflow health` says SERVING (the start-up time); the image's own
+#      HEALTHCHECK (podman healthcheck run) says healthy; the server runs as
+#      the image's non-root user;
+#   2. submit a reduced scene (deploy/quick-scene.json, the quick channel of
+#      tests/server/server_test.py) with a request id, watch it to the end,
+#      fetch the result (the client checks its SHA-256);
+#   3. stop the container with SIGTERM (podman stop, timeout above the
+#      server's 30 s shutdown deadline): it must exit 0 in time, having said
+#      NOT_SERVING;
+#   4. remove it and start a new container on the same volume: the job and its
+#      result are still there (granflow get, list, fetch again: the same
+#      SHA-256), and the same request id returns the same job.
+#
+# usage: deploy/test-image.sh [--build] [--keep]
+#   --build  build the image first (deploy/build-image.sh) if it is missing
+#   --keep   leave the container and volume behind (default: removed)
+# env: GRANFLOW_IMAGE (default localhost/granflow:latest)
+# Exit 0 when every check passed; each check prints one `ok`/`FAIL` line.
+set -uo pipefail
+
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/.." && pwd)
+IMAGE=${GRANFLOW_IMAGE:-localhost/granflow:latest}
+NAME=granflow-image-test
+VOLUME=granflow-image-test-data
+STOP_TIMEOUT=45          # > the server's --shutdown-deadline (30 s)
+build=0
+keep=0
+for a in "$@"; do
+  case "$a" in
+    --build) build=1 ;;
+    --keep) keep=1 ;;
+    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+    *) echo "test-image.sh: unknown argument '$a'" >&2; exit 2 ;;
+  esac
+done
+[ "$(id -u)" -eq 0 ] || { echo "test-image.sh: run as root (podman)" >&2; exit 2; }
+
+bash "$root/scripts/setup.sh" deploy >/dev/null
+
+log() { echo "test-image: $*"; }
+failures=0
+ok() { log "ok   $*"; }
+fail() { log "FAIL $*"; failures=$((failures + 1)); }
+now() { date +%s.%N; }
+elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f", b - a }'; }
+
+# The host's client.
+client="$root/build-dp/client/granflow"
+if [ ! -x "$client" ]; then
+  log "building the host's client in build-dp"
+  cmake -S "$root" -B "$root/build-dp" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+  ninja -C "$root/build-dp" -j2 granflow >/dev/null
+fi
+
+if ! podman image exists "$IMAGE"; then
+  if [ $build -eq 1 ]; then
+    bash "$here/build-image.sh" || exit 1
+  else
+    echo "test-image.sh: no image $IMAGE: run deploy/build-image.sh (or pass --build)" >&2
+    exit 2
+  fi
+fi
+
+work=$(mktemp -d /var/tmp/granflow-image-test.XXXXXX)
+cleanup() {
+  if [ $keep -eq 0 ]; then
+    podman rm -f -t 0 "$NAME" >/dev/null 2>&1
+    podman volume rm -f "$VOLUME" >/dev/null 2>&1
+  else
+    log "kept container $NAME and volume $VOLUME"
+  fi
+  rm -rf "$work"
+}
+trap cleanup EXIT
+# Leftovers of an earlier run.
+podman rm -f -t 0 "$NAME" >/dev/null 2>&1
+podman volume rm -f "$VOLUME" >/dev/null 2>&1
+podman volume create "$VOLUME" >/dev/null
+
+size=$(podman image inspect "$IMAGE" --format '{{.Size}}')
+log "image $IMAGE: $size bytes ($(awk -v s="$size" 'BEGIN { printf "%.1f MB", s / 1e6 }'))"
+hc=$(podman image inspect "$IMAGE" --format '{{if .Config.Healthcheck}}{{json .Config.Healthcheck.Test}}{{end}}' 2>/dev/null)
+if printf '%s' "$hc" | grep -q 'health'; then ok "image HEALTHCHECK: $hc"; else fail "image has no HEALTHCHECK ($hc)"; fi
+
+# Starts the container, waits until SERVING; sets $port and $startup.
+start_container() {
+  local t0 t1 i
+  t0=$(now)
+  podman run -d --name "$NAME" --runtime runc \
+    --ulimit nofile=65536:65536 --ulimit nproc=65536:65536 \
+    --stop-timeout "$STOP_TIMEOUT" \
+    -v "$VOLUME":/var/lib/granflow -p 127.0.0.1::50051 "$IMAGE" >/dev/null || return 1
+  port=$(podman port "$NAME" 50051/tcp | head -n1 | sed 's/.*://')
+  for i in $(seq 600); do
+    if "$client" --timeout 1 health --server "127.0.0.1:$port" >/dev/null 2>&1; then
+      t1=$(now)
+      startup=$(elapsed "$t0" "$t1")
+      return 0
+    fi
+    if [ "$(podman inspect "$NAME" --format '{{.State.Running}}')" != true ]; then
+      podman logs "$NAME" | tail -n 20 >&2
+      return 1
+    fi
+    sleep 0.1
+  done
+  return 1
+}
+
+G() { "$client" --server "127.0.0.1:$port" --timeout 10 "$@"; }
+
+# ---------------------------------------------------------------------------
+# 1. Start.
+if start_container; then
+  ok "start-up: podman run -> SERVING in $startup s (port 127.0.0.1:$port)"
+else
+  fail "the container did not start serving"; exit 1
+fi
+if podman healthcheck run "$NAME" >/dev/null 2>&1; then
+  ok "podman healthcheck run: healthy (the image's HEALTHCHECK, granflow health in the container)"
+else
+  fail "podman healthcheck run: not healthy"
+fi
+uid=$(podman top "$NAME" huser user | awk 'NR > 1 { print $1; exit }')
+if [ "$(podman exec "$NAME" id -u)" = 10001 ]; then ok "runs as a non-root user (uid 10001, $uid)"; else fail "the server runs as uid $(podman exec "$NAME" id -u)"; fi
+
+# ---------------------------------------------------------------------------
+# 2. A job.
+request="image-test-$(date +%s)-$$"
+id=$(G submit "$here/quick-scene.json" --request-id "$request" --label image-test) \
+  || { fail "submit"; exit 1; }
+ok "submitted $id (request id $request)"
+G watch "$id" > "$work/watch.txt" 2>&1
+watch_rc=$?
+tail -n 3 "$work/watch.txt" | sed 's/^/test-image:      watch: /'
+state=$(G get "$id" | awk '$1 == "state" { print $2 }')
+if [ $watch_rc -eq 0 ] && [ "$state" = SUCCEEDED ]; then
+  ok "job $id SUCCEEDED"
+else
+  fail "job $id ended $state (watch exit $watch_rc): $(G get "$id" | awk '$1 == "error" { $1 = ""; print; exit }')"
+fi
+sha1=""
+if [ "$state" = SUCCEEDED ]; then
+  if G fetch "$id" -o "$work/result-1.h5" > "$work/fetch1.txt"; then
+    sha1=$(sha256sum "$work/result-1.h5" | cut -d' ' -f1)
+    ok "fetched: $(cat "$work/fetch1.txt" | sed "s#$work/##")"
+    server_sha=$(G get "$id" | awk '$1 ~ /sha/ { print $NF; exit }')
+    [ -z "$server_sha" ] || [ "$server_sha" = "$sha1" ] \
+      && ok "the download's sha256 is the journal's" || fail "download sha256 $sha1, journal $server_sha"
+  else
+    fail "fetch"
+  fi
+fi
+
+# ---------------------------------------------------------------------------
+# 3. Stop with SIGTERM.
+t0=$(now)
+podman stop -t "$STOP_TIMEOUT" "$NAME" >/dev/null
+t1=$(now)
+code=$(podman inspect "$NAME" --format '{{.State.ExitCode}}')
+stop_s=$(elapsed "$t0" "$t1")
+if [ "$code" = 0 ] && awk -v s="$stop_s" -v m="$STOP_TIMEOUT" 'BEGIN { exit !(s < m) }'; then
+  ok "podman stop (SIGTERM): exited $code in $stop_s s"
+else
+  fail "podman stop: exit code $code after $stop_s s (a kill after $STOP_TIMEOUT s is 137)"
+fi
+if podman logs "$NAME" 2>&1 | grep -q "SIGTERM: not serving"; then
+  ok "server log: $(podman logs "$NAME" 2>&1 | grep -m1 'SIGTERM' | sed 's/^\[[^]]*\] //')"
+else
+  fail "the server's log does not show the SIGTERM shutdown"
+fi
+podman logs "$NAME" > "$work/server-1.log" 2>&1
+podman rm "$NAME" >/dev/null
+
+# ---------------------------------------------------------------------------
+# 4. A new container on the same volume.
+if start_container; then
+  ok "restart on the same volume: SERVING in $startup s"
+else
+  fail "the second container did not start serving"; exit 1
+fi
+state2=$(G get "$id" | awk '$1 == "state" { print $2 }')
+[ "$state2" = "$state" ] && ok "granflow get $id after the restart: $state2" \
+  || fail "after the restart the job is '$state2', was '$state'"
+if G list --all | awk -v id="$id" '$1 == id { found = 1 } END { exit !found }'; then
+  ok "granflow list after the restart: $(G list --all | awk -v id="$id" '$1 == id' | tr -s ' ')"
+else
+  fail "granflow list after the restart does not show $id"
+fi
+id2=$(G submit "$here/quick-scene.json" --request-id "$request" --label image-test)
+[ "$id2" = "$id" ] && ok "the same request id after the restart returns the same job" \
+  || fail "the same request id after the restart returned '$id2', not '$id'"
+if [ -n "$sha1" ]; then
+  if G fetch "$id" -o "$work/result-2.h5" >/dev/null; then
+    sha2=$(sha256sum "$work/result-2.h5" | cut -d' ' -f1)
+    [ "$sha2" = "$sha1" ] && ok "fetched again after the restart: sha256 $sha2 (the same)" \
+      || fail "the result changed across the restart: $sha1 -> $sha2"
+  else
+    fail "fetch after the restart"
+  fi
+fi
+podman stop -t "$STOP_TIMEOUT" "$NAME" >/dev/null
+
+log "image size $size bytes; start-up $startup s (second start)"
+if [ $failures -eq 0 ]; then
+  log "PASS"
+  exit 0
+fi
+log "$failures check(s) FAILED"
+exit 1
