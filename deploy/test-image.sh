@@ -6,7 +6,8 @@
 #      directory, its port published on 127.0.0.1; time it until
 #      `granflow health` says SERVING (the start-up time); the image's own
 #      HEALTHCHECK (podman healthcheck run) says healthy; the server runs as
-#      the image's non-root user;
+#      the image's non-root user, with a read-only root file system and no
+#      capabilities (as deploy/k8s asks);
 #   2. submit a reduced scene (deploy/quick-scene.json, the quick channel of
 #      tests/server/server_test.py) with a request id, watch it to the end,
 #      fetch the result (the client checks its SHA-256);
@@ -15,11 +16,14 @@
 #      NOT_SERVING;
 #   4. remove it and start a new container on the same volume: the job and its
 #      result are still there (granflow get, list, fetch again: the same
-#      SHA-256), and the same request id returns the same job.
+#      SHA-256), and the same request id returns the same job;
+#   5. deploy/compose.yaml with podman-compose: up, SERVING on the published
+#      port, the compose health check healthy, stop (SIGTERM, exit 0), down.
 #
-# usage: deploy/test-image.sh [--build] [--keep]
+# usage: deploy/test-image.sh [--build] [--keep] [--no-compose]
 #   --build  build the image first (deploy/build-image.sh) if it is missing
 #   --keep   leave the container and volume behind (default: removed)
+#   --no-compose  skip step 5
 # env: GRANFLOW_IMAGE (default localhost/granflow:latest)
 # Exit 0 when every check passed; each check prints one `ok`/`FAIL` line.
 set -uo pipefail
@@ -32,10 +36,12 @@ VOLUME=granflow-image-test-data
 STOP_TIMEOUT=45          # > the server's --shutdown-deadline (30 s)
 build=0
 keep=0
+compose=1
 for a in "$@"; do
   case "$a" in
     --build) build=1 ;;
     --keep) keep=1 ;;
+    --no-compose) compose=0 ;;
     -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
     *) echo "test-image.sh: unknown argument '$a'" >&2; exit 2 ;;
   esac
@@ -69,7 +75,12 @@ if ! podman image exists "$IMAGE"; then
 fi
 
 work=$(mktemp -d /var/tmp/granflow-image-test.XXXXXX)
+PROJECT=granflow-image-test-compose
+compose_down() {
+  GRANFLOW_PORT=${cport:-50051} podman-compose -p "$PROJECT" -f "$here/compose.yaml" down -t "$STOP_TIMEOUT" -v >/dev/null 2>&1
+}
 cleanup() {
+  [ $compose -eq 0 ] || compose_down
   if [ $keep -eq 0 ]; then
     podman rm -f -t 0 "$NAME" >/dev/null 2>&1
     podman volume rm -f "$VOLUME" >/dev/null 2>&1
@@ -93,8 +104,11 @@ if printf '%s' "$hc" | grep -q 'health'; then ok "image HEALTHCHECK: $hc"; else 
 start_container() {
   local t0 t1 i
   t0=$(now)
+  # As locked down as the Kubernetes manifests: read-only root (tmpfs /tmp),
+  # no capabilities, no privilege escalation.
   podman run -d --name "$NAME" --runtime runc \
     --ulimit nofile=65536:65536 --ulimit nproc=65536:65536 \
+    --read-only --cap-drop ALL --security-opt no-new-privileges \
     --stop-timeout "$STOP_TIMEOUT" \
     -v "$VOLUME":/var/lib/granflow -p 127.0.0.1::50051 "$IMAGE" >/dev/null || return 1
   port=$(podman port "$NAME" 50051/tcp | head -n1 | sed 's/.*://')
@@ -118,6 +132,7 @@ G() { "$client" --server "127.0.0.1:$port" --timeout 10 "$@"; }
 # ---------------------------------------------------------------------------
 # 1. Start.
 if start_container; then
+  startup1=$startup
   ok "start-up: podman run -> SERVING in $startup s (port 127.0.0.1:$port)"
 else
   fail "the container did not start serving"; exit 1
@@ -207,7 +222,39 @@ if [ -n "$sha1" ]; then
 fi
 podman stop -t "$STOP_TIMEOUT" "$NAME" >/dev/null
 
-log "image size $size bytes; start-up $startup s (second start)"
+# ---------------------------------------------------------------------------
+# 5. The compose file.
+if [ $compose -eq 1 ]; then
+  cport=$(/usr/bin/python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+  compose_down
+  if GRANFLOW_PORT=$cport podman-compose -p "$PROJECT" -f "$here/compose.yaml" up -d > "$work/compose-up.txt" 2>&1; then
+    serving=0
+    for i in $(seq 300); do
+      if "$client" --timeout 1 health --server "127.0.0.1:$cport" >/dev/null 2>&1; then serving=1; break; fi
+      sleep 0.1
+    done
+    cname=$(podman ps --filter label=io.podman.compose.project="$PROJECT" --format '{{.Names}}' | head -n1)
+    if [ $serving -eq 1 ]; then ok "compose: $cname SERVING on 127.0.0.1:$cport"; else fail "compose: not serving on 127.0.0.1:$cport"; fi
+    if [ -n "$cname" ] && podman healthcheck run "$cname" >/dev/null 2>&1; then
+      ok "compose: its health check (granflow health) says healthy"
+    else
+      fail "compose: the health check of '$cname' is not healthy"
+    fi
+    limits=$(podman inspect "$cname" --format '{{.HostConfig.NanoCpus}} {{.HostConfig.Memory}}' 2>/dev/null)
+    env_threads=$(podman exec "$cname" printenv GRANFLOW_THREADS_PER_JOB 2>/dev/null)
+    ok "compose: cpus/memory $limits, GRANFLOW_THREADS_PER_JOB=$env_threads"
+    # podman-compose 1.0.3 ignores stop_grace_period (and its `down` waits 1 s
+    # unless told): stop with -t explicitly.
+    podman-compose -p "$PROJECT" -f "$here/compose.yaml" stop -t "$STOP_TIMEOUT" >/dev/null 2>&1
+    ccode=$(podman inspect "$cname" --format '{{.State.ExitCode}}' 2>/dev/null)
+    [ "$ccode" = 0 ] && ok "compose: stop -t $STOP_TIMEOUT: exit 0" || fail "compose: stop: exit code '$ccode'"
+    compose_down
+  else
+    fail "compose: podman-compose up failed: $(tail -n 3 "$work/compose-up.txt")"
+  fi
+fi
+
+log "image size $size bytes; start-up $startup1 s (new volume), $startup s (restart on the volume)"
 if [ $failures -eq 0 ]; then
   log "PASS"
   exit 0

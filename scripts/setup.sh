@@ -26,7 +26,7 @@ for extra in "$@"; do
   case "$extra" in
     peers) packages+=(lammps liggghts openmpi-bin) ;;
     deploy)
-      packages+=(podman buildah runc conmon debootstrap fuse-overlayfs slirp4netns uidmap
+      packages+=(podman buildah runc conmon debootstrap fuse-overlayfs slirp4netns uidmap podman-compose
                  containernetworking-plugins git ca-certificates)
       command -v kubectl >/dev/null 2>&1 || packages+=(kubernetes-client)
       command -v node >/dev/null 2>&1 && command -v npm >/dev/null 2>&1 || packages+=(nodejs npm)
