@@ -29,11 +29,11 @@ services:
     mem_limit: 4g
     ulimits:
       nofile:
-        soft: 65536
-        hard: 65536
+        soft: 16384
+        hard: 16384
       nproc:
-        soft: 65536
-        hard: 65536
+        soft: 8192
+        hard: 8192
     # granflow health: the standard gRPC health service, exit 0 when SERVING.
     healthcheck:
       test: ["CMD", "/usr/local/bin/granflow", "--timeout", "3", "health", "--server", "127.0.0.1:50051"]

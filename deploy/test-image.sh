@@ -11,12 +11,14 @@
 #   2. submit a reduced scene (deploy/quick-scene.json, the quick channel of
 #      tests/server/server_test.py) with a request id, watch it to the end,
 #      fetch the result (the client checks its SHA-256);
-#   3. stop the container with SIGTERM (podman stop, timeout above the
+#   3. submit a longer scene (deploy/long-scene.json) and, while it runs,
+#      stop the container with SIGTERM (podman stop, timeout above the
 #      server's 30 s shutdown deadline): it must exit 0 in time, having said
-#      NOT_SERVING;
+#      NOT_SERVING (and checkpointed the running job);
 #   4. remove it and start a new container on the same volume: the job and its
 #      result are still there (granflow get, list, fetch again: the same
-#      SHA-256), and the same request id returns the same job;
+#      SHA-256), and the same request id returns the same job; the long job
+#      resumes from its checkpoint and succeeds (attempts 2);
 #   5. deploy/compose.yaml with podman-compose: up, SERVING on the published
 #      port, the compose health check healthy, stop (SIGTERM, exit 0), down.
 #
@@ -49,8 +51,20 @@ done
 [ "$(id -u)" -eq 0 ] || { echo "test-image.sh: run as root (podman)" >&2; exit 2; }
 
 bash "$root/scripts/setup.sh" deploy >/dev/null
+work=$(mktemp -d /var/tmp/granflow-image-test.XXXXXX)
+trap 'rm -rf "$work"' EXIT
 
 log() { echo "test-image: $*"; }
+# podman, without the noise of a machine without systemd: podman 4.3 tries to
+# set up a systemd timer for the image's HEALTHCHECK and logs that it cannot
+# (the check itself runs with `podman healthcheck run`).
+podman() {
+  local rc
+  command podman "$@" 2> "$work/podman.err"
+  rc=$?
+  grep -v 'unable to get systemd connection' "$work/podman.err" >&2
+  return $rc
+}
 failures=0
 ok() { log "ok   $*"; }
 fail() { log "FAIL $*"; failures=$((failures + 1)); }
@@ -74,7 +88,6 @@ if ! podman image exists "$IMAGE"; then
   fi
 fi
 
-work=$(mktemp -d /var/tmp/granflow-image-test.XXXXXX)
 PROJECT=granflow-image-test-compose
 compose_down() {
   GRANFLOW_PORT=${cport:-50051} podman-compose -p "$PROJECT" -f "$here/compose.yaml" down -t "$STOP_TIMEOUT" -v >/dev/null 2>&1
@@ -107,7 +120,7 @@ start_container() {
   # As locked down as the Kubernetes manifests: read-only root (tmpfs /tmp),
   # no capabilities, no privilege escalation.
   podman run -d --name "$NAME" --runtime runc \
-    --ulimit nofile=65536:65536 --ulimit nproc=65536:65536 \
+    --ulimit nofile=16384:16384 --ulimit nproc=8192:8192 \
     --read-only --cap-drop ALL --security-opt no-new-privileges \
     --stop-timeout "$STOP_TIMEOUT" \
     -v "$VOLUME":/var/lib/granflow -p 127.0.0.1::50051 "$IMAGE" >/dev/null || return 1
@@ -153,19 +166,21 @@ id=$(G submit "$here/quick-scene.json" --request-id "$request" --label image-tes
 ok "submitted $id (request id $request)"
 G watch "$id" > "$work/watch.txt" 2>&1
 watch_rc=$?
-tail -n 3 "$work/watch.txt" | sed 's/^/test-image:      watch: /'
+[ $watch_rc -ne 0 ] || tail -n 1 "$work/watch.txt" | sed 's/^/test-image:      watch: /'
 state=$(G get "$id" | awk '$1 == "state" { print $2 }')
 if [ $watch_rc -eq 0 ] && [ "$state" = SUCCEEDED ]; then
   ok "job $id SUCCEEDED"
 else
   fail "job $id ended $state (watch exit $watch_rc): $(G get "$id" | awk '$1 == "error" { $1 = ""; print; exit }')"
+  podman exec "$NAME" head -n 2 "/var/lib/granflow/jobs/$id/engine.log" 2>/dev/null \
+    | sed 's/^/test-image:      engine.log: /'
 fi
 sha1=""
 if [ "$state" = SUCCEEDED ]; then
   if G fetch "$id" -o "$work/result-1.h5" > "$work/fetch1.txt"; then
     sha1=$(sha256sum "$work/result-1.h5" | cut -d' ' -f1)
     ok "fetched: $(cat "$work/fetch1.txt" | sed "s#$work/##")"
-    server_sha=$(G get "$id" | awk '$1 ~ /sha/ { print $NF; exit }')
+    server_sha=$(G get "$id" | awk '$1 == "result" { print $NF; exit }')
     [ -z "$server_sha" ] || [ "$server_sha" = "$sha1" ] \
       && ok "the download's sha256 is the journal's" || fail "download sha256 $sha1, journal $server_sha"
   else
@@ -174,7 +189,21 @@ if [ "$state" = SUCCEEDED ]; then
 fi
 
 # ---------------------------------------------------------------------------
-# 3. Stop with SIGTERM.
+# 3. Stop with SIGTERM, while a longer job (deploy/long-scene.json) runs.
+long=$(G submit "$here/long-scene.json" --request-id "$request-long" --label image-test-long)
+long_flow=0
+for i in $(seq 600); do
+  lstate=$(G get "$long" | awk '$1 == "state" { print $2 }')
+  lprog=$(G get "$long" | awk '$1 == "progress" { $1 = ""; print }')
+  case "$lstate" in QUEUED|RUNNING) ;; *) break ;; esac
+  if [ "$lstate" = RUNNING ] && printf '%s' "$lprog" | grep -q '^ *flow'; then long_flow=1; break; fi
+  sleep 0.2
+done
+if [ $long_flow -eq 1 ]; then
+  ok "long job $long RUNNING before the stop:$(printf '%s' "$lprog" | tr -s ' ' | cut -c1-60)"
+else
+  fail "long job $long did not reach the flow while running (state $lstate)"
+fi
 t0=$(now)
 podman stop -t "$STOP_TIMEOUT" "$NAME" >/dev/null
 t1=$(now)
@@ -207,6 +236,17 @@ if G list --all | awk -v id="$id" '$1 == id { found = 1 } END { exit !found }'; 
   ok "granflow list after the restart: $(G list --all | awk -v id="$id" '$1 == id' | tr -s ' ')"
 else
   fail "granflow list after the restart does not show $id"
+fi
+if [ $long_flow -eq 1 ]; then
+  G watch "$long" > "$work/watch-long.txt" 2>&1
+  lrc=$?
+  lstate=$(G get "$long" | awk '$1 == "state" { print $2 }')
+  lattempts=$(G get "$long" | awk '$1 == "attempts" { print $2 }')
+  if [ $lrc -eq 0 ] && [ "$lstate" = SUCCEEDED ] && [ "${lattempts:-0}" -ge 2 ]; then
+    ok "long job $long resumed after the restart and SUCCEEDED (attempts $lattempts)"
+  else
+    fail "long job $long after the restart: $lstate, attempts $lattempts (watch exit $lrc): $(G get "$long" | awk '$1 == "error" { $1 = ""; print; exit }')"
+  fi
 fi
 id2=$(G submit "$here/quick-scene.json" --request-id "$request" --label image-test)
 [ "$id2" = "$id" ] && ok "the same request id after the restart returns the same job" \
