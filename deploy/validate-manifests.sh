@@ -99,6 +99,7 @@ k8s|a Service that selects nothing|Service/granflow-server: /spec/selector: app.
 k8s|a string where an integer belongs|startupProbe/failureThreshold: must be integer|s/failureThreshold: 30/failureThreshold: thirty/
 k8s|a listen address on loopback|loopback only|s/GRANFLOW_LISTEN: 0.0.0.0:50051/GRANFLOW_LISTEN: 127.0.0.1:50051/
 k8s|two replicas of the one journal|/spec/replicas: must be 1|s/^  replicas: 1$/  replicas: 2/
+k8s|service links on|enableServiceLinks: must be false|s/enableServiceLinks: false/enableServiceLinks: true/
 k8s|an unknown kind|unknown apiVersion/kind 'v1' 'Servic'|s/^kind: Service$/kind: Servic/
 compose|a stop grace period below the shutdown deadline|stop_grace_period: 20s does not outlast|s/stop_grace_period: 45s/stop_grace_period: 20s/
 compose|a misspelt health check key|must NOT have additional properties 'intervl'|s/^( +)interval: 10s/\1intervl: 10s/

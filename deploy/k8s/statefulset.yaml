@@ -35,6 +35,8 @@ spec:
         fsGroupChangePolicy: OnRootMismatch
         seccompProfile:
           type: RuntimeDefault
+      # No NAME_SERVICE_HOST, NAME_PORT... variables: for the Service
+      # granflow-server they would be GRANFLOW_SERVER_*, beside the settings.
       enableServiceLinks: false
       containers:
         - name: server

@@ -284,6 +284,13 @@ for (const w of workloads) {
     if (port !== GRPC_PORT) problem(w, `${cw}/env GRANFLOW_LISTEN`, `port ${port}, but the probes and Services use ${GRPC_PORT}`);
   }
 
+  // Service links: without enableServiceLinks: false every Service of the
+  // namespace puts NAME_SERVICE_HOST, NAME_PORT, ... into the environment;
+  // for the Service granflow-server those are GRANFLOW_SERVER_*: variables
+  // in the server's namespace of settings that no one set.
+  if (pod.enableServiceLinks !== false)
+    problem(w, "/spec/template/spec/enableServiceLinks", "must be false: the Service granflow-server would inject GRANFLOW_SERVER_* variables");
+
   // The port.
   const ports = c.ports || [];
   const grpcPort = ports.find((p) => p.containerPort === GRPC_PORT);
