@@ -10,6 +10,8 @@ add_library(granflow_engine
   src/h5md_writer.cpp
   src/channel.cpp
   src/static_bodies.cpp
+  src/simulation_state.cpp
+  src/state_io.cpp
   src/measure/stair_model.cpp
   src/measure/exponential_fit.cpp
   src/measure/fields.cpp
@@ -24,7 +26,7 @@ target_link_libraries(granflow_engine
 # granflow_scenefile: the one converter from the protobuf schema to the engine scene.
 add_subdirectory(scenefile)
 
-add_executable(granflow-engine cli/main.cpp)
+add_executable(granflow-engine cli/main.cpp cli/report.cpp)
 target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)
 
 # granflow-stair: the rolling-and-bouncing stair model of the paper (sec. 3.1.1).

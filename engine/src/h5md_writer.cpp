@@ -6,10 +6,16 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <iterator>
+#include <map>
 #include <optional>
 #include <stdexcept>
+#include <string>
 #include <string_view>
 #include <utility>
+#include <vector>
 
 #include "granflow/xdmf.hpp"
 
@@ -27,23 +33,11 @@ constexpr const char* kTime = "sqrt(d_p/g)";
 constexpr const char* kVelocity = "sqrt(g d_p)";
 constexpr const char* kAngularVelocity = "sqrt(g/d_p)";
 constexpr const char* kMass = "rho_p d_p^3";
-constexpr const char* kTemperature = "g d_p";  // per unit mass
 constexpr const char* kRate = "sqrt(g/d_p)";
 constexpr const char* kOne = "1";
 constexpr hsize_t kMaxChunkBytes = 786432;  // 768 KiB: a chunk fits the 1 MiB chunk cache
 
-const char* field_unit(measure::Field f) {
-  using measure::Field;
-  switch (f) {
-    case Field::ux: case Field::uy: case Field::uz: case Field::speed: return kVelocity;
-    case Field::Tx: case Field::Ty: case Field::Tz: case Field::T: case Field::Ty_minus_Tx:
-      return kTemperature;
-    case Field::shear_rate:
-      return kRate;
-    default:
-      return kOne;  // counts, number fractions, solids fraction
-  }
-}
+using measure::field_unit;
 
 // Chunk of a frames x ny x nx dataset of `bytes`-sized elements: whole frames
 // grouped up to kSmallChunkBytes, or one frame split into rows of y when a
@@ -154,6 +148,24 @@ struct AverageElement {
   Handle group, t_first, t_last, samples, mean, sem, half_width, count;
 };
 
+// A group of scalars beside one field's average (AverageScalars), a row per window.
+struct BesideElement {
+  std::string path;  // e.g. "/fields_average/solids_fraction/free_surface"
+  std::vector<std::string> names;
+  Handle group;
+  std::vector<Handle> values;  // in the order of names
+};
+
+// /escapes: one row per escape in each dataset.
+struct EscapeElement {
+  Handle group, time, id, species, edge, x, y, vx, surface;
+};
+
+// Non-empty, no '/', not ".": a name HDF5 takes for a link.
+bool hdf5_name(const std::string& name) {
+  return !name.empty() && name != "." && name.find('/') == std::string::npos;
+}
+
 }  // namespace
 
 struct H5mdWriter::Impl {
@@ -177,6 +189,11 @@ struct H5mdWriter::Impl {
   std::vector<Element> field_elements;          // in kAllFields order
   std::vector<AverageElement> average_elements;  // kAllFields order, then the derived
   hsize_t field_frames = 0, windows = 0;
+  std::vector<BesideElement> beside_elements;  // fixed by the first window
+  std::optional<EscapeElement> escapes;        // from create_escapes
+  hsize_t escape_rows = 0;
+  std::vector<double> escape_doubles;  // one column of a batch of escapes, reused
+  std::vector<std::int64_t> escape_ints;
   // What the XDMF sidecars describe: times of every row written.
   std::vector<double> frame_times, field_times, window_times;
 
@@ -341,6 +358,45 @@ struct H5mdWriter::Impl {
           "write", object, leaf);
   }
 
+  // Appends `n` values (`data`) to the rank-1 dataset `ds`, which holds
+  // `first` rows so far.
+  void append_rows(const Handle& ds, hsize_t first, hsize_t n, std::string_view object,
+                   std::string_view leaf, hid_t mem_type, const void* data) const {
+    const hsize_t dims[1] = {first + n};
+    check(H5Dset_extent(ds.get(), dims), "extend", object, leaf);
+    if (n == 0) return;
+    Handle file_space{check_id(H5Dget_space(ds.get()), "get dataspace of", object, leaf), H5Sclose};
+    const hsize_t start[1] = {first}, count[1] = {n};
+    check(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr),
+          "select rows in", object, leaf);
+    Handle mem_space{
+        check_id(H5Screate_simple(1, count, nullptr), "create memory space for", object, leaf),
+        H5Sclose};
+    check(H5Dwrite(ds.get(), mem_type, mem_space.get(), file_space.get(), H5P_DEFAULT, data),
+          "write", object, leaf);
+  }
+
+  // Replaces the attribute `key` of `object` (path `object_path`), whatever
+  // its type was, with a float64 or a string.
+  void clear_attribute(hid_t object, const std::string& object_path, const std::string& key) const {
+    const htri_t exists = H5Aexists(object, key.c_str());
+    check(exists < 0 ? -1 : 0, "look up attribute", object_path + "@" + key);
+    if (exists > 0)
+      check(H5Adelete(object, key.c_str()), "delete attribute", object_path + "@" + key);
+  }
+  void set_attributes(hid_t object, const std::string& object_path,
+                      const ObservableAttributes& attributes) const {
+    for (const auto& [key, value] : attributes.numbers) {
+      clear_attribute(object, object_path, key);
+      attribute(object, object_path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr,
+                &value);
+    }
+    for (const auto& [key, value] : attributes.texts) {
+      clear_attribute(object, object_path, key);
+      string_attribute(object, object_path, key.c_str(), value);
+    }
+  }
+
   void append_time(const Element& e, hsize_t row, std::int64_t step, double time) const {
     append(e.step, row, e.path, "/step", 0, nullptr, H5T_NATIVE_INT64, &step);
     append(e.time, row, e.path, "/time", 0, nullptr, H5T_NATIVE_DOUBLE, &time);
@@ -368,6 +424,70 @@ struct H5mdWriter::Impl {
     if (unit != nullptr) string_attribute(ds.get(), full, "unit", unit);
   }
 
+  // Reopening (see "Resuming" in the header).
+  bool observables_pending = false;  // /observables exists; opened by the next frame's names
+  bool beside_pending = false;       // windows exist; the next window's scalars open theirs
+  bool grid_from_file = false;       // grid was read from the file's edges; the next
+                                     // write's grid replaces it once its edges agree
+  Handle file_access() const;
+  H5mdLayout walk() const;
+  void cut_back(const H5mdLayout& saved);
+  void load();
+  Handle open_group(const std::string& full) const {
+    return {check_id(H5Gopen2(file.get(), full.c_str(), H5P_DEFAULT), "open group", full),
+            H5Gclose};
+  }
+  Handle open_dataset(const std::string& full) const {
+    return {check_id(H5Dopen2(file.get(), full.c_str(), H5P_DEFAULT), "open dataset", full),
+            H5Dclose};
+  }
+  bool exists(const std::string& full) const {
+    // Each parent must exist for H5Lexists on a path.
+    std::size_t at = 0;
+    while ((at = full.find('/', at + 1)) != std::string::npos)
+      if (H5Lexists(file.get(), full.substr(0, at).c_str(), H5P_DEFAULT) <= 0) return false;
+    return H5Lexists(file.get(), full.c_str(), H5P_DEFAULT) > 0;
+  }
+  std::vector<hsize_t> dims(const Handle& ds, const std::string& full) const {
+    Handle space{check_id(H5Dget_space(ds.get()), "get dataspace of", full), H5Sclose};
+    const int rank = H5Sget_simple_extent_ndims(space.get());
+    if (rank < 0) fail("get rank of", full, "");
+    std::vector<hsize_t> d(static_cast<std::size_t>(rank));
+    if (rank > 0) check(H5Sget_simple_extent_dims(space.get(), d.data(), nullptr), "get dims of", full);
+    return d;
+  }
+  std::vector<double> read_doubles(const Handle& ds, const std::string& full) const {
+    const std::vector<hsize_t> d = dims(ds, full);
+    hsize_t n = 1;
+    for (const hsize_t k : d) n *= k;
+    std::vector<double> v(n);
+    if (n > 0)
+      check(H5Dread(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), "read",
+            full);
+    return v;
+  }
+  std::vector<double> read_double_attribute(hid_t object, const std::string& full,
+                                            const char* name) const {
+    const std::string where = full + "@" + name;
+    Handle attr{check_id(H5Aopen(object, name, H5P_DEFAULT), "open attribute", where), H5Aclose};
+    Handle space{check_id(H5Aget_space(attr.get()), "get dataspace of", where), H5Sclose};
+    const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+    if (n < 0) fail("count", where, "");
+    std::vector<double> v(static_cast<std::size_t>(n));
+    if (n > 0) check(H5Aread(attr.get(), H5T_NATIVE_DOUBLE, v.data()), "read", where);
+    return v;
+  }
+  Element open_element(const std::string& full) const {
+    Element e;
+    e.path = full;
+    e.group = open_group(full);
+    e.step = open_dataset(full + "/step");
+    e.time = open_dataset(full + "/time");
+    e.value = open_dataset(full + "/value");
+    return e;
+  }
+  void adopt_grid(const measure::BinGrid& g);
+
   void write_header(const Box& box, const std::string& scene_json);
   void first_frame(const Grains& grains, const Observables& observables);
   void validate(const Grains& grains, const Observables& observables) const;
@@ -375,13 +495,15 @@ struct H5mdWriter::Impl {
   void grid_attributes(hid_t group, const std::string& group_path) const;
   void create_fields();
   void create_averages(double confidence);
+  void create_beside(const std::vector<AverageScalars>& beside);
+  void check_beside(const std::vector<AverageScalars>& beside) const;
   void flush() const { check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flush file", ""); }
   void write_sidecars(bool average) const;
   void append_vectors(const Element& e, const Grains& g, const std::vector<double>& a,
                       const std::vector<double>& b, const std::vector<double>& c);
 };
 
-void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_json) {
+Handle H5mdWriter::Impl::file_access() const {
   Handle fapl{check_id(H5Pcreate(H5P_FILE_ACCESS), "create file access list", ""), H5Pclose};
   // The 1.8 format (H5MD's recommendation) but not 1.10's: its superblock v3
   // marks the file open for writing, and a killed run would leave it unopenable
@@ -394,6 +516,11 @@ void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_jso
   if (!options.lock_file)
     check(H5Pset_file_locking(fapl.get(), false, true), "switch off file locking", "");
 #endif
+  return fapl;
+}
+
+void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_json) {
+  const Handle fapl = file_access();
   file = Handle{check_id(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()),
                          "create file", ""),
                 H5Fclose};
@@ -623,6 +750,72 @@ void H5mdWriter::Impl::create_averages(double confidence) {
   make("fraction_small_of_counts", kOne, false);
 }
 
+std::string beside_path(const AverageScalars& b) {
+  return "/fields_average/" + std::string(measure::field_name(b.field)) + "/" + b.group;
+}
+
+void H5mdWriter::Impl::check_beside(const std::vector<AverageScalars>& beside) const {
+  const std::string where = "H5mdWriter: " + path + ": write_field_average: ";
+  if (windows > 0) {
+    // Fixed by the first window: the same groups and names in the same order.
+    bool same = beside.size() == beside_elements.size();
+    for (std::size_t k = 0; same && k < beside.size(); ++k) {
+      const BesideElement& e = beside_elements[k];
+      same = beside_path(beside[k]) == e.path && beside[k].values.size() == e.names.size();
+      for (std::size_t v = 0; same && v < e.names.size(); ++v)
+        same = beside[k].values[v].name == e.names[v];
+    }
+    if (!same)
+      throw std::invalid_argument(where +
+                                  "the scalars beside the average differ from the first "
+                                  "window's; they are fixed by it");
+    return;
+  }
+  static constexpr std::string_view kTaken[] = {"t_first", "t_last",     "samples", "mean",
+                                                "sem",     "half_width", "count"};
+  for (std::size_t k = 0; k < beside.size(); ++k) {
+    const AverageScalars& b = beside[k];
+    if (!hdf5_name(b.group) ||
+        std::find(std::begin(kTaken), std::end(kTaken), b.group) != std::end(kTaken))
+      throw std::invalid_argument(where + "group name '" + b.group +
+                                  "' is empty, '.', has a '/' or is a dataset of the average");
+    for (std::size_t j = 0; j < k; ++j)
+      if (beside_path(beside[j]) == beside_path(b))
+        throw std::invalid_argument(where + beside_path(b) + " given twice");
+    for (std::size_t v = 0; v < b.values.size(); ++v) {
+      if (!hdf5_name(b.values[v].name))
+        throw std::invalid_argument(where + "scalar name '" + b.values[v].name + "' in " +
+                                    beside_path(b) + " cannot name an HDF5 dataset");
+      for (std::size_t u = 0; u < v; ++u)
+        if (b.values[u].name == b.values[v].name)
+          throw std::invalid_argument(where + "scalar '" + b.values[v].name + "' given twice in " +
+                                      beside_path(b));
+    }
+    for (const auto& n : b.attributes.numbers)
+      if (n.first.empty()) throw std::invalid_argument(where + "empty attribute name");
+    for (const auto& t : b.attributes.texts)
+      if (t.first.empty()) throw std::invalid_argument(where + "empty attribute name");
+  }
+}
+
+void H5mdWriter::Impl::create_beside(const std::vector<AverageScalars>& beside) {
+  for (const AverageScalars& b : beside) {
+    std::size_t k = 0;
+    while (k + 1 < measure::kFieldCount && measure::kAllFields[k] != b.field) ++k;
+    const AverageElement& parent = average_elements[k];
+    BesideElement e;
+    e.path = beside_path(b);
+    e.group = group(parent.group.get(), parent.path, b.group);
+    set_attributes(e.group.get(), e.path, b.attributes);
+    for (const UnitScalar& v : b.values) {
+      e.names.push_back(v.name);
+      e.values.push_back(scalar_series(e.group.get(), e.path, v.name.c_str(), H5T_IEEE_F64LE,
+                                       v.unit.empty() ? nullptr : v.unit.c_str()));
+    }
+    beside_elements.push_back(std::move(e));
+  }
+}
+
 void H5mdWriter::Impl::write_sidecars(bool average) const {
   if (!options.xdmf) return;
   const std::string h5 = xdmf::file_name(path);
@@ -657,6 +850,267 @@ void H5mdWriter::Impl::write_sidecars(bool average) const {
   xdmf::write_atomically(xdmf_average_path, xdmf::document(c));
 }
 
+// ---------------------------------------------------------------------------
+// Resuming: the layout, cutting back, reloading the writer's state
+
+void H5mdLayout::save_state(StateWriter& out) const {
+  out.u64(objects.size());
+  for (const Object& o : objects) {
+    out.str(o.path);
+    out.boolean(o.dataset);
+    out.i64(o.rows);
+    out.u64(o.attributes.size());
+    for (const std::string& a : o.attributes) out.str(a);
+  }
+}
+
+H5mdLayout H5mdLayout::restore_state(StateReader& in) {
+  H5mdLayout l;
+  const std::uint64_t n = in.u64();
+  for (std::uint64_t k = 0; k < n; ++k) {
+    Object o;
+    o.path = in.str();
+    o.dataset = in.boolean();
+    o.rows = in.i64();
+    const std::uint64_t na = in.u64();
+    for (std::uint64_t a = 0; a < na; ++a) o.attributes.push_back(in.str());
+    l.objects.push_back(std::move(o));
+  }
+  return l;
+}
+
+H5mdLayout H5mdWriter::Impl::walk() const {
+  struct Walk {
+    const Impl* self;
+    H5mdLayout layout;
+  } w{this, {}};
+  const herr_t rc = H5Lvisit(
+      file.get(), H5_INDEX_NAME, H5_ITER_INC,
+      [](hid_t group, const char* name, const H5L_info_t* info, void* data) -> herr_t {
+        auto* walk = static_cast<Walk*>(data);
+        if (info->type != H5L_TYPE_HARD) return 0;
+        const hid_t obj = H5Oopen(group, name, H5P_DEFAULT);
+        if (obj < 0) return -1;
+        H5mdLayout::Object o;
+        o.path = std::string("/") + name;
+        const H5I_type_t type = H5Iget_type(obj);
+        o.dataset = type == H5I_DATASET;
+        if (o.dataset) {
+          const hid_t space = H5Dget_space(obj);
+          hsize_t d[8], maxd[8];
+          const int rank = space >= 0 ? H5Sget_simple_extent_dims(space, d, maxd) : -1;
+          if (space >= 0) H5Sclose(space);
+          if (rank > 0 && maxd[0] == H5S_UNLIMITED) o.rows = static_cast<std::int64_t>(d[0]);
+        }
+        hsize_t idx = 0;
+        H5Aiterate2(
+            obj, H5_INDEX_NAME, H5_ITER_INC, &idx,
+            [](hid_t, const char* attr, const H5A_info_t*, void* names) -> herr_t {
+              static_cast<std::vector<std::string>*>(names)->emplace_back(attr);
+              return 0;
+            },
+            &o.attributes);
+        H5Oclose(obj);
+        walk->layout.objects.push_back(std::move(o));
+        return 0;
+      },
+      &w);
+  check(rc, "list the objects of", "/");
+  return std::move(w.layout);
+}
+
+void H5mdWriter::Impl::cut_back(const H5mdLayout& saved) {
+  std::map<std::string, const H5mdLayout::Object*> want;
+  for (const auto& o : saved.objects) want[o.path] = &o;
+  const H5mdLayout now = walk();
+  std::map<std::string, const H5mdLayout::Object*> have;
+  for (const auto& o : now.objects) have[o.path] = &o;
+  for (const auto& [p, o] : want)
+    if (!have.count(p))
+      throw std::runtime_error("H5mdWriter: " + path + ": cannot resume: " + p +
+                               " is missing from the file (it was there at the checkpoint)");
+  std::string deleted;  // the last group deleted: its members went with it
+  for (const auto& o : now.objects) {
+    if (!deleted.empty() && o.path.rfind(deleted + "/", 0) == 0) continue;
+    const auto it = want.find(o.path);
+    if (it == want.end()) {
+      check(H5Ldelete(file.get(), o.path.c_str(), H5P_DEFAULT), "delete", o.path);
+      deleted = o.path;
+      continue;
+    }
+    const H5mdLayout::Object& w = *it->second;
+    if (w.dataset != o.dataset)
+      throw std::runtime_error("H5mdWriter: " + path + ": cannot resume: " + o.path +
+                               " is not the kind of object it was at the checkpoint");
+    if (w.rows >= 0) {
+      if (o.rows < w.rows)
+        throw std::runtime_error("H5mdWriter: " + path + ": cannot resume: " + o.path + " has " +
+                                 std::to_string(o.rows) + " rows, the checkpoint counted " +
+                                 std::to_string(w.rows) + " (an older file?)");
+      if (o.rows > w.rows) {
+        const Handle ds = open_dataset(o.path);
+        std::vector<hsize_t> d = dims(ds, o.path);
+        d[0] = static_cast<hsize_t>(w.rows);
+        check(H5Dset_extent(ds.get(), d.data()), "truncate", o.path);
+      }
+    }
+    for (const std::string& a : o.attributes)
+      if (std::find(w.attributes.begin(), w.attributes.end(), a) == w.attributes.end())
+        check(H5Adelete_by_name(file.get(), o.path.c_str(), a.c_str(), H5P_DEFAULT),
+              "delete attribute", o.path + "@" + a);
+  }
+  flush();
+}
+
+// The writer's state from the file as cut back: handles, counts and times.
+void H5mdWriter::Impl::load() {
+  const std::string box_path = "/particles/all/box";
+  particles = open_group("/particles/all");
+  {
+    const Handle box_group = open_group(box_path);
+    const std::vector<double> lo = read_double_attribute(box_group.get(), box_path, "lo");
+    const Handle edges_ds = open_dataset(box_path + "/edges");
+    const std::vector<double> edges = read_doubles(edges_ds, box_path + "/edges");
+    if (lo.size() != 3 || edges.size() != 3)
+      throw std::runtime_error("H5mdWriter: " + path + ": " + box_path + " is not a 3-D box");
+    const std::string where = box_path + "@boundary";
+    Handle attr{check_id(H5Aopen(box_group.get(), "boundary", H5P_DEFAULT), "open attribute", where),
+                H5Aclose};
+    Handle type{check_id(H5Aget_type(attr.get()), "get type of", where), H5Tclose};
+    const std::size_t width = H5Tget_size(type.get());
+    std::vector<char> text(3 * width + 1, '\0');
+    check(H5Aread(attr.get(), type.get(), text.data()), "read", where);
+    for (int a = 0; a < 3; ++a) {
+      file_box.lo[a] = lo[static_cast<std::size_t>(a)];
+      file_box.hi[a] = lo[static_cast<std::size_t>(a)] + edges[static_cast<std::size_t>(a)];
+      file_box.periodic[static_cast<std::size_t>(a)] =
+          std::string(text.data() + a * width, strnlen(text.data() + a * width, width)) == "periodic";
+    }
+  }
+  if (exists("/particles/all/position")) {
+    position = open_element("/particles/all/position");
+    velocity = open_element("/particles/all/velocity");
+    angular_velocity = open_element("/particles/all/angular_velocity");
+    frame_times = read_doubles(position.time, position.path + "/time");
+    frames = frame_times.size();
+    grain_count = dims(position.value, position.path + "/value").at(1);
+    scratch.assign(3 * grain_count, 0.0);
+    observables_pending = exists("/observables");
+  }
+  auto grid_of = [&](const std::string& group_path) {
+    const Handle g = open_group(group_path);
+    const std::vector<double> x = read_double_attribute(g.get(), group_path, "x_edges");
+    const std::vector<double> y = read_double_attribute(g.get(), group_path, "y_edges");
+    if (x.size() < 2 || y.size() < 2)
+      throw std::runtime_error("H5mdWriter: " + path + ": " + group_path + " has no bin edges");
+    measure::BinGrid b;
+    b.x0 = x.front(), b.x1 = x.back(), b.y0 = y.front(), b.y1 = y.back();
+    b.nx = static_cast<int>(x.size() - 1), b.ny = static_cast<int>(y.size() - 1);
+    b.periodic_x = file_box.periodic[0], b.periodic_y = file_box.periodic[1];
+    grid = b;
+    grid_from_file = true;
+  };
+  if (exists("/fields")) {
+    grid_of("/fields");
+    for (const measure::Field f : measure::kAllFields)
+      field_elements.push_back(open_element("/fields/" + std::string(measure::field_name(f))));
+    field_times = read_doubles(field_elements[0].time, field_elements[0].path + "/time");
+    field_frames = field_times.size();
+  }
+  if (exists("/fields_average")) {
+    if (!grid) grid_of("/fields_average");
+    auto open = [&](const std::string& name, bool full) {
+      AverageElement e;
+      e.path = "/fields_average/" + name;
+      e.group = open_group(e.path);
+      e.t_first = open_dataset(e.path + "/t_first");
+      e.t_last = open_dataset(e.path + "/t_last");
+      e.samples = open_dataset(e.path + "/samples");
+      e.mean = open_dataset(e.path + "/mean");
+      if (full) {
+        e.sem = open_dataset(e.path + "/sem");
+        e.half_width = open_dataset(e.path + "/half_width");
+        e.count = open_dataset(e.path + "/count");
+      }
+      average_elements.push_back(std::move(e));
+    };
+    for (const measure::Field f : measure::kAllFields) open(std::string(measure::field_name(f)), true);
+    open("shear_rate_of_mean", false);
+    open("fraction_large_of_counts", false);
+    open("fraction_small_of_counts", false);
+    const AverageElement& e = average_elements[0];
+    const std::vector<double> first = read_doubles(e.t_first, e.path + "/t_first");
+    const std::vector<double> last = read_doubles(e.t_last, e.path + "/t_last");
+    for (std::size_t k = 0; k < first.size() && k < last.size(); ++k)
+      window_times.push_back(0.5 * (first[k] + last[k]));
+    windows = window_times.size();
+    beside_pending = windows > 0;
+  }
+  if (exists("/escapes")) {
+    EscapeElement e;
+    e.group = open_group("/escapes");
+    e.time = open_dataset("/escapes/time");
+    e.id = open_dataset("/escapes/id");
+    e.species = open_dataset("/escapes/species");
+    e.edge = open_dataset("/escapes/edge");
+    e.x = open_dataset("/escapes/x");
+    e.y = open_dataset("/escapes/y");
+    e.vx = open_dataset("/escapes/vx");
+    e.surface = open_dataset("/escapes/surface");
+    escape_rows = dims(e.time, "/escapes/time").at(0);
+    escapes = std::move(e);
+  }
+}
+
+// After reopening: the first grid written replaces the one read from the
+// file's edges, once they agree (the file keeps no periodicity of the grid).
+void H5mdWriter::Impl::adopt_grid(const measure::BinGrid& g) {
+  if (!grid_from_file) return;
+  const measure::BinGrid& f = *grid;
+  bool same = f.nx == g.nx && f.ny == g.ny;
+  for (int i = 0; same && i <= g.nx; ++i) same = f.x_edge(i) == g.x_edge(i);
+  for (int j = 0; same && j <= g.ny; ++j) same = f.y_edge(j) == g.y_edge(j);
+  if (!same)
+    throw std::invalid_argument("H5mdWriter: " + path + ": the bin grid (" + std::to_string(g.nx) +
+                                " x " + std::to_string(g.ny) + " bins) differs from the reopened file's (" +
+                                std::to_string(f.nx) + " x " + std::to_string(f.ny) + ")");
+  grid = g;
+  grid_from_file = false;
+}
+
+H5mdWriter::H5mdWriter() : impl_(std::make_unique<Impl>()) {}
+
+std::unique_ptr<H5mdWriter> H5mdWriter::reopen(const std::string& path, const H5mdLayout& layout,
+                                               const H5mdOptions& options) {
+  std::unique_ptr<H5mdWriter> w(new H5mdWriter());
+  Impl& m = *w->impl_;
+  const QuietErrors quiet;
+  m.path = path;
+  m.options = options;
+  if (options.xdmf) {
+    m.xdmf_path = xdmf::sidecar_path(path, ".xdmf");
+    m.xdmf_average_path = xdmf::sidecar_path(path, ".average.xdmf");
+  }
+  const Handle fapl = m.file_access();
+  m.file = Handle{m.check_id(H5Fopen(path.c_str(), H5F_ACC_RDWR, fapl.get()), "reopen file", ""),
+                  H5Fclose};
+  m.cut_back(layout);
+  m.load();
+  m.write_sidecars(false);
+  if (m.windows > 0) {
+    m.write_sidecars(true);
+  } else if (options.xdmf) {
+    std::error_code ec;  // a sidecar of windows that are gone
+    std::filesystem::remove(m.xdmf_average_path, ec);
+  }
+  return w;
+}
+
+H5mdLayout H5mdWriter::layout() const {
+  const QuietErrors quiet;
+  return impl_->walk();
+}
+
 H5mdWriter::H5mdWriter(const std::string& path, const Box& box, const std::string& scene_json,
                        const H5mdOptions& options)
     : impl_(std::make_unique<Impl>()) {
@@ -685,6 +1139,29 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
   if (m.broken)
     throw std::runtime_error("H5mdWriter: " + m.path +
                              ": an earlier HDF5 error left the file inconsistent; no more frames");
+  if (m.observables_pending) {
+    const QuietErrors quiet;
+    Handle root = m.open_group("/observables");
+    H5G_info_t info;
+    m.check(H5Gget_info(root.get(), &info), "count the members of", "/observables");
+    std::vector<Element> elements;
+    std::vector<std::string> names;
+    for (const auto& o : observables) {
+      const std::string full = "/observables/" + o.first;
+      if (o.first.empty() || o.first.find('/') != std::string::npos || !m.exists(full))
+        throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no observable '" +
+                                    o.first + "'");
+      elements.push_back(m.open_element(full));
+      names.push_back(o.first);
+    }
+    if (info.nlinks != observables.size())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has " +
+                                  std::to_string(info.nlinks) + " observables, the frame " +
+                                  std::to_string(observables.size()));
+    m.observable_elements = std::move(elements);
+    m.observable_names = std::move(names);
+    m.observables_pending = false;
+  }
   m.validate(grains, observables);
   const QuietErrors quiet;
   try {
@@ -717,6 +1194,7 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
   if (m.broken)
     throw std::runtime_error("H5mdWriter: " + m.path +
                              ": an earlier HDF5 error left the file inconsistent; no more fields");
+  m.adopt_grid(sample.grid);
   m.check_grid(sample.grid, "write_fields");
   const measure::BinGrid& g = m.grid ? *m.grid : sample.grid;
   for (const measure::Field f : measure::kAllFields)
@@ -746,11 +1224,13 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
   m.write_sidecars(false);
 }
 
-void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
+void H5mdWriter::write_field_average(const measure::FieldAverage& a,
+                                     const std::vector<AverageScalars>& beside) {
   Impl& m = *impl_;
   if (m.broken)
     throw std::runtime_error("H5mdWriter: " + m.path +
                              ": an earlier HDF5 error left the file inconsistent; no more windows");
+  m.adopt_grid(a.grid);
   m.check_grid(a.grid, "write_field_average");
   const std::size_t bins = a.grid.size();
   auto expect_size = [&](std::size_t size, std::string_view what) {
@@ -769,10 +1249,36 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
   expect_size(a.shear_rate_of_mean.size(), "shear_rate_of_mean");
   expect_size(a.fraction_large_of_counts.size(), "fraction_large_of_counts");
   expect_size(a.fraction_small_of_counts.size(), "fraction_small_of_counts");
+  if (m.beside_pending) {
+    // Reopened: the scalars beside the average were fixed by its first window.
+    const QuietErrors quiet;
+    std::vector<BesideElement> elements;
+    for (const AverageScalars& b : beside) {
+      BesideElement e;
+      e.path = beside_path(b);
+      if (!m.exists(e.path))
+        throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no " + e.path);
+      e.group = m.open_group(e.path);
+      for (const UnitScalar& v : b.values) {
+        if (!hdf5_name(v.name) || !m.exists(e.path + "/" + v.name))
+          throw std::invalid_argument("H5mdWriter: " + m.path + ": the reopened file has no " +
+                                      e.path + "/" + v.name);
+        e.names.push_back(v.name);
+        e.values.push_back(m.open_dataset(e.path + "/" + v.name));
+      }
+      elements.push_back(std::move(e));
+    }
+    m.beside_elements = std::move(elements);
+    m.beside_pending = false;
+  }
+  m.check_beside(beside);
   const QuietErrors quiet;
   try {
     if (!m.grid) m.grid = a.grid;
-    if (m.average_elements.empty()) m.create_averages(a.confidence);
+    if (m.average_elements.empty()) {
+      m.create_averages(a.confidence);
+      m.create_beside(beside);
+    }
     const hsize_t row = m.windows;
     const auto samples = static_cast<std::int64_t>(a.samples);
     const std::vector<double>* derived[3] = {&a.shear_rate_of_mean, &a.fraction_large_of_counts,
@@ -792,6 +1298,12 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a) {
       m.append_bins(e.half_width, row, e.path, "/half_width", H5T_NATIVE_DOUBLE,
                     a.half_width[k].data());
       m.append_bins(e.count, row, e.path, "/count", H5T_NATIVE_INT64, a.count[k].data());
+    }
+    for (std::size_t k = 0; k < m.beside_elements.size(); ++k) {
+      const BesideElement& e = m.beside_elements[k];
+      for (std::size_t v = 0; v < e.values.size(); ++v)
+        m.append(e.values[v], row, e.path, "/" + e.names[v], 0, nullptr, H5T_NATIVE_DOUBLE,
+                 &beside[k].values[v].value);
     }
     m.flush();
   } catch (...) {
@@ -823,27 +1335,132 @@ void H5mdWriter::set_observable_attributes(const std::string& name,
       throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
   const QuietErrors quiet;
   const Element& e = m.observable_elements[index];
-  const hid_t g = e.group.get();
-  // Replaces an attribute of that name, whatever its type was.
-  auto clear = [&](const std::string& key) {
-    const htri_t exists = H5Aexists(g, key.c_str());
-    m.check(exists < 0 ? -1 : 0, "look up attribute", e.path + "@" + key);
-    if (exists > 0) m.check(H5Adelete(g, key.c_str()), "delete attribute", e.path + "@" + key);
-  };
   try {
-    for (const auto& [key, value] : attributes.numbers) {
-      clear(key);
-      m.attribute(g, e.path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr, &value);
-    }
-    for (const auto& [key, value] : attributes.texts) {
-      clear(key);
-      m.string_attribute(g, e.path, key.c_str(), value);
-    }
+    m.set_attributes(e.group.get(), e.path, attributes);
     m.flush();
   } catch (...) {
     m.broken = true;
     throw;
   }
+}
+
+void H5mdWriter::set_observable_unit(const std::string& name, const std::string& unit) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent");
+  const auto it = std::find(m.observable_names.begin(), m.observable_names.end(), name);
+  if (it == m.observable_names.end())
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": no observable '" + name +
+                                "' has been written");
+  if (unit.empty()) throw std::invalid_argument("H5mdWriter: " + m.path + ": empty unit");
+  const QuietErrors quiet;
+  const Element& e =
+      m.observable_elements[static_cast<std::size_t>(it - m.observable_names.begin())];
+  try {
+    const std::string value_path = e.path + "/value";
+    m.clear_attribute(e.value.get(), value_path, "unit");
+    m.string_attribute(e.value.get(), value_path, "unit", unit);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+}
+
+void H5mdWriter::create_escapes(const EscapeTable& table) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent");
+  if (m.escapes) throw std::logic_error("H5mdWriter: " + m.path + ": /escapes exists already");
+  const std::size_t n = table.species_names.size();
+  if (table.species_diameters.size() != n || table.critical_speeds.size() != n)
+    throw std::invalid_argument("H5mdWriter: " + m.path +
+                                ": create_escapes: species names, diameters and critical speeds "
+                                "differ in number");
+  for (const auto& a : table.attributes.numbers)
+    if (a.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  for (const auto& a : table.attributes.texts)
+    if (a.first.empty())
+      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
+  const QuietErrors quiet;
+  try {
+    const std::string p = "/escapes";
+    EscapeElement e;
+    e.group = m.group(m.file.get(), "", "escapes");
+    const hid_t g = e.group.get();
+    const hsize_t species = n;
+    m.string_array_attribute(g, p, "species_names", table.species_names);
+    m.attribute(g, p, "species_diameters", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &species,
+                table.species_diameters.data());
+    m.attribute(g, p, "critical_speeds", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &species,
+                table.critical_speeds.data());
+    m.string_array_attribute(g, p, "edge_names", {"left", "right"});
+    m.set_attributes(g, p, table.attributes);
+    e.time = m.scalar_series(g, p, "time", H5T_IEEE_F64LE, kTime);
+    e.id = m.scalar_series(g, p, "id", H5T_STD_I64LE, nullptr);
+    e.species = m.scalar_series(g, p, "species", H5T_STD_I32LE, nullptr);
+    e.edge = m.scalar_series(g, p, "edge", H5T_STD_I8LE, nullptr);
+    e.x = m.scalar_series(g, p, "x", H5T_IEEE_F64LE, kLength);
+    e.y = m.scalar_series(g, p, "y", H5T_IEEE_F64LE, kLength);
+    e.vx = m.scalar_series(g, p, "vx", H5T_IEEE_F64LE, kVelocity);
+    e.surface = m.scalar_series(g, p, "surface", H5T_IEEE_F64LE, kLength);
+    m.escapes = std::move(e);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+}
+
+void H5mdWriter::append_escapes(std::span<const measure::Escape> rows) {
+  Impl& m = *impl_;
+  if (m.broken)
+    throw std::runtime_error("H5mdWriter: " + m.path +
+                             ": an earlier HDF5 error left the file inconsistent; no more escapes");
+  if (!m.escapes)
+    throw std::logic_error("H5mdWriter: " + m.path + ": append_escapes before create_escapes");
+  if (rows.empty()) return;
+  const QuietErrors quiet;
+  const EscapeElement& e = *m.escapes;
+  const hsize_t first = m.escape_rows, n = rows.size();
+  std::vector<double>& d = m.escape_doubles;
+  std::vector<std::int64_t>& ints = m.escape_ints;
+  d.resize(rows.size());
+  ints.resize(rows.size());
+  // One column at a time through the reused buffers; int32 and int8 columns
+  // are converted by HDF5 from int64 in memory.
+  auto doubles = [&](const Handle& ds, const char* leaf, auto member) {
+    for (std::size_t k = 0; k < rows.size(); ++k) d[k] = rows[k].*member;
+    m.append_rows(ds, first, n, "/escapes/", leaf, H5T_NATIVE_DOUBLE, d.data());
+  };
+  auto integers = [&](const Handle& ds, const char* leaf, auto value_of) {
+    for (std::size_t k = 0; k < rows.size(); ++k) ints[k] = value_of(rows[k]);
+    m.append_rows(ds, first, n, "/escapes/", leaf, H5T_NATIVE_INT64, ints.data());
+  };
+  using measure::Escape;
+  try {
+    doubles(e.time, "time", &Escape::time);
+    integers(e.id, "id", [](const Escape& r) { return r.id; });
+    integers(e.species, "species", [](const Escape& r) { return std::int64_t{r.species}; });
+    integers(e.edge, "edge",
+             [](const Escape& r) { return std::int64_t{r.edge == measure::Edge::left ? 0 : 1}; });
+    doubles(e.x, "x", &Escape::x);
+    doubles(e.y, "y", &Escape::y);
+    doubles(e.vx, "vx", &Escape::vx);
+    doubles(e.surface, "surface", &Escape::surface);
+    m.flush();
+  } catch (...) {
+    m.broken = true;
+    throw;
+  }
+  m.escape_rows += n;
+}
+
+std::int64_t H5mdWriter::escape_rows() const {
+  return static_cast<std::int64_t>(impl_->escape_rows);
 }
 
 std::int64_t H5mdWriter::frames() const { return static_cast<std::int64_t>(impl_->frames); }

@@ -255,15 +255,17 @@ std::size_t EscapeTracker::observe(const Grains& grains, double time) {
     const double y = grains.y[i];
     bool escaped = false;
     Edge edge = Edge::left;
+    double surface = options_.surface_left;
     if (prev >= x_left_ && x < x_left_ && y > options_.surface_left) {
       escaped = true;
       edge = Edge::left;
     } else if (prev <= x_right_ && x > x_right_ && y > options_.surface_right) {
       escaped = true;
       edge = Edge::right;
+      surface = options_.surface_right;
     }
     if (escaped) {
-      escapes_.push_back({edge, id, grains.species[i], time, x, y, grains.vx[i]});
+      escapes_.push_back({edge, id, grains.species[i], time, x, y, grains.vx[i], surface});
       ++recorded;
     }
     prev = x;
@@ -289,6 +291,49 @@ EmpiricalCdf EscapeTracker::cdf(Edge edge, std::int32_t species) const {
 double EscapeTracker::fraction_outward_faster(Edge edge, std::int32_t species, double speed) const {
   const EmpiricalCdf c = cdf(edge, species);
   return edge == Edge::left ? c.fraction_below(-speed) : c.fraction_above(speed);
+}
+
+// f64 left and right edges (checked), f64 surface left and right, u64 prev_n,
+// bool primed, f64[] prev_x, u64 escapes, each: u8 edge, i64 id, i32 species,
+// f64 time, x, y, vx, surface.
+void EscapeTracker::save_state(StateWriter& out) const {
+  out.f64(x_left_), out.f64(x_right_);
+  out.f64(options_.surface_left), out.f64(options_.surface_right);
+  out.u64(prev_n_);
+  out.boolean(primed_);
+  out.array(prev_x_);
+  out.u64(escapes_.size());
+  for (const Escape& e : escapes_) {
+    out.u8(static_cast<std::uint8_t>(e.edge));
+    out.i64(e.id);
+    out.put(e.species);
+    out.f64(e.time), out.f64(e.x), out.f64(e.y), out.f64(e.vx), out.f64(e.surface);
+  }
+}
+
+void EscapeTracker::restore_state(StateReader& in) {
+  const double left = in.f64(), right = in.f64();
+  if (left != x_left_ || right != x_right_)
+    in.fail("the escape tracker's edges " + std::to_string(left) + ", " + std::to_string(right) +
+            " differ from this run's " + std::to_string(x_left_) + ", " +
+            std::to_string(x_right_));
+  const double surface_left = in.f64(), surface_right = in.f64();
+  set_surface(surface_left, surface_right);
+  prev_n_ = in.u64();
+  primed_ = in.boolean();
+  prev_x_ = in.array<double>();
+  const std::uint64_t n = in.u64();
+  escapes_.clear();
+  for (std::uint64_t k = 0; k < n; ++k) {
+    Escape e;
+    const std::uint8_t edge = in.u8();
+    if (edge > 1) in.fail("an escape's edge is " + std::to_string(edge));
+    e.edge = edge == 0 ? Edge::left : Edge::right;
+    e.id = in.i64();
+    e.species = in.get<std::int32_t>();
+    e.time = in.f64(), e.x = in.f64(), e.y = in.f64(), e.vx = in.f64(), e.surface = in.f64();
+    escapes_.push_back(e);
+  }
 }
 
 }  // namespace granflow::measure

@@ -39,6 +39,7 @@
 #include <vector>
 
 #include "granflow/scene.hpp"
+#include "granflow/state_io.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow::measure {
@@ -147,6 +148,10 @@ inline constexpr std::array<Field, kFieldCount> kAllFields{
 
 // Short snake_case name ("solids_fraction", "Ty_minus_Tx"): for files and logs.
 std::string_view field_name(Field f);
+// Its unit in the reduced units, as the output file spells it: "1" (counts,
+// fractions, solids fraction), "sqrt(g d_p)" (u_x, u_y, u_z, S), "g d_p"
+// (temperatures), "sqrt(g/d_p)" (shear rate).
+const char* field_unit(Field f);
 
 struct FieldSample {
   BinGrid grid;
@@ -252,6 +257,12 @@ class FieldAverager {
 
   // The window's statistics; confidence in (0, 1), two-sided (Student's t).
   FieldAverage average(double confidence = 0.95) const;
+
+  // Checkpoints: the partial window (sample count, first and last times, and
+  // per field and bin the Welford count, mean and M2), bit for bit.
+  // restore_state() throws StateError when the saved grid differs.
+  void save_state(StateWriter& out) const;
+  void restore_state(StateReader& in);
 
  private:
   BinGrid grid_;
