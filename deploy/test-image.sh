@@ -28,6 +28,7 @@
 #   --no-compose  skip step 5
 # env: GRANFLOW_IMAGE (default localhost/granflow:latest)
 # Exit 0 when every check passed; each check prints one `ok`/`FAIL` line.
+# (No `producer | grep -q`: with pipefail, grep's early exit fails the producer.)
 set -uo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)
@@ -111,7 +112,7 @@ podman volume create "$VOLUME" >/dev/null
 size=$(podman image inspect "$IMAGE" --format '{{.Size}}')
 log "image $IMAGE: $size bytes ($(awk -v s="$size" 'BEGIN { printf "%.1f MB", s / 1e6 }'))"
 hc=$(podman image inspect "$IMAGE" --format '{{if .Config.Healthcheck}}{{json .Config.Healthcheck.Test}}{{end}}' 2>/dev/null)
-if printf '%s' "$hc" | grep -q 'health'; then ok "image HEALTHCHECK: $hc"; else fail "image has no HEALTHCHECK ($hc)"; fi
+if [[ $hc == *health* ]]; then ok "image HEALTHCHECK: $hc"; else fail "image has no HEALTHCHECK ($hc)"; fi
 
 # Starts the container, waits until SERVING; sets $port and $startup.
 start_container() {
@@ -196,7 +197,7 @@ for i in $(seq 600); do
   lstate=$(G get "$long" | awk '$1 == "state" { print $2 }')
   lprog=$(G get "$long" | awk '$1 == "progress" { $1 = ""; print }')
   case "$lstate" in QUEUED|RUNNING) ;; *) break ;; esac
-  if [ "$lstate" = RUNNING ] && printf '%s' "$lprog" | grep -q '^ *flow'; then long_flow=1; break; fi
+  if [ "$lstate" = RUNNING ] && [[ $lprog =~ ^\ *flow ]]; then long_flow=1; break; fi
   sleep 0.2
 done
 if [ $long_flow -eq 1 ]; then
@@ -214,12 +215,12 @@ if [ "$code" = 0 ] && awk -v s="$stop_s" -v m="$STOP_TIMEOUT" 'BEGIN { exit !(s 
 else
   fail "podman stop: exit code $code after $stop_s s (a kill after $STOP_TIMEOUT s is 137)"
 fi
-if podman logs "$NAME" 2>&1 | grep -q "SIGTERM: not serving"; then
-  ok "server log: $(podman logs "$NAME" 2>&1 | grep -m1 'SIGTERM' | sed 's/^\[[^]]*\] //')"
+podman logs "$NAME" > "$work/server-1.log" 2>&1
+if grep -q "SIGTERM: not serving" "$work/server-1.log"; then
+  ok "server log: $(grep -m1 'SIGTERM' "$work/server-1.log" | sed 's/^\[[^]]*\] //')"
 else
   fail "the server's log does not show the SIGTERM shutdown"
 fi
-podman logs "$NAME" > "$work/server-1.log" 2>&1
 podman rm "$NAME" >/dev/null
 
 # ---------------------------------------------------------------------------
@@ -244,6 +245,18 @@ if [ $long_flow -eq 1 ]; then
   lattempts=$(G get "$long" | awk '$1 == "attempts" { print $2 }')
   if [ $lrc -eq 0 ] && [ "$lstate" = SUCCEEDED ] && [ "${lattempts:-0}" -ge 2 ]; then
     ok "long job $long resumed after the restart and SUCCEEDED (attempts $lattempts)"
+    # Its engine log: a checkpoint written in the first container's start,
+    # and the second start resumed from it (not "starting afresh").
+    podman exec "$NAME" cat "/var/lib/granflow/jobs/$long/engine.log" > "$work/long-engine.log" 2>/dev/null
+    cp_line=$(awk '/^--- granflow-server: start 1 /{s=1} /^--- granflow-server: start 2 /{s=0} s && /checkpoint at step/ {l=$0} END {print l}' "$work/long-engine.log")
+    if [ -n "$cp_line" ] && awk '/^--- granflow-server: start 2 /{s=1} s && /starting afresh/ {f=1} END {exit f}' "$work/long-engine.log"; then
+      ok "long job: checkpointed on SIGTERM ($(printf '%s' "$cp_line" | sed 's/^\[[^]]*\] //; s/^\[[^]]*\] //')), resumed from it"
+    else
+      fail "long job: no checkpoint before the stop, or the second start began afresh (see its engine.log)"
+    fi
+    grep -q "job $long stopped for the shutdown" "$work/server-1.log" \
+      && ok "server log: $(grep -m1 "job $long stopped for the shutdown" "$work/server-1.log" | sed 's/^\[[^]]*\] //; s/^\[[^]]*\] //')" \
+      || fail "the first server's log does not show job $long stopped for the shutdown"
   else
     fail "long job $long after the restart: $lstate, attempts $lattempts (watch exit $lrc): $(G get "$long" | awk '$1 == "error" { $1 = ""; print; exit }')"
   fi
