@@ -66,8 +66,9 @@ render() {  # render DIR [RENDERER] > stdout
 }
 renderer_version() {
   case "$1" in
-    kubectl) echo "kubectl $(kubectl version --client 2>/dev/null | grep -i kustomize || kubectl version --client --short 2>/dev/null | head -n1)" ;;
-    kustomize) "$val/node_modules/.bin/kustomize" version --short 2>/dev/null || "$val/node_modules/.bin/kustomize" version ;;
+    kubectl) echo "kubectl kustomize ($(kubectl version --client 2>/dev/null | grep -i -m1 'kustomize version' \
+                 || kubectl version --client 2>/dev/null | grep -o -m1 'GitVersion:"[^"]*"'))" ;;
+    kustomize) echo "npm kustomize ($("$val/node_modules/.bin/kustomize" version 2>/dev/null | grep -o -m1 'kustomize/v[0-9.]*'))" ;;
   esac
 }
 [ "$renderer" != all ] || [ $self_test -eq 0 ] || renderer=kubectl
