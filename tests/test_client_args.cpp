@@ -190,8 +190,8 @@ TEST(ClientArgs, FlagsBelongToTheirCommands) {
   EXPECT_EQ(refusal({"get", "j1", "--bogus"}), "--bogus: unknown option of 'get'");
   EXPECT_EQ(refusal({"--depth", "3", "submit"}), "--depth: goes after the command");
   EXPECT_EQ(refusal({"frobnicate"}),
-            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, fetch)");
-  EXPECT_EQ(refusal({}), "no command given (commands: submit, watch, get, list, cancel, fetch)");
+            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, fetch, health)");
+  EXPECT_EQ(refusal({}), "no command given (commands: submit, watch, get, list, cancel, fetch, health)");
   EXPECT_EQ(refusal({"watch"}), "watch: missing the job ID");
   EXPECT_EQ(refusal({"cancel", "a", "b"}), "cancel: unexpected argument 'b'");
   EXPECT_EQ(refusal({"list", "--watch"}), "--watch: not an option of 'list'");
@@ -237,7 +237,7 @@ TEST(ClientArgs, ListFetchAndHelp) {
   EXPECT_NE(help_text().find("7  FAILED_PRECONDITION"), std::string::npos);
   EXPECT_NE(help_text("fetch").find("granflow fetch ID -o FILE"), std::string::npos);
   EXPECT_EQ(refusal({"help", "nope"}),
-            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, fetch)");
+            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, fetch, health)");
 }
 
 TEST(ClientArgs, DoubleDashEndsOptions) {
@@ -270,4 +270,16 @@ TEST(ClientSceneJson, MisspeltFieldsAndWrongTypesAreErrors) {
 }
 
 }  // namespace
+}  // namespace granflow::client
+
+namespace granflow::client {
+TEST(ClientArgs, Health) {
+  const Invocation plain = parse({"health"});
+  EXPECT_EQ(plain.command, Command::kHealth);
+  EXPECT_EQ(plain.health_service, "");
+  EXPECT_EQ(parse({"health", "--service", "granflow.v1.Granflow"}).health_service,
+            "granflow.v1.Granflow");
+  EXPECT_EQ(refusal({"health", "extra"}), "health: unexpected argument 'extra'");
+  EXPECT_NE(refusal({"get", "j1", "--service", "x"}), "");  // --service is health's alone
+}
 }  // namespace granflow::client
