@@ -8,9 +8,15 @@ foreach(src ${granflow_test_sources})
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${name} PRIVATE granflow_engine granflow_scenefile granflow_warnings
                                         HDF5::HDF5 GTest::gtest GTest::gtest_main)
+  if(name MATCHES "^test_server_")
+    target_link_libraries(${name} PRIVATE granflow_server_lib)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
+# The client's tests link its libraries too (client/CMakeLists.txt).
+target_link_libraries(test_client_args PRIVATE granflow_client_args)
+target_link_libraries(test_client_streams PRIVATE granflow_client_streams)
 
 # test_engine_cli runs the engine binary as the server does (a child process
 # with a report pipe, killed and resumed).
@@ -172,3 +178,4 @@ if(GRANFLOW_PVPYTHON)
   set_tests_properties(paraview_opens_cli_output PROPERTIES FIXTURES_REQUIRED cli_output
                        ENVIRONMENT "QT_QPA_PLATFORM=offscreen" TIMEOUT 120)
 endif()
+add_subdirectory(server)
