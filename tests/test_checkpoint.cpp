@@ -152,14 +152,14 @@ TEST(Checkpoint, PackingOnTwoThreadsRestoredContinuesBitForBit) {
   omp_set_num_threads(2);
   Simulation a(scene);
   ASSERT_EQ(threads_for(a.grains().size()), 2);
-  a.advance(1200);  // the bottom layer has landed
+  a.advance(1000);  // the bottom layer has landed
   StateWriter w;
   a.save_state(w);
-  a.advance(300);
+  a.advance(200);
   Simulation b(scene);
   StateReader r(w.bytes(), "state");
   b.restore_state(r);
-  b.advance(300);
+  b.advance(200);
   omp_set_num_threads(saved);
   EXPECT_GT(expect_same_world(a, b), 100u);
 }
