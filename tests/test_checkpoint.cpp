@@ -140,6 +140,31 @@ TEST(Checkpoint, PackingRestoredContinuesBitForBit) {
   EXPECT_FALSE(same_bits(before.y, a.grains().y));
 }
 
+// Saved at a step that rebuilt the lists (as a SIGTERM checkpoint is), the
+// save needs no rebuild: the saving run equals one that never saved, and the
+// restored run equals both.
+TEST(Checkpoint, SavedWhereTheListsAreFreshChangesNothing) {
+  const Scene scene = packing();
+  Simulation a(scene), b(scene);
+  a.advance(1500);
+  b.advance(1500);
+  while (!b.lists_fresh()) b.step();
+  const std::int64_t saved_at = b.step_index();
+  EXPECT_LT(saved_at, 1500 + 500) << "the lists should rebuild within a few hundred steps";
+  const long rebuilds = b.neighbor_rebuilds();
+  StateWriter w;
+  b.save_state(w);
+  EXPECT_EQ(b.neighbor_rebuilds(), rebuilds) << "no rebuild of its own";
+  a.advance(saved_at - 1500 + 2000);
+  b.advance(2000);
+  expect_same_world(a, b);
+  Simulation c(scene);
+  StateReader r(w.bytes(), "state");
+  c.restore_state(r);
+  c.advance(2000);
+  EXPECT_GT(expect_same_world(a, c), 100u);
+}
+
 // Two threads (enough grains for threads_for to give them): the force sums
 // go through per-thread buffers; the same thread count restores bit for bit.
 TEST(Checkpoint, PackingOnTwoThreadsRestoredContinuesBitForBit) {

@@ -330,11 +330,9 @@ TEST_F(EngineCli, ResumedFromACheckpointWhileSettlingEqualsTheRunNeverKilled) {
   expect_same_file(path("a.h5"), path("b.h5"));
 }
 
-// SIGTERM: a checkpoint at the next step, finished{interrupted}, exit 75; the
-// checkpoint resumes to the end. (The resumed run is not bitwise the run
-// never stopped: the checkpoint's rebuild at an unscheduled step changes the
-// last bits. Before it the two are the same run, so the frames written
-// before the signal must be equal.)
+// SIGTERM: a checkpoint at the first step after it that rebuilt the
+// neighbour lists, finished{interrupted}, exit 75; the checkpoint resumes to
+// the end, and the file equals that of the run never stopped.
 TEST_F(EngineCli, SigtermCheckpointsAndExits75AndTheCheckpointResumes) {
   const Result a = run(run_args(path("a.h5")));
   ASSERT_EQ(a.status, 0) << a.log;
@@ -360,22 +358,16 @@ TEST_F(EngineCli, SigtermCheckpointsAndExits75AndTheCheckpointResumes) {
   EXPECT_FALSE(last.finished().ok());
   const EngineReport& before = reports[reports.size() - 2];
   ASSERT_TRUE(before.has_checkpointed()) << "the checkpoint comes before finished";
-  EXPECT_EQ(before.checkpointed().step(), 1500u) << "at the step boundary it stopped at";
+  const std::uint64_t stopped = before.checkpointed().step();
+  EXPECT_GE(stopped, 1500u);
+  EXPECT_LT(stopped, 1700u) << "the lists are rebuilt every few tens of steps here";
   EXPECT_TRUE(fs::exists(path("b.ckpt")));
 
   const Result b = run(run_args(path("b.h5")) +
                        std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--resume"});
   ASSERT_EQ(b.status, 0) << b.log;
-  EXPECT_EQ(b.reports.front().started().resumed_step(), 1500u);
-  const auto da = testing::dump_h5(path("a.h5")), db = testing::dump_h5(path("b.h5"));
-  EXPECT_EQ(da.at("/particles/all/position/step"), db.at("/particles/all/position/step"));
-  EXPECT_EQ(da.at("/fields_average/ux/samples"), db.at("/fields_average/ux/samples"));
-  // Frames 0..14 (steps 10 .. 1410) were written before the signal: equal.
-  const std::string& pa = da.at("/particles/all/position/value");
-  const std::string& pb = db.at("/particles/all/position/value");
-  ASSERT_EQ(pa.size(), pb.size());
-  const std::size_t header = pa.find(':') + 1, frame = 200 * 3 * sizeof(double);
-  EXPECT_EQ(pa.substr(header, 15 * frame), pb.substr(header, 15 * frame));
+  EXPECT_EQ(b.reports.front().started().resumed_step(), stopped);
+  expect_same_file(path("a.h5"), path("b.h5"));
 }
 
 // The server died: the read end of the report pipe is closed. The run must

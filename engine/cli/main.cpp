@@ -46,14 +46,14 @@
 //                          to the checkpoint (frames written after it are
 //                          dropped and recomputed). A run resumed with the same
 //                          flags and thread count writes the same file, bit for
-//                          bit, as a run never stopped, when the checkpoint it
-//                          resumed from was a scheduled one (see "Checkpoints"
-//                          below; a SIGTERM checkpoint is exact to round-off).
+//                          bit, as a run never stopped (see "Checkpoints" below).
 //   --debug-stop-at-step N raise SIGSTOP after step N's work (tests use it to
 //                          kill the engine at a known point).
-// SIGTERM or SIGINT: at the next step boundary the engine writes a checkpoint
-// (with --checkpoint), flushes the file, reports finished {interrupted} and
-// exits with 75.
+// SIGTERM or SIGINT: the engine writes a checkpoint (with --checkpoint) at
+// the first step boundary where the last step rebuilt the neighbour lists
+// (tens of steps while grains move; at most 5 s of wall time later, then at
+// the next boundary), flushes the file, reports finished {interrupted} and
+// exits with 75. Without --checkpoint it stops at the next step boundary.
 //
 // Checkpoints (format: granflow/state_io.hpp; sections written by
 // write_checkpoint() below): META (the scene's hash and name, the
@@ -62,11 +62,13 @@
 // boundaries, inserts, neighbour counters, tangential history by grain id),
 // CHAN (the channel protocol's phase and counters), MEAS (the flow
 // measurements: the window's partial averages, the window's end, the exit
-// series for the fit, the escape tracker and its counts). Saving rebuilds the
-// neighbour lists, so a scheduled checkpoint is part of every attempt's
-// trajectory and a resumed run repeats the uninterrupted one exactly; an
-// unscheduled one (SIGTERM) adds a rebuild the uninterrupted run never did,
-// and the run resumed from it departs from that run in the last bits.
+// series for the fit, the escape tracker and its counts). A resumed run
+// rebuilds the neighbour lists from the saved grains; to get the very lists
+// the saving run had, a checkpoint is taken where the lists were built at the
+// current positions: a scheduled checkpoint rebuilds them first unless the
+// step just did (so the schedule is part of every attempt's trajectory), and
+// a SIGTERM checkpoint waits for a step that rebuilt them. Either way the
+// resumed run repeats the uninterrupted one (with the same schedule) exactly.
 // A checkpoint of another scene, or of other measurement flags, is refused
 // (exit 2); a damaged one is an error (exit 1). An exclusive lock on
 // PATH.lock, held while the run lives, keeps two engines off one checkpoint
@@ -505,6 +507,7 @@ class ChannelMeasurements {
 constexpr int kExitFailed = 1, kExitUsage = 2, kExitInterrupted = 75;  // EX_TEMPFAIL
 constexpr std::uint32_t kRunStateVersion = 1;  // of the META / RUN / MEAS sections
 constexpr double kProgressSeconds = 2.0;       // at least this often between events
+constexpr double kStopWaitSeconds = 5.0;       // after a signal, for a neighbour rebuild
 
 // A command line or checkpoint that does not fit the run: exit 2.
 class UsageError : public std::runtime_error {
@@ -644,7 +647,7 @@ class Run {
     phase_wall_ = wall(), phase_step_ = step_, last_progress_ = wall();
 
     for (;;) {
-      if (g_stop_signal != 0) return interrupt();
+      if (g_stop_signal != 0 && ready_to_stop()) return interrupt();
       if (phase_ == Phase::flow && flow_step() >= total_) break;
       sim_->step();
       ++step_;
@@ -813,6 +816,26 @@ class Run {
     f.set_error(error);
     f.set_interrupted(interrupted);
     reporter_.send(r);
+  }
+
+  // After SIGTERM / SIGINT, whether to stop at this step boundary. With
+  // checkpoints: where the last step rebuilt the neighbour lists (or a
+  // checkpoint was just written), since a checkpoint there needs no rebuild of
+  // its own and the run resumed from it repeats the uninterrupted one bit for
+  // bit; rebuilds come every few to a few hundred steps while grains move. A
+  // bed at rest may not rebuild for long: after kStopWaitSeconds the run
+  // stops at the next boundary all the same (its checkpoint's rebuild then
+  // makes the resumed run depart from the uninterrupted one in the last bits).
+  bool ready_to_stop() {
+    if (!checkpointing() || last_checkpoint_step_ == step_ || sim_->lists_fresh()) return true;
+    if (stop_requested_at_ < 0.0) {
+      stop_requested_at_ = wall();
+      spdlog::info("signal at step {}: stopping at the next neighbour-list rebuild", step_);
+    }
+    if (wall() - stop_requested_at_ < kStopWaitSeconds) return false;
+    spdlog::warn("no neighbour-list rebuild within {} s: stopping at step {} without one",
+                 kStopWaitSeconds, step_);
+    return true;
   }
 
   // SIGTERM / SIGINT at a step boundary: checkpoint, close the file, report.
@@ -1020,6 +1043,7 @@ class Run {
   double phase_wall_ = 0.0, last_progress_ = 0.0;
   std::int64_t phase_step_ = 0;
   bool finished_ = false;
+  double stop_requested_at_ = -1.0;  // wall time of the first stop signal seen
 };
 
 int run(const std::string& json, const RunOptions& options) {

@@ -18,6 +18,7 @@ double seconds_since(Clock::time_point t0) {
 void Simulation::step() {
   auto t0 = Clock::now();
   first_half_kick_drift();
+  lists_fresh_ = false;
   times_.integrate += seconds_since(t0);
 
   t0 = Clock::now();
@@ -44,6 +45,7 @@ void Simulation::rebuild_neighbors() {
   for (auto& t : terms_) t->stash(grains_);
   search_->rebuild(grains_);
   for (auto& t : terms_) t->rebuild(grains_, *search_);
+  lists_fresh_ = true;
 }
 
 void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
@@ -60,6 +62,7 @@ void Simulation::remove_grains(const std::vector<char>& drop) {
   for (auto& t : terms_) t->remap_stash(new_of_old, grains_.size());
   search_->rebuild(grains_);
   for (auto& t : terms_) t->rebuild(grains_, *search_);
+  lists_fresh_ = true;
   compute_forces();
 }
 

@@ -44,7 +44,7 @@ constexpr DoubleArray kDoubleArrays[] = {
 }  // namespace
 
 void Simulation::save_state(StateWriter& out) {
-  rebuild_neighbors();
+  if (!lists_fresh_) rebuild_neighbors();
   const Grains& g = grains_;
   out.u64(g.size());
   out.u64(g.index_of_id.size());
@@ -181,6 +181,7 @@ void Simulation::restore_state(StateReader& in) {
   search_->rebuild(grains_, /*allow_sort=*/false);
   search_->set_counters(c);
   for (auto& t : terms_) t->rebuild(grains_, *search_);
+  lists_fresh_ = true;
   step_ = step;
   time_ = time;
 }

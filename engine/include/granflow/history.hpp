@@ -4,6 +4,7 @@
 // or a negative code for a boundary feature.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -12,6 +13,14 @@
 #include "granflow/vec.hpp"
 
 namespace granflow {
+
+// Whether a contact's stored displacement is kept by a stash: anything but +0
+// in every component, bit for bit. (A -0 is kept, so that a list restored
+// from a checkpoint holds the very bits the saved list held.)
+inline bool carries_history(double x, double y, double z) {
+  return x != 0.0 || y != 0.0 || z != 0.0 || std::signbit(x) || std::signbit(y) ||
+         std::signbit(z);
+}
 
 class HistoryStash {
  public:

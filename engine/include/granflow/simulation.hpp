@@ -87,14 +87,19 @@ class Simulation {
   // neighbour search's rebuild and wrap counters, and every contact term's
   // tangential history by grain id.
   //
-  // save_state() first rebuilds the neighbour lists (without recomputing
-  // forces), so that restore_state(), rebuilding at the same state, gets the
-  // same grain order and the same lists. The rebuild changes the trajectory
-  // in its last bits (a wrap, a reorder, other list entries), so a run that
-  // is to match a resumed one must save at the same steps: a schedule of
-  // step counts does that. With the same thread count a restored run is then
+  // restore_state() rebuilds the lists at the saved positions, in the saved
+  // grain order, so it gets the lists the saving run had only if those were
+  // built at these very positions: when lists_fresh() (the last step rebuilt
+  // them, or a protocol change did). Otherwise save_state() first rebuilds
+  // them (without recomputing forces). That rebuild changes the trajectory in
+  // its last bits (a wrap, a reorder, other list entries), so a run that is
+  // to match a resumed one must save at the same steps: a schedule of step
+  // counts does that; or save only where lists_fresh(), which changes
+  // nothing. Either way, with the same thread count a restored run is
   // bitwise identical to one that never stopped (tests/test_checkpoint.cpp).
   void save_state(StateWriter& out);
+  // The neighbour lists were built at the current positions (no drift since).
+  bool lists_fresh() const { return lists_fresh_; }
   // Into a Simulation freshly built from the same scene (its own grains are
   // replaced); throws StateError when the state does not fit the scene (grain
   // or species counts, time step, contact terms).
@@ -112,6 +117,7 @@ class Simulation {
   double dt_;
   double time_ = 0.0;
   std::int64_t step_ = 0;
+  bool lists_fresh_ = false;
   bool frictional_ = false;
   double max_diameter_ = 1.0;
   BoundaryState boundary_;

@@ -63,7 +63,7 @@ class StaticBodyTerm final : public ContactTerm {
     out.begin(g.size());
     if constexpr (kFriction) {
       for (std::size_t k = 0; k < grain_.size(); ++k)
-        if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
+        if (carries_history(hx_[k], hy_[k], hz_[k]))
           out.add(g.id[grain_[k]], -1 - geo_.key(feature_[k]), Vec3(hx_[k], hy_[k], hz_[k]));
     }
     out.seal();

@@ -108,7 +108,7 @@ class PairTerm final : public ContactTerm {
     if constexpr (kFriction) {
       for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
         for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
-          if (hx_[k] != 0.0 || hy_[k] != 0.0 || hz_[k] != 0.0)
+          if (carries_history(hx_[k], hy_[k], hz_[k]))
             out.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
     }
     out.seal();
