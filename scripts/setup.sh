@@ -11,6 +11,7 @@ packages=(
   libprotobuf-dev protobuf-compiler
   libgrpc++-dev protobuf-compiler-grpc
   libsqlite3-dev libssl-dev
+  procps  # pgrep, for the server tests
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
   # ParaView and its pvpython (python3-paraview), for the test that opens the
