@@ -2,6 +2,7 @@
 // periodic wrap, the inserts and their coating, and the discharge rate.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <set>
@@ -66,6 +67,58 @@ TEST(Channel, ClosedPlateHoldsTheBedAndTheFlowKeepsEveryGrain) {
   sim.advance(100000);  // 10 time units of flow
   EXPECT_GT(protocol.discharged(), 100) << "grains must leave through the slot";
   expect_all_grains_accounted(sim, n);
+}
+
+// The fill (2400 grains at solids fraction 0.25 over 16 x 3: 59 high) starts
+// above H = 30. The roof closes at the first check at which every grain is
+// below H - d: the box takes the height H, periodic, slot still closed, so the
+// closed plate is floor and roof. From then on no grain crosses H: the roof
+// turns back what the last of the fill splashes up (without it a grain passing
+// H would wrap to the bottom and the wrap counter would count it).
+TEST(Channel, RoofClosesOnceTheFillIsBelowHAndNothingCrossesIt) {
+  Simulation sim(small_channel());
+  ChannelProtocol protocol(sim);
+  const double H = 30.0, d = 1.0;
+  ASSERT_FALSE(protocol.covered());
+  ASSERT_GT(sim.scene().box.hi.y(), H) << "the fill must start above H for this test";
+  auto top = [&] {
+    return *std::max_element(sim.grains().y.begin(), sim.grains().y.end());
+  };
+  SettleReport rep;
+  bool settled = false;
+  int open_checks = 0, covered_checks = 0;
+  // The fill lands and splashes within ~5 time units of the roof closing: 20
+  // checks (5 time units) of it, or the whole settling if that is shorter.
+  while (!settled && covered_checks < 20) {
+    sim.advance(protocol.settle_check_steps());
+    const double top_before = top();
+    const bool was = protocol.covered();
+    settled = protocol.settle_check(rep);
+    EXPECT_EQ(rep.covered, protocol.covered());
+    if (!protocol.covered()) {
+      EXPECT_GE(top_before, H - d) << "the roof must close once every grain is below H - d";
+      EXPECT_FALSE(settled);
+      ++open_checks;
+      continue;
+    }
+    if (!was) {
+      EXPECT_LT(top_before, H - d);
+      EXPECT_DOUBLE_EQ(sim.scene().box.hi.y(), H);
+      EXPECT_TRUE(sim.scene().box.periodic[1]);
+      EXPECT_FALSE(sim.boundary_state().slot_open);
+    }
+    ++covered_checks;
+    for (double y : sim.grains().y) {
+      ASSERT_GT(y, 0.0) << "a grain passed the closed plate";
+      ASSERT_LT(y, H) << "a grain passed the roof";
+    }
+  }
+  EXPECT_GT(open_checks, 0);
+  EXPECT_GT(covered_checks, 1);
+  const auto& wraps = sim.neighbor_search().wrap_counts()[1];
+  EXPECT_EQ(wraps[0], 0) << "a grain crossed the closed plate or the roof";
+  EXPECT_EQ(wraps[1], 0) << "a grain crossed the closed plate or the roof";
+  expect_all_grains_accounted(sim, 2400);
 }
 
 // Beverloo's law for a slot of width d_E and length B (the 2-D form, e.g.

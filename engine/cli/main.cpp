@@ -678,7 +678,11 @@ class Run {
 
   void settle_check() {
     SettleReport rep;
+    const bool was_covered = channel_->covered();
     const bool settled = channel_->settle_check(rep);
+    if (rep.covered && !was_covered)
+      spdlog::info("settle t {:.4g}: the fill is below H - d; roof closed (height {} periodic)",
+                   sim_->time(), scene().channel->height);
     progress(rep.kinetic_per_grain * static_cast<double>(rep.grains));
     if (sim_->time() >= next_settle_log_) {
       next_settle_log_ = sim_->time() + 5.0;

@@ -121,18 +121,31 @@ std::int64_t ChannelProtocol::settle_check_steps() const {
   return std::max<std::int64_t>(1, std::llround(spec_.settle_check_interval / sim_.dt()));
 }
 
-bool ChannelProtocol::settle_check(SettleReport& rep) const {
+bool ChannelProtocol::covered() const { return sim_.scene().box.periodic[1]; }
+
+void ChannelProtocol::cover() {
+  Box box = sim_.scene().box;
+  box.hi.y() = box.lo.y() + spec_.height;
+  box.periodic[1] = true;
+  sim_.set_boundaries(box, sim_.boundary_state());
+}
+
+bool ChannelProtocol::settle_check(SettleReport& rep) {
   const Scene& s = sim_.scene();
   const double d = largest_diameter(s);
   rep.threshold = spec_.settle_kinetic_energy * settle_energy_unit(s);
   rep.grains = sim_.grains().size();
-  rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
   rep.time = sim_.time() - settle_start_;
-  // Settled: quiet on average, and no stray grain still above the channel
-  // height (it would land inside the bed when y becomes periodic).
-  const Grains& g = sim_.grains();
-  const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
-  if (rep.kinetic_per_grain < rep.threshold && top < spec_.height - d) {
+  // The roof closes once no grain is within one diameter of H (none would
+  // land inside the bed when y becomes periodic, or touch the roof at once).
+  if (!covered()) {
+    const Grains& g = sim_.grains();
+    const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
+    if (top < spec_.height - d) cover();
+  }
+  rep.covered = covered();
+  rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
+  if (rep.covered && rep.kinetic_per_grain < rep.threshold) {
     rep.bed_height = bed_height(sim_);
     return true;
   }
@@ -141,8 +154,10 @@ bool ChannelProtocol::settle_check(SettleReport& rep) const {
         "channel.settle_max_time: the bed did not settle within " +
         std::to_string(spec_.settle_max_time) + ": mean kinetic energy per grain " +
         std::to_string(rep.kinetic_per_grain) + " (criterion " + std::to_string(rep.threshold) +
-        ", channel.settle_kinetic_energy x m g d of a large grain), "
-        "or a grain is still above the channel height less one diameter");
+        ", channel.settle_kinetic_energy x m g d of a large grain)" +
+        (rep.covered ? std::string()
+                     : std::string("; the fill never came down below the channel height less one "
+                                   "diameter, where the roof closes")));
   return false;
 }
 
@@ -192,12 +207,10 @@ void ChannelProtocol::open() {
     throw std::runtime_error("channel.height: the settled bed reaches y = " + std::to_string(top) +
                              ", above the channel height H = " + std::to_string(spec_.height) +
                              "; raise the height or use fewer grains");
-  Box box = sim_.scene().box;
-  box.hi.y() = box.lo.y() + spec_.height;
-  box.periodic = {false, true, true};
+  if (!covered()) cover();
   BoundaryState state = sim_.boundary_state();
   state.slot_open = true;
-  sim_.set_boundaries(box, state);
+  sim_.set_boundaries(sim_.scene().box, state);
   sim_.reset_clock();
   wraps_at_open_ = sim_.neighbor_search().wrap_counts()[1][0];
   mass_at_open_ = sim_.neighbor_search().wrap_masses()[1][0];

@@ -1,5 +1,7 @@
 // The channel scene of the paper and its protocol: fill with the slot closed,
-// settle, place the inserts, make the height periodic and open the slot, flow.
+// close the roof once the fill has come down below H (the height becomes
+// periodic, the closed plate is floor and roof), settle, place the inserts,
+// open the slot, flow.
 #pragma once
 
 #include <cstdint>
@@ -40,6 +42,7 @@ struct SettleReport {
   double threshold = 0.0;           // the criterion, absolute
   double bed_height = 0.0;          // settled bed height [d_p]
   std::size_t grains = 0;
+  bool covered = false;             // the roof is closed (see ChannelProtocol::settle_check)
 };
 
 // The unit of the settling criterion and of kinetic energy per grain in
@@ -48,7 +51,7 @@ struct SettleReport {
 double settle_energy_unit(const Scene& scene);
 
 enum class ChannelPhase : std::uint8_t {
-  settling,  // slot closed, until settled
+  settling,  // slot closed, until settled (the roof closes on the way)
   flowing,   // after open(): height periodic, slot open
 };
 
@@ -58,26 +61,42 @@ class ChannelProtocol {
   // one restored from a checkpoint (then restore_state() follows).
   explicit ChannelProtocol(Simulation& sim);
 
-  // Advances until the mean kinetic energy per grain falls below the scene's
-  // threshold and every grain is below the channel height less one diameter,
-  // checking every settle_check_interval; `progress` is called at each check.
+  // Advances until the roof is closed and the mean kinetic energy per grain
+  // falls below the scene's threshold, checking every settle_check_interval;
+  // `progress` is called at each check.
   // Throws std::runtime_error if settle_max_time passes first.
   SettleReport settle(const std::function<void(const Simulation&, double)>& progress = {});
 
   // settle() in pieces, for a caller that steps the simulation itself (to
   // stop, report or checkpoint between steps): the steps between checks,
   // and one check of the criterion at the current state, counting the time
-  // from the protocol's construction (or its restored start). True when
-  // settled; `report` gets the kinetic energy per grain, the threshold and,
-  // when settled, the time and bed height. Throws std::runtime_error when
-  // settle_max_time has passed unsettled.
+  // from the protocol's construction (or its restored start).
+  //
+  // The fill starts in a box taller than H where it must. At the first check
+  // at which every grain is below H less one diameter, the check closes the
+  // roof: the box takes the height H, periodic, as in the flow, so that the
+  // closed plate is also the roof (the plate of the channel above, in the
+  // picture of a series of channels). From then on no grain can rise above
+  // H: grains splashed up by the last of the fill bounce off the roof instead
+  // of flying for tens of d_p and holding the settling open (small grains,
+  // with restitution 0.96-0.97 in the paper's contact model, take hundreds of
+  // time units to stop bouncing on a free bed), and the box need not change
+  // again when the slot opens.
+  //
+  // True when settled: the roof is closed and the mean kinetic energy per
+  // grain is below the threshold. `report` gets the kinetic energy per grain,
+  // the threshold, whether the roof is closed and, when settled, the time and
+  // bed height. Throws std::runtime_error when settle_max_time has passed
+  // unsettled.
   std::int64_t settle_check_steps() const;
-  bool settle_check(SettleReport& report) const;
+  bool settle_check(SettleReport& report);
+  // The roof is closed: the box has the height H, periodic.
+  bool covered() const;
   // Places the inserts: removes grains within D/2 + removal_margin of each
   // axis and adds the coating spheres. Returns how many grains were removed.
   std::size_t place_inserts();
-  // Makes the box periodic in y with the channel height H, opens the slot and
-  // restarts the clock at 0. Throws if the bed reaches above H.
+  // Opens the slot (closing the roof first if a caller skipped settle())
+  // and restarts the clock at 0. Throws if the bed reaches above H.
   void open();
   // Grains (count, mass) that have left through the slot since open().
   long discharged() const;
@@ -92,6 +111,8 @@ class ChannelProtocol {
   void restore_state(StateReader& in);
 
  private:
+  void cover();
+
   Simulation& sim_;
   const ChannelSpec spec_;
   ChannelPhase phase_ = ChannelPhase::settling;

@@ -110,11 +110,13 @@ struct Insert {
 // at the top (the periodic wrap in y): the feed stream.
 //
 // The protocol: the species are placed at random (slot closed) in a fill
-// region above the plate, fall and settle until the mean kinetic energy per
-// grain is below settle_kinetic_energy; the settled bed height is recorded;
-// inserts are placed (grains whose centres lie within D/2 + 0.5 d_p of an axis
-// are removed); the box is made periodic in y with height H, the slot is
-// opened, and the flow runs for run.duration.
+// region above the plate and fall; once every grain is below H - d_p the box
+// is made periodic in y with height H, so that the closed plate is also the
+// roof (ChannelProtocol::settle_check); the bed settles until the mean kinetic
+// energy per grain is below settle_kinetic_energy; the settled bed height is
+// recorded; inserts are placed (grains whose centres lie within D/2 + 0.5 d_p
+// of an axis are removed); the slot is opened, and the flow runs for
+// run.duration.
 //
 // A scene with a channel derives its box, walls and fill from it: it may not
 // give box, walls or fills itself.
@@ -140,7 +142,7 @@ struct ChannelSpec {
   // m g d_p of a grain of the largest species [rho g d_p^4 per grain].
   double settle_kinetic_energy = 1e-4;
   double settle_max_time = 300.0;  // give up (an error) after this [sqrt(d_p/g)]
-  double settle_check_interval = 1.0;  // how often the criterion is checked
+  double settle_check_interval = 0.25;  // how often the criterion is checked
 };
 
 struct Scene {
