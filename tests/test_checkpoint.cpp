@@ -259,6 +259,42 @@ TEST(Checkpoint, ChannelWhileSettlingRestoredThenOpened) {
   expect_same_world(a, b);
 }
 
+// Saved after the roof closed (the box periodic in y with height H, slot
+// still closed): the restored world has the roof too, and settles, places the
+// insert and opens the slot as the original.
+TEST(Checkpoint, ChannelAfterTheRoofClosedRestored) {
+  Scene scene = small_channel();
+  scene.channel->settle_kinetic_energy = 1e-3;
+  Simulation a(scene);
+  ChannelProtocol pa(a);
+  SettleReport first;
+  a.advance(pa.settle_check_steps());
+  ASSERT_FALSE(pa.settle_check(first));
+  ASSERT_TRUE(pa.covered()) << "the fill of this scene starts below H - d";
+  a.advance(pa.settle_check_steps() / 2);
+  StateWriter sw, cw;
+  a.save_state(sw);
+  pa.save_state(cw);
+  Simulation b(scene);
+  ChannelProtocol pb(b);
+  ASSERT_FALSE(pb.covered());
+  StateReader sr(sw.bytes(), "SIM"), cr(cw.bytes(), "CHAN");
+  b.restore_state(sr);
+  pb.restore_state(cr);
+  EXPECT_TRUE(pb.covered());
+  EXPECT_EQ(b.scene().box.hi.y(), scene.channel->height);
+  for (auto* run : {&a, &b}) {
+    ChannelProtocol& p = run == &a ? pa : pb;
+    run->advance(p.settle_check_steps() - p.settle_check_steps() / 2);
+    SettleReport rep;
+    p.settle_check(rep);
+    p.place_inserts();
+    p.open();
+    run->advance(500);
+  }
+  expect_same_world(a, b);
+}
+
 // The grain sort at a rebuild is deterministic and idempotent: a rebuild at
 // the positions that a sorting rebuild left keeps the order and the lists.
 TEST(Checkpoint, SortAtRebuildIsIdempotent) {
