@@ -4,3 +4,8 @@ target_link_libraries(bench_packing PRIVATE granflow_engine granflow_warnings)
 
 add_executable(bench_channel bench_channel.cpp)
 target_link_libraries(bench_channel PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+
+# The granflow side of the peer benchmark (bench/peer/run.py): the channel's
+# state for LAMMPS and LIGGGHTS, and granflow's timed run from it.
+add_executable(bench_peer_state bench_peer_state.cpp)
+target_link_libraries(bench_peer_state PRIVATE granflow_engine granflow_scenefile granflow_warnings)

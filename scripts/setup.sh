@@ -21,7 +21,7 @@ packages=(
 # benchmark compares against).
 for extra in "$@"; do
   case "$extra" in
-    peers) packages+=(lammps liggghts openmpi-bin) ;;
+    peers) packages+=(lammps liggghts openmpi-bin time) ;;
     *) echo "setup.sh: unknown package group '$extra' (known: peers)" >&2; exit 2 ;;
   esac
 done
