@@ -21,13 +21,16 @@
 //     kept) and prints that run's discharge, a check on the restart below.
 //
 //   bench_peer_state run --data DIR/<variant>.data [--steps 5000] [--threads 1] [--skin 0.1]
+//                    [--dump FILE]
 //     Rebuilds the variant's channel from the data file alone (no contact
 //     history, exactly what the peers start from), opens the slot, times
 //     --steps steps and prints one line
 //       RESULT grains=N fixed=M steps=S seconds=T discharged=D rebuilds=R threads=P skin=K
 //     where T covers the steps only and D counts the grains that left through
 //     the slot during them. One run per process, so that the driver's
-//     /usr/bin/time sees this run's peak memory and nothing else.
+//     /usr/bin/time sees this run's peak memory and nothing else. --dump writes
+//     the final state of every grain, in the data file's order (for the
+//     few-grain probes of bench/peer/probe.py).
 //
 // Restart: the engine builds a channel only through its fill protocol, so
 // `run` builds the preset with the data file's grain counts (a random fill it
@@ -198,8 +201,10 @@ Data read_data(const std::string& path) {
 }
 
 // Gives the grains of `g` (the preset's random fill, with the file's counts
-// per species) the state of the file's grains, species by species.
-void load_grains(const Data& data, Grains& g) {
+// per species) the state of the file's grains, species by species. Returns
+// the granflow id of each of the file's grains, in file order.
+std::vector<std::int64_t> load_grains(const Data& data, Grains& g) {
+  std::vector<std::int64_t> ids;
   std::map<int, std::vector<std::size_t>> slots;
   for (std::size_t i = 0; i < g.size(); ++i) slots[g.species[i]].push_back(i);
   std::map<int, std::size_t> next;
@@ -211,9 +216,11 @@ void load_grains(const Data& data, Grains& g) {
     g.set_position(j, a.x);
     g.set_velocity(j, a.v);
     g.set_angular_velocity(j, a.w);
+    ids.push_back(g.id[j]);
   }
   for (const auto& [sp, used] : next)
     if (used != slots[sp].size()) throw std::runtime_error("grain count mismatch");
+  return ids;
 }
 
 int prepare(const std::map<std::string, std::string>& opt) {
@@ -334,7 +341,7 @@ int run(const std::map<std::string, std::string>& opt) {
   for (const auto& [type, n] : per_type) scene.channel->counts.emplace_back(scene.species.at(type - 1).name, n);
   Simulation sim(std::move(scene));
   Grains& g = sim.grains();
-  load_grains(data, g);
+  const std::vector<std::int64_t> ids = load_grains(data, g);
   sim.rebuild_neighbors();
   if (!coating.empty()) sim.add_fixed_spheres(coating, 0.5 * coating_d);
   ChannelProtocol protocol(sim);
@@ -346,6 +353,18 @@ int run(const std::map<std::string, std::string>& opt) {
   sim.rebuild_neighbors();  // wraps the grains below the plate, outside the timing
   std::printf("RESULT grains=%zu fixed=%zu steps=%ld seconds=%.6f discharged=%ld rebuilds=%ld threads=%d skin=%g\n",
               g.size(), coating.size(), steps, secs, protocol.discharged(), sim.neighbor_rebuilds(), threads, skin);
+  if (opt.count("--dump")) {
+    // The final state, one line per grain in the data file's order (atom id
+    // k is line k): "id x y z vx vy vz wx wy wz", y in [0, H).
+    std::FILE* f = std::fopen(opt.at("--dump").c_str(), "w");
+    if (!f) throw std::runtime_error("cannot write " + opt.at("--dump"));
+    for (std::size_t k = 0; k < ids.size(); ++k) {
+      const std::size_t i = g.index_of_id[ids[k]];
+      std::fprintf(f, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", k + 1, g.x[i], g.y[i], g.z[i],
+                   g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]);
+    }
+    std::fclose(f);
+  }
   return 0;
 }
 
@@ -364,7 +383,7 @@ int main(int argc, char** argv) {
       {"--skin", "0.1"}};
   for (int a = 2; a < argc; a += 2) {
     if (a + 1 >= argc || (!opt.count(argv[a]) && std::strcmp(argv[a], "--out") && std::strcmp(argv[a], "--data") &&
-                          std::strcmp(argv[a], "--bed"))) {
+                          std::strcmp(argv[a], "--bed") && std::strcmp(argv[a], "--dump"))) {
       std::fprintf(stderr, "bench_peer_state: unknown option or missing value: %s\n", argv[a]);
       return 2;
     }

@@ -219,7 +219,7 @@ run {steps}
 """
 
 
-def write_plate_stl(path, depth, size=1.0):
+def write_plate_stl(path, depth, size=5):
     """The plate beside the slot at y = H/2, in triangles of side ~size."""
     y = Y_SHIFT
     with open(path, "w") as f:
