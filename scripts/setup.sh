@@ -25,7 +25,7 @@ packages=(
 # when none is on PATH already).
 for extra in "$@"; do
   case "$extra" in
-    peers) packages+=(lammps liggghts openmpi-bin) ;;
+    peers) packages+=(lammps liggghts openmpi-bin time) ;;
     deploy)
       packages+=(podman buildah runc conmon debootstrap fuse-overlayfs slirp4netns uidmap podman-compose
                  containernetworking-plugins git ca-certificates)
