@@ -123,12 +123,14 @@ std::int64_t ChannelProtocol::settle_check_steps() const {
 
 bool ChannelProtocol::covered() const { return sim_.scene().box.periodic[1]; }
 
-void ChannelProtocol::cover() {
+Box ChannelProtocol::covered_box() const {
   Box box = sim_.scene().box;
   box.hi.y() = box.lo.y() + spec_.height;
   box.periodic[1] = true;
-  sim_.set_boundaries(box, sim_.boundary_state());
+  return box;
 }
+
+void ChannelProtocol::cover() { sim_.set_boundaries(covered_box(), sim_.boundary_state()); }
 
 bool ChannelProtocol::settle_check(SettleReport& rep) {
   const Scene& s = sim_.scene();
@@ -207,10 +209,11 @@ void ChannelProtocol::open() {
     throw std::runtime_error("channel.height: the settled bed reaches y = " + std::to_string(top) +
                              ", above the channel height H = " + std::to_string(spec_.height) +
                              "; raise the height or use fewer grains");
-  if (!covered()) cover();
+  // The roof and the slot at once (one force evaluation), if a caller
+  // skipped settle().
   BoundaryState state = sim_.boundary_state();
   state.slot_open = true;
-  sim_.set_boundaries(sim_.scene().box, state);
+  sim_.set_boundaries(covered_box(), state);
   sim_.reset_clock();
   wraps_at_open_ = sim_.neighbor_search().wrap_counts()[1][0];
   mass_at_open_ = sim_.neighbor_search().wrap_masses()[1][0];

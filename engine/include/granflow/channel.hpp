@@ -111,6 +111,7 @@ class ChannelProtocol {
   void restore_state(StateReader& in);
 
  private:
+  Box covered_box() const;  // the box with the roof closed: height H, periodic
   void cover();
 
   Simulation& sim_;
