@@ -168,10 +168,20 @@ class WatchPrinter {
       return;
     }
     if (e.has_job()) {
+      flush_pending();
       message("job " + id_ + ": " + v1::JobState_Name(e.job().state()));
     } else if (e.has_progress()) {
       if (mode_ == Mode::kLines) {
-        std::printf("%s\n", progress_line(e.progress()).c_str());
+        // A log, not a screen: a line when the phase changes and otherwise
+        // at most one per kLineSeconds; the last one held back is printed
+        // before the next state change.
+        const auto now = std::chrono::steady_clock::now();
+        pending_ = progress_line(e.progress());
+        if (e.progress().phase() != last_phase_ || now - last_line_ >= kLineSeconds) {
+          last_phase_ = e.progress().phase();
+          last_line_ = now;
+          flush_pending();
+        }
       } else {
         bar_ = progress_bar(e.progress(), terminal_columns());
         std::printf("\r\033[K%s", bar_.c_str());
@@ -203,15 +213,28 @@ class WatchPrinter {
 
   // Leaves the last bar on screen and the cursor on a fresh line.
   void finish() {
+    flush_pending();
     if (mode_ == Mode::kBar && !bar_.empty()) std::printf("\n");
     bar_.clear();
     std::fflush(stdout);
   }
 
  private:
+  static constexpr std::chrono::seconds kLineSeconds{10};
+
+  void flush_pending() {
+    if (pending_.empty()) return;
+    std::printf("%s\n", pending_.c_str());
+    pending_.clear();
+  }
+
   std::string id_;
   Mode mode_;
   std::string bar_;  // the bar on screen, empty if none
+  // Lines mode: the progress line not yet printed, the last printed phase and time.
+  std::string pending_;
+  std::string last_phase_;
+  std::chrono::steady_clock::time_point last_line_{};
 };
 
 int watch(Connection& connection, const std::string& id, const WatchOptions& options) {
