@@ -51,6 +51,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <memory>
@@ -225,6 +226,7 @@ std::vector<std::int64_t> load_grains(const Data& data, Grains& g) {
 
 int prepare(const std::map<std::string, std::string>& opt) {
   const std::string out = opt.at("--out");
+  std::filesystem::create_directories(out);  // before an hour of settling, not after
   const double depth = std::atof(opt.at("--depth").c_str());
   const double settle_ke = std::atof(opt.at("--settle-ke").c_str());
   const double flow = std::atof(opt.at("--flow").c_str());
