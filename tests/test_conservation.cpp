@@ -123,7 +123,7 @@ TEST(Settling, PackingComesToRestAndKeepsEveryGrain) {
 }
 
 // The time-step guard refuses a step above the fraction of the shortest
-// contact duration and names the pair.
+// stability time scale and names the pair.
 TEST(Guard, RefusesAStepAboveTheContactDurationFraction) {
   Scene s = testing::empty_scene();
   s.species = {{"large", 1.0, 1.0}, {"small", 0.5, 1.0}};
@@ -131,8 +131,13 @@ TEST(Guard, RefusesAStepAboveTheContactDurationFraction) {
   small.species = "small";
   s.grains = {grain(Vec3(2, 0, 0), Vec3::Zero()), small, grain(Vec3(-2, 0, 0), Vec3::Zero(), 0.5)};
   s.grains.back().species = "small";
-  // Small-small: m_eff = m(0.5)/2, t_c = pi sqrt(m_eff / 2e5) = 1.2706e-3.
-  const double t_c = std::numbers::pi * std::sqrt(testing::sphere_mass(0.5) / 2.0 / 2e5);
+  // Small-small: m_eff = m(0.5)/2, undamped duration pi / omega0 = pi sqrt(m_eff /
+  // 2e5) = 1.2708e-3; gamma_n = 50 gives zeta = 25 / omega0 = 0.0101, so the
+  // stability time scale is t_s = (pi / omega0) / (sqrt(1 + zeta^2) + zeta)
+  // = 1.2580e-3 (contact/law.hpp).
+  const double omega0 = std::sqrt(2e5 / (testing::sphere_mass(0.5) / 2.0));
+  const double zeta = 25.0 / omega0;
+  const double t_c = std::numbers::pi / omega0 / (std::sqrt(1.0 + zeta * zeta) + zeta);
   s.run.time_step = 0.1 * t_c * 0.999;
   EXPECT_NO_THROW(Simulation{s});
   s.run.time_step = 0.1 * t_c * 1.001;

@@ -75,8 +75,11 @@
 // (a second waits up to 60 s for it, then fails).
 //
 // Exit codes: 0 success, 1 the run failed, 2 bad command line or scene,
-// 75 interrupted by SIGTERM or SIGINT (EX_TEMPFAIL; resumable with --resume
-// when --checkpoint was given).
+// 3 the run went bad (the health check, granflow/health.hpp: a non-finite
+// state, an overlap or an energy growth past run.health's bounds; the
+// diagnostic names the step, the grains and the quantity, on stderr and in
+// the finished report), 75 interrupted by SIGTERM or SIGINT (EX_TEMPFAIL;
+// resumable with --resume when --checkpoint was given).
 #include <fcntl.h>
 #include <omp.h>
 #include <spdlog/spdlog.h>
@@ -174,6 +177,19 @@ void print_time_scales(const Simulation& sim) {
                  p.t_c, p.t_limit);
   spdlog::info("time step {:.4g} (guard limit {:.4g} = {:.3g} x {:.4g})", r.dt, r.dt_max(),
                r.fraction, r.pairs.empty() ? 0.0 : r.pairs[r.shortest].t_limit);
+  if (!r.pairs.empty() && r.dt > r.stable_dt_max())
+    spdlog::warn(
+        "time step {:.4g} is {:.3g} x the integrator's stability limit {:.4g} (2/pi of the time "
+        "scale of {}-{} contacts), admitted by run.time_step_fraction {:.3g}: the run will go bad",
+        r.dt, r.dt / r.stable_dt_max(), r.stable_dt_max(), r.pairs[r.shortest].a,
+        r.pairs[r.shortest].b, r.fraction);
+  const HealthSpec& h = sim.scene().run.health;
+  if (h.check_interval > 0)
+    spdlog::info("health check every {} steps: finite state, overlap <= {:.3g} d, energy growth "
+                 "without input < {:.3g}x",
+                 h.check_interval, h.max_overlap, h.energy_growth);
+  else
+    spdlog::warn("run.health.check_interval 0: no health check");
 }
 
 // The paper's exit region (its fig. 8e, green): the exit stream just above the
@@ -504,7 +520,8 @@ class ChannelMeasurements {
 // ---------------------------------------------------------------------------
 // run: the step loop, reports, checkpoints and signals
 
-constexpr int kExitFailed = 1, kExitUsage = 2, kExitInterrupted = 75;  // EX_TEMPFAIL
+constexpr int kExitFailed = 1, kExitUsage = 2, kExitUnhealthy = 3,
+              kExitInterrupted = 75;  // EX_TEMPFAIL
 constexpr std::uint32_t kRunStateVersion = 1;  // of the META / RUN / MEAS sections
 constexpr double kProgressSeconds = 2.0;       // at least this often between events
 constexpr double kStopWaitSeconds = 5.0;       // after a signal, for a neighbour rebuild
@@ -577,6 +594,9 @@ class Run {
   int execute() {
     try {
       return execute_unguarded();
+    } catch (const HealthError& e) {
+      finish_report(false, e.what(), false, &e.diagnostic());
+      throw;
     } catch (const std::exception& e) {
       finish_report(false, e.what(), false);
       throw;
@@ -807,7 +827,8 @@ class Run {
     finish_report(true, "", false);
   }
 
-  void finish_report(bool ok, const std::string& error, bool interrupted) {
+  void finish_report(bool ok, const std::string& error, bool interrupted,
+                     const HealthDiagnostic* health = nullptr) {
     if (finished_) return;
     finished_ = true;
     v1::EngineReport r;
@@ -815,6 +836,16 @@ class Run {
     f.set_ok(ok);
     f.set_error(error);
     f.set_interrupted(interrupted);
+    if (health) {
+      v1::HealthFailure& h = *f.mutable_health();
+      h.set_step(static_cast<std::uint64_t>(health->step));
+      h.set_time(health->time);
+      h.set_last_good_step(health->last_good_step);
+      h.set_quantity(health_quantity_name(health->quantity));
+      h.set_value(health->value);
+      h.set_bound(health->bound);
+      for (const std::int64_t id : health->grains) h.add_grains(id);
+    }
     reporter_.send(r);
   }
 
@@ -1195,6 +1226,9 @@ int main(int argc, char** argv) {
   } catch (const UsageError& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return kExitUsage;
+  } catch (const HealthError& e) {
+    std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());
+    return kExitUnhealthy;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return kExitFailed;

@@ -120,9 +120,10 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
       },
       scene_.contacts.default_law);
   enforce_time_step(timing_);
+  health_ = HealthMonitor(scene_.run.health);
 
   for (auto& t : terms_) t->reconfigure(scene_.box, boundary_);
-  rebuild_neighbors();
+  rebuild_lists();
   compute_forces();
 }
 

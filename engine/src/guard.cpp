@@ -1,21 +1,27 @@
 #include "granflow/guard.hpp"
 
 #include <cstdio>
+#include <numbers>
 
 #include "granflow/scene.hpp"
 
 namespace granflow {
 
+double TimeStepReport::stable_dt_max() const {
+  return pairs.empty() ? 0.0 : 2.0 / std::numbers::pi * pairs[shortest].t_limit;
+}
+
 void enforce_time_step(const TimeStepReport& r) {
   if (r.pairs.empty() || r.dt <= r.dt_max()) return;
   const PairTiming& p = r.pairs[r.shortest];
-  char msg[512];
+  char msg[640];
   std::snprintf(msg, sizeof msg,
                 "time step %.4g exceeds the guard's limit %.4g = time_step_fraction %.3g x the "
-                "undamped contact duration %.4g of %s-%s contacts (m_eff = %.4g); use at most "
-                "%.4g, or soften the contact",
+                "stability time scale %.4g of %s-%s contacts (m_eff = %.4g; the undamped contact "
+                "duration shortened by the damping; velocity Verlet is unstable above 2/pi of "
+                "it, %.4g); use at most %.4g, or soften the contact",
                 r.dt, r.dt_max(), r.fraction, p.t_limit, p.a.c_str(), p.b.c_str(), p.m_eff,
-                r.dt_max());
+                r.stable_dt_max(), r.dt_max());
   throw SceneError("run.time_step", msg);
 }
 

@@ -151,6 +151,16 @@ void validate_run(const RunSpec& run) {
   positive(run.guard_impact_speed, "run.guard_impact_speed");
   check(run.sort_every_rebuilds >= 0, "run.sort_every_rebuilds",
         std::to_string(run.sort_every_rebuilds) + " must be >= 0 (0: never sort)");
+  const HealthSpec& h = run.health;
+  check(h.check_interval >= 0, "run.health.check_interval",
+        std::to_string(h.check_interval) + " must be >= 0 (steps between checks; 0: never)");
+  finite(h.max_overlap, "run.health.max_overlap");
+  check(h.max_overlap > 0.0 && h.max_overlap <= 1.0, "run.health.max_overlap",
+        num(h.max_overlap) + " must be in (0, 1] (a fraction of the smaller diameter)");
+  finite(h.energy_growth, "run.health.energy_growth");
+  check(h.energy_growth > 1.0, "run.health.energy_growth",
+        num(h.energy_growth) + " must be > 1 (the factor by which the mechanical energy may grow "
+                               "without input)");
 }
 
 void validate_box(const Box& box) {

@@ -22,7 +22,7 @@ void Simulation::step() {
   times_.integrate += seconds_since(t0);
 
   t0 = Clock::now();
-  if (search_->needs_rebuild(grains_)) rebuild_neighbors();
+  if (search_->needs_rebuild(grains_)) rebuild_lists();
   times_.neighbor += seconds_since(t0);
 
   t0 = Clock::now();
@@ -35,17 +35,23 @@ void Simulation::step() {
 
   ++step_;
   time_ = static_cast<double>(step_) * dt_;
+  if (health_.due(step_)) health_.check(*this);
 }
 
 void Simulation::advance(std::int64_t steps) {
   for (std::int64_t s = 0; s < steps; ++s) step();
 }
 
-void Simulation::rebuild_neighbors() {
+void Simulation::rebuild_lists() {
   for (auto& t : terms_) t->stash(grains_);
   search_->rebuild(grains_);
   for (auto& t : terms_) t->rebuild(grains_, *search_);
   lists_fresh_ = true;
+}
+
+void Simulation::rebuild_neighbors() {
+  rebuild_lists();
+  health_.rebase();
 }
 
 void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
@@ -64,6 +70,7 @@ void Simulation::remove_grains(const std::vector<char>& drop) {
   for (auto& t : terms_) t->rebuild(grains_, *search_);
   lists_fresh_ = true;
   compute_forces();
+  health_.rebase();
 }
 
 void Simulation::reset_clock() {
@@ -72,8 +79,9 @@ void Simulation::reset_clock() {
 }
 
 void Simulation::refresh_forces() {
-  rebuild_neighbors();
+  rebuild_lists();
   compute_forces();
+  health_.rebase();
 }
 
 void Simulation::compute_forces() {
@@ -137,7 +145,9 @@ ContactStats Simulation::contact_stats() const {
     const ContactStats s = t->stats(grains_);
     total.contacts += s.contacts;
     total.elastic_energy += s.elastic_energy;
-    total.max_overlap_ratio = std::max(total.max_overlap_ratio, s.max_overlap_ratio);
+    if (s.max_overlap_ratio > total.max_overlap_ratio)
+      total.max_overlap_ratio = s.max_overlap_ratio, total.worst_a = s.worst_a,
+      total.worst_b = s.worst_b, total.worst_term = s.worst_term;
   }
   return total;
 }

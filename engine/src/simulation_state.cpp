@@ -44,7 +44,7 @@ constexpr DoubleArray kDoubleArrays[] = {
 }  // namespace
 
 void Simulation::save_state(StateWriter& out) {
-  if (!lists_fresh_) rebuild_neighbors();
+  if (!lists_fresh_) rebuild_lists();
   const Grains& g = grains_;
   out.u64(g.size());
   out.u64(g.index_of_id.size());
@@ -184,6 +184,7 @@ void Simulation::restore_state(StateReader& in) {
   lists_fresh_ = true;
   step_ = step;
   time_ = time;
+  health_.rebase();
 }
 
 }  // namespace granflow

@@ -81,6 +81,17 @@ struct RandomFill {
   std::uint64_t seed = 1;
 };
 
+// The run-time health check (granflow/health.hpp): every check_interval steps
+// the step loop checks that the state is finite, that no overlap exceeds
+// max_overlap of the pair's smaller diameter, and that the energy has not
+// grown without input by more than energy_growth; a run that fails stops with
+// a HealthError naming the step, the grains and the quantity.
+struct HealthSpec {
+  std::int64_t check_interval = 100;  // steps between checks; 0: never
+  double max_overlap = 0.2;           // largest overlap / smaller diameter of the pair
+  double energy_growth = 2.0;         // > 1: the factor defined in health.hpp
+};
+
 struct RunSpec {
   double time_step = 1e-4;
   double duration = 1.0;
@@ -93,6 +104,7 @@ struct RunSpec {
   double guard_impact_speed = 10.0;
   // Spatial sort of the grains every this many neighbour-list rebuilds (0: never).
   int sort_every_rebuilds = 1;
+  HealthSpec health;
 };
 
 // A stationary cylindrical insert, axis along z through (x, L), spanning the

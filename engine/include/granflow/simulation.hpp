@@ -8,6 +8,7 @@
 
 #include "granflow/contact/terms.hpp"
 #include "granflow/guard.hpp"
+#include "granflow/health.hpp"
 #include "granflow/neighbor.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/state_io.hpp"
@@ -40,7 +41,9 @@ class Simulation {
   Simulation(const Simulation&) = delete;
   Simulation& operator=(const Simulation&) = delete;
 
-  // One velocity Verlet step:
+  // One velocity Verlet step; every run.health.check_interval steps it ends
+  // with the health check (health.hpp), which throws HealthError when the
+  // run has gone bad.
   void step();
   void advance(std::int64_t steps);
 
@@ -54,6 +57,9 @@ class Simulation {
   Energies energies() const;
   ContactStats contact_stats() const;
   const TimeStepReport& time_step_report() const { return timing_; }
+  // The health check now, whatever the interval (throws HealthError).
+  void check_health() { health_.check(*this); }
+  const HealthMonitor& health() const { return health_; }
   const PhaseTimes& phase_times() const { return times_; }
   long neighbor_rebuilds() const;
   const NeighborSearch& neighbor_search() const { return *search_; }
@@ -62,7 +68,8 @@ class Simulation {
   bool frictional() const { return frictional_; }
   const std::vector<std::unique_ptr<ContactTerm>>& terms() const { return terms_; }
 
-  // Rebuilds the neighbour lists now (after grains were moved by hand).
+  // Rebuilds the neighbour lists now (after grains were moved by hand; the
+  // health check takes a new energy reference).
   void rebuild_neighbors();
 
   // Changes of the world during a protocol. Each rebuilds the lists and
@@ -107,6 +114,7 @@ class Simulation {
 
  private:
   void add_fixed_term(std::vector<Vec3> centres, double radius);
+  void rebuild_lists();
   void compute_forces();
   void first_half_kick_drift();
   void second_half_kick();
@@ -130,6 +138,7 @@ class Simulation {
   };
   std::vector<FixedSet> fixed_sets_;
   TimeStepReport timing_;
+  HealthMonitor health_;
   PhaseTimes times_;
 };
 

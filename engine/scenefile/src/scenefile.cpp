@@ -96,6 +96,10 @@ RunSpec to_run(const v1::Scene& p) {
   if (r.has_time_step_fraction()) run.time_step_fraction = r.time_step_fraction();
   if (r.has_guard_impact_speed()) run.guard_impact_speed = r.guard_impact_speed();
   if (r.has_sort_every_rebuilds()) run.sort_every_rebuilds = r.sort_every_rebuilds();
+  const v1::RunHealth& h = r.health();
+  if (h.has_check_interval()) run.health.check_interval = h.check_interval();
+  if (h.has_max_overlap()) run.health.max_overlap = h.max_overlap();
+  if (h.has_energy_growth()) run.health.energy_growth = h.energy_growth();
   return run;
 }
 

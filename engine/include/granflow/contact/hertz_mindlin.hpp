@@ -9,6 +9,7 @@
 // G = E / (2 (1 + nu)); a wall is made of the same material.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -70,14 +71,27 @@ struct HertzMindlin {
 
   // Elastic impact at speed v: delta_max = (15 m v^2 / (16 E* sqrt(R*)))^(2/5),
   // t_c = 2.9432 delta_max / v (Timoshenko and Goodier; Johnson, Contact
-  // Mechanics, sec. 11.4). The stiffest moment is at delta_max, where
-  // omega^2 = (dF/ddelta) / m_eff = 2 E* sqrt(R* delta_max) / m_eff.
+  // Mechanics, sec. 11.4). The stiffest moment is at delta_max, where the
+  // normal mode has omega^2 = (dF/ddelta) / m_eff = S_n / m_eff with S_n =
+  // 2 E* sqrt(R* delta_max), and the damping c_n / m_eff = damping x omega:
+  // zeta = damping / 2 whatever the overlap. With friction the sticking
+  // tangential mode has omega_t^2 = 3.5 S_t / m_eff (law.hpp), S_t = 8 G*
+  // sqrt(R* delta_max), and zeta_t = sqrt(3.5) damping / 2; for nu = 0.3 it
+  // is 1.7 times as fast as the normal mode. The guard's time scale is the
+  // shorter stability_time_scale() of the two.
   static ContactTiming timing(const Params& p, double m_eff, double r_eff, double speed) {
     const double delta_max =
         std::pow(15.0 * m_eff * speed * speed / (16.0 * p.e_star * std::sqrt(r_eff)), 0.4);
     const double t_c = 2.9432 * delta_max / speed;
-    const double omega_max = std::sqrt(2.0 * p.e_star * std::sqrt(r_eff * delta_max) / m_eff);
-    return {t_c, std::numbers::pi / omega_max};
+    const double root = std::sqrt(r_eff * delta_max);
+    const double omega_max = std::sqrt(2.0 * p.e_star * root / m_eff);
+    double t_limit = stability_time_scale(omega_max, 0.5 * p.damping);
+    if (p.mu > 0.0) {
+      const double omega_t = std::sqrt(kTangentialMassFactor * 8.0 * p.g_star * root / m_eff);
+      t_limit = std::min(t_limit, stability_time_scale(
+                                      omega_t, std::sqrt(kTangentialMassFactor) * 0.5 * p.damping));
+    }
+    return {t_c, t_limit};
   }
 
   static double friction(const Params& p) { return p.mu; }

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <concepts>
+#include <numbers>
 
 #include "granflow/vec.hpp"
 
@@ -28,11 +29,40 @@ struct ContactForce {
   Vec3 f_t;
 };
 
-// Contact duration and normal stiffness figures for the time-step guard.
+// Contact duration and the stability time scale, for the time-step guard.
 struct ContactTiming {
   double t_c;      // duration of a binary impact at the guard's impact speed
-  double t_limit;  // the shortest time scale of the contact the integrator must resolve
+  double t_limit;  // stability_time_scale() of the contact's stiffest mode
 };
+
+// The time scale against which the guard measures a step, for a contact mode
+// that is the damped oscillator x'' + 2 zeta omega0 x' + omega0^2 x = 0.
+//
+// The step loop (velocity Verlet, forces from the drifted positions and the
+// half-kicked velocities) makes of it the recurrence
+//   (x_{n+1} - 2 x_n + x_{n-1}) / dt^2 = -omega0^2 x_n - 2 zeta omega0 (x_n - x_{n-1}) / dt,
+// whose characteristic polynomial z^2 + (W + G - 2) z + (1 - G), with
+// W = (omega0 dt)^2 and G = 2 zeta omega0 dt, has both roots inside the unit
+// circle (Jury's test: p(1) = W > 0, p(-1) = 4 - W - 2G > 0, |1 - G| < 1)
+// exactly when W + 2G < 4, that is
+//   omega0 dt < 2 (sqrt(1 + zeta^2) - zeta).
+// Undamped this is the familiar omega0 dt < 2; damping shrinks the stable
+// step (by a factor 0.41 at critical damping, ~1/(2 zeta) beyond: dt < 2 /
+// (2 zeta omega0), the damping rate's own explicit limit). The time scale is
+//   t_s = (pi / omega0) (sqrt(1 + zeta^2) - zeta),
+// the undamped contact duration when zeta = 0, so that for every damping the
+// integrator is stable for dt < (2 / pi) t_s, and a time_step_fraction of
+// t_s keeps the same margin from that limit (bench/bench_stability_map.cpp
+// measures it; tests/test_stability.cpp checks it).
+inline double stability_time_scale(double omega0, double zeta) {
+  return std::numbers::pi / omega0 / (std::sqrt(1.0 + zeta * zeta) + zeta);
+}
+
+// A tangential force f_t at the contact point accelerates the contact points
+// apart by f_t (1/m_i + r_i^2/I_i + 1/m_j + r_j^2/I_j) = 3.5 f_t / m_eff for
+// solid spheres (I = 2/5 m r^2; a static body adds nothing): a tangential
+// spring k_t oscillates at omega_t^2 = 3.5 k_t / m_eff while it sticks.
+inline constexpr double kTangentialMassFactor = 3.5;
 
 // A law provides its derived parameters and its force; `history` is the
 // tangential spring displacement, carried by the loop when friction is on.

@@ -9,6 +9,7 @@
 //   gamma_n = 2 beta.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -79,18 +80,28 @@ struct LinearSpringDashpot {
   }
 
   // Damped oscillator m_eff delta'' + m_eff gamma_n delta' + k_n delta = 0:
-  // t_c = pi / sqrt(omega0^2 - beta^2), omega0^2 = k_n / m_eff, beta = gamma_n / 2.
-  // The integrator must resolve 1/omega0 whatever the damping (damping makes the
-  // contact longer but the explicit scheme's stable region smaller), so the
-  // guard's time scale is the undamped duration pi / omega0.
+  // t_c = pi / sqrt(omega0^2 - beta^2), omega0^2 = k_n / m_eff, beta = gamma_n / 2
+  // (infinite past critical damping, beta >= omega0: the grains never part
+  // by themselves, the overlap decays to zero). The guard's time scale is the
+  // stability_time_scale() of the normal mode (zeta = beta / omega0) and,
+  // with friction, of the sticking tangential mode (omega_t^2 = 3.5 k_t /
+  // m_eff, zeta_t = 3.5 gamma_t / (2 omega_t)), whichever is shorter. With
+  // the default k_t = 2/7 k_n and gamma_t = 0 the tangential mode has
+  // omega_t = omega0 and no damping, so the normal mode decides.
   static ContactTiming timing(const Params& p, double m_eff, double /*r_eff*/, double /*speed*/) {
-    const double omega0_sq = (p.k_n + p.k_n_per_mass * m_eff) / m_eff;
+    const double omega0 = std::sqrt((p.k_n + p.k_n_per_mass * m_eff) / m_eff);
     const double beta = 0.5 * p.gamma_n;
-    const double omega_sq = omega0_sq - beta * beta;
-    const double t_undamped = std::numbers::pi / std::sqrt(omega0_sq);
+    const double omega_sq = omega0 * omega0 - beta * beta;
     const double t_c = omega_sq > 0.0 ? std::numbers::pi / std::sqrt(omega_sq)
                                        : std::numeric_limits<double>::infinity();
-    return {t_c, t_undamped};
+    double t_limit = stability_time_scale(omega0, beta / omega0);
+    const double k_t = p.k_t + p.k_t_per_mass * m_eff;
+    if (p.mu > 0.0 && k_t > 0.0) {
+      const double omega_t = std::sqrt(kTangentialMassFactor * k_t / m_eff);
+      const double zeta_t = kTangentialMassFactor * p.gamma_t / (2.0 * omega_t);
+      t_limit = std::min(t_limit, stability_time_scale(omega_t, zeta_t));
+    }
+    return {t_c, t_limit};
   }
 
   static double friction(const Params& p) { return p.mu; }

@@ -133,8 +133,10 @@ class StaticBodyTerm final : public ContactTerm {
       const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
       ++out.contacts;
       out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
-      out.max_overlap_ratio = std::max(out.max_overlap_ratio, t.delta / t.size);
+      if (t.delta / t.size > out.max_overlap_ratio)
+        out.max_overlap_ratio = t.delta / t.size, out.worst_a = g.id[i];
     }
+    if (out.worst_a >= 0) out.worst_term = name();
     return out;
   }
 

@@ -25,6 +25,11 @@ struct ContactStats {
   std::size_t contacts = 0;        // touching pairs
   double elastic_energy = 0.0;     // normal and tangential springs
   double max_overlap_ratio = 0.0;  // largest overlap / smaller diameter of the pair
+  // The contact with that overlap: grain ids (b = -1 for a static body) and
+  // the name of its term ("grain-grain", "grain-wall", ...); -1 and null when
+  // nothing touches.
+  std::int64_t worst_a = -1, worst_b = -1;
+  const char* worst_term = nullptr;
 };
 
 // What boundaries can change during a run.
@@ -290,9 +295,11 @@ class PairTerm final : public ContactTerm {
         const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
         ++out.contacts;
         out.elastic_energy += L::elastic_energy(table_.between(g.species[i], g.species[j]), s, h);
-        out.max_overlap_ratio =
-            std::max(out.max_overlap_ratio, s.delta / (2.0 * std::min(g.radius[i], g.radius[j])));
+        const double ratio = s.delta / (2.0 * std::min(g.radius[i], g.radius[j]));
+        if (ratio > out.max_overlap_ratio)
+          out.max_overlap_ratio = ratio, out.worst_a = g.id[i], out.worst_b = g.id[j];
       }
+    if (out.worst_a >= 0) out.worst_term = name();
     return out;
   }
 
