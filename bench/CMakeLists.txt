@@ -4,3 +4,8 @@ target_link_libraries(bench_packing PRIVATE granflow_engine granflow_warnings)
 
 add_executable(bench_channel bench_channel.cpp)
 target_link_libraries(bench_channel PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+
+# The stability map: the largest stable dt / t_c0 against damping, measured
+# (stability_probe.hpp, shared with tests/test_stability.cpp) beside the theory.
+add_executable(bench_stability_map bench_stability_map.cpp)
+target_link_libraries(bench_stability_map PRIVATE granflow_engine granflow_warnings)

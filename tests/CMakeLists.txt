@@ -14,6 +14,8 @@ foreach(src ${granflow_test_sources})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
+# test_stability checks the stability map's probe (bench/stability_probe.hpp).
+target_include_directories(test_stability PRIVATE ${PROJECT_SOURCE_DIR}/bench)
 # The client's tests link its libraries too (client/CMakeLists.txt).
 target_link_libraries(test_client_args PRIVATE granflow_client_args)
 target_link_libraries(test_client_streams PRIVATE granflow_client_streams)

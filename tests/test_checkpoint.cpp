@@ -215,7 +215,10 @@ TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
   EXPECT_EQ(b.scene().box.periodic, a.scene().box.periodic);
   b.advance(3000);
   const std::size_t entries = expect_same_world(a, b);
-  EXPECT_GT(entries, 100u);
+  // How many contacts carry history after 6000 steps of this chaotic flow
+  // moves with the last bits of the force sums (code generation, FMA
+  // contraction): 95 to 110 seen; what matters is that there are many.
+  EXPECT_GT(entries, 50u);
   EXPECT_GT(pa.discharged(), discharged_at_save) << "grains should discharge meanwhile";
   EXPECT_EQ(pa.discharged(), pb.discharged());
   EXPECT_EQ(std::memcmp(&a.neighbor_search().wrap_masses(), &b.neighbor_search().wrap_masses(),

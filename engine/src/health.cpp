@@ -169,9 +169,12 @@ void HealthMonitor::check(const Simulation& sim) {
                " above its lowest value (at step " + std::to_string(e_min_step_) +
                "), so the mechanical energy now, kinetic " + num(kinetic) + " + elastic " +
                num(c.elastic_energy) + ", is " +
-               (std::isfinite(d.value) ? num(d.value) + " times" : std::string("infinitely more than")) +
-               " what it would be without the gain, above run.health.energy_growth = " +
-               num(spec_.energy_growth) + "; the grains of largest kinetic energy: " + top;
+               (std::isfinite(d.value)
+                    ? num(d.value) + " times what it would be without the gain"
+                    : std::string("less than the gain (the rest went into potential energy: grains "
+                                  "thrown up)")) +
+               ", above run.health.energy_growth = " + num(spec_.energy_growth) +
+               "; the grains of largest kinetic energy: " + top;
     fail(sim, std::move(d));
   }
   if (adjusted < e_min_) e_min_ = adjusted, e_min_step_ = sim.step_index();

@@ -41,8 +41,11 @@ bool NeighborSearch::needs_rebuild(const Grains& g) const {
 }
 
 int NeighborSearch::cell_coord(double v, int axis) const {
-  const int c = static_cast<int>(std::floor((v - origin_[axis]) / cell_size_));
-  return std::clamp(c, 0, ncell_[axis] - 1);
+  const double c = std::floor((v - origin_[axis]) / cell_size_);
+  // Clamped as a double, so that a coordinate far outside (or NaN, in a run
+  // gone bad that the health check is about to stop) never overflows the cast.
+  if (!(c > 0.0)) return 0;
+  return c < ncell_[axis] - 1 ? static_cast<int>(c) : ncell_[axis] - 1;
 }
 
 void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
@@ -75,7 +78,10 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
     } else {
       const std::vector<double>& c = a == 0 ? g.x : a == 1 ? g.y : g.z;
       double cmin = box_.lo[a], cmax = box_.hi[a];
-      for (std::size_t i = 0; i < n; ++i) cmin = std::min(cmin, c[i]), cmax = std::max(cmax, c[i]);
+      // Only finite coordinates: one grain at infinity (a run gone bad) would
+      // leave no finite grid to stop at.
+      for (std::size_t i = 0; i < n; ++i)
+        if (std::isfinite(c[i])) cmin = std::min(cmin, c[i]), cmax = std::max(cmax, c[i]);
       lo[a] = cmin - reach, hi[a] = cmax + reach;
     }
   }
