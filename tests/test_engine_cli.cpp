@@ -428,6 +428,55 @@ TEST_F(EngineCli, BadCheckpointsAreRefused) {
   EXPECT_NE(r.log.find("--bin-size"), std::string::npos) << r.log;
 }
 
+// A run that goes bad: the same channel at time_step 0.011 with
+// time_step_fraction 1, which lets through a step 1.42 times the integrator's
+// stability limit 0.00777 for small-small contacts (k_n = 2000, gamma_n = 20:
+// 2 / pi x t_s, t_s = 0.0122). The grains meet in the flow's first second
+// and the contacts blow up; the health check at flow step 100 stops the
+// run: exit 3, the diagnostic on stderr and in finished {ok = false, error,
+// health} naming the step, the quantity and the grains. At the guard's
+// default fraction the same step is refused as a bad scene (exit 2).
+TEST_F(EngineCli, RunGoneBadExits3WithTheDiagnosticInFinished) {
+  std::string bad = kScene;
+  bad.replace(bad.find("\"time_step\": 0.001"), 18, "\"time_step\": 0.011, \"time_step_fraction\": 1");
+  bad.replace(bad.find("\"duration\": 3.0"), 15, "\"duration\": 20.0");
+  std::vector<std::string> args = run_args(path("a.h5"));
+  args[1] = write("bad.json", bad);
+  const Result r = run(args);
+  EXPECT_EQ(r.status, 3) << r.log;
+  ASSERT_FALSE(r.reports.empty());
+  ASSERT_TRUE(r.reports.back().has_finished()) << r.log;
+  const v1::EngineFinished& f = r.reports.back().finished();
+  EXPECT_FALSE(f.ok());
+  EXPECT_FALSE(f.interrupted());
+  ASSERT_TRUE(f.has_health());
+  const v1::HealthFailure& h = f.health();
+  EXPECT_EQ(h.step() % 100, 0u);
+  EXPECT_GT(h.step(), 0u);
+  EXPECT_TRUE(h.quantity() == "overlap" || h.quantity() == "energy" || h.quantity() == "non-finite")
+      << h.quantity();
+  EXPECT_GT(h.grains_size(), 0);
+  if (h.quantity() != "non-finite") {
+    EXPECT_GT(h.value(), h.bound());
+  }
+  const std::string step = "at step " + std::to_string(h.step());
+  EXPECT_NE(f.error().find("the run went bad " + step), std::string::npos) << f.error();
+  EXPECT_NE(f.error().find(h.quantity() + ": "), std::string::npos) << f.error();
+  EXPECT_NE(f.error().find("small-small"), std::string::npos) << f.error();
+  EXPECT_NE(f.error().find(std::to_string(h.grains(0))), std::string::npos) << f.error();
+  EXPECT_NE(r.log.find("error in scene " + args[1] + ": " + f.error()), std::string::npos)
+      << "the same diagnostic on stderr:\n" << r.log;
+  EXPECT_NE(r.log.find("the run will go bad"), std::string::npos) << "the guard's warning";
+  // The frames written before it went bad are in the file.
+  EXPECT_EQ(testing::dump_h5(path("a.h5")).count("/particles/all/position/value"), 1u);
+
+  bad.replace(bad.find(", \"time_step_fraction\": 1"), 25, "");
+  args[1] = write("refused.json", bad);
+  const Result refused = run(args);
+  EXPECT_EQ(refused.status, 2) << refused.log;
+  EXPECT_NE(refused.log.find("run.time_step"), std::string::npos) << refused.log;
+}
+
 TEST_F(EngineCli, UsageErrorsExit2) {
   Result r = run(run_args(path("a.h5")) + std::vector<std::string>{"--snapshot-fields", "ux,nope"});
   EXPECT_EQ(r.status, 2);

@@ -7,7 +7,7 @@ Each scenario starts its own server (port 0, its own data directory under
 DIR/SCENARIO), drives it with the `granflow` client as a user's script would
 (exit codes and output), and checks the result files with h5py. Scenarios:
 submit_watch_fetch, watchers, cancel, errors, kill_restart, engine_crash,
-sigterm_resume.
+run_gone_bad, sigterm_resume.
 """
 import argparse
 import json
@@ -389,6 +389,35 @@ def engine_crash(t):
           "the server ran the next job")
 
 
+def run_gone_bad(t):
+    """A job whose run goes bad fails with the engine's diagnostic as its error.
+
+    The quick channel at time_step 0.011 with time_step_fraction 1: the scene
+    is valid (the guard admits up to 1 x its time scale 0.0122 of small-small
+    contacts) but the step is 1.42 times the integrator's stability limit
+    0.00777, so the contacts blow up in the flow's first second and the
+    engine's health check stops the run at flow step 100 (exit code 3)."""
+    s = Server(t, os.path.join(t.dir, "data"))
+    scene = json.loads(json.dumps(QUICK))
+    scene["name"] = "gone-bad"
+    scene["run"].update({"time_step": 0.011, "time_step_fraction": 1, "duration": 20.0})
+    job = t.submit(s, t.scene_file("bad.json", scene))
+    j = t.wait_state(s, job, {"FAILED", "failed"}, timeout=60)
+    error = j.get("error", "")
+    check(error.startswith("the run went bad at step 100 "), f"error: {error}")
+    check(any(q in error for q in ("): overlap: ", "): energy: ", "): non-finite: ")),
+          f"no quantity named: {error}")
+    check("grain" in error and "small-small" in error, f"grains, pair not named: {error}")
+    check(error.endswith("(engine exit code 3)"), f"error: {error}")
+    events = t.watch_events(s, job, expect=1)
+    check(events and events[-1]["state"].lower() == "failed", f"last event: {events[-1:]}")
+    ok = t.submit(s, t.scene_file("quick.json", QUICK))
+    t.watch_events(s, ok)
+    s.stop()
+    print(f"run_gone_bad: job {job} failed with the engine's diagnostic ({error[:120]}...); "
+          "the server ran the next job")
+
+
 def sigterm_resume(t):
     data = os.path.join(t.dir, "data")
     s = Server(t, data, "--checkpoint-interval", "5", "--shutdown-deadline", "20")
@@ -411,7 +440,7 @@ def sigterm_resume(t):
 
 
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
-                                      engine_crash, sigterm_resume)}
+                                      engine_crash, run_gone_bad, sigterm_resume)}
 
 
 def main():
