@@ -4,9 +4,12 @@
 // contact parameters and dt = 1e-4. The packing is poured and settled first;
 // the figures are taken on the settled bed (a dense, static contact network,
 // the costliest state per grain), with 1 and 2 threads, as the median of
-// several repeats. Prints peak memory (max resident set) at the end.
+// several repeats. Prints peak memory (max resident set) at the end, and the
+// cost of one run-time health check (granflow/health.hpp) against a step's.
 //
 //   bench_packing [--grains N] [--steps S] [--repeats R] [--settle T]
+//                 [--health-interval K]   (steps between health checks; default
+//                                          the scene's, 100; 0: none)
 #include <omp.h>
 #include <sys/resource.h>
 
@@ -24,7 +27,7 @@ using namespace granflow;
 
 namespace {
 
-Scene packing_scene(long grains) {
+Scene packing_scene(long grains, long health_interval) {
   Scene s;
   s.name = "bench-packing";
   // Width 40, depth 10; the pour region is tall enough for random placement.
@@ -46,6 +49,7 @@ Scene packing_scene(long grains) {
   f.seed = 2001;
   s.fills = {f};
   s.run.time_step = 1e-4;
+  s.run.health.check_interval = health_interval;
   return s;
 }
 
@@ -57,17 +61,18 @@ double median(std::vector<double> v) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  long grains = 20000, steps = 2000, repeats = 3;
+  long grains = 20000, steps = 2000, repeats = 3, health_interval = HealthSpec{}.check_interval;
   double settle = 15.0;
   for (int a = 1; a + 1 < argc; a += 2) {
     if (!std::strcmp(argv[a], "--grains")) grains = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--steps")) steps = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--repeats")) repeats = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--settle")) settle = std::atof(argv[a + 1]);
+    else if (!std::strcmp(argv[a], "--health-interval")) health_interval = std::atol(argv[a + 1]);
     else { std::fprintf(stderr, "unknown option %s\n", argv[a]); return 2; }
   }
 
-  Simulation sim(packing_scene(grains));
+  Simulation sim(packing_scene(grains, health_interval));
   omp_set_num_threads(std::min(2, omp_get_num_procs()));
   const auto settle_steps = static_cast<std::int64_t>(settle / sim.dt());
   std::printf("bench_packing: %zu grains, settling %g time units (%lld steps)\n",
@@ -77,6 +82,7 @@ int main(int argc, char** argv) {
   std::printf("settled: kinetic energy per grain %.3g, contacts %zu\n",
               e.kinetic() / sim.grains().size(), sim.contact_stats().contacts);
 
+  std::printf("health check every %ld steps%s\n", health_interval, health_interval ? "" : " (off)");
   std::printf("%8s %14s %14s %14s %10s\n", "threads", "median p-s/s", "min", "max", "rebuilds");
   double base = 0.0;
   for (int threads : {1, 2}) {
@@ -97,6 +103,24 @@ int main(int argc, char** argv) {
     std::printf("%8d %14.4g %14.4g %14.4g %10ld   speed-up %.2f\n", threads, med,
                 *std::min_element(rates.begin(), rates.end()),
                 *std::max_element(rates.begin(), rates.end()), rebuilds, med / base);
+  }
+  // One health check against one step, each the median of 21 (2 threads:
+  // the check runs on one, the step on both).
+  {
+    std::vector<double> check, step;
+    for (int r = 0; r < 21; ++r) {
+      auto t0 = std::chrono::steady_clock::now();
+      sim.check_health();
+      check.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      t0 = std::chrono::steady_clock::now();
+      sim.step();
+      step.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    const double c = median(check), st = median(step);
+    std::printf("health check: %.3g ms, a step %.3g ms (2 threads): %.3g steps' worth; every %ld "
+                "steps (the default) %.2f%% of the run time\n",
+                1e3 * c, 1e3 * st, c / st, HealthSpec{}.check_interval,
+                100.0 * c / (st * static_cast<double>(HealthSpec{}.check_interval)));
   }
   const PhaseTimes& t = sim.phase_times();
   std::printf("phase seconds (whole run): neighbor %.2f force %.2f integrate %.2f\n", t.neighbor,

@@ -412,6 +412,15 @@ TEST(SceneValidation, Run) {
       {[](RunSpec& r) { r.guard_impact_speed = -2; }, "run.guard_impact_speed", "-2 must be > 0"},
       {[](RunSpec& r) { r.sort_every_rebuilds = -1; }, "run.sort_every_rebuilds",
        "-1 must be >= 0"},
+      {[](RunSpec& r) { r.health.check_interval = -5; }, "run.health.check_interval",
+       "-5 must be >= 0"},
+      {[](RunSpec& r) { r.health.max_overlap = 0; }, "run.health.max_overlap",
+       "0 must be in (0, 1]"},
+      {[](RunSpec& r) { r.health.max_overlap = 1.5; }, "run.health.max_overlap",
+       "1.5 must be in (0, 1]"},
+      {[](RunSpec& r) { r.health.max_overlap = kNaN; }, "run.health.max_overlap", "finite"},
+      {[](RunSpec& r) { r.health.energy_growth = 1; }, "run.health.energy_growth",
+       "1 must be > 1"},
   };
   for (const Case& c : cases) {
     Scene s = valid_scene();
@@ -422,6 +431,7 @@ TEST(SceneValidation, Run) {
   s.run.duration = 0;
   s.run.time_step_fraction = 1;
   s.run.sort_every_rebuilds = 0;
+  s.run.health = {0, 1.0, 1.01};  // off, the widest overlap, the tightest growth
   EXPECT_NO_THROW(validate(s));
 }
 

@@ -103,6 +103,9 @@ v1::Scene full_linear_scene() {
   run->set_time_step_fraction(0.05);
   run->set_guard_impact_speed(3);
   run->set_sort_every_rebuilds(0);
+  run->mutable_health()->set_check_interval(0);
+  run->mutable_health()->set_max_overlap(0.05);
+  run->mutable_health()->set_energy_growth(1.5);
   return p;
 }
 
@@ -198,6 +201,9 @@ TEST(SceneFile, LinearSceneRoundTripsAndConverts) {
   EXPECT_EQ(s.run.time_step_fraction, 0.05);
   EXPECT_EQ(s.run.guard_impact_speed, 3);
   EXPECT_EQ(s.run.sort_every_rebuilds, 0);  // given as zero: zero, not the default 1
+  EXPECT_EQ(s.run.health.check_interval, 0);  // given as zero: the check off
+  EXPECT_EQ(s.run.health.max_overlap, 0.05);
+  EXPECT_EQ(s.run.health.energy_growth, 1.5);
 }
 
 TEST(SceneFile, HertzSceneRoundTripsAndConverts) {
@@ -248,6 +254,9 @@ TEST(SceneFile, AbsentFieldsTakeEngineDefaults) {
   EXPECT_EQ(s.run.time_step_fraction, 0.1);
   EXPECT_EQ(s.run.guard_impact_speed, 10.0);
   EXPECT_EQ(s.run.sort_every_rebuilds, 1);
+  EXPECT_EQ(s.run.health.check_interval, 100);
+  EXPECT_EQ(s.run.health.max_overlap, 0.2);
+  EXPECT_EQ(s.run.health.energy_growth, 2.0);
 }
 
 TEST(SceneFile, AbsentFieldsInsideGivenMessages) {
@@ -333,6 +342,8 @@ TEST(SceneFile, ValidationErrorsCarrySchemaPaths) {
   EXPECT_TRUE(refuses(R"({"contacts": {"default_law": {"linear": {"k_n": 0}}}})",
                       "contacts.default_law.linear.k_n", "0 must be > 0"));
   EXPECT_TRUE(refuses(R"({"gravity": {"y": "-Infinity"}})", "gravity.y", "finite"));
+  EXPECT_TRUE(refuses(R"({"run": {"health": {"max_overlap": 2}}})", "run.health.max_overlap",
+                      "2 must be in (0, 1]"));
   EXPECT_TRUE(refuses(R"({"box": {"hi": {"x": 4, "y": 4, "z": 4}},
                          "species": [{"name": "a"}],
                          "fills": [{"counts": [{"species": "b", "count": 1}]}]})",
