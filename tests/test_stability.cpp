@@ -166,13 +166,17 @@ Record watch(Simulation& sim, long steps, const Watch& w) {
 // naming the pair, and a step 2% above `unstable_limit` (the integrator's
 // limit for a pair the case holds in lasting contact), admitted with
 // time_step_fraction 1, goes bad within `steps` and the health check stops it.
-void expect_guard_protects(Scene s, double t_s, const std::string& pair, double unstable_limit,
+// (An empty `pair` takes the one the report names: where every pair has the
+// same time scale, as with restitution and contact time given, any may be
+// the shortest by a rounding.) With steps = 0 only the refusal is checked.
+void expect_guard_protects(Scene s, double t_s, std::string pair, double unstable_limit,
                            long steps) {
   s.run.time_step = 0.1 * t_s * 0.999;
   {
     Simulation sim(s);
     const TimeStepReport& r = sim.time_step_report();
     const PairTiming& p = r.pairs[r.shortest];
+    if (pair.empty()) pair = p.a + "-" + p.b;
     EXPECT_EQ(p.a + "-" + p.b, pair);
     EXPECT_NEAR(r.dt_max() / (0.1 * t_s), 1.0, 1e-12);
     EXPECT_NEAR(r.stable_dt_max() / (2.0 / kPi * t_s), 1.0, 1e-12);
@@ -185,6 +189,7 @@ void expect_guard_protects(Scene s, double t_s, const std::string& pair, double 
     EXPECT_EQ(e.field(), "run.time_step");
     EXPECT_NE(std::string(e.what()).find(pair + " contacts"), std::string::npos) << e.what();
   }
+  if (steps == 0) return;
   s.run.time_step = 1.02 * unstable_limit;
   EXPECT_LE(s.run.time_step, t_s) << "the forced step must be one the guard can be told to admit";
   s.run.time_step_fraction = 1.0;
@@ -321,6 +326,15 @@ TEST(Stability, RestitutionNearZeroAndNearOne) {
     EXPECT_NEAR(r.max_overlap / peak, 1.0, 1.0 - std::cos(omega0 * dt) + bound);
     EXPECT_LT(r.max_overlap, 0.01) << "v0 / omega0 = " << v0 / omega0;
     EXPECT_GT(r.overlap.back(), -0.5) << "left the wall by more than a step";
+    // The guard with this law: two grains stacked on a floor under gravity
+    // (lasting contacts), forced 2% above the integrator's limit (2 / pi)
+    // t_s: the same for every pair, since each gets e and t_c.
+    Scene stack = testing::empty_scene();
+    stack.gravity = Vec3(0, -1, 0);
+    stack.walls = {{"floor", Vec3(0, -5, 0), Vec3(0, 1, 0)}};
+    stack.contacts.default_law = law;
+    stack.grains = {grain(Vec3(0, -4.5, 0), Vec3::Zero()), grain(Vec3(0, -3.5, 0), Vec3::Zero())};
+    expect_guard_protects(stack, t_s, "", 2.0 / kPi * t_s, 20000);
   }
 }
 
@@ -620,6 +634,10 @@ TEST(Stability, GrainsExactlyOnPeriodicFaces) {
   Vec3 p = Vec3::Zero();
   for (std::size_t i = 0; i < 4; ++i) p += m * sim.grains().velocity(i);
   EXPECT_LT(p.norm(), 1e-12);
+  // The guard refuses a step above its limit. (No forced run here: a single
+  // impact at a step past the limit is resolved badly, not unboundedly; the
+  // other cases force runs with lasting contacts.)
+  expect_guard_protects(s, t_s, "grain-grain", 0.0, 0);
 }
 
 // A small channel (2W = 8, slot 2: the rims at x = 3 and 5), the slot open,
