@@ -44,8 +44,10 @@ int main(int argc, char** argv) {
     const double tc = rebounds ? 1.0 / std::sqrt(1.0 - zeta * zeta) : INFINITY;
     const double e = rebounds ? std::exp(-zeta * std::numbers::pi / std::sqrt(1.0 - zeta * zeta)) : 0.0;
     const double guard = 0.1 / (std::sqrt(1.0 + zeta * zeta) + zeta);  // 0.1 t_s / t_c0
-    std::printf("%6.2f %8.4f %10.4f %12.5f %12.5f %9.4f %10.4f %12.4f%s\n", zeta, e, tc, m.ratio,
-                theory, m.ratio / theory, rebounds ? m.ratio / tc : 0.0, guard / m.ratio,
+    char per_tc[16] = "         -";  // no rebound: no finite contact duration
+    if (rebounds) std::snprintf(per_tc, sizeof per_tc, "%10.4f", m.ratio / tc);
+    std::printf("%6.2f %8.4f %10.4f %12.5f %12.5f %9.4f %s %12.4f%s\n", zeta, e, tc, m.ratio,
+                theory, m.ratio / theory, per_tc, guard / m.ratio,
                 m.ceiling_stable ? "  (the guard's ceiling was stable)" : "");
     std::fflush(stdout);
   }
