@@ -9,3 +9,8 @@ target_link_libraries(bench_channel PRIVATE granflow_engine granflow_scenefile g
 # state for LAMMPS and LIGGGHTS, and granflow's timed run from it.
 add_executable(bench_peer_state bench_peer_state.cpp)
 target_link_libraries(bench_peer_state PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+
+# The stability map: the largest stable dt / t_c0 against damping, measured
+# (stability_probe.hpp, shared with tests/test_stability.cpp) beside the theory.
+add_executable(bench_stability_map bench_stability_map.cpp)
+target_link_libraries(bench_stability_map PRIVATE granflow_engine granflow_warnings)
