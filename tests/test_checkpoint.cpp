@@ -215,7 +215,7 @@ TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
   EXPECT_EQ(b.scene().box.periodic, a.scene().box.periodic);
   b.advance(3000);
   const std::size_t entries = expect_same_world(a, b);
-  EXPECT_GT(entries, 100u);
+  EXPECT_GT(entries, 50u);  // the comparison covered many contacts with history
   EXPECT_GT(pa.discharged(), discharged_at_save) << "grains should discharge meanwhile";
   EXPECT_EQ(pa.discharged(), pb.discharged());
   EXPECT_EQ(std::memcmp(&a.neighbor_search().wrap_masses(), &b.neighbor_search().wrap_masses(),

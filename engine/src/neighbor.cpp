@@ -1,6 +1,7 @@
 #include "granflow/neighbor.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -93,13 +94,23 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
   // Make the cells exactly cover [lo, hi] so every cell is at least reach wide.
   // (cell_coord clamps, so the last cell absorbs the remainder.)
 
-  // Sort grains by cell for locality.
+  // Sort grains by cell for locality, the axis with the most cells slowest
+  // and the one with the fewest fastest (ties in x, y, z order): a range of
+  // grain indices is then a slab across the longest extent, so the grains a
+  // thread takes (contiguous ranges, PairTerm) have few neighbours in
+  // another thread's range, and neighbours across a thin periodic depth sit
+  // close in memory.
   if (allow_sort && sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
     const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
+    std::array<int, 3> axes{0, 1, 2};  // fastest first
+    std::stable_sort(axes.begin(), axes.end(), [&](int a, int b) { return ncell_[a] < ncell_[b]; });
+    const std::vector<double>* coord[3] = {&g.x, &g.y, &g.z};
+    const int n_fast = ncell_[axes[0]], n_mid = ncell_[axes[1]];
     item_cell_.resize(n);
     for (std::size_t i = 0; i < n; ++i)
-      item_cell_[i] = cell_coord(g.x[i], 0) +
-                      ncell_[0] * (cell_coord(g.y[i], 1) + ncell_[1] * cell_coord(g.z[i], 2));
+      item_cell_[i] = cell_coord((*coord[axes[0]])[i], axes[0]) +
+                      n_fast * (cell_coord((*coord[axes[1]])[i], axes[1]) +
+                                n_mid * cell_coord((*coord[axes[2]])[i], axes[2]));
     cursor_.assign(ncells + 1, 0);
     for (std::size_t i = 0; i < n; ++i) ++cursor_[item_cell_[i] + 1];
     for (std::size_t c = 0; c < ncells; ++c) cursor_[c + 1] += cursor_[c];

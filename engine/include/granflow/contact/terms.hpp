@@ -183,11 +183,18 @@ class PairTerm final : public ContactTerm {
   // The hot loop. Arrays are read through restrict-qualified raw pointers
   // hoisted out of the loop (the compiler cannot otherwise prove that the
   // force stores leave the vectors' own pointers alone, and reloads them).
+  //
+  // Threads: thread t takes the grains [n t / T, n (t + 1) / T) as i and owns
+  // their force entries. A pair's reaction on j goes straight into j's entry
+  // when t owns j too; otherwise (j lies in a later thread's range: the half
+  // list has j > i) it is queued and added after the loop, queue by queue in
+  // thread order, so a run is the same bit for bit at the same thread count.
+  // With the grains sorted by cell, longest axis slowest (NeighborSearch), a
+  // range is a slab of the box and only the pairs across its faces queue.
   void compute(Grains& g, double dt) override {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
-    if (buffers_.size() + 1 < static_cast<std::size_t>(threads)) buffers_.resize(threads - 1);
-    for (auto& b : buffers_) b.resize(n);
+    if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
     const double* __restrict x = g.x.data();
     const double* __restrict y = g.y.data();
     const double* __restrict z = g.z.data();
@@ -206,22 +213,22 @@ class PairTerm final : public ContactTerm {
     double* __restrict hx = hx_.data();
     double* __restrict hy = hy_.data();
     double* __restrict hz = hz_.data();
+    double* __restrict fx = g.fx.data();
+    double* __restrict fy = g.fy.data();
+    double* __restrict fz = g.fz.data();
+    double* __restrict tx = g.tx.data();
+    double* __restrict ty = g.ty.data();
+    double* __restrict tz = g.tz.data();
     const Vec3* __restrict shift = shifts_.data();
     const typename L::Params* __restrict params = table_.grain.data();
     const int ns = table_.species;
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
-      ForceBuffer* own = t == 0 ? nullptr : &buffers_[t - 1];
-      if (own) own->zero();
-      double* __restrict fx = own ? own->fx.data() : g.fx.data();
-      double* __restrict fy = own ? own->fy.data() : g.fy.data();
-      double* __restrict fz = own ? own->fz.data() : g.fz.data();
-      double* __restrict tx = own ? own->tx.data() : g.tx.data();
-      double* __restrict ty = own ? own->ty.data() : g.ty.data();
-      double* __restrict tz = own ? own->tz.data() : g.tz.data();
-#pragma omp for schedule(static)
-      for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+      std::vector<Reaction>& queue = queues_[t];
+      queue.clear();
+      for (std::size_t i = begin; i < end; ++i) {
         const Vec3 xi(x[i], y[i], z[i]);
         const Vec3 vi(vx[i], vy[i], vz[i]);
         const Vec3 wi(wx[i], wy[i], wz[i]);
@@ -251,27 +258,29 @@ class PairTerm final : public ContactTerm {
           if constexpr (kFriction) h = Vec3(hx[k], hy[k], hz[k]);
           const ContactForce c = L::template force<kFriction>(row[spec[j]], s, h);
           fi += c.f;
-          fx[j] -= c.f.x(), fy[j] -= c.f.y(), fz[j] -= c.f.z();
+          Vec3 tj = Vec3::Zero();
           if constexpr (kFriction) {
             hx[k] = h.x(), hy[k] = h.y(), hz[k] = h.z();
             const Vec3 nxf = s.n.cross(c.f_t);
             ti -= ri * nxf;
-            tx[j] -= rj * nxf.x(), ty[j] -= rj * nxf.y(), tz[j] -= rj * nxf.z();
+            tj = rj * nxf;
+          }
+          if (static_cast<std::size_t>(j) < end) {
+            fx[j] -= c.f.x(), fy[j] -= c.f.y(), fz[j] -= c.f.z();
+            if constexpr (kFriction) tx[j] -= tj.x(), ty[j] -= tj.y(), tz[j] -= tj.z();
+          } else {
+            queue.push_back({j, c.f, tj});
           }
         }
         fx[i] += fi.x(), fy[i] += fi.y(), fz[i] += fi.z();
         tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
       }
     }
-    if (threads > 1) {
-#pragma omp parallel for schedule(static) num_threads(threads)
-      for (std::size_t i = 0; i < n; ++i)
-        for (int t = 1; t < threads; ++t) {
-          const ForceBuffer& b = buffers_[t - 1];
-          g.fx[i] += b.fx[i], g.fy[i] += b.fy[i], g.fz[i] += b.fz[i];
-          g.tx[i] += b.tx[i], g.ty[i] += b.ty[i], g.tz[i] += b.tz[i];
-        }
-    }
+    for (int t = 0; t < threads; ++t)
+      for (const Reaction& q : queues_[t]) {
+        fx[q.j] -= q.f.x(), fy[q.j] -= q.f.y(), fz[q.j] -= q.f.z();
+        if constexpr (kFriction) tx[q.j] -= q.t.x(), ty[q.j] -= q.t.y(), tz[q.j] -= q.t.z();
+      }
   }
 
   ContactStats stats(const Grains& g) const override {
@@ -301,14 +310,11 @@ class PairTerm final : public ContactTerm {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
   };
-  struct ForceBuffer {
-    std::vector<double> fx, fy, fz, tx, ty, tz;
-    void resize(std::size_t n) {
-      for (auto* v : {&fx, &fy, &fz, &tx, &ty, &tz}) v->resize(n);
-    }
-    void zero() {
-      for (auto* v : {&fx, &fy, &fz, &tx, &ty, &tz}) std::fill(v->begin(), v->end(), 0.0);
-    }
+  // A reaction on a grain of a later thread's range: force and torque to
+  // subtract from j's entries.
+  struct Reaction {
+    std::int32_t j;
+    Vec3 f, t;
   };
 
   LawTable<L> table_;
@@ -320,7 +326,7 @@ class PairTerm final : public ContactTerm {
   std::vector<double> hx_, hy_, hz_;  // empty when frictionless
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
-  std::vector<ForceBuffer> buffers_;
+  std::vector<std::vector<Reaction>> queues_;  // one per thread, kept warm
 };
 
 }  // namespace granflow
