@@ -101,15 +101,22 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
   // (cell_coord clamps, so the last cell absorbs the remainder.)
 
   // Sort grains by cell for locality, the axis with the most cells slowest
-  // and the one with the fewest fastest (ties in x, y, z order): a range of
-  // grain indices is then a slab across the longest extent, so the grains a
-  // thread takes (contiguous ranges, PairTerm) have few neighbours in
-  // another thread's range, and neighbours across a thin periodic depth sit
-  // close in memory.
+  // (the first such in x, y, z order) and the other two in x, y, z order: a
+  // range of grain indices is then a slab across the longest extent, so the
+  // grains a thread takes (contiguous ranges, PairTerm) have few neighbours
+  // in another thread's range. (bench_peer_state on the B = 5 channel, 25,000
+  // grains: 2 threads 1.19x faster than with x fastest and z slowest, which
+  // splits the thin periodic depth between the threads; 1 thread unchanged.
+  // Making the fewest-cells axis fastest instead cost 1 thread 5%.)
   if (allow_sort && sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
     const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
-    std::array<int, 3> axes{0, 1, 2};  // fastest first
-    std::stable_sort(axes.begin(), axes.end(), [&](int a, int b) { return ncell_[a] < ncell_[b]; });
+    int slow = 0;
+    for (int a = 1; a < 3; ++a)
+      if (ncell_[a] > ncell_[slow]) slow = a;
+    std::array<int, 3> axes{};  // fastest first
+    for (int a = 0, k = 0; a < 3; ++a)
+      if (a != slow) axes[k++] = a;
+    axes[2] = slow;
     const std::vector<double>* coord[3] = {&g.x, &g.y, &g.z};
     const int n_fast = ncell_[axes[0]], n_mid = ncell_[axes[1]];
     item_cell_.resize(n);
