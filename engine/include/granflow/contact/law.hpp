@@ -81,7 +81,7 @@ concept ContactLaw = requires(const L& spec, const typename L::Params& p, const 
 
 // Rotates the stored tangential displacement into the plane normal to n,
 // keeping its length (the contact plane turns as the grains roll past).
-inline void rotate_into_plane(Vec3& xi, const Vec3& n) {
+[[gnu::always_inline]] inline void rotate_into_plane(Vec3& xi, const Vec3& n) {
   const double before2 = xi.squaredNorm();
   xi -= xi.dot(n) * n;
   const double after2 = xi.squaredNorm();
@@ -92,7 +92,7 @@ inline void rotate_into_plane(Vec3& xi, const Vec3& n) {
 // xi accumulates the tangential sliding, f_t = -k_t xi - c_t v_t; when
 // |f_t| > mu |f_n| the force is scaled to the cap and xi reset to the spring
 // length that gives it, so that the grain slides with history consistent.
-inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t, double c_t, double cap,
+[[gnu::always_inline]] inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t, double c_t, double cap,
                              const Vec3& n, double dt) {
   rotate_into_plane(xi, n);
   xi += v_t * dt;

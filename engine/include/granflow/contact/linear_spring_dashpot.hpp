@@ -59,7 +59,7 @@ struct LinearSpringDashpot {
   }
 
   template <bool kFriction>
-  static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
+  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
     const double v_n = s.v_rel.dot(s.n);
     const double k_n = p.k_n + p.k_n_per_mass * s.m_eff;
     const double f_n = k_n * s.delta - s.m_eff * p.gamma_n * v_n;
