@@ -128,6 +128,32 @@ def count_fixed(data_path):
 
 # ---------------------------------------------------------------- inputs
 
+def state_block(data, skin):
+    """Both peers' input: the state from the data file, moved so that the plate
+    lies at y = H/2 instead of the periodic face y = 0 (a change of origin),
+    the groups, and the neighbour list (no coating-coating pairs)."""
+    return f"""read_data {data}
+# The plate at y = H/2 instead of the periodic face y = 0 (a change of origin).
+displace_atoms all move 0 {Y_SHIFT:.17g} 0 units box
+group coat type 3
+group mobile type 1 2
+neighbor {skin:g} bin
+neigh_modify delay 0 every 1 check yes exclude group coat coat
+"""
+
+
+def passes_block(steps):
+    """Both peers' input: slot passages (downward crossings of the plate's
+    plane, from the unwrapped y) reported after the run of `steps`."""
+    return f"""compute yu mobile property/atom yu
+variable passes atom floor((c_yu-{Y_SHIFT:.17g})/{HEIGHT:.17g})
+compute passes mobile reduce sum v_passes
+thermo_style custom step atoms c_passes
+thermo_modify norm no
+thermo {steps}
+run {steps}
+"""
+
 def lammps_input(data, depth, steps, skin, fixed):
     yp = Y_SHIFT
     law = f"{K_N:.17g} {K_T:.17g} {GAMMA_N:.17g} {GAMMA_T:.17g} {MU:.17g} 1"
@@ -141,14 +167,7 @@ boundary f p p
 comm_modify vel yes
 # Split along x (the scene is symmetric about x = W): ranks get equal work.
 processors * 1 1
-read_data {data}
-# The plate at y = H/2 instead of the periodic face y = 0 (a change of origin).
-displace_atoms all move 0 {yp:.17g} 0 units box
-group coat type 3
-group mobile type 1 2
-neighbor {skin:g} bin
-neigh_modify delay 0 every 1 check yes exclude group coat coat
-# f_n = k_n delta - m_eff gamma_n v_n, as granflow; dampflag 1 (gamma_t = 0 anyway).
+{state_block(data, skin)}# f_n = k_n delta - m_eff gamma_n v_n, as granflow; dampflag 1 (gamma_t = 0 anyway).
 pair_style gran/hooke/history {law}
 pair_coeff * *
 fix walls mobile wall/gran hooke/history {law} xplane 0 {WIDTH:.17g}
@@ -161,19 +180,10 @@ fix gravity mobile gravity 1.0 vector 0 -1 0
 fix integrate mobile nve/sphere
 {frozen}timestep {DT:g}
 # Slot passages: downward crossings of the plate's plane.
-compute yu mobile property/atom yu
-variable passes atom floor((c_yu-{yp:.17g})/{HEIGHT:.17g})
-compute passes mobile reduce sum v_passes
-thermo_style custom step atoms c_passes
-thermo_modify norm no
-thermo {steps}
-run {steps}
-"""
+{passes_block(steps)}"""
 
 
 def liggghts_input(data, depth, steps, skin, fixed, stl):
-    yp = Y_SHIFT
-
     def per_pair(v):
         return " ".join([f"{v:.17g}"] * (NTYPES * NTYPES))
 
@@ -187,13 +197,7 @@ boundary f p p
 newton off
 communicate single vel yes
 processors * 1 1
-read_data {data}
-displace_atoms all move 0 {yp:.17g} 0 units box
-group coat type 3
-group mobile type 1 2
-neighbor {skin:g} bin
-neigh_modify delay 0 every 1 check yes exclude group coat coat
-# hooke/stiffness without absolute_damping: F_n = kn delta - m_eff gamman v_n,
+{state_block(data, skin)}# hooke/stiffness without absolute_damping: F_n = kn delta - m_eff gamman v_n,
 # LAMMPS's and granflow's convention, so the same numbers.
 fix m1 all property/global kn peratomtypepair {NTYPES} {per_pair(K_N)}
 fix m2 all property/global kt peratomtypepair {NTYPES} {per_pair(K_T)}
@@ -209,14 +213,7 @@ fix plate all mesh/surface file {stl} type 1
 fix plate_wall mobile wall/gran {model} mesh n_meshes 1 meshes plate
 fix gravity mobile gravity 1.0 vector 0.0 -1.0 0.0
 fix integrate mobile nve/sphere
-{frozen}compute yu mobile property/atom yu
-variable passes atom floor((c_yu-{yp:.17g})/{HEIGHT:.17g})
-compute passes mobile reduce sum v_passes
-thermo_style custom step atoms c_passes
-thermo_modify norm no
-thermo {steps}
-run {steps}
-"""
+{frozen}{passes_block(steps)}"""
 
 
 def write_plate_stl(path, depth, size=5):
