@@ -152,5 +152,51 @@ TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
   EXPECT_LT(worst, 1e-9);
 }
 
+// Contacts with static bodies are split between threads at whole grains, and
+// a grain's contacts are summed in list order on any number of threads: a
+// world whose only contacts are with walls runs the same bit for bit on one
+// thread and on two. A monolayer pressed between two walls 0.9 apart, each
+// grain touching both, sliding and spinning against them (7 200 wall contacts:
+// the term does split), its grains too far apart to touch each other.
+TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
+  auto run = [](int threads) {
+    omp_set_num_threads(threads);
+    Scene s = testing::empty_scene();
+    s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(90, 90, 0.9);
+    s.box.periodic = {true, true, false};
+    s.walls = {{"floor", Vec3(0, 0, 0), Vec3(0, 0, 1)}, {"lid", Vec3(0, 0, 0.9), Vec3(0, 0, -1)}};
+    LinearSpringDashpot l;
+    l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.5;
+    s.contacts.default_law = l;
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int a = 0; a < 60; ++a)
+      for (int b = 0; b < 60; ++b)
+        s.grains.push_back(testing::grain(Vec3(1.5 * a + 0.75, 1.5 * b + 0.75, 0.45 + 0.02 * u(rng)),
+                                          Vec3(0.2 * u(rng), 0.2 * u(rng), 0.0), 1.0, 1.0,
+                                          Vec3(5 * u(rng), 5 * u(rng), 5 * u(rng))));
+    s.run.time_step = 1e-3;
+    Simulation sim(s);
+    std::size_t wall_contacts = 0;
+    for (const auto& t : sim.terms())
+      if (std::string(t->name()) == "grain-wall") wall_contacts = t->stats(sim.grains()).contacts;
+    EXPECT_EQ(wall_contacts, 7200u);
+    EXPECT_EQ(threads_for(wall_contacts), threads) << "the wall term must really split";
+    sim.advance(400);
+    EXPECT_EQ(sim.contact_stats().contacts, 7200u) << "no grain-grain contact, none lost";
+    std::vector<double> state;
+    for (std::size_t id = 0; id < sim.grains().size(); ++id) {
+      const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
+      for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
+        state.insert(state.end(), {v.x(), v.y(), v.z()});
+    }
+    return state;
+  };
+  const auto one = run(1), two = run(2);
+  omp_set_num_threads(1);
+  ASSERT_EQ(one.size(), two.size());
+  for (std::size_t k = 0; k < one.size(); ++k) ASSERT_EQ(one[k], two[k]) << "entry " << k;
+}
+
 }  // namespace
 }  // namespace granflow

@@ -26,7 +26,7 @@ void Simulation::step() {
   times_.neighbor += seconds_since(t0);
 
   t0 = Clock::now();
-  compute_forces();
+  add_forces();  // onto the zeros the first half kick left
   times_.force += seconds_since(t0);
 
   t0 = Clock::now();
@@ -86,10 +86,16 @@ void Simulation::refresh_forces() {
 
 void Simulation::compute_forces() {
   grains_.clear_forces();
+  add_forces();
+}
+
+void Simulation::add_forces() {
   for (auto& t : terms_) t->compute(grains_, dt_);
 }
 
 // v(t + dt/2) = v(t) + dt/2 (f/m + g); w likewise with the torque; x += dt v(t + dt/2).
+// The forces are then spent: the loop zeroes them for add_forces(), sparing
+// the force phase a pass over six arrays.
 void Simulation::first_half_kick_drift() {
   Grains& g = grains_;
   const std::size_t n = g.size();
@@ -107,6 +113,8 @@ void Simulation::first_half_kick_drift() {
     g.x[i] += dt * g.vx[i];
     g.y[i] += dt * g.vy[i];
     g.z[i] += dt * g.vz[i];
+    g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
+    g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
   }
 }
 

@@ -55,9 +55,9 @@ void FixedSpheres::build_grid() {
   for (std::size_t f = 0; f < image_.size(); ++f) items_[cursor[cell_of(image_[f])]++] = static_cast<std::int32_t>(f);
 }
 
-void FixedSpheres::candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
-                              std::vector<std::int32_t>& feature) const {
-  for (std::size_t i = 0; i < g.size(); ++i) {
+void FixedSpheres::candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
+                              std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
+  for (std::size_t i = begin; i < end; ++i) {
     const Vec3 p = g.position(i);
     std::array<int, 3> c;
     bool outside = false;

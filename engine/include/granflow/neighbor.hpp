@@ -73,10 +73,12 @@ class NeighborSearch {
   bool needs_rebuild(const Grains& grains) const;
 
   // Calls f(j, code, d2) for every grain or image j within `reach` of grain i's
-  // centre, in a fixed order, where code is the image shift and d2 the squared
-  // distance. Each unordered pair is visited from both sides.
+  // centre whose pair with i is counted from i's side (owns_pair), in a fixed
+  // order, where code is the image shift and d2 the squared distance: each
+  // unordered pair is visited once. The ownership test comes before the
+  // distance: half the candidates cost one integer comparison.
   template <class F>
-  void for_each_near(const Grains& g, std::size_t i, double reach, F&& f) const;
+  void for_each_owned_near(const Grains& g, std::size_t i, double reach, F&& f) const;
 
   // Half-list filter: whether the pair (i, candidate j with shift code) is
   // counted from i's side. Exactly one side of each pair passes.
@@ -120,7 +122,7 @@ class NeighborSearch {
 };
 
 template <class F>
-void NeighborSearch::for_each_near(const Grains& g, std::size_t i, double reach, F&& f) const {
+void NeighborSearch::for_each_owned_near(const Grains& g, std::size_t i, double reach, F&& f) const {
   const double xi = g.x[i], yi = g.y[i], zi = g.z[i];
   const int cx = cell_coord(xi, 0), cy = cell_coord(yi, 1), cz = cell_coord(zi, 2);
   const std::int32_t n = static_cast<std::int32_t>(g.size());
@@ -141,10 +143,13 @@ void NeighborSearch::for_each_near(const Grains& g, std::size_t i, double reach,
           std::int32_t j;
           std::uint8_t code;
           if (p < n) {
+            if (!owns_pair(i, static_cast<std::size_t>(p))) continue;
             j = p, code = kNoShift, px = g.x[p], py = g.y[p], pz = g.z[p];
           } else {
             const std::int32_t m = p - n;
-            j = image_owner_[m], code = image_code_[m];
+            j = image_owner_[m];
+            if (!owns_pair(i, static_cast<std::size_t>(j))) continue;
+            code = image_code_[m];
             px = image_x_[m], py = image_y_[m], pz = image_z_[m];
           }
           const double ddx = xi - px, ddy = yi - py, ddz = zi - pz;

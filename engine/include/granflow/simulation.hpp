@@ -115,7 +115,8 @@ class Simulation {
  private:
   void add_fixed_term(std::vector<Vec3> centres, double radius);
   void rebuild_lists();
-  void compute_forces();
+  void compute_forces();  // clears the forces, then add_forces()
+  void add_forces();      // every term's forces and torques onto the grains'
   void first_half_kick_drift();
   void second_half_kick();
 

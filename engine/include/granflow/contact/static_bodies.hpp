@@ -31,8 +31,9 @@ concept StaticGeometry = requires(const G& geo, G& mut, const Grains& g, std::si
                                   std::vector<std::int32_t>& feature, Touch& t, const Box& box,
                                   const BoundaryState& state) {
   { G::name } -> std::convertible_to<const char*>;
-  // Appends every (grain, feature) within the grain's radius plus skin.
-  geo.candidates(g, skin, grain, feature);
+  // Appends every (grain, feature) within the grain's radius plus skin, for
+  // the grains [begin, end) in ascending order (here [i, i)).
+  geo.candidates(g, i, i, skin, grain, feature);
   // Whether grain i touches feature f now, and where.
   { geo.touch(g, i, f, t) } -> std::same_as<bool>;
   // A key for the feature that survives rebuilds (history is stashed by it).
@@ -77,24 +78,60 @@ class StaticBodyTerm final : public ContactTerm {
     if constexpr (kFriction) stash_.remap(new_of_old, count);
   }
 
+  // The list is in grain order (each thread lists a contiguous range of
+  // grains; the ranges are concatenated in order), which compute() relies on.
   void rebuild(const Grains& g, const NeighborSearch& search) override {
+    const std::size_t n = g.size();
+    const int threads = threads_for(n);
+    chunks_.resize(threads);
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      Chunk& c = chunks_[t];
+      c.grain.clear(), c.feature.clear();
+      geo_.candidates(g, n * t / threads, n * (t + 1) / threads, search.skin(), c.grain, c.feature);
+    }
     grain_.clear(), feature_.clear();
-    geo_.candidates(g, search.skin(), grain_, feature_);
+    for (const Chunk& c : chunks_) {
+      grain_.insert(grain_.end(), c.grain.begin(), c.grain.end());
+      feature_.insert(feature_.end(), c.feature.begin(), c.feature.end());
+    }
+    const std::size_t m = grain_.size();
+    // Thread ranges of the list for compute(): equal lengths, each moved on
+    // to the start of a grain's entries, so that no two threads write the same
+    // grain. A grain's contacts are summed in list order whatever the thread
+    // count: the forces are the same bit for bit on any number of threads.
+    const int list_threads = threads_for(m);
+    split_.assign(list_threads + 1, m);
+    split_[0] = 0;
+    for (int t = 1; t < list_threads; ++t) {
+      std::size_t k = std::max(split_[t - 1], m * t / list_threads);
+      while (k > 0 && k < m && grain_[k] == grain_[k - 1]) ++k;
+      split_[t] = k;
+    }
     if constexpr (kFriction) {
-      const std::size_t m = grain_.size();
       hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
-      if (stash_.size() > 0)
+      if (stash_.size() > 0) {
+#pragma omp parallel for schedule(static) num_threads(list_threads)
         for (std::size_t k = 0; k < m; ++k) {
           const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - geo_.key(feature_[k]));
           hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
         }
+      }
     }
   }
 
-  // Few grains touch static bodies, and one grain may be listed against
-  // several features: one thread, no write conflicts.
+  // One grain may be listed against several features: thread t takes the
+  // list entries [split_[t], split_[t + 1]), whole grains each (rebuild()).
   void compute(Grains& g, double dt) override {
-    for (std::size_t k = 0; k < grain_.size(); ++k) {
+    const int threads = static_cast<int>(split_.size()) - 1;
+#pragma omp parallel for schedule(static, 1) num_threads(threads)
+    for (int t = 0; t < threads; ++t)
+      compute_range(g, dt, split_[t], split_[t + 1]);
+  }
+
+  void compute_range(Grains& g, double dt, std::size_t begin, std::size_t end) {
+    for (std::size_t k = begin; k < end; ++k) {
       const std::int32_t i = grain_[k];
       Touch t;
       if (!geo_.touch(g, i, feature_[k], t)) {
@@ -141,11 +178,17 @@ class StaticBodyTerm final : public ContactTerm {
   }
 
  private:
+  struct Chunk {
+    std::vector<std::int32_t> grain, feature;
+  };
+
   LawTable<L> table_;
   Geometry geo_;
   std::vector<std::int32_t> grain_, feature_;
   std::vector<double> hx_, hy_, hz_;  // empty when frictionless
   HistoryStash stash_;
+  std::vector<Chunk> chunks_;
+  std::vector<std::size_t> split_{0, 0};  // compute()'s thread ranges of the list
 };
 
 // Flat walls: the planes n . x = c, the domain on the side n points to.
@@ -158,9 +201,9 @@ class PlaneWalls {
   };
   explicit PlaneWalls(std::vector<Plane> planes) : planes_(std::move(planes)) {}
 
-  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
-                  std::vector<std::int32_t>& feature) const {
-    for (std::size_t i = 0; i < g.size(); ++i)
+  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
+                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
+    for (std::size_t i = begin; i < end; ++i)
       for (std::size_t w = 0; w < planes_.size(); ++w)
         if (planes_[w].n.dot(g.position(i)) - planes_[w].c < g.radius[i] + skin) {
           grain.push_back(static_cast<std::int32_t>(i));
@@ -203,9 +246,9 @@ class SlotPlate {
   }
   bool open() const { return segments_ == 2; }
 
-  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
-                  std::vector<std::int32_t>& feature) const {
-    for (std::size_t i = 0; i < g.size(); ++i)
+  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
+                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
+    for (std::size_t i = begin; i < end; ++i)
       if (std::abs(dy(g.y[i])) < g.radius[i] + skin) {
         grain.push_back(static_cast<std::int32_t>(i));
         feature.push_back(0);
@@ -268,8 +311,8 @@ class FixedSpheres {
   FixedSpheres(std::vector<Vec3> centres, double radius, const Box& box, double max_grain_radius);
 
   void reconfigure(const Box& box, const BoundaryState&);
-  void candidates(const Grains& g, double skin, std::vector<std::int32_t>& grain,
-                  std::vector<std::int32_t>& feature) const;
+  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
+                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const;
   bool touch(const Grains& g, std::size_t i, std::int32_t f, Touch& t) const {
     const Vec3 d = g.position(i) - image_[f];
     const double rs = g.radius[i] + radius_;

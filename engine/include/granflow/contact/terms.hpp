@@ -143,8 +143,7 @@ class PairTerm final : public ContactTerm {
       for (std::size_t i = begin; i < end; ++i) {
         std::int32_t count = 0;
         const double ri = g.radius[i];
-        search.for_each_near(g, i, dmax_ + skin, [&](std::size_t j, std::uint8_t code, double d2) {
-          if (!NeighborSearch::owns_pair(i, j)) return;
+        search.for_each_owned_near(g, i, dmax_ + skin, [&](std::size_t j, std::uint8_t code, double d2) {
           const double cut = ri + g.radius[j] + skin;
           if (d2 >= cut * cut) return;
           c.partner.push_back(static_cast<std::int32_t>(j));
@@ -183,14 +182,15 @@ class PairTerm final : public ContactTerm {
       }
     }
     shifts_ = search.shifts();
+    balance(threads);
   }
 
   // The hot loop. Arrays are read through restrict-qualified raw pointers
   // hoisted out of the loop (the compiler cannot otherwise prove that the
   // force stores leave the vectors' own pointers alone, and reloads them).
   //
-  // Threads: thread t takes the grains [n t / T, n (t + 1) / T) as i and owns
-  // their force entries. A pair's reaction on j goes straight into j's entry
+  // Threads: thread t takes the grains [split_[t], split_[t + 1]) as i (ranges
+  // of equal work, balance()) and owns their force entries. A pair's reaction on j goes straight into j's entry
   // when t owns j too; otherwise (j lies in a later thread's range: the half
   // list has j > i) it is queued and added after the loop, queue by queue in
   // thread order, so a run is the same bit for bit at the same thread count.
@@ -227,10 +227,12 @@ class PairTerm final : public ContactTerm {
     const Vec3* __restrict shift = shifts_.data();
     const typename L::Params* __restrict params = table_.grain.data();
     const int ns = table_.species;
+    if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) balance(threads);
+    const std::size_t* __restrict split = split_.data();
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
-      const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+      const std::size_t begin = split[t], end = split[t + 1];
       std::vector<Reaction>& queue = queues_[t];
       queue.clear();
       for (std::size_t i = begin; i < end; ++i) {
@@ -313,6 +315,25 @@ class PairTerm final : public ContactTerm {
   }
 
  private:
+  // Splits the grains into `threads` contiguous ranges of about equal work,
+  // work being the listed pairs plus one per grain (a grain's own loads and
+  // stores): the density and the contacts per grain vary across the box (the
+  // free fall below the slot has almost none), so ranges of equal grain counts
+  // leave one thread waiting at the barrier. The split depends only on the
+  // list, so a run stays the same bit for bit at the same thread count.
+  void balance(int threads) {
+    const std::size_t n = offsets_.size() - 1;
+    split_.assign(threads + 1, n);
+    split_[0] = 0;
+    const double total = static_cast<double>(offsets_[n]) + static_cast<double>(n);
+    std::size_t i = 0;
+    for (int t = 1; t < threads; ++t) {
+      const double target = total * t / threads;
+      while (i < n && static_cast<double>(offsets_[i]) + static_cast<double>(i) < target) ++i;
+      split_[t] = i;
+    }
+  }
+
   struct Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
@@ -334,6 +355,7 @@ class PairTerm final : public ContactTerm {
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
   std::vector<std::vector<Reaction>> queues_;  // one per thread, kept warm
+  std::vector<std::size_t> split_{0, 0};        // thread t's grains: [split_[t], split_[t + 1])
 };
 
 }  // namespace granflow
