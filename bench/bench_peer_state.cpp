@@ -26,9 +26,11 @@
 //     history, exactly what the peers start from), opens the slot, times
 //     --steps steps and prints one line
 //       RESULT grains=N fixed=M steps=S seconds=T discharged=D rebuilds=R threads=P skin=K
-//              neighbor=TN force=TF integrate=TI
-//     where T covers the steps only and D counts the grains that left through
-//     the slot during them. One run per process, so that the driver's
+//              neighbor=TN force=TF integrate=TI listed=L touching=C
+//     where T covers the steps only (TN, TF, TI: its neighbour, force and
+//     integration phases), D counts the grains that left through the slot
+//     during them, and L and C are the contacts listed (all terms, within the
+//     skin) and touching at the end. One run per process, so that the driver's
 //     /usr/bin/time sees this run's peak memory and nothing else. --dump writes
 //     the final state of every grain, in the data file's order (for the
 //     few-grain probes of bench/peer/probe.py).
@@ -355,11 +357,14 @@ int run(const std::map<std::string, std::string>& opt) {
   sim.advance(steps);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const PhaseTimes& after = sim.phase_times();
+  std::size_t listed = 0;
+  for (const auto& t : sim.terms()) listed += t->list_size();
+  const std::size_t touching = sim.contact_stats().contacts;
   sim.rebuild_neighbors();  // wraps the grains below the plate, outside the timing
   std::printf("RESULT grains=%zu fixed=%zu steps=%ld seconds=%.6f discharged=%ld rebuilds=%ld threads=%d skin=%g"
-              " neighbor=%.6f force=%.6f integrate=%.6f\n",
+              " neighbor=%.6f force=%.6f integrate=%.6f listed=%zu touching=%zu\n",
               g.size(), coating.size(), steps, secs, protocol.discharged(), sim.neighbor_rebuilds(), threads, skin,
-              after.neighbor - before.neighbor, after.force - before.force, after.integrate - before.integrate);
+              after.neighbor - before.neighbor, after.force - before.force, after.integrate - before.integrate, listed, touching);
   if (opt.count("--dump")) {
     // The final state, one line per grain in the data file's order (atom id
     // k is line k): "id x y z vx vy vz wx wy wz", y in [0, H).

@@ -134,12 +134,21 @@ class PairTerm final : public ContactTerm {
     chunks_.resize(threads);
     // Each thread lists a contiguous range of grains; the concatenation is the
     // same whatever the thread count, so runs differ only in summation order.
+    // The ranges are the last list's balanced ones (the grains have moved less
+    // than the skin since, and the work of listing goes with the pairs found),
+    // or equal counts when the grains or threads changed.
+    if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) {
+      split_.resize(threads + 1);
+      for (int t = 0; t <= threads; ++t) split_[t] = n * t / threads;
+    }
+    // One region: each thread lists its range, then (once all have, and the
+    // arrays are sized) copies its part into place and restores its history.
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
       Chunk& c = chunks_[t];
       c.partner.clear(), c.image.clear(), c.count.clear();
-      const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+      const std::size_t begin = split_[t], end = split_[t + 1];
       for (std::size_t i = begin; i < end; ++i) {
         std::int32_t count = 0;
         const double ri = g.radius[i];
@@ -152,33 +161,39 @@ class PairTerm final : public ContactTerm {
         });
         c.count.push_back(count);
       }
-    }
-    offsets_.resize(n + 1);
-    offsets_[0] = 0;
-    partner_.clear(), image_.clear();
-    std::size_t i = 0;
-    for (const Chunk& c : chunks_) {
-      for (std::int32_t cnt : c.count) offsets_[i + 1] = offsets_[i] + cnt, ++i;
-      partner_.insert(partner_.end(), c.partner.begin(), c.partner.end());
-      image_.insert(image_.end(), c.image.begin(), c.image.end());
-    }
-    if constexpr (kFriction) {
-      const std::size_t m = partner_.size();
-      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
-      if (stash_.size() > 0) {
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t a = 0; a < n; ++a)
-          for (std::int32_t k = offsets_[a]; k < offsets_[a + 1]; ++k) {
-            const std::int64_t ia = g.id[a], ib = g.id[partner_[k]];
-            Vec3 xi = stash_.find(ia, ib);
-            if (xi.isZero(0.0)) {  // listed the other way round before?
-              const Vec3 back = stash_.find(ib, ia);
-              // (A pair with no history gets +0, never -0, whichever stash
-              // it is restored from: a checkpoint's restores bit for bit.)
-              if (!back.isZero(0.0)) xi = -back;
+#pragma omp barrier
+#pragma omp single
+      {
+        std::size_t total = 0;
+        for (Chunk& each : chunks_) each.base = total, total += each.partner.size();
+        offsets_.resize(n + 1);
+        offsets_[n] = static_cast<std::int32_t>(total);
+        partner_.resize(total), image_.resize(total);
+        if constexpr (kFriction) hx_.resize(total), hy_.resize(total), hz_.resize(total);
+      }  // (its closing barrier)
+      std::copy(c.partner.begin(), c.partner.end(), partner_.begin() + static_cast<std::ptrdiff_t>(c.base));
+      std::copy(c.image.begin(), c.image.end(), image_.begin() + static_cast<std::ptrdiff_t>(c.base));
+      std::size_t k = c.base;
+      for (std::size_t i = begin; i < end; ++i) {
+        offsets_[i] = static_cast<std::int32_t>(k);
+        const std::size_t stop = k + static_cast<std::size_t>(c.count[i - begin]);
+        if constexpr (kFriction) {
+          for (; k < stop; ++k) {
+            Vec3 xi = Vec3::Zero();
+            if (stash_.size() > 0) {
+              const std::int64_t ia = g.id[i], ib = g.id[partner_[k]];
+              xi = stash_.find(ia, ib);
+              if (xi.isZero(0.0)) {  // listed the other way round before?
+                const Vec3 back = stash_.find(ib, ia);
+                // (A pair with no history gets +0, never -0, whichever stash
+                // it is restored from: a checkpoint's restores bit for bit.)
+                if (!back.isZero(0.0)) xi = -back;
+              }
             }
             hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
           }
+        }
+        k = stop;
       }
     }
     shifts_ = search.shifts();
@@ -337,6 +352,7 @@ class PairTerm final : public ContactTerm {
   struct Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
+    std::size_t base = 0;  // where its entries go in the list
   };
   // A reaction on a grain of a later thread's range: force and torque to
   // subtract from j's entries.
