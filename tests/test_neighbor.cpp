@@ -152,6 +152,31 @@ TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
   EXPECT_LT(worst, 1e-9);
 }
 
+// advance(N) runs one step's second half kick and the next one's first half
+// kick and drift as one pass; the grains come out the same bit for bit as N
+// single steps (colliding, with rebuilds, walls and two health checks).
+TEST(Steps, AdvanceIsStepByStepBitForBit) {
+  auto state = [](const Simulation& sim) {
+    std::vector<double> out;
+    for (std::size_t id = 0; id < sim.grains().size(); ++id) {
+      const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
+      for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
+        out.insert(out.end(), {v.x(), v.y(), v.z()});
+    }
+    return out;
+  };
+  Scene s = periodic_gas({false, true, false});
+  s.gravity = Vec3(0, -1, 0);
+  Simulation whole(s), single(s);
+  kick(whole, 4), kick(single, 4);
+  whole.advance(250);
+  for (int k = 0; k < 250; ++k) single.step();
+  EXPECT_GT(whole.neighbor_rebuilds(), 3);
+  EXPECT_EQ(whole.step_index(), 250);
+  EXPECT_EQ(single.step_index(), 250);
+  EXPECT_EQ(state(whole), state(single));
+}
+
 // Contacts with static bodies are split between threads at whole grains, and
 // a grain's contacts are summed in list order on any number of threads: a
 // world whose only contacts are with walls runs the same bit for bit on one

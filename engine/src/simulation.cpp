@@ -15,31 +15,42 @@ double seconds_since(Clock::time_point t0) {
 }  // namespace
 
 // The step loop: its lines are the phases of velocity Verlet.
-void Simulation::step() {
+void Simulation::step() { advance(1); }
+
+// Steps in a row share a pass over the grains: one step's second half kick
+// and the next one's first half kick and drift are one loop (the same
+// operations on each grain, in the same order, so the same bits), except
+// where the velocities must be whole-step ones in between: before a health
+// check, and after the last step.
+void Simulation::advance(std::int64_t steps) {
+  if (steps <= 0) return;
   auto t0 = Clock::now();
   first_half_kick_drift();
-  lists_fresh_ = false;
   times_.integrate += seconds_since(t0);
+  for (std::int64_t s = 0; s < steps; ++s) {
+    lists_fresh_ = false;
+    t0 = Clock::now();
+    if (search_->needs_rebuild(grains_)) rebuild_lists();
+    times_.neighbor += seconds_since(t0);
 
-  t0 = Clock::now();
-  if (search_->needs_rebuild(grains_)) rebuild_lists();
-  times_.neighbor += seconds_since(t0);
+    t0 = Clock::now();
+    add_forces();  // onto the zeros the first half kick left
+    times_.force += seconds_since(t0);
 
-  t0 = Clock::now();
-  add_forces();  // onto the zeros the first half kick left
-  times_.force += seconds_since(t0);
-
-  t0 = Clock::now();
-  second_half_kick();
-  times_.integrate += seconds_since(t0);
-
-  ++step_;
-  time_ = static_cast<double>(step_) * dt_;
-  if (health_.due(step_)) health_.check(*this);
-}
-
-void Simulation::advance(std::int64_t steps) {
-  for (std::int64_t s = 0; s < steps; ++s) step();
+    t0 = Clock::now();
+    const bool last = s + 1 == steps, check = health_.due(step_ + 1);
+    if (last || check) second_half_kick();
+    else second_and_first_half_kicks_drift();
+    ++step_;
+    time_ = static_cast<double>(step_) * dt_;
+    times_.integrate += seconds_since(t0);
+    if (check) health_.check(*this);
+    if (check && !last) {
+      t0 = Clock::now();
+      first_half_kick_drift();
+      times_.integrate += seconds_since(t0);
+    }
+  }
 }
 
 void Simulation::rebuild_lists() {
@@ -110,6 +121,33 @@ void Simulation::first_half_kick_drift() {
     g.wx[i] += h * g.tx[i] * ii;
     g.wy[i] += h * g.ty[i] * ii;
     g.wz[i] += h * g.tz[i] * ii;
+    g.x[i] += dt * g.vx[i];
+    g.y[i] += dt * g.vy[i];
+    g.z[i] += dt * g.vz[i];
+    g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
+    g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
+  }
+}
+
+// second_half_kick() then first_half_kick_drift(), in one pass.
+void Simulation::second_and_first_half_kicks_drift() {
+  Grains& g = grains_;
+  const std::size_t n = g.size();
+  const double h = 0.5 * dt_, dt = dt_;
+  const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
+#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
+  for (std::size_t i = 0; i < n; ++i) {
+    const double im = g.inv_mass[i], ii = g.inv_inertia[i];
+    // Each kick written as in its own loop (the compiler forms the same
+    // fused multiply-adds), one after the other.
+    for (int kick = 0; kick < 2; ++kick) {
+      g.vx[i] += h * (g.fx[i] * im + gx);
+      g.vy[i] += h * (g.fy[i] * im + gy);
+      g.vz[i] += h * (g.fz[i] * im + gz);
+      g.wx[i] += h * g.tx[i] * ii;
+      g.wy[i] += h * g.ty[i] * ii;
+      g.wz[i] += h * g.tz[i] * ii;
+    }
     g.x[i] += dt * g.vx[i];
     g.y[i] += dt * g.vy[i];
     g.z[i] += dt * g.vz[i];

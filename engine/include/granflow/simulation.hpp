@@ -119,6 +119,7 @@ class Simulation {
   void add_forces();      // every term's forces and torques onto the grains'
   void first_half_kick_drift();
   void second_half_kick();
+  void second_and_first_half_kicks_drift();
 
   Scene scene_;
   Grains grains_;
