@@ -14,3 +14,9 @@ target_link_libraries(bench_peer_state PRIVATE granflow_engine granflow_scenefil
 # (stability_probe.hpp, shared with tests/test_stability.cpp) beside the theory.
 add_executable(bench_stability_map bench_stability_map.cpp)
 target_link_libraries(bench_stability_map PRIVATE granflow_engine granflow_warnings)
+
+# Error against run time (issue 7): the reduced channel's ladder of settings
+# and the single collision's orders (collision_probe.hpp, shared with
+# tests/test_accuracy.cpp); docs/accuracy.md.
+add_executable(bench_accuracy bench_accuracy.cpp)
+target_link_libraries(bench_accuracy PRIVATE granflow_engine granflow_scenefile granflow_warnings)

@@ -37,7 +37,7 @@ struct CommandHelp {
   std::string_view text;  // synopsis and description
 };
 
-constexpr std::array<CommandHelp, 7> kCommands = {{
+constexpr std::array<CommandHelp, 8> kCommands = {{
     {"submit", Command::kSubmit,
      "  granflow submit SCENE.json [COMMON]\n"
      "  granflow submit --preset NAME [--depth B] [--duration T] [--output-interval DT]\n"
@@ -89,6 +89,17 @@ constexpr std::array<CommandHelp, 7> kCommands = {{
      "    Asks the server's gRPC health service (grpc.health.v1) whether it serves\n"
      "    (NAME: e.g. granflow.v1.Granflow; default the server as a whole). Prints\n"
      "    SERVING or NOT_SERVING; exit 0 when serving, 1 when not, 3 when unreachable.\n"},
+    {"suggest-dt", Command::kSuggestDt,
+     "  granflow suggest-dt SCENE.json --quantity Q --accuracy E\n"
+     "  granflow suggest-dt --preset NAME [--depth B] [--seed S] [--inserts N ...]\n"
+     "                      --quantity Q --accuracy E\n"
+     "    Asks the server for the largest time step whose predicted error of Q is at\n"
+     "    most E (relative; absolute for exit_difference), from the error models that\n"
+     "    bench_accuracy measured (docs/accuracy.md), never above the guard's limit.\n"
+     "    Q: restitution, contact_duration, discharge_rate, exit_difference,\n"
+     "    solids_fraction, uy_profile. Prints 'key value' lines: time_step, fraction\n"
+     "    (of the stability time scale), predicted_error, stability_time_scale,\n"
+     "    stiffest_pair, guard_time_step_max, limited_by (guard, range or accuracy).\n"},
 }};
 
 constexpr std::string_view kHelpHead =
@@ -123,6 +134,8 @@ constexpr std::string_view kHelpTail =
 constexpr unsigned bit(Command c) { return 1u << static_cast<unsigned>(c); }
 constexpr unsigned kAnyCommand = ~0u;
 constexpr unsigned kSubmit = bit(Command::kSubmit);
+// The scene flags: submit's, and suggest-dt's.
+constexpr unsigned kScene = bit(Command::kSubmit) | bit(Command::kSuggestDt);
 constexpr unsigned kWatching = bit(Command::kSubmit) | bit(Command::kWatch);
 
 struct ParseState {
@@ -174,39 +187,39 @@ const std::array kFlags = std::to_array<Flag>({
      }},
 
     // submit: the preset and its overrides
-    {"--preset", "NAME", kSubmit,
+    {"--preset", "NAME", kScene,
      [](ParseState& s, auto flag, auto v) {
        if (v.empty()) fail(flag, "expected a preset name, got ''");
        s.inv.submit.mutable_preset()->set_name(std::string(v));
      }},
-    {"--depth", "B", kSubmit,
+    {"--depth", "B", kScene,
      [](ParseState& s, auto flag, auto v) { s.preset(flag).set_depth(parse_positive(flag, v)); }},
-    {"--duration", "T", kSubmit,
+    {"--duration", "T", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.preset(flag).set_duration(parse_positive(flag, v));
      }},
-    {"--output-interval", "DT", kSubmit,
+    {"--output-interval", "DT", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.preset(flag).set_output_interval(parse_positive(flag, v));
      }},
-    {"--seed", "S", kSubmit,
+    {"--seed", "S", kScene,
      [](ParseState& s, auto flag, auto v) { s.preset(flag).set_seed(parse_unsigned(flag, v)); }},
-    {"--inserts", "N", kSubmit,
+    {"--inserts", "N", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.saw_insert_flag(flag);
        s.insert_count = parse_uint32(flag, v);
      }},
-    {"--insert-diameter", "D", kSubmit,
+    {"--insert-diameter", "D", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.saw_insert_flag(flag);
        s.insert_diameter = parse_positive(flag, v);
      }},
-    {"--insert-height", "L", kSubmit,
+    {"--insert-height", "L", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.saw_insert_flag(flag);
        s.insert_height = parse_number(flag, v);
      }},
-    {"--insert-x", "x1,x2,...", kSubmit,
+    {"--insert-x", "x1,x2,...", kScene,
      [](ParseState& s, auto flag, auto v) {
        s.saw_insert_flag(flag);
        s.insert_x = parse_number_list(flag, v);
@@ -292,6 +305,16 @@ const std::array kFlags = std::to_array<Flag>({
      }},
     {"--service", "NAME", bit(Command::kHealth),
      [](ParseState& s, auto, auto v) { s.inv.health_service = v; }},
+
+    // suggest-dt: which quantity, and the error asked for. Only the syntax is
+    // checked here (a finite number); the server says what is out of range.
+    {"--quantity", "Q", bit(Command::kSuggestDt),
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a quantity name, got ''");
+       s.inv.suggest.set_quantity(std::string(v));
+     }},
+    {"--accuracy", "E", bit(Command::kSuggestDt),
+     [](ParseState& s, auto flag, auto v) { s.inv.suggest.set_accuracy(parse_number(flag, v)); }},
 });
 
 const Flag* find_flag(std::string_view name) {
@@ -377,23 +400,28 @@ void finish_inserts(ParseState& s) {
     for (double x : *s.insert_x) out->add_x(x);
 }
 
-void finish_submit(ParseState& s) {
-  if (s.positionals.size() > 1) fail("submit", "unexpected argument " + quoted(s.positionals[1]));
+// The scene of submit and suggest-dt: a scene file or a preset with overrides.
+void finish_scene(ParseState& s, const std::string& command) {
+  if (s.positionals.size() > 1) fail(command, "unexpected argument " + quoted(s.positionals[1]));
   const bool has_scene = !s.positionals.empty();
   const bool has_preset = s.inv.submit.has_preset() && !s.inv.submit.preset().name().empty();
-  if (has_scene && has_preset) fail("submit", "give a scene file or --preset NAME, not both");
+  if (has_scene && has_preset) fail(command, "give a scene file or --preset NAME, not both");
   if (has_scene && !s.preset_flag.empty()) {
     fail(s.preset_flag, "only with --preset; a scene file says this itself");
   }
   if (!has_scene && !has_preset) {
     if (!s.preset_flag.empty()) fail(s.preset_flag, "only with --preset NAME");
-    fail("submit", "give a scene file or --preset NAME");
+    fail(command, "give a scene file or --preset NAME");
   }
   if (has_scene) {
-    if (s.positionals[0].empty()) fail("submit", "the scene file name is empty");
+    if (s.positionals[0].empty()) fail(command, "the scene file name is empty");
     s.inv.scene_path = s.positionals[0];
   }
   finish_inserts(s);
+}
+
+void finish_submit(ParseState& s) {
+  finish_scene(s, "submit");
   if (!s.watch_flag.empty() && !s.inv.watch_after_submit) fail(s.watch_flag, "only with --watch");
 }
 
@@ -566,6 +594,13 @@ Invocation parse_command_line(const std::vector<std::string>& args,
     case Command::kHealth:
       if (!s.positionals.empty())
         fail("health", "unexpected argument " + quoted(s.positionals[0]));
+      break;
+    case Command::kSuggestDt:
+      finish_scene(s, "suggest-dt");
+      if (s.inv.suggest.quantity().empty()) fail("suggest-dt", "missing --quantity Q");
+      if (!std::any_of(args.begin(), args.end(),
+                       [](const std::string& a) { return a == "--accuracy" || a.starts_with("--accuracy="); }))
+        fail("suggest-dt", "missing --accuracy E");
       break;
     case Command::kHelp:
       break;

@@ -37,7 +37,7 @@ class SceneJsonError : public std::runtime_error {
 inline constexpr std::string_view kDefaultServer = "127.0.0.1:50051";
 inline constexpr double kDefaultTimeoutSeconds = 10.0;
 
-enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth };
+enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth, kSuggestDt };
 
 struct GlobalOptions {
   std::string server;  // HOST:PORT (--server, else $GRANFLOW_SERVER, else kDefaultServer)
@@ -54,8 +54,9 @@ struct Invocation {
   std::string help_topic;  // kHelp: a command name, or empty for the whole help
   GlobalOptions global;
 
-  // kSubmit. The preset, when given, is already in `submit`; a scene file is
-  // read and parsed (scene_from_json) by the caller into submit.scene.
+  // kSubmit (and kSuggestDt's scene). The preset, when given, is already in
+  // `submit`; a scene file is read and parsed (scene_from_json) by the caller
+  // into submit.scene.
   v1::SubmitJobRequest submit;
   std::string scene_path;
   bool watch_after_submit = false;  // --watch
@@ -72,6 +73,10 @@ struct Invocation {
   std::string file;         // kFetch --file: "" (h5), "xdmf" or "average.xdmf"
 
   std::string health_service;  // kHealth --service: "" (the server) or a service name
+
+  // kSuggestDt: --quantity and --accuracy; its scene or preset is in `submit`
+  // (scene_path, submit.preset) as for kSubmit, copied over by the caller.
+  v1::SuggestTimeStepRequest suggest;
 };
 
 // Parses argv[1..] (without the program name). `env_server` is

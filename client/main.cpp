@@ -8,6 +8,7 @@
 //   granflow list [--state S,...] [--page-size N] [--page-token T] [--all]
 //   granflow cancel ID
 //   granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf]
+//   granflow suggest-dt SCENE.json | --preset NAME [overrides] --quantity Q --accuracy E
 //
 // The server comes from --server, else $GRANFLOW_SERVER, else 127.0.0.1:50051.
 // Every call has a deadline: --timeout (default 10 s) for connecting and for
@@ -311,14 +312,18 @@ std::string read_file(const std::string& path) {
   return text.str();
 }
 
-int submit(Invocation& inv) {
-  if (!inv.scene_path.empty()) {
-    try {
-      *inv.submit.mutable_scene() = scene_from_json(read_file(inv.scene_path));
-    } catch (const SceneJsonError& e) {
-      throw Failure(kExitInvalidArgument, inv.scene_path + ": " + e.what());
-    }
+// Reads the scene file of submit and suggest-dt into inv.submit.scene.
+void read_scene(Invocation& inv) {
+  if (inv.scene_path.empty()) return;
+  try {
+    *inv.submit.mutable_scene() = scene_from_json(read_file(inv.scene_path));
+  } catch (const SceneJsonError& e) {
+    throw Failure(kExitInvalidArgument, inv.scene_path + ": " + e.what());
   }
+}
+
+int submit(Invocation& inv) {
+  read_scene(inv);
   Connection connection(inv.global);
   const v1::Job job = connection.call(&v1::Granflow::Stub::SubmitJob, inv.submit);
   std::printf("%s\n", job.id().c_str());
@@ -475,6 +480,28 @@ int fetch(const Invocation& inv) {
   return kExitOk;
 }
 
+// suggest-dt: 'key value' lines, numbers with full precision.
+int suggest_dt(Invocation& inv) {
+  read_scene(inv);
+  v1::SuggestTimeStepRequest request = inv.suggest;
+  if (inv.submit.has_scene()) *request.mutable_scene() = inv.submit.scene();
+  else *request.mutable_preset() = inv.submit.preset();
+  Connection connection(inv.global);
+  const v1::SuggestTimeStepResponse r =
+      connection.call(&v1::Granflow::Stub::SuggestTimeStep, request);
+  std::printf("time_step %.6g\n", r.time_step());
+  std::printf("fraction %.6g\n", r.fraction());
+  std::printf("predicted_error %.6g\n", r.predicted_error());
+  std::printf("stability_time_scale %.6g\n", r.stability_time_scale());
+  std::printf("stiffest_pair %s\n", r.stiffest_pair().c_str());
+  std::printf("guard_time_step_max %.6g\n", r.guard_time_step_max());
+  std::printf("limited_by %s\n", r.limited_by_guard()   ? "guard"
+                                  : r.limited_by_range() ? "range"
+                                                         : "accuracy");
+  std::printf("definition %s\n", r.definition().c_str());
+  return kExitOk;
+}
+
 int run(Invocation& inv) {
   switch (inv.command) {
     case Command::kHelp:
@@ -496,6 +523,8 @@ int run(Invocation& inv) {
       return fetch(inv);
     case Command::kHealth:
       return health(inv);
+    case Command::kSuggestDt:
+      return suggest_dt(inv);
   }
   return kExitOther;
 }

@@ -6,6 +6,7 @@ add_library(granflow_engine
   src/neighbor.cpp
   src/simulation.cpp
   src/guard.cpp
+  src/accuracy.cpp
   src/health.cpp
   src/random_fill.cpp
   src/h5md_writer.cpp

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "granflow/accuracy.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/scenefile.hpp"
 
@@ -69,26 +70,24 @@ v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
   return scene;
 }
 
-}  // namespace
-
-ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
-  v1::Scene proto;
-  std::string prefix;
+// The request's scene (a full scene or a preset with overrides), converted and
+// validated; `prefix` says which ("scene" or "preset") for the messages.
+template <class Request>
+Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefix) {
   switch (request.scene_spec_case()) {
-    case v1::SubmitJobRequest::kScene:
+    case Request::kScene:
       proto = request.scene();
       prefix = "scene";
       break;
-    case v1::SubmitJobRequest::kPreset:
+    case Request::kPreset:
       proto = preset_with_overrides(request.preset());
       prefix = "preset";
       break;
     default:
       throw invalid("scene_spec", "give a scene or a preset");
   }
-  Scene scene;
   try {
-    scene = scene_from_proto(proto);
+    return scene_from_proto(proto);
   } catch (const SceneError& e) {
     // For a preset the path is in the scene the preset made (and overrides
     // changed): "preset: scene.channel.inserts[0].x: ...".
@@ -98,6 +97,42 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
       what = what.substr(e.field().size() + 2);
     throw invalid(prefix == "scene" ? path : "preset (" + path + ")", what);
   }
+}
+
+}  // namespace
+
+v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
+  v1::Scene proto;
+  std::string prefix;
+  const Scene scene = request_scene(request, proto, prefix);
+  TimeStepSuggestion s;
+  try {
+    s = suggest_time_step(scene, request.quantity(), request.accuracy());
+  } catch (const SceneError& e) {
+    // "quantity" and "accuracy" are the request's fields; any other the scene's.
+    const bool own = e.field() == "quantity" || e.field() == "accuracy";
+    std::string what = e.what();
+    if (!e.field().empty() && what.rfind(e.field() + ": ", 0) == 0)
+      what = what.substr(e.field().size() + 2);
+    throw invalid(own ? e.field() : prefix + "." + e.field(), what);
+  }
+  v1::SuggestTimeStepResponse out;
+  out.set_time_step(s.dt);
+  out.set_fraction(s.fraction);
+  out.set_predicted_error(s.predicted_error);
+  out.set_stability_time_scale(s.t_s);
+  out.set_stiffest_pair(s.pair);
+  out.set_guard_time_step_max(s.guard_dt_max);
+  out.set_limited_by_guard(s.limited_by_guard);
+  out.set_limited_by_range(s.limited_by_range);
+  out.set_definition(std::string(error_model(s.quantity).definition));
+  return out;
+}
+
+ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
+  v1::Scene proto;
+  std::string prefix;
+  const Scene scene = request_scene(request, proto, prefix);
 
   ResolvedJob job;
   job.scene_json = scene_to_json(proto);

@@ -44,4 +44,10 @@ struct ResolvedJob {
 // RESOURCE_EXHAUSTED for a job over a limit (naming the limit and its flag).
 ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config);
 
+// SuggestTimeStep: the scene as resolve() converts it, then the engine's
+// suggest_time_step (granflow/accuracy.hpp). Throws ApiError INVALID_ARGUMENT
+// naming the field: the scene's ("scene.channel.depth: ..."), "quantity",
+// "accuracy".
+v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request);
+
 }  // namespace granflow::server

@@ -108,4 +108,10 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
   });
 }
 
+grpc::Status GranflowService::SuggestTimeStep(grpc::ServerContext*,
+                                              const v1::SuggestTimeStepRequest* req,
+                                              v1::SuggestTimeStepResponse* out) {
+  return guarded("SuggestTimeStep", [&] { *out = suggest(*req); });
+}
+
 }  // namespace granflow::server

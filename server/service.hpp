@@ -20,6 +20,8 @@ class GranflowService final : public v1::Granflow::Service {
                         grpc::ServerWriter<v1::JobEvent>*) override;
   grpc::Status FetchResult(grpc::ServerContext*, const v1::FetchResultRequest*,
                            grpc::ServerWriter<v1::ResultChunk>*) override;
+  grpc::Status SuggestTimeStep(grpc::ServerContext*, const v1::SuggestTimeStepRequest*,
+                               v1::SuggestTimeStepResponse*) override;
 
  private:
   JobManager& jobs_;

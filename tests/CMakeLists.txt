@@ -16,6 +16,8 @@ foreach(src ${granflow_test_sources})
 endforeach()
 # test_stability checks the stability map's probe (bench/stability_probe.hpp).
 target_include_directories(test_stability PRIVATE ${PROJECT_SOURCE_DIR}/bench)
+# test_accuracy asserts the orders of bench/collision_probe.hpp's single collision.
+target_include_directories(test_accuracy PRIVATE ${PROJECT_SOURCE_DIR}/bench)
 # The client's tests link its libraries too (client/CMakeLists.txt).
 target_link_libraries(test_client_args PRIVATE granflow_client_args)
 target_link_libraries(test_client_streams PRIVATE granflow_client_streams)

@@ -192,13 +192,6 @@ void print_time_scales(const Simulation& sim) {
     spdlog::warn("run.health.check_interval 0: no health check");
 }
 
-// The paper's exit region (its fig. 8e, green): the exit stream just above the
-// slot, x in [W - d_E/2, W + d_E/2], y in [0, d_E], all z.
-measure::Region default_exit_region(const ChannelSpec& c) {
-  const double w = 0.5 * c.width, half = 0.5 * c.slot_width;
-  return {w - half, w + half, 0.0, c.slot_width};
-}
-
 // Large and small by diameter; a scene whose species all have one diameter has
 // neither (every species "other": fractions and the exit composition are NaN).
 measure::SpeciesClasses size_classes(const Scene& scene) {
@@ -252,7 +245,7 @@ class ChannelMeasurements {
         averager_(sampler_.grid()),
         window_(options.average_window),
         window_end_(options.average_window),
-        exit_(options.exit_region.value_or(default_exit_region(*scene.channel))),
+        exit_(options.exit_region.value_or(measure::default_exit_region(*scene.channel))),
         surface_options_(measure::FreeSurfaceOptions::for_channel(*scene.channel)),
         plate_(scene.box.lo.y()),
         tracker_(measure::EscapeOptions::for_channel(*scene.channel, plate_, plate_)),

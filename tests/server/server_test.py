@@ -439,8 +439,52 @@ def sigterm_resume(t):
           "after the restart it resumed and succeeded")
 
 
+def suggest_dt(t):
+    """SuggestTimeStep through the real client: the answer's fields, never above
+    the guard's limit, monotone in the accuracy, and every bad input refused
+    with INVALID_ARGUMENT naming the field."""
+    s = Server(t, os.path.join(t.dir, "data"))
+
+    def ask(*args):
+        out, _ = t.client(s, "suggest-dt", *args)
+        return dict(line.split(" ", 1) for line in out.strip().splitlines())
+
+    preset = ["--preset", "no-insert", "--depth", "3"]
+    dts = []
+    for accuracy in ("1e-4", "3e-4", "1e-3", "1e-2", "0.1"):
+        r = ask(*preset, "--quantity", "restitution", "--accuracy", accuracy)
+        dt, limit = float(r["time_step"]), float(r["guard_time_step_max"])
+        check(0 < dt <= limit, f"accuracy {accuracy}: time_step {dt} above the guard's {limit}")
+        check(abs(dt - float(r["fraction"]) * float(r["stability_time_scale"])) <= 1e-12 * dt,
+              f"time_step {dt} is not fraction x stability_time_scale: {r}")
+        check(float(r["predicted_error"]) <= float(accuracy) * (1 + 1e-9),
+              f"predicted error {r['predicted_error']} above the asked {accuracy}")
+        check(r["stiffest_pair"] == "small-small", f"stiffest pair {r['stiffest_pair']}")
+        dts.append(dt)
+    check(dts == sorted(dts), f"time steps not monotone in the accuracy: {dts}")
+    check(ask(*preset, "--quantity", "restitution", "--accuracy", "0.1")["limited_by"] == "guard",
+          "a loose accuracy is not limited by the guard")
+    # A scene file works as well as a preset.
+    r = ask(t.scene_file("q.json", QUICK), "--quantity", "contact_duration", "--accuracy", "1e-3")
+    check(float(r["time_step"]) <= float(r["guard_time_step_max"]), f"scene file: {r}")
+
+    for args, field in (
+            (["--quantity", "restitution", "--accuracy", "0"], "accuracy"),
+            (["--quantity", "restitution", "--accuracy", "-1"], "accuracy"),
+            (["--quantity", "restitution", "--accuracy", "1e-12"], "accuracy"),
+            (["--quantity", "no-such-quantity", "--accuracy", "0.01"], "quantity")):
+        _, err = t.client(s, "suggest-dt", *preset, *args, expect=5)
+        check("INVALID_ARGUMENT" in err and f"{field}:" in err, f"{args}: {err}")
+    _, err = t.client(s, "suggest-dt", "--preset", "no-insert", "--depth", "-1",
+                      "--quantity", "restitution", "--accuracy", "0.01", expect=5)
+    check("INVALID_ARGUMENT" in err and "depth" in err, f"bad depth: {err}")
+    check(s.stop() == 0, "server did not exit 0 on SIGTERM")
+    print(f"suggest_dt: restitution steps {dts} for accuracies 1e-4 .. 0.1, all within the "
+          "guard; bad accuracy, unknown quantity and bad scene refused with the field")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
-                                      engine_crash, run_gone_bad, sigterm_resume)}
+                                      engine_crash, run_gone_bad, sigterm_resume, suggest_dt)}
 
 
 def main():

@@ -586,6 +586,11 @@ FieldAverage FieldAverager::average(double confidence) const {
 // ---------------------------------------------------------------------------
 // Region
 
+Region default_exit_region(const ChannelSpec& c) {
+  const double w = 0.5 * c.width, half = 0.5 * c.slot_width;
+  return {w - half, w + half, 0.0, c.slot_width};
+}
+
 RegionComposition region_composition(const Grains& grains, const SpeciesClasses& classes,
                                      const Region& region) {
   RegionComposition out;

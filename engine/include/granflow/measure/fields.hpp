@@ -288,6 +288,10 @@ struct RegionComposition {
   double difference = std::numeric_limits<double>::quiet_NaN();      // n_l - n_s
 };
 
+// The paper's exit region (its fig. 8e, green): the exit stream just above the
+// slot, x in [W - d_E/2, W + d_E/2), y in [0, d_E), all z.
+Region default_exit_region(const ChannelSpec& channel);
+
 // Counts by centre (positions as given, no wrapping); all z. Grains of class
 // other are not counted. Fractions NaN when the region holds no classified
 // grain. Throws std::out_of_range for a species without a class.
