@@ -60,8 +60,10 @@
 // steps around each nominal dt (collision_probe.hpp says why), and
 // the observed order (least-squares log-log slope over dt / t_c <= 0.1).
 //
-// Part 3 (--fit): the error models, error = max(floor, a1 f + a2 f^q), f = dt / t_s, as the
-// table engine/src/accuracy.cpp holds.
+// Part 3 (--fit): the collision's error models, error = a1 f + a2 f^2, f = dt / t_s, as
+// the table engine/src/accuracy.cpp holds them. The flow's models come from the
+// CSV: scripts/accuracy.py (the same form, fitted over the dt group's errors
+// above twice the floor).
 //
 //   bench_accuracy [--depth 2.5] [--depths 2.5,3] [--fractions 0.025,0.05,0.1,0.2]
 //                  [--stiffness 2e4,2e5,2e6] [--skins 0.05,0.1,0.2]
@@ -414,8 +416,6 @@ int main(int argc, char** argv) {
   std::vector<Row> rows;
   std::map<std::string, Error> floor_rms;
   double floors[4] = {0, 0, 0, 0};
-  std::vector<const Run*> dt_runs;
-  const Run* dt_ref = nullptr;
   std::map<std::tuple<double, double, double, double, bool>, Run> runs;
   if (o.channel) {
     // The settings of each group; the f = 0.1, k_n 2e5, skin 0.1 run at --depth is in all.
@@ -479,9 +479,7 @@ int main(int argc, char** argv) {
       for (const Setting& s : settings) {
         const Run& r = runs.at(s.key());
         rows.push_back({name, label_of(name, s), &r, &rr, error_of(r, rr)});
-        if (name == "dt") dt_runs.push_back(&r);
       }
-      if (name == "dt") dt_ref = &rr;
     }
     // The floor: RMS of the chaos-only differences (perturbed and skin runs against the base).
     int n = 0;
@@ -532,23 +530,6 @@ int main(int argc, char** argv) {
                   "    contact_duration: a1 %.4g, a2 %.4g, q 2, f in [%.4g, %.4g], floor 0\n",
                   cfit.e.a1, cfit.e.a2, cfit.f_min, cfit.f_max, cfit.t_c.a1, cfit.t_c.a2,
                   cfit.f_min, cfit.f_max);
-    if (dt_ref) {
-      const char* names[4] = {"discharge_rate", "exit_difference", "solids_fraction", "uy_profile"};
-      double fmin = 1e9, fmax = 0.0;
-      for (const Run* r : dt_runs) fmin = std::min(fmin, r->s.fraction), fmax = std::max(fmax, r->s.fraction);
-      for (int q = 0; q < 4; ++q) {
-        // Fit over the dt group's errors that stand above twice the floor.
-        std::vector<double> xs, ys;
-        for (const Row& row : rows) {
-          if (row.group != "dt" || row.run == row.ref) continue;
-          const double e[4] = {row.err.discharge, row.err.exit, row.err.phi, row.err.uy};
-          if (e[q] > 2.0 * floors[q]) xs.push_back(row.run->s.fraction), ys.push_back(e[q]);
-        }
-        const collision::TwoTermFit m = xs.empty() ? collision::TwoTermFit{} : collision::fit_two_term(xs, ys, 2.0);
-        std::printf("    %-17s a1 %.4g, a2 %.4g, q 2, f in [%.4g, %.4g], floor %.4g  (%zu points above 2 x floor)\n",
-                    (std::string(names[q]) + ":").c_str(), m.a1, m.a2, fmin, fmax, floors[q], xs.size());
-      }
-    }
   }
   return 0;
 }

@@ -489,12 +489,12 @@ int suggest_dt(Invocation& inv) {
   Connection connection(inv.global);
   const v1::SuggestTimeStepResponse r =
       connection.call(&v1::Granflow::Stub::SuggestTimeStep, request);
-  std::printf("time_step %.6g\n", r.time_step());
-  std::printf("fraction %.6g\n", r.fraction());
-  std::printf("predicted_error %.6g\n", r.predicted_error());
-  std::printf("stability_time_scale %.6g\n", r.stability_time_scale());
+  std::printf("time_step %.9g\n", r.time_step());
+  std::printf("fraction %.9g\n", r.fraction());
+  std::printf("predicted_error %.9g\n", r.predicted_error());
+  std::printf("stability_time_scale %.9g\n", r.stability_time_scale());
   std::printf("stiffest_pair %s\n", r.stiffest_pair().c_str());
-  std::printf("guard_time_step_max %.6g\n", r.guard_time_step_max());
+  std::printf("guard_time_step_max %.9g\n", r.guard_time_step_max());
   std::printf("limited_by %s\n", r.limited_by_guard()   ? "guard"
                                   : r.limited_by_range() ? "range"
                                                          : "accuracy");

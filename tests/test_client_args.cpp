@@ -190,8 +190,8 @@ TEST(ClientArgs, FlagsBelongToTheirCommands) {
   EXPECT_EQ(refusal({"get", "j1", "--bogus"}), "--bogus: unknown option of 'get'");
   EXPECT_EQ(refusal({"--depth", "3", "submit"}), "--depth: goes after the command");
   EXPECT_EQ(refusal({"frobnicate"}),
-            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, fetch, health)");
-  EXPECT_EQ(refusal({}), "no command given (commands: submit, watch, get, list, cancel, fetch, health)");
+            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, fetch, health, suggest-dt)");
+  EXPECT_EQ(refusal({}), "no command given (commands: submit, watch, get, list, cancel, fetch, health, suggest-dt)");
   EXPECT_EQ(refusal({"watch"}), "watch: missing the job ID");
   EXPECT_EQ(refusal({"cancel", "a", "b"}), "cancel: unexpected argument 'b'");
   EXPECT_EQ(refusal({"list", "--watch"}), "--watch: not an option of 'list'");
@@ -237,7 +237,7 @@ TEST(ClientArgs, ListFetchAndHelp) {
   EXPECT_NE(help_text().find("7  FAILED_PRECONDITION"), std::string::npos);
   EXPECT_NE(help_text("fetch").find("granflow fetch ID -o FILE"), std::string::npos);
   EXPECT_EQ(refusal({"help", "nope"}),
-            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, fetch, health)");
+            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, fetch, health, suggest-dt)");
 }
 
 TEST(ClientArgs, DoubleDashEndsOptions) {
@@ -281,5 +281,26 @@ TEST(ClientArgs, Health) {
             "granflow.v1.Granflow");
   EXPECT_EQ(refusal({"health", "extra"}), "health: unexpected argument 'extra'");
   EXPECT_NE(refusal({"get", "j1", "--service", "x"}), "");  // --service is health's alone
+}
+
+TEST(ClientArgs, SuggestDt) {
+  const Invocation p = parse({"suggest-dt", "--preset", "no-insert", "--depth", "3", "--quantity",
+                              "restitution", "--accuracy", "1e-3"});
+  EXPECT_EQ(p.command, Command::kSuggestDt);
+  EXPECT_EQ(p.submit.preset().name(), "no-insert");
+  EXPECT_EQ(p.submit.preset().depth(), 3.0);
+  EXPECT_EQ(p.suggest.quantity(), "restitution");
+  EXPECT_EQ(p.suggest.accuracy(), 1e-3);
+  const Invocation f = parse({"suggest-dt", "s.json", "--quantity", "uy_profile", "--accuracy=0"});
+  EXPECT_EQ(f.scene_path, "s.json");
+  EXPECT_EQ(f.suggest.accuracy(), 0.0);  // the server says what is out of range
+  EXPECT_EQ(refusal({"suggest-dt", "--preset", "p", "--accuracy", "1e-3"}),
+            "suggest-dt: missing --quantity Q");
+  EXPECT_EQ(refusal({"suggest-dt", "--preset", "p", "--quantity", "restitution"}),
+            "suggest-dt: missing --accuracy E");
+  EXPECT_EQ(refusal({"suggest-dt", "--quantity", "restitution", "--accuracy", "1e-3"}),
+            "suggest-dt: give a scene file or --preset NAME");
+  EXPECT_NE(refusal({"suggest-dt", "--preset", "p", "--quantity", "q", "--accuracy", "abc"}), "");
+  EXPECT_NE(refusal({"submit", "--preset", "p", "--quantity", "q"}), "");  // suggest-dt's alone
 }
 }  // namespace granflow::client

@@ -455,7 +455,7 @@ def suggest_dt(t):
         r = ask(*preset, "--quantity", "restitution", "--accuracy", accuracy)
         dt, limit = float(r["time_step"]), float(r["guard_time_step_max"])
         check(0 < dt <= limit, f"accuracy {accuracy}: time_step {dt} above the guard's {limit}")
-        check(abs(dt - float(r["fraction"]) * float(r["stability_time_scale"])) <= 1e-12 * dt,
+        check(abs(dt - float(r["fraction"]) * float(r["stability_time_scale"])) <= 1e-6 * dt,
               f"time_step {dt} is not fraction x stability_time_scale: {r}")
         check(float(r["predicted_error"]) <= float(accuracy) * (1 + 1e-9),
               f"predicted error {r['predicted_error']} above the asked {accuracy}")
@@ -475,9 +475,11 @@ def suggest_dt(t):
             (["--quantity", "no-such-quantity", "--accuracy", "0.01"], "quantity")):
         _, err = t.client(s, "suggest-dt", *preset, *args, expect=5)
         check("INVALID_ARGUMENT" in err and f"{field}:" in err, f"{args}: {err}")
-    _, err = t.client(s, "suggest-dt", "--preset", "no-insert", "--depth", "-1",
+    bad = json.loads(json.dumps(QUICK))
+    bad["channel"]["depth"] = 1.0  # below 2 x (1 + skin) diameters
+    _, err = t.client(s, "suggest-dt", t.scene_file("bad.json", bad),
                       "--quantity", "restitution", "--accuracy", "0.01", expect=5)
-    check("INVALID_ARGUMENT" in err and "depth" in err, f"bad depth: {err}")
+    check("INVALID_ARGUMENT" in err and "scene.channel.depth" in err, f"bad depth: {err}")
     check(s.stop() == 0, "server did not exit 0 on SIGTERM")
     print(f"suggest_dt: restitution steps {dts} for accuracies 1e-4 .. 0.1, all within the "
           "guard; bad accuracy, unknown quantity and bad scene refused with the field")
