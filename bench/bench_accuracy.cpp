@@ -297,7 +297,7 @@ std::string label_of(const std::string& group, const Setting& s) {
   else if (group == "k_n") std::snprintf(b, sizeof b, "k_n = %.0e", s.k_n);
   else if (group == "depth") std::snprintf(b, sizeof b, "B = %g", s.depth);
   else if (group == "skin") std::snprintf(b, sizeof b, "skin = %.3g", s.skin);
-  else std::snprintf(b, sizeof b, "perturbed 1e-9");
+  else std::snprintf(b, sizeof b, s.perturbed ? "perturbed 1e-9" : "unperturbed");
   return b;
 }
 

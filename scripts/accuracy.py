@@ -5,16 +5,19 @@ front, the Markdown table, and the flow quantities' error models.
     /usr/bin/python3 scripts/accuracy.py docs/accuracy.csv -o docs/accuracy.png [--table]
 
 One panel per flow quantity: each run of the ladder (not the references,
-whose error is 0 by definition) at its wall time and its error against its
-group's reference; the Pareto front (the runs no cheaper run beats) as a
+whose error is 0 by definition) at its cost and its error against its group's
+reference. The cost axis is particle-steps (grains x steps, what the run
+does; on a shared machine the measured wall times scatter by more than the
+settings differ), with the wall time at the ladder's median measured rate
+(particle-steps per second) on the top axis; the Pareto front (the runs no cheaper run beats) as a
 step line; the statistical floor (chaos: runs that differ by 1e-9 d_p or by
 the Verlet skin) as a dashed line. Errors below the floor say nothing about
 the setting.
 
 The error models (engine/src/accuracy.cpp) for the flow: error = max(floor,
 a1 f + a2 f^2), f = dt / t_s, fitted over the dt group's errors that stand
-above twice the floor (relative residuals, both coefficients >= 0); none
-above: a1 = a2 = 0, the floor alone.
+above twice the floor (relative residuals, both coefficients >= 0); fewer
+than two above: a1 = a2 = 0, the floor alone.
 """
 import argparse
 import csv
@@ -75,7 +78,9 @@ def models(runs, floors):
     for q, _ in QUANTITIES:
         pts = [(float(r["fraction"]), float(r["err_" + q])) for r in dt
                if r["reference"] == "0" and float(r["err_" + q]) > 2 * floors[q]]
-        a1, a2 = fit_two_term(*zip(*pts)) if pts else (0.0, 0.0)
+        # Two points at least: one point above the floor, unconfirmed by its
+        # neighbours, is as likely the floor's tail as an error of the step.
+        a1, a2 = fit_two_term(*zip(*pts)) if len(pts) >= 2 else (0.0, 0.0)
         out.append((q, a1, a2, min(fs), max(fs), floors[q], len(pts)))
     return out
 
@@ -87,6 +92,8 @@ def main():
     p.add_argument("--table", action="store_true", help="print the Markdown table of the runs")
     args = p.parse_args()
     runs, floors = read(args.csv)
+    rates = sorted(float(r["particle_steps"]) / float(r["wall_s"]) for r in runs)
+    rate = rates[len(rates) // 2]
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), sharex=True)
     for ax, (q, title) in zip(axes.flat, QUANTITIES):
@@ -95,7 +102,7 @@ def main():
             sel = [r for r in runs if r["group"] == group and r["reference"] == "0"]
             if not sel:
                 continue
-            w = [float(r["wall_s"]) for r in sel]
+            w = [float(r["particle_steps"]) for r in sel]
             e = [float(r["err_" + q]) for r in sel]
             ax.scatter(w, e, marker=marker, label=group, zorder=3)
             for r, wi, ei in zip(sel, w, e):
@@ -111,12 +118,16 @@ def main():
         ax.set_yscale("log")
         ax.set_title(title, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
+        top = ax.secondary_xaxis("top", functions=(lambda x: x / rate, lambda t: t * rate))
+        top.tick_params(labelsize=7)
+        if ax in axes[0]:
+            top.set_xlabel(f"wall time at the median rate {rate:.3g} particle-steps/s [s]", fontsize=8)
     for ax in axes[1]:
-        ax.set_xlabel("wall time of the flow [s]")
+        ax.set_xlabel("particle-steps of the flow (cost)")
     for ax in axes[:, 0]:
         ax.set_ylabel("error against the group's reference")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("reduced channel: error against run time (bench_accuracy)", fontsize=10)
+    fig.suptitle("reduced channel: error against run time (bench_accuracy)", fontsize=10, y=0.995)
     fig.tight_layout()
     fig.savefig(args.output, dpi=120)
     print(f"wrote {args.output}")
@@ -127,6 +138,7 @@ def main():
               f"floor {floor:.4g}  ({n} points above 2 x floor)")
 
     if args.table:
+        print(f"\nmedian rate {rate:.3g} particle-steps/s")
         print("\n| group | setting | dt | wall s | particle-steps | Q/B | err Q | err exit | err phi | err u_y |")
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in runs:

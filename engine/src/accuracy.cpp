@@ -10,9 +10,10 @@ namespace granflow {
 namespace {
 
 // MODELS-BEGIN
-// Fitted by bench_accuracy --fit (the collision rows) and scripts/accuracy.py
-// (the flow rows, from the ladder's CSV); docs/accuracy.md gives the command
-// lines, the machine and the tables.
+// Fitted on 2026-12-14 by `bench_accuracy --no-channel --fit` (the collision
+// rows) and by `bench_accuracy --no-collision --csv docs/accuracy.csv` then
+// `scripts/accuracy.py docs/accuracy.csv` (the flow rows, from the ladder's
+// CSV), on the project's 2-core machine; docs/accuracy.md has the tables.
 // {quantity, definition, a1, a2, q, f_min, f_max, floor}
 constexpr ErrorModel kModels[] = {
     {"restitution",
@@ -21,6 +22,23 @@ constexpr ErrorModel kModels[] = {
      0.02348, 0.3543, 2.0, 0.00101, 0.202, 0.0},
     {"contact_duration", "|t_c - t_c,exact| / t_c,exact of the same impact", 0.01563, 0.4159, 2.0,
      0.00101, 0.202, 0.0},
+    // The flow of the reduced channel (no-insert, B = 2.5, 12,500 grains, 0.5 + 2
+    // time units of flow after the slot opens), dt = 0.025 .. 0.2 t_s against
+    // 0.025 t_s: no error rose above twice the statistical floor in two
+    // points, so each is the floor alone (docs/accuracy.md).
+    {"discharge_rate",
+     "|Q - Q_ref| / Q_ref, Q the grains through the slot per unit time and depth over the "
+     "window",
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.02622},
+    {"exit_difference",
+     "|X - X_ref|, X the window's mean n_l - n_s in the exit region (absolute: a difference of "
+     "number fractions)",
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.0003252},
+    {"solids_fraction", "|phi - phi_ref| / phi_ref, phi the window's mean bulk solids fraction",
+     0.0, 0.0, 2.0, 0.025, 0.2, 5.726e-05},
+    {"uy_profile",
+     "||u - u_ref|| / ||u_ref||, u the window's mean u_y across the width over y in [10, 30]",
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.04265},
 };
 // MODELS-END
 
