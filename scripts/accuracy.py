@@ -6,18 +6,20 @@ front, the Markdown table, and the flow quantities' error models.
 
 One panel per flow quantity: each run of the ladder (not the references,
 whose error is 0 by definition) at its cost and its error against its group's
-reference. The cost axis is particle-steps (grains x steps, what the run
-does; on a shared machine the measured wall times scatter by more than the
-settings differ), with the wall time at the ladder's median measured rate
-(particle-steps per second) on the top axis; the Pareto front (the runs no cheaper run beats) as a
-step line; the statistical floor (chaos: runs that differ by 1e-9 d_p or by
+reference. The cost axis is the run's measured wall time (--cost wall, the
+default: run the ladder on a quiet machine), or its particle-steps (grains x
+steps, what the run does: --cost particle-steps, for a ladder measured on a
+shared machine, whose wall times scatter by more than the settings differ);
+the Pareto front (the runs no cheaper run beats) as a step line; the statistical floor (chaos: runs that differ by 1e-9 d_p or by
 the Verlet skin) as a dashed line. Errors below the floor say nothing about
 the setting.
 
 The error models (engine/src/accuracy.cpp) for the flow: error = max(floor,
 a1 f + a2 f^2), f = dt / t_s, fitted over the dt group's errors that stand
-above twice the floor (relative residuals, both coefficients >= 0); fewer
-than two above: a1 = a2 = 0, the floor alone.
+above twice the floor (relative residuals, both coefficients >= 0) when at
+least two do and the errors grow with the step; otherwise a1 = a2 = 0 and
+the floor is the larger of the statistical floor and the dt group's largest
+error.
 """
 import argparse
 import csv
@@ -76,12 +78,22 @@ def models(runs, floors):
     fs = [float(r["fraction"]) for r in dt]
     out = []
     for q, _ in QUANTITIES:
-        pts = [(float(r["fraction"]), float(r["err_" + q])) for r in dt
-               if r["reference"] == "0" and float(r["err_" + q]) > 2 * floors[q]]
-        # Two points at least: one point above the floor, unconfirmed by its
-        # neighbours, is as likely the floor's tail as an error of the step.
-        a1, a2 = fit_two_term(*zip(*pts)) if len(pts) >= 2 else (0.0, 0.0)
-        out.append((q, a1, a2, min(fs), max(fs), floors[q], len(pts)))
+        errs = sorted((float(r["fraction"]), float(r["err_" + q])) for r in dt if r["reference"] == "0")
+        pts = [(f, e) for f, e in errs if e > 2 * floors[q]]
+        # A model of the step needs two points above twice the floor at least
+        # (one point, unconfirmed by its neighbours, is as likely the floor's
+        # tail), and errors that grow with the step: errors that do not are
+        # chaos the three-sample floor underestimates. Without both, the model
+        # is flat: the larger of the floor and the largest error the dt group
+        # measured, a level every measured step was seen to keep.
+        grows = all(a[1] <= b[1] for a, b in zip(errs, errs[1:]))
+        if len(pts) >= 2 and grows:
+            a1, a2 = fit_two_term(*zip(*pts))
+            level = floors[q]
+        else:
+            a1, a2 = 0.0, 0.0
+            level = max([floors[q]] + [e for _, e in errs])
+        out.append((q, a1, a2, min(fs), max(fs), level, len(pts), grows))
     return out
 
 
@@ -90,7 +102,10 @@ def main():
     p.add_argument("csv")
     p.add_argument("-o", "--output", default="accuracy.png")
     p.add_argument("--table", action="store_true", help="print the Markdown table of the runs")
+    p.add_argument("--cost", choices=["wall", "particle-steps"], default="wall",
+                   help="the cost axis: measured wall time, or particle-steps")
     args = p.parse_args()
+    cost_key = "wall_s" if args.cost == "wall" else "particle_steps"
     runs, floors = read(args.csv)
     rates = sorted(float(r["particle_steps"]) / float(r["wall_s"]) for r in runs)
     rate = rates[len(rates) // 2]
@@ -102,7 +117,7 @@ def main():
             sel = [r for r in runs if r["group"] == group and r["reference"] == "0"]
             if not sel:
                 continue
-            w = [float(r["particle_steps"]) for r in sel]
+            w = [float(r[cost_key]) for r in sel]
             e = [float(r["err_" + q]) for r in sel]
             ax.scatter(w, e, marker=marker, label=group, zorder=3)
             for r, wi, ei in zip(sel, w, e):
@@ -118,12 +133,13 @@ def main():
         ax.set_yscale("log")
         ax.set_title(title, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        top = ax.secondary_xaxis("top", functions=(lambda x: x / rate, lambda t: t * rate))
-        top.tick_params(labelsize=7)
-        if ax in axes[0]:
-            top.set_xlabel(f"wall time at the median rate {rate:.3g} particle-steps/s [s]", fontsize=8)
+        if args.cost == "particle-steps":
+            top = ax.secondary_xaxis("top", functions=(lambda x: x / rate, lambda t: t * rate))
+            top.tick_params(labelsize=7)
+            if ax in axes[0]:
+                top.set_xlabel(f"wall time at the median rate {rate:.3g} particle-steps/s [s]", fontsize=8)
     for ax in axes[1]:
-        ax.set_xlabel("particle-steps of the flow (cost)")
+        ax.set_xlabel("wall time of the flow [s]" if args.cost == "wall" else "particle-steps of the flow (cost)")
     for ax in axes[:, 0]:
         ax.set_ylabel("error against the group's reference")
     axes[0, 0].legend(fontsize=7)
@@ -133,9 +149,10 @@ def main():
     print(f"wrote {args.output}")
 
     print("\nflow error models (engine/src/accuracy.cpp), error = max(floor, a1 f + a2 f^2):")
-    for q, a1, a2, fmin, fmax, floor, n in models(runs, floors):
+    for q, a1, a2, fmin, fmax, floor, n, grows in models(runs, floors):
         print(f"    {q:16s} a1 {a1:.4g}, a2 {a2:.4g}, q 2, f in [{fmin:.4g}, {fmax:.4g}], "
-              f"floor {floor:.4g}  ({n} points above 2 x floor)")
+              f"floor {floor:.4g}  ({n} points above 2 x floor; errors "
+              f"{'grow' if grows else 'do not grow'} with the step)")
 
     if args.table:
         print(f"\nmedian rate {rate:.3g} particle-steps/s")

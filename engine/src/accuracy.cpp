@@ -24,21 +24,24 @@ constexpr ErrorModel kModels[] = {
      0.00101, 0.202, 0.0},
     // The flow of the reduced channel (no-insert, B = 2.5, 12,500 grains, 0.5 + 2
     // time units of flow after the slot opens), dt = 0.025 .. 0.2 t_s against
-    // 0.025 t_s: no error rose above twice the statistical floor in two
-    // points, so each is the floor alone (docs/accuracy.md).
+    // 0.025 t_s, measured on an idle machine at commit 8da3784's engine: no
+    // quantity's error grew with the step (they are chaos, which the floor of
+    // three chaos-only runs underestimates), so each model is flat: the larger
+    // of the statistical floor and the largest error the dt group measured
+    // (scripts/accuracy.py, docs/accuracy.md).
     {"discharge_rate",
      "|Q - Q_ref| / Q_ref, Q the grains through the slot per unit time and depth over the "
      "window",
-     0.0, 0.0, 2.0, 0.025, 0.2, 0.02622},
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.02247},
     {"exit_difference",
      "|X - X_ref|, X the window's mean n_l - n_s in the exit region (absolute: a difference of "
      "number fractions)",
-     0.0, 0.0, 2.0, 0.025, 0.2, 0.0003252},
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.001366},
     {"solids_fraction", "|phi - phi_ref| / phi_ref, phi the window's mean bulk solids fraction",
-     0.0, 0.0, 2.0, 0.025, 0.2, 5.726e-05},
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.0001535},
     {"uy_profile",
      "||u - u_ref|| / ||u_ref||, u the window's mean u_y across the width over y in [10, 30]",
-     0.0, 0.0, 2.0, 0.025, 0.2, 0.04265},
+     0.0, 0.0, 2.0, 0.025, 0.2, 0.0473},
 };
 // MODELS-END
 
