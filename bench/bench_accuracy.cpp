@@ -426,26 +426,17 @@ int main(int argc, char** argv) {
       change(s);
       return s;
     };
-    if (o.groups.count("dt")) {
+    // A group varies one field of the base over its values.
+    auto axis = [&](const char* name, const std::vector<double>& values, double Setting::*field) {
+      if (!o.groups.count(name)) return;
       std::vector<Setting> v;
-      for (double f : o.fractions) v.push_back(with([&](Setting& s) { s.fraction = f; }));
-      groups.emplace_back("dt", v);
-    }
-    if (o.groups.count("k_n")) {
-      std::vector<Setting> v;
-      for (double k : o.stiffness) v.push_back(with([&](Setting& s) { s.k_n = k; }));
-      groups.emplace_back("k_n", v);
-    }
-    if (o.groups.count("depth")) {
-      std::vector<Setting> v;
-      for (double b : o.depths) v.push_back(with([&](Setting& s) { s.depth = b; }));
-      groups.emplace_back("depth", v);
-    }
-    if (o.groups.count("skin")) {
-      std::vector<Setting> v;
-      for (double k : o.skins) v.push_back(with([&](Setting& s) { s.skin = k; }));
-      groups.emplace_back("skin", v);
-    }
+      for (double x : values) v.push_back(with([&](Setting& s) { s.*field = x; }));
+      groups.emplace_back(name, v);
+    };
+    axis("dt", o.fractions, &Setting::fraction);
+    axis("k_n", o.stiffness, &Setting::k_n);
+    axis("depth", o.depths, &Setting::depth);
+    axis("skin", o.skins, &Setting::skin);
     if (o.groups.count("floor"))
       groups.emplace_back("floor", std::vector<Setting>{base, with([](Setting& s) { s.perturbed = true; })});
 

@@ -34,10 +34,7 @@ v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
   } catch (const SceneError& e) {
     // preset_scene names its option ("preset", "depth", ...): under preset.
     const std::string field = e.field() == "preset" ? "preset.name" : "preset." + e.field();
-    std::string what = e.what();
-    if (!e.field().empty() && what.rfind(e.field() + ": ", 0) == 0)
-      what = what.substr(e.field().size() + 2);
-    throw invalid(field, what);
+    throw invalid(field, e.message());
   }
   if (p.has_inserts()) {
     const v1::InsertOverride& in = p.inserts();
@@ -92,10 +89,7 @@ Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefi
     // For a preset the path is in the scene the preset made (and overrides
     // changed): "preset: scene.channel.inserts[0].x: ...".
     const std::string path = "scene" + (e.field().empty() ? "" : "." + e.field());
-    std::string what = e.what();
-    if (!e.field().empty() && what.rfind(e.field() + ": ", 0) == 0)
-      what = what.substr(e.field().size() + 2);
-    throw invalid(prefix == "scene" ? path : "preset (" + path + ")", what);
+    throw invalid(prefix == "scene" ? path : "preset (" + path + ")", e.message());
   }
 }
 
@@ -111,10 +105,7 @@ v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
   } catch (const SceneError& e) {
     // "quantity" and "accuracy" are the request's fields; any other the scene's.
     const bool own = e.field() == "quantity" || e.field() == "accuracy";
-    std::string what = e.what();
-    if (!e.field().empty() && what.rfind(e.field() + ": ", 0) == 0)
-      what = what.substr(e.field().size() + 2);
-    throw invalid(own ? e.field() : prefix + "." + e.field(), what);
+    throw invalid(own ? e.field() : prefix + "." + e.field(), e.message());
   }
   v1::SuggestTimeStepResponse out;
   out.set_time_step(s.dt);

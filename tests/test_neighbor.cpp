@@ -152,19 +152,21 @@ TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
   EXPECT_LT(worst, 1e-9);
 }
 
+// Every grain's position, velocity and angular velocity, in id order.
+std::vector<double> state_by_id(const Simulation& sim) {
+  std::vector<double> out;
+  for (std::size_t id = 0; id < sim.grains().size(); ++id) {
+    const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
+    for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
+      out.insert(out.end(), {v.x(), v.y(), v.z()});
+  }
+  return out;
+}
+
 // advance(N) runs one step's second half kick and the next one's first half
 // kick and drift as one pass; the grains come out the same bit for bit as N
 // single steps (colliding, with rebuilds, walls and two health checks).
 TEST(Steps, AdvanceIsStepByStepBitForBit) {
-  auto state = [](const Simulation& sim) {
-    std::vector<double> out;
-    for (std::size_t id = 0; id < sim.grains().size(); ++id) {
-      const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
-      for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
-        out.insert(out.end(), {v.x(), v.y(), v.z()});
-    }
-    return out;
-  };
   Scene s = periodic_gas({false, true, false});
   s.gravity = Vec3(0, -1, 0);
   Simulation whole(s), single(s);
@@ -174,7 +176,7 @@ TEST(Steps, AdvanceIsStepByStepBitForBit) {
   EXPECT_GT(whole.neighbor_rebuilds(), 3);
   EXPECT_EQ(whole.step_index(), 250);
   EXPECT_EQ(single.step_index(), 250);
-  EXPECT_EQ(state(whole), state(single));
+  EXPECT_EQ(state_by_id(whole), state_by_id(single));
 }
 
 // Contacts with static bodies are split between threads at whole grains, and
@@ -209,13 +211,7 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     EXPECT_EQ(threads_for(wall_contacts), threads) << "the wall term must really split";
     sim.advance(400);
     EXPECT_EQ(sim.contact_stats().contacts, 7200u) << "no grain-grain contact, none lost";
-    std::vector<double> state;
-    for (std::size_t id = 0; id < sim.grains().size(); ++id) {
-      const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
-      for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
-        state.insert(state.end(), {v.x(), v.y(), v.z()});
-    }
-    return state;
+    return state_by_id(sim);
   };
   const auto one = run(1), two = run(2);
   omp_set_num_threads(1);

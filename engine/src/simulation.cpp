@@ -25,7 +25,7 @@ void Simulation::step() { advance(1); }
 void Simulation::advance(std::int64_t steps) {
   if (steps <= 0) return;
   auto t0 = Clock::now();
-  first_half_kick_drift();
+  kick<1, true>();  // the first half kick and drift
   times_.integrate += seconds_since(t0);
   for (std::int64_t s = 0; s < steps; ++s) {
     lists_fresh_ = false;
@@ -39,15 +39,15 @@ void Simulation::advance(std::int64_t steps) {
 
     t0 = Clock::now();
     const bool last = s + 1 == steps, check = health_.due(step_ + 1);
-    if (last || check) second_half_kick();
-    else second_and_first_half_kicks_drift();
+    if (last || check) kick<1, false>();  // the second half kick
+    else kick<2, true>();                 // and the next step's first, and its drift
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
     times_.integrate += seconds_since(t0);
     if (check) health_.check(*this);
     if (check && !last) {
       t0 = Clock::now();
-      first_half_kick_drift();
+      kick<1, true>();
       times_.integrate += seconds_since(t0);
     }
   }
@@ -104,10 +104,16 @@ void Simulation::add_forces() {
   for (auto& t : terms_) t->compute(grains_, dt_);
 }
 
-// v(t + dt/2) = v(t) + dt/2 (f/m + g); w likewise with the torque; x += dt v(t + dt/2).
-// The forces are then spent: the loop zeroes them for add_forces(), sparing
-// the force phase a pass over six arrays.
-void Simulation::first_half_kick_drift() {
+// kKicks half kicks v += dt/2 (f/m + g), w likewise with the torque, each
+// written as in a loop of its own (the compiler forms the same fused
+// multiply-adds whatever kKicks), then with kDrift x += dt v and the forces
+// zeroed: they are spent, and add_forces() adds onto zeros, sparing the force
+// phase a pass over six arrays.
+//   first half kick and drift:               <1, true>
+//   second half kick:                        <1, false>
+//   one step's second and the next's first:  <2, true>, in one pass
+template <int kKicks, bool kDrift>
+void Simulation::kick() {
   Grains& g = grains_;
   const std::size_t n = g.size();
   const double h = 0.5 * dt_, dt = dt_;
@@ -115,32 +121,7 @@ void Simulation::first_half_kick_drift() {
 #pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
   for (std::size_t i = 0; i < n; ++i) {
     const double im = g.inv_mass[i], ii = g.inv_inertia[i];
-    g.vx[i] += h * (g.fx[i] * im + gx);
-    g.vy[i] += h * (g.fy[i] * im + gy);
-    g.vz[i] += h * (g.fz[i] * im + gz);
-    g.wx[i] += h * g.tx[i] * ii;
-    g.wy[i] += h * g.ty[i] * ii;
-    g.wz[i] += h * g.tz[i] * ii;
-    g.x[i] += dt * g.vx[i];
-    g.y[i] += dt * g.vy[i];
-    g.z[i] += dt * g.vz[i];
-    g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
-    g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
-  }
-}
-
-// second_half_kick() then first_half_kick_drift(), in one pass.
-void Simulation::second_and_first_half_kicks_drift() {
-  Grains& g = grains_;
-  const std::size_t n = g.size();
-  const double h = 0.5 * dt_, dt = dt_;
-  const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
-#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
-  for (std::size_t i = 0; i < n; ++i) {
-    const double im = g.inv_mass[i], ii = g.inv_inertia[i];
-    // Each kick written as in its own loop (the compiler forms the same
-    // fused multiply-adds), one after the other.
-    for (int kick = 0; kick < 2; ++kick) {
+    for (int k = 0; k < kKicks; ++k) {
       g.vx[i] += h * (g.fx[i] * im + gx);
       g.vy[i] += h * (g.fy[i] * im + gy);
       g.vz[i] += h * (g.fz[i] * im + gz);
@@ -148,28 +129,13 @@ void Simulation::second_and_first_half_kicks_drift() {
       g.wy[i] += h * g.ty[i] * ii;
       g.wz[i] += h * g.tz[i] * ii;
     }
-    g.x[i] += dt * g.vx[i];
-    g.y[i] += dt * g.vy[i];
-    g.z[i] += dt * g.vz[i];
-    g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
-    g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
-  }
-}
-
-void Simulation::second_half_kick() {
-  Grains& g = grains_;
-  const std::size_t n = g.size();
-  const double h = 0.5 * dt_;
-  const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
-#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
-  for (std::size_t i = 0; i < n; ++i) {
-    const double im = g.inv_mass[i], ii = g.inv_inertia[i];
-    g.vx[i] += h * (g.fx[i] * im + gx);
-    g.vy[i] += h * (g.fy[i] * im + gy);
-    g.vz[i] += h * (g.fz[i] * im + gz);
-    g.wx[i] += h * g.tx[i] * ii;
-    g.wy[i] += h * g.ty[i] * ii;
-    g.wz[i] += h * g.tz[i] * ii;
+    if constexpr (kDrift) {
+      g.x[i] += dt * g.vx[i];
+      g.y[i] += dt * g.vy[i];
+      g.z[i] += dt * g.vz[i];
+      g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
+      g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
+    }
   }
 }
 

@@ -22,11 +22,14 @@ class SceneError : public std::runtime_error {
  public:
   SceneError(std::string field, const std::string& message)
       : std::runtime_error(field.empty() ? message : field + ": " + message),
-        field_(std::move(field)) {}
+        field_(std::move(field)), message_(message) {}
   const std::string& field() const { return field_; }
+  // What is wrong, without the field (what() is "field: message").
+  const std::string& message() const { return message_; }
 
  private:
   std::string field_;
+  std::string message_;
 };
 
 struct Box {

@@ -117,9 +117,8 @@ class Simulation {
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()
   void add_forces();      // every term's forces and torques onto the grains'
-  void first_half_kick_drift();
-  void second_half_kick();
-  void second_and_first_half_kicks_drift();
+  template <int kKicks, bool kDrift>
+  void kick();  // velocity Verlet's half kicks and drift (simulation.cpp)
 
   Scene scene_;
   Grains grains_;
