@@ -252,10 +252,15 @@ def rss_total_kib(prefix):
     return total, n
 
 
-def run_granflow(args, data, workdir, workers, skin, steps):
+def pinned(cpu):
+    """The command prefix that runs a process (and its children) on one CPU."""
+    return [] if cpu is None else ["taskset", "-c", str(cpu)]
+
+
+def run_granflow(args, data, workdir, workers, skin, steps, cpu=None):
     exe = os.path.join(REPO, args.build, "bench", "bench_peer_state")
     rss = os.path.join(workdir, "rss")
-    out = sh(["/usr/bin/time", "-f", "%M", "-o", rss + ".0", exe, "run", "--data", data, "--steps", str(steps),
+    out = sh(pinned(cpu) + ["/usr/bin/time", "-f", "%M", "-o", rss + ".0", exe, "run", "--data", data, "--steps", str(steps),
               "--threads", str(workers), "--skin", str(skin)], cwd=workdir, log=os.path.join(workdir, "log"),
              env=dict(os.environ, OMP_NUM_THREADS=str(workers)))
     m = re.search(r"RESULT grains=(\d+) fixed=(\d+) steps=(\d+) seconds=([\d.eE+-]+) discharged=(-?\d+)", out)
@@ -266,7 +271,7 @@ def run_granflow(args, data, workdir, workers, skin, steps):
             "rss_kib": kib, "ranks": ranks}
 
 
-def run_peer(args, code, data, workdir, workers, skin, steps, depth):
+def run_peer(args, code, data, workdir, workers, skin, steps, depth, cpu=None):
     fixed = count_fixed(data)
     if code == "lammps":
         text = lammps_input(data, depth, steps, skin, fixed)
@@ -283,7 +288,7 @@ def run_peer(args, code, data, workdir, workers, skin, steps, depth):
     # Each rank runs under GNU time, which writes that rank's max RSS: summed
     # over the ranks below (mpirun's own memory is not counted).
     wrap = 'exec /usr/bin/time -f %M -o "$0.${OMPI_COMM_WORLD_RANK:-0}" "$@"'
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-np", str(workers),
+    cmd = pinned(cpu) + ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-np", str(workers),
            "sh", "-c", wrap, rss, exe, "-in", inp, "-log", os.path.join(workdir, "log." + code), "-nocite"]
     out = sh(cmd, cwd=workdir, log=os.path.join(workdir, "screen"))
     m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", out)
@@ -301,13 +306,14 @@ def run_peer(args, code, data, workdir, workers, skin, steps, depth):
             "rss_kib": kib, "ranks": ranks}
 
 
-def one_run(args, code, data, workdir, workers, skin, steps, depth):
+def one_run(args, code, data, workdir, workers, skin, steps, depth, cpu=None):
     os.makedirs(workdir, exist_ok=True)
     if code == "granflow":
-        r = run_granflow(args, data, workdir, workers, skin, steps)
+        r = run_granflow(args, data, workdir, workers, skin, steps, cpu)
     else:
-        r = run_peer(args, code, data, workdir, workers, skin, steps, depth)
+        r = run_peer(args, code, data, workdir, workers, skin, steps, depth, cpu)
     r["pss"] = r["grains"] * steps / r["seconds"]
+    r["cpu"] = cpu
     return r
 
 
@@ -336,6 +342,8 @@ def main():
     ap.add_argument("--settle-ke", default="1e-2")
     ap.add_argument("--flow", default="10", help="time units of flow before the state is taken")
     ap.add_argument("--prepare-threads", default="2")
+    ap.add_argument("--no-pin", action="store_true",
+                    help="leave one-worker runs where the scheduler puts them (default: repeat r on CPU r mod ncpu)")
     args = ap.parse_args()
 
     depth = args.depth
@@ -390,17 +398,25 @@ def main():
         print("skins used:", ", ".join(f"{c} {skins[c]:g}" for c in codes))
 
     # 3. The timed runs; repeats interleaved so that a burst of load on the
-    # shared machine spreads over the codes rather than hitting one.
+    # shared machine spreads over the codes rather than hitting one. The
+    # cores of a shared VM need not run at one speed (on these machines one of
+    # two was 10-20% slower than the other, which one changing by the hour):
+    # a one-worker run takes whichever it is put on, so repeat r pins it to
+    # CPU r mod ncpu, every code alike, and the table below shows each core.
+    cpus = sorted(os.sched_getaffinity(0))
     results = {}
     for rep in range(args.repeats):
         for v in variants:
             for w in workers:
                 for code in codes:
                     d = os.path.join(work, v, f"{code}-w{w}-r{rep}")
-                    r = one_run(args, code, os.path.join(state, v + ".data"), d, w, skins[code], args.steps, depth)
+                    cpu = None if args.no_pin or w != 1 else cpus[rep % len(cpus)]
+                    r = one_run(args, code, os.path.join(state, v + ".data"), d, w, skins[code], args.steps, depth,
+                                cpu)
                     results.setdefault((v, code, w), []).append(r)
+                    where = "" if cpu is None else f" (cpu {cpu})"
                     print(f"  [{rep + 1}/{args.repeats}] {v:16s} {code:9s} x{w}: {r['pss']:10.4g} p-s/s "
-                          f"{r['rss_kib'] / 1024:7.1f} MiB  discharged {r['discharged']}", flush=True)
+                          f"{r['rss_kib'] / 1024:7.1f} MiB  discharged {r['discharged']}{where}", flush=True)
 
     # 4. The table.
     print(f"\nload average after: {loadavg()}")
@@ -431,7 +447,33 @@ def main():
                     if code == "granflow":
                         continue
                     p = med[(v, code, w)]
-                    print(f"{v:16s} vs {code:9s} x{w}: speed {g[0] / p[0]:5.2f}  memory {g[1] / p[1]:5.2f}")
+                    same_core = ""
+                    if w == 1:  # pinned: each code on each core, against its peer on the same core
+                        for c in sorted({r["cpu"] for r in results[(v, code, w)] if r["cpu"] is not None}):
+                            rate = {k: statistics.median(r["pss"] for r in results[(v, k, w)] if r["cpu"] == c)
+                                    for k in ("granflow", code)}
+                            same_core += f"  cpu {c} {rate['granflow'] / rate[code]:5.2f}"
+                    print(f"{v:16s} vs {code:9s} x{w}: speed {g[0] / p[0]:5.2f}  memory {g[1] / p[1]:5.2f}"
+                          + same_core)
+    if 1 in workers and 2 in workers:
+        print("\nspeed-up from 1 to 2 workers: the 2-worker median over the 1-worker median, over all one-worker "
+              "runs, and against each core's one-worker runs alone; 'mean core' is over the mean of the cores' "
+              "rates (what two cores of those speeds could do together)")
+        for v in variants:
+            for code in codes:
+                ones = results[(v, code, 1)]
+                two = med[(v, code, 2)][0]
+                by_cpu = {}
+                for r in ones:
+                    if r["cpu"] is not None:
+                        by_cpu.setdefault(r["cpu"], []).append(r["pss"])
+                line = f"{v:16s} {code:9s}: all {two / med[(v, code, 1)][0]:5.2f}"
+                if len(by_cpu) > 1:
+                    rates = {c: statistics.median(p) for c, p in sorted(by_cpu.items())}
+                    line += "".join(f"  cpu {c} {two / rate:5.2f} (x1 {rate:.4g})" for c, rate in rates.items())
+                    line += f"  mean core {two / statistics.mean(rates.values()):5.2f}"
+                print(line)
+    if "granflow" in codes:
         print("\ndischarge check (grains through the slot in the timed steps; band: granflow's own spread, "
               "2 sqrt(2) sd of its window counts over the second half of the flow)")
         for v in variants:
