@@ -160,6 +160,51 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
   ++rebuilds_;
 }
 
+void NeighborSearch::gather_near(const Grains& g, std::size_t i, Near& near) const {
+  const int cx = cell_coord(g.x[i], 0), cy = cell_coord(g.y[i], 1), cz = cell_coord(g.z[i], 2);
+  const int cell = cx + ncell_[0] * (cy + ncell_[1] * cz);
+  if (cell == near.cell) return;
+  near.cell = cell;
+  // The cells' item ranges, then the arrays sized once and filled in place.
+  std::array<std::int32_t, 27> from, to;
+  int ranges = 0;
+  std::size_t total = 0;
+  for (int dz = -1; dz <= 1; ++dz) {
+    const int kz = cz + dz;
+    if (kz < 0 || kz >= ncell_[2]) continue;
+    for (int dy = -1; dy <= 1; ++dy) {
+      const int ky = cy + dy;
+      if (ky < 0 || ky >= ncell_[1]) continue;
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int kx = cx + dx;
+        if (kx < 0 || kx >= ncell_[0]) continue;
+        const int c = kx + ncell_[0] * (ky + ncell_[1] * kz);
+        from[ranges] = cell_start_[c], to[ranges] = cell_start_[c + 1];
+        total += static_cast<std::size_t>(to[ranges] - from[ranges]);
+        ++ranges;
+      }
+    }
+  }
+  near.owner.resize(total), near.code.resize(total);
+  near.x.resize(total), near.y.resize(total), near.z.resize(total), near.radius.resize(total);
+  const std::int32_t n = static_cast<std::int32_t>(g.size());
+  std::size_t q = 0;
+  for (int r = 0; r < ranges; ++r)
+    for (std::int32_t s = from[r]; s < to[r]; ++s, ++q) {
+      const std::int32_t p = cell_items_[s];
+      if (p < n) {
+        near.owner[q] = p, near.code[q] = kNoShift;
+        near.x[q] = g.x[p], near.y[q] = g.y[p], near.z[q] = g.z[p];
+        near.radius[q] = g.radius[p];
+      } else {
+        const std::int32_t m = p - n, j = image_owner_[m];
+        near.owner[q] = j, near.code[q] = image_code_[m];
+        near.x[q] = image_x_[m], near.y[q] = image_y_[m], near.z[q] = image_z_[m];
+        near.radius[q] = g.radius[j];
+      }
+    }
+}
+
 void NeighborSearch::bin(const Grains& g) {
   const std::size_t n = g.size();
   const std::size_t m = image_owner_.size();

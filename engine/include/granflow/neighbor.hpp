@@ -72,13 +72,22 @@ class NeighborSearch {
   // True once some grain has moved more than skin / 2 since the last rebuild.
   bool needs_rebuild(const Grains& grains) const;
 
-  // Calls f(j, code, d2) for every grain or image j within `reach` of grain i's
-  // centre whose pair with i is counted from i's side (owns_pair), in a fixed
-  // order, where code is the image shift and d2 the squared distance: each
-  // unordered pair is visited once. The ownership test comes before the
-  // distance: half the candidates cost one integer comparison.
-  template <class F>
-  void for_each_owned_near(const Grains& g, std::size_t i, double reach, F&& f) const;
+  // The points (grains and images) of the 27 cells around one cell, gathered
+  // into contiguous arrays in a fixed order (cells dz, dy, dx from -1 to 1,
+  // x fastest; points as binned): owner grain, image shift code, position at
+  // the rebuild and radius. A caller tests a grain against them all in one
+  // vectorised loop, and grains of one cell (consecutive, once sorted) share
+  // a gathering.
+  struct Near {
+    int cell = -1;  // the cell gathered around; -1: none (set it so after a rebuild)
+    std::vector<std::int32_t> owner;
+    std::vector<std::uint8_t> code;
+    std::vector<double> x, y, z, radius;
+    std::size_t size() const { return owner.size(); }
+  };
+  // Fills `near` with the points around grain i's cell, unless it holds
+  // them already.
+  void gather_near(const Grains& g, std::size_t i, Near& near) const;
 
   // Half-list filter: whether the pair (i, candidate j with shift code) is
   // counted from i's side. Exactly one side of each pair passes.
@@ -120,45 +129,5 @@ class NeighborSearch {
   // Scratch, kept to avoid allocation at each rebuild.
   std::vector<std::int32_t> item_cell_, order_, cursor_;
 };
-
-template <class F>
-void NeighborSearch::for_each_owned_near(const Grains& g, std::size_t i, double reach, F&& f) const {
-  const double xi = g.x[i], yi = g.y[i], zi = g.z[i];
-  const int cx = cell_coord(xi, 0), cy = cell_coord(yi, 1), cz = cell_coord(zi, 2);
-  const std::int32_t n = static_cast<std::int32_t>(g.size());
-  const double reach2 = reach * reach;
-  for (int dz = -1; dz <= 1; ++dz) {
-    const int kz = cz + dz;
-    if (kz < 0 || kz >= ncell_[2]) continue;
-    for (int dy = -1; dy <= 1; ++dy) {
-      const int ky = cy + dy;
-      if (ky < 0 || ky >= ncell_[1]) continue;
-      for (int dx = -1; dx <= 1; ++dx) {
-        const int kx = cx + dx;
-        if (kx < 0 || kx >= ncell_[0]) continue;
-        const int c = kx + ncell_[0] * (ky + ncell_[1] * kz);
-        for (std::int32_t s = cell_start_[c]; s < cell_start_[c + 1]; ++s) {
-          const std::int32_t p = cell_items_[s];
-          double px, py, pz;
-          std::int32_t j;
-          std::uint8_t code;
-          if (p < n) {
-            if (!owns_pair(i, static_cast<std::size_t>(p))) continue;
-            j = p, code = kNoShift, px = g.x[p], py = g.y[p], pz = g.z[p];
-          } else {
-            const std::int32_t m = p - n;
-            j = image_owner_[m];
-            if (!owns_pair(i, static_cast<std::size_t>(j))) continue;
-            code = image_code_[m];
-            px = image_x_[m], py = image_y_[m], pz = image_z_[m];
-          }
-          const double ddx = xi - px, ddy = yi - py, ddz = zi - pz;
-          const double d2 = ddx * ddx + ddy * ddy + ddz * ddz;
-          if (d2 < reach2) f(static_cast<std::size_t>(j), code, d2);
-        }
-      }
-    }
-  }
-}
 
 }  // namespace granflow

@@ -149,16 +149,37 @@ class PairTerm final : public ContactTerm {
       Chunk& c = chunks_[t];
       c.partner.clear(), c.image.clear(), c.count.clear();
       const std::size_t begin = split_[t], end = split_[t + 1];
+      NeighborSearch::Near& near = c.near;
+      near.cell = -1;  // the cells were binned anew
       for (std::size_t i = begin; i < end; ++i) {
+        search.gather_near(g, i, near);
+        // Pairs counted from i's side (NeighborSearch::owns_pair: j > i)
+        // within the sum of the radii plus the skin; the test for every point
+        // around in one vectorised pass, then the few kept in order.
+        const std::size_t m = near.size();
+        c.keep.resize(m);
+        const double xi = g.x[i], yi = g.y[i], zi = g.z[i], ri = g.radius[i];
+        const std::int32_t self = static_cast<std::int32_t>(i);
+        const std::int32_t* __restrict owner = near.owner.data();
+        const double* __restrict px = near.x.data();
+        const double* __restrict py = near.y.data();
+        const double* __restrict pz = near.z.data();
+        const double* __restrict pr = near.radius.data();
+        std::uint8_t* __restrict keep = c.keep.data();
+#pragma omp simd
+        for (std::size_t q = 0; q < m; ++q) {
+          const double dx = xi - px[q], dy = yi - py[q], dz = zi - pz[q];
+          const double d2 = dx * dx + dy * dy + dz * dz;
+          const double cut = ri + pr[q] + skin;
+          keep[q] = (owner[q] > self) & (d2 < cut * cut);
+        }
         std::int32_t count = 0;
-        const double ri = g.radius[i];
-        search.for_each_owned_near(g, i, dmax_ + skin, [&](std::size_t j, std::uint8_t code, double d2) {
-          const double cut = ri + g.radius[j] + skin;
-          if (d2 >= cut * cut) return;
-          c.partner.push_back(static_cast<std::int32_t>(j));
-          c.image.push_back(code);
+        for (std::size_t q = 0; q < m; ++q) {
+          if (!keep[q]) continue;
+          c.partner.push_back(owner[q]);
+          c.image.push_back(near.code[q]);
           ++count;
-        });
+        }
         c.count.push_back(count);
       }
 #pragma omp barrier
@@ -352,6 +373,8 @@ class PairTerm final : public ContactTerm {
   struct Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
+    NeighborSearch::Near near;       // scratch: the points around the current cell
+    std::vector<std::uint8_t> keep;  // scratch: which of them are listed
     std::size_t base = 0;  // where its entries go in the list
   };
   // A reaction on a grain of a later thread's range: force and torque to
