@@ -91,7 +91,7 @@ class NeighborSearch {
 
   // Half-list filter: whether the pair (i, candidate j with shift code) is
   // counted from i's side. Exactly one side of each pair passes.
-  static bool owns_pair(std::size_t i, std::size_t j) { return i < j; }
+  static bool owns_pair(std::int32_t i, std::int32_t j) { return i < j; }
 
   const Vec3& shift(std::uint8_t code) const { return shifts_[code]; }
   const std::array<Vec3, 27>& shifts() const { return shifts_; }

@@ -171,7 +171,7 @@ class PairTerm final : public ContactTerm {
           const double dx = xi - px[q], dy = yi - py[q], dz = zi - pz[q];
           const double d2 = dx * dx + dy * dy + dz * dz;
           const double cut = ri + pr[q] + skin;
-          keep[q] = (owner[q] > self) & (d2 < cut * cut);
+          keep[q] = NeighborSearch::owns_pair(self, owner[q]) & (d2 < cut * cut);
         }
         std::int32_t count = 0;
         for (std::size_t q = 0; q < m; ++q) {
