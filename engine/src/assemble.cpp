@@ -74,9 +74,9 @@ TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L
 }
 
 template <ContactLaw L, bool kFriction>
-void add_terms(const Scene& scene, const LawTable<L>& table, double dmax,
+void add_terms(const Scene& scene, const LawTable<L>& table,
                std::vector<std::unique_ptr<ContactTerm>>& terms) {
-  terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table, dmax));
+  terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table));
   if (!scene.walls.empty()) {
     std::vector<PlaneWalls::Plane> planes;
     for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point)});
@@ -114,8 +114,8 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
         using L = std::decay_t<decltype(law)>;
         const LawTable<L> table = make_table<L>(scene_);
         frictional_ = table.frictional();
-        if (frictional_) add_terms<L, true>(scene_, table, dmax, terms_);
-        else add_terms<L, false>(scene_, table, dmax, terms_);
+        if (frictional_) add_terms<L, true>(scene_, table, terms_);
+        else add_terms<L, false>(scene_, table, terms_);
         timing_ = time_scales<L>(scene_, grains_, table);
       },
       scene_.contacts.default_law);

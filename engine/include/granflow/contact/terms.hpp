@@ -87,11 +87,13 @@ struct LawTable {
   }
 };
 
-// Grain-grain contacts over the neighbour search's half list.
+// Grain-grain contacts over the neighbour search's half list. The search's
+// cells are at least its range (the largest diameter) plus the skin wide, so
+// the 27 cells around a grain hold every partner within r_i + r_j + skin.
 template <ContactLaw L, bool kFriction>
 class PairTerm final : public ContactTerm {
  public:
-  PairTerm(LawTable<L> table, double max_diameter) : table_(std::move(table)), dmax_(max_diameter) {}
+  explicit PairTerm(LawTable<L> table) : table_(std::move(table)) {}
 
   const char* name() const override { return "grain-grain"; }
   std::size_t list_size() const override { return partner_.size(); }
@@ -385,7 +387,6 @@ class PairTerm final : public ContactTerm {
   };
 
   LawTable<L> table_;
-  double dmax_;
   std::array<Vec3, 27> shifts_{};
   std::vector<std::int32_t> offsets_{0};
   std::vector<std::int32_t> partner_;
