@@ -28,6 +28,10 @@ endif()
 if(GRANFLOW_NATIVE)
   add_compile_options(-march=native)
 endif()
+# std::sqrt may then skip setting errno for a negative argument (nothing here
+# reads errno), which is what lets the compiler vectorise a loop that takes
+# square roots: the pair force loop's lanes (PairTerm::compute).
+add_compile_options(-fno-math-errno)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)

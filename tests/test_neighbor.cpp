@@ -219,5 +219,95 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
   for (std::size_t k = 0; k < one.size(); ++k) ASSERT_EQ(one[k], two[k]) << "entry " << k;
 }
 
+// The pair term's forces and torques against the law applied pair by pair
+// over every touching pair found by brute force (minimum image), with the
+// tangential history the term held: the list, the image shifts, the lanes of
+// the vectorised loop (LinearSpringDashpot) or the generic loop (Hertz-Mindlin),
+// and the reactions on both grains, on one thread and on two.
+template <class L>
+void expect_pair_forces_match_the_law(const L& law) {
+  for (int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    // A compressed lattice, periodic on every axis, every grain overlapping
+    // its six neighbours (across the faces too), two densities, random
+    // velocities and spins: it springs apart, sliding, for 60 steps.
+    constexpr int kSide = 16;
+    constexpr double kSpacing = 0.97;
+    Scene s = testing::empty_scene();
+    s.box.lo = Vec3::Zero(), s.box.hi = Vec3::Constant(kSide * kSpacing);
+    s.box.periodic = {true, true, true};
+    s.contacts.default_law = law;
+    s.run.time_step = 2e-4;
+    std::mt19937_64 rng(4);
+    std::normal_distribution<double> u(0.0, 1.0);
+    for (int a = 0; a < kSide; ++a)
+      for (int b = 0; b < kSide; ++b)
+        for (int c = 0; c < kSide; ++c) {
+          const Vec3 x = kSpacing * Vec3(a + 0.5, b + 0.5, c + 0.5) + 0.01 * Vec3(u(rng), u(rng), u(rng));
+          s.grains.push_back(testing::grain(x, Vec3(u(rng), u(rng), u(rng)), 1.0, (a + b + c) % 2 ? 1.0 : 2.5,
+                                            5.0 * Vec3(u(rng), u(rng), u(rng))));
+        }
+    Simulation sim(s);
+    ASSERT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
+    sim.advance(60);
+    HistoryStash h;
+    sim.terms()[0]->export_history(sim.grains(), h);
+    sim.refresh_forces();  // rebuilds (restoring that history) and recomputes
+    const Grains& g = sim.grains();
+    const Vec3 len = s.box.length();
+    const typename L::Params p = L::params(law);
+    std::vector<Vec3> f(g.size(), Vec3::Zero()), t(g.size(), Vec3::Zero());
+    std::size_t touching = 0, with_history = 0, across_faces = 0;
+    double scale = 0.0;
+    for (std::size_t i = 0; i < g.size(); ++i)
+      for (std::size_t j = i + 1; j < g.size(); ++j) {
+        Vec3 d = g.position(i) - g.position(j);
+        bool across = false;
+        for (int a = 0; a < 3; ++a) {
+          const double wraps = std::round(d[a] / len[a]);
+          d[a] -= len[a] * wraps, across = across || wraps != 0.0;
+        }
+        const double rs = g.radius[i] + g.radius[j], r = d.norm();
+        if (r >= rs) continue;
+        across_faces += across;
+        ContactState c;
+        c.n = d / r, c.delta = rs - r, c.dt = sim.dt();
+        c.v_rel = g.velocity(i) - g.velocity(j) -
+                  (g.radius[i] * g.angular_velocity(i) + g.radius[j] * g.angular_velocity(j)).cross(c.n);
+        c.m_eff = g.mass[i] * g.mass[j] / (g.mass[i] + g.mass[j]);
+        c.r_eff = g.radius[i] * g.radius[j] / rs;
+        Vec3 xi = h.find(g.id[i], g.id[j]);
+        if (xi.isZero(0.0)) xi = -h.find(g.id[j], g.id[i]);
+        with_history += !xi.isZero(0.0);
+        const ContactForce cf = L::template force<true>(p, c, xi);
+        const Vec3 nxf = c.n.cross(cf.f_t);
+        f[i] += cf.f, f[j] -= cf.f;
+        t[i] -= g.radius[i] * nxf, t[j] -= g.radius[j] * nxf;
+        scale = std::max(scale, cf.f.norm());
+        ++touching;
+      }
+    ASSERT_GT(touching, 2000u);
+    ASSERT_GT(with_history, 1000u);
+    ASSERT_GT(across_faces, 100u) << "pairs through the periodic faces (image shifts)";
+    for (std::size_t i = 0; i < g.size(); ++i) {
+      ASSERT_LT((g.force(i) - f[i]).norm(), 1e-10 * scale) << "grain " << g.id[i] << ", " << threads << " threads";
+      ASSERT_LT((g.torque(i) - t[i]).norm(), 1e-10 * scale) << "grain " << g.id[i] << ", " << threads << " threads";
+    }
+  }
+  omp_set_num_threads(1);
+}
+
+TEST(PairForces, LinearLanesEqualTheLawPairByPair) {
+  LinearSpringDashpot l;
+  l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.3;
+  expect_pair_forces_match_the_law(l);
+}
+
+TEST(PairForces, HertzMindlinEqualsTheLawPairByPair) {
+  HertzMindlin hm;
+  hm.youngs_modulus = 1e5, hm.restitution = 0.8, hm.mu = 0.3;
+  expect_pair_forces_match_the_law(hm);
+}
+
 }  // namespace
 }  // namespace granflow

@@ -1,6 +1,7 @@
 // What a contact law is: a parameter struct (what the user gives), derived
 // constants computed once per species pair (Params), and pure functions of the
-// pair state. The neighbour loop (pair_loop.hpp) is written once over any law.
+// pair state. The pair loop (terms.hpp) is written once over any law; a law
+// may also give its force on plain doubles (force_lane), for the vectorised loop.
 #pragma once
 
 #include <cmath>
@@ -79,30 +80,51 @@ concept ContactLaw = requires(const L& spec, const typename L::Params& p, const 
   { L::friction(p) } -> std::same_as<double>;
 };
 
+// The tangential helpers below are written on plain doubles, one component
+// each, so that a vectorised loop (PairTerm's lanes) can hold them in vector
+// registers; the Vec3 forms call them.
+
 // Rotates the stored tangential displacement into the plane normal to n,
 // keeping its length (the contact plane turns as the grains roll past).
+[[gnu::always_inline]] inline void rotate_into_plane(double& hx, double& hy, double& hz, double nx,
+                                                     double ny, double nz) {
+  const double before2 = hx * hx + hy * hy + hz * hz;
+  const double hn = hx * nx + hy * ny + hz * nz;
+  hx -= hn * nx, hy -= hn * ny, hz -= hn * nz;
+  const double after2 = hx * hx + hy * hy + hz * hz;
+  const double keep = after2 > 0.0 ? std::sqrt(before2 / after2) : 1.0;
+  hx *= keep, hy *= keep, hz *= keep;
+}
+
 [[gnu::always_inline]] inline void rotate_into_plane(Vec3& xi, const Vec3& n) {
-  const double before2 = xi.squaredNorm();
-  xi -= xi.dot(n) * n;
-  const double after2 = xi.squaredNorm();
-  if (after2 > 0.0) xi *= std::sqrt(before2 / after2);
+  rotate_into_plane(xi.x(), xi.y(), xi.z(), n.x(), n.y(), n.z());
 }
 
 // Tangential spring-dashpot with a Coulomb cap (Cundall and Strack 1979):
 // xi accumulates the tangential sliding, f_t = -k_t xi - c_t v_t; when
 // |f_t| > mu |f_n| the force is scaled to the cap and xi reset to the spring
 // length that gives it, so that the grain slides with history consistent.
-[[gnu::always_inline]] inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t, double c_t, double cap,
-                             const Vec3& n, double dt) {
-  rotate_into_plane(xi, n);
-  xi += v_t * dt;
-  Vec3 f_t = -k_t * xi - c_t * v_t;
-  const double mag2 = f_t.squaredNorm();
+// (h: xi; v: v_t; f: f_t.)
+[[gnu::always_inline]] inline void tangential_force(double& hx, double& hy, double& hz, double vx,
+                                                    double vy, double vz, double k_t, double c_t,
+                                                    double cap, double nx, double ny, double nz,
+                                                    double dt, double& fx, double& fy, double& fz) {
+  rotate_into_plane(hx, hy, hz, nx, ny, nz);
+  hx += vx * dt, hy += vy * dt, hz += vz * dt;
+  fx = -k_t * hx - c_t * vx, fy = -k_t * hy - c_t * vy, fz = -k_t * hz - c_t * vz;
+  const double mag2 = fx * fx + fy * fy + fz * fz;
   if (mag2 > cap * cap) {
     const double scale = cap / std::sqrt(mag2);
-    f_t *= scale;
-    if (k_t > 0.0) xi = -(f_t + c_t * v_t) / k_t;
+    fx *= scale, fy *= scale, fz *= scale;
+    if (k_t > 0.0) hx = -(fx + c_t * vx) / k_t, hy = -(fy + c_t * vy) / k_t, hz = -(fz + c_t * vz) / k_t;
   }
+}
+
+[[gnu::always_inline]] inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t, double c_t,
+                                                    double cap, const Vec3& n, double dt) {
+  Vec3 f_t;
+  tangential_force(xi.x(), xi.y(), xi.z(), v_t.x(), v_t.y(), v_t.z(), k_t, c_t, cap, n.x(), n.y(),
+                   n.z(), dt, f_t.x(), f_t.y(), f_t.z());
   return f_t;
 }
 

@@ -60,17 +60,35 @@ struct LinearSpringDashpot {
 
   template <bool kFriction>
   [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
-    const double v_n = s.v_rel.dot(s.n);
-    const double k_n = p.k_n + p.k_n_per_mass * s.m_eff;
-    const double f_n = k_n * s.delta - s.m_eff * p.gamma_n * v_n;
-    ContactForce out{f_n * s.n, Vec3::Zero()};
-    if constexpr (kFriction) {
-      const Vec3 v_t = s.v_rel - v_n * s.n;
-      const double k_t = p.k_t + p.k_t_per_mass * s.m_eff;
-      out.f_t = tangential_force(xi, v_t, k_t, s.m_eff * p.gamma_t, p.mu * std::abs(f_n), s.n, s.dt);
-      out.f += out.f_t;
-    }
+    ContactForce out;
+    force_lane<kFriction>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(), s.v_rel.z(),
+                          s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(), out.f.y(), out.f.z(),
+                          out.f_t.x(), out.f_t.y(), out.f_t.z());
     return out;
+  }
+
+  // force<kFriction>() on plain doubles, one component each: the form a
+  // vectorised loop (PairTerm's lanes) can hold in vector registers, where it
+  // cannot Eigen's types. In: the normal n (from j towards i), the overlap,
+  // the relative surface velocity v, m_eff, dt, the history h (updated).
+  // Out: the force f on i and its tangential part ft.
+  template <bool kFriction>
+  [[gnu::always_inline]] static void force_lane(const Params& p, double nx, double ny, double nz,
+                                                double delta, double vx, double vy, double vz,
+                                                double m_eff, double dt, double& hx, double& hy,
+                                                double& hz, double& fx, double& fy, double& fz,
+                                                double& ftx, double& fty, double& ftz) {
+    const double v_n = vx * nx + vy * ny + vz * nz;
+    const double k_n = p.k_n + p.k_n_per_mass * m_eff;
+    const double f_n = k_n * delta - m_eff * p.gamma_n * v_n;
+    fx = f_n * nx, fy = f_n * ny, fz = f_n * nz;
+    ftx = fty = ftz = 0.0;
+    if constexpr (kFriction) {
+      const double k_t = p.k_t + p.k_t_per_mass * m_eff;
+      tangential_force(hx, hy, hz, vx - v_n * nx, vy - v_n * ny, vz - v_n * nz, k_t, m_eff * p.gamma_t,
+                       p.mu * std::abs(f_n), nx, ny, nz, dt, ftx, fty, ftz);
+      fx += ftx, fy += fty, fz += ftz;
+    }
   }
 
   static double elastic_energy(const Params& p, const ContactState& s, const Vec3& xi) {

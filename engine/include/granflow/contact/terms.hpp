@@ -192,6 +192,7 @@ class PairTerm final : public ContactTerm {
         offsets_.resize(n + 1);
         offsets_[n] = static_cast<std::int32_t>(total);
         partner_.resize(total), image_.resize(total);
+        if constexpr (kLanes) row_.resize(total);
         if constexpr (kFriction) hx_.resize(total), hy_.resize(total), hz_.resize(total);
       }  // (its closing barrier)
       std::copy(c.partner.begin(), c.partner.end(), partner_.begin() + static_cast<std::ptrdiff_t>(c.base));
@@ -200,6 +201,9 @@ class PairTerm final : public ContactTerm {
       for (std::size_t i = begin; i < end; ++i) {
         offsets_[i] = static_cast<std::int32_t>(k);
         const std::size_t stop = k + static_cast<std::size_t>(c.count[i - begin]);
+        if constexpr (kLanes)
+          std::fill(row_.begin() + static_cast<std::ptrdiff_t>(k), row_.begin() + static_cast<std::ptrdiff_t>(stop),
+                    static_cast<std::int32_t>(i));
         if constexpr (kFriction) {
           for (; k < stop; ++k) {
             Vec3 xi = Vec3::Zero();
@@ -235,6 +239,7 @@ class PairTerm final : public ContactTerm {
   // With the grains sorted by cell, longest axis slowest (NeighborSearch), a
   // range is a slab of the box and only the pairs across its faces queue.
   void compute(Grains& g, double dt) override {
+    if constexpr (kLanes) return compute_lanes(g, dt);
     const std::size_t n = g.size();
     const int threads = threads_for(n);
     if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
@@ -328,6 +333,142 @@ class PairTerm final : public ContactTerm {
       }
   }
 
+  // The loop for a law with a force_lane(): the same contacts, threads and
+  // sums as compute() above, in three passes over each thread's part of the
+  // list. (1) Which listed pairs touch, for all at once (vectorised), the
+  // others' history cleared, and the touching ones compacted. (2) Their
+  // forces, one contact per vector lane. (3) The forces onto the grains, row
+  // by row in list order, with compute()'s direct or queued reactions, so
+  // every grain's sums take the same terms in the same order as there.
+  void compute_lanes(Grains& g, double dt) {
+    const std::size_t n = g.size();
+    const int threads = threads_for(n);
+    if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
+    if (lanes_.size() < static_cast<std::size_t>(threads)) lanes_.resize(threads);
+    const double* __restrict x = g.x.data();
+    const double* __restrict y = g.y.data();
+    const double* __restrict z = g.z.data();
+    const double* __restrict vx = g.vx.data();
+    const double* __restrict vy = g.vy.data();
+    const double* __restrict vz = g.vz.data();
+    const double* __restrict wx = g.wx.data();
+    const double* __restrict wy = g.wy.data();
+    const double* __restrict wz = g.wz.data();
+    const double* __restrict rad = g.radius.data();
+    const double* __restrict mass = g.mass.data();
+    const std::int32_t* __restrict spec = g.species.data();
+    const std::int32_t* __restrict off = offsets_.data();
+    const std::int32_t* __restrict row = row_.data();
+    const std::int32_t* __restrict partner = partner_.data();
+    const std::uint8_t* __restrict image = image_.data();
+    double* __restrict hx = hx_.data();
+    double* __restrict hy = hy_.data();
+    double* __restrict hz = hz_.data();
+    double* __restrict fx = g.fx.data();
+    double* __restrict fy = g.fy.data();
+    double* __restrict fz = g.fz.data();
+    double* __restrict tx = g.tx.data();
+    double* __restrict ty = g.ty.data();
+    double* __restrict tz = g.tz.data();
+    double sx[27], sy[27], sz[27];
+    for (int c = 0; c < 27; ++c) sx[c] = shifts_[c].x(), sy[c] = shifts_[c].y(), sz[c] = shifts_[c].z();
+    const typename L::Params* __restrict params = table_.grain.data();
+    const int ns = table_.species;
+    if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) balance(threads);
+    const std::size_t* __restrict split = split_.data();
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      const std::size_t begin = split[t], end = split[t + 1];
+      const std::int32_t kb = off[begin], ke = off[end];
+      Lanes& lane = lanes_[t];
+      const std::size_t m = static_cast<std::size_t>(ke - kb);
+      lane.hit.resize(m), lane.touch.resize(m);
+      std::uint8_t* __restrict hit = lane.hit.data();
+      // 1. Which listed pairs touch; the others' history is cleared.
+#pragma omp simd
+      for (std::int32_t k = kb; k < ke; ++k) {
+        const std::int32_t i = row[k], j = partner[k], c = image[k];
+        const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
+        const double rs = rad[i] + rad[j];
+        const bool on = dx * dx + dy * dy + dz * dz < rs * rs;
+        hit[k - kb] = on;
+        if constexpr (kFriction) {
+          if (!on) hx[k] = hy[k] = hz[k] = 0.0;  // contact ended
+        }
+      }
+      lane.code.resize(m);
+      std::int32_t* __restrict touch = lane.touch.data();
+      std::int32_t* __restrict code = lane.code.data();
+      std::size_t nt = 0;
+      for (std::size_t q = 0; q < m; ++q) {
+        touch[nt] = kb + static_cast<std::int32_t>(q);
+        code[nt] = image[kb + static_cast<std::int32_t>(q)];
+        nt += hit[q];
+      }
+      lane.f.resize(6 * nt);
+      double* __restrict out = lane.f.data();
+      // 2. Their forces, one contact per lane.
+#pragma omp simd
+      for (std::size_t q = 0; q < nt; ++q) {
+        const std::int32_t k = touch[q], i = row[k], j = partner[k], c = code[q];
+        const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
+        const double ri = rad[i], rj = rad[j], rs = ri + rj;
+        const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+        const double inv = 1.0 / r;
+        const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+        const double mi = mass[i], mj = mass[j];
+        const double ax = ri * wx[i] + rj * wx[j], ay = ri * wy[i] + rj * wy[j], az = ri * wz[i] + rj * wz[j];
+        const double ux = vx[i] - vx[j] - (ay * nz - az * ny);
+        const double uy = vy[i] - vy[j] - (az * nx - ax * nz);
+        const double uz = vz[i] - vz[j] - (ax * ny - ay * nx);
+        double h0 = 0.0, h1 = 0.0, h2 = 0.0;
+        if constexpr (kFriction) h0 = hx[k], h1 = hy[k], h2 = hz[k];
+        double f0, f1, f2, t0, t1, t2;
+        L::template force_lane<kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux, uy, uz,
+                                          mi * mj / (mi + mj), dt, h0, h1, h2, f0, f1, f2, t0, t1, t2);
+        if constexpr (kFriction) hx[k] = h0, hy[k] = h1, hz[k] = h2;
+        double* o = out + 6 * q;
+        o[0] = f0, o[1] = f1, o[2] = f2;
+        o[3] = ny * t2 - nz * t1, o[4] = nz * t0 - nx * t2, o[5] = nx * t1 - ny * t0;  // n x f_t
+      }
+      // 3. Onto the grains, row by row in list order.
+      std::vector<Reaction>& queue = queues_[t];
+      queue.clear();
+      std::size_t q = 0;
+      for (std::size_t i = begin; i < end; ++i) {
+        const std::int32_t stop = off[i + 1];
+        const double ri = rad[i];
+        Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
+        for (; q < nt && touch[q] < stop; ++q) {
+          const std::int32_t j = partner[touch[q]];
+          const double* o = out + 6 * q;
+          const Vec3 f(o[0], o[1], o[2]);
+          fi += f;
+          Vec3 tj = Vec3::Zero();
+          if constexpr (kFriction) {
+            const Vec3 nxf(o[3], o[4], o[5]);
+            ti -= ri * nxf;
+            tj = rad[j] * nxf;
+          }
+          if (static_cast<std::size_t>(j) < end) {
+            fx[j] -= f.x(), fy[j] -= f.y(), fz[j] -= f.z();
+            if constexpr (kFriction) tx[j] -= tj.x(), ty[j] -= tj.y(), tz[j] -= tj.z();
+          } else {
+            queue.push_back({j, f, tj});
+          }
+        }
+        fx[i] += fi.x(), fy[i] += fi.y(), fz[i] += fi.z();
+        tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
+      }
+    }
+    for (int t = 0; t < threads; ++t)
+      for (const Reaction& q : queues_[t]) {
+        fx[q.j] -= q.f.x(), fy[q.j] -= q.f.y(), fz[q.j] -= q.f.z();
+        if constexpr (kFriction) tx[q.j] -= q.t.x(), ty[q.j] -= q.t.y(), tz[q.j] -= q.t.z();
+      }
+  }
+
   ContactStats stats(const Grains& g) const override {
     ContactStats out;
     for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
@@ -372,6 +513,19 @@ class PairTerm final : public ContactTerm {
     }
   }
 
+  // Whether the law has a force_lane() (LinearSpringDashpot), for compute_lanes().
+  static constexpr bool kLanes = requires(const typename L::Params& p, double a, double& b) {
+    L::template force_lane<kFriction>(p, a, a, a, a, a, a, a, a, a, b, b, b, b, b, b, b, b, b);
+  };
+  // compute_lanes()'s scratch, one per thread: per listed pair whether it
+  // touches; the touching ones' list index and image code; per touching pair
+  // the force on i and n x f_t.
+  struct Lanes {
+    std::vector<std::uint8_t> hit;
+    std::vector<std::int32_t> touch, code;
+    std::vector<double> f;
+  };
+
   struct Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
@@ -389,12 +543,14 @@ class PairTerm final : public ContactTerm {
   LawTable<L> table_;
   std::array<Vec3, 27> shifts_{};
   std::vector<std::int32_t> offsets_{0};
+  std::vector<std::int32_t> row_;  // each entry's grain i (kLanes only: compute_lanes reads it)
   std::vector<std::int32_t> partner_;
   std::vector<std::uint8_t> image_;
   std::vector<double> hx_, hy_, hz_;  // empty when frictionless
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
   std::vector<std::vector<Reaction>> queues_;  // one per thread, kept warm
+  std::vector<Lanes> lanes_;                   // one per thread, kept warm
   std::vector<std::size_t> split_{0, 0};        // thread t's grains: [split_[t], split_[t + 1])
 };
 
