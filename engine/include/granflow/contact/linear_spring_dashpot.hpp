@@ -85,8 +85,9 @@ struct LinearSpringDashpot {
     ftx = fty = ftz = 0.0;
     if constexpr (kFriction) {
       const double k_t = p.k_t + p.k_t_per_mass * m_eff;
-      tangential_force(hx, hy, hz, vx - v_n * nx, vy - v_n * ny, vz - v_n * nz, k_t, m_eff * p.gamma_t,
-                       p.mu * std::abs(f_n), nx, ny, nz, dt, ftx, fty, ftz);
+      const double vtx = vx - v_n * nx, vty = vy - v_n * ny, vtz = vz - v_n * nz;
+      tangential_force(hx, hy, hz, vtx, vty, vtz, k_t, m_eff * p.gamma_t, p.mu * std::abs(f_n), nx,
+                       ny, nz, dt, ftx, fty, ftz);
       fx += ftx, fy += fty, fz += ftz;
     }
   }

@@ -406,8 +406,15 @@ class PairTerm final : public ContactTerm {
         code[nt] = image[kb + static_cast<std::int32_t>(q)];
         nt += hit[q];
       }
+      // (Six planes of nt, one per component: a contact's six values stored
+      // together would be a group of six, which the vectoriser cannot store.)
       lane.f.resize(6 * nt);
-      double* __restrict out = lane.f.data();
+      double* __restrict ofx = lane.f.data();
+      double* __restrict ofy = ofx + nt;
+      double* __restrict ofz = ofy + nt;
+      double* __restrict onx = ofz + nt;
+      double* __restrict ony = onx + nt;
+      double* __restrict onz = ony + nt;
       // 2. Their forces, one contact per lane.
 #pragma omp simd
       for (std::size_t q = 0; q < nt; ++q) {
@@ -428,9 +435,8 @@ class PairTerm final : public ContactTerm {
         L::template force_lane<kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux, uy, uz,
                                           mi * mj / (mi + mj), dt, h0, h1, h2, f0, f1, f2, t0, t1, t2);
         if constexpr (kFriction) hx[k] = h0, hy[k] = h1, hz[k] = h2;
-        double* o = out + 6 * q;
-        o[0] = f0, o[1] = f1, o[2] = f2;
-        o[3] = ny * t2 - nz * t1, o[4] = nz * t0 - nx * t2, o[5] = nx * t1 - ny * t0;  // n x f_t
+        ofx[q] = f0, ofy[q] = f1, ofz[q] = f2;
+        onx[q] = ny * t2 - nz * t1, ony[q] = nz * t0 - nx * t2, onz[q] = nx * t1 - ny * t0;  // n x f_t
       }
       // 3. Onto the grains, row by row in list order.
       std::vector<Reaction>& queue = queues_[t];
@@ -442,12 +448,11 @@ class PairTerm final : public ContactTerm {
         Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
         for (; q < nt && touch[q] < stop; ++q) {
           const std::int32_t j = partner[touch[q]];
-          const double* o = out + 6 * q;
-          const Vec3 f(o[0], o[1], o[2]);
+          const Vec3 f(ofx[q], ofy[q], ofz[q]);
           fi += f;
           Vec3 tj = Vec3::Zero();
           if constexpr (kFriction) {
-            const Vec3 nxf(o[3], o[4], o[5]);
+            const Vec3 nxf(onx[q], ony[q], onz[q]);
             ti -= ri * nxf;
             tj = rad[j] * nxf;
           }
@@ -519,7 +524,7 @@ class PairTerm final : public ContactTerm {
   };
   // compute_lanes()'s scratch, one per thread: per listed pair whether it
   // touches; the touching ones' list index and image code; per touching pair
-  // the force on i and n x f_t.
+  // the force on i and n x f_t (in six planes).
   struct Lanes {
     std::vector<std::uint8_t> hit;
     std::vector<std::int32_t> touch, code;
