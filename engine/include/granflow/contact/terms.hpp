@@ -227,17 +227,20 @@ class PairTerm final : public ContactTerm {
     balance(threads);
   }
 
-  // The hot loop. Arrays are read through restrict-qualified raw pointers
-  // hoisted out of the loop (the compiler cannot otherwise prove that the
-  // force stores leave the vectors' own pointers alone, and reloads them).
+  // The hot loop (for a law with a force_lane(), compute_lanes() below does
+  // the same in vectorised passes). Arrays are read through restrict-qualified
+  // raw pointers hoisted out of the loop (the compiler cannot otherwise prove
+  // that the force stores leave the vectors' own pointers alone, and reloads
+  // them).
   //
   // Threads: thread t takes the grains [split_[t], split_[t + 1]) as i (ranges
-  // of equal work, balance()) and owns their force entries. A pair's reaction on j goes straight into j's entry
-  // when t owns j too; otherwise (j lies in a later thread's range: the half
-  // list has j > i) it is queued and added after the loop, queue by queue in
-  // thread order, so a run is the same bit for bit at the same thread count.
-  // With the grains sorted by cell, longest axis slowest (NeighborSearch), a
-  // range is a slab of the box and only the pairs across its faces queue.
+  // of equal work, balance()) and owns their force entries. A pair's reaction
+  // on j goes straight into j's entry when t owns j too; otherwise (j lies in
+  // a later thread's range: the half list has j > i) it is queued and added
+  // after the loop, queue by queue in thread order, so a run is the same bit
+  // for bit at the same thread count. With the grains sorted by cell, longest
+  // axis slowest (NeighborSearch), a range is a slab of the box and only the
+  // pairs across its faces queue.
   void compute(Grains& g, double dt) override {
     if constexpr (kLanes) return compute_lanes(g, dt);
     const std::size_t n = g.size();
