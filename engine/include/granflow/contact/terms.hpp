@@ -227,6 +227,14 @@ class PairTerm final : public ContactTerm {
     balance(threads);
   }
 
+  // The pair loop: compute_lanes() for a law with a force_lane(), else
+  // compute_rows(). Either adds the forces and torques onto g's.
+  void compute(Grains& g, double dt) override {
+    if constexpr (kLanes) compute_lanes(g, dt);
+    else compute_rows(g, dt);
+  }
+
+ private:
   // The hot loop (for a law with a force_lane(), compute_lanes() below does
   // the same in vectorised passes). Arrays are read through restrict-qualified
   // raw pointers hoisted out of the loop (the compiler cannot otherwise prove
@@ -241,8 +249,7 @@ class PairTerm final : public ContactTerm {
   // for bit at the same thread count. With the grains sorted by cell, longest
   // axis slowest (NeighborSearch), a range is a slab of the box and only the
   // pairs across its faces queue.
-  void compute(Grains& g, double dt) override {
-    if constexpr (kLanes) return compute_lanes(g, dt);
+  void compute_rows(Grains& g, double dt) {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
     if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
@@ -329,19 +336,24 @@ class PairTerm final : public ContactTerm {
         tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
       }
     }
+    add_queued(g, threads);
+  }
+
+  // After the loop: the queued reactions, queue by queue in thread order.
+  void add_queued(Grains& g, int threads) const {
     for (int t = 0; t < threads; ++t)
       for (const Reaction& q : queues_[t]) {
-        fx[q.j] -= q.f.x(), fy[q.j] -= q.f.y(), fz[q.j] -= q.f.z();
-        if constexpr (kFriction) tx[q.j] -= q.t.x(), ty[q.j] -= q.t.y(), tz[q.j] -= q.t.z();
+        g.fx[q.j] -= q.f.x(), g.fy[q.j] -= q.f.y(), g.fz[q.j] -= q.f.z();
+        if constexpr (kFriction) g.tx[q.j] -= q.t.x(), g.ty[q.j] -= q.t.y(), g.tz[q.j] -= q.t.z();
       }
   }
 
   // The loop for a law with a force_lane(): the same contacts, threads and
-  // sums as compute() above, in three passes over each thread's part of the
+  // sums as compute_rows() above, in three passes over each thread's part of the
   // list. (1) Which listed pairs touch, for all at once (vectorised), the
   // others' history cleared, and the touching ones compacted. (2) Their
   // forces, one contact per vector lane. (3) The forces onto the grains, row
-  // by row in list order, with compute()'s direct or queued reactions, so
+  // by row in list order, with compute_rows()'s direct or queued reactions, so
   // every grain's sums take the same terms in the same order as there.
   void compute_lanes(Grains& g, double dt) {
     const std::size_t n = g.size();
@@ -470,13 +482,10 @@ class PairTerm final : public ContactTerm {
         tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
       }
     }
-    for (int t = 0; t < threads; ++t)
-      for (const Reaction& q : queues_[t]) {
-        fx[q.j] -= q.f.x(), fy[q.j] -= q.f.y(), fz[q.j] -= q.f.z();
-        if constexpr (kFriction) tx[q.j] -= q.t.x(), ty[q.j] -= q.t.y(), tz[q.j] -= q.t.z();
-      }
+    add_queued(g, threads);
   }
 
+ public:
   ContactStats stats(const Grains& g) const override {
     ContactStats out;
     for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
