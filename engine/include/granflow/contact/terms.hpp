@@ -7,6 +7,7 @@
 #pragma once
 
 #include <omp.h>
+#include <immintrin.h>
 
 #include <algorithm>
 #include <cstdint>
@@ -348,18 +349,28 @@ class PairTerm final : public ContactTerm {
       }
   }
 
-  // The loop for a law with a force_lane(): the same contacts, threads and
-  // sums as compute_rows() above, in three passes over each thread's part of the
-  // list. (1) Which listed pairs touch, for all at once (vectorised), the
-  // others' history cleared, and the touching ones compacted. (2) Their
-  // forces, one contact per vector lane. (3) The forces onto the grains, row
-  // by row in list order, with compute_rows()'s direct or queued reactions, so
-  // every grain's sums take the same terms in the same order as there.
+  // The loop for a law with a force_lane(): the same contacts and forces as
+  // compute_rows() above, in three passes. (1) Which listed pairs touch, for
+  // all at once (vectorised), the others' history cleared, and the touching
+  // ones compacted. (2) Their forces, one contact per vector lane. These two
+  // are the bulk of the work and write nothing shared (a pair's history and
+  // outputs are its own), so they go in blocks of the list, dealt to the
+  // threads as they come free (BlockDealer): a thread on a slower or busier
+  // core takes fewer. (3) The forces onto the grains, contact by contact in
+  // list order (both grains' entries at once: a row's own sum would cost a
+  // pass over every grain, and a hard-to-predict branch per row), each thread
+  // the rows of its own grains (split_) with compute_rows()'s direct or
+  // queued reactions. Which thread did a block changes nothing in the sums, so
+  // a run is the same bit for bit at the same thread count.
   void compute_lanes(Grains& g, double dt) {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
     if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
-    if (lanes_.size() < static_cast<std::size_t>(threads)) lanes_.resize(threads);
+    if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) balance(threads);
+    const std::size_t total = static_cast<std::size_t>(offsets_[n]);
+    hit_.resize(total), touch_.resize(total), code_.resize(total), out_.resize(6 * total);
+    block_touch_.resize(block_.size() - 1);
+    dealer_.reset(first_block_);
     const double* __restrict x = g.x.data();
     const double* __restrict y = g.y.data();
     const double* __restrict z = g.z.data();
@@ -372,7 +383,6 @@ class PairTerm final : public ContactTerm {
     const double* __restrict rad = g.radius.data();
     const double* __restrict mass = g.mass.data();
     const std::int32_t* __restrict spec = g.species.data();
-    const std::int32_t* __restrict off = offsets_.data();
     const std::int32_t* __restrict row = row_.data();
     const std::int32_t* __restrict partner = partner_.data();
     const std::uint8_t* __restrict image = image_.data();
@@ -385,104 +395,124 @@ class PairTerm final : public ContactTerm {
     double* __restrict tx = g.tx.data();
     double* __restrict ty = g.ty.data();
     double* __restrict tz = g.tz.data();
+    std::uint8_t* __restrict hit = hit_.data();
+    std::int32_t* __restrict touch = touch_.data();
+    std::int32_t* __restrict code = code_.data();
+    // The per-contact outputs in six planes indexed like the list (a block's
+    // touching contacts at its start): the force on i and n x f_t. (A
+    // contact's six values stored together would be a group of six, which the
+    // vectoriser cannot store.)
+    double* __restrict ofx = out_.data();
+    double* __restrict ofy = ofx + total;
+    double* __restrict ofz = ofy + total;
+    double* __restrict onx = ofz + total;
+    double* __restrict ony = onx + total;
+    double* __restrict onz = ony + total;
+    std::int32_t* __restrict block_touch = block_touch_.data();
+    const std::int32_t* __restrict block = block_.data();
     double sx[27], sy[27], sz[27];
     for (int c = 0; c < 27; ++c) sx[c] = shifts_[c].x(), sy[c] = shifts_[c].y(), sz[c] = shifts_[c].z();
     const typename L::Params* __restrict params = table_.grain.data();
     const int ns = table_.species;
-    if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) balance(threads);
-    const std::size_t* __restrict split = split_.data();
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
-      const std::size_t begin = split[t], end = split[t + 1];
-      const std::int32_t kb = off[begin], ke = off[end];
-      Lanes& lane = lanes_[t];
-      const std::size_t m = static_cast<std::size_t>(ke - kb);
-      lane.hit.resize(m), lane.touch.resize(m);
-      std::uint8_t* __restrict hit = lane.hit.data();
-      // 1. Which listed pairs touch; the others' history is cleared.
+      for (std::int32_t b; (b = dealer_.next(t)) >= 0;) {
+        const std::int32_t kb = block[b], ke = block[b + 1];
+        // 1. Which listed pairs touch; the others' history is cleared.
 #pragma omp simd
-      for (std::int32_t k = kb; k < ke; ++k) {
-        const std::int32_t i = row[k], j = partner[k], c = image[k];
-        const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
-        const double rs = rad[i] + rad[j];
-        const bool on = dx * dx + dy * dy + dz * dz < rs * rs;
-        hit[k - kb] = on;
-        if constexpr (kFriction) {
-          if (!on) hx[k] = hy[k] = hz[k] = 0.0;  // contact ended
+        for (std::int32_t k = kb; k < ke; ++k) {
+          const std::int32_t i = row[k], j = partner[k], c = image[k];
+          const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
+          const double rs = rad[i] + rad[j];
+          const bool on = dx * dx + dy * dy + dz * dz < rs * rs;
+          hit[k] = on;
+          if constexpr (kFriction) {
+            if (!on) hx[k] = hy[k] = hz[k] = 0.0;  // contact ended
+          }
+        }
+        const std::int32_t nt = compact(hit + kb, image + kb, ke - kb, kb, touch + kb, code + kb);
+        block_touch[b] = nt;
+        // 2. Their forces, one contact per lane.
+#pragma omp simd
+        for (std::int32_t q = kb; q < kb + nt; ++q) {
+          const std::int32_t k = touch[q], i = row[k], j = partner[k], c = code[q];
+          const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
+          const double ri = rad[i], rj = rad[j], rs = ri + rj;
+          const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+          const double inv = 1.0 / r;
+          const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+          const double mi = mass[i], mj = mass[j];
+          const double ax = ri * wx[i] + rj * wx[j], ay = ri * wy[i] + rj * wy[j], az = ri * wz[i] + rj * wz[j];
+          const double ux = vx[i] - vx[j] - (ay * nz - az * ny);
+          const double uy = vy[i] - vy[j] - (az * nx - ax * nz);
+          const double uz = vz[i] - vz[j] - (ax * ny - ay * nx);
+          double h0 = 0.0, h1 = 0.0, h2 = 0.0;
+          if constexpr (kFriction) h0 = hx[k], h1 = hy[k], h2 = hz[k];
+          double f0, f1, f2, t0, t1, t2;
+          L::template force_lane<kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux, uy, uz,
+                                            mi * mj / (mi + mj), dt, h0, h1, h2, f0, f1, f2, t0, t1, t2);
+          if constexpr (kFriction) hx[k] = h0, hy[k] = h1, hz[k] = h2;
+          ofx[q] = f0, ofy[q] = f1, ofz[q] = f2;
+          onx[q] = ny * t2 - nz * t1, ony[q] = nz * t0 - nx * t2, onz[q] = nx * t1 - ny * t0;  // n x f_t
         }
       }
-      lane.code.resize(m);
-      std::int32_t* __restrict touch = lane.touch.data();
-      std::int32_t* __restrict code = lane.code.data();
-      std::size_t nt = 0;
-      for (std::size_t q = 0; q < m; ++q) {
-        touch[nt] = kb + static_cast<std::int32_t>(q);
-        code[nt] = image[kb + static_cast<std::int32_t>(q)];
-        nt += hit[q];
-      }
-      // (Six planes of nt, one per component: a contact's six values stored
-      // together would be a group of six, which the vectoriser cannot store.)
-      lane.f.resize(6 * nt);
-      double* __restrict ofx = lane.f.data();
-      double* __restrict ofy = ofx + nt;
-      double* __restrict ofz = ofy + nt;
-      double* __restrict onx = ofz + nt;
-      double* __restrict ony = onx + nt;
-      double* __restrict onz = ony + nt;
-      // 2. Their forces, one contact per lane.
-#pragma omp simd
-      for (std::size_t q = 0; q < nt; ++q) {
-        const std::int32_t k = touch[q], i = row[k], j = partner[k], c = code[q];
-        const double dx = x[i] - x[j] - sx[c], dy = y[i] - y[j] - sy[c], dz = z[i] - z[j] - sz[c];
-        const double ri = rad[i], rj = rad[j], rs = ri + rj;
-        const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
-        const double inv = 1.0 / r;
-        const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-        const double mi = mass[i], mj = mass[j];
-        const double ax = ri * wx[i] + rj * wx[j], ay = ri * wy[i] + rj * wy[j], az = ri * wz[i] + rj * wz[j];
-        const double ux = vx[i] - vx[j] - (ay * nz - az * ny);
-        const double uy = vy[i] - vy[j] - (az * nx - ax * nz);
-        const double uz = vz[i] - vz[j] - (ax * ny - ay * nx);
-        double h0 = 0.0, h1 = 0.0, h2 = 0.0;
-        if constexpr (kFriction) h0 = hx[k], h1 = hy[k], h2 = hz[k];
-        double f0, f1, f2, t0, t1, t2;
-        L::template force_lane<kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux, uy, uz,
-                                          mi * mj / (mi + mj), dt, h0, h1, h2, f0, f1, f2, t0, t1, t2);
-        if constexpr (kFriction) hx[k] = h0, hy[k] = h1, hz[k] = h2;
-        ofx[q] = f0, ofy[q] = f1, ofz[q] = f2;
-        onx[q] = ny * t2 - nz * t1, ony[q] = nz * t0 - nx * t2, onz[q] = nx * t1 - ny * t0;  // n x f_t
-      }
-      // 3. Onto the grains, row by row in list order.
+#pragma omp barrier
+      // 3. Onto the grains, contact by contact in list order.
       std::vector<Reaction>& queue = queues_[t];
       queue.clear();
-      std::size_t q = 0;
-      for (std::size_t i = begin; i < end; ++i) {
-        const std::int32_t stop = off[i + 1];
-        const double ri = rad[i];
-        Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
-        for (; q < nt && touch[q] < stop; ++q) {
-          const std::int32_t j = partner[touch[q]];
-          const Vec3 f(ofx[q], ofy[q], ofz[q]);
-          fi += f;
-          Vec3 tj = Vec3::Zero();
+      const std::int32_t end = static_cast<std::int32_t>(split_[t + 1]);
+      for (std::int32_t b = first_block_[t]; b < first_block_[t + 1]; ++b)
+        for (std::int32_t q = block[b]; q < block[b] + block_touch[b]; ++q) {
+          const std::int32_t k = touch[q], i = row[k], j = partner[k];
+          const double f0 = ofx[q], f1 = ofy[q], f2 = ofz[q];
+          fx[i] += f0, fy[i] += f1, fz[i] += f2;
+          double t0 = 0.0, t1 = 0.0, t2 = 0.0;
           if constexpr (kFriction) {
-            const Vec3 nxf(onx[q], ony[q], onz[q]);
-            ti -= ri * nxf;
-            tj = rad[j] * nxf;
+            const double n0 = onx[q], n1 = ony[q], n2 = onz[q];
+            const double ri = rad[i], rj = rad[j];
+            tx[i] -= ri * n0, ty[i] -= ri * n1, tz[i] -= ri * n2;
+            t0 = rj * n0, t1 = rj * n1, t2 = rj * n2;
           }
-          if (static_cast<std::size_t>(j) < end) {
-            fx[j] -= f.x(), fy[j] -= f.y(), fz[j] -= f.z();
-            if constexpr (kFriction) tx[j] -= tj.x(), ty[j] -= tj.y(), tz[j] -= tj.z();
+          if (j < end) {
+            fx[j] -= f0, fy[j] -= f1, fz[j] -= f2;
+            if constexpr (kFriction) tx[j] -= t0, ty[j] -= t1, tz[j] -= t2;
           } else {
-            queue.push_back({j, f, tj});
+            queue.push_back({j, Vec3(f0, f1, f2), Vec3(t0, t1, t2)});
           }
         }
-        fx[i] += fi.x(), fy[i] += fi.y(), fz[i] += fi.z();
-        tx[i] += ti.x(), ty[i] += ti.y(), tz[i] += ti.z();
-      }
     }
     add_queued(g, threads);
+  }
+
+  // Writes the list indices base + q of the m entries q with hit[q] set, and
+  // their image codes, in order to touch and code; returns their count.
+  // Never writes past touch[m - 1], code[m - 1].
+  static std::int32_t compact(const std::uint8_t* __restrict hit, const std::uint8_t* __restrict image,
+                              std::int32_t m, std::int32_t base, std::int32_t* __restrict touch,
+                              std::int32_t* __restrict code) {
+    std::int32_t nt = 0, q = 0;
+#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__)
+    // Sixteen at a time: compressed in a register, then stored whole (the
+    // stores end at or before q + 16 <= m; compressing straight to memory is
+    // slow on some cores).
+    const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    for (; q + 16 <= m; q += 16) {
+      const __m128i h = _mm_loadu_si128(reinterpret_cast<const __m128i*>(hit + q));
+      const __mmask16 on = _mm_test_epi8_mask(h, h);
+      const __m512i index = _mm512_add_epi32(_mm512_set1_epi32(base + q), iota);
+      const __m512i image16 = _mm512_maskz_cvtepu8_epi32(0xffff, _mm_loadu_si128(reinterpret_cast<const __m128i*>(image + q)));
+      _mm512_storeu_si512(touch + nt, _mm512_maskz_compress_epi32(on, index));
+      _mm512_storeu_si512(code + nt, _mm512_maskz_compress_epi32(on, image16));
+      nt += __builtin_popcount(on);
+    }
+#endif
+    for (; q < m; ++q) {
+      touch[nt] = base + q;
+      code[nt] = image[q];
+      nt += hit[q];
+    }
+    return nt;
   }
 
  public:
@@ -528,20 +558,26 @@ class PairTerm final : public ContactTerm {
       while (i < n && static_cast<double>(offsets_[i]) + static_cast<double>(i) < target) ++i;
       split_[t] = i;
     }
+    if constexpr (kLanes) {
+      // compute_lanes()'s blocks: each thread's part of the list cut into
+      // blocks of at most kBlockPairs entries.
+      block_.assign(1, 0);
+      first_block_.assign(threads + 1, 0);
+      for (int t = 0; t < threads; ++t) {
+        const std::int32_t kb = offsets_[split_[t]], ke = offsets_[split_[t + 1]];
+        const std::int32_t count = std::max<std::int32_t>(1, (ke - kb + kBlockPairs - 1) / kBlockPairs);
+        for (std::int32_t b = 1; b <= count; ++b)
+          block_.push_back(kb + static_cast<std::int32_t>(static_cast<std::int64_t>(ke - kb) * b / count));
+        first_block_[t + 1] = static_cast<std::int32_t>(block_.size()) - 1;
+      }
+    }
   }
 
   // Whether the law has a force_lane() (LinearSpringDashpot), for compute_lanes().
   static constexpr bool kLanes = requires(const typename L::Params& p, double a, double& b) {
     L::template force_lane<kFriction>(p, a, a, a, a, a, a, a, a, a, b, b, b, b, b, b, b, b, b);
   };
-  // compute_lanes()'s scratch, one per thread: per listed pair whether it
-  // touches; the touching ones' list index and image code; per touching pair
-  // the force on i and n x f_t (in six planes).
-  struct Lanes {
-    std::vector<std::uint8_t> hit;
-    std::vector<std::int32_t> touch, code;
-    std::vector<double> f;
-  };
+  static constexpr std::int32_t kBlockPairs = 2048;
 
   struct Chunk {
     std::vector<std::int32_t> partner, count;
@@ -567,7 +603,14 @@ class PairTerm final : public ContactTerm {
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
   std::vector<std::vector<Reaction>> queues_;  // one per thread, kept warm
-  std::vector<Lanes> lanes_;                   // one per thread, kept warm
+  // compute_lanes()'s scratch, indexed like the list: whether an entry
+  // touches; a block's touching entries' indices and image codes and their
+  // outputs (six planes) from the block's start; then per block how many touch.
+  std::vector<std::uint8_t> hit_;
+  std::vector<std::int32_t> touch_, code_, block_touch_;
+  std::vector<double> out_;
+  std::vector<std::int32_t> block_{0}, first_block_{0, 0};  // the blocks' list starts; thread t's: [first_block_[t], first_block_[t + 1])
+  BlockDealer dealer_;
   std::vector<std::size_t> split_{0, 0};        // thread t's grains: [split_[t], split_[t + 1])
 };
 
