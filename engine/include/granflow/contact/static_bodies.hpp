@@ -97,18 +97,24 @@ class StaticBodyTerm final : public ContactTerm {
       feature_.insert(feature_.end(), c.feature.begin(), c.feature.end());
     }
     const std::size_t m = grain_.size();
-    // Thread ranges of the list for compute(): equal lengths, each moved on
-    // to the start of a grain's entries, so that no two threads write the same
-    // grain. A grain's contacts are summed in list order whatever the thread
-    // count: the forces are the same bit for bit on any number of threads.
-    const int list_threads = threads_for(m);
+    // Thread ranges of the list for compute(): the entries of the grains
+    // [n t / T, n (t + 1) / T), the grains the kick gives thread t, so that
+    // each thread's grains stay in its core's cache. No two threads write the
+    // same grain, and a grain's contacts are summed in list order whatever
+    // the thread count: the forces are the same bit for bit on any number of
+    // threads. Where the entries lie in one part of the box (a plate, an
+    // insert), a range would get less than kEntriesPerThread, and one thread
+    // takes them all instead of the other waiting.
+    const int list_threads = threads_for(std::max(n, m));
     split_.assign(list_threads + 1, m);
     split_[0] = 0;
     for (int t = 1; t < list_threads; ++t) {
-      std::size_t k = std::max(split_[t - 1], m * t / list_threads);
-      while (k > 0 && k < m && grain_[k] == grain_[k - 1]) ++k;
-      split_[t] = k;
+      const auto first = static_cast<std::int32_t>(n * t / list_threads);
+      split_[t] = static_cast<std::size_t>(std::lower_bound(grain_.begin(), grain_.end(), first) - grain_.begin());
     }
+    bool thin = false;
+    for (int t = 0; t < list_threads; ++t) thin = thin || split_[t + 1] - split_[t] < kEntriesPerThread;
+    if (thin) split_.assign({0, m});
     if constexpr (kFriction) {
       hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
       if (stash_.size() > 0) {
@@ -181,6 +187,8 @@ class StaticBodyTerm final : public ContactTerm {
   struct Chunk {
     std::vector<std::int32_t> grain, feature;
   };
+
+  static constexpr std::size_t kEntriesPerThread = 256;
 
   LawTable<L> table_;
   Geometry geo_;

@@ -196,6 +196,7 @@ class PairTerm final : public ContactTerm {
         if constexpr (kLanes) row_.resize(total);
         if constexpr (kFriction) hx_.resize(total), hy_.resize(total), hz_.resize(total);
       }  // (its closing barrier)
+      const Vec3* shift = search.shifts().data();
       std::copy(c.partner.begin(), c.partner.end(), partner_.begin() + static_cast<std::ptrdiff_t>(c.base));
       std::copy(c.image.begin(), c.image.end(), image_.begin() + static_cast<std::ptrdiff_t>(c.base));
       std::size_t k = c.base;
@@ -208,7 +209,7 @@ class PairTerm final : public ContactTerm {
         if constexpr (kFriction) {
           for (; k < stop; ++k) {
             Vec3 xi = Vec3::Zero();
-            if (stash_.size() > 0) {
+            if (stash_.size() > 0 && may_touch(g, i, partner_[k], shift[image_[k]])) {
               const std::int64_t ia = g.id[i], ib = g.id[partner_[k]];
               xi = stash_.find(ia, ib);
               if (xi.isZero(0.0)) {  // listed the other way round before?
@@ -571,6 +572,16 @@ class PairTerm final : public ContactTerm {
         first_block_[t + 1] = static_cast<std::int32_t>(block_.size()) - 1;
       }
     }
+  }
+
+  // Whether pair (i, j) with that image shift may touch: a listed pair that
+  // does not has its history cleared by the next compute() anyway, so
+  // rebuild() looks up only these (a third of the list in a dense flow). The
+  // margin covers any rounding by which compute()'s test could differ.
+  static bool may_touch(const Grains& g, std::size_t i, std::int32_t j, const Vec3& shift) {
+    const double dx = g.x[i] - g.x[j] - shift.x(), dy = g.y[i] - g.y[j] - shift.y(), dz = g.z[i] - g.z[j] - shift.z();
+    const double rs = g.radius[i] + g.radius[j];
+    return dx * dx + dy * dy + dz * dz < rs * rs * (1.0 + 1e-9);
   }
 
   // Whether the law has a force_lane() (LinearSpringDashpot), for compute_lanes().
