@@ -9,10 +9,10 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <vector>
-#include <cstddef>
 
 namespace granflow {
 

@@ -98,7 +98,7 @@ class StaticBodyTerm final : public ContactTerm {
     }
     const std::size_t m = grain_.size();
     // Thread ranges of the list for compute(): the entries of the grains
-    // [n t / T, n (t + 1) / T), the grains the kick gives thread t, so that
+    // [n t / T, n (t + 1) / T), about those the kick gives thread t, so that
     // each thread's grains stay in its core's cache. No two threads write the
     // same grain, and a grain's contacts are summed in list order whatever
     // the thread count: the forces are the same bit for bit on any number of
