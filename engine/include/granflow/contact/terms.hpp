@@ -7,7 +7,9 @@
 #pragma once
 
 #include <omp.h>
-#include <immintrin.h>
+#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__)
+#include <immintrin.h>  // PairTerm::compact()
+#endif
 
 #include <algorithm>
 #include <cstdint>
