@@ -578,7 +578,7 @@ class PairTerm final : public ContactTerm {
 
   // Whether pair (i, j) with that image shift may touch: a listed pair that
   // does not has its history cleared by the next compute() anyway, so
-  // rebuild() looks up only these (a third of the list in a dense flow). The
+  // rebuild() looks up only these (a quarter of the list in the channel). The
   // margin covers any rounding by which compute()'s test could differ.
   static bool may_touch(const Grains& g, std::size_t i, std::int32_t j, const Vec3& shift) {
     const double dx = g.x[i] - g.x[j] - shift.x(), dy = g.y[i] - g.y[j] - shift.y(), dz = g.z[i] - g.z[j] - shift.z();
