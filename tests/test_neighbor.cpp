@@ -179,17 +179,18 @@ TEST(Steps, AdvanceIsStepByStepBitForBit) {
   EXPECT_EQ(state_by_id(whole), state_by_id(single));
 }
 
-// Contacts with static bodies are split between threads at whole grains, and
-// a grain's contacts are summed in list order on any number of threads: a
-// world whose only contacts are with walls runs the same bit for bit on one
-// thread and on two. A monolayer pressed between two walls 0.9 apart, each
-// grain touching both, sliding and spinning against them (7 200 wall contacts:
-// the term does split), its grains too far apart to touch each other.
+// Contacts with static bodies are split between threads at whole grains (the
+// kick's ranges, inside the pair term's region), and a grain's contacts are
+// summed in list order on any number of threads: a world whose only contacts
+// are with walls runs the same bit for bit on one thread and on two. A
+// monolayer pressed between two walls 0.9 apart, each grain touching both,
+// sliding and spinning against them (4 096 grains: the loops do split), its
+// grains too far apart to touch each other.
 TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
   auto run = [](int threads) {
     omp_set_num_threads(threads);
     Scene s = testing::empty_scene();
-    s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(90, 90, 0.9);
+    s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(96, 96, 0.9);
     s.box.periodic = {true, true, false};
     s.walls = {{"floor", Vec3(0, 0, 0), Vec3(0, 0, 1)}, {"lid", Vec3(0, 0, 0.9), Vec3(0, 0, -1)}};
     LinearSpringDashpot l;
@@ -197,8 +198,8 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     s.contacts.default_law = l;
     std::mt19937_64 rng(3);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
-    for (int a = 0; a < 60; ++a)
-      for (int b = 0; b < 60; ++b)
+    for (int a = 0; a < 64; ++a)
+      for (int b = 0; b < 64; ++b)
         s.grains.push_back(testing::grain(Vec3(1.5 * a + 0.75, 1.5 * b + 0.75, 0.45 + 0.02 * u(rng)),
                                           Vec3(0.2 * u(rng), 0.2 * u(rng), 0.0), 1.0, 1.0,
                                           Vec3(5 * u(rng), 5 * u(rng), 5 * u(rng))));
@@ -207,10 +208,10 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     std::size_t wall_contacts = 0;
     for (const auto& t : sim.terms())
       if (std::string(t->name()) == "grain-wall") wall_contacts = t->stats(sim.grains()).contacts;
-    EXPECT_EQ(wall_contacts, 7200u);
-    EXPECT_EQ(threads_for(wall_contacts), threads) << "the wall term must really split";
+    EXPECT_EQ(wall_contacts, 8192u);
+    EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the wall contacts must really split";
     sim.advance(400);
-    EXPECT_EQ(sim.contact_stats().contacts, 7200u) << "no grain-grain contact, none lost";
+    EXPECT_EQ(sim.contact_stats().contacts, 8192u) << "no grain-grain contact, none lost";
     return state_by_id(sim);
   };
   const auto one = run(1), two = run(2);

@@ -100,8 +100,27 @@ void Simulation::compute_forces() {
   add_forces();
 }
 
+// The by-grain terms (the static bodies) ride in the first term's parallel
+// region that hosts them (the pair term's), each thread adding them for the
+// grains the kick gives it before it takes its share of the pairs: no region
+// of their own, and a thread busy with the plate's or an insert's contacts
+// (they lie in one thread's grains) leaves more pairs to the other. Each
+// grain's forces are summed in the same order on any number of threads: its
+// by-grain terms' in term and list order, then its pairs'.
 void Simulation::add_forces() {
-  for (auto& t : terms_) t->compute(grains_, dt_);
+  by_grain_.clear();
+  for (auto& t : terms_)
+    if (t->by_grain()) by_grain_.push_back(t.get());
+  const ContactTerm::GrainWork beside = [this](std::size_t begin, std::size_t end) {
+    for (ContactTerm* t : by_grain_) t->compute_grains(grains_, dt_, begin, end);
+  };
+  bool hosted = by_grain_.empty();
+  for (auto& t : terms_) {
+    if (t->by_grain()) continue;
+    if (hosted) t->compute(grains_, dt_);
+    else hosted = t->compute_hosting(grains_, dt_, beside);
+  }
+  if (!hosted) beside(0, grains_.size());
 }
 
 // kKicks half kicks v += dt/2 (f/m + g), w likewise with the torque, each

@@ -132,6 +132,7 @@ class Simulation {
   BoundaryState boundary_;
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;
+  std::vector<ContactTerm*> by_grain_;  // add_forces()'s scratch: the terms with by_grain()
   // The fixed-sphere sets added (add_fixed_spheres), for checkpoints.
   struct FixedSet {
     std::vector<Vec3> centres;

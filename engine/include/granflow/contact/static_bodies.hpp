@@ -97,28 +97,10 @@ class StaticBodyTerm final : public ContactTerm {
       feature_.insert(feature_.end(), c.feature.begin(), c.feature.end());
     }
     const std::size_t m = grain_.size();
-    // Thread ranges of the list for compute(): the entries of the grains
-    // [n t / T, n (t + 1) / T), about those the kick gives thread t, so that
-    // each thread's grains stay in its core's cache. No two threads write the
-    // same grain, and a grain's contacts are summed in list order whatever
-    // the thread count: the forces are the same bit for bit on any number of
-    // threads. Where the entries lie in one part of the box (a plate, an
-    // insert), a range would get less than kEntriesPerThread, and one thread
-    // takes them all instead of the other waiting.
-    const int list_threads = threads_for(std::max(n, m));
-    split_.assign(list_threads + 1, m);
-    split_[0] = 0;
-    for (int t = 1; t < list_threads; ++t) {
-      const auto first = static_cast<std::int32_t>(n * t / list_threads);
-      split_[t] = static_cast<std::size_t>(std::lower_bound(grain_.begin(), grain_.end(), first) - grain_.begin());
-    }
-    bool thin = false;
-    for (int t = 0; t < list_threads; ++t) thin = thin || split_[t + 1] - split_[t] < kEntriesPerThread;
-    if (thin) split_.assign({0, m});
     if constexpr (kFriction) {
       hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
       if (stash_.size() > 0) {
-#pragma omp parallel for schedule(static) num_threads(list_threads)
+#pragma omp parallel for schedule(static) num_threads(threads_for(std::max(n, m)))
         for (std::size_t k = 0; k < m; ++k) {
           const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - geo_.key(feature_[k]));
           hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
@@ -127,13 +109,18 @@ class StaticBodyTerm final : public ContactTerm {
     }
   }
 
-  // One grain may be listed against several features: thread t takes the
-  // list entries [split_[t], split_[t + 1]), whole grains each (rebuild()).
-  void compute(Grains& g, double dt) override {
-    const int threads = static_cast<int>(split_.size()) - 1;
-#pragma omp parallel for schedule(static, 1) num_threads(threads)
-    for (int t = 0; t < threads; ++t)
-      compute_range(g, dt, split_[t], split_[t + 1]);
+  // On its own, all on one thread; in a world, beside the pair term's work
+  // in its region (Simulation::add_forces), each thread on the grains the
+  // kick gives it, so that they stay in its core's cache.
+  void compute(Grains& g, double dt) override { compute_grains(g, dt, 0, g.size()); }
+
+  // The list is in grain order (rebuild()): the entries of the grains
+  // [begin, end) are a contiguous range of it, whole grains each.
+  bool by_grain() const override { return true; }
+  void compute_grains(Grains& g, double dt, std::size_t begin, std::size_t end) override {
+    const auto first = std::lower_bound(grain_.begin(), grain_.end(), static_cast<std::int32_t>(begin));
+    const auto last = std::lower_bound(first, grain_.end(), static_cast<std::int32_t>(end));
+    compute_range(g, dt, static_cast<std::size_t>(first - grain_.begin()), static_cast<std::size_t>(last - grain_.begin()));
   }
 
   void compute_range(Grains& g, double dt, std::size_t begin, std::size_t end) {
@@ -188,15 +175,12 @@ class StaticBodyTerm final : public ContactTerm {
     std::vector<std::int32_t> grain, feature;
   };
 
-  static constexpr std::size_t kEntriesPerThread = 256;
-
   LawTable<L> table_;
   Geometry geo_;
   std::vector<std::int32_t> grain_, feature_;
   std::vector<double> hx_, hy_, hz_;  // empty when frictionless
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
-  std::vector<std::size_t> split_{0, 0};  // compute()'s thread ranges of the list
 };
 
 // Flat walls: the planes n . x = c, the domain on the side n points to.

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -60,6 +61,24 @@ class ContactTerm {
   virtual void rebuild(const Grains& g, const NeighborSearch& search) = 0;
   // Adds this term's forces and torques to the grains.
   virtual void compute(Grains& g, double dt) = 0;
+  // Terms whose every list entry acts on one grain only, listed in grain
+  // order (the static bodies), can add their forces range by range of
+  // grains: compute_grains() adds those on the grains [begin, end) and writes
+  // nothing else shared, so threads may run it on disjoint ranges at once. A
+  // grain's forces are summed in list order whatever the ranges.
+  virtual bool by_grain() const { return false; }
+  virtual void compute_grains(Grains& /*g*/, double /*dt*/, std::size_t /*begin*/, std::size_t /*end*/) {}
+  // Like compute(), and a term with a parallel region over the grains (the
+  // pair term) also calls beside(begin, end) in it, on each thread t of T for
+  // the grains [n t / T, n (t + 1) / T) (those the kick gives it), before it
+  // adds any force of its own, and returns true: other terms' by-grain work
+  // rides in its region (Simulation::add_forces). Otherwise it returns false
+  // without calling beside.
+  using GrainWork = std::function<void(std::size_t begin, std::size_t end)>;
+  virtual bool compute_hosting(Grains& g, double dt, const GrainWork& /*beside*/) {
+    compute(g, dt);
+    return false;
+  }
   virtual ContactStats stats(const Grains& g) const = 0;
   // Candidate contacts in the list (touching or within the skin).
   virtual std::size_t list_size() const = 0;
@@ -233,9 +252,12 @@ class PairTerm final : public ContactTerm {
 
   // The pair loop: compute_lanes() for a law with a force_lane(), else
   // compute_rows(). Either adds the forces and torques onto g's.
-  void compute(Grains& g, double dt) override {
-    if constexpr (kLanes) compute_lanes(g, dt);
-    else compute_rows(g, dt);
+  void compute(Grains& g, double dt) override { compute_hosting(g, dt, nullptr); }
+
+  bool compute_hosting(Grains& g, double dt, const GrainWork& beside) override {
+    if constexpr (kLanes) compute_lanes(g, dt, beside);
+    else compute_rows(g, dt, beside);
+    return true;
   }
 
  private:
@@ -252,8 +274,10 @@ class PairTerm final : public ContactTerm {
   // after the loop, queue by queue in thread order, so a run is the same bit
   // for bit at the same thread count. With the grains sorted by cell, longest
   // axis slowest (NeighborSearch), a range is a slab of the box and only the
-  // pairs across its faces queue.
-  void compute_rows(Grains& g, double dt) {
+  // pairs across its faces queue. The by-grain work beside (compute_hosting)
+  // goes first, each thread its grains, and a barrier after it: this loop's
+  // ranges are not the kick's.
+  void compute_rows(Grains& g, double dt, const GrainWork& beside) {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
     if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
@@ -289,6 +313,10 @@ class PairTerm final : public ContactTerm {
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
+      if (beside) {
+        beside(n * t / threads, n * (t + 1) / threads);
+#pragma omp barrier
+      }
       const std::size_t begin = split[t], end = split[t + 1];
       std::vector<Reaction>& queue = queues_[t];
       queue.clear();
@@ -364,8 +392,11 @@ class PairTerm final : public ContactTerm {
   // pass over every grain, and a hard-to-predict branch per row), each thread
   // the rows of its own grains (split_) with compute_rows()'s direct or
   // queued reactions. Which thread did a block changes nothing in the sums, so
-  // a run is the same bit for bit at the same thread count.
-  void compute_lanes(Grains& g, double dt) {
+  // a run is the same bit for bit at the same thread count. The by-grain
+  // work beside (compute_hosting) goes first, each thread its own grains
+  // (passes 1-2 write no grain's force): a thread busy with the plate's or an
+  // insert's contacts takes fewer blocks.
+  void compute_lanes(Grains& g, double dt, const GrainWork& beside) {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
     if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
@@ -420,6 +451,7 @@ class PairTerm final : public ContactTerm {
 #pragma omp parallel num_threads(threads)
     {
       const int t = omp_get_thread_num();
+      if (beside) beside(n * t / threads, n * (t + 1) / threads);
       for (std::int32_t b; (b = dealer_.next(t)) >= 0;) {
         const std::int32_t kb = block[b], ke = block[b + 1];
         // 1. Which listed pairs touch; the others' history is cleared.
