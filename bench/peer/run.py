@@ -403,16 +403,21 @@ def main():
     # two was 10-20% slower than the other, which one changing by the hour):
     # a one-worker run takes whichever it is put on, so repeat r pins it to
     # CPU r mod ncpu, every code alike, and the table below shows each core.
+    # A code's runs with 1 and with 2 workers follow each other (in turn
+    # 1 then 2, and 2 then 1), so that each repeat gives a speed-up measured
+    # within seconds: the machine's speed drifts by up to 2x over minutes, and
+    # a ratio of medians taken minutes apart carries that drift.
     cpus = sorted(os.sched_getaffinity(0))
     results = {}
     for rep in range(args.repeats):
         for v in variants:
-            for w in workers:
-                for code in codes:
+            for code in codes:
+                for w in (workers if rep % 2 == 0 else workers[::-1]):
                     d = os.path.join(work, v, f"{code}-w{w}-r{rep}")
                     cpu = None if args.no_pin or w != 1 else cpus[rep % len(cpus)]
                     r = one_run(args, code, os.path.join(state, v + ".data"), d, w, skins[code], args.steps, depth,
                                 cpu)
+                    r["rep"] = rep
                     results.setdefault((v, code, w), []).append(r)
                     where = "" if cpu is None else f" (cpu {cpu})"
                     print(f"  [{rep + 1}/{args.repeats}] {v:16s} {code:9s} x{w}: {r['pss']:10.4g} p-s/s "
@@ -456,18 +461,22 @@ def main():
                     print(f"{v:16s} vs {code:9s} x{w}: speed {g[0] / p[0]:5.2f}  memory {g[1] / p[1]:5.2f}"
                           + same_core)
     if 1 in workers and 2 in workers:
-        print("\nspeed-up from 1 to 2 workers: the 2-worker median over the 1-worker median, over all one-worker "
-              "runs, and against each core's one-worker runs alone; 'mean core' is over the mean of the cores' "
-              "rates (what two cores of those speeds could do together)")
+        print("\nspeed-up from 1 to 2 workers: 'paired', the median [min, max] over the repeats of each repeat's "
+              "2-worker rate over its 1-worker rate (the two runs one after the other); then the 2-worker median "
+              "over the 1-worker median, over all one-worker runs, and against each core's one-worker runs alone; "
+              "'mean core' is over the mean of the cores' rates (what two cores of those speeds could do together)")
         for v in variants:
             for code in codes:
                 ones = results[(v, code, 1)]
                 two = med[(v, code, 2)][0]
+                one_of = {r["rep"]: r["pss"] for r in ones}
+                pairs = [r["pss"] / one_of[r["rep"]] for r in results[(v, code, 2)] if r["rep"] in one_of]
+                line = f"{v:16s} {code:9s}: paired {statistics.median(pairs):5.2f} [{min(pairs):4.2f}, {max(pairs):4.2f}]"
                 by_cpu = {}
                 for r in ones:
                     if r["cpu"] is not None:
                         by_cpu.setdefault(r["cpu"], []).append(r["pss"])
-                line = f"{v:16s} {code:9s}: all {two / med[(v, code, 1)][0]:5.2f}"
+                line += f"  all {two / med[(v, code, 1)][0]:5.2f}"
                 if len(by_cpu) > 1:
                     rates = {c: statistics.median(p) for c, p in sorted(by_cpu.items())}
                     line += "".join(f"  cpu {c} {two / rate:5.2f} (x1 {rate:.4g})" for c, rate in rates.items())
