@@ -3,6 +3,8 @@
 #include <cmath>
 #include <numbers>
 
+#include "granflow/parallel.hpp"
+
 namespace granflow {
 
 std::size_t Grains::add(const Vec3& pos, const Vec3& vel, const Vec3& omega, double diameter,
@@ -34,12 +36,19 @@ void apply(std::vector<T>& v, const std::vector<std::int32_t>& order, std::vecto
 }
 }  // namespace
 
+// The arrays dealt round the threads, each thread with its scratch.
 void Grains::permute(const std::vector<std::int32_t>& order) {
-  for (auto* v : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz,
-                  &radius, &mass, &inv_mass, &inv_inertia})
-    apply(*v, order, scratch_d_);
-  apply(species, order, scratch_i_);
-  apply(id, order, scratch_l_);
+  std::vector<double>* const doubles[] = {&x,  &y,  &z,  &vx, &vy, &vz,     &wx,   &wy,       &wz,         &fx,
+                                          &fy, &fz, &tx, &ty, &tz, &radius, &mass, &inv_mass, &inv_inertia};
+  constexpr int kDoubles = sizeof doubles / sizeof doubles[0];
+  const int threads = threads_for(order.size());
+  if (scratch_d_.size() < static_cast<std::size_t>(threads)) scratch_d_.resize(threads);
+#pragma omp parallel for schedule(static, 1) num_threads(threads)
+  for (int a = 0; a < kDoubles + 2; ++a) {
+    if (a < kDoubles) apply(*doubles[a], order, scratch_d_[omp_get_thread_num()]);
+    else if (a == kDoubles) apply(species, order, scratch_i_);
+    else apply(id, order, scratch_l_);
+  }
   for (std::size_t k = 0; k < id.size(); ++k) index_of_id[id[k]] = static_cast<std::int32_t>(k);
 }
 

@@ -52,8 +52,9 @@ struct Grains {
   void clear_forces();
 
  private:
-  // Reused by permute(), so that sorting at rebuilds allocates nothing once warm.
-  std::vector<double> scratch_d_;
+  // Reused by permute(), so that sorting at rebuilds allocates nothing once
+  // warm: one for the doubles per thread.
+  std::vector<std::vector<double>> scratch_d_;
   std::vector<std::int32_t> scratch_i_;
   std::vector<std::int64_t> scratch_l_;
 };

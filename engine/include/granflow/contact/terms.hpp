@@ -551,9 +551,33 @@ class PairTerm final : public ContactTerm {
   }
 
  public:
+  // Each thread sums a range of rows; the ranges' results are merged in order
+  // (the largest overlap the first of its value in list order, as on one
+  // thread; the energy's last bits depend on the thread count).
   ContactStats stats(const Grains& g) const override {
+    const std::size_t n = offsets_.size() - 1;
+    const int threads = threads_for(n);
+    std::vector<ContactStats> part(threads);
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      part[t] = stats_rows(g, n * t / threads, n * (t + 1) / threads);
+    }
     ContactStats out;
-    for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
+    for (const ContactStats& p : part) {
+      out.contacts += p.contacts;
+      out.elastic_energy += p.elastic_energy;
+      if (p.max_overlap_ratio > out.max_overlap_ratio)
+        out.max_overlap_ratio = p.max_overlap_ratio, out.worst_a = p.worst_a, out.worst_b = p.worst_b;
+    }
+    if (out.worst_a >= 0) out.worst_term = name();
+    return out;
+  }
+
+ private:
+  ContactStats stats_rows(const Grains& g, std::size_t begin, std::size_t end) const {
+    ContactStats out;
+    for (std::size_t i = begin; i < end; ++i)
       for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k) {
         const std::int32_t j = partner_[k];
         const Vec3 d = g.position(i) - g.position(j) - shifts_[image_[k]];
@@ -571,11 +595,9 @@ class PairTerm final : public ContactTerm {
         if (ratio > out.max_overlap_ratio)
           out.max_overlap_ratio = ratio, out.worst_a = g.id[i], out.worst_b = g.id[j];
       }
-    if (out.worst_a >= 0) out.worst_term = name();
     return out;
   }
 
- private:
   // Splits the grains into `threads` contiguous ranges of about equal work,
   // work being the listed pairs plus one per grain (a grain's own loads and
   // stores): the density and the contacts per grain vary across the box (the
