@@ -185,17 +185,17 @@ TEST(Steps, AdvanceIsStepByStepBitForBit) {
 // are with walls runs the same bit for bit on one thread and on two. A
 // monolayer pressed between two walls 0.9 apart, each grain touching both,
 // sliding and spinning against them (4 096 grains: the loops do split), its
-// grains too far apart to touch each other.
-TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
-  auto run = [](int threads) {
+// grains too far apart to touch each other. For a law with force_lane() the
+// walls ride beside compute_lanes(), for another beside compute_rows().
+template <class L>
+void expect_wall_contacts_bit_for_bit(const L& law, double dt) {
+  auto run = [&law, dt](int threads) {
     omp_set_num_threads(threads);
     Scene s = testing::empty_scene();
     s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(96, 96, 0.9);
     s.box.periodic = {true, true, false};
     s.walls = {{"floor", Vec3(0, 0, 0), Vec3(0, 0, 1)}, {"lid", Vec3(0, 0, 0.9), Vec3(0, 0, -1)}};
-    LinearSpringDashpot l;
-    l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.5;
-    s.contacts.default_law = l;
+    s.contacts.default_law = law;
     std::mt19937_64 rng(3);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     for (int a = 0; a < 64; ++a)
@@ -203,7 +203,7 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
         s.grains.push_back(testing::grain(Vec3(1.5 * a + 0.75, 1.5 * b + 0.75, 0.45 + 0.02 * u(rng)),
                                           Vec3(0.2 * u(rng), 0.2 * u(rng), 0.0), 1.0, 1.0,
                                           Vec3(5 * u(rng), 5 * u(rng), 5 * u(rng))));
-    s.run.time_step = 1e-3;
+    s.run.time_step = dt;
     Simulation sim(s);
     std::size_t wall_contacts = 0;
     for (const auto& t : sim.terms())
@@ -218,6 +218,18 @@ TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
   omp_set_num_threads(1);
   ASSERT_EQ(one.size(), two.size());
   for (std::size_t k = 0; k < one.size(); ++k) ASSERT_EQ(one[k], two[k]) << "entry " << k;
+}
+
+TEST(Threads, WallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
+  LinearSpringDashpot l;
+  l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.5;
+  expect_wall_contacts_bit_for_bit(l, 1e-3);
+}
+
+TEST(Threads, HertzMindlinWallContactsAreTheSameBitForBitOnOneAndTwoThreads) {
+  HertzMindlin hm;
+  hm.youngs_modulus = 1e5, hm.restitution = 0.8, hm.mu = 0.5;
+  expect_wall_contacts_bit_for_bit(hm, 5e-4);  // within the guard's limit (7.2e-4)
 }
 
 // The pair term's forces and torques against the law applied pair by pair
