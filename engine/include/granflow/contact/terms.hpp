@@ -318,7 +318,7 @@ class PairTerm final : public ContactTerm {
 #pragma omp barrier
       }
       const std::size_t begin = split[t], end = split[t + 1];
-      std::vector<Reaction>& queue = queues_[t];
+      std::vector<Reaction>& queue = queues_[t].items;
       queue.clear();
       for (std::size_t i = begin; i < end; ++i) {
         const Vec3 xi(x[i], y[i], z[i]);
@@ -374,7 +374,7 @@ class PairTerm final : public ContactTerm {
   // After the loop: the queued reactions, queue by queue in thread order.
   void add_queued(Grains& g, int threads) const {
     for (int t = 0; t < threads; ++t)
-      for (const Reaction& q : queues_[t]) {
+      for (const Reaction& q : queues_[t].items) {
         g.fx[q.j] -= q.f.x(), g.fy[q.j] -= q.f.y(), g.fz[q.j] -= q.f.z();
         if constexpr (kFriction) g.tx[q.j] -= q.t.x(), g.ty[q.j] -= q.t.y(), g.tz[q.j] -= q.t.z();
       }
@@ -494,7 +494,7 @@ class PairTerm final : public ContactTerm {
       }
 #pragma omp barrier
       // 3. Onto the grains, contact by contact in list order.
-      std::vector<Reaction>& queue = queues_[t];
+      std::vector<Reaction>& queue = queues_[t].items;
       queue.clear();
       const std::int32_t end = static_cast<std::int32_t>(split_[t + 1]);
       for (std::int32_t b = first_block_[t]; b < first_block_[t + 1]; ++b)
@@ -646,7 +646,11 @@ class PairTerm final : public ContactTerm {
   };
   static constexpr std::int32_t kBlockPairs = 2048;
 
-  struct Chunk {
+  // One per thread, each on cache lines of its own: a thread's push_back
+  // writes its vectors' ends, which must not share a line with another
+  // thread's (bench_peer_state, two inserts, 2 threads: the listing 1.2x
+  // faster than with the chunks packed).
+  struct alignas(64) Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;
     NeighborSearch::Near near;       // scratch: the points around the current cell
@@ -659,6 +663,9 @@ class PairTerm final : public ContactTerm {
     std::int32_t j;
     Vec3 f, t;
   };
+  struct alignas(64) Queue {  // one per thread, on lines of its own (as Chunk)
+    std::vector<Reaction> items;
+  };
 
   LawTable<L> table_;
   std::array<Vec3, 27> shifts_{};
@@ -669,7 +676,7 @@ class PairTerm final : public ContactTerm {
   std::vector<double> hx_, hy_, hz_;  // empty when frictionless
   HistoryStash stash_;
   std::vector<Chunk> chunks_;
-  std::vector<std::vector<Reaction>> queues_;  // one per thread, kept warm
+  std::vector<Queue> queues_;  // kept warm
   // compute_lanes()'s scratch, indexed like the list: whether an entry
   // touches; a block's touching entries' indices and image codes and their
   // outputs (six planes) from the block's start; then per block how many touch.
