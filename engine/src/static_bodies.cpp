@@ -47,16 +47,39 @@ void FixedSpheres::build_grid() {
       c[a] = std::clamp(static_cast<int>(std::floor((p[a] - origin_[a]) / cell_)), 0, n_[a] - 1);
     return c[0] + n_[0] * (c[1] + n_[1] * c[2]);
   };
-  start_.assign(ncells + 1, 0);
-  for (const Vec3& p : image_) ++start_[cell_of(p) + 1];
-  for (std::size_t c = 0; c < ncells; ++c) start_[c + 1] += start_[c];
-  std::vector<std::int32_t> cursor(start_.begin(), start_.end() - 1);
-  items_.resize(image_.size());
-  for (std::size_t f = 0; f < image_.size(); ++f) items_[cursor[cell_of(image_[f])]++] = static_cast<std::int32_t>(f);
+  std::vector<std::int32_t> start(ncells + 1, 0);
+  for (const Vec3& p : image_) ++start[cell_of(p) + 1];
+  for (std::size_t c = 0; c < ncells; ++c) start[c + 1] += start[c];
+  std::vector<std::int32_t> cursor(start.begin(), start.end() - 1);
+  std::vector<std::int32_t> items(image_.size());
+  for (std::size_t f = 0; f < image_.size(); ++f) items[cursor[cell_of(image_[f])]++] = static_cast<std::int32_t>(f);
+
+  // Each cell's neighbourhood (its 27 cells) gathered once, for the cells
+  // and a layer around the grid: candidates() then reads one short list per
+  // grain, and nothing for the many grains far from every insert (scanning
+  // the 27 cells for each of them was most of the plate's and inserts'
+  // rebuild time on the two-insert channel).
+  const int px = n_[0] + 2, py = n_[1] + 2, pz = n_[2] + 2;
+  near_start_.assign(static_cast<std::size_t>(px) * py * pz + 1, 0);
+  near_items_.clear();
+  for (int cz = -1; cz <= n_[2]; ++cz)
+    for (int cy = -1; cy <= n_[1]; ++cy)
+      for (int cx = -1; cx <= n_[0]; ++cx) {
+        for (int dz = -1; dz <= 1; ++dz)
+          for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx) {
+              const int kx = cx + dx, ky = cy + dy, kz = cz + dz;
+              if (kx < 0 || ky < 0 || kz < 0 || kx >= n_[0] || ky >= n_[1] || kz >= n_[2]) continue;
+              const int cell = kx + n_[0] * (ky + n_[1] * kz);
+              near_items_.insert(near_items_.end(), items.begin() + start[cell], items.begin() + start[cell + 1]);
+            }
+        near_start_[(cx + 1) + px * ((cy + 1) + py * (cz + 1)) + 1] = static_cast<std::int32_t>(near_items_.size());
+      }
 }
 
 void FixedSpheres::candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
                               std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
+  const int px = n_[0] + 2, py = n_[1] + 2;
   for (std::size_t i = begin; i < end; ++i) {
     const Vec3 p = g.position(i);
     std::array<int, 3> c;
@@ -68,20 +91,14 @@ void FixedSpheres::candidates(const Grains& g, std::size_t begin, std::size_t en
     }
     if (outside) continue;
     const double reach = g.radius[i] + radius_ + skin;
-    for (int dz = -1; dz <= 1; ++dz)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx) {
-          const int kx = c[0] + dx, ky = c[1] + dy, kz = c[2] + dz;
-          if (kx < 0 || ky < 0 || kz < 0 || kx >= n_[0] || ky >= n_[1] || kz >= n_[2]) continue;
-          const int cell = kx + n_[0] * (ky + n_[1] * kz);
-          for (std::int32_t s = start_[cell]; s < start_[cell + 1]; ++s) {
-            const std::int32_t f = items_[s];
-            if ((p - image_[f]).squaredNorm() < reach * reach) {
-              grain.push_back(static_cast<std::int32_t>(i));
-              feature.push_back(f);
-            }
-          }
-        }
+    const std::size_t cell = static_cast<std::size_t>((c[0] + 1) + px * ((c[1] + 1) + py * (c[2] + 1)));
+    for (std::int32_t s = near_start_[cell]; s < near_start_[cell + 1]; ++s) {
+      const std::int32_t f = near_items_[s];
+      if ((p - image_[f]).squaredNorm() < reach * reach) {
+        grain.push_back(static_cast<std::int32_t>(i));
+        feature.push_back(f);
+      }
+    }
   }
 }
 

@@ -171,7 +171,7 @@ class StaticBodyTerm final : public ContactTerm {
   }
 
  private:
-  struct Chunk {
+  struct alignas(64) Chunk {  // one per thread, on lines of its own (PairTerm::Chunk)
     std::vector<std::int32_t> grain, feature;
   };
 
@@ -336,7 +336,11 @@ class FixedSpheres {
   double cell_ = 1.0;
   Vec3 origin_{0, 0, 0};
   std::array<int, 3> n_{1, 1, 1};
-  std::vector<std::int32_t> start_, items_;
+  // The spheres within a cell's 27 of each cell of the grid padded by one on
+  // every side (cell (cx, cy, cz) at (cx + 1) + (n_x + 2) ((cy + 1) + ...)):
+  // near_items_[near_start_[c], near_start_[c + 1]), in the order the 27
+  // cells are scanned (z slowest, then y, then x).
+  std::vector<std::int32_t> near_start_, near_items_;
 };
 
 }  // namespace granflow
