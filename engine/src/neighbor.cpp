@@ -120,6 +120,7 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
     const std::vector<double>* coord[3] = {&g.x, &g.y, &g.z};
     const int n_fast = ncell_[axes[0]], n_mid = ncell_[axes[1]];
     item_cell_.resize(n);
+#pragma omp parallel for schedule(static) num_threads(threads_for(n))
     for (std::size_t i = 0; i < n; ++i)
       item_cell_[i] = cell_coord((*coord[axes[0]])[i], axes[0]) +
                       n_fast * (cell_coord((*coord[axes[1]])[i], axes[1]) +
@@ -132,31 +133,59 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
     g.permute(order_);
   }
 
-  // Halo images of grains within reach of a periodic face.
-  image_owner_.clear(), image_code_.clear();
-  image_x_.clear(), image_y_.clear(), image_z_.clear();
-  for (std::size_t i = 0; i < n; ++i) {
-    const Vec3 p = g.position(i);
-    std::array<int, 3> smin{0, 0, 0}, smax{0, 0, 0};
+  // Halo images of grains within reach of a periodic face, in grain order:
+  // each thread counts its range's, then writes them after the ranges before.
+  const int threads = threads_for(n);
+  std::vector<std::size_t> start(threads + 1, 0);
+  auto images_of = [&](std::size_t i, std::array<int, 3>& smin, std::array<int, 3>& smax) {
+    smin = {0, 0, 0}, smax = {0, 0, 0};
+    int count = 1;
     for (int a = 0; a < 3; ++a) {
       if (!box_.periodic[a]) continue;
-      if (p[a] < box_.lo[a] + reach) smax[a] = 1;   // image at p + L lies within hi + reach
-      if (p[a] >= box_.hi[a] - reach) smin[a] = -1;  // image at p - L lies within lo - reach
+      const double p = a == 0 ? g.x[i] : a == 1 ? g.y[i] : g.z[i];
+      if (p < box_.lo[a] + reach) smax[a] = 1;   // image at p + L lies within hi + reach
+      if (p >= box_.hi[a] - reach) smin[a] = -1;  // image at p - L lies within lo - reach
+      count *= 1 + smax[a] - smin[a];
     }
-    for (int sz = smin[2]; sz <= smax[2]; ++sz)
-      for (int sy = smin[1]; sy <= smax[1]; ++sy)
-        for (int sx = smin[0]; sx <= smax[0]; ++sx) {
-          if (sx == 0 && sy == 0 && sz == 0) continue;
-          const std::uint8_t code = static_cast<std::uint8_t>((sx + 1) + 3 * (sy + 1) + 9 * (sz + 1));
-          const Vec3 q = p + shifts_[code];
-          image_owner_.push_back(static_cast<std::int32_t>(i));
-          image_code_.push_back(code);
-          image_x_.push_back(q.x()), image_y_.push_back(q.y()), image_z_.push_back(q.z());
-        }
+    return count - 1;
+  };
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num();
+    const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+    std::array<int, 3> smin, smax;
+    std::size_t count = 0;
+    for (std::size_t i = begin; i < end; ++i) count += static_cast<std::size_t>(images_of(i, smin, smax));
+    start[t + 1] = count;
+#pragma omp barrier
+#pragma omp single
+    {
+      for (int s = 0; s < threads; ++s) start[s + 1] += start[s];
+      const std::size_t m = start[threads];
+      image_owner_.resize(m), image_code_.resize(m);
+      image_x_.resize(m), image_y_.resize(m), image_z_.resize(m);
+    }  // (its closing barrier)
+    std::size_t e = start[t];
+    for (std::size_t i = begin; i < end; ++i) {
+      if (images_of(i, smin, smax) == 0) continue;
+      const Vec3 p = g.position(i);
+      for (int sz = smin[2]; sz <= smax[2]; ++sz)
+        for (int sy = smin[1]; sy <= smax[1]; ++sy)
+          for (int sx = smin[0]; sx <= smax[0]; ++sx) {
+            if (sx == 0 && sy == 0 && sz == 0) continue;
+            const std::uint8_t code = static_cast<std::uint8_t>((sx + 1) + 3 * (sy + 1) + 9 * (sz + 1));
+            const Vec3 q = p + shifts_[code];
+            image_owner_[e] = static_cast<std::int32_t>(i), image_code_[e] = code;
+            image_x_[e] = q.x(), image_y_[e] = q.y(), image_z_[e] = q.z();
+            ++e;
+          }
+    }
   }
 
   bin(g);
-  x0_ = g.x, y0_ = g.y, z0_ = g.z;
+  x0_.resize(n), y0_.resize(n), z0_.resize(n);
+#pragma omp parallel for simd schedule(static) num_threads(threads)
+  for (std::size_t i = 0; i < n; ++i) x0_[i] = g.x[i], y0_[i] = g.y[i], z0_[i] = g.z[i];
   ++rebuilds_;
 }
 
@@ -210,6 +239,7 @@ void NeighborSearch::bin(const Grains& g) {
   const std::size_t m = image_owner_.size();
   const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
   item_cell_.resize(n + m);
+#pragma omp parallel for schedule(static) num_threads(threads_for(n + m))
   for (std::size_t p = 0; p < n + m; ++p) {
     const double px = p < n ? g.x[p] : image_x_[p - n];
     const double py = p < n ? g.y[p] : image_y_[p - n];

@@ -4,7 +4,7 @@
 // or a negative code for a boundary feature.
 #pragma once
 
-#include <cmath>
+#include <bit>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -17,9 +17,10 @@ namespace granflow {
 // Whether a contact's stored displacement is kept by a stash: anything but +0
 // in every component, bit for bit. (A -0 is kept, so that a list restored
 // from a checkpoint holds the very bits the saved list held.)
+// (+0 is the one double whose bits are all zero; the test on the bits has no
+// branch, so a loop of it vectorises.)
 inline bool carries_history(double x, double y, double z) {
-  return x != 0.0 || y != 0.0 || z != 0.0 || std::signbit(x) || std::signbit(y) ||
-         std::signbit(z);
+  return (std::bit_cast<std::uint64_t>(x) | std::bit_cast<std::uint64_t>(y) | std::bit_cast<std::uint64_t>(z)) != 0;
 }
 
 class HistoryStash {
@@ -32,6 +33,10 @@ class HistoryStash {
   void add(std::int64_t a, std::int64_t b, const Vec3& xi) {
     a_.push_back(a), b_.push_back(b), h_.push_back(xi);
   }
+  // Or, for a stash filled by threads at once: room for `entries` after
+  // begin(), then set() each (a disjoint range per thread), then seal().
+  void resize(std::size_t entries) { a_.resize(entries), b_.resize(entries), h_.resize(entries); }
+  void set(std::size_t e, std::int64_t a, std::int64_t b, const Vec3& xi) { a_[e] = a, b_[e] = b, h_[e] = xi; }
   // Groups the entries by a (a counting sort) so that find() scans a's few.
   void seal() {
     start_.assign(id_count_ + 1, 0);

@@ -132,13 +132,33 @@ class PairTerm final : public ContactTerm {
     if constexpr (kFriction) export_history(g, stash_);
   }
 
+  // The entries in list order, each thread a range of rows: it counts its
+  // entries, then writes them after the ranges before it.
   void export_history(const Grains& g, HistoryStash& out) const override {
     out.begin(g.size());
     if constexpr (kFriction) {
-      for (std::size_t i = 0; i + 1 < offsets_.size(); ++i)
-        for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
-          if (carries_history(hx_[k], hy_[k], hz_[k]))
-            out.add(g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
+      const std::size_t n = offsets_.size() - 1;
+      const int threads = threads_for(n);
+      std::vector<std::size_t> first(threads + 1, 0);
+#pragma omp parallel num_threads(threads)
+      {
+        const int t = omp_get_thread_num();
+        const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
+        std::size_t count = 0;
+        for (std::int32_t k = offsets_[begin]; k < offsets_[end]; ++k) count += carries_history(hx_[k], hy_[k], hz_[k]);
+        first[t + 1] = count;
+#pragma omp barrier
+#pragma omp single
+        {
+          for (int s = 0; s < threads; ++s) first[s + 1] += first[s];
+          out.resize(first[threads]);
+        }  // (its closing barrier)
+        std::size_t e = first[t];
+        for (std::size_t i = begin; i < end; ++i)
+          for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
+            if (carries_history(hx_[k], hy_[k], hz_[k]))
+              out.set(e++, g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
+      }
     }
     out.seal();
   }
@@ -197,14 +217,23 @@ class PairTerm final : public ContactTerm {
           const double cut = ri + pr[q] + skin;
           keep[q] = NeighborSearch::owns_pair(self, owner[q]) & (d2 < cut * cut);
         }
-        std::int32_t count = 0;
+        // Without a branch or a push_back: every point is written at the
+        // count so far, which only a kept one advances. (The push_backs'
+        // stores and reloads of the vectors' ends made this loop's time
+        // swing by 2x with where the heap happened to put its arrays.)
+        const std::size_t at = c.partner.size();
+        c.partner.resize(at + m), c.image.resize(at + m);
+        std::int32_t* __restrict to_partner = c.partner.data() + at;
+        std::uint8_t* __restrict to_image = c.image.data() + at;
+        const std::uint8_t* __restrict code = near.code.data();
+        std::size_t count = 0;
         for (std::size_t q = 0; q < m; ++q) {
-          if (!keep[q]) continue;
-          c.partner.push_back(owner[q]);
-          c.image.push_back(near.code[q]);
-          ++count;
+          to_partner[count] = owner[q];
+          to_image[count] = code[q];
+          count += keep[q];
         }
-        c.count.push_back(count);
+        c.partner.resize(at + count), c.image.resize(at + count);
+        c.count.push_back(static_cast<std::int32_t>(count));
       }
 #pragma omp barrier
 #pragma omp single
