@@ -125,33 +125,6 @@ TEST(NeighborList, GrainOnThePeriodicFaceMeetsItsImageNeighbour) {
   EXPECT_LT(sim.grains().fx[testing::at(sim, 1)], 0.0);
 }
 
-// Runs with 1 and 2 threads agree to round-off: the lists are identical and
-// only the order in which forces are summed differs. 4000 grains, so that the
-// engine does split the loops (it keeps worlds under kGrainsPerThread per
-// thread on one thread).
-TEST(Threads, OneAndTwoThreadsAgreeToRoundOff) {
-  auto run = [](int threads) {
-    omp_set_num_threads(threads);
-    Scene s = periodic_gas({false, true, true}, 3.42);
-    s.gravity = Vec3(0, -1, 0);
-    Simulation sim(s);
-    EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
-    kick(sim, 9);
-    sim.advance(300);
-    std::vector<Vec3> x(sim.grains().size());
-    for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
-    return x;
-  };
-  const auto one = run(1), two = run(2);
-  omp_set_num_threads(1);
-  double worst = 0.0;
-  for (std::size_t i = 0; i < one.size(); ++i) worst = std::max(worst, (one[i] - two[i]).norm());
-  // Round-off (1e-16 relative) amplified by ~300 steps of a colliding gas
-  // stays many orders below a grain diameter; a real difference (a pair
-  // missed or doubled by one thread) moves grains by ~1e-3 or more.
-  EXPECT_LT(worst, 1e-9);
-}
-
 // Every grain's position, velocity and angular velocity, in id order.
 std::vector<double> state_by_id(const Simulation& sim) {
   std::vector<double> out;
@@ -162,6 +135,91 @@ std::vector<double> state_by_id(const Simulation& sim) {
   }
   return out;
 }
+
+// A colliding gas (4000 grains, so that the engine does split the loops: it
+// keeps worlds under kGrainsPerThread per thread on one thread) after 300
+// steps on `threads` threads: every grain's position in id order, and the
+// contacts summed over the steps.
+std::pair<std::vector<Vec3>, std::size_t> gas_after(int threads, std::array<bool, 3> periodic, const ContactLawSpec& law) {
+  omp_set_num_threads(threads);
+  Scene s = periodic_gas(periodic, 3.42);
+  s.gravity = Vec3(0, -1, 0);
+  s.contacts.default_law = law;
+  Simulation sim(s);
+  EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
+  kick(sim, 9);
+  std::size_t contacts = 0;
+  for (int k = 0; k < 30; ++k) sim.advance(10), contacts += sim.contact_stats().contacts;
+  EXPECT_GT(sim.neighbor_rebuilds(), 2);
+  std::vector<Vec3> x(sim.grains().size());
+  for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
+  omp_set_num_threads(1);
+  return {x, contacts};
+}
+
+// With a law the pair term runs in vectorised lanes (LinearSpringDashpot),
+// every grain's pair forces are summed in list order on any number of
+// threads (compute_lanes: each thread first adds the reactions from the
+// rows before its own, then its rows), so 1 and 2 threads give the same
+// bits, wherever the threads' runs of grains end. A crystal of 20 x 16 x 14
+// grains squeezed 2% (each touches its six neighbours from the start),
+// shaken by random velocities and spins for 300 steps: with the sort's
+// slowest axis (x) walled, and periodic, where the pairs across its faces
+// are far apart in the list.
+TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
+  auto run = [](int threads, bool x_periodic) {
+    omp_set_num_threads(threads);
+    Scene s = testing::empty_scene();
+    const double a = 0.98;
+    s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(20 * a, 16 * a, 14 * a);
+    s.box.periodic = {x_periodic, true, true};
+    if (!x_periodic) s.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)}, {"right", s.box.hi, Vec3(-1, 0, 0)}};
+    LinearSpringDashpot l;
+    l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.3;
+    s.contacts.default_law = l;
+    s.run.time_step = 2e-4;
+    s.run.skin = 0.05;  // small, so that the caged grains still cross it: rebuilds
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int i = 0; i < 20; ++i)
+      for (int j = 0; j < 16; ++j)
+        for (int k = 0; k < 14; ++k)
+          s.grains.push_back(testing::grain(Vec3(i + 0.5, j + 0.5, k + 0.5) * a, Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng)), 1.0, 1.0,
+                                            Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng))));
+    Simulation sim(s);
+    EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
+    EXPECT_GT(sim.contact_stats().contacts, 13000u) << "squeezed";
+    sim.advance(300);
+    EXPECT_GT(sim.neighbor_rebuilds(), 1);
+    EXPECT_GT(sim.contact_stats().contacts, 8000u);
+    return state_by_id(sim);
+  };
+  for (const bool x_periodic : {false, true}) {
+    const auto one = run(1, x_periodic), two = run(2, x_periodic);
+    omp_set_num_threads(1);
+    ASSERT_EQ(one.size(), two.size());
+    for (std::size_t k = 0; k < one.size(); ++k) ASSERT_EQ(one[k], two[k]) << "entry " << k << ", x periodic " << x_periodic;
+  }
+}
+
+// With another law (Hertz-Mindlin: compute_rows, whose reactions on a later
+// thread's grains are added after the loop) runs with 1 and 2 threads agree
+// to round-off: the lists are identical and only the order in which forces
+// are summed differs.
+TEST(Threads, HertzMindlinOneAndTwoThreadsAgreeToRoundOff) {
+  HertzMindlin hm;
+  hm.youngs_modulus = 1e5, hm.restitution = 0.8, hm.mu = 0.3;
+  const auto [one, contacts] = gas_after(1, {false, true, true}, hm);
+  const auto [two, contacts_two] = gas_after(2, {false, true, true}, hm);
+  EXPECT_GT(contacts, 1000u) << "the grains collide";
+  double worst = 0.0;
+  for (std::size_t i = 0; i < one.size(); ++i) worst = std::max(worst, (one[i] - two[i]).norm());
+  // Round-off (1e-16 relative) amplified by ~300 steps of a colliding gas
+  // stays many orders below a grain diameter; a real difference (a pair
+  // missed or doubled by one thread) moves grains by ~1e-3 or more.
+  EXPECT_LT(worst, 1e-9);
+}
+
 
 // advance(N) runs one step's second half kick and the next one's first half
 // kick and drift as one pass; the grains come out the same bit for bit as N

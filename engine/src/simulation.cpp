@@ -33,14 +33,21 @@ void Simulation::advance(std::int64_t steps) {
     if (search_->needs_rebuild(grains_)) rebuild_lists();
     times_.neighbor += seconds_since(t0);
 
+    // Onto the zeros the first half kick left; then the second half kick
+    // (and the next step's first, and its drift), which the pair term does on
+    // its threads as each one's grains are complete, when it can (its time
+    // then counts as the force phase's).
+    const bool last = s + 1 == steps, check = health_.due(step_ + 1);
+    const ContactTerm::GrainWork after =
+        last || check ? ContactTerm::GrainWork([this](std::size_t b, std::size_t e) { kick_range<1, false>(b, e); })
+                      : ContactTerm::GrainWork([this](std::size_t b, std::size_t e) { kick_range<2, true>(b, e); });
     t0 = Clock::now();
-    add_forces();  // onto the zeros the first half kick left
+    const bool kicked = add_forces(after);
     times_.force += seconds_since(t0);
 
     t0 = Clock::now();
-    const bool last = s + 1 == steps, check = health_.due(step_ + 1);
-    if (last || check) kick<1, false>();  // the second half kick
-    else kick<2, true>();                 // and the next step's first, and its drift
+    if (!kicked && (last || check)) kick<1, false>();
+    else if (!kicked) kick<2, true>();
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
     times_.integrate += seconds_since(t0);
@@ -106,21 +113,34 @@ void Simulation::compute_forces() {
 // of their own, and a thread busy with the plate's or an insert's contacts
 // (they lie in one thread's grains) leaves more pairs to the other. Each
 // grain's forces are summed in the same order on any number of threads: its
-// by-grain terms' in term and list order, then its pairs'.
-void Simulation::add_forces() {
+// by-grain terms' in term and list order, then its pairs'. `after` goes to
+// that term only when it is the one term not by grain (no forces come after
+// it).
+bool Simulation::add_forces(const ContactTerm::GrainWork& after) {
   by_grain_.clear();
-  for (auto& t : terms_)
+  int others = 0;
+  for (auto& t : terms_) {
     if (t->by_grain()) by_grain_.push_back(t.get());
-  const ContactTerm::GrainWork beside = [this](std::size_t begin, std::size_t end) {
-    for (ContactTerm* t : by_grain_) t->compute_grains(grains_, dt_, begin, end);
-  };
-  bool hosted = by_grain_.empty();
+    else ++others;
+  }
+  ContactTerm::GrainWork beside;
+  if (!by_grain_.empty())
+    beside = [this](std::size_t begin, std::size_t end) {
+      for (ContactTerm* t : by_grain_) t->compute_grains(grains_, dt_, begin, end);
+    };
+  bool hosted = by_grain_.empty(), finished = false;
   for (auto& t : terms_) {
     if (t->by_grain()) continue;
-    if (hosted) t->compute(grains_, dt_);
-    else hosted = t->compute_hosting(grains_, dt_, beside);
+    if (hosted && others > 1) {
+      t->compute(grains_, dt_);
+      continue;
+    }
+    const ContactTerm::Hosted h = t->compute_hosting(grains_, dt_, beside, others == 1 ? after : nullptr);
+    hosted = hosted || h.beside;
+    finished = h.after;
   }
   if (!hosted) beside(0, grains_.size());
+  return finished;
 }
 
 // kKicks half kicks v += dt/2 (f/m + g), w likewise with the torque, each
@@ -133,12 +153,24 @@ void Simulation::add_forces() {
 //   one step's second and the next's first:  <2, true>, in one pass
 template <int kKicks, bool kDrift>
 void Simulation::kick() {
+  const std::size_t n = grains_.size();
+  const int threads = threads_for(n);
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num();
+    kick_range<kKicks, kDrift>(n * t / threads, n * (t + 1) / threads);
+  }
+}
+
+// The one loop every kick runs, whoever calls it (the same operations on a
+// grain on any thread and in any range, so the same bits).
+template <int kKicks, bool kDrift>
+void Simulation::kick_range(std::size_t begin, std::size_t end) {
   Grains& g = grains_;
-  const std::size_t n = g.size();
   const double h = 0.5 * dt_, dt = dt_;
   const double gx = gravity_.x(), gy = gravity_.y(), gz = gravity_.z();
-#pragma omp parallel for simd schedule(static) num_threads(threads_for(n))
-  for (std::size_t i = 0; i < n; ++i) {
+#pragma omp simd
+  for (std::size_t i = begin; i < end; ++i) {
     const double im = g.inv_mass[i], ii = g.inv_inertia[i];
     for (int k = 0; k < kKicks; ++k) {
       g.vx[i] += h * (g.fx[i] * im + gx);

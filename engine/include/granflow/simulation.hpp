@@ -116,9 +116,14 @@ class Simulation {
   void add_fixed_term(std::vector<Vec3> centres, double radius);
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()
-  void add_forces();      // every term's forces and torques onto the grains'
+  // Every term's forces and torques onto the grains'; with `after`, the
+  // work to do on grains whose forces are complete (a kick), which a term
+  // may do on its threads: returns whether it did (simulation.cpp).
+  bool add_forces(const ContactTerm::GrainWork& after = nullptr);
   template <int kKicks, bool kDrift>
-  void kick();  // velocity Verlet's half kicks and drift (simulation.cpp)
+  void kick();  // velocity Verlet's half kicks and drift (simulation.cpp) ...
+  template <int kKicks, bool kDrift>
+  void kick_range(std::size_t begin, std::size_t end);  // ... on the grains [begin, end)
 
   Scene scene_;
   Grains grains_;

@@ -74,10 +74,18 @@ class ContactTerm {
   // adds any force of its own, and returns true: other terms' by-grain work
   // rides in its region (Simulation::add_forces). Otherwise it returns false
   // without calling beside.
+  // Given `after` as well, such a term may also call after(begin, end) on
+  // each thread for grains whose forces it has completed (ranges that cover
+  // every grain once), which is right only when no term adds forces after
+  // it (Simulation::add_forces passes the kick's second half so, the pair
+  // term being the only term not by grain); it says whether it did.
   using GrainWork = std::function<void(std::size_t begin, std::size_t end)>;
-  virtual bool compute_hosting(Grains& g, double dt, const GrainWork& /*beside*/) {
+  struct Hosted {
+    bool beside = false, after = false;
+  };
+  virtual Hosted compute_hosting(Grains& g, double dt, const GrainWork& /*beside*/, const GrainWork& /*after*/) {
     compute(g, dt);
-    return false;
+    return {};
   }
   virtual ContactStats stats(const Grains& g) const = 0;
   // Candidate contacts in the list (touching or within the skin).
@@ -281,12 +289,16 @@ class PairTerm final : public ContactTerm {
 
   // The pair loop: compute_lanes() for a law with a force_lane(), else
   // compute_rows(). Either adds the forces and torques onto g's.
-  void compute(Grains& g, double dt) override { compute_hosting(g, dt, nullptr); }
+  void compute(Grains& g, double dt) override { compute_hosting(g, dt, nullptr, nullptr); }
 
-  bool compute_hosting(Grains& g, double dt, const GrainWork& beside) override {
-    if constexpr (kLanes) compute_lanes(g, dt, beside);
-    else compute_rows(g, dt, beside);
-    return true;
+  Hosted compute_hosting(Grains& g, double dt, const GrainWork& beside, const GrainWork& after) override {
+    if constexpr (kLanes) {
+      compute_lanes(g, dt, beside, after);
+      return {true, static_cast<bool>(after)};
+    } else {
+      compute_rows(g, dt, beside);
+      return {true, false};
+    }
   }
 
  private:
@@ -419,16 +431,20 @@ class PairTerm final : public ContactTerm {
   // core takes fewer. (3) The forces onto the grains, contact by contact in
   // list order (both grains' entries at once: a row's own sum would cost a
   // pass over every grain, and a hard-to-predict branch per row), each thread
-  // the rows of its own grains (split_) with compute_rows()'s direct or
-  // queued reactions. Which thread did a block changes nothing in the sums, so
-  // a run is the same bit for bit at the same thread count. The by-grain
-  // work beside (compute_hosting) goes first, each thread its own grains
-  // (passes 1-2 write no grain's force): a thread busy with the plate's or an
-  // insert's contacts takes fewer blocks.
-  void compute_lanes(Grains& g, double dt, const GrainWork& beside) {
+  // for the grains of a run of whole blocks (p3_): first the reactions onto
+  // them from earlier threads' rows (add_reactions_from_before), then its
+  // blocks, a reaction on a later thread's grain left to that thread. Every
+  // grain's pair forces are thus summed in list order whatever the threads
+  // and wherever the runs end, so the runs follow the threads' speeds from
+  // step to step (rebalance_pass3) and a run is the same bit for bit on any
+  // number of threads. A thread's grains are then complete: it calls
+  // after(), the kick, on them at once. The by-grain work beside
+  // (compute_hosting) goes first, each thread its own grains (passes 1-2
+  // write no grain's force): a thread busy with the plate's or an insert's
+  // contacts takes fewer blocks.
+  void compute_lanes(Grains& g, double dt, const GrainWork& beside, const GrainWork& after) {
     const std::size_t n = g.size();
     const int threads = threads_for(n);
-    if (queues_.size() < static_cast<std::size_t>(threads)) queues_.resize(threads);
     if (split_.size() != static_cast<std::size_t>(threads) + 1 || split_.back() != n) balance(threads);
     const std::size_t total = static_cast<std::size_t>(offsets_[n]);
     hit_.resize(total), touch_.resize(total), code_.resize(total), out_.resize(6 * total);
@@ -522,11 +538,12 @@ class PairTerm final : public ContactTerm {
         }
       }
 #pragma omp barrier
-      // 3. Onto the grains, contact by contact in list order.
-      std::vector<Reaction>& queue = queues_[t].items;
-      queue.clear();
-      const std::int32_t end = static_cast<std::int32_t>(split_[t + 1]);
-      for (std::int32_t b = first_block_[t]; b < first_block_[t + 1]; ++b)
+      // 3. Onto the grains [lo, hi), contact by contact in list order.
+      const double start = omp_get_wtime();
+      const std::int32_t b0 = p3_[t], b1 = p3_[t + 1];
+      const std::int32_t lo = block_row_[b0], hi = block_row_[b1];
+      if (t > 0) add_reactions_from_before(g, t, lo, hi);
+      for (std::int32_t b = b0; b < b1; ++b)
         for (std::int32_t q = block[b]; q < block[b] + block_touch[b]; ++q) {
           const std::int32_t k = touch[q], i = row[k], j = partner[k];
           const double f0 = ofx[q], f1 = ofy[q], f2 = ofz[q];
@@ -538,15 +555,83 @@ class PairTerm final : public ContactTerm {
             tx[i] -= ri * n0, ty[i] -= ri * n1, tz[i] -= ri * n2;
             t0 = rj * n0, t1 = rj * n1, t2 = rj * n2;
           }
-          if (j < end) {
+          if (j < hi) {  // (else a later thread's, j > i >= lo)
             fx[j] -= f0, fy[j] -= f1, fz[j] -= f2;
             if constexpr (kFriction) tx[j] -= t0, ty[j] -= t1, tz[j] -= t2;
-          } else {
-            queue.push_back({j, Vec3(f0, f1, f2), Vec3(t0, t1, t2)});
           }
         }
+      if (after) after(static_cast<std::size_t>(lo), static_cast<std::size_t>(hi));
+      p3_time_[t].seconds = omp_get_wtime() - start;
     }
-    add_queued(g, threads);
+    rebalance_pass3(threads);
+  }
+
+  // Pass 3's reactions onto thread t's grains [lo, hi) from the rows before
+  // lo, in list order: the short-range pairs (partner - row <= w_short_) lie
+  // in the blocks from row lo - w_short_, the long-range ones (periodic
+  // images across the sort's slowest axis: few) are in long_; the two
+  // streams are merged by list index.
+  void add_reactions_from_before(Grains& g, int t, std::int32_t lo, std::int32_t hi) {
+    const std::int32_t* __restrict row = row_.data();
+    const std::int32_t* __restrict partner = partner_.data();
+    const std::int32_t* __restrict touch = touch_.data();
+    const std::int32_t total = offsets_.back();
+    const double* __restrict ofx = out_.data();
+    const double* __restrict ofy = ofx + total;
+    const double* __restrict ofz = ofy + total;
+    const double* __restrict onx = ofz + total;
+    const double* __restrict ony = onx + total;
+    const double* __restrict onz = ony + total;
+    auto react = [&](std::int32_t q, std::int32_t j) {
+      g.fx[j] -= ofx[q], g.fy[j] -= ofy[q], g.fz[j] -= ofz[q];
+      if constexpr (kFriction) {
+        const double rj = g.radius[j];
+        g.tx[j] -= rj * onx[q], g.ty[j] -= rj * ony[q], g.tz[j] -= rj * onz[q];
+      }
+    };
+    // The long-range ones that touch, with their outputs' places q (found in
+    // their block's touching entries, which are in list order).
+    std::vector<std::pair<std::int32_t, std::int32_t>>& far = p3_time_[t].far;
+    far.clear();
+    const std::int32_t first_k = offsets_[lo];
+    for (std::size_t e = 0; e < long_.size() && long_[e] < first_k; ++e) {
+      const std::int32_t k = long_[e], j = partner[k];
+      if (j < lo || j >= hi) continue;
+      const std::int32_t b = long_block_[e];
+      const std::int32_t* from = touch + block_[b];
+      const std::int32_t* to = from + block_touch_[b];
+      const std::int32_t* at = std::lower_bound(from, to, k);
+      if (at != to && *at == k) far.emplace_back(k, static_cast<std::int32_t>(at - touch));
+    }
+    std::size_t next_far = 0;
+    const std::int32_t from_row = std::max<std::int32_t>(0, lo - w_short_);
+    const std::int32_t b_first =
+        static_cast<std::int32_t>(std::upper_bound(block_row_.begin(), block_row_.end(), from_row) - block_row_.begin()) - 1;
+    for (std::int32_t b = std::max<std::int32_t>(0, b_first); b < p3_[t]; ++b)
+      for (std::int32_t q = block_[b]; q < block_[b] + block_touch_[b]; ++q) {
+        const std::int32_t k = touch[q], i = row[k], j = partner[k];
+        if (j < lo || j >= hi || j - i > long_span_) continue;
+        for (; next_far < far.size() && far[next_far].first < k; ++next_far) react(far[next_far].second, partner[far[next_far].first]);
+        react(q, j);
+      }
+    for (; next_far < far.size(); ++next_far) react(far[next_far].second, partner[far[next_far].first]);
+  }
+
+  // Moves each boundary between two threads' pass-3 runs one block towards
+  // the thread that took less time on its last (whose core is the faster or
+  // the less busy one now), when they differ by more than a block's time.
+  // What a thread adds does not depend on where its run ends.
+  void rebalance_pass3(int threads) {
+    const std::int32_t blocks = static_cast<std::int32_t>(block_.size()) - 1;
+    double sum = 0.0;
+    for (int t = 0; t < threads; ++t) sum += p3_time_[t].seconds;
+    const double per_block = sum / std::max<std::int32_t>(1, blocks);
+    for (int t = 1; t < threads; ++t) {
+      const double below = p3_time_[t - 1].seconds, above = p3_time_[t].seconds;
+      if (below > above + per_block && p3_[t] - 1 > p3_[t - 1]) --p3_[t];
+      else if (above > below + per_block && p3_[t] + 1 < p3_[t + 1]) ++p3_[t];
+      p3_shift_[t] = p3_[t] - first_block_[t];
+    }
   }
 
   // Writes the list indices base + q of the m entries q with hit[q] set, and
@@ -645,17 +730,43 @@ class PairTerm final : public ContactTerm {
       split_[t] = i;
     }
     if constexpr (kLanes) {
-      // compute_lanes()'s blocks: each thread's part of the list cut into
-      // blocks of at most kBlockPairs entries.
-      block_.assign(1, 0);
-      first_block_.assign(threads + 1, 0);
-      for (int t = 0; t < threads; ++t) {
-        const std::int32_t kb = offsets_[split_[t]], ke = offsets_[split_[t + 1]];
-        const std::int32_t count = std::max<std::int32_t>(1, (ke - kb + kBlockPairs - 1) / kBlockPairs);
-        for (std::int32_t b = 1; b <= count; ++b)
-          block_.push_back(kb + static_cast<std::int32_t>(static_cast<std::int64_t>(ke - kb) * b / count));
-        first_block_[t + 1] = static_cast<std::int32_t>(block_.size()) - 1;
+      // compute_lanes()'s blocks: the list cut at whole rows into blocks of
+      // about kBlockPairs entries (block_row_: each one's first row, then n);
+      // thread t owns those from the first at or after split_[t] in passes
+      // 1-2 (first_block_) and starts pass 3 there too, shifted by what
+      // rebalance_pass3 learnt before (p3_).
+      const std::int32_t entries = offsets_[n];
+      const std::int32_t count = std::max<std::int32_t>(1, (entries + kBlockPairs - 1) / kBlockPairs);
+      block_.assign(1, 0), block_row_.assign(1, 0);
+      std::size_t r = 0;
+      for (std::int32_t b = 1; b < count; ++b) {
+        const std::int32_t target = static_cast<std::int32_t>(static_cast<std::int64_t>(entries) * b / count);
+        while (r < n && offsets_[r] < target) ++r;
+        if (r >= n || offsets_[r] <= block_.back()) continue;
+        block_.push_back(offsets_[r]), block_row_.push_back(static_cast<std::int32_t>(r));
       }
+      block_.push_back(entries), block_row_.push_back(static_cast<std::int32_t>(n));
+      const std::int32_t blocks = static_cast<std::int32_t>(block_.size()) - 1;
+      first_block_.assign(threads + 1, blocks);
+      first_block_[0] = 0;
+      for (int t = 1; t < threads; ++t)
+        first_block_[t] = static_cast<std::int32_t>(
+            std::lower_bound(block_row_.begin(), block_row_.end() - 1, static_cast<std::int32_t>(split_[t])) - block_row_.begin());
+      if (p3_shift_.size() != static_cast<std::size_t>(threads) + 1) p3_shift_.assign(threads + 1, 0);
+      p3_.assign(first_block_.begin(), first_block_.end());
+      for (int t = 1; t < threads; ++t) p3_[t] = std::clamp(first_block_[t] + p3_shift_[t], p3_[t - 1], blocks);
+      if (p3_time_.size() < static_cast<std::size_t>(threads)) p3_time_.resize(threads);
+      // Pairs far apart in the list (partner - row over a quarter of the
+      // grains) go to long_, in list order; w_short_ bounds the others.
+      long_span_ = static_cast<std::int32_t>(n / 4);
+      long_.clear(), long_block_.clear();
+      w_short_ = 0;
+      for (std::int32_t b = 0; b < blocks; ++b)
+        for (std::int32_t k = block_[b]; k < block_[b + 1]; ++k) {
+          const std::int32_t span = partner_[k] - row_[k];
+          if (span > long_span_) long_.push_back(k), long_block_.push_back(b);
+          else w_short_ = std::max(w_short_, span);
+        }
     }
   }
 
@@ -712,7 +823,16 @@ class PairTerm final : public ContactTerm {
   std::vector<std::uint8_t> hit_;
   std::vector<std::int32_t> touch_, code_, block_touch_;
   std::vector<double> out_;
-  std::vector<std::int32_t> block_{0}, first_block_{0, 0};  // the blocks' list starts; thread t's: [first_block_[t], first_block_[t + 1])
+  std::vector<std::int32_t> block_{0, 0}, block_row_{0, 0};  // the blocks' list starts and first rows, then the list's end and n
+  std::vector<std::int32_t> first_block_{0, 1};  // thread t's blocks in passes 1-2: [first_block_[t], first_block_[t + 1])
+  std::vector<std::int32_t> p3_{0, 1}, p3_shift_;  // its blocks in pass 3, and how far rebalance_pass3 moved them
+  struct alignas(64) Pass3 {  // per thread: its last pass 3's time, and scratch
+    double seconds = 0.0;
+    std::vector<std::pair<std::int32_t, std::int32_t>> far;
+  };
+  std::vector<Pass3> p3_time_;
+  std::vector<std::int32_t> long_, long_block_;  // list entries with partner - row > long_span_, and their blocks
+  std::int32_t long_span_ = 0, w_short_ = 0;
   BlockDealer dealer_;
   std::vector<std::size_t> split_{0, 0};        // thread t's grains: [split_[t], split_[t + 1])
 };
