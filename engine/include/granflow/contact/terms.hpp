@@ -717,7 +717,8 @@ class PairTerm final : public ContactTerm {
   // stores): the density and the contacts per grain vary across the box (the
   // free fall below the slot has almost none), so ranges of equal grain counts
   // leave one thread waiting at the barrier. The split depends only on the
-  // list, so a run stays the same bit for bit at the same thread count.
+  // list, so a compute_rows() run stays the same bit for bit at the same
+  // thread count.
   void balance(int threads) {
     const std::size_t n = offsets_.size() - 1;
     split_.assign(threads + 1, n);
