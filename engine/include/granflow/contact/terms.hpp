@@ -70,15 +70,16 @@ class ContactTerm {
   virtual void compute_grains(Grains& /*g*/, double /*dt*/, std::size_t /*begin*/, std::size_t /*end*/) {}
   // Like compute(), and a term with a parallel region over the grains (the
   // pair term) also calls beside(begin, end) in it, on each thread t of T for
-  // the grains [n t / T, n (t + 1) / T) (those the kick gives it), before it
-  // adds any force of its own, and returns true: other terms' by-grain work
-  // rides in its region (Simulation::add_forces). Otherwise it returns false
-  // without calling beside.
-  // Given `after` as well, such a term may also call after(begin, end) on
-  // each thread for grains whose forces it has completed (ranges that cover
-  // every grain once), which is right only when no term adds forces after
-  // it (Simulation::add_forces passes the kick's second half so, the pair
-  // term being the only term not by grain); it says whether it did.
+  // the grains [n t / T, n (t + 1) / T) (those the first half kick gives
+  // it), before it adds any force of its own, and says so (Hosted::beside):
+  // other terms' by-grain work rides in its region (Simulation::add_forces).
+  // Otherwise it says neither, without calling beside. Given `after` as
+  // well, such a term may also call after(begin, end) on each thread for
+  // grains whose forces it has completed (ranges that cover every grain
+  // once), which is right only when no term adds forces after it
+  // (Simulation::add_forces passes the second half kick so, the pair term
+  // being the only term not by grain); it says whether it did
+  // (Hosted::after).
   using GrainWork = std::function<void(std::size_t begin, std::size_t end)>;
   struct Hosted {
     bool beside = false, after = false;
