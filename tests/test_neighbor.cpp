@@ -136,27 +136,6 @@ std::vector<double> state_by_id(const Simulation& sim) {
   return out;
 }
 
-// A colliding gas (4000 grains, so that the engine does split the loops: it
-// keeps worlds under kGrainsPerThread per thread on one thread) after 300
-// steps on `threads` threads: every grain's position in id order, and the
-// contacts summed over the steps.
-std::pair<std::vector<Vec3>, std::size_t> gas_after(int threads, std::array<bool, 3> periodic, const ContactLawSpec& law) {
-  omp_set_num_threads(threads);
-  Scene s = periodic_gas(periodic, 3.42);
-  s.gravity = Vec3(0, -1, 0);
-  s.contacts.default_law = law;
-  Simulation sim(s);
-  EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
-  kick(sim, 9);
-  std::size_t contacts = 0;
-  for (int k = 0; k < 30; ++k) sim.advance(10), contacts += sim.contact_stats().contacts;
-  EXPECT_GT(sim.neighbor_rebuilds(), 2);
-  std::vector<Vec3> x(sim.grains().size());
-  for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
-  omp_set_num_threads(1);
-  return {x, contacts};
-}
-
 // With a law the pair term runs in vectorised lanes (LinearSpringDashpot),
 // every grain's pair forces are summed in list order on any number of
 // threads (compute_lanes: each thread first adds the reactions from the
@@ -188,10 +167,14 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
                                             Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng))));
     Simulation sim(s);
     EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
-    EXPECT_GT(sim.contact_stats().contacts, 13000u) << "squeezed";
+    // Every grain on its six neighbours (three pairs a grain, less the 16 x 14
+    // across x when it is walled) and each end layer on its wall.
+    const std::size_t squeezed = x_periodic ? 3 * 4480u : 3 * 4480u - 224u + 2 * 224u;
+    EXPECT_EQ(sim.contact_stats().contacts, squeezed);
     sim.advance(300);
     EXPECT_GT(sim.neighbor_rebuilds(), 1);
-    EXPECT_GT(sim.contact_stats().contacts, 8000u);
+    // The fixed box holds the squeeze: the grains rattle in their cages.
+    EXPECT_GT(sim.contact_stats().contacts, squeezed / 2);
     return state_by_id(sim);
   };
   for (const bool x_periodic : {false, true}) {
@@ -205,13 +188,30 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
 // With another law (Hertz-Mindlin: compute_rows, whose reactions on a later
 // thread's grains are added after the loop) runs with 1 and 2 threads agree
 // to round-off: the lists are identical and only the order in which forces
-// are summed differs.
+// are summed differs. A colliding gas of 4000 grains (so that the engine does
+// split the loops: it keeps worlds under kGrainsPerThread per thread on one
+// thread), 300 steps.
 TEST(Threads, HertzMindlinOneAndTwoThreadsAgreeToRoundOff) {
-  HertzMindlin hm;
-  hm.youngs_modulus = 1e5, hm.restitution = 0.8, hm.mu = 0.3;
-  const auto [one, contacts] = gas_after(1, {false, true, true}, hm);
-  const auto [two, contacts_two] = gas_after(2, {false, true, true}, hm);
-  EXPECT_GT(contacts, 1000u) << "the grains collide";
+  auto run = [](int threads) {
+    omp_set_num_threads(threads);
+    Scene s = periodic_gas({false, true, true}, 3.42);
+    s.gravity = Vec3(0, -1, 0);
+    HertzMindlin hm;
+    hm.youngs_modulus = 1e5, hm.restitution = 0.8, hm.mu = 0.3;
+    s.contacts.default_law = hm;
+    Simulation sim(s);
+    EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
+    kick(sim, 9);
+    std::size_t contacts = 0;  // summed over 30 samples
+    for (int k = 0; k < 30; ++k) sim.advance(10), contacts += sim.contact_stats().contacts;
+    EXPECT_GT(sim.neighbor_rebuilds(), 2);
+    EXPECT_GT(contacts, 1000u) << "the grains collide";
+    std::vector<Vec3> x(sim.grains().size());
+    for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
+    omp_set_num_threads(1);
+    return x;
+  };
+  const auto one = run(1), two = run(2);
   double worst = 0.0;
   for (std::size_t i = 0; i < one.size(); ++i) worst = std::max(worst, (one[i] - two[i]).norm());
   // Round-off (1e-16 relative) amplified by ~300 steps of a colliding gas

@@ -25,7 +25,7 @@ void Simulation::step() { advance(1); }
 void Simulation::advance(std::int64_t steps) {
   if (steps <= 0) return;
   auto t0 = Clock::now();
-  kick<1, true>();  // the first half kick and drift
+  on_threads(kick_work<1, true>());  // the first half kick and drift
   times_.integrate += seconds_since(t0);
   for (std::int64_t s = 0; s < steps; ++s) {
     lists_fresh_ = false;
@@ -38,23 +38,20 @@ void Simulation::advance(std::int64_t steps) {
     // its threads as each one's grains are complete, when it can (its time
     // then counts as the force phase's).
     const bool last = s + 1 == steps, check = health_.due(step_ + 1);
-    const ContactTerm::GrainWork after =
-        last || check ? ContactTerm::GrainWork([this](std::size_t b, std::size_t e) { kick_range<1, false>(b, e); })
-                      : ContactTerm::GrainWork([this](std::size_t b, std::size_t e) { kick_range<2, true>(b, e); });
+    const ContactTerm::GrainWork second = last || check ? kick_work<1, false>() : kick_work<2, true>();
     t0 = Clock::now();
-    const bool kicked = add_forces(after);
+    const bool kicked = add_forces(second);
     times_.force += seconds_since(t0);
 
     t0 = Clock::now();
-    if (!kicked && (last || check)) kick<1, false>();
-    else if (!kicked) kick<2, true>();
+    if (!kicked) on_threads(second);
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
     times_.integrate += seconds_since(t0);
     if (check) health_.check(*this);
     if (check && !last) {
       t0 = Clock::now();
-      kick<1, true>();
+      on_threads(kick_work<1, true>());
       times_.integrate += seconds_since(t0);
     }
   }
@@ -151,19 +148,8 @@ bool Simulation::add_forces(const ContactTerm::GrainWork& after) {
 //   first half kick and drift:               <1, true>
 //   second half kick:                        <1, false>
 //   one step's second and the next's first:  <2, true>, in one pass
-template <int kKicks, bool kDrift>
-void Simulation::kick() {
-  const std::size_t n = grains_.size();
-  const int threads = threads_for(n);
-#pragma omp parallel num_threads(threads)
-  {
-    const int t = omp_get_thread_num();
-    kick_range<kKicks, kDrift>(n * t / threads, n * (t + 1) / threads);
-  }
-}
-
-// The one loop every kick runs, whoever calls it (the same operations on a
-// grain on any thread and in any range, so the same bits).
+// It is the one loop every kick runs, whoever calls it (the same operations
+// on a grain on any thread and in any range, so the same bits).
 template <int kKicks, bool kDrift>
 void Simulation::kick_range(std::size_t begin, std::size_t end) {
   Grains& g = grains_;
@@ -187,6 +173,21 @@ void Simulation::kick_range(std::size_t begin, std::size_t end) {
       g.fx[i] = g.fy[i] = g.fz[i] = 0.0;
       g.tx[i] = g.ty[i] = g.tz[i] = 0.0;
     }
+  }
+}
+
+template <int kKicks, bool kDrift>
+ContactTerm::GrainWork Simulation::kick_work() {
+  return [this](std::size_t begin, std::size_t end) { kick_range<kKicks, kDrift>(begin, end); };
+}
+
+void Simulation::on_threads(const ContactTerm::GrainWork& work) {
+  const std::size_t n = grains_.size();
+  const int threads = threads_for(n);
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num();
+    work(n * t / threads, n * (t + 1) / threads);
   }
 }
 

@@ -120,10 +120,14 @@ class Simulation {
   // work to do on grains whose forces are complete (a kick), which a term
   // may do on its threads: returns whether it did (simulation.cpp).
   bool add_forces(const ContactTerm::GrainWork& after = nullptr);
+  // Velocity Verlet's half kicks and drift on the grains [begin, end)
+  // (simulation.cpp), as work for on_threads() or a term's `after`; and
+  // work on every grain, each thread the range [n t / T, n (t + 1) / T).
   template <int kKicks, bool kDrift>
-  void kick();  // velocity Verlet's half kicks and drift (simulation.cpp) ...
+  void kick_range(std::size_t begin, std::size_t end);
   template <int kKicks, bool kDrift>
-  void kick_range(std::size_t begin, std::size_t end);  // ... on the grains [begin, end)
+  ContactTerm::GrainWork kick_work();
+  void on_threads(const ContactTerm::GrainWork& work);
 
   Scene scene_;
   Grains grains_;

@@ -562,7 +562,7 @@ class PairTerm final : public ContactTerm {
           }
         }
       if (after) after(static_cast<std::size_t>(lo), static_cast<std::size_t>(hi));
-      p3_time_[t].seconds = omp_get_wtime() - start;
+      pass3_[t].seconds = omp_get_wtime() - start;
     }
     rebalance_pass3(threads);
   }
@@ -592,7 +592,7 @@ class PairTerm final : public ContactTerm {
     };
     // The long-range ones that touch, with their outputs' places q (found in
     // their block's touching entries, which are in list order).
-    std::vector<std::pair<std::int32_t, std::int32_t>>& far = p3_time_[t].far;
+    std::vector<std::pair<std::int32_t, std::int32_t>>& far = pass3_[t].far;
     far.clear();
     const std::int32_t first_k = offsets_[lo];
     for (std::size_t e = 0; e < long_.size() && long_[e] < first_k; ++e) {
@@ -625,10 +625,10 @@ class PairTerm final : public ContactTerm {
   void rebalance_pass3(int threads) {
     const std::int32_t blocks = static_cast<std::int32_t>(block_.size()) - 1;
     double sum = 0.0;
-    for (int t = 0; t < threads; ++t) sum += p3_time_[t].seconds;
+    for (int t = 0; t < threads; ++t) sum += pass3_[t].seconds;
     const double per_block = sum / std::max<std::int32_t>(1, blocks);
     for (int t = 1; t < threads; ++t) {
-      const double below = p3_time_[t - 1].seconds, above = p3_time_[t].seconds;
+      const double below = pass3_[t - 1].seconds, above = pass3_[t].seconds;
       if (below > above + per_block && p3_[t] - 1 > p3_[t - 1]) --p3_[t];
       else if (above > below + per_block && p3_[t] + 1 < p3_[t + 1]) ++p3_[t];
       p3_shift_[t] = p3_[t] - first_block_[t];
@@ -757,7 +757,7 @@ class PairTerm final : public ContactTerm {
       if (p3_shift_.size() != static_cast<std::size_t>(threads) + 1) p3_shift_.assign(threads + 1, 0);
       p3_.assign(first_block_.begin(), first_block_.end());
       for (int t = 1; t < threads; ++t) p3_[t] = std::clamp(first_block_[t] + p3_shift_[t], p3_[t - 1], blocks);
-      if (p3_time_.size() < static_cast<std::size_t>(threads)) p3_time_.resize(threads);
+      if (pass3_.size() < static_cast<std::size_t>(threads)) pass3_.resize(threads);
       // Pairs far apart in the list (partner - row over a quarter of the
       // grains) go to long_, in list order; w_short_ bounds the others.
       long_span_ = static_cast<std::int32_t>(n / 4);
@@ -832,7 +832,7 @@ class PairTerm final : public ContactTerm {
     double seconds = 0.0;
     std::vector<std::pair<std::int32_t, std::int32_t>> far;
   };
-  std::vector<Pass3> p3_time_;
+  std::vector<Pass3> pass3_;
   std::vector<std::int32_t> long_, long_block_;  // list entries with partner - row > long_span_, and their blocks
   std::int32_t long_span_ = 0, w_short_ = 0;
   BlockDealer dealer_;
