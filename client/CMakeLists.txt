@@ -11,7 +11,7 @@ target_include_directories(granflow_client_args PUBLIC ${CMAKE_CURRENT_SOURCE_DI
 target_link_libraries(granflow_client_args PUBLIC granflow_proto protobuf::libprotobuf
                                            PRIVATE granflow_warnings)
 
-add_library(granflow_client_streams STATIC watch.cpp fetch.cpp status.cpp)
+add_library(granflow_client_streams STATIC watch.cpp fetch.cpp status.cpp study.cpp)
 target_include_directories(granflow_client_streams PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 # gRPC only for its StatusCode enum (status.hpp).
 target_link_libraries(granflow_client_streams PUBLIC granflow_proto gRPC::grpc++

@@ -37,7 +37,7 @@ struct CommandHelp {
   std::string_view text;  // synopsis and description
 };
 
-constexpr std::array<CommandHelp, 8> kCommands = {{
+constexpr std::array<CommandHelp, 9> kCommands = {{
     {"submit", Command::kSubmit,
      "  granflow submit SCENE.json [COMMON]\n"
      "  granflow submit --preset NAME [--depth B] [--duration T] [--output-interval DT]\n"
@@ -100,6 +100,24 @@ constexpr std::array<CommandHelp, 8> kCommands = {{
      "    solids_fraction, uy_profile. Prints 'key value' lines: time_step, fraction\n"
      "    (of the stability time scale), predicted_error, stability_time_scale,\n"
      "    stiffest_pair, guard_time_step_max, limited_by (guard, range or accuracy).\n"},
+    {"study", Command::kStudy,
+     "  granflow study submit NAME [--presets P1,P2,...] [--depth B] [--duration T]\n"
+     "                        [--output-interval DT] [--seeds S1,S2,...] [JOB]\n"
+     "  granflow study submit NAME --scene FILE [--scene FILE ...] [--seeds ...] [JOB]\n"
+     "      JOB: [--threads N] [--snapshot-fields a,b,...] [--bin-size D] [--average-window T]\n"
+     "  granflow study watch NAME       granflow study status NAME\n"
+     "  granflow study fetch NAME -o DIR [--full]\n"
+     "    A study is a named set of jobs run and reported together (docs/study.md): the\n"
+     "    presets (default: the paper's seven) or scene files, each at every seed\n"
+     "    (default 1; a scene file's own), each job with the request id\n"
+     "    study:NAME:KEY:seed-S, so that submitting a study again submits only what the\n"
+     "    server lacks and never a duplicate. watch: one line per job and the study's\n"
+     "    time left, until every job has ended (exit 0 when all succeeded, else 1);\n"
+     "    status: the same lines once. fetch: every succeeded job's summary (the result\n"
+     "    without its particle frames) as DIR/KEY-seed-S.summary.h5, --full also the\n"
+     "    result as DIR/KEY-seed-S.h5, and DIR/study.json saying which is which (files\n"
+     "    already there with their recorded SHA-256 are kept); exit 1 while some jobs\n"
+     "    have not succeeded. scripts/study.py DIR draws the report.\n"},
 }};
 
 constexpr std::string_view kHelpHead =
@@ -136,6 +154,11 @@ constexpr unsigned kAnyCommand = ~0u;
 constexpr unsigned kSubmit = bit(Command::kSubmit);
 // The scene flags: submit's, and suggest-dt's.
 constexpr unsigned kScene = bit(Command::kSubmit) | bit(Command::kSuggestDt);
+constexpr unsigned kStudy = bit(Command::kStudy);
+// The preset overrides a study applies to all its presets.
+constexpr unsigned kPresetOverride = kScene | kStudy;
+// What a job asks for besides its scene: a submit's, and every job of a study's.
+constexpr unsigned kJob = kSubmit | kStudy;
 constexpr unsigned kWatching = bit(Command::kSubmit) | bit(Command::kWatch);
 
 struct ParseState {
@@ -160,6 +183,14 @@ struct ParseState {
   }
   void saw_watch_flag(std::string_view flag) {
     if (watch_flag.empty()) watch_flag = flag;
+  }
+  std::string job_flag;  // the first of --threads, --snapshot-fields, --bin-size, --average-window
+  void saw_job_flag(std::string_view flag) {
+    if (job_flag.empty()) job_flag = flag;
+  }
+  std::string study_submit_flag;  // the first flag only `study submit` takes
+  void saw_study_submit_flag(std::string_view flag) {
+    if (study_submit_flag.empty()) study_submit_flag = flag;
   }
 };
 
@@ -192,13 +223,13 @@ const std::array kFlags = std::to_array<Flag>({
        if (v.empty()) fail(flag, "expected a preset name, got ''");
        s.inv.submit.mutable_preset()->set_name(std::string(v));
      }},
-    {"--depth", "B", kScene,
+    {"--depth", "B", kPresetOverride,
      [](ParseState& s, auto flag, auto v) { s.preset(flag).set_depth(parse_positive(flag, v)); }},
-    {"--duration", "T", kScene,
+    {"--duration", "T", kPresetOverride,
      [](ParseState& s, auto flag, auto v) {
        s.preset(flag).set_duration(parse_positive(flag, v));
      }},
-    {"--output-interval", "DT", kScene,
+    {"--output-interval", "DT", kPresetOverride,
      [](ParseState& s, auto flag, auto v) {
        s.preset(flag).set_output_interval(parse_positive(flag, v));
      }},
@@ -228,25 +259,29 @@ const std::array kFlags = std::to_array<Flag>({
     // submit: what every submit may say
     {"--request-id", "ID", kSubmit,
      [](ParseState& s, auto, auto v) { s.inv.submit.set_request_id(std::string(v)); }},
-    {"--snapshot-fields", "a,b,...", kSubmit,
+    {"--snapshot-fields", "a,b,...", kJob,
      [](ParseState& s, auto flag, auto v) {
+       s.saw_job_flag(flag);
        for (std::string& name : parse_name_list(flag, v))
          s.inv.submit.add_snapshot_fields(std::move(name));
      }},
-    {"--threads", "N", kSubmit,
+    {"--threads", "N", kJob,
      [](ParseState& s, auto flag, auto v) {
+       s.saw_job_flag(flag);
        const std::uint32_t n = parse_uint32(flag, v);
        if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
        s.inv.submit.set_threads(n);
      }},
     {"--label", "TEXT", kSubmit,
      [](ParseState& s, auto, auto v) { s.inv.submit.set_label(std::string(v)); }},
-    {"--bin-size", "D", kSubmit,
+    {"--bin-size", "D", kJob,
      [](ParseState& s, auto flag, auto v) {
+       s.saw_job_flag(flag);
        s.inv.submit.mutable_measure()->set_bin_size(parse_positive(flag, v));
      }},
-    {"--average-window", "T", kSubmit,
+    {"--average-window", "T", kJob,
      [](ParseState& s, auto flag, auto v) {
+       s.saw_job_flag(flag);
        s.inv.submit.mutable_measure()->set_average_window(parse_positive(flag, v));
      }},
     {"--watch", "", kSubmit, [](ParseState& s, auto, auto) { s.inv.watch_after_submit = true; }},
@@ -283,26 +318,45 @@ const std::array kFlags = std::to_array<Flag>({
     {"--all", "", bit(Command::kList), [](ParseState& s, auto, auto) { s.inv.all_pages = true; }},
 
     // fetch
-    {"-o", "FILE", bit(Command::kFetch),
+    {"-o", "FILE", bit(Command::kFetch) | kStudy,
      [](ParseState& s, auto flag, auto v) {
        if (v.empty()) fail(flag, "expected a file name, got ''");
        s.inv.output_path = v;
      }},
-    {"--output", "FILE", bit(Command::kFetch),
+    {"--output", "FILE", bit(Command::kFetch) | kStudy,
      [](ParseState& s, auto flag, auto v) {
        if (v.empty()) fail(flag, "expected a file name, got ''");
        s.inv.output_path = v;
      }},
-    {"--file", "h5|xdmf|average.xdmf", bit(Command::kFetch),
+    {"--file", "h5|xdmf|average.xdmf|summary", bit(Command::kFetch),
      [](ParseState& s, auto flag, auto v) {
        if (v == "h5" || v == "") {
          s.inv.file.clear();
-       } else if (v == "xdmf" || v == "average.xdmf") {
+       } else if (v == "xdmf" || v == "average.xdmf" || v == "summary") {
          s.inv.file = v;
        } else {
-         fail(flag, "expected h5, xdmf or average.xdmf, got " + quoted(v));
+         fail(flag, "expected h5, xdmf, average.xdmf or summary, got " + quoted(v));
        }
      }},
+
+    // study
+    {"--presets", "P1,P2,...", kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       s.saw_study_submit_flag(flag);
+       for (std::string& name : parse_name_list(flag, v)) s.inv.study_presets.push_back(std::move(name));
+     }},
+    {"--scene", "FILE", kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a scene file, got ''");
+       s.saw_study_submit_flag(flag);
+       s.inv.study_scene_paths.emplace_back(v);
+     }},
+    {"--seeds", "S1,S2,...", kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       s.saw_study_submit_flag(flag);
+       for (std::uint64_t seed : parse_unsigned_list(flag, v)) s.inv.study_seeds.push_back(seed);
+     }},
+    {"--full", "", kStudy, [](ParseState& s, auto, auto) { s.inv.study_full = true; }},
     {"--service", "NAME", bit(Command::kHealth),
      [](ParseState& s, auto, auto v) { s.inv.health_service = v; }},
 
@@ -425,6 +479,42 @@ void finish_submit(ParseState& s) {
   if (!s.watch_flag.empty() && !s.inv.watch_after_submit) fail(s.watch_flag, "only with --watch");
 }
 
+// study ACTION NAME [flags]: which flags go with which action.
+void finish_study(ParseState& s) {
+  static constexpr std::array<std::pair<std::string_view, StudyAction>, 4> kActions = {{
+      {"submit", StudyAction::kSubmit},
+      {"watch", StudyAction::kWatch},
+      {"status", StudyAction::kStatus},
+      {"fetch", StudyAction::kFetch},
+  }};
+  if (s.positionals.empty()) fail("study", "missing the action (submit, watch, status or fetch)");
+  const auto action = std::find_if(kActions.begin(), kActions.end(),
+                                   [&](const auto& a) { return a.first == s.positionals[0]; });
+  if (action == kActions.end())
+    fail("study", "unknown action " + quoted(s.positionals[0]) +
+                      " (submit, watch, status or fetch)");
+  s.inv.study_action = action->second;
+  const std::string where = "study " + s.positionals[0];
+  if (s.positionals.size() < 2) fail(where, "missing the study's NAME");
+  if (s.positionals.size() > 2) fail(where, "unexpected argument " + quoted(s.positionals[2]));
+  s.inv.study_name = s.positionals[1];
+
+  if (s.inv.study_action == StudyAction::kSubmit) {
+    if (!s.inv.study_scene_paths.empty() && !s.inv.study_presets.empty())
+      fail("--scene", "give --presets or --scene files, not both");
+    if (!s.inv.study_scene_paths.empty() && !s.preset_flag.empty())
+      fail(s.preset_flag, "only with presets; a scene file says this itself");
+  } else {
+    if (!s.study_submit_flag.empty()) fail(s.study_submit_flag, "only with 'study submit'");
+    if (!s.preset_flag.empty()) fail(s.preset_flag, "only with 'study submit'");
+    if (!s.job_flag.empty()) fail(s.job_flag, "only with 'study submit'");
+  }
+  const bool fetch = s.inv.study_action == StudyAction::kFetch;
+  if (fetch && s.inv.output_path.empty()) fail(where, "missing -o DIR");
+  if (!fetch && !s.inv.output_path.empty()) fail("-o", "only with 'study fetch'");
+  if (!fetch && s.inv.study_full) fail("--full", "only with 'study fetch'");
+}
+
 // Splits on commas, keeping empty items (so that they can be refused).
 std::vector<std::string_view> split(std::string_view text) {
   std::vector<std::string_view> items;
@@ -506,6 +596,18 @@ std::vector<std::string> parse_name_list(std::string_view flag, std::string_view
       fail(flag, "empty item (item " + std::to_string(i + 1) + " of " + quoted(text) + ")");
     }
     out.emplace_back(items[i]);
+  }
+  return out;
+}
+
+std::vector<std::uint64_t> parse_unsigned_list(std::string_view flag, std::string_view text) {
+  std::vector<std::uint64_t> out;
+  for (const std::string& item : parse_name_list(flag, text)) {
+    try {
+      out.push_back(parse_unsigned(flag, item));
+    } catch (const UsageError& e) {
+      throw UsageError(std::string(e.what()) + " (in " + quoted(text) + ")");
+    }
   }
   return out;
 }
@@ -601,6 +703,9 @@ Invocation parse_command_line(const std::vector<std::string>& args,
       if (!std::any_of(args.begin(), args.end(),
                        [](const std::string& a) { return a == "--accuracy" || a.starts_with("--accuracy="); }))
         fail("suggest-dt", "missing --accuracy E");
+      break;
+    case Command::kStudy:
+      finish_study(s);
       break;
     case Command::kHelp:
       break;

@@ -37,7 +37,12 @@ class SceneJsonError : public std::runtime_error {
 inline constexpr std::string_view kDefaultServer = "127.0.0.1:50051";
 inline constexpr double kDefaultTimeoutSeconds = 10.0;
 
-enum class Command { kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth, kSuggestDt };
+enum class Command {
+  kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth, kSuggestDt, kStudy
+};
+
+// What `granflow study` does (client/study.hpp).
+enum class StudyAction { kSubmit, kWatch, kStatus, kFetch };
 
 struct GlobalOptions {
   std::string server;  // HOST:PORT (--server, else $GRANFLOW_SERVER, else kDefaultServer)
@@ -77,6 +82,19 @@ struct Invocation {
   // kSuggestDt: --quantity and --accuracy; its scene or preset is in `submit`
   // (scene_path, submit.preset) as for kSubmit, copied over by the caller.
   v1::SuggestTimeStepRequest suggest;
+
+  // kStudy: the action and the study's name. submit: the presets (empty: the
+  // paper's seven) or the scene files (--scene, read by the caller), the
+  // seeds (empty: the default), and the request every job starts from in
+  // `submit` (the preset overrides in submit.preset, without a name; threads,
+  // snapshot fields, measure). fetch: the directory in output_path, and
+  // whether to fetch the full result files too.
+  StudyAction study_action = StudyAction::kStatus;
+  std::string study_name;
+  std::vector<std::string> study_presets;
+  std::vector<std::string> study_scene_paths;
+  std::vector<std::uint64_t> study_seeds;
+  bool study_full = false;
 };
 
 // Parses argv[1..] (without the program name). `env_server` is
@@ -100,6 +118,7 @@ std::uint64_t parse_unsigned(std::string_view flag, std::string_view text);
 std::uint32_t parse_uint32(std::string_view flag, std::string_view text);
 std::vector<double> parse_number_list(std::string_view flag, std::string_view text);
 std::vector<std::string> parse_name_list(std::string_view flag, std::string_view text);
+std::vector<std::uint64_t> parse_unsigned_list(std::string_view flag, std::string_view text);
 // "queued,running": JobState names in any case ("canceled" too).
 std::vector<v1::JobState> parse_states(std::string_view flag, std::string_view text);
 

@@ -26,6 +26,8 @@ constexpr std::size_t kSnapshotPartBytes = 1u << 20;
 constexpr double kProgressSaveInterval = 5.0;
 // Exit code of an engine stopped by SIGTERM after a checkpoint (EX_TEMPFAIL).
 constexpr int kEngineInterrupted = 75;
+// ListJobsRequest.request_id_prefix, at most [bytes].
+constexpr std::size_t kMaxRequestIdPrefix = 1024;
 
 struct JobManager::Active {
   v1::Job job;
@@ -256,8 +258,13 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const 
                      "states: unknown state " + std::to_string(s));
     states.push_back(static_cast<v1::JobState>(s));
   }
+  if (request.request_id_prefix().size() > kMaxRequestIdPrefix)
+    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                   "request_id_prefix: at most " + std::to_string(kMaxRequestIdPrefix) +
+                       " bytes, got " + std::to_string(request.request_id_prefix().size()));
   // One more than asked tells whether another page follows.
-  std::vector<JobRecord> rows = journal_.list(states, before, size + 1);
+  std::vector<JobRecord> rows =
+      journal_.list(states, before, size + 1, request.request_id_prefix());
   v1::ListJobsResponse out;
   std::lock_guard lock(mu_);
   for (int i = 0; i < std::min<int>(size, static_cast<int>(rows.size())); ++i) {
@@ -569,18 +576,48 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
   if (file.empty() || file == "h5") name = "result.h5";
   else if (file == "xdmf") name = "result.xdmf";
   else if (file == "average.xdmf") name = "result.average.xdmf";
+  else if (file == "summary") name = "result.summary.h5";
   else
     throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                   "file: '" + file + "' is not one of h5, xdmf, average.xdmf");
+                   "file: '" + file + "' is not one of h5, xdmf, average.xdmf, summary");
   if (job->state() != v1::SUCCEEDED)
     throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
                    "id: job " + id + " is " + state_name(job->state()) +
                        "; only a succeeded job has a result");
   const std::string path = job_dir(id) + "/" + name;
+  if (file == "summary") make_summary(*job);
   if (!fs::exists(path))
     throw ApiError(grpc::StatusCode::NOT_FOUND,
                    "file: job " + id + " has no " + name + " (this scene writes none)");
   return path;
+}
+
+void JobManager::make_summary(const v1::Job& job) const {
+  const std::string dir = job_dir(job.id());
+  // One at a time: a second fetcher waits, then finds the summary made.
+  std::lock_guard lock(summary_mu_);
+  if (fs::exists(dir + "/result.summary.h5") || !fs::exists(dir + "/result.h5")) return;
+  // The summary is the result's: check that the result is still the file the
+  // job made before deriving anything from it.
+  if (!job.result_sha256().empty()) {
+    std::uint64_t bytes = 0;
+    const std::string sha = sha256_file(dir + "/result.h5", &bytes);
+    if (sha != job.result_sha256())
+      throw ApiError(grpc::StatusCode::DATA_LOSS,
+                     "file: result.h5 of job " + job.id() + " no longer matches its checksum " +
+                         job.result_sha256() + " (changed on disk); no summary made from it");
+  }
+  const std::string log = dir + "/summary.log";
+  EngineProcess p({config_.engine, "summary", "result.h5", "-o", "result.summary.h5"}, dir, log);
+  const ExitStatus s = p.run([](const v1::EngineReport&) {});
+  if (!s.exited || s.code != 0) {
+    spdlog::error("job {}: granflow-engine summary ended with {}", job.id(), s.describe());
+    throw ApiError(grpc::StatusCode::INTERNAL, "file: the summary of job " + job.id() +
+                                                   " could not be made (" + s.describe() +
+                                                   "): " + tail_lines(log, 3));
+  }
+  spdlog::info("job {}: summary made ({} bytes)", job.id(),
+               fs::file_size(dir + "/result.summary.h5"));
 }
 
 void JobManager::shutdown(double deadline) {

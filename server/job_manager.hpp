@@ -58,7 +58,10 @@ class JobManager {
              const std::function<bool()>& cancelled) const;
 
   // Path of a succeeded job's result file ("" or "h5", "xdmf",
-  // "average.xdmf"); *job gets the job. FAILED_PRECONDITION unless succeeded.
+  // "average.xdmf", "summary"); *job gets the job. FAILED_PRECONDITION unless
+  // succeeded. The summary (result.summary.h5: granflow-engine summary of
+  // result.h5, after checking result.h5 against its SHA-256) is made by the
+  // first fetch of it, one job at a time, and kept.
   std::string result_path(const std::string& id, const std::string& file, v1::Job* job) const;
 
   // Stops intake, asks running engines to checkpoint and stop (SIGTERM), waits
@@ -80,10 +83,12 @@ class JobManager {
   bool set_state(Active& a, v1::JobState state, const std::string& message);
   void push_event(Active& a, v1::JobEvent event);  // with mu_ held
   std::string job_dir(const std::string& id) const;
+  void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
 
   const Config config_;
   Journal& journal_;
   mutable std::mutex mu_;
+  mutable std::mutex summary_mu_;  // one summary made at a time (make_summary)
   std::condition_variable sched_cv_;  // queue or running count changed, or stopping
   std::map<std::string, ActivePtr> active_;  // queued and running jobs
   std::deque<std::string> queue_;            // ids waiting to start, in order

@@ -270,7 +270,8 @@ void Journal::save_progress(const std::string& id, const v1::Progress& progress)
 }
 
 std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
-                                     std::int64_t before_seq, int limit) const {
+                                     std::int64_t before_seq, int limit,
+                                     const std::string& request_id_prefix) const {
   std::lock_guard lock(mutex_);
   std::string sql = std::string("SELECT ") + kColumns + " FROM jobs WHERE seq < ?";
   if (!states.empty()) {
@@ -278,11 +279,14 @@ std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
     for (std::size_t i = 0; i < states.size(); ++i) sql += i ? ", ?" : "?";
     sql += ")";
   }
+  // substr and length both count characters, so the comparison is exact.
+  if (!request_id_prefix.empty()) sql += " AND substr(request_id, 1, length(?)) = ?";
   sql += " ORDER BY seq DESC LIMIT ?";
   Statement q(db_, sql.c_str());
   int k = 1;
   q.integer(k++, before_seq > 0 ? before_seq : INT64_MAX);
   for (v1::JobState s : states) q.integer(k++, s);
+  if (!request_id_prefix.empty()) q.text(k++, request_id_prefix), q.text(k++, request_id_prefix);
   q.integer(k, limit);
   std::vector<JobRecord> out;
   while (q.step()) out.push_back(read_row(q.get()));

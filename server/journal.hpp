@@ -60,10 +60,11 @@ class Journal {
   // The latest progress of a job (not a state change).
   void save_progress(const std::string& id, const v1::Progress& progress);
 
-  // Jobs in the given states (all when empty), newest first, `limit` of them
-  // below `before_seq` (0: from the newest).
+  // Jobs in the given states (all when empty) whose request id starts with
+  // `request_id_prefix` (all when empty), newest first, `limit` of them below
+  // `before_seq` (0: from the newest).
   std::vector<JobRecord> list(const std::vector<v1::JobState>& states, std::int64_t before_seq,
-                              int limit) const;
+                              int limit, const std::string& request_id_prefix = {}) const;
 
   // Counts jobs in the given state.
   int count(v1::JobState state) const;

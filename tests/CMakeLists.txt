@@ -21,6 +21,7 @@ target_include_directories(test_accuracy PRIVATE ${PROJECT_SOURCE_DIR}/bench)
 # The client's tests link its libraries too (client/CMakeLists.txt).
 target_link_libraries(test_client_args PRIVATE granflow_client_args)
 target_link_libraries(test_client_streams PRIVATE granflow_client_streams)
+target_link_libraries(test_client_study PRIVATE granflow_client_args granflow_client_streams)
 
 # test_engine_cli runs the engine binary as the server does (a child process
 # with a report pipe, killed and resumed).

@@ -4,6 +4,10 @@
 //   granflow-engine run --preset NAME [--depth B] [--duration T] [--output-interval DT]
 //                       [--seed S] -o OUT.h5 [--threads N] [MEASUREMENT FLAGS]
 //   granflow-engine check SCENE.json       validate, print grains and time scales
+//   granflow-engine summary RESULT.h5 -o SUMMARY.h5
+//                                          the result without its particle frames
+//                                          (granflow/summary.hpp; the server's
+//                                          FetchResult file "summary")
 //   granflow-engine preset NAME [--depth B] [--duration T]   print the preset's scene JSON
 //   granflow-engine presets                list the presets
 //
@@ -112,6 +116,7 @@
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/state_io.hpp"
+#include "granflow/summary.hpp"
 #include "granflow/v1/scene.pb.h"
 #include "report.hpp"
 
@@ -137,6 +142,7 @@ int usage() {
       "       server flags of run: [--report-fd N] [--snapshot-fields a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
       "       granflow-engine check SCENE.json\n"
+      "       granflow-engine summary RESULT.h5 -o SUMMARY.h5\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
       "       granflow-engine presets\n");
   return 2;
@@ -1216,6 +1222,12 @@ int main(int argc, char** argv) {
       return run(json, run_options);
     }
     if (cmd == "check" && !scene_path.empty()) return check(scene_path);
+    if (cmd == "summary") {
+      // scene_path is the result file here.
+      if (scene_path.empty() || out.empty()) return usage();
+      write_summary(scene_path, out);
+      return 0;
+    }
     return usage();
   } catch (const SceneError& e) {
     std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());

@@ -18,10 +18,15 @@
 #include <vector>
 
 #include "granflow/xdmf.hpp"
+#include "hdf5_util.hpp"
 
 namespace granflow {
 
 namespace {
+
+using hdf5::Handle;
+using hdf5::hdf5_reason;
+using hdf5::QuietErrors;
 
 constexpr hsize_t kStepChunk = 1024;       // frames per chunk of step, time, scalar value
 constexpr hsize_t kMaxGrainChunk = 32768;  // grains per chunk of a value, at most: 768 KiB
@@ -64,75 +69,6 @@ hsize_t grain_chunk(hsize_t n) {
 // every frame (a partly filled chunk is rewritten by each flush, at most 64 KiB).
 hsize_t frame_chunk(hsize_t rows) {
   return std::clamp<hsize_t>(kSmallChunkBytes / (rows * 3 * sizeof(double)), 1, kStepChunk);
-}
-
-// Owns one HDF5 identifier and closes it with the matching H5?close.
-class Handle {
- public:
-  using Close = herr_t (*)(hid_t);
-  Handle() = default;
-  Handle(hid_t id, Close close) : id_(id), close_(close) {}
-  Handle(Handle&& o) noexcept : id_(std::exchange(o.id_, H5I_INVALID_HID)), close_(o.close_) {}
-  Handle& operator=(Handle&& o) noexcept {
-    if (this != &o) {
-      reset();
-      id_ = std::exchange(o.id_, H5I_INVALID_HID);
-      close_ = o.close_;
-    }
-    return *this;
-  }
-  Handle(const Handle&) = delete;
-  Handle& operator=(const Handle&) = delete;
-  ~Handle() { reset(); }
-
-  hid_t get() const { return id_; }
-  void reset() {
-    if (id_ >= 0 && close_ != nullptr) close_(id_);
-    id_ = H5I_INVALID_HID;
-  }
-
- private:
-  hid_t id_ = H5I_INVALID_HID;
-  Close close_ = nullptr;
-};
-
-// Switches off HDF5's printing of its error stack for the scope and restores
-// whatever handler was installed before (other code in the process may want it).
-class QuietErrors {
- public:
-  QuietErrors() {
-    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietErrors() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
-  QuietErrors(const QuietErrors&) = delete;
-  QuietErrors& operator=(const QuietErrors&) = delete;
-
- private:
-  H5E_auto2_t func_ = nullptr;
-  void* data_ = nullptr;
-};
-
-// HDF5's reason for the last failure, "<API call>: <innermost description>",
-// and clears the error stack.
-std::string hdf5_reason() {
-  struct Walk {
-    std::string api;
-    std::string innermost;
-  } walk;
-  // Upward: from the function that detected the error out to the API call.
-  H5Ewalk2(
-      H5E_DEFAULT, H5E_WALK_UPWARD,
-      [](unsigned n, const H5E_error2_t* e, void* data) -> herr_t {
-        auto* w = static_cast<Walk*>(data);
-        if (n == 0 && e->desc != nullptr) w->innermost = e->desc;
-        if (e->func_name != nullptr) w->api = e->func_name;
-        return 0;
-      },
-      &walk);
-  H5Eclear2(H5E_DEFAULT);
-  if (walk.api.empty() && walk.innermost.empty()) return "no HDF5 error recorded";
-  return walk.api + ": " + walk.innermost;
 }
 
 // A time-dependent H5MD element: a group holding step, time and value.

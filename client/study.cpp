@@ -1,0 +1,311 @@
+#include "study.hpp"
+
+#include <google/protobuf/struct.pb.h>
+#include <google/protobuf/util/json_util.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cstdio>
+#include <map>
+#include <stdexcept>
+
+#include "watch.hpp"
+
+namespace granflow::client {
+
+namespace {
+
+constexpr std::size_t kMaxWord = 64;
+
+std::string seed_text(std::uint64_t seed) { return std::to_string(seed); }
+
+bool terminal(v1::JobState s) {
+  return s == v1::SUCCEEDED || s == v1::FAILED || s == v1::CANCELLED;
+}
+
+// A queued or running job's planned request: the common one with its scene,
+// request id and label.
+v1::SubmitJobRequest member_request(const StudyPlan& plan, const std::string& key,
+                                    std::uint64_t seed) {
+  v1::SubmitJobRequest r = plan.common;
+  r.set_request_id(study_prefix(plan.name) + key + ":seed-" + seed_text(seed));
+  r.set_label("study " + plan.name + ": " + key + ", seed " + seed_text(seed));
+  return r;
+}
+
+}  // namespace
+
+const std::vector<std::string>& paper_study_presets() {
+  static const std::vector<std::string> presets = {
+      "no-insert",      "one-insert-L15",  "two-inserts-L15", "one-insert-L30",
+      "one-insert-L45", "two-inserts-L30", "two-inserts-L45"};
+  return presets;
+}
+
+void check_study_word(std::string_view what, std::string_view word) {
+  if (word.empty()) throw std::invalid_argument(std::string(what) + " is empty");
+  if (word.size() > kMaxWord)
+    throw std::invalid_argument(std::string(what) + " has " + std::to_string(word.size()) +
+                                " characters; at most " + std::to_string(kMaxWord));
+  for (char c : word) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                    c == '.' || c == '_' || c == '-';
+    if (!ok)
+      throw std::invalid_argument(std::string(what) + " '" + std::string(word) +
+                                  "' may hold only letters, digits, '.', '_' and '-'");
+  }
+}
+
+std::string study_prefix(std::string_view name) { return "study:" + std::string(name) + ":"; }
+
+std::vector<v1::SubmitJobRequest> study_requests(const StudyPlan& plan) {
+  check_study_word("study name", plan.name);
+  std::vector<std::uint64_t> seeds = plan.seeds;
+  for (std::size_t i = 0; i < seeds.size(); ++i)
+    for (std::size_t j = 0; j < i; ++j)
+      if (seeds[i] == seeds[j])
+        throw std::invalid_argument("seed " + seed_text(seeds[i]) + " is given twice");
+  std::vector<v1::SubmitJobRequest> out;
+  std::vector<std::string> keys;
+  auto add_key = [&](const std::string& key) {
+    check_study_word("scene key", key);
+    if (std::find(keys.begin(), keys.end(), key) != keys.end())
+      throw std::invalid_argument("'" + key + "' is in the study twice");
+    keys.push_back(key);
+  };
+  if (!plan.scenes.empty()) {
+    if (!plan.presets.empty()) throw std::invalid_argument("give presets or scene files, not both");
+    for (const v1::Scene& scene : plan.scenes) {
+      add_key(scene.name());
+      if (!scene.has_channel())
+        throw std::invalid_argument("scene '" + scene.name() +
+                                    "' has no channel: a study measures channel flows");
+      const std::vector<std::uint64_t> own = {scene.channel().has_seed() ? scene.channel().seed() : 1};
+      for (std::uint64_t seed : seeds.empty() ? own : seeds) {
+        v1::SubmitJobRequest r = member_request(plan, scene.name(), seed);
+        r.clear_preset();
+        *r.mutable_scene() = scene;
+        r.mutable_scene()->mutable_channel()->set_seed(seed);
+        out.push_back(std::move(r));
+      }
+    }
+    return out;
+  }
+  if (seeds.empty()) seeds = {1};
+  for (const std::string& preset : plan.presets.empty() ? paper_study_presets() : plan.presets) {
+    add_key(preset);
+    for (std::uint64_t seed : seeds) {
+      v1::SubmitJobRequest r = member_request(plan, preset, seed);
+      v1::PresetSpec& p = *r.mutable_preset();
+      p.set_name(preset);
+      p.set_seed(seed);
+      out.push_back(std::move(r));
+    }
+  }
+  return out;
+}
+
+std::string StudyMember::file_stem() const { return key + "-seed-" + seed_text(seed); }
+
+std::optional<StudyMember> study_member(std::string_view name, std::string_view request_id) {
+  const std::string prefix = study_prefix(name);
+  if (!request_id.starts_with(prefix)) return std::nullopt;
+  std::string_view rest = request_id.substr(prefix.size());
+  const auto colon = rest.rfind(":seed-");
+  if (colon == std::string_view::npos || colon == 0) return std::nullopt;
+  StudyMember m;
+  m.key = rest.substr(0, colon);
+  const std::string_view digits = rest.substr(colon + 6);
+  const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), m.seed);
+  if (digits.empty() || ec != std::errc() || end != digits.data() + digits.size())
+    return std::nullopt;
+  if (m.key.find(':') != std::string::npos) return std::nullopt;
+  return m;
+}
+
+std::vector<StudyJob> study_jobs(std::string_view name, const std::vector<v1::Job>& jobs) {
+  std::vector<StudyJob> out;
+  for (const v1::Job& j : jobs)
+    if (std::optional<StudyMember> m = study_member(name, j.request_id())) out.push_back({*m, j});
+  // Oldest first: the order they were submitted in, which is the order they run.
+  std::stable_sort(out.begin(), out.end(), [](const StudyJob& a, const StudyJob& b) {
+    return a.job.created() < b.job.created();
+  });
+  return out;
+}
+
+std::vector<std::string> study_lines(const std::vector<StudyJob>& jobs) {
+  std::size_t width = 0;
+  for (const StudyJob& j : jobs) width = std::max(width, j.member.key.size());
+  std::vector<std::string> lines;
+  for (const StudyJob& j : jobs) {
+    std::string key = j.member.key;
+    key.resize(width, ' ');
+    char head[64];
+    std::snprintf(head, sizeof head, "  seed %-3s %-10s ", seed_text(j.member.seed).c_str(),
+                  v1::JobState_Name(j.job.state()).c_str());
+    std::string line = key + head;
+    if (j.job.state() == v1::RUNNING && j.job.has_progress()) {
+      line += progress_line(j.job.progress());
+    } else if (j.job.state() == v1::SUCCEEDED) {
+      line += "done";
+      if (j.job.finished() > 0 && j.job.started() > 0)
+        line += " in " + format_duration(j.job.finished() - j.job.started());
+    } else if (j.job.state() == v1::FAILED || j.job.state() == v1::CANCELLED) {
+      line += j.job.error();
+    }
+    lines.push_back(line + "  [" + j.job.id() + "]");
+  }
+  return lines;
+}
+
+std::optional<double> study_time_left(const std::vector<StudyJob>& jobs) {
+  double running_total = 0.0, running_grains = 0.0, left = 0.0, queued_grains = 0.0;
+  int running = 0, estimated = 0;
+  for (const StudyJob& j : jobs) {
+    if (j.job.state() == v1::RUNNING) {
+      ++running;
+      const v1::Progress& p = j.job.progress();
+      if (j.job.has_progress() && p.eta_seconds() >= 0.0 && p.end_time() > 0.0) {
+        ++estimated;
+        left += p.eta_seconds();
+        running_total += p.wall_seconds() + p.eta_seconds();
+        running_grains += static_cast<double>(j.job.grains());
+      }
+    } else if (j.job.state() == v1::QUEUED) {
+      queued_grains += static_cast<double>(j.job.grains());
+    }
+  }
+  if (running == 0 && queued_grains == 0.0) return 0.0;
+  if (estimated == 0 || running_grains <= 0.0) return std::nullopt;
+  left += queued_grains * running_total / running_grains;
+  return left / running;
+}
+
+std::string study_summary(std::string_view name, const std::vector<StudyJob>& jobs) {
+  std::map<v1::JobState, int> n;
+  for (const StudyJob& j : jobs) ++n[j.job.state()];
+  std::string out = "study " + std::string(name) + ": " + std::to_string(n[v1::SUCCEEDED]) +
+                    " of " + std::to_string(jobs.size()) + " succeeded";
+  for (v1::JobState s : {v1::RUNNING, v1::QUEUED, v1::FAILED, v1::CANCELLED}) {
+    if (n[s] == 0) continue;
+    std::string state = v1::JobState_Name(s);
+    std::transform(state.begin(), state.end(), state.begin(),
+                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    out += ", " + std::to_string(n[s]) + " " + state;
+  }
+  if (study_finished(jobs)) return out;
+  const std::optional<double> left = study_time_left(jobs);
+  return out + "; time left " + (left ? "~" + format_duration(*left) : std::string("unknown"));
+}
+
+bool study_finished(const std::vector<StudyJob>& jobs) {
+  return std::all_of(jobs.begin(), jobs.end(),
+                     [](const StudyJob& j) { return terminal(j.job.state()); });
+}
+
+namespace {
+
+using google::protobuf::Struct;
+using google::protobuf::Value;
+
+Value text(const std::string& s) {
+  Value v;
+  v.set_string_value(s);
+  return v;
+}
+Value number(double x) {
+  Value v;
+  v.set_number_value(x);
+  return v;
+}
+
+Value file_value(const std::optional<FetchedFile>& f) {
+  Value v;
+  if (!f) {
+    v.set_null_value(google::protobuf::NULL_VALUE);
+    return v;
+  }
+  auto& m = *v.mutable_struct_value()->mutable_fields();
+  m["name"] = text(f->name);
+  m["bytes"] = number(static_cast<double>(f->bytes));
+  m["sha256"] = text(f->sha256);
+  return v;
+}
+
+std::optional<FetchedFile> file_of(const Struct& job, const char* key) {
+  const auto it = job.fields().find(key);
+  if (it == job.fields().end() || !it->second.has_struct_value()) return std::nullopt;
+  const auto& f = it->second.struct_value().fields();
+  FetchedFile out;
+  if (auto n = f.find("name"); n != f.end()) out.name = n->second.string_value();
+  if (auto b = f.find("bytes"); b != f.end()) out.bytes = static_cast<std::uint64_t>(b->second.number_value());
+  if (auto s = f.find("sha256"); s != f.end()) out.sha256 = s->second.string_value();
+  if (out.name.empty() || out.sha256.empty()) return std::nullopt;
+  return out;
+}
+
+}  // namespace
+
+std::string study_manifest_json(std::string_view name, std::string_view server, double fetched_at,
+                                const std::vector<FetchedJob>& jobs) {
+  Struct root;
+  auto& top = *root.mutable_fields();
+  top["study"] = text(std::string(name));
+  top["server"] = text(std::string(server));
+  top["fetched_at"] = number(fetched_at);
+  top["request_id_prefix"] = text(study_prefix(name));
+  Value list;
+  for (const FetchedJob& f : jobs) {
+    const v1::Job& j = f.job.job;
+    Value v;
+    auto& m = *v.mutable_struct_value()->mutable_fields();
+    m["key"] = text(f.job.member.key);
+    m["seed"] = number(static_cast<double>(f.job.member.seed));
+    m["id"] = text(j.id());
+    m["request_id"] = text(j.request_id());
+    m["label"] = text(j.label());
+    m["scene_name"] = text(j.scene_name());
+    m["state"] = text(v1::JobState_Name(j.state()));
+    m["grains"] = number(static_cast<double>(j.grains()));
+    m["threads"] = number(j.threads());
+    m["attempts"] = number(j.attempts());
+    m["created"] = number(j.created());
+    m["started"] = number(j.started());
+    m["finished"] = number(j.finished());
+    m["error"] = text(j.error());
+    m["result_bytes"] = number(static_cast<double>(j.result_bytes()));
+    m["result_sha256"] = text(j.result_sha256());
+    m["summary"] = file_value(f.summary);
+    m["result"] = file_value(f.result);
+    *list.mutable_list_value()->add_values() = v;
+  }
+  if (!list.has_list_value()) list.mutable_list_value();
+  top["jobs"] = list;
+  google::protobuf::util::JsonPrintOptions options;
+  options.add_whitespace = true;
+  std::string out;
+  const auto status = google::protobuf::util::MessageToJsonString(root, &out, options);
+  if (!status.ok()) throw std::runtime_error("study.json: " + std::string(status.message()));
+  return out;
+}
+
+std::vector<RecordedFiles> study_manifest_files(const std::string& json) {
+  Struct root;
+  if (!google::protobuf::util::JsonStringToMessage(json, &root).ok()) return {};
+  const auto it = root.fields().find("jobs");
+  if (it == root.fields().end() || !it->second.has_list_value()) return {};
+  std::vector<RecordedFiles> out;
+  for (const Value& v : it->second.list_value().values()) {
+    if (!v.has_struct_value()) continue;
+    const Struct& job = v.struct_value();
+    RecordedFiles r;
+    if (auto id = job.fields().find("id"); id != job.fields().end()) r.job_id = id->second.string_value();
+    r.summary = file_of(job, "summary");
+    r.result = file_of(job, "result");
+    if (!r.job_id.empty()) out.push_back(std::move(r));
+  }
+  return out;
+}
+
+}  // namespace granflow::client

@@ -1,0 +1,223 @@
+// The summary of a result file (granflow/summary.hpp), on the HDF5 C API.
+#include "granflow/summary.hpp"
+
+#include <hdf5.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "hdf5_util.hpp"
+
+namespace granflow {
+namespace {
+
+using hdf5::Handle;
+
+constexpr unsigned kDeflateLevel = 6;
+
+class Copier {
+ public:
+  Copier(std::string source, std::string target) : source_(std::move(source)), target_(std::move(target)) {}
+
+  void run() {
+    const hdf5::QuietErrors quiet;
+    in_ = Handle{check(H5Fopen(source_.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), "open", ""), H5Fclose};
+    // The result's format (1.8, superblock v2), so readers of one read the other.
+    Handle fapl{check(H5Pcreate(H5P_FILE_ACCESS), "create a file access list for", ""), H5Pclose};
+    check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_V18), "set the format of", "");
+    const Handle fcpl = no_times(H5P_FILE_CREATE, "");  // the root group's
+    out_ = Handle{check(H5Fcreate(target_.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()),
+                        "create", ""),
+                  H5Fclose};
+    copy_attributes(in_.get(), out_.get(), "/");
+    set_summary_attribute();
+    check(H5Ovisit2(in_.get(), H5_INDEX_NAME, H5_ITER_INC, &Copier::visit, this, H5O_INFO_BASIC),
+          "walk", "");
+    if (!error_.empty()) throw std::runtime_error(error_);
+    check(H5Fflush(out_.get(), H5F_SCOPE_GLOBAL), "flush", "");
+    out_.reset();
+    in_.reset();
+  }
+
+ private:
+  // Keeps the first error: H5Ovisit's callback must not throw through HDF5.
+  static herr_t visit(hid_t, const char* name, const H5O_info_t* info, void* self) {
+    auto* c = static_cast<Copier*>(self);
+    try {
+      const std::string path = name;
+      if (path == "." || path == "particles" || path.starts_with("particles/")) return 0;
+      if (info->type == H5O_TYPE_GROUP) c->copy_group(path);
+      else if (info->type == H5O_TYPE_DATASET) c->copy_dataset(path);
+      else c->copy_object(path);  // named datatypes: as they are
+      return 0;
+    } catch (const std::exception& e) {
+      c->error_ = e.what();
+      return -1;
+    }
+  }
+
+  [[noreturn]] void fail(const std::string& operation, const std::string& object) const {
+    const std::string reason = hdf5::hdf5_reason();
+    throw std::runtime_error("summary of " + source_ + " into " + target_ + ": cannot " +
+                             operation + (object.empty() ? " the file" : " /" + object) + ": " +
+                             reason);
+  }
+  hid_t check(hid_t id, const std::string& operation, const std::string& object) const {
+    if (id < 0) fail(operation, object);
+    return id;
+  }
+  // herr_t and hid_t are distinct types (int and int64_t): one overload each.
+  void check(herr_t rc, const std::string& operation, const std::string& object) const {
+    if (rc < 0) fail(operation, object);
+  }
+
+  // Object creation without modification times: the same file each time.
+  Handle no_times(hid_t cls, const std::string& object) const {
+    Handle p{check(H5Pcreate(cls), "create a property list for", object), H5Pclose};
+    check(H5Pset_obj_track_times(p.get(), false), "switch off times for", object);
+    return p;
+  }
+
+  void copy_group(const std::string& path) {
+    const Handle gcpl = no_times(H5P_GROUP_CREATE, path);
+    Handle from{check(H5Gopen2(in_.get(), path.c_str(), H5P_DEFAULT), "open group", path), H5Gclose};
+    Handle to{check(H5Gcreate2(out_.get(), path.c_str(), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT),
+                    "create group", path),
+              H5Gclose};
+    copy_attributes(from.get(), to.get(), path);
+  }
+
+  // Named datatypes and datasets that are not chunked (scalars such as the
+  // scene's JSON, small fixed arrays): H5Ocopy, attributes included.
+  void copy_object(const std::string& path) {
+    check(H5Ocopy(in_.get(), path.c_str(), out_.get(), path.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+          "copy", path);
+  }
+
+  // A chunked dataset (every per-frame and per-row one) is read whole and
+  // written with the same type, shape, maximum shape and chunks, through the
+  // shuffle and deflate filters. The largest of a summary is a field's frames,
+  // ~1 MB for the paper's grid and 120 frames.
+  void copy_dataset(const std::string& path) {
+    Handle from{check(H5Dopen2(in_.get(), path.c_str(), H5P_DEFAULT), "open dataset", path),
+                H5Dclose};
+    Handle dcpl_in{check(H5Dget_create_plist(from.get()), "read the layout of", path), H5Pclose};
+    if (H5Pget_layout(dcpl_in.get()) != H5D_CHUNKED) return copy_object(path);
+    Handle type{check(H5Dget_type(from.get()), "read the type of", path), H5Tclose};
+    if (H5Tdetect_class(type.get(), H5T_VLEN) > 0 || H5Tis_variable_str(type.get()) > 0)
+      return copy_object(path);
+    Handle space{check(H5Dget_space(from.get()), "read the shape of", path), H5Sclose};
+    const int rank = H5Sget_simple_extent_ndims(space.get());
+    if (rank < 1) fail("read the rank of", path);
+    std::vector<hsize_t> dims(static_cast<std::size_t>(rank)), max(dims.size()), chunk(dims.size());
+    check(H5Sget_simple_extent_dims(space.get(), dims.data(), max.data()), "read the shape of", path);
+    check(H5Pget_chunk(dcpl_in.get(), rank, chunk.data()), "read the chunks of", path);
+
+    const Handle dcpl = no_times(H5P_DATASET_CREATE, path);
+    check(H5Pset_chunk(dcpl.get(), rank, chunk.data()), "set the chunks of", path);
+    check(H5Pset_shuffle(dcpl.get()), "set the shuffle filter of", path);
+    check(H5Pset_deflate(dcpl.get(), kDeflateLevel), "set the deflate filter of", path);
+    Handle to_space{check(H5Screate_simple(rank, dims.data(), max.data()), "make the shape of", path),
+                    H5Sclose};
+    Handle to{check(H5Dcreate2(out_.get(), path.c_str(), type.get(), to_space.get(), H5P_DEFAULT,
+                               dcpl.get(), H5P_DEFAULT),
+                    "create dataset", path),
+              H5Dclose};
+    const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+    if (n < 0) fail("count the elements of", path);
+    if (n > 0) {
+      std::vector<unsigned char> buf(static_cast<std::size_t>(n) * H5Tget_size(type.get()));
+      check(H5Dread(from.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "read", path);
+      check(H5Dwrite(to.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "write", path);
+    }
+    copy_attributes(from.get(), to.get(), path);
+  }
+
+  struct AttributeCopy {
+    Copier* copier;
+    hid_t to;
+    const std::string* path;
+    std::string error;
+  };
+
+  void copy_attributes(hid_t from, hid_t to, const std::string& path) {
+    AttributeCopy copy{this, to, &path, {}};
+    hsize_t index = 0;
+    const herr_t rc = H5Aiterate2(
+        from, H5_INDEX_NAME, H5_ITER_INC, &index,
+        [](hid_t object, const char* name, const H5A_info_t*, void* data) -> herr_t {
+          auto* a = static_cast<AttributeCopy*>(data);
+          try {
+            a->copier->copy_attribute(object, a->to, name, *a->path);
+            return 0;
+          } catch (const std::exception& e) {
+            a->error = e.what();
+            return -1;
+          }
+        },
+        &copy);
+    if (!copy.error.empty()) throw std::runtime_error(copy.error);
+    check(rc, "copy the attributes of", path == "/" ? "" : path);
+  }
+
+  // Fixed-size types are copied as bytes; variable-length ones (none in a
+  // result today) through HDF5's own buffers, reclaimed after.
+  void copy_attribute(hid_t from, hid_t to, const char* name, const std::string& path) {
+    const std::string where = (path == "/" ? "" : path) + "@" + name;
+    Handle attr{check(H5Aopen(from, name, H5P_DEFAULT), "open attribute", where), H5Aclose};
+    Handle type{check(H5Aget_type(attr.get()), "read the type of", where), H5Tclose};
+    Handle space{check(H5Aget_space(attr.get()), "read the shape of", where), H5Sclose};
+    Handle copy{check(H5Acreate2(to, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT),
+                      "create attribute", where),
+                H5Aclose};
+    const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+    if (n < 0) fail("count the elements of", where);
+    std::vector<unsigned char> buf(static_cast<std::size_t>(n) * H5Tget_size(type.get()) + 1);
+    check(H5Aread(attr.get(), type.get(), buf.data()), "read", where);
+    const herr_t written = H5Awrite(copy.get(), type.get(), buf.data());
+    if (H5Tdetect_class(type.get(), H5T_VLEN) > 0 || H5Tis_variable_str(type.get()) > 0)
+      H5Dvlen_reclaim(type.get(), space.get(), H5P_DEFAULT, buf.data());
+    check(written, "write", where);
+  }
+
+  void set_summary_attribute() {
+    static constexpr char kText[] = "result file without /particles";
+    Handle type{check(H5Tcopy(H5T_C_S1), "make a string type for", ""), H5Tclose};
+    check(H5Tset_size(type.get(), sizeof kText), "size a string type for", "");
+    Handle space{check(H5Screate(H5S_SCALAR), "make a scalar for", ""), H5Sclose};
+    Handle attr{check(H5Acreate2(out_.get(), "summary_of", type.get(), space.get(), H5P_DEFAULT,
+                                 H5P_DEFAULT),
+                      "create attribute summary_of on", ""),
+                H5Aclose};
+    check(H5Awrite(attr.get(), type.get(), kText), "write attribute summary_of on", "");
+  }
+
+  std::string source_, target_;
+  Handle in_, out_;
+  std::string error_;  // the first failure inside H5Ovisit's callback
+};
+
+}  // namespace
+
+void write_summary(const std::string& result, const std::string& summary) {
+  const std::string tmp = summary + ".tmp";
+  try {
+    Copier(result, tmp).run();
+  } catch (...) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw;
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, summary, ec);
+  if (ec) {
+    std::filesystem::remove(tmp, ec);
+    throw std::runtime_error("summary of " + result + ": cannot rename " + tmp + " to " + summary +
+                             ": " + ec.message());
+  }
+}
+
+}  // namespace granflow
