@@ -80,6 +80,15 @@ set_tests_properties(${granflow_pv_tests} PROPERTIES
                      FIXTURES_REQUIRED sample_output ENVIRONMENT "QT_QPA_PLATFORM=offscreen"
                      SKIP_RETURN_CODE 77 TIMEOUT 120)
 
+# granflow-engine summary (the result without its particle frames, what a
+# study fetches) of the sample: every other object, attribute and value as in
+# the sample, the same bytes each time.
+add_test(NAME summary_of_sample
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/summary_check.py
+                 $<TARGET_FILE:granflow-engine> ${granflow_sample_dir}/sample.h5
+                 ${granflow_sample_dir}/summary)
+set_tests_properties(summary_of_sample PROPERTIES FIXTURES_REQUIRED sample_output TIMEOUT 60)
+
 # scripts/figures.py on the two sample files: every panel drawn into PNGs.
 add_test(NAME figures_from_sample
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/figures_check.py

@@ -18,6 +18,14 @@ using hdf5::Handle;
 
 constexpr unsigned kDeflateLevel = 6;
 
+// Everything but the grains' data: of /particles only the groups down to the
+// simulation box, which H5MD keeps there and readers need for the geometry.
+bool kept(const std::string& path) {
+  if (!path.starts_with("particles")) return true;
+  return path == "particles" || path == "particles/all" || path == "particles/all/box" ||
+         path.starts_with("particles/all/box/");
+}
+
 class Copier {
  public:
   Copier(std::string source, std::string target) : source_(std::move(source)), target_(std::move(target)) {}
@@ -48,7 +56,7 @@ class Copier {
     auto* c = static_cast<Copier*>(self);
     try {
       const std::string path = name;
-      if (path == "." || path == "particles" || path.starts_with("particles/")) return 0;
+      if (path == "." || !kept(path)) return 0;
       if (info->type == H5O_TYPE_GROUP) c->copy_group(path);
       else if (info->type == H5O_TYPE_DATASET) c->copy_dataset(path);
       else c->copy_object(path);  // named datatypes: as they are
@@ -184,7 +192,7 @@ class Copier {
   }
 
   void set_summary_attribute() {
-    static constexpr char kText[] = "result file without /particles";
+    static constexpr char kText[] = "result file without the grains' data (/particles/all but its box)";
     Handle type{check(H5Tcopy(H5T_C_S1), "make a string type for", ""), H5Tclose};
     check(H5Tset_size(type.get(), sizeof kText), "size a string type for", "");
     Handle space{check(H5Screate(H5S_SCALAR), "make a scalar for", ""), H5Sclose};
