@@ -100,6 +100,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -169,9 +170,10 @@ Observables observe(const Simulation& sim, const ChannelProtocol* channel) {
     out.emplace_back("discharged_grains", static_cast<double>(channel->discharged()));
     out.emplace_back("discharged_mass", channel->discharged_mass());
     out.emplace_back("bed_height", h);
-    // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the surface.
-    out.emplace_back("bulk_solids_fraction",
-                     h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0) : 0.0);
+    // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the
+    // surface; NaN for a bed too shallow to have that slab 2 d_p thick.
+    out.emplace_back("bulk_solids_fraction", h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0)
+                                                      : std::numeric_limits<double>::quiet_NaN());
   }
   return out;
 }

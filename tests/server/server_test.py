@@ -7,7 +7,7 @@ Each scenario starts its own server (port 0, its own data directory under
 DIR/SCENARIO), drives it with the `granflow` client as a user's script would
 (exit codes and output), and checks the result files with h5py. Scenarios:
 submit_watch_fetch, watchers, cancel, errors, kill_restart, engine_crash,
-run_gone_bad, sigterm_resume.
+run_gone_bad, sigterm_resume, suggest_dt, study.
 """
 import argparse
 import json
@@ -101,6 +101,8 @@ class Server:
 class Test:
     def __init__(self, args):
         self.server_bin, self.client_bin = args.server, args.client
+        self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
+                                         "scripts", "study.py")
         self.dir = os.path.join(args.workdir, args.scenario)
         shutil.rmtree(self.dir, ignore_errors=True)
         os.makedirs(self.dir)
@@ -485,8 +487,100 @@ def suggest_dt(t):
           "guard; bad accuracy, unknown quantity and bad scene refused with the field")
 
 
+def study(t):
+    """A study of two tiny channels through the real server and client: the
+    server killed (kill -9) while the study's second job runs, the study
+    submitted again after each restart, no duplicate job; watched to the
+    end, fetched (summaries), fetched again (kept), and the report built from
+    what was fetched by scripts/study.py."""
+    a = json.loads(json.dumps(QUICK))
+    a["name"] = "tiny-a"
+    b = long_scene(30.0)
+    b["name"] = "tiny-b"
+    paths = [t.scene_file("tiny-a.json", a), t.scene_file("tiny-b.json", b)]
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data, "--checkpoint-interval", "2")
+
+    def submit(server, *scenes, expect=0):
+        args = ["study", "submit", "tiny", "--average-window", "0.5"]
+        for p in scenes:
+            args += ["--scene", p]
+        return t.client(server, *args, expect=expect)[0]
+
+    def jobs(server):
+        out, _ = t.client(server, "list", "--all")
+        return [line.split()[0] for line in out.splitlines()[1:] if "study tiny:" in line]
+
+    # As if the first submit had been cut short after its first job.
+    out = submit(s, paths[0])
+    check("tiny-a seed 3: " in out and "(submitted)" in out, f"first submit: {out}")
+    out = submit(s, *paths)
+    check(out.count("(already submitted)") == 1 and out.count("(submitted)") == 1,
+          f"second submit should add tiny-b only: {out}")
+    ids = jobs(s)
+    check(len(ids) == 2, f"jobs after two submits: {ids}")
+    job_b = [line.split()[3] for line in out.splitlines() if line.startswith("tiny-b")][0]
+    ckpt = os.path.join(data, "jobs", job_b, "checkpoint.bin")
+    t.wait_state(s, job_b, {"RUNNING"}, timeout=120,
+                 also=lambda j: os.path.exists(ckpt) and j.get("progress", {}).get("phase") == "flow"
+                 and float(j["progress"].get("time", 0)) > 4)
+    s.stop(signal.SIGKILL)
+
+    s = Server(t, data, "--checkpoint-interval", "2")
+    out = submit(s, *paths)
+    check(out.count("(already submitted)") == 2, f"submit after the kill: {out}")
+    # Other settings under the same study name are refused, naming the study.
+    _, err = t.client(s, "study", "submit", "tiny", "--scene", paths[0], "--average-window", "0.7",
+                      expect=5)
+    check("request_id:" in err and "study 'tiny' was submitted before with other settings" in err,
+          f"changed settings: {err}")
+    check(sorted(jobs(s)) == sorted(ids), f"jobs after the restart: {jobs(s)}, before {ids}")
+
+    out, _ = t.client(s, "study", "watch", "tiny", timeout=300)
+    check("study tiny: 2 of 2 succeeded" in out, f"watch: {out[-500:]}")
+    check(int(t.job(s, job_b).get("attempts", 0)) == 2, "tiny-b did not resume after the kill")
+    status, _ = t.client(s, "study", "status", "tiny")
+    check(status.count("SUCCEEDED") == 2, f"status: {status}")
+
+    fetched = os.path.join(t.dir, "fetched")
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched)
+    manifest = json.load(open(os.path.join(fetched, "study.json")))
+    check(len(manifest["jobs"]) == 2 and all(j["summary"] for j in manifest["jobs"]),
+          f"study.json: {manifest}")
+    for j in manifest["jobs"]:
+        with h5py.File(os.path.join(fetched, j["summary"]["name"]), "r") as f:
+            check("fields" in f and "fields_average" in f and "observables" in f,
+                  f"{j['summary']['name']}: not a summary")
+            check("particles/all/position" not in f, f"{j['summary']['name']} holds particle frames")
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched)
+    check(out.count(": kept (") == 2, f"second fetch should keep both: {out}")
+    # A damaged local copy is fetched again.
+    damaged = os.path.join(fetched, manifest["jobs"][0]["summary"]["name"])
+    with open(damaged, "r+b") as f:
+        f.seek(100)
+        f.write(b"\0" * 8)
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched)
+    check(out.count(": kept (") == 1, f"a damaged summary should be fetched again: {out}")
+    s.stop()
+
+    report = subprocess.run([sys.executable, t.study_script, fetched, "--steady-from", "0"],
+                            capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, MPLBACKEND="Agg"))
+    check(report.returncode == 0, f"study.py exited {report.returncode}: {report.stderr[-3000:]}")
+    for name in ("nl_maps", "streamlines", "velocity_profiles", "shear_temperature",
+                 "temperature_midplane", "exit_difference", "free_surface_angle", "discharge"):
+        path = os.path.join(fetched, "figures", name + ".png")
+        check(os.path.getsize(path) > 5000, f"{path} missing or empty")
+    table = open(os.path.join(fetched, "table.md")).read()
+    check("| flowing solids fraction (tiny-a)" in table and "tiny-b" in table, f"table: {table}")
+    metrics = json.load(open(os.path.join(fetched, "metrics.json")))
+    check(sorted(m["key"] for m in metrics) == ["tiny-a", "tiny-b"], f"metrics: {metrics}")
+    print(f"study: 2 jobs, submitted 3 times around a kill -9 (no duplicate), watched, fetched "
+          f"and reported ({len(table.splitlines())} table lines)")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
-                                      engine_crash, run_gone_bad, sigterm_resume, suggest_dt)}
+                                      engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study)}
 
 
 def main():
