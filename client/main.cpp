@@ -564,7 +564,6 @@ int study_submit(Invocation& inv) {
   Connection connection(inv.global);
   std::set<std::string> there;
   for (const StudyJob& j : find_study(connection, plan.name)) there.insert(j.job.request_id());
-  std::vector<StudyJob> jobs;
   for (const v1::SubmitJobRequest& r : requests) {
     v1::Job job;
     try {
@@ -582,9 +581,9 @@ int study_submit(Invocation& inv) {
     std::printf("%s seed %llu: %s %s (%s)\n", m->key.c_str(), static_cast<unsigned long long>(m->seed),
                 job.id().c_str(), v1::JobState_Name(job.state()).c_str(),
                 there.count(r.request_id()) ? "already submitted" : "submitted");
-    jobs.push_back({*m, job});
   }
-  std::printf("%s\n", study_summary(plan.name, jobs).c_str());
+  // The whole study, not only this submit's jobs (a study can grow by seeds).
+  std::printf("%s\n", study_summary(plan.name, find_study(connection, plan.name)).c_str());
   return kExitOk;
 }
 
