@@ -19,7 +19,7 @@ add_library(granflow_engine
   src/measure/fields.cpp
   src/measure/free_surface.cpp
   src/xdmf.cpp
-  src/summary.cpp
+  src/h5_copy.cpp
 )
 target_include_directories(granflow_engine PUBLIC include)
 target_link_libraries(granflow_engine

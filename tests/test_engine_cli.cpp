@@ -1,6 +1,7 @@
 // granflow-engine run as the server runs it, a child process: the report
 // stream on --report-fd, checkpoints, a run killed by SIGKILL and resumed
-// (its file must equal, dataset for dataset, that of a run never killed),
+// (its file must equal, dataset for dataset and byte for byte, that of a run
+// never killed),
 // SIGTERM (exit 75 and a resumable checkpoint), a reader that goes away
 // (EPIPE), and checkpoints that must be refused.
 #include <fcntl.h>
@@ -19,6 +20,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -175,6 +177,13 @@ void expect_same_file(const std::string& a, const std::string& b) {
   std::string list;
   for (std::size_t k = 0; k < diff.size() && k < 10; ++k) list += "\n  " + diff[k];
   EXPECT_TRUE(diff.empty()) << diff.size() << " datasets or attributes differ:" << list;
+  // And the bytes: a run's file is rewritten object by object when it ends
+  // (granflow/h5_copy.hpp), so the same content is the same file.
+  auto bytes = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  };
+  EXPECT_TRUE(bytes(a) == bytes(b)) << a << " and " << b << " hold the same data in other bytes";
 }
 
 // The run the others are compared with: never stopped, checkpoints every 0.25.

@@ -6,7 +6,7 @@
 //   granflow-engine check SCENE.json       validate, print grains and time scales
 //   granflow-engine summary RESULT.h5 -o SUMMARY.h5
 //                                          the result without its particle frames
-//                                          (granflow/summary.hpp; the server's
+//                                          (granflow/h5_copy.hpp; the server's
 //                                          FetchResult file "summary")
 //   granflow-engine preset NAME [--depth B] [--duration T]   print the preset's scene JSON
 //   granflow-engine presets                list the presets
@@ -117,7 +117,7 @@
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/state_io.hpp"
-#include "granflow/summary.hpp"
+#include "granflow/h5_copy.hpp"
 #include "granflow/v1/scene.pb.h"
 #include "report.hpp"
 
@@ -825,9 +825,16 @@ class Run {
         "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
         "integrate {:.2f}",
         step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+    const std::string xdmf = out_->xdmf_path(), xdmf_average = out_->xdmf_average_path();
+    const bool averages = out_->average_windows() > 0;
+    // Closed, then written again object by object, so that the file is a
+    // function of its content: a resumed run (whose file was cut back and
+    // written on) ends with the same bytes as a run never stopped.
+    out_.reset();
+    rewrite_canonical(options_.out_path);
     std::printf("output: %s\n", options_.out_path.c_str());
-    std::printf("xdmf: %s\n", out_->xdmf_path().c_str());
-    if (out_->average_windows() > 0) std::printf("xdmf: %s\n", out_->xdmf_average_path().c_str());
+    std::printf("xdmf: %s\n", xdmf.c_str());
+    if (averages) std::printf("xdmf: %s\n", xdmf_average.c_str());
     std::fflush(stdout);
     finish_report(true, "", false);
   }

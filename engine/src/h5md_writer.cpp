@@ -154,9 +154,20 @@ struct H5mdWriter::Impl {
     if (rc < 0) fail(operation, object, leaf);
   }
 
+  // Creation properties of class `cls` (file, group, dataset) without object
+  // modification times, which HDF5 stores by default: without them a file is a
+  // function of its content, and two runs that write the same data write the
+  // same bytes.
+  Handle untimed(hid_t cls, std::string_view object) const {
+    Handle p{check_id(H5Pcreate(cls), "create property list for", object), H5Pclose};
+    check(H5Pset_obj_track_times(p.get(), false), "switch off object times for", object);
+    return p;
+  }
+
   Handle group(hid_t parent, const std::string& parent_path, const std::string& name) const {
     const std::string full = parent_path + "/" + name;
-    return {check_id(H5Gcreate2(parent, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+    const Handle gcpl = untimed(H5P_GROUP_CREATE, full);
+    return {check_id(H5Gcreate2(parent, name.c_str(), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT),
                      "create group", full),
             H5Gclose};
   }
@@ -213,8 +224,7 @@ struct H5mdWriter::Impl {
     }
     Handle space{check_id(H5Screate_simple(rank, dims, maxdims), "create dataspace for", full),
                  H5Sclose};
-    Handle dcpl{check_id(H5Pcreate(H5P_DATASET_CREATE), "create property list for", full),
-                H5Pclose};
+    const Handle dcpl = untimed(H5P_DATASET_CREATE, full);
     check(H5Pset_chunk(dcpl.get(), rank, chunk), "set chunking of", full);
     return {check_id(H5Dcreate2(group, name, file_type, space.get(), H5P_DEFAULT, dcpl.get(),
                                 H5P_DEFAULT),
@@ -351,8 +361,9 @@ struct H5mdWriter::Impl {
     const std::string full = std::string("/particles/all/") + name;
     Handle space{check_id(H5Screate_simple(1, &n, nullptr), "create dataspace for", full),
                  H5Sclose};
+    const Handle dcpl = untimed(H5P_DATASET_CREATE, full);
     Handle ds{check_id(H5Dcreate2(particles.get(), name, file_type, space.get(), H5P_DEFAULT,
-                                  H5P_DEFAULT, H5P_DEFAULT),
+                                  dcpl.get(), H5P_DEFAULT),
                        "create dataset", full),
               H5Dclose};
     if (n > 0) check(H5Dwrite(ds.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "write",
@@ -458,7 +469,8 @@ Handle H5mdWriter::Impl::file_access() const {
 
 void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_json) {
   const Handle fapl = file_access();
-  file = Handle{check_id(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()),
+  const Handle fcpl = untimed(H5P_FILE_CREATE, "");  // the root group's
+  file = Handle{check_id(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()),
                          "create file", ""),
                 H5Fclose};
   const hid_t f = file.get();
@@ -493,8 +505,9 @@ void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_jso
     const std::string full = box_path + "/edges";
     Handle space{check_id(H5Screate_simple(1, &three, nullptr), "create dataspace for", full),
                  H5Sclose};
+    const Handle dcpl = untimed(H5P_DATASET_CREATE, full);
     Handle ds{check_id(H5Dcreate2(box_group.get(), "edges", H5T_IEEE_F64LE, space.get(),
-                                  H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+                                  H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
                        "create dataset", full),
               H5Dclose};
     check(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, edges.data()),
@@ -509,8 +522,9 @@ void H5mdWriter::Impl::write_header(const Box& box, const std::string& scene_jso
     check(H5Tset_size(t.get(), H5T_VARIABLE), "size string type for", full);
     check(H5Tset_cset(t.get(), H5T_CSET_UTF8), "set character set for", full);
     Handle space{check_id(H5Screate(H5S_SCALAR), "create dataspace for", full), H5Sclose};
+    const Handle dcpl = untimed(H5P_DATASET_CREATE, full);
     Handle ds{check_id(H5Dcreate2(parameters.get(), "scene", t.get(), space.get(), H5P_DEFAULT,
-                                  H5P_DEFAULT, H5P_DEFAULT),
+                                  dcpl.get(), H5P_DEFAULT),
                        "create dataset", full),
               H5Dclose};
     const char* text = scene_json.c_str();

@@ -10,6 +10,7 @@ submit_watch_fetch, watchers, cancel, errors, kill_restart, engine_crash,
 run_gone_bad, sigterm_resume, suggest_dt, study.
 """
 import argparse
+import hashlib
 import json
 import os
 import shutil
@@ -319,19 +320,25 @@ def errors(t):
           "retried submit -> same job")
 
 
-def run_to_end(t, data_dir, scene_path, name):
-    s = Server(t, data_dir, "--checkpoint-interval", "5")
-    job = t.submit(s, scene_path)
-    t.watch_events(s, job)
-    out = os.path.join(t.dir, name)
-    t.client(s, "fetch", job, "-o", out)
-    s.stop()
+def file_digests(server, t, job, stem):
+    """SHA-256 of a job's result and its two sidecars, fetched as STEM.*"""
+    out = {}
+    for kind, suffix in (("h5", ".h5"), ("xdmf", ".xdmf"), ("average.xdmf", ".average.xdmf")):
+        path = os.path.join(t.dir, stem + suffix)
+        t.client(server, "fetch", job, "-o", path, "--file", kind)
+        with open(path, "rb") as f:
+            out[kind] = hashlib.sha256(f.read()).hexdigest()
     return out
 
 
 def kill_restart(t):
     scene = t.scene_file("long.json", long_scene(60.0))
-    reference = run_to_end(t, os.path.join(t.dir, "reference"), scene, "reference.h5")
+    ref_server = Server(t, os.path.join(t.dir, "reference"), "--checkpoint-interval", "5")
+    ref_job = t.submit(ref_server, scene)
+    t.watch_events(ref_server, ref_job)
+    ref_digests = file_digests(ref_server, t, ref_job, "reference")
+    ref_server.stop()
+    reference = os.path.join(t.dir, "reference.h5")
     data = os.path.join(t.dir, "data")
     s = Server(t, data, "--checkpoint-interval", "5")
     job = t.submit(s, scene)
@@ -351,8 +358,8 @@ def kill_restart(t):
     check(events[-1]["state"].lower() == "succeeded", f"resumed job ended {events[-1]['line']}")
     j = t.job(s, job)
     check(int(j.get("attempts", 0)) == 2, f"attempts {j.get('attempts')}, expected 2")
+    digests = file_digests(s, t, job, "resumed")
     out = os.path.join(t.dir, "resumed.h5")
-    t.client(s, "fetch", job, "-o", out)
     s.stop()
     ref, res = h5_datasets(reference), h5_datasets(out)
     # Exact: the checkpoint holds the whole state and is taken at a neighbour
@@ -369,8 +376,13 @@ def kill_restart(t):
         else:
             check(np.array_equal(a, b), f"{name}: differs")
         compared += 1
+    # The files themselves: no object times in them, so the same data are the same bytes.
+    for kind in ref_digests:
+        check(digests[kind] == ref_digests[kind],
+              f"{kind}: SHA-256 {digests[kind]} after the kill, {ref_digests[kind]} without")
     print(f"kill_restart: job {job} killed with the server (kill -9) in the flow, resumed "
-          f"(attempt 2), {compared} datasets identical to the uninterrupted run")
+          f"(attempt 2), {compared} datasets identical to the uninterrupted run, and the files "
+          f"too (SHA-256 of result.h5 and both sidecars)")
 
 
 def engine_crash(t):
