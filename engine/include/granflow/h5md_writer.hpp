@@ -126,7 +126,10 @@
 // The grid of the binned fields and the observables' order are taken from the
 // first write after reopening, checked against the file. HDF5 does not give
 // the space of deleted or truncated data back: a file cut back and written
-// again may be larger than one written straight through, with the same data.
+// again may be larger than one written straight through, with the same data,
+// until rewrite_canonical (h5_copy.hpp; the engine's run does it at the end)
+// writes it again object by object. No object carries a modification time
+// (H5Pset_obj_track_times off), so a file is a function of what was written.
 //
 // Not thread-safe (neither is serial HDF5): one writer, one thread at a time.
 #pragma once
