@@ -47,7 +47,6 @@ import figures as fig_lib  # noqa: E402  (scripts/figures.py: the per-run readin
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
 try:
     from scipy.stats import t as student_t
@@ -364,6 +363,47 @@ def escape_shares(case, t_from=3.0):
     return out
 
 
+ESCAPE_BANDS = ((-math.inf, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, math.inf))
+
+
+def escape_bands(case, t_from=3.0):
+    """Per species and band of the escape's height above the surface line at
+    the edge (y - surface): the count, the median outward |u_x| and the
+    fraction faster than sqrt(g d / 2), both edges, after t_from. Grains that
+    cross the stream's edge just above the bed are mostly thrown out where the
+    stream lands; those crossing higher up leave the falling stream itself."""
+    f = case.run.file
+    if "escapes" not in f or f["escapes/vx"].shape[0] == 0:
+        return None
+    g = f["escapes"]
+    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
+    species, edge = g["species"][()], g["edge"][()]
+    crit = g.attrs["critical_speeds"]
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    outward = np.where(edge == 0, -vx, vx)
+    height = y - surface
+    out = []
+    for k, name in enumerate(names):
+        for lo, hi in ESCAPE_BANDS:
+            rows = (t >= t_from) & (species == k) & (height >= lo) & (height < hi) & np.isfinite(vx)
+            v = outward[rows]
+            p = float(np.mean(v > crit[k])) if v.size else math.nan
+            half = 1.96 * math.sqrt(max(p * (1 - p), 1.0 / v.size) / v.size) if v.size else math.nan
+            out.append({"species": name, "critical": float(crit[k]), "band": (lo, hi), "n": int(v.size),
+                        "median": float(np.median(v)) if v.size else math.nan,
+                        "faster": Value(p, half, int(v.size))})
+    return out
+
+
+def whole_bed_fraction(case, w):
+    """Grain volume over the volume of the region the material occupies: the
+    window's mean solids fraction over every bin whose centre lies below the
+    bed's surface (bed_height), stagnant zones and the surface layer included."""
+    h = bed_top(case)
+    phi = case.field("solids_fraction", w)[case.rows(0, h), :]
+    return float(np.nanmean(phi)) if phi.size else math.nan
+
+
 def exit_plateau(case):
     """The fit b (1 - e^{-at}) stored with the file (b, a with 95% limits),
     and the steady windows' mean of (n_l - n_s) in the exit region."""
@@ -403,6 +443,7 @@ def measure(case):
     y0, y1 = bulk_rows(case)
     m = {}
     m["solids_fraction"] = case.observable_per_window("bulk_solids_fraction")
+    m["solids_fraction_bed"] = case.per_window(lambda w: whole_bed_fraction(case, w))
     m["discharge_rate"] = case.per_window(lambda w: discharge_rate(case, w))
     m["nl_wall"] = case.per_window(lambda w: column_fraction_large(case, w, wall, y0, y1))
     m["nl_band"] = case.per_window(lambda w: column_fraction_large(case, w, band, y0, y1))
@@ -425,6 +466,7 @@ def measure(case):
     m["theta"] = theta(case)
     m["fit"], m["exit_steady"] = exit_plateau(case)
     m["escapes"] = escape_shares(case)
+    m["escape_bands"] = escape_bands(case)
     if case.inserts:
         m["heap"] = [heap_above(case, x) for x, _, _ in case.inserts]
     return m
@@ -467,12 +509,14 @@ def build_table(cases, metrics):
 
     # Section 3: the flow.
     for c in cases:
-        v = metrics[c]["solids_fraction"]
-        row(f"flowing solids fraction ({c.label()})", "~0.59", v.text(),
-            verdict_within(v, 0.59, 0.01), "|phi - 0.59| <= 0.01 + CI")
+        v, bed = metrics[c]["solids_fraction"], metrics[c]["solids_fraction_bed"]
+        row(f"flowing solids fraction ({c.label()})", "~0.59",
+            f"{v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface); "
+            f"{bed.text()} (the whole bed up to its surface)",
+            verdict_within(v, 0.59, 0.01), "bulk: |phi - 0.59| <= 0.01 + CI")
     if base is not None:
         b = metrics[base]["discharge_rate"]
-        row("discharge rate, no insert [m_p g^1/2 d_p^-1/2... per unit time, reduced]",
+        row("discharge rate, no insert [rho_p d_p^3 per (d_p/g)^1/2]",
             "not given", b.text(), "not measurable",
             "the paper gives no rate; reference for the rows below")
         for c in cases:
@@ -535,6 +579,27 @@ def build_table(cases, metrics):
                     row(f"large grains in edge-rolling regime 2, 0.16 < u < 0.71 ({ref.label()}, left edge)",
                         "~60%", f"{100 * e['regime2'].value:.1f}% ± {100 * e['regime2'].half:.1f}",
                         verdict_within(e["regime2"], 0.6, 0.10), "within 10 points of 60%")
+        bands = m.get("escape_bands") or []
+        for species in sorted({e["species"] for e in bands}):
+            rows_ = [e for e in bands if e["species"] == species]
+            crit = rows_[0]["critical"]
+            small = crit < 0.6
+            target = (0.5, 0.10) if small else (0.0, 0.05)
+
+            def band(e):
+                lo, hi = e["band"]
+                return f"< {hi:g}" if not math.isfinite(lo) else f">= {lo:g}" if not math.isfinite(hi) \
+                    else f"{lo:g}-{hi:g}"
+            text = "; ".join(f"{band(e)}: {100 * e['faster'].value:.0f}% of {e['n']} (median {e['median']:.2f})"
+                             for e in rows_ if e["n"])
+            top = rows_[-1]
+            row(f"{species} grains faster than {crit:.2f}, by the crossing's height above the surface "
+                f"[d_p] ({ref.label()}, both edges)", "~50%" if small else "negligible",
+                text or "no escapes",
+                verdict_within(top["faster"], *target) if top["n"] else "not measurable",
+                f"the highest band (leaving the falling stream, not thrown out where it lands): "
+                f"{100 * top['faster'].value:.0f}% ± {100 * top['faster'].half:.0f} within "
+                f"{100 * target[1]:.0f} points of {100 * target[0]:.0f}%" if top["n"] else "")
         th = m["theta"]
         row(f"free-surface angle ({ref.label()})", "~12 deg", f"{th.text()} deg",
             verdict_within(th, 12.0, 2.0), "|theta - 12| <= 2 deg + CI")
@@ -681,30 +746,36 @@ def velocity_profiles(cases, out, written):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("y / d_p")
         ax.axhline(0, color="grey", lw=0.5)
-        ax.legend(fontsize=6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
     axes[0].set_ylabel("steady mean velocity / (g d_p)^(1/2)")
     fig_lib.save(fig, out, "velocity_profiles.png", written)
 
 
+def shared_limits(arrays, low=2, high=98):
+    """Colour limits shared by the cases: percentiles of every finite value."""
+    v = np.concatenate([a[np.isfinite(a)].ravel() for a in arrays] or [np.array([0.0, 1.0])])
+    return (float(np.percentile(v, low)), float(np.percentile(v, high))) if v.size else (0.0, 1.0)
+
+
 def shear_temperature(cases, out, written):
+    """The paper's figure 6: log10 of the shear rate (of the mean flow), of T
+    and of T_y - T_x (bins where T_y <= T_x left blank), each with limits
+    shared by the cases."""
+    rows = [("shear_rate_of_mean", "log10 shear rate", "viridis"),
+            ("T", "log10 T", "inferno"),
+            ("Ty_minus_Tx", "log10 (T_y - T_x), blank where <= 0", "cividis")]
     fig, axes = plt.subplots(3, len(cases), figsize=(2.6 * len(cases), 9.5), squeeze=False,
                              layout="constrained")
-    for k, c in enumerate(cases):
-        w = c.steady[-1]
-        diff = c.field("Ty_minus_Tx", w)
-        bound = np.nanmax(np.abs(diff)) if np.any(np.isfinite(diff)) else 1.0
-        panels = [(fig_lib.positive_log10(c.field("shear_rate_of_mean", w)), "log10 shear rate",
-                   "viridis", None, (-3, 0)),
-                  (fig_lib.positive_log10(c.field("T", w)), "log10 T", "inferno", None, (-5, -1)),
-                  (diff, "T_y - T_x", "RdBu_r", TwoSlopeNorm(0.0, -bound or -1, bound or 1), None)]
-        for r, (values, label, cmap, norm, limits) in enumerate(panels):
+    for r, (name, label, cmap) in enumerate(rows):
+        maps = [fig_lib.positive_log10(c.field(name, c.steady[-1])) for c in cases]
+        lo, hi = shared_limits(maps)
+        for k, (c, values) in enumerate(zip(cases, maps)):
             ax = axes[r][k]
-            kw = {"vmin": limits[0], "vmax": limits[1]} if limits else {}
-            mesh = ax.pcolormesh(c.run.x_edges, c.run.y_edges, values, cmap=cmap, norm=norm, **kw)
+            mesh = ax.pcolormesh(c.run.x_edges, c.run.y_edges, values, cmap=cmap, vmin=lo, vmax=hi)
             draw_inserts(ax, c)
-            fig_lib.channel_axes(ax, c.run, f"{c.label()}: {label}")
-            if k == len(cases) - 1:
-                fig.colorbar(mesh, ax=axes[r][k], label=label, shrink=0.8)
+            fig_lib.channel_axes(ax, c.run, c.label())
+        fig.colorbar(mesh, ax=list(axes[r]), label=label, shrink=0.8)
     fig_lib.save(fig, out, "shear_temperature.png", written)
 
 
@@ -744,32 +815,52 @@ def exit_difference(cases, metrics, out, written):
         ax.set_title(f"exit region: {title} (and no insert)", fontsize=9)
         ax.set_xlabel("t / (d_p / g)^(1/2)")
         ax.axhline(0, color="grey", lw=0.5)
-        ax.legend(fontsize=6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
     axes[0].set_ylabel("n_l - n_s")
     fig_lib.save(fig, out, "exit_difference.png", written)
 
 
 def escape_cdf(cases, out, written):
-    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
+    """Left: the outward u_x CDFs per species and case (both edges, after
+    t = 3), sqrt(g d / 2) marked. Right: the first case's, split by the height
+    of the crossing above the surface line (ESCAPE_BANDS)."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), layout="constrained")
     drawn = 0
     for r, c in enumerate(cases):
         if "escapes" not in c.run.file:
             continue
         cdfs, edges = fig_lib.escape_cdfs(c.run, c.run.file["escapes"])
         for k, (species, d, u, v, faster) in enumerate(cdfs):
-            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
-                    ls=["-", "--", "-.", ":"][r % 4], lw=1,
-                    label=f"{c.label()}: {species}, {faster:.0%} > {u:.2f} ({v.size})")
+            axes[0].step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
+                         ls=["-", "--", "-.", ":"][r % 4], lw=1,
+                         label=f"{c.label()}: {species}, {faster:.0%} > {u:.2f} ({v.size})")
             if r == 0:
-                ax.axvline(u, color=f"C{k}", ls=":", lw=1)
+                axes[0].axvline(u, color=f"C{k}", ls=":", lw=1)
             drawn += 1
     if not drawn:
         plt.close(fig)
         note("no escapes in any case: no escape-velocity CDFs")
         return
-    ax.set_xlabel("outward u_x / (g d_p)^(1/2) of grains escaping the feed stream (both edges)")
-    ax.set_ylabel("CDF")
-    ax.legend(fontsize=6)
+    first = next(c for c in cases if "escapes" in c.run.file)
+    g = first.run.file["escapes"]
+    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
+    species, edge = g["species"][()], g["edge"][()]
+    outward, height = np.where(edge == 0, -vx, vx), y - surface
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    for k, name in enumerate(names):
+        for b, (lo, hi) in enumerate(ESCAPE_BANDS):
+            v = np.sort(outward[(t >= 3) & (species == k) & (height >= lo) & (height < hi)])
+            if v.size:
+                axes[1].step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
+                             ls=["-", "--", "-.", ":"][b], lw=1,
+                             label=f"{name}, {lo:g} <= y - surface < {hi:g} ({v.size})")
+        axes[1].axvline(g.attrs["critical_speeds"][k], color=f"C{k}", ls=":", lw=1)
+    axes[1].set_title(f"{first.label()}: by the crossing's height above the surface", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("outward u_x / (g d_p)^(1/2) leaving the feed stream (both edges)")
+        ax.set_ylabel("CDF")
+        ax.legend(fontsize=6)
     fig_lib.save(fig, out, "escape_velocity_cdf.png", written)
 
 
