@@ -70,6 +70,12 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_output_bytes = parse_int(n, v, 1);
        }},
+      {"--max-memory-bytes", "GRANFLOW_MAX_MEMORY_BYTES",
+       "most memory one engine may need, estimated at submit; each engine runs under an "
+       "address-space limit derived from its estimate (default 16 GiB)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_memory_bytes = parse_int(n, v, 1);
+       }},
       {"--checkpoint-interval", "GRANFLOW_CHECKPOINT_INTERVAL",
        "simulated time between checkpoints of a running job [sqrt(d_p/g)] (default 10)",
        [](Config& c, const std::string& n, const std::string& v) {

@@ -17,6 +17,7 @@ struct Config {
   std::int64_t max_grains = 2000000;        // --max-grains, GRANFLOW_MAX_GRAINS
   std::int64_t max_steps = 2000000000;      // --max-steps, GRANFLOW_MAX_STEPS
   std::int64_t max_output_bytes = 64LL << 30;  // --max-output-bytes, GRANFLOW_MAX_OUTPUT_BYTES
+  std::int64_t max_memory_bytes = 16LL << 30;  // --max-memory-bytes, GRANFLOW_MAX_MEMORY_BYTES
   double checkpoint_interval = 10.0;        // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
   double shutdown_deadline = 30.0;          // --shutdown-deadline, GRANFLOW_SHUTDOWN_DEADLINE [s]
   std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)

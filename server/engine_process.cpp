@@ -5,6 +5,7 @@
 #include <google/protobuf/io/zero_copy_stream_impl.h>
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -22,7 +23,7 @@ std::string ExitStatus::describe() const {
 }
 
 EngineProcess::EngineProcess(const std::vector<std::string>& argv, const std::string& work_dir,
-                             const std::string& log_path) {
+                             const std::string& log_path, std::uint64_t memory_limit) {
   // Everything the child needs is prepared before fork: after it, in a
   // multithreaded process, only async-signal-safe calls are allowed.
   std::vector<char*> args;
@@ -54,6 +55,10 @@ EngineProcess::EngineProcess(const std::vector<std::string>& argv, const std::st
     ::sigprocmask(SIG_SETMASK, &none, nullptr);
     ::setpgid(0, 0);  // a terminal's ^C goes to the server, which decides
     if (::chdir(work_dir.c_str()) != 0) ::_exit(127);
+    if (memory_limit > 0) {
+      const rlimit limit{memory_limit, memory_limit};
+      if (::setrlimit(RLIMIT_AS, &limit) != 0) ::_exit(127);
+    }
     ::dup2(log_fd, STDOUT_FILENO);
     ::dup2(log_fd, STDERR_FILENO);
     const int null_fd = ::open("/dev/null", O_RDONLY);

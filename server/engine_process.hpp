@@ -11,6 +11,8 @@
 
 #include <sys/types.h>
 
+#include <cstdint>
+
 #include <functional>
 #include <string>
 #include <vector>
@@ -30,10 +32,13 @@ struct ExitStatus {
 class EngineProcess {
  public:
   // Starts `argv` (argv[0] the engine's path) in `work_dir`, output to
-  // `log_path`. Throws std::runtime_error when fork or the pipe fails; an
-  // exec failure shows as exit code 127 and a line in the log.
+  // `log_path`, under an address-space limit of `memory_limit` bytes
+  // (RLIMIT_AS; 0: none): an engine that needs more fails to allocate and
+  // ends with std::bad_alloc in its error. Throws std::runtime_error when fork
+  // or the pipe fails; an exec failure shows as exit code 127 and a line in
+  // the log.
   EngineProcess(const std::vector<std::string>& argv, const std::string& work_dir,
-                const std::string& log_path);
+                const std::string& log_path, std::uint64_t memory_limit = 0);
   ~EngineProcess();  // kills (SIGKILL) and reaps a child still running
   EngineProcess(const EngineProcess&) = delete;
   EngineProcess& operator=(const EngineProcess&) = delete;

@@ -12,6 +12,7 @@
 
 #include "resolve.hpp"
 #include "sha256.hpp"
+#include "text.hpp"
 
 namespace granflow::server {
 namespace fs = std::filesystem;
@@ -26,13 +27,12 @@ constexpr std::size_t kSnapshotPartBytes = 1u << 20;
 constexpr double kProgressSaveInterval = 5.0;
 // Exit code of an engine stopped by SIGTERM after a checkpoint (EX_TEMPFAIL).
 constexpr int kEngineInterrupted = 75;
-// ListJobsRequest.request_id_prefix, at most [bytes].
-constexpr std::size_t kMaxRequestIdPrefix = 1024;
 
 struct JobManager::Active {
   v1::Job job;
   std::string request;  // serialized SubmitJobRequest
   std::vector<std::string> engine_flags;
+  std::uint64_t memory_limit = 0;  // the engine's RLIMIT_AS [bytes]
   std::deque<v1::JobEvent> events;
   std::size_t event_bytes = 0;  // of `events`
   std::uint64_t next_seq = 1;
@@ -59,7 +59,21 @@ std::string new_job_id() {
 }
 
 ApiError not_found(const std::string& id) {
-  return {grpc::StatusCode::NOT_FOUND, "id: no job '" + id + "'"};
+  return {grpc::StatusCode::NOT_FOUND, "id: no job '" + printable(id) + "'"};
+}
+
+// The address space an engine may take: twice its estimate (resolve.cpp) and
+// 2 GiB for what an estimate does not see (thread stacks, malloc arenas, HDF5
+// caches, the libraries mapped in: a 25,000-grain channel maps 180 MB).
+std::uint64_t engine_memory_limit(const ResolvedJob& job) {
+  return 2 * static_cast<std::uint64_t>(job.memory_estimate) + (std::uint64_t{2} << 30);
+}
+
+// An engine that failed to allocate: std::bad_alloc caught (its error) or not
+// (the C++ runtime's last words in its log).
+bool out_of_memory(const std::string& error, const std::string& log_tail) {
+  return error.find("bad_alloc") != std::string::npos ||
+         log_tail.find("std::bad_alloc") != std::string::npos;
 }
 
 bool same_request(const std::string& a, const std::string& b) {
@@ -148,7 +162,9 @@ void JobManager::start() {
     try {
       if (!req.ParseFromString(r.request))
         throw ApiError(grpc::StatusCode::INTERNAL, "the journaled request does not parse");
-      a->engine_flags = resolve(req, config_).engine_flags;
+      const ResolvedJob resolved = resolve(req, config_);
+      a->engine_flags = resolved.engine_flags;
+      a->memory_limit = engine_memory_limit(resolved);
     } catch (const ApiError& e) {
       a->job.set_finished(unix_now());
       a->job.set_error(std::string("cannot be restarted under this server's settings: ") + e.what());
@@ -164,7 +180,8 @@ void JobManager::start() {
   scheduler_ = std::thread([this] { scheduler_loop(); });
 }
 
-v1::Job JobManager::submit(const v1::SubmitJobRequest& request) {
+v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
+                           const std::function<bool()>& abandoned) {
   if (!accepting())
     throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
   const std::string bytes = request.SerializeAsString();
@@ -172,12 +189,17 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request) {
     if (std::optional<JobRecord> r = journal_.find_by_request(request.request_id())) {
       if (!same_request(r->request, bytes))
         throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                       "request_id: '" + request.request_id() + "' was used for job " + r->job.id() +
+                       "request_id: '" + printable(request.request_id()) + "' was used for job " + r->job.id() +
                            " with a different request; use a new request id");
       return get(r->job.id());
     }
   }
   const ResolvedJob resolved = resolve(request, config_);
+  // The caller gave up (its deadline passed, it cancelled) while the scene was
+  // checked: nothing is queued for an answer nobody reads.
+  if (abandoned && abandoned())
+    throw ApiError(grpc::StatusCode::CANCELLED,
+                   "the call ended (deadline or cancel) before the job was queued; nothing submitted");
 
   std::lock_guard lock(mu_);
   if (!accepting_)
@@ -203,7 +225,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request) {
   if (!inserted) {  // a concurrent submit with the same request id won
     if (!same_request(stored.request, bytes))
       throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                     "request_id: '" + request.request_id() + "' was used for job " +
+                     "request_id: '" + printable(request.request_id()) + "' was used for job " +
                          stored.job.id() + " with a different request; use a new request id");
     auto it = active_.find(stored.job.id());
     return it != active_.end() ? it->second->job : stored.job;
@@ -214,14 +236,16 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request) {
   a->job = j;
   a->request = bytes;
   a->engine_flags = resolved.engine_flags;
+  a->memory_limit = engine_memory_limit(resolved);
   active_[j.id()] = a;
   queue_.push_back(j.id());
   v1::JobEvent e;
   *e.mutable_job() = j;
   push_event(*a, e);
-  spdlog::info("job {} queued: scene '{}', {} grains, {} threads{}{}", j.id(), j.scene_name(),
-               j.grains(), j.threads(), j.label().empty() ? "" : ", label " + j.label(),
-               j.request_id().empty() ? "" : ", request id " + j.request_id());
+  spdlog::info("job {} queued: scene '{}', {} grains, {} threads{}{}", j.id(),
+               printable(j.scene_name(), 200), j.grains(), j.threads(),
+               j.label().empty() ? "" : ", label " + printable(j.label(), 200),
+               j.request_id().empty() ? "" : ", request id " + printable(j.request_id(), 200));
   sched_cv_.notify_all();
   return j;
 }
@@ -248,7 +272,8 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const 
       if (used != request.page_token().size() || before <= 0) throw std::invalid_argument("");
     } catch (const std::exception&) {
       throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                     "page_token: '" + request.page_token() + "' is not a token this server gave");
+                     "page_token: '" + printable(request.page_token()) +
+                         "' is not a token this server gave");
     }
   }
   std::vector<v1::JobState> states;
@@ -258,10 +283,7 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const 
                      "states: unknown state " + std::to_string(s));
     states.push_back(static_cast<v1::JobState>(s));
   }
-  if (request.request_id_prefix().size() > kMaxRequestIdPrefix)
-    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                   "request_id_prefix: at most " + std::to_string(kMaxRequestIdPrefix) +
-                       " bytes, got " + std::to_string(request.request_id_prefix().size()));
+  check_text("request_id_prefix", request.request_id_prefix(), kMaxRequestIdBytes);
   // One more than asked tells whether another page follows.
   std::vector<JobRecord> rows =
       journal_.list(states, before, size + 1, request.request_id_prefix());
@@ -389,7 +411,7 @@ void JobManager::launch(const ActivePtr& a) {
     argv.insert(argv.end(), a->engine_flags.begin(), a->engine_flags.end());
     std::ofstream(dir + "/engine.log", std::ios::app)
         << "--- granflow-server: start " << (a->job.attempts() + 1) << " of the engine\n";
-    a->proc = std::make_unique<EngineProcess>(argv, dir, dir + "/engine.log");
+    a->proc = std::make_unique<EngineProcess>(argv, dir, dir + "/engine.log", a->memory_limit);
   } catch (const std::exception& e) {
     a->job.set_finished(unix_now());
     a->job.set_error(std::string("the engine could not be started: ") + e.what());
@@ -498,6 +520,12 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
         why = "the engine finished but its result cannot be read: " + hash_error;
       else if (status.bad_report)
         why = "the engine sent a malformed report and was stopped";
+      else if (out_of_memory(a->have_finished ? a->finished.error() : "",
+                             tail_lines(dir + "/engine.log", 8)))
+        why = "the engine ran out of memory: it runs under an address-space limit of " +
+              std::to_string(a->memory_limit >> 20) +
+              " MiB (RLIMIT_AS: twice its estimate at submit + 2 GiB) and needed more (engine " +
+              status.describe() + ")";
       else if (a->have_finished && !a->finished.error().empty())
         why = a->finished.error() + " (engine " + status.describe() + ")";
       else if (status.exited && status.code == kEngineInterrupted)
@@ -579,7 +607,7 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
   else if (file == "summary") name = "result.summary.h5";
   else
     throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
-                   "file: '" + file + "' is not one of h5, xdmf, average.xdmf, summary");
+                   "file: '" + printable(file) + "' is not one of h5, xdmf, average.xdmf, summary");
   if (job->state() != v1::SUCCEEDED)
     throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
                    "id: job " + id + " is " + state_name(job->state()) +

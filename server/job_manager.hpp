@@ -46,7 +46,9 @@ class JobManager {
   void start();
 
   // Each throws ApiError (resolve.hpp) with the status code to return.
-  v1::Job submit(const v1::SubmitJobRequest& request);
+  // `abandoned()` true after the scene is checked (the call's deadline passed,
+  // the client cancelled): nothing is queued (CANCELLED).
+  v1::Job submit(const v1::SubmitJobRequest& request, const std::function<bool()>& abandoned = {});
   v1::Job get(const std::string& id) const;
   v1::ListJobsResponse list(const v1::ListJobsRequest& request) const;
   v1::Job cancel(const std::string& id);

@@ -1,11 +1,14 @@
 #include "resolve.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
 #include "granflow/accuracy.hpp"
+#include "granflow/guard.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/scenefile.hpp"
+#include "text.hpp"
 
 namespace granflow::server {
 namespace {
@@ -93,6 +96,48 @@ Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefi
   }
 }
 
+// ---- what a request may hold, checked before anything is built from it ----
+
+void check_strings(const v1::SubmitJobRequest& request) {
+  check_text("request_id", request.request_id(), kMaxRequestIdBytes);
+  check_text("label", request.label(), kMaxLabelBytes);
+  if (request.snapshot_fields_size() > kMaxSnapshotFieldEntries)
+    throw invalid("snapshot_fields", std::to_string(request.snapshot_fields_size()) +
+                                         " entries; at most " +
+                                         std::to_string(kMaxSnapshotFieldEntries));
+  for (int i = 0; i < request.snapshot_fields_size(); ++i)
+    check_text("snapshot_fields[" + std::to_string(i) + "]", request.snapshot_fields(i), kMaxNameBytes);
+  if (request.scene_spec_case() == v1::SubmitJobRequest::kPreset)
+    check_text("preset.name", request.preset().name(), kMaxNameBytes);
+  if (request.scene_spec_case() != v1::SubmitJobRequest::kScene) return;
+  const v1::Scene& s = request.scene();
+  check_text("scene.name", s.name(), kMaxSceneNameBytes);
+  // The lists are bounded by the engine's validation (granflow/scene.hpp); the
+  // names in them here, before any of them is copied.
+  if (static_cast<std::size_t>(s.species_size()) <= kMaxSpecies)
+    for (int i = 0; i < s.species_size(); ++i)
+      check_text("scene.species[" + std::to_string(i) + "].name", s.species(i).name(), kMaxNameBytes);
+  if (static_cast<std::size_t>(s.walls_size()) <= kMaxWalls)
+    for (int i = 0; i < s.walls_size(); ++i)
+      check_text("scene.walls[" + std::to_string(i) + "].name", s.walls(i).name(), kMaxNameBytes);
+}
+
+// The grains a scene asks for, summed in floating point (uint64 counts can sum
+// past 2^64), from the proto, before the scene is converted.
+double requested_grains(const v1::Scene& s) {
+  double n = static_cast<double>(s.grains_size());
+  for (const v1::RandomFill& f : s.fills())
+    for (const v1::SpeciesCount& c : f.counts()) n += static_cast<double>(c.count());
+  if (s.has_channel())
+    for (const v1::SpeciesCount& c : s.channel().counts()) n += static_cast<double>(c.count());
+  return n;
+}
+
+ApiError over(const std::string& field, const std::string& what, double limit, const char* flag) {
+  return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+          field + ": " + what + ", over this server's limit of " + number(limit) + " (" + flag + ")"};
+}
+
 }  // namespace
 
 v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
@@ -121,57 +166,94 @@ v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
 }
 
 ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
+  check_strings(request);
   v1::Scene proto;
   std::string prefix;
+  // A preset's size is known only once it is made; a scene's grains are
+  // checked before converting it (the conversion copies every count).
+  if (request.scene_spec_case() == v1::SubmitJobRequest::kScene &&
+      requested_grains(request.scene()) > static_cast<double>(config.max_grains))
+    throw over("scene", number(requested_grains(request.scene())) + " grains",
+               static_cast<double>(config.max_grains), "--max-grains");
   const Scene scene = request_scene(request, proto, prefix);
 
   ResolvedJob job;
   job.scene_json = scene_to_json(proto);
   job.scene_name = scene.name;
-  for (const ExplicitGrain& g : scene.grains) (void)g, ++job.grains;
-  for (const RandomFill& f : scene.fills)
-    for (const auto& [name, n] : f.counts) job.grains += n;
-  if (scene.channel)
-    for (const auto& [name, n] : scene.channel->counts) job.grains += n;
-  const double dt = scene.run.time_step;
-  double time = scene.run.duration;
-  if (scene.channel) time += scene.channel->settle_max_time;
-  job.steps = static_cast<std::int64_t>(std::ceil(time / dt));
-  // Per frame: positions, velocities (3 doubles each), species (int), plus the
-  // binned fields (about 20 doubles per bin, twice with the averages).
-  const double frames = std::floor(scene.run.duration / scene.run.output_interval) + 1.0;
-  const double bin = request.measure().has_bin_size() ? request.measure().bin_size() : 2.0;
-  const Vec3 len = scene.box.length();
-  const double bins = std::ceil(len.x() / bin) * std::ceil(len.y() / bin);
-  job.output_bytes_estimate =
-      static_cast<std::int64_t>(frames * (static_cast<double>(job.grains) * 52.0 + bins * 320.0));
 
-  if (static_cast<std::int64_t>(job.grains) > config.max_grains)
+  // Sizes in floating point, against the limits, before any becomes an integer.
+  const double grains = requested_grains(proto);
+  if (grains > static_cast<double>(config.max_grains))
+    throw over(prefix, number(grains) + " grains", static_cast<double>(config.max_grains),
+               "--max-grains");
+  if (!(grains >= 1.0))
+    throw invalid(prefix, "the scene holds no grain: give a channel's counts, a fill or grains");
+  job.grains = static_cast<std::uint64_t>(grains);
+  const double dt = scene.run.time_step;
+  const double flow_steps = scene.run.duration / dt;
+  if (!(flow_steps >= 1.0))
+    throw invalid(prefix + (prefix == "scene" ? ".run.duration" : " (scene.run.duration)"),
+                  number(scene.run.duration) + " is shorter than one time step (" + number(dt) +
+                      "): the job would run no step");
+  const double settle = scene.channel ? scene.channel->settle_max_time / dt : 0.0;
+  if (flow_steps + settle > static_cast<double>(config.max_steps))
+    throw over(prefix, "up to " + number(flow_steps + settle) + " steps (run.duration" +
+                           (scene.channel ? " + channel.settle_max_time" : "") + " over run.time_step)",
+               static_cast<double>(config.max_steps), "--max-steps");
+  job.steps = static_cast<std::int64_t>(std::ceil(flow_steps + settle));
+
+  // Frames: at t = 0, every output_interval, and at the end.
+  const double frames = std::floor(scene.run.duration / scene.run.output_interval) + 2.0;
+  const double bin = request.measure().has_bin_size() ? request.measure().bin_size() : 2.0;
+  double bins = 0.0;
+  if (scene.channel) {
+    if (!(bin > 0.0) || !std::isfinite(bin))
+      throw invalid("measure.bin_size", "must be a finite number > 0, got " + number(bin));
+    bins = std::ceil(scene.channel->width / bin) * std::ceil(scene.channel->height / bin);
+    if (bins > kMaxBins)
+      throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                     "measure.bin_size: " + number(bin) + " makes " + number(bins) +
+                         " bins of the channel's " + number(scene.channel->width) + " x " +
+                         number(scene.channel->height) + "; at most " + number(kMaxBins));
+  }
+  // Per frame: positions, velocities, angular velocities (3 doubles each) and
+  // the binned fields (16 doubles per bin; the averages add a few windows).
+  const double bytes = frames * (grains * 72.0 + bins * 16.0 * 8.0) + 4.0 * bins * 16.0 * 8.0 * 4.0;
+  if (bytes > static_cast<double>(config.max_output_bytes))
     throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                   prefix + ": " + std::to_string(job.grains) +
-                       " grains exceed this server's limit of " + std::to_string(config.max_grains) +
-                       " (--max-grains)");
-  if (job.steps > config.max_steps)
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                   prefix + ": up to " + std::to_string(job.steps) +
-                       " steps (run.duration" + (scene.channel ? " + channel.settle_max_time" : "") +
-                       " over run.time_step) exceed this server's limit of " +
-                       std::to_string(config.max_steps) + " (--max-steps)");
-  if (job.output_bytes_estimate > config.max_output_bytes)
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                   prefix + ": the result file would be about " +
-                       std::to_string(job.output_bytes_estimate >> 20) + " MiB (" +
-                       number(frames) + " frames), over this server's limit of " +
+                   prefix + ": the result file would be about " + number(bytes / 1048576.0) +
+                       " MiB (" + number(frames) + " frames), over this server's limit of " +
                        std::to_string(config.max_output_bytes >> 20) +
                        " MiB (--max-output-bytes); raise run.output_interval");
+  job.output_bytes_estimate = static_cast<std::int64_t>(bytes);
+  // Memory: the grains' arrays, neighbour lists and contact history (measured:
+  // ~3 kB per grain in the paper's channel, 4 kB taken), the fields' sampler
+  // and averager (~6 copies of 16 doubles per bin), and the process itself.
+  const double memory = grains * 4096.0 + bins * 16.0 * 8.0 * 6.0 + 256.0 * 1048576.0;
+  if (memory > static_cast<double>(config.max_memory_bytes))
+    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                   prefix + ": the engine would need about " + number(memory / 1048576.0) +
+                       " MiB, over this server's limit of " +
+                       std::to_string(config.max_memory_bytes >> 20) + " MiB (--max-memory-bytes)");
+  job.memory_estimate = static_cast<std::int64_t>(memory);
 
   job.threads = config.threads_per_job;
   if (request.has_threads()) {
-    if (request.threads() < 1 || static_cast<int>(request.threads()) > config.threads_per_job)
+    // Compared as the unsigned number it is: 2^31 cast to int is negative.
+    if (request.threads() < 1 || request.threads() > static_cast<std::uint32_t>(config.threads_per_job))
       throw invalid("threads", "must be between 1 and this server's --threads-per-job " +
                                    std::to_string(config.threads_per_job) + ", got " +
                                    std::to_string(request.threads()));
     job.threads = static_cast<int>(request.threads());
+  }
+
+  // The engine's own refusals, at submit rather than after the queue: the
+  // time-step guard (granflow/guard.hpp) on the scene's stiffest contact.
+  try {
+    enforce_time_step(guard_time_scales(scene));
+  } catch (const SceneError& e) {
+    const std::string path = "scene" + (e.field().empty() ? "" : "." + e.field());
+    throw invalid(prefix == "scene" ? path : "preset (" + path + ")", e.message());
   }
 
   const v1::MeasureSpec& m = request.measure();
@@ -179,15 +261,16 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
     if (!scene.channel)
       throw invalid("measure", "bin_size and average_window apply to channel scenes only");
   }
-  if (m.has_bin_size()) {
-    if (!(m.bin_size() > 0.0) || !std::isfinite(m.bin_size()))
-      throw invalid("measure.bin_size", "must be a finite number > 0, got " + number(m.bin_size()));
+  if (m.has_bin_size())
     job.engine_flags.insert(job.engine_flags.end(), {"--bin-size", number(m.bin_size())});
-  }
   if (m.has_average_window()) {
     if (!(m.average_window() > 0.0) || !std::isfinite(m.average_window()))
       throw invalid("measure.average_window",
                     "must be a finite number > 0, got " + number(m.average_window()));
+    if (m.average_window() < scene.run.output_interval)
+      throw invalid("measure.average_window",
+                    number(m.average_window()) + " is shorter than run.output_interval " +
+                        number(scene.run.output_interval) + ": a window would hold no frame");
     job.engine_flags.insert(job.engine_flags.end(),
                             {"--average-window", number(m.average_window())});
   }
@@ -196,13 +279,16 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
     std::string known, list;
     for (measure::Field f : measure::kAllFields)
       known += (known.empty() ? "" : ", ") + std::string(measure::field_name(f));
+    std::vector<std::string> seen;  // duplicates are sent once
     for (int i = 0; i < request.snapshot_fields_size(); ++i) {
       const std::string& name = request.snapshot_fields(i);
       bool ok = false;
       for (measure::Field f : measure::kAllFields) ok = ok || measure::field_name(f) == name;
       if (!ok)
         throw invalid("snapshot_fields[" + std::to_string(i) + "]",
-                      "unknown field '" + name + "'; the fields are " + known);
+                      "unknown field '" + printable(name) + "'; the fields are " + known);
+      if (std::find(seen.begin(), seen.end(), name) != seen.end()) continue;
+      seen.push_back(name);
       list += (list.empty() ? "" : ",") + name;
     }
     job.engine_flags.insert(job.engine_flags.end(), {"--snapshot-fields", list});

@@ -29,19 +29,35 @@ class ApiError : public std::runtime_error {
   grpc::StatusCode code_;
 };
 
+// What a request may hold (docs/server.md, "Limits"): text in bytes, lists in
+// entries. The scene's own lists (species, walls, fills, inserts) are bounded
+// by the engine's validation (granflow/scene.hpp).
+inline constexpr std::size_t kMaxRequestIdBytes = 128;
+inline constexpr std::size_t kMaxLabelBytes = 256;
+inline constexpr std::size_t kMaxSceneNameBytes = 128;
+inline constexpr std::size_t kMaxNameBytes = 64;  // species, walls, presets, fields
+inline constexpr int kMaxSnapshotFieldEntries = 64;
+inline constexpr std::size_t kMaxJobIdBytes = 64;
+inline constexpr double kMaxBins = 1e6;  // binned-field bins of one job
+
 struct ResolvedJob {
   std::string scene_json;  // the scene the engine runs (scene_to_json)
   std::string scene_name;
   std::uint64_t grains = 0;
   std::int64_t steps = 0;                 // settling at its limit plus the flow
   std::int64_t output_bytes_estimate = 0;
+  std::int64_t memory_estimate = 0;       // of the engine process [bytes]
   int threads = 1;
   std::vector<std::string> engine_flags;  // measurement and snapshot flags of `run`
 };
 
 // Throws ApiError: INVALID_ARGUMENT with the field path ("scene.channel.depth:
-// ...", "preset.name: ...", "snapshot_fields[2]: ...") for a bad request,
-// RESOURCE_EXHAUSTED for a job over a limit (naming the limit and its flag).
+// ...", "preset.name: ...", "snapshot_fields[2]: ...") for a bad request
+// (text over its bound or with control characters, a scene the engine would
+// refuse, the time-step guard's refusal included, a job that would run no
+// step or hold no grain), RESOURCE_EXHAUSTED for a job over a limit (naming
+// the limit and its flag). Every size is computed in floating point and
+// compared with its limit before it becomes an integer.
 ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config);
 
 // SuggestTimeStep: the scene as resolve() converts it, then the engine's

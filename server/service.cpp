@@ -7,6 +7,7 @@
 
 #include "resolve.hpp"
 #include "sha256.hpp"
+#include "text.hpp"
 
 namespace granflow::server {
 namespace {
@@ -28,19 +29,28 @@ grpc::Status guarded(const char* method, F&& body) {
   }
 }
 
-ApiError empty_id() { return {grpc::StatusCode::INVALID_ARGUMENT, "id: is empty"}; }
+// A job id as the API takes it: not empty, and no longer than an id can be (a
+// longer one is not looked up, nor echoed back whole).
+void check_id(const std::string& id) {
+  if (id.empty()) throw ApiError(grpc::StatusCode::INVALID_ARGUMENT, "id: is empty");
+  if (id.size() > kMaxJobIdBytes)
+    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+                   "id: " + std::to_string(id.size()) + " bytes ('" + printable(id) +
+                       "'); a job id is at most " + std::to_string(kMaxJobIdBytes));
+}
 
 }  // namespace
 
-grpc::Status GranflowService::SubmitJob(grpc::ServerContext*, const v1::SubmitJobRequest* req,
+grpc::Status GranflowService::SubmitJob(grpc::ServerContext* ctx, const v1::SubmitJobRequest* req,
                                         v1::Job* out) {
-  return guarded("SubmitJob", [&] { *out = jobs_.submit(*req); });
+  return guarded("SubmitJob",
+                 [&] { *out = jobs_.submit(*req, [ctx] { return ctx->IsCancelled(); }); });
 }
 
 grpc::Status GranflowService::GetJob(grpc::ServerContext*, const v1::GetJobRequest* req,
                                      v1::Job* out) {
   return guarded("GetJob", [&] {
-    if (req->id().empty()) throw empty_id();
+    check_id(req->id());
     *out = jobs_.get(req->id());
   });
 }
@@ -53,7 +63,7 @@ grpc::Status GranflowService::ListJobs(grpc::ServerContext*, const v1::ListJobsR
 grpc::Status GranflowService::CancelJob(grpc::ServerContext*, const v1::CancelJobRequest* req,
                                         v1::Job* out) {
   return guarded("CancelJob", [&] {
-    if (req->id().empty()) throw empty_id();
+    check_id(req->id());
     *out = jobs_.cancel(req->id());
   });
 }
@@ -61,7 +71,7 @@ grpc::Status GranflowService::CancelJob(grpc::ServerContext*, const v1::CancelJo
 grpc::Status GranflowService::WatchJob(grpc::ServerContext* ctx, const v1::WatchJobRequest* req,
                                        grpc::ServerWriter<v1::JobEvent>* writer) {
   return guarded("WatchJob", [&] {
-    if (req->id().empty()) throw empty_id();
+    check_id(req->id());
     jobs_.watch(
         req->id(), [&](const v1::JobEvent& e) { return writer->Write(e); },
         [&] { return ctx->IsCancelled(); });
@@ -72,7 +82,7 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
                                           const v1::FetchResultRequest* req,
                                           grpc::ServerWriter<v1::ResultChunk>* writer) {
   return guarded("FetchResult", [&] {
-    if (req->id().empty()) throw empty_id();
+    check_id(req->id());
     v1::Job job;
     const std::string path = jobs_.result_path(req->id(), req->file(), &job);
     std::ifstream in(path, std::ios::binary | std::ios::ate);

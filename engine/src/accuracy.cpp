@@ -85,8 +85,12 @@ TimeStepReport guard_time_scales(const Scene& scene) {
     probe.channel->inserts.clear();
   }
   for (RandomFill& f : probe.fills) one_each(f.counts);
-  // A step the guard admits whatever the scene, so that assembly does not refuse.
+  // A step the guard admits whatever the scene, so that assembly does not
+  // refuse, and times that are a few such steps (the probe never runs).
   probe.run.time_step = 1e-300;
+  probe.run.duration = 0.0;
+  probe.run.output_interval = probe.run.time_step;
+  if (probe.channel) probe.channel->settle_max_time = probe.run.time_step;
   probe.run.health.check_interval = 0;
   TimeStepReport r = Simulation(std::move(probe)).time_step_report();
   r.dt = scene.run.time_step;

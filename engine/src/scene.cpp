@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <numbers>
 #include <set>
+#include <unordered_map>
 #include <utility>
 
 namespace granflow {
@@ -130,20 +131,39 @@ std::string species_list(const Scene& scene) {
   return out;
 }
 
+// The species by name, built once by validate_species.
+using SpeciesNames = std::unordered_map<std::string, std::size_t>;
+
 // The species a name refers to; `field` is where the name was given.
-const Species& species_named(const Scene& scene, const std::string& name,
-                             const std::string& field) {
+const Species& species_named(const Scene& scene, const SpeciesNames& names,
+                             const std::string& name, const std::string& field) {
   if (name.empty()) return scene.species.front();
-  for (const Species& s : scene.species)
-    if (s.name == name) return s;
+  if (const auto it = names.find(name); it != names.end()) return scene.species[it->second];
   throw SceneError(field,
                    quoted(name) + " names no species (species are " + species_list(scene) + ")");
+}
+
+void at_most(std::size_t n, std::size_t max, const std::string& field, const char* what) {
+  check(n <= max, field,
+        std::to_string(n) + " " + what + "; at most " + std::to_string(max) + " are allowed");
+}
+
+// A time over the step as an exact count: below kMaxStepCount.
+void step_count(double time, double dt, const std::string& field) {
+  const double steps = time / dt;
+  check(steps < kMaxStepCount, field,
+        num(time) + " / run.time_step " + num(dt) + " = " + approx(steps) +
+            " steps; at most 1e15 (a step count must be exact in a double)");
 }
 
 void validate_run(const RunSpec& run) {
   positive(run.time_step, "run.time_step");
   non_negative(run.duration, "run.duration");
   positive(run.output_interval, "run.output_interval");
+  step_count(run.duration, run.time_step, "run.duration");
+  check(run.output_interval >= run.time_step, "run.output_interval",
+        num(run.output_interval) + " is shorter than run.time_step " + num(run.time_step) +
+            ": frames come at most once a step");
   positive(run.skin, "run.skin");
   finite(run.time_step_fraction, "run.time_step_fraction");
   check(run.time_step_fraction > 0.0 && run.time_step_fraction <= 1.0, "run.time_step_fraction",
@@ -172,24 +192,29 @@ void validate_box(const Box& box) {
   }
 }
 
-void validate_species(Scene& scene) {
+SpeciesNames validate_species(Scene& scene) {
   if (scene.species.empty()) scene.species.push_back(Species{"default", 1.0, 1.0});
+  at_most(scene.species.size(), kMaxSpecies, "species", "species");
+  SpeciesNames names;
   for (std::size_t i = 0; i < scene.species.size(); ++i) {
     const Species& s = scene.species[i];
     const std::string path = at("species", i);
     check(!s.name.empty(), path + ".name", "must not be empty");
     check(s.name != kWall, path + ".name",
           "\"wall\" is reserved: contact pairs use it for the walls");
-    for (std::size_t j = 0; j < i; ++j) {
-      check(scene.species[j].name != s.name, path + ".name",
-            quoted(s.name) + " is taken by " + at("species", j) + "; names must be unique");
+    if (const auto [it, fresh] = names.emplace(s.name, i); !fresh) {
+      throw SceneError(path + ".name", quoted(s.name) + " is taken by " + at("species", it->second) +
+                                           "; names must be unique");
     }
     positive(s.diameter, path + ".diameter");
     positive(s.density, path + ".density");
   }
+  return names;
 }
 
 void validate_walls(Scene& scene) {
+  at_most(scene.walls.size(), kMaxWalls, "walls", "walls");
+  std::unordered_map<std::string, std::size_t> names;
   for (std::size_t i = 0; i < scene.walls.size(); ++i) {
     PlaneWall& w = scene.walls[i];
     const std::string path = at("walls", i);
@@ -200,15 +225,18 @@ void validate_walls(Scene& scene) {
           num(w.normal) + " must be a non-zero vector");
     w.normal /= length;
     if (w.name.empty()) continue;
-    for (std::size_t j = 0; j < i; ++j) {
-      check(scene.walls[j].name != w.name, path + ".name",
-            quoted(w.name) + " is taken by " + at("walls", j) + "; names must be unique");
+    if (const auto [it, fresh] = names.emplace(w.name, i); !fresh) {
+      throw SceneError(path + ".name", quoted(w.name) + " is taken by " + at("walls", it->second) +
+                                           "; names must be unique");
     }
   }
 }
 
-void validate_contacts(const Scene& scene) {
+void validate_contacts(const Scene& scene, const SpeciesNames& names) {
   const ContactSpec& c = scene.contacts;
+  // Every species pair once, and each species against the walls.
+  at_most(c.pairs.size(), kMaxSpecies * (kMaxSpecies + 1) / 2 + kMaxSpecies, "contacts.pairs",
+          "contact pairs");
   validate_law(c.default_law, "contacts.default_law");
   std::set<std::pair<std::string, std::string>> seen;
   for (std::size_t i = 0; i < c.pairs.size(); ++i) {
@@ -217,7 +245,7 @@ void validate_contacts(const Scene& scene) {
     for (const auto& [name, side] : {std::pair{&pair.a, ".a"}, std::pair{&pair.b, ".b"}}) {
       if (*name == kWall) continue;
       check(!name->empty(), path + side, "must name a species or \"wall\"");
-      species_named(scene, *name, path + side);
+      species_named(scene, names, *name, path + side);
     }
     check(pair.a != kWall || pair.b != kWall, path, "a wall-wall pair never touches");
     const auto key = std::minmax(pair.a, pair.b);
@@ -257,7 +285,7 @@ void inside_walls(const Scene& scene, const Vec3& r, const std::string& field,
   }
 }
 
-void validate_grains(const Scene& scene) {
+void validate_grains(const Scene& scene, const SpeciesNames& names) {
   const Box& box = scene.box;
   for (std::size_t i = 0; i < scene.grains.size(); ++i) {
     const ExplicitGrain& g = scene.grains[i];
@@ -267,7 +295,7 @@ void validate_grains(const Scene& scene) {
     finite(g.angular_velocity, path + ".angular_velocity");
     positive(g.diameter, path + ".diameter");
     positive(g.density, path + ".density");
-    species_named(scene, g.species, path + ".species");
+    species_named(scene, names, g.species, path + ".species");
     for (int k = 0; k < 3; ++k) {
       if (box.periodic[k]) continue;  // wrapped into the box when the world is assembled
       const double x = g.position[k];
@@ -280,8 +308,9 @@ void validate_grains(const Scene& scene) {
   }
 }
 
-void validate_fills(const Scene& scene) {
+void validate_fills(const Scene& scene, const SpeciesNames& names) {
   const Box& box = scene.box;
+  at_most(scene.fills.size(), kMaxFills, "fills", "fills");
   for (std::size_t i = 0; i < scene.fills.size(); ++i) {
     const RandomFill& f = scene.fills[i];
     const std::string path = at("fills", i);
@@ -297,15 +326,15 @@ void validate_fills(const Scene& scene) {
       check(f.hi[k] <= box.hi[k], path + ".hi" + ax,
             num(f.hi[k]) + " is outside the box: must be <= box.hi" + ax + " = " + num(box.hi[k]));
     }
-    std::uint64_t total = 0;
+    double total = 0.0;  // a sum of uint64 counts can overflow one
     double grain_volume = 0.0;
     double d_max = 0.0;
     for (std::size_t j = 0; j < f.counts.size(); ++j) {
       const auto& [name, count] = f.counts[j];
       const std::string cpath = at(path + ".counts", j);
       check(!name.empty(), cpath + ".species", "must name a species");
-      const Species& s = species_named(scene, name, cpath + ".species");
-      total += count;
+      const Species& s = species_named(scene, names, name, cpath + ".species");
+      total += static_cast<double>(count);
       if (count == 0) continue;
       grain_volume += static_cast<double>(count) * std::numbers::pi / 6.0 * std::pow(s.diameter, 3);
       d_max = std::max(d_max, s.diameter);
@@ -369,6 +398,7 @@ void validate_periodic_lengths(const Scene& scene) {
 // walls, above the bottom plate, below the top of the periodic height) and
 // apart from one another.
 void validate_inserts(const ChannelSpec& c) {
+  at_most(c.inserts.size(), kMaxInserts, "channel.inserts", "inserts");
   const double slot_lo = c.width / 2.0 - c.slot_width / 2.0;
   const double slot_hi = c.width / 2.0 + c.slot_width / 2.0;
   for (std::size_t i = 0; i < c.inserts.size(); ++i) {
@@ -419,7 +449,7 @@ void validate_inserts(const ChannelSpec& c) {
 // The channel of the paper. Its box, walls and fill are derived from it (and
 // the expanded scene validated again, channel included), so validate() does not
 // refuse a channel scene that also has them: the proto converter does.
-void validate_channel(const Scene& scene) {
+void validate_channel(const Scene& scene, const SpeciesNames& names) {
   const ChannelSpec& c = *scene.channel;
   positive(c.width, "channel.width");
   positive(c.height, "channel.height");
@@ -433,6 +463,7 @@ void validate_channel(const Scene& scene) {
   non_negative(c.fill_height, "channel.fill_height");
   positive(c.settle_kinetic_energy, "channel.settle_kinetic_energy");
   positive(c.settle_max_time, "channel.settle_max_time");
+  step_count(c.settle_max_time, scene.run.time_step, "channel.settle_max_time");
   positive(c.settle_check_interval, "channel.settle_check_interval");
 
   bool any = false;
@@ -442,7 +473,7 @@ void validate_channel(const Scene& scene) {
     const auto& [name, count] = c.counts[j];
     const std::string cpath = at("channel.counts", j);
     check(!name.empty(), cpath + ".species", "must name a species");
-    const Species& s = species_named(scene, name, cpath + ".species");
+    const Species& s = species_named(scene, names, name, cpath + ".species");
     if (count == 0) continue;
     any = true;
     grain_volume += static_cast<double>(count) * std::numbers::pi / 6.0 * std::pow(s.diameter, 3);
@@ -490,12 +521,12 @@ void validate(Scene& scene) {
   validate_run(scene.run);
   validate_box(scene.box);
   finite(scene.gravity, "gravity");
-  validate_species(scene);
+  const SpeciesNames names = validate_species(scene);
   validate_walls(scene);
-  validate_contacts(scene);
-  if (scene.channel) validate_channel(scene);
-  validate_grains(scene);
-  validate_fills(scene);
+  validate_contacts(scene, names);
+  if (scene.channel) validate_channel(scene, names);
+  validate_grains(scene, names);
+  validate_fills(scene, names);
   validate_periodic_lengths(scene);
 }
 

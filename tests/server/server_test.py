@@ -514,7 +514,7 @@ def study(t):
     s = Server(t, data, "--checkpoint-interval", "2")
 
     def submit(server, *scenes, expect=0):
-        args = ["study", "submit", "tiny", "--average-window", "0.5"]
+        args = ["study", "submit", "tiny", "--average-window", "2"]
         for p in scenes:
             args += ["--scene", p]
         return t.client(server, *args, expect=expect)[0]
@@ -542,7 +542,7 @@ def study(t):
     out = submit(s, *paths)
     check(out.count("(already submitted)") == 2, f"submit after the kill: {out}")
     # Other settings under the same study name are refused, naming the study.
-    _, err = t.client(s, "study", "submit", "tiny", "--scene", paths[0], "--average-window", "0.7",
+    _, err = t.client(s, "study", "submit", "tiny", "--scene", paths[0], "--average-window", "3",
                       expect=5)
     check("request_id:" in err and "study 'tiny' was submitted before with other settings" in err,
           f"changed settings: {err}")

@@ -173,8 +173,22 @@ struct Scene {
   std::optional<ChannelSpec> channel;
 };
 
+// Bounds on the size of a scene's description, so that validating and
+// assembling one takes time and memory linear in what it holds: the contact
+// tables are per species pair (kMaxSpecies^2 entries), every grain is checked
+// against every wall.
+inline constexpr std::size_t kMaxSpecies = 256;
+inline constexpr std::size_t kMaxWalls = 64;
+inline constexpr std::size_t kMaxFills = 256;
+inline constexpr std::size_t kMaxInserts = 64;
+// Time steps a run may count (run.duration / run.time_step, and a channel's
+// settle_max_time / run.time_step): below 2^53, so that every step count is an
+// exact integer in a double and in the int64 step counters.
+inline constexpr double kMaxStepCount = 1e15;
+
 // Checks every field and normalises wall normals; throws SceneError naming the
-// first field that is wrong and what bound it breaks.
+// first field that is wrong and what bound it breaks. Linear in the scene's
+// size (names are looked up through a hash table).
 void validate(Scene& scene);
 
 // Index of a species by name; empty name means species 0. Throws SceneError

@@ -282,6 +282,7 @@ constexpr double kPaperDepth = 20.0;
 constexpr double kPaperSlotWidth = 10.0;
 constexpr double kPaperInsertDiameter = 15.0;
 constexpr double kPaperGrains = 1e5;  // at depth kPaperDepth
+constexpr double kMaxPresetDepth = 1e6;
 
 const std::vector<Preset>& presets() {
   constexpr double w = kPaperWidth / 2.0;
@@ -324,6 +325,13 @@ v1::Scene preset_scene(const std::string& name, const PresetOptions& options) {
   const double depth = options.depth.value_or(kPaperDepth);
   if (!std::isfinite(depth) || depth <= 0.0) {
     throw SceneError("depth", shortest(depth) + " must be a finite number > 0");
+  }
+  // The grain count scales with the depth (5,000 per d_p): the bound keeps it
+  // an exact integer (5e9 grains, beyond any server's limit).
+  if (depth > kMaxPresetDepth) {
+    throw SceneError("depth", shortest(depth) + " is deeper than " + shortest(kMaxPresetDepth) +
+                                  " d_p (" + shortest(kPaperGrains * kMaxPresetDepth / kPaperDepth) +
+                                  " grains)");
   }
 
   v1::Scene scene;
