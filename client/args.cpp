@@ -133,6 +133,12 @@ constexpr std::string_view kHelpTail =
     "  --server HOST:PORT   the server; default $GRANFLOW_SERVER, else 127.0.0.1:50051\n"
     "  --timeout SECONDS    how long to wait for the server to answer: connecting, and\n"
     "                       each call other than the watch and fetch streams (default 10)\n"
+    "  --tls-ca FILE        connect with TLS, trusting these CA certificates (PEM);\n"
+    "                       default $GRANFLOW_TLS_CA, else plaintext\n"
+    "  --tls-cert FILE, --tls-key FILE   a client certificate and its key (mutual TLS);\n"
+    "                       default $GRANFLOW_TLS_CERT, $GRANFLOW_TLS_KEY\n"
+    "  --token-file FILE    send the token in FILE ('authorization: Bearer ...');\n"
+    "                       default $GRANFLOW_TOKEN_FILE, or the token in $GRANFLOW_TOKEN\n"
     "\n"
     "exit codes:\n"
     "  0  success (watch: the job SUCCEEDED)\n"
@@ -145,6 +151,7 @@ constexpr std::string_view kHelpTail =
     "  6  RESOURCE_EXHAUSTED: the queue is full or the job is over a server limit\n"
     "  7  FAILED_PRECONDITION: e.g. fetching the result of a job that has not succeeded\n"
     "  8  any other error (another status code, a corrupt download, a local I/O error)\n"
+    "  9  UNAUTHENTICATED or PERMISSION_DENIED: no token or certificate, or a wrong one\n"
     "Every gRPC error prints 'granflow: <STATUS_CODE>: <message>' on stderr.\n";
 
 // ---- flags ----
@@ -215,6 +222,26 @@ const std::array kFlags = std::to_array<Flag>({
     {"--timeout", "SECONDS", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
        s.inv.global.timeout_seconds = parse_positive(flag, v);
+     }},
+    {"--tls-ca", "FILE", kAnyCommand,
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a file, got ''");
+       s.inv.global.tls_ca = v;
+     }},
+    {"--tls-cert", "FILE", kAnyCommand,
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a file, got ''");
+       s.inv.global.tls_cert = v;
+     }},
+    {"--tls-key", "FILE", kAnyCommand,
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a file, got ''");
+       s.inv.global.tls_key = v;
+     }},
+    {"--token-file", "FILE", kAnyCommand,
+     [](ParseState& s, auto flag, auto v) {
+       if (v.empty()) fail(flag, "expected a file, got ''");
+       s.inv.global.token_file = v;
      }},
 
     // submit: the preset and its overrides

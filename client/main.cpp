@@ -21,7 +21,7 @@
 //   1 the watched job FAILED or was CANCELLED 6 RESOURCE_EXHAUSTED
 //   2 usage error                             7 FAILED_PRECONDITION
 //   3 UNAVAILABLE or DEADLINE_EXCEEDED        8 any other error
-//   4 NOT_FOUND
+//   4 NOT_FOUND                               9 UNAUTHENTICATED or PERMISSION_DENIED
 // Every gRPC error prints "granflow: <STATUS_CODE>: <message>" on stderr.
 #include <google/protobuf/util/json_util.h>
 #include <grpcpp/grpcpp.h>
@@ -86,19 +86,66 @@ class RpcFailure : public std::runtime_error {
 constexpr int kKeepaliveTimeMs = 6 * 60 * 1000;
 constexpr int kKeepaliveTimeoutMs = 20 * 1000;
 
+std::string read_text_file(const std::string& flag, const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Failure(kExitUsage, flag + ": cannot read '" + path + "': " + std::strerror(errno));
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// Whether a target reaches only this machine (a token may go there in plaintext).
+bool loopback_target(std::string target) {
+  if (target.starts_with("unix:")) return true;
+  if (const auto scheme = target.find(":///"); scheme != std::string::npos) target = target.substr(scheme + 4);
+  std::string host = target.substr(0, target.rfind(':'));
+  if (host.starts_with("[") && host.ends_with("]")) host = host.substr(1, host.size() - 2);
+  return host == "localhost" || host == "::1" || host.starts_with("127.");
+}
+
+// TLS (--tls-ca, a client certificate with --tls-cert/--tls-key) or plaintext.
+std::shared_ptr<grpc::ChannelCredentials> channel_credentials(const GlobalOptions& o) {
+  if (o.tls_cert.empty() != o.tls_key.empty())
+    throw Failure(kExitUsage, "--tls-cert and --tls-key go together");
+  if (o.tls_ca.empty() && o.tls_cert.empty()) return grpc::InsecureChannelCredentials();
+  grpc::SslCredentialsOptions s;  // without --tls-ca: the system's roots
+  if (!o.tls_ca.empty()) s.pem_root_certs = read_text_file("--tls-ca", o.tls_ca);
+  if (!o.tls_cert.empty()) {
+    s.pem_cert_chain = read_text_file("--tls-cert", o.tls_cert);
+    s.pem_private_key = read_text_file("--tls-key", o.tls_key);
+  }
+  return grpc::SslCredentials(s);
+}
+
+// The token to send: --token-file's (its first line), else $GRANFLOW_TOKEN.
+std::string call_token(const GlobalOptions& o) {
+  std::string token = o.token;
+  if (!o.token_file.empty()) {
+    token = read_text_file("--token-file", o.token_file);
+    token = token.substr(0, token.find_first_of("\r\n"));
+  }
+  while (!token.empty() && (token.back() == ' ' || token.back() == '\t')) token.pop_back();
+  const bool tls = !o.tls_ca.empty() || !o.tls_cert.empty();
+  if (!token.empty() && !tls && !loopback_target(o.server))
+    throw Failure(kExitUsage, "refusing to send a token in plaintext to " + o.server +
+                                  ": connect with TLS (--tls-ca or GRANFLOW_TLS_CA)");
+  return token;
+}
+
 class Connection {
  public:
   explicit Connection(const GlobalOptions& options)
       : timeout_(std::chrono::duration_cast<std::chrono::milliseconds>(
             // at most a year: a longer one would overflow the clock
-            std::chrono::duration<double>(std::min(options.timeout_seconds, 3.2e7)))) {
+            std::chrono::duration<double>(std::min(options.timeout_seconds, 3.2e7)))),
+        token_(call_token(options)) {
     char seconds[32];
     std::snprintf(seconds, sizeof seconds, "%g", options.timeout_seconds);
     seconds_ = seconds;
     grpc::ChannelArguments args;
     args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
     args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
-    channel_ = grpc::CreateCustomChannel(options.server, grpc::InsecureChannelCredentials(), args);
+    channel_ = grpc::CreateCustomChannel(options.server, channel_credentials(options), args);
     // Waits through the channel's reconnect backoff, so a server that is
     // starting up is found if it listens within the timeout.
     if (!channel_->WaitForConnected(std::chrono::system_clock::now() + timeout_)) {
@@ -113,6 +160,11 @@ class Connection {
   const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
   std::chrono::milliseconds timeout() const { return timeout_; }
 
+  // Every call carries the token, when there is one.
+  void prepare(grpc::ClientContext& context) const {
+    if (!token_.empty()) context.AddMetadata("authorization", "Bearer " + token_);
+  }
+
   // A unary call with the deadline --timeout; throws RpcFailure unless OK.
   template <typename Request, typename Response>
   Response call(grpc::Status (v1::Granflow::Stub::*method)(grpc::ClientContext*, const Request&,
@@ -120,6 +172,7 @@ class Connection {
                 const Request& request) {
     grpc::ClientContext context;
     context.set_deadline(std::chrono::system_clock::now() + timeout_);
+    prepare(context);
     Response response;
     grpc::Status status = (stub_.get()->*method)(&context, request, &response);
     if (status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
@@ -133,6 +186,7 @@ class Connection {
  private:
   std::string seconds_;  // --timeout as given, for messages
   std::chrono::milliseconds timeout_;
+  std::string token_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::Granflow::Stub> stub_;
 };
@@ -251,6 +305,7 @@ int watch(Connection& connection, const std::string& id, const WatchOptions& opt
   SnapshotAssembler assembler;
 
   grpc::ClientContext context;  // no deadline: a job runs as long as it runs
+  connection.prepare(context);
   v1::WatchJobRequest request;
   request.set_id(id);
   std::unique_ptr<grpc::ClientReader<v1::JobEvent>> reader =
@@ -446,6 +501,7 @@ int health(const Invocation& inv) {
   auto stub = grpc::health::v1::Health::NewStub(connection.channel());
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + connection.timeout());
+  connection.prepare(context);
   grpc::health::v1::HealthCheckRequest request;
   request.set_service(inv.health_service);
   grpc::health::v1::HealthCheckResponse response;
@@ -462,6 +518,7 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
                      const std::filesystem::path& path) {
   ResultFile out(path);
   grpc::ClientContext context;  // no deadline: large files take as long as they take
+  connection.prepare(context);
   v1::FetchResultRequest request;
   request.set_id(id);
   request.set_file(file);
@@ -792,6 +849,13 @@ int main(int argc, char** argv) {
     const char* env = std::getenv("GRANFLOW_SERVER");
     inv = parse_command_line(std::vector<std::string>(argv + 1, argv + argc),
                              env ? std::optional<std::string>(env) : std::nullopt);
+    // TLS and identity from the environment, where no flag gave them.
+    for (auto [value, name] : {std::pair{&inv.global.tls_ca, "GRANFLOW_TLS_CA"},
+                               std::pair{&inv.global.tls_cert, "GRANFLOW_TLS_CERT"},
+                               std::pair{&inv.global.tls_key, "GRANFLOW_TLS_KEY"},
+                               std::pair{&inv.global.token_file, "GRANFLOW_TOKEN_FILE"},
+                               std::pair{&inv.global.token, "GRANFLOW_TOKEN"}})
+      if (const char* v = std::getenv(name); value->empty() && v != nullptr) *value = v;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "granflow: %s\n(granflow --help for usage)\n", e.what());
     return kExitUsage;

@@ -17,6 +17,9 @@ ExitCode exit_code_for(grpc::StatusCode code) {
       return kExitResourceExhausted;
     case grpc::StatusCode::FAILED_PRECONDITION:
       return kExitFailedPrecondition;
+    case grpc::StatusCode::UNAUTHENTICATED:
+    case grpc::StatusCode::PERMISSION_DENIED:
+      return kExitDenied;
     default:
       return kExitOther;
   }

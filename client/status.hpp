@@ -9,6 +9,7 @@
 //   6  RESOURCE_EXHAUSTED
 //   7  FAILED_PRECONDITION
 //   8  any other error
+//   9  UNAUTHENTICATED or PERMISSION_DENIED: no or a wrong token or certificate
 #pragma once
 
 #include <grpcpp/support/status_code_enum.h>
@@ -27,6 +28,7 @@ enum ExitCode : int {
   kExitResourceExhausted = 6,
   kExitFailedPrecondition = 7,
   kExitOther = 8,
+  kExitDenied = 9,
 };
 
 // The exit code for a call that failed with `code` (not OK).

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdlib>
 #include <functional>
@@ -17,7 +18,14 @@ struct Setting {
   const char* env;
   const char* help;
   std::function<void(Config&, const std::string& name, const std::string& value)> set;
+  bool takes_value = true;  // else a switch: the flag alone, or its variable set to 1/true
 };
+
+bool parse_switch(const std::string& name, const std::string& v) {
+  if (v == "1" || v == "true" || v == "yes") return true;
+  if (v == "0" || v == "false" || v == "no" || v.empty()) return false;
+  throw std::invalid_argument(name + ": expected 1 or 0, got '" + v + "'");
+}
 
 std::int64_t parse_int(const std::string& name, const std::string& v, std::int64_t min) {
   errno = 0;
@@ -102,6 +110,38 @@ const std::vector<Setting>& settings() {
        }},
       {"--port-file", "GRANFLOW_PORT_FILE", "file to write the bound port into once serving",
        [](Config& c, const std::string&, const std::string& v) { c.port_file = v; }},
+      {"--tls-cert", "GRANFLOW_TLS_CERT", "server certificate (PEM; with --tls-key): serve TLS",
+       [](Config& c, const std::string&, const std::string& v) { c.tls_cert = v; }},
+      {"--tls-key", "GRANFLOW_TLS_KEY", "the server certificate's private key (PEM)",
+       [](Config& c, const std::string&, const std::string& v) { c.tls_key = v; }},
+      {"--tls-client-ca", "GRANFLOW_TLS_CLIENT_CA",
+       "CA certificates (PEM) that sign client certificates: verify them (mutual TLS); a "
+       "certificate's subject CN names its account (--token-file 'cert' lines)",
+       [](Config& c, const std::string&, const std::string& v) { c.tls_client_ca = v; }},
+      {"--token-file", "GRANFLOW_TOKEN_FILE",
+       "accounts: 'token <sha256> <user> <user|admin>' and 'cert <CN> <user> <user|admin>' "
+       "lines; reloaded on SIGHUP (make tokens with: granflow-server make-token USER ROLE "
+       "--token-file FILE)",
+       [](Config& c, const std::string&, const std::string& v) { c.token_file = v; }},
+      {"--insecure", "GRANFLOW_INSECURE",
+       "serve a non-loopback address without TLS or without authentication (anyone who reaches "
+       "the port can act on every job; logged as a warning)",
+       [](Config& c, const std::string& n, const std::string& v) { c.insecure = parse_switch(n, v); },
+       false},
+      {"--health-listen", "GRANFLOW_HEALTH_LISTEN",
+       "a second address serving only grpc.health.v1, in plaintext and without auth, for "
+       "probes that cannot do TLS (Kubernetes' gRPC probe)",
+       [](Config& c, const std::string&, const std::string& v) { c.health_listen = v; }},
+      {"--max-queued-per-user", "GRANFLOW_MAX_QUEUED_PER_USER",
+       "queued jobs one user may have (0: no quota; default 20)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_queued_per_user = static_cast<int>(parse_int(n, v, 0));
+       }},
+      {"--max-storage-per-user", "GRANFLOW_MAX_STORAGE_PER_USER",
+       "bytes of results one user may keep, their jobs' estimates included (0: no quota)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_storage_per_user = parse_int(n, v, 0);
+       }},
   };
   return s;
 }
@@ -140,6 +180,10 @@ Config parse_config(int argc, char** argv, bool* help) {
     for (const Setting& s : settings())
       if (a == s.flag) found = &s;
     if (!found) throw std::invalid_argument(a + ": unknown option (see --help)");
+    if (!found->takes_value) {
+      found->set(c, a, have_value ? value : "1");
+      continue;
+    }
     if (!have_value) {
       if (i + 1 >= argc) throw std::invalid_argument(a + ": needs a value");
       value = argv[++i];
@@ -161,21 +205,46 @@ Config parse_config(int argc, char** argv, bool* help) {
   return c;
 }
 
+bool loopback_address(const std::string& listen) {
+  if (listen.starts_with("unix:")) return true;
+  std::string host = listen;
+  if (const auto colon = listen.rfind(':'); colon != std::string::npos) host = listen.substr(0, colon);
+  if (host.starts_with("[") && host.ends_with("]")) host = host.substr(1, host.size() - 2);
+  return host == "localhost" || host == "::1" || host.starts_with("127.");
+}
+
+std::string serving_policy_error(const Config& c) {
+  if (c.tls_cert.empty() != c.tls_key.empty())
+    return "--tls-cert and --tls-key go together";
+  if (!c.tls_client_ca.empty() && !c.tls())
+    return "--tls-client-ca: client certificates need TLS (--tls-cert and --tls-key)";
+  if (c.insecure || loopback_address(c.listen)) return {};
+  if (!c.tls() || !c.authenticated())
+    return "--listen " + c.listen + " reaches other machines: serve it with TLS (--tls-cert, "
+           "--tls-key) and authentication (--token-file or --tls-client-ca), or say --insecure "
+           "to serve it without (anyone who reaches the port could then act on every job)";
+  return {};
+}
+
 std::string config_help() {
   std::string out =
       "usage: granflow-server [OPTION VALUE]...\n"
+      "       granflow-server make-token USER user|admin --token-file FILE\n"
       "Serves the granflow job API (granflow.v1.Granflow) with the gRPC health service and\n"
       "server reflection. Each option may also be set by its environment variable.\n\n";
   for (const Setting& s : settings()) {
-    std::string left = std::string("  ") + s.flag;
-    left.resize(24, ' ');
+    std::string left = std::string("  ") + s.flag + (s.takes_value ? "" : " (switch)");
+    left.resize(std::max<std::size_t>(left.size() + 1, 26), ' ');
     std::string env = s.env;
-    env.resize(30, ' ');
+    env.resize(std::max<std::size_t>(env.size() + 1, 31), ' ');
     out += left + env + s.help + "\n";
   }
   out +=
       "\nSIGTERM or SIGINT: health NOT_SERVING, no new submits, running jobs checkpoint\n"
-      "and stop (they resume on the next start), exit within --shutdown-deadline.\n";
+      "and stop (they resume on the next start), exit within --shutdown-deadline.\n"
+      "SIGHUP: read --token-file again.\n"
+      "make-token: a new token for USER, printed once on stdout; its line (the token's\n"
+      "SHA-256, never the token) appended to FILE, created mode 0600 if missing.\n";
   return out;
 }
 

@@ -23,7 +23,27 @@ struct Config {
   std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)
   std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
   std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port
+  // Identity (auth.hpp): TLS, client certificates, tokens.
+  std::string tls_cert, tls_key;            // --tls-cert, --tls-key: PEM files; TLS when given
+  std::string tls_client_ca;                // --tls-client-ca: verify client certificates (mTLS)
+  std::string token_file;                   // --token-file, GRANFLOW_TOKEN_FILE
+  bool insecure = false;                    // --insecure: serve a non-loopback address without TLS and auth
+  std::string health_listen;                // --health-listen: plaintext grpc.health.v1 only (probes)
+  int max_queued_per_user = 20;             // --max-queued-per-user (0: no quota)
+  std::int64_t max_storage_per_user = 0;    // --max-storage-per-user [bytes] (0: no quota)
+
+  bool tls() const { return !tls_cert.empty(); }
+  bool authenticated() const { return !token_file.empty() || !tls_client_ca.empty(); }
 };
+
+// Whether a --listen address reaches only this machine: 127.x.y.z, localhost,
+// [::1], or a unix socket.
+bool loopback_address(const std::string& listen);
+
+// The refusal to serve a non-loopback address without TLS and authentication
+// (unless --insecure); empty when the settings may serve. Also checks that
+// the TLS files come in pairs.
+std::string serving_policy_error(const Config& c);
 
 // Parses argv and the environment. Throws std::invalid_argument naming the
 // flag (or variable) and what is wrong. Sets *help when --help is given.

@@ -33,6 +33,7 @@ struct JobManager::Active {
   std::string request;  // serialized SubmitJobRequest
   std::vector<std::string> engine_flags;
   std::uint64_t memory_limit = 0;  // the engine's RLIMIT_AS [bytes]
+  std::int64_t output_estimate = 0;  // the result's size estimated at submit [bytes]
   std::deque<v1::JobEvent> events;
   std::size_t event_bytes = 0;  // of `events`
   std::uint64_t next_seq = 1;
@@ -57,6 +58,10 @@ std::string new_job_id() {
                 static_cast<unsigned long long>(rng() & 0xffffffffffffULL));
   return buf;
 }
+
+// Another user's job does not exist for the caller (NOT_FOUND, as a missing
+// one): its existence is not theirs to learn.
+bool visible(const v1::Job& job, const Identity& who) { return who.admin || job.owner() == who.user; }
 
 ApiError not_found(const std::string& id) {
   return {grpc::StatusCode::NOT_FOUND, "id: no job '" + printable(id) + "'"};
@@ -165,6 +170,7 @@ void JobManager::start() {
       const ResolvedJob resolved = resolve(req, config_);
       a->engine_flags = resolved.engine_flags;
       a->memory_limit = engine_memory_limit(resolved);
+      a->output_estimate = resolved.output_bytes_estimate;
     } catch (const ApiError& e) {
       a->job.set_finished(unix_now());
       a->job.set_error(std::string("cannot be restarted under this server's settings: ") + e.what());
@@ -180,18 +186,18 @@ void JobManager::start() {
   scheduler_ = std::thread([this] { scheduler_loop(); });
 }
 
-v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
+v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& who,
                            const std::function<bool()>& abandoned) {
   if (!accepting())
     throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
   const std::string bytes = request.SerializeAsString();
   if (!request.request_id().empty()) {
-    if (std::optional<JobRecord> r = journal_.find_by_request(request.request_id())) {
+    if (std::optional<JobRecord> r = journal_.find_by_request(who.user, request.request_id())) {
       if (!same_request(r->request, bytes))
         throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
                        "request_id: '" + printable(request.request_id()) + "' was used for job " + r->job.id() +
                            " with a different request; use a new request id");
-      return get(r->job.id());
+      return get(r->job.id(), who);
     }
   }
   const ResolvedJob resolved = resolve(request, config_);
@@ -208,6 +214,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
     throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
                    "queue: full with " + std::to_string(queue_.size()) +
                        " jobs waiting (the server's --max-queued); retry when some have started");
+  check_quotas(who, resolved);
   JobRecord rec;
   v1::Job& j = rec.job;
   j.set_id(new_job_id());
@@ -215,6 +222,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
   j.set_label(request.label());
   j.set_scene_name(resolved.scene_name);
   j.set_request_id(request.request_id());
+  j.set_owner(who.user);
   j.set_created(unix_now());
   j.set_grains(resolved.grains);
   j.set_threads(static_cast<std::uint32_t>(resolved.threads));
@@ -237,6 +245,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
   a->request = bytes;
   a->engine_flags = resolved.engine_flags;
   a->memory_limit = engine_memory_limit(resolved);
+  a->output_estimate = resolved.output_bytes_estimate;
   active_[j.id()] = a;
   queue_.push_back(j.id());
   v1::JobEvent e;
@@ -250,16 +259,47 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request,
   return j;
 }
 
-v1::Job JobManager::get(const std::string& id) const {
+v1::Job JobManager::get(const std::string& id, const Identity& who) const {
+  std::optional<v1::Job> job;
   {
     std::lock_guard lock(mu_);
-    if (auto it = active_.find(id); it != active_.end()) return it->second->job;
+    if (auto it = active_.find(id); it != active_.end()) job = it->second->job;
   }
-  if (std::optional<JobRecord> r = journal_.find(id)) return r->job;
-  throw not_found(id);
+  if (!job)
+    if (std::optional<JobRecord> r = journal_.find(id)) job = r->job;
+  if (!job || !visible(*job, who)) throw not_found(id);
+  return *job;
 }
 
-v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const {
+void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const {
+  if (who.admin || who.user.empty()) return;  // an open server has its global limits only
+  int queued = 0;
+  std::int64_t pending_bytes = 0;
+  for (const auto& [id, a] : active_) {
+    if (a->job.owner() != who.user) continue;
+    if (a->job.state() == v1::QUEUED) ++queued;
+    pending_bytes += a->output_estimate;
+  }
+  if (config_.max_queued_per_user > 0 && queued >= config_.max_queued_per_user)
+    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                   "queue: " + std::to_string(queued) + " of your jobs are waiting, this server's "
+                   "quota per user (--max-queued-per-user " + std::to_string(config_.max_queued_per_user) +
+                   "); retry when some have started");
+  if (config_.max_storage_per_user > 0) {
+    const std::int64_t kept = journal_.result_bytes(who.user);
+    if (kept + pending_bytes + job.output_bytes_estimate > config_.max_storage_per_user)
+      throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                     "storage: your results (" + std::to_string(kept >> 20) + " MiB), your " +
+                         "unfinished jobs' (" + std::to_string(pending_bytes >> 20) +
+                         " MiB estimated) and this job's (" +
+                         std::to_string(job.output_bytes_estimate >> 20) +
+                         " MiB) exceed this server's quota per user of " +
+                         std::to_string(config_.max_storage_per_user >> 20) +
+                         " MiB (--max-storage-per-user); delete finished jobs first");
+  }
+}
+
+v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const Identity& who) const {
   if (request.page_size() > 1000)
     throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
                    "page_size: at most 1000, got " + std::to_string(request.page_size()));
@@ -286,7 +326,8 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const 
   check_text("request_id_prefix", request.request_id_prefix(), kMaxRequestIdBytes);
   // One more than asked tells whether another page follows.
   std::vector<JobRecord> rows =
-      journal_.list(states, before, size + 1, request.request_id_prefix());
+      journal_.list(states, before, size + 1, request.request_id_prefix(),
+                    who.admin ? std::nullopt : std::optional<std::string>(who.user));
   v1::ListJobsResponse out;
   std::lock_guard lock(mu_);
   for (int i = 0; i < std::min<int>(size, static_cast<int>(rows.size())); ++i) {
@@ -297,12 +338,13 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request) const 
   return out;
 }
 
-v1::Job JobManager::cancel(const std::string& id) {
+v1::Job JobManager::cancel(const std::string& id, const Identity& who) {
   std::lock_guard lock(mu_);
   auto it = active_.find(id);
+  if (it != active_.end() && !visible(it->second->job, who)) throw not_found(id);
   if (it == active_.end()) {
     std::optional<JobRecord> r = journal_.find(id);
-    if (!r) throw not_found(id);
+    if (!r || !visible(r->job, who)) throw not_found(id);
     throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
                    "id: job " + id + " has already " +
                        (r->job.state() == v1::CANCELLED ? std::string("been cancelled")
@@ -542,7 +584,7 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
   sched_cv_.notify_all();
 }
 
-void JobManager::watch(const std::string& id,
+void JobManager::watch(const std::string& id, const Identity& who,
                        const std::function<bool(const v1::JobEvent&)>& write,
                        const std::function<bool()>& cancelled) const {
   ActivePtr a;
@@ -551,6 +593,7 @@ void JobManager::watch(const std::string& id,
   {
     std::lock_guard lock(mu_);
     if (auto it = active_.find(id); it != active_.end()) {
+      if (!visible(it->second->job, who)) throw not_found(id);
       a = it->second;
       // The state as of the last event; the stream goes on from the next one.
       first.set_sequence(a->next_seq - 1);
@@ -560,7 +603,7 @@ void JobManager::watch(const std::string& id,
   }
   if (!a) {
     std::optional<JobRecord> r = journal_.find(id);
-    if (!r) throw not_found(id);
+    if (!r || !visible(r->job, who)) throw not_found(id);
     *first.mutable_job() = r->job;
     write(first);
     return;
@@ -598,8 +641,8 @@ void JobManager::watch(const std::string& id,
 }
 
 std::string JobManager::result_path(const std::string& id, const std::string& file,
-                                    v1::Job* job) const {
-  *job = get(id);
+                                    const Identity& who, v1::Job* job) const {
+  *job = get(id, who);
   std::string name;
   if (file.empty() || file == "h5") name = "result.h5";
   else if (file == "xdmf") name = "result.xdmf";

@@ -28,9 +28,11 @@
 #include <thread>
 #include <vector>
 
+#include "auth.hpp"
 #include "config.hpp"
 #include "engine_process.hpp"
 #include "journal.hpp"
+#include "resolve.hpp"
 #include "granflow/v1/service.pb.h"
 
 namespace granflow::server {
@@ -45,18 +47,24 @@ class JobManager {
   // Loads the unfinished jobs from the journal and starts the scheduler.
   void start();
 
-  // Each throws ApiError (resolve.hpp) with the status code to return.
-  // `abandoned()` true after the scene is checked (the call's deadline passed,
-  // the client cancelled): nothing is queued (CANCELLED).
-  v1::Job submit(const v1::SubmitJobRequest& request, const std::function<bool()>& abandoned = {});
-  v1::Job get(const std::string& id) const;
-  v1::ListJobsResponse list(const v1::ListJobsRequest& request) const;
-  v1::Job cancel(const std::string& id);
+  // Each throws ApiError (resolve.hpp) with the status code to return. `who`
+  // is the caller (auth.hpp): a job belongs to the user who submitted it,
+  // another user's job is NOT_FOUND for a non-admin, and request ids are
+  // unique per user. `abandoned()` true after the scene is checked (the
+  // call's deadline passed, the client cancelled): nothing is queued
+  // (CANCELLED). A user (not an admin) submits within the quotas
+  // --max-queued-per-user and --max-storage-per-user.
+  v1::Job submit(const v1::SubmitJobRequest& request, const Identity& who,
+                 const std::function<bool()>& abandoned = {});
+  v1::Job get(const std::string& id, const Identity& who) const;
+  v1::ListJobsResponse list(const v1::ListJobsRequest& request, const Identity& who) const;
+  v1::Job cancel(const std::string& id, const Identity& who);
 
   // Sends the job's current state, then its events as they come, through
   // `write` (which returns false when the client has gone) until the job ends,
   // `cancelled()` turns true, or the server stops (then throws UNAVAILABLE).
-  void watch(const std::string& id, const std::function<bool(const v1::JobEvent&)>& write,
+  void watch(const std::string& id, const Identity& who,
+             const std::function<bool(const v1::JobEvent&)>& write,
              const std::function<bool()>& cancelled) const;
 
   // Path of a succeeded job's result file ("" or "h5", "xdmf",
@@ -64,7 +72,8 @@ class JobManager {
   // succeeded. The summary (result.summary.h5: granflow-engine summary of
   // result.h5, after checking result.h5 against its SHA-256) is made by the
   // first fetch of it, one job at a time, and kept.
-  std::string result_path(const std::string& id, const std::string& file, v1::Job* job) const;
+  std::string result_path(const std::string& id, const std::string& file, const Identity& who,
+                          v1::Job* job) const;
 
   // Stops intake, asks running engines to checkpoint and stop (SIGTERM), waits
   // up to `deadline` seconds, kills what is left (its last checkpoint stays),
@@ -86,6 +95,7 @@ class JobManager {
   void push_event(Active& a, v1::JobEvent event);  // with mu_ held
   std::string job_dir(const std::string& id) const;
   void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
+  void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
 
   const Config config_;
   Journal& journal_;

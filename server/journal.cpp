@@ -62,7 +62,7 @@ std::string column_blob(sqlite3_stmt* st, int i) {
 
 constexpr const char* kColumns =
     "seq, id, request_id, state, label, scene_name, request, scene_json, created, started, "
-    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress";
+    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner";
 
 // BEGIN IMMEDIATE ... COMMIT, rolled back if an exception leaves the scope.
 class Transaction {
@@ -136,9 +136,19 @@ Journal::Journal(const std::string& path) {
       " attempts INTEGER NOT NULL DEFAULT 0, grains INTEGER NOT NULL DEFAULT 0,"
       " threads INTEGER NOT NULL DEFAULT 0, result_bytes INTEGER NOT NULL DEFAULT 0,"
       " result_sha256 TEXT NOT NULL DEFAULT '', progress BLOB)");
+  // Journals from before owners: the column, and request ids unique per owner
+  // (they were unique on the server).
+  bool has_owner = false;
+  {
+    Statement q(db_, "SELECT name FROM pragma_table_info('jobs')");
+    while (q.step()) has_owner = has_owner || column_text(q.get(), 0) == "owner";
+  }
+  if (!has_owner) exec("ALTER TABLE jobs ADD COLUMN owner TEXT NOT NULL DEFAULT ''");
+  exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
-      "CREATE UNIQUE INDEX IF NOT EXISTS jobs_request_id ON jobs(request_id) "
+      "CREATE UNIQUE INDEX IF NOT EXISTS jobs_owner_request_id ON jobs(owner, request_id) "
       "WHERE request_id <> ''");
+  exec("CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, seq)");
   exec("CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state)");
   exec(
       "CREATE TABLE IF NOT EXISTS transitions ("
@@ -179,6 +189,7 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   j.set_result_sha256(column_text(st, 16));
   const std::string progress = column_blob(st, 17);
   if (!progress.empty()) j.mutable_progress()->ParseFromString(progress);
+  j.set_owner(column_text(st, 18));
   return r;
 }
 
@@ -187,8 +198,9 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
   Transaction tx(db_);
   const v1::Job& j = record.job;
   if (!j.request_id().empty()) {
-    Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE request_id = ?").c_str());
-    q.text(1, j.request_id());
+    Statement q(db_, (std::string("SELECT ") + kColumns +
+                      " FROM jobs WHERE owner = ? AND request_id = ?").c_str());
+    q.text(1, j.owner()).text(2, j.request_id());
     if (q.step()) {
       *inserted = false;
       return read_row(q.get());
@@ -196,7 +208,7 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
   }
   Statement ins(db_,
                 "INSERT INTO jobs (id, request_id, state, label, scene_name, request, scene_json,"
-                " created, grains, threads) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                " created, grains, threads, owner) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
   ins.text(1, j.id())
       .text(2, j.request_id())
       .integer(3, j.state())
@@ -206,7 +218,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
       .text(7, record.scene_json)
       .real(8, j.created())
       .integer(9, static_cast<std::int64_t>(j.grains()))
-      .integer(10, j.threads());
+      .integer(10, j.threads())
+      .text(11, j.owner());
   ins.step();
   const std::int64_t seq = sqlite3_last_insert_rowid(db_);
   Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");
@@ -227,10 +240,12 @@ std::optional<JobRecord> Journal::find(const std::string& id) const {
   return read_row(q.get());
 }
 
-std::optional<JobRecord> Journal::find_by_request(const std::string& request_id) const {
+std::optional<JobRecord> Journal::find_by_request(const std::string& owner,
+                                                  const std::string& request_id) const {
   std::lock_guard lock(mutex_);
-  Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE request_id = ?").c_str());
-  q.text(1, request_id);
+  Statement q(db_, (std::string("SELECT ") + kColumns +
+                    " FROM jobs WHERE owner = ? AND request_id = ?").c_str());
+  q.text(1, owner).text(2, request_id);
   if (!q.step()) return std::nullopt;
   return read_row(q.get());
 }
@@ -271,7 +286,8 @@ void Journal::save_progress(const std::string& id, const v1::Progress& progress)
 
 std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
                                      std::int64_t before_seq, int limit,
-                                     const std::string& request_id_prefix) const {
+                                     const std::string& request_id_prefix,
+                                     const std::optional<std::string>& owner) const {
   std::lock_guard lock(mutex_);
   std::string sql = std::string("SELECT ") + kColumns + " FROM jobs WHERE seq < ?";
   if (!states.empty()) {
@@ -281,12 +297,14 @@ std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
   }
   // substr and length both count characters, so the comparison is exact.
   if (!request_id_prefix.empty()) sql += " AND substr(request_id, 1, length(?)) = ?";
+  if (owner) sql += " AND owner = ?";
   sql += " ORDER BY seq DESC LIMIT ?";
   Statement q(db_, sql.c_str());
   int k = 1;
   q.integer(k++, before_seq > 0 ? before_seq : INT64_MAX);
   for (v1::JobState s : states) q.integer(k++, s);
   if (!request_id_prefix.empty()) q.text(k++, request_id_prefix), q.text(k++, request_id_prefix);
+  if (owner) q.text(k++, *owner);
   q.integer(k, limit);
   std::vector<JobRecord> out;
   while (q.step()) out.push_back(read_row(q.get()));
@@ -299,6 +317,14 @@ int Journal::count(v1::JobState state) const {
   q.integer(1, state);
   q.step();
   return sqlite3_column_int(q.get(), 0);
+}
+
+std::int64_t Journal::result_bytes(const std::string& owner) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, "SELECT COALESCE(SUM(result_bytes), 0) FROM jobs WHERE owner = ?");
+  q.text(1, owner);
+  q.step();
+  return sqlite3_column_int64(q.get(), 0);
 }
 
 std::vector<Journal::Transition> Journal::transitions(const std::string& id) const {

@@ -6,7 +6,9 @@
 // Tables:
 //   jobs(seq, id, request_id, state, label, scene_name, request, scene_json,
 //        created, started, finished, error, attempts, grains, threads,
-//        result_bytes, result_sha256, progress)
+//        result_bytes, result_sha256, progress, owner)
+// Request ids are unique per owner (an index on (owner, request_id)); a
+// journal from before owners gains the column (empty) and the index on open.
 //   transitions(job_id, state, time, message)   one row per state change
 // `request` is the SubmitJobRequest as sent (binary protobuf), `scene_json`
 // the resolved scene the engine runs, `progress` the latest Progress (binary),
@@ -43,13 +45,14 @@ class Journal {
   Journal(const Journal&) = delete;
   Journal& operator=(const Journal&) = delete;
 
-  // Inserts a new job (state QUEUED) unless its request id is already taken,
-  // atomically. Returns the record stored under that request id: the new one,
+  // Inserts a new job (state QUEUED) unless its owner's request id is already
+  // taken, atomically. Returns the record stored under that request id: the new one,
   // or the existing one (`inserted` tells which).
   JobRecord insert(const JobRecord& record, bool* inserted);
 
   std::optional<JobRecord> find(const std::string& id) const;
-  std::optional<JobRecord> find_by_request(const std::string& request_id) const;
+  std::optional<JobRecord> find_by_request(const std::string& owner,
+                                           const std::string& request_id) const;
 
   // Moves a job to `state` unless it is terminal already; records the
   // transition with `message`. Returns false (and changes nothing) when the
@@ -61,13 +64,17 @@ class Journal {
   void save_progress(const std::string& id, const v1::Progress& progress);
 
   // Jobs in the given states (all when empty) whose request id starts with
-  // `request_id_prefix` (all when empty), newest first, `limit` of them below
-  // `before_seq` (0: from the newest).
+  // `request_id_prefix` (all when empty), of `owner` (everyone's when absent),
+  // newest first, `limit` of them below `before_seq` (0: from the newest).
   std::vector<JobRecord> list(const std::vector<v1::JobState>& states, std::int64_t before_seq,
-                              int limit, const std::string& request_id_prefix = {}) const;
+                              int limit, const std::string& request_id_prefix = {},
+                              const std::optional<std::string>& owner = std::nullopt) const;
 
   // Counts jobs in the given state.
   int count(v1::JobState state) const;
+
+  // The bytes of the results an owner's jobs keep.
+  std::int64_t result_bytes(const std::string& owner) const;
 
   // One row per state change of a job, oldest first: (state, time, message).
   struct Transition {

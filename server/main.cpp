@@ -3,23 +3,136 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <fcntl.h>
 #include <signal.h>
+#include <unistd.h>
 #include <spdlog/spdlog.h>
 
+#include <atomic>
+#include <cctype>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
+#include <vector>
 
+#include "auth.hpp"
 #include "config.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "job_manager.hpp"
 #include "journal.hpp"
 #include "service.hpp"
 
 using namespace granflow::server;
 
+namespace {
+
+std::string read_pem(const std::string& flag, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(flag + ": cannot read '" + path + "'");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// The server's credentials: TLS with the certificate (and, with a client CA,
+// client certificates verified: required when they are the only way in,
+// requested when tokens are another), or plaintext.
+std::shared_ptr<grpc::ServerCredentials> credentials(const Config& c) {
+  if (!c.tls()) return grpc::InsecureServerCredentials();
+  grpc::SslServerCredentialsOptions o;
+  o.pem_key_cert_pairs.push_back({read_pem("--tls-key", c.tls_key), read_pem("--tls-cert", c.tls_cert)});
+  if (!c.tls_client_ca.empty()) {
+    o.pem_root_certs = read_pem("--tls-client-ca", c.tls_client_ca);
+    o.client_certificate_request =
+        c.token_file.empty() ? GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY
+                             : GRPC_SSL_REQUEST_CLIENT_CERTIFICATE_AND_VERIFY;
+  }
+  return grpc::SslServerCredentials(o);
+}
+
+// grpc.health.v1 on --health-listen: plaintext, no authentication, nothing
+// but the serving status (the main server's, which this mirrors).
+class HealthOnly final : public grpc::health::v1::Health::Service {
+ public:
+  void set(bool serving) { serving_ = serving; }
+  grpc::Status Check(grpc::ServerContext*, const grpc::health::v1::HealthCheckRequest* req,
+                     grpc::health::v1::HealthCheckResponse* out) override {
+    if (!req->service().empty() && req->service() != "granflow.v1.Granflow")
+      return {grpc::StatusCode::NOT_FOUND, "service: unknown"};
+    out->set_status(status());
+    return grpc::Status::OK;
+  }
+  grpc::Status Watch(grpc::ServerContext* ctx, const grpc::health::v1::HealthCheckRequest* req,
+                     grpc::ServerWriter<grpc::health::v1::HealthCheckResponse>* writer) override {
+    grpc::health::v1::HealthCheckResponse r;
+    if (grpc::Status s = Check(ctx, req, &r); !s.ok()) return s;
+    auto last = r.status();
+    if (!writer->Write(r)) return grpc::Status::OK;
+    while (!ctx->IsCancelled()) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+      if (status() == last) continue;
+      last = status();
+      r.set_status(last);
+      if (!writer->Write(r)) break;
+    }
+    return grpc::Status::OK;
+  }
+
+ private:
+  grpc::health::v1::HealthCheckResponse::ServingStatus status() const {
+    return serving_ ? grpc::health::v1::HealthCheckResponse::SERVING
+                    : grpc::health::v1::HealthCheckResponse::NOT_SERVING;
+  }
+  std::atomic<bool> serving_{false};
+};
+
+// granflow-server make-token USER ROLE --token-file FILE
+int make_token(int argc, char** argv) {
+  std::string file;
+  std::vector<std::string> words;  // USER ROLE
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--token-file" && i + 1 < argc) file = argv[++i];
+    else if (a.rfind("--token-file=", 0) == 0) file = a.substr(13);
+    else words.push_back(a);
+  }
+  const std::string user = words.size() == 2 ? words[0] : "", role = words.size() == 2 ? words[1] : "";
+  if (user.empty() || (role != "user" && role != "admin") || file.empty()) {
+    std::fprintf(stderr, "usage: granflow-server make-token USER user|admin --token-file FILE\n");
+    return 2;
+  }
+  for (char c : user)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-' && c != '@') {
+      std::fprintf(stderr, "granflow-server make-token: USER may hold letters, digits and . _ - @\n");
+      return 2;
+    }
+  const std::string token = new_token();
+  const int fd = ::open(file.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0600);
+  if (fd < 0) {
+    std::fprintf(stderr, "granflow-server make-token: cannot open '%s': %s\n", file.c_str(),
+                 std::strerror(errno));
+    return 1;
+  }
+  const std::string line = "token " + token_hash(token) + " " + user + " " + role + "\n";
+  const bool ok = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size());
+  ::close(fd);
+  if (!ok) {
+    std::fprintf(stderr, "granflow-server make-token: cannot write '%s'\n", file.c_str());
+    return 1;
+  }
+  std::printf("%s\n", token.c_str());
+  return 0;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
+  if (argc > 1 && std::string(argv[1]) == "make-token") return make_token(argc, argv);
   Config config;
   try {
     bool help = false;
@@ -32,6 +145,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "granflow-server: %s\n", e.what());
     return 2;
   }
+  if (const std::string refusal = serving_policy_error(config); !refusal.empty()) {
+    std::fprintf(stderr, "granflow-server: %s\n", refusal.c_str());
+    return 2;
+  }
   spdlog::set_level(spdlog::level::from_str(config.log_level));
 
   // SIGTERM and SIGINT are taken by one thread (sigwait); every thread
@@ -40,6 +157,7 @@ int main(int argc, char** argv) {
   sigemptyset(&stop_signals);
   sigaddset(&stop_signals, SIGTERM);
   sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
@@ -49,15 +167,16 @@ int main(int argc, char** argv) {
   }
   try {
     std::filesystem::create_directories(config.data_dir + "/jobs");
+    Accounts accounts(config.token_file, !config.tls_client_ca.empty());
     Journal journal(config.data_dir + "/journal.sqlite");
     JobManager jobs(config, journal);
-    GranflowService service(jobs);
+    GranflowService service(jobs, accounts);
 
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();
     grpc::ServerBuilder builder;
     int port = 0;
-    builder.AddListeningPort(config.listen, grpc::InsecureServerCredentials(), &port);
+    builder.AddListeningPort(config.listen, credentials(config), &port);
     builder.RegisterService(&service);
     std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
     if (!server || port == 0) {
@@ -65,15 +184,38 @@ int main(int argc, char** argv) {
                    config.listen.c_str());
       return 1;
     }
+    HealthOnly health_only;
+    std::unique_ptr<grpc::Server> health_server;
+    if (!config.health_listen.empty()) {
+      grpc::ServerBuilder b;
+      int health_port = 0;
+      b.AddListeningPort(config.health_listen, grpc::InsecureServerCredentials(), &health_port);
+      b.RegisterService(&health_only);
+      health_server = b.BuildAndStart();
+      if (!health_server || health_port == 0) {
+        std::fprintf(stderr, "granflow-server: --health-listen: cannot listen on '%s'\n",
+                     config.health_listen.c_str());
+        return 1;
+      }
+      spdlog::info("grpc.health.v1 health only (plaintext) on {} (port {})", config.health_listen,
+                   health_port);
+    }
+    if (!loopback_address(config.listen) && (!config.tls() || !config.authenticated()))
+      spdlog::warn("--insecure: serving {} {}: anyone who reaches it can act on every job",
+                   config.listen, !config.tls() ? "without TLS" : "without authentication");
     jobs.start();
     grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
     health->SetServingStatus(true);
     health->SetServingStatus("granflow.v1.Granflow", true);
+    health_only.set(true);
     spdlog::info(
-        "granflow-server listening on {} (port {}); data in {}; {} concurrent jobs x {} threads; "
-        "engine {}",
-        config.listen, port, config.data_dir, config.max_concurrent, config.threads_per_job,
-        config.engine);
+        "granflow-server listening on {} (port {}, {}, {}); data in {}; {} concurrent jobs x {} "
+        "threads; engine {}",
+        config.listen, port, config.tls() ? "TLS" : "plaintext",
+        accounts.open() ? "no authentication"
+                        : std::to_string(accounts.size()) + " accounts" +
+                              (config.tls_client_ca.empty() ? "" : ", client certificates"),
+        config.data_dir, config.max_concurrent, config.threads_per_job, config.engine);
     if (!config.port_file.empty()) {
       const std::string tmp = config.port_file + ".tmp";
       std::ofstream(tmp) << port << "\n";
@@ -81,12 +223,23 @@ int main(int argc, char** argv) {
     }
 
     int sig = 0;
-    sigwait(&stop_signals, &sig);
+    for (;;) {
+      sigwait(&stop_signals, &sig);
+      if (sig != SIGHUP) break;
+      try {
+        accounts.reload();
+        spdlog::info("SIGHUP: {} accounts from {}", accounts.size(),
+                     config.token_file.empty() ? "(no token file)" : config.token_file);
+      } catch (const std::exception& e) {
+        spdlog::error("SIGHUP: {}; the accounts loaded before stay", e.what());
+      }
+    }
     const auto t0 = std::chrono::steady_clock::now();
     spdlog::info("{}: not serving; stopping intake, checkpointing running jobs (deadline {:.3g} s)",
                  sig == SIGTERM ? "SIGTERM" : "SIGINT", config.shutdown_deadline);
     health->SetServingStatus(false);
     health->SetServingStatus("granflow.v1.Granflow", false);
+    health_only.set(false);
     // Most of the deadline goes to the engines; watchers and calls in flight
     // get what is left, at least a second.
     jobs.shutdown(0.8 * config.shutdown_deadline);
@@ -95,6 +248,7 @@ int main(int argc, char** argv) {
     const double left = std::max(1.0, config.shutdown_deadline - spent);
     server->Shutdown(std::chrono::system_clock::now() +
                      std::chrono::milliseconds(static_cast<long>(1000 * left)));
+    if (health_server) health_server->Shutdown(std::chrono::system_clock::now());
     spdlog::info("granflow-server stopped in {:.2f} s",
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   } catch (const std::exception& e) {

@@ -44,36 +44,42 @@ void check_id(const std::string& id) {
 grpc::Status GranflowService::SubmitJob(grpc::ServerContext* ctx, const v1::SubmitJobRequest* req,
                                         v1::Job* out) {
   return guarded("SubmitJob",
-                 [&] { *out = jobs_.submit(*req, [ctx] { return ctx->IsCancelled(); }); });
+                 [&] {
+                   *out = jobs_.submit(*req, accounts_.identify(*ctx),
+                                       [ctx] { return ctx->IsCancelled(); });
+                 });
 }
 
-grpc::Status GranflowService::GetJob(grpc::ServerContext*, const v1::GetJobRequest* req,
+grpc::Status GranflowService::GetJob(grpc::ServerContext* ctx, const v1::GetJobRequest* req,
                                      v1::Job* out) {
   return guarded("GetJob", [&] {
+    const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
-    *out = jobs_.get(req->id());
+    *out = jobs_.get(req->id(), who);
   });
 }
 
-grpc::Status GranflowService::ListJobs(grpc::ServerContext*, const v1::ListJobsRequest* req,
+grpc::Status GranflowService::ListJobs(grpc::ServerContext* ctx, const v1::ListJobsRequest* req,
                                        v1::ListJobsResponse* out) {
-  return guarded("ListJobs", [&] { *out = jobs_.list(*req); });
+  return guarded("ListJobs", [&] { *out = jobs_.list(*req, accounts_.identify(*ctx)); });
 }
 
-grpc::Status GranflowService::CancelJob(grpc::ServerContext*, const v1::CancelJobRequest* req,
+grpc::Status GranflowService::CancelJob(grpc::ServerContext* ctx, const v1::CancelJobRequest* req,
                                         v1::Job* out) {
   return guarded("CancelJob", [&] {
+    const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
-    *out = jobs_.cancel(req->id());
+    *out = jobs_.cancel(req->id(), who);
   });
 }
 
 grpc::Status GranflowService::WatchJob(grpc::ServerContext* ctx, const v1::WatchJobRequest* req,
                                        grpc::ServerWriter<v1::JobEvent>* writer) {
   return guarded("WatchJob", [&] {
+    const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
     jobs_.watch(
-        req->id(), [&](const v1::JobEvent& e) { return writer->Write(e); },
+        req->id(), who, [&](const v1::JobEvent& e) { return writer->Write(e); },
         [&] { return ctx->IsCancelled(); });
   });
 }
@@ -82,9 +88,10 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
                                           const v1::FetchResultRequest* req,
                                           grpc::ServerWriter<v1::ResultChunk>* writer) {
   return guarded("FetchResult", [&] {
+    const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
     v1::Job job;
-    const std::string path = jobs_.result_path(req->id(), req->file(), &job);
+    const std::string path = jobs_.result_path(req->id(), req->file(), who, &job);
     std::ifstream in(path, std::ios::binary | std::ios::ate);
     if (!in) throw ApiError(grpc::StatusCode::INTERNAL, "cannot read " + path);
     const auto total = static_cast<std::uint64_t>(in.tellg());
@@ -118,10 +125,13 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
   });
 }
 
-grpc::Status GranflowService::SuggestTimeStep(grpc::ServerContext*,
+grpc::Status GranflowService::SuggestTimeStep(grpc::ServerContext* ctx,
                                               const v1::SuggestTimeStepRequest* req,
                                               v1::SuggestTimeStepResponse* out) {
-  return guarded("SuggestTimeStep", [&] { *out = suggest(*req); });
+  return guarded("SuggestTimeStep", [&] {
+    accounts_.identify(*ctx);
+    *out = suggest(*req);
+  });
 }
 
 }  // namespace granflow::server

@@ -1,15 +1,18 @@
-// granflow.v1.Granflow over gRPC (synchronous API): each call hands over to
-// the JobManager and turns its ApiError into the status.
+// granflow.v1.Granflow over gRPC (synchronous API): each call is identified
+// (Accounts: UNAUTHENTICATED, PERMISSION_DENIED), hands over to the JobManager
+// and turns its ApiError into the status. SuggestTimeStep runs nothing and
+// touches no job, but is identified all the same: only accounts use a server.
 #pragma once
 
 #include "granflow/v1/service.grpc.pb.h"
+#include "auth.hpp"
 #include "job_manager.hpp"
 
 namespace granflow::server {
 
 class GranflowService final : public v1::Granflow::Service {
  public:
-  explicit GranflowService(JobManager& jobs) : jobs_(jobs) {}
+  GranflowService(JobManager& jobs, const Accounts& accounts) : jobs_(jobs), accounts_(accounts) {}
 
   grpc::Status SubmitJob(grpc::ServerContext*, const v1::SubmitJobRequest*, v1::Job*) override;
   grpc::Status GetJob(grpc::ServerContext*, const v1::GetJobRequest*, v1::Job*) override;
@@ -25,6 +28,7 @@ class GranflowService final : public v1::Granflow::Service {
 
  private:
   JobManager& jobs_;
+  const Accounts& accounts_;  // who each call is (auth.hpp)
 };
 
 }  // namespace granflow::server

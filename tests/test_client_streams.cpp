@@ -368,8 +368,10 @@ TEST(ClientExitCodes, TheDocumentedTable) {
   EXPECT_EQ(exit_code_for(StatusCode::FAILED_PRECONDITION), 7);
   for (StatusCode other : {StatusCode::CANCELLED, StatusCode::UNKNOWN, StatusCode::INTERNAL,
                            StatusCode::ALREADY_EXISTS, StatusCode::DATA_LOSS,
-                           StatusCode::UNIMPLEMENTED, StatusCode::UNAUTHENTICATED})
+                           StatusCode::UNIMPLEMENTED})
     EXPECT_EQ(exit_code_for(other), 8) << status_code_name(other);
+  EXPECT_EQ(exit_code_for(StatusCode::UNAUTHENTICATED), 9);
+  EXPECT_EQ(exit_code_for(StatusCode::PERMISSION_DENIED), 9);
   EXPECT_EQ(status_code_name(StatusCode::RESOURCE_EXHAUSTED), "RESOURCE_EXHAUSTED");
   EXPECT_EQ(status_code_name(StatusCode::DEADLINE_EXCEEDED), "DEADLINE_EXCEEDED");
 }

@@ -1,7 +1,7 @@
 # End-to-end tests of granflow-server and the granflow client on loopback
 # (server_test.py: each scenario starts its own server on a free port).
 set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel errors kill_restart
-                              engine_crash run_gone_bad sigterm_resume suggest_dt study)
+                              engine_crash run_gone_bad sigterm_resume suggest_dt study identity)
 
 foreach(s ${granflow_server_scenarios})
   add_test(NAME server_${s}

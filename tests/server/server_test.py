@@ -591,8 +591,170 @@ def study(t):
           f"and reported ({len(table.splitlines())} table lines)")
 
 
+def make_certificates(directory):
+    """A CA, a server certificate for localhost and 127.0.0.1, a client
+    certificate (CN carol) signed by the CA, and one signed by another CA.
+    Returns a dict of paths. openssl(1), at test time: nothing committed."""
+    os.makedirs(directory, exist_ok=True)
+    p = {k: os.path.join(directory, k) for k in
+         ("ca.key", "ca.crt", "server.key", "server.csr", "server.crt", "ext.cnf", "carol.key",
+          "carol.csr", "carol.crt", "rogue-ca.key", "rogue-ca.crt", "rogue.key", "rogue.csr",
+          "rogue.crt")}
+
+    def ssl(*args):
+        r = subprocess.run(["openssl", *args], capture_output=True, text=True)
+        check(r.returncode == 0, f"openssl {' '.join(args)}: {r.stderr}")
+    for ca in ("ca", "rogue-ca"):
+        ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", p[f"{ca}.key"], "-out",
+            p[f"{ca}.crt"], "-days", "2", "-subj", f"/CN=granflow test {ca}")
+    with open(p["ext.cnf"], "w") as f:
+        f.write("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    for name, cn, ca in (("server", "localhost", "ca"), ("carol", "carol", "ca"),
+                         ("rogue", "carol", "rogue-ca")):
+        ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", p[f"{name}.key"], "-out",
+            p[f"{name}.csr"], "-subj", f"/CN={cn}")
+        ext = ["-extfile", p["ext.cnf"]] if name == "server" else []
+        ssl("x509", "-req", "-in", p[f"{name}.csr"], "-CA", p[f"{ca}.crt"], "-CAkey",
+            p[f"{ca}.key"], "-CAcreateserial", "-out", p[f"{name}.crt"], "-days", "2", *ext)
+    return p
+
+
+def identity(t):
+    """TLS, tokens and client certificates: a plaintext client against the TLS
+    server fails; no token or a wrong one is UNAUTHENTICATED (exit 9); a user
+    sees, watches, fetches and cancels only their own jobs (another's is
+    NOT_FOUND), request ids are per user, an admin sees all; a client
+    certificate names its account, one from another CA is refused; SIGHUP
+    reloads the token file (the removed token refused, the new one taken);
+    a non-loopback address without TLS is refused unless --insecure; the
+    plaintext health port answers; the per-user queue quota."""
+    certs = make_certificates(os.path.join(t.dir, "certs"))
+    tokens = os.path.join(t.dir, "tokens")
+
+    def token(user, role, name=None):
+        r = subprocess.run([t.server_bin, "make-token", user, role, "--token-file", tokens],
+                           capture_output=True, text=True)
+        check(r.returncode == 0 and r.stdout.startswith("gft_"), f"make-token: {r.stderr}")
+        path = os.path.join(t.dir, f"{name or user}.token")
+        with open(path, "w") as f:
+            f.write(r.stdout)
+        return path
+    alice, bob, root = token("alice", "user"), token("bob", "user"), token("root", "admin")
+    with open(tokens) as f:
+        text = f.read()
+    check("gft_" not in text and text.count("token ") == 3, f"the token file holds tokens:\n{text}")
+    with open(tokens, "a") as f:
+        f.write("cert carol carol user   # by her certificate\n")
+    s = Server(t, os.path.join(t.dir, "data"), "--tls-cert", certs["server.crt"], "--tls-key",
+               certs["server.key"], "--tls-client-ca", certs["ca.crt"], "--token-file", tokens,
+               "--health-listen", "127.0.0.1:0", "--max-queued-per-user", "1")
+    tls = ["--tls-ca", certs["ca.crt"]]
+
+    def as_(path, *args, expect=0):
+        return t.client(s, *tls, "--token-file", path, *args, expect=expect)
+
+    # Plaintext against TLS: no connection (UNAVAILABLE, exit 3).
+    _, err = t.client(s, "--timeout", "3", "list", expect=3)
+    _, err = t.client(s, *tls, "list", expect=9)
+    check("UNAUTHENTICATED" in err, f"no token: {err}")
+    wrong = os.path.join(t.dir, "wrong.token")
+    with open(wrong, "w") as f:
+        f.write("gft_" + "0" * 64 + "\n")
+    _, err = as_(wrong, "list", expect=9)
+    check("matches no account" in err, f"wrong token: {err}")
+    out, _ = t.client(s, *tls, "health")
+    check(out.strip() == "SERVING", f"health over TLS: {out}")
+
+    quick = t.scene_file("quick.json", QUICK)
+    job = as_(alice, "submit", quick, "--request-id", "mine")[0].strip()
+    as_(alice, "watch", job, "--events")
+    j = json.loads(as_(alice, "get", job, "--json")[0])
+    check(j.get("owner") == "alice", f"owner: {j.get('owner')}")
+    check(job in as_(alice, "list")[0], "alice's list lacks her job")
+    check(job not in as_(bob, "list")[0], "bob's list shows alice's job")
+    for args in (("get", job), ("watch", job), ("cancel", job),
+                 ("fetch", job, "-o", os.path.join(t.dir, "stolen.h5"))):
+        _, err = as_(bob, *args, expect=4)
+        check("NOT_FOUND" in err, f"bob {args[0]}: {err}")
+    check(not os.path.exists(os.path.join(t.dir, "stolen.h5")), "bob fetched alice's result")
+    # Request ids are per user: bob's "mine" is a job of his own.
+    bobs = as_(bob, "submit", quick, "--request-id", "mine")[0].strip()
+    check(bobs != job, "bob's request id returned alice's job")
+    as_(bob, "watch", bobs, "--events")
+    listed = as_(root, "list")[0]
+    check(job in listed and bobs in listed, f"the admin's list: {listed}")
+    as_(root, "get", job)
+    as_(alice, "fetch", job, "-o", os.path.join(t.dir, "alice.h5"))
+
+    # A client certificate names its account; one from another CA is refused.
+    carol = ["--tls-cert", certs["carol.crt"], "--tls-key", certs["carol.key"]]
+    cj = t.client(s, *tls, *carol, "submit", quick)[0].strip()
+    check(json.loads(t.client(s, *tls, *carol, "get", cj, "--json")[0]).get("owner") == "carol",
+          "carol's certificate did not name her account")
+    rogue = ["--tls-cert", certs["rogue.crt"], "--tls-key", certs["rogue.key"]]
+    t.client(s, *tls, *rogue, "--timeout", "3", "list", expect=3)
+
+    # The token in the environment works as the file does.
+    env_token = open(alice).read().strip()
+    r = subprocess.run([t.client_bin, "--server", s.address, *tls, "get", job],
+                       capture_output=True, text=True, env=dict(os.environ, GRANFLOW_TOKEN=env_token))
+    check(r.returncode == 0, f"GRANFLOW_TOKEN: {r.stderr}")
+
+    # Rotation: alice's line replaced by a new token's, SIGHUP.
+    with open(tokens) as f:
+        lines = [line for line in f if f" alice " not in line]
+    with open(tokens, "w") as f:
+        f.writelines(lines)
+    new_alice = token("alice", "user", "alice-2")
+    s.proc.send_signal(signal.SIGHUP)
+    deadline = time.time() + 10
+    while "SIGHUP: " not in s.log_text():
+        check(time.time() < deadline, "no SIGHUP line in the log")
+        time.sleep(0.05)
+    _, err = as_(alice, "get", job, expect=9)
+    as_(new_alice, "get", job)
+    as_(bob, "get", bobs)
+
+    # The per-user queue quota: one waiting job each.
+    t.client(s, *tls, *carol, "watch", cj)
+    long_path = t.scene_file("long.json", long_scene(1000.0))
+    first = as_(bob, "submit", long_path)[0].strip()
+    deadline = time.time() + 60
+    while json.loads(as_(bob, "get", first, "--json")[0]).get("state") != "RUNNING":
+        check(time.time() < deadline, "bob's first long job did not start")
+        time.sleep(0.1)
+    second = as_(bob, "submit", long_path)[0].strip()
+    _, err = as_(bob, "submit", long_path, expect=6)
+    check("--max-queued-per-user" in err, f"quota: {err}")
+    for job_id in (first, second):
+        as_(bob, "cancel", job_id)
+
+    # The plaintext health port (its port in the log), without TLS or a token.
+    ports = [line.rsplit("port ", 1)[1].rstrip(")") for line in s.log_text().splitlines()
+             if "health only (plaintext) on" in line]
+    check(len(ports) == 1, "no health-only port in the log")
+    r = subprocess.run([t.client_bin, "--server", "127.0.0.1:" + ports[0], "health"],
+                       capture_output=True, text=True, timeout=30)
+    check(r.returncode == 0 and r.stdout.strip() == "SERVING", f"plaintext health: {r.stdout}{r.stderr}")
+    r = subprocess.run([t.client_bin, "--server", "127.0.0.1:" + ports[0], "list"],
+                       capture_output=True, text=True, timeout=30)
+    check(r.returncode != 0, "the health-only port served ListJobs")
+    s.stop()
+
+    # Listening beyond loopback: refused without TLS and auth, unless --insecure.
+    r = subprocess.run([t.server_bin, "--listen", "0.0.0.0:0", "--data-dir",
+                        os.path.join(t.dir, "open")], capture_output=True, text=True, timeout=30)
+    check(r.returncode == 2 and "--insecure" in r.stderr, f"0.0.0.0 without TLS: {r.stderr}")
+    open_server = Server(t, os.path.join(t.dir, "open"), "--listen", "0.0.0.0:0", "--insecure")
+    check("--insecure: serving" in open_server.log_text(), "no warning for --insecure")
+    open_server.stop()
+    print("identity: TLS, tokens (hashed at rest, per-user jobs, rotation on SIGHUP), client "
+          "certificates, the admin, the queue quota and the listen policy")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
-                                      engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study)}
+                                      engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
+                                      identity)}
 
 
 def main():
