@@ -94,6 +94,18 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string& n, const std::string& v) {
          c.shutdown_deadline = parse_positive(n, v);
        }},
+      {"--stall-timeout", "GRANFLOW_STALL_TIMEOUT",
+       "seconds without a report after which an engine is killed and its job resumed once "
+       "from its checkpoint, then failed (0: never; default 300; engines report at least "
+       "every 2 s)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         errno = 0;
+         char* end = nullptr;
+         const double x = std::strtod(v.c_str(), &end);
+         if (v.empty() || *end != '\0' || errno != 0 || !(x >= 0.0))
+           throw std::invalid_argument(n + ": expected a number >= 0, got '" + v + "'");
+         c.stall_timeout = x;
+       }},
       {"--engine", "GRANFLOW_ENGINE",
        "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",
        [](Config& c, const std::string&, const std::string& v) { c.engine = v; }},

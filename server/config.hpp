@@ -20,6 +20,7 @@ struct Config {
   std::int64_t max_memory_bytes = 16LL << 30;  // --max-memory-bytes, GRANFLOW_MAX_MEMORY_BYTES
   double checkpoint_interval = 10.0;        // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
   double shutdown_deadline = 30.0;          // --shutdown-deadline, GRANFLOW_SHUTDOWN_DEADLINE [s]
+  double stall_timeout = 300.0;             // --stall-timeout, GRANFLOW_STALL_TIMEOUT [s] (0: never)
   std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)
   std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
   std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port

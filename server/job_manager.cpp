@@ -27,6 +27,11 @@ constexpr std::size_t kSnapshotPartBytes = 1u << 20;
 constexpr double kProgressSaveInterval = 5.0;
 // Exit code of an engine stopped by SIGTERM after a checkpoint (EX_TEMPFAIL).
 constexpr int kEngineInterrupted = 75;
+// A journal that failed a write is tried again this often [s].
+constexpr double kJournalProbeInterval = 2.0;
+// A stalled engine is killed and its job resumed from its checkpoint this many
+// times before the job fails.
+constexpr int kStallRestarts = 1;
 
 struct JobManager::Active {
   v1::Job job;
@@ -43,6 +48,9 @@ struct JobManager::Active {
   bool killed_for_shutdown = false;
   std::string limit_error;  // set when a limit stopped the engine
   double last_progress_save = 0.0;
+  double last_report = 0.0;  // when the engine last reported (the stall watchdog) [unix s]
+  bool stalled = false;      // killed by the watchdog
+  int stall_restarts = 0;
   v1::EngineFinished finished;  // the engine's last word, if it had one
   bool have_finished = false;
 };
@@ -146,12 +154,25 @@ std::string JobManager::job_dir(const std::string& id) const {
   return config_.data_dir + "/jobs/" + id;
 }
 
+void JobManager::on_health(std::function<void(bool serving)> f) {
+  std::lock_guard lock(mu_);
+  on_health_ = std::move(f);
+}
+
 bool JobManager::accepting() const {
   std::lock_guard lock(mu_);
   return accepting_;
 }
 
 void JobManager::start() {
+  // A journal that cannot be written (a full disk) still serves reads: the
+  // jobs wait, and start when it takes writes again.
+  try {
+    journal_.probe();
+  } catch (const std::exception& e) {
+    std::lock_guard lock(mu_);
+    journal_failed(e.what());
+  }
   std::vector<JobRecord> unfinished = journal_.list({v1::RUNNING, v1::QUEUED}, 0, 1 << 30);
   // Oldest first; the jobs that were running go first (they had their turn).
   std::reverse(unfinished.begin(), unfinished.end());
@@ -210,6 +231,10 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   std::lock_guard lock(mu_);
   if (!accepting_)
     throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
+  if (!journal_ok_)
+    throw ApiError(grpc::StatusCode::UNAVAILABLE,
+                   "the journal cannot be written (" + journal_error_ +
+                       "): submits wait until it can; retry later");
   if (static_cast<int>(queue_.size()) >= config_.max_queued)
     throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
                    "queue: full with " + std::to_string(queue_.size()) +
@@ -229,7 +254,14 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   rec.request = bytes;
   rec.scene_json = resolved.scene_json;
   bool inserted = false;
-  JobRecord stored = journal_.insert(rec, &inserted);
+  JobRecord stored;
+  try {
+    stored = journal_.insert(rec, &inserted);
+  } catch (const std::exception& e) {
+    journal_failed(e.what());
+    throw ApiError(grpc::StatusCode::UNAVAILABLE, std::string("the journal cannot be written (") +
+                                                      e.what() + "): nothing submitted; retry later");
+  }
   if (!inserted) {  // a concurrent submit with the same request id won
     if (!same_request(stored.request, bytes))
       throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
@@ -264,6 +296,10 @@ v1::Job JobManager::get(const std::string& id, const Identity& who) const {
   {
     std::lock_guard lock(mu_);
     if (auto it = active_.find(id); it != active_.end()) job = it->second->job;
+  }
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = pending_.find(id); !job && it != pending_.end()) job = it->second;
   }
   if (!job)
     if (std::optional<JobRecord> r = journal_.find(id)) job = r->job;
@@ -331,8 +367,12 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const 
   v1::ListJobsResponse out;
   std::lock_guard lock(mu_);
   for (int i = 0; i < std::min<int>(size, static_cast<int>(rows.size())); ++i) {
-    auto it = active_.find(rows[i].job.id());
-    *out.add_jobs() = it != active_.end() ? it->second->job : rows[i].job;
+    const std::string& id = rows[i].job.id();
+    auto it = active_.find(id);
+    auto failed = pending_.find(id);  // failed, not journaled yet
+    *out.add_jobs() = it != active_.end()         ? it->second->job
+                      : failed != pending_.end() ? failed->second
+                                                 : rows[i].job;
   }
   if (static_cast<int>(rows.size()) > size) out.set_next_page_token(std::to_string(rows[size - 1].seq));
   return out;
@@ -381,9 +421,26 @@ void JobManager::push_event(Active& a, v1::JobEvent event) {
 bool JobManager::set_state(Active& a, v1::JobState state, const std::string& message) {
   v1::Job next = a.job;
   next.set_state(state);
-  if (!journal_.transition(next, message)) {
-    spdlog::warn("job {}: state change to {} refused: already {}", a.job.id(), state_name(state),
-                 state_name(a.job.state()));
+  try {
+    if (!journal_.transition(next, message)) {
+      spdlog::warn("job {}: state change to {} refused: already {}", a.job.id(), state_name(state),
+                   state_name(a.job.state()));
+      return false;
+    }
+  } catch (const std::exception& e) {
+    // Not journaled, so not announced: the job fails instead, announced now
+    // and journaled when the journal takes writes again (pending_).
+    journal_failed(e.what());
+    next.set_state(v1::FAILED);
+    next.set_finished(unix_now());
+    next.set_error("the journal could not record the job " + std::string(state_name(state)) +
+                   (message.empty() ? "" : " (" + message + ")") + ": " + e.what());
+    pending_[next.id()] = next;
+    a.job = next;
+    v1::JobEvent event;
+    *event.mutable_job() = a.job;
+    push_event(a, event);
+    spdlog::error("job {} failed: {}", a.job.id(), a.job.error());
     return false;
   }
   a.job = next;
@@ -392,6 +449,47 @@ bool JobManager::set_state(Active& a, v1::JobState state, const std::string& mes
   push_event(a, e);
   spdlog::info("job {} {}{}", a.job.id(), state_name(state), message.empty() ? "" : ": " + message);
   return true;
+}
+
+void JobManager::journal_failed(const std::string& why) {
+  if (journal_ok_) {
+    spdlog::error("the journal cannot be written ({}): NOT_SERVING, no submits and no new runs "
+                  "until it can; reads are served", why);
+    journal_error_ = why;
+    if (on_health_) on_health_(false);
+  }
+  journal_ok_ = false;
+}
+
+void JobManager::journal_retry() {
+  const double now = unix_now();
+  if (journal_ok_ || now - last_journal_probe_ < kJournalProbeInterval) return;
+  last_journal_probe_ = now;
+  try {
+    journal_.probe();
+    for (auto it = pending_.begin(); it != pending_.end();) {
+      journal_.transition(it->second, it->second.error());
+      it = pending_.erase(it);
+    }
+  } catch (const std::exception& e) {
+    journal_error_ = e.what();
+    return;
+  }
+  journal_ok_ = true;
+  spdlog::info("the journal takes writes again: SERVING");
+  if (on_health_ && accepting_) on_health_(true);
+}
+
+void JobManager::watch_stalls() {
+  if (config_.stall_timeout <= 0.0) return;
+  const double now = unix_now();
+  for (auto& [id, a] : active_) {
+    if (!a->proc || a->stalled || now - a->last_report < config_.stall_timeout) continue;
+    a->stalled = true;
+    spdlog::warn("job {}: no report from its engine (pid {}) for {:.0f} s (--stall-timeout): killing it",
+                 id, a->proc->pid(), now - a->last_report);
+    a->proc->signal(SIGKILL);
+  }
 }
 
 void JobManager::scheduler_loop() {
@@ -417,12 +515,19 @@ void JobManager::scheduler_loop() {
       if (running_ == 0) return;
       continue;
     }
-    while (running_ < config_.max_concurrent && !queue_.empty()) {
+    journal_retry();
+    watch_stalls();
+    // A job started now could not be journaled as running: wait for the journal.
+    while (journal_ok_ && running_ < config_.max_concurrent && !queue_.empty()) {
       const std::string id = queue_.front();
       queue_.pop_front();
       auto it = active_.find(id);
       if (it == active_.end()) continue;
-      launch(it->second);
+      try {
+        launch(it->second);
+      } catch (const std::exception& e) {  // launch fails its job itself; this is the rest
+        spdlog::critical("job {}: launching it: {}", id, e.what());
+      }
     }
   }
 }
@@ -464,9 +569,16 @@ void JobManager::launch(const ActivePtr& a) {
   a->job.set_attempts(a->job.attempts() + 1);
   if (!resuming) a->job.set_started(unix_now());
   a->have_finished = false;
-  set_state(*a, v1::RUNNING,
-            (resuming ? "resumed, start " : "started, start ") + std::to_string(a->job.attempts()) +
-                " (pid " + std::to_string(a->proc->pid()) + ")");
+  if (!set_state(*a, v1::RUNNING,
+                 (resuming ? "resumed, start " : "started, start ") +
+                     std::to_string(a->job.attempts()) + " (pid " + std::to_string(a->proc->pid()) +
+                     ")")) {
+    a->proc.reset();  // the journal failed it: no engine runs for a failed job
+    active_.erase(a->job.id());
+    return;
+  }
+  a->last_report = unix_now();
+  a->stalled = false;
   ++running_;
   const std::uint64_t token = next_token_++;
   monitors_[token] = std::thread([this, a, token] { monitor(a, token); });
@@ -474,6 +586,7 @@ void JobManager::launch(const ActivePtr& a) {
 
 void JobManager::on_report(Active& a, const v1::EngineReport& report) {
   std::lock_guard lock(mu_);
+  a.last_report = unix_now();
   switch (report.report_case()) {
     case v1::EngineReport::kStarted:
       a.job.set_grains(report.started().grains());
@@ -484,8 +597,15 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report) {
       *e.mutable_progress() = report.progress();
       push_event(a, e);
       const double now = unix_now();
-      if (now - a.last_progress_save > kProgressSaveInterval) {
-        journal_.save_progress(a.job.id(), report.progress());
+      if (journal_ok_ && now - a.last_progress_save > kProgressSaveInterval) {
+        // Progress is advisory: a journal that cannot take it marks the
+        // server not serving, but the run goes on (its state changes are
+        // what must be journaled).
+        try {
+          journal_.save_progress(a.job.id(), report.progress());
+        } catch (const std::exception& error) {
+          journal_failed(error.what());
+        }
         a.last_progress_save = now;
       }
       std::error_code ec;
@@ -520,7 +640,27 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report) {
 }
 
 void JobManager::monitor(ActivePtr a, std::uint64_t token) {
-  const ExitStatus status = a->proc->run([&](const v1::EngineReport& r) { on_report(*a, r); });
+  // No exception leaves this thread: a failure here fails the job, and the
+  // scheduler always learns that the monitor is done.
+  ExitStatus status;
+  try {
+    status = a->proc->run([&](const v1::EngineReport& r) { on_report(*a, r); });
+  } catch (const std::exception& e) {
+    spdlog::error("job {}: reading its engine's reports failed: {}", a->job.id(), e.what());
+    a->proc->signal(SIGKILL);
+    status.bad_report = true;
+  }
+  try {
+    finish_run(a, status);
+  } catch (const std::exception& e) {
+    spdlog::critical("job {}: after its engine ended: {}", a->job.id(), e.what());
+  }
+  std::lock_guard lock(mu_);
+  finished_monitors_.push_back(token);
+  sched_cv_.notify_all();
+}
+
+void JobManager::finish_run(const ActivePtr& a, const ExitStatus& status) {
   const std::string dir = job_dir(a->job.id());
   // The checksum of a good result is computed before taking the lock.
   std::string sha;
@@ -539,7 +679,15 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
   const bool shutdown_stop =
       stopping_ && !a->cancel_requested &&
       ((status.exited && status.code == kEngineInterrupted) || a->killed_for_shutdown);
-  if (shutdown_stop) {
+  const bool retry_stall = a->stalled && !a->cancel_requested && !stopping_ &&
+                           a->stall_restarts < kStallRestarts;
+  if (retry_stall) {
+    // Once more from its last checkpoint (still RUNNING in the journal).
+    ++a->stall_restarts;
+    spdlog::warn("job {}: its stalled engine was killed; resuming from its last checkpoint "
+                 "(retry {} of {})", a->job.id(), a->stall_restarts, kStallRestarts);
+    queue_.push_front(a->job.id());
+  } else if (shutdown_stop) {
     // Still RUNNING in the journal: the next start resumes it.
     spdlog::info("job {} stopped for the shutdown ({}); resumes from its checkpoint at the next start",
                  a->job.id(), status.describe());
@@ -550,6 +698,13 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
       set_state(*a, v1::CANCELLED, a->job.error());
     } else if (!a->limit_error.empty()) {
       a->job.set_error(a->limit_error);
+      set_state(*a, v1::FAILED, a->job.error());
+    } else if (a->stalled) {
+      a->job.set_error("the engine stalled: no report for " +
+                       std::to_string(static_cast<long>(config_.stall_timeout)) +
+                       " s (--stall-timeout), killed, resumed " + std::to_string(a->stall_restarts) +
+                       " time(s) from its checkpoint and stalled again; last lines of its log:\n" +
+                       tail_lines(dir + "/engine.log", 8));
       set_state(*a, v1::FAILED, a->job.error());
     } else if (status.exited && status.code == 0 && hash_error.empty()) {
       a->job.set_result_bytes(bytes);
@@ -580,8 +735,6 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
     }
     active_.erase(a->job.id());
   }
-  finished_monitors_.push_back(token);
-  sched_cv_.notify_all();
 }
 
 void JobManager::watch(const std::string& id, const Identity& who,

@@ -81,6 +81,10 @@ class JobManager {
   void shutdown(double deadline);
   bool accepting() const;
 
+  // Called (from the scheduler's thread or a call's) when the journal stops
+  // or starts taking writes again: the server's health status follows it.
+  void on_health(std::function<void(bool serving)> f);
+
  private:
   struct Active;
   using ActivePtr = std::shared_ptr<Active>;
@@ -88,6 +92,7 @@ class JobManager {
   void scheduler_loop();
   void launch(const ActivePtr& a);             // with mu_ held
   void monitor(ActivePtr a, std::uint64_t token);
+  void finish_run(const ActivePtr& a, const ExitStatus& status);  // the monitor's, after the engine
   void on_report(Active& a, const v1::EngineReport& report);
   // Journals and announces a state change (with mu_ held); false when the job
   // was terminal already.
@@ -96,6 +101,12 @@ class JobManager {
   std::string job_dir(const std::string& id) const;
   void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
   void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
+  // The journal's faults (with mu_ held): a failed write marks it unwritable
+  // (health NOT_SERVING, no submits, no new runs); the scheduler tries it
+  // again every few seconds and then journals the changes it could not.
+  void journal_failed(const std::string& why);
+  void journal_retry();
+  void watch_stalls();  // kills engines silent for --stall-timeout (with mu_ held)
 
   const Config config_;
   Journal& journal_;
@@ -112,6 +123,11 @@ class JobManager {
   std::map<std::uint64_t, std::thread> monitors_;
   std::vector<std::uint64_t> finished_monitors_;  // to join
   std::uint64_t next_token_ = 0;
+  bool journal_ok_ = true;
+  std::string journal_error_;
+  double last_journal_probe_ = 0.0;
+  std::map<std::string, v1::Job> pending_;  // failed jobs whose FAILED is not journaled yet
+  std::function<void(bool)> on_health_;
 };
 
 }  // namespace granflow::server

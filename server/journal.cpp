@@ -119,6 +119,10 @@ Journal::Journal(const std::string& path) {
     throw std::runtime_error("journal: cannot open '" + path + "': " + msg);
   }
   sqlite3_busy_timeout(db_, 5000);
+  // One server per data directory: the journal is this connection's alone.
+  // Exclusive locking also keeps WAL mode's index in memory (no -shm file), so
+  // a journal on a full disk still opens and serves reads.
+  exec("PRAGMA locking_mode=EXCLUSIVE");
   exec("PRAGMA journal_mode=WAL");
   exec("PRAGMA synchronous=FULL");
   exec(
@@ -150,6 +154,7 @@ Journal::Journal(const std::string& path) {
       "WHERE request_id <> ''");
   exec("CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, seq)");
   exec("CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state)");
+  exec("CREATE TABLE IF NOT EXISTS heartbeat (id INTEGER PRIMARY KEY, time REAL NOT NULL)");
   exec(
       "CREATE TABLE IF NOT EXISTS transitions ("
       " job_id TEXT NOT NULL, state INTEGER NOT NULL, time REAL NOT NULL,"
@@ -275,6 +280,15 @@ bool Journal::transition(const v1::Job& j, const std::string& message) {
   tr.step();
   tx.commit();
   return true;
+}
+
+void Journal::probe() {
+  std::lock_guard lock(mutex_);
+  Transaction tx(db_);
+  Statement up(db_, "INSERT OR REPLACE INTO heartbeat (id, time) VALUES (1, ?)");
+  up.real(1, unix_now());
+  up.step();
+  tx.commit();
 }
 
 void Journal::save_progress(const std::string& id, const v1::Progress& progress) {

@@ -14,7 +14,9 @@
 // the resolved scene the engine runs, `progress` the latest Progress (binary),
 // saved at most every few seconds.
 //
-// Thread-safe: one connection behind a mutex.
+// Thread-safe: one connection behind a mutex. Every write throws
+// std::runtime_error with SQLite's reason when it fails ("database or disk is
+// full"); what was committed before stays.
 #pragma once
 
 #include <sqlite3.h>
@@ -59,6 +61,10 @@ class Journal {
   // job is terminal or unknown. `job` carries the fields to store with it
   // (started, finished, error, attempts, threads, result_*).
   bool transition(const v1::Job& job, const std::string& message);
+
+  // A write that changes nothing of the jobs (a heartbeat row): throws when the
+  // journal cannot be written (a full disk, an I/O error).
+  void probe();
 
   // The latest progress of a job (not a state change).
   void save_progress(const std::string& id, const v1::Progress& progress);

@@ -203,11 +203,16 @@ int main(int argc, char** argv) {
     if (!loopback_address(config.listen) && (!config.tls() || !config.authenticated()))
       spdlog::warn("--insecure: serving {} {}: anyone who reaches it can act on every job",
                    config.listen, !config.tls() ? "without TLS" : "without authentication");
-    jobs.start();
     grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
-    health->SetServingStatus(true);
-    health->SetServingStatus("granflow.v1.Granflow", true);
-    health_only.set(true);
+    auto serving = [&](bool yes) {
+      health->SetServingStatus(yes);
+      health->SetServingStatus("granflow.v1.Granflow", yes);
+      health_only.set(yes);
+    };
+    serving(true);
+    // NOT_SERVING while the journal cannot be written (a full disk).
+    jobs.on_health(serving);
+    jobs.start();
     spdlog::info(
         "granflow-server listening on {} (port {}, {}, {}); data in {}; {} concurrent jobs x {} "
         "threads; engine {}",
@@ -237,9 +242,8 @@ int main(int argc, char** argv) {
     const auto t0 = std::chrono::steady_clock::now();
     spdlog::info("{}: not serving; stopping intake, checkpointing running jobs (deadline {:.3g} s)",
                  sig == SIGTERM ? "SIGTERM" : "SIGINT", config.shutdown_deadline);
-    health->SetServingStatus(false);
-    health->SetServingStatus("granflow.v1.Granflow", false);
-    health_only.set(false);
+    jobs.on_health({});
+    serving(false);
     // Most of the deadline goes to the engines; watchers and calls in flight
     // get what is left, at least a second.
     jobs.shutdown(0.8 * config.shutdown_deadline);

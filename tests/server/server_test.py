@@ -61,7 +61,7 @@ def check(cond, what):
 class Server:
     """granflow-server on 127.0.0.1, any free port, data in `data_dir`."""
 
-    def __init__(self, t, data_dir, *extra):
+    def __init__(self, t, data_dir, *extra, env=None):
         self.t, self.data_dir = t, data_dir
         os.makedirs(data_dir, exist_ok=True)
         port_file = os.path.join(data_dir, "port")
@@ -72,7 +72,7 @@ class Server:
         self.proc = subprocess.Popen(
             [t.server_bin, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
              "--port-file", port_file, "--threads-per-job", "1", *extra],
-            stdout=self.log, stderr=subprocess.STDOUT)
+            stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ, **(env or {})))
         deadline = time.time() + 30
         while not os.path.exists(port_file):
             if self.proc.poll() is not None:
@@ -102,6 +102,7 @@ class Server:
 class Test:
     def __init__(self, args):
         self.server_bin, self.client_bin = args.server, args.client
+        self.fault_inject = args.fault_inject
         self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                          "scripts", "study.py")
         self.dir = os.path.join(args.workdir, args.scenario)
@@ -752,9 +753,75 @@ def identity(t):
           "certificates, the admin, the queue quota and the listen policy")
 
 
+def journal_full(t):
+    """The journal's disk full (fault_inject.so: writes to journal.sqlite*
+    fail with ENOSPC while a flag file exists), running, then at a restart:
+    the server never dies; health says NOT_SERVING; submits are UNAVAILABLE,
+    reads are served; a job whose end cannot be journaled fails with the
+    reason; when space returns the server serves again without a restart and
+    the failure is journaled."""
+    flag = os.path.join(t.dir, "disk-full")
+    env = {"LD_PRELOAD": t.fault_inject, "GRANFLOW_FAULT_FLAG": flag,
+           "GRANFLOW_FAULT_MATCH": "journal.sqlite"}
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data, env=env)
+    quick = t.scene_file("quick.json", QUICK)
+    ok = t.submit(s, quick)
+    t.watch_events(s, ok)
+
+    def health(server):
+        return subprocess.run([t.client_bin, "--server", server.address, "health"],
+                              capture_output=True, text=True).stdout.strip()
+
+    def wait_health(server, want):
+        deadline = time.time() + 30
+        while health(server) != want:
+            check(time.time() < deadline, f"health did not become {want}")
+            time.sleep(0.2)
+
+    job = t.submit(s, t.scene_file("long.json", long_scene(8.0)))
+    t.wait_state(s, job, {"RUNNING"}, also=lambda j: "progress" in j)
+    open(flag, "w").close()  # the disk is full
+    wait_health(s, "NOT_SERVING")
+    _, err = t.client(s, "submit", quick, expect=3)
+    check("the journal cannot be written" in err, f"submit on a full disk: {err}")
+    check(ok in t.client(s, "list")[0], "list failed on a full disk")
+    j = t.wait_state(s, job, {"FAILED"}, timeout=120)
+    check("the journal could not record the job succeeded" in j.get("error", ""),
+          f"the job's error: {j.get('error')}")
+    t.client(s, "fetch", ok, "-o", os.path.join(t.dir, "ok.h5"))
+    check(s.proc.poll() is None, "the server died on a full disk")
+
+    os.remove(flag)  # space returns
+    wait_health(s, "SERVING")
+    again = t.submit(s, quick)
+    t.watch_events(s, again)
+    s.stop()
+    # The failure was journaled: the restarted server knows it.
+    s = Server(t, data)
+    j = t.job(s, job)
+    check(j.get("state") == "FAILED" and "journal could not record" in j.get("error", ""),
+          f"after the restart: {j.get('state')} {j.get('error')}")
+    s.stop()
+
+    # A restart on a full disk serves reads, and recovers without another.
+    open(flag, "w").close()
+    s = Server(t, data, env=env)
+    check(ok in t.client(s, "list")[0] and health(s) == "NOT_SERVING", "restart on a full disk")
+    t.client(s, "get", ok)
+    t.client(s, "submit", quick, expect=3)
+    os.remove(flag)
+    wait_health(s, "SERVING")
+    t.submit(s, quick)
+    s.stop()
+    print("journal_full: a full disk while running and at a restart: NOT_SERVING, reads served, "
+          "submits UNAVAILABLE, the unjournaled job failed with the reason, recovered without a "
+          "restart")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
-                                      identity)}
+                                      identity, journal_full)}
 
 
 def main():
@@ -763,6 +830,7 @@ def main():
     p.add_argument("--server", required=True)
     p.add_argument("--client", required=True)
     p.add_argument("--workdir", required=True)
+    p.add_argument("--fault-inject", help="fault_inject.so, for journal_full")
     args = p.parse_args()
     t = Test(args)
     try:
