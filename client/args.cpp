@@ -37,7 +37,7 @@ struct CommandHelp {
   std::string_view text;  // synopsis and description
 };
 
-constexpr std::array<CommandHelp, 9> kCommands = {{
+constexpr std::array<CommandHelp, 10> kCommands = {{
     {"submit", Command::kSubmit,
      "  granflow submit SCENE.json [COMMON]\n"
      "  granflow submit --preset NAME [--depth B] [--duration T] [--output-interval DT]\n"
@@ -78,12 +78,17 @@ constexpr std::array<CommandHelp, 9> kCommands = {{
     {"cancel", Command::kCancel,
      "  granflow cancel ID\n"
      "    Cancels a queued or running job; prints its id and new state.\n"},
+    {"delete", Command::kDelete,
+     "  granflow delete ID\n"
+     "    Removes a finished job's files (result, checkpoint, logs) from the server; the\n"
+     "    job stays listed, with its files marked removed. Prints its id.\n"},
     {"fetch", Command::kFetch,
-     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf]\n"
+     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf|summary]\n"
      "    Downloads a result file of a succeeded job into FILE.part, checks its size\n"
      "    and SHA-256, then renames it to FILE (replacing FILE). On a mismatch it\n"
      "    removes FILE.part and fails. The XDMF sidecars refer to the HDF5 file as\n"
-     "    result.h5: save it under that name beside them for ParaView.\n"},
+     "    result.h5: save it under that name beside them for ParaView. --file summary: the\n"
+     "    result without the grains' data (binned fields, averages, observables, escapes).\n"},
     {"health", Command::kHealth,
      "  granflow health [--service NAME]\n"
      "    Asks the server's gRPC health service (grpc.health.v1) whether it serves\n"
@@ -711,6 +716,7 @@ Invocation parse_command_line(const std::vector<std::string>& args,
     case Command::kWatch:
     case Command::kGet:
     case Command::kCancel:
+    case Command::kDelete:
       s.inv.job_id = one_job_id(s, command);
       break;
     case Command::kFetch:

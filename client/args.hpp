@@ -38,7 +38,7 @@ inline constexpr std::string_view kDefaultServer = "127.0.0.1:50051";
 inline constexpr double kDefaultTimeoutSeconds = 10.0;
 
 enum class Command {
-  kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth, kSuggestDt, kStudy
+  kHelp, kSubmit, kWatch, kGet, kList, kCancel, kFetch, kHealth, kSuggestDt, kStudy, kDelete
 };
 
 // What `granflow study` does (client/study.hpp).
@@ -74,7 +74,7 @@ struct Invocation {
 
   WatchOptions watch;  // kWatch, and kSubmit with --watch
 
-  std::string job_id;  // kWatch, kGet, kCancel, kFetch
+  std::string job_id;  // kWatch, kGet, kCancel, kFetch, kDelete
   bool json = false;   // kGet --json
 
   v1::ListJobsRequest list;  // kList

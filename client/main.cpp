@@ -431,10 +431,13 @@ int get(const Invocation& inv) {
     row("result", std::to_string(job.result_bytes()) + " bytes, sha256 " + job.result_sha256());
   }
   if (!job.error().empty()) row("error", job.error());
+  if (!job.owner().empty()) row("owner", job.owner());
+  if (job.files_removed() > 0) row("removed", local_time(job.files_removed(), kTime));
   return kExitOk;
 }
 
 std::string progress_cell(const v1::Job& job) {
+  if (job.files_removed() > 0) return "removed";
   if (job.state() == v1::SUCCEEDED) return "done";
   if (!job.has_progress()) return "-";
   const v1::Progress& p = job.progress();
@@ -483,6 +486,15 @@ int list(Invocation& inv) {
     }
     std::printf("%s\n", line.c_str());
   }
+  return kExitOk;
+}
+
+int delete_job(const Invocation& inv) {
+  Connection connection(inv.global);
+  v1::DeleteJobRequest request;
+  request.set_id(inv.job_id);
+  const v1::Job job = connection.call(&v1::Granflow::Stub::DeleteJob, request);
+  std::printf("%s files removed\n", job.id().c_str());
   return kExitOk;
 }
 
@@ -837,6 +849,8 @@ int run(Invocation& inv) {
       return suggest_dt(inv);
     case Command::kStudy:
       return study(inv);
+    case Command::kDelete:
+      return delete_job(inv);
   }
   return kExitOther;
 }

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdlib>
 #include <functional>
 #include <stdexcept>
@@ -20,6 +21,15 @@ struct Setting {
   std::function<void(Config&, const std::string& name, const std::string& value)> set;
   bool takes_value = true;  // else a switch: the flag alone, or its variable set to 1/true
 };
+
+double parse_non_negative(const std::string& name, const std::string& v) {
+  errno = 0;
+  char* end = nullptr;
+  const double x = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || errno != 0 || !(x >= 0.0) || !std::isfinite(x))
+    throw std::invalid_argument(name + ": expected a number >= 0, got '" + v + "'");
+  return x;
+}
 
 bool parse_switch(const std::string& name, const std::string& v) {
   if (v == "1" || v == "true" || v == "yes") return true;
@@ -94,17 +104,18 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string& n, const std::string& v) {
          c.shutdown_deadline = parse_positive(n, v);
        }},
+      {"--retention-days", "GRANFLOW_RETENTION_DAYS",
+       "remove the files of jobs finished this many days ago (their records stay; 0: keep "
+       "them for ever, the default)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.retention_days = parse_non_negative(n, v);
+       }},
       {"--stall-timeout", "GRANFLOW_STALL_TIMEOUT",
        "seconds without a report after which an engine is killed and its job resumed once "
        "from its checkpoint, then failed (0: never; default 300; engines report at least "
        "every 2 s)",
        [](Config& c, const std::string& n, const std::string& v) {
-         errno = 0;
-         char* end = nullptr;
-         const double x = std::strtod(v.c_str(), &end);
-         if (v.empty() || *end != '\0' || errno != 0 || !(x >= 0.0))
-           throw std::invalid_argument(n + ": expected a number >= 0, got '" + v + "'");
-         c.stall_timeout = x;
+         c.stall_timeout = parse_non_negative(n, v);
        }},
       {"--engine", "GRANFLOW_ENGINE",
        "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",

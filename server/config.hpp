@@ -21,6 +21,7 @@ struct Config {
   double checkpoint_interval = 10.0;        // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
   double shutdown_deadline = 30.0;          // --shutdown-deadline, GRANFLOW_SHUTDOWN_DEADLINE [s]
   double stall_timeout = 300.0;             // --stall-timeout, GRANFLOW_STALL_TIMEOUT [s] (0: never)
+  double retention_days = 0.0;              // --retention-days, GRANFLOW_RETENTION_DAYS (0: keep for ever)
   std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)
   std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
   std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port

@@ -32,6 +32,8 @@ constexpr double kJournalProbeInterval = 2.0;
 // A stalled engine is killed and its job resumed from its checkpoint this many
 // times before the job fails.
 constexpr int kStallRestarts = 1;
+// How often finished jobs are checked against --retention-days, at most [s].
+constexpr double kRetentionInterval = 60.0;
 
 struct JobManager::Active {
   v1::Job job;
@@ -406,6 +408,64 @@ v1::Job JobManager::cancel(const std::string& id, const Identity& who) {
   return a->job;
 }
 
+v1::Job JobManager::remove_files(const std::string& id, const Identity& who) {
+  v1::Job job = get(id, who);
+  {
+    std::lock_guard lock(mu_);
+    if (active_.count(id) || pending_.count(id))
+      throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+                     "id: job " + id + " is " + state_name(job.state()) +
+                         "; only a finished job's files can be removed (cancel it first)");
+  }
+  if (job.files_removed() > 0) return job;
+  erase_files(id, "deleted by " + (who.user.empty() ? std::string("request") : who.user));
+  return get(id, who);
+}
+
+void JobManager::erase_files(const std::string& id, const std::string& why) {
+  std::error_code ec;
+  const auto removed = fs::remove_all(job_dir(id), ec);
+  if (ec) {
+    spdlog::error("job {}: cannot remove its files: {}", id, ec.message());
+    throw ApiError(grpc::StatusCode::INTERNAL, "cannot remove the files of job " + id + ": " + ec.message());
+  }
+  try {
+    journal_.set_files_removed(id, unix_now());
+  } catch (const std::exception& e) {
+    std::lock_guard lock(mu_);
+    journal_failed(e.what());
+    throw ApiError(grpc::StatusCode::UNAVAILABLE,
+                   "the files of job " + id + " were removed but the journal cannot say so yet (" +
+                       e.what() + ")");
+  }
+  spdlog::info("job {}: files removed ({} entries; {})", id, removed, why);
+}
+
+double JobManager::retention_interval() const {
+  return std::min(kRetentionInterval, config_.retention_days * 86400.0 / 4.0);
+}
+
+void JobManager::apply_retention() {
+  if (config_.retention_days <= 0.0) return;
+  const double now = unix_now();
+  if (now - last_retention_ < retention_interval()) return;
+  last_retention_ = now;
+  std::vector<std::string> ids;
+  try {
+    ids = journal_.expired(now - config_.retention_days * 86400.0);
+  } catch (const std::exception& e) {
+    journal_failed(e.what());
+    return;
+  }
+  for (const std::string& id : ids) {
+    try {
+      erase_files(id, "older than --retention-days " + std::to_string(config_.retention_days));
+    } catch (const std::exception& e) {
+      spdlog::error("retention: job {}: {}", id, e.what());
+    }
+  }
+}
+
 void JobManager::push_event(Active& a, v1::JobEvent event) {
   event.set_sequence(a.next_seq++);
   a.event_bytes += event.ByteSizeLong();
@@ -517,6 +577,11 @@ void JobManager::scheduler_loop() {
     }
     journal_retry();
     watch_stalls();
+    if (config_.retention_days > 0.0 && unix_now() - last_retention_ >= retention_interval()) {
+      lock.unlock();
+      apply_retention();
+      lock.lock();
+    }
     // A job started now could not be journaled as running: wait for the journal.
     while (journal_ok_ && running_ < config_.max_concurrent && !queue_.empty()) {
       const std::string id = queue_.front();
@@ -808,6 +873,10 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
     throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
                    "id: job " + id + " is " + state_name(job->state()) +
                        "; only a succeeded job has a result");
+  if (job->files_removed() > 0)
+    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+                   "id: the files of job " + id + " were removed (DeleteJob, or the server's "
+                   "--retention-days); the job's record stays");
   const std::string path = job_dir(id) + "/" + name;
   if (file == "summary") make_summary(*job);
   if (!fs::exists(path))

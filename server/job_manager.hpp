@@ -59,6 +59,9 @@ class JobManager {
   v1::Job get(const std::string& id, const Identity& who) const;
   v1::ListJobsResponse list(const v1::ListJobsRequest& request, const Identity& who) const;
   v1::Job cancel(const std::string& id, const Identity& who);
+  // DeleteJob: removes a finished job's directory; the journal keeps its row
+  // with files_removed. FAILED_PRECONDITION while it is queued or running.
+  v1::Job remove_files(const std::string& id, const Identity& who);
 
   // Sends the job's current state, then its events as they come, through
   // `write` (which returns false when the client has gone) until the job ends,
@@ -107,6 +110,11 @@ class JobManager {
   void journal_failed(const std::string& why);
   void journal_retry();
   void watch_stalls();  // kills engines silent for --stall-timeout (with mu_ held)
+  // Removes the files of jobs finished --retention-days ago (without mu_),
+  // at most every minute; erase_files is one job's removal.
+  void apply_retention();
+  double retention_interval() const;  // a quarter of the retention, at most a minute [s]
+  void erase_files(const std::string& id, const std::string& why);
 
   const Config config_;
   Journal& journal_;
@@ -126,6 +134,7 @@ class JobManager {
   bool journal_ok_ = true;
   std::string journal_error_;
   double last_journal_probe_ = 0.0;
+  double last_retention_ = 0.0;
   std::map<std::string, v1::Job> pending_;  // failed jobs whose FAILED is not journaled yet
   std::function<void(bool)> on_health_;
 };

@@ -62,7 +62,8 @@ std::string column_blob(sqlite3_stmt* st, int i) {
 
 constexpr const char* kColumns =
     "seq, id, request_id, state, label, scene_name, request, scene_json, created, started, "
-    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner";
+    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, "
+    "files_removed";
 
 // BEGIN IMMEDIATE ... COMMIT, rolled back if an exception leaves the scope.
 class Transaction {
@@ -124,6 +125,17 @@ Journal::Journal(const std::string& path) {
   // a journal on a full disk still opens and serves reads.
   exec("PRAGMA locking_mode=EXCLUSIVE");
   exec("PRAGMA journal_mode=WAL");
+  {
+    Statement q(db_, "PRAGMA quick_check");
+    std::string problems;
+    while (q.step()) {
+      const std::string line = column_text(q.get(), 0);
+      if (line != "ok") problems += (problems.empty() ? "" : "; ") + line;
+    }
+    if (!problems.empty())
+      throw std::runtime_error("journal: '" + path + "' is damaged (SQLite's quick_check: " +
+                               problems.substr(0, 500) + ")");
+  }
   exec("PRAGMA synchronous=FULL");
   exec(
       "CREATE TABLE IF NOT EXISTS jobs ("
@@ -148,6 +160,12 @@ Journal::Journal(const std::string& path) {
     while (q.step()) has_owner = has_owner || column_text(q.get(), 0) == "owner";
   }
   if (!has_owner) exec("ALTER TABLE jobs ADD COLUMN owner TEXT NOT NULL DEFAULT ''");
+  bool has_removed = false;
+  {
+    Statement q(db_, "SELECT name FROM pragma_table_info('jobs')");
+    while (q.step()) has_removed = has_removed || column_text(q.get(), 0) == "files_removed";
+  }
+  if (!has_removed) exec("ALTER TABLE jobs ADD COLUMN files_removed REAL NOT NULL DEFAULT 0");
   exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
       "CREATE UNIQUE INDEX IF NOT EXISTS jobs_owner_request_id ON jobs(owner, request_id) "
@@ -195,6 +213,7 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   const std::string progress = column_blob(st, 17);
   if (!progress.empty()) j.mutable_progress()->ParseFromString(progress);
   j.set_owner(column_text(st, 18));
+  j.set_files_removed(sqlite3_column_double(st, 19));
   return r;
 }
 
@@ -333,9 +352,39 @@ int Journal::count(v1::JobState state) const {
   return sqlite3_column_int(q.get(), 0);
 }
 
+std::vector<std::string> Journal::unknown(const std::vector<std::string>& ids) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, "SELECT 1 FROM jobs WHERE id = ?");
+  std::vector<std::string> out;
+  for (const std::string& id : ids) {
+    sqlite3_reset(q.get());
+    q.text(1, id);
+    if (!q.step()) out.push_back(id);
+  }
+  return out;
+}
+
+std::vector<std::string> Journal::expired(double finished_before) const {
+  std::lock_guard lock(mutex_);
+  Statement q(db_, "SELECT id FROM jobs WHERE state IN (3, 4, 5) AND finished > 0 AND finished < ? "
+                   "AND files_removed = 0 ORDER BY seq");
+  q.real(1, finished_before);
+  std::vector<std::string> out;
+  while (q.step()) out.push_back(column_text(q.get(), 0));
+  return out;
+}
+
+void Journal::set_files_removed(const std::string& id, double when) {
+  std::lock_guard lock(mutex_);
+  Statement up(db_, "UPDATE jobs SET files_removed = ? WHERE id = ?");
+  up.real(1, when).text(2, id);
+  up.step();
+}
+
 std::int64_t Journal::result_bytes(const std::string& owner) const {
   std::lock_guard lock(mutex_);
-  Statement q(db_, "SELECT COALESCE(SUM(result_bytes), 0) FROM jobs WHERE owner = ?");
+  Statement q(db_, "SELECT COALESCE(SUM(result_bytes), 0) FROM jobs WHERE owner = ? "
+                   "AND files_removed = 0");
   q.text(1, owner);
   q.step();
   return sqlite3_column_int64(q.get(), 0);

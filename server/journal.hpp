@@ -6,7 +6,7 @@
 // Tables:
 //   jobs(seq, id, request_id, state, label, scene_name, request, scene_json,
 //        created, started, finished, error, attempts, grains, threads,
-//        result_bytes, result_sha256, progress, owner)
+//        result_bytes, result_sha256, progress, owner, files_removed)
 // Request ids are unique per owner (an index on (owner, request_id)); a
 // journal from before owners gains the column (empty) and the index on open.
 //   transitions(job_id, state, time, message)   one row per state change
@@ -41,7 +41,8 @@ struct JobRecord {
 
 class Journal {
  public:
-  // Opens (creating if absent) the database at `path`. Throws std::runtime_error.
+  // Opens (creating if absent) the database at `path` and checks it (SQLite's
+  // quick_check). Throws std::runtime_error, saying what is damaged.
   explicit Journal(const std::string& path);
   ~Journal();
   Journal(const Journal&) = delete;
@@ -79,8 +80,16 @@ class Journal {
   // Counts jobs in the given state.
   int count(v1::JobState state) const;
 
-  // The bytes of the results an owner's jobs keep.
+  // The bytes of the results an owner's jobs keep (not removed).
   std::int64_t result_bytes(const std::string& owner) const;
+
+  // Of `ids`, those with no row: job directories the journal does not know.
+  std::vector<std::string> unknown(const std::vector<std::string>& ids) const;
+  // Finished jobs (terminal) that ended before `finished_before` [unix s] and
+  // still have their files, oldest first.
+  std::vector<std::string> expired(double finished_before) const;
+  // The job's files are gone (DeleteJob, retention) since `when`; its row stays.
+  void set_files_removed(const std::string& id, double when);
 
   // One row per state change of a job, oldest first: (state, time, message).
   struct Transition {

@@ -8,6 +8,7 @@
 #include <unistd.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cctype>
 #include <cerrno>
@@ -91,6 +92,26 @@ class HealthOnly final : public grpc::health::v1::Health::Service {
   std::atomic<bool> serving_{false};
 };
 
+// Job directories the journal has no row for: the journal (or its WAL) was
+// damaged, replaced or rolled back while the server was stopped. Serving on
+// would show those jobs as never submitted; the server says so and stops.
+std::string unknown_job_directories(const Journal& journal, const std::string& data_dir) {
+  std::vector<std::string> ids;
+  for (const auto& entry : std::filesystem::directory_iterator(data_dir + "/jobs"))
+    if (entry.is_directory()) ids.push_back(entry.path().filename().string());
+  std::sort(ids.begin(), ids.end());
+  const std::vector<std::string> unknown = journal.unknown(ids);
+  if (unknown.empty()) return {};
+  std::string list;
+  for (std::size_t i = 0; i < unknown.size() && i < 10; ++i) list += (i ? ", " : "") + unknown[i];
+  if (unknown.size() > 10) list += ", ...";
+  return data_dir + "/journal.sqlite has no record of " + std::to_string(unknown.size()) + " of the " +
+         std::to_string(ids.size()) + " job directories under " + data_dir + "/jobs (" + list +
+         "): the journal or its WAL (journal.sqlite-wal) was damaged, replaced or rolled back "
+         "while the server was stopped. Restore it from a backup, or move those directories out "
+         "of jobs/ to serve the journal as it is";
+}
+
 // granflow-server make-token USER ROLE --token-file FILE
 int make_token(int argc, char** argv) {
   std::string file;
@@ -169,6 +190,10 @@ int main(int argc, char** argv) {
     std::filesystem::create_directories(config.data_dir + "/jobs");
     Accounts accounts(config.token_file, !config.tls_client_ca.empty());
     Journal journal(config.data_dir + "/journal.sqlite");
+    if (const std::string damage = unknown_job_directories(journal, config.data_dir); !damage.empty()) {
+      spdlog::critical("granflow-server: {}", damage);
+      return 1;
+    }
     JobManager jobs(config, journal);
     GranflowService service(jobs, accounts);
 

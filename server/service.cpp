@@ -73,6 +73,15 @@ grpc::Status GranflowService::CancelJob(grpc::ServerContext* ctx, const v1::Canc
   });
 }
 
+grpc::Status GranflowService::DeleteJob(grpc::ServerContext* ctx, const v1::DeleteJobRequest* req,
+                                        v1::Job* out) {
+  return guarded("DeleteJob", [&] {
+    const Identity who = accounts_.identify(*ctx);
+    check_id(req->id());
+    *out = jobs_.remove_files(req->id(), who);
+  });
+}
+
 grpc::Status GranflowService::WatchJob(grpc::ServerContext* ctx, const v1::WatchJobRequest* req,
                                        grpc::ServerWriter<v1::JobEvent>* writer) {
   return guarded("WatchJob", [&] {

@@ -1,7 +1,8 @@
 # End-to-end tests of granflow-server and the granflow client on loopback
 # (server_test.py: each scenario starts its own server on a free port).
 set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel errors kill_restart
-                              engine_crash run_gone_bad sigterm_resume suggest_dt study identity journal_full)
+                              engine_crash run_gone_bad sigterm_resume suggest_dt study identity journal_full stalled_engine
+                              delete_and_retention damaged_journal)
 
 # A full disk on demand (fault_inject.c, LD_PRELOAD), for journal_full.
 add_library(granflow_fault_inject SHARED fault_inject.c)

@@ -819,9 +819,94 @@ def journal_full(t):
           "restart")
 
 
+def stalled_engine(t):
+    """An engine that stops reporting (SIGSTOP) is killed after --stall-timeout
+    and its job resumed from its checkpoint; stalled again, the job fails
+    saying so."""
+    s = Server(t, os.path.join(t.dir, "data"), "--stall-timeout", "2", "--checkpoint-interval", "2")
+    job = t.submit(s, t.scene_file("long.json", long_scene(1000.0)))
+    ckpt = os.path.join(t.dir, "data", "jobs", job, "checkpoint.bin")
+    t.wait_state(s, job, {"RUNNING"}, timeout=60,
+                 also=lambda j: os.path.exists(ckpt) and j.get("progress", {}).get("phase") == "flow")
+    first = s.children()
+    check(len(first) == 1, f"engines: {first}")
+    os.kill(first[0], signal.SIGSTOP)
+    deadline = time.time() + 60
+    while int(t.job(s, job).get("attempts", 0)) < 2:
+        check(time.time() < deadline, "the stalled engine was not replaced")
+        time.sleep(0.1)
+    check(not os.path.exists(f"/proc/{first[0]}") or
+          open(f"/proc/{first[0]}/stat").read().split()[2] == "Z", "the stalled engine lives on")
+    check("no report from its engine" in s.log_text(), "no log line for the stall")
+    t.wait_state(s, job, {"RUNNING"}, also=lambda j: len(s.children()) == 1)
+    os.kill(s.children()[0], signal.SIGSTOP)
+    j = t.wait_state(s, job, {"FAILED"}, timeout=60)
+    check(j.get("error", "").startswith("the engine stalled: no report for 2 s"), f"error: {j.get('error')}")
+    check(not s.children(), "an engine is left behind")
+    s.stop()
+    print(f"stalled_engine: job {job} stalled twice: killed, resumed from its checkpoint, then failed")
+
+
+def delete_and_retention(t):
+    """DeleteJob removes a finished job's files and keeps its record (fetch then
+    FAILED_PRECONDITION; a running job cannot be deleted); --retention-days
+    removes them by itself once a job is that old."""
+    s = Server(t, os.path.join(t.dir, "data"), "--retention-days", "0.00003")  # 2.6 s
+    quick = t.scene_file("quick.json", QUICK)
+    long_job = t.submit(s, t.scene_file("long.json", long_scene(1000.0)))
+    t.wait_state(s, long_job, {"RUNNING"})
+    _, err = t.client(s, "delete", long_job, expect=7)
+    check("cancel it first" in err, f"delete while running: {err}")
+    t.client(s, "cancel", long_job)
+    t.wait_state(s, long_job, {"CANCELLED"})
+    job = t.submit(s, quick)
+    t.watch_events(s, job)
+    t.client(s, "delete", job)
+    j = t.job(s, job)
+    check(float(j.get("files_removed", 0)) > 0 and j.get("state") == "SUCCEEDED", f"after delete: {j}")
+    check(not os.path.exists(os.path.join(t.dir, "data", "jobs", job)), "the job's directory stays")
+    _, err = t.client(s, "fetch", job, "-o", os.path.join(t.dir, "gone.h5"), expect=7)
+    check("were removed" in err, f"fetch after delete: {err}")
+    check(job in t.client(s, "list")[0], "a deleted job is no longer listed")
+    # Retention: the cancelled job's files go by themselves.
+    deadline = time.time() + 30
+    while os.path.exists(os.path.join(t.dir, "data", "jobs", long_job)):
+        check(time.time() < deadline, "retention did not remove the old job's files")
+        time.sleep(0.2)
+    check(float(t.job(s, long_job).get("files_removed", 0)) > 0, "retention left files_removed 0")
+    s.stop()
+    print("delete_and_retention: DeleteJob and --retention-days remove files, keep records")
+
+
+def damaged_journal(t):
+    """A journal whose WAL is damaged (or lost) while the server is stopped:
+    the server refuses to start, naming the job directories it does not know,
+    instead of serving an empty list."""
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data)
+    quick = t.scene_file("quick.json", QUICK)
+    jobs = [t.submit(s, quick) for _ in range(3)]
+    for j in jobs:
+        t.watch_events(s, j)
+    s.stop(signal.SIGKILL)  # the last transactions are in the WAL only
+    wal = os.path.join(data, "journal.sqlite-wal")
+    check(os.path.getsize(wal) > 0, "no WAL after kill -9")
+    with open(wal, "r+b") as f:  # damage a frame early in the log
+        f.seek(32 + 24 + 100)
+        f.write(os.urandom(64))
+    r = subprocess.run([t.server_bin, "--listen", "127.0.0.1:0", "--data-dir", data],
+                       capture_output=True, text=True, timeout=60)
+    check(r.returncode != 0, f"the server started on a damaged journal:\n{r.stdout}{r.stderr}")
+    text = r.stdout + r.stderr
+    check("has no record of" in text or "is damaged" in text, f"no diagnosis: {text}")
+    check(any(j in text for j in jobs) or "is damaged" in text, f"the job directories are not named: {text}")
+    print(f"damaged_journal: refused to start: {text.strip().splitlines()[-1][:160]}...")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
-                                      identity, journal_full)}
+                                      identity, journal_full, stalled_engine,
+                                      delete_and_retention, damaged_journal)}
 
 
 def main():
