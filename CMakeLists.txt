@@ -18,6 +18,18 @@ else()
 endif()
 option(GRANFLOW_WERROR "Treat warnings as errors" ${_werror_default})
 option(GRANFLOW_NATIVE "Tune for this machine's CPU (-march=native)" ON)
+# The fuzz build (scripts/fuzz.sh): clang, every target instrumented for
+# libFuzzer's coverage and with AddressSanitizer and UBSan; only the fuzz
+# targets of tests/fuzz are meant to be built in it.
+option(GRANFLOW_FUZZ "Build the libFuzzer targets (clang; ASan + UBSan)" OFF)
+if(GRANFLOW_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "GRANFLOW_FUZZ needs clang (CC=clang CXX=clang++): libFuzzer is clang's")
+  endif()
+  add_compile_options(-fsanitize=address,undefined,fuzzer-no-link -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 add_library(granflow_warnings INTERFACE)
 target_compile_options(granflow_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
@@ -53,3 +65,6 @@ add_subdirectory(engine)
 add_subdirectory(server)
 add_subdirectory(tests)
 add_subdirectory(bench)
+if(GRANFLOW_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()

@@ -24,6 +24,14 @@ configMapGenerator:
       - GRANFLOW_CHECKPOINT_INTERVAL=10
       - GRANFLOW_SHUTDOWN_DEADLINE=30
       - GRANFLOW_LOG_LEVEL=info
+      # TLS and tokens from the Secrets the StatefulSet mounts (docs/deploy.md:
+      # kubectl create secret tls granflow-server-tls ..., and generic
+      # granflow-server-tokens --from-file=tokens=...); the kubelet's probes
+      # ask the plaintext health-only port.
+      - GRANFLOW_TLS_CERT=/etc/granflow/tls/tls.crt
+      - GRANFLOW_TLS_KEY=/etc/granflow/tls/tls.key
+      - GRANFLOW_TOKEN_FILE=/etc/granflow/tokens/tokens
+      - GRANFLOW_HEALTH_LISTEN=0.0.0.0:8081
 # Where the image comes from in your cluster (built by deploy/build-image.sh,
 # pushed with `podman push` to a registry the cluster pulls from):
 images:

@@ -46,6 +46,10 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            # grpc.health.v1 only, plaintext and without tokens: for the probes.
+            - name: health
+              containerPort: 8081
+              protocol: TCP
           # Settings: docs/server.md (flags and variables), docs/deploy.md.
           # The job limits match the resources below: one job at a time with
           # as many engine threads as the pod's CPU request.
@@ -69,22 +73,29 @@ spec:
               mountPath: /var/lib/granflow
             - name: tmp
               mountPath: /tmp
+            - name: tls
+              mountPath: /etc/granflow/tls
+              readOnly: true
+            - name: tokens
+              mountPath: /etc/granflow/tokens
+              readOnly: true
           # Kubernetes' own gRPC probe (grpc.health.v1.Health/Check, service
-          # ""), the same check as `granflow health`.
+          # ""), the same check as `granflow health`, on the plaintext
+          # health-only port: the kubelet's probe cannot speak TLS.
           startupProbe:
             grpc:
-              port: 50051
+              port: 8081
             periodSeconds: 2
             failureThreshold: 30
           readinessProbe:
             grpc:
-              port: 50051
+              port: 8081
             periodSeconds: 5
             timeoutSeconds: 3
             failureThreshold: 1
           livenessProbe:
             grpc:
-              port: 50051
+              port: 8081
             periodSeconds: 20
             timeoutSeconds: 5
             failureThreshold: 3
@@ -92,6 +103,18 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 1Gi
+        # The server's certificate and key (a kubernetes.io/tls Secret), and
+        # the token file (tokens hashed: granflow-server make-token). The
+        # server rereads the token file on SIGHUP:
+        #   kubectl exec granflow-server-0 -- kill -HUP 1
+        - name: tls
+          secret:
+            secretName: granflow-server-tls
+            defaultMode: 0440
+        - name: tokens
+          secret:
+            secretName: granflow-server-tokens
+            defaultMode: 0440
   volumeClaimTemplates:
     - metadata:
         name: data

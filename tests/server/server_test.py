@@ -69,6 +69,7 @@ class Server:
             os.remove(port_file)
         self.log_path = os.path.join(data_dir, "server.log")
         self.log = open(self.log_path, "a")
+        t.servers.append(self)
         self.proc = subprocess.Popen(
             [t.server_bin, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
              "--port-file", port_file, "--threads-per-job", "1", *extra],
@@ -103,6 +104,7 @@ class Test:
     def __init__(self, args):
         self.server_bin, self.client_bin = args.server, args.client
         self.fault_inject = args.fault_inject
+        self.servers = []  # every server started, killed at the end if still running
         self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                          "scripts", "study.py")
         self.dir = os.path.join(args.workdir, args.scenario)
@@ -923,6 +925,12 @@ def main():
     except Failure as e:
         print(f"{args.scenario}: FAILED: {e}", file=sys.stderr)
         return 1
+    finally:
+        # A failed scenario leaves no server (nor, by PR_SET_PDEATHSIG, engine) behind.
+        for server in t.servers:
+            if server.proc.poll() is None:
+                server.proc.kill()
+                server.proc.wait()
     return 0
 
 

@@ -107,6 +107,7 @@ for (const [name, s] of services) {
     }
   else for (const [k, v] of Object.entries(s.environment || {})) if (v !== null) env[k] = String(v);
   for (const [k, msg] of settings.checkEnvironment(env, known)) problem(`${at}/environment/${k}`, msg);
+  for (const [k, msg] of settings.checkIdentity(env)) problem(`${at}/environment/${k}`, msg);
   const listenPort = env.GRANFLOW_LISTEN ? Number(env.GRANFLOW_LISTEN.split(":").pop()) : GRPC_PORT;
   if (listenPort !== GRPC_PORT) problem(`${at}/environment/GRANFLOW_LISTEN`, `port ${listenPort}, but the image's health check and the published port use ${GRPC_PORT}`);
 
@@ -126,6 +127,10 @@ for (const [name, s] of services) {
     return { source, target, type: /^[./~]/.test(source) ? "bind" : "volume" };
   });
   const dv = vols.find((v) => v.target && v.target.replace(/\/+$/, "") === dataDir);
+  for (const [k, path] of settings.secretFiles(env)) {
+    const mv = vols.find((v) => v.target && path.startsWith(v.target.replace(/\/+$/, "") + "/"));
+    if (!mv) problem(`${at}/environment/${k}`, `${path} is on no volume`);
+  }
   if (!dv) problem(`${at}/volumes`, `nothing mounted at the data directory ${dataDir}`);
   else if (dv.type === "volume" && !(c.volumes && dv.source in c.volumes))
     problem(`${at}/volumes`, `volume '${dv.source}' is not declared under the top-level volumes`);
@@ -137,8 +142,12 @@ for (const [name, s] of services) {
     const test = Array.isArray(hc.test) ? hc.test.join(" ") : String(hc.test || "");
     if (!/granflow\b.*\bhealth\b/.test(test)) problem(`${at}/healthcheck/test`, "does not run `granflow health`");
     const m = test.match(/--server[ =](\S+)/);
-    if (m && Number(m[1].split(":").pop()) !== listenPort)
-      problem(`${at}/healthcheck/test`, `asks ${m[1]}, but the server listens on port ${listenPort}`);
+    // With TLS on the API port, the check asks the plaintext health port.
+    const healthPort = env.GRANFLOW_HEALTH_LISTEN ? Number(env.GRANFLOW_HEALTH_LISTEN.split(":").pop()) : listenPort;
+    if (m && Number(m[1].split(":").pop()) !== healthPort)
+      problem(`${at}/healthcheck/test`, `asks ${m[1]}, but the server's health is on port ${healthPort}`);
+    if (env.GRANFLOW_TLS_CERT !== undefined && healthPort === listenPort && !/--tls-ca/.test(test))
+      problem(`${at}/healthcheck/test`, "asks the TLS port in plaintext: give GRANFLOW_HEALTH_LISTEN and ask it");
   }
 
   // Stopping.

@@ -9,8 +9,11 @@
 //     unknown fields through, and so would a lenient API server: a misspelt
 //     `readinesProbe` would silently be no probe). The known fields are read
 //     from the package's type declarations (.d.ts), one interface per type;
-//  3. granflow's rules: the server container serves gRPC on 50051 with gRPC
-//     readiness and liveness probes on that port, its data directory is a
+//  3. granflow's rules: the server container serves gRPC on 50051 (TLS, with
+//     tokens: it refuses a non-loopback address otherwise) with gRPC
+//     readiness and liveness probes on the plaintext health port
+//     (GRANFLOW_HEALTH_LISTEN), the TLS and token files on read-only Secret
+//     volumes, its data directory is a
 //     persistent volume, its GRANFLOW_* variables are ones the server knows
 //     (server/config.cpp) with values it accepts, the job limits fit the
 //     resources, the grace period outlasts the shutdown deadline, and the
@@ -279,6 +282,24 @@ for (const w of workloads) {
   }
   for (const e of c.env || []) if (e.value !== undefined) env[e.name] = String(e.value);
   for (const [k, msg] of settings.checkEnvironment(env, knownVars)) problem(w, `${cw}/env ${k}`, msg);
+  for (const [k, msg] of settings.checkIdentity(env)) problem(w, `${cw}/env ${k}`, msg);
+  // The TLS files and the token file come from Secret volumes, read-only.
+  for (const [k, path] of settings.secretFiles(env)) {
+    const m = (c.volumeMounts || []).find((vm) => path.startsWith(vm.mountPath.replace(/\/+$/, "") + "/"));
+    const vol = m && (pod.volumes || []).find((v) => v.name === m.name);
+    if (!m) problem(w, `${cw}/env ${k}`, `${path} is on no volume mount`);
+    else if (!(vol && vol.secret)) problem(w, `${cw}/volumeMounts/${m.name}`, `${k}'s ${path} is not on a Secret volume`);
+    else if (!m.readOnly) problem(w, `${cw}/volumeMounts/${m.name}`, "a Secret volume mounted writable");
+  }
+  // The kubelet's gRPC probe speaks plaintext: with TLS on the API port it
+  // needs the health-only port (GRANFLOW_HEALTH_LISTEN).
+  const tlsOn = env.GRANFLOW_TLS_CERT !== undefined;
+  const healthPort = env.GRANFLOW_HEALTH_LISTEN !== undefined ? Number(env.GRANFLOW_HEALTH_LISTEN.split(":").pop()) : null;
+  if (tlsOn && healthPort === null)
+    problem(w, `${cw}/env GRANFLOW_HEALTH_LISTEN`, "unset with TLS: the kubelet's plaintext gRPC probes cannot reach the TLS port");
+  if (env.GRANFLOW_HEALTH_LISTEN !== undefined && /^(127\.|localhost|\[::1\])/.test(env.GRANFLOW_HEALTH_LISTEN))
+    problem(w, `${cw}/env GRANFLOW_HEALTH_LISTEN`, "loopback only: the kubelet's probes come from outside the pod");
+  const PROBE_PORT = healthPort ?? GRPC_PORT;
   if (env.GRANFLOW_LISTEN !== undefined) {
     const port = Number(env.GRANFLOW_LISTEN.split(":").pop());
     if (port !== GRPC_PORT) problem(w, `${cw}/env GRANFLOW_LISTEN`, `port ${port}, but the probes and Services use ${GRPC_PORT}`);
@@ -296,7 +317,8 @@ for (const w of workloads) {
   const grpcPort = ports.find((p) => p.containerPort === GRPC_PORT);
   if (!grpcPort) problem(w, `${cw}/ports`, `no containerPort ${GRPC_PORT}`);
 
-  // Probes: the kubelet's own gRPC health check on the gRPC port.
+  // Probes: the kubelet's own gRPC health check, on the health port (or the
+  // gRPC port when it is plaintext).
   for (const probe of ["readinessProbe", "livenessProbe"]) {
     const p = c[probe];
     if (!p) {
@@ -305,13 +327,15 @@ for (const w of workloads) {
     }
     if (!p.grpc) problem(w, `${cw}/${probe}`, "must be a grpc probe (grpc.health.v1.Health, as `granflow health`)");
     else {
-      if (p.grpc.port !== GRPC_PORT) problem(w, `${cw}/${probe}/grpc/port`, `must be ${GRPC_PORT}, got ${JSON.stringify(p.grpc.port)}`);
+      if (p.grpc.port !== PROBE_PORT) problem(w, `${cw}/${probe}/grpc/port`, `must be ${PROBE_PORT}, got ${JSON.stringify(p.grpc.port)}`);
       if (p.grpc.service !== undefined && p.grpc.service !== "" && p.grpc.service !== "granflow.v1.Granflow")
         problem(w, `${cw}/${probe}/grpc/service`, `'${p.grpc.service}' is not a service the server reports`);
     }
   }
-  if (c.startupProbe && c.startupProbe.grpc && c.startupProbe.grpc.port !== GRPC_PORT)
-    problem(w, `${cw}/startupProbe/grpc/port`, `must be ${GRPC_PORT}, got ${JSON.stringify(c.startupProbe.grpc.port)}`);
+  if (c.startupProbe && c.startupProbe.grpc && c.startupProbe.grpc.port !== PROBE_PORT)
+    problem(w, `${cw}/startupProbe/grpc/port`, `must be ${PROBE_PORT}, got ${JSON.stringify(c.startupProbe.grpc.port)}`);
+  if (healthPort !== null && !ports.some((p) => p.containerPort === healthPort))
+    problem(w, `${cw}/ports`, `no containerPort ${healthPort} (GRANFLOW_HEALTH_LISTEN)`);
 
   // Resources and the job limits.
   const res = c.resources || {};

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Makes what the server needs to serve other machines, for compose and the
+# image test (deploy/secrets/, not committed):
+#   secrets/tls/ca.crt, ca.key     a CA of your own (clients trust ca.crt: --tls-ca)
+#   secrets/tls/tls.crt, tls.key   the server's certificate, for localhost,
+#                                  127.0.0.1 and the names given as arguments
+#   secrets/tokens/tokens          the token file (hashed tokens)
+#   secrets/admin.token            an admin's token (granflow --token-file)
+# For Kubernetes, the same files become Secrets:
+#   kubectl create secret tls granflow-server-tls --cert=secrets/tls/tls.crt --key=secrets/tls/tls.key
+#   kubectl create secret generic granflow-server-tokens --from-file=tokens=secrets/tokens/tokens
+# usage: deploy/make-secrets.sh [DNS_NAME ...]   (env: GRANFLOW_SERVER_BIN, the
+# granflow-server that makes the token; default build/server/granflow-server)
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/.." && pwd)
+server="${GRANFLOW_SERVER_BIN:-$root/build/server/granflow-server}"
+[ -x "$server" ] || { echo "make-secrets.sh: no granflow-server at $server (build it, or set GRANFLOW_SERVER_BIN)" >&2; exit 2; }
+out="$here/secrets"
+mkdir -p "$out/tls" "$out/tokens"
+san="DNS:localhost,IP:127.0.0.1"
+for name in "$@"; do san="$san,DNS:$name"; done
+openssl req -x509 -newkey rsa:3072 -nodes -days 3650 -subj "/CN=granflow CA" \
+  -keyout "$out/tls/ca.key" -out "$out/tls/ca.crt" 2>/dev/null
+openssl req -newkey rsa:3072 -nodes -subj "/CN=granflow-server" \
+  -keyout "$out/tls/tls.key" -out "$out/tls/tls.csr" 2>/dev/null
+printf 'subjectAltName=%s\n' "$san" > "$out/tls/ext.cnf"
+openssl x509 -req -in "$out/tls/tls.csr" -CA "$out/tls/ca.crt" -CAkey "$out/tls/ca.key" \
+  -CAcreateserial -days 825 -extfile "$out/tls/ext.cnf" -out "$out/tls/tls.crt" 2>/dev/null
+rm -f "$out/tls/tls.csr" "$out/tls/ext.cnf" "$out/tls/ca.srl"
+# The container runs as uid 10001: the key and the token file must be readable
+# to it through the bind mount (in Kubernetes, the Secret's mode and fsGroup).
+chmod 0644 "$out/tls/tls.key"
+rm -f "$out/tokens/tokens"
+"$server" make-token admin admin --token-file "$out/tokens/tokens" > "$out/admin.token"
+chmod 0644 "$out/tokens/tokens"
+chmod 0600 "$out/admin.token" "$out/tls/ca.key"
+echo "make-secrets: $out (ca.crt, tls.crt for $san; tokens; admin.token)"
