@@ -9,14 +9,14 @@
 # For Kubernetes, the same files become Secrets:
 #   kubectl create secret tls granflow-server-tls --cert=secrets/tls/tls.crt --key=secrets/tls/tls.key
 #   kubectl create secret generic granflow-server-tokens --from-file=tokens=secrets/tokens/tokens
-# usage: deploy/make-secrets.sh [DNS_NAME ...]   (env: GRANFLOW_SERVER_BIN, the
-# granflow-server that makes the token; default build/server/granflow-server)
+# usage: deploy/make-secrets.sh [--out DIR] [DNS_NAME ...]   (default DIR: deploy/secrets)
+# The token is made as `granflow-server make-token` makes one ("gft_" and 64
+# random hex digits; its line holds its SHA-256), with openssl and sha256sum,
+# so that no build is needed.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
-root=$(cd "$here/.." && pwd)
-server="${GRANFLOW_SERVER_BIN:-$root/build/server/granflow-server}"
-[ -x "$server" ] || { echo "make-secrets.sh: no granflow-server at $server (build it, or set GRANFLOW_SERVER_BIN)" >&2; exit 2; }
 out="$here/secrets"
+if [ "${1:-}" = --out ]; then out=$2; shift 2; fi
 mkdir -p "$out/tls" "$out/tokens"
 san="DNS:localhost,IP:127.0.0.1"
 for name in "$@"; do san="$san,DNS:$name"; done
@@ -31,8 +31,9 @@ rm -f "$out/tls/tls.csr" "$out/tls/ext.cnf" "$out/tls/ca.srl"
 # The container runs as uid 10001: the key and the token file must be readable
 # to it through the bind mount (in Kubernetes, the Secret's mode and fsGroup).
 chmod 0644 "$out/tls/tls.key"
-rm -f "$out/tokens/tokens"
-"$server" make-token admin admin --token-file "$out/tokens/tokens" > "$out/admin.token"
+token="gft_$(openssl rand -hex 32)"
+printf '%s\n' "$token" > "$out/admin.token"
+printf 'token %s admin admin\n' "$(printf '%s' "$token" | sha256sum | cut -d' ' -f1)" > "$out/tokens/tokens"
 chmod 0644 "$out/tokens/tokens"
 chmod 0600 "$out/admin.token" "$out/tls/ca.key"
 echo "make-secrets: $out (ca.crt, tls.crt for $san; tokens; admin.token)"

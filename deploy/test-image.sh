@@ -114,6 +114,11 @@ log "image $IMAGE: $size bytes ($(awk -v s="$size" 'BEGIN { printf "%.1f MB", s 
 hc=$(podman image inspect "$IMAGE" --format '{{if .Config.Healthcheck}}{{json .Config.Healthcheck.Test}}{{end}}' 2>/dev/null)
 if [[ $hc == *health* ]]; then ok "image HEALTHCHECK: $hc"; else fail "image has no HEALTHCHECK ($hc)"; fi
 
+# TLS and a token (deploy/make-secrets.sh), mounted as the image expects.
+secrets="$work/secrets"
+bash "$here/make-secrets.sh" --out "$secrets" >/dev/null
+TLS=(--tls-ca "$secrets/tls/ca.crt" --token-file "$secrets/admin.token")
+
 # Starts the container, waits until SERVING; sets $port and $startup.
 start_container() {
   local t0 t1 i
@@ -124,10 +129,12 @@ start_container() {
     --ulimit nofile=16384:16384 --ulimit nproc=8192:8192 \
     --read-only --cap-drop ALL --security-opt no-new-privileges \
     --stop-timeout "$STOP_TIMEOUT" \
-    -v "$VOLUME":/var/lib/granflow -p 127.0.0.1::50051 "$IMAGE" >/dev/null || return 1
+    -v "$VOLUME":/var/lib/granflow -p 127.0.0.1::50051 \
+    -v "$secrets/tls:/etc/granflow/tls:ro" -v "$secrets/tokens:/etc/granflow/tokens:ro" \
+    "$IMAGE" >/dev/null || return 1
   port=$(podman port "$NAME" 50051/tcp | head -n1 | sed 's/.*://')
   for i in $(seq 600); do
-    if "$client" --timeout 1 health --server "127.0.0.1:$port" >/dev/null 2>&1; then
+    if "$client" --timeout 1 "${TLS[@]}" health --server "127.0.0.1:$port" >/dev/null 2>&1; then
       t1=$(now)
       startup=$(elapsed "$t0" "$t1")
       return 0
@@ -141,7 +148,7 @@ start_container() {
   return 1
 }
 
-G() { "$client" --server "127.0.0.1:$port" --timeout 10 "$@"; }
+G() { "$client" --server "127.0.0.1:$port" --timeout 10 "${TLS[@]}" "$@"; }
 
 # ---------------------------------------------------------------------------
 # 1. Start.
@@ -279,11 +286,14 @@ podman stop -t "$STOP_TIMEOUT" "$NAME" >/dev/null
 # 5. The compose file.
 if [ $compose -eq 1 ]; then
   cport=$(/usr/bin/python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+  # compose.yaml mounts deploy/secrets: make them when they are not there.
+  [ -f "$here/secrets/tokens/tokens" ] || bash "$here/make-secrets.sh" >/dev/null
+  CTLS=(--tls-ca "$here/secrets/tls/ca.crt" --token-file "$here/secrets/admin.token")
   compose_down
   if GRANFLOW_PORT=$cport podman-compose -p "$PROJECT" -f "$here/compose.yaml" up -d > "$work/compose-up.txt" 2>&1; then
     serving=0
     for i in $(seq 300); do
-      if "$client" --timeout 1 health --server "127.0.0.1:$cport" >/dev/null 2>&1; then serving=1; break; fi
+      if "$client" --timeout 1 "${CTLS[@]}" health --server "127.0.0.1:$cport" >/dev/null 2>&1; then serving=1; break; fi
       sleep 0.1
     done
     cname=$(podman ps --filter label=io.podman.compose.project="$PROJECT" --format '{{.Names}}' | head -n1)
