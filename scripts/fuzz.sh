@@ -11,7 +11,9 @@ cd "$(dirname "$0")/.."
 seconds="${1:-${FUZZ_SECONDS:-60}}"
 build="${FUZZ_BUILD_DIR:-build-fuzz}"
 # Warnings are GCC's to police (the main build); this build is for the sanitizers.
-CC=clang CXX=clang++ cmake -S . -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+# -O1 with line tables: sanitizer reports with file:line, a quicker build than -O2 -g.
+CC=clang CXX=clang++ cmake -S . -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Fuzz \
+  -DCMAKE_C_FLAGS_FUZZ="-O1 -gline-tables-only" -DCMAKE_CXX_FLAGS_FUZZ="-O1 -gline-tables-only" \
   -DGRANFLOW_FUZZ=ON -DGRANFLOW_NATIVE=OFF -DGRANFLOW_WERROR=OFF >/dev/null
 cmake --build "$build" --target fuzz_resolve -j "$(nproc)"
 fuzzer="$build/tests/fuzz/fuzz_resolve"
@@ -25,8 +27,18 @@ for f in engine/scenes/*.json; do
 done
 export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1" UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 common=(-timeout=10 -rss_limit_mb=4096 -max_len=262144 -artifact_prefix="$artifacts/")
-echo "fuzz: the regression inputs and seeds, once each"
-"$fuzzer" "${common[@]}" -runs=0 "$work"
+# libFuzzer's running commentary goes to a log; on a failure its end is shown.
+log="$build/fuzz.log"
+run() {
+  if ! "$fuzzer" "${common[@]}" "$@" > "$log" 2>&1; then
+    tail -n 60 "$log" >&2
+    echo "fuzz: FAILED (the input is in $artifacts/, the whole log in $log)" >&2
+    exit 1
+  fi
+}
+echo "fuzz: the regression inputs and seeds ($(ls "$work" | wc -l)), once each"
+run -runs=0 "$work"
 echo "fuzz: $seconds s of fuzzing"
-"$fuzzer" "${common[@]}" -max_total_time="$seconds" -print_final_stats=1 "$work"
+run -max_total_time="$seconds" -print_final_stats=1 "$work"
+grep -E '^stat::(number_of_executed_units|new_units_added|peak_rss_mb)' "$log" | sed 's/^/fuzz: /'
 echo "fuzz: no crash, hang, sanitizer report or broken limit in $seconds s"

@@ -12,6 +12,10 @@ packages=(
   libgrpc++-dev protobuf-compiler-grpc
   libsqlite3-dev libssl-dev
   procps  # pgrep, for the server tests
+  openssl  # certificates made at test time (server_identity), deploy/make-secrets.sh
+  # The fuzz test (scripts/fuzz.sh): clang with libFuzzer and the sanitizers'
+  # runtimes; OpenMP for clang (the engine links it).
+  clang libclang-rt-14-dev libomp-14-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
   # ParaView and its pvpython (python3-paraview), for the test that opens the

@@ -8,3 +8,6 @@ BUILD_DIR="${BUILD_DIR:-build}" bash scripts/build.sh -DGRANFLOW_WERROR=ON
 # count); passive waiting keeps idle OpenMP threads off the other test's core.
 export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive
 ctest --test-dir "${BUILD_DIR:-build}" --output-on-failure -j "$(nproc)" --timeout 900
+# The request resolution fuzzed for a minute (clang, ASan, UBSan, libFuzzer):
+# a crash, a hang, a sanitizer report or an accepted request over a limit fails.
+bash scripts/fuzz.sh "${FUZZ_SECONDS:-60}"

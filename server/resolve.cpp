@@ -217,8 +217,11 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
                          number(scene.channel->height) + "; at most " + number(kMaxBins));
   }
   // Per frame: positions, velocities, angular velocities (3 doubles each) and
-  // the binned fields (16 doubles per bin; the averages add a few windows).
-  const double bytes = frames * (grains * 72.0 + bins * 16.0 * 8.0) + 4.0 * bins * 16.0 * 8.0 * 4.0;
+  // the binned fields (16 doubles per bin; the averages add a few windows);
+  // and the file's fixed part, the first chunks of its ~130 datasets (up to
+  // 64 KiB each: a 60-grain channel of 11 frames writes 7.7 MB).
+  const double bytes = frames * (grains * 72.0 + bins * 16.0 * 8.0) + 4.0 * bins * 16.0 * 8.0 * 4.0 +
+                       8.0 * 1048576.0;
   if (bytes > static_cast<double>(config.max_output_bytes))
     throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
                    prefix + ": the result file would be about " + number(bytes / 1048576.0) +

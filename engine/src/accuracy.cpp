@@ -92,7 +92,19 @@ TimeStepReport guard_time_scales(const Scene& scene) {
   probe.run.output_interval = probe.run.time_step;
   if (probe.channel) probe.channel->settle_max_time = probe.run.time_step;
   probe.run.health.check_interval = 0;
-  TimeStepReport r = Simulation(std::move(probe)).time_step_report();
+  TimeStepReport r;
+  try {
+    r = Simulation(std::move(probe)).time_step_report();
+  } catch (const SceneError& e) {
+    // Even the probe's step is refused: the scene's contacts have a time
+    // scale below 1e-300 (a vanishing mass or radius, a stiffness past what
+    // doubles hold), and no step can be stable.
+    if (e.field() != "run.time_step") throw;
+    throw SceneError("run.time_step",
+                     num(scene.run.time_step) + " cannot be stable: the stiffest contact's stability "
+                     "time scale is below 1e-300 (a grain's mass or radius vanishes, or a stiffness "
+                     "is past what doubles hold)");
+  }
   r.dt = scene.run.time_step;
   return r;
 }

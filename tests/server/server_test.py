@@ -104,6 +104,7 @@ class Test:
     def __init__(self, args):
         self.server_bin, self.client_bin = args.server, args.client
         self.fault_inject = args.fault_inject
+        self.hostile_client = args.hostile_client
         self.servers = []  # every server started, killed at the end if still running
         self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                          "scripts", "study.py")
@@ -905,10 +906,51 @@ def damaged_journal(t):
     print(f"damaged_journal: refused to start: {text.strip().splitlines()[-1][:160]}...")
 
 
+def hostile(t):
+    """Issue 19's hostile requests through the real server (hostile_client, the
+    raw stub): each refused with its field, nothing queued, the server alive."""
+    s = Server(t, os.path.join(t.dir, "data"))
+    r = subprocess.run([t.hostile_client, s.address], capture_output=True, text=True, timeout=300)
+    print(r.stdout)
+    check(r.returncode == 0, f"hostile_client:\n{r.stdout}{r.stderr}")
+    check(s.proc.poll() is None, "the server died")
+    log = s.log_text()
+    check("\n[info] job j0 succeeded" not in log, "a label forged a log line")
+    check(len(log) < 100000, f"the server logged {len(log)} bytes for refused requests")
+    s.stop()
+
+
+def storage_quota(t):
+    """--max-storage-per-user: a user's results and unfinished jobs' estimates
+    count against it; a submit over it is RESOURCE_EXHAUSTED until the user
+    deletes results. (Tokens on loopback: no TLS needed there.)"""
+    tokens = os.path.join(t.dir, "tokens")
+    r = subprocess.run([t.server_bin, "make-token", "dana", "user", "--token-file", tokens],
+                       capture_output=True, text=True)
+    check(r.returncode == 0, f"make-token: {r.stderr}")
+    dana = os.path.join(t.dir, "dana.token")
+    with open(dana, "w") as f:
+        f.write(r.stdout)
+    # The quick channel's result is ~8 MB: room for one.
+    s = Server(t, os.path.join(t.dir, "data"), "--token-file", tokens,
+               "--max-storage-per-user", str(12 << 20))
+    quick = t.scene_file("quick.json", QUICK)
+    first = t.client(s, "--token-file", dana, "submit", quick)[0].strip()
+    t.client(s, "--token-file", dana, "watch", first)
+    _, err = t.client(s, "--token-file", dana, "submit", quick, expect=6)
+    check("--max-storage-per-user" in err, f"over the quota: {err}")
+    t.client(s, "--token-file", dana, "delete", first)
+    second = t.client(s, "--token-file", dana, "submit", quick)[0].strip()
+    t.client(s, "--token-file", dana, "watch", second)
+    s.stop()
+    print("storage_quota: refused over --max-storage-per-user, accepted after a delete")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
                                       identity, journal_full, stalled_engine,
-                                      delete_and_retention, damaged_journal)}
+                                      delete_and_retention, damaged_journal, hostile,
+                                      storage_quota)}
 
 
 def main():
@@ -918,6 +960,7 @@ def main():
     p.add_argument("--client", required=True)
     p.add_argument("--workdir", required=True)
     p.add_argument("--fault-inject", help="fault_inject.so, for journal_full")
+    p.add_argument("--hostile-client", help="hostile_client, for hostile")
     args = p.parse_args()
     t = Test(args)
     try:
