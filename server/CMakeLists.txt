@@ -4,7 +4,7 @@
 # child processes).
 add_library(granflow_server_lib STATIC
   config.cpp engine_process.cpp job_manager.cpp journal.cpp resolve.cpp service.cpp sha256.cpp
-  text.cpp auth.cpp)
+  text.cpp auth.cpp errors.cpp)
 target_include_directories(granflow_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(granflow_server_lib
   PUBLIC granflow_grpc granflow_scenefile spdlog::spdlog SQLite::SQLite3 OpenSSL::Crypto

@@ -21,8 +21,8 @@ bool hex64(const std::string& s) {
   return true;
 }
 
-ApiError unauthenticated(const std::string& why) {
-  return {grpc::StatusCode::UNAUTHENTICATED, why};
+ServerError unauthenticated(const std::string& why) {
+  return {Problem::unauthenticated, why};
 }
 
 }  // namespace
@@ -125,7 +125,7 @@ Identity Accounts::identify(const grpc::ServerContext& context) const {
       const std::string cn = names.empty() ? std::string() : std::string(names[0].data(), names[0].size());
       const auto account = table->certs.find(cn);
       if (account == table->certs.end())
-        throw ApiError(grpc::StatusCode::PERMISSION_DENIED,
+        throw ServerError(Problem::permission_denied,
                        "the client certificate (CN '" + printable(cn) +
                            "') was verified but has no account on this server");
       return {account->second.user, account->second.admin};

@@ -49,7 +49,7 @@ class Accounts {
   // Reads the token file again; on an error keeps what it had and throws.
   void reload();
 
-  // The identity of a call, from its metadata and TLS peer; throws ApiError
+  // The identity of a call, from its metadata and TLS peer; throws ServerError
   // (resolve.hpp) UNAUTHENTICATED or PERMISSION_DENIED.
   Identity identify(const grpc::ServerContext& context) const;
 

@@ -73,8 +73,8 @@ std::string new_job_id() {
 // one): its existence is not theirs to learn.
 bool visible(const v1::Job& job, const Identity& who) { return who.admin || job.owner() == who.user; }
 
-ApiError not_found(const std::string& id) {
-  return {grpc::StatusCode::NOT_FOUND, "id: no job '" + printable(id) + "'"};
+ServerError not_found(const std::string& id) {
+  return {Problem::not_found, "id: no job '" + printable(id) + "'"};
 }
 
 // The address space an engine may take: twice its estimate (resolve.cpp) and
@@ -189,12 +189,12 @@ void JobManager::start() {
     v1::SubmitJobRequest req;
     try {
       if (!req.ParseFromString(r.request))
-        throw ApiError(grpc::StatusCode::INTERNAL, "the journaled request does not parse");
+        throw ServerError(Problem::internal, "the journaled request does not parse");
       const ResolvedJob resolved = resolve(req, config_);
       a->engine_flags = resolved.engine_flags;
       a->memory_limit = engine_memory_limit(resolved);
       a->output_estimate = resolved.output_bytes_estimate;
-    } catch (const ApiError& e) {
+    } catch (const ServerError& e) {
       a->job.set_finished(unix_now());
       a->job.set_error(std::string("cannot be restarted under this server's settings: ") + e.what());
       set_state(*a, v1::FAILED, a->job.error());
@@ -212,12 +212,12 @@ void JobManager::start() {
 v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& who,
                            const std::function<bool()>& abandoned) {
   if (!accepting())
-    throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
+    throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
   const std::string bytes = request.SerializeAsString();
   if (!request.request_id().empty()) {
     if (std::optional<JobRecord> r = journal_.find_by_request(who.user, request.request_id())) {
       if (!same_request(r->request, bytes))
-        throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+        throw ServerError(Problem::invalid_argument,
                        "request_id: '" + printable(request.request_id()) + "' was used for job " + r->job.id() +
                            " with a different request; use a new request id");
       return get(r->job.id(), who);
@@ -227,18 +227,18 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   // The caller gave up (its deadline passed, it cancelled) while the scene was
   // checked: nothing is queued for an answer nobody reads.
   if (abandoned && abandoned())
-    throw ApiError(grpc::StatusCode::CANCELLED,
+    throw ServerError(Problem::cancelled,
                    "the call ended (deadline or cancel) before the job was queued; nothing submitted");
 
   std::lock_guard lock(mu_);
   if (!accepting_)
-    throw ApiError(grpc::StatusCode::UNAVAILABLE, "the server is shutting down; submit elsewhere or later");
+    throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
   if (!journal_ok_)
-    throw ApiError(grpc::StatusCode::UNAVAILABLE,
+    throw ServerError(Problem::unavailable,
                    "the journal cannot be written (" + journal_error_ +
                        "): submits wait until it can; retry later");
   if (static_cast<int>(queue_.size()) >= config_.max_queued)
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+    throw ServerError(Problem::resource_exhausted,
                    "queue: full with " + std::to_string(queue_.size()) +
                        " jobs waiting (the server's --max-queued); retry when some have started");
   check_quotas(who, resolved);
@@ -261,12 +261,12 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     stored = journal_.insert(rec, &inserted);
   } catch (const std::exception& e) {
     journal_failed(e.what());
-    throw ApiError(grpc::StatusCode::UNAVAILABLE, std::string("the journal cannot be written (") +
+    throw ServerError(Problem::unavailable, std::string("the journal cannot be written (") +
                                                       e.what() + "): nothing submitted; retry later");
   }
   if (!inserted) {  // a concurrent submit with the same request id won
     if (!same_request(stored.request, bytes))
-      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+      throw ServerError(Problem::invalid_argument,
                      "request_id: '" + printable(request.request_id()) + "' was used for job " +
                          stored.job.id() + " with a different request; use a new request id");
     auto it = active_.find(stored.job.id());
@@ -319,14 +319,14 @@ void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const
     pending_bytes += a->output_estimate;
   }
   if (config_.max_queued_per_user > 0 && queued >= config_.max_queued_per_user)
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+    throw ServerError(Problem::resource_exhausted,
                    "queue: " + std::to_string(queued) + " of your jobs are waiting, this server's "
                    "quota per user (--max-queued-per-user " + std::to_string(config_.max_queued_per_user) +
                    "); retry when some have started");
   if (config_.max_storage_per_user > 0) {
     const std::int64_t kept = journal_.result_bytes(who.user);
     if (kept + pending_bytes + job.output_bytes_estimate > config_.max_storage_per_user)
-      throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+      throw ServerError(Problem::resource_exhausted,
                      "storage: your results (" + std::to_string(kept >> 20) + " MiB), your " +
                          "unfinished jobs' (" + std::to_string(pending_bytes >> 20) +
                          " MiB estimated) and this job's (" +
@@ -339,7 +339,7 @@ void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const
 
 v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const Identity& who) const {
   if (request.page_size() > 1000)
-    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+    throw ServerError(Problem::invalid_argument,
                    "page_size: at most 1000, got " + std::to_string(request.page_size()));
   const int size = request.page_size() == 0 ? 50 : static_cast<int>(request.page_size());
   std::int64_t before = 0;
@@ -349,7 +349,7 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const 
       before = std::stoll(request.page_token(), &used);
       if (used != request.page_token().size() || before <= 0) throw std::invalid_argument("");
     } catch (const std::exception&) {
-      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+      throw ServerError(Problem::invalid_argument,
                      "page_token: '" + printable(request.page_token()) +
                          "' is not a token this server gave");
     }
@@ -357,7 +357,7 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const 
   std::vector<v1::JobState> states;
   for (int s : request.states()) {
     if (!v1::JobState_IsValid(s) || s == v1::JOB_STATE_UNSPECIFIED)
-      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+      throw ServerError(Problem::invalid_argument,
                      "states: unknown state " + std::to_string(s));
     states.push_back(static_cast<v1::JobState>(s));
   }
@@ -387,7 +387,7 @@ v1::Job JobManager::cancel(const std::string& id, const Identity& who) {
   if (it == active_.end()) {
     std::optional<JobRecord> r = journal_.find(id);
     if (!r || !visible(r->job, who)) throw not_found(id);
-    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+    throw ServerError(Problem::failed_precondition,
                    "id: job " + id + " has already " +
                        (r->job.state() == v1::CANCELLED ? std::string("been cancelled")
                                                         : std::string(state_name(r->job.state()))) +
@@ -413,7 +413,7 @@ v1::Job JobManager::remove_files(const std::string& id, const Identity& who) {
   {
     std::lock_guard lock(mu_);
     if (active_.count(id) || pending_.count(id))
-      throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+      throw ServerError(Problem::failed_precondition,
                      "id: job " + id + " is " + state_name(job.state()) +
                          "; only a finished job's files can be removed (cancel it first)");
   }
@@ -427,14 +427,14 @@ void JobManager::erase_files(const std::string& id, const std::string& why) {
   const auto removed = fs::remove_all(job_dir(id), ec);
   if (ec) {
     spdlog::error("job {}: cannot remove its files: {}", id, ec.message());
-    throw ApiError(grpc::StatusCode::INTERNAL, "cannot remove the files of job " + id + ": " + ec.message());
+    throw ServerError(Problem::internal, "cannot remove the files of job " + id + ": " + ec.message());
   }
   try {
     journal_.set_files_removed(id, unix_now());
   } catch (const std::exception& e) {
     std::lock_guard lock(mu_);
     journal_failed(e.what());
-    throw ApiError(grpc::StatusCode::UNAVAILABLE,
+    throw ServerError(Problem::unavailable,
                    "the files of job " + id + " were removed but the journal cannot say so yet (" +
                        e.what() + ")");
   }
@@ -846,7 +846,7 @@ void JobManager::watch(const std::string& id, const Identity& who,
         }
         next = a->next_seq;
       } else if (stopping_) {
-        throw ApiError(grpc::StatusCode::UNAVAILABLE,
+        throw ServerError(Problem::unavailable,
                        "the server is shutting down; watch again when it is back (the job resumes)");
       }
     }
@@ -867,20 +867,20 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
   else if (file == "average.xdmf") name = "result.average.xdmf";
   else if (file == "summary") name = "result.summary.h5";
   else
-    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+    throw ServerError(Problem::invalid_argument,
                    "file: '" + printable(file) + "' is not one of h5, xdmf, average.xdmf, summary");
   if (job->state() != v1::SUCCEEDED)
-    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+    throw ServerError(Problem::failed_precondition,
                    "id: job " + id + " is " + state_name(job->state()) +
                        "; only a succeeded job has a result");
   if (job->files_removed() > 0)
-    throw ApiError(grpc::StatusCode::FAILED_PRECONDITION,
+    throw ServerError(Problem::failed_precondition,
                    "id: the files of job " + id + " were removed (DeleteJob, or the server's "
                    "--retention-days); the job's record stays");
   const std::string path = job_dir(id) + "/" + name;
   if (file == "summary") make_summary(*job);
   if (!fs::exists(path))
-    throw ApiError(grpc::StatusCode::NOT_FOUND,
+    throw ServerError(Problem::not_found,
                    "file: job " + id + " has no " + name + " (this scene writes none)");
   return path;
 }
@@ -896,7 +896,7 @@ void JobManager::make_summary(const v1::Job& job) const {
     std::uint64_t bytes = 0;
     const std::string sha = sha256_file(dir + "/result.h5", &bytes);
     if (sha != job.result_sha256())
-      throw ApiError(grpc::StatusCode::DATA_LOSS,
+      throw ServerError(Problem::data_loss,
                      "file: result.h5 of job " + job.id() + " no longer matches its checksum " +
                          job.result_sha256() + " (changed on disk); no summary made from it");
   }
@@ -905,7 +905,7 @@ void JobManager::make_summary(const v1::Job& job) const {
   const ExitStatus s = p.run([](const v1::EngineReport&) {});
   if (!s.exited || s.code != 0) {
     spdlog::error("job {}: granflow-engine summary ended with {}", job.id(), s.describe());
-    throw ApiError(grpc::StatusCode::INTERNAL, "file: the summary of job " + job.id() +
+    throw ServerError(Problem::internal, "file: the summary of job " + job.id() +
                                                    " could not be made (" + s.describe() +
                                                    "): " + tail_lines(log, 3));
   }

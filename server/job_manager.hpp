@@ -47,7 +47,7 @@ class JobManager {
   // Loads the unfinished jobs from the journal and starts the scheduler.
   void start();
 
-  // Each throws ApiError (resolve.hpp) with the status code to return. `who`
+  // Each throws ServerError (resolve.hpp) with the status code to return. `who`
   // is the caller (auth.hpp): a job belongs to the user who submitted it,
   // another user's job is NOT_FOUND for a non-admin, and request ids are
   // unique per user. `abandoned()` true after the scene is checked (the

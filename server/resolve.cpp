@@ -19,8 +19,8 @@ std::string number(double x) {
   return s.str();
 }
 
-ApiError invalid(const std::string& field, const std::string& message) {
-  return {grpc::StatusCode::INVALID_ARGUMENT, field + ": " + message};
+ServerError invalid(const std::string& field, const std::string& message) {
+  return {Problem::invalid_argument, field + ": " + message};
 }
 
 // The preset with its overrides, as a proto scene.
@@ -133,8 +133,8 @@ double requested_grains(const v1::Scene& s) {
   return n;
 }
 
-ApiError over(const std::string& field, const std::string& what, double limit, const char* flag) {
-  return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+ServerError over(const std::string& field, const std::string& what, double limit, const char* flag) {
+  return {Problem::resource_exhausted,
           field + ": " + what + ", over this server's limit of " + number(limit) + " (" + flag + ")"};
 }
 
@@ -211,7 +211,7 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
       throw invalid("measure.bin_size", "must be a finite number > 0, got " + number(bin));
     bins = std::ceil(scene.channel->width / bin) * std::ceil(scene.channel->height / bin);
     if (bins > kMaxBins)
-      throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+      throw ServerError(Problem::resource_exhausted,
                      "measure.bin_size: " + number(bin) + " makes " + number(bins) +
                          " bins of the channel's " + number(scene.channel->width) + " x " +
                          number(scene.channel->height) + "; at most " + number(kMaxBins));
@@ -223,7 +223,7 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   const double bytes = frames * (grains * 72.0 + bins * 16.0 * 8.0) + 4.0 * bins * 16.0 * 8.0 * 4.0 +
                        8.0 * 1048576.0;
   if (bytes > static_cast<double>(config.max_output_bytes))
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+    throw ServerError(Problem::resource_exhausted,
                    prefix + ": the result file would be about " + number(bytes / 1048576.0) +
                        " MiB (" + number(frames) + " frames), over this server's limit of " +
                        std::to_string(config.max_output_bytes >> 20) +
@@ -234,7 +234,7 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   // and averager (~6 copies of 16 doubles per bin), and the process itself.
   const double memory = grains * 4096.0 + bins * 16.0 * 8.0 * 6.0 + 256.0 * 1048576.0;
   if (memory > static_cast<double>(config.max_memory_bytes))
-    throw ApiError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+    throw ServerError(Problem::resource_exhausted,
                    prefix + ": the engine would need about " + number(memory / 1048576.0) +
                        " MiB, over this server's limit of " +
                        std::to_string(config.max_memory_bytes >> 20) + " MiB (--max-memory-bytes)");

@@ -10,24 +10,11 @@
 #include <string>
 #include <vector>
 
-#include <grpcpp/support/status.h>
-
 #include "config.hpp"
+#include "errors.hpp"
 #include "granflow/v1/service.pb.h"
 
 namespace granflow::server {
-
-// An error for the client: a status code and a message that names the field.
-class ApiError : public std::runtime_error {
- public:
-  ApiError(grpc::StatusCode code, const std::string& message)
-      : std::runtime_error(message), code_(code) {}
-  grpc::StatusCode code() const { return code_; }
-  grpc::Status status() const { return {code_, what()}; }
-
- private:
-  grpc::StatusCode code_;
-};
 
 // What a request may hold (docs/server.md, "Limits"): text in bytes, lists in
 // entries. The scene's own lists (species, walls, fills, inserts) are bounded
@@ -51,17 +38,17 @@ struct ResolvedJob {
   std::vector<std::string> engine_flags;  // measurement and snapshot flags of `run`
 };
 
-// Throws ApiError: INVALID_ARGUMENT with the field path ("scene.channel.depth:
+// Throws ServerError: invalid_argument with the field path ("scene.channel.depth:
 // ...", "preset.name: ...", "snapshot_fields[2]: ...") for a bad request
 // (text over its bound or with control characters, a scene the engine would
 // refuse, the time-step guard's refusal included, a job that would run no
-// step or hold no grain), RESOURCE_EXHAUSTED for a job over a limit (naming
+// step or hold no grain), resource_exhausted for a job over a limit (naming
 // the limit and its flag). Every size is computed in floating point and
 // compared with its limit before it becomes an integer.
 ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config);
 
 // SuggestTimeStep: the scene as resolve() converts it, then the engine's
-// suggest_time_step (granflow/accuracy.hpp). Throws ApiError INVALID_ARGUMENT
+// suggest_time_step (granflow/accuracy.hpp). Throws ServerError invalid_argument
 // naming the field: the scene's ("scene.channel.depth: ..."), "quantity",
 // "accuracy".
 v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request);

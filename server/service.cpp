@@ -15,14 +15,34 @@ namespace {
 // Result chunks: 1 MiB of data per message, under gRPC's 4 MiB limit.
 constexpr std::size_t kChunkBytes = 1u << 20;
 
-// Runs `body`, mapping ApiError to its status and anything else to INTERNAL.
+}  // namespace
+
+grpc::StatusCode status_code(Problem p) {
+  switch (p) {
+    case Problem::invalid_argument: return grpc::StatusCode::INVALID_ARGUMENT;
+    case Problem::not_found: return grpc::StatusCode::NOT_FOUND;
+    case Problem::failed_precondition: return grpc::StatusCode::FAILED_PRECONDITION;
+    case Problem::resource_exhausted: return grpc::StatusCode::RESOURCE_EXHAUSTED;
+    case Problem::unavailable: return grpc::StatusCode::UNAVAILABLE;
+    case Problem::unauthenticated: return grpc::StatusCode::UNAUTHENTICATED;
+    case Problem::permission_denied: return grpc::StatusCode::PERMISSION_DENIED;
+    case Problem::data_loss: return grpc::StatusCode::DATA_LOSS;
+    case Problem::cancelled: return grpc::StatusCode::CANCELLED;
+    case Problem::internal: return grpc::StatusCode::INTERNAL;
+  }
+  return grpc::StatusCode::UNKNOWN;
+}
+
+namespace {
+
+// Runs `body`, mapping a ServerError to its status and anything else to INTERNAL.
 template <class F>
 grpc::Status guarded(const char* method, F&& body) {
   try {
     body();
     return grpc::Status::OK;
-  } catch (const ApiError& e) {
-    return e.status();
+  } catch (const ServerError& e) {
+    return {status_code(e.kind()), e.what()};
   } catch (const std::exception& e) {
     spdlog::error("{}: {}", method, e.what());
     return {grpc::StatusCode::INTERNAL, std::string(method) + ": " + e.what()};
@@ -32,9 +52,9 @@ grpc::Status guarded(const char* method, F&& body) {
 // A job id as the API takes it: not empty, and no longer than an id can be (a
 // longer one is not looked up, nor echoed back whole).
 void check_id(const std::string& id) {
-  if (id.empty()) throw ApiError(grpc::StatusCode::INVALID_ARGUMENT, "id: is empty");
+  if (id.empty()) throw ServerError(Problem::invalid_argument, "id: is empty");
   if (id.size() > kMaxJobIdBytes)
-    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+    throw ServerError(Problem::invalid_argument,
                    "id: " + std::to_string(id.size()) + " bytes ('" + printable(id) +
                        "'); a job id is at most " + std::to_string(kMaxJobIdBytes));
 }
@@ -102,7 +122,7 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
     v1::Job job;
     const std::string path = jobs_.result_path(req->id(), req->file(), who, &job);
     std::ifstream in(path, std::ios::binary | std::ios::ate);
-    if (!in) throw ApiError(grpc::StatusCode::INTERNAL, "cannot read " + path);
+    if (!in) throw ServerError(Problem::internal, "cannot read " + path);
     const auto total = static_cast<std::uint64_t>(in.tellg());
     in.seekg(0);
     Sha256 hash;
@@ -112,7 +132,7 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
       in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
       const auto n = static_cast<std::size_t>(in.gcount());
       if (n == 0 && offset < total)
-        throw ApiError(grpc::StatusCode::DATA_LOSS, path + " shrank while being sent");
+        throw ServerError(Problem::data_loss, path + " shrank while being sent");
       hash.update(buf.data(), n);
       v1::ResultChunk chunk;
       chunk.set_data(buf.data(), n);
@@ -125,7 +145,7 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
         // The stored checksum guards against a file changed on disk since.
         if ((req->file().empty() || req->file() == "h5") && !job.result_sha256().empty() &&
             chunk.sha256() != job.result_sha256())
-          throw ApiError(grpc::StatusCode::DATA_LOSS,
+          throw ServerError(Problem::data_loss,
                          "result.h5 of job " + job.id() + " no longer matches its checksum " +
                              job.result_sha256() + " (changed on disk)");
       }

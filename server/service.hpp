@@ -1,6 +1,7 @@
 // granflow.v1.Granflow over gRPC (synchronous API): each call is identified
 // (Accounts: UNAUTHENTICATED, PERMISSION_DENIED), hands over to the JobManager
-// and turns its ApiError into the status. SuggestTimeStep runs nothing and
+// and turns its ServerError (errors.hpp) into the status: the one place where
+// the server's problems become gRPC status codes. SuggestTimeStep runs nothing and
 // touches no job, but is identified all the same: only accounts use a server.
 #pragma once
 
@@ -9,6 +10,9 @@
 #include "job_manager.hpp"
 
 namespace granflow::server {
+
+// The gRPC status code of a Problem.
+grpc::StatusCode status_code(Problem p);
 
 class GranflowService final : public v1::Granflow::Service {
  public:

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cstdio>
 
-#include "resolve.hpp"
+#include "errors.hpp"
 
 namespace granflow::server {
 namespace {
@@ -36,12 +36,12 @@ std::string printable(std::string_view value, std::size_t max_chars) {
 
 void check_text(std::string_view field, std::string_view value, std::size_t max_bytes) {
   if (value.size() > max_bytes)
-    throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+    throw ServerError(Problem::invalid_argument,
                    std::string(field) + ": " + std::to_string(value.size()) + " bytes; at most " +
                        std::to_string(max_bytes));
   for (std::size_t i = 0; i < value.size(); ++i)
     if (control(static_cast<unsigned char>(value[i])))
-      throw ApiError(grpc::StatusCode::INVALID_ARGUMENT,
+      throw ServerError(Problem::invalid_argument,
                      std::string(field) + ": '" + printable(value) + "' holds a control character (byte " +
                          std::to_string(i) + "); text fields take printable characters only");
 }

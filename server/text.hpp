@@ -14,7 +14,7 @@
 namespace granflow::server {
 
 // At most `max_bytes` bytes and no control character (bytes below 0x20 and
-// 0x7f); throws ApiError INVALID_ARGUMENT naming `field` otherwise.
+// 0x7f); throws ServerError invalid_argument naming `field` otherwise.
 void check_text(std::string_view field, std::string_view value, std::size_t max_bytes);
 
 // The first `max_chars` bytes of `value` with control characters escaped

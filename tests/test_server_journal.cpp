@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <optional>
 #include <string>
 
 #include "config.hpp"
@@ -125,16 +126,16 @@ TEST(Resolve, ErrorsNameTheField) {
   auto code_and_message = [&](const v1::SubmitJobRequest& req) {
     try {
       resolve(req, c);
-    } catch (const ApiError& e) {
-      return std::make_pair(e.code(), std::string(e.what()));
+    } catch (const ServerError& e) {
+      return std::make_pair(std::optional<Problem>(e.kind()), std::string(e.what()));
     }
-    return std::make_pair(grpc::StatusCode::OK, std::string());
+    return std::make_pair(std::optional<Problem>(), std::string());
   };
   v1::SubmitJobRequest req;
-  EXPECT_EQ(code_and_message(req).first, grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(code_and_message(req).first, Problem::invalid_argument);
   req.mutable_preset()->set_name("nope");
   auto [code, msg] = code_and_message(req);
-  EXPECT_EQ(code, grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(code, Problem::invalid_argument);
   EXPECT_EQ(msg.rfind("preset.name: ", 0), 0u) << msg;
   req.mutable_preset()->set_name("one-insert-L15");
   req.mutable_preset()->mutable_inserts()->set_count(3);
@@ -147,11 +148,11 @@ TEST(Resolve, ErrorsNameTheField) {
   req.clear_threads();
   c.max_grains = 1000;
   std::tie(code, msg) = code_and_message(req);
-  EXPECT_EQ(code, grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_EQ(code, Problem::resource_exhausted);
   EXPECT_NE(msg.find("--max-grains"), std::string::npos) << msg;
   v1::SubmitJobRequest scene;
   scene.mutable_scene()->mutable_run()->set_time_step(-1);
   std::tie(code, msg) = code_and_message(scene);
-  EXPECT_EQ(code, grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(code, Problem::invalid_argument);
   EXPECT_EQ(msg.rfind("scene.run.time_step: ", 0), 0u) << msg;
 }

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -51,19 +52,20 @@ Config config() {
   return c;
 }
 
-std::pair<grpc::StatusCode, std::string> outcome(const v1::SubmitJobRequest& r,
+// The refusal's problem (none when accepted) and message.
+std::pair<std::optional<Problem>, std::string> outcome(const v1::SubmitJobRequest& r,
                                                  const Config& c = config()) {
   try {
     resolve(r, c);
-  } catch (const ApiError& e) {
-    return {e.code(), e.what()};
+  } catch (const ServerError& e) {
+    return {e.kind(), e.what()};
   }
-  return {grpc::StatusCode::OK, ""};
+  return {std::nullopt, ""};
 }
 
 // The request is refused with `code` and a message that starts with `field`
 // and stays short (no user input echoed whole).
-void expect_refused(const v1::SubmitJobRequest& r, grpc::StatusCode code, const std::string& field,
+void expect_refused(const v1::SubmitJobRequest& r, Problem code, const std::string& field,
                     const Config& c = config()) {
   const auto [got, message] = outcome(r, c);
   EXPECT_EQ(got, code) << message;
@@ -72,47 +74,47 @@ void expect_refused(const v1::SubmitJobRequest& r, grpc::StatusCode code, const 
 }
 
 TEST(Limits, TheQuickChannelIsAccepted) {
-  EXPECT_EQ(outcome(quick()).first, grpc::StatusCode::OK) << outcome(quick()).second;
-  EXPECT_EQ(outcome(preset(5)).first, grpc::StatusCode::OK);
+  EXPECT_FALSE(outcome(quick()).first) << outcome(quick()).second;
+  EXPECT_FALSE(outcome(preset(5)).first);
 }
 
 TEST(Limits, NumbersThatWouldOverflowACast) {
   // run.duration 1e16 or 1e300 ("done: 10 steps"), run.time_step 1e-300.
   v1::SubmitJobRequest r = quick();
   r.mutable_scene()->mutable_run()->set_duration(1e16);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.duration: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.duration: ");
   r.mutable_scene()->mutable_run()->set_duration(1e300);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.duration: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.duration: ");
   r = quick();
   r.mutable_scene()->mutable_run()->set_time_step(1e-300);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.duration: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.duration: ");
   // Within the exact range but over the server's steps.
   r = quick();
   r.mutable_scene()->mutable_run()->set_duration(1e7);
   r.mutable_scene()->mutable_run()->set_output_interval(1e6);
-  expect_refused(r, grpc::StatusCode::RESOURCE_EXHAUSTED, "scene: up to 1.00003e+10 steps");
+  expect_refused(r, Problem::resource_exhausted, "scene: up to 1.00003e+10 steps");
 
   // A preset depth >= 1e18 (18446744073709551614 grains reported).
-  expect_refused(preset(1e18), grpc::StatusCode::INVALID_ARGUMENT, "preset.depth: ");
-  expect_refused(preset(1e6), grpc::StatusCode::RESOURCE_EXHAUSTED, "preset: 5e+09 grains");
+  expect_refused(preset(1e18), Problem::invalid_argument, "preset.depth: ");
+  expect_refused(preset(1e6), Problem::resource_exhausted, "preset: 5e+09 grains");
 
   // Grain counts summing past 2^64.
   r = quick();
   auto* counts = r.mutable_scene()->mutable_channel()->mutable_counts();
   (*counts)[0].set_count(UINT64_MAX);
   (*counts)[1].set_count(UINT64_MAX);
-  expect_refused(r, grpc::StatusCode::RESOURCE_EXHAUSTED, "scene: 3.68935e+19 grains");
+  expect_refused(r, Problem::resource_exhausted, "scene: 3.68935e+19 grains");
 
   // output_interval 1e-300: a frame every step.
   r = quick();
   r.mutable_scene()->mutable_run()->set_output_interval(1e-300);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.output_interval: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.output_interval: ");
 
   // threads 2^31 (negative as an int) and 2^32 - 1.
   for (std::uint32_t t : {2147483648u, 4294967295u}) {
     r = quick();
     r.set_threads(t);
-    expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "threads: ");
+    expect_refused(r, Problem::invalid_argument, "threads: ");
   }
 }
 
@@ -120,16 +122,16 @@ TEST(Limits, JobsThatSimulateNothing) {
   // An empty Scene {}: 0 grains, SUCCEEDED.
   v1::SubmitJobRequest r;
   r.mutable_scene();
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene: the scene holds no grain");
+  expect_refused(r, Problem::invalid_argument, "scene: the scene holds no grain");
   // A duration shorter than one step.
   r = quick();
   r.mutable_scene()->mutable_run()->set_duration(1e-4);
   r.mutable_scene()->mutable_run()->set_output_interval(0.1);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.duration: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.duration: ");
   // An averaging window that holds no frame.
   r = quick();
   r.mutable_measure()->set_average_window(0.01);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "measure.average_window: ");
+  expect_refused(r, Problem::invalid_argument, "measure.average_window: ");
 }
 
 TEST(Limits, MemoryAndDiskFromTheRealChannel) {
@@ -137,17 +139,17 @@ TEST(Limits, MemoryAndDiskFromTheRealChannel) {
   // box; the engine reached 5 GB in 20 s).
   v1::SubmitJobRequest r = quick();
   r.mutable_measure()->set_bin_size(0.0003);
-  expect_refused(r, grpc::StatusCode::RESOURCE_EXHAUSTED, "measure.bin_size: 0.0003 makes");
+  expect_refused(r, Problem::resource_exhausted, "measure.bin_size: 0.0003 makes");
   // Bins under the cap, but a file over the server's output limit.
   r = quick();
   r.mutable_measure()->set_bin_size(0.01);
   Config c = config();
   c.max_output_bytes = 100 << 20;
-  expect_refused(r, grpc::StatusCode::RESOURCE_EXHAUSTED, "scene: the result file would be", c);
+  expect_refused(r, Problem::resource_exhausted, "scene: the result file would be", c);
   // The memory estimate against --max-memory-bytes.
   c = config();
   c.max_memory_bytes = 512LL << 20;
-  expect_refused(preset(20), grpc::StatusCode::RESOURCE_EXHAUSTED, "preset: the engine would need", c);
+  expect_refused(preset(20), Problem::resource_exhausted, "preset: the engine would need", c);
   const ResolvedJob job = resolve(preset(5), config());
   EXPECT_GT(job.memory_estimate, 25000LL * 3000);  // measured: ~3 kB per grain
   EXPECT_LT(job.memory_estimate, 1LL << 30);
@@ -158,16 +160,16 @@ TEST(Limits, ChecksThatRanOnlyAfterQueueing) {
   // queued, then failed. Now refused at submit, naming the time step.
   v1::SubmitJobRequest r = quick();
   r.mutable_scene()->mutable_contacts()->mutable_default_law()->mutable_linear()->set_k_n(1e300);
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.run.time_step: ");
+  expect_refused(r, Problem::invalid_argument, "scene.run.time_step: ");
   r = quick();
   r.mutable_scene()->mutable_species(1)->set_diameter(1e-300);
   const auto [code, message] = outcome(r);
-  EXPECT_EQ(code, grpc::StatusCode::INVALID_ARGUMENT) << message;
+  EXPECT_EQ(code, Problem::invalid_argument) << message;
   EXPECT_EQ(message.rfind("scene.", 0), 0u) << message;
   // A preset's guard error is under preset.
   v1::SubmitJobRequest p = preset(5);
   p.mutable_preset()->set_output_interval(1e-9);
-  expect_refused(p, grpc::StatusCode::INVALID_ARGUMENT, "preset (scene.run.output_interval): ");
+  expect_refused(p, Problem::invalid_argument, "preset (scene.run.output_interval): ");
 }
 
 TEST(Limits, ManySpeciesAreRefusedInLinearTime) {
@@ -178,7 +180,7 @@ TEST(Limits, ManySpeciesAreRefusedInLinearTime) {
     s->set_name(species_name(i));
     s->set_diameter(0.5);
   }
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.species: 20002 species; at most 256");
+  expect_refused(r, Problem::invalid_argument, "scene.species: 20002 species; at most 256");
   // Duplicate names among many are found by a hash lookup, not pairwise.
   r = quick();
   for (int i = 0; i < 250; ++i) {
@@ -186,39 +188,39 @@ TEST(Limits, ManySpeciesAreRefusedInLinearTime) {
     s->set_name(i == 249 ? std::string("large") : species_name(i));
     s->set_diameter(0.5);
   }
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.species[251].name: \"large\" is taken");
+  expect_refused(r, Problem::invalid_argument, "scene.species[251].name: \"large\" is taken");
 }
 
 TEST(Limits, BoundedText) {
   // Labels up to ~4 MiB were stored twice per job and logged whole.
   v1::SubmitJobRequest r = quick();
   r.set_label(std::string(4 << 20, 'x'));
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "label: 4194304 bytes; at most 256");
+  expect_refused(r, Problem::invalid_argument, "label: 4194304 bytes; at most 256");
   // A label with a newline forged a log line; ANSI escapes and NUL passed too.
   for (const std::string& bad : {std::string("ok\n[info] job j1 succeeded"), std::string("\x1b[2J"),
                                 std::string("a\0b", 3)}) {
     r = quick();
     r.set_label(bad);
-    expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "label: ");
+    expect_refused(r, Problem::invalid_argument, "label: ");
   }
   r = quick();
   r.set_request_id(std::string(8192, 'r'));
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "request_id: 8192 bytes; at most 128");
+  expect_refused(r, Problem::invalid_argument, "request_id: 8192 bytes; at most 128");
   r = quick();
   r.mutable_scene()->set_name(std::string(10000, 'n'));
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.name: 10000 bytes");
+  expect_refused(r, Problem::invalid_argument, "scene.name: 10000 bytes");
   r = quick();
   r.mutable_scene()->mutable_species(0)->set_name(std::string(100, 's'));
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "scene.species[0].name: 100 bytes");
+  expect_refused(r, Problem::invalid_argument, "scene.species[0].name: 100 bytes");
   // 100,000 snapshot fields made the engine's exec fail with no reason.
   r = quick();
   for (int i = 0; i < 100000; ++i) r.add_snapshot_fields("ux");
-  expect_refused(r, grpc::StatusCode::INVALID_ARGUMENT, "snapshot_fields: 100000 entries; at most 64");
+  expect_refused(r, Problem::invalid_argument, "snapshot_fields: 100000 entries; at most 64");
   // An unknown field of 60 bytes is quoted by its prefix; duplicates are sent once.
   r = quick();
   r.add_snapshot_fields(std::string(60, 'z'));
   const auto [code, message] = outcome(r);
-  EXPECT_EQ(code, grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(code, Problem::invalid_argument);
   EXPECT_NE(message.find(std::string(60, 'z')), std::string::npos) << message;
   r = quick();
   for (const char* f : {"ux", "uy", "ux", "ux"}) r.add_snapshot_fields(f);

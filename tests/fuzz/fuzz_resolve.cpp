@@ -8,7 +8,7 @@
 // reports (ASan, UBSan: a cast that overflows is a report), the target traps
 // when resolve() accepts a request that breaks a limit, when an error message
 // quotes more than a bounded amount of input, when an error is not an
-// ApiError, and when an accepted scene does not convert back.
+// ServerError, and when an accepted scene does not convert back.
 #include <google/protobuf/util/json_util.h>
 
 #include <cstdint>
@@ -48,14 +48,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   ResolvedJob job;
   try {
     job = resolve(request, config);
-  } catch (const ApiError& e) {
+  } catch (const ServerError& e) {
     // A refusal names its field in a message of bounded size, whatever the input.
     if (std::strlen(e.what()) > 4096) broken("an error message of", std::to_string(std::strlen(e.what())) + " bytes");
-    if (e.code() == grpc::StatusCode::OK || e.code() == grpc::StatusCode::INTERNAL)
-      broken("a refusal with status", std::to_string(e.code()));
+    if (e.kind() == Problem::internal) broken("a refusal of kind", problem_name(e.kind()));
     return 0;
   } catch (const std::exception& e) {
-    broken("an exception that is not an ApiError:", e.what());
+    broken("an exception that is not an ServerError:", e.what());
   }
   // Accepted: every limit holds.
   if (job.grains < 1 || job.grains > static_cast<std::uint64_t>(config.max_grains))
