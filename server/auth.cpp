@@ -99,7 +99,7 @@ std::size_t Accounts::size() const {
   return table_->tokens.size() + table_->certs.size();
 }
 
-Identity Accounts::identify(const grpc::ServerContext& context) const {
+Identity Accounts::identify(const grpc::ServerContextBase& context) const {
   if (open()) return {"", true};
   std::shared_ptr<const Table> table;
   {

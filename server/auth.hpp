@@ -51,7 +51,7 @@ class Accounts {
 
   // The identity of a call, from its metadata and TLS peer; throws ServerError
   // (resolve.hpp) UNAUTHENTICATED or PERMISSION_DENIED.
-  Identity identify(const grpc::ServerContext& context) const;
+  Identity identify(const grpc::ServerContextBase& context) const;
 
   bool open() const { return token_file_.empty() && !client_certificates_; }
   std::size_t size() const;  // accounts loaded

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <functional>
+#include <sstream>
 #include <stdexcept>
 #include <thread>
 #include <vector>
@@ -133,6 +134,43 @@ const std::vector<Setting>& settings() {
        }},
       {"--port-file", "GRANFLOW_PORT_FILE", "file to write the bound port into once serving",
        [](Config& c, const std::string&, const std::string& v) { c.port_file = v; }},
+      {"--executor", "GRANFLOW_EXECUTOR",
+       "where jobs run: local (child processes of the server, the default) or slurm (one "
+       "Slurm batch job each; the data directory on a filesystem the nodes share)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         if (v != "local" && v != "slurm")
+           throw std::invalid_argument(n + ": '" + v + "' is neither local nor slurm");
+         c.executor = v;
+       }},
+      {"--slurm-partition", "GRANFLOW_SLURM_PARTITION", "sbatch --partition (default: Slurm's)",
+       [](Config& c, const std::string&, const std::string& v) { c.slurm.partition = v; }},
+      {"--slurm-account", "GRANFLOW_SLURM_ACCOUNT", "sbatch --account",
+       [](Config& c, const std::string&, const std::string& v) { c.slurm.account = v; }},
+      {"--slurm-qos", "GRANFLOW_SLURM_QOS", "sbatch --qos",
+       [](Config& c, const std::string&, const std::string& v) { c.slurm.qos = v; }},
+      {"--slurm-time", "GRANFLOW_SLURM_TIME",
+       "sbatch --time of each allocation (e.g. 2:00:00); a longer run goes on over several, "
+       "from its checkpoints (default: the partition's limit)",
+       [](Config& c, const std::string&, const std::string& v) { c.slurm.time_limit = v; }},
+      {"--slurm-options", "GRANFLOW_SLURM_OPTIONS",
+       "more sbatch options, separated by spaces (e.g. '--constraint=avx512 --exclusive')",
+       [](Config& c, const std::string&, const std::string& v) {
+         c.slurm.extra.clear();
+         std::istringstream words(v);
+         for (std::string w; words >> w;) c.slurm.extra.push_back(w);
+       }},
+      {"--slurm-signal-lead", "GRANFLOW_SLURM_SIGNAL_LEAD",
+       "seconds before an allocation's time limit at which the engine is told to checkpoint "
+       "and stop (it then requeues itself; default 120)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.slurm.signal_lead = static_cast<int>(parse_int(n, v, 1));
+       }},
+      {"--slurm-poll", "GRANFLOW_SLURM_POLL",
+       "seconds between Slurm state queries of a run while it sends no report (default 2)",
+       [](Config& c, const std::string& n, const std::string& v) { c.slurm.poll = parse_positive(n, v); }},
+      {"--slurm-bin-dir", "GRANFLOW_SLURM_BIN_DIR",
+       "where sbatch, scancel and scontrol are (default: PATH)",
+       [](Config& c, const std::string&, const std::string& v) { c.slurm.bin_dir = v; }},
       {"--tls-cert", "GRANFLOW_TLS_CERT", "server certificate (PEM; with --tls-key): serve TLS",
        [](Config& c, const std::string&, const std::string& v) { c.tls_cert = v; }},
       {"--tls-key", "GRANFLOW_TLS_KEY", "the server certificate's private key (PEM)",

@@ -6,6 +6,8 @@
 #include <cstdint>
 #include <string>
 
+#include "slurm_executor.hpp"
+
 namespace granflow::server {
 
 struct Config {
@@ -33,6 +35,10 @@ struct Config {
   std::string health_listen;                // --health-listen: plaintext grpc.health.v1 only (probes)
   int max_queued_per_user = 20;             // --max-queued-per-user (0: no quota)
   std::int64_t max_storage_per_user = 0;    // --max-storage-per-user [bytes] (0: no quota)
+
+  // Where runs happen (executor.hpp): "local" child processes, or "slurm" batch jobs.
+  std::string executor = "local";           // --executor, GRANFLOW_EXECUTOR
+  SlurmSettings slurm;                      // --slurm-*, GRANFLOW_SLURM_*
 
   bool tls() const { return !tls_cert.empty(); }
   bool authenticated() const { return !token_file.empty() || !tls_client_ca.empty(); }

@@ -1,20 +1,28 @@
-// The job queue: submit, run (each job's engine in a child process), watch,
-// cancel, recover after a restart. Every state change is journaled before it
-// is announced, so what a client was told survives any crash of the server.
+// The job queue: submit, run (through an executor: executor.hpp), watch,
+// cancel, delete, recover after a restart. Every state change is journaled
+// before it is announced, so what a client was told survives any crash of the
+// server.
 //
 // Lifecycle of a job and where its files are (DATA_DIR/jobs/ID/):
-//   submit   -> QUEUED      scene.json written at the first start
+//   submit   -> QUEUED      scene.json, events.bin
 //   start    -> RUNNING     granflow-engine run scene.json -o result.h5
-//                           --checkpoint checkpoint.bin --resume ... (engine.log)
+//                           --checkpoint checkpoint.bin --resume ... (engine.log;
+//                           Slurm: engine.sbatch, reports.bin, engine.exit)
 //   exit 0   -> SUCCEEDED   result.h5 (+ result.xdmf, result.average.xdmf), its SHA-256
 //   failure  -> FAILED      the engine's diagnostic, or how it died and its last log lines
-//   cancel   -> CANCELLED   (a queued job at once; a running engine is killed)
-// After a restart, QUEUED jobs stay queued and RUNNING jobs start again with
-// --resume, continuing from their last checkpoint (attempts counts the starts).
+//   cancel   -> CANCELLED   (a queued job at once; a running engine is stopped)
+// After a restart, QUEUED jobs stay queued; RUNNING jobs are re-attached to
+// when their runs outlive the server (Slurm: the journaled Slurm job id) and
+// otherwise start again with --resume, from their last checkpoint (attempts
+// counts the engine's starts).
 //
-// Events: each active job keeps its recent events (state changes, progress,
-// snapshot parts) numbered per job; every watcher sees the same numbers, from
-// where it joined.
+// Events: each job's events (state changes, progress, snapshot parts) are
+// numbered and logged (event_log.hpp), so every watcher sees the same
+// numbers, from where it joined or from where it asks to resume.
+//
+// The code is in three files: job_manager.cpp (the API: submit, get, list,
+// cancel, delete, results), job_runs.cpp (the scheduler, the runs and their
+// reports, faults, shutdown), job_watch.cpp (watchers).
 #pragma once
 
 #include <condition_variable>
@@ -30,10 +38,10 @@
 
 #include "auth.hpp"
 #include "config.hpp"
-#include "engine_process.hpp"
+#include "executor.hpp"
+#include "granflow/v1/service.pb.h"
 #include "journal.hpp"
 #include "resolve.hpp"
-#include "granflow/v1/service.pb.h"
 
 namespace granflow::server {
 
@@ -44,45 +52,57 @@ class JobManager {
   JobManager(const JobManager&) = delete;
   JobManager& operator=(const JobManager&) = delete;
 
-  // Loads the unfinished jobs from the journal and starts the scheduler.
+  // Loads the unfinished jobs from the journal (re-attaching to runs that
+  // outlived the server) and starts the scheduler.
   void start();
 
-  // Each throws ServerError (resolve.hpp) with the status code to return. `who`
-  // is the caller (auth.hpp): a job belongs to the user who submitted it,
-  // another user's job is NOT_FOUND for a non-admin, and request ids are
-  // unique per user. `abandoned()` true after the scene is checked (the
-  // call's deadline passed, the client cancelled): nothing is queued
-  // (CANCELLED). A user (not an admin) submits within the quotas
-  // --max-queued-per-user and --max-storage-per-user.
+  // Each throws ServerError (errors.hpp). `who` is the caller (auth.hpp): a
+  // job belongs to the user who submitted it, another user's job is not_found
+  // for a non-admin, and request ids are unique per user. `abandoned()` true
+  // after the scene is checked (the call's deadline passed, the client
+  // cancelled): nothing is queued (cancelled). A user (not an admin) submits
+  // within the quotas --max-queued-per-user and --max-storage-per-user.
   v1::Job submit(const v1::SubmitJobRequest& request, const Identity& who,
                  const std::function<bool()>& abandoned = {});
   v1::Job get(const std::string& id, const Identity& who) const;
   v1::ListJobsResponse list(const v1::ListJobsRequest& request, const Identity& who) const;
   v1::Job cancel(const std::string& id, const Identity& who);
   // DeleteJob: removes a finished job's directory; the journal keeps its row
-  // with files_removed. FAILED_PRECONDITION while it is queued or running.
+  // with files_removed. failed_precondition while it is queued or running.
   v1::Job remove_files(const std::string& id, const Identity& who);
 
-  // Sends the job's current state, then its events as they come, through
-  // `write` (which returns false when the client has gone) until the job ends,
-  // `cancelled()` turns true, or the server stops (then throws UNAVAILABLE).
-  void watch(const std::string& id, const Identity& who,
-             const std::function<bool(const v1::JobEvent&)>& write,
-             const std::function<bool()>& cancelled) const;
+  // A watcher of one job: the events to send, in order, each once. The first
+  // is the job's state as of the last event (numbered as that event), unless
+  // `from_sequence` (> 0) asks to resume from an event still kept. One that
+  // falls behind what is kept gets the job's state again and goes on from
+  // there. `wake` is called (from another thread, without the manager's
+  // lock) when next() said wait and an event has come.
+  class Watch {
+   public:
+    enum class Next { event, wait, end, unavailable };
+    virtual ~Watch() = default;
+    virtual Next next(v1::JobEvent* event) = 0;
+    // No wake after this returns (one running now is waited for).
+    virtual void close() = 0;
+  };
+  std::shared_ptr<Watch> open_watch(const std::string& id, const Identity& who,
+                                    std::uint64_t from_sequence, std::function<void()> wake);
 
   // Path of a succeeded job's result file ("" or "h5", "xdmf",
-  // "average.xdmf", "summary"); *job gets the job. FAILED_PRECONDITION unless
+  // "average.xdmf", "summary"); *job gets the job. failed_precondition unless
   // succeeded. The summary (result.summary.h5: granflow-engine summary of
   // result.h5, after checking result.h5 against its SHA-256) is made by the
   // first fetch of it, one job at a time, and kept.
   std::string result_path(const std::string& id, const std::string& file, const Identity& who,
                           v1::Job* job) const;
 
-  // Stops intake, asks running engines to checkpoint and stop (SIGTERM), waits
-  // up to `deadline` seconds, kills what is left (its last checkpoint stays),
-  // and stops the scheduler. Running jobs stay RUNNING in the journal.
+  // Stops intake. Runs that outlive the server (Slurm) are left running and
+  // detached from; local engines are asked to checkpoint and stop (SIGTERM),
+  // given up to `deadline` seconds, then killed (their last checkpoint
+  // stays). Running jobs stay RUNNING in the journal either way.
   void shutdown(double deadline);
   bool accepting() const;
+  const char* executor_name() const { return executor_->name(); }
 
   // Called (from the scheduler's thread or a call's) when the journal stops
   // or starts taking writes again: the server's health status follows it.
@@ -90,34 +110,45 @@ class JobManager {
 
  private:
   struct Active;
+  class JobWatch;
   using ActivePtr = std::shared_ptr<Active>;
 
+  // job_runs.cpp
   void scheduler_loop();
-  void launch(const ActivePtr& a);             // with mu_ held
+  void launch(const ActivePtr& a);  // with mu_ held
   void monitor(ActivePtr a, std::uint64_t token);
-  void finish_run(const ActivePtr& a, const ExitStatus& status);  // the monitor's, after the engine
-  void on_report(Active& a, const v1::EngineReport& report);
+  void finish_run(const ActivePtr& a, const RunEnd& end);  // the monitor's, after the run
+  void on_report(Active& a, const v1::EngineReport& report, std::uint64_t offset);
   // Journals and announces a state change (with mu_ held); false when the job
-  // was terminal already.
+  // was terminal already or the journal failed it.
   bool set_state(Active& a, v1::JobState state, const std::string& message);
-  void push_event(Active& a, v1::JobEvent event);  // with mu_ held
-  std::string job_dir(const std::string& id) const;
-  void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
-  void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
+  void push_event(Active& a, v1::JobEvent event, std::uint64_t report_offset);  // with mu_ held
   // The journal's faults (with mu_ held): a failed write marks it unwritable
   // (health NOT_SERVING, no submits, no new runs); the scheduler tries it
   // again every few seconds and then journals the changes it could not.
   void journal_failed(const std::string& why);
   void journal_retry();
   void watch_stalls();  // kills engines silent for --stall-timeout (with mu_ held)
+  RunRequest run_request(const Active& a) const;
+  ActivePtr make_active(const JobRecord& r, const ResolvedJob& resolved);  // with mu_ held
+
+  // job_manager.cpp
+  std::string job_dir(const std::string& id) const;
+  void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
+  void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
   // Removes the files of jobs finished --retention-days ago (without mu_),
   // at most every minute; erase_files is one job's removal.
   void apply_retention();
   double retention_interval() const;  // a quarter of the retention, at most a minute [s]
   void erase_files(const std::string& id, const std::string& why);
 
+  // job_watch.cpp: wakes watchers outside the lock, on a thread of its own.
+  void notifier_loop();
+  void wake_watchers(Active& a);  // with mu_ held
+
   const Config config_;
   Journal& journal_;
+  std::unique_ptr<Executor> executor_;
   mutable std::mutex mu_;
   mutable std::mutex summary_mu_;  // one summary made at a time (make_summary)
   std::condition_variable sched_cv_;  // queue or running count changed, or stopping
@@ -137,6 +168,11 @@ class JobManager {
   double last_retention_ = 0.0;
   std::map<std::string, v1::Job> pending_;  // failed jobs whose FAILED is not journaled yet
   std::function<void(bool)> on_health_;
+  // Watchers to wake (notifier_loop), and that thread.
+  std::condition_variable notify_cv_;
+  std::vector<std::shared_ptr<JobWatch>> to_wake_;
+  bool notifier_stop_ = false;
+  std::thread notifier_;
 };
 
 }  // namespace granflow::server

@@ -63,7 +63,7 @@ std::string column_blob(sqlite3_stmt* st, int i) {
 constexpr const char* kColumns =
     "seq, id, request_id, state, label, scene_name, request, scene_json, created, started, "
     "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, "
-    "files_removed";
+    "files_removed, slurm_job_id";
 
 // BEGIN IMMEDIATE ... COMMIT, rolled back if an exception leaves the scope.
 class Transaction {
@@ -152,20 +152,11 @@ Journal::Journal(const std::string& path) {
       " attempts INTEGER NOT NULL DEFAULT 0, grains INTEGER NOT NULL DEFAULT 0,"
       " threads INTEGER NOT NULL DEFAULT 0, result_bytes INTEGER NOT NULL DEFAULT 0,"
       " result_sha256 TEXT NOT NULL DEFAULT '', progress BLOB)");
-  // Journals from before owners: the column, and request ids unique per owner
-  // (they were unique on the server).
-  bool has_owner = false;
-  {
-    Statement q(db_, "SELECT name FROM pragma_table_info('jobs')");
-    while (q.step()) has_owner = has_owner || column_text(q.get(), 0) == "owner";
-  }
-  if (!has_owner) exec("ALTER TABLE jobs ADD COLUMN owner TEXT NOT NULL DEFAULT ''");
-  bool has_removed = false;
-  {
-    Statement q(db_, "SELECT name FROM pragma_table_info('jobs')");
-    while (q.step()) has_removed = has_removed || column_text(q.get(), 0) == "files_removed";
-  }
-  if (!has_removed) exec("ALTER TABLE jobs ADD COLUMN files_removed REAL NOT NULL DEFAULT 0");
+  // Columns added since the first journals, each empty in the rows before it.
+  add_column("owner", "TEXT NOT NULL DEFAULT ''");
+  add_column("files_removed", "REAL NOT NULL DEFAULT 0");
+  add_column("slurm_job_id", "TEXT NOT NULL DEFAULT ''");
+  // Request ids unique per owner (they were unique on the server).
   exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
       "CREATE UNIQUE INDEX IF NOT EXISTS jobs_owner_request_id ON jobs(owner, request_id) "
@@ -180,6 +171,15 @@ Journal::Journal(const std::string& path) {
 }
 
 Journal::~Journal() { sqlite3_close(db_); }
+
+void Journal::add_column(const char* name, const char* declaration) {
+  {
+    Statement q(db_, "SELECT name FROM pragma_table_info('jobs')");
+    while (q.step())
+      if (column_text(q.get(), 0) == name) return;
+  }
+  exec((std::string("ALTER TABLE jobs ADD COLUMN ") + name + " " + declaration).c_str());
+}
 
 void Journal::exec(const char* sql) const {
   char* err = nullptr;
@@ -214,6 +214,7 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   if (!progress.empty()) j.mutable_progress()->ParseFromString(progress);
   j.set_owner(column_text(st, 18));
   j.set_files_removed(sqlite3_column_double(st, 19));
+  j.set_slurm_job_id(column_text(st, 20));
   return r;
 }
 
@@ -279,7 +280,7 @@ bool Journal::transition(const v1::Job& j, const std::string& message) {
   Transaction tx(db_);
   Statement up(db_,
                "UPDATE jobs SET state = ?, started = ?, finished = ?, error = ?, attempts = ?,"
-               " threads = ?, result_bytes = ?, result_sha256 = ?, progress = ?"
+               " threads = ?, result_bytes = ?, result_sha256 = ?, progress = ?, slurm_job_id = ?"
                " WHERE id = ? AND state NOT IN (3, 4, 5)");
   static_assert(v1::SUCCEEDED == 3 && v1::FAILED == 4 && v1::CANCELLED == 5);
   up.integer(1, j.state())
@@ -291,7 +292,8 @@ bool Journal::transition(const v1::Job& j, const std::string& message) {
       .integer(7, static_cast<std::int64_t>(j.result_bytes()))
       .text(8, j.result_sha256())
       .blob(9, j.progress().SerializeAsString())
-      .text(10, j.id());
+      .text(10, j.slurm_job_id())
+      .text(11, j.id());
   up.step();
   if (sqlite3_changes(db_) == 0) return false;
   Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");

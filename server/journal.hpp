@@ -101,6 +101,7 @@ class Journal {
 
  private:
   void exec(const char* sql) const;
+  void add_column(const char* name, const char* declaration);  // unless the table has it
   JobRecord read_row(sqlite3_stmt* st) const;
 
   sqlite3* db_ = nullptr;

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <fstream>
+#include <mutex>
 #include <vector>
 
 #include "resolve.hpp"
@@ -102,15 +103,106 @@ grpc::Status GranflowService::DeleteJob(grpc::ServerContext* ctx, const v1::Dele
   });
 }
 
-grpc::Status GranflowService::WatchJob(grpc::ServerContext* ctx, const v1::WatchJobRequest* req,
-                                       grpc::ServerWriter<v1::JobEvent>* writer) {
-  return guarded("WatchJob", [&] {
-    const Identity who = accounts_.identify(*ctx);
-    check_id(req->id());
-    jobs_.watch(
-        req->id(), who, [&](const v1::JobEvent& e) { return writer->Write(e); },
-        [&] { return ctx->IsCancelled(); });
-  });
+namespace {
+
+// One watcher's stream (gRPC's callback API): the job's events written one at
+// a time as they come, from the Watch cursor, with no thread held while it
+// waits. Its reactions and the notifier's wake may come on different threads;
+// a mutex orders them, and no gRPC call is made while it is held.
+class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
+ public:
+  WatchReactor(JobManager& jobs, const Accounts& accounts, grpc::CallbackServerContext* ctx,
+               const v1::WatchJobRequest& req) {
+    try {
+      const Identity who = accounts.identify(*ctx);
+      check_id(req.id());
+      watch_ = jobs.open_watch(req.id(), who, req.from_sequence(), [this] { pump(); });
+    } catch (const ServerError& e) {
+      Finish({status_code(e.kind()), e.what()});
+      return;
+    } catch (const std::exception& e) {
+      Finish({grpc::StatusCode::INTERNAL, std::string("WatchJob: ") + e.what()});
+      return;
+    }
+    pump();
+  }
+
+  void OnWriteDone(bool ok) override {
+    {
+      std::lock_guard lock(mu_);
+      writing_ = false;
+      if (!ok) {  // the client has gone
+        if (finished_) return;
+        finished_ = true;
+      }
+    }
+    if (!ok) return Finish({grpc::StatusCode::CANCELLED, "the watcher has gone"});
+    pump();
+  }
+
+  void OnCancel() override {
+    {
+      std::lock_guard lock(mu_);
+      if (finished_ || writing_) {
+        cancelled_ = true;  // OnWriteDone(false) will follow a write in flight
+        return;
+      }
+      finished_ = true;
+    }
+    Finish({grpc::StatusCode::CANCELLED, "the watcher cancelled"});
+  }
+
+  void OnDone() override {
+    if (watch_) watch_->close();
+    delete this;
+  }
+
+ private:
+  // Writes the next event, or finishes, or waits to be woken.
+  void pump() {
+    grpc::Status finish;
+    {
+      std::lock_guard lock(mu_);
+      if (writing_ || finished_) return;
+      if (cancelled_) {
+        finished_ = true;
+        finish = {grpc::StatusCode::CANCELLED, "the watcher cancelled"};
+      } else {
+        switch (watch_->next(&event_)) {
+          case JobManager::Watch::Next::event:
+            writing_ = true;
+            break;
+          case JobManager::Watch::Next::wait:
+            return;
+          case JobManager::Watch::Next::end:
+            finished_ = true;
+            finish = grpc::Status::OK;
+            break;
+          case JobManager::Watch::Next::unavailable:
+            finished_ = true;
+            finish = {grpc::StatusCode::UNAVAILABLE,
+                      "the server is shutting down; watch again (from_sequence resumes)"};
+            break;
+        }
+      }
+    }
+    if (finished_) return Finish(finish);
+    StartWrite(&event_);
+  }
+
+  std::shared_ptr<JobManager::Watch> watch_;
+  std::mutex mu_;
+  v1::JobEvent event_;  // the one write in flight
+  bool writing_ = false;
+  bool finished_ = false;
+  bool cancelled_ = false;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::JobEvent>* GranflowService::WatchJob(grpc::CallbackServerContext* ctx,
+                                                                const v1::WatchJobRequest* req) {
+  return new WatchReactor(jobs_, accounts_, ctx, *req);
 }
 
 grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,

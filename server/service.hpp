@@ -14,7 +14,9 @@ namespace granflow::server {
 // The gRPC status code of a Problem.
 grpc::StatusCode status_code(Problem p);
 
-class GranflowService final : public v1::Granflow::Service {
+// WatchJob on gRPC's callback API (a reactor per stream, fed from the job's
+// event log: no thread blocked per watcher); the other methods synchronous.
+class GranflowService final : public v1::Granflow::WithCallbackMethod_WatchJob<v1::Granflow::Service> {
  public:
   GranflowService(JobManager& jobs, const Accounts& accounts) : jobs_(jobs), accounts_(accounts) {}
 
@@ -24,8 +26,8 @@ class GranflowService final : public v1::Granflow::Service {
                         v1::ListJobsResponse*) override;
   grpc::Status CancelJob(grpc::ServerContext*, const v1::CancelJobRequest*, v1::Job*) override;
   grpc::Status DeleteJob(grpc::ServerContext*, const v1::DeleteJobRequest*, v1::Job*) override;
-  grpc::Status WatchJob(grpc::ServerContext*, const v1::WatchJobRequest*,
-                        grpc::ServerWriter<v1::JobEvent>*) override;
+  grpc::ServerWriteReactor<v1::JobEvent>* WatchJob(grpc::CallbackServerContext*,
+                                                   const v1::WatchJobRequest*) override;
   grpc::Status FetchResult(grpc::ServerContext*, const v1::FetchResultRequest*,
                            grpc::ServerWriter<v1::ResultChunk>*) override;
   grpc::Status SuggestTimeStep(grpc::ServerContext*, const v1::SuggestTimeStepRequest*,

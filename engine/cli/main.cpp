@@ -37,6 +37,10 @@
 //                          checkpoint is in place; `finished` at the end (ok; or
 //                          the error; or interrupted). If writing fails (EPIPE:
 //                          the reader died) reports stop and the run goes on.
+//   --report-file PATH     the same reports appended to PATH, one whole report
+//                          per write (for a server that follows the file on a
+//                          shared filesystem: its Slurm executor); a report cut
+//                          short at the end of PATH is cut off first.
 //   --snapshot-fields a,b  binned fields sent in each snapshot, by their names
 //                          under /fields in the file (ux, solids_fraction, ...)
 //   --checkpoint PATH      where checkpoints go (PATH.tmp, fsync, rename: PATH
@@ -140,7 +144,7 @@ int usage() {
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
       "       measurement flags of run (channel scenes): [--bin-size D]\n"
       "                           [--average-window T] [--exit-region x0,x1,y0,y1]\n"
-      "       server flags of run: [--report-fd N] [--snapshot-fields a,b,...]\n"
+      "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
       "       granflow-engine check SCENE.json\n"
       "       granflow-engine summary RESULT.h5 -o SUMMARY.h5\n"
@@ -1176,6 +1180,13 @@ int main(int argc, char** argv) {
         return 2;
       }
       run_options.report_fd = static_cast<int>(fd);
+    } else if (flag == "--report-file" && has_value) {
+      try {
+        run_options.report_fd = cli::open_report_file(argv[++a]);
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "%s\n", e.what());
+        return 2;
+      }
     } else if (flag == "--snapshot-fields" && has_value) {
       std::stringstream ss(argv[++a]);
       for (std::string name; std::getline(ss, name, ',');) {

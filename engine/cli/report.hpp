@@ -15,6 +15,14 @@
 
 namespace granflow::cli {
 
+// Opens (creating) the report file PATH for --report-file: appended to, one
+// whole report per write, so that a reader following the file (the server's
+// Slurm executor, on a shared filesystem) sees each report as soon as it is
+// written. A report cut short at the file's end (a run killed while writing
+// it, a full disk) is cut off first, so that this run's reports follow the
+// last whole one. Throws std::runtime_error.
+int open_report_file(const std::string& path);
+
 class Reporter {
  public:
   // fd < 0: no reports.

@@ -1,0 +1,123 @@
+#include "event_log.hpp"
+
+#include <fcntl.h>
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+namespace granflow::server {
+namespace {
+
+void put_varint(std::string& out, std::uint64_t v) {
+  while (v >= 0x80) {
+    out.push_back(static_cast<char>((v & 0x7f) | 0x80));
+    v >>= 7;
+  }
+  out.push_back(static_cast<char>(v));
+}
+
+}  // namespace
+
+EventLog::EventLog(std::string path) : path_(std::move(path)) {
+  if (path_.empty()) return;
+  fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd_ < 0) {
+    spdlog::error("events: cannot open {}: {}; events kept in memory only", path_, std::strerror(errno));
+    return;
+  }
+  load();
+}
+
+EventLog::~EventLog() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void EventLog::load() {
+  std::string bytes;
+  char buf[1 << 16];
+  for (off_t at = 0;;) {
+    const ssize_t n = ::pread(fd_, buf, sizeof buf, at);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    bytes.append(buf, static_cast<std::size_t>(n));
+    at += n;
+  }
+  std::size_t p = 0, whole = 0;
+  while (p < bytes.size()) {
+    std::uint64_t length = 0;
+    int shift = 0;
+    bool sized = false;
+    while (p < bytes.size() && shift < 35) {
+      const auto b = static_cast<unsigned char>(bytes[p++]);
+      length |= static_cast<std::uint64_t>(b & 0x7f) << shift;
+      shift += 7;
+      if ((b & 0x80) == 0) {
+        sized = true;
+        break;
+      }
+    }
+    if (!sized || bytes.size() - p < length + 8) break;
+    v1::JobEvent e;
+    if (!e.ParseFromArray(bytes.data() + p, static_cast<int>(length))) break;
+    p += length;
+    std::uint64_t offset = 0;
+    for (int k = 7; k >= 0; --k) offset = (offset << 8) | static_cast<unsigned char>(bytes[p + k]);
+    p += 8;
+    whole = p;
+    next_ = e.sequence() + 1;
+    report_offset_ = offset;
+    kept_bytes_ += e.ByteSizeLong();
+    kept_.push_back(std::move(e));
+    while (kept_.size() > kKept || (kept_.size() > 1 && kept_bytes_ > kKeptBytes)) {
+      kept_bytes_ -= kept_.front().ByteSizeLong();
+      kept_.pop_front();
+    }
+  }
+  if (whole < bytes.size()) {
+    spdlog::warn("events: {}: the last {} bytes are a record cut short; cut off", path_,
+                 bytes.size() - whole);
+    if (::ftruncate(fd_, static_cast<off_t>(whole)) != 0)
+      spdlog::error("events: cannot cut {} back: {}", path_, std::strerror(errno));
+  }
+}
+
+std::uint64_t EventLog::append(v1::JobEvent event, std::uint64_t report_offset) {
+  event.set_sequence(next_++);
+  report_offset_ = report_offset;
+  if (fd_ >= 0 && !write_failed_) {
+    buffer_.clear();
+    put_varint(buffer_, event.ByteSizeLong());
+    event.AppendToString(&buffer_);
+    for (int k = 0; k < 8; ++k) buffer_.push_back(static_cast<char>((report_offset >> (8 * k)) & 0xff));
+    const char* data = buffer_.data();
+    std::size_t left = buffer_.size();
+    while (left > 0) {
+      const ssize_t w = ::write(fd_, data, left);
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) {
+        spdlog::error("events: cannot write {}: {}; events kept in memory only", path_,
+                      std::strerror(errno));
+        write_failed_ = true;
+        break;
+      }
+      data += w, left -= static_cast<std::size_t>(w);
+    }
+  }
+  kept_bytes_ += event.ByteSizeLong();
+  kept_.push_back(std::move(event));
+  while (kept_.size() > kKept || (kept_.size() > 1 && kept_bytes_ > kKeptBytes)) {
+    kept_bytes_ -= kept_.front().ByteSizeLong();
+    kept_.pop_front();
+  }
+  return next_ - 1;
+}
+
+const v1::JobEvent* EventLog::find(std::uint64_t sequence) const {
+  if (kept_.empty() || sequence < kept_.front().sequence() || sequence >= next_) return nullptr;
+  // Numbers are consecutive in the log.
+  return &kept_[static_cast<std::size_t>(sequence - kept_.front().sequence())];
+}
+
+}  // namespace granflow::server

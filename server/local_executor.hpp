@@ -1,0 +1,38 @@
+// The local executor (executor.hpp): each run is a child process of the
+// server, so that an engine crash fails that job and never the server.
+//
+// The child gets the report pipe as fd 3 (--report-fd 3), its stdout and
+// stderr appended to the job's engine.log, an address-space limit
+// (RLIMIT_AS) when the run has one, and PR_SET_PDEATHSIG(SIGKILL): if the
+// server dies (even by SIGKILL) the engine dies with it and the job resumes
+// from its last checkpoint when the server starts again. That signal is tied
+// to the thread that forks, so start() must be called from a thread that lives
+// as long as the server (JobManager's scheduler thread).
+#pragma once
+
+#include "executor.hpp"
+
+namespace granflow::server {
+
+class LocalExecutor final : public Executor {
+ public:
+  explicit LocalExecutor(std::string engine) : engine_(std::move(engine)) {}
+  const char* name() const override { return "local"; }
+  std::unique_ptr<EngineRun> start(const RunRequest& run) override;
+  // Local runs die with the server: there is nothing to re-attach to.
+  std::unique_ptr<EngineRun> attach(const RunRequest&, const std::string&, std::uint64_t) override {
+    return nullptr;
+  }
+  bool runs_outlive_server() const override { return false; }
+
+ private:
+  std::string engine_;
+};
+
+// `argv` (argv[0] the program) run in `work_dir` as the executor runs the
+// engine, without reports: what the server runs that is not a job's engine
+// (granflow-engine summary). Returns how it ended.
+RunEnd run_to_end(const std::vector<std::string>& argv, const std::string& work_dir,
+                  const std::string& log_path);
+
+}  // namespace granflow::server

@@ -1,0 +1,305 @@
+#include "slurm_executor.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "config.hpp"
+#include "report_reader.hpp"
+
+namespace granflow::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A word in single quotes for bash: every ' becomes '\''.
+std::string quoted(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) {
+    if (c == '\'') out.append("'\\''");
+    else out.push_back(c);
+  }
+  return out.append("'");
+}
+
+struct Output {
+  int status = -1;  // the exit code; -1 when it did not run or was killed
+  std::string text;  // stdout and stderr
+};
+
+// Runs `argv` and returns its exit code and output (a Slurm command: quick).
+Output capture(const std::vector<std::string>& argv) {
+  std::vector<char*> args;
+  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  int fds[2];
+  if (::pipe2(fds, O_CLOEXEC) != 0) return {};
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fds[0]);
+    ::close(fds[1]);
+    return {};
+  }
+  if (pid == 0) {
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    ::dup2(fds[1], STDOUT_FILENO);
+    ::dup2(fds[1], STDERR_FILENO);
+    const int null_fd = ::open("/dev/null", O_RDONLY);
+    if (null_fd >= 0) ::dup2(null_fd, STDIN_FILENO);
+    ::execvp(args[0], args.data());
+    ::_exit(127);
+  }
+  ::close(fds[1]);
+  Output out;
+  char buf[4096];
+  for (ssize_t n; (n = ::read(fds[0], buf, sizeof buf)) != 0;) {
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) break;
+    out.text.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fds[0]);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  out.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return out;
+}
+
+// `scontrol show job -o ID` as key=value pairs; empty when Slurm does not
+// know the job (any more).
+std::map<std::string, std::string> job_fields(const std::string& scontrol, const std::string& id) {
+  const Output o = capture({scontrol, "show", "job", "-o", id});
+  std::map<std::string, std::string> fields;
+  if (o.status != 0) return fields;
+  std::istringstream words(o.text);
+  for (std::string w; words >> w;)
+    if (const auto eq = w.find('='); eq != std::string::npos) fields.emplace(w.substr(0, eq), w.substr(eq + 1));
+  return fields;
+}
+
+// DIR/engine.exit: "exit N" or "signal N", written by the batch script.
+bool read_exit(const std::string& dir, RunEnd& end) {
+  std::ifstream in(dir + "/engine.exit");
+  std::string how;
+  int n = 0;
+  if (!(in >> how >> n)) return false;
+  if (how == "exit") end.how = RunEnd::How::exited, end.code = n;
+  else if (how == "signal") end.how = RunEnd::How::signalled, end.signal = n;
+  else return false;
+  return true;
+}
+
+class SlurmRun final : public EngineRun {
+ public:
+  SlurmRun(std::string job, std::string dir, std::string scancel, std::string scontrol, double poll,
+           std::uint64_t offset)
+      : job_(std::move(job)),
+        dir_(std::move(dir)),
+        scancel_(std::move(scancel)),
+        scontrol_(std::move(scontrol)),
+        poll_(poll),
+        start_offset_(offset) {}
+
+  RunEnd wait(const OnReport& on_report) override {
+    ReportReader reader;
+    std::uint64_t offset = start_offset_;  // the file position read up to
+    auto last_query = std::chrono::steady_clock::now() - std::chrono::hours(1);
+    for (;;) {
+      const bool got = drain(reader, offset, on_report);
+      if (reader.broken()) {
+        kill();
+        RunEnd end;
+        end.bad_report = true;
+        end.detail = "a malformed report in reports.bin";
+        return end;
+      }
+      if (detached_) {
+        RunEnd end;
+        end.how = RunEnd::How::detached;
+        return end;
+      }
+      if (got) continue;
+      const auto now = std::chrono::steady_clock::now();
+      if (now - last_query >= std::chrono::duration<double>(poll_)) {
+        last_query = now;
+        if (std::optional<RunEnd> end = ended()) {
+          drain(reader, offset, on_report);  // what the engine wrote before it ended
+          return *end;
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+
+  void stop() override { capture({scancel_, "--batch", "--signal=TERM", job_}); }
+  void kill() override {
+    std::ofstream(dir_ + "/cancel-requested") << "cancelled by granflow-server\n";
+    capture({scancel_, job_});
+  }
+  void detach() override { detached_ = true; }
+  std::string where() const override { return "Slurm job " + job_; }
+  std::string external_id() const override { return job_; }
+  std::uint64_t report_offset() const override { return consumed_; }
+  bool waiting() const override { return pending_; }
+
+ private:
+  // The run's end when Slurm says it has ended; nothing while it goes on.
+  std::optional<RunEnd> ended() {
+    const auto f = job_fields(scontrol_, job_);
+    RunEnd end;
+    if (f.empty()) {  // purged from Slurm's memory: the script's word
+      if (read_exit(dir_, end)) return end;
+      end.detail = "Slurm no longer knows job " + job_ + " and it left no engine.exit";
+      return end;
+    }
+    const std::string state = f.count("JobState") ? f.at("JobState") : "";
+    pending_ = state == "PENDING" || state == "REQUEUED" || state == "CONFIGURING";
+    static const char* going_on[] = {"PENDING", "CONFIGURING", "REQUEUED", "RUNNING", "COMPLETING",
+                                     "SUSPENDED", "RESIZING", "REQUEUE_HOLD", "REQUEUE_FED",
+                                     "SIGNALING", "STAGE_OUT"};
+    for (const char* s : going_on)
+      if (state == s) return std::nullopt;
+    if (state == "COMPLETED" || state == "FAILED") {
+      if (read_exit(dir_, end)) return end;
+      // ExitCode=a:b: the batch script's exit code a, or the signal b.
+      const std::string code = f.count("ExitCode") ? f.at("ExitCode") : "0:0";
+      const int a = std::atoi(code.c_str());
+      const int b = code.find(':') != std::string::npos ? std::atoi(code.c_str() + code.find(':') + 1) : 0;
+      if (b != 0) end.how = RunEnd::How::signalled, end.signal = b;
+      else end.how = RunEnd::How::exited, end.code = a;
+      return end;
+    }
+    end.how = RunEnd::How::lost;
+    end.detail = state.empty() ? std::string("an unknown state") : state;
+    if (f.count("Reason") && f.at("Reason") != "None") end.detail += " (" + f.at("Reason") + ")";
+    return end;
+  }
+
+  std::string job_, dir_, scancel_, scontrol_;
+  double poll_;
+  std::uint64_t start_offset_;
+  std::atomic<std::uint64_t> consumed_{0};
+  std::atomic<bool> detached_{false};
+  std::atomic<bool> pending_{false};
+
+  // Reads DIR/reports.bin from `offset` to its end into `reader`; whether
+  // anything came.
+  bool drain(ReportReader& reader, std::uint64_t& offset, const OnReport& on_report) {
+    const int fd = ::open((dir_ + "/reports.bin").c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return false;  // not started yet
+    char buf[1 << 16];
+    bool got = false;
+    for (;;) {
+      const ssize_t n = ::pread(fd, buf, sizeof buf, static_cast<off_t>(offset));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) break;
+      offset += static_cast<std::uint64_t>(n);
+      got = true;
+      const std::uint64_t base = start_offset_;
+      if (!reader.feed(buf, static_cast<std::size_t>(n),
+                       [&](const v1::EngineReport& r, std::uint64_t consumed) { on_report(r, base + consumed); }))
+        break;
+    }
+    ::close(fd);
+    consumed_ = start_offset_ + reader.consumed();
+    return got;
+  }
+};
+
+}  // namespace
+
+SlurmExecutor::SlurmExecutor(const Config& config) : engine_(config.engine), settings_(config.slurm) {}
+
+std::string SlurmExecutor::tool(const char* name) const {
+  return settings_.bin_dir.empty() ? std::string(name) : settings_.bin_dir + "/" + name;
+}
+
+std::string SlurmExecutor::script(const RunRequest& run) const {
+  std::string engine = quoted(engine_);
+  for (const std::string& a : run.engine_args) engine.append(" ").append(quoted(a));
+  std::ostringstream s;
+  s << "#!/bin/bash\n"
+    << "# granflow-server: job " << run.job_id << ", written for each submission of it to Slurm.\n"
+    << "# The engine resumes from its checkpoint; stopped after a checkpoint (exit 75:\n"
+    << "# Slurm's signal before the time limit, a preemption) it requeues this job,\n"
+    << "# unless granflow-server asked for a cancel (cancel-requested).\n"
+    << "cd " << quoted(run.dir) << " || exit 1\n"
+    << "rm -f engine.exit\n"
+    << "echo \"--- granflow-server: Slurm job ${SLURM_JOB_ID}, start $((${SLURM_RESTART_COUNT:-0} + 1)) "
+       "on $(hostname)\"\n";
+  if (run.memory_limit > 0) s << "ulimit -v " << (run.memory_limit >> 10) << "\n";
+  s << engine << " --threads \"${SLURM_CPUS_PER_TASK:-" << run.threads << "}\" --report-file reports.bin &\n"
+    << "engine=$!\n"
+    << "trap 'kill -TERM \"$engine\" 2>/dev/null' TERM\n"
+    << "while :; do\n"
+    << "  wait \"$engine\"; rc=$?\n"
+    << "  kill -0 \"$engine\" 2>/dev/null || break  # alive: the wait was cut short by the trap\n"
+    << "done\n"
+    << "if [ \"$rc\" -gt 128 ]; then echo \"signal $((rc - 128))\" > engine.exit.tmp;\n"
+    << "else echo \"exit $rc\" > engine.exit.tmp; fi\n"
+    << "mv engine.exit.tmp engine.exit\n"
+    << "if [ \"$rc\" -eq 75 ] && [ ! -e cancel-requested ]; then\n"
+    << "  " << quoted(tool("scontrol")) << " requeue \"$SLURM_JOB_ID\" && exit 0\n"
+    << "fi\n"
+    << "exit \"$rc\"\n";
+  return s.str();
+}
+
+std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
+  const std::string path = run.dir + "/engine.sbatch";
+  {
+    std::ofstream out(path, std::ios::trunc);
+    out << script(run);
+    if (!out.flush()) throw std::runtime_error("cannot write " + path);
+  }
+  fs::remove(run.dir + "/cancel-requested");
+  std::vector<std::string> argv = {tool("sbatch"), "--parsable",
+                                   "--job-name=granflow-" + run.job_id,
+                                   "--ntasks=1",
+                                   "--cpus-per-task=" + std::to_string(run.threads),
+                                   "--requeue",
+                                   "--signal=B:TERM@" + std::to_string(settings_.signal_lead),
+                                   "--output=" + run.dir + "/engine.log",
+                                   "--open-mode=append",
+                                   "--chdir=" + run.dir};
+  if (!settings_.partition.empty()) argv.push_back("--partition=" + settings_.partition);
+  if (!settings_.account.empty()) argv.push_back("--account=" + settings_.account);
+  if (!settings_.qos.empty()) argv.push_back("--qos=" + settings_.qos);
+  if (!settings_.time_limit.empty()) argv.push_back("--time=" + settings_.time_limit);
+  argv.insert(argv.end(), settings_.extra.begin(), settings_.extra.end());
+  argv.push_back(path);
+  const Output o = capture(argv);
+  // --parsable: "JOBID" or "JOBID;CLUSTER".
+  std::string id = o.text.substr(0, o.text.find_first_of(";\n"));
+  if (o.status != 0 || id.empty() || id.find_first_not_of("0123456789") != std::string::npos)
+    throw std::runtime_error("sbatch failed (exit " + std::to_string(o.status) + "): " + o.text.substr(0, 500));
+  spdlog::info("job {}: submitted to Slurm as job {}", run.job_id, id);
+  return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll, 0);
+}
+
+std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run, const std::string& external_id,
+                                                 std::uint64_t report_offset) {
+  if (external_id.empty()) return nullptr;
+  RunEnd ignored;
+  if (job_fields(tool("scontrol"), external_id).empty() && !read_exit(run.dir, ignored)) return nullptr;
+  return std::make_unique<SlurmRun>(external_id, run.dir, tool("scancel"), tool("scontrol"),
+                                    settings_.poll, report_offset);
+}
+
+}  // namespace granflow::server
