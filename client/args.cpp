@@ -60,11 +60,13 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "    --snapshot-fields names the binned fields streamed while the job runs\n"
      "    (docs/measurements.md); none: no snapshots. --watch then watches the job.\n"},
     {"watch", Command::kWatch,
-     "  granflow watch ID [--events] [--snapshot-dir DIR]\n"
+     "  granflow watch ID [--events] [--snapshot-dir DIR] [--no-reconnect]\n"
      "    Follows the job until it ends. On a terminal: a progress bar redrawn in place;\n"
      "    otherwise one line per progress event. --events: one line per event instead,\n"
      "    'seq=<n> kind=<job|progress|snapshot> key=value ...' (docs/client.md).\n"
      "    --snapshot-dir DIR writes each completed snapshot as DIR/snapshot-<frame>.json.\n"
+     "    A stream the server breaks off (a restart) is watched again from the next event,\n"
+     "    each event printed once, for up to 10 minutes (--no-reconnect: exit 3 at once).\n"
      "    Exit 0 when the job SUCCEEDED, 1 when it FAILED or was CANCELLED (its error\n"
      "    on stderr). Interrupting watch does not cancel the job.\n"},
     {"get", Command::kGet,
@@ -323,6 +325,11 @@ const std::array kFlags = std::to_array<Flag>({
      [](ParseState& s, auto flag, auto) {
        s.saw_watch_flag(flag);
        s.inv.watch.events = true;
+     }},
+    {"--no-reconnect", "", kWatching,
+     [](ParseState& s, auto flag, auto) {
+       s.saw_watch_flag(flag);
+       s.inv.watch.reconnect = false;
      }},
     {"--snapshot-dir", "DIR", kWatching,
      [](ParseState& s, auto flag, auto v) {

@@ -58,6 +58,9 @@ struct GlobalOptions {
 struct WatchOptions {
   bool events = false;       // --events: one machine-readable line per event
   std::string snapshot_dir;  // --snapshot-dir: write completed snapshots here; empty: don't
+  // A stream the server breaks off (UNAVAILABLE: a restart) is watched again
+  // from the event after the last one, for up to 10 minutes (--no-reconnect: not).
+  bool reconnect = true;
 };
 
 struct Invocation {

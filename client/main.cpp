@@ -304,39 +304,69 @@ int watch(Connection& connection, const std::string& id, const WatchOptions& opt
   WatchPrinter printer(id, mode);
   SnapshotAssembler assembler;
 
-  grpc::ClientContext context;  // no deadline: a job runs as long as it runs
-  connection.prepare(context);
-  v1::WatchJobRequest request;
-  request.set_id(id);
-  std::unique_ptr<grpc::ClientReader<v1::JobEvent>> reader =
-      connection.stub().WatchJob(&context, request);
   std::optional<v1::Job> job;
-  v1::JobEvent event;
-  while (reader->Read(&event)) {
-    printer.event(event);
-    if (event.has_job()) job = event.job();
-    if (!event.has_snapshot() || options.snapshot_dir.empty()) continue;
-    std::optional<AssembledSnapshot> snapshot;
-    try {
-      snapshot = assembler.add(event.snapshot());
-    } catch (const SnapshotError& e) {
-      printer.warn(std::string(e.what()) + "; not written");
-      continue;
+  std::uint64_t last = 0;  // the number of the last event handled
+  bool down = false;  // the server is away; since when
+  std::chrono::steady_clock::time_point down_since{};
+  for (;;) {
+    grpc::ClientContext context;  // no deadline: a job runs as long as it runs
+    connection.prepare(context);
+    v1::WatchJobRequest request;
+    request.set_id(id);
+    // After a broken stream, from the event after the last one handled: the
+    // server sends what was missed, once (its events are numbered on disk).
+    if (last > 0) request.set_from_sequence(last + 1);
+    std::unique_ptr<grpc::ClientReader<v1::JobEvent>> reader =
+        connection.stub().WatchJob(&context, request);
+    v1::JobEvent event;
+    while (reader->Read(&event)) {
+      down = false;
+      // A state event repeats the number of the event it follows; anything
+      // else at or below `last` was handled on the previous stream.
+      if (event.sequence() <= last && !(event.has_job() && event.sequence() == last)) continue;
+      if (event.has_job() && event.sequence() == last && job && event.job().state() == job->state())
+        continue;
+      last = std::max(last, event.sequence());
+      printer.event(event);
+      if (event.has_job()) job = event.job();
+      if (!event.has_snapshot() || options.snapshot_dir.empty()) continue;
+      std::optional<AssembledSnapshot> snapshot;
+      try {
+        snapshot = assembler.add(event.snapshot());
+      } catch (const SnapshotError& e) {
+        printer.warn(std::string(e.what()) + "; not written");
+        continue;
+      }
+      if (!snapshot) continue;
+      try {
+        const auto path = write_snapshot(options.snapshot_dir, *snapshot);
+        printer.message("snapshot frame " + std::to_string(snapshot->frame) + " -> " + path.string());
+      } catch (const std::exception& e) {
+        printer.finish();
+        context.TryCancel();
+        reader->Finish();
+        throw Failure(kExitOther, e.what());
+      }
     }
-    if (!snapshot) continue;
-    try {
-      const auto path = write_snapshot(options.snapshot_dir, *snapshot);
-      printer.message("snapshot frame " + std::to_string(snapshot->frame) + " -> " + path.string());
-    } catch (const std::exception& e) {
+    grpc::Status status = reader->Finish();
+    if (status.ok()) break;
+    // The server went away (a restart): watch again, for up to 10 minutes.
+    if (status.error_code() != grpc::StatusCode::UNAVAILABLE || !options.reconnect) {
       printer.finish();
-      context.TryCancel();
-      reader->Finish();
-      throw Failure(kExitOther, e.what());
+      throw RpcFailure(std::move(status));
     }
+    const auto now = std::chrono::steady_clock::now();
+    if (!down) {
+      down = true;
+      down_since = now;
+      printer.warn(status.error_message() + "; watching again from event " + std::to_string(last + 1));
+    } else if (now - down_since > std::chrono::minutes(10)) {
+      printer.finish();
+      throw RpcFailure(std::move(status));
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(1));
   }
   printer.finish();
-  grpc::Status status = reader->Finish();
-  if (!status.ok()) throw RpcFailure(std::move(status));
   if (!options.snapshot_dir.empty()) {
     for (const std::string& frame : assembler.incomplete())
       std::fprintf(stderr, "granflow: snapshot %s incomplete, not written\n", frame.c_str());

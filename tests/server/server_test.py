@@ -105,6 +105,7 @@ class Test:
         self.server_bin, self.client_bin = args.server, args.client
         self.fault_inject = args.fault_inject
         self.hostile_client = args.hostile_client
+        self.watch_swarm = args.watch_swarm
         self.servers = []  # every server started, killed at the end if still running
         self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                          "scripts", "study.py")
@@ -352,12 +353,24 @@ def kill_restart(t):
                  and float(j["progress"].get("time", 0)) > 12)
     engines = s.children()
     check(engines, "no engine process under the server")
+    # A watcher across the kill: it watches again when the server is back
+    # (same address) and must see every event once.
+    watcher = subprocess.Popen([t.client_bin, "--server", s.address, "watch", job, "--events"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    address = s.address
     s.stop(signal.SIGKILL)
     time.sleep(0.5)
     alive = [p for p in engines if os.path.exists(f"/proc/{p}") and
              open(f"/proc/{p}/stat").read().split()[2] != "Z"]
     check(not alive, f"the engine outlived the killed server: {alive}")
-    s = Server(t, data, "--checkpoint-interval", "5")
+    s = Server(t, data, "--checkpoint-interval", "5", "--listen", address)
+    out, err = watcher.communicate(timeout=300)
+    check(watcher.returncode == 0, f"the watcher across the kill exited {watcher.returncode}: {err}")
+    seqs = [e["seq"] for e in parse_events(out)]
+    check(seqs and seqs == list(range(seqs[0], seqs[0] + len(seqs))),
+          f"the watcher's events across the kill are not each once, in order: {seqs}")
+    check("watching again from event" in err, f"the watcher did not reconnect: {err}")
     events = t.watch_events(s, job)
     check(events[-1]["state"].lower() == "succeeded", f"resumed job ended {events[-1]['line']}")
     j = t.job(s, job)
@@ -946,11 +959,38 @@ def storage_quota(t):
     print("storage_quota: refused over --max-storage-per-user, accepted after a delete")
 
 
+def server_threads(server):
+    with open(f"/proc/{server.proc.pid}/status") as f:
+        return int(next(line for line in f if line.startswith("Threads:")).split()[1])
+
+
+def thousand_watchers(t):
+    """1,000 watchers of one running job: each gets the job to its end (the
+    same last event), and the server's threads stay bounded (a reactor per
+    stream, not a thread: the blocking server held 313 threads for 300)."""
+    s = Server(t, os.path.join(t.dir, "data"))
+    job = t.submit(s, t.scene_file("long.json", long_scene(40.0)))
+    t.wait_state(s, job, {"RUNNING"}, also=lambda j: "progress" in j)
+    idle = server_threads(s)
+    swarm = subprocess.Popen([t.watch_swarm, s.address, job, "1000"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    peak = idle
+    while swarm.poll() is None:
+        peak = max(peak, server_threads(s))
+        time.sleep(0.1)
+    out, err = swarm.communicate()
+    check(swarm.returncode == 0, f"watch_swarm: {out}{err}")
+    check(t.job(s, job).get("state") == "SUCCEEDED", "the watched job did not succeed")
+    check(peak <= idle + 24, f"the server's threads went from {idle} to {peak} with 1,000 watchers")
+    s.stop()
+    print(f"thousand_watchers: {out.strip()}; server threads {idle} before, {peak} at most")
+
+
 SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
-                                      storage_quota)}
+                                      storage_quota, thousand_watchers)}
 
 
 def main():
@@ -961,6 +1001,7 @@ def main():
     p.add_argument("--workdir", required=True)
     p.add_argument("--fault-inject", help="fault_inject.so, for journal_full")
     p.add_argument("--hostile-client", help="hostile_client, for hostile")
+    p.add_argument("--watch-swarm", help="watch_swarm, for thousand_watchers")
     args = p.parse_args()
     t = Test(args)
     try:
