@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <functional>
 #include <sstream>
 #include <stdexcept>
@@ -65,6 +66,11 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string&, const std::string& v) { c.listen = v; }},
       {"--data-dir", "GRANFLOW_DATA_DIR", "journal (journal.sqlite) and job directories (jobs/ID/)",
        [](Config& c, const std::string&, const std::string& v) { c.data_dir = v; }},
+      {"--jobs-dir", "GRANFLOW_JOBS_DIR",
+       "where the job directories are (default DATA_DIR/jobs); with --executor slurm, a "
+       "directory on the filesystem the server and the nodes share (the journal stays in "
+       "--data-dir: SQLite wants a local disk)",
+       [](Config& c, const std::string&, const std::string& v) { c.jobs_dir = v; }},
       {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1)",
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_concurrent = static_cast<int>(parse_int(n, v, 1));
@@ -255,6 +261,10 @@ Config parse_config(int argc, char** argv, bool* help) {
     const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
     c.threads_per_job = std::max(1, static_cast<int>(cores) / c.max_concurrent);
   }
+  // Absolute: a Slurm job starts in its directory, wherever the server runs.
+  c.jobs_dir = std::filesystem::absolute(c.jobs_dir.empty() ? c.data_dir + "/jobs" : c.jobs_dir)
+                   .lexically_normal()
+                   .string();
   if (c.engine.empty()) {
     // Installed side by side; in the build tree, server/ beside engine/.
     const std::string dir = own_directory();

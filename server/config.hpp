@@ -13,6 +13,7 @@ namespace granflow::server {
 struct Config {
   std::string listen = "127.0.0.1:50051";   // --listen, GRANFLOW_LISTEN (port 0: any free)
   std::string data_dir = "granflow-data";   // --data-dir, GRANFLOW_DATA_DIR
+  std::string jobs_dir;                     // --jobs-dir, GRANFLOW_JOBS_DIR (default DATA_DIR/jobs; absolute)
   int max_concurrent = 1;                   // --max-concurrent, GRANFLOW_MAX_CONCURRENT
   int threads_per_job = 0;                  // --threads-per-job, GRANFLOW_THREADS_PER_JOB (0: cores / concurrent)
   int max_queued = 100;                     // --max-queued, GRANFLOW_MAX_QUEUED

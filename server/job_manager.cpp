@@ -98,7 +98,7 @@ JobManager::JobManager(const Config& config, Journal& journal)
 JobManager::~JobManager() { shutdown(config_.shutdown_deadline); }
 
 std::string JobManager::job_dir(const std::string& id) const {
-  return config_.data_dir + "/jobs/" + id;
+  return config_.jobs_dir + "/" + id;
 }
 
 void JobManager::on_health(std::function<void(bool serving)> f) {

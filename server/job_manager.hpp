@@ -3,15 +3,16 @@
 // before it is announced, so what a client was told survives any crash of the
 // server.
 //
-// Lifecycle of a job and where its files are (DATA_DIR/jobs/ID/):
+// Lifecycle of a job and where its files are (JOBS_DIR/ID/; --jobs-dir, by default DATA_DIR/jobs):
 //   submit   -> QUEUED      scene.json, events.bin
 //   start    -> RUNNING     granflow-engine run scene.json -o result.h5
 //                           --checkpoint checkpoint.bin --resume ... (engine.log;
-//                           Slurm: engine.sbatch, reports.bin, engine.exit)
+//                           Slurm: engine.sbatch, reports.bin, engine.exit; the
+//                           job stays QUEUED while Slurm holds it: PENDING, requeued)
 //   exit 0   -> SUCCEEDED   result.h5 (+ result.xdmf, result.average.xdmf), its SHA-256
 //   failure  -> FAILED      the engine's diagnostic, or how it died and its last log lines
 //   cancel   -> CANCELLED   (a queued job at once; a running engine is stopped)
-// After a restart, QUEUED jobs stay queued; RUNNING jobs are re-attached to
+// After a restart, QUEUED jobs stay queued; jobs with a run are re-attached to
 // when their runs outlive the server (Slurm: the journaled Slurm job id) and
 // otherwise start again with --resume, from their last checkpoint (attempts
 // counts the engine's starts).
@@ -128,7 +129,9 @@ class JobManager {
   // again every few seconds and then journals the changes it could not.
   void journal_failed(const std::string& why);
   void journal_retry();
-  void watch_stalls();  // kills engines silent for --stall-timeout (with mu_ held)
+  // Follows the runs (with mu_ held): QUEUED while the scheduler holds one, RUNNING
+  // while it runs; kills engines silent for --stall-timeout.
+  void follow_runs();
   RunRequest run_request(const Active& a) const;
   ActivePtr make_active(const JobRecord& r, const ResolvedJob& resolved);  // with mu_ held
 

@@ -71,8 +71,8 @@ void JobManager::start() {
     }
     const ActivePtr a = make_active(r, resolved);
     // A run that outlived the server goes on where the events left it.
-    if (r.job.state() == v1::RUNNING && executor_->runs_outlive_server() &&
-        !r.job.slurm_job_id().empty()) {
+    // (QUEUED with a Slurm job id: submitted to Slurm, which had not started it.)
+    if (executor_->runs_outlive_server() && !r.job.slurm_job_id().empty()) {
       std::unique_ptr<EngineRun> run;
       try {
         run = executor_->attach(run_request(*a), r.job.slurm_job_id(), a->events->report_offset());
@@ -168,11 +168,20 @@ void JobManager::journal_retry() {
   if (on_health_ && accepting_) on_health_(true);
 }
 
-void JobManager::watch_stalls() {
-  if (config_.stall_timeout <= 0.0) return;
+void JobManager::follow_runs() {
   const double now = unix_now();
   for (auto& [id, a] : active_) {
     if (!a->run || a->stalled) continue;
+    // The scheduler's queue is the job's: QUEUED while Slurm holds the run
+    // (PENDING, a requeue), RUNNING while it runs.
+    const bool held = a->run->waiting();
+    if (held && a->job.state() == v1::RUNNING) {
+      set_state(*a, v1::QUEUED, "held by the scheduler (" + a->run->where() + " pending again)");
+    } else if (!held && a->job.state() == v1::QUEUED) {
+      if (a->job.started() == 0) a->job.set_started(now);
+      set_state(*a, v1::RUNNING, "started (" + a->run->where() + ")");
+    }
+    if (config_.stall_timeout <= 0.0) continue;
     // Waiting for the scheduler (Slurm's queue) is not a stall: the clock
     // starts when the run does.
     if (a->run->waiting()) a->last_report = now;
@@ -208,7 +217,7 @@ void JobManager::scheduler_loop() {
       continue;
     }
     journal_retry();
-    watch_stalls();
+    follow_runs();
     if (config_.retention_days > 0.0 && unix_now() - last_retention_ >= retention_interval()) {
       lock.unlock();
       apply_retention();
@@ -244,7 +253,7 @@ RunRequest JobManager::run_request(const Active& a) const {
 
 void JobManager::launch(const ActivePtr& a) {
   const std::string dir = job_dir(a->job.id());
-  const bool resuming = a->job.state() == v1::RUNNING;
+  const bool resuming = a->job.attempts() > 0;
   try {
     fs::create_directories(dir);
     if (!fs::exists(dir + "/scene.json")) {
@@ -264,11 +273,14 @@ void JobManager::launch(const ActivePtr& a) {
   }
   a->job.set_attempts(a->job.attempts() + 1);
   a->job.set_slurm_job_id(a->run->external_id());
-  if (!resuming) a->job.set_started(unix_now());
+  // A run the scheduler holds (Slurm's PENDING) leaves the job QUEUED, with
+  // its Slurm job id journaled; follow_runs() makes it RUNNING when it runs.
+  const bool held = a->run->waiting();
+  if (!held && a->job.started() == 0) a->job.set_started(unix_now());
   a->have_finished = false;
   a->starts_seen = 0;
-  if (!set_state(*a, v1::RUNNING,
-                 (resuming ? "resumed, start " : "started, start ") +
+  if (!set_state(*a, held ? v1::QUEUED : v1::RUNNING,
+                 (held ? "submitted, start " : resuming ? "resumed, start " : "started, start ") +
                      std::to_string(a->job.attempts()) + " (" + a->run->where() + ")")) {
     a->run->kill();  // the journal failed it: no engine runs for a failed job
     a->run.reset();
@@ -405,7 +417,9 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
   }
   a->job.set_finished(unix_now());
   if (a->cancel_requested) {
-    a->job.set_error("cancelled by request while running");
+    a->job.set_error(a->job.state() == v1::QUEUED
+                         ? "cancelled by request before it started (" + where + " was pending)"
+                         : "cancelled by request while running");
     set_state(*a, v1::CANCELLED, a->job.error());
   } else if (!a->limit_error.empty()) {
     a->job.set_error(a->limit_error);

@@ -95,9 +95,9 @@ class HealthOnly final : public grpc::health::v1::Health::Service {
 // Job directories the journal has no row for: the journal (or its WAL) was
 // damaged, replaced or rolled back while the server was stopped. Serving on
 // would show those jobs as never submitted; the server says so and stops.
-std::string unknown_job_directories(const Journal& journal, const std::string& data_dir) {
+std::string unknown_job_directories(const Journal& journal, const Config& config) {
   std::vector<std::string> ids;
-  for (const auto& entry : std::filesystem::directory_iterator(data_dir + "/jobs"))
+  for (const auto& entry : std::filesystem::directory_iterator(config.jobs_dir))
     if (entry.is_directory()) ids.push_back(entry.path().filename().string());
   std::sort(ids.begin(), ids.end());
   const std::vector<std::string> unknown = journal.unknown(ids);
@@ -105,11 +105,11 @@ std::string unknown_job_directories(const Journal& journal, const std::string& d
   std::string list;
   for (std::size_t i = 0; i < unknown.size() && i < 10; ++i) list += (i ? ", " : "") + unknown[i];
   if (unknown.size() > 10) list += ", ...";
-  return data_dir + "/journal.sqlite has no record of " + std::to_string(unknown.size()) + " of the " +
-         std::to_string(ids.size()) + " job directories under " + data_dir + "/jobs (" + list +
+  return config.data_dir + "/journal.sqlite has no record of " + std::to_string(unknown.size()) +
+         " of the " + std::to_string(ids.size()) + " job directories under " + config.jobs_dir + " (" + list +
          "): the journal or its WAL (journal.sqlite-wal) was damaged, replaced or rolled back "
          "while the server was stopped. Restore it from a backup, or move those directories out "
-         "of jobs/ to serve the journal as it is";
+         "of it to serve the journal as it is";
 }
 
 // granflow-server make-token USER ROLE --token-file FILE
@@ -187,10 +187,10 @@ int main(int argc, char** argv) {
     return 2;
   }
   try {
-    std::filesystem::create_directories(config.data_dir + "/jobs");
+    std::filesystem::create_directories(config.jobs_dir);
     Accounts accounts(config.token_file, !config.tls_client_ca.empty());
     Journal journal(config.data_dir + "/journal.sqlite");
-    if (const std::string damage = unknown_job_directories(journal, config.data_dir); !damage.empty()) {
+    if (const std::string damage = unknown_job_directories(journal, config); !damage.empty()) {
       spdlog::critical("granflow-server: {}", damage);
       return 1;
     }

@@ -107,14 +107,16 @@ bool read_exit(const std::string& dir, RunEnd& end) {
 
 class SlurmRun final : public EngineRun {
  public:
+  // `pending`: sbatch has just queued it (Slurm starts it when it can).
   SlurmRun(std::string job, std::string dir, std::string scancel, std::string scontrol, double poll,
-           std::uint64_t offset)
+           std::uint64_t offset, bool pending)
       : job_(std::move(job)),
         dir_(std::move(dir)),
         scancel_(std::move(scancel)),
         scontrol_(std::move(scontrol)),
         poll_(poll),
-        start_offset_(offset) {}
+        start_offset_(offset),
+        pending_(pending) {}
 
   RunEnd wait(const OnReport& on_report) override {
     ReportReader reader;
@@ -196,7 +198,7 @@ class SlurmRun final : public EngineRun {
   std::uint64_t start_offset_;
   std::atomic<std::uint64_t> consumed_{0};
   std::atomic<bool> detached_{false};
-  std::atomic<bool> pending_{false};
+  std::atomic<bool> pending_;
 
   // Reads DIR/reports.bin from `offset` to its end into `reader`; whether
   // anything came.
@@ -218,6 +220,7 @@ class SlurmRun final : public EngineRun {
     }
     ::close(fd);
     consumed_ = start_offset_ + reader.consumed();
+    if (got) pending_ = false;  // a report: the engine runs
     return got;
   }
 };
@@ -290,7 +293,7 @@ std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
   if (o.status != 0 || id.empty() || id.find_first_not_of("0123456789") != std::string::npos)
     throw std::runtime_error("sbatch failed (exit " + std::to_string(o.status) + "): " + o.text.substr(0, 500));
   spdlog::info("job {}: submitted to Slurm as job {}", run.job_id, id);
-  return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll, 0);
+  return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll, 0, true);
 }
 
 std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run, const std::string& external_id,
@@ -299,7 +302,7 @@ std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run, const st
   RunEnd ignored;
   if (job_fields(tool("scontrol"), external_id).empty() && !read_exit(run.dir, ignored)) return nullptr;
   return std::make_unique<SlurmRun>(external_id, run.dir, tool("scancel"), tool("scontrol"),
-                                    settings_.poll, report_offset);
+                                    settings_.poll, report_offset, false);
 }
 
 }  // namespace granflow::server
