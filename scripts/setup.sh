@@ -17,6 +17,9 @@ packages=(
   # runtimes; OpenMP for clang (the engine links it).
   clang libclang-rt-14-dev libomp-14-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  # A single-node Slurm for the Slurm executor's tests (tests/slurm: the test
+  # starts its own munged, slurmctld and slurmd in a temporary directory).
+  munge slurmctld slurmd slurm-client
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
   # ParaView and its pvpython (python3-paraview), for the test that opens the
   # XDMF sidecar with ParaView's legacy XDMF reader; runs headless.

@@ -218,11 +218,11 @@ def cancel(t):
 def requeue(t):
     h = Harness(t)
     try:
-        scene = t.scene_file("long.json", st.long_scene(400.0))
+        scene = t.scene_file("long.json", st.long_scene(250.0))
         reference = h.reference_sha(scene)
         job = t.submit(h.server, scene)
         watch = events_of(t, h.server, job)
-        h.wait_progress(job, 100.0)
+        h.wait_progress(job, 60.0)
         sid = h.slurm_id(job)
         h.cluster.scontrol("requeue", sid)
         j = same_result(h, job, reference, "requeue")
@@ -239,9 +239,11 @@ def requeue(t):
 
 
 def time_limit(t):
-    h = Harness(t, "--slurm-time", "1", "--slurm-signal-lead", "40")
+    # Slurm signals 45 s before the 1-minute limit (up to a minute early, by
+    # its timer's resolution; here 5 to 15 s into each allocation).
+    h = Harness(t, "--slurm-time", "1", "--slurm-signal-lead", "45")
     try:
-        scene = t.scene_file("long.json", st.long_scene(900.0))
+        scene = t.scene_file("long.json", st.long_scene(600.0))
         reference = h.reference_sha(scene)
         job = t.submit(h.server, scene)
         j = same_result(h, job, reference, "time_limit")
@@ -260,7 +262,7 @@ def time_limit(t):
 def server_kill(t):
     h = Harness(t)
     try:
-        scene = t.scene_file("long.json", st.long_scene(500.0))
+        scene = t.scene_file("long.json", st.long_scene(300.0))
         reference = h.reference_sha(scene)
         job = t.submit(h.server, scene)
         # A watcher across the kill: it watches again when the server is back
@@ -313,10 +315,10 @@ def engine_crash(t):
 def node_down(t):
     h = Harness(t)
     try:
-        scene = t.scene_file("long.json", st.long_scene(400.0))
+        scene = t.scene_file("long.json", st.long_scene(250.0))
         reference = h.reference_sha(scene)
         job = t.submit(h.server, scene)
-        h.wait_progress(job, 100.0)
+        h.wait_progress(job, 60.0)
         sid = h.slurm_id(job)
         node = h.cluster.node
         h.cluster.scontrol("update", f"nodename={node}", "state=down", "reason=granflow-test")
