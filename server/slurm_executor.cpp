@@ -115,16 +115,14 @@ class SlurmRun final : public EngineRun {
         scancel_(std::move(scancel)),
         scontrol_(std::move(scontrol)),
         poll_(poll),
-        start_offset_(offset),
+        consumed_(offset),
         pending_(pending) {}
 
   RunEnd wait(const OnReport& on_report) override {
-    ReportReader reader;
-    std::uint64_t offset = start_offset_;  // the file position read up to
     auto last_query = std::chrono::steady_clock::now() - std::chrono::hours(1);
     for (;;) {
-      const bool got = drain(reader, offset, on_report);
-      if (reader.broken()) {
+      const Drained got = drain(on_report);
+      if (got == Drained::broken) {
         kill();
         RunEnd end;
         end.bad_report = true;
@@ -136,12 +134,12 @@ class SlurmRun final : public EngineRun {
         end.how = RunEnd::How::detached;
         return end;
       }
-      if (got) continue;
+      if (got == Drained::reports) continue;
       const auto now = std::chrono::steady_clock::now();
       if (now - last_query >= std::chrono::duration<double>(poll_)) {
         last_query = now;
         if (std::optional<RunEnd> end = ended()) {
-          drain(reader, offset, on_report);  // what the engine wrote before it ended
+          drain(on_report);  // what the engine wrote before it ended
           return *end;
         }
       }
@@ -195,33 +193,38 @@ class SlurmRun final : public EngineRun {
 
   std::string job_, dir_, scancel_, scontrol_;
   double poll_;
-  std::uint64_t start_offset_;
-  std::atomic<std::uint64_t> consumed_{0};
+  std::atomic<std::uint64_t> consumed_;  // bytes of reports.bin in whole reports handled
   std::atomic<bool> detached_{false};
   std::atomic<bool> pending_;
 
-  // Reads DIR/reports.bin from `offset` to its end into `reader`; whether
-  // anything came.
-  bool drain(ReportReader& reader, std::uint64_t& offset, const OnReport& on_report) {
+  enum class Drained { nothing, reports, broken };
+
+  // Reads the whole reports of DIR/reports.bin after consumed_. The bytes of
+  // a report not yet whole are read again the next time: an engine started
+  // again after a write cut short cuts them off and writes anew from there
+  // (engine/cli/report.hpp), so the stream goes on at the last whole report.
+  Drained drain(const OnReport& on_report) {
     const int fd = ::open((dir_ + "/reports.bin").c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return false;  // not started yet
+    if (fd < 0) return Drained::nothing;  // not started yet
+    ReportReader reader;
+    const std::uint64_t base = consumed_;
+    std::uint64_t at = base;
     char buf[1 << 16];
-    bool got = false;
     for (;;) {
-      const ssize_t n = ::pread(fd, buf, sizeof buf, static_cast<off_t>(offset));
+      const ssize_t n = ::pread(fd, buf, sizeof buf, static_cast<off_t>(at));
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0) break;
-      offset += static_cast<std::uint64_t>(n);
-      got = true;
-      const std::uint64_t base = start_offset_;
+      at += static_cast<std::uint64_t>(n);
       if (!reader.feed(buf, static_cast<std::size_t>(n),
                        [&](const v1::EngineReport& r, std::uint64_t consumed) { on_report(r, base + consumed); }))
         break;
     }
     ::close(fd);
-    consumed_ = start_offset_ + reader.consumed();
-    if (got) pending_ = false;  // a report: the engine runs
-    return got;
+    consumed_ = base + reader.consumed();
+    if (reader.broken()) return Drained::broken;
+    if (reader.consumed() == 0) return Drained::nothing;
+    pending_ = false;  // a report: the engine runs
+    return Drained::reports;
   }
 };
 

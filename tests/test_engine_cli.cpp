@@ -379,6 +379,59 @@ TEST_F(EngineCli, SigtermCheckpointsAndExits75AndTheCheckpointResumes) {
   expect_same_file(path("a.h5"), path("b.h5"));
 }
 
+// --report-file (the Slurm executor's stream, on a shared filesystem): the
+// same reports, appended; a second run (a requeue resuming) goes on after the
+// last whole report of the first, a report cut short at the end (a node that
+// died mid-write) cut off.
+TEST_F(EngineCli, ReportFileAppendsWholeReportsAcrossRunsAndCutsAShortTail) {
+  const std::string file = path("reports.bin");
+  const std::vector<std::string> first =
+      run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--report-file", file,
+                                                        "--debug-stop-at-step", "1500"};
+  int unused = -1;
+  pid_t pid = start(first, &unused, /*close_reports=*/true);
+  int st = 0;
+  ASSERT_EQ(::waitpid(pid, &st, WUNTRACED), pid);
+  ASSERT_TRUE(WIFSTOPPED(st)) << log();
+  ::kill(pid, SIGTERM);
+  ::kill(pid, SIGCONT);
+  ASSERT_EQ(wait_status(pid), 75) << log();
+  auto read_file = [&] {
+    const int fd = ::open(file.c_str(), O_RDONLY);
+    EXPECT_GE(fd, 0);
+    std::vector<EngineReport> reports = read_reports(fd);
+    ::close(fd);
+    return reports;
+  };
+  const std::vector<EngineReport> one = read_file();
+  ASSERT_GE(one.size(), 3u);
+  EXPECT_TRUE(one.front().has_started());
+  ASSERT_TRUE(one.back().has_finished());
+  EXPECT_TRUE(one.back().finished().interrupted());
+  const auto whole = fs::file_size(file);
+  {
+    // The first bytes of a report: its size says 200 bytes, 3 follow.
+    std::ofstream out(file, std::ios::app | std::ios::binary);
+    out.write("\xc8\x01\x0a\x02\x08", 5);
+  }
+  pid = start(run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--resume",
+                                                                "--report-file", file},
+              &unused, /*close_reports=*/true);
+  ASSERT_EQ(wait_status(pid), 0) << log();
+  EXPECT_NE(log().find("report cut short; cut off"), std::string::npos) << log();
+  const std::vector<EngineReport> both = read_file();
+  ASSERT_GT(both.size(), one.size() + 2);
+  for (std::size_t k = 0; k < one.size(); ++k)
+    EXPECT_EQ(both[k].SerializeAsString(), one[k].SerializeAsString()) << "report " << k;
+  const EngineReport& resumed = both[one.size()];
+  ASSERT_TRUE(resumed.has_started()) << "the second run's reports follow the first's whole ones";
+  EXPECT_TRUE(resumed.started().resumed());
+  EXPECT_GE(resumed.started().resumed_step(), 1500u);
+  ASSERT_TRUE(both.back().has_finished());
+  EXPECT_TRUE(both.back().finished().ok());
+  EXPECT_GT(fs::file_size(file), whole);
+}
+
 // The server died: the read end of the report pipe is closed. The run must
 // not die of SIGPIPE; it finishes and writes its file.
 TEST_F(EngineCli, ReaderGoneDoesNotStopTheRun) {

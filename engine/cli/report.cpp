@@ -9,46 +9,40 @@
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
-#include <vector>
 
 namespace granflow::cli {
 
 int open_report_file(const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) throw std::runtime_error("--report-file: cannot open '" + path + "': " + std::strerror(errno));
-  // Where the last whole report ends: walk the sizes (varints) from the start.
-  std::vector<char> bytes;
-  {
-    char buf[1 << 16];
-    for (off_t at = 0;;) {
-      const ssize_t n = ::pread(fd, buf, sizeof buf, at);
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) break;
-      bytes.insert(bytes.end(), buf, buf + n);
-      at += n;
+  // Where the last whole report ends: from the start, read each size (a
+  // varint) and step over its report.
+  const off_t end = ::lseek(fd, 0, SEEK_END);
+  if (end < 0) throw std::runtime_error("--report-file: cannot seek '" + path + "': " + std::strerror(errno));
+  const auto size = static_cast<std::uint64_t>(end);
+  std::uint64_t whole = 0;
+  for (;;) {
+    unsigned char head[10];
+    ssize_t n;
+    while ((n = ::pread(fd, head, sizeof head, static_cast<off_t>(whole))) < 0 && errno == EINTR) {
     }
-  }
-  std::size_t whole = 0;
-  for (std::size_t p = 0; p < bytes.size();) {
+    if (n <= 0) break;
     std::uint64_t length = 0;
-    int shift = 0;
+    int used = 0;
     bool sized = false;
-    while (p < bytes.size() && shift < 35) {
-      const auto b = static_cast<unsigned char>(bytes[p++]);
+    for (int shift = 0; used < n && shift < 64; shift += 7) {
+      const unsigned char b = head[used++];
       length |= static_cast<std::uint64_t>(b & 0x7f) << shift;
-      shift += 7;
       if ((b & 0x80) == 0) {
         sized = true;
         break;
       }
     }
-    if (!sized || bytes.size() - p < length) break;
-    p += length;
-    whole = p;
+    if (!sized || size - whole - static_cast<std::uint64_t>(used) < length) break;
+    whole += static_cast<std::uint64_t>(used) + length;
   }
-  if (whole < bytes.size()) {
-    spdlog::warn("--report-file {}: the last {} bytes are a report cut short; cut off",
-                 path, bytes.size() - whole);
+  if (whole < size) {
+    spdlog::warn("--report-file {}: the last {} bytes are a report cut short; cut off", path, size - whole);
     if (::ftruncate(fd, static_cast<off_t>(whole)) != 0)
       throw std::runtime_error("--report-file: cannot cut '" + path + "' back: " + std::strerror(errno));
   }
