@@ -71,7 +71,7 @@ const std::vector<Setting>& settings() {
        "directory on the filesystem the server and the nodes share (the journal stays in "
        "--data-dir: SQLite wants a local disk)",
        [](Config& c, const std::string&, const std::string& v) { c.jobs_dir = v; }},
-      {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1)",
+      {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1); with --executor slurm, jobs handed to Slurm at once",
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_concurrent = static_cast<int>(parse_int(n, v, 1));
        }},
@@ -142,7 +142,7 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string&, const std::string& v) { c.port_file = v; }},
       {"--executor", "GRANFLOW_EXECUTOR",
        "where jobs run: local (child processes of the server, the default) or slurm (one "
-       "Slurm batch job each; the data directory on a filesystem the nodes share)",
+       "Slurm batch job each; --jobs-dir on a filesystem the nodes share)",
        [](Config& c, const std::string& n, const std::string& v) {
          if (v != "local" && v != "slurm")
            throw std::invalid_argument(n + ": '" + v + "' is neither local nor slurm");
