@@ -20,3 +20,8 @@ target_link_libraries(bench_stability_map PRIVATE granflow_engine granflow_warni
 # tests/test_accuracy.cpp); docs/accuracy.md.
 add_executable(bench_accuracy bench_accuracy.cpp)
 target_link_libraries(bench_accuracy PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+
+# The output's cost per frame from 10 to 10,000 frames (the XDMF sidecar's
+# schedule, issue 21).
+add_executable(bench_output bench_output.cpp)
+target_link_libraries(bench_output PRIVATE granflow_engine granflow_warnings)

@@ -774,7 +774,10 @@ TEST_F(H5mdWriterTest, KilledRunAfterAFieldsFrameLeavesEveryFrame) {
   std::remove(xdmf::sidecar_path(path_, ".average.xdmf").c_str());
 }
 
-TEST_F(H5mdWriterTest, XdmfSidecarsFollowEveryWrite) {
+// The particle sidecar is rewritten when its frames have doubled (or 10 s
+// have passed: not within this test) and by close(); the average sidecar
+// after every window.
+TEST_F(H5mdWriterTest, XdmfSidecarsFollowTheWritesAndListEveryFrameAtClose) {
   const std::string xdmf = xdmf::sidecar_path(path_);
   const std::string average = xdmf::sidecar_path(path_, ".average.xdmf");
   auto text = [](const std::string& p) {
@@ -797,8 +800,11 @@ TEST_F(H5mdWriterTest, XdmfSidecarsFollowEveryWrite) {
     w.write_frame(step_of(0), time_of(0), g, {});
     EXPECT_EQ(count(text(xdmf), "<Grid Name=\"particles\" GridType=\"Uniform\""), 1u);
     EXPECT_EQ(count(text(xdmf), "<Grid Name=\"fields\""), 0u);
-    w.write_fields(step_of(0), field_time(0), make_sample(0));
-    w.write_frame(step_of(1), time_of(1), g, {});
+    w.write_fields(step_of(0), field_time(0), make_sample(0));  // 2 frames: doubled
+    EXPECT_EQ(count(text(xdmf), "<Grid Name=\"fields\" GridType=\"Uniform\""), 1u);
+    w.write_frame(step_of(1), time_of(1), g, {});  // 3 < 2 x 2: not yet
+    EXPECT_EQ(count(text(xdmf), "<Grid Name=\"particles\" GridType=\"Uniform\""), 1u);
+    w.close();
     const std::string t = text(xdmf);
     EXPECT_EQ(count(t, "<Grid Name=\"particles\" GridType=\"Uniform\""), 2u);
     EXPECT_EQ(count(t, "<Grid Name=\"fields\" GridType=\"Uniform\""), 1u);

@@ -829,6 +829,7 @@ class Run {
         "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
         "integrate {:.2f}",
         step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+    out_->close();
     const std::string xdmf = out_->xdmf_path(), xdmf_average = out_->xdmf_average_path();
     const bool averages = out_->average_windows() > 0;
     // Closed, then written again object by object, so that the file is a

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -447,6 +448,16 @@ struct H5mdWriter::Impl {
   void check_beside(const std::vector<AverageScalars>& beside) const;
   void flush() const { check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flush file", ""); }
   void write_sidecars(bool average) const;
+  // The particle sidecar (particle and field frames) is rewritten when the
+  // frames it lists have doubled, when kSidecarSeconds of wall time have
+  // passed (and at least 100 times what the last rewrite took, so it never
+  // costs more than 1% of the run), and at close(): O(frames) in all, where
+  // a rewrite after every frame was O(frames^2). `force`: now.
+  void update_sidecar(bool force);
+  static constexpr double kSidecarSeconds = 10.0;
+  hsize_t sidecar_listed = 0;  // frames + field frames in the sidecar
+  std::chrono::steady_clock::time_point sidecar_written{};
+  double sidecar_cost = 0.0;  // seconds the last rewrite took
   void append_vectors(const Element& e, const Grains& g, const std::vector<double>& a,
                       const std::vector<double>& b, const std::vector<double>& c);
 };
@@ -767,6 +778,22 @@ void H5mdWriter::Impl::create_beside(const std::vector<AverageScalars>& beside) 
   }
 }
 
+void H5mdWriter::Impl::update_sidecar(bool force) {
+  if (!options.xdmf) return;
+  const hsize_t total = frames + field_frames;
+  const auto now = std::chrono::steady_clock::now();
+  if (!force) {
+    if (total == sidecar_listed) return;
+    const double since = std::chrono::duration<double>(now - sidecar_written).count();
+    if (total < 2 * sidecar_listed && since < std::max(kSidecarSeconds, 100.0 * sidecar_cost)) return;
+  }
+  write_sidecars(false);
+  const auto done = std::chrono::steady_clock::now();
+  sidecar_cost = std::chrono::duration<double>(done - now).count();
+  sidecar_written = done;
+  sidecar_listed = total;
+}
+
 void H5mdWriter::Impl::write_sidecars(bool average) const {
   if (!options.xdmf) return;
   const std::string h5 = xdmf::file_name(path);
@@ -1051,7 +1078,7 @@ std::unique_ptr<H5mdWriter> H5mdWriter::reopen(const std::string& path, const H5
                   H5Fclose};
   m.cut_back(layout);
   m.load();
-  m.write_sidecars(false);
+  m.update_sidecar(true);
   if (m.windows > 0) {
     m.write_sidecars(true);
   } else if (options.xdmf) {
@@ -1078,14 +1105,28 @@ H5mdWriter::H5mdWriter(const std::string& path, const Box& box, const std::strin
     impl_->xdmf_average_path = xdmf::sidecar_path(path, ".average.xdmf");
   }
   impl_->write_header(box, scene_json);
-  impl_->write_sidecars(false);  // an empty Domain until the first frame
+  impl_->update_sidecar(true);  // an empty Domain until the first frame
 }
 
 H5mdWriter::~H5mdWriter() {
   // Closing reports nothing useful to a destructor; keep HDF5 from printing.
   const QuietErrors quiet;
+  // close() not called: the sidecar as close() leaves it, if it can be.
+  if (impl_ && !impl_->broken && impl_->sidecar_listed != impl_->frames + impl_->field_frames) {
+    try {
+      impl_->update_sidecar(true);
+    } catch (...) {
+    }
+  }
   impl_.reset();
   H5Eclear2(H5E_DEFAULT);
+}
+
+void H5mdWriter::close() {
+  Impl& m = *impl_;
+  const QuietErrors quiet;
+  m.flush();
+  if (m.sidecar_listed != m.frames + m.field_frames) m.update_sidecar(true);
 }
 
 void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grains,
@@ -1141,7 +1182,7 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
   }
   ++m.frames;
   m.frame_times.push_back(time);
-  m.write_sidecars(false);
+  m.update_sidecar(false);
 }
 
 void H5mdWriter::write_fields(std::int64_t step, double time, const measure::FieldSample& sample) {
@@ -1176,7 +1217,7 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
   }
   ++m.field_frames;
   m.field_times.push_back(time);
-  m.write_sidecars(false);
+  m.update_sidecar(false);
 }
 
 void H5mdWriter::write_field_average(const measure::FieldAverage& a,

@@ -81,12 +81,16 @@
 // recommends and which, unlike 1.10's, does not mark a file as open for writing.
 //
 // XDMF sidecar (xdmf.hpp; with H5mdOptions::xdmf): OUT.xdmf beside OUT.h5 is
-// rewritten, atomically, after every write_frame and write_fields, and
-// OUT.average.xdmf after every write_field_average, each after the HDF5 flush,
-// so a sidecar never names a frame that the file lacks, and it lists every
-// frame written (a sidecar that cannot be written throws after the HDF5 data
-// is safe; the writer stays usable). Rewriting costs O(frames written): about
-// 8 KB of XML per frame with fields.
+// rewritten, atomically and after the HDF5 flush, whenever the frames it lists
+// (particle and field frames) have doubled or 10 s of wall time have passed
+// (at least 100 times what a rewrite takes), and by close(); OUT.average.xdmf
+// after every write_field_average. A sidecar never names a frame that the file
+// lacks, and lists at least half of those written (a run killed meanwhile
+// leaves a sidecar ParaView opens; the frames after it are in the file); after
+// close() it lists every frame. A rewrite costs O(frames written), about 8 KB
+// of XML per frame with fields, so the schedule keeps the total O(frames). A
+// sidecar that cannot be written throws after the HDF5 data is safe; the
+// writer stays usable.
 //
 // Crash safety: step, time and value datasets are extendible along frames (the
 // grain axis is fixed) and chunked: step, time and scalar values 1024 frames a
@@ -273,6 +277,10 @@ class H5mdWriter {
 
   // The file's objects now (after a flush every write does).
   H5mdLayout layout() const;
+
+  // Flushes the file and brings the sidecar up to date with every frame
+  // (the destructor does it too, but cannot say that it failed). Throws.
+  void close();
 
   const std::string& path() const;
   // The sidecars' paths; empty without H5mdOptions::xdmf.
