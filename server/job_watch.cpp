@@ -36,6 +36,13 @@ std::shared_ptr<JobManager::Watch> JobManager::open_watch(const std::string& id,
   }
   std::optional<JobRecord> r = journal_.find(id);
   if (!r || !visible(r->job, who)) throw not_found(id);
+  // Unfinished in the journal but not held: a server starting (before start()
+  // has taken the journal's jobs up) or stopping. Its events are not ours to
+  // send yet, and "the end" would be a lie: the watcher is to come back.
+  if (!is_terminal(r->job.state()))
+    throw ServerError(Problem::unavailable, "job " + id + " is " + state_name(r->job.state()) +
+                                                " and the server is starting or stopping; watch "
+                                                "again (from_sequence resumes)");
   v1::JobEvent first;
   *first.mutable_job() = r->job;
   return std::make_shared<JobWatch>(*this, first);

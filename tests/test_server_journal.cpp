@@ -1,4 +1,5 @@
-// The server's journal (SQLite) and request resolution, without a network.
+// The server's journal (SQLite), request resolution and the job manager's
+// watchers before it has started, without a network.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -7,6 +8,8 @@
 #include <string>
 
 #include "config.hpp"
+#include "errors.hpp"
+#include "job_manager.hpp"
 #include "journal.hpp"
 #include "resolve.hpp"
 
@@ -155,4 +158,45 @@ TEST(Resolve, ErrorsNameTheField) {
   std::tie(code, msg) = code_and_message(scene);
   EXPECT_EQ(code, Problem::invalid_argument);
   EXPECT_EQ(msg.rfind("scene.run.time_step: ", 0), 0u) << msg;
+}
+
+// A server answers calls from BuildAndStart on, before JobManager::start() has
+// taken the journal's unfinished jobs up (and again while it stops). A watcher
+// of such a job must be told to come back (UNAVAILABLE), not given the
+// journaled state and the end of the stream: a reconnecting client would
+// take that for the job's last word while it still runs.
+TEST(JobManager, WatchersBeforeStartComeBackForUnfinishedJobs) {
+  const std::string db = temp_db("watch-before-start");
+  Journal journal(db);
+  bool inserted = false;
+  journal.insert(record("running", "", 1.0), &inserted);
+  v1::Job running = journal.find("running")->job;
+  running.set_state(v1::RUNNING);
+  ASSERT_TRUE(journal.transition(running, ""));
+  journal.insert(record("done", "", 2.0), &inserted);
+  v1::Job done = journal.find("done")->job;
+  done.set_state(v1::RUNNING);
+  ASSERT_TRUE(journal.transition(done, ""));
+  done.set_state(v1::SUCCEEDED);
+  ASSERT_TRUE(journal.transition(done, ""));
+
+  Config config;
+  config.data_dir = std::filesystem::path(db).parent_path().string();
+  config.jobs_dir = config.data_dir + "/jobs";
+  JobManager jobs(config, journal);  // not started
+  const Identity admin{"", true};
+  try {
+    jobs.open_watch("running", admin, 0, [] {});
+    ADD_FAILURE() << "a watcher of a running job was served before the jobs were taken up";
+  } catch (const ServerError& e) {
+    EXPECT_EQ(e.kind(), Problem::unavailable) << e.what();
+    EXPECT_NE(std::string(e.what()).find("watch again"), std::string::npos) << e.what();
+  }
+  // A finished job's state is all there is: sent, then the end.
+  const auto watch = jobs.open_watch("done", admin, 0, [] {});
+  v1::JobEvent event;
+  ASSERT_EQ(watch->next(&event), JobManager::Watch::Next::event);
+  EXPECT_EQ(event.job().state(), v1::SUCCEEDED);
+  EXPECT_EQ(watch->next(&event), JobManager::Watch::Next::end);
+  watch->close();
 }
