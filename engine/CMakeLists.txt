@@ -18,6 +18,9 @@ add_library(granflow_engine
   src/measure/exponential_fit.cpp
   src/measure/fields.cpp
   src/measure/free_surface.cpp
+  src/measure/channel_measurements.cpp
+  src/run/driver.cpp
+  src/run/driver_checkpoint.cpp
   src/xdmf.cpp
   src/h5_copy.cpp
 )

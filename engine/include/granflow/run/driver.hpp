@@ -1,0 +1,145 @@
+// The run driver: runs a scene to its end the way granflow-engine and the
+// server run it. For a channel scene it runs the protocol (fill and settle
+// with the slot closed, the roof, the inserts, the opening, then the flow for
+// run.duration, the output clock starting when the slot opens); every frame
+// of the flow writes the grains and the channel's measurements
+// (granflow/measure/channel_measurements.hpp) through the H5mdWriter; it
+// writes checkpoints on a schedule and when asked to stop, resumes from one,
+// and tells an Observer what happens (the CLI turns that into the server's
+// EngineReport messages; the engine itself knows no protobuf).
+//
+// Checkpoints (granflow/state_io.hpp), one section each: META (the scene's
+// hash and name, the measurement options, the interval, the threads), RUN
+// (step, phase, the output file's layout), SIM (Simulation::save_state),
+// CHAN (the channel protocol), MEAS (the measurements). A resumed run rebuilds
+// the neighbour lists from the saved grains; to get the very lists the saving
+// run had, a checkpoint is taken where the lists were built at the current
+// positions: a scheduled checkpoint rebuilds them first unless the step just
+// did (so the schedule is part of every attempt's trajectory), and a stop
+// checkpoint waits for a step that rebuilt them (at most kStopWaitSeconds).
+// Either way the resumed run repeats the uninterrupted one (same schedule,
+// same threads) bit for bit; the output file is cut back to the checkpoint's
+// layout and written on, and rewritten object by object at the end
+// (granflow/h5_copy.hpp), so it ends with the same bytes too. A checkpoint of
+// another scene or other measurement options is refused (UsageError); an
+// exclusive lock on PATH.lock keeps two runs off one checkpoint.
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "granflow/health.hpp"
+#include "granflow/measure/channel_measurements.hpp"
+#include "granflow/scene.hpp"
+#include "granflow/simulation.hpp"
+
+namespace granflow::run {
+
+// execute()'s result when it stopped for a stop signal (EX_TEMPFAIL).
+inline constexpr int kInterrupted = 75;
+// Progress goes to the observer at least this often [s of wall time].
+inline constexpr double kProgressSeconds = 2.0;
+// After a stop signal, how long to wait for a neighbour rebuild [s].
+inline constexpr double kStopWaitSeconds = 5.0;
+
+// Options or a checkpoint that do not fit the run (granflow-engine: exit 2).
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct Options {
+  std::string out_path;
+  int threads = 0;  // 0: OpenMP's default
+  MeasureOptions measure;
+  std::string checkpoint;            // empty: no checkpoints
+  double checkpoint_interval = 0.0;  // simulated time; 0: only when stopped
+  bool resume = false;               // from `checkpoint` if it exists
+  std::int64_t debug_stop_at_step = -1;  // raise SIGSTOP after this step's work (tests)
+};
+
+struct Started {
+  std::size_t grains = 0;
+  double time_step = 0.0, duration = 0.0;
+  bool resumed = false;
+  std::int64_t resumed_step = 0;
+  std::string scene_name;
+};
+
+struct Progress {
+  bool flow = false;  // else settling
+  std::int64_t step = 0;  // since the run's start, both phases
+  double time = 0.0, end_time = 0.0, wall_seconds = 0.0;
+  double eta_seconds = -1.0;  // unknown: -1
+  double particle_steps_per_second = 0.0;
+  std::size_t grains = 0;
+  double max_overlap_ratio = 0.0, kinetic_energy = 0.0, kinetic_per_grain = 0.0;
+  std::uint64_t discharged = 0;
+};
+
+struct Checkpointed {
+  std::int64_t step = 0;
+  bool flow = false;
+  double time = 0.0;
+  std::uint64_t bytes = 0;
+};
+
+struct Finished {
+  bool ok = false;
+  std::string error;
+  bool interrupted = false;
+  const HealthDiagnostic* health = nullptr;  // a run that went bad
+};
+
+// What a run tells whoever runs it, each on the run's thread. Defaults do
+// nothing.
+class Observer {
+ public:
+  virtual ~Observer() = default;
+  // Whether progress() is wanted (its energies cost a pass over the grains).
+  virtual bool wants_progress() const { return false; }
+  // Whether fields() is wanted at every flow frame.
+  virtual bool wants_fields() const { return false; }
+  virtual void started(const Started&) {}
+  virtual void progress(const Progress&) {}
+  // A flow frame's binned fields (field frame `frame` of the output file).
+  virtual void fields(std::uint64_t /*frame*/, double /*time*/, const measure::FieldSample&) {}
+  virtual void checkpointed(const Checkpointed&) {}
+  // Once, last; also before execute() throws.
+  virtual void finished(const Finished&) {}
+  // Non-zero (a signal number) when the run should checkpoint and stop at
+  // the next step boundary that allows it.
+  virtual int stop_signal() const { return 0; }
+};
+
+class Driver {
+ public:
+  // `scene_json`: the scene's text, written into the output file and hashed
+  // into checkpoints.
+  Driver(Scene scene, std::string scene_json, Options options, Observer& observer);
+  ~Driver();
+  Driver(const Driver&) = delete;
+  Driver& operator=(const Driver&) = delete;
+
+  // Runs to the end (0) or to a stop signal (kInterrupted). Errors are
+  // thrown (HealthError for a run gone bad, UsageError, std::exception)
+  // after observer.finished() has carried them.
+  int execute();
+
+  // The output's paths when execute() returned 0 (the average sidecar empty
+  // when there are no windows).
+  const std::string& xdmf_path() const;
+  const std::string& xdmf_average_path() const;
+
+ private:
+  class Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Logs each contact pair's time scale and the guard's limit (warns when the
+// step is above the integrator's stability limit) and the health check.
+void log_time_scales(const Simulation& sim);
+
+}  // namespace granflow::run

@@ -1,0 +1,297 @@
+#include "granflow/run/driver.hpp"
+
+#include <omp.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <csignal>
+#include <filesystem>
+#include <limits>
+#include <utility>
+
+#include "driver_impl.hpp"
+#include "granflow/h5_copy.hpp"
+
+namespace granflow::run {
+namespace {
+
+Observables observe(const Simulation& sim, const ChannelProtocol* channel) {
+  const Energies e = sim.energies();
+  const ContactStats c = sim.contact_stats();
+  Observables out = {
+      {"kinetic_energy", e.kinetic()},           {"translational_energy", e.translational},
+      {"rotational_energy", e.rotational},       {"elastic_energy", e.elastic},
+      {"potential_energy", e.potential},         {"contacts", static_cast<double>(c.contacts)},
+      {"max_overlap_ratio", c.max_overlap_ratio}};
+  if (channel) {
+    const double h = bed_height(sim);
+    out.emplace_back("discharged_grains", static_cast<double>(channel->discharged()));
+    out.emplace_back("discharged_mass", channel->discharged_mass());
+    out.emplace_back("bed_height", h);
+    // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the
+    // surface; NaN for a bed too shallow to have that slab 2 d_p thick.
+    out.emplace_back("bulk_solids_fraction", h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0)
+                                                      : std::numeric_limits<double>::quiet_NaN());
+  }
+  return out;
+}
+
+}  // namespace
+
+void log_time_scales(const Simulation& sim) {
+  const TimeStepReport& r = sim.time_step_report();
+  for (const PairTiming& p : r.pairs)
+    spdlog::info("contact {}-{}: m_eff {:.4g}, t_c {:.4g}, undamped {:.4g}", p.a, p.b, p.m_eff,
+                 p.t_c, p.t_limit);
+  spdlog::info("time step {:.4g} (guard limit {:.4g} = {:.3g} x {:.4g})", r.dt, r.dt_max(),
+               r.fraction, r.pairs.empty() ? 0.0 : r.pairs[r.shortest].t_limit);
+  if (!r.pairs.empty() && r.dt > r.stable_dt_max())
+    spdlog::warn(
+        "time step {:.4g} is {:.3g} x the integrator's stability limit {:.4g} (2/pi of the time "
+        "scale of {}-{} contacts), admitted by run.time_step_fraction {:.3g}: the run will go bad",
+        r.dt, r.dt / r.stable_dt_max(), r.stable_dt_max(), r.pairs[r.shortest].a,
+        r.pairs[r.shortest].b, r.fraction);
+  const HealthSpec& h = sim.scene().run.health;
+  if (h.check_interval > 0)
+    spdlog::info("health check every {} steps: finite state, overlap <= {:.3g} d, energy growth "
+                 "without input < {:.3g}x",
+                 h.check_interval, h.max_overlap, h.energy_growth);
+  else
+    spdlog::warn("run.health.check_interval 0: no health check");
+}
+
+Driver::Driver(Scene scene, std::string scene_json, Options options, Observer& observer)
+    : impl_(std::make_unique<Impl>(std::move(scene), std::move(scene_json), std::move(options), observer)) {}
+Driver::~Driver() = default;
+int Driver::execute() { return impl_->execute(); }
+const std::string& Driver::xdmf_path() const { return impl_->xdmf_path; }
+const std::string& Driver::xdmf_average_path() const { return impl_->xdmf_average_path; }
+
+int Driver::Impl::execute() {
+  try {
+    return execute_unguarded();
+  } catch (const HealthError& e) {
+    finish_report(false, e.what(), false, &e.diagnostic());
+    throw;
+  } catch (const std::exception& e) {
+    finish_report(false, e.what(), false);
+    throw;
+  }
+}
+
+double Driver::Impl::wall() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+}
+
+int Driver::Impl::execute_unguarded() {
+  if (options_.threads > 0) omp_set_num_threads(options_.threads);
+  sim_.emplace(std::move(*scene_));
+  scene_.reset();
+  spdlog::info(
+      "scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene().name,
+      sim_->grains().size(), scene().walls.size(), scene().channel ? ", channel" : "",
+      std::visit([](const auto& l) { return std::string(l.name); }, scene().contacts.default_law),
+      sim_->frictional() ? "on" : "off", omp_get_max_threads());
+  log_time_scales(*sim_);
+  if (options_.checkpoint_interval > 0.0)
+    checkpoint_every_ =
+        std::max<std::int64_t>(1, std::llround(options_.checkpoint_interval / sim_->dt()));
+  total_ = static_cast<std::int64_t>(std::llround(scene().run.duration / sim_->dt()));
+  every_ = std::max<std::int64_t>(1, std::llround(scene().run.output_interval / sim_->dt()));
+  energy_unit_ = settle_energy_unit(scene());
+
+  bool resumed = false;
+  if (checkpointing()) {
+    lock_checkpoint(options_.checkpoint);
+    if (options_.resume && std::filesystem::exists(options_.checkpoint)) {
+      resume();
+      resumed = true;
+    } else if (options_.resume) {
+      spdlog::info("no checkpoint at {}: starting afresh", options_.checkpoint);
+    } else if (std::filesystem::exists(options_.checkpoint)) {
+      spdlog::warn("{} exists; without --resume the run starts afresh and overwrites it",
+                   options_.checkpoint);
+    }
+  }
+  Started s;
+  s.grains = sim_->grains().size();
+  s.time_step = sim_->dt();
+  s.duration = scene().run.duration;
+  s.resumed = resumed;
+  s.resumed_step = resumed ? step_ : 0;
+  s.scene_name = scene().name;
+  observer_.started(s);
+
+  if (!resumed) {
+    if (scene().channel) {
+      channel_ = std::make_unique<ChannelProtocol>(*sim_);
+      phase_ = Phase::settling;
+      spdlog::info("settling: slot closed, until kinetic energy per grain < {:.3g} m g d",
+                   scene().channel->settle_kinetic_energy);
+    } else {
+      start_flow();
+    }
+  }
+  phase_wall_ = wall(), phase_step_ = step_, last_progress_ = wall();
+
+  for (;;) {
+    if (observer_.stop_signal() != 0 && ready_to_stop()) return interrupt();
+    if (phase_ == Phase::flow && flow_step() >= total_) break;
+    sim_->step();
+    ++step_;
+    boundary();
+  }
+  finish();
+  return 0;
+}
+
+void Driver::Impl::boundary() {
+  if (phase_ == Phase::settling) {
+    if (sim_->step_index() % channel_->settle_check_steps() == 0) settle_check();
+  } else {
+    if (measurements_ && flow_step() % ChannelMeasurements::kEscapeSteps == 0)
+      measurements_->track(*sim_);
+    if (flow_step() % every_ == 0 || flow_step() == total_) frame();
+  }
+  if (checkpoint_every_ > 0 && step_ % checkpoint_every_ == 0) write_checkpoint();
+  if (wall() - last_progress_ >= kProgressSeconds) progress();
+  if (step_ == options_.debug_stop_at_step) {
+    spdlog::info("--debug-stop-at-step {}: stopping (SIGSTOP)", step_);
+    std::raise(SIGSTOP);
+  }
+}
+
+void Driver::Impl::settle_check() {
+  SettleReport rep;
+  const bool was_covered = channel_->covered();
+  const bool settled = channel_->settle_check(rep);
+  if (rep.covered && !was_covered)
+    spdlog::info("settle t {:.4g}: the fill is below H - d; roof closed (height {} periodic)",
+                 sim_->time(), scene().channel->height);
+  progress(rep.kinetic_per_grain * static_cast<double>(rep.grains));
+  if (sim_->time() >= next_settle_log_) {
+    next_settle_log_ = sim_->time() + 5.0;
+    spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", sim_->time(),
+                 rep.kinetic_per_grain, wall());
+  }
+  if (!settled) return;
+  spdlog::info(
+      "settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
+      "< {:.3g}",
+      rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
+  const std::size_t removed = channel_->place_inserts();
+  if (!scene().channel->inserts.empty())
+    spdlog::info("placed {} inserts, removed {} grains; {} grains flow",
+                 scene().channel->inserts.size(), removed, sim_->grains().size());
+  channel_->open();
+  spdlog::info("slot open: height {} periodic, flow for {:.4g}", scene().channel->height,
+               scene().run.duration);
+  open_step_ = step_;
+  start_flow();
+}
+
+void Driver::Impl::start_flow() {
+  phase_ = Phase::flow;
+  phase_wall_ = wall(), phase_step_ = step_;
+  if (channel_) measurements_.emplace(scene(), options_.measure);  // the flow's box
+  // Unlocked, so that ParaView and h5py open the file while the run goes on.
+  out_ = std::make_unique<H5mdWriter>(options_.out_path, scene().box, json_, writer_options());
+  frame();
+  if (measurements_) measurements_->track(*sim_);  // primes the tracker at t = 0
+}
+
+void Driver::Impl::frame() {
+  Observables obs = observe(*sim_, channel_.get());
+  if (measurements_) measurements_->observe(*sim_, obs);
+  out_->write_frame(sim_->step_index(), sim_->time(), sim_->grains(), obs);
+  if (measurements_) measurements_->write(*sim_, *out_);
+  if (measurements_ && observer_.wants_fields() && measurements_->last_sample())
+    observer_.fields(static_cast<std::uint64_t>(out_->field_frames() - 1), sim_->time(),
+                     *measurements_->last_sample());
+  progress(obs[0].second, obs[6].second);
+  const double rate = particle_step_rate();
+  spdlog::info(
+      "t {:.4g} / {:.4g}  step {}  KE {:.4g}  max overlap {:.2e} d{}  {:.3g} particle-steps/s",
+      sim_->time(), scene().run.duration, sim_->step_index(), obs[0].second, obs[6].second,
+      channel_ ? fmt::format("  discharged {}", channel_->discharged()) : std::string(), rate);
+}
+
+double Driver::Impl::particle_step_rate() const {
+  const double dt = wall() - phase_wall_;
+  const auto steps = static_cast<double>(step_ - phase_step_);
+  return dt > 0.0 && steps > 0.0 ? static_cast<double>(sim_->grains().size()) * steps / dt : 0.0;
+}
+
+void Driver::Impl::progress(double kinetic, double overlap) {
+  last_progress_ = wall();
+  if (!observer_.wants_progress()) return;
+  if (kinetic < 0.0) kinetic = sim_->energies().kinetic();
+  if (overlap < 0.0) overlap = sim_->contact_stats().max_overlap_ratio;
+  const double n = static_cast<double>(sim_->grains().size());
+  Progress p;
+  p.flow = phase_ == Phase::flow;
+  p.step = step_;
+  p.time = sim_->time();
+  p.end_time = p.flow ? scene().run.duration : 0.0;
+  p.wall_seconds = wall();
+  const double rate = particle_step_rate();
+  // Steps left over the measured step rate; unknown while settling (its end
+  // is not known) and before any step of the flow.
+  p.eta_seconds = p.flow && rate > 0.0 ? static_cast<double>(total_ - flow_step()) * n / rate : -1.0;
+  p.particle_steps_per_second = rate;
+  p.grains = sim_->grains().size();
+  p.max_overlap_ratio = overlap;
+  p.kinetic_energy = kinetic;
+  p.kinetic_per_grain = n > 0.0 ? kinetic / n / energy_unit_ : 0.0;
+  p.discharged = channel_ && p.flow ? static_cast<std::uint64_t>(channel_->discharged()) : 0;
+  observer_.progress(p);
+}
+
+void Driver::Impl::finish() {
+  if (measurements_) measurements_->finish(*out_);
+  const PhaseTimes& t = sim_->phase_times();
+  spdlog::info(
+      "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
+      "integrate {:.2f}",
+      step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+  out_->close();
+  xdmf_path = out_->xdmf_path();
+  xdmf_average_path = out_->average_windows() > 0 ? out_->xdmf_average_path() : std::string();
+  // Closed, then written again object by object, so that the file is a
+  // function of its content: a resumed run (whose file was cut back and
+  // written on) ends with the same bytes as a run never stopped.
+  out_.reset();
+  rewrite_canonical(options_.out_path);
+  finish_report(true, "", false);
+}
+
+bool Driver::Impl::ready_to_stop() {
+  if (!checkpointing() || last_checkpoint_step_ == step_ || sim_->lists_fresh()) return true;
+  if (stop_requested_at_ < 0.0) {
+    stop_requested_at_ = wall();
+    spdlog::info("signal at step {}: stopping at the next neighbour-list rebuild", step_);
+  }
+  if (wall() - stop_requested_at_ < kStopWaitSeconds) return false;
+  spdlog::warn("no neighbour-list rebuild within {} s: stopping at step {} without one",
+               kStopWaitSeconds, step_);
+  return true;
+}
+
+int Driver::Impl::interrupt() {
+  const char* name = observer_.stop_signal() == SIGINT ? "SIGINT" : "SIGTERM";
+  spdlog::warn("{} at step {}: stopping", name, step_);
+  std::string what = std::string("interrupted by ") + name + " at step " + std::to_string(step_);
+  if (checkpointing()) {
+    if (last_checkpoint_step_ != step_) write_checkpoint();
+    what += "; checkpoint " + options_.checkpoint + " resumes it (--resume)";
+  } else {
+    what += "; no --checkpoint: not resumable";
+  }
+  out_.reset();  // closes (flushes) the file
+  spdlog::warn("{}", what);
+  finish_report(false, what, true);
+  return kInterrupted;
+}
+
+}  // namespace granflow::run

@@ -1,0 +1,192 @@
+// The run driver's checkpoints (driver.hpp, "Checkpoints"): writing them and
+// resuming from one.
+#include <fcntl.h>
+#include <omp.h>
+#include <spdlog/spdlog.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+
+#include "driver_impl.hpp"
+
+namespace granflow::run {
+namespace {
+
+std::string hex(std::uint64_t v) { return fmt::format("{:016x}", v); }
+
+}  // namespace
+
+// The exclusive lock on PATH.lock for the run's life (released by the kernel
+// however the process ends).
+void lock_checkpoint(const std::string& checkpoint) {
+  const std::string path = checkpoint + ".lock";
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0)
+    throw std::runtime_error("cannot open the checkpoint lock " + path + ": " +
+                             std::strerror(errno));
+  for (int waited = 0; ::flock(fd, LOCK_EX | LOCK_NB) != 0; ++waited) {
+    if (errno != EWOULDBLOCK && errno != EINTR)
+      throw std::runtime_error("cannot lock " + path + ": " + std::strerror(errno));
+    if (waited == 0) spdlog::warn("{} is locked by another engine; waiting up to 60 s", path);
+    if (waited >= 600)
+      throw std::runtime_error("another granflow-engine holds " + path +
+                               " (the same checkpoint); it did not end within 60 s");
+    ::usleep(100000);
+  }
+  // fd stays open: the lock lives as long as the process.
+}
+
+void Driver::Impl::write_checkpoint() {
+  const auto t = std::chrono::steady_clock::now();
+  CheckpointSections sections;
+  {
+    StateWriter w;
+    sim_->save_state(w);  // first: it rebuilds the neighbour lists (and may wrap grains)
+    sections["SIM "] = w.take();
+  }
+  {
+    StateWriter w;
+    w.u32(kRunStateVersion);
+    w.u64(fnv1a64(json_));
+    w.str(scene().name);
+    w.f64(options_.measure.bin_size);
+    w.f64(options_.measure.average_window);
+    w.boolean(options_.measure.exit_region.has_value());
+    if (const auto& r = options_.measure.exit_region)
+      w.f64(r->x0), w.f64(r->x1), w.f64(r->y0), w.f64(r->y1);
+    w.i64(checkpoint_every_);
+    w.i64(omp_get_max_threads());
+    sections["META"] = w.take();
+  }
+  {
+    StateWriter w;
+    w.u32(kRunStateVersion);
+    w.i64(step_);
+    w.u8(static_cast<std::uint8_t>(phase_));
+    w.i64(open_step_);
+    w.boolean(out_ != nullptr);
+    if (out_) out_->layout().save_state(w);
+    sections["RUN "] = w.take();
+  }
+  if (channel_) {
+    StateWriter w;
+    channel_->save_state(w);
+    sections["CHAN"] = w.take();
+  }
+  if (measurements_) {
+    StateWriter w;
+    measurements_->save_state(w);
+    sections["MEAS"] = w.take();
+  }
+  const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
+  last_checkpoint_step_ = step_;
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+  spdlog::info("checkpoint at step {} ({} t {:.4g}): {} bytes in {:.3f} s", step_,
+               phase_ == Phase::flow ? "flow" : "settling", sim_->time(), bytes, seconds);
+  observer_.checkpointed(Checkpointed{step_, phase_ == Phase::flow, sim_->time(), bytes});
+}
+
+void Driver::Impl::resume() {
+  const std::string& path = options_.checkpoint;
+  const CheckpointSections sections = read_checkpoint_file(path);
+  const std::string where = "checkpoint " + path;
+  {
+    StateReader r(section(sections, "META", path), where + ", META");
+    if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+      r.fail("run state version " + std::to_string(v) + ", this engine writes " +
+             std::to_string(kRunStateVersion));
+    const std::uint64_t hash = r.u64();
+    const std::string name = r.str();
+    if (hash != fnv1a64(json_))
+      throw UsageError(where + " is of another scene: its scene '" + name + "' has hash " +
+                       hex(hash) + ", this run's scene '" + scene().name + "' has hash " +
+                       hex(fnv1a64(json_)) + " (the hash of the scene JSON text)");
+    const double bin = r.f64(), window = r.f64();
+    std::optional<measure::Region> region;
+    if (r.boolean()) {
+      measure::Region g;
+      g.x0 = r.f64(), g.x1 = r.f64(), g.y0 = r.f64(), g.y1 = r.f64();
+      region = g;
+    }
+    const MeasureOptions& m = options_.measure;
+    if (bin != m.bin_size)
+      throw UsageError(where + " was written with --bin-size " + fmt::format("{}", bin) +
+                       ", this run has --bin-size " + fmt::format("{}", m.bin_size));
+    if (window != m.average_window)
+      throw UsageError(where + " was written with --average-window " + fmt::format("{}", window) +
+                       ", this run has --average-window " + fmt::format("{}", m.average_window));
+    const auto same_region = [](const std::optional<measure::Region>& a,
+                                const std::optional<measure::Region>& b) {
+      if (a.has_value() != b.has_value()) return false;
+      return !a || (a->x0 == b->x0 && a->x1 == b->x1 && a->y0 == b->y0 && a->y1 == b->y1);
+    };
+    if (!same_region(region, m.exit_region))
+      throw UsageError(where + " was written with another --exit-region than this run's");
+    const std::int64_t every = r.i64(), threads = r.i64();
+    if (every != checkpoint_every_)
+      spdlog::warn(
+          "{} was written every {} steps, this run checkpoints every {}: the resumed run will "
+          "not repeat an uninterrupted run of either schedule bit for bit",
+          where, every, checkpoint_every_);
+    if (threads != omp_get_max_threads())
+      spdlog::warn(
+          "{} was written with {} threads, this run has {}: the sums of forces go in another "
+          "order, so the resumed run matches an uninterrupted one only to round-off",
+          where, threads, omp_get_max_threads());
+    r.expect_end();
+  }
+  bool has_file = false;
+  H5mdLayout layout;
+  {
+    StateReader r(section(sections, "RUN ", path), where + ", RUN");
+    if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+      r.fail("run state version " + std::to_string(v));
+    step_ = r.i64();
+    const std::uint8_t phase = r.u8();
+    if (phase > 1) r.fail("phase " + std::to_string(phase));
+    phase_ = static_cast<Phase>(phase);
+    open_step_ = r.i64();
+    has_file = r.boolean();
+    if (has_file) layout = H5mdLayout::restore_state(r);
+    r.expect_end();
+    if (phase_ == Phase::flow && !has_file) r.fail("a flow without an output file");
+    if (scene().channel.has_value() == (sections.count("CHAN") == 0))
+      r.fail("a channel section that does not fit the scene");
+  }
+  {
+    StateReader r(section(sections, "SIM ", path), where + ", SIM");
+    sim_->restore_state(r);
+  }
+  if (scene().channel) {
+    channel_ = std::make_unique<ChannelProtocol>(*sim_);
+    StateReader r(section(sections, "CHAN", path), where + ", CHAN");
+    channel_->restore_state(r);
+    if ((channel_->phase() == ChannelPhase::flowing) != (phase_ == Phase::flow))
+      r.fail("the channel's phase differs from the run's");
+  }
+  if (phase_ == Phase::flow) {
+    if (channel_) {
+      measurements_.emplace(scene(), options_.measure);
+      StateReader r(section(sections, "MEAS", path), where + ", MEAS");
+      measurements_->restore_state(r);
+    }
+    if (!std::filesystem::exists(options_.out_path))
+      throw std::runtime_error("cannot resume: the output file " + options_.out_path +
+                               " of the checkpoint's run is missing");
+    out_ = H5mdWriter::reopen(options_.out_path, layout, writer_options());
+  }
+  last_checkpoint_step_ = step_;
+  spdlog::info(
+      "resuming from {} at step {} ({}, t {:.4g}){}", path, step_,
+      phase_ == Phase::flow ? "flow" : "settling", sim_->time(),
+      out_ ? fmt::format(": {} frames, {} field frames, {} windows kept in {}", out_->frames(),
+                         out_->field_frames(), out_->average_windows(), options_.out_path)
+           : std::string());
+}
+
+}  // namespace granflow::run

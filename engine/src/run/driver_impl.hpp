@@ -1,0 +1,136 @@
+// The run driver's state (granflow/run/driver.hpp), shared by driver.cpp
+// (the step loop, frames, progress) and driver_checkpoint.cpp (checkpoints
+// and resuming). Internal to the engine library.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "granflow/channel.hpp"
+#include "granflow/h5md_writer.hpp"
+#include "granflow/measure/channel_measurements.hpp"
+#include "granflow/run/driver.hpp"
+#include "granflow/simulation.hpp"
+#include "granflow/state_io.hpp"
+
+namespace granflow::run {
+
+// Of the META / RUN sections of a checkpoint.
+inline constexpr std::uint32_t kRunStateVersion = 1;
+
+// The exclusive lock on PATH.lock for the process's life.
+void lock_checkpoint(const std::string& checkpoint);
+
+class Driver::Impl {
+ public:
+  Impl(Scene scene, std::string json, Options options, Observer& observer)
+      : json_(std::move(json)),
+        options_(std::move(options)),
+        observer_(observer),
+        t0_(std::chrono::steady_clock::now()),
+        scene_(std::move(scene)) {}
+
+  int execute();  // Driver::execute()
+
+  std::string xdmf_path, xdmf_average_path;  // set by finish()
+
+ private:
+  enum class Phase : std::uint8_t { settling, flow };
+
+  double wall() const;
+  bool checkpointing() const { return !options_.checkpoint.empty(); }
+  const Scene& scene() const { return sim_->scene(); }
+  std::int64_t flow_step() const { return sim_->step_index(); }  // in the flow phase
+
+  int execute_unguarded();
+
+  // Everything due at the boundary after step step_, in a fixed order:
+  // the phase's work (settling check and the opening; the escape tracker,
+  // the frame), the checkpoint, a progress report if none for 2 s.
+  void boundary();
+
+  void settle_check();
+
+  // The flow's start (t = 0): the measurements, the file, frame 0.
+  void start_flow();
+
+  static H5mdOptions writer_options() { return {.xdmf = true, .lock_file = false}; }
+
+  // Everything one frame records: the grains and observables, then the
+  // fields and the escapes since the last frame; its snapshot and progress.
+  void frame();
+
+  // Grain-steps per wall second in this phase of this attempt; 0 before any.
+  double particle_step_rate() const;
+
+  // A progress report; the kinetic energy and the overlap are computed here
+  // unless the caller has them.
+  void progress(double kinetic = -1.0, double overlap = -1.0);
+
+  void finish();
+
+  void finish_report(bool ok, const std::string& error, bool interrupted,
+                     const HealthDiagnostic* health = nullptr) {
+    if (finished_) return;
+    finished_ = true;
+    observer_.finished(Finished{ok, error, interrupted, health});
+  }
+
+  // After SIGTERM / SIGINT, whether to stop at this step boundary. With
+  // checkpoints: where the last step rebuilt the neighbour lists (or a
+  // checkpoint was just written), since a checkpoint there needs no rebuild of
+  // its own and the run resumed from it repeats the uninterrupted one bit for
+  // bit; rebuilds come every few to a few hundred steps while grains move. A
+  // bed at rest may not rebuild for long: after kStopWaitSeconds the run
+  // stops at the next boundary all the same (its checkpoint's rebuild then
+  // makes the resumed run depart from the uninterrupted one in the last bits).
+  bool ready_to_stop();
+
+  // SIGTERM / SIGINT at a step boundary: checkpoint, close the file, report.
+  int interrupt();
+
+  // --------------------------------------------------------------- checkpoints
+
+  // META: u32 version, u64 scene hash, str scene name, f64 bin size, f64
+  // window, bool exit region given (+ 4 f64), i64 interval in steps, i64
+  // threads. RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
+  // output file exists, its layout (H5mdLayout) if it does.
+  void write_checkpoint();
+
+  static const std::string& section(const CheckpointSections& s, const std::string& tag,
+                                    const std::string& path) {
+    const auto it = s.find(tag);
+    if (it == s.end()) throw StateError("checkpoint " + path + ": no section '" + tag + "'");
+    return it->second;
+  }
+
+  void resume();
+
+  const std::string json_;
+  const Options options_;
+  Observer& observer_;
+  const std::chrono::steady_clock::time_point t0_;
+  std::optional<Scene> scene_;  // until execute() builds the simulation from it
+  std::optional<Simulation> sim_;
+  std::unique_ptr<ChannelProtocol> channel_;
+  std::optional<ChannelMeasurements> measurements_;
+  std::unique_ptr<H5mdWriter> out_;
+  Phase phase_ = Phase::flow;
+  std::int64_t step_ = 0;              // steps since the start of the run, both phases
+  std::int64_t open_step_ = 0;         // step_ when the slot opened (the flow's step 0)
+  std::int64_t total_ = 0;             // flow steps
+  std::int64_t every_ = 1;             // flow steps per frame
+  std::int64_t checkpoint_every_ = 0;  // 0: none scheduled
+  std::int64_t last_checkpoint_step_ = -1;
+  double energy_unit_ = 1.0;  // m g d of the largest species
+  double next_settle_log_ = 0.0;
+  double phase_wall_ = 0.0, last_progress_ = 0.0;
+  std::int64_t phase_step_ = 0;
+  bool finished_ = false;
+  double stop_requested_at_ = -1.0;  // wall time of the first stop signal seen
+};
+
+}  // namespace granflow::run
