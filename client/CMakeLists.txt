@@ -14,8 +14,8 @@ target_link_libraries(granflow_client_args PUBLIC granflow_proto protobuf::libpr
 add_library(granflow_client_streams STATIC watch.cpp fetch.cpp status.cpp study.cpp)
 target_include_directories(granflow_client_streams PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 # gRPC only for its StatusCode enum (status.hpp).
-target_link_libraries(granflow_client_streams PUBLIC granflow_proto gRPC::grpc++
-                                              PRIVATE OpenSSL::Crypto granflow_warnings)
+target_link_libraries(granflow_client_streams PUBLIC granflow_proto gRPC::grpc++ granflow_sha256
+                                              PRIVATE granflow_warnings)
 
 add_executable(granflow main.cpp)
 target_link_libraries(granflow PRIVATE granflow_client_args granflow_client_streams granflow_grpc

@@ -1,6 +1,5 @@
 #include "fetch.hpp"
 
-#include <openssl/evp.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -13,17 +12,6 @@ namespace granflow::client {
 
 namespace {
 
-std::string hex(const unsigned char* bytes, unsigned int n) {
-  static constexpr char kDigits[] = "0123456789abcdef";
-  std::string out;
-  out.reserve(2 * n);
-  for (unsigned int i = 0; i < n; ++i) {
-    out.push_back(kDigits[bytes[i] >> 4]);
-    out.push_back(kDigits[bytes[i] & 0xf]);
-  }
-  return out;
-}
-
 std::string lower(std::string text) {
   std::transform(text.begin(), text.end(), text.begin(),
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
@@ -31,36 +19,6 @@ std::string lower(std::string text) {
 }
 
 }  // namespace
-
-struct Sha256::Context {
-  EVP_MD_CTX* md = EVP_MD_CTX_new();
-  ~Context() { EVP_MD_CTX_free(md); }
-};
-
-Sha256::Sha256() : ctx_(std::make_unique<Context>()) {
-  if (!ctx_->md || EVP_DigestInit_ex(ctx_->md, EVP_sha256(), nullptr) != 1) {
-    throw FetchError("cannot start SHA-256 (OpenSSL EVP)");
-  }
-}
-
-Sha256::~Sha256() = default;
-
-void Sha256::update(std::string_view data) {
-  if (EVP_DigestUpdate(ctx_->md, data.data(), data.size()) != 1) throw FetchError("SHA-256 failed");
-}
-
-std::string Sha256::finish_hex() {
-  unsigned char digest[EVP_MAX_MD_SIZE];
-  unsigned int n = 0;
-  if (EVP_DigestFinal_ex(ctx_->md, digest, &n) != 1) throw FetchError("SHA-256 failed");
-  return hex(digest, n);
-}
-
-std::string sha256_hex(std::string_view data) {
-  Sha256 h;
-  h.update(data);
-  return h.finish_hex();
-}
 
 ResultFile::ResultFile(std::filesystem::path path) : path_(std::move(path)), partial_(path_) {
   partial_ += ".part";
@@ -114,7 +72,7 @@ void ResultFile::commit() {
     throw FetchError("got " + std::to_string(written_) + " bytes, the server announced " +
                      std::to_string(total_));
   }
-  digest_ = hasher_.finish_hex();
+  digest_ = hasher_.hex();
   if (expected_digest_.empty()) throw FetchError("the last chunk carries no SHA-256");
   if (digest_ != expected_digest_) {
     throw FetchError("SHA-256 mismatch: the file received has " + digest_ + ", the server sent " +

@@ -1,5 +1,5 @@
 // The receiving end of FetchResult: chunks written to FILE.part in order, their
-// SHA-256 computed on the way (OpenSSL EVP), and FILE only once the size and
+// SHA-256 computed on the way (granflow/util/sha256.hpp), and FILE only once the size and
 // the digest match what the server announced.
 #pragma once
 
@@ -11,6 +11,7 @@
 #include <string>
 #include <string_view>
 
+#include "granflow/util/sha256.hpp"
 #include "granflow/v1/service.pb.h"
 
 namespace granflow::client {
@@ -21,24 +22,6 @@ class FetchError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
-
-// SHA-256 through OpenSSL's EVP interface, fed piece by piece.
-class Sha256 {
- public:
-  Sha256();
-  ~Sha256();
-  Sha256(const Sha256&) = delete;
-  Sha256& operator=(const Sha256&) = delete;
-  void update(std::string_view data);
-  std::string finish_hex();  // 64 lowercase hex digits; call once
-
- private:
-  struct Context;
-  std::unique_ptr<Context> ctx_;
-};
-
-// The SHA-256 of `data` as 64 lowercase hex digits.
-std::string sha256_hex(std::string_view data);
 
 class ResultFile {
  public:

@@ -756,16 +756,13 @@ int study_status(const Invocation& inv) {
   return kExitOk;
 }
 
+// "" when the file cannot be read (it is then fetched again).
 std::string file_sha256(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return {};
-  Sha256 hash;
-  std::vector<char> buf(1 << 20);
-  while (in) {
-    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
-    hash.update(std::string_view(buf.data(), static_cast<std::size_t>(in.gcount())));
+  try {
+    return granflow::sha256_file(path);
+  } catch (const std::runtime_error&) {
+    return {};
   }
-  return in.bad() ? std::string() : hash.finish_hex();
 }
 
 // study.json, through a temporary file and a rename.

@@ -29,6 +29,12 @@ target_link_libraries(granflow_engine
   PUBLIC Eigen3::Eigen spdlog::spdlog OpenMP::OpenMP_CXX
   PRIVATE granflow_warnings HDF5::HDF5)
 
+# granflow_sha256: SHA-256 for the client and the server (OpenSSL), kept out of
+# the engine library.
+add_library(granflow_sha256 STATIC src/util/sha256.cpp)
+target_include_directories(granflow_sha256 PUBLIC include)
+target_link_libraries(granflow_sha256 PRIVATE OpenSSL::Crypto granflow_warnings)
+
 # granflow_scenefile: the one converter from the protobuf schema to the engine scene.
 add_subdirectory(scenefile)
 

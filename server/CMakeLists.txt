@@ -5,10 +5,10 @@
 add_library(granflow_server_lib STATIC
   auth.cpp config.cpp errors.cpp event_log.cpp executor.cpp job_manager.cpp job_runs.cpp
   job_watch.cpp journal.cpp local_executor.cpp report_reader.cpp resolve.cpp service.cpp
-  sha256.cpp slurm_executor.cpp text.cpp)
+  slurm_executor.cpp text.cpp)
 target_include_directories(granflow_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(granflow_server_lib
-  PUBLIC granflow_grpc granflow_scenefile spdlog::spdlog SQLite::SQLite3 OpenSSL::Crypto
+  PUBLIC granflow_grpc granflow_scenefile granflow_sha256 spdlog::spdlog SQLite::SQLite3
   PRIVATE granflow_warnings)
 
 add_executable(granflow-server main.cpp)

@@ -6,7 +6,7 @@
 #include <stdexcept>
 
 #include "resolve.hpp"
-#include "sha256.hpp"
+#include "granflow/util/sha256.hpp"
 #include "text.hpp"
 
 namespace granflow::server {

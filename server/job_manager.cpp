@@ -11,7 +11,7 @@
 #include "jobs_internal.hpp"
 #include "local_executor.hpp"
 #include "resolve.hpp"
-#include "sha256.hpp"
+#include "granflow/util/sha256.hpp"
 #include "text.hpp"
 
 namespace granflow::server {

@@ -10,7 +10,7 @@
 #include <fstream>
 
 #include "jobs_internal.hpp"
-#include "sha256.hpp"
+#include "granflow/util/sha256.hpp"
 
 namespace granflow::server {
 namespace fs = std::filesystem;

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "resolve.hpp"
-#include "sha256.hpp"
+#include "granflow/util/sha256.hpp"
 #include "text.hpp"
 
 namespace granflow::server {
