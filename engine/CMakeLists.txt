@@ -9,7 +9,12 @@ add_library(granflow_engine
   src/accuracy.cpp
   src/health.cpp
   src/random_fill.cpp
-  src/h5md_writer.cpp
+  src/h5md/writer.cpp
+  src/h5md/hdf5_helpers.cpp
+  src/h5md/fields.cpp
+  src/h5md/escapes.cpp
+  src/h5md/sidecar.cpp
+  src/h5md/resume.cpp
   src/channel.cpp
   src/static_bodies.cpp
   src/simulation_state.cpp
