@@ -38,7 +38,8 @@ void Simulation::advance(std::int64_t steps) {
     // its threads as each one's grains are complete, when it can (its time
     // then counts as the force phase's).
     const bool last = s + 1 == steps, check = health_.due(step_ + 1);
-    const ContactTerm::GrainWork second = last || check ? kick_work<1, false>() : kick_work<2, true>();
+    const ContactTerm::GrainWork second =
+        last || check ? kick_work<1, false>() : kick_work<2, true>();
     t0 = Clock::now();
     const bool kicked = add_forces(second);
     times_.force += seconds_since(t0);
@@ -110,34 +111,37 @@ void Simulation::compute_forces() {
 // of their own, and a thread busy with the plate's or an insert's contacts
 // (they lie in one thread's grains) leaves more pairs to the other. Each
 // grain's forces are summed in the same order on any number of threads: its
-// by-grain terms' in term and list order, then its pairs'. `after` goes to
+// by-grain terms' in term and list order, then its pairs'. `on_complete` goes to
 // that term only when it is the one term not by grain (no forces come after
 // it).
-bool Simulation::add_forces(const ContactTerm::GrainWork& after) {
+bool Simulation::add_forces(const ContactTerm::GrainWork& on_complete) {
   by_grain_.clear();
   int others = 0;
   for (auto& t : terms_) {
-    if (t->by_grain()) by_grain_.push_back(t.get());
-    else ++others;
+    if (t->by_grain())
+      by_grain_.push_back(t.get());
+    else
+      ++others;
   }
-  ContactTerm::GrainWork beside;
+  ContactTerm::GrainWork by_grain;
   if (!by_grain_.empty())
-    beside = [this](std::size_t begin, std::size_t end) {
+    by_grain = [this](std::size_t begin, std::size_t end) {
       for (ContactTerm* t : by_grain_) t->compute_grains(grains_, dt_, begin, end);
     };
-  bool hosted = by_grain_.empty(), finished = false;
+  bool by_grain_done = by_grain_.empty(), completed = false;
   for (auto& t : terms_) {
     if (t->by_grain()) continue;
-    if (hosted && others > 1) {
+    if (by_grain_done && others > 1) {
       t->compute(grains_, dt_);
       continue;
     }
-    const ContactTerm::Hosted h = t->compute_hosting(grains_, dt_, beside, others == 1 ? after : nullptr);
-    hosted = hosted || h.beside;
-    finished = h.after;
+    const ContactTerm::GrainWorkDone done =
+        t->compute_with_grain_work(grains_, dt_, by_grain, others == 1 ? on_complete : nullptr);
+    by_grain_done = by_grain_done || done.by_grain;
+    completed = done.on_complete;
   }
-  if (!hosted) beside(0, grains_.size());
-  return finished;
+  if (!by_grain_done) by_grain(0, grains_.size());
+  return completed;
 }
 
 // kKicks half kicks v += dt/2 (f/m + g), w likewise with the torque, each
@@ -195,8 +199,10 @@ Energies Simulation::energies() const {
   const Grains& g = grains_;
   Energies e;
   for (std::size_t i = 0; i < g.size(); ++i) {
-    e.translational += 0.5 * g.mass[i] * (g.vx[i] * g.vx[i] + g.vy[i] * g.vy[i] + g.vz[i] * g.vz[i]);
-    e.rotational += 0.5 / g.inv_inertia[i] * (g.wx[i] * g.wx[i] + g.wy[i] * g.wy[i] + g.wz[i] * g.wz[i]);
+    e.translational +=
+        0.5 * g.mass[i] * (g.vx[i] * g.vx[i] + g.vy[i] * g.vy[i] + g.vz[i] * g.vz[i]);
+    e.rotational +=
+        0.5 / g.inv_inertia[i] * (g.wx[i] * g.wx[i] + g.wy[i] * g.wy[i] + g.wz[i] * g.wz[i]);
     e.potential -= g.mass[i] * gravity_.dot(g.position(i));
   }
   e.elastic = contact_stats().elastic_energy;

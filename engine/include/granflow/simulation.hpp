@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "granflow/contact/terms.hpp"
+#include "granflow/contact/pair_term.hpp"
 #include "granflow/guard.hpp"
 #include "granflow/health.hpp"
 #include "granflow/neighbor.hpp"
@@ -116,12 +116,12 @@ class Simulation {
   void add_fixed_term(std::vector<Vec3> centres, double radius);
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()
-  // Every term's forces and torques onto the grains'; with `after`, the
+  // Every term's forces and torques onto the grains'; with `on_complete`, the
   // work to do on grains whose forces are complete (a kick), which a term
   // may do on its threads: returns whether it did (simulation.cpp).
-  bool add_forces(const ContactTerm::GrainWork& after = nullptr);
+  bool add_forces(const ContactTerm::GrainWork& on_complete = nullptr);
   // Velocity Verlet's half kicks and drift on the grains [begin, end)
-  // (simulation.cpp), as work for on_threads() or a term's `after`; and
+  // (simulation.cpp), as work for on_threads() or a term's `on_complete`; and
   // work on every grain, each thread the range [n t / T, n (t + 1) / T).
   template <int kKicks, bool kDrift>
   void kick_range(std::size_t begin, std::size_t end);

@@ -116,12 +116,14 @@ concept ContactLaw = requires(const L& spec, const typename L::Params& p, const 
   if (mag2 > cap * cap) {
     const double scale = cap / std::sqrt(mag2);
     fx *= scale, fy *= scale, fz *= scale;
-    if (k_t > 0.0) hx = -(fx + c_t * vx) / k_t, hy = -(fy + c_t * vy) / k_t, hz = -(fz + c_t * vz) / k_t;
+    if (k_t > 0.0)
+      hx = -(fx + c_t * vx) / k_t, hy = -(fy + c_t * vy) / k_t, hz = -(fz + c_t * vz) / k_t;
   }
 }
 
-[[gnu::always_inline]] inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t, double c_t,
-                                                    double cap, const Vec3& n, double dt) {
+[[gnu::always_inline]] inline Vec3 tangential_force(Vec3& xi, const Vec3& v_t, double k_t,
+                                                    double c_t, double cap, const Vec3& n,
+                                                    double dt) {
   Vec3 f_t;
   tangential_force(xi.x(), xi.y(), xi.z(), v_t.x(), v_t.y(), v_t.z(), k_t, c_t, cap, n.x(), n.y(),
                    n.z(), dt, f_t.x(), f_t.y(), f_t.z());

@@ -27,7 +27,7 @@ struct LinearSpringDashpot {
   double gamma_n = 50.0;
   double gamma_t = 0.0;
   double mu = 0.5;
-  std::optional<double> restitution;   // with contact_time, replaces k_n and gamma_n
+  std::optional<double> restitution;  // with contact_time, replaces k_n and gamma_n
   std::optional<double> contact_time;
   double tangential_stiffness_ratio = 2.0 / 7.0;  // k_t / k_n when e, t_c given
 
@@ -59,11 +59,12 @@ struct LinearSpringDashpot {
   }
 
   template <bool kFriction>
-  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
+  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s,
+                                                   Vec3& xi) {
     ContactForce out;
-    force_lane<kFriction>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(), s.v_rel.z(),
-                          s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(), out.f.y(), out.f.z(),
-                          out.f_t.x(), out.f_t.y(), out.f_t.z());
+    force_lane<kFriction>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
+                          s.v_rel.z(), s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(), out.f.y(),
+                          out.f.z(), out.f_t.x(), out.f_t.y(), out.f_t.z());
     return out;
   }
 
@@ -112,7 +113,7 @@ struct LinearSpringDashpot {
     const double beta = 0.5 * p.gamma_n;
     const double omega_sq = omega0 * omega0 - beta * beta;
     const double t_c = omega_sq > 0.0 ? std::numbers::pi / std::sqrt(omega_sq)
-                                       : std::numeric_limits<double>::infinity();
+                                      : std::numeric_limits<double>::infinity();
     double t_limit = stability_time_scale(omega0, beta / omega0);
     const double k_t = p.k_t + p.k_t_per_mass * m_eff;
     if (p.mu > 0.0 && k_t > 0.0) {

@@ -12,7 +12,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "granflow/contact/terms.hpp"
+#include "granflow/contact/term.hpp"
+#include "granflow/parallel.hpp"
 
 namespace granflow {
 
@@ -118,9 +119,11 @@ class StaticBodyTerm final : public ContactTerm {
   // [begin, end) are a contiguous range of it, whole grains each.
   bool by_grain() const override { return true; }
   void compute_grains(Grains& g, double dt, std::size_t begin, std::size_t end) override {
-    const auto first = std::lower_bound(grain_.begin(), grain_.end(), static_cast<std::int32_t>(begin));
+    const auto first =
+        std::lower_bound(grain_.begin(), grain_.end(), static_cast<std::int32_t>(begin));
     const auto last = std::lower_bound(first, grain_.end(), static_cast<std::int32_t>(end));
-    compute_range(g, dt, static_cast<std::size_t>(first - grain_.begin()), static_cast<std::size_t>(last - grain_.begin()));
+    compute_range(g, dt, static_cast<std::size_t>(first - grain_.begin()),
+                  static_cast<std::size_t>(last - grain_.begin()));
   }
 
   void compute_range(Grains& g, double dt, std::size_t begin, std::size_t end) {
