@@ -17,6 +17,6 @@ target_include_directories(granflow_client_streams PUBLIC ${CMAKE_CURRENT_SOURCE
 target_link_libraries(granflow_client_streams PUBLIC granflow_proto gRPC::grpc++ granflow_sha256
                                               PRIVATE granflow_warnings)
 
-add_executable(granflow main.cpp)
+add_executable(granflow main.cpp connection.cpp watch_command.cpp study_commands.cpp)
 target_link_libraries(granflow PRIVATE granflow_client_args granflow_client_streams granflow_grpc
                                        granflow_warnings)

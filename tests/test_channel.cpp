@@ -186,7 +186,7 @@ TEST(Insert, CoatingIsAHexagonalLatticeWithoutSeams) {
   const std::vector<Vec3> c = coat_cylinder(ins, depth, d);
   const double rc = 0.5 * ins.diameter - 0.5 * d;
   for (const Vec3& p : c) {
-    EXPECT_NEAR(std::hypot(p.x() - ins.x, p.y() - ins.L), rc, 1e-12);
+    EXPECT_NEAR(std::hypot(p.x() - ins.x, p.y() - ins.height), rc, 1e-12);
     EXPECT_GE(p.z(), 0.0);
     EXPECT_LT(p.z(), depth);
   }
@@ -227,7 +227,7 @@ TEST(Insert, StaysPutAndKeepsTheFlowOut) {
   const Insert ins = s.channel->inserts[0];
   // Removal: no grain centre within D/2 + 0.5 of the axis.
   for (std::size_t i = 0; i < sim.grains().size(); ++i)
-    ASSERT_GE(std::hypot(sim.grains().x[i] - ins.x, sim.grains().y[i] - ins.L), 0.5 * ins.diameter + 0.5);
+    ASSERT_GE(std::hypot(sim.grains().x[i] - ins.x, sim.grains().y[i] - ins.height), 0.5 * ins.diameter + 0.5);
   const std::vector<Vec3> coating = coat_cylinder(ins, s.channel->depth, 1.0);
   protocol.open();
   sim.advance(50000);
@@ -241,7 +241,7 @@ TEST(Insert, StaysPutAndKeepsTheFlowOut) {
   const Grains& g = sim.grains();
   const double rc = 0.5 * ins.diameter - 0.5;
   for (std::size_t i = 0; i < g.size(); ++i)
-    ASSERT_GT(std::hypot(g.x[i] - ins.x, g.y[i] - ins.L), rc + 0.3) << "grain " << g.id[i];
+    ASSERT_GT(std::hypot(g.x[i] - ins.x, g.y[i] - ins.height), rc + 0.3) << "grain " << g.id[i];
   bool found = false;
   for (const auto& t : sim.terms())
     if (std::string(t->name()) == "grain-insert") found = true;

@@ -151,7 +151,7 @@ TEST(ChannelValidation, InsertNotFinite) {
   channel(s).inserts[1].x = kNaN;
   EXPECT_TRUE(refuses(s, "channel.inserts[1].x", {"finite"}));
   s = paper_scene();
-  channel(s).inserts[0].L = kInf;
+  channel(s).inserts[0].height = kInf;
   EXPECT_TRUE(refuses(s, "channel.inserts[0].height", {"finite"}));
   s = paper_scene();
   channel(s).inserts[0].diameter = kNaN;
@@ -196,7 +196,7 @@ TEST(ChannelValidation, InsertThroughTheBottomPlate) {
   // Reaching the slot's edge [20, 30] but not into it: the plate, not the slot.
   channel(s).inserts = {{12.5, 7.5, 15.0}};
   EXPECT_TRUE(refuses(s, "channel.inserts[0].height", {"(L - D/2 = 0)"}, {"slot"}));
-  channel(s).inserts[0].L = 7.6;
+  channel(s).inserts[0].height = 7.6;
   EXPECT_NO_THROW(validate(s));
 }
 
@@ -215,13 +215,13 @@ TEST(ChannelValidation, InsertBlocksTheExitSlot) {
 
 TEST(ChannelValidation, InsertAboveTheChannelHeight) {
   Scene s = paper_scene();
-  channel(s).inserts[1].L = 70;
+  channel(s).inserts[1].height = 70;
   EXPECT_TRUE(refuses(s, "channel.inserts[1].height",
                       {"channel.inserts[1].height: 70 puts the top of insert 1 (L + D/2 = 77.5) "
                        "above the channel height H = 60"}));
-  channel(s).inserts[1].L = 52.5;  // touching the top
+  channel(s).inserts[1].height = 52.5;  // touching the top
   EXPECT_TRUE(refuses(s, "channel.inserts[1].height", {"(L + D/2 = 60)", "H = 60"}));
-  channel(s).inserts[1].L = 52.4;
+  channel(s).inserts[1].height = 52.4;
   EXPECT_NO_THROW(validate(s));
 }
 

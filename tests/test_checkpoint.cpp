@@ -113,7 +113,7 @@ Scene small_channel() {
   c.settle_kinetic_energy = 1e6;
   c.settle_check_interval = 0.5;
   Insert ins;
-  ins.x = 5, ins.L = 6, ins.diameter = 3;
+  ins.x = 5, ins.height = 6, ins.diameter = 3;
   c.inserts = {ins};
   s.channel = c;
   s.run.time_step = 1e-3;

@@ -107,7 +107,7 @@ TEST(Presets, InsertPositions) {
     const Scene one = scene_from_proto(preset_scene("one-insert" + suffix));
     ASSERT_EQ(one.channel->inserts.size(), 1u);
     EXPECT_EQ(one.channel->inserts[0].x, 25);
-    EXPECT_EQ(one.channel->inserts[0].L, L);
+    EXPECT_EQ(one.channel->inserts[0].height, L);
     EXPECT_EQ(one.channel->inserts[0].diameter, 15);
 
     const Scene two = scene_from_proto(preset_scene("two-inserts" + suffix));
@@ -116,7 +116,7 @@ TEST(Presets, InsertPositions) {
     EXPECT_EQ(two.channel->inserts[1].x, 37.5);
     EXPECT_EQ(two.channel->inserts[1].x - two.channel->inserts[0].x, 25);
     for (const Insert& insert : two.channel->inserts) {
-      EXPECT_EQ(insert.L, L);
+      EXPECT_EQ(insert.height, L);
       EXPECT_EQ(insert.diameter, 15);
     }
   }
@@ -193,7 +193,7 @@ TEST(Presets, JsonRoundTrip) {
     ASSERT_EQ(b.channel->inserts.size(), a.channel->inserts.size());
     for (std::size_t i = 0; i < a.channel->inserts.size(); ++i) {
       EXPECT_EQ(b.channel->inserts[i].x, a.channel->inserts[i].x);
-      EXPECT_EQ(b.channel->inserts[i].L, a.channel->inserts[i].L);
+      EXPECT_EQ(b.channel->inserts[i].height, a.channel->inserts[i].height);
       EXPECT_EQ(b.channel->inserts[i].diameter, a.channel->inserts[i].diameter);
     }
   }

@@ -403,10 +403,10 @@ TEST(SceneFile, ChannelSceneRoundTripsAndConverts) {
   EXPECT_EQ(c.slot_width, 6);
   ASSERT_EQ(c.inserts.size(), 2u);
   EXPECT_EQ(c.inserts[0].x, 10);
-  EXPECT_EQ(c.inserts[0].L, 20);
+  EXPECT_EQ(c.inserts[0].height, 20);
   EXPECT_EQ(c.inserts[0].diameter, 12);
   EXPECT_EQ(c.inserts[1].x, 30);
-  EXPECT_EQ(c.inserts[1].L, 35);
+  EXPECT_EQ(c.inserts[1].height, 35);
   EXPECT_EQ(c.inserts[1].diameter, 8);
   EXPECT_EQ(c.coating_diameter, 0.8);
   EXPECT_EQ(c.removal_margin, 0.25);
@@ -450,10 +450,10 @@ TEST(SceneFile, ChannelAbsentFieldsTakeEngineDefaults) {
   ASSERT_EQ(c.inserts.size(), 2u);
   const Insert insert;
   EXPECT_EQ(c.inserts[0].x, insert.x);
-  EXPECT_EQ(c.inserts[0].L, insert.L);
+  EXPECT_EQ(c.inserts[0].height, insert.height);
   EXPECT_EQ(c.inserts[0].diameter, insert.diameter);
   EXPECT_EQ(c.inserts[1].x, 40);
-  EXPECT_EQ(c.inserts[1].L, 45);
+  EXPECT_EQ(c.inserts[1].height, 45);
   EXPECT_EQ(c.inserts[1].diameter, insert.diameter);
   // camelCase as well.
   EXPECT_EQ(scene_from_json(R"({"species": [{"name": "a"}],

@@ -747,7 +747,7 @@ TEST(Stability, InsertInAJammedBed) {
   const double rc = 0.5 * D - 0.5;
   w.inside = [&](const Grains& g, std::size_t i) {
     return g.x[i] > 0.0 && g.x[i] < 8.0 && g.y[i] > 0.0 &&
-           std::hypot(g.x[i] - ins.x, g.y[i] - ins.L) > rc;
+           std::hypot(g.x[i] - ins.x, g.y[i] - ins.height) > rc;
   };
   watch(sim, static_cast<long>(14.0 / sim.dt()), w);
   // Jammed: at rest (mean kinetic energy per grain below 1e-3 m g d of a
@@ -758,9 +758,9 @@ TEST(Stability, InsertInAJammedBed) {
   const Grains& g = sim.grains();
   for (std::size_t i = 0; i < g.size(); ++i) {
     const double dx = std::abs(g.x[i] - ins.x);
-    if (std::abs(g.y[i] - ins.L) < 1.0 && dx > 0.5 * D) ++beside;
-    if (g.y[i] > ins.L + 0.5 * D && dx < 1.0) ++on_top;
-    if (g.y[i] < ins.L - 0.5 * D && dx < 1.0) ++under;
+    if (std::abs(g.y[i] - ins.height) < 1.0 && dx > 0.5 * D) ++beside;
+    if (g.y[i] > ins.height + 0.5 * D && dx < 1.0) ++on_top;
+    if (g.y[i] < ins.height - 0.5 * D && dx < 1.0) ++under;
   }
   EXPECT_GT(beside, 20);
   EXPECT_GT(on_top, 10);

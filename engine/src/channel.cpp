@@ -66,7 +66,7 @@ std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
     const double phi = 2.0 * std::numbers::pi * j / rows;
     const double z0 = (j % 2) ? 0.5 * a : 0.0;
     for (int k = 0; k < nz; ++k)
-      out.emplace_back(insert.x + rc * std::cos(phi), insert.L + rc * std::sin(phi), z0 + k * a);
+      out.emplace_back(insert.x + rc * std::cos(phi), insert.height + rc * std::sin(phi), z0 + k * a);
   }
   return out;
 }
@@ -184,7 +184,7 @@ std::size_t ChannelProtocol::place_inserts() {
   for (std::size_t i = 0; i < g.size(); ++i)
     for (const Insert& ins : spec_.inserts) {
       const double reach = 0.5 * ins.diameter + spec_.removal_margin;
-      const double dx = g.x[i] - ins.x, dy = g.y[i] - ins.L;
+      const double dx = g.x[i] - ins.x, dy = g.y[i] - ins.height;
       if (dx * dx + dy * dy < reach * reach) {
         drop[i] = 1;
         ++removed;

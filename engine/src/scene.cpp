@@ -406,7 +406,7 @@ void validate_inserts(const ChannelSpec& c) {
     const std::string path = at("channel.inserts", i);
     const std::string name = "insert " + std::to_string(i);
     finite(in.x, path + ".x");
-    finite(in.L, path + ".height");
+    finite(in.height, path + ".height");
     finite(in.diameter, path + ".diameter");
     check(in.diameter > c.coating_diameter, path + ".diameter",
           num(in.diameter) + " must exceed channel.coating_diameter = " + num(c.coating_diameter) +
@@ -420,26 +420,26 @@ void validate_inserts(const ChannelSpec& c) {
           num(in.x) + " puts the right side of " + name + " (x + D/2 = " + num(in.x + r) +
               ") into the wall at x = 2W = " + num(c.width) + "; x + D/2 must be < " +
               num(c.width));
-    if (in.L - r <= 0.0) {
+    if (in.height - r <= 0.0) {
       const bool blocks_slot = in.x - r < slot_hi && in.x + r > slot_lo;
       throw SceneError(path + ".height",
-                       num(in.L) + " puts the bottom of " + name + " (L - D/2 = " + num(in.L - r) +
+                       num(in.height) + " puts the bottom of " + name + " (L - D/2 = " + num(in.height - r) +
                            ") through the bottom plate at y = 0" +
                            (blocks_slot ? ", where it blocks the exit slot x in [" + num(slot_lo) +
                                               ", " + num(slot_hi) + "]"
                                         : std::string()) +
                            "; L - D/2 must be > 0");
     }
-    check(in.L + r < c.height, path + ".height",
-          num(in.L) + " puts the top of " + name + " (L + D/2 = " + num(in.L + r) +
+    check(in.height + r < c.height, path + ".height",
+          num(in.height) + " puts the top of " + name + " (L + D/2 = " + num(in.height + r) +
               ") above the channel height H = " + num(c.height));
     for (std::size_t j = 0; j < i; ++j) {
       const Insert& other = c.inserts[j];
-      const double distance = std::hypot(in.x - other.x, in.L - other.L);
+      const double distance = std::hypot(in.x - other.x, in.height - other.height);
       const double contact = other.diameter / 2.0 + r;
       check(distance >= contact, path,
-            name + " at (x, L) = (" + num(in.x) + ", " + num(in.L) + ") overlaps insert " +
-                std::to_string(j) + " at (" + num(other.x) + ", " + num(other.L) +
+            name + " at (x, L) = (" + num(in.x) + ", " + num(in.height) + ") overlaps insert " +
+                std::to_string(j) + " at (" + num(other.x) + ", " + num(other.height) +
                 "): centre distance " + approx(distance) + " < D_" + std::to_string(j) + "/2 + D_" +
                 std::to_string(i) + "/2 = " + num(contact));
     }

@@ -114,7 +114,7 @@ struct RunSpec {
 // depth; its surface is coated with fixed spheres (see ChannelSpec).
 struct Insert {
   double x = 25.0;         // axis position across the channel [d_p]
-  double L = 15.0;         // axis height above the bottom plate [d_p]
+  double height = 15.0;    // L: the axis height above the bottom plate [d_p]
   double diameter = 15.0;  // D, outer diameter of the coated insert [d_p]
 };
 

@@ -112,7 +112,7 @@ ChannelSpec to_channel(const v1::ChannelScene& c) {
   for (const v1::Insert& i : c.inserts()) {
     Insert insert;
     if (i.has_x()) insert.x = i.x();
-    if (i.has_height()) insert.L = i.height();
+    if (i.has_height()) insert.height = i.height();
     if (i.has_diameter()) insert.diameter = i.diameter();
     out.inserts.push_back(insert);
   }
