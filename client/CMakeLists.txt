@@ -6,7 +6,7 @@
 # granflow_client_streams: what watch and fetch make of their streams: event
 #   lines, progress, snapshots reassembled and written, the verified download,
 #   exit codes (tests/test_client_streams.cpp).
-add_library(granflow_client_args STATIC args.cpp)
+add_library(granflow_client_args STATIC args.cpp help.cpp values.cpp)
 target_include_directories(granflow_client_args PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(granflow_client_args PUBLIC granflow_proto protobuf::libprotobuf
                                            PRIVATE granflow_warnings)
