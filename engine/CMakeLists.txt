@@ -22,6 +22,7 @@ add_library(granflow_engine
   src/measure/stair_model.cpp
   src/measure/exponential_fit.cpp
   src/measure/fields.cpp
+  src/measure/field_average.cpp
   src/measure/free_surface.cpp
   src/measure/channel_measurements.cpp
   src/run/driver.cpp
