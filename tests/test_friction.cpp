@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "scene_builders.hpp"
 
@@ -141,6 +142,68 @@ TEST(ObliqueImpact, SlidingTakesMuTimesTheNormalImpulse) {
   EXPECT_NEAR(b.vx / (vt - 2.0 * mu * vn), 1.0, 1e-3);
   EXPECT_NEAR(b.wz / (-5.0 * mu * vn / r), 1.0, 1e-3);
   EXPECT_NEAR(std::atan2(b.vx, b.vy), std::atan((vt - 2.0 * mu * vn) / vn), 1e-3);
+}
+
+// A spinning sphere hitting the wall obliquely, damped (e_n < 1), sliding
+// throughout, against rigid-body impact theory with Coulomb friction: the
+// normal impulse J_n = m (1 + e) v_n and the tangential one mu J_n against
+// the slip, so v_x' = v_x - mu (1 + e) v_n and w_z' = w_z - 5/2 mu (1 + e)
+// v_n / r (I = 2/5 m r^2; the contact point's velocity v_c = v_x + r w_z
+// falls by 7/2 mu (1 + e) v_n and must stay > 0 for sliding throughout).
+// With limit_force the law's friction is mu times a normal force that never
+// pulls, so the theory holds up to the tangential spring's loading at the
+// start of the contact. Without it (LAMMPS's convention) the force turns
+// tensile at the end of the contact and the cap mu |f_n| keeps braking the
+// slip there: the tangential impulse exceeds mu J_n by 2 mu times the
+// tensile impulse. Both are reported; the theory is asserted with the clamp.
+struct SpinningRebound {
+  double vx, vy, wz, normal_impulse, tangential_impulse;
+};
+
+SpinningRebound spinning_impact(bool limit_force, double vx, double vn, double wz, double mu,
+                                double zeta) {
+  Scene s = testing::empty_scene();
+  s.walls = {{"wall", Vec3(0, 0, 0), Vec3(0, 1, 0)}};
+  const double m = sphere_mass(1.0), k = 2e5;
+  LinearSpringDashpot l;
+  l.k_n = k, l.gamma_n = 2.0 * zeta * std::sqrt(k / m), l.gamma_t = 0, l.mu = mu;
+  l.limit_force = limit_force;
+  s.contacts.default_law = l;
+  s.run.time_step = 2e-6;
+  s.grains = {grain(Vec3(0, 0.5001, 0), Vec3(vx, -vn, 0), 1.0, 1.0, Vec3(0, 0, wz))};
+  Simulation sim(s);
+  while (sim.grains().y[0] < 0.5001 || sim.grains().vy[0] < 0) sim.step();
+  const Grains& g = sim.grains();
+  return {g.vx[0], g.vy[0], g.wz[0], m * (g.vy[0] + vn), m * (vx - g.vx[0])};
+}
+
+TEST(ObliqueImpact, SpinningSphereSlidesAsRigidBodyTheorySays) {
+  // Fast spin (v_c = 21 v_n): the spring's loading at the start, where the
+  // force is below the cap, costs about mu f_n(0)^2 / (2 k_t v_c) of the
+  // tangential impulse, f_n(0) = m gamma_n v_n the damping's jump: 0.6% here.
+  const double vx = 1.0, vn = 1.0, wz = 40.0, r = 0.5, mu = 0.3, zeta = 0.3;
+  double excess_on = 0.0;
+  for (const bool limit_force : {true, false}) {
+    const SpinningRebound b = spinning_impact(limit_force, vx, vn, wz, mu, zeta);
+    const double e = b.vy / vn;  // the normal restitution this law gives
+    const double slip = mu * (1.0 + e) * vn;
+    ASSERT_GT(vx + r * wz - 3.5 * slip, 0.0) << "not sliding throughout";
+    const double excess = b.tangential_impulse / (mu * b.normal_impulse) - 1.0;
+    std::printf("limit_force %-5s: e_n %.5f, J_t / (mu J_n) - 1 = %+.2e, v_x' %.5f (theory %.5f), "
+                "w_z' %.5f (theory %.5f)\n",
+                limit_force ? "on" : "off", e, excess, b.vx, vx - slip, b.wz,
+                wz - 2.5 * slip / r);
+    if (limit_force) {
+      excess_on = excess;
+      EXPECT_LT(std::abs(excess), 1e-2);
+      EXPECT_NEAR(b.vx / (vx - slip), 1.0, 1e-2);
+      EXPECT_NEAR(b.wz / (wz - 2.5 * slip / r), 1.0, 1e-3);
+    } else {
+      // The tensile end brakes the slip beyond Coulomb's mu J_n: by 2 mu
+      // times the tensile impulse, about 10% of mu J_n at zeta = 0.3.
+      EXPECT_GT(excess - excess_on, 5e-2);
+    }
+  }
 }
 
 // The tangential history survives neighbour-list rebuilds (and the grain

@@ -6,6 +6,14 @@
 // delta(t) = (v0 / omega) e^{-beta t} sin(omega t): the contact lasts
 // t_c = pi / omega and the grains part with e = exp(-beta t_c).
 //
+// With limit_force (LIGGGHTS limitForce) the normal force is clamped at zero:
+// the contact pushes until omega0^2 delta + 2 beta delta' = 0, at
+// t_c = (pi - 2 atan(beta / omega)) / omega (underdamped; 2 atanh(kappa /
+// beta) / kappa past critical damping, kappa^2 = beta^2 - omega0^2), and the
+// grains then fly apart force-free with e = exp(-beta t_c) (Schwager and
+// Poeschel, Granular Matter 9, 465, 2007; derived in
+// contact/linear_spring_dashpot.hpp).
+//
 // Hertz (elastic): delta_max = (15 m_eff v0^2 / (16 E* sqrt(R*)))^{2/5},
 // f_max = 4/3 E* sqrt(R*) delta_max^{3/2}, t_c = 2.9432 delta_max / v0
 // (Johnson, Contact Mechanics, 1985, sec. 11.4).
@@ -173,6 +181,140 @@ TEST(LinearImpact, RestitutionAndContactTimeParameterisation) {
       [](const Simulation& m) { return std::abs(m.grains().fx[at(m, 0)]); });
   EXPECT_NEAR(rec.duration / t_c, 1.0, 1e-3);
   EXPECT_NEAR(rec.restitution / e, 1.0, 1e-3);
+}
+
+// ---- limit_force: the clamped normal force ----
+
+// Schwager and Poeschel's closed form, written out here from its derivation
+// (not through the law's own helpers, which it checks).
+Expected limited_closed_form(double k, double m_eff, double zeta) {
+  const double omega0 = std::sqrt(k / m_eff), beta = zeta * omega0;
+  // tan(omega t_c) = -2 beta omega / (omega^2 - beta^2), its first root
+  // omega t_c = pi - 2 atan(beta / omega) = 2 atan(omega / beta) (the form
+  // without cancellation near critical damping); tanh(kappa t_c) = 2 beta
+  // kappa / (beta^2 + kappa^2) past it, kappa t_c = 2 atanh(kappa / beta).
+  double t_c = 2.0 / beta;  // critical: both limits
+  if (zeta < 1.0) {
+    const double omega = omega0 * std::sqrt(1.0 - zeta * zeta);
+    t_c = 2.0 * std::atan2(omega, beta) / omega;
+  } else if (zeta > 1.0) {
+    const double kappa = omega0 * std::sqrt(zeta * zeta - 1.0);
+    t_c = 2.0 * std::atanh(kappa / beta) / kappa;
+  }
+  return {t_c, std::exp(-beta * t_c)};
+}
+
+struct Pushing {
+  double duration = 0.0;     // while the normal force is > 0
+  double restitution = 0.0;  // once the grain has left the wall
+  double min_force = 0.0;    // the least normal force seen (never < 0 with limit_force)
+};
+
+// A sphere dropped on the floor at v0 with the linear law; the force's
+// duration from its first to its last step above zero.
+Pushing wall_push(LinearSpringDashpot law, double dt, double v0) {
+  Scene s = testing::empty_scene();
+  s.walls = {{"floor", Vec3(0, -5, 0), Vec3(0, 1, 0)}};
+  law.mu = 0.0;
+  s.contacts.default_law = law;
+  s.run.time_step = dt;
+  s.grains = {grain(Vec3(0, -4.4995, 0), Vec3(0, -v0, 0))};
+  Simulation sim(s);
+  Pushing p;
+  double first = -1.0, last = -1.0;
+  for (int i = 0; i < 10'000'000; ++i) {
+    sim.step();
+    const double f = sim.grains().fy[0], overlap = 0.5 - (sim.grains().y[0] + 5.0);
+    if (overlap > 0.0) p.min_force = std::min(p.min_force, f);
+    if (f > 0.0) {
+      if (first < 0.0) first = sim.time();
+      last = sim.time();
+    }
+    if (first >= 0.0 && overlap <= 0.0) break;
+  }
+  p.duration = last - first + dt;  // the steps with a force, each dt long
+  p.restitution = sim.grains().vy[0] / v0;
+  return p;
+}
+
+struct LimitedCase {
+  double zeta;
+};
+class LimitForceImpact : public ::testing::TestWithParam<LimitedCase> {};
+
+// k_n and gamma_n given: the clamped contact against the closed form, for
+// damping from none to past critical (zeta 1.5: without the clamp such
+// grains never part). The force no longer jumps when the contact ends (it
+// falls to zero continuously); it still jumps by m gamma v0 when it starts,
+// which costs up to gamma dt of e; the duration is counted in whole steps
+// (a step at either end).
+TEST_P(LimitForceImpact, GrainWallMatchesSchwagerPoeschel) {
+  const double k = 2e5, v0 = 1.0, m = sphere_mass(1.0), zeta = GetParam().zeta;
+  LinearSpringDashpot law;
+  law.k_n = k;
+  law.gamma_n = 2.0 * zeta * std::sqrt(k / m);
+  law.limit_force = true;
+  const Expected x = limited_closed_form(k, m, zeta);
+  for (double dt : {x.t_c / 1000.0, x.t_c / 2000.0}) {
+    const Pushing p = wall_push(law, dt, v0);
+    EXPECT_NEAR(p.duration / x.t_c, 1.0, 2.5 * dt / x.t_c) << "dt = " << dt;
+    EXPECT_NEAR(p.restitution / x.e, 1.0, law.gamma_n * dt + 1e-4) << "dt = " << dt;
+    EXPECT_GE(p.min_force, 0.0) << "dt = " << dt;
+  }
+  // And the same law without the clamp pulls at the end (a damped contact),
+  // and parts with LAMMPS's e = exp(-beta pi / omega) where it parts at all.
+  if (zeta > 0.0 && zeta < 1.0) {
+    law.limit_force = false;
+    const Pushing p = wall_push(law, x.t_c / 1000.0, v0);
+    EXPECT_LT(p.min_force, 0.0);
+    EXPECT_NEAR(p.restitution / linear_closed_form(k, m, zeta).e, 1.0,
+                law.gamma_n * x.t_c / 1000.0 * (1.0 + 1.0 / x.e) + 1e-4);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Damping, LimitForceImpact,
+                         ::testing::Values(LimitedCase{0.0}, LimitedCase{0.0286},
+                                           LimitedCase{0.3}, LimitedCase{0.7},
+                                           LimitedCase{1.0}, LimitedCase{1.5}));
+
+// restitution and contact_time given with limit_force: the stiffness and
+// damping from the inverted closed form, so that every pair (here grains of
+// two sizes and densities against the wall) has that e and pushes for t_c,
+// from nearly elastic through b = -ln(e) = 2 (critical damping) to e = 0.05.
+TEST(LimitForceImpact, RestitutionAndContactTimeParameterisation) {
+  const double t_c = 5e-3, v0 = 0.8;
+  for (double e : {0.95, 0.7, 0.3, std::exp(-2.0), 0.05}) {
+    LinearSpringDashpot law;
+    law.restitution = e;
+    law.contact_time = t_c;
+    law.limit_force = true;
+    const LinearSpringDashpot::Params p = LinearSpringDashpot::params(law);
+    for (const double m : {sphere_mass(1.0), 8.0 * sphere_mass(1.0)}) {
+      // The derived oscillator has the closed form's t_c and e ...
+      const double omega0 = std::sqrt(p.k_n_per_mass), zeta = 0.5 * p.gamma_n / omega0;
+      const Expected x = limited_closed_form(p.k_n_per_mass * m, m, zeta);
+      EXPECT_NEAR(x.t_c / t_c, 1.0, 1e-12) << "e = " << e;
+      EXPECT_NEAR(x.e / e, 1.0, 1e-12) << "e = " << e;
+      EXPECT_NEAR(LinearSpringDashpot::timing(p, m, 0.5, v0).t_c / t_c, 1.0, 1e-12);
+    }
+    // ... and a simulated impact shows them.
+    const Pushing r = wall_push(law, t_c / 2000.0, v0);
+    EXPECT_NEAR(r.duration / t_c, 1.0, 2.5 / 2000.0) << "e = " << e;
+    EXPECT_NEAR(r.restitution / e, 1.0, p.gamma_n * t_c / 2000.0 + 1e-4) << "e = " << e;
+  }
+}
+
+// The clamp off (the default) is LAMMPS's law bit for bit: the same impact
+// with limit_force false and with the field left alone give the same numbers.
+TEST(LimitForceImpact, OffIsTheDefault) {
+  LinearSpringDashpot plain;
+  plain.k_n = 2e5, plain.gamma_n = 60.0;
+  LinearSpringDashpot off = plain;
+  off.limit_force = false;
+  const Pushing a = wall_push(plain, 1e-5, 1.0), b = wall_push(off, 1e-5, 1.0);
+  EXPECT_EQ(a.restitution, b.restitution);
+  EXPECT_EQ(a.min_force, b.min_force);
+  EXPECT_LT(a.min_force, 0.0);
 }
 
 // Elastic Hertz impact of two equal spheres and of a sphere on a wall.

@@ -294,6 +294,14 @@ TEST(SceneValidation, OneLawKindPerScene) {
   s.contacts.pairs[0].law = LinearSpringDashpot{};
   EXPECT_TRUE(
       refuses(s, "contacts.pairs[0].law", {"is linear but contacts.default_law is hertz_mindlin"}));
+  // limit_force is one for the scene, like the kind of law.
+  s = valid_scene();
+  std::get<LinearSpringDashpot>(s.contacts.pairs[1].law).limit_force = true;
+  EXPECT_TRUE(refuses(s, "contacts.pairs[1].law.linear.limit_force",
+                      {"true but contacts.default_law.linear.limit_force is false", "for none"}));
+  linear_default(s).limit_force = true;
+  for (auto& pair : s.contacts.pairs) std::get<LinearSpringDashpot>(pair.law).limit_force = true;
+  EXPECT_NO_THROW(validate(s));
 }
 
 TEST(SceneValidation, ExplicitGrains) {

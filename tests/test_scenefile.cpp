@@ -68,10 +68,14 @@ v1::Scene full_linear_scene() {
   pl->set_restitution(0.8);
   pl->set_contact_time(2e-3);
   pl->set_mu(0.0);
+  pl->set_limit_force(true);
   auto* pair2 = p.mutable_contacts()->add_pairs();
   pair2->set_a("large");
   pair2->set_b("small");
   pair2->mutable_law()->mutable_linear()->set_k_n(3e5);
+  // The clamp is the scene's: on in every linear law or in none.
+  law->set_limit_force(true);
+  pair2->mutable_law()->mutable_linear()->set_limit_force(true);
 
   auto* g = p.add_grains();
   set(g->mutable_position(), 5, 25, 3);
@@ -166,6 +170,7 @@ TEST(SceneFile, LinearSceneRoundTripsAndConverts) {
   EXPECT_EQ(law.mu, 0.4);
   EXPECT_FALSE(law.restitution);
   EXPECT_EQ(law.tangential_stiffness_ratio, 0.25);
+  EXPECT_TRUE(law.limit_force);
   ASSERT_EQ(s.contacts.pairs.size(), 2u);
   EXPECT_EQ(s.contacts.pairs[0].a, "small");
   EXPECT_EQ(s.contacts.pairs[0].b, "wall");
@@ -173,6 +178,7 @@ TEST(SceneFile, LinearSceneRoundTripsAndConverts) {
   EXPECT_EQ(pl.restitution, 0.8);
   EXPECT_EQ(pl.contact_time, 2e-3);
   EXPECT_EQ(pl.mu, 0.0);   // given as zero: zero, not the default 0.5
+  EXPECT_TRUE(pl.limit_force);
   EXPECT_EQ(pl.k_n, 2e5);  // absent: the default
   EXPECT_EQ(std::get<LinearSpringDashpot>(s.contacts.pairs[1].law).k_n, 3e5);
 
@@ -246,6 +252,7 @@ TEST(SceneFile, AbsentFieldsTakeEngineDefaults) {
   EXPECT_EQ(law.gamma_t, 0);
   EXPECT_EQ(law.mu, 0.5);
   EXPECT_EQ(law.tangential_stiffness_ratio, 2.0 / 7.0);
+  EXPECT_FALSE(law.limit_force);  // LAMMPS's convention unless asked
   EXPECT_TRUE(s.contacts.pairs.empty());
   EXPECT_EQ(s.run.time_step, 1e-4);
   EXPECT_EQ(s.run.duration, 1.0);

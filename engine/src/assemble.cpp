@@ -11,8 +11,8 @@ namespace granflow {
 namespace {
 
 template <ContactLaw L>
-const L& law_of(const ContactLawSpec& spec, const std::string& field) {
-  if (const L* l = std::get_if<L>(&spec)) return *l;
+const typename LawSpecOf<L>::type& law_of(const ContactLawSpec& spec, const std::string& field) {
+  if (const auto* l = std::get_if<typename LawSpecOf<L>::type>(&spec)) return *l;
   throw SceneError(field, std::string("contact law differs from the scene's law '") + L::name +
                               "'; one law per scene");
 }
@@ -20,7 +20,7 @@ const L& law_of(const ContactLawSpec& spec, const std::string& field) {
 template <ContactLaw L>
 LawTable<L> make_table(const Scene& scene) {
   const int ns = static_cast<int>(scene.species.size());
-  const L& fallback = law_of<L>(scene.contacts.default_law, "contacts.default_law");
+  const auto& fallback = law_of<L>(scene.contacts.default_law, "contacts.default_law");
   LawTable<L> t;
   t.species = ns;
   t.grain.assign(static_cast<std::size_t>(ns) * ns, L::params(fallback));
@@ -109,16 +109,14 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   search_ = std::make_unique<NeighborSearch>(scene_.box, dmax, scene_.run.skin * dmax,
                                              scene_.run.sort_every_rebuilds);
 
-  std::visit(
-      [&](const auto& law) {
-        using L = std::decay_t<decltype(law)>;
+  with_law_type(scene_.contacts.default_law, [&](auto law_type) {
+        using L = typename decltype(law_type)::type;
         const LawTable<L> table = make_table<L>(scene_);
         frictional_ = table.frictional();
         if (frictional_) add_terms<L, true>(scene_, table, terms_);
         else add_terms<L, false>(scene_, table, terms_);
         timing_ = time_scales<L>(scene_, grains_, table);
-      },
-      scene_.contacts.default_law);
+      });
   enforce_time_step(timing_);
   health_ = HealthMonitor(scene_.run.health);
 
@@ -136,17 +134,15 @@ void Simulation::add_fixed_spheres(std::vector<Vec3> centres, double radius) {
 }
 
 void Simulation::add_fixed_term(std::vector<Vec3> centres, double radius) {
-  std::visit(
-      [&](const auto& law) {
-        using L = std::decay_t<decltype(law)>;
+  with_law_type(scene_.contacts.default_law, [&](auto law_type) {
+        using L = typename decltype(law_type)::type;
         const LawTable<L> table = make_table<L>(scene_);
         FixedSpheres geo(std::move(centres), radius, scene_.box, 0.5 * max_diameter_);
         if (frictional_)
           terms_.push_back(std::make_unique<StaticBodyTerm<L, true, FixedSpheres>>(table, std::move(geo)));
         else
           terms_.push_back(std::make_unique<StaticBodyTerm<L, false, FixedSpheres>>(table, std::move(geo)));
-      },
-      scene_.contacts.default_law);
+      });
 }
 
 }  // namespace granflow

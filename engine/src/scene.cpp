@@ -255,6 +255,14 @@ void validate_contacts(const Scene& scene, const SpeciesNames& names) {
           std::string("is ") + law_name(pair.law) + " but contacts.default_law is " +
               law_name(c.default_law) + "; a scene uses one kind of contact law for all pairs");
     validate_law(pair.law, path + ".law");
+    const auto* linear = std::get_if<LinearSpringDashpot>(&pair.law);
+    const auto* fallback = std::get_if<LinearSpringDashpot>(&c.default_law);
+    if (linear && fallback)
+      check(linear->limit_force == fallback->limit_force, path + ".law.linear.limit_force",
+            std::string(linear->limit_force ? "true" : "false") +
+                " but contacts.default_law.linear.limit_force is " +
+                (fallback->limit_force ? "true" : "false") +
+                "; the normal force is clamped for all of a scene's contacts or for none");
   }
 }
 

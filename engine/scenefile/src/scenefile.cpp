@@ -38,6 +38,7 @@ LinearSpringDashpot to_law(const v1::LinearSpringDashpot& p) {
   if (p.has_contact_time()) s.contact_time = p.contact_time();
   if (p.has_tangential_stiffness_ratio())
     s.tangential_stiffness_ratio = p.tangential_stiffness_ratio();
+  if (p.has_limit_force()) s.limit_force = p.limit_force();
   return s;
 }
 

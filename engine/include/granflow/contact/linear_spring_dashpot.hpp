@@ -1,12 +1,27 @@
 // Linear spring-dashpot with Coulomb friction and tangential history, in the
 // convention of LAMMPS pair gran/hooke/history: f_n = k_n delta - m_eff gamma_n v_n,
-// f_t = -k_t xi - m_eff gamma_t v_t, capped at mu |f_n|. The normal force may go
-// tensile at the end of a damped contact, as in LAMMPS; the contact ends when
-// the overlap does. Either the springs are given, or a restitution coefficient
-// e and duration t_c, for which each contact's stiffness follows from its own
-// effective mass so that e and t_c hold for every pair:
-//   omega = pi / t_c, beta = -ln(e) / t_c, k_n = m_eff (omega^2 + beta^2),
-//   gamma_n = 2 beta.
+// f_t = -k_t xi - m_eff gamma_t v_t, capped at mu |f_n|. By default the normal
+// force may go tensile at the end of a damped contact, as in LAMMPS; the
+// contact ends when the overlap does. With limit_force (LIGGGHTS's limitForce)
+// it is clamped at zero instead, f_n = max(0, ...), and the friction cap is mu
+// times the clamped force: the grains stop pushing when the force vanishes and
+// fly apart force-free (Schwager and Poeschel, Granular Matter 9, 465, 2007).
+//
+// Either the springs are given, or a restitution coefficient e and duration
+// t_c, for which each contact's stiffness follows from its own effective mass
+// so that e and t_c hold for every pair. With omega0^2 = k_n / m_eff and
+// beta = gamma_n / 2 (delta'' + 2 beta delta' + omega0^2 delta = 0):
+//   without limit_force: t_c = pi / omega, omega^2 = omega0^2 - beta^2,
+//     e = exp(-beta t_c);
+//   with it, the contact lasts until omega0^2 delta + 2 beta delta' = 0:
+//     t_c = (pi - 2 atan(beta / omega)) / omega = 2 atan(omega / beta) / omega  (beta < omega0),
+//     t_c = 2 / beta                                      (beta = omega0),
+//     t_c = 2 atanh(kappa / beta) / kappa, kappa^2 = beta^2 - omega0^2 (beta > omega0),
+//     and again e = exp(-beta t_c), which holds for any damping.
+// Inverted: beta = -ln(e) / t_c in both cases; omega = pi / t_c without
+// limit_force, and with it omega t_c = x solves x = b tan(x / 2) for b =
+// beta t_c < 2 (kappa t_c = y solves y = b tanh(y / 2) for b > 2), then
+// k_n / m_eff = omega^2 + beta^2 (beta^2 - kappa^2) and gamma_n = 2 beta.
 #pragma once
 
 #include <algorithm>
@@ -30,6 +45,7 @@ struct LinearSpringDashpot {
   std::optional<double> restitution;  // with contact_time, replaces k_n and gamma_n
   std::optional<double> contact_time;
   double tangential_stiffness_ratio = 2.0 / 7.0;  // k_t / k_n when e, t_c given
+  bool limit_force = false;  // clamp f_n at 0 (LIGGGHTS limitForce); off: LAMMPS's tensile end
 
   // k = k_fixed + m_eff k_per_mass: one of the two is zero, so the force is the
   // same expression for both parameterisations.
@@ -38,16 +54,58 @@ struct LinearSpringDashpot {
     double k_t, k_t_per_mass;
     double gamma_n, gamma_t;
     double mu;
+    bool limited;  // limit_force: for timing(); the clamp itself is the law
+                   // type's (LimitedLinearSpringDashpot below)
   };
+
+  // Without limit_force: omega t_c = pi. With it, x = omega t_c (b < 2) or
+  // -y, y = kappa t_c (b > 2; 0 at b = 2), from the closed forms above,
+  // solved by bisection on the interval where each has its one root.
+  static double limited_phase(double b) {
+    if (b == 2.0) return 0.0;
+    double lo = 0.0, hi = b < 2.0 ? std::numbers::pi : b;
+    for (int i = 0; i < 200 && lo < hi; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      if (mid == lo || mid == hi) break;
+      // Below the root: b tan(x/2) < x (b < 2); b tanh(y/2) > y (b > 2).
+      const bool below = b < 2.0 ? b * std::tan(0.5 * mid) < mid : b * std::tanh(0.5 * mid) > mid;
+      (below ? lo : hi) = mid;
+    }
+    const double root = 0.5 * (lo + hi);
+    return b < 2.0 ? root : -root;
+  }
+
+  // The duration of a binary contact: until the force vanishes with
+  // limit_force, else until the overlap does (infinite past critical damping).
+  static double contact_duration(double omega0, double beta, bool limited) {
+    const double omega_sq = omega0 * omega0 - beta * beta;
+    if (!limited)
+      return omega_sq > 0.0 ? std::numbers::pi / std::sqrt(omega_sq)
+                            : std::numeric_limits<double>::infinity();
+    if (omega_sq > 0.0) {  // pi - 2 atan(beta / omega), without its cancellation near beta = omega0
+      const double omega = std::sqrt(omega_sq);
+      return 2.0 * std::atan2(omega, beta) / omega;
+    }
+    if (omega_sq == 0.0) return 2.0 / beta;
+    const double kappa = std::sqrt(-omega_sq);
+    return 2.0 * std::atanh(kappa / beta) / kappa;
+  }
 
   static Params params(const LinearSpringDashpot& s) {
     Params p{};
     p.mu = s.mu;
     p.gamma_t = s.gamma_t;
+    p.limited = s.limit_force;
     if (s.restitution && s.contact_time) {
-      const double omega = std::numbers::pi / *s.contact_time;
-      const double beta = -std::log(*s.restitution) / *s.contact_time;
-      p.k_n_per_mass = omega * omega + beta * beta;
+      const double t_c = *s.contact_time;
+      const double beta = -std::log(*s.restitution) / t_c;
+      if (s.limit_force) {
+        const double phase = limited_phase(beta * t_c) / t_c;  // omega, or -kappa
+        p.k_n_per_mass = beta * beta + (phase >= 0.0 ? phase * phase : -phase * phase);
+      } else {
+        const double omega = std::numbers::pi / t_c;
+        p.k_n_per_mass = omega * omega + beta * beta;
+      }
       p.k_t_per_mass = s.tangential_stiffness_ratio * p.k_n_per_mass;
       p.gamma_n = 2.0 * beta;
     } else {
@@ -61,8 +119,14 @@ struct LinearSpringDashpot {
   template <bool kFriction>
   [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s,
                                                    Vec3& xi) {
+    return force_clamped<kFriction, false>(p, s, xi);
+  }
+
+  template <bool kFriction, bool kClamp>
+  [[gnu::always_inline]] static ContactForce force_clamped(const Params& p, const ContactState& s,
+                                                           Vec3& xi) {
     ContactForce out;
-    force_lane<kFriction>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
+    lane<kFriction, kClamp>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
                           s.v_rel.z(), s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(), out.f.y(),
                           out.f.z(), out.f_t.x(), out.f_t.y(), out.f_t.z());
     return out;
@@ -79,9 +143,25 @@ struct LinearSpringDashpot {
                                                 double m_eff, double dt, double& hx, double& hy,
                                                 double& hz, double& fx, double& fy, double& fz,
                                                 double& ftx, double& fty, double& ftz) {
+    lane<kFriction, false>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz,
+                           ftx, fty, ftz);
+  }
+
+  // The force, with the normal force clamped at zero or not. The clamp is a
+  // compile-time choice (a law type of its own, chosen at assembly): a
+  // runtime max(f_n, -inf) would give the same numbers in isolation, but
+  // changes how the compiler forms the pair loop's fused multiply-adds, and
+  // with them the default law's results in their last bits.
+  template <bool kFriction, bool kClamp>
+  [[gnu::always_inline]] static void lane(const Params& p, double nx, double ny, double nz,
+                                          double delta, double vx, double vy, double vz,
+                                          double m_eff, double dt, double& hx, double& hy,
+                                          double& hz, double& fx, double& fy, double& fz,
+                                          double& ftx, double& fty, double& ftz) {
     const double v_n = vx * nx + vy * ny + vz * nz;
     const double k_n = p.k_n + p.k_n_per_mass * m_eff;
-    const double f_n = k_n * delta - m_eff * p.gamma_n * v_n;
+    double f_n = k_n * delta - m_eff * p.gamma_n * v_n;
+    if constexpr (kClamp) f_n = std::max(f_n, 0.0);
     fx = f_n * nx, fy = f_n * ny, fz = f_n * nz;
     ftx = fty = ftz = 0.0;
     if constexpr (kFriction) {
@@ -100,9 +180,9 @@ struct LinearSpringDashpot {
   }
 
   // Damped oscillator m_eff delta'' + m_eff gamma_n delta' + k_n delta = 0:
-  // t_c = pi / sqrt(omega0^2 - beta^2), omega0^2 = k_n / m_eff, beta = gamma_n / 2
-  // (infinite past critical damping, beta >= omega0: the grains never part
-  // by themselves, the overlap decays to zero). The guard's time scale is the
+  // t_c = contact_duration() (without limit_force infinite past critical
+  // damping, beta >= omega0: the grains never part by themselves, the
+  // overlap decays to zero). The guard's time scale is the
   // stability_time_scale() of the normal mode (zeta = beta / omega0) and,
   // with friction, of the sticking tangential mode (omega_t^2 = 3.5 k_t /
   // m_eff, zeta_t = 3.5 gamma_t / (2 omega_t)), whichever is shorter. With
@@ -111,9 +191,7 @@ struct LinearSpringDashpot {
   static ContactTiming timing(const Params& p, double m_eff, double /*r_eff*/, double /*speed*/) {
     const double omega0 = std::sqrt((p.k_n + p.k_n_per_mass * m_eff) / m_eff);
     const double beta = 0.5 * p.gamma_n;
-    const double omega_sq = omega0 * omega0 - beta * beta;
-    const double t_c = omega_sq > 0.0 ? std::numbers::pi / std::sqrt(omega_sq)
-                                      : std::numeric_limits<double>::infinity();
+    const double t_c = contact_duration(omega0, beta, p.limited);
     double t_limit = stability_time_scale(omega0, beta / omega0);
     const double k_t = p.k_t + p.k_t_per_mass * m_eff;
     if (p.mu > 0.0 && k_t > 0.0) {
@@ -125,6 +203,26 @@ struct LinearSpringDashpot {
   }
 
   static double friction(const Params& p) { return p.mu; }
+};
+
+// The linear law with limit_force: the same spec, parameters and timing, the
+// normal force clamped at zero (and the friction cap with it). Assembly picks
+// it for a scene whose linear laws ask for the clamp (laws.hpp).
+struct LimitedLinearSpringDashpot : LinearSpringDashpot {
+  template <bool kFriction>
+  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s,
+                                                   Vec3& xi) {
+    return force_clamped<kFriction, true>(p, s, xi);
+  }
+  template <bool kFriction>
+  [[gnu::always_inline]] static void force_lane(const Params& p, double nx, double ny, double nz,
+                                                double delta, double vx, double vy, double vz,
+                                                double m_eff, double dt, double& hx, double& hy,
+                                                double& hz, double& fx, double& fy, double& fz,
+                                                double& ftx, double& fty, double& ftz) {
+    lane<kFriction, true>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz,
+                          ftx, fty, ftz);
+  }
 };
 
 }  // namespace granflow
