@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include "granflow/contact/list_history.hpp"
 #include "granflow/contact/term.hpp"
 #include "granflow/parallel.hpp"
 
@@ -31,7 +32,7 @@ class PairTerm final : public ContactTerm {
 
   const char* name() const override { return "grain-grain"; }
   std::size_t list_size() const override { return partner_.size(); }
-  std::size_t history_size() const override { return hx_.size(); }
+  std::size_t history_size() const override { return history_.size(); }
 
   void list_pairs(const Grains& g,
                   std::vector<std::pair<std::int64_t, std::int64_t>>& out) const override;
@@ -178,8 +179,7 @@ class PairTerm final : public ContactTerm {
   std::vector<std::int32_t> row_;  // each entry's grain i (kLanes only: compute_lanes reads it)
   std::vector<std::int32_t> partner_;
   std::vector<std::uint8_t> image_;
-  std::vector<double> hx_, hy_, hz_;  // empty when frictionless
-  HistoryStash stash_;
+  ListHistory<kFriction> history_;  // indexed like the list
   std::vector<Chunk> chunks_;
   std::vector<Queue> queues_;  // kept warm
   // compute_lanes()'s scratch, indexed like the list: whether an entry

@@ -32,9 +32,9 @@ void PairTerm<L, kFriction>::compute_lanes(Grains& g, double dt, const GrainWork
   const std::int32_t* __restrict row = row_.data();
   const std::int32_t* __restrict partner = partner_.data();
   const std::uint8_t* __restrict image = image_.data();
-  double* __restrict hx = hx_.data();
-  double* __restrict hy = hy_.data();
-  double* __restrict hz = hz_.data();
+  double* __restrict hx = history_.hx.data();
+  double* __restrict hy = history_.hy.data();
+  double* __restrict hz = history_.hz.data();
   double* __restrict fx = g.fx.data();
   double* __restrict fy = g.fy.data();
   double* __restrict fz = g.fz.data();

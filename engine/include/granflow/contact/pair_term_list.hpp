@@ -16,49 +16,38 @@ void PairTerm<L, kFriction>::list_pairs(
 
 template <ContactLaw L, bool kFriction>
 void PairTerm<L, kFriction>::stash(const Grains& g) {
-  if constexpr (kFriction) export_history(g, stash_);
+  history_.stash([&](HistoryStash& into) { export_history(g, into); });
 }
 
+// Each thread a range of rows, in list order.
 template <ContactLaw L, bool kFriction>
 void PairTerm<L, kFriction>::export_history(const Grains& g, HistoryStash& out) const {
-  out.begin(g.size());
-  if constexpr (kFriction) {
-    const std::size_t n = offsets_.size() - 1;
-    const int threads = threads_for(n);
-    std::vector<std::size_t> first(threads + 1, 0);
-#pragma omp parallel num_threads(threads)
-    {
-      const int t = omp_get_thread_num();
-      const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
-      std::size_t count = 0;
-      for (std::int32_t k = offsets_[begin]; k < offsets_[end]; ++k)
-        count += carries_history(hx_[k], hy_[k], hz_[k]);
-      first[t + 1] = count;
-#pragma omp barrier
-#pragma omp single
-      {
-        for (int s = 0; s < threads; ++s) first[s + 1] += first[s];
-        out.resize(first[threads]);
-      }  // (its closing barrier)
-      std::size_t e = first[t];
-      for (std::size_t i = begin; i < end; ++i)
-        for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
-          if (carries_history(hx_[k], hy_[k], hz_[k]))
-            out.set(e++, g.id[i], g.id[partner_[k]], Vec3(hx_[k], hy_[k], hz_[k]));
-    }
-  }
-  out.seal();
+  const std::size_t n = offsets_.size() - 1;
+  const int threads = threads_for(n);
+  auto rows = [&](int t) { return std::pair{n * t / threads, n * (t + 1) / threads}; };
+  history_.export_to(
+      out, g.size(), threads,
+      [&](int t) {
+        const auto [begin, end] = rows(t);
+        return std::pair<std::size_t, std::size_t>(offsets_[begin], offsets_[end]);
+      },
+      [&](int t, auto emit) {
+        const auto [begin, end] = rows(t);
+        for (std::size_t i = begin; i < end; ++i)
+          for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k)
+            emit(static_cast<std::size_t>(k), g.id[i], g.id[partner_[k]]);
+      });
 }
 
 template <ContactLaw L, bool kFriction>
 void PairTerm<L, kFriction>::import_history(HistoryStash in) {
-  if constexpr (kFriction) stash_ = std::move(in);
+  history_.import(std::move(in));
 }
 
 template <ContactLaw L, bool kFriction>
 void PairTerm<L, kFriction>::remap_stash(const std::vector<std::int64_t>& new_of_old,
                                          std::size_t count) {
-  if constexpr (kFriction) stash_.remap(new_of_old, count);
+  history_.remap(new_of_old, count);
 }
 
 template <ContactLaw L, bool kFriction>
@@ -135,7 +124,7 @@ void PairTerm<L, kFriction>::rebuild(const Grains& g, const NeighborSearch& sear
       offsets_[n] = static_cast<std::int32_t>(total);
       partner_.resize(total), image_.resize(total);
       if constexpr (kLanes) row_.resize(total);
-      if constexpr (kFriction) hx_.resize(total), hy_.resize(total), hz_.resize(total);
+      history_.resize(total);
     }  // (its closing barrier)
     const Vec3* shift = search.shifts().data();
     std::copy(c.partner.begin(), c.partner.end(),
@@ -151,17 +140,9 @@ void PairTerm<L, kFriction>::rebuild(const Grains& g, const NeighborSearch& sear
       if constexpr (kFriction) {
         for (; k < stop; ++k) {
           Vec3 xi = Vec3::Zero();
-          if (stash_.size() > 0 && may_touch(g, i, partner_[k], shift[image_[k]])) {
-            const std::int64_t ia = g.id[i], ib = g.id[partner_[k]];
-            xi = stash_.find(ia, ib);
-            if (xi.isZero(0.0)) {  // listed the other way round before?
-              const Vec3 back = stash_.find(ib, ia);
-              // (A pair with no history gets +0, never -0, whichever stash
-              // it is restored from: a checkpoint's restores bit for bit.)
-              if (!back.isZero(0.0)) xi = -back;
-            }
-          }
-          hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
+          if (history_.has_stash() && may_touch(g, i, partner_[k], shift[image_[k]]))
+            xi = history_.restore_pair(g.id[i], g.id[partner_[k]]);
+          history_.set(k, xi);
         }
       }
       k = stop;

@@ -38,9 +38,9 @@ void PairTerm<L, kFriction>::compute_rows(Grains& g, double dt, const GrainWork&
   const std::int32_t* __restrict off = offsets_.data();
   const std::int32_t* __restrict partner = partner_.data();
   const std::uint8_t* __restrict image = image_.data();
-  double* __restrict hx = hx_.data();
-  double* __restrict hy = hy_.data();
-  double* __restrict hz = hz_.data();
+  double* __restrict hx = history_.hx.data();
+  double* __restrict hy = history_.hy.data();
+  double* __restrict hz = history_.hz.data();
   double* __restrict fx = g.fx.data();
   double* __restrict fy = g.fy.data();
   double* __restrict fz = g.fz.data();
@@ -160,7 +160,7 @@ ContactStats PairTerm<L, kFriction>::stats_rows(const Grains& g, std::size_t beg
       s.n = d / r, s.delta = rs - r, s.v_rel = Vec3::Zero(), s.dt = 0.0;
       s.m_eff = g.mass[i] * g.mass[j] / (g.mass[i] + g.mass[j]);
       s.r_eff = g.radius[i] * g.radius[j] / rs;
-      const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
+      const Vec3 h = kFriction ? history_.at(k) : Vec3::Zero();
       ++out.contacts;
       out.elastic_energy += L::elastic_energy(table_.between(g.species[i], g.species[j]), s, h);
       const double ratio = s.delta / (2.0 * std::min(g.radius[i], g.radius[j]));

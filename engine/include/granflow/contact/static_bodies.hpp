@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "granflow/contact/list_history.hpp"
 #include "granflow/contact/term.hpp"
 #include "granflow/parallel.hpp"
 
@@ -50,7 +51,7 @@ class StaticBodyTerm final : public ContactTerm {
 
   const char* name() const override { return Geometry::name; }
   std::size_t list_size() const override { return grain_.size(); }
-  std::size_t history_size() const override { return hx_.size(); }
+  std::size_t history_size() const override { return history_.size(); }
   const Geometry& geometry() const { return geo_; }
 
   void reconfigure(const Box& box, const BoundaryState& state) override {
@@ -58,25 +59,23 @@ class StaticBodyTerm final : public ContactTerm {
   }
 
   void stash(const Grains& g) override {
-    if constexpr (kFriction) export_history(g, stash_);
+    history_.stash([&](HistoryStash& into) { export_history(g, into); });
   }
 
   void export_history(const Grains& g, HistoryStash& out) const override {
-    out.begin(g.size());
-    if constexpr (kFriction) {
-      for (std::size_t k = 0; k < grain_.size(); ++k)
-        if (carries_history(hx_[k], hy_[k], hz_[k]))
-          out.add(g.id[grain_[k]], -1 - geo_.key(feature_[k]), Vec3(hx_[k], hy_[k], hz_[k]));
-    }
-    out.seal();
+    history_.export_to(
+        out, g.size(), 1,
+        [&](int) { return std::pair<std::size_t, std::size_t>(0, grain_.size()); },
+        [&](int, auto emit) {
+          for (std::size_t k = 0; k < grain_.size(); ++k)
+            emit(k, g.id[grain_[k]], -1 - geo_.key(feature_[k]));
+        });
   }
 
-  void import_history(HistoryStash in) override {
-    if constexpr (kFriction) stash_ = std::move(in);
-  }
+  void import_history(HistoryStash in) override { history_.import(std::move(in)); }
 
   void remap_stash(const std::vector<std::int64_t>& new_of_old, std::size_t count) override {
-    if constexpr (kFriction) stash_.remap(new_of_old, count);
+    history_.remap(new_of_old, count);
   }
 
   // The list is in grain order (each thread lists a contiguous range of
@@ -99,12 +98,11 @@ class StaticBodyTerm final : public ContactTerm {
     }
     const std::size_t m = grain_.size();
     if constexpr (kFriction) {
-      hx_.assign(m, 0.0), hy_.assign(m, 0.0), hz_.assign(m, 0.0);
-      if (stash_.size() > 0) {
+      history_.assign_zero(m);
+      if (history_.has_stash()) {
 #pragma omp parallel for schedule(static) num_threads(threads_for(std::max(n, m)))
         for (std::size_t k = 0; k < m; ++k) {
-          const Vec3 xi = stash_.find(g.id[grain_[k]], -1 - geo_.key(feature_[k]));
-          hx_[k] = xi.x(), hy_[k] = xi.y(), hz_[k] = xi.z();
+          history_.set(k, history_.restore(g.id[grain_[k]], -1 - geo_.key(feature_[k])));
         }
       }
     }
@@ -126,12 +124,15 @@ class StaticBodyTerm final : public ContactTerm {
                   static_cast<std::size_t>(last - grain_.begin()));
   }
 
+  // The history is read and written element by element here, not through
+  // ListHistory::at() / set(): with those the compiler forms other fused
+  // multiply-adds in the inlined law and the results change in their last bits.
   void compute_range(Grains& g, double dt, std::size_t begin, std::size_t end) {
     for (std::size_t k = begin; k < end; ++k) {
       const std::int32_t i = grain_[k];
       Touch t;
       if (!geo_.touch(g, i, feature_[k], t)) {
-        if constexpr (kFriction) hx_[k] = hy_[k] = hz_[k] = 0.0;
+        if constexpr (kFriction) history_.hx[k] = history_.hy[k] = history_.hz[k] = 0.0;
         continue;
       }
       const double ri = g.radius[i];
@@ -143,11 +144,11 @@ class StaticBodyTerm final : public ContactTerm {
       s.r_eff = t.r_eff;
       s.dt = dt;
       Vec3 h;
-      if constexpr (kFriction) h = Vec3(hx_[k], hy_[k], hz_[k]);
+      if constexpr (kFriction) h = Vec3(history_.hx[k], history_.hy[k], history_.hz[k]);
       const ContactForce c = L::template force<kFriction>(table_.wall[g.species[i]], s, h);
       g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
       if constexpr (kFriction) {
-        hx_[k] = h.x(), hy_[k] = h.y(), hz_[k] = h.z();
+        history_.hx[k] = h.x(), history_.hy[k] = h.y(), history_.hz[k] = h.z();
         const Vec3 torque = -ri * s.n.cross(c.f_t);
         g.tx[i] += torque.x(), g.ty[i] += torque.y(), g.tz[i] += torque.z();
       }
@@ -163,7 +164,7 @@ class StaticBodyTerm final : public ContactTerm {
       ContactState s;
       s.n = t.n, s.delta = t.delta, s.v_rel = Vec3::Zero(), s.dt = 0.0;
       s.m_eff = g.mass[i], s.r_eff = t.r_eff;
-      const Vec3 h = kFriction ? Vec3(hx_[k], hy_[k], hz_[k]) : Vec3::Zero();
+      const Vec3 h = kFriction ? history_.at(k) : Vec3::Zero();
       ++out.contacts;
       out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
       if (t.delta / t.size > out.max_overlap_ratio)
@@ -181,8 +182,7 @@ class StaticBodyTerm final : public ContactTerm {
   LawTable<L> table_;
   Geometry geo_;
   std::vector<std::int32_t> grain_, feature_;
-  std::vector<double> hx_, hy_, hz_;  // empty when frictionless
-  HistoryStash stash_;
+  ListHistory<kFriction> history_;  // indexed like the list
   std::vector<Chunk> chunks_;
 };
 
