@@ -395,12 +395,54 @@ def escape_bands(case, t_from=3.0):
     return out
 
 
+def disk_area_in_slab(radius, yc, y0, y1):
+    """The area of the disk of `radius` about height yc between y0 and y1."""
+    def F(u):
+        u = min(max(u, -radius), radius)
+        return u * math.sqrt(max(radius * radius - u * u, 0.0)) + radius * radius * math.asin(u / radius)
+    if y1 <= y0:
+        return 0.0
+    return max(F(y1 - yc) - F(y0 - yc), 0.0)
+
+
+def bulk_open_fraction(case, w):
+    """The engine's bulk_solids_fraction (grain volume in the slab from 5 d_p
+    above the plate to 5 d_p below the surface, over the slab's volume) over
+    the part of the slab open to grains: the inserts' cross-sections (to
+    their coated outer diameter) are no room for grains, so each sample is
+    scaled by slab / (slab - inserts in it), with that sample's bed height."""
+    phi, height = case.observable("bulk_solids_fraction"), case.observable("bed_height")
+    if phi is None or height is None:
+        return math.nan
+    t, v, _ = phi
+    _, h, _ = height
+    t0, t1 = case.spans[w]
+    out = []
+    for k in np.nonzero((t >= t0) & (t <= t1) & np.isfinite(v))[0]:
+        y0, y1 = 5.0, float(h[k]) - 5.0
+        blocked = sum(disk_area_in_slab(0.5 * d, yc, y0, y1) for _, yc, d in case.inserts)
+        out.append(float(v[k]) * case.width * (y1 - y0) / (case.width * (y1 - y0) - blocked))
+    return float(np.mean(out)) if out else math.nan
+
+
+def outside_inserts(case):
+    """The bins whose centres lie outside every insert's disk."""
+    xc = (case.run.xc - case.x0)[None, :]
+    yc = case.run.yc[:, None]
+    keep = np.ones((len(case.run.yc), len(case.run.xc)), dtype=bool)
+    for x, y, d in case.inserts:
+        keep &= (xc - x) ** 2 + (yc - y) ** 2 >= (0.5 * d) ** 2
+    return keep
+
+
 def whole_bed_fraction(case, w):
     """Grain volume over the volume of the region the material occupies: the
     window's mean solids fraction over every bin whose centre lies below the
-    bed's surface (bed_height), stagnant zones and the surface layer included."""
+    bed's surface (bed_height) and outside the inserts, stagnant zones and
+    the surface layer included."""
     h = bed_top(case)
-    phi = case.field("solids_fraction", w)[case.rows(0, h), :]
+    rows = case.rows(0, h)
+    phi = case.field("solids_fraction", w)[rows, :][outside_inserts(case)[rows, :]]
     return float(np.nanmean(phi)) if phi.size else math.nan
 
 
@@ -442,7 +484,7 @@ def measure(case):
     wall, band, centre = zones(case)
     y0, y1 = bulk_rows(case)
     m = {}
-    m["solids_fraction"] = case.observable_per_window("bulk_solids_fraction")
+    m["solids_fraction"] = case.per_window(lambda w: bulk_open_fraction(case, w))
     m["solids_fraction_bed"] = case.per_window(lambda w: whole_bed_fraction(case, w))
     m["discharge_rate"] = case.per_window(lambda w: discharge_rate(case, w))
     m["nl_wall"] = case.per_window(lambda w: column_fraction_large(case, w, wall, y0, y1))
@@ -511,7 +553,7 @@ def build_table(cases, metrics):
     for c in cases:
         v, bed = metrics[c]["solids_fraction"], metrics[c]["solids_fraction_bed"]
         row(f"flowing solids fraction ({c.label()})", "~0.59",
-            f"{v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface); "
+            f"{v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface, over the room the inserts leave); "
             f"{bed.text()} (the whole bed up to its surface)",
             verdict_within(v, 0.59, 0.01), "bulk: |phi - 0.59| <= 0.01 + CI")
     if base is not None:
