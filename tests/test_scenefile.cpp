@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <string>
 
 #include "granflow/scenefile.hpp"
@@ -535,6 +536,40 @@ TEST(SceneFile, SettleExample) {
   EXPECT_EQ(s.run.duration, 20);
   EXPECT_EQ(s.run.output_interval, 1);
 }
+
+// Each registered law's field table (its file) against its proto message, name
+// for name and kind for kind: a parameter added to one and not the other, or a
+// law whose name is not its ContactLaw member, fails here.
+template <std::size_t I = 0>
+void expect_field_tables_match_the_schema() {
+  if constexpr (I < std::variant_size_v<ContactLawSpec>) {
+    using Spec = std::variant_alternative_t<I, ContactLawSpec>;
+    const auto* member = v1::ContactLaw::descriptor()->FindFieldByName(Spec::name);
+    ASSERT_NE(member, nullptr) << Spec::name << " is no member of ContactLaw";
+    const google::protobuf::Descriptor* message = member->message_type();
+    ASSERT_NE(message, nullptr);
+    std::set<std::string> table;
+    for (const LawField<Spec>& f : Spec::fields()) {
+      table.insert(f.name);
+      const auto* fd = message->FindFieldByName(f.name);
+      ASSERT_NE(fd, nullptr) << Spec::name << "." << f.name << " is not in " << message->full_name();
+      const bool is_bool = std::holds_alternative<bool Spec::*>(f.member);
+      EXPECT_EQ(fd->cpp_type() == google::protobuf::FieldDescriptor::CPPTYPE_BOOL, is_bool)
+          << Spec::name << "." << f.name;
+      if (!is_bool) {
+        EXPECT_EQ(fd->cpp_type(), google::protobuf::FieldDescriptor::CPPTYPE_DOUBLE)
+            << Spec::name << "." << f.name;
+      }
+    }
+    for (int k = 0; k < message->field_count(); ++k)
+      EXPECT_TRUE(table.count(message->field(k)->name()))
+          << message->full_name() << "." << message->field(k)->name() << " is not in "
+          << Spec::name << "'s field table";
+    expect_field_tables_match_the_schema<I + 1>();
+  }
+}
+
+TEST(SceneFile, LawFieldTablesMatchTheSchema) { expect_field_tables_match_the_schema(); }
 
 }  // namespace
 }  // namespace granflow

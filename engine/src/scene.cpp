@@ -3,6 +3,8 @@
 // names, so a message points at the line of the scene file to change.
 #include "granflow/scene.hpp"
 
+#include "granflow/field_checks.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -15,6 +17,12 @@
 namespace granflow {
 namespace {
 
+using field_checks::check;
+using field_checks::finite;
+using field_checks::non_negative;
+using field_checks::num;
+using field_checks::positive;
+
 constexpr const char* kAxis[3] = {"x", "y", "z"};
 
 // Random loose packing: a random sequential fill cannot place grains beyond
@@ -26,13 +34,6 @@ constexpr double kRandomClosePacking = 0.64;
 
 // The name contact pairs use for the walls; no species may take it.
 constexpr const char* kWall = "wall";
-
-// Shortest text that reads back as the same double: 2e5 -> "200000", 0.1 -> "0.1".
-std::string num(double v) {
-  char buf[64];
-  const auto res = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, res.ptr);
-}
 
 std::string num(const Vec3& v) {
   // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "(" + std::string.
@@ -57,72 +58,22 @@ std::string at(const std::string& base, std::size_t i) {
   return base + "[" + std::to_string(i) + "]";
 }
 
-void check(bool ok, const std::string& field, const std::string& message) {
-  if (!ok) throw SceneError(field, message);
-}
-
 // The number helpers test before they format: validation runs over every
 // grain of a scene, and formatting a message that is not thrown costs more
 // than the test itself.
-void finite(double v, const std::string& field) {
-  if (!std::isfinite(v)) throw SceneError(field, num(v) + " must be a finite number");
-}
-
 void finite(const Vec3& v, const std::string& field) {
   for (int k = 0; k < 3; ++k) finite(v[k], field + "." + kAxis[k]);
-}
-
-void positive(double v, const std::string& field) {
-  finite(v, field);
-  if (!(v > 0.0)) throw SceneError(field, num(v) + " must be > 0");
-}
-
-void non_negative(double v, const std::string& field) {
-  finite(v, field);
-  if (!(v >= 0.0)) throw SceneError(field, num(v) + " must be >= 0");
-}
-
-void restitution_range(double e, const std::string& field) {
-  finite(e, field);
-  check(e > 0.0 && e <= 1.0, field, num(e) + " must be in (0, 1]");
-}
-
-// One overload per contact law in the registry (contact/laws.hpp); a law without
-// one does not compile in validate_law's std::visit. `path` ends in the law's
-// oneof name, which is Law::name.
-void validate_params(const LinearSpringDashpot& law, const std::string& path) {
-  positive(law.k_n, path + ".k_n");
-  if (law.k_t) non_negative(*law.k_t, path + ".k_t");
-  non_negative(law.gamma_n, path + ".gamma_n");
-  non_negative(law.gamma_t, path + ".gamma_t");
-  non_negative(law.mu, path + ".mu");
-  const std::string together =
-      " is given, and restitution and contact_time replace k_n and gamma_n only together";
-  check(law.contact_time || !law.restitution, path + ".contact_time",
-        "missing: restitution = " + num(law.restitution.value_or(0.0)) + together);
-  check(law.restitution || !law.contact_time, path + ".restitution",
-        "missing: contact_time = " + num(law.contact_time.value_or(0.0)) + together);
-  if (law.restitution) restitution_range(*law.restitution, path + ".restitution");
-  if (law.contact_time) positive(*law.contact_time, path + ".contact_time");
-  non_negative(law.tangential_stiffness_ratio, path + ".tangential_stiffness_ratio");
-}
-
-void validate_params(const HertzMindlin& law, const std::string& path) {
-  positive(law.youngs_modulus, path + ".youngs_modulus");
-  const std::string nu = path + ".poisson_ratio";
-  finite(law.poisson_ratio, nu);
-  check(law.poisson_ratio > -1.0 && law.poisson_ratio < 0.5, nu,
-        num(law.poisson_ratio) + " must be in (-1, 0.5)");
-  restitution_range(law.restitution, path + ".restitution");
-  non_negative(law.mu, path + ".mu");
 }
 
 const char* law_name(const ContactLawSpec& law) {
   return std::visit([](const auto& l) { return std::decay_t<decltype(l)>::name; }, law);
 }
 
+// Each law validates its own parameters (Law::validate, in its file); `path`
+// ends in the law's oneof name, which is Law::name.
 void validate_law(const ContactLawSpec& law, const std::string& path) {
-  std::visit([&](const auto& l) { validate_params(l, path + "." + law_name(law)); }, law);
+  std::visit([&](const auto& l) { std::decay_t<decltype(l)>::validate(l, path + "." + law_name(law)); },
+             law);
 }
 
 std::string species_list(const Scene& scene) {

@@ -12,6 +12,10 @@
 #include <cstring>
 #include <fstream>
 #include <sstream>
+#include <stdexcept>
+#include <type_traits>
+#include <utility>
+#include <variant>
 
 #include "granflow/v1/scene.pb.h"
 
@@ -27,41 +31,56 @@ Vec3 vec_or(bool has, const v1::Vec3& v, const Vec3& fallback) {
 
 std::string at(const std::string& base, int i) { return base + "[" + std::to_string(i) + "]"; }
 
-LinearSpringDashpot to_law(const v1::LinearSpringDashpot& p) {
-  LinearSpringDashpot s;
-  if (p.has_k_n()) s.k_n = p.k_n();
-  if (p.has_k_t()) s.k_t = p.k_t();
-  if (p.has_gamma_n()) s.gamma_n = p.gamma_n();
-  s.gamma_t = p.gamma_t();
-  if (p.has_mu()) s.mu = p.mu();
-  if (p.has_restitution()) s.restitution = p.restitution();
-  if (p.has_contact_time()) s.contact_time = p.contact_time();
-  if (p.has_tangential_stiffness_ratio())
-    s.tangential_stiffness_ratio = p.tangential_stiffness_ratio();
-  if (p.has_limit_force()) s.limit_force = p.limit_force();
-  return s;
-}
-
-HertzMindlin to_law(const v1::HertzMindlin& p) {
-  HertzMindlin s;
-  if (p.has_youngs_modulus()) s.youngs_modulus = p.youngs_modulus();
-  if (p.has_poisson_ratio()) s.poisson_ratio = p.poisson_ratio();
-  if (p.has_restitution()) s.restitution = p.restitution();
-  if (p.has_mu()) s.mu = p.mu();
-  return s;
-}
-
-// One case per oneof member; the member's name is the law's Law::name.
-ContactLawSpec to_law(const v1::ContactLaw& p, const std::string& field) {
-  switch (p.law_case()) {
-    case v1::ContactLaw::kLinear:
-      return to_law(p.linear());
-    case v1::ContactLaw::kHertzMindlin:
-      return to_law(p.hertz_mindlin());
-    case v1::ContactLaw::LAW_NOT_SET:
-      break;
+// A law's spec from its message, through the law's field table
+// (contact/law_fields.hpp): an absent field keeps the spec's default.
+template <class Spec>
+Spec law_from_message(const google::protobuf::Message& m) {
+  Spec spec;
+  const google::protobuf::Descriptor* d = m.GetDescriptor();
+  const google::protobuf::Reflection* r = m.GetReflection();
+  for (const LawField<Spec>& f : Spec::fields()) {
+    const google::protobuf::FieldDescriptor* fd = d->FindFieldByName(f.name);
+    if (!fd)
+      throw std::logic_error(std::string(Spec::name) + ": no field " + f.name + " in " +
+                             d->full_name());
+    if (fd->has_presence() && !r->HasField(m, fd)) continue;
+    std::visit(
+        [&](auto member) {
+          using T = std::remove_reference_t<decltype(spec.*member)>;
+          if constexpr (std::is_same_v<T, bool>)
+            spec.*member = r->GetBool(m, fd);
+          else
+            spec.*member = r->GetDouble(m, fd);
+        },
+        f.member);
   }
-  throw SceneError(field, "no contact law given: set one of linear, hertz_mindlin");
+  return spec;
+}
+
+// "linear, hertz_mindlin": the registered laws' names.
+template <std::size_t... I>
+std::string law_names(std::index_sequence<I...>) {
+  std::string out;
+  ((out += std::string(I ? ", " : "") + std::variant_alternative_t<I, ContactLawSpec>::name), ...);
+  return out;
+}
+
+// The oneof member named by a registered law's name (contact/laws.hpp):
+// every row of the registry, none written out here.
+template <std::size_t I = 0>
+ContactLawSpec to_law(const v1::ContactLaw& p, const std::string& field) {
+  if constexpr (I == std::variant_size_v<ContactLawSpec>) {
+    throw SceneError(
+        field, "no contact law given: set one of " +
+                   law_names(std::make_index_sequence<std::variant_size_v<ContactLawSpec>>{}));
+  } else {
+    using Spec = std::variant_alternative_t<I, ContactLawSpec>;
+    const google::protobuf::FieldDescriptor* fd = p.GetDescriptor()->FindFieldByName(Spec::name);
+    if (!fd) throw std::logic_error(std::string("ContactLaw has no member ") + Spec::name);
+    if (p.GetReflection()->HasField(p, fd))
+      return law_from_message<Spec>(p.GetReflection()->GetMessage(p, fd));
+    return to_law<I + 1>(p, field);
+  }
 }
 
 // The proto species a grain names (empty: the first), or null when there is none;
@@ -330,9 +349,9 @@ v1::Scene preset_scene(const std::string& name, const PresetOptions& options) {
   // The grain count scales with the depth (5,000 per d_p): the bound keeps it
   // an exact integer (5e9 grains, beyond any server's limit).
   if (depth > kMaxPresetDepth) {
-    throw SceneError("depth", shortest(depth) + " is deeper than " + shortest(kMaxPresetDepth) +
-                                  " d_p (" + shortest(kPaperGrains * kMaxPresetDepth / kPaperDepth) +
-                                  " grains)");
+    throw SceneError("depth",
+                     shortest(depth) + " is deeper than " + shortest(kMaxPresetDepth) + " d_p (" +
+                         shortest(kPaperGrains * kMaxPresetDepth / kPaperDepth) + " grains)");
   }
 
   v1::Scene scene;

@@ -10,10 +10,14 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
+#include <string>
 
 #include "granflow/contact/law.hpp"
+#include "granflow/contact/law_fields.hpp"
+#include "granflow/field_checks.hpp"
 
 namespace granflow {
 
@@ -24,6 +28,27 @@ struct HertzMindlin {
   double poisson_ratio = 0.3;
   double restitution = 0.9;
   double mu = 0.5;
+
+  // The parameters as scene.proto's HertzMindlin names them.
+  static constexpr auto fields() {
+    using S = HertzMindlin;
+    return std::array<LawField<S>, 4>{{{"youngs_modulus", &S::youngs_modulus},
+                                       {"poisson_ratio", &S::poisson_ratio},
+                                       {"restitution", &S::restitution},
+                                       {"mu", &S::mu}}};
+  }
+
+  // Throws SceneError naming the field (`path`: the law's).
+  static void validate(const HertzMindlin& law, const std::string& path) {
+    using namespace field_checks;
+    positive(law.youngs_modulus, path + ".youngs_modulus");
+    const std::string nu = path + ".poisson_ratio";
+    finite(law.poisson_ratio, nu);
+    check(law.poisson_ratio > -1.0 && law.poisson_ratio < 0.5, nu,
+          num(law.poisson_ratio) + " must be in (-1, 0.5)");
+    restitution_range(law.restitution, path + ".restitution");
+    non_negative(law.mu, path + ".mu");
+  }
 
   struct Params {
     double e_star, g_star;

@@ -25,12 +25,16 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <optional>
+#include <string>
 
 #include "granflow/contact/law.hpp"
+#include "granflow/contact/law_fields.hpp"
+#include "granflow/field_checks.hpp"
 
 namespace granflow {
 
@@ -46,6 +50,42 @@ struct LinearSpringDashpot {
   std::optional<double> contact_time;
   double tangential_stiffness_ratio = 2.0 / 7.0;  // k_t / k_n when e, t_c given
   bool limit_force = false;  // clamp f_n at 0 (LIGGGHTS limitForce); off: LAMMPS's tensile end
+
+  // The parameters as scene.proto's LinearSpringDashpot names them.
+  static constexpr auto fields() {
+    using S = LinearSpringDashpot;
+    return std::array<LawField<S>, 9>{
+        {{"k_n", &S::k_n},
+         {"k_t", &S::k_t},
+         {"gamma_n", &S::gamma_n},
+         {"gamma_t", &S::gamma_t},
+         {"mu", &S::mu},
+         {"restitution", &S::restitution},
+         {"contact_time", &S::contact_time},
+         {"tangential_stiffness_ratio", &S::tangential_stiffness_ratio},
+         {"limit_force", &S::limit_force}}};
+  }
+
+  // Throws SceneError naming the field (`path` is the law's, e.g.
+  // "contacts.default_law.linear"). limit_force's one value per scene is the
+  // scene's check (scene.cpp).
+  static void validate(const LinearSpringDashpot& law, const std::string& path) {
+    using namespace field_checks;
+    positive(law.k_n, path + ".k_n");
+    if (law.k_t) non_negative(*law.k_t, path + ".k_t");
+    non_negative(law.gamma_n, path + ".gamma_n");
+    non_negative(law.gamma_t, path + ".gamma_t");
+    non_negative(law.mu, path + ".mu");
+    const std::string together =
+        " is given, and restitution and contact_time replace k_n and gamma_n only together";
+    check(law.contact_time || !law.restitution, path + ".contact_time",
+          "missing: restitution = " + num(law.restitution.value_or(0.0)) + together);
+    check(law.restitution || !law.contact_time, path + ".restitution",
+          "missing: contact_time = " + num(law.contact_time.value_or(0.0)) + together);
+    if (law.restitution) restitution_range(*law.restitution, path + ".restitution");
+    if (law.contact_time) positive(*law.contact_time, path + ".contact_time");
+    non_negative(law.tangential_stiffness_ratio, path + ".tangential_stiffness_ratio");
+  }
 
   // k = k_fixed + m_eff k_per_mass: one of the two is zero, so the force is the
   // same expression for both parameterisations.
@@ -127,8 +167,8 @@ struct LinearSpringDashpot {
                                                            Vec3& xi) {
     ContactForce out;
     lane<kFriction, kClamp>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
-                          s.v_rel.z(), s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(), out.f.y(),
-                          out.f.z(), out.f_t.x(), out.f_t.y(), out.f_t.z());
+                            s.v_rel.z(), s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(),
+                            out.f.y(), out.f.z(), out.f_t.x(), out.f_t.y(), out.f_t.z());
     return out;
   }
 
@@ -143,8 +183,8 @@ struct LinearSpringDashpot {
                                                 double m_eff, double dt, double& hx, double& hy,
                                                 double& hz, double& fx, double& fy, double& fz,
                                                 double& ftx, double& fty, double& ftz) {
-    lane<kFriction, false>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz,
-                           ftx, fty, ftz);
+    lane<kFriction, false>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz, ftx,
+                           fty, ftz);
   }
 
   // The force, with the normal force clamped at zero or not. The clamp is a
@@ -220,8 +260,8 @@ struct LimitedLinearSpringDashpot : LinearSpringDashpot {
                                                 double m_eff, double dt, double& hx, double& hy,
                                                 double& hz, double& fx, double& fy, double& fz,
                                                 double& ftx, double& fty, double& ftz) {
-    lane<kFriction, true>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz,
-                          ftx, fty, ftz);
+    lane<kFriction, true>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz, ftx,
+                          fty, ftz);
   }
 };
 
