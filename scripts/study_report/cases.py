@@ -1,0 +1,172 @@
+"""The cases of a study: each fetched file with its scene, its steady
+windows, and values over them with their 95% half-widths (Student t)."""
+import json
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import figures as fig_lib  # noqa: E402  (scripts/figures.py: the per-run reading and panels)
+
+import numpy as np  # noqa: E402
+
+try:
+    from scipy.stats import t as student_t
+except ImportError:
+    student_t = None
+
+PAPER_ORDER = ["no-insert", "one-insert-L45", "one-insert-L30", "one-insert-L15",
+               "two-inserts-L45", "two-inserts-L30", "two-inserts-L15"]
+
+
+def note(message):
+    print(f"study: note: {message}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------
+# Numbers with their 95% limits
+
+class Value:
+    """A measured number, its 95% half-width (NaN when unknown) and how many
+    independent samples it rests on."""
+
+    def __init__(self, value, half=math.nan, n=1):
+        self.value, self.half, self.n = float(value), float(half), int(n)
+
+    def finite(self):
+        return math.isfinite(self.value)
+
+    def text(self, digits=3):
+        if not self.finite():
+            return "n/a"
+        v = f"{self.value:.{digits}g}"
+        return v if not math.isfinite(self.half) else f"{v} ± {self.half:.2g}"
+
+    def json(self):
+        return {"value": self.value if self.finite() else None,
+                "half_width_95": self.half if math.isfinite(self.half) else None, "n": self.n}
+
+
+def t_quantile(n):
+    if n < 2:
+        return math.nan
+    return student_t.ppf(0.975, n - 1) if student_t is not None else 1.96
+
+
+def over_windows(values):
+    """Mean and 95% half-width of per-window values (NaNs dropped)."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    if v.size == 0:
+        return Value(math.nan, math.nan, 0)
+    if v.size == 1:
+        return Value(v[0], math.nan, 1)
+    return Value(v.mean(), t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size), v.size)
+
+
+def difference(a, b):
+    """a - b of two independent Values, half-widths added in quadrature."""
+    return Value(a.value - b.value, math.hypot(a.half, b.half), min(a.n, b.n))
+
+
+def ratio(a, b):
+    """a / b with first-order error propagation."""
+    if not (a.finite() and b.finite()) or b.value == 0:
+        return Value(math.nan)
+    r = a.value / b.value
+    rel = math.hypot(a.half / a.value if a.value else math.nan, b.half / b.value)
+    return Value(r, abs(r) * rel, min(a.n, b.n))
+
+
+# ---------------------------------------------------------------------------
+# The study's cases
+
+class Case:
+    """One job of the study: its summary file read through figures.Run, its
+    scene, and the channel's geometry."""
+
+    def __init__(self, key, seed, path, steady_from):
+        self.key, self.seed, self.path = key, seed, path
+        self.run = fig_lib.Run(path)
+        self.run.stem = key  # load_cases adds the seed where a key has several
+        self.scene = json.loads(self.run.file["parameters/scene"][()])
+        ch = self.scene.get("channel", {})
+        self.width = float(ch.get("width", 2 * self.run.half_width))
+        self.height = float(ch.get("height", self.run.y_edges[-1]))
+        self.slot = float(ch.get("slot_width", 0.0))
+        self.depth = float(ch.get("depth", 0.0))
+        self.inserts = [(float(i.get("x", 0)), float(i.get("height", 0)), float(i.get("diameter", 0)))
+                        for i in ch.get("inserts", [])]
+        self.n_inserts = len(self.inserts)
+        self.L = self.inserts[0][1] if self.inserts else math.nan
+        self.W = 0.5 * self.width
+        self.x0 = self.run.x_edges[0]
+        spans = [self.run.window_span(w) for w in range(self.run.windows())]
+        self.spans = spans
+        if steady_from is None:
+            steady_from = spans[2][0] if len(spans) > 2 else (spans[-1][0] if spans else 0.0)
+        self.steady = [w for w, (t0, _) in enumerate(spans) if t0 >= steady_from - 1e-9]
+        if not self.steady and spans:
+            self.steady = [len(spans) - 1]
+        self.duration = float(self.scene.get("run", {}).get("duration", math.nan))
+
+    def label(self):
+        return self.run.stem
+
+    def field(self, name, w):
+        return self.run.mean(name, w)
+
+    def columns(self, lo, hi):
+        """Bin columns whose centres lie in [lo, hi) (x measured from the left wall)."""
+        xc = self.run.xc - self.x0
+        return (xc >= lo) & (xc < hi)
+
+    def rows(self, lo, hi):
+        yc = self.run.yc
+        return (yc >= lo) & (yc < hi)
+
+    def observable(self, name):
+        return self.run.observable(name)
+
+    def per_window(self, fn):
+        """fn(w) over the steady windows, as a Value."""
+        return over_windows([fn(w) for w in self.steady])
+
+    def observable_per_window(self, name, reduce=np.nanmean):
+        s = self.observable(name)
+        if s is None:
+            return Value(math.nan, math.nan, 0)
+        t, v, _ = s
+
+        def one(w):
+            t0, t1 = self.spans[w]
+            inside = (t >= t0) & (t <= t1) & np.isfinite(v)
+            return float(reduce(v[inside])) if inside.any() else math.nan
+        return self.per_window(one)
+
+
+def load_cases(study_dir, steady_from):
+    manifest_path = os.path.join(study_dir, "study.json")
+    with open(manifest_path) as f:
+        manifest = json.load(f)
+    cases = []
+    for job in manifest.get("jobs", []):
+        entry = job.get("summary") or job.get("result")
+        if job.get("state") != "SUCCEEDED" or not entry:
+            note(f"{job.get('key')} seed {job.get('seed')}: {job.get('state')}, no file: left out")
+            continue
+        path = os.path.join(study_dir, entry["name"])
+        if not os.path.exists(path):
+            note(f"{path} is listed in study.json but missing: left out")
+            continue
+        cases.append(Case(job["key"], int(job.get("seed", 1)), path, steady_from))
+    for c in cases:
+        if sum(1 for x in cases if x.key == c.key) > 1:
+            c.run.stem = f"{c.key} seed {c.seed}"
+    order = {k: i for i, k in enumerate(PAPER_ORDER)}
+    cases.sort(key=lambda c: (c.n_inserts, -c.L if math.isfinite(c.L) else 0,
+                              order.get(c.key, 99), c.key, c.seed))
+    return manifest, cases
+
+
+# ---------------------------------------------------------------------------
+# Per-case measurements

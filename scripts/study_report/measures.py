@@ -1,0 +1,316 @@
+"""Every per-case number of the study's table, from a case's fields,
+observables, exit-region fit, free surface and escapes."""
+import math
+
+import numpy as np
+
+from .cases import *  # noqa: F401,F403  (Value, over_windows, Case, ...)
+from .cases import Value, note
+
+def column_fraction_large(case, w, cols, y_lo, y_hi):
+    """n_l of all the grains in the bins of columns `cols` between y_lo and y_hi
+    (mean counts of window w summed, so a bin weighs as many grains as it holds)."""
+    rows = case.rows(y_lo, y_hi)
+    large = case.field("count_large", w)[np.ix_(rows, cols)]
+    small = case.field("count_small", w)[np.ix_(rows, cols)]
+    total = np.nansum(large) + np.nansum(small)
+    return float(np.nansum(large) / total) if total > 0 else math.nan
+
+
+def bed_top(case):
+    v = case.observable_per_window("bed_height")
+    return v.value if v.finite() else case.height
+
+
+def bulk_rows(case):
+    """The bed away from the plate's zones and the surface: y from 2 slot
+    widths (the exit's converging flow and the stagnant corners) up to 5 d_p
+    below the bed's surface."""
+    return 2.0 * case.slot, bed_top(case) - 5.0
+
+
+def profile_nl(case, w):
+    """n_l per bin column over the bulk rows."""
+    y0, y1 = bulk_rows(case)
+    return np.array([column_fraction_large(case, w, np.arange(len(case.run.xc)) == i, y0, y1)
+                     for i in range(len(case.run.xc))])
+
+
+def zones(case):
+    """Column masks: the wall layers (centres within 4 d_p of a wall), the
+    central zone (over the slot, |x - W| < d_E / 2) and the bands between."""
+    wall = case.columns(0, 4) | case.columns(case.width - 4, case.width + 1)
+    centre = case.columns(case.W - case.slot / 2, case.W + case.slot / 2)
+    band = ~(wall | centre)
+    return wall, band, centre
+
+
+def speed_mean(case, w, cols, y0, y1):
+    s = np.hypot(case.field("ux", w), case.field("uy", w))[np.ix_(case.rows(y0, y1), cols)]
+    return float(np.nanmean(s)) if np.any(np.isfinite(s)) else math.nan
+
+
+def stagnant_layer(case, w):
+    """n_l in the layer just above the stagnant zones: in each column beside
+    the slot (between the wall layer and the slot), the stagnant zone is the
+    bins from the plate up whose mean speed is below 5% of the exit's; the
+    layer is the two bins above its top. NaN when no column has such a zone."""
+    ux, uy = case.field("ux", w), case.field("uy", w)
+    s = np.hypot(ux, uy)
+    exit_cols = case.columns(case.W - case.slot / 2, case.W + case.slot / 2)
+    exit_speed = np.nanmean(s[np.ix_(case.rows(0, case.slot), exit_cols)])
+    threshold = 0.05 * exit_speed
+    large, small = case.field("count_large", w), case.field("count_small", w)
+    nl_sum = ns_sum = 0.0
+    found = 0
+    wall, _, _ = zones(case)
+    for i in range(len(case.run.xc)):
+        x = case.run.xc[i] - case.x0
+        if wall[i] or abs(x - case.W) < case.slot / 2:
+            continue
+        j = 0
+        while j < len(case.run.yc) and math.isfinite(s[j, i]) and s[j, i] < threshold:
+            j += 1
+        if j == 0 or j + 2 > len(case.run.yc):
+            continue
+        found += 1
+        nl_sum += np.nansum(large[j:j + 2, i])
+        ns_sum += np.nansum(small[j:j + 2, i])
+    return nl_sum / (nl_sum + ns_sum) if found and nl_sum + ns_sum > 0 else math.nan
+
+
+def plug_spread(case, w):
+    """(max - min) / |mean| of u_y over the central zone's columns at mid-bed."""
+    y0, y1 = bulk_rows(case)
+    _, _, centre = zones(case)
+    uy = case.field("uy", w)[np.ix_(case.rows(y0, y1), centre)]
+    col = np.nanmean(uy, axis=0)
+    if not np.any(np.isfinite(col)) or np.nanmean(col) == 0:
+        return math.nan
+    return float((np.nanmax(col) - np.nanmin(col)) / abs(np.nanmean(col)))
+
+
+def shear_ratio(case, w):
+    """Mean shear rate of the mean flow in the central zone over that in the
+    wall layers, bulk rows."""
+    y0, y1 = bulk_rows(case)
+    wall, _, centre = zones(case)
+    g = case.field("shear_rate_of_mean", w)
+    rows = case.rows(y0, y1)
+    c, wl = np.nanmean(g[np.ix_(rows, centre)]), np.nanmean(g[np.ix_(rows, wall)])
+    return float(c / wl) if wl > 0 else math.nan
+
+
+def discharge_rate(case, w):
+    s = case.observable("discharged_mass")
+    if s is None:
+        return math.nan
+    t, m, _ = s
+    t0, t1 = case.spans[w]
+    inside = (t >= t0) & (t <= t1)
+    if inside.sum() < 2:
+        return math.nan
+    tt, mm = t[inside], m[inside]
+    return float((mm[-1] - mm[0]) / (tt[-1] - tt[0]))
+
+
+def heap_above(case, x):
+    """Above an insert at x: the steady mean |u_x| and |u_y| in the two bins
+    just above its top, over |u_y| 10-16 d_p higher in the same column (the
+    flow arriving). A heap: both small (the material at rest on the insert).
+    Values of the last steady window."""
+    w = case.steady[-1]
+    i = case.run.column(case.x0 + x)
+    top = case.L + case.inserts[0][2] / 2.0
+    near = case.rows(top, top + 4.0)
+    far = case.rows(top + 10.0, top + 16.0)
+    ux, uy = case.field("ux", w)[:, i], case.field("uy", w)[:, i]
+    ref = np.nanmean(np.abs(uy[far])) if np.any(far) else math.nan
+    if not (ref > 0) or not np.any(near):
+        return math.nan, math.nan
+    return float(np.nanmean(np.abs(ux[near])) / ref), float(np.nanmean(np.abs(uy[near])) / ref)
+
+
+def escape_shares(case, t_from=3.0):
+    """Per species: outward |u_x| shares from /escapes after t_from: faster
+    than sqrt(g d / 2), and (large) between the stair model's rolling regimes'
+    boundary 0.16 and 0.71 (edge-rolling regime 2). Left edge (as the paper's
+    figure) and both edges."""
+    f = case.run.file
+    if "escapes" not in f or f["escapes/vx"].shape[0] == 0:
+        return None
+    g = f["escapes"]
+    t, vx, species, edge = g["time"][()], g["vx"][()], g["species"][()], g["edge"][()]
+    diam, crit = g.attrs["species_diameters"], g.attrs["critical_speeds"]
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    keep = (t >= t_from) & np.isfinite(vx)
+    outward = np.where(edge == 0, -vx, vx)
+    out = {}
+    for k, name in enumerate(names):
+        for which, rows in (("left", keep & (species == k) & (edge == 0)),
+                            ("both", keep & (species == k))):
+            v = outward[rows]
+            n = int(v.size)
+            entry = {"n": n, "critical": float(crit[k]), "diameter": float(diam[k])}
+            if n:
+                p = float(np.mean(v > crit[k]))
+                entry["faster"] = Value(p, 1.96 * math.sqrt(max(p * (1 - p), 1.0 / n) / n), n)
+                r2 = float(np.mean((v > 0.16) & (v < crit[k])))
+                entry["regime2"] = Value(r2, 1.96 * math.sqrt(max(r2 * (1 - r2), 1.0 / n) / n), n)
+            out[(name, which)] = entry
+    return out
+
+
+ESCAPE_BANDS = ((-math.inf, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, math.inf))
+
+
+def escape_bands(case, t_from=3.0):
+    """Per species and band of the escape's height above the surface line at
+    the edge (y - surface): the count, the median outward |u_x| and the
+    fraction faster than sqrt(g d / 2), both edges, after t_from. Grains that
+    cross the stream's edge just above the bed are mostly thrown out where the
+    stream lands; those crossing higher up leave the falling stream itself."""
+    f = case.run.file
+    if "escapes" not in f or f["escapes/vx"].shape[0] == 0:
+        return None
+    g = f["escapes"]
+    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
+    species, edge = g["species"][()], g["edge"][()]
+    crit = g.attrs["critical_speeds"]
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    outward = np.where(edge == 0, -vx, vx)
+    height = y - surface
+    out = []
+    for k, name in enumerate(names):
+        for lo, hi in ESCAPE_BANDS:
+            rows = (t >= t_from) & (species == k) & (height >= lo) & (height < hi) & np.isfinite(vx)
+            v = outward[rows]
+            p = float(np.mean(v > crit[k])) if v.size else math.nan
+            half = 1.96 * math.sqrt(max(p * (1 - p), 1.0 / v.size) / v.size) if v.size else math.nan
+            out.append({"species": name, "critical": float(crit[k]), "band": (lo, hi), "n": int(v.size),
+                        "median": float(np.median(v)) if v.size else math.nan,
+                        "faster": Value(p, half, int(v.size))})
+    return out
+
+
+def disk_area_in_slab(radius, yc, y0, y1):
+    """The area of the disk of `radius` about height yc between y0 and y1."""
+    def F(u):
+        u = min(max(u, -radius), radius)
+        return u * math.sqrt(max(radius * radius - u * u, 0.0)) + radius * radius * math.asin(u / radius)
+    if y1 <= y0:
+        return 0.0
+    return max(F(y1 - yc) - F(y0 - yc), 0.0)
+
+
+def bulk_open_fraction(case, w):
+    """The engine's bulk_solids_fraction (grain volume in the slab from 5 d_p
+    above the plate to 5 d_p below the surface, over the slab's volume) over
+    the part of the slab open to grains: the inserts' cross-sections (to
+    their coated outer diameter) are no room for grains, so each sample is
+    scaled by slab / (slab - inserts in it), with that sample's bed height."""
+    phi, height = case.observable("bulk_solids_fraction"), case.observable("bed_height")
+    if phi is None or height is None:
+        return math.nan
+    t, v, _ = phi
+    _, h, _ = height
+    t0, t1 = case.spans[w]
+    out = []
+    for k in np.nonzero((t >= t0) & (t <= t1) & np.isfinite(v))[0]:
+        y0, y1 = 5.0, float(h[k]) - 5.0
+        blocked = sum(disk_area_in_slab(0.5 * d, yc, y0, y1) for _, yc, d in case.inserts)
+        out.append(float(v[k]) * case.width * (y1 - y0) / (case.width * (y1 - y0) - blocked))
+    return float(np.mean(out)) if out else math.nan
+
+
+def outside_inserts(case):
+    """The bins whose centres lie outside every insert's disk."""
+    xc = (case.run.xc - case.x0)[None, :]
+    yc = case.run.yc[:, None]
+    keep = np.ones((len(case.run.yc), len(case.run.xc)), dtype=bool)
+    for x, y, d in case.inserts:
+        keep &= (xc - x) ** 2 + (yc - y) ** 2 >= (0.5 * d) ** 2
+    return keep
+
+
+def whole_bed_fraction(case, w):
+    """Grain volume over the volume of the region the material occupies: the
+    window's mean solids fraction over every bin whose centre lies below the
+    bed's surface (bed_height) and outside the inserts, stagnant zones and
+    the surface layer included."""
+    h = bed_top(case)
+    rows = case.rows(0, h)
+    phi = case.field("solids_fraction", w)[rows, :][outside_inserts(case)[rows, :]]
+    return float(np.nanmean(phi)) if phi.size else math.nan
+
+
+def exit_plateau(case):
+    """The fit b (1 - e^{-at}) stored with the file (b, a with 95% limits),
+    and the steady windows' mean of (n_l - n_s) in the exit region."""
+    s = case.observable("exit_difference")
+    fit = {"b": Value(math.nan), "a": Value(math.nan), "converged": False}
+    if s is None:
+        return fit, Value(math.nan)
+    t, y, attrs = s
+    if attrs.get("fit_converged", 0) == 1:
+        fit = {"b": Value(attrs["fit_b"], 0.5 * (attrs["fit_b_hi"] - attrs["fit_b_lo"]),
+                          int(attrs.get("fit_samples", 0))),
+               "a": Value(attrs["fit_a"], 0.5 * (attrs["fit_a_hi"] - attrs["fit_a_lo"]),
+                          int(attrs.get("fit_samples", 0))),
+               "converged": True}
+
+    def one(w):
+        t0, t1 = case.spans[w]
+        inside = (t >= t0) & (t <= t1) & np.isfinite(y)
+        return float(np.mean(y[inside])) if inside.any() else math.nan
+    return fit, case.per_window(one)
+
+
+def theta(case):
+    """The free-surface angle of the steady windows' mean solids fraction, both
+    sides averaged per window."""
+    f = case.run.file
+    base = "fields_average/solids_fraction/free_surface"
+    if f"{base}/theta_left_deg" not in f:
+        return Value(math.nan, math.nan, 0)
+    left, right = f[f"{base}/theta_left_deg"][()], f[f"{base}/theta_right_deg"][()]
+    return case.per_window(lambda w: float(np.nanmean([left[w], right[w]])))
+
+
+def measure(case):
+    """Every per-case number of the table."""
+    wall, band, centre = zones(case)
+    y0, y1 = bulk_rows(case)
+    m = {}
+    m["solids_fraction"] = case.per_window(lambda w: bulk_open_fraction(case, w))
+    m["solids_fraction_bed"] = case.per_window(lambda w: whole_bed_fraction(case, w))
+    m["discharge_rate"] = case.per_window(lambda w: discharge_rate(case, w))
+    m["nl_wall"] = case.per_window(lambda w: column_fraction_large(case, w, wall, y0, y1))
+    m["nl_band"] = case.per_window(lambda w: column_fraction_large(case, w, band, y0, y1))
+    m["nl_centre"] = case.per_window(lambda w: column_fraction_large(case, w, centre, y0, y1))
+
+    def band_peak(w):
+        p = profile_nl(case, w)
+        return float(np.nanmax(np.where(band, p, np.nan))) if np.any(np.isfinite(p[band])) else math.nan
+
+    def band_peak_x(w):
+        p = np.where(band & (case.run.xc - case.x0 < case.W), profile_nl(case, w), np.nan)
+        return float(case.run.xc[int(np.nanargmax(p))] - case.x0) if np.any(np.isfinite(p)) else math.nan
+    m["nl_band_peak"] = case.per_window(band_peak)
+    m["band_peak_x"] = case.per_window(band_peak_x)
+    m["speed_wall"] = case.per_window(lambda w: speed_mean(case, w, wall, y0, y1))
+    m["speed_centre"] = case.per_window(lambda w: speed_mean(case, w, centre, y0, y1))
+    m["nl_above_stagnant"] = case.per_window(lambda w: stagnant_layer(case, w))
+    m["plug_spread"] = case.per_window(lambda w: plug_spread(case, w))
+    m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
+    m["theta"] = theta(case)
+    m["fit"], m["exit_steady"] = exit_plateau(case)
+    m["escapes"] = escape_shares(case)
+    m["escape_bands"] = escape_bands(case)
+    if case.inserts:
+        m["heap"] = [heap_above(case, x) for x, _, _ in case.inserts]
+    return m
+
+
+# ---------------------------------------------------------------------------
+# The table

@@ -1,0 +1,229 @@
+"""The paper's figures across the cases of a study (figures/*.png)."""
+import math
+import os
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .cases import *  # noqa: F401,F403
+from .cases import fig_lib
+from .measures import *  # noqa: F401,F403
+
+def draw_inserts(ax, case):
+    for x, L, D in case.inserts:
+        ax.add_patch(plt.Circle((case.x0 + x, L), D / 2, color="lightgrey", ec="black", lw=0.5))
+
+
+def grid_axes(n, width=2.6, height=3.2):
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False,
+                             layout="constrained")
+    axes = list(axes.flat)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig, axes[:n]
+
+
+def nl_maps(cases, out, written):
+    windows = max(c.run.windows() for c in cases)
+    fig, axes = plt.subplots(len(cases), windows, figsize=(2.2 * windows, 2.7 * len(cases)),
+                             squeeze=False, layout="constrained")
+    mesh = None
+    for r, c in enumerate(cases):
+        for w in range(windows):
+            ax = axes[r][w]
+            if w >= c.run.windows():
+                ax.set_visible(False)
+                continue
+            mesh = ax.pcolormesh(c.run.x_edges, c.run.y_edges, c.field("fraction_large_of_counts", w),
+                                 cmap="viridis", vmin=0.2, vmax=0.8)
+            draw_inserts(ax, c)
+            t0, t1 = c.spans[w]
+            fig_lib.channel_axes(ax, c.run, f"{c.label()}\nt in [{t0:.4g}, {t1:.4g}]")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, label="n_l of the window's counts", shrink=0.6)
+    fig_lib.save(fig, out, "nl_maps.png", written)
+
+
+def streamlines(cases, out, written):
+    fig, axes = grid_axes(len(cases), 3.2, 3.6)
+    for ax, c in zip(axes, cases):
+        w = c.steady[-1]
+        ux, uy = c.field("ux", w), c.field("uy", w)
+        mesh = ax.pcolormesh(c.run.x_edges, c.run.y_edges, fig_lib.positive_log10(np.hypot(ux, uy)),
+                             cmap="magma", vmin=-3, vmax=0)
+        ax.streamplot(c.run.xc, c.run.yc, np.nan_to_num(ux), np.nan_to_num(uy), color="white",
+                      density=1.0, linewidth=0.6, arrowsize=0.6)
+        draw_inserts(ax, c)
+        fig_lib.channel_axes(ax, c.run, c.label())
+    fig.colorbar(mesh, ax=list(axes), label="log10 S of the steady mean flow", shrink=0.6)
+    fig_lib.save(fig, out, "streamlines.png", written)
+
+
+def velocity_profiles(cases, out, written):
+    panels = [("u_y at x = W: no insert, one insert", lambda c: c.n_inserts <= 1, "uy", 1.0),
+              ("u_y at x = W: two inserts", lambda c: c.n_inserts == 2 or c.n_inserts == 0, "uy", 1.0),
+              ("u_y at x = W/2: two inserts", lambda c: c.n_inserts == 2, "uy", 0.5),
+              ("u_x at x = W/2: two inserts", lambda c: c.n_inserts == 2, "ux", 0.5)]
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.2), layout="constrained")
+    for ax, (title, which, name, fraction) in zip(axes, panels):
+        for k, c in enumerate(cases):
+            if not which(c):
+                continue
+            w = c.steady[-1]
+            i = c.run.column(c.x0 + fraction * c.W)
+            ax.plot(c.run.yc, c.field(name, w)[:, i], marker="o", ms=2.5, lw=1, color=f"C{k % 10}",
+                    label=f"{c.label()} (x = {c.run.xc[i] - c.x0:g})")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("y / d_p")
+        ax.axhline(0, color="grey", lw=0.5)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
+    axes[0].set_ylabel("steady mean velocity / (g d_p)^(1/2)")
+    fig_lib.save(fig, out, "velocity_profiles.png", written)
+
+
+def shared_limits(arrays, low=2, high=98):
+    """Colour limits shared by the cases: percentiles of every finite value."""
+    v = np.concatenate([a[np.isfinite(a)].ravel() for a in arrays] or [np.array([0.0, 1.0])])
+    return (float(np.percentile(v, low)), float(np.percentile(v, high))) if v.size else (0.0, 1.0)
+
+
+def shear_temperature(cases, out, written):
+    """The paper's figure 6: log10 of the shear rate (of the mean flow), of T
+    and of T_y - T_x (bins where T_y <= T_x left blank), each with limits
+    shared by the cases."""
+    rows = [("shear_rate_of_mean", "log10 shear rate", "viridis"),
+            ("T", "log10 T", "inferno"),
+            ("Ty_minus_Tx", "log10 (T_y - T_x), blank where <= 0", "cividis")]
+    fig, axes = plt.subplots(3, len(cases), figsize=(2.6 * len(cases), 9.5), squeeze=False,
+                             layout="constrained")
+    for r, (name, label, cmap) in enumerate(rows):
+        maps = [fig_lib.positive_log10(c.field(name, c.steady[-1])) for c in cases]
+        lo, hi = shared_limits(maps)
+        for k, (c, values) in enumerate(zip(cases, maps)):
+            ax = axes[r][k]
+            mesh = ax.pcolormesh(c.run.x_edges, c.run.y_edges, values, cmap=cmap, vmin=lo, vmax=hi)
+            draw_inserts(ax, c)
+            fig_lib.channel_axes(ax, c.run, c.label())
+        fig.colorbar(mesh, ax=list(axes[r]), label=label, shrink=0.8)
+    fig_lib.save(fig, out, "shear_temperature.png", written)
+
+
+def temperature_midplane(cases, out, written):
+    fig, axes = grid_axes(len(cases), 3.6, 3.0)
+    for ax, c in zip(axes, cases):
+        w = c.steady[-1]
+        i = c.run.column(c.x0 + c.W)
+        for name, colour in (("T", "black"), ("Tx", "red"), ("Ty", "blue")):
+            ax.semilogy(c.run.yc, c.field(name, w)[:, i], color=colour, marker="o", ms=2, lw=1,
+                        label=name)
+        ax.set_title(f"{c.label()}: x = W", fontsize=8)
+        ax.set_xlabel("y / d_p")
+        ax.legend(fontsize=6)
+    fig_lib.save(fig, out, "temperature_midplane.png", written)
+
+
+def exit_difference(cases, metrics, out, written):
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
+    for ax, n, title in ((axes[0], 1, "one insert"), (axes[1], 2, "two inserts")):
+        for k, c in enumerate([c for c in cases if c.n_inserts in (0, n)]):
+            s = c.observable("exit_difference")
+            if s is None:
+                continue
+            t, y, attrs = s
+            colour = f"C{k % 10}"
+            ax.plot(t, y, color=colour, alpha=0.25, lw=0.7)
+            wm = fig_lib.window_means(c.run, t, y)
+            ax.errorbar(wm[:, 0], wm[:, 1], yerr=np.nan_to_num(wm[:, 2]), fmt="o", color=colour,
+                        capsize=3, label=f"{c.label()}: window means, 95%")
+            fit = metrics[c]["fit"]
+            if fit["converged"]:
+                tt = np.linspace(0, t.max(), 200)
+                b, a = fit["b"].value, fit["a"].value
+                ax.plot(tt, b * (1 - np.exp(-a * tt)), color=colour,
+                        label=f"fit b = {fit['b'].text(2)}, a = {fit['a'].text(2)}")
+        ax.set_title(f"exit region: {title} (and no insert)", fontsize=9)
+        ax.set_xlabel("t / (d_p / g)^(1/2)")
+        ax.axhline(0, color="grey", lw=0.5)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
+    axes[0].set_ylabel("n_l - n_s")
+    fig_lib.save(fig, out, "exit_difference.png", written)
+
+
+def escape_cdf(cases, out, written):
+    """Left: the outward u_x CDFs per species and case (both edges, after
+    t = 3), sqrt(g d / 2) marked. Right: the first case's, split by the height
+    of the crossing above the surface line (ESCAPE_BANDS)."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), layout="constrained")
+    drawn = 0
+    for r, c in enumerate(cases):
+        if "escapes" not in c.run.file:
+            continue
+        cdfs, edges = fig_lib.escape_cdfs(c.run, c.run.file["escapes"])
+        for k, (species, d, u, v, faster) in enumerate(cdfs):
+            axes[0].step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
+                         ls=["-", "--", "-.", ":"][r % 4], lw=1,
+                         label=f"{c.label()}: {species}, {faster:.0%} > {u:.2f} ({v.size})")
+            if r == 0:
+                axes[0].axvline(u, color=f"C{k}", ls=":", lw=1)
+            drawn += 1
+    if not drawn:
+        plt.close(fig)
+        note("no escapes in any case: no escape-velocity CDFs")
+        return
+    first = next(c for c in cases if "escapes" in c.run.file)
+    g = first.run.file["escapes"]
+    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
+    species, edge = g["species"][()], g["edge"][()]
+    outward, height = np.where(edge == 0, -vx, vx), y - surface
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    for k, name in enumerate(names):
+        for b, (lo, hi) in enumerate(ESCAPE_BANDS):
+            v = np.sort(outward[(t >= 3) & (species == k) & (height >= lo) & (height < hi)])
+            if v.size:
+                axes[1].step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
+                             ls=["-", "--", "-.", ":"][b], lw=1,
+                             label=f"{name}, {lo:g} <= y - surface < {hi:g} ({v.size})")
+        axes[1].axvline(g.attrs["critical_speeds"][k], color=f"C{k}", ls=":", lw=1)
+    axes[1].set_title(f"{first.label()}: by the crossing's height above the surface", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("outward u_x / (g d_p)^(1/2) leaving the feed stream (both edges)")
+        ax.set_ylabel("CDF")
+        ax.legend(fontsize=6)
+    fig_lib.save(fig, out, "escape_velocity_cdf.png", written)
+
+
+def free_surface(cases, out, written):
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
+    base = "fields_average/solids_fraction"
+    for k, c in enumerate(cases):
+        f = c.run.file
+        if f"{base}/free_surface/theta_left_deg" not in f:
+            continue
+        t0, t1 = f[f"{base}/t_first"][()], f[f"{base}/t_last"][()]
+        for side, marker in (("left", "o"), ("right", "s")):
+            ax.plot(0.5 * (t0 + t1), f[f"{base}/free_surface/theta_{side}_deg"][()], marker=marker,
+                    color=f"C{k % 10}", ls="-" if side == "left" else "--", label=f"{c.label()} {side}")
+    ax.axhline(12, color="grey", ls=":", label="paper: ~12 deg")
+    ax.set_xlabel("window centre t")
+    ax.set_ylabel("theta of the window's mean solids fraction / deg")
+    ax.legend(fontsize=6, ncol=2)
+    fig_lib.save(fig, out, "free_surface_angle.png", written)
+
+
+def discharge(cases, out, written):
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
+    for k, c in enumerate(cases):
+        s = c.observable("discharged_mass")
+        if s is not None:
+            ax.plot(s[0], s[1], color=f"C{k % 10}", label=c.label())
+    ax.set_xlabel("t / (d_p / g)^(1/2)")
+    ax.set_ylabel("mass through the slot / rho_p d_p^3")
+    ax.legend(fontsize=7)
+    fig_lib.save(fig, out, "discharge.png", written)
+
+
+# ---------------------------------------------------------------------------

@@ -1,0 +1,209 @@
+"""The paper's statements (sections 3 and 4) against what the cases
+measured: a row each, with the number, its uncertainty and a verdict."""
+import math
+import os
+
+from .cases import *  # noqa: F401,F403
+from .measures import *  # noqa: F401,F403
+
+def verdict_within(value, target, tolerance):
+    """agrees when |value - target| <= tolerance + the 95% half-width."""
+    if not value.finite():
+        return "not measurable"
+    slack = tolerance + (value.half if math.isfinite(value.half) else 0.0)
+    return "agrees" if abs(value.value - target) <= slack else "disagrees"
+
+
+def verdict_sign(value, positive=True):
+    """agrees when the 95% interval lies on the stated side of 0."""
+    if not value.finite():
+        return "not measurable"
+    half = value.half if math.isfinite(value.half) else 0.0
+    lo, hi = value.value - half, value.value + half
+    if (positive and lo > 0) or (not positive and hi < 0):
+        return "agrees"
+    if (positive and hi < 0) or (not positive and lo > 0):
+        return "disagrees"
+    return "not resolved"
+
+
+def build_table(cases, metrics):
+    rows = []  # (claim, paper, measured, uncertainty text inside measured, verdict, criterion)
+    by_key = {c.key: c for c in cases if c.seed == min(x.seed for x in cases if x.key == c.key)}
+    base = by_key.get("no-insert")
+
+    def row(claim, paper, measured, verdict, criterion):
+        rows.append((claim, paper, measured, verdict, criterion))
+
+    def each(name, fmt=lambda v: v.text()):
+        return "; ".join(f"{c.label()}: {fmt(metrics[c][name])}" for c in cases)
+
+    # Section 3: the flow.
+    for c in cases:
+        v, bed = metrics[c]["solids_fraction"], metrics[c]["solids_fraction_bed"]
+        row(f"flowing solids fraction ({c.label()})", "~0.59",
+            f"{v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface, over the room the inserts leave); "
+            f"{bed.text()} (the whole bed up to its surface)",
+            verdict_within(v, 0.59, 0.01), "bulk: |phi - 0.59| <= 0.01 + CI")
+    if base is not None:
+        b = metrics[base]["discharge_rate"]
+        row("discharge rate, no insert [rho_p d_p^3 per (d_p/g)^1/2]",
+            "not given", b.text(), "not measurable",
+            "the paper gives no rate; reference for the rows below")
+        for c in cases:
+            if c is base:
+                continue
+            r = ratio(metrics[c]["discharge_rate"], b)
+            change = Value(100 * (r.value - 1), 100 * r.half, r.n)
+            row(f"discharge rate with {c.label()}, against no insert",
+                "'the same mass flow rate' (an operating condition held fixed)",
+                f"{metrics[c]['discharge_rate'].text()} ({change.text(2)}%)",
+                "agrees" if r.finite() and abs(r.value - 1) <= 0.05 + (r.half if math.isfinite(r.half) else 0)
+                else ("disagrees" if r.finite() else "not measurable"),
+                "same rate to within 5% + CI")
+    ref = base or (cases[0] if cases else None)
+    if ref is not None:
+        m = metrics[ref]
+        d = difference(m["nl_wall"], Value(0.5, 0.0))
+        row(f"small grains accumulate near the walls ({ref.label()})", "n_l < 0.5 in the wall layers",
+            f"n_l wall layers (4 d_p) {m['nl_wall'].text()}", verdict_sign(d, positive=False),
+            "95% interval of n_l(wall) - 0.5 below 0")
+        s = ratio(m["speed_wall"], m["speed_centre"])
+        row(f"... in slow layers near the walls ({ref.label()})", "slow near the walls",
+            f"S(wall) / S(centre) {s.text()}",
+            "agrees" if s.finite() and s.value + (s.half if math.isfinite(s.half) else 0) < 0.5
+            else ("disagrees" if s.finite() else "not measurable"),
+            "S(wall) / S(centre) < 0.5 with its CI")
+        a = m["nl_above_stagnant"]
+        row(f"... and just above the stagnant zones ({ref.label()})",
+            "small grains concentrated there", f"n_l of the 2 bins above the stagnant zone {a.text()}",
+            verdict_sign(difference(a, Value(0.5, 0.0)), positive=False),
+            "stagnant: speed < 5% of the exit's, from the plate up; n_l - 0.5 below 0")
+        peak = m["nl_band_peak"]
+        off = difference(peak, Value(max(m["nl_wall"].value, m["nl_centre"].value), 0.0))
+        row(f"bands of large grains offset from the walls ({ref.label()})",
+            "n_l peaks between the walls and the centre",
+            f"peak n_l of the band columns {peak.text()} at x = {m['band_peak_x'].text(2)} "
+            f"(wall {m['nl_wall'].text()}, centre {m['nl_centre'].text()})",
+            verdict_sign(off, positive=True), "band peak above both the wall and centre n_l")
+        p = m["plug_spread"]
+        row(f"plug-like central zone ({ref.label()})", "the centre moves as a plug",
+            f"(max - min) / mean of u_y over the central columns {p.text()}; shear rate centre / "
+            f"wall {m['shear_centre_over_wall'].text()}",
+            "agrees" if p.finite() and p.value < 0.1 else ("disagrees" if p.finite() else "not measurable"),
+            "spread of u_y across the central zone < 10%")
+        esc = m["escapes"]
+        if esc is None:
+            row("escapes from the feed stream", "", "no escapes recorded", "not measurable", "")
+        else:
+            for (species, which), e in sorted(esc.items()):
+                if which != "left" or "faster" not in e:
+                    continue
+                if e["diameter"] < 1.0:
+                    row(f"small grains escaping faster than {e['critical']:.2f} ({ref.label()}, left edge)",
+                        "~50%", f"{100 * e['faster'].value:.1f}% ± {100 * e['faster'].half:.1f} of {e['n']}",
+                        verdict_within(e["faster"], 0.5, 0.10), "within 10 points of 50%")
+                else:
+                    row(f"large grains escaping faster than {e['critical']:.2f} ({ref.label()}, left edge)",
+                        "negligible", f"{100 * e['faster'].value:.1f}% ± {100 * e['faster'].half:.1f} of {e['n']}",
+                        "agrees" if e["faster"].value < 0.05 else "disagrees", "below 5%")
+                    row(f"large grains in edge-rolling regime 2, 0.16 < u < 0.71 ({ref.label()}, left edge)",
+                        "~60%", f"{100 * e['regime2'].value:.1f}% ± {100 * e['regime2'].half:.1f}",
+                        verdict_within(e["regime2"], 0.6, 0.10), "within 10 points of 60%")
+        bands = m.get("escape_bands") or []
+        for species in sorted({e["species"] for e in bands}):
+            rows_ = [e for e in bands if e["species"] == species]
+            crit = rows_[0]["critical"]
+            small = crit < 0.6
+            target = (0.5, 0.10) if small else (0.0, 0.05)
+
+            def band(e):
+                lo, hi = e["band"]
+                return f"< {hi:g}" if not math.isfinite(lo) else f">= {lo:g}" if not math.isfinite(hi) \
+                    else f"{lo:g}-{hi:g}"
+            text = "; ".join(f"{band(e)}: {100 * e['faster'].value:.0f}% of {e['n']} (median {e['median']:.2f})"
+                             for e in rows_ if e["n"])
+            top = rows_[-1]
+            row(f"{species} grains faster than {crit:.2f}, by the crossing's height above the surface "
+                f"[d_p] ({ref.label()}, both edges)", "~50%" if small else "negligible",
+                text or "no escapes",
+                verdict_within(top["faster"], *target) if top["n"] else "not measurable",
+                f"the highest band (leaving the falling stream, not thrown out where it lands): "
+                f"{100 * top['faster'].value:.0f}% ± {100 * top['faster'].half:.0f} within "
+                f"{100 * target[1]:.0f} points of {100 * target[0]:.0f}%" if top["n"] else "")
+        th = m["theta"]
+        row(f"free-surface angle ({ref.label()})", "~12 deg", f"{th.text()} deg",
+            verdict_within(th, 12.0, 2.0), "|theta - 12| <= 2 deg + CI")
+
+    # Section 3.2: the inserts, through the exit region's plateau.
+    def plateau(c):
+        fit = metrics[c]["fit"]
+        return fit["b"] if fit["converged"] else metrics[c]["exit_steady"]
+
+    def compare(a, b, claim, paper, expect):
+        """expect: '>' , '<' or '~' of plateau(a) against plateau(b)."""
+        if a not in by_key or b not in by_key:
+            return
+        pa, pb = plateau(by_key[a]), plateau(by_key[b])
+        d = difference(pa, pb)
+        if expect == "~":
+            v = "agrees" if d.finite() and abs(d.value) <= (d.half if math.isfinite(d.half) else 0) + 0.05 \
+                else ("disagrees" if d.finite() else "not measurable")
+            crit = "plateaus within 0.05 + CI"
+        else:
+            v = verdict_sign(d, positive=(expect == ">"))
+            crit = f"95% interval of the difference {'above' if expect == '>' else 'below'} 0"
+        row(claim, paper, f"b({a}) {pa.text()}, b({b}) {pb.text()}, difference {d.text()}", v, crit)
+
+    compare("one-insert-L45", "no-insert", "one insert at L = 45: close to no insert",
+            "profile for L = 45 closer to no insert", "~")
+    compare("one-insert-L30", "one-insert-L45", "one insert: segregation reduced from L = 45 to 30",
+            "reduced as L decreases", "<")
+    compare("one-insert-L15", "one-insert-L30", "one insert: segregation reduced from L = 30 to 15",
+            "reduced as L decreases", "<")
+    compare("two-inserts-L15", "no-insert", "two inserts at L = 15: reverse segregation enhanced",
+            "greatly enhanced against no insert", ">")
+    compare("two-inserts-L15", "two-inserts-L30", "two inserts: most at L = 15 (against L = 30)",
+            "most enhanced at L = 15", ">")
+    compare("two-inserts-L45", "no-insert", "two inserts at L = 45: weaker bands than no insert",
+            "tend to weaken the bands", "<")
+    keyed = [c for c in cases if c.key in by_key and by_key[c.key] is c]
+    if keyed:
+        ordered = sorted(keyed, key=lambda c: -plateau(c).value if plateau(c).finite() else 0)
+        row("ordering of the exit-region plateaus b, all cases",
+            "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)",
+            " > ".join(f"{c.key} {plateau(c).text(2)}" for c in ordered),
+            "see rows above", "the pairwise rows above test it")
+        row("fitted rates a of b (1 - e^{-at})", "not given",
+            "; ".join(f"{c.key} {metrics[c]['fit']['a'].text(2)}" for c in keyed if metrics[c]["fit"]["converged"])
+            or "no fit converged", "not measurable", "the paper gives no rates")
+
+    for key, paper_heap in (("one-insert-L15", True), ("two-inserts-L15", True),
+                            ("two-inserts-L30", False), ("one-insert-L30", False)):
+        if key not in by_key:
+            continue
+        c = by_key[key]
+        hx, hy = metrics[c]["heap"][0]
+        heap = math.isfinite(hx) and hx < 0.2 and hy < 0.2
+        row(f"heap above the insert ({key})", "heap" if paper_heap else "no heap (u_x stays finite)",
+            f"|u_x| / u_in {hx:.2g}, |u_y| / u_in {hy:.2g} just above the insert at x = {c.inserts[0][0]:g}",
+            ("agrees" if heap == paper_heap else "disagrees") if math.isfinite(hx) else "not measurable",
+            "heap: |u_x| and |u_y| within 4 d_p above the insert both < 0.2 x |u_y| 10-16 d_p above")
+    return rows
+
+
+def table_markdown(rows, cases, manifest):
+    head = (f"Study `{manifest.get('study', '?')}`: {len(cases)} cases "
+            f"({', '.join(sorted({c.key for c in cases}))}); steady windows "
+            + ", ".join(sorted({'[{:g}, {:g}]'.format(*c.spans[w]) for c in cases[:1] for w in c.steady}))
+            + ". Numbers ± their 95% half-widths over the steady windows (or the fit's limits).\n\n")
+    lines = ["| statement of the paper | paper | granflow | verdict | criterion |",
+             "|---|---|---|---|---|"]
+    for claim, paper, measured, verdict, criterion in rows:
+        cells = [claim, paper, measured, f"**{verdict}**", criterion]
+        lines.append("| " + " | ".join(str(x).replace("|", "\\|") for x in cells) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# Figures
