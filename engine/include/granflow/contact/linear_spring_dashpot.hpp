@@ -98,9 +98,10 @@ struct LinearSpringDashpot {
                    // type's (LimitedLinearSpringDashpot below)
   };
 
-  // Without limit_force: omega t_c = pi. With it, x = omega t_c (b < 2) or
-  // -y, y = kappa t_c (b > 2; 0 at b = 2), from the closed forms above,
-  // solved by bisection on the interval where each has its one root.
+  // With limit_force, the contact's phase for b = beta t_c = -ln(e): x = omega
+  // t_c (b < 2), or -y with y = kappa t_c (b > 2), 0 at b = 2, from the
+  // closed forms above, by bisection on the interval where each has its one
+  // root. (Without it, omega t_c = pi.)
   static double limited_phase(double b) {
     if (b == 2.0) return 0.0;
     double lo = 0.0, hi = b < 2.0 ? std::numbers::pi : b;
