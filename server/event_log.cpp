@@ -7,18 +7,9 @@
 #include <cerrno>
 #include <cstring>
 
+#include "varint.hpp"
+
 namespace granflow::server {
-namespace {
-
-void put_varint(std::string& out, std::uint64_t v) {
-  while (v >= 0x80) {
-    out.push_back(static_cast<char>((v & 0x7f) | 0x80));
-    v >>= 7;
-  }
-  out.push_back(static_cast<char>(v));
-}
-
-}  // namespace
 
 EventLog::EventLog(std::string path) : path_(std::move(path)) {
   if (path_.empty()) return;
@@ -47,18 +38,7 @@ void EventLog::load() {
   std::size_t p = 0, whole = 0;
   while (p < bytes.size()) {
     std::uint64_t length = 0;
-    int shift = 0;
-    bool sized = false;
-    while (p < bytes.size() && shift < 35) {
-      const auto b = static_cast<unsigned char>(bytes[p++]);
-      length |= static_cast<std::uint64_t>(b & 0x7f) << shift;
-      shift += 7;
-      if ((b & 0x80) == 0) {
-        sized = true;
-        break;
-      }
-    }
-    if (!sized || bytes.size() - p < length + 8) break;
+    if (read_varint(bytes, p, &length) != VarintRead::ok || bytes.size() - p < length + 8) break;
     v1::JobEvent e;
     if (!e.ParseFromArray(bytes.data() + p, static_cast<int>(length))) break;
     p += length;

@@ -1,5 +1,7 @@
 #include "report_reader.hpp"
 
+#include "varint.hpp"
+
 namespace granflow::server {
 
 bool ReportReader::feed(const char* data, std::size_t size,
@@ -8,22 +10,11 @@ bool ReportReader::feed(const char* data, std::size_t size,
   buffer_.append(data, size);
   std::size_t at = 0;  // the start of the next report in buffer_
   while (!broken_) {
-    // The size: a varint, 7 bits a byte, least significant first, at most 5 bytes.
     std::uint64_t length = 0;
     std::size_t p = at;
-    int shift = 0;
-    bool sized = false;
-    while (p < buffer_.size() && shift < 35) {
-      const auto b = static_cast<unsigned char>(buffer_[p++]);
-      length |= static_cast<std::uint64_t>(b & 0x7f) << shift;
-      shift += 7;
-      if ((b & 0x80) == 0) {
-        sized = true;
-        break;
-      }
-    }
-    if (!sized) {
-      broken_ = shift >= 35;  // more than 5 bytes: not a 32-bit size
+    const VarintRead read = read_varint(buffer_, p, &length);
+    if (read != VarintRead::ok) {
+      broken_ = read == VarintRead::too_long;  // more than 5 bytes: not a 32-bit size
       break;
     }
     if (length > kMaxReportBytes) {

@@ -106,6 +106,7 @@ class Test:
         self.fault_inject = args.fault_inject
         self.hostile_client = args.hostile_client
         self.watch_swarm = args.watch_swarm
+        self.scenario = args.scenario
         self.servers = []  # every server started, killed at the end if still running
         self.study_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                          "scripts", "study.py")
@@ -1003,14 +1004,19 @@ def main():
     p.add_argument("--hostile-client", help="hostile_client, for hostile")
     p.add_argument("--watch-swarm", help="watch_swarm, for thousand_watchers")
     args = p.parse_args()
-    t = Test(args)
+    return run_scenario(SCENARIOS[args.scenario], Test(args))
+
+
+def run_scenario(scenario, t):
+    """Runs scenario(t): exit status 0, or 1 with the failure on stderr. A
+    failed scenario leaves no server (nor, by PR_SET_PDEATHSIG, engine)
+    behind. (tests/slurm/slurm_test.py runs its scenarios through it too.)"""
     try:
-        SCENARIOS[args.scenario](t)
+        scenario(t)
     except Failure as e:
-        print(f"{args.scenario}: FAILED: {e}", file=sys.stderr)
+        print(f"{t.scenario}: FAILED: {e}", file=sys.stderr)
         return 1
     finally:
-        # A failed scenario leaves no server (nor, by PR_SET_PDEATHSIG, engine) behind.
         for server in t.servers:
             if server.proc.poll() is None:
                 server.proc.kill()

@@ -352,17 +352,7 @@ def main():
     t = st.Test(argparse.Namespace(server=args.server, client=args.client, workdir=args.workdir,
                                    scenario=args.scenario, fault_inject=None, hostile_client=None,
                                    watch_swarm=None))
-    try:
-        SCENARIOS[args.scenario](t)
-    except st.Failure as e:
-        print(f"{args.scenario}: FAILED: {e}", file=sys.stderr)
-        return 1
-    finally:
-        for server in t.servers:
-            if server.proc.poll() is None:
-                server.proc.kill()
-                server.proc.wait()
-    return 0
+    return st.run_scenario(SCENARIOS[args.scenario], t)
 
 
 if __name__ == "__main__":
