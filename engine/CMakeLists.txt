@@ -2,6 +2,7 @@
 add_library(granflow_engine
   src/world.cpp
   src/scene.cpp
+  src/scene_measure.cpp
   src/assemble.cpp
   src/neighbor.cpp
   src/simulation.cpp
@@ -24,7 +25,13 @@ add_library(granflow_engine
   src/measure/fields.cpp
   src/measure/field_average.cpp
   src/measure/free_surface.cpp
-  src/measure/channel_measurements.cpp
+  src/measure/components/measurements.cpp
+  src/measure/components/bed.cpp
+  src/measure/components/exit.cpp
+  src/measure/components/fields.cpp
+  src/measure/components/free_surface.cpp
+  src/measure/components/escapes.cpp
+  src/measure/components/averages.cpp
   src/run/driver.cpp
   src/run/driver_checkpoint.cpp
   src/xdmf.cpp

@@ -70,10 +70,11 @@ v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
   return scene;
 }
 
-// The request's scene (a full scene or a preset with overrides), converted and
-// validated; `prefix` says which ("scene" or "preset") for the messages.
-template <class Request>
-Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefix) {
+// The request's scene (a full scene or a preset with overrides), changed by
+// `edit`, converted and validated; `prefix` says which ("scene" or "preset")
+// for the messages.
+template <class Request, class Edit>
+Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefix, Edit&& edit) {
   switch (request.scene_spec_case()) {
     case Request::kScene:
       proto = request.scene();
@@ -86,6 +87,7 @@ Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefi
     default:
       throw invalid("scene_spec", "give a scene or a preset");
   }
+  edit(proto);
   try {
     return scene_from_proto(proto);
   } catch (const SceneError& e) {
@@ -138,12 +140,56 @@ ServerError over(const std::string& field, const std::string& what, double limit
           field + ": " + what + ", over this server's limit of " + number(limit) + " (" + flag + ")"};
 }
 
+// The request's MeasureSpec put into the scene's measure section, its values
+// checked here under the request's names (before the engine would check them
+// under the scene's).
+void apply_measure(const v1::MeasureSpec& m, v1::Scene& proto) {
+  if (!m.has_bin_size() && !m.has_average_window()) return;
+  if (!proto.has_channel())
+    throw invalid("measure", "bin_size and average_window apply to channel scenes only");
+  v1::Measure& section = explicit_measure(proto);
+  if (m.has_bin_size()) {
+    const double bin = m.bin_size();
+    if (!(bin > 0.0) || !std::isfinite(bin))
+      throw invalid("measure.bin_size", "must be a finite number > 0, got " + number(bin));
+    if (!section.has_fields())
+      throw invalid("measure.bin_size", "the scene's measure section has no fields to bin");
+    if (section.fields().has_bin_size())
+      throw invalid("measure.bin_size", "the scene sets measure.fields.bin_size too; give one");
+    const v1::ChannelScene& c = proto.channel();
+    const double width = c.has_width() ? c.width() : ChannelSpec{}.width;
+    const double height = c.has_height() ? c.height() : ChannelSpec{}.height;
+    const double bins = measure::channel_bin_count(width, height, bin);
+    if (bins > kMaxBins)
+      throw ServerError(Problem::resource_exhausted,
+                        "measure.bin_size: " + number(bin) + " makes " + number(bins) +
+                            " bins of the channel's " + number(width) + " x " + number(height) +
+                            "; at most " + number(kMaxBins));
+    section.mutable_fields()->set_bin_size(bin);
+  }
+  if (m.has_average_window()) {
+    const double w = m.average_window();
+    if (!(w > 0.0) || !std::isfinite(w))
+      throw invalid("measure.average_window", "must be a finite number > 0, got " + number(w));
+    const double interval =
+        proto.run().has_output_interval() ? proto.run().output_interval() : RunSpec{}.output_interval;
+    if (w < interval)
+      throw invalid("measure.average_window", number(w) + " is shorter than run.output_interval " +
+                                                  number(interval) + ": a window would hold no frame");
+    if (!section.has_averages())
+      throw invalid("measure.average_window", "the scene's measure section has no averages");
+    if (section.averages().has_window())
+      throw invalid("measure.average_window", "the scene sets measure.averages.window too; give one");
+    section.mutable_averages()->set_window(w);
+  }
+}
+
 }  // namespace
 
 v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
   v1::Scene proto;
   std::string prefix;
-  const Scene scene = request_scene(request, proto, prefix);
+  const Scene scene = request_scene(request, proto, prefix, [](v1::Scene&) {});
   TimeStepSuggestion s;
   try {
     s = suggest_time_step(scene, request.quantity(), request.accuracy());
@@ -175,7 +221,8 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
       requested_grains(request.scene()) > static_cast<double>(config.max_grains))
     throw over("scene", number(requested_grains(request.scene())) + " grains",
                static_cast<double>(config.max_grains), "--max-grains");
-  const Scene scene = request_scene(request, proto, prefix);
+  const Scene scene = request_scene(request, proto, prefix,
+                                    [&](v1::Scene& p) { apply_measure(request.measure(), p); });
 
   ResolvedJob job;
   job.scene_json = scene_to_json(proto);
@@ -204,17 +251,19 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
 
   // Frames: at t = 0, every output_interval, and at the end.
   const double frames = std::floor(scene.run.duration / scene.run.output_interval) + 2.0;
-  const double bin = request.measure().has_bin_size() ? request.measure().bin_size() : 2.0;
+  // The binned fields' bins, if the scene measures them (validate() has
+  // bounded them by the engine's limit).
   double bins = 0.0;
-  if (scene.channel) {
-    if (!(bin > 0.0) || !std::isfinite(bin))
-      throw invalid("measure.bin_size", "must be a finite number > 0, got " + number(bin));
-    bins = std::ceil(scene.channel->width / bin) * std::ceil(scene.channel->height / bin);
+  const MeasureSpec measure = scene.measure.value_or(MeasureSpec{});
+  if (scene.channel && measure.fields) {
+    const double bin = measure.fields->bin_size;
+    bins = measure::channel_bin_count(scene.channel->width, scene.channel->height, bin);
     if (bins > kMaxBins)
       throw ServerError(Problem::resource_exhausted,
-                     "measure.bin_size: " + number(bin) + " makes " + number(bins) +
-                         " bins of the channel's " + number(scene.channel->width) + " x " +
-                         number(scene.channel->height) + "; at most " + number(kMaxBins));
+                        prefix + ".measure.fields.bin_size: " + number(bin) + " makes " +
+                            number(bins) + " bins of the channel's " +
+                            number(scene.channel->width) + " x " + number(scene.channel->height) +
+                            "; at most " + number(kMaxBins));
   }
   // Per frame: positions, velocities, angular velocities (3 doubles each) and
   // the binned fields (16 doubles per bin; the averages add a few windows);
@@ -259,26 +308,10 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
     throw invalid(prefix == "scene" ? path : "preset (" + path + ")", e.message());
   }
 
-  const v1::MeasureSpec& m = request.measure();
-  if (m.has_bin_size() || m.has_average_window()) {
-    if (!scene.channel)
-      throw invalid("measure", "bin_size and average_window apply to channel scenes only");
-  }
-  if (m.has_bin_size())
-    job.engine_flags.insert(job.engine_flags.end(), {"--bin-size", number(m.bin_size())});
-  if (m.has_average_window()) {
-    if (!(m.average_window() > 0.0) || !std::isfinite(m.average_window()))
-      throw invalid("measure.average_window",
-                    "must be a finite number > 0, got " + number(m.average_window()));
-    if (m.average_window() < scene.run.output_interval)
-      throw invalid("measure.average_window",
-                    number(m.average_window()) + " is shorter than run.output_interval " +
-                        number(scene.run.output_interval) + ": a window would hold no frame");
-    job.engine_flags.insert(job.engine_flags.end(),
-                            {"--average-window", number(m.average_window())});
-  }
   if (request.snapshot_fields_size() > 0) {
     if (!scene.channel) throw invalid("snapshot_fields", "binned fields are measured in channel scenes only");
+    if (!measure.fields)
+      throw invalid("snapshot_fields", "the scene's measure section has no fields to send");
     std::string known, list;
     for (measure::Field f : measure::kAllFields)
       known += (known.empty() ? "" : ", ") + std::string(measure::field_name(f));

@@ -35,7 +35,7 @@ struct ResolvedJob {
   std::int64_t output_bytes_estimate = 0;
   std::int64_t memory_estimate = 0;       // of the engine process [bytes]
   int threads = 1;
-  std::vector<std::string> engine_flags;  // measurement and snapshot flags of `run`
+  std::vector<std::string> engine_flags;  // the snapshot flag of `run`, if any
 };
 
 // Throws ServerError: invalid_argument with the field path ("scene.channel.depth:

@@ -108,12 +108,13 @@ file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/quick_channel.json [=[
  "run": {"time_step": 0.001, "duration": 1.0, "output_interval": 0.1},
  "channel": {"width": 8, "height": 12, "depth": 3, "slot_width": 2,
    "counts": [{"species": "large", "count": "30"}, {"species": "small", "count": "30"}],
-   "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01}}
+   "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01},
+ "measure": {"fields": {"bin_size": 2}, "averages": {"window": 0.45},
+   "exit": {"x0": 2, "x1": 6, "y0": 0, "y1": 3}, "free_surface": {}, "escapes": {}, "bed": {}}}
 ]=])
 add_test(NAME cli_channel_measurements
          COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/quick_channel.json
-                 -o ${granflow_sample_dir}/cli.h5 --threads 1 --average-window 0.45
-                 --bin-size 2 --exit-region 2,6,0,3)
+                 -o ${granflow_sample_dir}/cli.h5 --threads 1)
 set_tests_properties(cli_channel_measurements PROPERTIES FIXTURES_REQUIRED sample_dir
                      FIXTURES_SETUP cli_output TIMEOUT 60)
 # 11 frames at t = 0, 0.1, ..., 1; windows of 0.45 end at the samples 0.5 and
@@ -162,11 +163,13 @@ file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json [=[
  "run": {"time_step": 0.001, "duration": 30.0, "output_interval": 1},
  "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4,
    "counts": [{"species": "large", "count": "700"}, {"species": "small", "count": "700"}],
-   "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5}}
+   "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5},
+ "measure": {"fields": {}, "averages": {"window": 5}, "exit": {}, "free_surface": {},
+   "escapes": {}, "bed": {}}}
 ]=])
 add_test(NAME cli_channel_escapes
          COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json
-                 -o ${granflow_sample_dir}/cli_escapes.h5 --threads 1 --average-window 5)
+                 -o ${granflow_sample_dir}/cli_escapes.h5 --threads 1)
 set_tests_properties(cli_channel_escapes PROPERTIES FIXTURES_REQUIRED sample_dir
                      FIXTURES_SETUP cli_escapes_output TIMEOUT 120)
 # The surface recomputed from the fields, the escape rows against their

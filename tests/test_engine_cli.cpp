@@ -43,14 +43,17 @@ using v1::EngineReport;
 // linear law with dt = 1e-3; the settling criterion is met at the first check
 // (t = 0.01, step 10), then 3 time units of flow with frames every 0.1 (31
 // frames, steps 10, 110, ..., 3010). With --checkpoint-interval 0.25 the
-// checkpoints fall at steps 250, 500, ..., between frames.
+// checkpoints fall at steps 250, 500, ..., between frames. Every measurement,
+// the windows short.
 constexpr const char* kScene = R"({"name": "ckpt-channel", "gravity": {"y": -1},
  "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
  "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
  "run": {"time_step": 0.001, "duration": 3.0, "output_interval": 0.1},
  "channel": {"width": 10, "height": 16, "depth": 3, "slot_width": 3,
    "counts": [{"species": "large", "count": "100"}, {"species": "small", "count": "100"}],
-   "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01}})";
+   "seed": "3", "settle_kinetic_energy": 1e6, "settle_check_interval": 0.01},
+ "measure": {"fields": {"bin_size": 2}, "averages": {"window": 0.45}, "exit": {},
+   "free_surface": {}, "escapes": {}, "bed": {}}})";
 
 struct Result {
   int status = -1;  // exit code, or 128 + signal
@@ -80,8 +83,7 @@ class EngineCli : public ::testing::Test {
 
   // The flags every run here uses: one thread, the measurements small.
   std::vector<std::string> run_args(const std::string& out) const {
-    return {"run", scene_, "-o", out, "--threads", "1", "--bin-size", "2", "--average-window",
-            "0.45"};
+    return {"run", scene_, "-o", out, "--threads", "1"};
   }
 
   // Starts the engine with args, its reports on fd 3 (a pipe whose read end
@@ -303,6 +305,56 @@ TEST_F(EngineCli, ResumedAfterSigkillEqualsTheRunNeverKilled) {
   expect_same_file(path("a.h5"), path("b.h5"));
 }
 
+// The scene's measure section chooses the measurements: one that measures only
+// the exit region has no fields, windows, surface, escapes or bed in its
+// file, computes none of them (the profile names only exit), and its
+// checkpoint holds that one component's state: killed and resumed, it writes
+// the same file as the run never killed. A measurement whose input is left
+// out is refused, naming both.
+TEST_F(EngineCli, TheSceneChoosesItsMeasurements) {
+  std::string scene = kScene;
+  const std::size_t at = scene.find("\"measure\"");
+  scene = scene.substr(0, at) + "\"measure\": {\"exit\": {\"y1\": 4}}}";
+  scene_ = write("exit-only.json", scene);
+  const std::vector<std::string> ck = {"--checkpoint-interval", "0.25"};
+  const Result a =
+      run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
+  ASSERT_EQ(a.status, 0) << a.log;
+  EXPECT_NE(a.log.find("seconds in measurements: exit "), std::string::npos) << a.log;
+  EXPECT_EQ(a.log.find("fields averaged"), std::string::npos) << a.log;
+  const auto dump = testing::dump_h5(path("a.h5"));
+  EXPECT_EQ(dump.count("/observables/exit_difference/value"), 1u);
+  for (const char* absent : {"/fields/ux/value", "/observables/theta_left_deg/value",
+                             "/observables/bed_height/value", "/observables/escapes_left/value"})
+    EXPECT_EQ(dump.count(absent), 0u) << absent;
+  for (const auto& [name, value] : dump) {
+    EXPECT_NE(name.rfind("/fields", 0), 0u) << name;
+    EXPECT_NE(name.rfind("/escapes", 0), 0u) << name;
+  }
+
+  const std::vector<std::string> b_args =
+      run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt")} + ck;
+  int fd = -1;
+  const pid_t pid = start(b_args + std::vector<std::string>{"--debug-stop-at-step", "1200"}, &fd,
+                          /*close_reports=*/true);
+  int st = 0;
+  ASSERT_EQ(::waitpid(pid, &st, WUNTRACED), pid);
+  ASSERT_TRUE(WIFSTOPPED(st)) << log();
+  ::kill(pid, SIGKILL);
+  ASSERT_EQ(wait_status(pid), 128 + SIGKILL);
+  const Result b = run(b_args + std::vector<std::string>{"--resume"});
+  ASSERT_EQ(b.status, 0) << b.log;
+  EXPECT_NE(b.log.find("resuming from"), std::string::npos) << b.log;
+  expect_same_file(path("a.h5"), path("b.h5"));
+
+  scene = scene.substr(0, at) + "\"measure\": {\"fields\": {}, \"escapes\": {}}}";
+  scene_ = write("escapes-alone.json", scene);
+  const Result c = run(run_args(path("c.h5")));
+  EXPECT_EQ(c.status, 2) << c.log;
+  EXPECT_NE(c.log.find("measure.escapes: needs measure.free_surface too"), std::string::npos)
+      << c.log;
+}
+
 // A checkpoint taken while settling (a criterion that takes several checks).
 TEST_F(EngineCli, ResumedFromACheckpointWhileSettlingEqualsTheRunNeverKilled) {
   std::string scene = kScene;
@@ -483,11 +535,17 @@ TEST_F(EngineCli, BadCheckpointsAreRefused) {
   r = resume_with(good, write("other.json", other));
   EXPECT_EQ(r.status, 2) << r.log;
   EXPECT_NE(r.log.find("another scene"), std::string::npos) << r.log;
-  // Other measurement flags than the checkpoint's: exit 2.
-  std::ofstream(path("c.ckpt"), std::ios::binary | std::ios::trunc) << good;
-  r = run(run_args(path("a.h5")) + ck + std::vector<std::string>{"--resume", "--bin-size", "1"});
+  // Other measurements than the checkpoint's (another bin size): another
+  // scene, exit 2.
+  std::string rebinned = kScene;
+  rebinned.replace(rebinned.find("\"bin_size\": 2"), 13, "\"bin_size\": 1");
+  r = resume_with(good, write("rebinned.json", rebinned));
   EXPECT_EQ(r.status, 2) << r.log;
-  EXPECT_NE(r.log.find("--bin-size"), std::string::npos) << r.log;
+  EXPECT_NE(r.log.find("another scene"), std::string::npos) << r.log;
+  // The measurement flags of earlier engines: exit 2, saying where they went.
+  r = run(run_args(path("a.h5")) + std::vector<std::string>{"--bin-size", "1"});
+  EXPECT_EQ(r.status, 2) << r.log;
+  EXPECT_NE(r.log.find("measure.fields.bin_size"), std::string::npos) << r.log;
 }
 
 // A run that goes bad: the same channel at time_step 0.011 with

@@ -12,6 +12,7 @@
 #include <set>
 #include <string>
 
+#include "granflow/measure/fields.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
 
@@ -469,6 +470,64 @@ TEST(SceneFile, ChannelAbsentFieldsTakeEngineDefaults) {
                                            "counts": [{"species": "a", "count": 10}]}})")
                 .channel->slot_width,
             4);
+}
+
+// The measure section: absent, every measurement with the engine's defaults;
+// given, only its members, each absent setting the default; explicit_measure
+// makes the absent section's meaning explicit; and every setting checked.
+TEST(SceneFile, MeasureSectionChoosesTheMeasurements) {
+  const std::string channel = R"("species": [{"name": "large"}, {"name": "small", "diameter": 0.5}],
+    "channel": {"counts": [{"species": "large", "count": 100}]})";
+  const Scene all = scene_from_json("{" + channel + "}");
+  EXPECT_FALSE(all.measure);  // absent: MeasureSpec{}, every one
+
+  const Scene some = scene_from_json("{" + channel + R"(, "measure": {"fields": {},
+      "averages": {"window": 50}, "exit": {"y1": 4}}})");
+  ASSERT_TRUE(some.measure);
+  const MeasureSpec& m = *some.measure;
+  ASSERT_TRUE(m.fields && m.averages && m.exit);
+  EXPECT_EQ(m.fields->bin_size, MeasureSpec::Fields{}.bin_size);
+  EXPECT_EQ(m.averages->window, 50);
+  EXPECT_FALSE(m.exit->x0);
+  EXPECT_EQ(m.exit->y1, 4);
+  EXPECT_FALSE(m.free_surface || m.escapes || m.bed);
+  const measure::Region r = measure::exit_region(some);
+  const measure::Region d = measure::default_exit_region(*some.channel);
+  EXPECT_EQ(r.x0, d.x0);
+  EXPECT_EQ(r.x1, d.x1);
+  EXPECT_EQ(r.y0, d.y0);
+  EXPECT_EQ(r.y1, 4);
+
+  const Scene none = scene_from_json("{" + channel + R"(, "measure": {}})");
+  ASSERT_TRUE(none.measure);
+  EXPECT_FALSE(none.measure->fields || none.measure->averages || none.measure->exit ||
+               none.measure->free_surface || none.measure->escapes || none.measure->bed);
+
+  v1::Scene p = parse_scene_json("{" + channel + "}");
+  explicit_measure(p).mutable_fields()->set_bin_size(4);
+  const Scene made = scene_from_proto(p);
+  ASSERT_TRUE(made.measure);
+  EXPECT_TRUE(made.measure->fields && made.measure->averages && made.measure->exit &&
+              made.measure->free_surface && made.measure->escapes && made.measure->bed);
+  EXPECT_EQ(made.measure->fields->bin_size, 4);
+  p = parse_scene_json("{" + channel + R"(, "measure": {"exit": {}}})");
+  EXPECT_FALSE(explicit_measure(p).has_fields());  // a given section stays as it is
+
+  const auto refused = [&](const std::string& measure, const char* field, const char* what) {
+    return refuses("{" + channel + ", \"measure\": " + measure + "}", field, what);
+  };
+  EXPECT_TRUE(refused(R"({"fields": {"bin_size": 0}})", "measure.fields.bin_size", "0 must be > 0"));
+  EXPECT_TRUE(refused(R"({"fields": {"bin_size": 1e-5}})", "measure.fields.bin_size",
+                      "bins of the channel's 50 x 60; at most"));
+  EXPECT_TRUE(refused(R"({"fields": {}, "averages": {"window": 0.01}})", "measure.averages.window",
+                      "shorter than run.output_interval 0.1"));
+  EXPECT_TRUE(refused(R"({"averages": {}})", "measure.averages", "needs measure.fields too"));
+  EXPECT_TRUE(refused(R"({"free_surface": {}})", "measure.free_surface", "needs measure.fields"));
+  EXPECT_TRUE(refused(R"({"fields": {}, "escapes": {}})", "measure.escapes",
+                      "needs measure.free_surface"));
+  EXPECT_TRUE(refused(R"({"exit": {"x0": "NaN"}})", "measure.exit.x0", "finite"));
+  EXPECT_TRUE(refused(R"({"exit": {"y0": 20}})", "measure.exit", "y0 20 must be < y1 10"));
+  EXPECT_TRUE(refuses(R"({"measure": {}})", "measure", "give a channel or remove measure"));
 }
 
 class TempFile {

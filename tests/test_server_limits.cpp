@@ -229,6 +229,56 @@ TEST(Limits, BoundedText) {
   EXPECT_EQ(job.engine_flags.back(), "ux,uy");
 }
 
+// The request's MeasureSpec fills the scene's measure section: into an absent
+// one it comes with every measurement (what absent meant), and it is refused,
+// naming the request's field, where the scene has no such measurement or sets
+// the value itself. Snapshots need the fields measured.
+TEST(Limits, MeasureSpecFillsTheScenesMeasureSection) {
+  v1::SubmitJobRequest r = quick();
+  r.mutable_measure()->set_bin_size(4);
+  r.mutable_measure()->set_average_window(0.5);
+  const Scene filled = scene_from_json(resolve(r, config()).scene_json);
+  ASSERT_TRUE(filled.measure);
+  const MeasureSpec& m = *filled.measure;
+  ASSERT_TRUE(m.fields && m.averages && m.exit);
+  EXPECT_TRUE(m.free_surface && m.escapes && m.bed);
+  EXPECT_EQ(m.fields->bin_size, 4);
+  EXPECT_EQ(m.averages->window, 0.5);
+  EXPECT_FALSE(scene_from_json(resolve(quick(), config()).scene_json).measure);
+
+  const auto with_measure = [](const char* json) {
+    v1::SubmitJobRequest q = quick();
+    v1::Scene extra = parse_scene_json(std::string(R"({"measure": )") + json + "}");
+    *q.mutable_scene()->mutable_measure() = extra.measure();
+    return q;
+  };
+  r = with_measure(R"({"exit": {}})");
+  r.mutable_measure()->set_bin_size(4);
+  expect_refused(r, Problem::invalid_argument,
+                 "measure.bin_size: the scene's measure section has no fields to bin");
+  r = with_measure(R"({"fields": {"bin_size": 2}})");
+  r.mutable_measure()->set_bin_size(4);
+  expect_refused(r, Problem::invalid_argument,
+                 "measure.bin_size: the scene sets measure.fields.bin_size too");
+  r = with_measure(R"({"fields": {}})");
+  r.mutable_measure()->set_average_window(1);
+  expect_refused(r, Problem::invalid_argument,
+                 "measure.average_window: the scene's measure section has no averages");
+  r = with_measure(R"({"exit": {}})");
+  r.add_snapshot_fields("ux");
+  expect_refused(r, Problem::invalid_argument,
+                 "snapshot_fields: the scene's measure section has no fields");
+  // The scene's own bin size: over the server's cap on bins, and over the
+  // engine's (a scene no engine runs).
+  r = with_measure(R"({"fields": {"bin_size": 0.005}})");
+  expect_refused(r, Problem::resource_exhausted,
+                 "scene.measure.fields.bin_size: 0.005 makes 3.84e+06 bins");
+  r = with_measure(R"({"fields": {"bin_size": 0.001}})");
+  expect_refused(r, Problem::invalid_argument,
+                 "scene.measure.fields.bin_size: 0.001 makes 9.6e+07 bins of the channel's 8 x 12; "
+                 "at most 1e+07");
+}
+
 TEST(Limits, PrintableEscapesAndCuts) {
   EXPECT_EQ(printable("a\nb\x1b[2J"), "a\\nb\\x1b[2J");
   EXPECT_EQ(printable(std::string("a\0b", 3)), "a\\x00b");

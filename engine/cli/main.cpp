@@ -19,11 +19,8 @@
 // (n_l - n_s)(t) is fitted with b (1 - e^{-a t}) at the end, the free-surface
 // angle on each side of the feed stream (per frame and per window), and the
 // grains escaping the feed stream's edges (/escapes, every 10 steps).
-// Measurement flags (channel scenes only):
-//   --bin-size D           bins of D x D in x-y [d_p] (default 2, the paper's)
-//   --average-window T     averaging window [sqrt(d_p/g)] (default 125, the paper's)
-//   --exit-region x0,x1,y0,y1   the exit region [d_p]
-//                          (default [W - d_E/2, W + d_E/2] x [0, d_E])
+// Which of them, and their settings (bin size, averaging window, exit
+// region), are the scene's measure section (proto/granflow/v1/scene.proto).
 // OUT.xdmf (and OUT.average.xdmf) beside OUT.h5 let ParaView open the file.
 //
 // Flags of run for a server that runs the engine as a child process:
@@ -66,7 +63,7 @@
 // Checkpoints, resuming and the protocol are the run driver's
 // (granflow/run/driver.hpp): a resumed run with the same flags and thread
 // count writes the same file, bit for bit, as a run never stopped. A
-// checkpoint of another scene, or of other measurement flags, is refused
+// checkpoint of another scene (its measure section included) is refused
 // (exit 2); a damaged one is an error (exit 1). An exclusive lock on
 // PATH.lock, held while the run lives, keeps two engines off one checkpoint
 // (a second waits up to 60 s for it, then fails). This file holds the command
@@ -112,8 +109,6 @@ int usage() {
       "usage: granflow-engine run SCENE.json -o OUT.h5 [--threads N]\n"
       "       granflow-engine run --preset NAME [--depth B] [--duration T]\n"
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
-      "       measurement flags of run (channel scenes): [--bin-size D]\n"
-      "                           [--average-window T] [--exit-region x0,x1,y0,y1]\n"
       "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
       "       granflow-engine check SCENE.json\n"
@@ -289,7 +284,6 @@ int main(int argc, char** argv) {
   std::string scene_path, out, preset;
   PresetOptions opts;
   CliRunOptions run_options;
-  MeasureOptions& measure_options = run_options.run.measure;
   int& threads = run_options.run.threads;
   int a = 2;
   if (a < argc && argv[a][0] != '-') scene_path = argv[a++];
@@ -309,17 +303,6 @@ int main(int argc, char** argv) {
       std::exit(2);
     }
     return v;
-  };
-  // "x0,x1,y0,y1" with x0 < x1 and y0 < y1.
-  auto region = [&](const char* flag, const char* text) {
-    std::vector<double> v;
-    std::stringstream ss(text);
-    for (std::string item; std::getline(ss, item, ',');) v.push_back(number(flag, item.c_str()));
-    if (v.size() != 4 || !(v[0] < v[1]) || !(v[2] < v[3])) {
-      std::fprintf(stderr, "%s: '%s' is not x0,x1,y0,y1 with x0 < x1 and y0 < y1\n", flag, text);
-      std::exit(2);
-    }
-    return measure::Region{v[0], v[1], v[2], v[3]};
   };
   for (; a < argc; ++a) {
     const std::string flag = argv[a];
@@ -342,12 +325,13 @@ int main(int argc, char** argv) {
       opts.output_interval = number("--output-interval", argv[++a]);
     } else if (flag == "--seed" && has_value) {
       opts.seed = static_cast<std::uint64_t>(number("--seed", argv[++a]));
-    } else if (flag == "--bin-size" && has_value) {
-      measure_options.bin_size = positive("--bin-size", argv[++a]);
-    } else if (flag == "--average-window" && has_value) {
-      measure_options.average_window = positive("--average-window", argv[++a]);
-    } else if (flag == "--exit-region" && has_value) {
-      measure_options.exit_region = region("--exit-region", argv[++a]);
+    } else if (flag == "--bin-size" || flag == "--average-window" || flag == "--exit-region") {
+      std::fprintf(stderr,
+                   "%s: the measurements are the scene's now: set measure.fields.bin_size, "
+                   "measure.averages.window or measure.exit {x0, x1, y0, y1} in the scene "
+                   "(docs/measurements.md)\n",
+                   flag.c_str());
+      return 2;
     } else if (flag == "--report-fd" && has_value) {
       const double fd = number("--report-fd", argv[++a]);
       if (fd < 0 || fd != std::floor(fd) || fd > 1e6 ||

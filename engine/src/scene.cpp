@@ -3,8 +3,6 @@
 // names, so a message points at the line of the scene file to change.
 #include "granflow/scene.hpp"
 
-#include "granflow/field_checks.hpp"
-
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -13,6 +11,9 @@
 #include <set>
 #include <unordered_map>
 #include <utility>
+
+#include "granflow/field_checks.hpp"
+#include "scene_measure.hpp"
 
 namespace granflow {
 namespace {
@@ -487,6 +488,7 @@ void validate(Scene& scene) {
   validate_grains(scene, names);
   validate_fills(scene, names);
   validate_periodic_lengths(scene);
+  validate_measure(scene);
 }
 
 int species_index(const Scene& scene, const std::string& name) {

@@ -145,6 +145,30 @@ struct ChannelSpec {
   double settle_check_interval = 0.25;  // how often the criterion is checked
 };
 
+// What the flow of a channel scene measures (granflow/measure/component.hpp,
+// docs/measurements.md): one member per measurement, absent when the scene
+// does not ask for it (then it is never computed). The defaults are the
+// paper's choices, every measurement on.
+struct MeasureSpec {
+  struct Fields {
+    double bin_size = 2.0;  // square bins in x-y [d_p]
+  };
+  struct Averages {
+    double window = 125.0;  // [sqrt(d_p/g)], >= run.output_interval
+  };
+  // The exit region [x0, x1) x [y0, y1) [d_p]; an absent bound is that of
+  // measure::default_exit_region() (the slot's width, from the plate up to d_E).
+  struct Exit {
+    std::optional<double> x0, x1, y0, y1;
+  };
+  std::optional<Fields> fields = Fields{};
+  std::optional<Averages> averages = Averages{};  // needs fields
+  std::optional<Exit> exit = Exit{};
+  bool free_surface = true;  // needs fields
+  bool escapes = true;       // needs free_surface
+  bool bed = true;           // bed height and bulk solids fraction per frame
+};
+
 struct Scene {
   std::string name = "scene";
   Box box;
@@ -156,6 +180,8 @@ struct Scene {
   std::vector<RandomFill> fills;
   RunSpec run;
   std::optional<ChannelSpec> channel;
+  // Channel scenes only; absent: MeasureSpec{}, every measurement.
+  std::optional<MeasureSpec> measure;
 };
 
 // Bounds on the size of a scene's description, so that validating and
@@ -166,6 +192,9 @@ inline constexpr std::size_t kMaxSpecies = 256;
 inline constexpr std::size_t kMaxWalls = 64;
 inline constexpr std::size_t kMaxFills = 256;
 inline constexpr std::size_t kMaxInserts = 64;
+// Bins of a channel's binned fields (measure.fields.bin_size): each holds 16
+// doubles in a sample, a few times over in the averages.
+inline constexpr double kMaxBins = 1e7;
 // Time steps a run may count (run.duration / run.time_step, and a channel's
 // settle_max_time / run.time_step): below 2^53, so that every step count is an
 // exact integer in a double and in the int64 step counters.

@@ -147,6 +147,28 @@ ChannelSpec to_channel(const v1::ChannelScene& c) {
   return out;
 }
 
+// Only the measurements given, each with its given settings.
+MeasureSpec to_measure(const v1::Measure& m) {
+  MeasureSpec out;
+  if (!m.has_fields()) out.fields.reset();
+  else if (m.fields().has_bin_size()) out.fields->bin_size = m.fields().bin_size();
+  if (!m.has_averages()) out.averages.reset();
+  else if (m.averages().has_window()) out.averages->window = m.averages().window();
+  if (!m.has_exit()) {
+    out.exit.reset();
+  } else {
+    const v1::MeasureExit& e = m.exit();
+    if (e.has_x0()) out.exit->x0 = e.x0();
+    if (e.has_x1()) out.exit->x1 = e.x1();
+    if (e.has_y0()) out.exit->y0 = e.y0();
+    if (e.has_y1()) out.exit->y1 = e.y1();
+  }
+  out.free_surface = m.has_free_surface();
+  out.escapes = m.has_escapes();
+  out.bed = m.has_bed();
+  return out;
+}
+
 // A channel scene derives these from its channel; giving them as well is refused.
 void refuse_beside_channel(const v1::Scene& p) {
   const auto refuse = [](bool given, const std::string& field, const std::string& what) {
@@ -247,8 +269,17 @@ Scene scene_from_proto(const v1::Scene& p) {
 
   scene.run = to_run(p);
   if (p.has_channel()) scene.channel = to_channel(p.channel());
+  if (p.has_measure()) scene.measure = to_measure(p.measure());
   validate(scene);
   return scene;
+}
+
+v1::Measure& explicit_measure(v1::Scene& proto) {
+  if (proto.has_measure()) return *proto.mutable_measure();
+  v1::Measure& m = *proto.mutable_measure();
+  m.mutable_fields(), m.mutable_averages(), m.mutable_exit();
+  m.mutable_free_surface(), m.mutable_escapes(), m.mutable_bed();
+  return m;
 }
 
 v1::Scene parse_scene_json(const std::string& json) {

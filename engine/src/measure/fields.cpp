@@ -466,6 +466,15 @@ Region default_exit_region(const ChannelSpec& c) {
   return {w - half, w + half, 0.0, c.slot_width};
 }
 
+Region exit_region(const Scene& scene) {
+  Region r = default_exit_region(*scene.channel);
+  if (!scene.measure || !scene.measure->exit) return r;
+  const MeasureSpec::Exit& e = *scene.measure->exit;
+  r.x0 = e.x0.value_or(r.x0), r.x1 = e.x1.value_or(r.x1);
+  r.y0 = e.y0.value_or(r.y0), r.y1 = e.y1.value_or(r.y1);
+  return r;
+}
+
 RegionComposition region_composition(const Grains& grains, const SpeciesClasses& classes,
                                      const Region& region) {
   RegionComposition out;

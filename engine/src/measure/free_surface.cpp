@@ -214,8 +214,8 @@ EscapeTracker::EscapeTracker(const EscapeOptions& options) : options_(options) {
           "EscapeTracker: stream centre and width must be finite");
   require(options.stream_width > 0.0, "EscapeTracker: stream_width must be > 0");
   set_surface(options.surface_left, options.surface_right);
-  x_left_ = options.stream_centre - 0.5 * options.stream_width;
-  x_right_ = options.stream_centre + 0.5 * options.stream_width;
+  x_left_ = options.left_edge();
+  x_right_ = options.right_edge();
 }
 
 void EscapeTracker::set_surface(double surface_left, double surface_right) {

@@ -25,14 +25,8 @@ Observables observe(const Simulation& sim, const ChannelProtocol* channel) {
       {"potential_energy", e.potential},         {"contacts", static_cast<double>(c.contacts)},
       {"max_overlap_ratio", c.max_overlap_ratio}};
   if (channel) {
-    const double h = bed_height(sim);
     out.emplace_back("discharged_grains", static_cast<double>(channel->discharged()));
     out.emplace_back("discharged_mass", channel->discharged_mass());
-    out.emplace_back("bed_height", h);
-    // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the
-    // surface; NaN for a bed too shallow to have that slab 2 d_p thick.
-    out.emplace_back("bulk_solids_fraction", h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0)
-                                                      : std::numeric_limits<double>::quiet_NaN());
   }
   return out;
 }
@@ -150,8 +144,7 @@ void Driver::Impl::boundary() {
   if (phase_ == Phase::settling) {
     if (sim_->step_index() % channel_->settle_check_steps() == 0) settle_check();
   } else {
-    if (measurements_ && flow_step() % ChannelMeasurements::kEscapeSteps == 0)
-      measurements_->track(*sim_);
+    if (measurements_) measurements_->track(*sim_, flow_step());
     if (flow_step() % every_ == 0 || flow_step() == total_) frame();
   }
   if (checkpoint_every_ > 0 && step_ % checkpoint_every_ == 0) write_checkpoint();
@@ -194,16 +187,16 @@ void Driver::Impl::settle_check() {
 void Driver::Impl::start_flow() {
   phase_ = Phase::flow;
   phase_wall_ = wall(), phase_step_ = step_;
-  if (channel_) measurements_.emplace(scene(), options_.measure);  // the flow's box
+  if (channel_) measurements_ = std::make_unique<measure::Measurements>(scene());  // the flow's box
   // Unlocked, so that ParaView and h5py open the file while the run goes on.
   out_ = std::make_unique<H5mdWriter>(options_.out_path, scene().box, json_, writer_options());
   frame();
-  if (measurements_) measurements_->track(*sim_);  // primes the tracker at t = 0
+  if (measurements_) measurements_->prime(*sim_);  // the trackers' positions at t = 0
 }
 
 void Driver::Impl::frame() {
   Observables obs = observe(*sim_, channel_.get());
-  if (measurements_) measurements_->observe(*sim_, obs);
+  if (measurements_) measurements_->sample(*sim_, obs);
   out_->write_frame(sim_->step_index(), sim_->time(), sim_->grains(), obs);
   if (measurements_) measurements_->write(*sim_, *out_);
   if (measurements_ && observer_.wants_fields() && measurements_->last_sample())
@@ -255,6 +248,12 @@ void Driver::Impl::finish() {
       "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
       "integrate {:.2f}",
       step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+  if (measurements_) {
+    std::string profile;
+    for (const auto& [name, seconds] : measurements_->seconds())
+      profile += fmt::format("{}{} {:.2f}", profile.empty() ? "" : ", ", name, seconds);
+    spdlog::info("seconds in measurements: {}", profile.empty() ? "none measured" : profile);
+  }
   out_->close();
   xdmf_path = out_->xdmf_path();
   xdmf_average_path = out_->average_windows() > 0 ? out_->xdmf_average_path() : std::string();

@@ -53,11 +53,6 @@ void Driver::Impl::write_checkpoint() {
     w.u32(kRunStateVersion);
     w.u64(fnv1a64(json_));
     w.str(scene().name);
-    w.f64(options_.measure.bin_size);
-    w.f64(options_.measure.average_window);
-    w.boolean(options_.measure.exit_region.has_value());
-    if (const auto& r = options_.measure.exit_region)
-      w.f64(r->x0), w.f64(r->x1), w.f64(r->y0), w.f64(r->y1);
     w.i64(checkpoint_every_);
     w.i64(omp_get_max_threads());
     sections["META"] = w.take();
@@ -99,34 +94,14 @@ void Driver::Impl::resume() {
     StateReader r(section(sections, "META", path), where + ", META");
     if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
       r.fail("run state version " + std::to_string(v) + ", this engine writes " +
-             std::to_string(kRunStateVersion));
+             std::to_string(kRunStateVersion) +
+             " (a checkpoint of another granflow version: run the scene afresh)");
     const std::uint64_t hash = r.u64();
     const std::string name = r.str();
     if (hash != fnv1a64(json_))
       throw UsageError(where + " is of another scene: its scene '" + name + "' has hash " +
                        hex(hash) + ", this run's scene '" + scene().name + "' has hash " +
                        hex(fnv1a64(json_)) + " (the hash of the scene JSON text)");
-    const double bin = r.f64(), window = r.f64();
-    std::optional<measure::Region> region;
-    if (r.boolean()) {
-      measure::Region g;
-      g.x0 = r.f64(), g.x1 = r.f64(), g.y0 = r.f64(), g.y1 = r.f64();
-      region = g;
-    }
-    const MeasureOptions& m = options_.measure;
-    if (bin != m.bin_size)
-      throw UsageError(where + " was written with --bin-size " + fmt::format("{}", bin) +
-                       ", this run has --bin-size " + fmt::format("{}", m.bin_size));
-    if (window != m.average_window)
-      throw UsageError(where + " was written with --average-window " + fmt::format("{}", window) +
-                       ", this run has --average-window " + fmt::format("{}", m.average_window));
-    const auto same_region = [](const std::optional<measure::Region>& a,
-                                const std::optional<measure::Region>& b) {
-      if (a.has_value() != b.has_value()) return false;
-      return !a || (a->x0 == b->x0 && a->x1 == b->x1 && a->y0 == b->y0 && a->y1 == b->y1);
-    };
-    if (!same_region(region, m.exit_region))
-      throw UsageError(where + " was written with another --exit-region than this run's");
     const std::int64_t every = r.i64(), threads = r.i64();
     if (every != checkpoint_every_)
       spdlog::warn(
@@ -171,7 +146,7 @@ void Driver::Impl::resume() {
   }
   if (phase_ == Phase::flow) {
     if (channel_) {
-      measurements_.emplace(scene(), options_.measure);
+      measurements_ = std::make_unique<measure::Measurements>(scene());
       StateReader r(section(sections, "MEAS", path), where + ", MEAS");
       measurements_->restore_state(r);
     }

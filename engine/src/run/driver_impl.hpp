@@ -11,7 +11,7 @@
 
 #include "granflow/channel.hpp"
 #include "granflow/h5md_writer.hpp"
-#include "granflow/measure/channel_measurements.hpp"
+#include "granflow/measure/component.hpp"
 #include "granflow/run/driver.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/state_io.hpp"
@@ -19,7 +19,7 @@
 namespace granflow::run {
 
 // Of the META / RUN sections of a checkpoint.
-inline constexpr std::uint32_t kRunStateVersion = 1;
+inline constexpr std::uint32_t kRunStateVersion = 2;
 
 // The exclusive lock on PATH.lock for the process's life.
 void lock_checkpoint(const std::string& checkpoint);
@@ -94,9 +94,8 @@ class Driver::Impl {
 
   // --------------------------------------------------------------- checkpoints
 
-  // META: u32 version, u64 scene hash, str scene name, f64 bin size, f64
-  // window, bool exit region given (+ 4 f64), i64 interval in steps, i64
-  // threads. RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
+  // META: u32 version, u64 scene hash, str scene name, i64 interval in
+  // steps, i64 threads (the measurements are the scene's: in its hash). RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
   // output file exists, its layout (H5mdLayout) if it does.
   void write_checkpoint();
 
@@ -116,7 +115,7 @@ class Driver::Impl {
   std::optional<Scene> scene_;  // until execute() builds the simulation from it
   std::optional<Simulation> sim_;
   std::unique_ptr<ChannelProtocol> channel_;
-  std::optional<ChannelMeasurements> measurements_;
+  std::unique_ptr<measure::Measurements> measurements_;
   std::unique_ptr<H5mdWriter> out_;
   Phase phase_ = Phase::flow;
   std::int64_t step_ = 0;              // steps since the start of the run, both phases

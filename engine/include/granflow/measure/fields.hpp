@@ -31,6 +31,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <limits>
@@ -45,8 +46,14 @@
 namespace granflow::measure {
 
 // The paper's bin size, 2 d_p, and averaging window, 125 sqrt(d_p / g).
-inline constexpr double kPaperBinSize = 2.0;
-inline constexpr double kPaperWindow = 125.0;
+inline constexpr double kPaperBinSize = MeasureSpec::Fields{}.bin_size;
+inline constexpr double kPaperWindow = MeasureSpec::Averages{}.window;
+
+// Bins of side `bin_size` over a channel of width x height, whole bins
+// (make_bin_grid stretches them to fit): ceil(width / b) ceil(height / b).
+inline double channel_bin_count(double width, double height, double bin_size) {
+  return std::ceil(width / bin_size) * std::ceil(height / bin_size);
+}
 
 // ---------------------------------------------------------------------------
 // The grid
@@ -291,6 +298,10 @@ struct RegionComposition {
 // The paper's exit region (its fig. 8e, green): the exit stream just above the
 // slot, x in [W - d_E/2, W + d_E/2), y in [0, d_E), all z.
 Region default_exit_region(const ChannelSpec& channel);
+
+// A channel scene's exit region: measure.exit's bounds, each absent one the
+// default region's.
+Region exit_region(const Scene& scene);
 
 // Counts by centre (positions as given, no wrapping); all z. Grains of class
 // other are not counted. Fractions NaN when the region holds no classified

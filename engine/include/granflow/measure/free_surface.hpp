@@ -168,6 +168,10 @@ struct EscapeOptions {
   double surface_left = -std::numeric_limits<double>::infinity();
   double surface_right = -std::numeric_limits<double>::infinity();
 
+  // The stream's edges, centre -+ width / 2.
+  double left_edge() const { return stream_centre - 0.5 * stream_width; }
+  double right_edge() const { return stream_centre + 0.5 * stream_width; }
+
   // Stream at x = W with width d_E; surfaces as given.
   static EscapeOptions for_channel(const ChannelSpec& channel, double surface_left,
                                    double surface_right);

@@ -2,16 +2,17 @@
 // server run it. For a channel scene it runs the protocol (fill and settle
 // with the slot closed, the roof, the inserts, the opening, then the flow for
 // run.duration, the output clock starting when the slot opens); every frame
-// of the flow writes the grains and the channel's measurements
-// (granflow/measure/channel_measurements.hpp) through the H5mdWriter; it
+// of the flow writes the grains and the measurements the scene asks for
+// (granflow/measure/component.hpp) through the H5mdWriter; it
 // writes checkpoints on a schedule and when asked to stop, resumes from one,
 // and tells an Observer what happens (the CLI turns that into the server's
 // EngineReport messages; the engine itself knows no protobuf).
 //
 // Checkpoints (granflow/state_io.hpp), one section each: META (the scene's
-// hash and name, the measurement options, the interval, the threads), RUN
+// hash and name, the interval, the threads), RUN
 // (step, phase, the output file's layout), SIM (Simulation::save_state),
-// CHAN (the channel protocol), MEAS (the measurements). A resumed run rebuilds
+// CHAN (the channel protocol), MEAS (each measurement's state under its
+// name). A resumed run rebuilds
 // the neighbour lists from the saved grains; to get the very lists the saving
 // run had, a checkpoint is taken where the lists were built at the current
 // positions: a scheduled checkpoint rebuilds them first unless the step just
@@ -21,7 +22,8 @@
 // same threads) bit for bit; the output file is cut back to the checkpoint's
 // layout and written on, and rewritten object by object at the end
 // (granflow/h5_copy.hpp), so it ends with the same bytes too. A checkpoint of
-// another scene or other measurement options is refused (UsageError); an
+// another scene (the measurements are part of it) is refused (UsageError), one
+// of an earlier format with its version named; an
 // exclusive lock on PATH.lock keeps two runs off one checkpoint.
 #pragma once
 
@@ -31,7 +33,7 @@
 #include <vector>
 
 #include "granflow/health.hpp"
-#include "granflow/measure/channel_measurements.hpp"
+#include "granflow/measure/fields.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/simulation.hpp"
 
@@ -53,7 +55,6 @@ class UsageError : public std::runtime_error {
 struct Options {
   std::string out_path;
   int threads = 0;  // 0: OpenMP's default
-  MeasureOptions measure;
   std::string checkpoint;            // empty: no checkpoints
   double checkpoint_interval = 0.0;  // simulated time; 0: only when stopped
   bool resume = false;               // from `checkpoint` if it exists

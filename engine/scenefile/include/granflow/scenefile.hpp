@@ -13,12 +13,18 @@
 namespace granflow {
 
 namespace v1 {
-class Scene;  // granflow/v1/scene.pb.h
+class Scene;    // granflow/v1/scene.pb.h
+class Measure;  // granflow/v1/scene.pb.h
 }  // namespace v1
 
 // Converts a proto scene, absent fields taking the engine defaults, and then
 // validate()s the result.
 Scene scene_from_proto(const v1::Scene& proto);
+
+// The scene's measure section, made explicit where it is absent (every
+// measurement, each an empty message: what an absent one means), so that a
+// setting can be put into it without leaving the other measurements out.
+v1::Measure& explicit_measure(v1::Scene& proto);
 
 // Parses the protobuf JSON mapping of a v1.Scene; unknown (misspelt) fields and
 // wrong types are errors, reported with the field path where protobuf gives one.

@@ -1,0 +1,54 @@
+#include "scene_measure.hpp"
+
+#include "granflow/field_checks.hpp"
+#include "granflow/measure/fields.hpp"
+
+namespace granflow {
+
+using field_checks::check;
+using field_checks::finite;
+using field_checks::num;
+using field_checks::positive;
+
+void validate_measure(const Scene& scene) {
+  if (!scene.measure) return;
+  check(scene.channel.has_value(), "measure",
+        "the measurements are those of a channel's flow: give a channel or remove measure");
+  const MeasureSpec& m = *scene.measure;
+  const ChannelSpec& c = *scene.channel;
+  if (m.fields) {
+    const double bin = m.fields->bin_size;
+    positive(bin, "measure.fields.bin_size");
+    const double bins = measure::channel_bin_count(c.width, c.height, bin);
+    check(bins <= kMaxBins, "measure.fields.bin_size",
+          num(bin) + " makes " + num(bins) + " bins of the channel's " + num(c.width) + " x " +
+              num(c.height) + "; at most " + num(kMaxBins));
+  }
+  const auto needs = [](bool ok, const char* field, const char* input, const char* why) {
+    check(ok, field, std::string("needs measure.") + input + " too (" + why + ")");
+  };
+  if (m.averages) {
+    needs(m.fields.has_value(), "measure.averages", "fields", "it averages them");
+    const double w = m.averages->window;
+    positive(w, "measure.averages.window");
+    check(w >= scene.run.output_interval, "measure.averages.window",
+          num(w) + " is shorter than run.output_interval " + num(scene.run.output_interval) +
+              ": a window would hold no frame");
+  }
+  if (m.free_surface) needs(m.fields.has_value(), "measure.free_surface", "fields",
+                          "it is found in their solids fraction");
+  if (m.escapes)
+    needs(m.free_surface, "measure.escapes", "free_surface", "escapes are counted above it");
+  if (m.exit) {
+    const MeasureSpec::Exit& e = *m.exit;
+    for (const auto& [bound, name] : {std::pair{e.x0, "x0"}, {e.x1, "x1"}, {e.y0, "y0"}, {e.y1, "y1"}})
+      if (bound) finite(*bound, std::string("measure.exit.") + name);
+    const measure::Region r = measure::exit_region(scene);
+    check(r.x0 < r.x1, "measure.exit",
+          "x0 " + num(r.x0) + " must be < x1 " + num(r.x1) + " (an absent bound is the default region's)");
+    check(r.y0 < r.y1, "measure.exit",
+          "y0 " + num(r.y0) + " must be < y1 " + num(r.y1) + " (an absent bound is the default region's)");
+  }
+}
+
+}  // namespace granflow
