@@ -10,6 +10,9 @@
 //   bench_packing [--grains N] [--steps S] [--repeats R] [--settle T]
 //                 [--health-interval K]   (steps between health checks; default
 //                                          the scene's, 100; 0: none)
+//                 [--law linear|hertz]    (hertz: Hertz-Mindlin, E = 1e5, e = 0.7,
+//                                          mu = 0.5, for the cost of a law against
+//                                          another)
 #include <omp.h>
 #include <sys/resource.h>
 
@@ -27,7 +30,7 @@ using namespace granflow;
 
 namespace {
 
-Scene packing_scene(long grains, long health_interval) {
+Scene packing_scene(long grains, long health_interval, bool hertz) {
   Scene s;
   s.name = "bench-packing";
   // Width 40, depth 10; the pour region is tall enough for random placement.
@@ -50,6 +53,7 @@ Scene packing_scene(long grains, long health_interval) {
   s.fills = {f};
   s.run.time_step = 1e-4;
   s.run.health.check_interval = health_interval;
+  if (hertz) s.contacts.default_law = HertzMindlin{1e5, 0.3, 0.7, 0.5};
   return s;
 }
 
@@ -63,20 +67,27 @@ double median(std::vector<double> v) {
 int main(int argc, char** argv) {
   long grains = 20000, steps = 2000, repeats = 3, health_interval = HealthSpec{}.check_interval;
   double settle = 15.0;
+  bool hertz = false;
   for (int a = 1; a + 1 < argc; a += 2) {
     if (!std::strcmp(argv[a], "--grains")) grains = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--steps")) steps = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--repeats")) repeats = std::atol(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--settle")) settle = std::atof(argv[a + 1]);
     else if (!std::strcmp(argv[a], "--health-interval")) health_interval = std::atol(argv[a + 1]);
+    else if (!std::strcmp(argv[a], "--law") && (!std::strcmp(argv[a + 1], "hertz") ||
+                                               !std::strcmp(argv[a + 1], "linear")))
+      hertz = !std::strcmp(argv[a + 1], "hertz");
     else { std::fprintf(stderr, "unknown option %s\n", argv[a]); return 2; }
   }
 
-  Simulation sim(packing_scene(grains, health_interval));
+  Simulation sim(packing_scene(grains, health_interval, hertz));
   omp_set_num_threads(std::min(2, omp_get_num_procs()));
   const auto settle_steps = static_cast<std::int64_t>(settle / sim.dt());
-  std::printf("bench_packing: %zu grains, settling %g time units (%lld steps)\n",
-              sim.grains().size(), settle, static_cast<long long>(settle_steps));
+  std::printf("bench_packing: %zu grains, law %s (%s pair loop), settling %g time units (%lld steps)\n",
+              sim.grains().size(), hertz ? "hertz_mindlin" : "linear",
+              (hertz ? HertzMindlin::kVectorised : LinearSpringDashpot::kVectorised) ? "vectorised"
+                                                                                      : "row",
+              settle, static_cast<long long>(settle_steps));
   sim.advance(settle_steps);
   const Energies e = sim.energies();
   std::printf("settled: kinetic energy per grain %.3g, contacts %zu\n",

@@ -7,7 +7,11 @@
 #
 #   scripts/compare_engines.sh OLD_ENGINE NEW_ENGINE [WORKDIR]
 #
-# Exit 0 when every pair is equal; prints one line per case.
+# Exit 0 when every pair is equal; prints one line per case. The hertz case
+# differs against an engine from before the force was composed once in
+# contact/law.hpp (Hertz-Mindlin's own force used Eigen's vector arithmetic,
+# whose rounding differs in the last bits); the linear cases are equal to
+# every engine since the redesign began (2ed0ddb).
 set -euo pipefail
 old="$1" new="$2"
 work="${3:-$(mktemp -d /tmp/compare-engines.XXXXXX)}"

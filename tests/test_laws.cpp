@@ -273,7 +273,7 @@ TYPED_TEST(Law, PairLoopEqualsTheLawPairByPair) {
         Vec3 xi = h.find(g.id[i], g.id[j]);
         if (xi.isZero(0.0)) xi = -h.find(g.id[j], g.id[i]);
         with_history += !xi.isZero(0.0);
-        const ContactForce cf = L::template force<true>(p, c, xi);
+        const ContactForce cf = contact_force<L, true>(p, c, xi);
         const Vec3 nxf = c.n.cross(cf.f_t);
         f[i] += cf.f, f[j] -= cf.f;
         t[i] -= g.radius[i] * nxf, t[j] -= g.radius[j] * nxf;

@@ -243,7 +243,7 @@ TEST(Steps, AdvanceIsStepByStepBitForBit) {
 // are with walls runs the same bit for bit on one thread and on two. A
 // monolayer pressed between two walls 0.9 apart, each grain touching both,
 // sliding and spinning against them (4 096 grains: the loops do split), its
-// grains too far apart to touch each other. For a law with force_lane() the
+// grains too far apart to touch each other. For a law with kVectorised the
 // walls ride beside compute_lanes(), for another beside compute_rows().
 template <class L>
 void expect_wall_contacts_bit_for_bit(const L& law, double dt) {

@@ -23,6 +23,9 @@ namespace granflow {
 
 struct HertzMindlin {
   static constexpr const char* name = "hertz_mindlin";
+  static constexpr bool kClampNormal = false;
+  // The row loop (README, "Adding a contact law": its cost against the lanes).
+  static constexpr bool kVectorised = true;
 
   double youngs_modulus = 1e7;
   double poisson_ratio = 0.3;
@@ -70,21 +73,16 @@ struct HertzMindlin {
     return p;
   }
 
-  template <bool kFriction>
-  static ContactForce force(const Params& p, const ContactState& s, Vec3& xi) {
-    const double root = std::sqrt(s.r_eff * s.delta);
+  // S_n = 2 E* sqrt(R* delta), f = 2/3 S_n delta, c_n = damping sqrt(S_n m_eff);
+  // S_t = 8 G* sqrt(R* delta), c_t = damping sqrt(S_t m_eff) (law.hpp composes
+  // the force).
+  [[gnu::always_inline]] static ContactCoefficients coefficients(const Params& p, double delta,
+                                                                 double m_eff, double r_eff) {
+    const double root = std::sqrt(r_eff * delta);
     const double s_n = 2.0 * p.e_star * root;
-    const double v_n = s.v_rel.dot(s.n);
-    const double f_n = (2.0 / 3.0) * s_n * s.delta - p.damping * std::sqrt(s_n * s.m_eff) * v_n;
-    ContactForce out{f_n * s.n, Vec3::Zero()};
-    if constexpr (kFriction) {
-      const double s_t = 8.0 * p.g_star * root;
-      const Vec3 v_t = s.v_rel - v_n * s.n;
-      out.f_t = tangential_force(xi, v_t, s_t, p.damping * std::sqrt(s_t * s.m_eff),
-                                 p.mu * std::abs(f_n), s.n, s.dt);
-      out.f += out.f_t;
-    }
-    return out;
+    const double s_t = 8.0 * p.g_star * root;
+    return {(2.0 / 3.0) * s_n * delta, p.damping * std::sqrt(s_n * m_eff), s_t,
+            p.damping * std::sqrt(s_t * m_eff)};
   }
 
   // Normal: integral of 4/3 E* sqrt(R*) delta^(3/2) = 8/15 E* sqrt(R*) delta^(5/2).

@@ -1,9 +1,14 @@
 // What a contact law is: a parameter struct (what the user gives), derived
 // constants computed once per species pair (Params), and pure functions of the
-// pair state. The pair loop (terms.hpp) is written once over any law; a law
-// may also give its force on plain doubles (force_lane), for the vectorised loop.
+// pair state: the contact's coefficients, its stored energy and its time
+// scales. The force is composed from the coefficients once, here
+// (contact_force: normal elastic, normal damping, the clamp if the law has
+// one, tangential spring-dashpot, Coulomb cap), on plain doubles so that the
+// vectorised pair loop can hold it in vector registers; the pair loop
+// (pair_term.hpp) is written once over any law.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <concepts>
 #include <numbers>
@@ -65,16 +70,31 @@ inline double stability_time_scale(double omega0, double zeta) {
 // spring k_t oscillates at omega_t^2 = 3.5 k_t / m_eff while it sticks.
 inline constexpr double kTangentialMassFactor = 3.5;
 
-// A law provides its derived parameters and its force; `history` is the
-// tangential spring displacement, carried by the loop when friction is on.
+// What a law gives for one contact at overlap delta, from which
+// contact_force() composes the force: f_n = f_elastic - c_n v_n (clamped at 0
+// if the law says so), f_t = -k_t xi - c_t v_t capped at mu |f_n|.
+struct ContactCoefficients {
+  double f_elastic;  // the normal elastic force
+  double c_n;        // the normal damping coefficient
+  double k_t;        // the tangential spring's stiffness
+  double c_t;        // the tangential damping coefficient
+};
+
+// A law provides its derived parameters, its coefficients, its stored energy
+// (`history` is the tangential spring displacement, carried by the loop when
+// friction is on), its time scales and its friction coefficient, and says
+// whether its normal force is clamped at zero (kClampNormal) and whether the
+// pair loop runs it vectorised (kVectorised; else the row loop, README
+// "Adding a contact law" gives the cost).
 template <class L>
 concept ContactLaw = requires(const L& spec, const typename L::Params& p, const ContactState& s,
-                              Vec3& history, double m_eff, double r_eff, double speed) {
+                              Vec3& history, double delta, double m_eff, double r_eff, double speed) {
   typename L::Params;
   { L::name } -> std::convertible_to<const char*>;
+  { L::kClampNormal } -> std::convertible_to<bool>;
+  { L::kVectorised } -> std::convertible_to<bool>;
   { L::params(spec) } -> std::same_as<typename L::Params>;
-  { L::template force<true>(p, s, history) } -> std::same_as<ContactForce>;
-  { L::template force<false>(p, s, history) } -> std::same_as<ContactForce>;
+  { L::coefficients(p, delta, m_eff, r_eff) } -> std::same_as<ContactCoefficients>;
   { L::elastic_energy(p, s, history) } -> std::same_as<double>;
   { L::timing(p, m_eff, r_eff, speed) } -> std::same_as<ContactTiming>;
   { L::friction(p) } -> std::same_as<double>;
@@ -128,6 +148,47 @@ concept ContactLaw = requires(const L& spec, const typename L::Params& p, const 
   tangential_force(xi.x(), xi.y(), xi.z(), v_t.x(), v_t.y(), v_t.z(), k_t, c_t, cap, n.x(), n.y(),
                    n.z(), dt, f_t.x(), f_t.y(), f_t.z());
   return f_t;
+}
+
+// The force of a contact under law L, in the one order: normal elastic,
+// normal damping, the clamp (L::kClampNormal), tangential spring-dashpot,
+// Coulomb cap. In: the normal n (from j towards i), the overlap, the relative
+// surface velocity v, m_eff, r_eff, dt, the history h (updated when
+// kFriction). Out: the force f on i and its tangential part ft. The clamp is
+// a compile-time choice: a runtime max(f_n, -inf) gives the same numbers in
+// isolation but changes how the compiler forms the pair loop's fused
+// multiply-adds, and with them the unclamped results in their last bits.
+template <class L, bool kFriction>
+[[gnu::always_inline]] inline void contact_force(const typename L::Params& p, double nx, double ny,
+                                                 double nz, double delta, double vx, double vy,
+                                                 double vz, double m_eff, double r_eff, double dt,
+                                                 double& hx, double& hy, double& hz, double& fx,
+                                                 double& fy, double& fz, double& ftx, double& fty,
+                                                 double& ftz) {
+  const double v_n = vx * nx + vy * ny + vz * nz;
+  const ContactCoefficients c = L::coefficients(p, delta, m_eff, r_eff);
+  double f_n = c.f_elastic - c.c_n * v_n;
+  if constexpr (L::kClampNormal) f_n = std::max(f_n, 0.0);
+  fx = f_n * nx, fy = f_n * ny, fz = f_n * nz;
+  ftx = fty = ftz = 0.0;
+  if constexpr (kFriction) {
+    const double vtx = vx - v_n * nx, vty = vy - v_n * ny, vtz = vz - v_n * nz;
+    tangential_force(hx, hy, hz, vtx, vty, vtz, c.k_t, c.c_t, L::friction(p) * std::abs(f_n), nx,
+                     ny, nz, dt, ftx, fty, ftz);
+    fx += ftx, fy += fty, fz += ftz;
+  }
+}
+
+// The same on a ContactState, for the row loops and the static bodies.
+template <class L, bool kFriction>
+[[gnu::always_inline]] inline ContactForce contact_force(const typename L::Params& p,
+                                                         const ContactState& s, Vec3& xi) {
+  ContactForce out;
+  contact_force<L, kFriction>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
+                              s.v_rel.z(), s.m_eff, s.r_eff, s.dt, xi.x(), xi.y(), xi.z(),
+                              out.f.x(), out.f.y(), out.f.z(), out.f_t.x(), out.f_t.y(),
+                              out.f_t.z());
+  return out;
 }
 
 }  // namespace granflow

@@ -40,6 +40,8 @@ namespace granflow {
 
 struct LinearSpringDashpot {
   static constexpr const char* name = "linear";
+  static constexpr bool kClampNormal = false;  // LimitedLinearSpringDashpot clamps
+  static constexpr bool kVectorised = true;
 
   double k_n = 2e5;
   std::optional<double> k_t;  // default 2/7 k_n (Silbert et al. 2001)
@@ -157,61 +159,11 @@ struct LinearSpringDashpot {
     return p;
   }
 
-  template <bool kFriction>
-  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s,
-                                                   Vec3& xi) {
-    return force_clamped<kFriction, false>(p, s, xi);
-  }
-
-  template <bool kFriction, bool kClamp>
-  [[gnu::always_inline]] static ContactForce force_clamped(const Params& p, const ContactState& s,
-                                                           Vec3& xi) {
-    ContactForce out;
-    lane<kFriction, kClamp>(p, s.n.x(), s.n.y(), s.n.z(), s.delta, s.v_rel.x(), s.v_rel.y(),
-                            s.v_rel.z(), s.m_eff, s.dt, xi.x(), xi.y(), xi.z(), out.f.x(),
-                            out.f.y(), out.f.z(), out.f_t.x(), out.f_t.y(), out.f_t.z());
-    return out;
-  }
-
-  // force<kFriction>() on plain doubles, one component each: the form a
-  // vectorised loop (PairTerm's lanes) can hold in vector registers, where it
-  // cannot Eigen's types. In: the normal n (from j towards i), the overlap,
-  // the relative surface velocity v, m_eff, dt, the history h (updated).
-  // Out: the force f on i and its tangential part ft.
-  template <bool kFriction>
-  [[gnu::always_inline]] static void force_lane(const Params& p, double nx, double ny, double nz,
-                                                double delta, double vx, double vy, double vz,
-                                                double m_eff, double dt, double& hx, double& hy,
-                                                double& hz, double& fx, double& fy, double& fz,
-                                                double& ftx, double& fty, double& ftz) {
-    lane<kFriction, false>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz, ftx,
-                           fty, ftz);
-  }
-
-  // The force, with the normal force clamped at zero or not. The clamp is a
-  // compile-time choice (a law type of its own, chosen at assembly): a
-  // runtime max(f_n, -inf) would give the same numbers in isolation, but
-  // changes how the compiler forms the pair loop's fused multiply-adds, and
-  // with them the default law's results in their last bits.
-  template <bool kFriction, bool kClamp>
-  [[gnu::always_inline]] static void lane(const Params& p, double nx, double ny, double nz,
-                                          double delta, double vx, double vy, double vz,
-                                          double m_eff, double dt, double& hx, double& hy,
-                                          double& hz, double& fx, double& fy, double& fz,
-                                          double& ftx, double& fty, double& ftz) {
-    const double v_n = vx * nx + vy * ny + vz * nz;
+  // k_n delta and m_eff gamma_n; k_t and m_eff gamma_t (law.hpp composes the force).
+  [[gnu::always_inline]] static ContactCoefficients coefficients(const Params& p, double delta,
+                                                                 double m_eff, double /*r_eff*/) {
     const double k_n = p.k_n + p.k_n_per_mass * m_eff;
-    double f_n = k_n * delta - m_eff * p.gamma_n * v_n;
-    if constexpr (kClamp) f_n = std::max(f_n, 0.0);
-    fx = f_n * nx, fy = f_n * ny, fz = f_n * nz;
-    ftx = fty = ftz = 0.0;
-    if constexpr (kFriction) {
-      const double k_t = p.k_t + p.k_t_per_mass * m_eff;
-      const double vtx = vx - v_n * nx, vty = vy - v_n * ny, vtz = vz - v_n * nz;
-      tangential_force(hx, hy, hz, vtx, vty, vtz, k_t, m_eff * p.gamma_t, p.mu * std::abs(f_n), nx,
-                       ny, nz, dt, ftx, fty, ftz);
-      fx += ftx, fy += fty, fz += ftz;
-    }
+    return {k_n * delta, m_eff * p.gamma_n, p.k_t + p.k_t_per_mass * m_eff, m_eff * p.gamma_t};
   }
 
   static double elastic_energy(const Params& p, const ContactState& s, const Vec3& xi) {
@@ -250,20 +202,7 @@ struct LinearSpringDashpot {
 // normal force clamped at zero (and the friction cap with it). Assembly picks
 // it for a scene whose linear laws ask for the clamp (laws.hpp).
 struct LimitedLinearSpringDashpot : LinearSpringDashpot {
-  template <bool kFriction>
-  [[gnu::always_inline]] static ContactForce force(const Params& p, const ContactState& s,
-                                                   Vec3& xi) {
-    return force_clamped<kFriction, true>(p, s, xi);
-  }
-  template <bool kFriction>
-  [[gnu::always_inline]] static void force_lane(const Params& p, double nx, double ny, double nz,
-                                                double delta, double vx, double vy, double vz,
-                                                double m_eff, double dt, double& hx, double& hy,
-                                                double& hz, double& fx, double& fy, double& fz,
-                                                double& ftx, double& fty, double& ftz) {
-    lane<kFriction, true>(p, nx, ny, nz, delta, vx, vy, vz, m_eff, dt, hx, hy, hz, fx, fy, fz, ftx,
-                          fty, ftz);
-  }
+  static constexpr bool kClampNormal = true;
 };
 
 }  // namespace granflow

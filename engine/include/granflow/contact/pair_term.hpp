@@ -2,7 +2,7 @@
 // pairs, their tangential history and the pair loop, for one law. Its parts:
 //   pair_term_list.hpp   the list: rebuild, balance, the history across rebuilds
 //   pair_term_rows.hpp   the row loop (any law) and the contact statistics
-//   pair_term_lanes.hpp  the vectorised three-pass loop (a law with force_lane())
+//   pair_term_lanes.hpp  the vectorised three-pass loop (a law with kVectorised)
 #pragma once
 
 #include <omp.h>
@@ -49,7 +49,7 @@ class PairTerm final : public ContactTerm {
 
   void rebuild(const Grains& g, const NeighborSearch& search) override;
 
-  // The pair loop: compute_lanes() for a law with a force_lane(), else
+  // The pair loop: compute_lanes() for a law with kVectorised, else
   // compute_rows(). Either adds the forces and torques onto g's.
   void compute(Grains& g, double dt) override { compute_with_grain_work(g, dt, nullptr, nullptr); }
 
@@ -57,7 +57,7 @@ class PairTerm final : public ContactTerm {
                                         const GrainWork& on_complete) override;
 
  private:
-  // The hot loop (for a law with a force_lane(), compute_lanes() below does
+  // The hot loop (for a law with kVectorised, compute_lanes() below does
   // the same in vectorised passes). Arrays are read through restrict-qualified
   // raw pointers hoisted out of the loop (the compiler cannot otherwise prove
   // that the force stores leave the vectors' own pointers alone, and reloads
@@ -78,7 +78,7 @@ class PairTerm final : public ContactTerm {
   // After the loop: the queued reactions, queue by queue in thread order.
   void add_queued(Grains& g, int threads) const;
 
-  // The loop for a law with a force_lane(): the same contacts and forces as
+  // The loop for a law with kVectorised: the same contacts and forces as
   // compute_rows() above, in three passes. (1) Which listed pairs touch, for
   // all at once (vectorised), the others' history cleared, and the touching
   // ones compacted. (2) Their forces, one contact per vector lane. These two
@@ -146,10 +146,8 @@ class PairTerm final : public ContactTerm {
   // margin covers any rounding by which compute()'s test could differ.
   static bool may_touch(const Grains& g, std::size_t i, std::int32_t j, const Vec3& shift);
 
-  // Whether the law has a force_lane() (LinearSpringDashpot), for compute_lanes().
-  static constexpr bool kLanes = requires(const typename L::Params& p, double a, double& b) {
-    L::template force_lane<kFriction>(p, a, a, a, a, a, a, a, a, a, b, b, b, b, b, b, b, b, b);
-  };
+  // Whether the law runs in compute_lanes() (law.hpp, kVectorised).
+  static constexpr bool kLanes = L::kVectorised;
   static constexpr std::int32_t kBlockPairs = 2048;
 
   // One per thread, each on cache lines of its own: a thread's push_back

@@ -1,4 +1,4 @@
-// PairTerm (pair_term.hpp): the vectorised three-pass loop for a law with force_lane(). Included by
+// PairTerm (pair_term.hpp): the vectorised three-pass loop for a law with kVectorised. Included by
 // pair_term.hpp, after the class.
 #pragma once
 
@@ -99,9 +99,9 @@ void PairTerm<L, kFriction>::compute_lanes(Grains& g, double dt, const GrainWork
         double h0 = 0.0, h1 = 0.0, h2 = 0.0;
         if constexpr (kFriction) h0 = hx[k], h1 = hy[k], h2 = hz[k];
         double f0, f1, f2, t0, t1, t2;
-        L::template force_lane<kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux,
-                                          uy, uz, mi * mj / (mi + mj), dt, h0, h1, h2, f0, f1, f2,
-                                          t0, t1, t2);
+        contact_force<L, kFriction>(params[spec[i] * ns + spec[j]], nx, ny, nz, rs - r, ux, uy, uz,
+                                    mi * mj / (mi + mj), ri * rj / rs, dt, h0, h1, h2, f0, f1, f2,
+                                    t0, t1, t2);
         if constexpr (kFriction) hx[k] = h0, hy[k] = h1, hz[k] = h2;
         ofx[q] = f0, ofy[q] = f1, ofz[q] = f2;
         onx[q] = ny * t2 - nz * t1, ony[q] = nz * t0 - nx * t2,

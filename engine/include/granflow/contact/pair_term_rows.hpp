@@ -92,7 +92,7 @@ void PairTerm<L, kFriction>::compute_rows(Grains& g, double dt, const GrainWork&
         s.dt = dt;
         Vec3 h;
         if constexpr (kFriction) h = Vec3(hx[k], hy[k], hz[k]);
-        const ContactForce c = L::template force<kFriction>(row[spec[j]], s, h);
+        const ContactForce c = contact_force<L, kFriction>(row[spec[j]], s, h);
         fi += c.f;
         Vec3 tj = Vec3::Zero();
         if constexpr (kFriction) {

@@ -145,7 +145,7 @@ class StaticBodyTerm final : public ContactTerm {
       s.dt = dt;
       Vec3 h;
       if constexpr (kFriction) h = Vec3(history_.hx[k], history_.hy[k], history_.hz[k]);
-      const ContactForce c = L::template force<kFriction>(table_.wall[g.species[i]], s, h);
+      const ContactForce c = contact_force<L, kFriction>(table_.wall[g.species[i]], s, h);
       g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
       if constexpr (kFriction) {
         history_.hx[k] = h.x(), history_.hy[k] = h.y(), history_.hz[k] = h.z();
