@@ -135,6 +135,21 @@ class EngineCli : public ::testing::Test {
     return out;
   }
 
+  // Runs the engine with args until it stops itself after `step`
+  // (--debug-stop-at-step), then kills it with SIGKILL.
+  void kill_at_step(const std::vector<std::string>& args, const char* step) {
+    std::vector<std::string> stopping = args;
+    stopping.insert(stopping.end(), {"--debug-stop-at-step", step});
+    int fd = -1;
+    const pid_t pid = start(stopping, &fd, /*close_reports=*/true);
+    int st = 0;
+    ASSERT_EQ(::waitpid(pid, &st, WUNTRACED), pid);
+    ASSERT_TRUE(WIFSTOPPED(st)) << "the engine should stop itself at step " << step << "\n"
+                                << log();
+    ::kill(pid, SIGKILL);
+    ASSERT_EQ(wait_status(pid), 128 + SIGKILL);
+  }
+
   static int wait_status(pid_t pid) {
     int st = 0;
     ::waitpid(pid, &st, 0);
@@ -282,14 +297,7 @@ TEST_F(EngineCli, ResumedAfterSigkillEqualsTheRunNeverKilled) {
 
   const std::vector<std::string> b_args =
       run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt")} + ck;
-  int fd = -1;
-  const pid_t pid = start(b_args + std::vector<std::string>{"--debug-stop-at-step", "1200"}, &fd,
-                          /*close_reports=*/true);
-  int st = 0;
-  ASSERT_EQ(::waitpid(pid, &st, WUNTRACED), pid);
-  ASSERT_TRUE(WIFSTOPPED(st)) << "the engine should stop itself at step 1200\n" << log();
-  ::kill(pid, SIGKILL);
-  ASSERT_EQ(wait_status(pid), 128 + SIGKILL);
+  ASSERT_NO_FATAL_FAILURE(kill_at_step(b_args, "1200"));
   ASSERT_TRUE(fs::exists(path("b.ckpt")));
   ASSERT_TRUE(fs::exists(path("b.h5")));
   // The killed run's file holds the frames up to step 1110 (12 of them).
@@ -334,14 +342,7 @@ TEST_F(EngineCli, TheSceneChoosesItsMeasurements) {
 
   const std::vector<std::string> b_args =
       run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt")} + ck;
-  int fd = -1;
-  const pid_t pid = start(b_args + std::vector<std::string>{"--debug-stop-at-step", "1200"}, &fd,
-                          /*close_reports=*/true);
-  int st = 0;
-  ASSERT_EQ(::waitpid(pid, &st, WUNTRACED), pid);
-  ASSERT_TRUE(WIFSTOPPED(st)) << log();
-  ::kill(pid, SIGKILL);
-  ASSERT_EQ(wait_status(pid), 128 + SIGKILL);
+  ASSERT_NO_FATAL_FAILURE(kill_at_step(b_args, "1200"));
   const Result b = run(b_args + std::vector<std::string>{"--resume"});
   ASSERT_EQ(b.status, 0) << b.log;
   EXPECT_NE(b.log.find("resuming from"), std::string::npos) << b.log;
