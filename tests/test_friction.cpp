@@ -93,6 +93,43 @@ TEST(Incline, SlidesAboveTheFrictionLimit) {
   EXPECT_NEAR(g.wz[0] / (-5.0 * mu * std::cos(theta) * sim.time()), 1.0, 1e-2);
 }
 
+// A static body's own material row: the incline named by a contact pair
+// (grain, "incline") takes that pair's law, not the default's nor "wall"'s.
+// Above the friction limit of its own mu the sphere slides with a = g (sin -
+// mu cos) of that mu; with its own mu = 0 it slides with a = g sin(theta)
+// and never spins; and the time-step guard lists the body's row.
+TEST(Incline, TheBodysOwnFrictionIsItsContactPairs) {
+  const double theta = 65 * kDeg;
+  auto run = [&](double own_mu) {
+    Scene s = testing::empty_scene();
+    s.box.lo = Vec3(-1000, -1, -10), s.box.hi = Vec3(1000, 10, 10);
+    s.gravity = Vec3(std::sin(theta), -std::cos(theta), 0);
+    s.walls = {{"incline", Vec3(0, 0, 0), Vec3(0, 1, 0)}};
+    LinearSpringDashpot l;
+    l.k_n = 2e5, l.gamma_n = 50, l.gamma_t = 0, l.mu = 0.05;
+    s.contacts.default_law = l;
+    LinearSpringDashpot wall = l;
+    wall.mu = 0.9;  // "wall": every static body, overridden by the body's own pair
+    LinearSpringDashpot own = l;
+    own.mu = own_mu;
+    s.contacts.pairs = {{"grain", "incline", own}, {"wall", "grain", wall}};
+    s.run.time_step = 1e-4;
+    const double static_overlap = sphere_mass(1.0) * std::cos(theta) / l.k_n;
+    s.grains = {grain(Vec3(0, 0.5 - static_overlap, 0), Vec3::Zero())};
+    return Simulation(s);
+  };
+  Simulation sliding = run(0.3);
+  ASSERT_GT(std::tan(theta), 3.5 * 0.3);
+  EXPECT_NEAR(fitted_acceleration(sliding, 0.5, 2.0) / (std::sin(theta) - 0.3 * std::cos(theta)),
+              1.0, 1e-3);
+  bool listed = false;
+  for (const PairTiming& p : sliding.time_step_report().pairs) listed = listed || p.b == "incline";
+  EXPECT_TRUE(listed);
+  Simulation ice = run(0.0);
+  EXPECT_NEAR(fitted_acceleration(ice, 0.5, 2.0) / std::sin(theta), 1.0, 1e-3);
+  EXPECT_EQ(ice.grains().wz[0], 0.0);
+}
+
 // Oblique impact on the wall y = 0, elastic in the normal direction
 // (gamma_n = 0), no tangential damping, k_t = 2/7 k_n. For a solid sphere the
 // tangential motion of the contact point has effective mass m / (1 + m r^2 / I)

@@ -270,10 +270,10 @@ TEST(SceneValidation, ContactPairs) {
       refuses(s, "contacts.pairs[0].a", {"\"big\" names no species", "\"large\"", "\"small\""}));
   s = valid_scene();
   s.contacts.pairs[1].b = "";
-  EXPECT_TRUE(refuses(s, "contacts.pairs[1].b", {"species or \"wall\""}));
+  EXPECT_TRUE(refuses(s, "contacts.pairs[1].b", {"species, \"wall\" or a static body"}));
   s = valid_scene();
   s.contacts.pairs[1].a = "wall";
-  EXPECT_TRUE(refuses(s, "contacts.pairs[1]", {"wall-wall"}));
+  EXPECT_TRUE(refuses(s, "contacts.pairs[1]", {"two static bodies never touch"}));
   s = valid_scene();
   s.contacts.pairs.push_back({"small", "large", LinearSpringDashpot{}});
   EXPECT_TRUE(refuses(s, "contacts.pairs[2]", {"listed twice"}));
@@ -283,6 +283,33 @@ TEST(SceneValidation, ContactPairs) {
   s = hertz_scene();
   std::get<HertzMindlin>(s.contacts.pairs[0].law).youngs_modulus = -5;
   EXPECT_TRUE(refuses(s, "contacts.pairs[0].law.hertz_mindlin.youngs_modulus", {"-5 must be > 0"}));
+}
+
+// A pair may name a static body (a named wall; a channel's left, right, plate,
+// inserts): never two of them, never one that is not there, and a wall may
+// not take a species' name.
+TEST(SceneValidation, ContactPairsNamingStaticBodies) {
+  Scene s = valid_scene();  // walls left, right, floor
+  s.contacts.pairs.push_back({"large", "floor", LinearSpringDashpot{}});
+  EXPECT_NO_THROW(validate(s));
+  s.contacts.pairs.back().a = "wall";
+  EXPECT_TRUE(refuses(s, "contacts.pairs[2]", {"two static bodies never touch"}));
+  s.contacts.pairs.back() = {"large", "plate", LinearSpringDashpot{}};
+  EXPECT_TRUE(refuses(s, "contacts.pairs[2].b",
+                      {"\"plate\" names no species", "no static body", "\"floor\""}));
+  s = valid_scene();
+  s.walls[0].name = "small";
+  EXPECT_TRUE(refuses(s, "walls[0].name", {"a species' name"}));
+  Scene c = valid_scene();
+  c.walls.clear();
+  c.grains.clear();
+  c.fills.clear();
+  c.box = Box{};
+  c.channel = ChannelSpec{};
+  c.channel->counts = {{"large", 100}};
+  for (const char* body : {"left", "right", "plate", "inserts"})
+    c.contacts.pairs.push_back({"small", body, LinearSpringDashpot{}});
+  EXPECT_NO_THROW(validate(c));
 }
 
 TEST(SceneValidation, OneLawKindPerScene) {

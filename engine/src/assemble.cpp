@@ -25,16 +25,39 @@ LawTable<L> make_table(const Scene& scene) {
   t.species = ns;
   t.grain.assign(static_cast<std::size_t>(ns) * ns, L::params(fallback));
   t.wall.assign(ns, L::params(fallback));
-  for (std::size_t k = 0; k < scene.contacts.pairs.size(); ++k) {
-    const ContactPairSpec& pair = scene.contacts.pairs[k];
-    const auto params = L::params(law_of<L>(pair.law, "contacts.pairs[" + std::to_string(k) + "].law"));
-    const bool a_wall = pair.a == "wall", b_wall = pair.b == "wall";
-    if (a_wall && b_wall) continue;  // walls never touch each other
-    if (a_wall || b_wall) {
-      t.wall[species_index(scene, a_wall ? pair.b : pair.a)] = params;
-    } else {
-      const int a = species_index(scene, pair.a), b = species_index(scene, pair.b);
-      t.grain[a * ns + b] = t.grain[b * ns + a] = params;
+  const std::vector<std::string> bodies = static_body_names(scene);
+  auto is_body = [&](const std::string& name) {
+    return std::find(bodies.begin(), bodies.end(), name) != bodies.end();
+  };
+  // Species pairs and "wall" first, then each body's own pairs over its copy of
+  // the wall row (validate() has refused a pair of two static bodies).
+  for (const bool own_body : {false, true}) {
+    for (std::size_t k = 0; k < scene.contacts.pairs.size(); ++k) {
+      const ContactPairSpec& pair = scene.contacts.pairs[k];
+      const bool a_static = pair.a == "wall" || is_body(pair.a);
+      const bool b_static = pair.b == "wall" || is_body(pair.b);
+      const std::string& body = a_static ? pair.a : pair.b;
+      if ((a_static || b_static) && own_body != (body != "wall")) continue;
+      if (!a_static && !b_static && own_body) continue;
+      const auto params =
+          L::params(law_of<L>(pair.law, "contacts.pairs[" + std::to_string(k) + "].law"));
+      if (!a_static && !b_static) {
+        const int a = species_index(scene, pair.a), b = species_index(scene, pair.b);
+        t.grain[a * ns + b] = t.grain[b * ns + a] = params;
+        continue;
+      }
+      const int a = species_index(scene, a_static ? pair.b : pair.a);
+      if (body == "wall") {
+        t.wall[a] = params;
+        continue;
+      }
+      auto it = std::find(t.body_names.begin(), t.body_names.end(), body);
+      if (it == t.body_names.end()) {
+        t.body_names.push_back(body);
+        t.body.push_back(t.wall);
+        it = t.body_names.end() - 1;
+      }
+      t.body[static_cast<std::size_t>(it - t.body_names.begin())][a] = params;
     }
   }
   return t;
@@ -69,6 +92,8 @@ TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L
           t.between(static_cast<int>(a), static_cast<int>(b)));
     }
     if (!scene.walls.empty()) add(a, "wall", m[a], r[a], t.wall[a]);
+    for (std::size_t b = 0; b < t.body_names.size(); ++b)
+      add(a, t.body_names[b], m[a], r[a], t.body[b][a]);
   }
   return rep;
 }
@@ -79,7 +104,7 @@ void add_terms(const Scene& scene, const LawTable<L>& table,
   terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table));
   if (!scene.walls.empty()) {
     std::vector<PlaneWalls::Plane> planes;
-    for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point)});
+    for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point), w.name});
     terms.push_back(std::make_unique<StaticBodyTerm<L, kFriction, PlaneWalls>>(
         table, PlaneWalls(std::move(planes))));
   }

@@ -164,7 +164,7 @@ SpeciesNames validate_species(Scene& scene) {
   return names;
 }
 
-void validate_walls(Scene& scene) {
+void validate_walls(Scene& scene, const SpeciesNames& species) {
   at_most(scene.walls.size(), kMaxWalls, "walls", "walls");
   std::unordered_map<std::string, std::size_t> names;
   for (std::size_t i = 0; i < scene.walls.size(); ++i) {
@@ -177,6 +177,9 @@ void validate_walls(Scene& scene) {
           num(w.normal) + " must be a non-zero vector");
     w.normal /= length;
     if (w.name.empty()) continue;
+    // (A wall named "wall" is one of all the walls that "wall" names.)
+    check(species.count(w.name) == 0, path + ".name",
+          quoted(w.name) + " is a species' name: contact pairs name walls and species alike");
     if (const auto [it, fresh] = names.emplace(w.name, i); !fresh) {
       throw SceneError(path + ".name", quoted(w.name) + " is taken by " + at("walls", it->second) +
                                            "; names must be unique");
@@ -186,20 +189,31 @@ void validate_walls(Scene& scene) {
 
 void validate_contacts(const Scene& scene, const SpeciesNames& names) {
   const ContactSpec& c = scene.contacts;
-  // Every species pair once, and each species against the walls.
-  at_most(c.pairs.size(), kMaxSpecies * (kMaxSpecies + 1) / 2 + kMaxSpecies, "contacts.pairs",
-          "contact pairs");
+  // Every species pair once, and each species against "wall" and each static
+  // body (the walls and a channel's four).
+  at_most(c.pairs.size(), kMaxSpecies * (kMaxSpecies + 1) / 2 + kMaxSpecies * (kMaxWalls + 5),
+          "contacts.pairs", "contact pairs");
   validate_law(c.default_law, "contacts.default_law");
   std::set<std::pair<std::string, std::string>> seen;
+  const std::vector<std::string> bodies = static_body_names(scene);
+  std::string body_list = "\"wall\": all of them";
+  for (const std::string& b : bodies) body_list += ", " + quoted(b);
   for (std::size_t i = 0; i < c.pairs.size(); ++i) {
     const ContactPairSpec& pair = c.pairs[i];
     const std::string path = at("contacts.pairs", i);
+    int static_sides = 0;
     for (const auto& [name, side] : {std::pair{&pair.a, ".a"}, std::pair{&pair.b, ".b"}}) {
-      if (*name == kWall) continue;
-      check(!name->empty(), path + side, "must name a species or \"wall\"");
-      species_named(scene, names, *name, path + side);
+      const bool body =
+          *name == kWall || std::find(bodies.begin(), bodies.end(), *name) != bodies.end();
+      static_sides += body;
+      if (body) continue;
+      check(!name->empty(), path + side, "must name a species, \"wall\" or a static body");
+      if (names.count(*name) == 0)
+        throw SceneError(path + side, quoted(*name) + " names no species (species are " +
+                                          species_list(scene) + ") and no static body (" +
+                                          body_list + ")");
     }
-    check(pair.a != kWall || pair.b != kWall, path, "a wall-wall pair never touches");
+    check(static_sides < 2, path, "two static bodies never touch");
     const auto key = std::minmax(pair.a, pair.b);
     check(seen.insert({key.first, key.second}).second, path,
           "the pair (" + quoted(pair.a) + ", " + quoted(pair.b) + ") is listed twice");
@@ -482,13 +496,27 @@ void validate(Scene& scene) {
   validate_box(scene.box);
   finite(scene.gravity, "gravity");
   const SpeciesNames names = validate_species(scene);
-  validate_walls(scene);
+  validate_walls(scene, names);
   validate_contacts(scene, names);
   if (scene.channel) validate_channel(scene, names);
   validate_grains(scene, names);
   validate_fills(scene, names);
   validate_periodic_lengths(scene);
   validate_measure(scene);
+}
+
+std::vector<std::string> static_body_names(const Scene& scene) {
+  std::vector<std::string> out;
+  for (const PlaneWall& w : scene.walls)
+    if (!w.name.empty()) out.push_back(w.name);
+  if (scene.channel) {
+    // Before expand_channel() the channel's walls are not yet in scene.walls.
+    for (const char* name : {"left", "right"})
+      if (std::find(out.begin(), out.end(), name) == out.end()) out.push_back(name);
+    out.push_back("plate");
+    out.push_back("inserts");
+  }
+  return out;
 }
 
 int species_index(const Scene& scene, const std::string& name) {

@@ -39,7 +39,8 @@ struct Species {
 };
 
 
-// Parameters for contacts between species a and b; "wall" names the walls.
+// Parameters for contacts between species a and b; "wall" names every static
+// body, a static body's name that body alone (static_body_names()).
 struct ContactPairSpec {
   std::string a;
   std::string b;
@@ -204,6 +205,13 @@ inline constexpr double kMaxStepCount = 1e15;
 // first field that is wrong and what bound it breaks. Linear in the scene's
 // size (names are looked up through a hash table).
 void validate(Scene& scene);
+
+// The static bodies a contact pair may name, each with a material row of its
+// own (contacts.pairs {a: species, b: body}): every named wall, and for a
+// channel its walls "left" and "right", its bottom "plate" and its "inserts"
+// (all of them). "wall" names every static body at once; a body's own pair
+// overrides it.
+std::vector<std::string> static_body_names(const Scene& scene);
 
 // Index of a species by name; empty name means species 0. Throws SceneError
 // when no species has that name (never after validate() for the scene's names).

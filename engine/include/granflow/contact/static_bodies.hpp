@@ -10,6 +10,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "granflow/contact/list_history.hpp"
@@ -40,14 +41,24 @@ concept StaticGeometry = requires(const G& geo, G& mut, const Grains& g, std::si
   { geo.touch(g, i, f, t) } -> std::same_as<bool>;
   // A key for the feature that survives rebuilds (history is stashed by it).
   { geo.key(f) } -> std::convertible_to<std::int64_t>;
+  // The bodies the geometry holds, by name (static_body_names() in scene.hpp;
+  // empty: an unnamed wall), and which one a feature belongs to: each takes
+  // its material row from the law table (LawTable::row_of).
+  { geo.bodies() } -> std::same_as<std::vector<std::string>>;
+  { geo.body(f) } -> std::convertible_to<std::int32_t>;
   mut.reconfigure(box, state);
 };
 
 template <ContactLaw L, bool kFriction, StaticGeometry Geometry>
 class StaticBodyTerm final : public ContactTerm {
  public:
-  StaticBodyTerm(LawTable<L> table, Geometry geometry)
-      : table_(std::move(table)), geo_(std::move(geometry)) {}
+  StaticBodyTerm(const LawTable<L>& table, Geometry geometry)
+      : species_(table.species), geo_(std::move(geometry)) {
+    for (const std::string& body : geo_.bodies()) {
+      const auto& row = table.row_of(body);
+      rows_.insert(rows_.end(), row.begin(), row.end());
+    }
+  }
 
   const char* name() const override { return Geometry::name; }
   std::size_t list_size() const override { return grain_.size(); }
@@ -145,7 +156,7 @@ class StaticBodyTerm final : public ContactTerm {
       s.dt = dt;
       Vec3 h;
       if constexpr (kFriction) h = Vec3(history_.hx[k], history_.hy[k], history_.hz[k]);
-      const ContactForce c = contact_force<L, kFriction>(table_.wall[g.species[i]], s, h);
+      const ContactForce c = contact_force<L, kFriction>(row(feature_[k], g.species[i]), s, h);
       g.fx[i] += c.f.x(), g.fy[i] += c.f.y(), g.fz[i] += c.f.z();
       if constexpr (kFriction) {
         history_.hx[k] = h.x(), history_.hy[k] = h.y(), history_.hz[k] = h.z();
@@ -166,7 +177,7 @@ class StaticBodyTerm final : public ContactTerm {
       s.m_eff = g.mass[i], s.r_eff = t.r_eff;
       const Vec3 h = kFriction ? history_.at(k) : Vec3::Zero();
       ++out.contacts;
-      out.elastic_energy += L::elastic_energy(table_.wall[g.species[i]], s, h);
+      out.elastic_energy += L::elastic_energy(row(feature_[k], g.species[i]), s, h);
       if (t.delta / t.size > out.max_overlap_ratio)
         out.max_overlap_ratio = t.delta / t.size, out.worst_a = g.id[i];
     }
@@ -179,7 +190,13 @@ class StaticBodyTerm final : public ContactTerm {
     std::vector<std::int32_t> grain, feature;
   };
 
-  LawTable<L> table_;
+  // The law's parameters for a grain of `species` on the body of feature f.
+  const typename L::Params& row(std::int32_t f, std::int32_t species) const {
+    return rows_[static_cast<std::size_t>(geo_.body(f)) * species_ + species];
+  }
+
+  std::size_t species_;
+  std::vector<typename L::Params> rows_;  // per body of the geometry, per species
   Geometry geo_;
   std::vector<std::int32_t> grain_, feature_;
   ListHistory<kFriction> history_;  // indexed like the list
@@ -193,6 +210,7 @@ class PlaneWalls {
   struct Plane {
     Vec3 n;
     double c;
+    std::string name;  // the wall's (empty: unnamed)
   };
   explicit PlaneWalls(std::vector<Plane> planes) : planes_(std::move(planes)) {}
 
@@ -213,6 +231,12 @@ class PlaneWalls {
     return true;
   }
   std::int64_t key(std::int32_t w) const { return w; }
+  std::vector<std::string> bodies() const {
+    std::vector<std::string> out;
+    for (const Plane& p : planes_) out.push_back(p.name);
+    return out;
+  }
+  std::int32_t body(std::int32_t w) const { return w; }
   void reconfigure(const Box&, const BoundaryState&) {}
 
  private:
@@ -271,6 +295,8 @@ class SlotPlate {
     return true;
   }
   std::int64_t key(std::int32_t) const { return 0; }
+  std::vector<std::string> bodies() const { return {"plate"}; }
+  std::int32_t body(std::int32_t) const { return 0; }
 
  private:
   double dy(double y) const {
@@ -322,6 +348,8 @@ class FixedSpheres {
   }
   // Images of one sphere share its history key.
   std::int64_t key(std::int32_t f) const { return owner_[f]; }
+  std::vector<std::string> bodies() const { return {"inserts"}; }
+  std::int32_t body(std::int32_t) const { return 0; }
 
   const std::vector<Vec3>& centres() const { return centres_; }
   double radius() const { return radius_; }

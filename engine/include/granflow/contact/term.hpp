@@ -103,13 +103,27 @@ template <ContactLaw L>
 struct LawTable {
   int species = 1;
   std::vector<typename L::Params> grain;  // species x species, symmetric
-  std::vector<typename L::Params> wall;   // per species
+  std::vector<typename L::Params> wall;   // per species: every static body's
+  // The static bodies with a row of their own (a contact pair naming them),
+  // per species.
+  std::vector<std::string> body_names;
+  std::vector<std::vector<typename L::Params>> body;
   const typename L::Params& between(int a, int b) const { return grain[a * species + b]; }
+  // The row of the static body `name` (empty: an unnamed wall): its own, or `wall`.
+  const std::vector<typename L::Params>& row_of(const std::string& name) const {
+    for (std::size_t k = 0; k < body_names.size(); ++k)
+      if (body_names[k] == name) return body[k];
+    return wall;
+  }
   bool frictional() const {
-    for (const auto& p : grain)
-      if (L::friction(p) > 0.0) return true;
-    for (const auto& p : wall)
-      if (L::friction(p) > 0.0) return true;
+    auto any = [](const std::vector<typename L::Params>& row) {
+      for (const auto& p : row)
+        if (L::friction(p) > 0.0) return true;
+      return false;
+    };
+    if (any(grain) || any(wall)) return true;
+    for (const auto& row : body)
+      if (any(row)) return true;
     return false;
   }
 };
