@@ -121,6 +121,32 @@ TEST(Channel, RoofClosesOnceTheFillIsBelowHAndNothingCrossesIt) {
   expect_all_grains_accounted(sim, 2400);
 }
 
+// The inserts' cross-sections are no room for grains: a disk's area between two
+// heights is the integral of its chord (the whole disk pi r^2, a half pi r^2 / 2,
+// a segment of height h = r/2: r^2 acos(1/2) - (r/2) sqrt(3/4) r), and the slab
+// solids fraction and the bed height with inserts divide by the open room only.
+TEST(Channel, InsertsCrossSectionsAreNoRoomForGrains) {
+  const double pi = std::numbers::pi, r = 2.0;
+  EXPECT_NEAR(disk_area_in_slab(r, 5.0, 0.0, 10.0), pi * r * r, 1e-12);
+  EXPECT_NEAR(disk_area_in_slab(r, 5.0, 5.0, 10.0), 0.5 * pi * r * r, 1e-12);
+  EXPECT_NEAR(disk_area_in_slab(r, 5.0, 6.0, 9.0),
+              r * r * std::acos(0.5) - 0.5 * r * std::sqrt(0.75) * r, 1e-12);
+  EXPECT_EQ(disk_area_in_slab(r, 5.0, 7.5, 9.0), 0.0);
+  EXPECT_EQ(disk_area_in_slab(r, 5.0, 4.0, 4.0), 0.0);
+
+  Simulation sim(small_channel());  // the grains as placed, before they fall
+  const std::vector<Insert> inserts = {{5.0, 8.0, 4.0}};
+  const Vec3 len = sim.scene().box.length();
+  const double whole = len.x() * len.z() * 12.0;
+  const double open = whole - len.z() * disk_area_in_slab(2.0, 8.0, 3.0, 15.0);
+  EXPECT_NEAR(slab_solids_fraction(sim, 3.0, 15.0, inserts),
+              slab_solids_fraction(sim, 3.0, 15.0) * whole / open, 1e-12);
+  // An insert wholly above the bed changes nothing below it; the bed's top
+  // is found the same.
+  const std::vector<Insert> above = {{5.0, bed_height(sim) + 10.0, 4.0}};
+  EXPECT_EQ(bed_height(sim, above), bed_height(sim));
+}
+
 // Beverloo's law for a slot of width d_E and length B (the 2-D form, e.g.
 // Nedderman, Statics and Kinematics of Granular Materials, 1992, ch. 10):
 //   Q = C rho_b sqrt(g) B (d_E - k d)^{3/2},

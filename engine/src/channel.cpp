@@ -71,15 +71,36 @@ std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
   return out;
 }
 
-double slab_solids_fraction(const Simulation& sim, double y0, double y1) {
+double disk_area_in_slab(double r, double yc, double y0, double y1) {
+  // Integral of the chord 2 sqrt(r^2 - u^2) over u in [y0 - yc, y1 - yc] within [-r, r].
+  auto F = [r](double u) {
+    u = std::clamp(u, -r, r);
+    return u * std::sqrt(std::max(r * r - u * u, 0.0)) + r * r * std::asin(u / r);
+  };
+  return y1 > y0 ? std::max(F(y1 - yc) - F(y0 - yc), 0.0) : 0.0;
+}
+
+namespace {
+
+// The inserts' cross-sections between heights y0 and y1, times the depth.
+double blocked_volume(std::span<const Insert> inserts, double depth, double y0, double y1) {
+  double area = 0.0;
+  for (const Insert& in : inserts) area += disk_area_in_slab(0.5 * in.diameter, in.height, y0, y1);
+  return area * depth;
+}
+
+}  // namespace
+
+double slab_solids_fraction(const Simulation& sim, double y0, double y1,
+                            std::span<const Insert> inserts) {
   const Grains& g = sim.grains();
   const Vec3 len = sim.scene().box.length();
   double v = 0.0;
   for (std::size_t i = 0; i < g.size(); ++i) v += sphere_slab_volume(g.y[i], g.radius[i], y0, y1);
-  return v / (len.x() * len.z() * (y1 - y0));
+  return v / (len.x() * len.z() * (y1 - y0) - blocked_volume(inserts, len.z(), y0, y1));
 }
 
-double bed_height(const Simulation& sim) {
+double bed_height(const Simulation& sim, std::span<const Insert> inserts) {
   const Grains& g = sim.grains();
   if (g.size() == 0) return 0.0;
   const double top = *std::max_element(g.y.begin(), g.y.end()) + 1.0;
@@ -92,7 +113,8 @@ double bed_height(const Simulation& sim) {
          k <= std::min(n - 1, static_cast<int>(std::floor(g.y[i] + r))); ++k)
       phi[k] += sphere_slab_volume(g.y[i], r, k, k + 1.0);
   }
-  for (double& p : phi) p /= len.x() * len.z();
+  for (int k = 0; k < n; ++k)
+    phi[k] /= len.x() * len.z() - blocked_volume(inserts, len.z(), k, k + 1.0);
   std::vector<double> filled;
   for (double p : phi)
     if (p > 0.05) filled.push_back(p);

@@ -17,8 +17,52 @@ def column_fraction_large(case, w, cols, y_lo, y_hi):
     return float(np.nansum(large) / total) if total > 0 else math.nan
 
 
+def engine_bed_is_open_room(case):
+    """Whether the engine's bed_height and bulk_solids_fraction are over the
+    room the inserts leave: always without inserts; with them, from engines
+    that say so (attribute open_room). Earlier engines divided by the whole
+    slab, so where two inserts block most of the width at their axis the
+    slab fraction halves there and bed_height stops at their lower half."""
+    s = case.observable("bed_height")
+    return not case.inserts or (s is not None and s[2].get("open_room", 0) == 1)
+
+
+def open_rows_fraction(case, w):
+    """Per bin row, the window's mean solids fraction over the bins outside the
+    inserts (NaN for a row wholly inside them)."""
+    phi = case.field("solids_fraction", w)
+    keep = outside_inserts(case)
+    rows = np.where(keep, phi, np.nan)
+    with np.errstate(invalid="ignore"):
+        return np.nanmean(rows, axis=1) if keep.any() else np.full(phi.shape[0], math.nan)
+
+
+def fields_bed_top(case, w):
+    """bed_height's rule on the binned fields of window w, over the room the
+    inserts leave: the first row centre from below where the open rows'
+    solids fraction falls below half the median of the filled rows (> 0.05),
+    interpolated between the row centres."""
+    phi = open_rows_fraction(case, w)
+    yc = case.run.yc
+    filled = phi[np.isfinite(phi) & (phi > 0.05)]
+    if not filled.size:
+        return math.nan
+    half = 0.5 * float(np.median(filled))
+    last = None
+    for j in range(len(yc)):
+        if not np.isfinite(phi[j]):
+            continue
+        if last is not None and phi[j] < half <= phi[last]:
+            return float(yc[last] + (yc[j] - yc[last]) * (phi[last] - half) / (phi[last] - phi[j]))
+        last = j
+    return float(yc[-1])
+
+
 def bed_top(case):
-    v = case.observable_per_window("bed_height")
+    if engine_bed_is_open_room(case):
+        v = case.observable_per_window("bed_height")
+    else:
+        v = case.per_window(lambda w: fields_bed_top(case, w))
     return v.value if v.finite() else case.height
 
 
@@ -193,34 +237,25 @@ def escape_bands(case, t_from=3.0):
     return out
 
 
-def disk_area_in_slab(radius, yc, y0, y1):
-    """The area of the disk of `radius` about height yc between y0 and y1."""
-    def F(u):
-        u = min(max(u, -radius), radius)
-        return u * math.sqrt(max(radius * radius - u * u, 0.0)) + radius * radius * math.asin(u / radius)
-    if y1 <= y0:
-        return 0.0
-    return max(F(y1 - yc) - F(y0 - yc), 0.0)
-
-
 def bulk_open_fraction(case, w):
-    """The engine's bulk_solids_fraction (grain volume in the slab from 5 d_p
-    above the plate to 5 d_p below the surface, over the slab's volume) over
-    the part of the slab open to grains: the inserts' cross-sections (to
-    their coated outer diameter) are no room for grains, so each sample is
-    scaled by slab / (slab - inserts in it), with that sample's bed height."""
+    """The bulk solids fraction (grain volume in the slab from 5 d_p above the
+    plate to 5 d_p below the surface) over the part of the slab open to
+    grains: the engine's bulk_solids_fraction where it is over that room
+    (engine_bed_is_open_room); otherwise, with inserts, the window's mean
+    solids-fraction field over the open bins of the slab, its top from
+    fields_bed_top."""
     phi, height = case.observable("bulk_solids_fraction"), case.observable("bed_height")
     if phi is None or height is None:
         return math.nan
+    if not engine_bed_is_open_room(case):
+        rows = case.rows(5.0, fields_bed_top(case, w) - 5.0)
+        field = case.field("solids_fraction", w)[rows, :][outside_inserts(case)[rows, :]]
+        return float(np.nanmean(field)) if field.size else math.nan
     t, v, _ = phi
     _, h, _ = height
     t0, t1 = case.spans[w]
-    out = []
-    for k in np.nonzero((t >= t0) & (t <= t1) & np.isfinite(v))[0]:
-        y0, y1 = 5.0, float(h[k]) - 5.0
-        blocked = sum(disk_area_in_slab(0.5 * d, yc, y0, y1) for _, yc, d in case.inserts)
-        out.append(float(v[k]) * case.width * (y1 - y0) / (case.width * (y1 - y0) - blocked))
-    return float(np.mean(out)) if out else math.nan
+    inside = (t >= t0) & (t <= t1) & np.isfinite(v)
+    return float(np.mean(v[inside])) if inside.any() else math.nan
 
 
 def outside_inserts(case):

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <span>
 #include <vector>
 
 #include "granflow/scene.hpp"
@@ -27,14 +28,19 @@ void expand_channel(Scene& scene);
 std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d);
 
 // The height of the free surface: the y at which the solids fraction of
-// horizontal slabs one d_p thick (over the channel's width and depth) first
+// horizontal slabs one d_p thick (over the channel's width and depth, less the
+// cross-sections of `inserts` in the slab: the room open to grains) first
 // falls below half the bed's median slab fraction, interpolated in the slab.
-double bed_height(const Simulation& sim);
+double bed_height(const Simulation& sim, std::span<const Insert> inserts = {});
 
-// Solids fraction of the material between heights y0 and y1 over the whole
-// width and depth: grain volume in the slab (exact sphere-slab parts) over
-// the slab volume.
-double slab_solids_fraction(const Simulation& sim, double y0, double y1);
+// Solids fraction of the material between heights y0 and y1: grain volume in
+// the slab (exact sphere-slab parts) over the slab's volume less the
+// cross-sections of `inserts` (to their outer diameter) in it.
+double slab_solids_fraction(const Simulation& sim, double y0, double y1,
+                            std::span<const Insert> inserts = {});
+
+// The area of a disk of radius r centred at height yc between heights y0 and y1.
+double disk_area_in_slab(double r, double yc, double y0, double y1);
 
 struct SettleReport {
   double time = 0.0;                // settling time [sqrt(d_p/g)]

@@ -14,11 +14,12 @@
 namespace granflow::measure {
 
 // bed_height and bulk_solids_fraction per frame (channel.hpp's bed_height
-// and slab_solids_fraction).
+// and slab_solids_fraction), over the room the inserts leave.
 class BedComponent final : public Component {
  public:
   const char* name() const override { return "bed"; }
   void sample(const Simulation& sim, Observables& out) override;
+  void write(const Simulation& sim, H5mdWriter& out) override;
 };
 
 // exit_n_large, exit_n_small, exit_difference per frame; at the end the fit
