@@ -11,9 +11,12 @@
 
 namespace granflow::server {
 
-EventLog::EventLog(std::string path) : path_(std::move(path)) {
+EventLog::EventLog(std::string path, bool read_only)
+    : path_(std::move(path)), read_only_(read_only) {
   if (path_.empty()) return;
-  fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  fd_ = read_only_ ? ::open(path_.c_str(), O_RDONLY | O_CLOEXEC)
+                   : ::open(path_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd_ < 0 && read_only_) return;  // no events on disk (removed, or never written)
   if (fd_ < 0) {
     spdlog::error("events: cannot open {}: {}; events kept in memory only", path_, std::strerror(errno));
     return;
@@ -54,6 +57,10 @@ void EventLog::load() {
       kept_bytes_ -= kept_.front().ByteSizeLong();
       kept_.pop_front();
     }
+  }
+  if (read_only_) {
+    write_failed_ = true;  // append() keeps to memory
+    return;
   }
   if (whole < bytes.size()) {
     spdlog::warn("events: {}: the last {} bytes are a record cut short; cut off", path_,

@@ -31,7 +31,9 @@ class EventLog {
   static constexpr std::size_t kKeptBytes = 64u << 20;
 
   // Opens (creating) `path` and loads what it holds. An empty path: memory only.
-  explicit EventLog(std::string path);
+  // read_only: a finished job's log, loaded to be read (not created when
+  // missing, a cut-short tail left as it is; append() keeps to memory).
+  explicit EventLog(std::string path, bool read_only = false);
   ~EventLog();
   EventLog(const EventLog&) = delete;
   EventLog& operator=(const EventLog&) = delete;
@@ -50,6 +52,7 @@ class EventLog {
  private:
   void load();
   std::string path_;
+  bool read_only_ = false;
   int fd_ = -1;
   bool write_failed_ = false;
   std::uint64_t next_ = 1;

@@ -45,7 +45,18 @@ std::shared_ptr<JobManager::Watch> JobManager::open_watch(const std::string& id,
                                                 "again (from_sequence resumes)");
   v1::JobEvent first;
   *first.mutable_job() = r->job;
-  return std::make_shared<JobWatch>(*this, first);
+  if (from_sequence == 0) return std::make_shared<JobWatch>(*this, first);
+  // A watcher coming back after the job finished (it was away while the
+  // server restarted, say): the events it missed from the job's log on disk,
+  // the last of them its final state, as a running job's watcher gets them.
+  auto a = std::make_shared<Active>();
+  a->job = r->job;
+  a->events = std::make_unique<EventLog>(job_dir(id) + "/events.bin", /*read_only=*/true);
+  const EventLog& log = *a->events;
+  first.set_sequence(log.next() - 1);
+  const bool resume = from_sequence >= log.first_kept() && from_sequence <= log.next();
+  return std::make_shared<JobWatch>(*this, a, first, resume ? from_sequence : log.next(),
+                                    std::function<void()>(), !resume);
 }
 
 JobManager::Watch::Next JobManager::JobWatch::next(v1::JobEvent* event) {

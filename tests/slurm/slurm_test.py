@@ -279,7 +279,8 @@ def server_kill(t):
         h.flags += ["--listen", address]
         h.server = h.start_server()
         out, err = watch.communicate(timeout=900)
-        check(watch.returncode == 0, f"the watcher across the kill exited {watch.returncode}: {err}")
+        check(watch.returncode == 0, f"the watcher across the kill exited {watch.returncode}: {err}\n"
+                                     f"its last events: {out[-1500:]}")
         check("watching again from event" in err, f"the watcher did not reconnect: {err}")
         events = st.parse_events(out)
         check_sequences(events, "the watcher across the kill")
