@@ -11,9 +11,21 @@ namespace granflow {
 namespace {
 
 // A uniform grid of the placed grains for overlap tests, periodic where the box is.
+// Cells of at least `cell` (the largest diameter); grown, as the neighbour
+// search's are, until there are at most 8 per grain (plus 4096), so that a
+// huge box holding few grains does not make a huge grid.
 class PlacementGrid {
  public:
-  PlacementGrid(const Box& box, double cell) : box_(box), cell_(cell) {
+  PlacementGrid(const Box& box, double cell, std::size_t grains) : box_(box), cell_(cell) {
+    for (;;) {
+      double cells = 1.0, widest = 1.0;
+      for (int a = 0; a < 3; ++a) {
+        const double n = std::max(1.0, std::floor(box.length()[a] / cell_));
+        cells *= n, widest = std::max(widest, n);
+      }
+      if (cells <= 8.0 * static_cast<double>(grains) + 4096.0 && widest <= 1e9) break;
+      cell_ *= 1.5;
+    }
     for (int a = 0; a < 3; ++a)
       n_[a] = std::max(1, static_cast<int>(std::floor(box.length()[a] / cell_)));
     cells_.resize(static_cast<std::size_t>(n_[0]) * n_[1] * n_[2]);
@@ -69,7 +81,10 @@ void place_grains(const Scene& scene, Grains& g) {
   double dmax = 0.0;
   for (const auto& e : scene.grains) dmax = std::max(dmax, e.diameter);
   for (const auto& s : scene.species) dmax = std::max(dmax, s.diameter);
-  PlacementGrid grid(scene.box, std::max(dmax, 1e-12));
+  std::size_t grains = scene.grains.size();
+  for (const RandomFill& f : scene.fills)
+    for (const auto& [name, count] : f.counts) grains += count;
+  PlacementGrid grid(scene.box, std::max(dmax, 1e-12), grains);
 
   for (const auto& e : scene.grains) {
     const std::size_t i = g.add(e.position, e.velocity, e.angular_velocity, e.diameter, e.density,
