@@ -97,7 +97,9 @@ class Measurements {
     double seconds = 0.0;
   };
   template <class Call>
-  void each(Call&& call);
+  void each(Call&& call);  // every component, timed
+  template <class Call>
+  static void timed(Entry& e, Call&& call);  // adds call()'s wall time to e's
 
   std::vector<Entry> entries_;
   const FieldsComponent* fields_ = nullptr;  // among entries_, if the scene measures fields

@@ -55,23 +55,27 @@ Measurements::~Measurements() = default;
 
 template <class Call>
 void Measurements::each(Call&& call) {
+  for (Entry& e : entries_) timed(e, [&] { call(*e.component); });
+}
+
+template <class Call>
+void Measurements::timed(Entry& e, Call&& call) {
+  const auto t = std::chrono::steady_clock::now();
+  call();
+  e.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+// Every flow step: only the components due are called (and timed).
+void Measurements::track(const Simulation& sim, std::int64_t flow_step) {
   for (Entry& e : entries_) {
-    const auto t = std::chrono::steady_clock::now();
-    call(*e.component);
-    e.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+    const std::int64_t every = e.component->track_steps();
+    if (every > 0 && flow_step % every == 0) timed(e, [&] { e.component->track(sim); });
   }
 }
 
-void Measurements::track(const Simulation& sim, std::int64_t flow_step) {
-  each([&](Component& c) {
-    if (c.track_steps() > 0 && flow_step % c.track_steps() == 0) c.track(sim);
-  });
-}
-
 void Measurements::prime(const Simulation& sim) {
-  each([&](Component& c) {
-    if (c.track_steps() > 0) c.track(sim);
-  });
+  for (Entry& e : entries_)
+    if (e.component->track_steps() > 0) timed(e, [&] { e.component->track(sim); });
 }
 
 void Measurements::sample(const Simulation& sim, Observables& out) {
