@@ -29,36 +29,37 @@ LawTable<L> make_table(const Scene& scene) {
   auto is_body = [&](const std::string& name) {
     return std::find(bodies.begin(), bodies.end(), name) != bodies.end();
   };
-  // Species pairs and "wall" first, then each body's own pairs over its copy of
-  // the wall row (validate() has refused a pair of two static bodies).
-  for (const bool own_body : {false, true}) {
-    for (std::size_t k = 0; k < scene.contacts.pairs.size(); ++k) {
-      const ContactPairSpec& pair = scene.contacts.pairs[k];
-      const bool a_static = pair.a == "wall" || is_body(pair.a);
-      const bool b_static = pair.b == "wall" || is_body(pair.b);
-      const std::string& body = a_static ? pair.a : pair.b;
-      if ((a_static || b_static) && own_body != (body != "wall")) continue;
-      if (!a_static && !b_static && own_body) continue;
-      const auto params =
-          L::params(law_of<L>(pair.law, "contacts.pairs[" + std::to_string(k) + "].law"));
-      if (!a_static && !b_static) {
-        const int a = species_index(scene, pair.a), b = species_index(scene, pair.b);
-        t.grain[a * ns + b] = t.grain[b * ns + a] = params;
-        continue;
-      }
-      const int a = species_index(scene, a_static ? pair.b : pair.a);
-      if (body == "wall") {
-        t.wall[a] = params;
-        continue;
-      }
-      auto it = std::find(t.body_names.begin(), t.body_names.end(), body);
-      if (it == t.body_names.end()) {
-        t.body_names.push_back(body);
-        t.body.push_back(t.wall);
-        it = t.body_names.end() - 1;
-      }
-      t.body[static_cast<std::size_t>(it - t.body_names.begin())][a] = params;
+  auto params_of = [&](std::size_t k) {
+    return L::params(law_of<L>(scene.contacts.pairs[k].law,
+                               "contacts.pairs[" + std::to_string(k) + "].law"));
+  };
+  // Species pairs and "wall" first; then each body's own pairs, over its copy
+  // of the wall row (validate() has refused a pair of two static bodies).
+  std::vector<std::size_t> own;
+  for (std::size_t k = 0; k < scene.contacts.pairs.size(); ++k) {
+    const ContactPairSpec& pair = scene.contacts.pairs[k];
+    const bool a_static = pair.a == "wall" || is_body(pair.a);
+    if (!a_static && pair.b != "wall" && !is_body(pair.b)) {
+      const int a = species_index(scene, pair.a), b = species_index(scene, pair.b);
+      t.grain[a * ns + b] = t.grain[b * ns + a] = params_of(k);
+    } else if ((a_static ? pair.a : pair.b) == "wall") {
+      t.wall[species_index(scene, a_static ? pair.b : pair.a)] = params_of(k);
+    } else {
+      own.push_back(k);
     }
+  }
+  for (const std::size_t k : own) {
+    const ContactPairSpec& pair = scene.contacts.pairs[k];
+    const bool a_static = is_body(pair.a);
+    const std::string& body = a_static ? pair.a : pair.b;
+    auto it = std::find(t.body_names.begin(), t.body_names.end(), body);
+    if (it == t.body_names.end()) {
+      t.body_names.push_back(body);
+      t.body.push_back(t.wall);
+      it = t.body_names.end() - 1;
+    }
+    t.body[static_cast<std::size_t>(it - t.body_names.begin())]
+          [species_index(scene, a_static ? pair.b : pair.a)] = params_of(k);
   }
   return t;
 }
