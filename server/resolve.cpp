@@ -266,11 +266,12 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
                             "; at most " + number(kMaxBins));
   }
   // Per frame: positions, velocities, angular velocities (3 doubles each) and
-  // the binned fields (16 doubles per bin; the averages add a few windows);
+  // the binned fields (one double per field and bin; the averages add a few windows);
   // and the file's fixed part, the first chunks of its ~130 datasets (up to
   // 64 KiB each: a 60-grain channel of 11 frames writes 7.7 MB).
-  const double bytes = frames * (grains * 72.0 + bins * 16.0 * 8.0) + 4.0 * bins * 16.0 * 8.0 * 4.0 +
-                       8.0 * 1048576.0;
+  const double fields = static_cast<double>(measure::kFieldCount);
+  const double bytes = frames * (grains * 72.0 + bins * fields * 8.0) +
+                       4.0 * bins * fields * 8.0 * 4.0 + 8.0 * 1048576.0;
   if (bytes > static_cast<double>(config.max_output_bytes))
     throw ServerError(Problem::resource_exhausted,
                    prefix + ": the result file would be about " + number(bytes / 1048576.0) +
@@ -280,8 +281,8 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   job.output_bytes_estimate = static_cast<std::int64_t>(bytes);
   // Memory: the grains' arrays, neighbour lists and contact history (measured:
   // ~3 kB per grain in the paper's channel, 4 kB taken), the fields' sampler
-  // and averager (~6 copies of 16 doubles per bin), and the process itself.
-  const double memory = grains * 4096.0 + bins * 16.0 * 8.0 * 6.0 + 256.0 * 1048576.0;
+  // and averager (~6 copies of the fields per bin), and the process itself.
+  const double memory = grains * 4096.0 + bins * fields * 8.0 * 6.0 + 256.0 * 1048576.0;
   if (memory > static_cast<double>(config.max_memory_bytes))
     throw ServerError(Problem::resource_exhausted,
                    prefix + ": the engine would need about " + number(memory / 1048576.0) +

@@ -9,6 +9,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <string>
+#include <vector>
 
 #include "granflow/channel.hpp"
 #include "granflow/h5md_writer.hpp"
@@ -346,6 +348,56 @@ TEST(Checkpoint, FieldAveragerRestoresItsPartialWindow) {
   measure::FieldAverager c(measure::make_bin_grid(sim.scene().box, 1.0));
   StateReader r2(w.bytes(), "MEAS");
   EXPECT_THROW(c.restore_state(r2), StateError);
+}
+
+TEST(Checkpoint, FieldAveragerStateNamesItsFields) {
+  // The averages are saved field by field under the field's name: a state
+  // written by an engine that measured other fields (here by hand: one
+  // without wz, one with a field this engine lacks) is refused naming the
+  // field; the same state with this engine's fields restores.
+  const measure::BinGrid grid = measure::make_bin_grid(Box{{0, 0, 0}, {4, 4, 1}, {}}, 2.0);
+  const std::size_t nb = grid.size();
+  auto state_with = [&](const std::vector<std::string>& names) {
+    StateWriter s;
+    s.u64(static_cast<std::uint64_t>(grid.nx)), s.u64(static_cast<std::uint64_t>(grid.ny));
+    s.f64(grid.x0), s.f64(grid.x1), s.f64(grid.y0), s.f64(grid.y1);
+    s.u64(1), s.f64(0.5), s.f64(0.5);
+    s.u64(names.size());
+    for (const std::string& name : names) {
+      s.str(name);
+      s.array(std::vector<std::int64_t>(nb, 1));
+      s.array(std::vector<double>(nb, 0.25));
+      s.array(std::vector<double>(nb, 0.0));
+    }
+    return s.take();
+  };
+  std::vector<std::string> ours;
+  for (const measure::Field f : measure::kAllFields) ours.emplace_back(measure::field_name(f));
+  auto refusal = [&](const std::vector<std::string>& names) -> std::string {
+    const std::string bytes = state_with(names);
+    StateReader r(bytes, "MEAS");
+    measure::FieldAverager a(grid);
+    try {
+      a.restore_state(r);
+    } catch (const StateError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_EQ(refusal(ours), "");
+  {
+    const std::string bytes = state_with(ours);
+    StateReader r(bytes, "MEAS");
+    measure::FieldAverager a(grid);
+    a.restore_state(r);
+    EXPECT_EQ(a.average().mean[static_cast<std::size_t>(measure::Field::wz)][0], 0.25);
+  }
+  std::vector<std::string> without_wz(ours.begin(), ours.end() - 1);
+  ASSERT_EQ(ours.back(), "wz");
+  EXPECT_NE(refusal(without_wz).find("lack field 'wz'"), std::string::npos) << refusal(without_wz);
+  std::vector<std::string> with_extra = ours;
+  with_extra.emplace_back("pressure");
+  EXPECT_NE(refusal(with_extra).find("field 'pressure'"), std::string::npos) << refusal(with_extra);
 }
 
 TEST(Checkpoint, StateOfAnotherSceneOrTruncatedIsRefused) {

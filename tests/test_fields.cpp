@@ -398,6 +398,48 @@ TEST(ShearRate, SimpleShearOnLattice) {
     }
 }
 
+TEST(Spin, RigidRotationIsSpinWithoutShear) {
+  // A body rotating rigidly at Omega about z through (5, 6): every grain moves
+  // at v = Omega z x (r - c) and spins at Omega. The bins' mean spin is Omega
+  // (to rounding), and the shear rate, a strain rate, is 0: the bins' u is
+  // linear in x and y, whose central differences are exact, and a rigid
+  // rotation has no strain. A shear flow's shear rate is tested above; the
+  // spin tells the two apart.
+  const double omega = -0.42;
+  const BinGrid g = grid(0, 10, 0, 12, 5, 6);
+  FieldSampler s(g, kTwo, 2.0);
+  Grains grains;
+  for (int i = 0; i < 10; ++i)
+    for (int j = 0; j < 12; ++j)
+      for (int k = 0; k < 2; ++k) {
+        const double x = i + 0.5, y = j + 0.5;
+        grains.add({x, y, k + 0.5}, {-omega * (y - 6.0), omega * (x - 5.0), 0}, {0, 0, omega},
+                   1.0, 1.0, (i + j + k) % 2);
+      }
+  const FieldSample& f = s.sample(grains);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      EXPECT_NEAR(f.at(Field::wz, i, j), omega, 1e-15) << i << ", " << j;
+      EXPECT_NEAR(f.at(Field::shear_rate, i, j), 0.0, 1e-12) << i << ", " << j;
+    }
+  EXPECT_STREQ(field_unit(Field::wz), "sqrt(g/d_p)");
+  EXPECT_EQ(field_name(Field::wz), "wz");
+}
+
+TEST(Spin, MassWeightedAndNaNWhenEmpty) {
+  // One bin: a grain of diameter 2 (mass 8 m) spinning at +1 about z and one of
+  // diameter 1 (m) at -1, with spins about x and y that w_z must ignore:
+  // w_z = (8 - 1) / 9. The other bin is empty: NaN.
+  const BinGrid g = grid(0, 4, 0, 2, 2, 1);
+  FieldSampler s(g, kTwo, 2.0);
+  Grains grains;
+  grains.add({1.0, 1.0, 1.0}, {0, 0, 0}, {3.0, -2.0, 1.0}, 2.0, 1.0, 0);
+  grains.add({1.5, 0.5, 0.5}, {0, 0, 0}, {-5.0, 7.0, -1.0}, 1.0, 1.0, 1);
+  const FieldSample& f = s.sample(grains);
+  EXPECT_DOUBLE_EQ(f.at(Field::wz, 0, 0), 7.0 / 9.0);
+  EXPECT_TRUE(std::isnan(f.at(Field::wz, 1, 0)));
+}
+
 TEST(ShearRate, KnownFieldsOnArrays) {
   const BinGrid g = grid(0, 12, 0, 16, 6, 8);
   std::vector<double> ux(g.size()), uy(g.size()), out(g.size());

@@ -662,6 +662,7 @@ TEST_F(H5mdWriterTest, FieldsRoundTripExactlyWithTheGridAndUnits) {
       {"/fields/solids_fraction/value", "1"}, {"/fields/uy/value", "sqrt(g d_p)"},
       {"/fields/speed/value", "sqrt(g d_p)"}, {"/fields/T/value", "g d_p"},
       {"/fields/Ty_minus_Tx/value", "g d_p"}, {"/fields/shear_rate/value", "sqrt(g/d_p)"},
+      {"/fields/wz/value", "sqrt(g/d_p)"},
       {"/fields/ux/time", "sqrt(d_p/g)"}};
   for (const auto& [object, unit] : units)
     EXPECT_EQ(string_attribute(file, object, "unit"), std::vector<std::string>{unit}) << object;

@@ -193,8 +193,9 @@ inline constexpr std::size_t kMaxSpecies = 256;
 inline constexpr std::size_t kMaxWalls = 64;
 inline constexpr std::size_t kMaxFills = 256;
 inline constexpr std::size_t kMaxInserts = 64;
-// Bins of a channel's binned fields (measure.fields.bin_size): each holds 16
-// doubles in a sample, a few times over in the averages.
+// Bins of a channel's binned fields (measure.fields.bin_size): each holds a
+// double per field (measure::kFieldCount) in a sample, a few times over in the
+// averages.
 inline constexpr double kMaxBins = 1e7;
 // Time steps a run may count (run.duration / run.time_step, and a channel's
 // settle_max_time / run.time_step): below 2^53, so that every step count is an

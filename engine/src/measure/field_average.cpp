@@ -1,7 +1,9 @@
 // Window averages of the binned fields: see granflow/measure/fields.hpp
 // (FieldAverager).
+#include <array>
 #include <cmath>
 #include <limits>
+#include <string>
 
 #include "granflow/measure/exponential_fit.hpp"  // student_t_quantile
 #include "granflow/measure/fields.hpp"
@@ -65,7 +67,11 @@ void FieldAverager::save_state(StateWriter& out) const {
   out.f64(grid_.x0), out.f64(grid_.x1), out.f64(grid_.y0), out.f64(grid_.y1);
   out.u64(samples_);
   out.f64(t_first_), out.f64(t_last_);
+  // Each field under its name, so that an engine with other fields refuses
+  // the checkpoint naming the field rather than misreading the arrays.
+  out.u64(kFieldCount);
   for (std::size_t f = 0; f < kFieldCount; ++f) {
+    out.str(field_name(kAllFields[f]));
     out.array(n_[f]);
     out.array(mean_[f]);
     out.array(m2_[f]);
@@ -84,11 +90,24 @@ void FieldAverager::restore_state(StateReader& in) {
   const std::size_t nb = grid_.size();
   samples_ = in.u64();
   t_first_ = in.f64(), t_last_ = in.f64();
-  for (std::size_t f = 0; f < kFieldCount; ++f) {
+  const std::uint64_t fields = in.u64();
+  std::array<bool, kFieldCount> restored{};
+  for (std::uint64_t k = 0; k < fields; ++k) {
+    const std::string name = in.str();
+    std::size_t f = 0;
+    while (f < kFieldCount && field_name(kAllFields[f]) != name) ++f;
+    if (f == kFieldCount)
+      in.fail("the averages hold a field '" + name + "' that this engine does not measure");
+    if (restored[f]) in.fail("the averages hold field '" + name + "' twice");
+    restored[f] = true;
     n_[f] = in.array<std::int64_t>(nb, "a field's sample counts");
     mean_[f] = in.array<double>(nb, "a field's means");
     m2_[f] = in.array<double>(nb, "a field's M2");
   }
+  for (std::size_t f = 0; f < kFieldCount; ++f)
+    if (!restored[f])
+      in.fail("the averages lack field '" + std::string(field_name(kAllFields[f])) +
+              "' (a checkpoint of an engine without it; start the run again)");
 }
 
 FieldAverage FieldAverager::average(double confidence) const {

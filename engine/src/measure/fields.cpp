@@ -212,6 +212,7 @@ const char* field_unit(Field f) {
     case Field::Ty_minus_Tx:
       return "g d_p";
     case Field::shear_rate:
+    case Field::wz:
       return "sqrt(g/d_p)";
     default:
       return "1";  // counts, number fractions, solids fraction
@@ -236,6 +237,7 @@ std::string_view field_name(Field f) {
     case Field::T: return "T";
     case Field::Ty_minus_Tx: return "Ty_minus_Tx";
     case Field::shear_rate: return "shear_rate";
+    case Field::wz: return "wz";
   }
   return "unknown";
 }
@@ -275,7 +277,7 @@ FieldSampler::FieldSampler(const BinGrid& grid, SpeciesClasses classes, double d
   const std::size_t n = grid_.size();
   out_.grid = grid_;
   for (auto& v : out_.values) v.assign(n, 0.0);
-  for (auto* v : {&mass_, &px_, &py_, &pz_, &fxx_, &fyy_, &fzz_, &volume_}) v->assign(n, 0.0);
+  for (auto* v : {&mass_, &px_, &py_, &pz_, &spin_z_, &fxx_, &fyy_, &fzz_, &volume_}) v->assign(n, 0.0);
 }
 
 void FieldSampler::deposit_volume(double xc, double yc, double r) {
@@ -350,7 +352,7 @@ const FieldSample& FieldSampler::sample(const Grains& grains, double time) {
   const BinGrid& g = grid_;
   const std::size_t nb = g.size();
   const std::size_t n = grains.size();
-  for (auto* v : {&mass_, &px_, &py_, &pz_, &fxx_, &fyy_, &fzz_, &volume_})
+  for (auto* v : {&mass_, &px_, &py_, &pz_, &spin_z_, &fxx_, &fyy_, &fzz_, &volume_})
     std::fill(v->begin(), v->end(), 0.0);
   auto& count_large = out_.values[slot(Field::count_large)];
   auto& count_small = out_.values[slot(Field::count_small)];
@@ -386,6 +388,7 @@ const FieldSample& FieldSampler::sample(const Grains& grains, double time) {
     px_[b] += m * grains.vx[k];
     py_[b] += m * grains.vy[k];
     pz_[b] += m * grains.vz[k];
+    spin_z_[b] += m * grains.wz[k];
   }
 
   auto& ux = out_.values[slot(Field::ux)];
@@ -429,6 +432,7 @@ const FieldSample& FieldSampler::sample(const Grains& grains, double time) {
     v[slot(Field::Tz)][b] = tz;
     v[slot(Field::T)][b] = tx + ty + tz;
     v[slot(Field::Ty_minus_Tx)][b] = ty - tx;
+    v[slot(Field::wz)][b] = empty ? kNaN : spin_z_[b] / mass_[b];
   }
   shear_rate(g, ux, uy, v[slot(Field::shear_rate)]);
   return out_;

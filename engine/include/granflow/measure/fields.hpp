@@ -2,7 +2,7 @@
 // cut into bins of 2 d_p x 2 d_p in x-y that span the whole depth B in z; per
 // bin one instantaneous sample gives the counts and number fractions of large
 // and small grains, the solids fraction, the mean velocity and flow magnitude,
-// the granular temperature and its parts, and the shear rate. FieldAverager
+// the granular temperature and its parts, the shear rate and the grains' spin. FieldAverager
 // averages samples over a window (the paper: 125 time units) with standard
 // errors and confidence half-widths; region_composition() gives the
 // (n_l - n_s)(t) of the exit region. docs/measurements.md states the same
@@ -146,18 +146,19 @@ enum class Field : int {
   T,                // T = T_x + T_y + T_z
   Ty_minus_Tx,      // T_y - T_x
   shear_rate,       // gamma_dot, see shear_rate() [1 / time]
+  wz,               // w_z = sum m omega_z / sum m: the grains' mean spin about z [1 / time]
 };
-inline constexpr std::size_t kFieldCount = 16;
+inline constexpr std::size_t kFieldCount = 17;
 inline constexpr std::array<Field, kFieldCount> kAllFields{
     Field::count_large, Field::count_small, Field::count_all, Field::fraction_large,
     Field::fraction_small, Field::solids_fraction, Field::ux, Field::uy, Field::uz, Field::speed,
-    Field::Tx, Field::Ty, Field::Tz, Field::T, Field::Ty_minus_Tx, Field::shear_rate};
+    Field::Tx, Field::Ty, Field::Tz, Field::T, Field::Ty_minus_Tx, Field::shear_rate, Field::wz};
 
 // Short snake_case name ("solids_fraction", "Ty_minus_Tx"): for files and logs.
 std::string_view field_name(Field f);
 // Its unit in the reduced units, as the output file spells it: "1" (counts,
 // fractions, solids fraction), "sqrt(g d_p)" (u_x, u_y, u_z, S), "g d_p"
-// (temperatures), "sqrt(g/d_p)" (shear rate).
+// (temperatures), "sqrt(g/d_p)" (shear rate, spin).
 const char* field_unit(Field f);
 
 struct FieldSample {
@@ -201,8 +202,8 @@ class FieldSampler {
   SpeciesClasses classes_;
   double depth_;
   FieldSample out_;
-  // Per bin: mass, momentum, squared fluctuations, grain volume.
-  std::vector<double> mass_, px_, py_, pz_, fxx_, fyy_, fzz_, volume_;
+  // Per bin: mass, momentum, mass-weighted spin, squared fluctuations, grain volume.
+  std::vector<double> mass_, px_, py_, pz_, spin_z_, fxx_, fyy_, fzz_, volume_;
   std::vector<std::int32_t> bin_of_grain_;  // centre bin per grain, -1 outside
   std::vector<double> cut_x_, cut_y_, corner_;  // scratch for straddling grains
 };
