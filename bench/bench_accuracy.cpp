@@ -231,7 +231,7 @@ Run run_flow(const Options& o, const Bed& bed, const Setting& st) {
   r.grains = sim.grains().size();
   const measure::SpeciesClasses classes = measure::SpeciesClasses::by_diameter(sim.scene().species);
   const measure::Region exit = measure::default_exit_region(*sim.scene().channel);
-  measure::FieldSampler sampler(measure::make_bin_grid(sim.scene().box), classes, st.depth);
+  measure::FieldSampler sampler(measure::make_bin_grid(sim.box()), classes, st.depth);
   measure::FieldAverager averager(sampler.grid());
 
   const auto warm_steps = static_cast<std::int64_t>(std::llround(o.warmup / r.dt));

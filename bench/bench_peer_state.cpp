@@ -39,9 +39,9 @@
 // `run` builds the preset with the data file's grain counts (a random fill it
 // then overwrites: every grain of a species has the same diameter and mass, so
 // a grain of species s takes the state of any exported grain of species s),
-// adds the coating spheres from the file with add_fixed_spheres (what
+// adds the coating spheres from the file with add_body (what
 // place_inserts does, without removing grains: the exported bed has none
-// left inside the inserts) and opens the slot. open() and add_fixed_spheres()
+// left inside the inserts) and opens the slot. open() and add_body()
 // each recompute the forces once, and each such evaluation advances the (empty
 // at first) tangential springs by v_t dt: a difference of two time steps'
 // worth of tangential displacement on the contacts present at the start,
@@ -65,7 +65,7 @@
 #include <vector>
 
 #include "granflow/channel.hpp"
-#include "granflow/contact/static_bodies.hpp"
+#include "granflow/bodies.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
 
@@ -348,7 +348,7 @@ int run(const std::map<std::string, std::string>& opt) {
   Grains& g = sim.grains();
   const std::vector<std::int64_t> ids = load_grains(data, g);
   sim.rebuild_neighbors();
-  if (!coating.empty()) sim.add_fixed_spheres(coating, 0.5 * coating_d);
+  if (!coating.empty()) sim.add_body(SphereSetBody{"inserts", coating, 0.5 * coating_d});
   ChannelProtocol protocol(sim);
   protocol.open();
 

@@ -17,7 +17,8 @@ add_library(granflow_engine
   src/h5md/sidecar.cpp
   src/h5md/resume.cpp
   src/channel.cpp
-  src/static_bodies.cpp
+  src/sphere_set.cpp
+  src/layout.cpp
   src/simulation_state.cpp
   src/state_io.cpp
   src/measure/stair_model.cpp

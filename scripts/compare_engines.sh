@@ -11,7 +11,14 @@
 # differs against an engine from before the force was composed once in
 # contact/law.hpp (Hertz-Mindlin's own force used Eigen's vector arithmetic,
 # whose rounding differs in the last bits); the linear cases are equal to
-# every engine since the redesign began (2ed0ddb).
+# every engine since the redesign began (2ed0ddb) up to the static bodies'
+# registry, whose move of the assembly code changed where GCC fuses a * b + c
+# into FMAs in the contact loops (-ffp-contract=fast, GCC's default): the
+# results differ from the first rounding on (4e-19 in one grain's velocity at
+# t = 1.07), and engines before and after built with
+# -DCMAKE_CXX_FLAGS=-ffp-contract=off give the same bytes in all six cases.
+# To check a change that must not change results, compare two engines built
+# that way.
 set -euo pipefail
 old="$1" new="$2"
 work="${3:-$(mktemp -d /tmp/compare-engines.XXXXXX)}"

@@ -3,9 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <set>
+#include <string>
+#include <variant>
+#include <vector>
 
 #include "granflow/channel.hpp"
 #include "scene_builders.hpp"
@@ -34,7 +38,7 @@ void expect_all_grains_accounted(const Simulation& sim, std::size_t n) {
   std::set<std::int64_t> ids(g.id.begin(), g.id.end());
   ASSERT_EQ(ids.size(), n) << "a grain was duplicated";
   EXPECT_EQ(*ids.rbegin(), static_cast<std::int64_t>(n) - 1);
-  const Box& box = sim.scene().box;
+  const Box& box = sim.box();
   // Positions are wrapped at rebuilds; between them a grain strays by less
   // than half the skin (0.05) beyond a periodic face.
   for (std::size_t i = 0; i < n; ++i) {
@@ -80,7 +84,7 @@ TEST(Channel, RoofClosesOnceTheFillIsBelowHAndNothingCrossesIt) {
   ChannelProtocol protocol(sim);
   const double H = 30.0, d = 1.0;
   ASSERT_FALSE(protocol.covered());
-  ASSERT_GT(sim.scene().box.hi.y(), H) << "the fill must start above H for this test";
+  ASSERT_GT(sim.box().hi.y(), H) << "the fill must start above H for this test";
   auto top = [&] {
     return *std::max_element(sim.grains().y.begin(), sim.grains().y.end());
   };
@@ -103,8 +107,8 @@ TEST(Channel, RoofClosesOnceTheFillIsBelowHAndNothingCrossesIt) {
     }
     if (!was) {
       EXPECT_LT(top_before, H - d);
-      EXPECT_DOUBLE_EQ(sim.scene().box.hi.y(), H);
-      EXPECT_TRUE(sim.scene().box.periodic[1]);
+      EXPECT_DOUBLE_EQ(sim.box().hi.y(), H);
+      EXPECT_TRUE(sim.box().periodic[1]);
       EXPECT_FALSE(sim.boundary_state().slot_open);
     }
     ++covered_checks;
@@ -136,7 +140,7 @@ TEST(Channel, InsertsCrossSectionsAreNoRoomForGrains) {
 
   Simulation sim(small_channel());  // the grains as placed, before they fall
   const std::vector<Insert> inserts = {{5.0, 8.0, 4.0}};
-  const Vec3 len = sim.scene().box.length();
+  const Vec3 len = sim.box().length();
   const double whole = len.x() * len.z() * 12.0;
   const double open = whole - len.z() * disk_area_in_slab(2.0, 8.0, 3.0, 15.0);
   EXPECT_NEAR(slab_solids_fraction(sim, 3.0, 15.0, inserts),
@@ -281,6 +285,97 @@ TEST(Insert, SceneWithoutInsertsHasNoInsertCode) {
   std::set<std::string> names;
   for (const auto& t : sim.terms()) names.insert(t->name());
   EXPECT_EQ(names, (std::set<std::string>{"grain-grain", "grain-wall", "grain-plate"}));
+}
+
+// The channel is expanded once, into its layout: the fill box, the walls
+// "left" and "right", the plate with its slot, the fill; the covered box and
+// the inserts' coating for the protocol. The scene stays as it was given
+// (validated): no box, walls or fills of its own, through the whole protocol.
+TEST(Layout, ChannelIsExpandedOnceAndTheSceneIsNotChanged) {
+  Scene s = small_channel(50);
+  s.channel->inserts = {{4.0, 8.0, 3.0}, {12.0, 8.0, 3.0}};
+  Scene given = s;
+  validate(given);
+  Simulation sim(s);
+  const Layout& layout = sim.layout();
+  ASSERT_EQ(layout.bodies.size(), 2u);
+  const auto* walls = std::get_if<PlaneWallsBody>(&layout.bodies[0]);
+  ASSERT_NE(walls, nullptr);
+  EXPECT_EQ(walls->names(), (std::vector<std::string>{"left", "right"}));
+  EXPECT_EQ(walls->walls[1].point, Vec3(16, 0, 0));
+  const auto* plate = std::get_if<SlotPlateBody>(&layout.bodies[1]);
+  ASSERT_NE(plate, nullptr);
+  EXPECT_EQ(plate->slot_centre, 8.0);
+  EXPECT_EQ(plate->slot_width, 6.0);
+  ASSERT_EQ(layout.fills.size(), 1u);
+  // The fill at a solids fraction of 0.25: 50 grains of each size, volume
+  // 50 pi/6 (1 + 1/8), over 16 x 3; the box at least H high.
+  EXPECT_NEAR(layout.fills[0].hi.y(), 50.0 * std::numbers::pi / 6.0 * 1.125 / (0.25 * 16 * 3), 1e-12);
+  EXPECT_EQ(layout.box.hi, Vec3(16, 30, 3));
+  EXPECT_EQ(layout.box.periodic, (std::array<bool, 3>{false, false, true}));
+  ASSERT_TRUE(layout.covered_box && layout.inserts);
+  EXPECT_EQ(layout.covered_box->hi.y(), 30.0);
+  EXPECT_TRUE(layout.covered_box->periodic[1]);
+  std::vector<Vec3> coating = coat_cylinder(s.channel->inserts[0], 3.0, 1.0);
+  const std::vector<Vec3> second = coat_cylinder(s.channel->inserts[1], 3.0, 1.0);
+  coating.insert(coating.end(), second.begin(), second.end());
+  EXPECT_EQ(layout.inserts->centres, coating);
+  EXPECT_EQ(layout.inserts->radius, 0.5);
+  // Every body the layout names may be named by a contact pair, and only those.
+  std::vector<std::string> named;
+  for (const StaticBody& b : layout.bodies)
+    for (const std::string& n : body_names(b)) named.push_back(n);
+  for (const std::string& n : layout.inserts->names()) named.push_back(n);
+  EXPECT_EQ(named, static_body_names(given));
+
+  ChannelProtocol protocol(sim);
+  protocol.settle();
+  protocol.place_inserts();
+  protocol.open();
+  sim.advance(10);
+  EXPECT_TRUE(sim.scene().walls.empty());
+  EXPECT_TRUE(sim.scene().fills.empty());
+  EXPECT_EQ(sim.scene().box.hi, given.box.hi);
+  EXPECT_EQ(sim.box().hi.y(), 30.0);
+  // The guard has a row per species and body, the inserts' with the kind's
+  // effective radius r R / (r + R).
+  bool inserts_row = false;
+  for (const PairTiming& p : sim.time_step_report().pairs)
+    if (p.b == "inserts" && p.a == "small") {
+      inserts_row = true;
+      EXPECT_DOUBLE_EQ(p.r_eff, 0.25 * 0.5 / 0.75);
+    }
+  EXPECT_TRUE(inserts_row);
+}
+
+// A body added during a run is saved with its kind in the checkpoint and
+// rebuilt from it; a kind this engine does not know is refused by name.
+TEST(Layout, AddedBodiesSurviveACheckpointByKind) {
+  Scene s = small_channel(50);
+  s.channel->inserts = {{8.0, 8.0, 3.0}};
+  Simulation a(s);
+  ChannelProtocol pa(a);
+  pa.place_inserts();
+  a.advance(20);
+  StateWriter w;
+  a.save_state(w);
+  Simulation b(s);
+  StateReader r(w.bytes(), "SIM");
+  b.restore_state(r);
+  ASSERT_EQ(b.terms().size(), a.terms().size());
+  EXPECT_EQ(std::string(b.terms().back()->name()), "grain-insert");
+  a.advance(20), b.advance(20);
+  EXPECT_EQ(a.grains().x, b.grains().x);
+
+  StateWriter bad;
+  bad.str("cone");
+  StateReader rb(bad.bytes(), "SIM");
+  try {
+    restore_body(rb);
+    ADD_FAILURE() << "an unknown kind was restored";
+  } catch (const StateError& e) {
+    EXPECT_NE(std::string(e.what()).find("kind 'cone'"), std::string::npos) << e.what();
+  }
 }
 
 // A frictionless scene keeps no tangential history anywhere; a frictional one

@@ -214,7 +214,7 @@ TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
   EXPECT_TRUE(pb.inserts_placed());
   EXPECT_EQ(pb.discharged(), discharged_at_save);
   EXPECT_EQ(b.grains().size(), a.grains().size());
-  EXPECT_EQ(b.scene().box.periodic, a.scene().box.periodic);
+  EXPECT_EQ(b.box().periodic, a.box().periodic);
   b.advance(3000);
   const std::size_t entries = expect_same_world(a, b);
   // How many contacts carry history after 6000 steps of this chaotic flow
@@ -287,7 +287,7 @@ TEST(Checkpoint, ChannelAfterTheRoofClosedRestored) {
   b.restore_state(sr);
   pb.restore_state(cr);
   EXPECT_TRUE(pb.covered());
-  EXPECT_EQ(b.scene().box.hi.y(), scene.channel->height);
+  EXPECT_EQ(b.box().hi.y(), scene.channel->height);
   for (auto* run : {&a, &b}) {
     ChannelProtocol& p = run == &a ? pa : pb;
     run->advance(p.settle_check_steps() - p.settle_check_steps() / 2);
@@ -324,7 +324,7 @@ TEST(Checkpoint, SortAtRebuildIsIdempotent) {
 TEST(Checkpoint, FieldAveragerRestoresItsPartialWindow) {
   const Scene scene = small_channel();
   Simulation sim(scene);
-  const measure::BinGrid grid = measure::make_bin_grid(sim.scene().box, 2.0);
+  const measure::BinGrid grid = measure::make_bin_grid(sim.box(), 2.0);
   measure::FieldSampler sampler(grid, measure::SpeciesClasses::by_diameter(scene.species), 3.0);
   measure::FieldAverager a(grid);
   a.add(sampler.sample(sim.grains(), 0.0));
@@ -345,7 +345,7 @@ TEST(Checkpoint, FieldAveragerRestoresItsPartialWindow) {
     EXPECT_TRUE(same_bits(ma.sem[f], mb.sem[f])) << f;
   }
   // Another grid is refused.
-  measure::FieldAverager c(measure::make_bin_grid(sim.scene().box, 1.0));
+  measure::FieldAverager c(measure::make_bin_grid(sim.box(), 1.0));
   StateReader r2(w.bytes(), "MEAS");
   EXPECT_THROW(c.restore_state(r2), StateError);
 }
@@ -490,7 +490,7 @@ TEST_F(CheckpointFile, RoundTripsAndRefusesDamage) {
 TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
   const Scene scene = packing();
   Simulation sim(scene);
-  const measure::BinGrid grid = measure::make_bin_grid(sim.scene().box, 2.0);
+  const measure::BinGrid grid = measure::make_bin_grid(sim.box(), 2.0);
   measure::FieldSampler sampler(grid, measure::SpeciesClasses::by_diameter(scene.species), 3.0);
   std::vector<Grains> states;
   for (int k = 0; k < 7; ++k) {
@@ -517,7 +517,7 @@ TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
   };
   const std::string straight = path_ + ".straight.h5", resumed = path_ + ".resumed.h5";
   {
-    H5mdWriter w(straight, sim.scene().box, "{}", {.xdmf = true, .lock_file = false});
+    H5mdWriter w(straight, sim.box(), "{}", {.xdmf = true, .lock_file = false});
     measure::FieldAverager avg(grid);
     write(w, avg, 0, 7);
     finish(w, "b (1 - exp(-a t))");
@@ -525,7 +525,7 @@ TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
   H5mdLayout layout;
   std::string averager;
   {
-    H5mdWriter w(resumed, sim.scene().box, "{}", {.xdmf = true, .lock_file = false});
+    H5mdWriter w(resumed, sim.box(), "{}", {.xdmf = true, .lock_file = false});
     measure::FieldAverager avg(grid);
     write(w, avg, 0, 4);  // a checkpoint after frame 3: window 0 written, frame 3 in the next
     layout = w.layout();
@@ -574,7 +574,7 @@ TEST_F(CheckpointFile, OutputFileShorterThanTheLayoutIsRefused) {
   const std::string h5 = path_ + ".h5";
   H5mdLayout layout;
   {
-    H5mdWriter w(h5, sim.scene().box, "{}", {.lock_file = false});
+    H5mdWriter w(h5, sim.box(), "{}", {.lock_file = false});
     w.write_frame(0, 0.0, sim.grains(), {{"a", 1.0}});
     layout = w.layout();
   }

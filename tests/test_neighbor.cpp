@@ -29,7 +29,7 @@ Pairs listed(const Simulation& sim) {
 // Every pair closer than r_i + r_j + extra, by the minimum image on periodic axes.
 Pairs brute_force(const Simulation& sim, double extra) {
   const Grains& g = sim.grains();
-  const Box& box = sim.scene().box;
+  const Box& box = sim.box();
   const Vec3 len = box.length();
   Pairs out;
   for (std::size_t i = 0; i < g.size(); ++i)

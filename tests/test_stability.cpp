@@ -95,10 +95,10 @@ struct Record {
 // axis and side, as the neighbour search counts them).
 double wrap_work(const Simulation& sim, const std::array<std::array<double, 2>, 3>& ref) {
   const auto& m = sim.neighbor_search().wrap_masses();
-  const Vec3 len = sim.scene().box.length(), g = sim.scene().gravity;
+  const Vec3 len = sim.box().length(), g = sim.scene().gravity;
   double w = 0.0;
   for (int a = 0; a < 3; ++a)
-    if (sim.scene().box.periodic[a])
+    if (sim.box().periodic[a])
       w += -g[a] * len[a] * ((m[a][0] - ref[a][0]) - (m[a][1] - ref[a][1]));
   return w;
 }
@@ -740,7 +740,7 @@ TEST(Stability, InsertInAJammedBed) {
   s.run.time_step = 0.1 * t_s;
   Simulation sim(s);
   const Insert ins{4.0, 3.0, D};
-  sim.add_fixed_spheres(coat_cylinder(ins, depth, 1.0), 0.5);
+  sim.add_body(SphereSetBody{"inserts", coat_cylinder(ins, depth, 1.0), 0.5});
   Watch w;
   w.max_overlap = 0.05;
   w.every = 100;

@@ -4,7 +4,7 @@
 #include <variant>
 
 #include "granflow/channel.hpp"
-#include "granflow/contact/static_bodies.hpp"
+#include "granflow/bodies.hpp"
 #include "granflow/simulation.hpp"
 
 namespace granflow {
@@ -65,9 +65,12 @@ LawTable<L> make_table(const Scene& scene) {
 }
 
 // For each species the smallest mass and radius any of its grains has: the
-// pair of these is the stiffest contact the species pair can form.
+// pair of these is the stiffest contact the species pair can form; against a
+// static body, each body of the layout (the inserts' coating too, placed
+// later) with its material row and its kind's effective radius.
 template <ContactLaw L>
-TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L>& t) {
+TimeStepReport time_scales(const Scene& scene, const Layout& layout, const Grains& g,
+                           const LawTable<L>& t) {
   const std::size_t ns = scene.species.size();
   const double inf = std::numeric_limits<double>::infinity();
   std::vector<double> m(ns, inf), r(ns, inf);
@@ -85,6 +88,10 @@ TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L
     rep.pairs.push_back({scene.species[a].name, bname, m_eff, r_eff, ct.t_c, ct.t_limit});
     if (ct.t_limit < rep.pairs[rep.shortest].t_limit) rep.shortest = rep.pairs.size() - 1;
   };
+  std::vector<const StaticBody*> bodies;
+  for (const StaticBody& b : layout.bodies) bodies.push_back(&b);
+  const StaticBody inserts = layout.inserts.value_or(SphereSetBody{});
+  if (layout.inserts) bodies.push_back(&inserts);
   for (std::size_t a = 0; a < ns; ++a) {
     if (m[a] == inf) continue;
     for (std::size_t b = a; b < ns; ++b) {
@@ -92,39 +99,43 @@ TimeStepReport time_scales(const Scene& scene, const Grains& g, const LawTable<L
       add(a, scene.species[b].name, m[a] * m[b] / (m[a] + m[b]), r[a] * r[b] / (r[a] + r[b]),
           t.between(static_cast<int>(a), static_cast<int>(b)));
     }
-    if (!scene.walls.empty()) add(a, "wall", m[a], r[a], t.wall[a]);
-    for (std::size_t b = 0; b < t.body_names.size(); ++b)
-      add(a, t.body_names[b], m[a], r[a], t.body[b][a]);
+    for (const StaticBody* body : bodies) {
+      const double r_eff = std::visit([&](const auto& k) { return k.guard_radius(r[a]); }, *body);
+      for (const std::string& name : body_names(*body))
+        add(a, name.empty() ? "wall" : name, m[a], r_eff, t.row_of(name)[a]);
+    }
   }
   return rep;
 }
 
+// The term of one body: its kind's geometry under the law.
 template <ContactLaw L, bool kFriction>
-void add_terms(const Scene& scene, const LawTable<L>& table,
-               std::vector<std::unique_ptr<ContactTerm>>& terms) {
+std::unique_ptr<ContactTerm> body_term(const LawTable<L>& table, const StaticBody& body,
+                                       const Box& box, double max_grain_radius) {
+  return std::visit(
+      [&](const auto& b) -> std::unique_ptr<ContactTerm> {
+        using Geometry = typename std::decay_t<decltype(b)>::Geometry;
+        return std::make_unique<StaticBodyTerm<L, kFriction, Geometry>>(
+            table, Geometry(b, box, max_grain_radius));
+      },
+      body);
+}
+
+template <ContactLaw L, bool kFriction>
+void add_terms(const Layout& layout, const LawTable<L>& table, const Box& box,
+               double max_grain_radius, std::vector<std::unique_ptr<ContactTerm>>& terms) {
   terms.push_back(std::make_unique<PairTerm<L, kFriction>>(table));
-  if (!scene.walls.empty()) {
-    std::vector<PlaneWalls::Plane> planes;
-    for (const PlaneWall& w : scene.walls) planes.push_back({w.normal, w.normal.dot(w.point), w.name});
-    terms.push_back(std::make_unique<StaticBodyTerm<L, kFriction, PlaneWalls>>(
-        table, PlaneWalls(std::move(planes))));
-  }
-  if (scene.channel) {
-    const ChannelSpec& c = *scene.channel;
-    terms.push_back(std::make_unique<StaticBodyTerm<L, kFriction, SlotPlate>>(
-        table, SlotPlate(0.0, 0.0, c.width, 0.5 * c.width, c.slot_width)));
-  }
+  for (const StaticBody& body : layout.bodies)
+    terms.push_back(body_term<L, kFriction>(table, body, box, max_grain_radius));
 }
 
 }  // namespace
 
 Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   validate(scene_);
-  if (scene_.channel) {
-    expand_channel(scene_);
-    validate(scene_);
-  }
-  place_grains(scene_, grains_);
+  layout_ = layout_of(scene_);
+  box_ = layout_.box;
+  place_grains(scene_, layout_, grains_);
   gravity_ = scene_.gravity;
   dt_ = scene_.run.time_step;
 
@@ -132,42 +143,41 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   for (double r : grains_.radius) dmax = std::max(dmax, 2.0 * r);
   if (dmax == 0.0) dmax = 1.0;  // no grains: any positive range will do
   max_diameter_ = dmax;
-  search_ = std::make_unique<NeighborSearch>(scene_.box, dmax, scene_.run.skin * dmax,
+  search_ = std::make_unique<NeighborSearch>(box_, dmax, scene_.run.skin * dmax,
                                              scene_.run.sort_every_rebuilds);
 
   with_law_type(scene_.contacts.default_law, [&](auto law_type) {
         using L = typename decltype(law_type)::type;
         const LawTable<L> table = make_table<L>(scene_);
         frictional_ = table.frictional();
-        if (frictional_) add_terms<L, true>(scene_, table, terms_);
-        else add_terms<L, false>(scene_, table, terms_);
-        timing_ = time_scales<L>(scene_, grains_, table);
+        if (frictional_) add_terms<L, true>(layout_, table, box_, 0.5 * max_diameter_, terms_);
+        else add_terms<L, false>(layout_, table, box_, 0.5 * max_diameter_, terms_);
+        timing_ = time_scales<L>(scene_, layout_, grains_, table);
       });
   enforce_time_step(timing_);
   health_ = HealthMonitor(scene_.run.health);
 
-  for (auto& t : terms_) t->reconfigure(scene_.box, boundary_);
+  for (auto& t : terms_) t->reconfigure(box_, boundary_);
   rebuild_lists();
   compute_forces();
 }
 
 Simulation::~Simulation() = default;
 
-void Simulation::add_fixed_spheres(std::vector<Vec3> centres, double radius) {
-  fixed_sets_.push_back({centres, radius});
-  add_fixed_term(std::move(centres), radius);
+void Simulation::add_body(const StaticBody& body) {
+  added_bodies_.push_back(body);
+  add_body_term(body);
   refresh_forces();
 }
 
-void Simulation::add_fixed_term(std::vector<Vec3> centres, double radius) {
+void Simulation::add_body_term(const StaticBody& body) {
   with_law_type(scene_.contacts.default_law, [&](auto law_type) {
         using L = typename decltype(law_type)::type;
         const LawTable<L> table = make_table<L>(scene_);
-        FixedSpheres geo(std::move(centres), radius, scene_.box, 0.5 * max_diameter_);
         if (frictional_)
-          terms_.push_back(std::make_unique<StaticBodyTerm<L, true, FixedSpheres>>(table, std::move(geo)));
+          terms_.push_back(body_term<L, true>(table, body, box_, 0.5 * max_diameter_));
         else
-          terms_.push_back(std::make_unique<StaticBodyTerm<L, false, FixedSpheres>>(table, std::move(geo)));
+          terms_.push_back(body_term<L, false>(table, body, box_, 0.5 * max_diameter_));
       });
 }
 

@@ -25,32 +25,6 @@ double largest_diameter(const Scene& s) {
 
 }  // namespace
 
-void expand_channel(Scene& scene) {
-  const ChannelSpec& c = *scene.channel;
-  double volume = 0.0;
-  for (const auto& [name, count] : c.counts) {
-    const double d = scene.species[species_index(scene, name)].diameter;
-    volume += static_cast<double>(count) * std::numbers::pi / 6.0 * d * d * d;
-  }
-  // Random placement stalls near a solids fraction of 0.3: fill at 0.25.
-  // (At least one largest grain high, for scenes of a few grains.)
-  const double fill_height = c.fill_height > 0.0
-                                 ? c.fill_height
-                                 : std::max(volume / (0.25 * c.width * c.depth), largest_diameter(scene));
-  scene.box.lo = Vec3(0, 0, 0);
-  scene.box.hi = Vec3(c.width, std::max(c.height, fill_height), c.depth);
-  scene.box.periodic = {false, false, true};
-  scene.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)},
-                 {"right", Vec3(c.width, 0, 0), Vec3(-1, 0, 0)}};
-  RandomFill fill;
-  fill.lo = Vec3(0, 0, 0);
-  fill.hi = Vec3(c.width, fill_height, c.depth);
-  fill.counts = c.counts;
-  fill.seed = c.seed;
-  scene.fills = {fill};
-  scene.grains.clear();
-}
-
 std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
   const double rc = 0.5 * insert.diameter - 0.5 * d;
   const int nz = std::max(1, static_cast<int>(std::floor(depth / d + 1e-9)));
@@ -94,7 +68,7 @@ double blocked_volume(std::span<const Insert> inserts, double depth, double y0, 
 double slab_solids_fraction(const Simulation& sim, double y0, double y1,
                             std::span<const Insert> inserts) {
   const Grains& g = sim.grains();
-  const Vec3 len = sim.scene().box.length();
+  const Vec3 len = sim.box().length();
   double v = 0.0;
   for (std::size_t i = 0; i < g.size(); ++i) v += sphere_slab_volume(g.y[i], g.radius[i], y0, y1);
   return v / (len.x() * len.z() * (y1 - y0) - blocked_volume(inserts, len.z(), y0, y1));
@@ -105,7 +79,7 @@ double bed_height(const Simulation& sim, std::span<const Insert> inserts) {
   if (g.size() == 0) return 0.0;
   const double top = *std::max_element(g.y.begin(), g.y.end()) + 1.0;
   const int n = std::max(1, static_cast<int>(std::ceil(top)));
-  const Vec3 len = sim.scene().box.length();
+  const Vec3 len = sim.box().length();
   std::vector<double> phi(n, 0.0);
   for (std::size_t i = 0; i < g.size(); ++i) {
     const double r = g.radius[i];
@@ -143,14 +117,9 @@ std::int64_t ChannelProtocol::settle_check_steps() const {
   return std::max<std::int64_t>(1, std::llround(spec_.settle_check_interval / sim_.dt()));
 }
 
-bool ChannelProtocol::covered() const { return sim_.scene().box.periodic[1]; }
+bool ChannelProtocol::covered() const { return sim_.box().periodic[1]; }
 
-Box ChannelProtocol::covered_box() const {
-  Box box = sim_.scene().box;
-  box.hi.y() = box.lo.y() + spec_.height;
-  box.periodic[1] = true;
-  return box;
-}
+Box ChannelProtocol::covered_box() const { return *sim_.layout().covered_box; }
 
 void ChannelProtocol::cover() { sim_.set_boundaries(covered_box(), sim_.boundary_state()); }
 
@@ -214,12 +183,7 @@ std::size_t ChannelProtocol::place_inserts() {
       }
     }
   sim_.remove_grains(drop);
-  std::vector<Vec3> coating;
-  for (const Insert& ins : spec_.inserts) {
-    const std::vector<Vec3> c = coat_cylinder(ins, spec_.depth, spec_.coating_diameter);
-    coating.insert(coating.end(), c.begin(), c.end());
-  }
-  sim_.add_fixed_spheres(std::move(coating), 0.5 * spec_.coating_diameter);
+  sim_.add_body(*sim_.layout().inserts);
   inserts_placed_ = true;
   return removed;
 }

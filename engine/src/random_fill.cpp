@@ -77,16 +77,16 @@ class PlacementGrid {
 
 }  // namespace
 
-void place_grains(const Scene& scene, Grains& g) {
+void place_grains(const Scene& scene, const Layout& layout, Grains& g) {
   double dmax = 0.0;
-  for (const auto& e : scene.grains) dmax = std::max(dmax, e.diameter);
+  for (const auto& e : layout.grains) dmax = std::max(dmax, e.diameter);
   for (const auto& s : scene.species) dmax = std::max(dmax, s.diameter);
-  std::size_t grains = scene.grains.size();
-  for (const RandomFill& f : scene.fills)
+  std::size_t grains = layout.grains.size();
+  for (const RandomFill& f : layout.fills)
     for (const auto& [name, count] : f.counts) grains += count;
-  PlacementGrid grid(scene.box, std::max(dmax, 1e-12), grains);
+  PlacementGrid grid(layout.box, std::max(dmax, 1e-12), grains);
 
-  for (const auto& e : scene.grains) {
+  for (const auto& e : layout.grains) {
     const std::size_t i = g.add(e.position, e.velocity, e.angular_velocity, e.diameter, e.density,
                                 species_index(scene, e.species));
     grid.insert(e.position, static_cast<std::int32_t>(i));
@@ -95,8 +95,8 @@ void place_grains(const Scene& scene, Grains& g) {
   // Per fill: the largest grains first (they are the hardest to place), in a
   // shuffled order within each species so ids do not encode position.
   constexpr int kAttempts = 2000;
-  for (std::size_t f = 0; f < scene.fills.size(); ++f) {
-    const RandomFill& fill = scene.fills[f];
+  for (std::size_t f = 0; f < layout.fills.size(); ++f) {
+    const RandomFill& fill = layout.fills[f];
     std::mt19937_64 rng(fill.seed);
     std::vector<int> todo;
     for (const auto& [name, count] : fill.counts)

@@ -510,7 +510,7 @@ std::vector<std::string> static_body_names(const Scene& scene) {
   for (const PlaneWall& w : scene.walls)
     if (!w.name.empty()) out.push_back(w.name);
   if (scene.channel) {
-    // Before expand_channel() the channel's walls are not yet in scene.walls.
+    // The channel's walls are its layout's (layout_of), not in scene.walls.
     for (const char* name : {"left", "right"})
       if (std::find(out.begin(), out.end(), name) == out.end()) out.push_back(name);
     out.push_back("plate");

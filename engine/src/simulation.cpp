@@ -71,7 +71,7 @@ void Simulation::rebuild_neighbors() {
 }
 
 void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
-  scene_.box = box;
+  box_ = box;
   boundary_ = state;
   search_->set_box(box);
   for (auto& t : terms_) t->reconfigure(box, state);

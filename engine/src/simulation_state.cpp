@@ -7,7 +7,8 @@
 //   grains: f64[n] x, y, z, vx, vy, vz, wx, wy, wz, fx, fy, fz, tx, ty, tz,
 //           radius, mass, inv_mass, inv_inertia; i32[n] species; i64[n] id;
 //           i32[ids] index_of_id
-//   u64 fixed-sphere sets; per set f64 radius, f64[3k] centres
+//   u64 bodies added (add_body); per body: str kind, the kind's fields
+//     (granflow/bodies.hpp, save_body)
 //   neighbour counters: i64 rebuilds, i64[6] wraps, f64[6] wrap masses
 //   u64 contact terms; per term: str name, u64 id count, i64[m] a, i64[m] b,
 //     f64[3m] history (HistoryStash entries in their order)
@@ -52,7 +53,7 @@ void Simulation::save_state(StateWriter& out) {
   out.f64(dt_);
   out.i64(step_);
   out.f64(time_);
-  const Box& box = scene_.box;
+  const Box& box = box_;
   out.vec3(box.lo), out.vec3(box.hi);
   for (const bool p : box.periodic) out.boolean(p);
   out.boolean(boundary_.slot_open);
@@ -60,11 +61,8 @@ void Simulation::save_state(StateWriter& out) {
   out.array(g.species);
   out.array(g.id);
   out.array(g.index_of_id);
-  out.u64(fixed_sets_.size());
-  for (const FixedSet& f : fixed_sets_) {
-    out.f64(f.radius);
-    out.array(flatten(f.centres));
-  }
+  out.u64(added_bodies_.size());
+  for (const StaticBody& b : added_bodies_) save_body(out, b);
   const NeighborSearch::Counters c = search_->counters();
   out.i64(c.rebuilds);
   for (const auto& axis : c.wraps)
@@ -118,15 +116,12 @@ void Simulation::restore_state(StateReader& in) {
               " and index_of_id disagree");
   }
 
-  const std::uint64_t nsets = in.u64();
-  if (nsets < fixed_sets_.size())
-    in.fail("the state has " + std::to_string(nsets) + " fixed-sphere sets, the world already " +
-            std::to_string(fixed_sets_.size()));
-  std::vector<FixedSet> sets;
-  for (std::uint64_t k = 0; k < nsets; ++k) {
-    const double radius = in.f64();
-    sets.push_back({unflatten(in.array<double>(), in, "fixed-sphere centres"), radius});
-  }
+  const std::uint64_t nadded = in.u64();
+  if (nadded < added_bodies_.size() || nadded > in.remaining())
+    in.fail("the state has " + std::to_string(nadded) + " bodies added, the world already " +
+            std::to_string(added_bodies_.size()));
+  std::vector<StaticBody> added;
+  for (std::uint64_t k = 0; k < nadded; ++k) added.push_back(restore_body(in));
   NeighborSearch::Counters c;
   c.rebuilds = in.i64();
   for (auto& axis : c.wraps)
@@ -134,14 +129,14 @@ void Simulation::restore_state(StateReader& in) {
   for (auto& axis : c.wrap_mass)
     for (double& m : axis) m = in.f64();
 
-  // The world as it was: the box and boundaries, then the terms the fixed
-  // sets added (built on that box, as reconfigure() would rebuild them).
-  scene_.box = box;
+  // The world as it was: the box and boundaries, then the terms of the
+  // bodies added (built on that box, as reconfigure() would rebuild them).
+  box_ = box;
   boundary_ = boundary;
   search_->set_box(box);
-  for (std::size_t k = fixed_sets_.size(); k < sets.size(); ++k) {
-    add_fixed_term(sets[k].centres, sets[k].radius);
-    fixed_sets_.push_back(sets[k]);
+  for (std::size_t k = added_bodies_.size(); k < added.size(); ++k) {
+    add_body_term(added[k]);
+    added_bodies_.push_back(added[k]);
   }
   for (auto& t : terms_) t->reconfigure(box, boundary);
 

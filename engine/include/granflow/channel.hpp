@@ -15,10 +15,6 @@
 
 namespace granflow {
 
-// Derives a channel scene's fill-phase box (periodic in z only, tall enough
-// for the fill), its two side walls and its random fill from scene.channel.
-void expand_channel(Scene& scene);
-
 // Centres of the coating spheres of one insert: a close-packed hexagonal
 // lattice of spheres of diameter d wrapped on the cylinder of radius
 // D/2 - d/2 about the axis (x, L), rows along z. The lattice closes without a
@@ -99,7 +95,8 @@ class ChannelProtocol {
   // The roof is closed: the box has the height H, periodic.
   bool covered() const;
   // Places the inserts: removes grains within D/2 + removal_margin of each
-  // axis and adds the coating spheres. Returns how many grains were removed.
+  // axis and adds the coating spheres (the layout's inserts body). Returns
+  // how many grains were removed.
   std::size_t place_inserts();
   // Opens the slot (closing the roof first if a caller skipped settle())
   // and restarts the clock at 0. Throws if the bed reaches above H.
@@ -117,7 +114,7 @@ class ChannelProtocol {
   void restore_state(StateReader& in);
 
  private:
-  Box covered_box() const;  // the box with the roof closed: height H, periodic
+  Box covered_box() const;  // the layout's box with the roof closed: height H, periodic
   void cover();
 
   Simulation& sim_;

@@ -32,7 +32,7 @@
 namespace granflow {
 
 struct PairTiming {
-  std::string a, b;  // species names; b == "wall" for walls
+  std::string a, b;  // a species; b a species or a static body ("wall": an unnamed wall)
   double m_eff, r_eff;
   double t_c;        // contact duration (damped; infinite when overdamped)
   double t_limit;    // the stability time scale t_s the guard measures the step against

@@ -37,7 +37,7 @@
 //
 // The reference is taken at the first check after the world was assembled or
 // changed by a protocol or by hand (Simulation::set_boundaries,
-// remove_grains, add_fixed_spheres, refresh_forces, rebuild_neighbors,
+// remove_grains, add_body, refresh_forces, rebuild_neighbors,
 // restore_state), so that grains placed or kicked before the first step do
 // not count as a gain. It is not part of a checkpoint: a resumed run starts a
 // new reference (the check reads the state, it never changes it, so a resumed

@@ -9,6 +9,7 @@
 #include "granflow/contact/pair_term.hpp"
 #include "granflow/guard.hpp"
 #include "granflow/health.hpp"
+#include "granflow/layout.hpp"
 #include "granflow/neighbor.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/state_io.hpp"
@@ -34,8 +35,11 @@ struct PhaseTimes {
 
 class Simulation {
  public:
-  // Validates the scene, places its grains, assembles the contact terms the
-  // scene needs and checks the time step; throws SceneError naming the field.
+  // Validates the scene, expands it once into its layout (layout_of), places
+  // the layout's grains, assembles a contact term per kind of body it lists
+  // and checks the time step; throws SceneError naming the field. The scene
+  // is not changed afterwards: what a protocol changes (the box, bodies
+  // added) is the world's (box(), add_body()).
   explicit Simulation(Scene scene);
   ~Simulation();
   Simulation(const Simulation&) = delete;
@@ -48,6 +52,9 @@ class Simulation {
   void advance(std::int64_t steps);
 
   const Scene& scene() const { return scene_; }
+  const Layout& layout() const { return layout_; }
+  // The box now: the layout's at the start, then what set_boundaries() gave.
+  const Box& box() const { return box_; }
   Grains& grains() { return grains_; }
   const Grains& grains() const { return grains_; }
   double time() const { return time_; }
@@ -78,8 +85,9 @@ class Simulation {
   void set_boundaries(const Box& box, const BoundaryState& state);
   // Removes the grains with drop[index] set; ids are renumbered in order.
   void remove_grains(const std::vector<char>& drop);
-  // Adds a set of fixed spheres (an insert's coating), a new contact term.
-  void add_fixed_spheres(std::vector<Vec3> centres, double radius);
+  // Adds a static body (an insert's coating), a new contact term; its names
+  // take their material rows, as the layout's bodies do.
+  void add_body(const StaticBody& body);
   // Restarts the clock at t = 0, step 0 (the flow starts when the slot opens).
   void reset_clock();
   const BoundaryState& boundary_state() const { return boundary_; }
@@ -90,7 +98,7 @@ class Simulation {
   // boundary. The grains (every array, in their current order: positions,
   // velocities, angular velocities, the forces and torques of the step's
   // end that the next half kick uses, radius, masses, species, ids), the
-  // clock, the box and boundary state, the fixed-sphere sets added, the
+  // clock, the box and boundary state, the bodies added (add_body), the
   // neighbour search's rebuild and wrap counters, and every contact term's
   // tangential history by grain id.
   //
@@ -113,7 +121,7 @@ class Simulation {
   void restore_state(StateReader& in);
 
  private:
-  void add_fixed_term(std::vector<Vec3> centres, double radius);
+  void add_body_term(const StaticBody& body);
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()
   // Every term's forces and torques onto the grains'; with `on_complete`, the
@@ -129,7 +137,9 @@ class Simulation {
   ContactTerm::GrainWork kick_work();
   void on_threads(const ContactTerm::GrainWork& work);
 
-  Scene scene_;
+  Scene scene_;    // as validated; never changed afterwards
+  Layout layout_;  // layout_of(scene_)
+  Box box_;
   Grains grains_;
   Vec3 gravity_;
   double dt_;
@@ -142,19 +152,15 @@ class Simulation {
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;
   std::vector<ContactTerm*> by_grain_;  // add_forces()'s scratch: the terms with by_grain()
-  // The fixed-sphere sets added (add_fixed_spheres), for checkpoints.
-  struct FixedSet {
-    std::vector<Vec3> centres;
-    double radius;
-  };
-  std::vector<FixedSet> fixed_sets_;
+  std::vector<StaticBody> added_bodies_;  // by add_body(), for checkpoints
   TimeStepReport timing_;
   HealthMonitor health_;
   PhaseTimes times_;
 };
 
-// Places the scene's explicit grains and random fills into `grains`; throws
-// SceneError naming the fill that cannot be placed.
-void place_grains(const Scene& scene, Grains& grains);
+// Places the layout's explicit grains and random fills (of the scene's
+// species) into `grains`; throws SceneError naming the fill that cannot be
+// placed.
+void place_grains(const Scene& scene, const Layout& layout, Grains& grains);
 
 }  // namespace granflow

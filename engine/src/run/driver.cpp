@@ -31,6 +31,13 @@ Observables observe(const Simulation& sim, const ChannelProtocol* channel) {
   return out;
 }
 
+// The bodies the layout names (an unnamed wall counts as one).
+std::size_t static_bodies(const Layout& layout) {
+  std::size_t n = layout.inserts ? 1 : 0;
+  for (const StaticBody& b : layout.bodies) n += body_names(b).size();
+  return n;
+}
+
 }  // namespace
 
 void log_time_scales(const Simulation& sim) {
@@ -83,8 +90,8 @@ int Driver::Impl::execute_unguarded() {
   sim_.emplace(std::move(*scene_));
   scene_.reset();
   spdlog::info(
-      "scene '{}': {} grains, {} walls{}, law {}, friction {}, {} threads", scene().name,
-      sim_->grains().size(), scene().walls.size(), scene().channel ? ", channel" : "",
+      "scene '{}': {} grains, {} static bodies{}, law {}, friction {}, {} threads", scene().name,
+      sim_->grains().size(), static_bodies(sim_->layout()), scene().channel ? ", channel" : "",
       std::visit([](const auto& l) { return std::string(l.name); }, scene().contacts.default_law),
       sim_->frictional() ? "on" : "off", omp_get_max_threads());
   log_time_scales(*sim_);
@@ -187,9 +194,9 @@ void Driver::Impl::settle_check() {
 void Driver::Impl::start_flow() {
   phase_ = Phase::flow;
   phase_wall_ = wall(), phase_step_ = step_;
-  if (channel_) measurements_ = std::make_unique<measure::Measurements>(scene());  // the flow's box
+  if (channel_) measurements_ = std::make_unique<measure::Measurements>(scene(), sim_->box());
   // Unlocked, so that ParaView and h5py open the file while the run goes on.
-  out_ = std::make_unique<H5mdWriter>(options_.out_path, scene().box, json_, writer_options());
+  out_ = std::make_unique<H5mdWriter>(options_.out_path, sim_->box(), json_, writer_options());
   frame();
   if (measurements_) measurements_->prime(*sim_);  // the trackers' positions at t = 0
 }

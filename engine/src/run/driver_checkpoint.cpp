@@ -146,7 +146,7 @@ void Driver::Impl::resume() {
   }
   if (phase_ == Phase::flow) {
     if (channel_) {
-      measurements_ = std::make_unique<measure::Measurements>(scene());
+      measurements_ = std::make_unique<measure::Measurements>(scene(), sim_->box());
       StateReader r(section(sections, "MEAS", path), where + ", MEAS");
       measurements_->restore_state(r);
     }

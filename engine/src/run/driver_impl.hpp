@@ -18,8 +18,10 @@
 
 namespace granflow::run {
 
-// Of the META / RUN sections of a checkpoint.
-inline constexpr std::uint32_t kRunStateVersion = 2;
+// Of a checkpoint's sections (META and RUN carry it): 2 when measurements
+// became components, 3 when the world's added bodies became kinds of static
+// body (SIM: a kind name per body added).
+inline constexpr std::uint32_t kRunStateVersion = 3;
 
 // The exclusive lock on PATH.lock for the process's life.
 void lock_checkpoint(const std::string& checkpoint);

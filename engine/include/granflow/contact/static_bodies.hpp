@@ -1,9 +1,9 @@
-// Grains against bodies that do not move: flat walls, the channel's bottom
-// plate with its slot, and the fixed spheres that coat an insert. One term,
+// Grains against bodies that do not move. One term,
 // StaticBodyTerm<Law, kFriction, Geometry>, holds the contact list and history
-// and evaluates every contact through the law; the Geometry says which grains
-// may touch which of its features and where (normal, overlap). A static body
-// has infinite mass: m_eff = m_i.
+// and evaluates every contact through the law; the Geometry (one file per kind
+// of body under contact/bodies/, listed in granflow/bodies.hpp) says which
+// grains may touch which of its features and where (normal, overlap). A
+// static body has infinite mass: m_eff = m_i.
 #pragma once
 
 #include <algorithm>
@@ -27,7 +27,7 @@ struct Touch {
   double size;   // the smaller diameter involved, for the overlap ratio
 };
 
-// What a geometry provides (see the three below).
+// What a geometry provides (the kinds under contact/bodies/).
 template <class G>
 concept StaticGeometry = requires(const G& geo, G& mut, const Grains& g, std::size_t i,
                                   std::int32_t f, double skin, std::vector<std::int32_t>& grain,
@@ -201,177 +201,6 @@ class StaticBodyTerm final : public ContactTerm {
   std::vector<std::int32_t> grain_, feature_;
   ListHistory<kFriction> history_;  // indexed like the list
   std::vector<Chunk> chunks_;
-};
-
-// Flat walls: the planes n . x = c, the domain on the side n points to.
-class PlaneWalls {
- public:
-  static constexpr const char* name = "grain-wall";
-  struct Plane {
-    Vec3 n;
-    double c;
-    std::string name;  // the wall's (empty: unnamed)
-  };
-  explicit PlaneWalls(std::vector<Plane> planes) : planes_(std::move(planes)) {}
-
-  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
-                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
-    for (std::size_t i = begin; i < end; ++i)
-      for (std::size_t w = 0; w < planes_.size(); ++w)
-        if (planes_[w].n.dot(g.position(i)) - planes_[w].c < g.radius[i] + skin) {
-          grain.push_back(static_cast<std::int32_t>(i));
-          feature.push_back(static_cast<std::int32_t>(w));
-        }
-  }
-  bool touch(const Grains& g, std::size_t i, std::int32_t w, Touch& t) const {
-    const Plane& p = planes_[w];
-    const double delta = g.radius[i] - (p.n.dot(g.position(i)) - p.c);
-    if (delta <= 0.0) return false;
-    t = {p.n, delta, g.radius[i], 2.0 * g.radius[i]};
-    return true;
-  }
-  std::int64_t key(std::int32_t w) const { return w; }
-  std::vector<std::string> bodies() const {
-    std::vector<std::string> out;
-    for (const Plane& p : planes_) out.push_back(p.name);
-    return out;
-  }
-  std::int32_t body(std::int32_t w) const { return w; }
-  void reconfigure(const Box&, const BoundaryState&) {}
-
- private:
-  std::vector<Plane> planes_;
-};
-
-// The channel's bottom plate: a sheet of zero thickness in the plane y = y0,
-// spanning x in [x_lo, x_hi] and all z, with the exit slot (x_c - w/2,
-// x_c + w/2) cut out when open. A grain meets the closest point of the plate:
-// on a face (normal +-y) or, beside the slot, on the rim, a straight edge along
-// z (normal from the edge towards the grain centre). When y is periodic the
-// plate is also the roof of the channel below (the grain's y distance is taken
-// by the minimum image), as in a series of channels.
-class SlotPlate {
- public:
-  static constexpr const char* name = "grain-plate";
-  SlotPlate(double y0, double x_lo, double x_hi, double slot_centre, double slot_width)
-      : y0_(y0), x_lo_(x_lo), x_hi_(x_hi), centre_(slot_centre), half_(0.5 * slot_width) {
-    set_open(false);
-  }
-
-  void reconfigure(const Box& box, const BoundaryState& state) {
-    periodic_y_ = box.periodic[1];
-    height_ = box.length().y();
-    set_open(state.slot_open);
-  }
-  bool open() const { return segments_ == 2; }
-
-  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
-                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
-    for (std::size_t i = begin; i < end; ++i)
-      if (std::abs(dy(g.y[i])) < g.radius[i] + skin) {
-        grain.push_back(static_cast<std::int32_t>(i));
-        feature.push_back(0);
-      }
-  }
-
-  bool touch(const Grains& g, std::size_t i, std::int32_t, Touch& t) const {
-    const double r = g.radius[i];
-    const double ey = dy(g.y[i]);
-    if (std::abs(ey) >= r) return false;
-    // Closest point of the plate: the nearest of its one or two segments.
-    double best = std::numeric_limits<double>::infinity(), ex_best = 0.0;
-    for (int s = 0; s < segments_; ++s) {
-      const double ex = g.x[i] - std::clamp(g.x[i], lo_[s], hi_[s]);
-      if (ex * ex < best) best = ex * ex, ex_best = ex;
-    }
-    const double d2 = best + ey * ey;
-    if (d2 >= r * r) return false;
-    const double d = std::sqrt(d2);
-    // A centre exactly on the sheet is pushed up, back into the channel.
-    t.n = d > 0.0 ? Vec3(ex_best / d, ey / d, 0.0) : Vec3(0.0, 1.0, 0.0);
-    t.delta = r - d;
-    t.r_eff = r;
-    t.size = 2.0 * r;
-    return true;
-  }
-  std::int64_t key(std::int32_t) const { return 0; }
-  std::vector<std::string> bodies() const { return {"plate"}; }
-  std::int32_t body(std::int32_t) const { return 0; }
-
- private:
-  double dy(double y) const {
-    double e = y - y0_;
-    if (periodic_y_) e -= height_ * std::round(e / height_);
-    return e;
-  }
-  void set_open(bool open) {
-    if (open) {
-      segments_ = 2;
-      lo_ = {x_lo_, centre_ + half_};
-      hi_ = {centre_ - half_, x_hi_};
-    } else {
-      segments_ = 1;
-      lo_ = {x_lo_, x_lo_};
-      hi_ = {x_hi_, x_hi_};
-    }
-  }
-
-  double y0_, x_lo_, x_hi_, centre_, half_;
-  bool periodic_y_ = false;
-  double height_ = 0.0;
-  int segments_ = 1;
-  std::array<double, 2> lo_{}, hi_{};
-};
-
-// Fixed spheres (insert coatings) in a static cell grid, with their periodic
-// images, so that a grain finds the few it can touch at each rebuild.
-class FixedSpheres {
- public:
-  static constexpr const char* name = "grain-insert";
-  // Positions and radius of the spheres; the box gives the periodic images.
-  FixedSpheres(std::vector<Vec3> centres, double radius, const Box& box, double max_grain_radius);
-
-  void reconfigure(const Box& box, const BoundaryState&);
-  void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
-                  std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const;
-  bool touch(const Grains& g, std::size_t i, std::int32_t f, Touch& t) const {
-    const Vec3 d = g.position(i) - image_[f];
-    const double rs = g.radius[i] + radius_;
-    const double d2 = d.squaredNorm();
-    if (d2 >= rs * rs) return false;
-    const double r = std::sqrt(d2);
-    t.n = d / r;
-    t.delta = rs - r;
-    t.r_eff = g.radius[i] * radius_ / rs;
-    t.size = 2.0 * std::min(g.radius[i], radius_);
-    return true;
-  }
-  // Images of one sphere share its history key.
-  std::int64_t key(std::int32_t f) const { return owner_[f]; }
-  std::vector<std::string> bodies() const { return {"inserts"}; }
-  std::int32_t body(std::int32_t) const { return 0; }
-
-  const std::vector<Vec3>& centres() const { return centres_; }
-  double radius() const { return radius_; }
-
- private:
-  void build_grid();
-
-  std::vector<Vec3> centres_;
-  double radius_;
-  Box box_;
-  double max_grain_radius_;
-  // Spheres and their images within reach of the box, binned.
-  std::vector<Vec3> image_;
-  std::vector<std::int32_t> owner_;
-  double cell_ = 1.0;
-  Vec3 origin_{0, 0, 0};
-  std::array<int, 3> n_{1, 1, 1};
-  // The spheres within a cell's 27 of each cell of the grid padded by one on
-  // every side (cell (cx, cy, cz) at (cx + 1) + (n_x + 2) ((cy + 1) + ...)):
-  // near_items_[near_start_[c], near_start_[c + 1]), in the order the 27
-  // cells are scanned (z slowest, then y, then x).
-  std::vector<std::int32_t> near_start_, near_items_;
 };
 
 }  // namespace granflow

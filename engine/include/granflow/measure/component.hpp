@@ -64,7 +64,8 @@ class Measurements {
   // says why 10 is enough).
   static constexpr std::int64_t kEscapeSteps = 10;
 
-  explicit Measurements(const Scene& scene);
+  // scene: a channel scene; box: the flow's (the roof closed).
+  Measurements(const Scene& scene, const Box& box);
   ~Measurements();
   Measurements(const Measurements&) = delete;
   Measurements& operator=(const Measurements&) = delete;

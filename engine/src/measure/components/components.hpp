@@ -45,7 +45,7 @@ class ExitComponent final : public Component {
 // The binned fields (FieldSampler) of every frame, written to /fields.
 class FieldsComponent final : public Component {
  public:
-  FieldsComponent(const Scene& scene, const SpeciesClasses& classes);
+  FieldsComponent(const Scene& scene, const Box& box, const SpeciesClasses& classes);
   const char* name() const override { return "fields"; }
   void sample(const Simulation& sim, Observables& out) override;
   void write(const Simulation& sim, H5mdWriter& out) override;
@@ -95,7 +95,7 @@ class FreeSurfaceComponent final : public Component {
 // escapes_left/right per frame, and a summary per species in the log.
 class EscapesComponent final : public Component {
  public:
-  EscapesComponent(const Scene& scene, const FreeSurfaceComponent& surface);
+  EscapesComponent(const Scene& scene, const Box& box, const FreeSurfaceComponent& surface);
   const char* name() const override { return "escapes"; }
   std::int64_t track_steps() const override { return Measurements::kEscapeSteps; }
   void track(const Simulation& sim) override { tracker_.observe(sim.grains(), sim.time()); }

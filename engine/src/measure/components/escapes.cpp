@@ -21,11 +21,12 @@
 
 namespace granflow::measure {
 
-EscapesComponent::EscapesComponent(const Scene& scene, const FreeSurfaceComponent& surface)
+EscapesComponent::EscapesComponent(const Scene& scene, const Box& box,
+                                   const FreeSurfaceComponent& surface)
     : surface_(surface),
       species_(scene.species),
       gravity_(scene.gravity.norm()),
-      plate_(scene.box.lo.y()),
+      plate_(box.lo.y()),
       interval_(Measurements::kEscapeSteps * scene.run.time_step),
       tracker_(EscapeOptions::for_channel(*scene.channel, plate_, plate_)),
       tally_(2 * scene.species.size()) {

@@ -27,8 +27,8 @@ double bin_size(const Scene& scene) {
 
 }  // namespace
 
-FieldsComponent::FieldsComponent(const Scene& scene, const SpeciesClasses& classes)
-    : sampler_(bin_grid(scene.box, bin_size(scene)), classes, scene.box.length().z()) {
+FieldsComponent::FieldsComponent(const Scene& scene, const Box& box, const SpeciesClasses& classes)
+    : sampler_(bin_grid(box, bin_size(scene)), classes, box.length().z()) {
   const BinGrid& g = sampler_.grid();
   spdlog::info("fields: {} x {} bins of {:.4g} x {:.4g}", g.nx, g.ny, g.dx(), g.dy());
 }

@@ -27,7 +27,7 @@ SpeciesClasses size_classes(const Scene& scene) {
 
 }  // namespace
 
-Measurements::Measurements(const Scene& scene) {
+Measurements::Measurements(const Scene& scene, const Box& box) {
   if (!scene.channel) throw std::logic_error("Measurements: a channel scene's");
   const MeasureSpec m = scene.measure.value_or(MeasureSpec{});
   const SpeciesClasses classes =
@@ -39,12 +39,12 @@ Measurements::Measurements(const Scene& scene) {
   // validate() has checked that each one's inputs are measured too.
   if (m.bed) add(std::make_unique<BedComponent>());
   if (m.exit) add(std::make_unique<ExitComponent>(scene, classes));
-  if (m.fields) fields_ = &static_cast<FieldsComponent&>(add(std::make_unique<FieldsComponent>(scene, classes)));
+  if (m.fields) fields_ = &static_cast<FieldsComponent&>(add(std::make_unique<FieldsComponent>(scene, box, classes)));
   const FreeSurfaceComponent* surface = nullptr;
   if (m.free_surface)
     surface = &static_cast<FreeSurfaceComponent&>(
         add(std::make_unique<FreeSurfaceComponent>(scene, *fields_)));
-  if (m.escapes) add(std::make_unique<EscapesComponent>(scene, *surface));
+  if (m.escapes) add(std::make_unique<EscapesComponent>(scene, box, *surface));
   if (m.averages) add(std::make_unique<AveragesComponent>(scene, *fields_, surface));
   std::string names;
   for (const Entry& e : entries_) names += (names.empty() ? "" : ", ") + std::string(e.component->name());

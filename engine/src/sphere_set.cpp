@@ -1,4 +1,8 @@
-#include "granflow/contact/static_bodies.hpp"
+// The sphere set's cell grid (granflow/contact/bodies/sphere_set.hpp).
+#include "granflow/contact/bodies/sphere_set.hpp"
+
+#include <algorithm>
+#include <cmath>
 
 namespace granflow {
 
