@@ -20,3 +20,6 @@ target_link_libraries(granflow_client_streams PUBLIC granflow_proto gRPC::grpc++
 add_executable(granflow main.cpp connection.cpp watch_command.cpp study_commands.cpp)
 target_link_libraries(granflow PRIVATE granflow_client_args granflow_client_streams granflow_grpc
                                        granflow_warnings)
+
+# The Python package (client/python): stubs and sources into <build>/python.
+add_subdirectory(python)

@@ -21,6 +21,9 @@ packages=(
   # starts its own munged, slurmctld and slurmd in a temporary directory).
   munge slurmctld slurmd slurm-client
   python3 python3-numpy python3-scipy python3-h5py python3-matplotlib
+  # The Python package (client/python) and its tests: gRPC, protobuf, xarray
+  # (with pandas) for load(), tqdm for the progress bar, pytest.
+  python3-grpcio python3-protobuf python3-xarray python3-tqdm python3-pytest
   # ParaView and its pvpython (python3-paraview), for the test that opens the
   # XDMF sidecar with ParaView's legacy XDMF reader; runs headless.
   paraview python3-paraview

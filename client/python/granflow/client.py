@@ -1,0 +1,568 @@
+"""The client: a connection to a granflow server and the jobs on it.
+
+The settings are the C++ client's (docs/client.md): the server from
+$GRANFLOW_SERVER (else 127.0.0.1:50051), TLS from $GRANFLOW_TLS_CA,
+$GRANFLOW_TLS_CERT and $GRANFLOW_TLS_KEY, the token from $GRANFLOW_TOKEN_FILE
+or $GRANFLOW_TOKEN (sent as ``authorization: Bearer ...``, never in plaintext
+beyond loopback).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+import pathlib
+import re
+import tempfile
+import time
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Union
+
+import grpc
+import numpy as np
+from google.protobuf import json_format
+
+from granflow.v1 import scene_pb2, service_pb2, service_pb2_grpc
+
+DEFAULT_SERVER = "127.0.0.1:50051"
+# Keepalive pings on an idle stream (a queued job's watch can be quiet for
+# minutes); servers refuse pings more often than every 5 minutes without data.
+_KEEPALIVE_MS = 6 * 60 * 1000
+# Results and snapshots are larger than gRPC's default 4 MiB receive limit allows.
+_MAX_MESSAGE = 64 * 1024 * 1024
+# A snapshot larger than this many bins is refused rather than allocated.
+_MAX_SNAPSHOT_BINS = 10_000_000
+# "scene.channel.depth: must be ..." -> "scene.channel.depth"
+_FIELD_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?)*): ")
+
+
+class GranflowError(Exception):
+    """A refusal or failure: `code` is the gRPC status code (None for one found
+    in this process, before any call), `field` the request field the message
+    names (e.g. "scene.channel.depth"), or None."""
+
+    def __init__(self, message: str, code: Optional[grpc.StatusCode] = None,
+                 field: Optional[str] = None):
+        super().__init__(message)
+        self.message = message
+        self.code = code
+        if field is None:
+            m = _FIELD_PATH.match(message)
+            field = m.group(1) if m else None
+        self.field = field
+
+    def __str__(self) -> str:
+        return f"{self.code.name}: {self.message}" if self.code is not None else self.message
+
+    @classmethod
+    def from_rpc(cls, error: grpc.RpcError) -> "GranflowError":
+        code = error.code() if hasattr(error, "code") else None
+        details = error.details() if hasattr(error, "details") else str(error)
+        return cls(details or str(code), code)
+
+
+class JobState(enum.IntEnum):
+    QUEUED = service_pb2.QUEUED
+    RUNNING = service_pb2.RUNNING
+    SUCCEEDED = service_pb2.SUCCEEDED
+    FAILED = service_pb2.FAILED
+    CANCELLED = service_pb2.CANCELLED
+
+    @property
+    def finished(self) -> bool:
+        return self in (JobState.SUCCEEDED, JobState.FAILED, JobState.CANCELLED)
+
+
+@dataclasses.dataclass
+class Snapshot:
+    """The binned fields of one frame, whole: each field ny x nx (y outer), the
+    bin edges in d_p, the time in sqrt(d_p/g)."""
+
+    frame: int
+    time: float
+    x_edges: np.ndarray
+    y_edges: np.ndarray
+    fields: Dict[str, np.ndarray]
+    units: Dict[str, str]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.fields[name]
+
+    @property
+    def x(self) -> np.ndarray:
+        """Bin centres in x."""
+        return 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
+
+    @property
+    def y(self) -> np.ndarray:
+        return 0.5 * (self.y_edges[1:] + self.y_edges[:-1])
+
+    def to_dataset(self):
+        """The snapshot as an xarray Dataset (coordinates y, x; units as attributes)."""
+        import xarray as xr
+        data = {name: (("y", "x"), v, {"unit": self.units.get(name, "")})
+                for name, v in self.fields.items()}
+        return xr.Dataset(data, coords={"x": self.x, "y": self.y},
+                          attrs={"frame": self.frame, "time": self.time})
+
+
+class SnapshotAssembler:
+    """Puts snapshots back together from their parts (a field too large for one
+    message comes in row ranges over several events, the bin edges on part 0).
+    feed() returns a Snapshot once every part of its frame has come, in any
+    order, and every field's rows are covered once; a frame left incomplete
+    when a later frame completes, or one whose parts do not fit together, is
+    dropped (counted in `dropped`, the reason in `last_problem`), never
+    returned half-assembled."""
+
+    def __init__(self) -> None:
+        self._pending: Dict[int, Dict[int, Any]] = {}
+        self.dropped = 0
+        self.last_problem = ""
+
+    def feed(self, part) -> Optional[Snapshot]:
+        count = part.part_count or 1
+        if part.part_index >= count:
+            return self._drop(part.frame, f"part {part.part_index} of {count}")
+        parts = self._pending.setdefault(part.frame, {})
+        parts[part.part_index] = part
+        if len(parts) < count:
+            return None
+        del self._pending[part.frame]
+        # Frames before this one that are still incomplete will not complete.
+        for frame in [f for f in self._pending if f < part.frame]:
+            self._drop(frame, "incomplete when a later frame completed")
+        try:
+            return self._assemble(parts, count)
+        except ValueError as e:
+            return self._drop(part.frame, str(e))
+
+    def _drop(self, frame: int, why: str) -> None:
+        self._pending.pop(frame, None)
+        self.dropped += 1
+        self.last_problem = f"snapshot of frame {frame} dropped: {why}"
+        return None
+
+    @staticmethod
+    def _assemble(parts: Mapping[int, Any], count: int) -> Snapshot:
+        first = parts[0]
+        nx, ny = first.nx, first.ny
+        if nx == 0 or ny == 0 or nx * ny > _MAX_SNAPSHOT_BINS:
+            raise ValueError(f"{nx} x {ny} bins")
+        if len(first.x_edges) != nx + 1 or len(first.y_edges) != ny + 1:
+            raise ValueError("bin edges do not fit nx, ny")
+        fields: Dict[str, np.ndarray] = {}
+        covered: Dict[str, np.ndarray] = {}
+        units: Dict[str, str] = {}
+        for k in range(count):
+            p = parts[k]
+            if p.nx != nx or p.ny != ny or p.time != first.time:
+                raise ValueError(f"part {k} has another grid or time")
+            for f in p.fields:
+                if f.row_begin + f.rows > ny or len(f.values) != f.rows * nx:
+                    raise ValueError(f"field {f.name!r}: rows {f.row_begin}+{f.rows} of {ny}, "
+                                     f"{len(f.values)} values")
+                if f.name not in fields:
+                    fields[f.name] = np.full((ny, nx), np.nan)
+                    covered[f.name] = np.zeros(ny, dtype=np.int32)
+                    units[f.name] = f.unit
+                rows = slice(f.row_begin, f.row_begin + f.rows)
+                fields[f.name][rows] = np.asarray(f.values, dtype=np.float64).reshape(f.rows, nx)
+                covered[f.name][rows] += 1
+        for name, c in covered.items():
+            if not np.all(c == 1):
+                raise ValueError(f"field {name!r}: rows {np.flatnonzero(c != 1).tolist()[:5]} "
+                                 "missing or sent twice")
+        return Snapshot(int(first.frame), float(first.time), np.asarray(first.x_edges),
+                        np.asarray(first.y_edges), fields, units)
+
+
+@dataclasses.dataclass
+class TimeStepSuggestion:
+    """SuggestTimeStep's answer (docs/server.md)."""
+
+    time_step: float
+    fraction: float
+    predicted_error: float
+    stability_time_scale: float
+    stiffest_pair: str
+    guard_time_step_max: float
+    limited_by_guard: bool
+    limited_by_range: bool
+    definition: str
+
+
+def _loopback(target: str) -> bool:
+    if target.startswith("unix:"):
+        return True
+    if ":///" in target:
+        target = target.split(":///", 1)[1]
+    host = target.rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def _read(path: str, what: str) -> bytes:
+    try:
+        return pathlib.Path(path).read_bytes()
+    except OSError as e:
+        raise GranflowError(f"{what}: cannot read {path!r}: {e.strerror}", field=what) from None
+
+
+class Client:
+    """A connection to a granflow server.
+
+    server: HOST:PORT (default $GRANFLOW_SERVER, else 127.0.0.1:50051);
+    timeout: seconds to reach the server and for each unary call;
+    tls_ca / tls_cert / tls_key: PEM files (TLS; a client certificate);
+    token / token_file: the account's token (docs/server.md, "Identity").
+    Raises GranflowError (UNAVAILABLE) when the server is not reached in time.
+    """
+
+    def __init__(self, server: Optional[str] = None, timeout: float = 30.0, *,
+                 tls_ca: Optional[str] = None, tls_cert: Optional[str] = None,
+                 tls_key: Optional[str] = None, token: Optional[str] = None,
+                 token_file: Optional[str] = None, reconnect_timeout: float = 120.0):
+        env = os.environ
+        self.server = server or env.get("GRANFLOW_SERVER") or DEFAULT_SERVER
+        self.timeout = float(timeout)
+        self.reconnect_timeout = float(reconnect_timeout)
+        tls_ca = tls_ca or env.get("GRANFLOW_TLS_CA")
+        tls_cert = tls_cert or env.get("GRANFLOW_TLS_CERT")
+        tls_key = tls_key or env.get("GRANFLOW_TLS_KEY")
+        if bool(tls_cert) != bool(tls_key):
+            raise GranflowError("tls_cert and tls_key go together", field="tls_cert")
+        token_file = token_file or env.get("GRANFLOW_TOKEN_FILE")
+        if token_file:
+            lines = _read(token_file, "token_file").decode(errors="replace").splitlines()
+            token = lines[0] if lines else ""
+        token = (token if token is not None else env.get("GRANFLOW_TOKEN", "")).strip()
+        tls = bool(tls_ca or tls_cert)
+        if token and not tls and not _loopback(self.server):
+            raise GranflowError(f"refusing to send a token in plaintext to {self.server}: "
+                                "connect with TLS (tls_ca or GRANFLOW_TLS_CA)", field="token")
+        self._metadata = (("authorization", "Bearer " + token),) if token else ()
+        options = [("grpc.keepalive_time_ms", _KEEPALIVE_MS),
+                   ("grpc.max_receive_message_length", _MAX_MESSAGE)]
+        if tls:
+            creds = grpc.ssl_channel_credentials(
+                root_certificates=_read(tls_ca, "tls_ca") if tls_ca else None,
+                private_key=_read(tls_key, "tls_key") if tls_key else None,
+                certificate_chain=_read(tls_cert, "tls_cert") if tls_cert else None)
+            self._channel = grpc.secure_channel(self.server, creds, options)
+        else:
+            self._channel = grpc.insecure_channel(self.server, options)
+        try:
+            grpc.channel_ready_future(self._channel).result(timeout=self.timeout)
+        except grpc.FutureTimeoutError:
+            self._channel.close()
+            raise GranflowError(f"cannot reach the server at {self.server} within "
+                                f"{self.timeout:g} s (server, timeout)",
+                                grpc.StatusCode.UNAVAILABLE) from None
+        self._stub = service_pb2_grpc.GranflowStub(self._channel)
+
+    def close(self) -> None:
+        self._channel.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _call(self, method: str, request, timeout: Optional[float] = None):
+        try:
+            return getattr(self._stub, method)(request, timeout=timeout or self.timeout,
+                                               metadata=self._metadata)
+        except grpc.RpcError as e:
+            raise GranflowError.from_rpc(e) from None
+
+    # -- jobs ---------------------------------------------------------------
+
+    def submit(self, scene: Union[Mapping[str, Any], str, os.PathLike, scene_pb2.Scene, None] = None,
+               *, preset: Optional[str] = None, depth: Optional[float] = None,
+               duration: Optional[float] = None, output_interval: Optional[float] = None,
+               seed: Optional[int] = None, inserts: Optional[Any] = None,
+               request_id: str = "", snapshot_fields: Sequence[str] = (), label: str = "",
+               threads: Optional[int] = None, bin_size: Optional[float] = None,
+               average_window: Optional[float] = None) -> "Job":
+        """Submits a scene (a dict as the scene JSON, the path of a scene file, or
+        a granflow.v1.Scene) or a preset with overrides (depth, duration,
+        output_interval, seed, inserts: a list of {"x", "height", "diameter"}
+        sharing one diameter and height, or {"count", "diameter", "height", "x"};
+        [] for none). A request_id already seen returns that job. The server
+        checks everything and refuses with the field named (GranflowError)."""
+        request = service_pb2.SubmitJobRequest(request_id=request_id, label=label)
+        request.snapshot_fields.extend(snapshot_fields)
+        if (scene is None) == (preset is None):
+            raise GranflowError("give either a scene or a preset", field="scene")
+        if scene is not None:
+            if any(v is not None for v in (depth, duration, output_interval, seed, inserts)):
+                raise GranflowError("depth, duration, output_interval, seed and inserts "
+                                    "override a preset; a scene says them itself", field="scene")
+            request.scene.CopyFrom(_scene_message(scene))
+        else:
+            p = request.preset
+            p.name = preset
+            for name, value in (("depth", depth), ("duration", duration),
+                                ("output_interval", output_interval), ("seed", seed)):
+                if value is not None:
+                    setattr(p, name, value)
+            if inserts is not None:
+                p.inserts.CopyFrom(_inserts_message(inserts))
+        if bin_size is not None:
+            request.measure.bin_size = bin_size
+        if average_window is not None:
+            request.measure.average_window = average_window
+        if threads is not None:
+            request.threads = threads
+        return Job(self, self._call("SubmitJob", request))
+
+    def job(self, job_id: str) -> "Job":
+        """The job with this id (NOT_FOUND if there is none, or it is another user's)."""
+        return Job(self, self._call("GetJob", service_pb2.GetJobRequest(id=job_id)))
+
+    def list_jobs(self, states: Sequence[Union[JobState, int]] = (), request_id_prefix: str = "",
+                  limit: Optional[int] = None) -> List["Job"]:
+        """The jobs, newest first (those in `states`, with a request id starting
+        with the prefix), every page up to `limit`."""
+        out: List[Job] = []
+        token = ""
+        while True:
+            r = self._call("ListJobs", service_pb2.ListJobsRequest(
+                states=[int(s) for s in states], page_size=1000, page_token=token,
+                request_id_prefix=request_id_prefix))
+            out.extend(Job(self, j) for j in r.jobs)
+            token = r.next_page_token
+            if not token or (limit is not None and len(out) >= limit):
+                return out[:limit] if limit is not None else out
+
+    def cancel(self, job_id: str) -> "Job":
+        return Job(self, self._call("CancelJob", service_pb2.CancelJobRequest(id=job_id)))
+
+    def suggest_time_step(self, quantity: str, accuracy: float,
+                          scene: Union[Mapping[str, Any], str, os.PathLike, None] = None, *,
+                          preset: Optional[str] = None, depth: Optional[float] = None
+                          ) -> TimeStepSuggestion:
+        """The largest time step whose predicted error in `quantity`
+        ("restitution", "contact_duration", "discharge_rate", "exit_difference",
+        "solids_fraction", "uy_profile") stays within `accuracy`."""
+        request = service_pb2.SuggestTimeStepRequest(quantity=quantity, accuracy=accuracy)
+        if (scene is None) == (preset is None):
+            raise GranflowError("give either a scene or a preset", field="scene")
+        if scene is not None:
+            request.scene.CopyFrom(_scene_message(scene))
+        else:
+            request.preset.name = preset
+            if depth is not None:
+                request.preset.depth = depth
+        r = self._call("SuggestTimeStep", request)
+        return TimeStepSuggestion(r.time_step, r.fraction, r.predicted_error,
+                                  r.stability_time_scale, r.stiffest_pair, r.guard_time_step_max,
+                                  r.limited_by_guard, r.limited_by_range, r.definition)
+
+    # -- streams ------------------------------------------------------------
+
+    def _events(self, job_id: str) -> Iterator[Any]:
+        """The job's events until its stream ends, resuming after a broken
+        stream where it left off (from_sequence) for up to reconnect_timeout."""
+        next_sequence = 0
+        lost_since: Optional[float] = None
+        while True:
+            call = self._stub.WatchJob(
+                service_pb2.WatchJobRequest(id=job_id, from_sequence=next_sequence),
+                metadata=self._metadata)
+            try:
+                for event in call:
+                    lost_since = None
+                    next_sequence = event.sequence + 1
+                    yield event
+                return
+            except grpc.RpcError as e:
+                if e.code() != grpc.StatusCode.UNAVAILABLE:
+                    raise GranflowError.from_rpc(e) from None
+                now = time.monotonic()
+                lost_since = lost_since or now
+                if now - lost_since > self.reconnect_timeout:
+                    raise GranflowError(f"lost the server at {self.server} for "
+                                        f"{self.reconnect_timeout:g} s while watching {job_id}",
+                                        grpc.StatusCode.UNAVAILABLE) from None
+                time.sleep(min(2.0, 0.2 + now - lost_since))
+            finally:
+                call.cancel()
+
+    def _download(self, job_id: str, file: str, path: pathlib.Path) -> str:
+        """Streams one file of a job's result into `path` (via a temporary file
+        beside it); returns its SHA-256, checked against the server's."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".part", dir=path.parent)
+        digest = hashlib.sha256()
+        expected = ""
+        written = 0
+        try:
+            with os.fdopen(fd, "wb") as out:
+                try:
+                    for chunk in self._stub.FetchResult(
+                            service_pb2.FetchResultRequest(id=job_id, file=file),
+                            metadata=self._metadata):
+                        if chunk.offset != written:
+                            raise GranflowError(f"chunk at offset {chunk.offset}, expected "
+                                                f"{written}", grpc.StatusCode.DATA_LOSS)
+                        out.write(chunk.data)
+                        digest.update(chunk.data)
+                        written += len(chunk.data)
+                        if chunk.last:
+                            expected = chunk.sha256
+                except grpc.RpcError as e:
+                    raise GranflowError.from_rpc(e) from None
+            if not expected:
+                raise GranflowError(f"the download of {job_id} ended without its last chunk",
+                                    grpc.StatusCode.DATA_LOSS)
+            if digest.hexdigest() != expected:
+                raise GranflowError(f"{path}: SHA-256 {digest.hexdigest()} differs from the "
+                                    f"server's {expected}", grpc.StatusCode.DATA_LOSS)
+            os.replace(tmp, path)
+            return expected
+        except BaseException:
+            pathlib.Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+class Job:
+    """A job on the server. `info` is its latest granflow.v1.Job message."""
+
+    def __init__(self, client: Client, info) -> None:
+        self.client = client
+        self.info = info
+
+    def __repr__(self) -> str:
+        return f"<granflow.Job {self.id} {JobState(self.info.state).name} {self.info.label!r}>"
+
+    @property
+    def id(self) -> str:
+        return self.info.id
+
+    def refresh(self) -> "Job":
+        self.info = self.client._call("GetJob", service_pb2.GetJobRequest(id=self.id))
+        return self
+
+    @property
+    def state(self) -> JobState:
+        """The state now (asks the server)."""
+        return JobState(self.refresh().info.state)
+
+    @property
+    def progress(self):
+        return self.info.progress
+
+    def cancel(self) -> "Job":
+        self.info = self.client.cancel(self.id).info
+        return self
+
+    def events(self) -> Iterator[Any]:
+        """The job's events (granflow.v1.JobEvent) until it ends."""
+        for event in self.client._events(self.id):
+            if event.WhichOneof("event") == "job":
+                self.info = event.job
+            yield event
+
+    def snapshots(self) -> Iterator[Snapshot]:
+        """The snapshots of the fields asked for at submit, each whole, as they
+        come, until the job ends."""
+        assembler = SnapshotAssembler()
+        for event in self.events():
+            if event.WhichOneof("event") == "snapshot":
+                snap = assembler.feed(event.snapshot)
+                if snap is not None:
+                    yield snap
+
+    def wait(self, progress: bool = False, check: bool = True) -> JobState:
+        """Waits until the job ends; progress=True draws a bar (tqdm: in a
+        terminal and in Jupyter) over the flow's simulated time. Returns the
+        final state; with check, raises GranflowError when it failed or was
+        cancelled (its `message` the job's error)."""
+        bar = None
+        try:
+            for event in self.events():
+                kind = event.WhichOneof("event")
+                if progress and kind == "progress":
+                    p = event.progress
+                    if bar is None:
+                        from tqdm.auto import tqdm
+                        bar = tqdm(total=1.0, unit="run", bar_format=(
+                            "{l_bar}{bar}| {postfix}"), desc=self.id)
+                    done = p.time / p.end_time if p.end_time > 0 else 0.0
+                    bar.n = min(max(done, 0.0), 1.0)
+                    eta = f", {p.eta_seconds:.0f} s left" if p.eta_seconds >= 0 else ""
+                    bar.set_postfix_str(f"{p.phase} t {p.time:.4g}/{p.end_time:.4g}{eta}, "
+                                        f"{p.particle_steps_per_second:.3g} p-s/s", refresh=True)
+        finally:
+            if bar is not None:
+                bar.close()
+        state = JobState(self.refresh().info.state)
+        if not state.finished:  # the stream ended early: ask until it has
+            while not state.finished:
+                time.sleep(1.0)
+                state = self.state
+        if check and state != JobState.SUCCEEDED:
+            raise GranflowError(f"job {self.id} {state.name}: {self.info.error}",
+                                grpc.StatusCode.FAILED_PRECONDITION)
+        return state
+
+    def fetch(self, path: Union[str, os.PathLike], file: str = "h5") -> pathlib.Path:
+        """Downloads the result ("h5"; "summary": without the particle frames;
+        "xdmf", "average.xdmf": the ParaView sidecars) to `path`, its SHA-256
+        checked against the server's (and, for "h5", the job's record)."""
+        path = pathlib.Path(path)
+        sha = self.client._download(self.id, "" if file == "h5" else file, path)
+        if file == "h5" and self.refresh().info.result_sha256 not in ("", sha):
+            path.unlink(missing_ok=True)
+            raise GranflowError(f"{path}: SHA-256 {sha} differs from the job's record "
+                                f"{self.info.result_sha256}", grpc.StatusCode.DATA_LOSS)
+        return path
+
+
+def _scene_message(scene) -> scene_pb2.Scene:
+    if isinstance(scene, scene_pb2.Scene):
+        return scene
+    if isinstance(scene, (str, os.PathLike)):
+        text = _read(os.fspath(scene), "scene").decode("utf-8", errors="replace")
+        try:
+            scene = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise GranflowError(f"scene: {os.fspath(scene)} is not JSON: {e}",
+                                field="scene") from None
+    if not isinstance(scene, Mapping):
+        raise GranflowError(f"scene: a dict, a path or a granflow.v1.Scene, not "
+                            f"{type(scene).__name__}", field="scene")
+    try:
+        return json_format.ParseDict(scene, scene_pb2.Scene())
+    except json_format.ParseError as e:
+        raise GranflowError(f"scene: {e}", field="scene") from None
+
+
+def _inserts_message(inserts) -> service_pb2.InsertOverride:
+    m = service_pb2.InsertOverride()
+    if isinstance(inserts, Mapping):
+        m.count = int(inserts.get("count", len(inserts.get("x", ()))))
+        if "diameter" in inserts:
+            m.diameter = inserts["diameter"]
+        if "height" in inserts:
+            m.height = inserts["height"]
+        m.x.extend(inserts.get("x", ()))
+        return m
+    inserts = list(inserts)
+    m.count = len(inserts)
+    for key in ("diameter", "height"):
+        values = {i[key] for i in inserts if key in i}
+        if len(values) > 1:
+            raise GranflowError(f"inserts: every insert of a preset has the same {key}, "
+                                f"not {sorted(values)}", field="inserts")
+        if values:
+            setattr(m, key, values.pop())
+    xs = [i["x"] for i in inserts if "x" in i]
+    if xs and len(xs) != len(inserts):
+        raise GranflowError("inserts: give x for every insert or for none", field="inserts")
+    m.x.extend(xs)
+    return m

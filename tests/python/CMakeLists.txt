@@ -1,0 +1,7 @@
+# The Python package's tests (client/python): pytest against the real server
+# on loopback, with the package and its generated stubs from <build>/python.
+add_test(NAME python_client
+         COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}
+                 --basetemp=${CMAKE_CURRENT_BINARY_DIR}/work)
+set_tests_properties(python_client PROPERTIES TIMEOUT 900 ENVIRONMENT
+  "PYTHONPATH=${CMAKE_BINARY_DIR}/python;GRANFLOW_SERVER_BIN=$<TARGET_FILE:granflow-server>;OMP_NUM_THREADS=1")
