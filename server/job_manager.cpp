@@ -205,6 +205,13 @@ v1::Job JobManager::get(const std::string& id, const Identity& who) const {
   return *job;
 }
 
+std::string JobManager::scene_json(const std::string& id, const Identity& who) const {
+  get(id, who);  // NOT_FOUND for a job the caller may not see
+  std::optional<JobRecord> r = journal_.find(id);
+  if (!r) throw not_found(id);
+  return r->scene_json;
+}
+
 void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const {
   if (who.admin || who.user.empty()) return;  // an open server has its global limits only
   int queued = 0;

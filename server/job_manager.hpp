@@ -66,6 +66,8 @@ class JobManager {
   v1::Job submit(const v1::SubmitJobRequest& request, const Identity& who,
                  const std::function<bool()>& abandoned = {});
   v1::Job get(const std::string& id, const Identity& who) const;
+  // The job's resolved scene as JSON (NOT_FOUND as get()).
+  std::string scene_json(const std::string& id, const Identity& who) const;
   v1::ListJobsResponse list(const v1::ListJobsRequest& request, const Identity& who) const;
   v1::Job cancel(const std::string& id, const Identity& who);
   // DeleteJob: removes a finished job's directory; the journal keeps its row

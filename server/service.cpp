@@ -1,5 +1,6 @@
 #include "service.hpp"
 
+#include <google/protobuf/util/json_util.h>
 #include <spdlog/spdlog.h>
 
 #include <fstream>
@@ -77,6 +78,14 @@ grpc::Status GranflowService::GetJob(grpc::ServerContext* ctx, const v1::GetJobR
     const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
     *out = jobs_.get(req->id(), who);
+    if (req->with_scene()) {
+      const google::protobuf::util::Status parsed =
+          google::protobuf::util::JsonStringToMessage(jobs_.scene_json(req->id(), who),
+                                                      out->mutable_scene());
+      if (!parsed.ok())
+        throw ServerError(Problem::internal, "job " + req->id() + ": its stored scene does not parse: " +
+                                                 std::string(parsed.message()));
+    }
   });
 }
 

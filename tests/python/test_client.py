@@ -27,7 +27,7 @@ def test_submit_snapshots_wait_fetch_load(server, quick, tmp_path):
         assert set(s.fields) == {"solids_fraction", "ux"}
         assert s["solids_fraction"].shape == (6, 4)  # 12 x 8 d_p in bins of 2
         assert s.units["ux"] == "sqrt(g d_p)"
-    assert job.wait() == granflow.JobState.SUCCEEDED
+    assert job.wait(progress=True) == granflow.JobState.SUCCEEDED  # the bar over a replay
     assert job.state == granflow.JobState.SUCCEEDED
 
     path = job.fetch(tmp_path / "result.h5")
@@ -75,6 +75,9 @@ def test_submit_snapshots_wait_fetch_load(server, quick, tmp_path):
         assert s.particles.get("position") is None
         np.testing.assert_array_equal(s.fields["T"].values, ds["T"].values)
 
+    scene = job.scene()  # the resolved scene, from GetJob with_scene
+    assert scene["channel"]["width"] == 8 and scene["name"] == "quick-channel"
+    assert not c.job(job.id).info.HasField("scene")
     assert job.id in [j.id for j in c.list_jobs()]
     assert [j.id for j in c.list_jobs(states=[granflow.JobState.QUEUED])] == []
 

@@ -319,9 +319,11 @@ class Client:
             request.threads = threads
         return Job(self, self._call("SubmitJob", request))
 
-    def job(self, job_id: str) -> "Job":
-        """The job with this id (NOT_FOUND if there is none, or it is another user's)."""
-        return Job(self, self._call("GetJob", service_pb2.GetJobRequest(id=job_id)))
+    def job(self, job_id: str, with_scene: bool = False) -> "Job":
+        """The job with this id (NOT_FOUND if there is none, or it is another
+        user's); with_scene: its resolved scene too, in job.info.scene."""
+        return Job(self, self._call("GetJob", service_pb2.GetJobRequest(id=job_id,
+                                                                        with_scene=with_scene)))
 
     def list_jobs(self, states: Sequence[Union[JobState, int]] = (), request_id_prefix: str = "",
                   limit: Optional[int] = None) -> List["Job"]:
@@ -459,6 +461,11 @@ class Job:
     def cancel(self) -> "Job":
         self.info = self.client.cancel(self.id).info
         return self
+
+    def scene(self) -> Dict[str, Any]:
+        """The job's resolved scene (what the engine runs) as the scene JSON's dict."""
+        info = self.client._call("GetJob", service_pb2.GetJobRequest(id=self.id, with_scene=True))
+        return json_format.MessageToDict(info.scene)
 
     def events(self) -> Iterator[Any]:
         """The job's events (granflow.v1.JobEvent) until it ends."""
