@@ -186,7 +186,11 @@ int watch(Connection& connection, const std::string& id, const WatchOptions& opt
     grpc::Status status = reader->Finish();
     if (status.ok()) break;
     // The server went away (a restart): watch again, for up to 10 minutes.
-    if (status.error_code() != grpc::StatusCode::UNAVAILABLE || !options.reconnect) {
+    // CANCELLED too: this client cancels no watch it goes on with, and a call
+    // that comes in while the server shuts down ends so.
+    const bool transient = status.error_code() == grpc::StatusCode::UNAVAILABLE ||
+                           status.error_code() == grpc::StatusCode::CANCELLED;
+    if (!transient || !options.reconnect) {
       printer.finish();
       throw RpcFailure(std::move(status));
     }

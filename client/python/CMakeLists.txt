@@ -28,13 +28,19 @@ add_custom_command(
   WORKING_DIRECTORY ${proto_dir}
   COMMENT "Python stubs of proto/ into ${py_out}")
 
-file(GLOB granflow_python_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/granflow/*.py)
+# The sources and the browser view's page (granflow/view_static).
+file(GLOB granflow_python_sources CONFIGURE_DEPENDS RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
+     ${CMAKE_CURRENT_SOURCE_DIR}/granflow/*.py ${CMAKE_CURRENT_SOURCE_DIR}/granflow/view_static/*)
 set(copied)
-foreach(src ${granflow_python_sources})
-  get_filename_component(name ${src} NAME)
-  add_custom_command(OUTPUT ${py_out}/granflow/${name}
-                     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${src} ${py_out}/granflow/${name}
-                     DEPENDS ${src})
-  list(APPEND copied ${py_out}/granflow/${name})
+foreach(name ${granflow_python_sources})
+  add_custom_command(OUTPUT ${py_out}/${name}
+                     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${CMAKE_CURRENT_SOURCE_DIR}/${name}
+                             ${py_out}/${name}
+                     DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name})
+  list(APPEND copied ${py_out}/${name})
 endforeach()
+# granflow-view: the browser view, started from the build tree.
+file(GENERATE OUTPUT ${py_out}/granflow-view CONTENT
+"#!/bin/sh\n# The browser view of a granflow server (granflow/view.py).\nPYTHONPATH=\"${py_out}\${PYTHONPATH:+:\$PYTHONPATH}\" exec /usr/bin/python3 -m granflow.view \"\$@\"\n"
+     FILE_PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ WORLD_EXECUTE)
 add_custom_target(granflow_python ALL DEPENDS ${generated} ${copied})

@@ -22,16 +22,16 @@ long_scene = server_test.long_scene
 
 
 class Server:
-    """granflow-server on 127.0.0.1, any free port."""
+    """granflow-server on 127.0.0.1, any free port (or `listen`)."""
 
-    def __init__(self, data_dir: pathlib.Path, *extra: str):
+    def __init__(self, data_dir: pathlib.Path, *extra: str, listen: str = "127.0.0.1:0"):
         self.data_dir = data_dir
         data_dir.mkdir(parents=True, exist_ok=True)
         port_file = data_dir / "port"
         port_file.unlink(missing_ok=True)
         self.log = open(data_dir / "server.log", "a")
         self.proc = subprocess.Popen(
-            [os.environ["GRANFLOW_SERVER_BIN"], "--listen", "127.0.0.1:0", "--data-dir",
+            [os.environ["GRANFLOW_SERVER_BIN"], "--listen", listen, "--data-dir",
              str(data_dir), "--port-file", str(port_file), "--threads-per-job", "1", *extra],
             stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 30

@@ -366,9 +366,10 @@ class Client:
 
     # -- streams ------------------------------------------------------------
 
-    def _events(self, job_id: str) -> Iterator[Any]:
+    def _events(self, job_id: str, on_connection=None) -> Iterator[Any]:
         """The job's events until its stream ends, resuming after a broken
-        stream where it left off (from_sequence) for up to reconnect_timeout."""
+        stream where it left off (from_sequence) for up to reconnect_timeout;
+        on_connection(connected, message) hears of each loss and return."""
         next_sequence = 0
         lost_since: Optional[float] = None
         while True:
@@ -377,14 +378,22 @@ class Client:
                 metadata=self._metadata)
             try:
                 for event in call:
+                    if lost_since is not None and on_connection:
+                        on_connection(True, f"the server at {self.server} is back")
                     lost_since = None
                     next_sequence = event.sequence + 1
                     yield event
                 return
             except grpc.RpcError as e:
-                if e.code() != grpc.StatusCode.UNAVAILABLE:
+                # UNAVAILABLE: the server went away or is starting; CANCELLED
+                # (this process cancels no watch): a call that came in while the
+                # server was shutting down.
+                if e.code() not in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED):
                     raise GranflowError.from_rpc(e) from None
                 now = time.monotonic()
+                if lost_since is None and on_connection:
+                    on_connection(False, f"lost the server at {self.server}: {e.details()}; "
+                                         "reconnecting")
                 lost_since = lost_since or now
                 if now - lost_since > self.reconnect_timeout:
                     raise GranflowError(f"lost the server at {self.server} for "
@@ -467,9 +476,10 @@ class Job:
         info = self.client._call("GetJob", service_pb2.GetJobRequest(id=self.id, with_scene=True))
         return json_format.MessageToDict(info.scene)
 
-    def events(self) -> Iterator[Any]:
-        """The job's events (granflow.v1.JobEvent) until it ends."""
-        for event in self.client._events(self.id):
+    def events(self, on_connection=None) -> Iterator[Any]:
+        """The job's events (granflow.v1.JobEvent) until it ends, across a
+        server restart (on_connection(connected, message) hears of it)."""
+        for event in self.client._events(self.id, on_connection):
             if event.WhichOneof("event") == "job":
                 self.info = event.job
             yield event
