@@ -4,6 +4,7 @@ progress advances, a heat map is drawn from a snapshot (the canvas's pixels,
 with the walls and the inserts over it), a screenshot is saved; the server
 going away is said in the page and the page recovers when it is back; a dead
 server and a wrong token get a clear message in the page."""
+import hashlib
 import json
 import os
 import pathlib
@@ -17,7 +18,11 @@ from selenium import webdriver
 from selenium.webdriver.chrome.service import Service
 
 import granflow
-from conftest import Server, long_scene
+from conftest import QUICK, Server, long_scene
+
+
+def server_test_quick():
+    return json.loads(json.dumps(QUICK))
 
 ARTIFACTS = pathlib.Path(os.environ.get("GRANFLOW_TEST_ARTIFACTS", "/tmp/granflow-artifacts"))
 
@@ -160,6 +165,18 @@ def test_live_view(tmp_path, browser):
         granflow.Client(s.address).cancel(job.id)
         wait_for("the cancelled state in the page", lambda: "CANCELLED" in browser.execute_script(
             "return document.getElementById('job-status').textContent;"), timeout=30)
+        # A finished job's download link gives its result, SHA-256 as the server's.
+        done = granflow.Client(s.address).submit(server_test_quick(), label="quick")
+        done.wait()
+        wait_for("the finished job's download link", lambda: browser.execute_script(
+            f"const row = document.querySelector('tr[data-id=\"{done.id}\"]');"
+            "if (!row) return null;"
+            "if (view.selected !== row.dataset.id) row.click();"
+            "const a = document.getElementById('download');"
+            "return !a.classList.contains('hidden') && a.href;"))
+        link = browser.execute_script("return document.getElementById('download').href;")
+        body = urllib.request.urlopen(link, timeout=60).read()
+        assert hashlib.sha256(body).hexdigest() == done.refresh().info.result_sha256
         # Bad input to the view's own API: a clear JSON error, not a traceback.
         for path, status in (("api/jobs/j000000000000", 404), ("api/jobs/..%2Fetc", 400)):
             try:
