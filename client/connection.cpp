@@ -2,6 +2,8 @@
 
 #include <google/protobuf/util/json_util.h>
 #include <grpcpp/grpcpp.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <sys/ioctl.h>
 #include <unistd.h>
 
@@ -56,7 +58,12 @@ bool loopback_target(std::string target) {
     target = target.substr(scheme + 4);
   std::string host = target.substr(0, target.rfind(':'));
   if (host.starts_with("[") && host.ends_with("]")) host = host.substr(1, host.size() - 2);
-  return host == "localhost" || host == "::1" || host.starts_with("127.");
+  if (host == "localhost") return true;
+  // An address, not a name that merely starts with "127." (127.example.org).
+  in_addr v4{};
+  in6_addr v6{};
+  if (inet_pton(AF_INET, host.c_str(), &v4) == 1) return (ntohl(v4.s_addr) >> 24) == 127;
+  return inet_pton(AF_INET6, host.c_str(), &v6) == 1 && IN6_IS_ADDR_LOOPBACK(&v6);
 }
 
 // TLS (--tls-ca, a client certificate with --tls-cert/--tls-key) or plaintext.

@@ -79,9 +79,10 @@ grpc::Status GranflowService::GetJob(grpc::ServerContext* ctx, const v1::GetJobR
     check_id(req->id());
     *out = jobs_.get(req->id(), who);
     if (req->with_scene()) {
-      const google::protobuf::util::Status parsed =
-          google::protobuf::util::JsonStringToMessage(jobs_.scene_json(req->id(), who),
-                                                      out->mutable_scene());
+      google::protobuf::util::JsonParseOptions lenient;
+      lenient.ignore_unknown_fields = true;  // a job journaled under an older schema
+      const google::protobuf::util::Status parsed = google::protobuf::util::JsonStringToMessage(
+          jobs_.scene_json(req->id(), who), out->mutable_scene(), lenient);
       if (!parsed.ok())
         throw ServerError(Problem::internal, "job " + req->id() + ": its stored scene does not parse: " +
                                                  std::string(parsed.message()));

@@ -62,8 +62,8 @@ TEST(ChannelValidation, PaperScenePasses) {
   EXPECT_NO_THROW(validate(s));
 }
 
-// The engine validates again after deriving box, walls and fill from the
-// channel: validate() itself must accept them beside the channel.
+// validate() accepts box, walls and fill beside a channel (the proto
+// converter refuses them; the layout of a channel scene is the channel's own).
 TEST(ChannelValidation, ExpandedScenePasses) {
   Scene s = paper_scene();
   const ChannelSpec& c = channel(s);
@@ -78,6 +78,21 @@ TEST(ChannelValidation, ExpandedScenePasses) {
   f.hi = {c.width, c.height, c.depth};
   f.counts = c.counts;
   s.fills = {f};
+  EXPECT_NO_THROW(validate(s));
+}
+
+// The channel's bodies are named as contact pairs name them: a species named
+// as one would make its pairs ambiguous.
+TEST(ChannelValidation, NoSpeciesIsNamedAsABody) {
+  for (const char* body : {"left", "right", "plate", "inserts"}) {
+    Scene s = paper_scene();
+    s.species[1].name = body;
+    channel(s).counts = {{"large", 50000}, {body, 50000}};
+    EXPECT_TRUE(refuses(s, "species[1].name", {body, "static bodies"})) << body;
+  }
+  Scene s = paper_scene();
+  s.species[1].name = "leftover";  // only the names themselves
+  channel(s).counts = {{"large", 50000}, {"leftover", 50000}};
   EXPECT_NO_THROW(validate(s));
 }
 

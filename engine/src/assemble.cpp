@@ -99,10 +99,13 @@ TimeStepReport time_scales(const Scene& scene, const Layout& layout, const Grain
       add(a, scene.species[b].name, m[a] * m[b] / (m[a] + m[b]), r[a] * r[b] / (r[a] + r[b]),
           t.between(static_cast<int>(a), static_cast<int>(b)));
     }
+    bool unnamed_wall = false;  // the unnamed walls share "wall"'s row: one entry
     for (const StaticBody* body : bodies) {
       const double r_eff = std::visit([&](const auto& k) { return k.guard_radius(r[a]); }, *body);
-      for (const std::string& name : body_names(*body))
+      for (const std::string& name : body_names(*body)) {
+        if (name.empty() && std::exchange(unnamed_wall, true)) continue;
         add(a, name.empty() ? "wall" : name, m[a], r_eff, t.row_of(name)[a]);
+      }
     }
   }
   return rep;

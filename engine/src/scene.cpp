@@ -420,9 +420,20 @@ void validate_inserts(const ChannelSpec& c) {
   }
 }
 
-// The channel of the paper. Its box, walls and fill are derived from it (and
-// the expanded scene validated again, channel included), so validate() does not
-// refuse a channel scene that also has them: the proto converter does.
+// A channel's static bodies are named as contact pairs name them
+// (static_body_names): no species may take one of their names.
+void validate_channel_body_names(const SpeciesNames& names) {
+  for (const char* body : {"left", "right", "plate", "inserts"})
+    if (const auto it = names.find(body); it != names.end())
+      throw SceneError(at("species", it->second) + ".name",
+                       quoted(body) + " names one of the channel's static bodies (its walls "
+                                      "\"left\" and \"right\", \"plate\", \"inserts\"): "
+                                      "contact pairs name bodies and species alike");
+}
+
+// The channel of the paper. Its box, walls and fill are derived from it once
+// (layout_of), so validate() does not refuse a channel scene that also has
+// them: the proto converter does.
 void validate_channel(const Scene& scene, const SpeciesNames& names) {
   const ChannelSpec& c = *scene.channel;
   positive(c.width, "channel.width");
@@ -497,6 +508,7 @@ void validate(Scene& scene) {
   finite(scene.gravity, "gravity");
   const SpeciesNames names = validate_species(scene);
   validate_walls(scene, names);
+  if (scene.channel) validate_channel_body_names(names);
   validate_contacts(scene, names);
   if (scene.channel) validate_channel(scene, names);
   validate_grains(scene, names);

@@ -140,9 +140,10 @@ def test_errors_keep_the_code_and_the_field(server, quick, tmp_path):
         granflow.Client("127.0.0.1:1", timeout=1)
     assert e.value.code == grpc.StatusCode.UNAVAILABLE and "127.0.0.1:1" in e.value.message
     # Tokens never go in plaintext beyond loopback.
-    with pytest.raises(granflow.GranflowError) as e:
-        granflow.Client("192.0.2.1:50051", token="gft_x", timeout=1)
-    assert e.value.field == "token"
+    for target in ("192.0.2.1:50051", "127.example.org:50051"):
+        with pytest.raises(granflow.GranflowError) as e:
+            granflow.Client(target, token="gft_x", timeout=1)
+        assert e.value.field == "token", target
 
 
 def test_request_id_cancel_and_states(server):

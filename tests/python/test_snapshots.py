@@ -49,7 +49,8 @@ def test_an_incomplete_frame_is_dropped_when_a_later_one_completes():
     snap = a.feed(p2[0])
     np.testing.assert_array_equal(snap["f"], values2)
     assert a.dropped == 1 and "frame 1" in a.last_problem
-    assert a.feed(p1[1]) is None or a.dropped >= 1  # late: never frame 1 half-assembled
+    # Frame 1's late part alone is not a snapshot: never frame 1 half-assembled.
+    assert a.feed(p1[1]) is None and a.dropped == 1
 
 
 def test_parts_that_do_not_fit_are_dropped():

@@ -29,10 +29,12 @@ ARTIFACTS = pathlib.Path(os.environ.get("GRANFLOW_TEST_ARTIFACTS", "/tmp/granflo
 
 def start_view(tmp_path, server, *extra):
     port_file = tmp_path / f"view-port-{time.monotonic_ns()}"
+    (tmp_path / "view-tmp").mkdir(exist_ok=True)  # its temporary files, for the test to see
     proc = subprocess.Popen([sys.executable, "-m", "granflow.view", "--server", server,
                              "--listen", "127.0.0.1:0", "--port-file", str(port_file),
                              "--timeout", "3", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, TMPDIR=str(tmp_path / "view-tmp")))
     deadline = time.time() + 20
     while not port_file.exists():
         assert proc.poll() is None, proc.stdout.read()
@@ -118,8 +120,8 @@ def test_live_view(tmp_path, browser):
         scene = long_scene(3000.0)  # runs for minutes: long enough for a server restart
         scene["channel"]["inserts"] = [{"x": 4, "height": 6, "diameter": 3}]
         scene["run"]["output_interval"] = 0.5
-        job = c.submit(scene, snapshot_fields=["solids_fraction", "fraction_large"],
-                       label="view test")
+        label = "<img src=x onerror=\"document.title='pwned'\">view test"
+        job = c.submit(scene, snapshot_fields=["solids_fraction", "fraction_large"], label=label)
         browser.get(url)
         wait_for("the job in the list", lambda: has_row(browser, job.id))
         first = wait_for("progress", lambda: (fraction(browser, job.id) or 0) > 0 and
@@ -146,6 +148,11 @@ def test_live_view(tmp_path, browser):
         wait_for("the health series", lambda: browser.execute_script(
             "return view.health.kinetic.length") >= 3)
         browser.save_screenshot(str(ARTIFACTS / "view-live.png"))
+        # The label is text in the page, never markup.
+        assert browser.title != "pwned" and browser.execute_script(
+            "return document.querySelectorAll('#jobs img, #job-panel img').length") == 0
+        assert label in browser.execute_script(
+            "return document.querySelector('#jobs tbody').textContent")
 
         # The server goes away (SIGTERM: the job checkpoints) and comes back.
         before = fraction(browser, job.id)
@@ -177,6 +184,16 @@ def test_live_view(tmp_path, browser):
         link = browser.execute_script("return document.getElementById('download').href;")
         body = urllib.request.urlopen(link, timeout=60).read()
         assert hashlib.sha256(body).hexdigest() == done.refresh().info.result_sha256
+        # The download left nothing behind in the view's temporary directory.
+        assert list((tmp_path / "view-tmp").iterdir()) == []
+        # Another Host (DNS rebinding) or another site's page is refused.
+        for headers in ({"Host": "evil.example:80"}, {"Origin": "http://evil.example"}):
+            try:
+                urllib.request.urlopen(urllib.request.Request(url + "api/jobs", headers=headers),
+                                       timeout=10)
+                raise AssertionError(f"{headers} answered 200")
+            except urllib.error.HTTPError as e:
+                assert e.code == 403, (headers, e.code)
         # Bad input to the view's own API: a clear JSON error, not a traceback.
         for path, status in (("api/jobs/j000000000000", 404), ("api/jobs/..%2Fetc", 400)):
             try:
@@ -200,6 +217,10 @@ def test_dead_server_and_wrong_token_in_the_page(tmp_path, browser):
     finally:
         view.terminate()
         view.wait(timeout=10)
+    # Not loopback: refused (the view has no login of its own).
+    r = subprocess.run([sys.executable, "-m", "granflow.view", "--listen", "0.0.0.0:0"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "loopback only" in r.stderr, r.stderr
     tokens = tmp_path / "tokens"
     subprocess.run([os.environ["GRANFLOW_SERVER_BIN"], "make-token", "alice", "user",
                     "--token-file", str(tokens)], check=True, capture_output=True)

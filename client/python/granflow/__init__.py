@@ -17,9 +17,9 @@ the scene field a refusal names). The stubs come from proto/ at build time
 (client/python/CMakeLists.txt); the package lives in <build>/python.
 """
 
-from .client import (Client, GranflowError, Job, JobState, Snapshot, SnapshotAssembler,
+from .client import (Client, GranflowError, Job, JobState, Snapshot, SnapshotAssembler, Stop,
                      TimeStepSuggestion)
 from .results import Result, load
 
 __all__ = ["Client", "GranflowError", "Job", "JobState", "Result", "Snapshot",
-           "SnapshotAssembler", "TimeStepSuggestion", "load"]
+           "SnapshotAssembler", "Stop", "TimeStepSuggestion", "load"]

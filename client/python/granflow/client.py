@@ -12,11 +12,13 @@ from __future__ import annotations
 import dataclasses
 import enum
 import hashlib
+import ipaddress
 import json
 import os
 import pathlib
 import re
 import tempfile
+import threading
 import time
 from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Union
 
@@ -195,12 +197,18 @@ class TimeStepSuggestion:
 
 
 def _loopback(target: str) -> bool:
+    """Whether a target reaches only this machine (a token may go there in plaintext)."""
     if target.startswith("unix:"):
         return True
     if ":///" in target:
         target = target.split(":///", 1)[1]
     host = target.rsplit(":", 1)[0].strip("[]")
-    return host in ("localhost", "::1") or host.startswith("127.")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback  # not a name like 127.example.org
+    except ValueError:
+        return False
 
 
 def _read(path: str, what: str) -> bytes:
@@ -208,6 +216,24 @@ def _read(path: str, what: str) -> bytes:
         return pathlib.Path(path).read_bytes()
     except OSError as e:
         raise GranflowError(f"{what}: cannot read {path!r}: {e.strerror}", field=what) from None
+
+
+class Stop:
+    """Ends a watch (Job.events(stop=...)) from another thread: set() cancels
+    the call in flight, and the events end without an error."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self.call = None
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    def set(self) -> None:
+        self._event.set()
+        call = self.call
+        if call is not None:
+            call.cancel()
 
 
 class Client:
@@ -333,7 +359,8 @@ class Client:
         token = ""
         while True:
             r = self._call("ListJobs", service_pb2.ListJobsRequest(
-                states=[int(s) for s in states], page_size=1000, page_token=token,
+                states=[int(s) for s in states],
+                page_size=min(limit, 1000) if limit is not None else 1000, page_token=token,
                 request_id_prefix=request_id_prefix))
             out.extend(Job(self, j) for j in r.jobs)
             token = r.next_page_token
@@ -366,16 +393,21 @@ class Client:
 
     # -- streams ------------------------------------------------------------
 
-    def _events(self, job_id: str, on_connection=None) -> Iterator[Any]:
+    def _events(self, job_id: str, on_connection=None, stop=None) -> Iterator[Any]:
         """The job's events until its stream ends, resuming after a broken
         stream where it left off (from_sequence) for up to reconnect_timeout;
-        on_connection(connected, message) hears of each loss and return."""
+        on_connection(connected, message) hears of each loss and return.
+        stop (a Stop) ends the watch from another thread, at once."""
         next_sequence = 0
         lost_since: Optional[float] = None
         while True:
+            if stop is not None and stop.is_set():
+                return
             call = self._stub.WatchJob(
                 service_pb2.WatchJobRequest(id=job_id, from_sequence=next_sequence),
                 metadata=self._metadata)
+            if stop is not None:
+                stop.call = call
             try:
                 for event in call:
                     if lost_since is not None and on_connection:
@@ -385,9 +417,11 @@ class Client:
                     yield event
                 return
             except grpc.RpcError as e:
+                if stop is not None and stop.is_set():
+                    return
                 # UNAVAILABLE: the server went away or is starting; CANCELLED
-                # (this process cancels no watch): a call that came in while the
-                # server was shutting down.
+                # (not by a stop): a call that came in while the server was
+                # shutting down.
                 if e.code() not in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED):
                     raise GranflowError.from_rpc(e) from None
                 now = time.monotonic()
@@ -474,12 +508,13 @@ class Job:
     def scene(self) -> Dict[str, Any]:
         """The job's resolved scene (what the engine runs) as the scene JSON's dict."""
         info = self.client._call("GetJob", service_pb2.GetJobRequest(id=self.id, with_scene=True))
-        return json_format.MessageToDict(info.scene)
+        return json_format.MessageToDict(info.scene, preserving_proto_field_name=True)
 
-    def events(self, on_connection=None) -> Iterator[Any]:
+    def events(self, on_connection=None, stop: Optional[Stop] = None) -> Iterator[Any]:
         """The job's events (granflow.v1.JobEvent) until it ends, across a
-        server restart (on_connection(connected, message) hears of it)."""
-        for event in self.client._events(self.id, on_connection):
+        server restart (on_connection(connected, message) hears of it); a
+        Stop ends them from another thread."""
+        for event in self.client._events(self.id, on_connection, stop):
             if event.WhichOneof("event") == "job":
                 self.info = event.job
             yield event

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import pathlib
+import shutil
 import tempfile
 import threading
 from typing import Any, Dict, Optional
@@ -31,7 +32,8 @@ import grpc
 import numpy as np
 from aiohttp import web
 
-from .client import DEFAULT_SERVER, Client, GranflowError, Job, JobState, SnapshotAssembler
+from .client import (DEFAULT_SERVER, Client, GranflowError, Job, JobState, SnapshotAssembler,
+                     Stop, _loopback)
 
 STATIC = pathlib.Path(__file__).with_name("view_static")
 # A job id as the server makes them (and at most what it accepts).
@@ -48,10 +50,12 @@ def job_json(info) -> Dict[str, Any]:
         "id": info.id, "state": JobState(info.state).name, "label": info.label,
         "scene_name": info.scene_name, "grains": info.grains, "error": info.error,
         "created": info.created, "result_bytes": info.result_bytes,
+        # JSON has no NaN or infinity: a run gone bad sends null for them.
         "progress": {
-            "phase": p.phase, "time": p.time, "end_time": p.end_time,
-            "eta_seconds": p.eta_seconds, "speed": p.particle_steps_per_second,
-            "max_overlap_ratio": p.max_overlap_ratio, "kinetic_per_grain": p.kinetic_per_grain,
+            "phase": p.phase, "time": _finite(p.time), "end_time": _finite(p.end_time),
+            "eta_seconds": _finite(p.eta_seconds), "speed": _finite(p.particle_steps_per_second),
+            "max_overlap_ratio": _finite(p.max_overlap_ratio),
+            "kinetic_per_grain": _finite(p.kinetic_per_grain),
             "discharged": p.discharged, "step": p.step,
         } if info.HasField("progress") else None,
     }
@@ -59,13 +63,14 @@ def job_json(info) -> Dict[str, Any]:
 
 def geometry(scene: Dict[str, Any]) -> Optional[Dict[str, Any]]:
     """What the page draws over the maps: the channel's walls (x = 0, 2W),
-    its plate at y = 0 with the slot, and the inserts' cross-sections."""
+    its plate at y = 0 with the slot, and the inserts' cross-sections. An
+    absent field is the engine's default (scene.hpp, ChannelSpec)."""
     c = scene.get("channel")
     if not c:
         return None
     width = float(c.get("width", 50.0))
     return {"width": width, "height": float(c.get("height", 60.0)),
-            "slot_width": float(c.get("slotWidth", c.get("slot_width", 10.0))),
+            "slot_width": float(c.get("slot_width", 10.0)),
             "slot_centre": 0.5 * width,
             "inserts": [{"x": float(i.get("x", 25.0)), "height": float(i.get("height", 15.0)),
                          "diameter": float(i.get("diameter", 15.0))}
@@ -91,6 +96,7 @@ class View:
         self.client_options = client_options
         self._client: Optional[Client] = None
         self._lock = threading.Lock()
+        self.hosts: set = set()  # host:port the page may name (serve() fills it)
 
     def client(self) -> Client:
         """The connection: made at the first call that reaches the server, then
@@ -115,7 +121,7 @@ def error_response(e: GranflowError) -> web.Response:
 
 def checked_id(request: web.Request) -> str:
     job_id = request.match_info["id"]
-    if not job_id or len(job_id) > _MAX_ID or not job_id.isalnum():
+    if not job_id or len(job_id) > _MAX_ID or not (job_id.isascii() and job_id.isalnum()):
         raise web.HTTPBadRequest(text=json.dumps({"error": "id: not a job id"}),
                                  content_type="application/json")
     return job_id
@@ -155,11 +161,23 @@ def make_app(view: View) -> web.Application:
         await response.prepare(request)
         loop = asyncio.get_running_loop()
         queue: asyncio.Queue = asyncio.Queue()
-        stop = threading.Event()
+        stop = Stop()  # the page went away: the watch ends at once
+        # Snapshots a slow page has not taken yet: a newer one replaces them
+        # (the page draws the latest), so the queue holds at most one.
+        latest: Dict[str, Any] = {}
+
+        def enqueue(kind: str, data: Any) -> None:
+            if kind == "snapshot":
+                fresh = "snapshot" not in latest
+                latest["snapshot"] = data
+                if not fresh:
+                    return
+                data = None  # taken from `latest` when its turn comes
+            queue.put_nowait((kind, data))
 
         def put(kind: str, data: Any) -> None:
             if not stop.is_set():
-                loop.call_soon_threadsafe(queue.put_nowait, (kind, data))
+                loop.call_soon_threadsafe(enqueue, kind, data)
 
         def watch() -> None:
             assembler = SnapshotAssembler()
@@ -167,7 +185,8 @@ def make_app(view: View) -> web.Application:
                 job = view.call(lambda c: Job(c, c.job(job_id).info))
                 put("job", job_json(job.info))
                 for event in job.events(lambda ok, msg: put("connection", {"connected": ok,
-                                                                           "message": msg})):
+                                                                           "message": msg}),
+                                        stop):
                     if stop.is_set():
                         return
                     kind = event.WhichOneof("event")
@@ -201,29 +220,55 @@ def make_app(view: View) -> web.Application:
                 except asyncio.TimeoutError:
                     await response.write(b": keepalive\n\n")
                     continue
+                if kind == "snapshot":
+                    data = latest.pop("snapshot")
                 await response.write(f"event: {kind}\ndata: {json.dumps(data)}\n\n".encode())
                 if kind == "end":
                     break
         except (ConnectionResetError, asyncio.CancelledError):
             pass
         finally:
-            stop.set()  # the watch thread ends at its next event
+            stop.set()  # cancels the watch in flight: its thread ends
         return response
 
     @routes.get("/api/jobs/{id}/result")
     async def result(request):
+        """The job's result.h5, fetched (its SHA-256 checked) into a temporary
+        directory, sent, and removed whatever happens."""
         job_id = checked_id(request)
         directory = tempfile.mkdtemp(prefix="granflow-view-")
-        path = pathlib.Path(directory) / f"{job_id}.h5"
         try:
-            await asyncio.to_thread(view.call, lambda c: Job(c, c.job(job_id).info).fetch(path))
-        except GranflowError as e:
-            return error_response(e)
-        response = web.FileResponse(path, headers={
-            "Content-Disposition": f'attachment; filename="{job_id}.h5"'})
-        return response
+            path = pathlib.Path(directory) / f"{job_id}.h5"
+            try:
+                await asyncio.to_thread(view.call, lambda c: Job(c, c.job(job_id).info).fetch(path))
+            except GranflowError as e:
+                return error_response(e)
+            response = web.StreamResponse(headers={
+                "Content-Type": "application/x-hdf5",
+                "Content-Length": str(path.stat().st_size),
+                "Content-Disposition": f'attachment; filename="{job_id}.h5"'})
+            await response.prepare(request)
+            with open(path, "rb") as f:
+                while chunk := f.read(1 << 20):
+                    await response.write(chunk)
+            await response.write_eof()
+            return response
+        finally:
+            shutil.rmtree(directory, ignore_errors=True)
 
-    app = web.Application()
+    # Only pages of this view may ask it: the Host must be the address it
+    # serves (no DNS rebinding), and nothing is done for another site's page.
+    @web.middleware
+    async def same_host(request, handler):
+        if request.host not in view.hosts:
+            return web.json_response({"error": f"Host {request.host!r} is not this view's "
+                                               f"({', '.join(sorted(view.hosts))})"}, status=403)
+        origin = request.headers.get("Origin")
+        if origin is not None and origin.split("//", 1)[-1] not in view.hosts:
+            return web.json_response({"error": f"Origin {origin!r} is not this view"}, status=403)
+        return await handler(request)
+
+    app = web.Application(middlewares=[same_host])
     app.add_routes(routes)
     app.router.add_static("/static/", STATIC, show_index=False, follow_symlinks=False)
     return app
@@ -241,6 +286,10 @@ def main(argv=None) -> None:
     ap.add_argument("--token-file")
     args = ap.parse_args(argv)
     host, _, port = args.listen.rpartition(":")
+    host = host.strip("[]") or "127.0.0.1"
+    if not _loopback(f"{host}:0"):
+        ap.error(f"--listen {args.listen}: granflow-view serves loopback only (it has no login "
+                 "of its own and calls the server with your token); reach it through ssh -L")
     options = {k: v for k, v in (("tls_ca", args.tls_ca), ("tls_cert", args.tls_cert),
                                  ("tls_key", args.tls_key), ("token_file", args.token_file)) if v}
     view = View(args.server, args.timeout, options)
@@ -248,11 +297,11 @@ def main(argv=None) -> None:
     async def serve():
         runner = web.AppRunner(make_app(view))
         await runner.setup()
-        site = web.TCPSite(runner, host or "127.0.0.1", int(port))
+        site = web.TCPSite(runner, host, int(port))
         await site.start()
         bound = runner.addresses[0][1]
-        print(f"granflow-view on http://{host or '127.0.0.1'}:{bound}/ (server {view.server})",
-              flush=True)
+        view.hosts = {f"{h}:{bound}" for h in ("127.0.0.1", "localhost", "[::1]", host)}
+        print(f"granflow-view on http://{host}:{bound}/ (server {view.server})", flush=True)
         if args.port_file:
             pathlib.Path(args.port_file).write_text(str(bound))
         await asyncio.Event().wait()

@@ -128,6 +128,7 @@ async function select(id) {
   try {
     const r = await fetch(`/api/jobs/${encodeURIComponent(id)}`);
     const body = await r.json();
+    if (view.selected !== id) return;  // another job was picked meanwhile
     if (!r.ok) { message(body.error); return; }
     view.geometry = body.geometry;
     updateJob(body.job);
