@@ -51,7 +51,7 @@ def main():
         opts = webdriver.ChromeOptions()
         opts.binary_location = "/usr/bin/chromium"
         for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                  "--window-size=1100,760"):
+                  "--window-size=1100,1000"):
             opts.add_argument(a)
         driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
         url = f"http://127.0.0.1:{wait('granflow-view', lambda: view_port.exists() and view_port.read_text(), 30)}/"
