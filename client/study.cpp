@@ -248,7 +248,8 @@ std::optional<FetchedFile> file_of(const Struct& job, const char* key) {
 }  // namespace
 
 std::string study_manifest_json(std::string_view name, std::string_view server, double fetched_at,
-                                const std::vector<FetchedJob>& jobs) {
+                                const std::vector<FetchedJob>& jobs, const std::string& earlier,
+                                const std::function<bool(const FetchedFile&)>& still_there) {
   Struct root;
   auto& top = *root.mutable_fields();
   top["study"] = text(std::string(name));
@@ -279,6 +280,35 @@ std::string study_manifest_json(std::string_view name, std::string_view server, 
     m["summary"] = file_value(f.summary);
     m["result"] = file_value(f.result);
     *list.mutable_list_value()->add_values() = v;
+  }
+  // An earlier fetch's members this one has no job for, their files in place.
+  Struct before;
+  if (!earlier.empty() && google::protobuf::util::JsonStringToMessage(earlier, &before).ok()) {
+    const auto from = before.fields().find("server");
+    const auto it = before.fields().find("jobs");
+    if (it != before.fields().end() && it->second.has_list_value()) {
+      for (const Value& v : it->second.list_value().values()) {
+        if (!v.has_struct_value()) continue;
+        const auto& f = v.struct_value().fields();
+        const auto key = f.find("key"), seed = f.find("seed");
+        if (key == f.end() || seed == f.end()) continue;
+        const bool covered = std::any_of(jobs.begin(), jobs.end(), [&](const FetchedJob& j) {
+          return j.job.member.key == key->second.string_value() &&
+                 static_cast<double>(j.job.member.seed) == seed->second.number_value();
+        });
+        if (covered) continue;
+        const std::optional<FetchedFile> summary = file_of(v.struct_value(), "summary");
+        const std::optional<FetchedFile> result = file_of(v.struct_value(), "result");
+        if (!summary && !result) continue;
+        if (still_there && ((summary && !still_there(*summary)) || (result && !still_there(*result))))
+          continue;
+        Value kept = v;
+        auto& m = *kept.mutable_struct_value()->mutable_fields();
+        if (m.find("from_server") == m.end() && from != before.fields().end())
+          m["from_server"] = from->second;
+        *list.mutable_list_value()->add_values() = kept;
+      }
+    }
   }
   if (!list.has_list_value()) list.mutable_list_value();
   top["jobs"] = list;

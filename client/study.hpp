@@ -19,6 +19,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -107,8 +108,15 @@ struct FetchedJob {
   StudyJob job;
   std::optional<FetchedFile> summary, result;
 };
-std::string study_manifest_json(std::string_view name, std::string_view server, double fetched_at,
-                                const std::vector<FetchedJob>& jobs);
+// `earlier`: the study.json a previous fetch left in the directory (its text;
+// empty: none). Its entries for members this fetch has no job for (the study
+// moved to another server, whose journal lacks the jobs that ran before) stay
+// in the manifest, marked with the server they came from, as long as
+// `still_there` finds their files in place (name and SHA-256).
+std::string study_manifest_json(
+    std::string_view name, std::string_view server, double fetched_at,
+    const std::vector<FetchedJob>& jobs, const std::string& earlier = {},
+    const std::function<bool(const FetchedFile&)>& still_there = {});
 
 // The files a previous fetch recorded in study.json, by job id (to skip what
 // is already here). Unreadable or malformed text gives an empty list.

@@ -208,11 +208,18 @@ int study_fetch(const Invocation& inv) {
   std::filesystem::create_directories(dir, ec);
   if (ec) throw Failure(kExitOther, "cannot create " + dir.string() + ": " + ec.message());
   std::vector<RecordedFiles> recorded;
+  std::string earlier;  // the manifest a previous fetch left here
   if (std::ifstream in(dir / "study.json"); in) {
     std::ostringstream text;
     text << in.rdbuf();
-    recorded = study_manifest_files(text.str());
+    earlier = text.str();
+    recorded = study_manifest_files(earlier);
   }
+  // A job of an earlier server that this one does not have stays in the
+  // manifest while its files are here with their SHA-256.
+  auto still_there = [&](const FetchedFile& f) {
+    return f.name.find('/') == std::string::npos && file_sha256(dir / f.name) == f.sha256;
+  };
   // A file fetched before for this job, still there with its SHA-256, is kept.
   auto kept = [&](const std::string& id, bool summary,
                   const std::string& name) -> std::optional<FetchedFile> {
@@ -248,9 +255,11 @@ int study_fetch(const Invocation& inv) {
     f.summary = get(f.job, true);
     if (inv.study_full) f.result = get(f.job, false);
     // After each job, so that an interrupted fetch keeps what it has.
-    write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched));
+    write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched,
+                                            earlier, still_there));
   }
-  write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched));
+  write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched, earlier,
+                                          still_there));
   std::printf("%s: %zu of %zu jobs fetched\n", (dir / "study.json").string().c_str(),
               fetched.size() - static_cast<std::size_t>(missing), fetched.size());
   if (missing > 0) {

@@ -267,5 +267,37 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
   EXPECT_TRUE(study_manifest_files("not json").empty());
 }
 
+// A study fetched from a new server (the old one's journal gone with its
+// machine) keeps the earlier server's members whose files are still in place;
+// a member both have is the new server's; one whose file is gone is dropped.
+TEST(StudyManifest, KeepsAnEarlierServersJobsWhoseFilesAreThere) {
+  const std::vector<StudyJob> old_jobs =
+      study_jobs("s", {job("study:s:a:seed-1", v1::SUCCEEDED, 1),
+                       job("study:s:b:seed-1", v1::SUCCEEDED, 2),
+                       job("study:s:c:seed-1", v1::SUCCEEDED, 3)});
+  const std::string earlier = study_manifest_json(
+      "s", "old:1", 1e9,
+      {{old_jobs[0], FetchedFile{"a-seed-1.summary.h5", 1, "aa"}, std::nullopt},
+       {old_jobs[1], FetchedFile{"b-seed-1.summary.h5", 2, "bb"}, std::nullopt},
+       {old_jobs[2], FetchedFile{"c-seed-1.summary.h5", 3, "cc"}, std::nullopt}});
+  const std::vector<StudyJob> new_jobs =
+      study_jobs("s", {job("study:s:b:seed-1", v1::SUCCEEDED, 4),
+                       job("study:s:d:seed-1", v1::SUCCEEDED, 5)});
+  std::vector<FetchedJob> fetched = {
+      {new_jobs[0], FetchedFile{"b-seed-1.summary.h5", 20, "b2"}, std::nullopt},
+      {new_jobs[1], FetchedFile{"d-seed-1.summary.h5", 5, "dd"}, std::nullopt}};
+  auto there = [](const FetchedFile& f) { return f.sha256 != "cc"; };  // c's file is gone
+  const std::string json = study_manifest_json("s", "new:2", 2e9, fetched, earlier, there);
+  const std::vector<RecordedFiles> back = study_manifest_files(json);
+  std::vector<std::string> ids;
+  for (const RecordedFiles& r : back) ids.push_back(r.job_id);
+  EXPECT_EQ(ids, (std::vector<std::string>{new_jobs[0].job.id(), new_jobs[1].job.id(),
+                                           old_jobs[0].job.id()}));
+  EXPECT_EQ(back[0].summary->sha256, "b2");  // the new server's b, not the old one's
+  EXPECT_NE(json.find("\"from_server\": \"old:1\""), std::string::npos) << json;
+  // Without an earlier manifest, only this fetch's jobs.
+  EXPECT_EQ(study_manifest_files(study_manifest_json("s", "new:2", 2e9, fetched)).size(), 2u);
+}
+
 }  // namespace
 }  // namespace granflow::client
