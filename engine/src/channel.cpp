@@ -17,13 +17,13 @@ double sphere_slab_volume(double yc, double r, double y0, double y1) {
   return std::numbers::pi * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0);
 }
 
-double largest_diameter(const Scene& s) {
+}  // namespace
+
+double largest_species_diameter(const Scene& s) {
   double d = 0.0;
   for (const Species& sp : s.species) d = std::max(d, sp.diameter);
   return d;
 }
-
-}  // namespace
 
 std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
   const double rc = 0.5 * insert.diameter - 0.5 * d;
@@ -125,7 +125,7 @@ void ChannelProtocol::cover() { sim_.set_boundaries(covered_box(), sim_.boundary
 
 bool ChannelProtocol::settle_check(SettleReport& rep) {
   const Scene& s = sim_.scene();
-  const double d = largest_diameter(s);
+  const double d = largest_species_diameter(s);
   rep.threshold = spec_.settle_kinetic_energy * settle_energy_unit(s);
   rep.grains = sim_.grains().size();
   rep.time = sim_.time() - settle_start_;

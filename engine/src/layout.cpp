@@ -10,12 +10,6 @@
 namespace granflow {
 namespace {
 
-double largest_diameter(const Scene& s) {
-  double d = 0.0;
-  for (const Species& sp : s.species) d = std::max(d, sp.diameter);
-  return d;
-}
-
 Layout channel_layout(const Scene& scene) {
   const ChannelSpec& c = *scene.channel;
   Layout out;
@@ -28,7 +22,7 @@ Layout channel_layout(const Scene& scene) {
   // (At least one largest grain high, for scenes of a few grains.)
   const double fill_height = c.fill_height > 0.0
                                  ? c.fill_height
-                                 : std::max(volume / (0.25 * c.width * c.depth), largest_diameter(scene));
+                                 : std::max(volume / (0.25 * c.width * c.depth), largest_species_diameter(scene));
   out.box.lo = Vec3(0, 0, 0);
   out.box.hi = Vec3(c.width, std::max(c.height, fill_height), c.depth);
   out.box.periodic = {false, false, true};

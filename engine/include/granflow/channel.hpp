@@ -47,6 +47,9 @@ struct SettleReport {
   bool covered = false;             // the roof is closed (see ChannelProtocol::settle_check)
 };
 
+// The largest diameter of the scene's species (0 without species).
+double largest_species_diameter(const Scene& scene);
+
 // The unit of the settling criterion and of kinetic energy per grain in
 // reports: m g d_p of a grain of the largest species (m from its diameter and
 // density, g = |gravity|).

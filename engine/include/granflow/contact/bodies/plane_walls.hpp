@@ -54,7 +54,6 @@ class PlaneWalls {
     double c;
     std::string name;  // the wall's (empty: unnamed)
   };
-  explicit PlaneWalls(std::vector<Plane> planes) : planes_(std::move(planes)) {}
   PlaneWalls(const PlaneWallsBody& body, const Box&, double) {
     for (const PlaneWall& w : body.walls) planes_.push_back({w.normal, w.normal.dot(w.point), w.name});
   }
