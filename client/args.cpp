@@ -84,8 +84,7 @@ const std::array kFlags = std::to_array<Flag>({
     {"-h", "", kAnyCommand, [](ParseState& s, auto, auto) { s.help = true; }},
     {"--server", "HOST:PORT", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected HOST:PORT, got ''");
-       s.inv.global.server = v;
+       s.inv.global.server = parse_nonempty(flag, v, "HOST:PORT");
        s.server_given = true;
      }},
     {"--timeout", "SECONDS", kAnyCommand,
@@ -94,30 +93,25 @@ const std::array kFlags = std::to_array<Flag>({
      }},
     {"--tls-ca", "FILE", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file, got ''");
-       s.inv.global.tls_ca = v;
+       s.inv.global.tls_ca = parse_nonempty(flag, v, "a file");
      }},
     {"--tls-cert", "FILE", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file, got ''");
-       s.inv.global.tls_cert = v;
+       s.inv.global.tls_cert = parse_nonempty(flag, v, "a file");
      }},
     {"--tls-key", "FILE", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file, got ''");
-       s.inv.global.tls_key = v;
+       s.inv.global.tls_key = parse_nonempty(flag, v, "a file");
      }},
     {"--token-file", "FILE", kAnyCommand,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file, got ''");
-       s.inv.global.token_file = v;
+       s.inv.global.token_file = parse_nonempty(flag, v, "a file");
      }},
 
     // submit: the preset and its overrides
     {"--preset", "NAME", kScene,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a preset name, got ''");
-       s.inv.submit.mutable_preset()->set_name(std::string(v));
+       s.inv.submit.mutable_preset()->set_name(parse_nonempty(flag, v, "a preset name"));
      }},
     {"--depth", "B", kPresetOverride,
      [](ParseState& s, auto flag, auto v) { s.preset(flag).set_depth(parse_positive(flag, v)); }},
@@ -195,9 +189,8 @@ const std::array kFlags = std::to_array<Flag>({
      }},
     {"--snapshot-dir", "DIR", kWatching,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a directory, got ''");
        s.saw_watch_flag(flag);
-       s.inv.watch.snapshot_dir = v;
+       s.inv.watch.snapshot_dir = parse_nonempty(flag, v, "a directory");
      }},
 
     // get
@@ -221,13 +214,11 @@ const std::array kFlags = std::to_array<Flag>({
     // fetch
     {"-o", "FILE", bit(Command::kFetch) | kStudy,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file name, got ''");
-       s.inv.output_path = v;
+       s.inv.output_path = parse_nonempty(flag, v, "a file name");
      }},
     {"--output", "FILE", bit(Command::kFetch) | kStudy,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a file name, got ''");
-       s.inv.output_path = v;
+       s.inv.output_path = parse_nonempty(flag, v, "a file name");
      }},
     {"--file", "h5|xdmf|average.xdmf|summary", bit(Command::kFetch),
      [](ParseState& s, auto flag, auto v) {
@@ -248,9 +239,8 @@ const std::array kFlags = std::to_array<Flag>({
      }},
     {"--scene", "FILE", kStudy,
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a scene file, got ''");
        s.saw_study_submit_flag(flag);
-       s.inv.study_scene_paths.emplace_back(v);
+       s.inv.study_scene_paths.emplace_back(parse_nonempty(flag, v, "a scene file"));
      }},
     {"--seeds", "S1,S2,...", kStudy,
      [](ParseState& s, auto flag, auto v) {
@@ -265,8 +255,7 @@ const std::array kFlags = std::to_array<Flag>({
     // checked here (a finite number); the server says what is out of range.
     {"--quantity", "Q", bit(Command::kSuggestDt),
      [](ParseState& s, auto flag, auto v) {
-       if (v.empty()) fail(flag, "expected a quantity name, got ''");
-       s.inv.suggest.set_quantity(std::string(v));
+       s.inv.suggest.set_quantity(parse_nonempty(flag, v, "a quantity name"));
      }},
     {"--accuracy", "E", bit(Command::kSuggestDt),
      [](ParseState& s, auto flag, auto v) { s.inv.suggest.set_accuracy(parse_number(flag, v)); }},

@@ -123,6 +123,8 @@ std::string help_text(std::string_view topic = {});
 // Value parsers, each error naming `flag` (exposed for the tests).
 double parse_number(std::string_view flag, std::string_view text);    // finite
 double parse_positive(std::string_view flag, std::string_view text);  // finite, > 0
+// `text` itself, refused when empty: "expected <what>, got ''".
+std::string parse_nonempty(std::string_view flag, std::string_view text, std::string_view what);
 std::uint64_t parse_unsigned(std::string_view flag, std::string_view text);
 std::uint32_t parse_uint32(std::string_view flag, std::string_view text);
 std::vector<double> parse_number_list(std::string_view flag, std::string_view text);

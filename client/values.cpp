@@ -52,6 +52,11 @@ double parse_positive(std::string_view flag, std::string_view text) {
   return v;
 }
 
+std::string parse_nonempty(std::string_view flag, std::string_view text, std::string_view what) {
+  if (text.empty()) fail(flag, "expected " + std::string(what) + ", got ''");
+  return std::string(text);
+}
+
 std::uint64_t parse_unsigned(std::string_view flag, std::string_view text) {
   std::uint64_t v = 0;
   const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), v);

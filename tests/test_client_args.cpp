@@ -103,6 +103,23 @@ TEST(ClientArgs, InsertXParsing) {
             "--insert-x: expected numbers separated by commas, got ''");
 }
 
+// Every flag whose value names something refuses an empty value, naming the
+// flag and what it expected.
+TEST(ClientArgs, EmptyNamesAreRefusedNamingTheFlag) {
+  EXPECT_EQ(refusal({"list", "--server", ""}), "--server: expected HOST:PORT, got ''");
+  for (const char* flag : {"--tls-ca", "--tls-cert", "--tls-key", "--token-file"})
+    EXPECT_EQ(refusal({"list", flag, ""}), std::string(flag) + ": expected a file, got ''");
+  EXPECT_EQ(refusal({"submit", "--preset", ""}), "--preset: expected a preset name, got ''");
+  EXPECT_EQ(refusal({"watch", "j1", "--snapshot-dir", ""}),
+            "--snapshot-dir: expected a directory, got ''");
+  EXPECT_EQ(refusal({"fetch", "j1", "-o", ""}), "-o: expected a file name, got ''");
+  EXPECT_EQ(refusal({"fetch", "j1", "--output", ""}), "--output: expected a file name, got ''");
+  EXPECT_EQ(refusal({"study", "submit", "s", "--scene", ""}),
+            "--scene: expected a scene file, got ''");
+  EXPECT_EQ(refusal({"suggest-dt", "--preset", "p", "--quantity", ""}),
+            "--quantity: expected a quantity name, got ''");
+}
+
 TEST(ClientArgs, BadNumbersNameTheFlag) {
   EXPECT_EQ(refusal({"submit", "--preset", "p", "--depth", "abc"}),
             "--depth: expected a number, got 'abc'");

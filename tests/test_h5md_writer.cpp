@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -773,6 +775,70 @@ TEST_F(H5mdWriterTest, KilledRunAfterAFieldsFrameLeavesEveryFrame) {
   EXPECT_NE(doc.find("Dimensions=\"2 3 4\" NumberType=\"Float\""), std::string::npos) << doc;
   std::remove(xdmf.c_str());
   std::remove(xdmf::sidecar_path(path_, ".average.xdmf").c_str());
+}
+
+// A write that fails in HDF5 (here: the file may not grow, RLIMIT_FSIZE)
+// throws naming the file, and every later write is refused rather than
+// landing on datasets in an unknown state. In a child: the limit is the
+// process's.
+TEST_F(H5mdWriterTest, AFailedWriteRefusesEveryLaterWrite) {
+  std::fflush(nullptr);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // Exit codes: 0 passed, 2.. the check that failed.
+    int code = 0;
+    try {
+      std::signal(SIGXFSZ, SIG_IGN);  // write(2) fails with EFBIG instead
+      Grains g = make_grains(20000);
+      H5mdWriter w(path_, test_box(), kSceneJson);
+      w.write_frame(step_of(0), time_of(0), g, observables_of(0));
+      struct stat st {};
+      if (::stat(path_.c_str(), &st) != 0) ::_exit(2);
+      const rlim_t room = static_cast<rlim_t>(st.st_size) + 64 * 1024;
+      const rlimit limit{room, room};
+      if (::setrlimit(RLIMIT_FSIZE, &limit) != 0) ::_exit(3);
+      std::string failure;
+      int written = 1;
+      for (; written < 50 && failure.empty(); ++written) {
+        try {
+          w.write_frame(step_of(written), time_of(written), g, observables_of(written));
+        } catch (const std::runtime_error& e) {
+          failure = e.what();
+        }
+      }
+      if (failure.empty()) ::_exit(4);  // the limit never bit
+      if (failure.find(path_) == std::string::npos) ::_exit(5);
+      const std::int64_t frames = w.frames();
+      auto refused = [&](auto&& write, std::string_view what) {
+        try {
+          write();
+        } catch (const std::runtime_error& e) {
+          const std::string m = e.what();
+          return m.find("an earlier HDF5 error") != std::string::npos &&
+                 m.find(std::string("no more ") + std::string(what)) != std::string::npos;
+        }
+        return false;
+      };
+      if (!refused([&] { w.write_frame(step_of(60), time_of(60), g, observables_of(60)); },
+                   "frames"))
+        code = 6;
+      else if (!refused([&] { w.write_fields(step_of(0), field_time(0), make_sample(0)); },
+                        "fields"))
+        code = 7;
+      else if (!refused([&] { w.write_field_average(make_average(0)); }, "windows"))
+        code = 8;
+      else if (w.frames() != frames || w.field_frames() != 0)
+        code = 9;
+    } catch (...) {
+      code = 10;
+    }
+    ::_exit(code);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status)) << "child died of signal " << WTERMSIG(status);
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "the check numbered by the exit code failed";
 }
 
 // The particle sidecar is rewritten when its frames have doubled (or 10 s

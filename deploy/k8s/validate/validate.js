@@ -28,26 +28,9 @@ const fs = require("fs");
 const path = require("path");
 const YAML = require("yaml");
 
-// ---------------------------------------------------------------------------
-// Command line.
-const argv = process.argv.slice(2);
-let input = null;
-let configCpp = path.join(__dirname, "..", "..", "..", "server", "config.cpp");
-for (let i = 0; i < argv.length; i++) {
-  if (argv[i] === "--config-cpp") configCpp = argv[++i];
-  else if (argv[i] === "-h" || argv[i] === "--help") {
-    console.log("usage: node validate.js RENDERED.yaml [--config-cpp server/config.cpp]");
-    process.exit(0);
-  } else if (input === null) input = argv[i];
-  else {
-    console.error(`validate.js: unexpected argument '${argv[i]}'`);
-    process.exit(2);
-  }
-}
-if (input === null) {
-  console.error("usage: node validate.js RENDERED.yaml [--config-cpp server/config.cpp]");
-  process.exit(2);
-}
+const { commandLine, finish } = require("./cli");
+
+const { input, configCpp } = commandLine("validate.js", "RENDERED.yaml");
 
 const problems = [];
 const problem = (obj, where, message) => {
@@ -408,9 +391,4 @@ for (const w of workloads) {
 }
 
 // ---------------------------------------------------------------------------
-if (problems.length) {
-  for (const p of problems) console.error(`invalid: ${p}`);
-  console.error(`${problems.length} problem(s) in ${input}`);
-  process.exit(1);
-}
-console.log(`valid: ${objects.length} objects (${objects.map((o) => `${o.kind}/${o.metadata.name}`).join(", ")})`);
+finish(input, problems, `valid: ${objects.length} objects (${objects.map((o) => `${o.kind}/${o.metadata.name}`).join(", ")})`);

@@ -8,23 +8,15 @@ using namespace h5md;
 
 void H5mdWriter::create_escapes(const EscapeTable& table) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent");
+  m.refuse_if_broken("escapes");
   if (m.escapes) throw std::logic_error("H5mdWriter: " + m.path + ": /escapes exists already");
   const std::size_t n = table.species_names.size();
   if (table.species_diameters.size() != n || table.critical_speeds.size() != n)
     throw std::invalid_argument("H5mdWriter: " + m.path +
                                 ": create_escapes: species names, diameters and critical speeds "
                                 "differ in number");
-  for (const auto& a : table.attributes.numbers)
-    if (a.first.empty())
-      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
-  for (const auto& a : table.attributes.texts)
-    if (a.first.empty())
-      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
-  const QuietErrors quiet;
-  try {
+  m.check_attribute_names(table.attributes);
+  m.write_or_break([&] {
     const std::string p = "/escapes";
     EscapeElement e;
     e.group = m.group(m.file.get(), "", "escapes");
@@ -47,21 +39,15 @@ void H5mdWriter::create_escapes(const EscapeTable& table) {
     e.surface = m.scalar_series(g, p, "surface", H5T_IEEE_F64LE, kLength);
     m.escapes = std::move(e);
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
 }
 
 void H5mdWriter::append_escapes(std::span<const measure::Escape> rows) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent; no more escapes");
+  m.refuse_if_broken("escapes");
   if (!m.escapes)
     throw std::logic_error("H5mdWriter: " + m.path + ": append_escapes before create_escapes");
   if (rows.empty()) return;
-  const QuietErrors quiet;
   const EscapeElement& e = *m.escapes;
   const hsize_t first = m.escape_rows, n = rows.size();
   std::vector<double>& d = m.escape_doubles;
@@ -79,7 +65,7 @@ void H5mdWriter::append_escapes(std::span<const measure::Escape> rows) {
     m.append_rows(ds, first, n, "/escapes/", leaf, H5T_NATIVE_INT64, ints.data());
   };
   using measure::Escape;
-  try {
+  m.write_or_break([&] {
     doubles(e.time, "time", &Escape::time);
     integers(e.id, "id", [](const Escape& r) { return r.id; });
     integers(e.species, "species", [](const Escape& r) { return std::int64_t{r.species}; });
@@ -90,10 +76,7 @@ void H5mdWriter::append_escapes(std::span<const measure::Escape> rows) {
     doubles(e.vx, "vx", &Escape::vx);
     doubles(e.surface, "surface", &Escape::surface);
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
   m.escape_rows += n;
 }
 

@@ -158,9 +158,7 @@ void H5mdWriter::Impl::adopt_grid(const measure::BinGrid& g) {
 
 void H5mdWriter::write_fields(std::int64_t step, double time, const measure::FieldSample& sample) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent; no more fields");
+  m.refuse_if_broken("fields");
   m.adopt_grid(sample.grid);
   m.check_grid(sample.grid, "write_fields");
   const measure::BinGrid& g = m.grid ? *m.grid : sample.grid;
@@ -170,8 +168,7 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
                                   ": write_fields: " + std::string(measure::field_name(f)) +
                                   " has " + std::to_string(sample[f].size()) + " values for " +
                                   std::to_string(g.size()) + " bins");
-  const QuietErrors quiet;
-  try {
+  m.write_or_break([&] {
     if (!m.grid) m.grid = sample.grid;
     if (m.field_elements.empty()) m.create_fields();
     const hsize_t row = m.field_frames;
@@ -182,10 +179,7 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
                     sample[measure::kAllFields[k]].data());
     }
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
   ++m.field_frames;
   m.field_times.push_back(time);
   m.update_sidecar(false);
@@ -194,9 +188,7 @@ void H5mdWriter::write_fields(std::int64_t step, double time, const measure::Fie
 void H5mdWriter::write_field_average(const measure::FieldAverage& a,
                                      const std::vector<AverageScalars>& beside) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent; no more windows");
+  m.refuse_if_broken("windows");
   m.adopt_grid(a.grid);
   m.check_grid(a.grid, "write_field_average");
   const std::size_t bins = a.grid.size();
@@ -240,8 +232,7 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a,
     m.beside_pending = false;
   }
   m.check_beside(beside);
-  const QuietErrors quiet;
-  try {
+  m.write_or_break([&] {
     if (!m.grid) m.grid = a.grid;
     if (m.average_elements.empty()) {
       m.create_averages(a.confidence);
@@ -274,10 +265,7 @@ void H5mdWriter::write_field_average(const measure::FieldAverage& a,
                  &beside[k].values[v].value);
     }
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
   ++m.windows;
   m.window_times.push_back(0.5 * (a.t_first + a.t_last));
   m.write_sidecars(true);

@@ -166,6 +166,37 @@ struct H5mdWriter::Impl {
     if (rc < 0) fail(operation, object, leaf);
   }
 
+  // Every write that changes the file goes through these two. Once an HDF5
+  // error has left the datasets in an unknown state (`broken`), a write is
+  // refused naming what no longer gets written; `write_or_break` runs the
+  // HDF5 calls of one record with HDF5's printing off and marks the file
+  // broken if they throw.
+  void refuse_if_broken(std::string_view refused) const {
+    if (broken)
+      throw std::runtime_error("H5mdWriter: " + path +
+                               ": an earlier HDF5 error left the file inconsistent; no more " +
+                               std::string(refused));
+  }
+  template <class Write>
+  void write_or_break(Write&& write) {
+    const h5md::QuietErrors quiet;
+    try {
+      write();
+    } catch (...) {
+      broken = true;
+      throw;
+    }
+  }
+  // An attribute set with an empty key is refused before anything is written.
+  void check_attribute_names(const ObservableAttributes& attributes) const {
+    for (const auto& n : attributes.numbers)
+      if (n.first.empty())
+        throw std::invalid_argument("H5mdWriter: " + path + ": empty attribute name");
+    for (const auto& t : attributes.texts)
+      if (t.first.empty())
+        throw std::invalid_argument("H5mdWriter: " + path + ": empty attribute name");
+  }
+
   // Creation properties of class `cls` (file, group, dataset) without object
   // modification times, which HDF5 stores by default: without them a file is a
   // function of its content, and two runs that write the same data write the

@@ -32,28 +32,27 @@ void H5mdWriter::Impl::write_sidecars(bool average) const {
     fields.z0 = file_box.lo.z();
     fields.depth = file_box.length().z();
   }
+  // One series of binned fields: each element's dataset `leaf` at `times`.
+  auto series = [&](const char* name, const auto& elements, const char* leaf,
+                    const std::vector<double>& times) {
+    xdmf::FieldSeries s = fields;
+    s.name = name;
+    for (const auto& e : elements)
+      s.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + leaf);
+    s.times = times;
+    return s;
+  };
+  xdmf::Content c;
+  c.h5_file = h5;
   if (!average) {
-    xdmf::Content c;
-    c.h5_file = h5;
     c.particles.grains = static_cast<std::int64_t>(grain_count);
     c.particles.times = frame_times;
-    if (!field_times.empty()) {
-      fields.name = "fields";
-      for (const Element& e : field_elements)
-        fields.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + "/value");
-      fields.times = field_times;
-      c.fields.push_back(fields);
-    }
+    if (!field_times.empty())
+      c.fields.push_back(series("fields", field_elements, "/value", field_times));
     xdmf::write_atomically(xdmf_path, xdmf::document(c));
     return;
   }
-  xdmf::Content c;
-  c.h5_file = h5;
-  fields.name = "fields_average";
-  for (const AverageElement& e : average_elements)
-    fields.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + "/mean");
-  fields.times = window_times;
-  c.fields.push_back(fields);
+  c.fields.push_back(series("fields_average", average_elements, "/mean", window_times));
   xdmf::write_atomically(xdmf_average_path, xdmf::document(c));
 }
 

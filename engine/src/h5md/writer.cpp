@@ -229,9 +229,7 @@ void H5mdWriter::close() {
 void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grains,
                              const Observables& observables) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent; no more frames");
+  m.refuse_if_broken("frames");
   if (m.observables_pending) {
     const QuietErrors quiet;
     Handle root = m.open_group("/observables");
@@ -256,8 +254,7 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
     m.observables_pending = false;
   }
   m.validate(grains, observables);
-  const QuietErrors quiet;
-  try {
+  m.write_or_break([&] {
     if (m.frames == 0) m.first_frame(grains, observables);
     const hsize_t row = m.frames;
     m.append_time(m.position, row, step, time);
@@ -273,10 +270,7 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
                &observables[a].second);
     }
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
   ++m.frames;
   m.frame_times.push_back(time);
   m.update_sidecar(false);
@@ -285,54 +279,37 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
 void H5mdWriter::set_observable_attributes(const std::string& name,
                                            const ObservableAttributes& attributes) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent");
+  m.refuse_if_broken("attributes");
   std::size_t index = m.observable_names.size();
   for (std::size_t a = 0; a < m.observable_names.size(); ++a)
     if (m.observable_names[a] == name) index = a;
   if (index == m.observable_names.size())
     throw std::invalid_argument("H5mdWriter: " + m.path + ": no observable '" + name +
                                 "' has been written");
-  for (const auto& n : attributes.numbers)
-    if (n.first.empty())
-      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
-  for (const auto& t : attributes.texts)
-    if (t.first.empty())
-      throw std::invalid_argument("H5mdWriter: " + m.path + ": empty attribute name");
-  const QuietErrors quiet;
+  m.check_attribute_names(attributes);
   const Element& e = m.observable_elements[index];
-  try {
+  m.write_or_break([&] {
     m.set_attributes(e.group.get(), e.path, attributes);
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
 }
 
 void H5mdWriter::set_observable_unit(const std::string& name, const std::string& unit) {
   Impl& m = *impl_;
-  if (m.broken)
-    throw std::runtime_error("H5mdWriter: " + m.path +
-                             ": an earlier HDF5 error left the file inconsistent");
+  m.refuse_if_broken("attributes");
   const auto it = std::find(m.observable_names.begin(), m.observable_names.end(), name);
   if (it == m.observable_names.end())
     throw std::invalid_argument("H5mdWriter: " + m.path + ": no observable '" + name +
                                 "' has been written");
   if (unit.empty()) throw std::invalid_argument("H5mdWriter: " + m.path + ": empty unit");
-  const QuietErrors quiet;
   const Element& e =
       m.observable_elements[static_cast<std::size_t>(it - m.observable_names.begin())];
-  try {
+  m.write_or_break([&] {
     const std::string value_path = e.path + "/value";
     m.clear_attribute(e.value.get(), value_path, "unit");
     m.string_attribute(e.value.get(), value_path, "unit", unit);
     m.flush();
-  } catch (...) {
-    m.broken = true;
-    throw;
-  }
+  });
 }
 
 std::int64_t H5mdWriter::frames() const { return static_cast<std::int64_t>(impl_->frames); }
