@@ -54,6 +54,9 @@ import sys
 import matplotlib
 
 matplotlib.use("Agg")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "client",
+                                "python"))
+import granflow  # noqa: E402  (client/python: granflow.load reads the files)
 import h5py  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -69,43 +72,39 @@ def note(message):
     print(f"figures: note: {message}", file=sys.stderr)
 
 
-class Run:
-    """One output file: its name, grid, window averages and observables."""
+class Run(granflow.Result):
+    """One output file as the panels read it: granflow.load's Result with the
+    run's name, its bin grid and the channel's half-width W and mid-plane."""
 
     def __init__(self, path):
-        self.path = path
+        super().__init__(path)
         self.stem = os.path.splitext(os.path.basename(path))[0]
-        self.file = h5py.File(path, "r")
         f = self.file
         self.has_fields = "fields" in f
         self.has_average = "fields_average" in f and len(f["fields_average"]) > 0
-        g = f["fields"] if self.has_fields else f["fields_average"] if self.has_average else None
-        if g is not None:
-            self.x_edges = g.attrs["x_edges"][()]
-            self.y_edges = g.attrs["y_edges"][()]
-            self.xc = 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
-            self.yc = 0.5 * (self.y_edges[1:] + self.y_edges[:-1])
+        grid = self.averages if self.has_average else self.fields if self.has_fields else None
+        if grid is not None:
+            self.x_edges, self.y_edges = grid["x_edge"].values, grid["y_edge"].values
+            self.xc, self.yc = grid["x"].values, grid["y"].values
         edges = f["particles/all/box/edges"][()]
         lo = f["particles/all/box"].attrs["lo"][()]
         self.half_width = 0.5 * edges[0]  # W: the channel is 2W wide
         self.x_mid = lo[0] + self.half_width
 
     def windows(self):
-        return self.file["fields_average/ux/t_first"].shape[0] if self.has_average else 0
+        return self.averages.sizes["window"] if self.has_average else 0
 
     def mean(self, name, window=-1):
         """ny x nx time average of field `name` in a window (default: the last)."""
-        return self.file[f"fields_average/{name}/mean"][window]
+        return self.averages[name].values[window]
 
     def window_span(self, window=-1):
-        g = self.file["fields_average/ux"]
-        return g["t_first"][window], g["t_last"][window]
+        return self.averages["t_first"].values[window], self.averages["t_last"].values[window]
 
     def observable(self, name):
-        if f"observables/{name}" not in self.file:
-            return None
-        g = self.file[f"observables/{name}"]
-        return g["time"][()], g["value"][()], dict(g.attrs)
+        """(time, value, attributes) of /observables/<name>, or None."""
+        s = self.series(name)
+        return None if s is None else (s.index.values, s.values, s.attrs)
 
     def column(self, x):
         """Index of the bin column holding x."""
@@ -138,9 +137,9 @@ def fraction_maps(run, out_dir, written):
             t0, t1 = run.window_span(w)
             maps.append((run.mean("fraction_large_of_counts", w), f"t in [{t0:.4g}, {t1:.4g}]"))
     elif run.has_fields:
-        times = run.file["fields/fraction_large/time"][()]
+        times = run.fields["time"].values
         picks = sorted(set(np.linspace(0, len(times) - 1, min(4, len(times))).round().astype(int)))
-        value = run.file["fields/fraction_large/value"]
+        value = run.fields["fraction_large"].values
         maps = [(value[k], f"t = {times[k]:.4g}") for k in picks]
     else:
         note(f"{run.path}: no /fields or /fields_average: no n_l maps")
@@ -241,9 +240,8 @@ def uy_profiles(runs, out_dir, written):
 
 def window_means(run, t, y):
     """Means and 95% half-widths of y over the run's averaging windows."""
-    g = run.file["fields_average/ux"]
     out = []
-    for t0, t1 in zip(g["t_first"][()], g["t_last"][()]):
+    for t0, t1 in zip(run.averages["t_first"].values, run.averages["t_last"].values):
         inside = np.isfinite(y) & (t >= t0) & (t <= t1)
         n = int(inside.sum())
         if n == 0:
@@ -276,8 +274,7 @@ def exit_difference(runs, out_dir, written):
             note(f"{run.path}: no averaging windows: (n_l - n_s)(t) without error bars")
         drawn += 1
         if attrs.get("fit_converged", 0) != 1:
-            reason = attrs.get("fit_reason", b"no fit stored")
-            reason = reason.decode() if isinstance(reason, bytes) else str(reason)
+            reason = attrs.get("fit_reason", "no fit stored")
             note(f"{run.path}: no converged fit of exit_difference ({reason})")
             continue
         a, b = attrs["fit_a"], attrs["fit_b"]
@@ -362,8 +359,7 @@ def escape_species(run, g):
         critical = ([float(u) for u in a["critical_speeds"]] if "critical_speeds" in a
                     else [math.sqrt(d / 2) for d in diameters])
         return {k: (names[k], diameters[k], critical[k]) for k in range(len(diameters))}
-    f = run.file
-    species, diameter = f["particles/all/species"][()], f["particles/all/diameter"][()]
+    species, diameter = run.particles["species"][()], run.particles["diameter"][()]
     table = {}
     for k in np.unique(species):
         d = float(diameter[species == k][0])
@@ -459,11 +455,10 @@ def free_surface_angle(runs, out_dir, written):
             se = run.observable(f"theta_{side}_se_deg")
             if se is not None:
                 ax.fill_between(t, theta - se[1], theta + se[1], color=colour, alpha=0.15, lw=0)
-            beside = f"fields_average/solids_fraction/free_surface/theta_{side}_deg"
-            if beside in run.file:
-                g = run.file["fields_average/solids_fraction"]
-                t0, t1 = g["t_first"][()], g["t_last"][()]
-                ax.errorbar(0.5 * (t0 + t1), run.file[beside][()], xerr=0.5 * (t1 - t0),
+            beside = f"solids_fraction/free_surface/theta_{side}_deg"
+            if run.has_average and beside in run.averages:
+                t0, t1 = run.averages["t_first"].values, run.averages["t_last"].values
+                ax.errorbar(0.5 * (t0 + t1), run.averages[beside].values, xerr=0.5 * (t1 - t0),
                             fmt=marker, color=colour, ms=4, capsize=2,
                             label=f"{run.stem}: theta_{side} of the window's mean")
             drawn += 1

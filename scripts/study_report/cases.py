@@ -81,14 +81,14 @@ def ratio(a, b):
 # The study's cases
 
 class Case:
-    """One job of the study: its summary file read through figures.Run, its
-    scene, and the channel's geometry."""
+    """One job of the study: its summary file read through figures.Run (a
+    granflow.Result), its scene, and the channel's geometry."""
 
     def __init__(self, key, seed, path, steady_from):
         self.key, self.seed, self.path = key, seed, path
         self.run = fig_lib.Run(path)
         self.run.stem = key  # load_cases adds the seed where a key has several
-        self.scene = json.loads(self.run.file["parameters/scene"][()])
+        self.scene = self.run.scene
         ch = self.scene.get("channel", {})
         self.width = float(ch.get("width", 2 * self.run.half_width))
         self.height = float(ch.get("height", self.run.y_edges[-1]))

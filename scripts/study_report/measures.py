@@ -175,18 +175,22 @@ def heap_above(case, x):
     return float(np.nanmean(np.abs(ux[near])) / ref), float(np.nanmean(np.abs(uy[near])) / ref)
 
 
+def escapes_of(case):
+    """The case's escapes (granflow.Result.escapes), or None when it has none."""
+    e = case.run.escapes
+    return None if e is None or len(e) == 0 else e
+
+
 def escape_shares(case, t_from=3.0):
     """Per species: outward |u_x| shares from /escapes after t_from: faster
     than sqrt(g d / 2), and (large) between the stair model's rolling regimes'
     boundary 0.16 and 0.71 (edge-rolling regime 2). Left edge (as the paper's
     figure) and both edges."""
-    f = case.run.file
-    if "escapes" not in f or f["escapes/vx"].shape[0] == 0:
+    e = escapes_of(case)
+    if e is None:
         return None
-    g = f["escapes"]
-    t, vx, species, edge = g["time"][()], g["vx"][()], g["species"][()], g["edge"][()]
-    diam, crit = g.attrs["species_diameters"], g.attrs["critical_speeds"]
-    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    t, vx, species, edge = (e[k].values for k in ("time", "vx", "species", "edge"))
+    diam, crit, names = (e.attrs[k] for k in ("species_diameters", "critical_speeds", "species_names"))
     keep = (t >= t_from) & np.isfinite(vx)
     outward = np.where(edge == 0, -vx, vx)
     out = {}
@@ -214,14 +218,12 @@ def escape_bands(case, t_from=3.0):
     fraction faster than sqrt(g d / 2), both edges, after t_from. Grains that
     cross the stream's edge just above the bed are mostly thrown out where the
     stream lands; those crossing higher up leave the falling stream itself."""
-    f = case.run.file
-    if "escapes" not in f or f["escapes/vx"].shape[0] == 0:
+    e = escapes_of(case)
+    if e is None:
         return None
-    g = f["escapes"]
-    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
-    species, edge = g["species"][()], g["edge"][()]
-    crit = g.attrs["critical_speeds"]
-    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    t, vx, y, surface, species, edge = (e[k].values for k in ("time", "vx", "y", "surface",
+                                                               "species", "edge"))
+    crit, names = e.attrs["critical_speeds"], e.attrs["species_names"]
     outward = np.where(edge == 0, -vx, vx)
     height = y - surface
     out = []
@@ -304,11 +306,10 @@ def exit_plateau(case):
 def theta(case):
     """The free-surface angle of the steady windows' mean solids fraction, both
     sides averaged per window."""
-    f = case.run.file
-    base = "fields_average/solids_fraction/free_surface"
-    if f"{base}/theta_left_deg" not in f:
+    a, base = case.run.averages, "solids_fraction/free_surface"
+    if a is None or f"{base}/theta_left_deg" not in a:
         return Value(math.nan, math.nan, 0)
-    left, right = f[f"{base}/theta_left_deg"][()], f[f"{base}/theta_right_deg"][()]
+    left, right = a[f"{base}/theta_left_deg"].values, a[f"{base}/theta_right_deg"].values
     return case.per_window(lambda w: float(np.nanmean([left[w], right[w]])))
 
 

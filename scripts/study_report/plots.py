@@ -1,6 +1,4 @@
 """The paper's figures across the cases of a study (figures/*.png)."""
-import math
-import os
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -175,11 +173,11 @@ def escape_cdf(cases, out, written):
         note("no escapes in any case: no escape-velocity CDFs")
         return
     first = next(c for c in cases if "escapes" in c.run.file)
-    g = first.run.file["escapes"]
-    t, vx, y, surface = g["time"][()], g["vx"][()], g["y"][()], g["surface"][()]
-    species, edge = g["species"][()], g["edge"][()]
+    e = first.run.escapes
+    t, vx, y, surface, species, edge = (e[k].values for k in ("time", "vx", "y", "surface",
+                                                               "species", "edge"))
     outward, height = np.where(edge == 0, -vx, vx), y - surface
-    names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["species_names"]]
+    names = e.attrs["species_names"]
     for k, name in enumerate(names):
         for b, (lo, hi) in enumerate(ESCAPE_BANDS):
             v = np.sort(outward[(t >= 3) & (species == k) & (height >= lo) & (height < hi)])
@@ -187,7 +185,7 @@ def escape_cdf(cases, out, written):
                 axes[1].step(v, np.arange(1, v.size + 1) / v.size, where="post", color=f"C{k}",
                              ls=["-", "--", "-.", ":"][b], lw=1,
                              label=f"{name}, {lo:g} <= y - surface < {hi:g} ({v.size})")
-        axes[1].axvline(g.attrs["critical_speeds"][k], color=f"C{k}", ls=":", lw=1)
+        axes[1].axvline(e.attrs["critical_speeds"][k], color=f"C{k}", ls=":", lw=1)
     axes[1].set_title(f"{first.label()}: by the crossing's height above the surface", fontsize=9)
     for ax in axes:
         ax.set_xlabel("outward u_x / (g d_p)^(1/2) leaving the feed stream (both edges)")
@@ -198,14 +196,14 @@ def escape_cdf(cases, out, written):
 
 def free_surface(cases, out, written):
     fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
-    base = "fields_average/solids_fraction"
+    base = "solids_fraction/free_surface"
     for k, c in enumerate(cases):
-        f = c.run.file
-        if f"{base}/free_surface/theta_left_deg" not in f:
+        a = c.run.averages
+        if a is None or f"{base}/theta_left_deg" not in a:
             continue
-        t0, t1 = f[f"{base}/t_first"][()], f[f"{base}/t_last"][()]
+        t0, t1 = a["t_first"].values, a["t_last"].values
         for side, marker in (("left", "o"), ("right", "s")):
-            ax.plot(0.5 * (t0 + t1), f[f"{base}/free_surface/theta_{side}_deg"][()], marker=marker,
+            ax.plot(0.5 * (t0 + t1), a[f"{base}/theta_{side}_deg"].values, marker=marker,
                     color=f"C{k % 10}", ls="-" if side == "left" else "--", label=f"{c.label()} {side}")
     ax.axhline(12, color="grey", ls=":", label="paper: ~12 deg")
     ax.set_xlabel("window centre t")

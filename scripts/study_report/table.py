@@ -1,7 +1,6 @@
 """The paper's statements (sections 3 and 4) against what the cases
 measured: a row each, with the number, its uncertainty and a verdict."""
 import math
-import os
 
 from .cases import *  # noqa: F401,F403
 from .measures import *  # noqa: F401,F403

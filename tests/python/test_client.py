@@ -62,6 +62,16 @@ def test_submit_snapshots_wait_fetch_load(server, quick, tmp_path):
         np.testing.assert_array_equal(obs.index.values, f["observables/kinetic_energy/time"][()])
         assert obs.attrs["units"]["kinetic_energy"] == "reduced"
         assert "fit_b" in r.observable_attrs("exit_difference")
+        e = r.series("exit_difference")  # on its own times, with the fit
+        np.testing.assert_array_equal(e.values, f["observables/exit_difference/value"][()])
+        np.testing.assert_array_equal(e.index.values, f["observables/exit_difference/time"][()])
+        assert e.attrs["fit_b"] == f["observables/exit_difference"].attrs["fit_b"]
+        assert r.series("no_such_observable") is None
+        np.testing.assert_array_equal(a["x_edge"].values, f["fields_average"].attrs["x_edges"])
+        # The scalars beside a window's mean, under their path.
+        beside = "solids_fraction/free_surface/theta_left_deg"
+        assert a[beside].dims == ("window",)
+        np.testing.assert_array_equal(a[beside].values, f["fields_average/" + beside][()])
         p = r.particles
         assert p["position"].shape == f["particles/all/position/value"].shape
         np.testing.assert_array_equal(p["position"][3], f["particles/all/position/value"][3])
@@ -199,3 +209,21 @@ def test_wrong_token_is_unauthenticated(tmp_path):
         assert granflow.Client(s.address, token_file=str(tmp_path / "alice.token")).list_jobs() == []
     finally:
         s.stop()
+
+
+def test_reading_needs_no_stubs():
+    """The source tree's package (no generated stubs) reads results, as
+    scripts/figures.py uses it, and says what is missing for the client."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    source = os.path.join(here, "..", "..", "client", "python")
+    code = ("import granflow\n"
+            "assert callable(granflow.load) and granflow.Result\n"
+            "try:\n"
+            "    granflow.Client\n"
+            "except ImportError as e:\n"
+            "    assert 'stubs' in str(e) and '<build>/python' in str(e), e\n"
+            "else:\n"
+            "    raise SystemExit('Client imported without stubs')\n")
+    env = dict(os.environ, PYTHONPATH=source)
+    done = subprocess.run(["/usr/bin/python3", "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

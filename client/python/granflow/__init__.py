@@ -15,11 +15,30 @@ and open their results.
 Errors are granflow.GranflowError (its `code` the gRPC status code, `field`
 the scene field a refusal names). The stubs come from proto/ at build time
 (client/python/CMakeLists.txt); the package lives in <build>/python.
+
+Reading results needs no stubs: the client's names are imported on first use,
+so `granflow.load` also works from the source tree (client/python on the
+path), as scripts/figures.py and scripts/study.py use it on a fresh clone.
 """
 
-from .client import (Client, GranflowError, Job, JobState, Snapshot, SnapshotAssembler, Stop,
-                     TimeStepSuggestion)
 from .results import Result, load
 
-__all__ = ["Client", "GranflowError", "Job", "JobState", "Result", "Snapshot",
-           "SnapshotAssembler", "Stop", "TimeStepSuggestion", "load"]
+_CLIENT_NAMES = ("Client", "GranflowError", "Job", "JobState", "Snapshot", "SnapshotAssembler",
+                 "Stop", "TimeStepSuggestion")
+
+__all__ = sorted(_CLIENT_NAMES + ("Result", "load"))
+
+
+def __getattr__(name):
+    if name in _CLIENT_NAMES:
+        try:
+            from . import client
+        except ModuleNotFoundError as e:
+            if e.name is not None and e.name.startswith("granflow.v1"):
+                raise ImportError(
+                    f"granflow.{name} needs the gRPC stubs generated from proto/, which this "
+                    f"copy of the package ({__path__[0]}) lacks: use <build>/python (built by "
+                    "`cmake --build`), where the stubs and the package are together") from e
+            raise
+        return getattr(client, name)
+    raise AttributeError(f"module 'granflow' has no attribute {name!r}")

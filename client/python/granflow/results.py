@@ -4,6 +4,7 @@
     r.fields            # xarray Dataset: every binned field over (time, y, x)
     r.averages          # xarray Dataset: window means with sem, half_width, count over (window, y, x)
     r.observables       # pandas DataFrame, one column per observable, indexed by time
+    r.series("exit_difference")  # one observable on its own times, its fit in .attrs
     r.particles         # h5py datasets, read when sliced (frames x N x 3 and per grain)
     r.escapes           # pandas DataFrame, one row per escape (channel runs)
     r.scene             # the scene JSON as a dict
@@ -97,7 +98,9 @@ class Result:
         field, its mean (named as the field), `<field>_sem`, `<field>_half_width`
         and `<field>_count`; `t_first`, `t_last`, `samples` per window; the
         means derived from the window's means (shear_rate_of_mean, ...) as
-        they are. None without averages."""
+        they are; the scalars computed from a window's mean, written beside it,
+        under their path: averages["solids_fraction/free_surface/theta_left_deg"].
+        None without averages."""
         if self._averages is None and "fields_average" in self._file:
             import xarray as xr
             g = self._file["fields_average"]
@@ -116,7 +119,19 @@ class Result:
                 if windows is None and "t_first" in group:
                     windows = {k: group[k][()] for k in ("t_first", "t_last", "samples")
                                if k in group}
-            coords = {"x": ("x", grid["x"], {"unit": "d_p"}), "y": ("y", grid["y"], {"unit": "d_p"})}
+                # Scalars of the window's mean beside it (the free surface's
+                # angles of the mean solids fraction), one value per window.
+                for sub, beside in group.items():
+                    if not isinstance(beside, h5py.Group):
+                        continue
+                    attrs = {k: _attr(v) for k, v in beside.attrs.items()}
+                    for leaf, ds in beside.items():
+                        if isinstance(ds, h5py.Dataset) and ds.ndim == 1:
+                            data[f"{name}/{sub}/{leaf}"] = (("window",), ds[()],
+                                                            {**attrs, "unit": _unit(ds)})
+            coords = {"x": ("x", grid["x"], {"unit": "d_p"}), "y": ("y", grid["y"], {"unit": "d_p"}),
+                      "x_edge": ("x_edge", grid["x_edge"], {"unit": "d_p"}),
+                      "y_edge": ("y_edge", grid["y_edge"], {"unit": "d_p"})}
             for k, v in (windows or {}).items():
                 coords[k] = ("window", v, {"unit": "sqrt(d_p/g)" if k != "samples" else "1"})
             self._averages = xr.Dataset(
@@ -152,6 +167,19 @@ class Result:
             df.attrs["units"] = units
             self._observables = df
         return self._observables
+
+    def series(self, name: str):
+        """One observable as a pandas Series indexed by its own times, its
+        unit and the group's attributes (a fit, a definition) in .attrs; None
+        when the file has no /observables/<name>."""
+        if f"observables/{name}" not in self._file:
+            return None
+        import pandas as pd
+        g = self._file[f"observables/{name}"]
+        s = pd.Series(g["value"][()], index=pd.Index(g["time"][()], name="time"), name=name)
+        s.attrs.update(self.observable_attrs(name))
+        s.attrs["unit"] = _unit(g["value"])
+        return s
 
     def observable_attrs(self, name: str) -> Dict[str, Any]:
         """The attributes of one observable (the exit region's fit on
