@@ -18,6 +18,8 @@ files. Writes into OUTDIR (default DIR):
   figures/exit_difference.png     (n_l - n_s)(t) in the exit region, window means with
                                   95% limits and the fit b (1 - e^{-at}): one panel
                                   for one insert, one for two, no insert on both
+  figures/exit_stream.png         (n_l - n_s)(t) of the stream leaving the slot (the
+                                  slot's width, 8 d_p below the plate), window means
   figures/escape_velocity_cdf.png outward u_x of grains escaping the feed stream,
                                   per species, sqrt(g d / 2) marked
   figures/free_surface_angle.png  theta of the window means per case
@@ -45,9 +47,9 @@ import warnings
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from study_report.cases import Value, load_cases  # noqa: E402
 from study_report.measures import measure  # noqa: E402
-from study_report.plots import (discharge, escape_cdf, exit_difference, free_surface,  # noqa: E402
-                                nl_maps, shear_temperature, streamlines, temperature_midplane,
-                                velocity_profiles)
+from study_report.plots import (discharge, escape_cdf, exit_difference, exit_stream,  # noqa: E402
+                                free_surface, nl_maps, shear_temperature, streamlines,
+                                temperature_midplane, velocity_profiles)
 from study_report.table import build_table, table_markdown  # noqa: E402
 
 
@@ -63,6 +65,8 @@ def metrics_json(cases, metrics):
             if isinstance(v, Value):
                 entry[name] = v.json()
         entry["fit_b"], entry["fit_a"] = m["fit"]["b"].json(), m["fit"]["a"].json()
+        entry["stream_fit_b"] = m["stream_fit"]["b"].json()
+        entry["stream_fit_a"] = m["stream_fit"]["a"].json()
         if m.get("escapes"):
             entry["escapes"] = {f"{s}/{w}": {k: (x.json() if isinstance(x, Value) else x)
                                              for k, x in e.items()} for (s, w), e in m["escapes"].items()}
@@ -113,6 +117,7 @@ def main(argv=None):
     shear_temperature(cases, fig_dir, written)
     temperature_midplane(cases, fig_dir, written)
     exit_difference(cases, metrics, fig_dir, written)
+    exit_stream(cases, metrics, fig_dir, written)
     escape_cdf(cases, fig_dir, written)
     free_surface(cases, fig_dir, written)
     discharge(cases, fig_dir, written)

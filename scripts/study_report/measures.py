@@ -1,6 +1,7 @@
 """Every per-case number of the study's table, from a case's fields,
 observables, exit-region fit, free surface and escapes."""
 import math
+import warnings
 
 import numpy as np
 
@@ -303,6 +304,111 @@ def exit_plateau(case):
     return fit, case.per_window(one)
 
 
+STREAM_DEPTH = 8.0  # d_p below the plate: the stream as it leaves the slot
+
+
+def region_series(case, x_lo, x_hi, y_lo, y_hi):
+    """(t, n_l - n_s) per frame of the grains whose centres lie in the bins
+    with centres in [x_lo, x_hi) x [y_lo, y_hi) (x from the left wall), from
+    the binned count fields; None without per-frame count fields."""
+    f = case.run.fields if case.run.has_fields else None
+    if f is None or "count_large" not in f:
+        return None
+    cols, rows = case.columns(x_lo, x_hi), case.rows(y_lo, y_hi)
+    n_l = f["count_large"].values[:, rows][:, :, cols].sum(axis=(1, 2))
+    n_s = f["count_small"].values[:, rows][:, :, cols].sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return f["time"].values, (n_l - n_s) / (n_l + n_s)
+
+
+def exit_stream_series(case):
+    """(t, n_l - n_s) per frame of the stream leaving the slot: the slot's
+    width and the STREAM_DEPTH d_p below the plate (in the periodic box the
+    top of the channel below, y in [H - 8, H)). The paper's section 3.2 reads
+    the exit zone as the exit stream of one tray, the inlet of the next; this
+    is that stream, free of the choice of a region inside the bed. None (with
+    a note) without per-frame count fields or when the bed reaches within
+    2 d_p of the region."""
+    y0 = case.height - STREAM_DEPTH
+    if bed_top(case) > y0 - 2.0:
+        note(f"{case.label()}: the bed reaches {bed_top(case):.3g}, into the stream below the slot "
+             f"(from {y0:g}): no exit-stream composition")
+        return None
+    s = region_series(case, case.W - 0.5 * case.slot, case.W + 0.5 * case.slot, y0, case.height)
+    if s is None:
+        note(f"{case.label()}: no per-frame count fields: no exit-stream composition")
+    return s
+
+
+def last_window_mean(case, s):
+    """The last averaging window's mean of a per-frame series (t, y) with its
+    95% half-width over the frames in it (Student t; frames 5 time units
+    apart taken as independent)."""
+    if s is None or not case.spans:
+        return Value(math.nan, math.nan, 0)
+    t, y = s
+    t0, t1 = case.spans[-1]
+    v = y[(t >= t0) & (t <= t1) & np.isfinite(y)]
+    if v.size < 2:
+        return Value(v[0] if v.size else math.nan, math.nan, int(v.size))
+    return Value(v.mean(), t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size), v.size)
+
+
+# Regions for the exit zone's definition (measures.exit_regions): (name, x
+# from the centre line, y) in d_p; the first is the engine's exit region.
+EXIT_REGIONS = (("slot width, y 0-10 (the engine's exit region)", 5.0, (0.0, 10.0)),
+                ("slot width, y 0-4", 5.0, (0.0, 4.0)),
+                ("slot width, y 0-20", 5.0, (0.0, 20.0)),
+                ("W +- 9, y 0-10", 9.0, (0.0, 10.0)),
+                ("W +- 15, y 0-10", 15.0, (0.0, 10.0)))
+
+
+def exit_regions(case):
+    """The last window's (n_l - n_s) in each of EXIT_REGIONS: how much the
+    exit zone's value depends on where it is drawn."""
+    return [(name, last_window_mean(case, region_series(case, case.W - half, case.W + half, *ys)))
+            for name, half, ys in EXIT_REGIONS]
+
+
+def saturating_fit(t, y):
+    """b (1 - e^{-at}) fitted to (t, y) as the engine fits exit_difference
+    (unweighted least squares, covariance (J^T J)^-1 rss / (n - 2), Student t
+    limits at 95%): {"b", "a": Value, "converged": bool}."""
+    from scipy.optimize import curve_fit
+    none = {"b": Value(math.nan), "a": Value(math.nan), "converged": False}
+    keep = np.isfinite(t) & np.isfinite(y)
+    t, y = t[keep], y[keep]
+    if t.size < 3 or np.ptp(t) <= 0:
+        return none
+    a0 = 3.0 / np.ptp(t)
+    b0 = float(np.mean(y[t >= np.median(t)])) / (1 - math.exp(-a0 * np.median(t)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an undetermined covariance is no fit
+        try:
+            p, cov = curve_fit(lambda tt, a, b: b * (1 - np.exp(-a * tt)), t, y, p0=(a0, b0),
+                               maxfev=10000)
+        except (RuntimeError, ValueError, Warning):
+            return none
+    se = np.sqrt(np.diag(cov))
+    if not np.all(np.isfinite(se)):
+        return none
+    q = t_quantile(t.size - 1)  # t_{0.975, n - 2}
+    a, b = Value(p[0], q * se[0], t.size), Value(p[1], q * se[1], t.size)
+    # A 95% interval of a that reaches 0 is a series still rising about
+    # linearly: b (1 - e^{-at}) ~ a b t fixes the product, not b.
+    return {"a": a, "b": b, "converged": a.value - a.half > 0}
+
+
+def exit_stream(case):
+    """exit_stream_series: its fit b (1 - e^{-at}) (the paper's model) and
+    its last window's mean. The stream is still changing at t = 600, so the
+    last window, not a steady mean, is what the cases are compared by."""
+    s = exit_stream_series(case)
+    if s is None:
+        return {"b": Value(math.nan), "a": Value(math.nan), "converged": False}, Value(math.nan, math.nan, 0)
+    return saturating_fit(*s), last_window_mean(case, s)
+
+
 def theta(case):
     """The free-surface angle of the steady windows' mean solids fraction, both
     sides averaged per window."""
@@ -341,6 +447,8 @@ def measure(case):
     m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
     m["theta"] = theta(case)
     m["fit"], m["exit_steady"] = exit_plateau(case)
+    m["stream_fit"], m["exit_stream_last"] = exit_stream(case)
+    m["exit_regions"] = exit_regions(case)
     m["escapes"] = escape_shares(case)
     m["escape_bands"] = escape_bands(case)
     if case.inserts:

@@ -151,6 +151,37 @@ def exit_difference(cases, metrics, out, written):
     fig_lib.save(fig, out, "exit_difference.png", written)
 
 
+def exit_stream(cases, metrics, out, written):
+    """(n_l - n_s) of the stream leaving the slot (measures.exit_stream_series):
+    per frame, and the windows' means with 95% limits; one panel for one
+    insert, one for two, the no-insert case on both."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
+    for ax, n, title in ((axes[0], 1, "one insert"), (axes[1], 2, "two inserts")):
+        for k, c in enumerate([c for c in cases if c.n_inserts in (0, n)]):
+            s = exit_stream_series(c)
+            if s is None:
+                continue
+            t, y = s
+            colour = f"C{k % 10}"
+            ax.plot(t, y, color=colour, alpha=0.25, lw=0.7)
+            wm = fig_lib.window_means(c.run, t, y)
+            ax.errorbar(wm[:, 0], wm[:, 1], yerr=np.nan_to_num(wm[:, 2]), fmt="o", color=colour,
+                        capsize=3, label=f"{c.label()}: window means, 95%")
+            fit = metrics[c]["stream_fit"]
+            if fit["converged"]:
+                tt = np.linspace(0, t.max(), 200)
+                b, a = fit["b"].value, fit["a"].value
+                ax.plot(tt, b * (1 - np.exp(-a * tt)), color=colour,
+                        label=f"fit b = {fit['b'].text(2)}, a = {fit['a'].text(2)}")
+        ax.set_title(f"the stream leaving the slot: {title} (and no insert)", fontsize=9)
+        ax.set_xlabel("t / (d_p / g)^(1/2)")
+        ax.axhline(0, color="grey", lw=0.5)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
+    axes[0].set_ylabel(f"n_l - n_s, slot width x {STREAM_DEPTH:g} d_p below the plate")
+    fig_lib.save(fig, out, "exit_stream.png", written)
+
+
 def escape_cdf(cases, out, written):
     """Left: the outward u_x CDFs per species and case (both edges, after
     t = 3), sqrt(g d / 2) marked. Right: the first case's, split by the height

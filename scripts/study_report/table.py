@@ -139,11 +139,15 @@ def build_table(cases, metrics):
         fit = metrics[c]["fit"]
         return fit["b"] if fit["converged"] else metrics[c]["exit_steady"]
 
-    def compare(a, b, claim, paper, expect):
-        """expect: '>' , '<' or '~' of plateau(a) against plateau(b)."""
+    def stream(c):
+        return metrics[c]["exit_stream_last"]
+
+    def compare(a, b, claim, paper, expect, of=plateau, name="b"):
+        """expect: '>' , '<' or '~' of of(a) against of(b): the exit region's
+        plateau b, or (of=stream) the composition of the stream leaving the slot."""
         if a not in by_key or b not in by_key:
             return
-        pa, pb = plateau(by_key[a]), plateau(by_key[b])
+        pa, pb = of(by_key[a]), of(by_key[b])
         d = difference(pa, pb)
         if expect == "~":
             v = "agrees" if d.finite() and abs(d.value) <= (d.half if math.isfinite(d.half) else 0) + 0.05 \
@@ -152,27 +156,59 @@ def build_table(cases, metrics):
         else:
             v = verdict_sign(d, positive=(expect == ">"))
             crit = f"95% interval of the difference {'above' if expect == '>' else 'below'} 0"
-        row(claim, paper, f"b({a}) {pa.text()}, b({b}) {pb.text()}, difference {d.text()}", v, crit)
+        row(claim, paper, f"{name}({a}) {pa.text()}, {name}({b}) {pb.text()}, difference {d.text()}",
+            v, crit)
 
-    compare("one-insert-L45", "no-insert", "one insert at L = 45: close to no insert",
-            "profile for L = 45 closer to no insert", "~")
-    compare("one-insert-L30", "one-insert-L45", "one insert: segregation reduced from L = 45 to 30",
-            "reduced as L decreases", "<")
-    compare("one-insert-L15", "one-insert-L30", "one insert: segregation reduced from L = 30 to 15",
-            "reduced as L decreases", "<")
-    compare("two-inserts-L15", "no-insert", "two inserts at L = 15: reverse segregation enhanced",
-            "greatly enhanced against no insert", ">")
-    compare("two-inserts-L15", "two-inserts-L30", "two inserts: most at L = 15 (against L = 30)",
-            "most enhanced at L = 15", ">")
-    compare("two-inserts-L45", "no-insert", "two inserts at L = 45: weaker bands than no insert",
-            "tend to weaken the bands", "<")
+    comparisons = (
+        ("one-insert-L45", "no-insert", "one insert at L = 45: close to no insert",
+         "profile for L = 45 closer to no insert", "~"),
+        ("one-insert-L30", "no-insert", "one insert at L = 30: segregation reduced against no insert",
+         "reduced as L decreases", "<"),
+        ("one-insert-L15", "no-insert", "one insert at L = 15: segregation reduced against no insert",
+         "bands vanish, mixing enhanced (abstract; sec. 3.2)", "<"),
+        ("one-insert-L30", "one-insert-L45", "one insert: segregation reduced from L = 45 to 30",
+         "reduced as L decreases", "<"),
+        ("one-insert-L15", "one-insert-L30", "one insert: segregation reduced from L = 30 to 15",
+         "reduced as L decreases", "<"),
+        ("two-inserts-L15", "no-insert", "two inserts at L = 15: reverse segregation enhanced",
+         "greatly enhanced against no insert", ">"),
+        ("two-inserts-L15", "two-inserts-L30", "two inserts: most at L = 15 (against L = 30)",
+         "most enhanced at L = 15", ">"),
+        ("two-inserts-L45", "no-insert", "two inserts at L = 45: weaker bands than no insert",
+         "tend to weaken the bands", "<"))
+    for a, b, claim, paper, expect in comparisons:
+        compare(a, b, claim, paper, expect)
     keyed = [c for c in cases if c.key in by_key and by_key[c.key] is c]
+    paper_order = "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)"
     if keyed:
         ordered = sorted(keyed, key=lambda c: -plateau(c).value if plateau(c).finite() else 0)
-        row("ordering of the exit-region plateaus b, all cases",
-            "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)",
+        row("ordering of the exit-region plateaus b, all cases", paper_order,
             " > ".join(f"{c.key} {plateau(c).text(2)}" for c in ordered),
             "see rows above", "the pairwise rows above test it")
+    # The same claims read from the stream leaving the slot (measures.exit_stream).
+    for a, b, claim, paper, expect in comparisons:
+        compare(a, b, f"{claim} (the stream leaving the slot)", paper, expect, of=stream,
+                name="s")
+    if keyed:
+        ordered = sorted(keyed, key=lambda c: -stream(c).value if stream(c).finite() else 0)
+        row("ordering of (n_l - n_s) in the stream leaving the slot, all cases", paper_order,
+            " > ".join(f"{c.key} {stream(c).text(2)}" for c in ordered),
+            "see rows above", "s: (n_l - n_s) in the slot's width, 8 d_p below the plate, the last "
+            "window's mean (still changing at the end: no steady mean)")
+
+        def stream_fit(c):
+            f = metrics[c]["stream_fit"]
+            return (f"{c.key} b {f['b'].text(2)}, a {f['a'].text(2)}" if f["converged"] else
+                    f"{c.key} still rising about linearly (the 95% interval of a reaches 0: b not "
+                    f"determined)")
+        row("fits b (1 - e^{-at}) of the stream leaving the slot", "not given",
+            "; ".join(stream_fit(c) for c in keyed), "not measurable", "the paper gives no rates")
+        for k, (name, _, _) in enumerate(EXIT_REGIONS):
+            row(f"where the exit zone is drawn: (n_l - n_s) in the last window, {name}",
+                "a green zone in a schematic (fig:vel_midplane e), no bounds given",
+                "; ".join(f"{c.key} {metrics[c]['exit_regions'][k][1].text(2)}" for c in keyed),
+                "not measurable", "the paper gives no bounds; the ordering of the one-insert "
+                "cases against no insert depends on them")
         row("fitted rates a of b (1 - e^{-at})", "not given",
             "; ".join(f"{c.key} {metrics[c]['fit']['a'].text(2)}" for c in keyed if metrics[c]["fit"]["converged"])
             or "no fit converged", "not measurable", "the paper gives no rates")
