@@ -176,6 +176,29 @@ def heap_above(case, x):
     return float(np.nanmean(np.abs(ux[near])) / ref), float(np.nanmean(np.abs(uy[near])) / ref)
 
 
+def stagnant_cap(case, x):
+    """The height [d_p] of the material at rest on an insert at x: from its
+    top, the run of bins up the column through its axis whose steady mean
+    speed (u_x^2 + u_y^2)^1/2 is below 0.1 u_b, u_b = Q / (phi 2W B) the
+    bed's mean descent speed (Q the discharge rate in rho_p d_p^3 per time,
+    phi the bulk solids fraction); 0 when the first bin moves. Bins of the
+    last steady window; resolution one bin. Also u_b."""
+    w = case.steady[-1]
+    q, phi = discharge_rate(case, w), bulk_open_fraction(case, w)
+    if not (q > 0 and phi > 0 and case.depth > 0):
+        return math.nan, math.nan
+    u_b = q / (phi * case.width * case.depth)
+    i = case.run.column(case.x0 + x)
+    top = case.L + case.inserts[0][2] / 2.0
+    speed = np.hypot(case.field("ux", w)[:, i], case.field("uy", w)[:, i])
+    height = 0.0
+    for j in np.nonzero(case.run.yc > top)[0]:
+        if not speed[j] < 0.1 * u_b:
+            break
+        height = case.run.y_edges[j + 1] - top
+    return float(height), float(u_b)
+
+
 def escapes_of(case):
     """The case's escapes (granflow.Result.escapes), or None when it has none."""
     e = case.run.escapes
@@ -453,6 +476,7 @@ def measure(case):
     m["escape_bands"] = escape_bands(case)
     if case.inserts:
         m["heap"] = [heap_above(case, x) for x, _, _ in case.inserts]
+        m["stagnant_cap"] = [stagnant_cap(case, x) for x, _, _ in case.inserts]
     return m
 
 

@@ -221,7 +221,9 @@ def build_table(cases, metrics):
         hx, hy = metrics[c]["heap"][0]
         heap = math.isfinite(hx) and hx < 0.2 and hy < 0.2
         row(f"heap above the insert ({key})", "heap" if paper_heap else "no heap (u_x stays finite)",
-            f"|u_x| / u_in {hx:.2g}, |u_y| / u_in {hy:.2g} just above the insert at x = {c.inserts[0][0]:g}",
+            f"|u_x| / u_in {hx:.2g}, |u_y| / u_in {hy:.2g} just above the insert at x = {c.inserts[0][0]:g}; "
+            f"material at rest on it (speed < 0.1 u_b, u_b = {metrics[c]['stagnant_cap'][0][1]:.2g} the "
+            f"bed's mean descent) {metrics[c]['stagnant_cap'][0][0]:g} d_p high",
             ("agrees" if heap == paper_heap else "disagrees") if math.isfinite(hx) else "not measurable",
             "heap: |u_x| and |u_y| within 4 d_p above the insert both < 0.2 x |u_y| 10-16 d_p above")
     return rows
