@@ -123,42 +123,14 @@ def temperature_midplane(cases, out, written):
     fig_lib.save(fig, out, "temperature_midplane.png", written)
 
 
-def exit_difference(cases, metrics, out, written):
+def exit_panels(cases, series, fit_of, what, ylabel, out, name, written):
+    """(n_l - n_s)(t) per case, its windows' means with 95% limits and the
+    fit b (1 - e^{-at}) where it converged: one panel for one insert, one for
+    two, the no-insert case on both. series(c) gives (t, y) or None."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
     for ax, n, title in ((axes[0], 1, "one insert"), (axes[1], 2, "two inserts")):
         for k, c in enumerate([c for c in cases if c.n_inserts in (0, n)]):
-            s = c.observable("exit_difference")
-            if s is None:
-                continue
-            t, y, attrs = s
-            colour = f"C{k % 10}"
-            ax.plot(t, y, color=colour, alpha=0.25, lw=0.7)
-            wm = fig_lib.window_means(c.run, t, y)
-            ax.errorbar(wm[:, 0], wm[:, 1], yerr=np.nan_to_num(wm[:, 2]), fmt="o", color=colour,
-                        capsize=3, label=f"{c.label()}: window means, 95%")
-            fit = metrics[c]["fit"]
-            if fit["converged"]:
-                tt = np.linspace(0, t.max(), 200)
-                b, a = fit["b"].value, fit["a"].value
-                ax.plot(tt, b * (1 - np.exp(-a * tt)), color=colour,
-                        label=f"fit b = {fit['b'].text(2)}, a = {fit['a'].text(2)}")
-        ax.set_title(f"exit region: {title} (and no insert)", fontsize=9)
-        ax.set_xlabel("t / (d_p / g)^(1/2)")
-        ax.axhline(0, color="grey", lw=0.5)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=6)
-    axes[0].set_ylabel("n_l - n_s")
-    fig_lib.save(fig, out, "exit_difference.png", written)
-
-
-def exit_stream(cases, metrics, out, written):
-    """(n_l - n_s) of the stream leaving the slot (measures.exit_stream_series):
-    per frame, and the windows' means with 95% limits; one panel for one
-    insert, one for two, the no-insert case on both."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
-    for ax, n, title in ((axes[0], 1, "one insert"), (axes[1], 2, "two inserts")):
-        for k, c in enumerate([c for c in cases if c.n_inserts in (0, n)]):
-            s = exit_stream_series(c)
+            s = series(c)
             if s is None:
                 continue
             t, y = s
@@ -167,19 +139,36 @@ def exit_stream(cases, metrics, out, written):
             wm = fig_lib.window_means(c.run, t, y)
             ax.errorbar(wm[:, 0], wm[:, 1], yerr=np.nan_to_num(wm[:, 2]), fmt="o", color=colour,
                         capsize=3, label=f"{c.label()}: window means, 95%")
-            fit = metrics[c]["stream_fit"]
+            fit = fit_of(c)
             if fit["converged"]:
                 tt = np.linspace(0, t.max(), 200)
                 b, a = fit["b"].value, fit["a"].value
                 ax.plot(tt, b * (1 - np.exp(-a * tt)), color=colour,
                         label=f"fit b = {fit['b'].text(2)}, a = {fit['a'].text(2)}")
-        ax.set_title(f"the stream leaving the slot: {title} (and no insert)", fontsize=9)
+        ax.set_title(f"{what}: {title} (and no insert)", fontsize=9)
         ax.set_xlabel("t / (d_p / g)^(1/2)")
         ax.axhline(0, color="grey", lw=0.5)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6)
-    axes[0].set_ylabel(f"n_l - n_s, slot width x {STREAM_DEPTH:g} d_p below the plate")
-    fig_lib.save(fig, out, "exit_stream.png", written)
+    axes[0].set_ylabel(ylabel)
+    fig_lib.save(fig, out, name, written)
+
+
+def exit_difference(cases, metrics, out, written):
+    """The engine's exit region (/observables/exit_difference and its fit)."""
+    def series(c):
+        s = c.observable("exit_difference")
+        return None if s is None else s[:2]
+    exit_panels(cases, series, lambda c: metrics[c]["fit"], "exit region", "n_l - n_s", out,
+                "exit_difference.png", written)
+
+
+def exit_stream(cases, metrics, out, written):
+    """The stream leaving the slot (measures.exit_stream_series)."""
+    exit_panels(cases, exit_stream_series, lambda c: metrics[c]["stream_fit"],
+                "the stream leaving the slot",
+                f"n_l - n_s, slot width x {STREAM_DEPTH:g} d_p below the plate", out,
+                "exit_stream.png", written)
 
 
 def escape_cdf(cases, out, written):
