@@ -206,6 +206,39 @@ class PairTerm final : public ContactTerm {
 
 }  // namespace granflow
 
+// The grains' state (GRANFLOW_PAIR_TERM_GRAINS) and the candidate list's
+// partners and images, the tangential history and the force and torque
+// accumulators (GRANFLOW_PAIR_TERM_OUTPUTS) of a PairTerm member, as
+// restrict-qualified locals named as both loops use them; each loop declares
+// its own row index between the two, where it always stood (the same code).
+// Macros, not a struct: GCC honours restrict on local pointers, not on a
+// struct's members, and the loops vectorise only with it.
+#define GRANFLOW_PAIR_TERM_GRAINS(g)                \
+  const double* __restrict x = (g).x.data();        \
+  const double* __restrict y = (g).y.data();        \
+  const double* __restrict z = (g).z.data();        \
+  const double* __restrict vx = (g).vx.data();      \
+  const double* __restrict vy = (g).vy.data();      \
+  const double* __restrict vz = (g).vz.data();      \
+  const double* __restrict wx = (g).wx.data();      \
+  const double* __restrict wy = (g).wy.data();      \
+  const double* __restrict wz = (g).wz.data();      \
+  const double* __restrict rad = (g).radius.data(); \
+  const double* __restrict mass = (g).mass.data();  \
+  const std::int32_t* __restrict spec = (g).species.data()
+#define GRANFLOW_PAIR_TERM_OUTPUTS(g)                       \
+  const std::int32_t* __restrict partner = partner_.data(); \
+  const std::uint8_t* __restrict image = image_.data();     \
+  double* __restrict hx = history_.hx.data();               \
+  double* __restrict hy = history_.hy.data();               \
+  double* __restrict hz = history_.hz.data();               \
+  double* __restrict fx = (g).fx.data();                    \
+  double* __restrict fy = (g).fy.data();                    \
+  double* __restrict fz = (g).fz.data();                    \
+  double* __restrict tx = (g).tx.data();                    \
+  double* __restrict ty = (g).ty.data();                    \
+  double* __restrict tz = (g).tz.data()
+
 #include "granflow/contact/pair_term_lanes.hpp"
 #include "granflow/contact/pair_term_list.hpp"
 #include "granflow/contact/pair_term_rows.hpp"
