@@ -79,6 +79,20 @@ struct Flag {
   void (*apply)(ParseState& s, std::string_view flag, std::string_view value);
 };
 
+// The TLS and token files: a path, not empty.
+template <auto Member>
+void global_file(ParseState& s, std::string_view flag, std::string_view v) {
+  s.inv.global.*Member = parse_nonempty(flag, v, "a file");
+}
+
+// The insert flags: each noted (finish_inserts checks them together) and its
+// value parsed into `Member`.
+template <auto Member, auto Parse>
+void insert_flag(ParseState& s, std::string_view flag, std::string_view v) {
+  s.saw_insert_flag(flag);
+  s.*Member = Parse(flag, v);
+}
+
 const std::array kFlags = std::to_array<Flag>({
     {"--help", "", kAnyCommand, [](ParseState& s, auto, auto) { s.help = true; }},
     {"-h", "", kAnyCommand, [](ParseState& s, auto, auto) { s.help = true; }},
@@ -91,22 +105,10 @@ const std::array kFlags = std::to_array<Flag>({
      [](ParseState& s, auto flag, auto v) {
        s.inv.global.timeout_seconds = parse_positive(flag, v);
      }},
-    {"--tls-ca", "FILE", kAnyCommand,
-     [](ParseState& s, auto flag, auto v) {
-       s.inv.global.tls_ca = parse_nonempty(flag, v, "a file");
-     }},
-    {"--tls-cert", "FILE", kAnyCommand,
-     [](ParseState& s, auto flag, auto v) {
-       s.inv.global.tls_cert = parse_nonempty(flag, v, "a file");
-     }},
-    {"--tls-key", "FILE", kAnyCommand,
-     [](ParseState& s, auto flag, auto v) {
-       s.inv.global.tls_key = parse_nonempty(flag, v, "a file");
-     }},
-    {"--token-file", "FILE", kAnyCommand,
-     [](ParseState& s, auto flag, auto v) {
-       s.inv.global.token_file = parse_nonempty(flag, v, "a file");
-     }},
+    {"--tls-ca", "FILE", kAnyCommand, global_file<&GlobalOptions::tls_ca>},
+    {"--tls-cert", "FILE", kAnyCommand, global_file<&GlobalOptions::tls_cert>},
+    {"--tls-key", "FILE", kAnyCommand, global_file<&GlobalOptions::tls_key>},
+    {"--token-file", "FILE", kAnyCommand, global_file<&GlobalOptions::token_file>},
 
     // submit: the preset and its overrides
     {"--preset", "NAME", kScene,
@@ -125,26 +127,10 @@ const std::array kFlags = std::to_array<Flag>({
      }},
     {"--seed", "S", kScene,
      [](ParseState& s, auto flag, auto v) { s.preset(flag).set_seed(parse_unsigned(flag, v)); }},
-    {"--inserts", "N", kScene,
-     [](ParseState& s, auto flag, auto v) {
-       s.saw_insert_flag(flag);
-       s.insert_count = parse_uint32(flag, v);
-     }},
-    {"--insert-diameter", "D", kScene,
-     [](ParseState& s, auto flag, auto v) {
-       s.saw_insert_flag(flag);
-       s.insert_diameter = parse_positive(flag, v);
-     }},
-    {"--insert-height", "L", kScene,
-     [](ParseState& s, auto flag, auto v) {
-       s.saw_insert_flag(flag);
-       s.insert_height = parse_number(flag, v);
-     }},
-    {"--insert-x", "x1,x2,...", kScene,
-     [](ParseState& s, auto flag, auto v) {
-       s.saw_insert_flag(flag);
-       s.insert_x = parse_number_list(flag, v);
-     }},
+    {"--inserts", "N", kScene, insert_flag<&ParseState::insert_count, parse_uint32>},
+    {"--insert-diameter", "D", kScene, insert_flag<&ParseState::insert_diameter, parse_positive>},
+    {"--insert-height", "L", kScene, insert_flag<&ParseState::insert_height, parse_number>},
+    {"--insert-x", "x1,x2,...", kScene, insert_flag<&ParseState::insert_x, parse_number_list>},
 
     // submit: what every submit may say
     {"--request-id", "ID", kSubmit,

@@ -119,6 +119,19 @@ def save(fig, out_dir, name, written):
     written.append(path)
 
 
+def finish_panel(fig, ax, drawn, empty, xlabel, ylabel, out_dir, name, written):
+    """Labels, legend and save of a one-axes figure of several runs, or, when
+    nothing was drawn, the figure dropped with the note `empty`."""
+    if drawn == 0:
+        plt.close(fig)
+        note(empty)
+        return
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=6)
+    save(fig, out_dir, name, written)
+
+
 def channel_axes(ax, run, title):
     ax.set_xlim(run.x_edges[0], run.x_edges[-1])
     ax.set_ylim(run.y_edges[0], run.y_edges[-1])
@@ -294,14 +307,9 @@ def exit_difference(runs, out_dir, written):
                    for bb in (attrs["fit_b_lo"], attrs["fit_b_hi"])]
         ax.fill_between(tt, np.min(corners, axis=0), np.max(corners, axis=0), color=colour,
                         alpha=0.15, lw=0)
-    if drawn == 0:
-        plt.close(fig)
-        note("no file has exit_difference: no (n_l - n_s)(t) plot")
-        return
-    ax.set_xlabel("t / (d_p / g)^(1/2)")
-    ax.set_ylabel("n_l - n_s in the exit region")
-    ax.legend(fontsize=6)
-    save(fig, out_dir, "exit_difference.png", written)
+    finish_panel(fig, ax, drawn, "no file has exit_difference: no (n_l - n_s)(t) plot",
+                 "t / (d_p / g)^(1/2)", "n_l - n_s in the exit region", out_dir,
+                 "exit_difference.png", written)
 
 
 def stair_table(stair, theta):
@@ -425,15 +433,10 @@ def escape_velocity(runs, out_dir, written):
                 ax.axvline(u, color=colour, ls=":", lw=1,
                            label=f"(g d / 2)^(1/2) = {u:.2f} for d = {d:g}")
             drawn += 1
-    if drawn == 0:
-        plt.close(fig)
-        note("the escape-velocity groups hold no finite velocities: no CDFs")
-        return
-    ax.set_xlabel("outward u_x / (g d_p)^(1/2)  (-u_x at the left edge, +u_x at the right)")
-    ax.set_ylabel("CDF")
     ax.set_title("grains escaping the feed stream's edges", fontsize=9)
-    ax.legend(fontsize=6)
-    save(fig, out_dir, "escape_velocity_cdf.png", written)
+    finish_panel(fig, ax, drawn, "the escape-velocity groups hold no finite velocities: no CDFs",
+                 "outward u_x / (g d_p)^(1/2)  (-u_x at the left edge, +u_x at the right)", "CDF",
+                 out_dir, "escape_velocity_cdf.png", written)
 
 
 def free_surface_angle(runs, out_dir, written):
@@ -462,15 +465,11 @@ def free_surface_angle(runs, out_dir, written):
                             fmt=marker, color=colour, ms=4, capsize=2,
                             label=f"{run.stem}: theta_{side} of the window's mean")
             drawn += 1
-    if drawn == 0:
-        plt.close(fig)
-        note("no file has a finite theta_left_deg or theta_right_deg: no free-surface angle plot")
-        return
     ax.axhline(12.0, color="grey", ls=":", label="paper: theta ~ 12 deg")
-    ax.set_xlabel("t / (d_p / g)^(1/2)")
-    ax.set_ylabel("free-surface angle theta / deg")
-    ax.legend(fontsize=6)
-    save(fig, out_dir, "free_surface_angle.png", written)
+    finish_panel(fig, ax, drawn,
+                 "no file has a finite theta_left_deg or theta_right_deg: no free-surface angle plot",
+                 "t / (d_p / g)^(1/2)", "free-surface angle theta / deg", out_dir,
+                 "free_surface_angle.png", written)
 
 
 def main(argv=None):

@@ -154,17 +154,23 @@ thermo {steps}
 run {steps}
 """
 
+def input_head(code, depth):
+    """The lines both inputs begin with: granular spheres in reduced units,
+    walls in x, periodic in y and z."""
+    return f"""# {code} side of bench/peer/run.py (generated): the channel at depth {depth:g}.
+units lj
+atom_style sphere
+atom_modify map array
+boundary f p p
+"""
+
+
 def lammps_input(data, depth, steps, skin, fixed):
     yp = Y_SHIFT
     law = f"{K_N:.17g} {K_T:.17g} {GAMMA_N:.17g} {GAMMA_T:.17g} {MU:.17g} 1"
     lo, hi = WIDTH / 2 - SLOT / 2, WIDTH / 2 + SLOT / 2
     frozen = "fix freeze coat freeze\n" if fixed else ""
-    return f"""# LAMMPS side of bench/peer/run.py (generated): the channel at depth {depth:g}.
-units lj
-atom_style sphere
-atom_modify map array
-boundary f p p
-comm_modify vel yes
+    return f"""{input_head("LAMMPS", depth)}comm_modify vel yes
 # Split along x (the scene is symmetric about x = W): ranks get equal work.
 processors * 1 1
 {state_block(data, skin)}# f_n = k_n delta - m_eff gamma_n v_n, as granflow; dampflag 1 (gamma_t = 0 anyway).
@@ -189,12 +195,7 @@ def liggghts_input(data, depth, steps, skin, fixed, stl):
 
     model = "model hooke/stiffness tangential history"
     frozen = "fix freeze coat freeze\n" if fixed else ""
-    return f"""# LIGGGHTS side of bench/peer/run.py (generated): the channel at depth {depth:g}.
-units lj
-atom_style sphere
-atom_modify map array
-boundary f p p
-newton off
+    return f"""{input_head("LIGGGHTS", depth)}newton off
 communicate single vel yes
 processors * 1 1
 {state_block(data, skin)}# hooke/stiffness without absolute_damping: F_n = kn delta - m_eff gamman v_n,

@@ -173,9 +173,7 @@ class ReportObserver final : public run::Observer {
   void progress(const run::Progress& p) override {
     v1::EngineReport r;
     v1::Progress& e = *r.mutable_progress();
-    e.set_phase(p.flow ? "flow" : "settling");
-    e.set_step(static_cast<std::uint64_t>(p.step));
-    e.set_time(p.time);
+    set_clock(e, p.step, p.flow, p.time);
     e.set_end_time(p.end_time);
     e.set_wall_seconds(p.wall_seconds);
     e.set_eta_seconds(p.eta_seconds);
@@ -216,9 +214,7 @@ class ReportObserver final : public run::Observer {
   void checkpointed(const run::Checkpointed& c) override {
     v1::EngineReport r;
     v1::Checkpointed& e = *r.mutable_checkpointed();
-    e.set_step(static_cast<std::uint64_t>(c.step));
-    e.set_phase(c.flow ? "flow" : "settling");
-    e.set_time(c.time);
+    set_clock(e, c.step, c.flow, c.time);
     e.set_bytes(c.bytes);
     reporter_.send(r);
   }
@@ -243,6 +239,15 @@ class ReportObserver final : public run::Observer {
   }
 
  private:
+  // The step, phase ("settling" before the slot opens, then "flow") and time
+  // that Progress and Checkpointed both carry.
+  template <class Message>
+  static void set_clock(Message& e, std::int64_t step, bool flow, double time) {
+    e.set_step(static_cast<std::uint64_t>(step));
+    e.set_phase(flow ? "flow" : "settling");
+    e.set_time(time);
+  }
+
   cli::Reporter reporter_;
   std::vector<measure::Field> snapshot_fields_;
 };
