@@ -98,6 +98,14 @@ add_test(NAME figures_from_sample
 set_tests_properties(figures_from_sample PROPERTIES FIXTURES_REQUIRED sample_output
                      ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
 
+# The study report's measurements on the committed study: the exit region from
+# the count fields equals the engine's exit_difference frame by frame, the
+# stream leaving the slot and its last window, the fit's 95% coverage.
+add_test(NAME study_report_measures
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/study_report_check.py
+                 ${PROJECT_SOURCE_DIR}/results/paper-B5)
+set_tests_properties(study_report_measures PROPERTIES ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
+
 # granflow-engine run end to end on a channel scene small enough to settle at
 # once (60 grains, the settling criterion met at the first check): the fields,
 # windows, exit observables and fit in the file, opened by ParaView and h5py.

@@ -1,0 +1,80 @@
+#!/usr/bin/python3
+"""Checks the study report's own measurements against what they must equal.
+
+  study_report_check.py STUDY_DIR
+
+On the committed study (results/paper-B5):
+- region_series over the engine's exit region (the slot's width, 10 d_p above
+  the plate), summed from the binned count fields, is the engine's own
+  /observables/exit_difference in every frame: the count fields, the bin
+  selection and the composition agree with the engine's grain-by-grain count;
+- the stream leaving the slot lies above the bed, and last_window_mean is the
+  mean of the frames in the last averaging window, with Student's t;
+- saturating_fit's 95% limits hold the true a and b of made-up noisy
+  b (1 - e^{-at}) series about 95% of the time, and a series still rising
+  linearly gets no plateau.
+Exit status 0 when all hold, 1 naming the first that does not.
+"""
+import math
+import os
+import sys
+
+import numpy as np
+
+here = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(here, "..", "scripts"))
+from study_report.cases import load_cases, t_quantile  # noqa: E402
+from study_report.measures import (STREAM_DEPTH, bed_top, exit_stream_series,  # noqa: E402
+                                   last_window_mean, region_series, saturating_fit)
+
+
+def expect(ok, what):
+    if not ok:
+        print(f"study_report_check: FAILED: {what}", file=sys.stderr)
+        sys.exit(1)
+
+
+def main():
+    _, cases = load_cases(sys.argv[1], None)
+    expect(len(cases) >= 1, f"no finished case in {sys.argv[1]}")
+    for c in cases:
+        t, d = region_series(c, c.W - 0.5 * c.slot, c.W + 0.5 * c.slot, 0.0, c.slot)
+        te, de, _ = c.observable("exit_difference")
+        expect(np.array_equal(t, te), f"{c.label()}: the field frames are not the observable's")
+        same = np.isclose(d, de, rtol=0, atol=1e-12) | (np.isnan(d) & np.isnan(de))
+        expect(same.all(), f"{c.label()}: the exit region from the count fields differs from "
+               f"exit_difference in {int((~same).sum())} frames")
+        s = exit_stream_series(c)
+        expect(s is not None, f"{c.label()}: no stream leaving the slot")
+        expect(bed_top(c) < c.height - STREAM_DEPTH - 2.0, f"{c.label()}: the bed reaches the stream")
+        ts, ds = s
+        expect(np.isfinite(ds[ts > 50]).all(), f"{c.label()}: a flow frame without grains in the stream")
+        t0, t1 = c.spans[-1]
+        v = ds[(ts >= t0) & (ts <= t1)]
+        last = last_window_mean(c, s)
+        expect(math.isclose(last.value, v.mean()) and last.n == v.size,
+               f"{c.label()}: last window {last.value} of {last.n}, frames {v.mean()} of {v.size}")
+        expect(math.isclose(last.half, t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size)),
+               f"{c.label()}: last window's half-width {last.half}")
+
+    # The 95% limits hold the true a and b in about 95% of noisy series.
+    t = np.arange(0.0, 600.0, 5.0)
+    series, inside = 200, {"a": 0, "b": 0}
+    for seed in range(series):
+        rng = np.random.default_rng(seed)
+        fit = saturating_fit(t, 0.4 * (1 - np.exp(-0.01 * t)) + rng.normal(0, 0.01, t.size))
+        expect(fit["converged"], f"seed {seed}: the made-up saturating series was not fitted")
+        for name, true in (("a", 0.01), ("b", 0.4)):
+            inside[name] += abs(fit[name].value - true) <= fit[name].half
+    for name, n in inside.items():
+        expect(0.90 <= n / series <= 0.99, f"the 95% limits of {name} hold the true value in "
+               f"{n} of {series} series")
+    rng = np.random.default_rng(0)
+    linear = saturating_fit(t, 1e-4 * t + rng.normal(0, 0.01, t.size))
+    expect(not linear["converged"], "a series rising linearly was given a plateau")
+    print(f"study_report_check: {len(cases)} cases: exit region = exit_difference, stream and "
+          "last window, fits: ok")
+
+
+if __name__ == "__main__":
+    main()
