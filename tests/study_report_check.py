@@ -8,6 +8,7 @@ On the committed study (results/paper-B5):
   the plate), summed from the binned count fields, is the engine's own
   /observables/exit_difference in every frame: the count fields, the bin
   selection and the composition agree with the engine's grain-by-grain count;
+- the bins' open room (open_area) leaves out exactly the inserts' disks;
 - the stream leaving the slot lies above the bed, and last_window_mean is the
   mean of the frames in the last averaging window, with Student's t;
 - saturating_fit's 95% limits hold the true a and b of made-up noisy
@@ -25,7 +26,7 @@ here = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(here, "..", "scripts"))
 from study_report.cases import load_cases, t_quantile  # noqa: E402
 from study_report.measures import (STREAM_DEPTH, bed_top, exit_stream_series,  # noqa: E402
-                                   last_window_mean, region_series, saturating_fit)
+                                   last_window_mean, open_area, region_series, saturating_fit)
 
 
 def expect(ok, what):
@@ -44,6 +45,11 @@ def main():
         same = np.isclose(d, de, rtol=0, atol=1e-12) | (np.isnan(d) & np.isnan(de))
         expect(same.all(), f"{c.label()}: the exit region from the count fields differs from "
                f"exit_difference in {int((~same).sum())} frames")
+        # The room the inserts take from the bins is their cross-section.
+        covered = (1 - open_area(c)).sum() * np.diff(c.run.x_edges)[0] * np.diff(c.run.y_edges)[0]
+        disks = sum(math.pi * d * d / 4 for _, _, d in c.inserts)
+        expect(abs(covered - disks) <= 0.005 * disks + 1e-12,
+               f"{c.label()}: the inserts cover {covered} of the bins, their disks {disks}")
         s = exit_stream_series(c)
         expect(s is not None, f"{c.label()}: no stream leaving the slot")
         expect(bed_top(c) < c.height - STREAM_DEPTH - 2.0, f"{c.label()}: the bed reaches the stream")

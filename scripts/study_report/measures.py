@@ -294,15 +294,32 @@ def outside_inserts(case):
     return keep
 
 
+def open_area(case, samples=16):
+    """Per bin, the fraction of its area outside every insert's disk
+    (samples x samples points per bin)."""
+    xe, ye = case.run.x_edges - case.x0, case.run.y_edges
+    u = (np.arange(samples) + 0.5) / samples
+    px = (xe[:-1, None] + np.diff(xe)[:, None] * u[None, :])  # nx x samples
+    py = (ye[:-1, None] + np.diff(ye)[:, None] * u[None, :])  # ny x samples
+    X, Y = px[None, :, None, :], py[:, None, :, None]  # ny x nx x s x s by broadcasting
+    free = np.ones((len(ye) - 1, len(xe) - 1, samples, samples), dtype=bool)
+    for x, y, d in case.inserts:
+        free &= (X - x) ** 2 + (Y - y) ** 2 >= (0.5 * d) ** 2
+    return free.mean(axis=(2, 3))
+
+
 def whole_bed_fraction(case, w):
-    """Grain volume over the volume of the region the material occupies: the
-    window's mean solids fraction over every bin whose centre lies below the
-    bed's surface (bed_height) and outside the inserts, stagnant zones and
-    the surface layer included."""
-    h = bed_top(case)
-    rows = case.rows(0, h)
-    phi = case.field("solids_fraction", w)[rows, :][outside_inserts(case)[rows, :]]
-    return float(np.nanmean(phi)) if phi.size else math.nan
+    """Grain volume over the volume of the region the material occupies (the
+    paper's definition): the window's mean solids fraction summed over the
+    bins whose centres lie below the bed's surface (bed_height), over the
+    part of those bins the inserts leave open, so that bins cut by an
+    insert's edge count by their open room; stagnant zones, the wake below
+    an insert and the surface layer included."""
+    rows = case.rows(0, bed_top(case))
+    phi = case.field("solids_fraction", w)[rows, :]
+    room = open_area(case)[rows, :]
+    keep = np.isfinite(phi) & (room > 0)
+    return float(phi[keep].sum() / room[keep].sum()) if keep.any() else math.nan
 
 
 def exit_plateau(case):

@@ -40,10 +40,13 @@ def build_table(cases, metrics):
     # Section 3: the flow.
     for c in cases:
         v, bed = metrics[c]["solids_fraction"], metrics[c]["solids_fraction_bed"]
+        # The paper (sec. 3.1): "the ratio of the volume of all particles to
+        # the volume of the region in the channel that the material occupies":
+        # the whole bed. The bulk away from the plate and the surface is shown beside.
         row(f"flowing solids fraction ({c.label()})", "~0.59",
-            f"{v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface, over the room the inserts leave); "
-            f"{bed.text()} (the whole bed up to its surface)",
-            verdict_within(v, 0.59, 0.01), "bulk: |phi - 0.59| <= 0.01 + CI")
+            f"{bed.text()} (the whole bed up to its surface, outside the inserts: the paper's "
+            f"definition); {v.text()} (bulk: 5 d_p above the plate to 5 d_p below the surface)",
+            verdict_within(bed, 0.59, 0.01), "whole bed: |phi - 0.59| <= 0.01 + CI")
     if base is not None:
         b = metrics[base]["discharge_rate"]
         row("discharge rate, no insert [rho_p d_p^3 per (d_p/g)^1/2]",
