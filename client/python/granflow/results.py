@@ -176,6 +176,9 @@ class Result:
             return None
         import pandas as pd
         g = self._file[f"observables/{name}"]
+        if g["value"].ndim != 1 or g["value"].shape != g["time"].shape:
+            raise ValueError(f"{self.path}: observables/{name} is not one value per time "
+                             f"(value {g['value'].shape}, time {g['time'].shape})")
         s = pd.Series(g["value"][()], index=pd.Index(g["time"][()], name="time"), name=name)
         s.attrs.update(self.observable_attrs(name))
         s.attrs["unit"] = _unit(g["value"])
