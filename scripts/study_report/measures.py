@@ -322,26 +322,32 @@ def whole_bed_fraction(case, w):
     return float(phi[keep].sum() / room[keep].sum()) if keep.any() else math.nan
 
 
-def exit_plateau(case):
-    """The fit b (1 - e^{-at}) stored with the file (b, a with 95% limits),
-    and the steady windows' mean of (n_l - n_s) in the exit region."""
-    s = case.observable("exit_difference")
-    fit = {"b": Value(math.nan), "a": Value(math.nan), "converged": False}
-    if s is None:
-        return fit, Value(math.nan)
-    t, y, attrs = s
-    if attrs.get("fit_converged", 0) == 1:
-        fit = {"b": Value(attrs["fit_b"], 0.5 * (attrs["fit_b_hi"] - attrs["fit_b_lo"]),
-                          int(attrs.get("fit_samples", 0))),
-               "a": Value(attrs["fit_a"], 0.5 * (attrs["fit_a_hi"] - attrs["fit_a_lo"]),
-                          int(attrs.get("fit_samples", 0))),
-               "converged": True}
+NO_FIT = {"b": Value(math.nan), "a": Value(math.nan), "converged": False, "determined": False}
 
-    def one(w):
-        t0, t1 = case.spans[w]
-        inside = (t >= t0) & (t <= t1) & np.isfinite(y)
-        return float(np.mean(y[inside])) if inside.any() else math.nan
-    return fit, case.per_window(one)
+
+def fit_record(a, b):
+    """A fit b (1 - e^{-at}) that converged: determined when the 95% interval
+    of a excludes 0. One that reaches 0 is a series still rising about
+    linearly, b (1 - e^{-at}) ~ a b t, which fixes the product, not b: its b
+    is no plateau to compare."""
+    return {"a": a, "b": b, "converged": True, "determined": a.value - a.half > 0}
+
+
+def exit_plateau(case):
+    """The engine's exit region: the fit b (1 - e^{-at}) stored with the file
+    (b, a with 95% limits) and the last window's mean of (n_l - n_s), which is
+    what the cases are compared by (equal times: most are still changing at
+    the end, their fit's a undetermined)."""
+    s = case.observable("exit_difference")
+    if s is None:
+        return NO_FIT, Value(math.nan, math.nan, 0)
+    t, y, attrs = s
+    fit = NO_FIT
+    if attrs.get("fit_converged", 0) == 1:
+        n = int(attrs.get("fit_samples", 0))
+        fit = fit_record(Value(attrs["fit_a"], 0.5 * (attrs["fit_a_hi"] - attrs["fit_a_lo"]), n),
+                         Value(attrs["fit_b"], 0.5 * (attrs["fit_b_hi"] - attrs["fit_b_lo"]), n))
+    return fit, last_window_mean(case, (t, y))
 
 
 STREAM_DEPTH = 8.0  # d_p below the plate: the stream as it leaves the slot
@@ -413,9 +419,9 @@ def exit_regions(case):
 def saturating_fit(t, y):
     """b (1 - e^{-at}) fitted to (t, y) as the engine fits exit_difference
     (unweighted least squares, covariance (J^T J)^-1 rss / (n - 2), Student t
-    limits at 95%): {"b", "a": Value, "converged": bool}."""
+    limits at 95%): a fit_record, or NO_FIT."""
     from scipy.optimize import curve_fit
-    none = {"b": Value(math.nan), "a": Value(math.nan), "converged": False}
+    none = NO_FIT
     keep = np.isfinite(t) & np.isfinite(y)
     t, y = t[keep], y[keep]
     if t.size < 3 or np.ptp(t) <= 0:
@@ -433,10 +439,7 @@ def saturating_fit(t, y):
     if not np.all(np.isfinite(se)):
         return none
     q = t_quantile(t.size - 1)  # t_{0.975, n - 2}
-    a, b = Value(p[0], q * se[0], t.size), Value(p[1], q * se[1], t.size)
-    # A 95% interval of a that reaches 0 is a series still rising about
-    # linearly: b (1 - e^{-at}) ~ a b t fixes the product, not b.
-    return {"a": a, "b": b, "converged": a.value - a.half > 0}
+    return fit_record(Value(p[0], q * se[0], t.size), Value(p[1], q * se[1], t.size))
 
 
 def exit_stream(case):
@@ -445,7 +448,7 @@ def exit_stream(case):
     last window, not a steady mean, is what the cases are compared by."""
     s = exit_stream_series(case)
     if s is None:
-        return {"b": Value(math.nan), "a": Value(math.nan), "converged": False}, Value(math.nan, math.nan, 0)
+        return NO_FIT, Value(math.nan, math.nan, 0)
     return saturating_fit(*s), last_window_mean(case, s)
 
 
@@ -486,7 +489,7 @@ def measure(case):
     m["plug_spread"] = case.per_window(lambda w: plug_spread(case, w))
     m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
     m["theta"] = theta(case)
-    m["fit"], m["exit_steady"] = exit_plateau(case)
+    m["fit"], m["exit_last"] = exit_plateau(case)
     m["stream_fit"], m["exit_stream_last"] = exit_stream(case)
     m["exit_regions"] = exit_regions(case)
     m["escapes"] = escape_shares(case)

@@ -137,17 +137,18 @@ def build_table(cases, metrics):
         row(f"free-surface angle ({ref.label()})", "~12 deg", f"{th.text()} deg",
             verdict_within(th, 12.0, 2.0), "|theta - 12| <= 2 deg + CI")
 
-    # Section 3.2: the inserts, through the exit region's plateau.
-    def plateau(c):
-        fit = metrics[c]["fit"]
-        return fit["b"] if fit["converged"] else metrics[c]["exit_steady"]
+    # Section 3.2: the inserts, through (n_l - n_s) at the exit, compared at
+    # equal times (the last window): most cases are still changing at t = 600
+    # and their fits' a is undetermined (the fit rows below).
+    def region(c):
+        return metrics[c]["exit_last"]
 
     def stream(c):
         return metrics[c]["exit_stream_last"]
 
-    def compare(a, b, claim, paper, expect, of=plateau, name="b"):
-        """expect: '>' , '<' or '~' of of(a) against of(b): the exit region's
-        plateau b, or (of=stream) the composition of the stream leaving the slot."""
+    def compare(a, b, claim, paper, expect, of=region, name="e"):
+        """expect: '>' , '<' or '~' of of(a) against of(b): the engine's exit
+        region, or (of=stream) the stream leaving the slot, in the last window."""
         if a not in by_key or b not in by_key:
             return
         pa, pb = of(by_key[a]), of(by_key[b])
@@ -155,7 +156,7 @@ def build_table(cases, metrics):
         if expect == "~":
             v = "agrees" if d.finite() and abs(d.value) <= (d.half if math.isfinite(d.half) else 0) + 0.05 \
                 else ("disagrees" if d.finite() else "not measurable")
-            crit = "plateaus within 0.05 + CI"
+            crit = "within 0.05 + CI"
         else:
             v = verdict_sign(d, positive=(expect == ">"))
             crit = f"95% interval of the difference {'above' if expect == '>' else 'below'} 0"
@@ -184,10 +185,11 @@ def build_table(cases, metrics):
     keyed = [c for c in cases if c.key in by_key and by_key[c.key] is c]
     paper_order = "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)"
     if keyed:
-        ordered = sorted(keyed, key=lambda c: -plateau(c).value if plateau(c).finite() else 0)
-        row("ordering of the exit-region plateaus b, all cases", paper_order,
-            " > ".join(f"{c.key} {plateau(c).text(2)}" for c in ordered),
-            "see rows above", "the pairwise rows above test it")
+        ordered = sorted(keyed, key=lambda c: -region(c).value if region(c).finite() else 0)
+        row("ordering of (n_l - n_s) in the engine's exit region, all cases", paper_order,
+            " > ".join(f"{c.key} {region(c).text(2)}" for c in ordered),
+            "see rows above", "e: the slot's width, 10 d_p above the plate, the last window's "
+            "mean (95% over its frames)")
     # The same claims read from the stream leaving the slot (measures.exit_stream).
     for a, b, claim, paper, expect in comparisons:
         compare(a, b, f"{claim} (the stream leaving the slot)", paper, expect, of=stream,
@@ -199,22 +201,22 @@ def build_table(cases, metrics):
             "see rows above", "s: (n_l - n_s) in the slot's width, 8 d_p below the plate, the last "
             "window's mean (still changing at the end: no steady mean)")
 
-        def stream_fit(c):
-            f = metrics[c]["stream_fit"]
-            return (f"{c.key} b {f['b'].text(2)}, a {f['a'].text(2)}" if f["converged"] else
-                    f"{c.key} still rising about linearly (the 95% interval of a reaches 0: b not "
-                    f"determined)")
-        row("fits b (1 - e^{-at}) of the stream leaving the slot", "not given",
-            "; ".join(stream_fit(c) for c in keyed), "not measurable", "the paper gives no rates")
+        def fit_text(c, which):
+            f = metrics[c][which]
+            if not f["converged"]:
+                return f"{c.key} no fit"
+            text = f"{c.key} b {f['b'].text(2)}, a {f['a'].text(2)}"
+            return text if f["determined"] else text + " (a's 95% interval reaches 0: no plateau determined)"
+        for which, where in (("fit", "the engine's exit region"), ("stream_fit", "the stream leaving the slot")):
+            row(f"fits b (1 - e^{{-at}}) in {where}", "well fitted by b (1 - e^{-at}); no values given",
+                "; ".join(fit_text(c, which) for c in keyed), "not measurable",
+                "the paper gives no b or a; a plateau b only where a is determined")
         for k, (name, _, _) in enumerate(EXIT_REGIONS):
             row(f"where the exit zone is drawn: (n_l - n_s) in the last window, {name}",
                 "a green zone in a schematic (fig:vel_midplane e), no bounds given",
                 "; ".join(f"{c.key} {metrics[c]['exit_regions'][k][1].text(2)}" for c in keyed),
                 "not measurable", "the paper gives no bounds; the ordering of the one-insert "
                 "cases against no insert depends on them")
-        row("fitted rates a of b (1 - e^{-at})", "not given",
-            "; ".join(f"{c.key} {metrics[c]['fit']['a'].text(2)}" for c in keyed if metrics[c]["fit"]["converged"])
-            or "no fit converged", "not measurable", "the paper gives no rates")
 
     for key, paper_heap in (("one-insert-L15", True), ("two-inserts-L15", True),
                             ("two-inserts-L30", False), ("one-insert-L30", False)):
@@ -236,7 +238,8 @@ def table_markdown(rows, cases, manifest):
     head = (f"Study `{manifest.get('study', '?')}`: {len(cases)} cases "
             f"({', '.join(sorted({c.key for c in cases}))}); steady windows "
             + ", ".join(sorted({'[{:g}, {:g}]'.format(*c.spans[w]) for c in cases[:1] for w in c.steady}))
-            + ". Numbers ± their 95% half-widths over the steady windows (or the fit's limits).\n\n")
+            + ". Numbers ± their 95% half-widths over the steady windows (or the fit's limits); "
+            "the exit rows (e, s, the regions) are the last window's mean, 95% over its frames.\n\n")
     lines = ["| statement of the paper | paper | granflow | verdict | criterion |",
              "|---|---|---|---|---|"]
     for claim, paper, measured, verdict, criterion in rows:
