@@ -69,7 +69,8 @@ def main():
     for seed in range(series):
         rng = np.random.default_rng(seed)
         fit = saturating_fit(t, 0.4 * (1 - np.exp(-0.01 * t)) + rng.normal(0, 0.01, t.size))
-        expect(fit["converged"], f"seed {seed}: the made-up saturating series was not fitted")
+        expect(fit["converged"] and fit["determined"],
+               f"seed {seed}: the made-up saturating series was not fitted with a determined a")
         for name, true in (("a", 0.01), ("b", 0.4)):
             inside[name] += abs(fit[name].value - true) <= fit[name].half
     for name, n in inside.items():
@@ -77,7 +78,7 @@ def main():
                f"{n} of {series} series")
     rng = np.random.default_rng(0)
     linear = saturating_fit(t, 1e-4 * t + rng.normal(0, 0.01, t.size))
-    expect(not linear["converged"], "a series rising linearly was given a plateau")
+    expect(not linear["determined"], "a series rising linearly was given a plateau")
     print(f"study_report_check: {len(cases)} cases: exit region = exit_difference, stream and "
           "last window, fits: ok")
 
