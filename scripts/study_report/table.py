@@ -180,26 +180,25 @@ def build_table(cases, metrics):
          "most enhanced at L = 15", ">"),
         ("two-inserts-L45", "no-insert", "two inserts at L = 45: weaker bands than no insert",
          "tend to weaken the bands", "<"))
-    for a, b, claim, paper, expect in comparisons:
-        compare(a, b, claim, paper, expect)
     keyed = [c for c in cases if c.key in by_key and by_key[c.key] is c]
     paper_order = "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)"
+    # Each claim read from the engine's exit region, then from the stream
+    # leaving the slot (measures.exit_stream), each with its ordering.
+    readings = (
+        (region, "e", "", "the engine's exit region",
+         "e: the slot's width, 10 d_p above the plate, the last window's mean (95% over its "
+         "frames)"),
+        (stream, "s", " (the stream leaving the slot)", "the stream leaving the slot",
+         "s: (n_l - n_s) in the slot's width, 8 d_p below the plate, the last window's mean "
+         "(still changing at the end: no steady mean)"))
+    for of, name, suffix, where, how in readings:
+        for a, b, claim, paper, expect in comparisons:
+            compare(a, b, claim + suffix, paper, expect, of=of, name=name)
+        if keyed:
+            ordered = sorted(keyed, key=lambda c: -of(c).value if of(c).finite() else 0)
+            row(f"ordering of (n_l - n_s) in {where}, all cases", paper_order,
+                " > ".join(f"{c.key} {of(c).text(2)}" for c in ordered), "see rows above", how)
     if keyed:
-        ordered = sorted(keyed, key=lambda c: -region(c).value if region(c).finite() else 0)
-        row("ordering of (n_l - n_s) in the engine's exit region, all cases", paper_order,
-            " > ".join(f"{c.key} {region(c).text(2)}" for c in ordered),
-            "see rows above", "e: the slot's width, 10 d_p above the plate, the last window's "
-            "mean (95% over its frames)")
-    # The same claims read from the stream leaving the slot (measures.exit_stream).
-    for a, b, claim, paper, expect in comparisons:
-        compare(a, b, f"{claim} (the stream leaving the slot)", paper, expect, of=stream,
-                name="s")
-    if keyed:
-        ordered = sorted(keyed, key=lambda c: -stream(c).value if stream(c).finite() else 0)
-        row("ordering of (n_l - n_s) in the stream leaving the slot, all cases", paper_order,
-            " > ".join(f"{c.key} {stream(c).text(2)}" for c in ordered),
-            "see rows above", "s: (n_l - n_s) in the slot's width, 8 d_p below the plate, the last "
-            "window's mean (still changing at the end: no steady mean)")
 
         def fit_text(c, which):
             f = metrics[c][which]
