@@ -199,7 +199,6 @@ def build_table(cases, metrics):
             row(f"ordering of (n_l - n_s) in {where}, all cases", paper_order,
                 " > ".join(f"{c.key} {of(c).text(2)}" for c in ordered), "see rows above", how)
     if keyed:
-
         def fit_text(c, which):
             f = metrics[c][which]
             if not f["converged"]:
