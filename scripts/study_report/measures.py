@@ -400,11 +400,12 @@ def last_window_mean(case, s):
     return Value(v.mean(), t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size), v.size)
 
 
-# Regions for the exit zone's definition (measures.exit_regions): (name, x
-# from the centre line, y) in d_p; the first is the engine's exit region.
-EXIT_REGIONS = (("slot width, y 0-10 (the engine's exit region)", 5.0, (0.0, 10.0)),
-                ("slot width, y 0-4", 5.0, (0.0, 4.0)),
-                ("slot width, y 0-20", 5.0, (0.0, 20.0)),
+# Regions for the exit zone's definition (measures.exit_regions): (name, half
+# width about the centre line, y range) in d_p, None for the slot's half width
+# and for y in [0, slot width): the first is the engine's exit region.
+EXIT_REGIONS = (("slot width, y 0-10 (the engine's exit region)", None, None),
+                ("slot width, y 0-4", None, (0.0, 4.0)),
+                ("slot width, y 0-20", None, (0.0, 20.0)),
                 ("W +- 9, y 0-10", 9.0, (0.0, 10.0)),
                 ("W +- 15, y 0-10", 15.0, (0.0, 10.0)))
 
@@ -412,8 +413,13 @@ EXIT_REGIONS = (("slot width, y 0-10 (the engine's exit region)", 5.0, (0.0, 10.
 def exit_regions(case):
     """The last window's (n_l - n_s) in each of EXIT_REGIONS: how much the
     exit zone's value depends on where it is drawn."""
-    return [(name, last_window_mean(case, region_series(case, case.W - half, case.W + half, *ys)))
-            for name, half, ys in EXIT_REGIONS]
+    out = []
+    for name, half, ys in EXIT_REGIONS:
+        half = 0.5 * case.slot if half is None else half
+        ys = (0.0, case.slot) if ys is None else ys
+        out.append((name, last_window_mean(case, region_series(case, case.W - half,
+                                                               case.W + half, *ys))))
+    return out
 
 
 def saturating_fit(t, y):
