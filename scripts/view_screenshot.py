@@ -15,8 +15,9 @@ import subprocess
 import sys
 import time
 
-from selenium import webdriver
-from selenium.webdriver.chrome.service import Service
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "client",
+                                "python"))
+from granflow.browser import headless_chromium  # noqa: E402
 
 
 def wait(what, fn, timeout):
@@ -48,12 +49,7 @@ def main():
                              "--port-file", str(view_port)])
     driver = None
     try:
-        opts = webdriver.ChromeOptions()
-        opts.binary_location = "/usr/bin/chromium"
-        for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                  "--window-size=1100,1000"):
-            opts.add_argument(a)
-        driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+        driver = headless_chromium(1100, 1000)
         url = f"http://127.0.0.1:{wait('granflow-view', lambda: view_port.exists() and view_port.read_text(), 30)}/"
         driver.get(url)
         job = wait("the main job in the list", lambda: driver.execute_script(

@@ -4,6 +4,7 @@
 #include "granflow/scene.hpp"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -420,10 +421,13 @@ void validate_inserts(const ChannelSpec& c) {
   }
 }
 
-// A channel's static bodies are named as contact pairs name them
-// (static_body_names): no species may take one of their names.
+// A channel's static bodies, as its layout (layout_of) names them and contact
+// pairs name them (static_body_names).
+constexpr std::array<const char*, 4> kChannelBodies = {"left", "right", "plate", "inserts"};
+
+// No species may take the name of one of a channel's static bodies.
 void validate_channel_body_names(const SpeciesNames& names) {
-  for (const char* body : {"left", "right", "plate", "inserts"})
+  for (const char* body : kChannelBodies)
     if (const auto it = names.find(body); it != names.end())
       throw SceneError(at("species", it->second) + ".name",
                        quoted(body) + " names one of the channel's static bodies (its walls "
@@ -521,13 +525,9 @@ std::vector<std::string> static_body_names(const Scene& scene) {
   std::vector<std::string> out;
   for (const PlaneWall& w : scene.walls)
     if (!w.name.empty()) out.push_back(w.name);
-  if (scene.channel) {
-    // The channel's walls are its layout's (layout_of), not in scene.walls.
-    for (const char* name : {"left", "right"})
+  if (scene.channel)  // its layout's (layout_of), not in scene.walls
+    for (const char* name : kChannelBodies)
       if (std::find(out.begin(), out.end(), name) == out.end()) out.push_back(name);
-    out.push_back("plate");
-    out.push_back("inserts");
-  }
   return out;
 }
 

@@ -14,10 +14,8 @@ import time
 import urllib.request
 
 import pytest
-from selenium import webdriver
-from selenium.webdriver.chrome.service import Service
-
 import granflow
+from granflow.browser import headless_chromium
 from conftest import QUICK, Server, long_scene
 
 
@@ -45,12 +43,7 @@ def start_view(tmp_path, server, *extra):
 
 @pytest.fixture
 def browser():
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = "/usr/bin/chromium"
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-              "--window-size=1300,1000"):
-        opts.add_argument(a)
-    driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    driver = headless_chromium(1300, 1000)
     global PAGE
     PAGE = driver
     yield driver

@@ -408,6 +408,8 @@ class Client:
                 metadata=self._metadata)
             if stop is not None:
                 stop.call = call
+                if stop.is_set():  # set between the check above and here: its cancel missed
+                    call.cancel()
             try:
                 for event in call:
                     if lost_since is not None and on_connection:
