@@ -9,6 +9,9 @@ On the committed study (results/paper-B5):
   /observables/exit_difference in every frame: the count fields, the bin
   selection and the composition agree with the engine's grain-by-grain count;
 - the bins' open room (open_area) leaves out exactly the inserts' disks;
+- the report's free surface (surface_theta) is the engine's in every window
+  of every run whose engine counts the inserts as bed (all runs without
+  inserts), and with inserts no column's surface ends at an insert;
 - the stream leaving the slot lies above the bed, and last_window_mean is the
   mean of the frames in the last averaging window, with Student's t;
 - saturating_fit's 95% limits hold the true a and b of made-up noisy
@@ -25,8 +28,10 @@ import numpy as np
 here = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(here, "..", "scripts"))
 from study_report.cases import load_cases, t_quantile  # noqa: E402
-from study_report.measures import (STREAM_DEPTH, bed_top, exit_stream_series,  # noqa: E402
-                                   last_window_mean, open_area, region_series, saturating_fit)
+from study_report.measures import (STREAM_DEPTH, bed_top, disk_area_in_rect,  # noqa: E402
+                                   engine_surface_counts_inserts, exit_stream_series,
+                                   last_window_mean, open_area, region_series, saturating_fit,
+                                   surface_heights, surface_theta)
 
 
 def expect(ok, what):
@@ -48,8 +53,22 @@ def main():
         # The room the inserts take from the bins is their cross-section.
         covered = (1 - open_area(c)).sum() * np.diff(c.run.x_edges)[0] * np.diff(c.run.y_edges)[0]
         disks = sum(math.pi * d * d / 4 for _, _, d in c.inserts)
-        expect(abs(covered - disks) <= 0.005 * disks + 1e-12,
+        expect(abs(covered - disks) <= 1e-9 * disks + 1e-12,
                f"{c.label()}: the inserts cover {covered} of the bins, their disks {disks}")
+        # The free surface: the engine's where it counts the inserts as bed.
+        a = c.run.averages
+        for w in range(c.run.windows()):
+            left, right = surface_theta(c, w)
+            if engine_surface_counts_inserts(c):
+                base = "solids_fraction/free_surface"
+                el, er = a[f"{base}/theta_left_deg"].values[w], a[f"{base}/theta_right_deg"].values[w]
+                expect(math.isclose(left, el, abs_tol=1e-9) and math.isclose(right, er, abs_tol=1e-9),
+                       f"{c.label()} window {w}: free surface {left}, {right}, the engine's {el}, {er}")
+            xc, hgt, side = surface_heights(c, w)
+            for x, y, d in c.inserts:
+                through = (np.abs(xc - x) < 0.5 * d) & np.isfinite(hgt)
+                expect((hgt[through] > y + 0.5 * d - 2.0).all(),
+                       f"{c.label()} window {w}: a surface below the top of the insert at x = {x}")
         s = exit_stream_series(c)
         expect(s is not None, f"{c.label()}: no stream leaving the slot")
         expect(bed_top(c) < c.height - STREAM_DEPTH - 2.0, f"{c.label()}: the bed reaches the stream")
@@ -62,6 +81,15 @@ def main():
                f"{c.label()}: last window {last.value} of {last.n}, frames {v.mean()} of {v.size}")
         expect(math.isclose(last.half, t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size)),
                f"{c.label()}: last window's half-width {last.half}")
+
+    # The disk's area in a rectangle: a quadrant, a tiling, nothing outside.
+    r = 7.5
+    expect(math.isclose(disk_area_in_rect(3.0, 4.0, r, 3.0, 20.0, 4.0, 20.0), math.pi * r * r / 4),
+           "the disk's quadrant")
+    tiled = sum(disk_area_in_rect(3.3, 4.4, r, x, x + 2, y, y + 2)
+                for x in range(-6, 14, 2) for y in range(-6, 16, 2))
+    expect(math.isclose(tiled, math.pi * r * r, rel_tol=1e-12), f"the disk's tiles sum to {tiled}")
+    expect(disk_area_in_rect(0.0, 0.0, r, 5.4, 8.0, 5.4, 8.0) == 0.0, "the corner outside the disk")
 
     # The 95% limits hold the true a and b in about 95% of noisy series.
     t = np.arange(0.0, 600.0, 5.0)
@@ -80,7 +108,7 @@ def main():
     linear = saturating_fit(t, 1e-4 * t + rng.normal(0, 0.01, t.size))
     expect(not linear["determined"], "a series rising linearly was given a plateau")
     print(f"study_report_check: {len(cases)} cases: exit region = exit_difference, stream and "
-          "last window, fits: ok")
+          "last window, free surface, fits: ok")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "granflow/channel.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/measure/free_surface.hpp"
 #include "granflow/measure/stair_model.hpp"
@@ -383,6 +384,145 @@ TEST(FreeSurface, FromSampleAndAverage) {
   EXPECT_NEAR(a.theta_right_deg, c.theta_right_deg, 1e-12);
 }
 
+// --- Obstacles: the inserts' room counted as bed ---------------------------
+
+// The disk's chord clipped to [y0, y1], integrated over [x0, x1] by the
+// midpoint rule on n points: an independent, approximate reference.
+double disk_area_midpoint(const Disk& d, double x0, double x1, double y0, double y1, int n) {
+  double s = 0.0;
+  const double dx = (x1 - x0) / n;
+  for (int k = 0; k < n; ++k) {
+    const double u = x0 + (k + 0.5) * dx - d.x;
+    if (std::abs(u) >= d.radius) continue;
+    const double c = std::sqrt(d.radius * d.radius - u * u);
+    s += std::max(0.0, std::min(y1, d.y + c) - std::max(y0, d.y - c)) * dx;
+  }
+  return s;
+}
+
+TEST(DiskAreaInRect, KnownAreas) {
+  const Disk d{12.3, 31.7, 7.5};
+  const double full = kPi * 7.5 * 7.5;
+  // Rectangles tiling a region around the disk, off its centre, sum to it.
+  double sum = 0.0;
+  for (double x = 2.0; x < 24.0; x += 2.0)
+    for (double y = 20.0; y < 44.0; y += 2.0) sum += disk_area_in_rect(d, x, x + 2.0, y, y + 2.0);
+  EXPECT_NEAR(sum, full, 1e-11 * full);
+  // A quadrant, a half, a rectangle inside, one outside, empty ones.
+  EXPECT_NEAR(disk_area_in_rect(d, d.x, d.x + 9, d.y, d.y + 9), full / 4, 1e-12 * full);
+  EXPECT_NEAR(disk_area_in_rect(d, d.x - 8, d.x + 8, d.y - 3, d.y + 9) +
+                  disk_area_in_rect(d, d.x - 8, d.x + 8, d.y - 9, d.y - 3),
+              full, 1e-12 * full);
+  EXPECT_NEAR(disk_area_in_rect(d, d.x - 1, d.x + 2, d.y - 3, d.y + 1), 12.0, 1e-12);
+  EXPECT_EQ(disk_area_in_rect(d, d.x + 8, d.x + 10, d.y, d.y + 1), 0.0);
+  EXPECT_EQ(disk_area_in_rect(d, d.x + 5.4, d.x + 8, d.y + 5.4, d.y + 8), 0.0);  // the corner
+  EXPECT_EQ(disk_area_in_rect(d, 3, 3, 0, 50), 0.0);
+  EXPECT_EQ(disk_area_in_rect(Disk{0, 0, 0}, -1, 1, -1, 1), 0.0);
+  // A slab across the whole disk: the channel's own slab formula.
+  for (double y0 : {20.0, 25.1, 31.7, 36.0}) {
+    EXPECT_NEAR(disk_area_in_rect(d, 0, 50, y0, y0 + 3.3), disk_area_in_slab(7.5, d.y, y0, y0 + 3.3),
+                1e-12 * full)
+        << y0;
+  }
+}
+
+TEST(DiskAreaInRect, RandomRectanglesAgainstTheMidpointRule) {
+  const Disk d{25.0, 45.0, 7.5};
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> pos(15.0, 55.0), len(0.1, 12.0);
+  for (int k = 0; k < 300; ++k) {
+    const double x0 = pos(rng) - 20.0, y0 = pos(rng) + 0.0, x1 = x0 + len(rng), y1 = y0 + len(rng);
+    // The midpoint rule's error on n points of width h: the integrand is
+    // Lipschitz with a kink where the chord meets y0 or y1 (O(h^2) each), but
+    // near the disk's ends the chord grows as 2 sqrt(2 r s), so the cell
+    // holding an end can be off by up to its integral over the cell,
+    // (4/3) sqrt(2 r) h^1.5, at each of the two ends.
+    const int n = 20000;
+    const double h = (x1 - x0) / n;
+    const double bound = 2.0 * (4.0 / 3.0) * std::sqrt(2.0 * d.radius) * std::pow(h, 1.5) + 1e-6;
+    EXPECT_NEAR(disk_area_in_rect(d, x0, x1, y0, y1), disk_area_midpoint(d, x0, x1, y0, y1, n), bound)
+        << x0 << " " << x1 << " " << y0 << " " << y1;
+  }
+}
+
+// A bed of fraction phi_b below the heap, with grains only outside the disks.
+std::vector<double> heap_field_around(const BinGrid& g, const Heap& heap, double phi_b,
+                                      const std::vector<Disk>& disks) {
+  std::vector<double> phi = heap_field(g, heap, phi_b, 0.0);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i)
+      for (const Disk& d : disks) {
+        // The disks lie wholly below the surface (asserted by the callers).
+        const double a = disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), g.y_edge(j + 1));
+        phi[g.index(i, j)] -= phi_b * a / (g.dx() * g.dy());
+      }
+  return phi;
+}
+
+// Two inserts buried in the bed (the two-insert channel at L = 15 and 30):
+// without them as obstacles the columns through them end at their bottom;
+// with them, every column finds the heap within the binning bound.
+TEST(FreeSurface, BuriedInsertsAreNotTheSurface) {
+  const BinGrid g = paper_grid();
+  const Heap heap{25.0, 50.0, 12.0, 12.0};
+  for (double L : {15.0, 30.0}) {
+    SCOPED_TRACE(L);
+    const std::vector<Disk> disks{{12.5, L, 7.5}, {37.5, L, 7.5}};
+    for (const Disk& d : disks) ASSERT_LT(d.y + d.radius, heap(d.x - d.radius));
+    const std::vector<double> phi = heap_field_around(g, heap, 0.6, disks);
+
+    const FreeSurface blind = free_surface(g, phi);
+    int ended_at_insert = 0;
+    for (const auto& c : blind.columns)
+      if (c.found == SurfaceFound::found && c.height < L) ++ended_at_insert;
+    EXPECT_GE(ended_at_insert, 6);  // x = 7 .. 17 and the mirror at least
+    EXPECT_GT(std::abs(blind.theta_left_deg - 12.0), 10.0);
+
+    FreeSurfaceOptions o;
+    o.obstacles = disks;
+    expect_recovers(g, heap, free_surface(g, phi, o));
+  }
+}
+
+// An insert standing out of a flat bed (L = 45, its top at 52.5 above a bed
+// at 44.3): the columns through it read its top, the others the bed.
+TEST(FreeSurface, AnInsertOutOfTheBedIsReadAsItsTop) {
+  const BinGrid g = paper_grid();
+  const double bed = 44.3;
+  const Disk d{12.5, 45.0, 7.5};
+  const Heap flat{25.0, bed, 0.0, 0.0};
+  std::vector<double> phi = heap_field(g, flat, 0.6, 0.0);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      // Grains below the bed's surface, outside the disk.
+      const double y1 = std::min(g.y_edge(j + 1), bed);
+      if (y1 > g.y_edge(j))
+        phi[g.index(i, j)] -= 0.6 * disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), y1) /
+                              (g.dx() * g.dy());
+    }
+  FreeSurfaceOptions o;
+  o.obstacles = {d};
+  const FreeSurface s = free_surface(g, phi, o);
+  auto top = [&](double x) { return d.y + std::sqrt(std::max(d.radius * d.radius - (x - d.x) * (x - d.x), 0.0)); };
+  for (const auto& c : s.columns) {
+    if (c.role == ColumnRole::wall) continue;
+    SCOPED_TRACE(c.x);
+    ASSERT_EQ(c.found, SurfaceFound::found);
+    const double x0 = c.x - 1.0, x1 = c.x + 1.0;
+    if (x1 <= d.x - d.radius || x0 >= d.x + d.radius) {
+      EXPECT_NEAR(c.height, bed, height_bound(g.dy()));
+    } else if (x0 >= d.x - 6.0 && x1 <= d.x + 6.0) {
+      // Well inside the disk's span its top is above the bed; the arc over
+      // the column departs from its value at the centre by at most `arc`.
+      const double arc = std::max(top(c.x) - top(x0), top(c.x) - top(x1));
+      EXPECT_NEAR(c.height, top(c.x), height_bound(g.dy()) + arc);
+    }
+  }
+  // Without the obstacle those columns end where the disk starts, in the bed.
+  const FreeSurface blind = free_surface(g, phi);
+  EXPECT_LT(blind.columns[6].height, d.y);  // x = 13
+}
+
 TEST(FreeSurface, OptionsForTheChannelAndValidation) {
   ChannelSpec ch;
   ch.width = 40.0;
@@ -392,6 +532,13 @@ TEST(FreeSurface, OptionsForTheChannelAndValidation) {
   EXPECT_EQ(o.wall_right, 40.0);
   EXPECT_EQ(o.stream_centre, 20.0);
   EXPECT_EQ(o.stream_half_width, 5.0);
+  EXPECT_TRUE(o.obstacles.empty());
+  ch.inserts = {Insert{10.0, 15.0, 15.0}, Insert{30.0, 15.0, 12.0}};
+  const FreeSurfaceOptions oi = FreeSurfaceOptions::for_channel(ch);
+  ASSERT_EQ(oi.obstacles.size(), 2u);
+  EXPECT_EQ(oi.obstacles[1].x, 30.0);
+  EXPECT_EQ(oi.obstacles[1].y, 15.0);
+  EXPECT_EQ(oi.obstacles[1].radius, 6.0);
 
   const BinGrid g = paper_grid();
   const std::vector<double> phi(g.size(), 0.6);
@@ -406,6 +553,8 @@ TEST(FreeSurface, OptionsForTheChannelAndValidation) {
   bad([](FreeSurfaceOptions& b) { b.stream_half_width = -1.0; });
   bad([](FreeSurfaceOptions& b) { b.wall_margin = -1.0; });
   bad([](FreeSurfaceOptions& b) { b.y_min = kNaN; });
+  bad([](FreeSurfaceOptions& b) { b.obstacles = {{25.0, 20.0, 0.0}}; });
+  bad([](FreeSurfaceOptions& b) { b.obstacles = {{kNaN, 20.0, 5.0}}; });
   BinGrid broken = g;
   broken.nx = 0;
   EXPECT_THROW(free_surface(broken, phi), std::invalid_argument);

@@ -294,18 +294,54 @@ def outside_inserts(case):
     return keep
 
 
-def open_area(case, samples=16):
-    """Per bin, the fraction of its area outside every insert's disk
-    (samples x samples points per bin)."""
-    xe, ye = case.run.x_edges - case.x0, case.run.y_edges
-    u = (np.arange(samples) + 0.5) / samples
-    px = (xe[:-1, None] + np.diff(xe)[:, None] * u[None, :])  # nx x samples
-    py = (ye[:-1, None] + np.diff(ye)[:, None] * u[None, :])  # ny x samples
-    X, Y = px[None, :, None, :], py[:, None, :, None]  # ny x nx x s x s by broadcasting
-    free = np.ones((len(ye) - 1, len(xe) - 1, samples, samples), dtype=bool)
-    for x, y, d in case.inserts:
-        free &= (X - x) ** 2 + (Y - y) ** 2 >= (0.5 * d) ** 2
-    return free.mean(axis=(2, 3))
+def disk_area_in_rect(cx, cy, r, x0, x1, y0, y1):
+    """The area of the disk (centre cx, cy, radius r) inside the rectangle
+    [x0, x1] x [y0, y1], exact: the engine's disk_area_in_rect
+    (engine/src/measure/free_surface.cpp), the chord clipped to [y0, y1]
+    integrated in closed form between the points where its ends meet y0 or y1."""
+    if not (r > 0 and x1 > x0 and y1 > y0):
+        return 0.0
+    u0, u1 = max(x0 - cx, -r), min(x1 - cx, r)
+    if not u1 > u0:
+        return 0.0
+    b0, b1 = y0 - cy, y1 - cy
+
+    def h(u):
+        return math.sqrt(max(r * r - u * u, 0.0))
+
+    def H(u):  # the integral of h from 0 to u
+        return 0.5 * (u * h(u) + r * r * math.asin(min(max(u / r, -1.0), 1.0)))
+    cuts = [u0, u1]
+    for b in (b0, b1):
+        if abs(b) < r:
+            cuts += [u for u in (-h(b), h(b)) if u0 < u < u1]
+    cuts.sort()
+    area = 0.0
+    for p, q in zip(cuts, cuts[1:]):
+        hm = h(0.5 * (p + q))
+        if q > p and min(hm, b1) > max(-hm, b0):
+            arc = H(q) - H(p)
+            area += (b1 * (q - p) if b1 < hm else arc) - (b0 * (q - p) if b0 > -hm else -arc)
+    return area
+
+
+def covered_fraction(case):
+    """Per bin (rows y, columns x), the fraction of its area the inserts'
+    disks cover, exact, at most 1."""
+    if getattr(case, "_covered", None) is None:
+        xe, ye = case.run.x_edges - case.x0, case.run.y_edges
+        c = np.zeros((len(ye) - 1, len(xe) - 1))
+        for x, y, d in case.inserts:
+            for j in range(len(ye) - 1):
+                for i in range(len(xe) - 1):
+                    c[j, i] += disk_area_in_rect(x, y, 0.5 * d, xe[i], xe[i + 1], ye[j], ye[j + 1])
+        case._covered = np.minimum(c / np.outer(np.diff(ye), np.diff(xe)), 1.0)
+    return case._covered
+
+
+def open_area(case):
+    """Per bin, the fraction of its area outside every insert's disk."""
+    return 1.0 - covered_fraction(case)
 
 
 def whole_bed_fraction(case, w):
@@ -458,14 +494,84 @@ def exit_stream(case):
     return saturating_fit(*s), last_window_mean(case, s)
 
 
-def theta(case):
+def surface_options(case):
+    """The engine's free-surface options, from the theta observable's
+    attributes (the engine's defaults where a file lacks one)."""
+    s = case.observable("theta_left_deg")
+    a = s[2] if s is not None else {}
+    return {"threshold": float(a.get("threshold", 0.3)), "y_min": float(a.get("y_min", 2.0)),
+            "wall_left": float(a.get("wall_left", 0.0)), "wall_right": float(a.get("wall_right", case.width)),
+            "wall_margin": float(a.get("wall_margin", 2.0)),
+            "stream_centre": float(a.get("stream_centre", case.W)),
+            "stream_half_width": float(a.get("stream_half_width", 0.5 * case.slot + 1.0))}
+
+
+def engine_surface_counts_inserts(case):
+    """Whether the engine's free surface counts the inserts' room as bed
+    (attribute `obstacles`): always without inserts. Earlier engines read an
+    insert buried in the bed as the bed's end."""
+    s = case.observable("theta_left_deg")
+    return not case.inserts or (s is not None and "obstacles" in s[2])
+
+
+def surface_heights(case, w):
+    """The engine's free surface (granflow/measure/free_surface.hpp) of window
+    w's mean solids fraction, the inserts' room counted as bed at twice the
+    threshold: per bin column its centre x, its height (NaN where none is
+    found) and its side ("left", "right", or None: the stream or a wall)."""
+    o = surface_options(case)
+    thr = o["threshold"]
+    phi = case.field("solids_fraction", w) + covered_fraction(case) * 2.0 * thr
+    xc, yc = case.run.xc - case.x0, case.run.yc
+    j0 = int(np.searchsorted(yc, o["y_min"], side="left"))
+    heights = np.full(len(xc), math.nan)
+    for i in range(len(xc)):
+        if j0 >= len(yc) or not (np.isfinite(phi[j0, i]) and phi[j0, i] >= thr):
+            continue
+        for j in range(j0 + 1, len(yc)):
+            here, below = phi[j, i], phi[j - 1, i]
+            if not np.isfinite(here):
+                break
+            if here < thr:
+                heights[i] = yc[j - 1] + (below - thr) / (below - here) * (yc[j] - yc[j - 1])
+                break
+    c, half, margin = o["stream_centre"], o["stream_half_width"], o["wall_margin"]
+    side = [None if abs(x - c) < half else
+            ("left" if x >= o["wall_left"] + margin else None) if x < c else
+            ("right" if x <= o["wall_right"] - margin else None) for x in xc]
+    return xc, heights, side
+
+
+def surface_theta(case, w, part=None):
+    """theta of window w per side (left, right) [deg], positive when the
+    surface rises towards the stream, from surface_heights. part "outer"
+    fits only the columns less than W/2 from their wall, "inner" the others
+    (W/2 from the wall to the stream's edge); None all of a side's columns."""
+    xc, hgt, side = surface_heights(case, w)
+    out = []
+    for name, sign in (("left", 1.0), ("right", -1.0)):
+        from_wall = xc if name == "left" else case.width - xc
+        keep = np.array([s == name for s in side]) & np.isfinite(hgt)
+        if part == "outer":
+            keep &= from_wall < 0.5 * case.W
+        elif part == "inner":
+            keep &= from_wall >= 0.5 * case.W
+        if keep.sum() < 2:
+            out.append(math.nan)
+            continue
+        slope = np.polyfit(xc[keep], hgt[keep], 1)[0]
+        out.append(math.degrees(math.atan(sign * slope)))
+    return tuple(out)
+
+
+def theta(case, part=None):
     """The free-surface angle of the steady windows' mean solids fraction, both
-    sides averaged per window."""
-    a, base = case.run.averages, "solids_fraction/free_surface"
-    if a is None or f"{base}/theta_left_deg" not in a:
-        return Value(math.nan, math.nan, 0)
-    left, right = a[f"{base}/theta_left_deg"].values, a[f"{base}/theta_right_deg"].values
-    return case.per_window(lambda w: float(np.nanmean([left[w], right[w]])))
+    sides averaged per window (surface_theta; for runs without inserts the
+    engine's own numbers, to rounding: tests/study_report_check.py)."""
+    def both(w):
+        sides = [v for v in surface_theta(case, w, part) if math.isfinite(v)]
+        return float(np.mean(sides)) if sides else math.nan
+    return case.per_window(both)
 
 
 def measure(case):
@@ -495,6 +601,8 @@ def measure(case):
     m["plug_spread"] = case.per_window(lambda w: plug_spread(case, w))
     m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
     m["theta"] = theta(case)
+    m["theta_outer"] = theta(case, "outer")
+    m["theta_inner"] = theta(case, "inner")
     m["fit"], m["exit_last"] = exit_plateau(case)
     m["stream_fit"], m["exit_stream_last"] = exit_stream(case)
     m["exit_regions"] = exit_regions(case)

@@ -215,20 +215,39 @@ def escape_cdf(cases, out, written):
 
 
 def free_surface(cases, out, written):
-    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
-    base = "solids_fraction/free_surface"
+    """theta per window and side (the report's surface, measures.surface_theta:
+    the inserts' room counted as bed), and the surface heights of the last
+    window per case with the paper's 12 deg beside them."""
+    fig, (ax, prof) = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
     for k, c in enumerate(cases):
         a = c.run.averages
-        if a is None or f"{base}/theta_left_deg" not in a:
+        if a is None:
             continue
-        t0, t1 = a["t_first"].values, a["t_last"].values
-        for side, marker in (("left", "o"), ("right", "s")):
-            ax.plot(0.5 * (t0 + t1), a[f"{base}/theta_{side}_deg"].values, marker=marker,
-                    color=f"C{k % 10}", ls="-" if side == "left" else "--", label=f"{c.label()} {side}")
+        t_mid = 0.5 * (a["t_first"].values + a["t_last"].values)
+        sides = np.array([surface_theta(c, w) for w in range(c.run.windows())])
+        for s_i, (side, marker) in enumerate((("left", "o"), ("right", "s"))):
+            ax.plot(t_mid, sides[:, s_i], marker=marker, color=f"C{k % 10}",
+                    ls="-" if side == "left" else "--", label=f"{c.label()} {side}")
+        xc, h, _ = surface_heights(c, c.run.windows() - 1)
+        prof.plot(c.x0 + xc, h, marker=".", color=f"C{k % 10}", label=c.label())
     ax.axhline(12, color="grey", ls=":", label="paper: ~12 deg")
     ax.set_xlabel("window centre t")
     ax.set_ylabel("theta of the window's mean solids fraction / deg")
     ax.legend(fontsize=6, ncol=2)
+    if cases:
+        c = cases[0]
+        x = np.array([c.x0 + 2.0, c.x0 + c.W - 6.0])
+        xc, h, _ = surface_heights(c, c.run.windows() - 1)
+        h0 = np.interp(x[0] - c.x0, xc, h)
+        prof.plot(x, h0 + np.tan(np.radians(12.0)) * (x - x[0]), color="grey", ls=":",
+                  label="12 deg")
+    heights = np.concatenate([surface_heights(c, c.run.windows() - 1)[1] for c in cases]) \
+        if cases else np.array([])
+    if np.isfinite(heights).any():
+        prof.set_ylim(np.nanmin(heights) - 2, np.nanmax(heights) + 2)
+    prof.set_xlabel("x / d_p")
+    prof.set_ylabel("surface height (last window) / d_p")
+    prof.legend(fontsize=6)
     fig_lib.save(fig, out, "free_surface_angle.png", written)
 
 

@@ -136,6 +136,26 @@ def build_table(cases, metrics):
         th = m["theta"]
         row(f"free-surface angle ({ref.label()})", "~12 deg", f"{th.text()} deg",
             verdict_within(th, 12.0, 2.0), "|theta - 12| <= 2 deg + CI")
+        parts = {verdict_within(m[k], 12.0, 2.0) for k in ("theta_outer", "theta_inner")}
+        row(f"free-surface angle by part of each side ({ref.label()})", "~12 deg (one angle)",
+            f"outer (less than W/2 from the wall) {m['theta_outer'].text()} deg; inner (W/2 to the "
+            f"stream's edge) {m['theta_inner'].text()} deg; both {th.text()} deg",
+            parts.pop() if len(parts) == 1 else "not resolved",
+            "each part: |theta - 12| <= 2 deg + CI; one agreeing and one not: not resolved")
+    if cases:
+        row("free-surface angle, every case", "~12 deg without inserts; no angle given with them",
+            "; ".join(f"{c.label()} {metrics[c]['theta'].text()} deg" for c in cases),
+            "not measurable", "the paper gives an angle for no insert only (row above; L = 45 below)")
+    l45 = by_key.get("one-insert-L45")
+    if base is not None and l45 is not None:
+        # Sec. 3.2.1: "the angle of inclination of the free surface near the
+        # center of the channel is higher due to the insert" (L = 45).
+        d = difference(metrics[l45]["theta_inner"], metrics[base]["theta_inner"])
+        row("one insert at L = 45: free surface steeper near the centre",
+            "higher near the centre due to the insert",
+            f"inner theta (W/2 to the stream's edge) {metrics[l45]['theta_inner'].text()} deg against "
+            f"{metrics[base]['theta_inner'].text()} deg without insert, difference {d.text()} deg",
+            verdict_sign(d, positive=True), "95% interval of the difference above 0")
 
     # Section 3.2: the inserts, through (n_l - n_s) at the exit, compared at
     # equal times (the last window): most cases are still changing at t = 600

@@ -30,6 +30,31 @@ void validate(const FreeSurfaceOptions& o) {
   require(o.stream_half_width >= 0.0, "free_surface: stream_half_width must be >= 0");
   require(o.wall_margin >= 0.0, "free_surface: wall_margin must be >= 0");
   require(o.threshold > 0.0, "free_surface: threshold must be > 0");
+  for (const Disk& d : o.obstacles) {
+    require(std::isfinite(d.x) && std::isfinite(d.y) && std::isfinite(d.radius),
+            "free_surface: every obstacle's centre and radius must be finite");
+    require(d.radius > 0.0, "free_surface: every obstacle's radius must be > 0");
+  }
+}
+
+// The solids fraction the scan reads: phi, or with obstacles phi + c 2
+// threshold per bin (FreeSurfaceOptions::obstacles). Returns phi itself
+// without obstacles; otherwise fills `read` and returns it.
+std::span<const double> fraction_read(const BinGrid& grid, std::span<const double> phi,
+                                      const FreeSurfaceOptions& o, std::vector<double>& read) {
+  if (o.obstacles.empty()) return phi;
+  read.assign(phi.begin(), phi.end());
+  const double bin_area = grid.dx() * grid.dy();
+  for (int j = 0; j < grid.ny; ++j) {
+    for (int i = 0; i < grid.nx; ++i) {
+      double covered = 0.0;
+      for (const Disk& d : o.obstacles)
+        covered += disk_area_in_rect(d, grid.x_edge(i), grid.x_edge(i + 1), grid.y_edge(j),
+                                     grid.y_edge(j + 1));
+      read[grid.index(i, j)] += std::min(covered / bin_area, 1.0) * 2.0 * o.threshold;
+    }
+  }
+  return read;
 }
 
 ColumnRole role_of(double x, const FreeSurfaceOptions& o) {
@@ -83,6 +108,42 @@ double se_atan_deg(double slope, double se) { return se / (1.0 + slope * slope) 
 
 // ---------------------------------------------------------------------------
 
+double disk_area_in_rect(const Disk& disk, double x0, double x1, double y0, double y1) {
+  const double r = disk.radius;
+  if (!(r > 0.0) || !(x1 > x0) || !(y1 > y0)) return 0.0;
+  // In the disk's frame: u across, the chord [-h(u), h(u)], h = sqrt(r^2 - u^2).
+  const double u0 = std::max(x0 - disk.x, -r), u1 = std::min(x1 - disk.x, r);
+  if (!(u1 > u0)) return 0.0;
+  const double b0 = y0 - disk.y, b1 = y1 - disk.y;
+  auto h = [r](double u) { return std::sqrt(std::max(r * r - u * u, 0.0)); };
+  // Integral of h from 0 to u.
+  auto H = [&](double u) { return 0.5 * (u * h(u) + r * r * std::asin(std::clamp(u / r, -1.0, 1.0))); };
+  // Between these cuts the chord's ends stay on one side of b0 and of b1.
+  double cuts[6] = {u0, u1};
+  int n = 2;
+  for (double b : {b0, b1}) {
+    if (std::abs(b) >= r) continue;
+    const double c = h(b);
+    for (double u : {-c, c})
+      if (u > u0 && u < u1) cuts[n++] = u;
+  }
+  // Insertion sort of at most 6 (std::sort on the array trips GCC 12's
+  // -Warray-bounds: it cannot see n <= 6).
+  for (int k = 1; k < n; ++k)
+    for (int m = k; m > 0 && cuts[m - 1] > cuts[m]; --m) std::swap(cuts[m - 1], cuts[m]);
+  double area = 0.0;
+  for (int k = 0; k + 1 < n; ++k) {
+    const double p = cuts[k], q = cuts[k + 1];
+    if (!(q > p)) continue;
+    const double hm = h(0.5 * (p + q));
+    const double top = std::min(hm, b1), bottom = std::max(-hm, b0);
+    if (!(top > bottom)) continue;  // the rectangle misses the chord on this piece
+    const double arc = H(q) - H(p);
+    area += (b1 < hm ? b1 * (q - p) : arc) - (b0 > -hm ? b0 * (q - p) : -arc);
+  }
+  return area;
+}
+
 LineFit fit_line(std::span<const double> x, std::span<const double> y, double x_ref) {
   require(x.size() == y.size(), "fit_line: x and y differ in size");
   LineFit fit;
@@ -125,6 +186,7 @@ FreeSurfaceOptions FreeSurfaceOptions::for_channel(const ChannelSpec& channel) {
   o.wall_right = channel.width;
   o.stream_centre = 0.5 * channel.width;
   o.stream_half_width = 0.5 * channel.slot_width + 1.0;
+  for (const Insert& in : channel.inserts) o.obstacles.push_back({in.x, in.height, 0.5 * in.diameter});
   return o;
 }
 
@@ -140,6 +202,9 @@ FreeSurface free_surface(const BinGrid& grid, std::span<const double> solids_fra
   int j0 = 0;
   while (j0 < grid.ny && grid.y_centre(j0) < options.y_min) ++j0;
 
+  std::vector<double> read;
+  const std::span<const double> phi = fraction_read(grid, solids_fraction, options, read);
+
   FreeSurface out;
   out.threshold = options.threshold;
   out.columns.resize(static_cast<std::size_t>(grid.nx));
@@ -148,7 +213,7 @@ FreeSurface free_surface(const BinGrid& grid, std::span<const double> solids_fra
     SurfaceColumn& col = out.columns[static_cast<std::size_t>(i)];
     col.x = grid.x_centre(i);
     col.role = role_of(col.x, options);
-    scan_column(grid, solids_fraction, i, j0, options.threshold, col);
+    scan_column(grid, phi, i, j0, options.threshold, col);
     if (col.found != SurfaceFound::found) continue;
     if (col.role == ColumnRole::left) {
       xl.push_back(col.x);

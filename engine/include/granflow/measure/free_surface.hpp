@@ -58,6 +58,22 @@ struct LineFit {
 LineFit fit_line(std::span<const double> x, std::span<const double> y, double x_ref = 0.0);
 
 // ---------------------------------------------------------------------------
+// Obstacles in the bed
+
+// A cylinder across the whole depth (the channel's inserts), seen in x-y as
+// a disk of centre (x, y).
+struct Disk {
+  double x = 0.0, y = 0.0;
+  double radius = 0.0;
+};
+
+// The area of the disk inside the rectangle [x0, x1] x [y0, y1], exact: the
+// integral over x of the disk's chord clipped to [y0, y1], in closed form on
+// the pieces between the points where the chord's ends meet y0 or y1. 0 for
+// an empty rectangle or a radius <= 0.
+double disk_area_in_rect(const Disk& disk, double x0, double x1, double y0, double y1);
+
+// ---------------------------------------------------------------------------
 // 1. Free-surface angle
 
 struct FreeSurfaceOptions {
@@ -78,9 +94,20 @@ struct FreeSurfaceOptions {
   // The scan starts at the first bin with centre y >= y_min, above the plate
   // (the bins on the plate hold grains cut by it) [d_p].
   double y_min = 2.0;
+  // Obstacles whose room counts as bed (the channel's inserts). A bin that an
+  // obstacle covers holds no grains in the covered part, so an insert inside
+  // the bed would read as the bed's end. The scan reads each bin's solids
+  // fraction as phi + c * 2 threshold, c the fraction of the bin the
+  // obstacles cover (at most 1): covered room counts at the bulk fraction
+  // that the threshold is half of. The surface found is then that of the bed
+  // and the obstacles together: above a buried insert, the bed's; where an
+  // insert stands out of the bed, the insert's top (the half-bulk rule puts
+  // it where half a bin is covered). Without obstacles the scan reads phi.
+  std::vector<Disk> obstacles;
 
   // The channel's geometry: walls at 0 and 2W, stream at W with half-width
-  // d_E / 2 + 1; the rest default.
+  // d_E / 2 + 1, the inserts as obstacles (radius D / 2, the coat's outer
+  // edge); the rest default.
   static FreeSurfaceOptions for_channel(const ChannelSpec& channel);
 };
 
@@ -144,10 +171,13 @@ struct FreeSurface {
 // (3/2 - sqrt 2) dy sum |x_i - xbar| / sum (x_i - xbar)^2
 // (tests/test_free_surface.cpp checks that bound).
 //
+// Obstacles (options.obstacles) count as bed at twice the threshold, as
+// described there; the binning bound holds for the bed's own surface.
+//
 // Throws std::invalid_argument for an invalid grid, a size other than
 // grid.size(), or options out of range (walls not ordered around the stream
 // centre, negative half-width or margin, threshold not > 0, a non-finite
-// value).
+// value, an obstacle's radius not > 0).
 FreeSurface free_surface(const BinGrid& grid, std::span<const double> solids_fraction,
                          const FreeSurfaceOptions& options = {});
 // Field::solids_fraction of one sample, or the mean of a window.

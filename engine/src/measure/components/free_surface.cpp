@@ -43,11 +43,16 @@ ObservableAttributes FreeSurfaceComponent::attributes() const {
                {"stream_centre", o.stream_centre},
                {"stream_half_width", o.stream_half_width},
                {"left_edge", left_edge_},
-               {"right_edge", right_edge_}};
+               {"right_edge", right_edge_},
+               // The inserts counted as bed (FreeSurfaceOptions::obstacles);
+               // engines before it wrote no such attribute and read an
+               // insert's room as the bed's end.
+               {"obstacles", static_cast<double>(o.obstacles.size())}};
   a.texts = {{"definition",
               "free surface per bin column where the solids fraction falls below threshold "
               "(scanning up from y_min), a least-squares line per side; theta = atan(slope), "
-              "positive when the surface rises towards the stream; surface_left/right = the "
+              "positive when the surface rises towards the stream; the inserts' room counts as "
+              "bed at twice the threshold; surface_left/right = the "
               "line at left_edge/right_edge (docs/measurements.md)"}};
   return a;
 }
