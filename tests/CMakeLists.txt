@@ -195,6 +195,34 @@ add_test(NAME figures_from_cli_escapes
 set_tests_properties(cli_channel_escapes_check figures_from_cli_escapes PROPERTIES
                      FIXTURES_REQUIRED cli_escapes_output ENVIRONMENT "MPLBACKEND=Agg"
                      TIMEOUT 120)
+# The same channel with two inserts buried in the bed under the fitted
+# columns (x = 4.5 and 15.5, D = 4, axes at y = 5, the bed ~11 high): the
+# free surface counts their room as bed, as recomputed from the fields (a
+# scan reading the fraction alone would end at the inserts).
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/escape_channel_inserts.json [=[
+{"name": "escape-channel-inserts", "gravity": {"y": -1},
+ "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
+ "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
+ "run": {"time_step": 0.001, "duration": 30.0, "output_interval": 1},
+ "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4,
+   "inserts": [{"x": 4.5, "height": 5, "diameter": 4}, {"x": 15.5, "height": 5, "diameter": 4}],
+   "counts": [{"species": "large", "count": "700"}, {"species": "small", "count": "700"}],
+   "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5},
+ "measure": {"fields": {}, "averages": {"window": 5}, "exit": {}, "free_surface": {},
+   "escapes": {}, "bed": {}}}
+]=])
+add_test(NAME cli_channel_inserts_escapes
+         COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/escape_channel_inserts.json
+                 -o ${granflow_sample_dir}/cli_escapes_inserts.h5 --threads 1)
+set_tests_properties(cli_channel_inserts_escapes PROPERTIES FIXTURES_REQUIRED sample_dir
+                     FIXTURES_SETUP cli_escapes_inserts_output TIMEOUT 120)
+add_test(NAME cli_channel_inserts_free_surface_check
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/escapes_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/figures.py
+                 ${granflow_sample_dir}/cli_escapes_inserts.h5 --finite-theta 0.5)
+set_tests_properties(cli_channel_inserts_free_surface_check PROPERTIES
+                     FIXTURES_REQUIRED cli_escapes_inserts_output ENVIRONMENT "MPLBACKEND=Agg"
+                     TIMEOUT 120)
 if(GRANFLOW_PVPYTHON)
   add_test(NAME paraview_opens_cli_output
            COMMAND ${GRANFLOW_PVPYTHON} ${granflow_pv_check} ${granflow_sample_dir}/cli.xdmf

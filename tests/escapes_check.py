@@ -8,7 +8,10 @@ scripts/figures.py reads the escapes as they are.
 - theta_{left,right}_deg, theta_{left,right}_se_deg, surface_{left,right} of
   every frame equal the free surface recomputed here, independently, from that
   frame's /fields/solids_fraction (and each window's from its mean solids
-  fraction), with the options stored in the attributes;
+  fraction), with the options stored in the attributes; with inserts in the
+  scene, their room counted as bed at twice the threshold (the part of each
+  bin they cover by the midpoint rule here, so to 1e-6 rather than 1e-9), and
+  the attribute `obstacles` their number;
 - /escapes: 1-D columns of one length; edge 0 left of the left edge, 1 right of
   the right edge; y above the surface each row was compared with, and that
   surface is the previous frame's fitted line at the edge (the plate where it
@@ -26,6 +29,7 @@ Exit status 0 when all hold, 1 naming the first that does not.
 """
 import argparse
 import importlib.util
+import json
 import math
 import os
 import shutil
@@ -52,8 +56,23 @@ def text(value):
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
-def same(a, b):
-    return np.allclose(a, b, rtol=1e-9, atol=1e-9, equal_nan=True)
+def same(a, b, tol=1e-9):
+    return np.allclose(a, b, rtol=tol, atol=tol, equal_nan=True)
+
+
+def covered(xe, ye, disks, n=20000):
+    """Per bin (ny x nx), the fraction of its area the disks (x, y, r) cover:
+    the chord clipped to the bin's rows, by the midpoint rule on n points
+    across each bin column."""
+    c = np.zeros((len(ye) - 1, len(xe) - 1))
+    for i in range(len(xe) - 1):
+        u = xe[i] + (np.arange(n) + 0.5) * (xe[i + 1] - xe[i]) / n
+        for x, y, r in disks:
+            half = np.sqrt(np.clip(r * r - (u - x) ** 2, 0.0, None))
+            for j in range(len(ye) - 1):
+                inside = np.clip(np.minimum(ye[j + 1], y + half) - np.maximum(ye[j], y - half), 0, None)
+                c[j, i] += inside.mean() / (ye[j + 1] - ye[j])
+    return np.minimum(c, 1.0)
 
 
 def fit_line(x, y, x_ref):
@@ -73,8 +92,11 @@ def fit_line(x, y, x_ref):
     return slope, ybar + slope * (x_ref - xbar), se
 
 
-def free_surface(phi, xe, ye, o):
-    """The quantities the CLI records, from one ny x nx solids fraction."""
+def free_surface(phi, xe, ye, o, cover=None):
+    """The quantities the CLI records, from one ny x nx solids fraction (and
+    the inserts' cover of each bin, counted as bed at twice the threshold)."""
+    if cover is not None:
+        phi = phi + cover * 2.0 * o["threshold"]
     xc, yc = 0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1])
     j0 = int(np.searchsorted(yc, o["y_min"], side="left"))  # first centre >= y_min
     c, half, margin, thr = o["stream_centre"], o["stream_half_width"], o["wall_margin"], \
@@ -129,17 +151,25 @@ def check_surface(f, args):
         unit = "deg" if name.endswith("_deg") else "d_p" if name.startswith("surface") else "1"
         expect(text(obs[name]["value"].attrs["unit"]) == unit, f"/observables/{name}: unit")
     o = options(obs["theta_left_deg"])
+    inserts = json.loads(text(f["parameters/scene"][()])).get("channel", {}).get("inserts", [])
+    disks = [(float(i.get("x", 25)), float(i.get("height", 15)), 0.5 * float(i.get("diameter", 15)))
+             for i in inserts]
+    expect(obs["theta_left_deg"].attrs.get("obstacles", -1) == len(disks),
+           f"theta_left_deg: attribute obstacles {obs['theta_left_deg'].attrs.get('obstacles')}, "
+           f"the scene has {len(disks)} inserts")
+    xe, ye = f["fields"].attrs["x_edges"], f["fields"].attrs["y_edges"]
+    cover = covered(xe, ye, disks) if disks else None
+    tol = 1e-6 if disks else 1e-9
     fields = f["fields/solids_fraction"]
     expect(np.array_equal(fields["time"][()], obs["theta_left_deg/time"][()]),
            "field frames and observables at different times")
-    xe, ye = f["fields"].attrs["x_edges"], f["fields"].attrs["y_edges"]
     value = fields["value"]
     finite = 0
     for k in range(frames):
-        want = free_surface(value[k], xe, ye, o)
+        want = free_surface(value[k], xe, ye, o, cover)
         for name in names:
             got = obs[name]["value"][k]
-            expect(same(got, want[name]), f"frame {k}: {name} = {got}, the solids fraction's "
+            expect(same(got, want[name], tol), f"frame {k}: {name} = {got}, the solids fraction's "
                    f"free surface gives {want[name]}")
         finite += math.isfinite(want["theta_left_deg"]) and math.isfinite(want["theta_right_deg"])
     expect(finite >= args.finite_theta * frames,
@@ -152,9 +182,9 @@ def check_surface(f, args):
     for name in names:
         expect(beside[name].shape == (windows,), f"{beside.name}/{name}: shape")
     for w in range(windows):
-        want = free_surface(average["mean"][w], xe, ye, ow)
+        want = free_surface(average["mean"][w], xe, ye, ow, cover)
         for name in names:
-            expect(same(beside[name][w], want[name]),
+            expect(same(beside[name][w], want[name], tol),
                    f"window {w}: {name} = {beside[name][w]}, the mean's gives {want[name]}")
     return frames, finite, windows
 
