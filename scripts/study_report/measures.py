@@ -159,6 +159,17 @@ def discharge_rate(case, w):
     return float((mm[-1] - mm[0]) / (tt[-1] - tt[0]))
 
 
+def slot_flow(case, w):
+    """The mean solids fraction and u_y of window w in the bin row on the
+    slot (y 0 to one bin, the slot's columns): the discharge is about
+    phi |u_y| d_E B there, so a changed rate shows which of the two moved."""
+    cols = case.columns(case.W - case.slot / 2, case.W + case.slot / 2)
+    row = case.rows(0, case.run.yc[0] + 1e-9)
+    phi = case.field("solids_fraction", w)[np.ix_(row, cols)]
+    uy = case.field("uy", w)[np.ix_(row, cols)]
+    return float(np.nanmean(phi)), float(np.nanmean(uy))
+
+
 def heap_above(case, x):
     """Above an insert at x: the steady mean |u_x| and |u_y| in the two bins
     just above its top, over |u_y| 10-16 d_p higher in the same column (the
@@ -582,6 +593,8 @@ def measure(case):
     m["solids_fraction"] = case.per_window(lambda w: bulk_open_fraction(case, w))
     m["solids_fraction_bed"] = case.per_window(lambda w: whole_bed_fraction(case, w))
     m["discharge_rate"] = case.per_window(lambda w: discharge_rate(case, w))
+    m["slot_phi"] = case.per_window(lambda w: slot_flow(case, w)[0])
+    m["slot_uy"] = case.per_window(lambda w: slot_flow(case, w)[1])
     m["nl_wall"] = case.per_window(lambda w: column_fraction_large(case, w, wall, y0, y1))
     m["nl_band"] = case.per_window(lambda w: column_fraction_large(case, w, band, y0, y1))
     m["nl_centre"] = case.per_window(lambda w: column_fraction_large(case, w, centre, y0, y1))

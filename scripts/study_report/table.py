@@ -49,17 +49,22 @@ def build_table(cases, metrics):
             verdict_within(bed, 0.59, 0.01), "whole bed: |phi - 0.59| <= 0.01 + CI")
     if base is not None:
         b = metrics[base]["discharge_rate"]
+        def at_slot(c):
+            return (f"on the slot: u_y {metrics[c]['slot_uy'].text()}, phi "
+                    f"{metrics[c]['slot_phi'].text()}")
         row("discharge rate, no insert [rho_p d_p^3 per (d_p/g)^1/2]",
-            "not given", b.text(), "not measurable",
+            "not given", f"{b.text()}; {at_slot(base)}", "not measurable",
             "the paper gives no rate; reference for the rows below")
         for c in cases:
             if c is base:
                 continue
             r = ratio(metrics[c]["discharge_rate"], b)
             change = Value(100 * (r.value - 1), 100 * r.half, r.n)
+            u = ratio(metrics[c]["slot_uy"], metrics[base]["slot_uy"])
             row(f"discharge rate with {c.label()}, against no insert",
                 "'the same mass flow rate' (an operating condition held fixed)",
-                f"{metrics[c]['discharge_rate'].text()} ({change.text(2)}%)",
+                f"{metrics[c]['discharge_rate'].text()} ({change.text(2)}%); {at_slot(c)} "
+                f"(u_y {100 * (u.value - 1):+.0f}% against no insert)",
                 "agrees" if r.finite() and abs(r.value - 1) <= 0.05 + (r.half if math.isfinite(r.half) else 0)
                 else ("disagrees" if r.finite() else "not measurable"),
                 "same rate to within 5% + CI")
