@@ -124,6 +124,29 @@ def stagnant_layer(case, w):
     return nl_sum / (nl_sum + ns_sum) if found and nl_sum + ns_sum > 0 else math.nan
 
 
+SPEED_BANDS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, math.inf)  # fractions of the exit's speed
+
+
+def nl_by_speed(case, w, y_top=20.0):
+    """n_l of the grains in the bins beside the slot (outside the wall layers
+    and the slot's columns) below y_top, per band of the bins' mean speed
+    over the exit's (SPEED_BANDS): the composition from the stagnant corners
+    up into the flow, with no threshold for where the stagnant zone ends."""
+    s = np.hypot(case.field("ux", w), case.field("uy", w))
+    exit_cols = case.columns(case.W - case.slot / 2, case.W + case.slot / 2)
+    exit_speed = np.nanmean(s[np.ix_(case.rows(0, case.slot), exit_cols)])
+    large, small = case.field("count_large", w), case.field("count_small", w)
+    wall, _, _ = zones(case)
+    beside = ~wall & (np.abs(case.run.xc - case.x0 - case.W) >= case.slot / 2)
+    region = case.rows(0, y_top)[:, None] & beside[None, :]
+    out = []
+    for lo, hi in zip(SPEED_BANDS, SPEED_BANDS[1:]):
+        m = region & (s >= lo * exit_speed) & (s < hi * exit_speed)
+        n_l, n_s = np.nansum(large[m]), np.nansum(small[m])
+        out.append(float(n_l / (n_l + n_s)) if n_l + n_s > 0 else math.nan)
+    return out
+
+
 def plug_spread(case, w):
     """(max - min) / |mean| of u_y over the central zone's columns at mid-bed."""
     y0, y1 = bulk_rows(case)
@@ -611,6 +634,8 @@ def measure(case):
     m["speed_wall"] = case.per_window(lambda w: speed_mean(case, w, wall, y0, y1))
     m["speed_centre"] = case.per_window(lambda w: speed_mean(case, w, centre, y0, y1))
     m["nl_above_stagnant"] = case.per_window(lambda w: stagnant_layer(case, w))
+    m["nl_by_speed"] = [case.per_window(lambda w, k=k: nl_by_speed(case, w)[k])
+                        for k in range(len(SPEED_BANDS) - 1)]
     m["plug_spread"] = case.per_window(lambda w: plug_spread(case, w))
     m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
     m["theta"] = theta(case)

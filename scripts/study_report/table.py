@@ -86,6 +86,15 @@ def build_table(cases, metrics):
             "small grains concentrated there", f"n_l of the 2 bins above the stagnant zone {a.text()}",
             verdict_sign(difference(a, Value(0.5, 0.0)), positive=False),
             "stagnant: speed < 5% of the exit's, from the plate up; n_l - 0.5 below 0")
+        def band(lo, hi):
+            return f">= {100 * lo:g}%" if not math.isfinite(hi) else f"{100 * lo:g}-{100 * hi:g}%"
+        row(f"... composition from the stagnant corners up into the flow ({ref.label()})",
+            "small grains concentrated just above the stagnant zones, an interface close to the "
+            "exit slot", "n_l by the bins' speed over the exit's, below y = 20 beside the slot: " +
+            "; ".join(f"{band(lo, hi)} {v.text(2)}" for lo, hi, v in
+                      zip(SPEED_BANDS, SPEED_BANDS[1:], m["nl_by_speed"])),
+            "not measurable", "the paper gives no speed at which the stagnant zone ends; the row "
+            "above takes 5%")
         peak = m["nl_band_peak"]
         off = difference(peak, Value(max(m["nl_wall"].value, m["nl_centre"].value), 0.0))
         row(f"bands of large grains offset from the walls ({ref.label()})",
