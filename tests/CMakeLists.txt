@@ -164,22 +164,33 @@ set_tests_properties(cli_channel_layout cli_channel_h5md_layout cli_channel_free
 # (20 d_p, slot 4: three fitted columns of 2 d_p per side) with a bed of
 # 1400 soft grains settled loosely, flowing for 30 time units (about 10 s on
 # one core): theta per frame and window, and a few hundred escapes.
-file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json [=[
-{"name": "escape-channel", "gravity": {"y": -1},
+# (Written and run by granflow_escape_channel below, with no insert.)
+set(granflow_escape_channel_json [=[
+{"name": "@scene_name@", "gravity": {"y": -1},
  "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
  "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
  "run": {"time_step": 0.001, "duration": 30.0, "output_interval": 1},
- "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4,
+ "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4, @scene_inserts@
    "counts": [{"species": "large", "count": "700"}, {"species": "small", "count": "700"}],
    "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5},
  "measure": {"fields": {}, "averages": {"window": 5}, "exit": {}, "free_surface": {},
    "escapes": {}, "bed": {}}}
 ]=])
-add_test(NAME cli_channel_escapes
-         COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/escape_channel.json
-                 -o ${granflow_sample_dir}/cli_escapes.h5 --threads 1)
-set_tests_properties(cli_channel_escapes PROPERTIES FIXTURES_REQUIRED sample_dir
-                     FIXTURES_SETUP cli_escapes_output TIMEOUT 120)
+# Writes that channel as <stem>.json named SCENE_NAME with SCENE_INSERTS
+# (JSON members of the channel object, each ending in a comma) added, and
+# the test TEST that runs it to ${granflow_sample_dir}/OUTPUT, setting up
+# the fixture FIXTURE.
+function(granflow_escape_channel test stem scene_name scene_inserts output fixture)
+  string(CONFIGURE "${granflow_escape_channel_json}" json @ONLY)
+  file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/${stem}.json "${json}")
+  add_test(NAME ${test}
+           COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/${stem}.json
+                   -o ${granflow_sample_dir}/${output} --threads 1)
+  set_tests_properties(${test} PROPERTIES FIXTURES_REQUIRED sample_dir
+                       FIXTURES_SETUP ${fixture} TIMEOUT 120)
+endfunction()
+granflow_escape_channel(cli_channel_escapes escape_channel escape-channel ""
+                        cli_escapes.h5 cli_escapes_output)
 # The surface recomputed from the fields, the escape rows against their
 # definition and the frames, figures.py's reading of them; then copies with one
 # thing wrong each must be rejected.
@@ -199,23 +210,9 @@ set_tests_properties(cli_channel_escapes_check figures_from_cli_escapes PROPERTI
 # columns (x = 4.5 and 15.5, D = 4, axes at y = 5, the bed ~11 high): the
 # free surface counts their room as bed, as recomputed from the fields (a
 # scan reading the fraction alone would end at the inserts).
-file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/escape_channel_inserts.json [=[
-{"name": "escape-channel-inserts", "gravity": {"y": -1},
- "species": [{"name": "large", "diameter": 1}, {"name": "small", "diameter": 0.5}],
- "contacts": {"default_law": {"linear": {"k_n": 2000, "gamma_n": 20, "mu": 0.5}}},
- "run": {"time_step": 0.001, "duration": 30.0, "output_interval": 1},
- "channel": {"width": 20, "height": 24, "depth": 3, "slot_width": 4,
-   "inserts": [{"x": 4.5, "height": 5, "diameter": 4}, {"x": 15.5, "height": 5, "diameter": 4}],
-   "counts": [{"species": "large", "count": "700"}, {"species": "small", "count": "700"}],
-   "seed": "3", "settle_kinetic_energy": 1e-2, "settle_check_interval": 0.5},
- "measure": {"fields": {}, "averages": {"window": 5}, "exit": {}, "free_surface": {},
-   "escapes": {}, "bed": {}}}
-]=])
-add_test(NAME cli_channel_inserts_escapes
-         COMMAND granflow-engine run ${CMAKE_CURRENT_BINARY_DIR}/escape_channel_inserts.json
-                 -o ${granflow_sample_dir}/cli_escapes_inserts.h5 --threads 1)
-set_tests_properties(cli_channel_inserts_escapes PROPERTIES FIXTURES_REQUIRED sample_dir
-                     FIXTURES_SETUP cli_escapes_inserts_output TIMEOUT 120)
+granflow_escape_channel(cli_channel_inserts_escapes escape_channel_inserts escape-channel-inserts
+  [=["inserts": [{"x": 4.5, "height": 5, "diameter": 4}, {"x": 15.5, "height": 5, "diameter": 4}],]=]
+  cli_escapes_inserts.h5 cli_escapes_inserts_output)
 add_test(NAME cli_channel_inserts_free_surface_check
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/escapes_check.py
                  ${PROJECT_SOURCE_DIR}/scripts/figures.py
