@@ -14,6 +14,7 @@ On the committed study (results/paper-B5):
   inserts), and with inserts no column's surface ends at an insert;
 - the stream leaving the slot lies above the bed, and last_window_mean is the
   mean of the frames in the last averaging window, with Student's t;
+- Danckwerts' intensity of segregation on made-up bins of known answer;
 - saturating_fit's 95% limits hold the true a and b of made-up noisy
   b (1 - e^{-at}) series about 95% of the time, and a series still rising
   linearly gets no plateau.
@@ -30,6 +31,7 @@ sys.path.insert(0, os.path.join(here, "..", "scripts"))
 from study_report.cases import load_cases, t_quantile  # noqa: E402
 from study_report.measures import (STREAM_DEPTH, bed_top, disk_area_in_rect,  # noqa: E402
                                    engine_surface_counts_inserts, exit_stream_series,
+                                   intensity_of_segregation,
                                    last_window_mean, open_area, region_series, saturating_fit,
                                    surface_heights, surface_theta)
 
@@ -81,6 +83,14 @@ def main():
                f"{c.label()}: last window {last.value} of {last.n}, frames {v.mean()} of {v.size}")
         expect(math.isclose(last.half, t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size)),
                f"{c.label()}: last window's half-width {last.half}")
+
+    # Danckwerts' intensity: 0 mixed, 1 segregated, 0.6 for bins of n_l 0.8
+    # and 0.2 in equal numbers (standard deviation 0.3 about 0.5, over 0.5).
+    expect(intensity_of_segregation(np.full(6, 3.0), np.full(6, 5.0)) == 0.0, "mixed bins")
+    expect(math.isclose(intensity_of_segregation(np.array([4.0, 0, 7, 0]), np.array([0, 9.0, 0, 2])),
+                        1.0), "bins of one species each")
+    expect(math.isclose(intensity_of_segregation(np.array([8.0, 2, 8, 2, 0]), np.array([2.0, 8, 2, 8, 0])),
+                        0.6), "bins of n_l 0.8 and 0.2 (and one empty)")
 
     # The disk's area in a rectangle: a quadrant, a tiling, nothing outside.
     r = 7.5

@@ -81,6 +81,32 @@ def profile_nl(case, w):
                      for i in range(len(case.run.xc))])
 
 
+def segregation_intensity(case, w):
+    """Danckwerts' intensity of segregation over the bulk rows' bins of window
+    w: the grain-weighted standard deviation of the bins' n_l about the bulk's
+    n_l, over sqrt(n_l (1 - n_l)) (0 mixed, 1 each bin of one species).
+    Bins without grains (inside the inserts) do not count."""
+    y0, y1 = bulk_rows(case)
+    rows = case.rows(y0, y1)
+    return intensity_of_segregation(case.field("count_large", w)[rows, :],
+                                    case.field("count_small", w)[rows, :])
+
+
+def intensity_of_segregation(large, small):
+    """Danckwerts' intensity of bins holding `large` and `small` grains
+    (arrays of one shape; bins without grains left out)."""
+    n = large + small
+    keep = np.isfinite(n) & (n > 0)
+    if not keep.any():
+        return math.nan
+    n_l, weight = large[keep] / n[keep], n[keep]
+    mean = float(np.sum(large[keep]) / np.sum(weight))
+    if not 0 < mean < 1:
+        return math.nan
+    return float(math.sqrt(np.sum(weight * (n_l - mean) ** 2) / np.sum(weight)) /
+                 math.sqrt(mean * (1 - mean)))
+
+
 def zones(case):
     """Column masks: the wall layers (centres within 4 d_p of a wall), the
     central zone (over the slot, |x - W| < d_E / 2) and the bands between."""
@@ -629,7 +655,13 @@ def measure(case):
     def band_peak_x(w):
         p = np.where(band & (case.run.xc - case.x0 < case.W), profile_nl(case, w), np.nan)
         return float(case.run.xc[int(np.nanargmax(p))] - case.x0) if np.any(np.isfinite(p)) else math.nan
+    m["segregation_intensity"] = case.per_window(lambda w: segregation_intensity(case, w))
+
+    def band_contrast(w):
+        return band_peak(w) - max(column_fraction_large(case, w, wall, y0, y1),
+                                  column_fraction_large(case, w, centre, y0, y1))
     m["nl_band_peak"] = case.per_window(band_peak)
+    m["band_contrast"] = case.per_window(band_contrast)
     m["band_peak_x"] = case.per_window(band_peak_x)
     m["speed_wall"] = case.per_window(lambda w: speed_mean(case, w, wall, y0, y1))
     m["speed_centre"] = case.per_window(lambda w: speed_mean(case, w, centre, y0, y1))

@@ -171,6 +171,61 @@ def build_table(cases, metrics):
             f"{metrics[base]['theta_inner'].text()} deg without insert, difference {d.text()} deg",
             verdict_sign(d, positive=True), "95% interval of the difference above 0")
 
+    # Section 3.2.1: one insert, the bands and the degree of segregation in
+    # the bulk, against no insert and between depths.
+    if base is not None:
+        mb = metrics[base]
+        for key, claim, paper in (
+                ("one-insert-L45", "one insert at L = 45: bands shift slightly towards the walls",
+                 "a minor shift of the bands towards the walls"),
+                ("one-insert-L30", "one insert at L = 30: bands shift towards the walls",
+                 "bands of large particles shift towards the walls")):
+            if key in by_key:
+                mc = metrics[by_key[key]]
+                d = difference(mc["band_peak_x"], mb["band_peak_x"])
+                row(claim, paper, f"x of the band's peak n_l (left half) {mc['band_peak_x'].text(2)} "
+                    f"against {mb['band_peak_x'].text(2)} without insert, difference {d.text(2)} "
+                    f"(bins of 2 d_p)", verdict_sign(d, positive=False),
+                    "95% interval of the difference below 0")
+        if "one-insert-L15" in by_key:
+            mc = metrics[by_key["one-insert-L15"]]
+            r = ratio(mc["band_contrast"], mb["band_contrast"])
+            row("one insert at L = 15: bands almost disappear", "these bands almost disappear",
+                f"band contrast (peak n_l of the band columns - the larger of wall and centre n_l) "
+                f"{mc['band_contrast'].text()} against {mb['band_contrast'].text()} without insert, "
+                f"ratio {r.text(2)}",
+                ("agrees" if r.value + (r.half if math.isfinite(r.half) else 0) < 0.5 else
+                 "disagrees" if r.value - (r.half if math.isfinite(r.half) else 0) >= 0.5 else
+                 "not resolved") if r.finite() else "not measurable",
+                "ratio below 0.5 with its CI")
+        # (deeper, shallower, expected): the intensity of the first below the
+        # second's, or ("~") within 0.05 of it.
+        for deep, shallow, expect in (("one-insert-L45", "no-insert", "~"),
+                                      ("one-insert-L30", "no-insert", "<"),
+                                      ("one-insert-L15", "no-insert", "<"),
+                                      ("one-insert-L30", "one-insert-L45", "<"),
+                                      ("one-insert-L15", "one-insert-L30", "<")):
+            if deep not in by_key or shallow not in by_key:
+                continue
+            a, b = metrics[by_key[deep]]["segregation_intensity"], \
+                metrics[by_key[shallow]]["segregation_intensity"]
+            d = difference(a, b)
+            if expect == "~":
+                v = ("agrees" if abs(d.value) <= d.half + 0.05 else "disagrees") if d.finite() \
+                    else "not measurable"
+                claim, crit = f"{deep}: segregation in the bulk close to {shallow}", "within 0.05 + CI"
+            else:
+                v, claim = verdict_sign(d, positive=False), \
+                    f"segregation in the bulk reduced from {shallow} to {deep}"
+                crit = "95% interval of the difference below 0"
+            row(claim, "the degree of segregation reduces with the depth of the insert from the "
+                "free surface; L = 45 similar to no insert",
+                f"intensity of segregation {a.text()} against {b.text()}, difference {d.text()}", v, crit)
+        row("intensity of segregation in the bulk, every case", "not given",
+            "; ".join(f"{c.label()} {metrics[c]['segregation_intensity'].text()}" for c in cases),
+            "not measurable", "Danckwerts: the grain-weighted standard deviation of the bulk bins' "
+            "n_l over sqrt(n_l (1 - n_l)), steady windows")
+
     # Section 3.2: the inserts, through (n_l - n_s) at the exit, compared at
     # equal times (the last window): most cases are still changing at t = 600
     # and their fits' a is undetermined (the fit rows below).
