@@ -420,8 +420,8 @@ TEST(DiskAreaInRect, KnownAreas) {
   EXPECT_EQ(disk_area_in_rect(Disk{0, 0, 0}, -1, 1, -1, 1), 0.0);
   // A slab across the whole disk: the channel's own slab formula.
   for (double y0 : {20.0, 25.1, 31.7, 36.0}) {
-    EXPECT_NEAR(disk_area_in_rect(d, 0, 50, y0, y0 + 3.3), disk_area_in_slab(7.5, d.y, y0, y0 + 3.3),
-                1e-12 * full)
+    EXPECT_NEAR(disk_area_in_rect(d, 0, 50, y0, y0 + 3.3),
+                disk_area_in_slab(7.5, d.y, y0, y0 + 3.3), 1e-12 * full)
         << y0;
   }
 }
@@ -440,7 +440,8 @@ TEST(DiskAreaInRect, RandomRectanglesAgainstTheMidpointRule) {
     const int n = 20000;
     const double h = (x1 - x0) / n;
     const double bound = 2.0 * (4.0 / 3.0) * std::sqrt(2.0 * d.radius) * std::pow(h, 1.5) + 1e-6;
-    EXPECT_NEAR(disk_area_in_rect(d, x0, x1, y0, y1), disk_area_midpoint(d, x0, x1, y0, y1, n), bound)
+    EXPECT_NEAR(disk_area_in_rect(d, x0, x1, y0, y1), disk_area_midpoint(d, x0, x1, y0, y1, n),
+                bound)
         << x0 << " " << x1 << " " << y0 << " " << y1;
   }
 }
@@ -453,7 +454,8 @@ std::vector<double> heap_field_around(const BinGrid& g, const Heap& heap, double
     for (int i = 0; i < g.nx; ++i)
       for (const Disk& d : disks) {
         // The disks lie wholly below the surface (asserted by the callers).
-        const double a = disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), g.y_edge(j + 1));
+        const double a =
+            disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), g.y_edge(j + 1));
         phi[g.index(i, j)] -= phi_b * a / (g.dx() * g.dy());
       }
   return phi;
@@ -497,13 +499,16 @@ TEST(FreeSurface, AnInsertOutOfTheBedIsReadAsItsTop) {
       // Grains below the bed's surface, outside the disk.
       const double y1 = std::min(g.y_edge(j + 1), bed);
       if (y1 > g.y_edge(j))
-        phi[g.index(i, j)] -= 0.6 * disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), y1) /
+        phi[g.index(i, j)] -= 0.6 *
+                              disk_area_in_rect(d, g.x_edge(i), g.x_edge(i + 1), g.y_edge(j), y1) /
                               (g.dx() * g.dy());
     }
   FreeSurfaceOptions o;
   o.obstacles = {d};
   const FreeSurface s = free_surface(g, phi, o);
-  auto top = [&](double x) { return d.y + std::sqrt(std::max(d.radius * d.radius - (x - d.x) * (x - d.x), 0.0)); };
+  auto top = [&](double x) {
+    return d.y + std::sqrt(std::max(d.radius * d.radius - (x - d.x) * (x - d.x), 0.0));
+  };
   for (const auto& c : s.columns) {
     if (c.role == ColumnRole::wall) continue;
     SCOPED_TRACE(c.x);

@@ -117,7 +117,9 @@ double disk_area_in_rect(const Disk& disk, double x0, double x1, double y0, doub
   const double b0 = y0 - disk.y, b1 = y1 - disk.y;
   auto h = [r](double u) { return std::sqrt(std::max(r * r - u * u, 0.0)); };
   // Integral of h from 0 to u.
-  auto H = [&](double u) { return 0.5 * (u * h(u) + r * r * std::asin(std::clamp(u / r, -1.0, 1.0))); };
+  auto H = [&](double u) {
+    return 0.5 * (u * h(u) + r * r * std::asin(std::clamp(u / r, -1.0, 1.0)));
+  };
   // Between these cuts the chord's ends stay on one side of b0 and of b1.
   double cuts[6] = {u0, u1};
   int n = 2;
@@ -186,7 +188,8 @@ FreeSurfaceOptions FreeSurfaceOptions::for_channel(const ChannelSpec& channel) {
   o.wall_right = channel.width;
   o.stream_centre = 0.5 * channel.width;
   o.stream_half_width = 0.5 * channel.slot_width + 1.0;
-  for (const Insert& in : channel.inserts) o.obstacles.push_back({in.x, in.height, 0.5 * in.diameter});
+  for (const Insert& in : channel.inserts)
+    o.obstacles.push_back({in.x, in.height, 0.5 * in.diameter});
   return o;
 }
 
