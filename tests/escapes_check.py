@@ -111,12 +111,16 @@ def free_surface(phi, xe, ye, o, cover=None):
             continue  # a wall
         if j0 >= len(yc) or not np.isfinite(phi[j0, i]) or phi[j0, i] < thr:
             continue
+        # The surface lies above the highest bin an insert covers part of that
+        # reads at or above the threshold (a cavity under it is not the surface).
+        solid = [] if cover is None else np.nonzero((cover[:, i] > 0) & (phi[:, i] >= thr))[0]
+        top_covered = int(solid[-1]) if len(solid) else -1
         below = phi[j0, i]
         for j in range(j0 + 1, len(yc)):
             here = phi[j, i]
             if not np.isfinite(here):
                 break
-            if here < thr:
+            if here < thr <= below and j > top_covered:
                 f = (below - thr) / (below - here)
                 points[side][0].append(x)
                 points[side][1].append(yc[j - 1] + f * (yc[j] - yc[j - 1]))

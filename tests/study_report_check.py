@@ -33,7 +33,7 @@ from study_report.measures import (STREAM_DEPTH, bed_top, disk_area_in_rect,  # 
                                    engine_surface_counts_inserts, exit_stream_series,
                                    intensity_of_segregation,
                                    last_window_mean, open_area, region_series, saturating_fit,
-                                   surface_heights, surface_theta)
+                                   stream_blocked, surface_heights, surface_theta)
 
 
 def expect(ok, what):
@@ -68,12 +68,19 @@ def main():
                        f"{c.label()} window {w}: free surface {left}, {right}, the engine's {el}, {er}")
             xc, hgt, side = surface_heights(c, w)
             for x, y, d in c.inserts:
+                # Over the column's centre the insert's top is at y + (r^2 - dx^2)^1/2;
+                # the surface may lie up to a bin below it, where the bin is half covered.
                 through = (np.abs(xc - x) < 0.5 * d) & np.isfinite(hgt)
-                expect((hgt[through] > y + 0.5 * d - 2.0).all(),
+                local_top = y + np.sqrt(np.clip((0.5 * d) ** 2 - (xc - x) ** 2, 0, None))
+                expect((hgt[through] > local_top[through] - 2.0).all(),
                        f"{c.label()} window {w}: a surface below the top of the insert at x = {x}")
         s = exit_stream_series(c)
-        expect(s is not None, f"{c.label()}: no stream leaving the slot")
         expect(bed_top(c) < c.height - STREAM_DEPTH - 2.0, f"{c.label()}: the bed reaches the stream")
+        expect((s is None) == bool(stream_blocked(c)),
+               f"{c.label()}: a stream leaving the slot {'read' if s is not None else 'missing'} "
+               f"with an insert's top at {stream_blocked(c)}")
+        if s is None:
+            continue
         ts, ds = s
         expect(np.isfinite(ds[ts > 50]).all(), f"{c.label()}: a flow frame without grains in the stream")
         t0, t1 = c.spans[-1]

@@ -505,27 +505,42 @@ TEST(FreeSurface, AnInsertOutOfTheBedIsReadAsItsTop) {
     }
   FreeSurfaceOptions o;
   o.obstacles = {d};
-  const FreeSurface s = free_surface(g, phi, o);
   auto top = [&](double x) {
     return d.y + std::sqrt(std::max(d.radius * d.radius - (x - d.x) * (x - d.x), 0.0));
   };
-  for (const auto& c : s.columns) {
-    if (c.role == ColumnRole::wall) continue;
-    SCOPED_TRACE(c.x);
-    ASSERT_EQ(c.found, SurfaceFound::found);
-    const double x0 = c.x - 1.0, x1 = c.x + 1.0;
-    if (x1 <= d.x - d.radius || x0 >= d.x + d.radius) {
-      EXPECT_NEAR(c.height, bed, height_bound(g.dy()));
-    } else if (x0 >= d.x - 6.0 && x1 <= d.x + 6.0) {
-      // Well inside the disk's span its top is above the bed; the arc over
-      // the column departs from its value at the centre by at most `arc`.
-      const double arc = std::max(top(c.x) - top(x0), top(c.x) - top(x1));
-      EXPECT_NEAR(c.height, top(c.x), height_bound(g.dy()) + arc);
+  auto expect_tops = [&](const FreeSurface& s) {
+    for (const auto& c : s.columns) {
+      if (c.role == ColumnRole::wall) continue;
+      SCOPED_TRACE(c.x);
+      ASSERT_EQ(c.found, SurfaceFound::found);
+      const double x0 = c.x - 1.0, x1 = c.x + 1.0;
+      if (x1 <= d.x - d.radius || x0 >= d.x + d.radius) {
+        EXPECT_NEAR(c.height, bed, height_bound(g.dy()));
+      } else if (x0 >= d.x - 6.0 && x1 <= d.x + 6.0) {
+        // Well inside the disk's span its top is above the bed; the arc over
+        // the column departs from its value at the centre by at most `arc`.
+        const double arc = std::max(top(c.x) - top(x0), top(c.x) - top(x1));
+        EXPECT_NEAR(c.height, top(c.x), height_bound(g.dy()) + arc);
+      }
     }
-  }
+  };
+  expect_tops(free_surface(g, phi, o));
   // Without the obstacle those columns end where the disk starts, in the bed.
   const FreeSurface blind = free_surface(g, phi);
   EXPECT_LT(blind.columns[6].height, d.y);  // x = 13
+
+  // A cavity under the insert (the flowing bed parts from its underside):
+  // the bins whose centres lie in the 3 d_p below the disk, across its
+  // middle, hold no grains. The drop there has the insert above it, so the
+  // columns still read the insert's top.
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double x = g.x_centre(i), y = g.y_centre(j);
+      if (std::abs(x - d.x) < 4.0 && y < top(x) - 2.0 * (top(x) - d.y) && y > d.y - d.radius - 3.0)
+        phi[g.index(i, j)] = 0.0;
+    }
+  EXPECT_EQ(phi[g.index(6, 18)], 0.0);  // x = 13, y = 37: in the cavity
+  expect_tops(free_surface(g, phi, o));
 }
 
 TEST(FreeSurface, OptionsForTheChannelAndValidation) {

@@ -463,18 +463,32 @@ def region_series(case, x_lo, x_hi, y_lo, y_hi):
         return f["time"].values, (n_l - n_s) / (n_l + n_s)
 
 
+def stream_blocked(case):
+    """The top of the highest insert whose top lies in the stream leaving the
+    slot (y above H - STREAM_DEPTH, across the slot's width), or 0."""
+    tops = [y + 0.5 * d for x, y, d in case.inserts
+            if y + 0.5 * d > case.height - STREAM_DEPTH and abs(x - case.W) < 0.5 * (d + case.slot)]
+    return max(tops) if tops else 0.0
+
+
 def exit_stream_series(case):
     """(t, n_l - n_s) per frame of the stream leaving the slot: the slot's
     width and the STREAM_DEPTH d_p below the plate (in the periodic box the
     top of the channel below, y in [H - 8, H)). The paper's section 3.2 reads
     the exit zone as the exit stream of one tray, the inlet of the next; this
     is that stream, free of the choice of a region inside the bed. None (with
-    a note) without per-frame count fields or when the bed reaches within
-    2 d_p of the region."""
+    a note) without per-frame count fields, when the bed reaches within 2 d_p
+    of the region, or when an insert's top lies in it (one insert at L = 45:
+    its top at 52.5, the stream lands on it at once and heaps there, so the
+    region holds that heap and not a falling stream; stream_blocked)."""
     y0 = case.height - STREAM_DEPTH
     if bed_top(case) > y0 - 2.0:
         note(f"{case.label()}: the bed reaches {bed_top(case):.3g}, into the stream below the slot "
              f"(from {y0:g}): no exit-stream composition")
+        return None
+    if stream_blocked(case):
+        note(f"{case.label()}: an insert's top ({stream_blocked(case):.3g}) lies in the stream "
+             f"below the slot (from {y0:g}): no exit-stream composition")
         return None
     s = region_series(case, case.W - 0.5 * case.slot, case.W + 0.5 * case.slot, y0, case.height)
     if s is None:
@@ -577,22 +591,27 @@ def engine_surface_counts_inserts(case):
 def surface_heights(case, w):
     """The engine's free surface (granflow/measure/free_surface.hpp) of window
     w's mean solids fraction, the inserts' room counted as bed at twice the
-    threshold: per bin column its centre x, its height (NaN where none is
+    threshold and the surface above every insert standing in bed: per bin column its centre x, its height (NaN where none is
     found) and its side ("left", "right", or None: the stream or a wall)."""
     o = surface_options(case)
     thr = o["threshold"]
-    phi = case.field("solids_fraction", w) + covered_fraction(case) * 2.0 * thr
+    cover = covered_fraction(case)
+    phi = case.field("solids_fraction", w) + cover * 2.0 * thr
     xc, yc = case.run.xc - case.x0, case.run.yc
     j0 = int(np.searchsorted(yc, o["y_min"], side="left"))
     heights = np.full(len(xc), math.nan)
     for i in range(len(xc)):
         if j0 >= len(yc) or not (np.isfinite(phi[j0, i]) and phi[j0, i] >= thr):
             continue
+        # A drop counts only above the bins where an insert stands in bed (a
+        # cavity under an insert, or its loose wake, is not the surface).
+        solid = np.nonzero((cover[:, i] > 0) & (phi[:, i] >= thr))[0]
+        top_covered = int(solid[-1]) if solid.size else -1
         for j in range(j0 + 1, len(yc)):
             here, below = phi[j, i], phi[j - 1, i]
             if not np.isfinite(here):
                 break
-            if here < thr:
+            if here < thr <= below and j > top_covered:
                 heights[i] = yc[j - 1] + (below - thr) / (below - here) * (yc[j] - yc[j - 1])
                 break
     c, half, margin = o["stream_centre"], o["stream_half_width"], o["wall_margin"]

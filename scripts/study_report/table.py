@@ -284,9 +284,11 @@ def build_table(cases, metrics):
         for a, b, claim, paper, expect in comparisons:
             compare(a, b, claim + suffix, paper, expect, of=of, name=name)
         if keyed:
-            ordered = sorted(keyed, key=lambda c: -of(c).value if of(c).finite() else 0)
+            ordered = sorted([c for c in keyed if of(c).finite()], key=lambda c: -of(c).value)
+            missing = [c.key for c in keyed if not of(c).finite()]
             row(f"ordering of (n_l - n_s) in {where}, all cases", paper_order,
-                " > ".join(f"{c.key} {of(c).text(2)}" for c in ordered), "see rows above", how)
+                " > ".join(f"{c.key} {of(c).text(2)}" for c in ordered) +
+                (f" (not measurable: {', '.join(missing)})" if missing else ""), "see rows above", how)
     if keyed:
         def fit_text(c, which):
             f = metrics[c][which]

@@ -39,9 +39,14 @@ void validate(const FreeSurfaceOptions& o) {
 
 // The solids fraction the scan reads: phi, or with obstacles phi + c 2
 // threshold per bin (FreeSurfaceOptions::obstacles). Returns phi itself
-// without obstacles; otherwise fills `read` and returns it.
+// without obstacles; otherwise fills `read` and returns it. `top_covered`
+// gets per column the highest bin that an obstacle covers part of and that
+// reads at or above the threshold (-1: none): the obstacle with bed around
+// it, above which the bed's surface must lie.
 std::span<const double> fraction_read(const BinGrid& grid, std::span<const double> phi,
-                                      const FreeSurfaceOptions& o, std::vector<double>& read) {
+                                      const FreeSurfaceOptions& o, std::vector<double>& read,
+                                      std::vector<int>& top_covered) {
+  top_covered.assign(static_cast<std::size_t>(grid.nx), -1);
   if (o.obstacles.empty()) return phi;
   read.assign(phi.begin(), phi.end());
   const double bin_area = grid.dx() * grid.dy();
@@ -51,7 +56,9 @@ std::span<const double> fraction_read(const BinGrid& grid, std::span<const doubl
       for (const Disk& d : o.obstacles)
         covered += disk_area_in_rect(d, grid.x_edge(i), grid.x_edge(i + 1), grid.y_edge(j),
                                      grid.y_edge(j + 1));
-      read[grid.index(i, j)] += std::min(covered / bin_area, 1.0) * 2.0 * o.threshold;
+      double& r = read[grid.index(i, j)];
+      r += std::min(covered / bin_area, 1.0) * 2.0 * o.threshold;
+      if (covered > 0.0 && r >= o.threshold) top_covered[static_cast<std::size_t>(i)] = j;
     }
   }
   return read;
@@ -65,9 +72,12 @@ ColumnRole role_of(double x, const FreeSurfaceOptions& o) {
   return x <= o.wall_right - o.wall_margin ? ColumnRole::right : ColumnRole::wall;
 }
 
-// Scans column i upward from bin j0; see free_surface().
+// Scans column i upward from bin j0; see free_surface(). A drop below the
+// threshold at bin j counts only above the bins where an obstacle stands in
+// bed (j > top_covered): below them it is a cavity under an obstacle or its
+// loose wake, not the surface.
 void scan_column(const BinGrid& grid, std::span<const double> phi, int i, int j0, double threshold,
-                 SurfaceColumn& col) {
+                 int top_covered, SurfaceColumn& col) {
   col.height = kNaN;
   if (j0 >= grid.ny) {
     col.found = SurfaceFound::no_bed;
@@ -88,7 +98,7 @@ void scan_column(const BinGrid& grid, std::span<const double> phi, int i, int j0
       col.found = SurfaceFound::nonfinite;
       return;
     }
-    if (here < threshold) {
+    if (here < threshold && below >= threshold && j > top_covered) {
       // below >= threshold > here, so the denominator is > 0 and the fraction
       // in [0, 1).
       const double f = (below - threshold) / (below - here);
@@ -206,7 +216,9 @@ FreeSurface free_surface(const BinGrid& grid, std::span<const double> solids_fra
   while (j0 < grid.ny && grid.y_centre(j0) < options.y_min) ++j0;
 
   std::vector<double> read;
-  const std::span<const double> phi = fraction_read(grid, solids_fraction, options, read);
+  std::vector<int> top_covered;
+  const std::span<const double> phi =
+      fraction_read(grid, solids_fraction, options, read, top_covered);
 
   FreeSurface out;
   out.threshold = options.threshold;
@@ -216,7 +228,8 @@ FreeSurface free_surface(const BinGrid& grid, std::span<const double> solids_fra
     SurfaceColumn& col = out.columns[static_cast<std::size_t>(i)];
     col.x = grid.x_centre(i);
     col.role = role_of(col.x, options);
-    scan_column(grid, phi, i, j0, options.threshold, col);
+    scan_column(grid, phi, i, j0, options.threshold, top_covered[static_cast<std::size_t>(i)],
+                col);
     if (col.found != SurfaceFound::found) continue;
     if (col.role == ColumnRole::left) {
       xl.push_back(col.x);

@@ -102,7 +102,11 @@ struct FreeSurfaceOptions {
   // that the threshold is half of. The surface found is then that of the bed
   // and the obstacles together: above a buried insert, the bed's; where an
   // insert stands out of the bed, the insert's top (the half-bulk rule puts
-  // it where half a bin is covered). Without obstacles the scan reads phi.
+  // it where half a bin is covered). A drop below the threshold counts only
+  // above the highest bin of the column that an obstacle covers part of and
+  // that reads at or above the threshold: a cavity under an insert (the
+  // flowing bed parts from its underside) or its loose wake is not the
+  // surface. Without obstacles the scan reads phi and takes the first drop.
   std::vector<Disk> obstacles;
 
   // The channel's geometry: walls at 0 and 2W, stream at W with half-width
