@@ -211,7 +211,8 @@ def build_table(cases, metrics):
                 metrics[by_key[shallow]]["segregation_intensity"]
             d = difference(a, b)
             if expect == "~":
-                v = ("agrees" if abs(d.value) <= d.half + 0.05 else "disagrees") if d.finite() \
+                slack = (d.half if math.isfinite(d.half) else 0.0) + 0.05
+                v = ("agrees" if abs(d.value) <= slack else "disagrees") if d.finite() \
                     else "not measurable"
                 claim, crit = f"{deep}: segregation in the bulk close to {shallow}", "within 0.05 + CI"
             else:
