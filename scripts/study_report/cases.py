@@ -131,6 +131,11 @@ class Case:
         """fn(w) over the steady windows, as a Value."""
         return over_windows([fn(w) for w in self.steady])
 
+    def per_window_each(self, fn):
+        """fn(w) -> a sequence of numbers, over the steady windows: one Value
+        per position (fn called once per window)."""
+        return [over_windows(list(col)) for col in zip(*[fn(w) for w in self.steady])]
+
     def observable_per_window(self, name, reduce=np.nanmean):
         s = self.observable(name)
         if s is None:

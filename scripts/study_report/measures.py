@@ -591,8 +591,17 @@ def engine_surface_counts_inserts(case):
 def surface_heights(case, w):
     """The engine's free surface (granflow/measure/free_surface.hpp) of window
     w's mean solids fraction, the inserts' room counted as bed at twice the
-    threshold and the surface above every insert standing in bed: per bin column its centre x, its height (NaN where none is
-    found) and its side ("left", "right", or None: the stream or a wall)."""
+    threshold and the surface above every insert standing in bed: per bin
+    column its centre x, its height (NaN where none is found) and its side
+    ("left", "right", or None: the stream or a wall). Made once per window
+    (theta, its parts and the figure read the same surface)."""
+    cache = case.__dict__.setdefault("_surfaces", {})
+    if w not in cache:
+        cache[w] = _surface_heights(case, w)
+    return cache[w]
+
+
+def _surface_heights(case, w):
     o = surface_options(case)
     thr = o["threshold"]
     cover = covered_fraction(case)
@@ -661,8 +670,7 @@ def measure(case):
     m["solids_fraction"] = case.per_window(lambda w: bulk_open_fraction(case, w))
     m["solids_fraction_bed"] = case.per_window(lambda w: whole_bed_fraction(case, w))
     m["discharge_rate"] = case.per_window(lambda w: discharge_rate(case, w))
-    m["slot_phi"] = case.per_window(lambda w: slot_flow(case, w)[0])
-    m["slot_uy"] = case.per_window(lambda w: slot_flow(case, w)[1])
+    m["slot_phi"], m["slot_uy"] = case.per_window_each(lambda w: slot_flow(case, w))
     m["nl_wall"] = case.per_window(lambda w: column_fraction_large(case, w, wall, y0, y1))
     m["nl_band"] = case.per_window(lambda w: column_fraction_large(case, w, band, y0, y1))
     m["nl_centre"] = case.per_window(lambda w: column_fraction_large(case, w, centre, y0, y1))
@@ -685,8 +693,7 @@ def measure(case):
     m["speed_wall"] = case.per_window(lambda w: speed_mean(case, w, wall, y0, y1))
     m["speed_centre"] = case.per_window(lambda w: speed_mean(case, w, centre, y0, y1))
     m["nl_above_stagnant"] = case.per_window(lambda w: stagnant_layer(case, w))
-    m["nl_by_speed"] = [case.per_window(lambda w, k=k: nl_by_speed(case, w)[k])
-                        for k in range(len(SPEED_BANDS) - 1)]
+    m["nl_by_speed"] = case.per_window_each(lambda w: nl_by_speed(case, w))
     m["plug_spread"] = case.per_window(lambda w: plug_spread(case, w))
     m["shear_centre_over_wall"] = case.per_window(lambda w: shear_ratio(case, w))
     m["theta"] = theta(case)
