@@ -4,10 +4,11 @@
 //   granflow-engine run --preset NAME [--depth B] [--duration T] [--output-interval DT]
 //                       [--seed S] -o OUT.h5 [--threads N] [MEASUREMENT FLAGS]
 //   granflow-engine check SCENE.json       validate, print grains and time scales
-//   granflow-engine summary RESULT.h5 -o SUMMARY.h5
+//   granflow-engine summary RESULT.h5 -o SUMMARY.h5 [--frame-fields a,b,...]
 //                                          the result without its particle frames
 //                                          (granflow/h5_copy.hpp; the server's
-//                                          FetchResult file "summary")
+//                                          FetchResult file "summary"), with only
+//                                          the per-frame fields named (all by default)
 //   granflow-engine preset NAME [--depth B] [--duration T]   print the preset's scene JSON
 //   granflow-engine presets                list the presets
 //
@@ -112,7 +113,7 @@ int usage() {
       "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
       "       granflow-engine check SCENE.json\n"
-      "       granflow-engine summary RESULT.h5 -o SUMMARY.h5\n"
+      "       granflow-engine summary RESULT.h5 -o SUMMARY.h5 [--frame-fields a,b,...]\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
       "       granflow-engine presets\n");
   return 2;
@@ -289,6 +290,7 @@ int main(int argc, char** argv) {
   std::string scene_path, out, preset;
   PresetOptions opts;
   CliRunOptions run_options;
+  SummaryOptions summary_options;
   int& threads = run_options.run.threads;
   int a = 2;
   if (a < argc && argv[a][0] != '-') scene_path = argv[a++];
@@ -368,6 +370,19 @@ int main(int argc, char** argv) {
         }
         run_options.snapshot_fields.push_back(*it);
       }
+    } else if (flag == "--frame-fields" && has_value) {
+      std::stringstream ss(argv[++a]);
+      for (std::string name; std::getline(ss, name, ',');) {
+        if (name.empty()) {
+          std::fprintf(stderr, "--frame-fields: an empty name in '%s'\n", argv[a]);
+          return 2;
+        }
+        summary_options.frame_fields.push_back(name);
+      }
+      if (summary_options.frame_fields.empty()) {
+        std::fprintf(stderr, "--frame-fields: no field named\n");
+        return 2;
+      }
     } else if (flag == "--checkpoint" && has_value) {
       run_options.run.checkpoint = argv[++a];
     } else if (flag == "--checkpoint-interval" && has_value) {
@@ -410,10 +425,13 @@ int main(int argc, char** argv) {
     if (cmd == "summary") {
       // scene_path is the result file here.
       if (scene_path.empty() || out.empty()) return usage();
-      write_summary(scene_path, out);
+      write_summary(scene_path, out, summary_options);
       return 0;
     }
     return usage();
+  } catch (const SummaryRequestError& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return kExitUsage;
   } catch (const SceneError& e) {
     std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());
     return kExitUsage;

@@ -41,7 +41,8 @@ class Copier {
     out_ = Handle{check(H5Fcreate(target_.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()),
                         "create", ""),
                   H5Fclose};
-    copy_attributes(in_.get(), out_.get(), "/");
+    // A summary of a summary: the new note replaces the old.
+    copy_attributes(in_.get(), out_.get(), "/", options_.root_note.empty() ? "" : "summary_of");
     if (!options_.root_note.empty()) set_root_note();
     check(H5Ovisit2(in_.get(), H5_INDEX_NAME, H5_ITER_INC, &Copier::visit, this, H5O_INFO_BASIC),
           "walk", "");
@@ -175,17 +176,20 @@ class Copier {
     Copier* copier;
     hid_t to;
     const std::string* path;
+    const std::string* skip;
     std::string error;
   };
 
-  void copy_attributes(hid_t from, hid_t to, const std::string& path) {
-    AttributeCopy copy{this, to, &path, {}};
+  // Every attribute of `from` but the one named `skip`.
+  void copy_attributes(hid_t from, hid_t to, const std::string& path, const std::string& skip = "") {
+    AttributeCopy copy{this, to, &path, &skip, {}};
     hsize_t index = 0;
     const herr_t rc = H5Aiterate2(
         from, H5_INDEX_NAME, H5_ITER_INC, &index,
         [](hid_t object, const char* name, const H5A_info_t*, void* data) -> herr_t {
           auto* a = static_cast<AttributeCopy*>(data);
           try {
+            if (*a->skip == name) return 0;
             a->copier->copy_attribute(object, a->to, name, *a->path);
             return 0;
           } catch (const std::exception& e) {
@@ -255,19 +259,73 @@ void copy_through_tmp(const std::string& from, const std::string& to, CopyOption
   }
 }
 
+// The names of the per-frame binned fields of `path`: the groups in /fields,
+// in name order; empty when the file has no /fields.
+std::vector<std::string> frame_field_names(const std::string& path) {
+  const hdf5::QuietErrors quiet;
+  Handle file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
+  if (file.get() < 0)
+    throw std::runtime_error("summary of " + path + ": cannot open the file: " + hdf5::hdf5_reason());
+  std::vector<std::string> names;
+  if (H5Lexists(file.get(), "fields", H5P_DEFAULT) <= 0) return names;
+  Handle group{H5Gopen2(file.get(), "fields", H5P_DEFAULT), H5Gclose};
+  if (group.get() < 0)
+    throw std::runtime_error("summary of " + path + ": cannot open /fields: " + hdf5::hdf5_reason());
+  hsize_t index = 0;
+  const herr_t rc = H5Literate(
+      group.get(), H5_INDEX_NAME, H5_ITER_INC, &index,
+      [](hid_t g, const char* name, const H5L_info_t*, void* data) -> herr_t {
+        H5O_info_t info;
+        if (H5Oget_info_by_name2(g, name, &info, H5O_INFO_BASIC, H5P_DEFAULT) < 0) return -1;
+        if (info.type == H5O_TYPE_GROUP) static_cast<std::vector<std::string>*>(data)->push_back(name);
+        return 0;
+      },
+      &names);
+  if (rc < 0)
+    throw std::runtime_error("summary of " + path + ": cannot list /fields: " + hdf5::hdf5_reason());
+  return names;
+}
+
 }  // namespace
 
-void write_summary(const std::string& result, const std::string& summary) {
+void write_summary(const std::string& result, const std::string& summary,
+                   const SummaryOptions& options) {
   CopyOptions o;
+  o.root_note = "result file without the grains' data (/particles/all but its box)";
+  // The per-frame fields left out, when only some are asked for.
+  std::vector<std::string> dropped;
+  if (!options.frame_fields.empty()) {
+    const std::vector<std::string> have = frame_field_names(result);
+    for (const std::string& name : options.frame_fields) {
+      if (std::find(have.begin(), have.end(), name) != have.end()) continue;
+      std::string list;
+      for (const std::string& h : have) list += (list.empty() ? "" : ", ") + h;
+      throw SummaryRequestError("frame_fields: the result has no per-frame field '" + name + "'" +
+                                (have.empty() ? std::string(" (it has no /fields)")
+                                              : "; it has " + list));
+    }
+    std::vector<std::string> kept;
+    for (const std::string& h : have) {
+      if (std::find(options.frame_fields.begin(), options.frame_fields.end(), h) ==
+          options.frame_fields.end())
+        dropped.push_back("fields/" + h);
+      else
+        kept.push_back(h);
+    }
+    std::string list;
+    for (const std::string& k : kept) list += (list.empty() ? "" : ", ") + k;
+    o.root_note += "; of the per-frame fields (/fields) only " + list;
+  }
   // Everything but the grains' data: of /particles only the groups down to
   // the simulation box, which H5MD keeps there and readers need for the geometry.
-  o.keep = [](const std::string& path) {
+  o.keep = [dropped](const std::string& path) {
+    for (const std::string& d : dropped)
+      if (path == d || (path.starts_with(d) && path[d.size()] == '/')) return false;
     if (!path.starts_with("particles")) return true;
     return path == "particles" || path == "particles/all" || path == "particles/all/box" ||
            path.starts_with("particles/all/box/");
   };
   o.deflate = true;
-  o.root_note = "result file without the grains' data (/particles/all but its box)";
   copy_through_tmp(result, summary, std::move(o));
 }
 

@@ -14,7 +14,11 @@
 //   being told). The root gets the attribute `summary_of` = "result file
 //   without the grains' data (/particles/all but its box)". Reading the
 //   summary is reading the result: a script that uses only what is listed
-//   above opens either.
+//   above opens either. A summary can keep fewer of the per-frame binned
+//   fields (SummaryOptions::frame_fields): each per-frame field of a 25,000-
+//   grain run to t = 600 is ~0.6 MB deflated, all of them ~8 MB, while a
+//   study's report reads per frame only the grain counts; the window averages
+//   of every field stay whatever is asked.
 //
 // - The canonical rewrite: the whole file again, every object with its own
 //   creation properties (chunks, filters, maximum shape), so that the file is a
@@ -31,15 +35,35 @@
 // copy of a file is the same bytes each time it is made.
 #pragma once
 
+#include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace granflow {
+
+struct SummaryOptions {
+  // The per-frame binned fields (/fields/<name>) the summary keeps, by name;
+  // empty keeps every one. /fields_average keeps all its fields either way.
+  std::vector<std::string> frame_fields;
+};
+
+// A SummaryOptions the result cannot satisfy (a field it does not have); the
+// message starts with "frame_fields: ".
+class SummaryRequestError : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
 
 // Writes the summary of the HDF5 file `result` to `summary`: first to
 // `summary` + ".tmp", then renamed over `summary`, so that a reader never sees
 // a half-written summary and one interrupted leaves `summary` as it was.
-// Throws std::runtime_error naming the file, the object and HDF5's reason.
-void write_summary(const std::string& result, const std::string& summary);
+// With options.frame_fields, of /fields only the groups named there are
+// copied, and the root's `summary_of` lists them. Throws SummaryRequestError
+// for a name that is not a per-frame field of the result (the message lists
+// those it has), std::runtime_error naming the file, the object and HDF5's
+// reason for anything else.
+void write_summary(const std::string& result, const std::string& summary,
+                   const SummaryOptions& options = {});
 
 // Rewrites the HDF5 file at `path` canonically (above), through `path` +
 // ".tmp" and a rename: an interrupted rewrite leaves the file as it was.
