@@ -217,6 +217,12 @@ const std::array kFlags = std::to_array<Flag>({
        }
      }},
 
+    {"--frame-fields", "a,b,...|all", bit(Command::kFetch) | kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       if (v == "all") s.inv.frame_fields.emplace();
+       else s.inv.frame_fields = parse_name_list(flag, v);
+     }},
+
     // study
     {"--presets", "P1,P2,...", kStudy,
      [](ParseState& s, auto flag, auto v) {
@@ -377,6 +383,7 @@ void finish_study(ParseState& s) {
   if (fetch && s.inv.output_path.empty()) fail(where, "missing -o DIR");
   if (!fetch && !s.inv.output_path.empty()) fail("-o", "only with 'study fetch'");
   if (!fetch && s.inv.study_full) fail("--full", "only with 'study fetch'");
+  if (!fetch && s.inv.frame_fields) fail("--frame-fields", "only with 'study fetch'");
 }
 
 }  // namespace
@@ -442,6 +449,8 @@ Invocation parse_command_line(const std::vector<std::string>& args,
     case Command::kFetch:
       s.inv.job_id = one_job_id(s, command);
       if (s.inv.output_path.empty()) fail("fetch", "missing -o FILE");
+      if (s.inv.frame_fields && s.inv.file != "summary")
+        fail("--frame-fields", "only with --file summary (the result file holds every field)");
       break;
     case Command::kList:
       if (!s.positionals.empty()) fail("list", "unexpected argument " + quoted(s.positionals[0]));

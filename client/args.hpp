@@ -84,7 +84,12 @@ struct Invocation {
   bool all_pages = false;    // kList --all
 
   std::string output_path;  // kFetch -o FILE
-  std::string file;         // kFetch --file: "" (h5), "xdmf" or "average.xdmf"
+  std::string file;         // kFetch --file: "" (h5), "xdmf", "average.xdmf" or "summary"
+  // kFetch with --file summary, and study fetch: --frame-fields, the per-frame
+  // binned fields the summary keeps (FetchResultRequest.frame_fields; empty:
+  // every one). Unset (nullopt): fetch keeps every one, study fetch
+  // kStudyFrameFields; "all" sets it empty.
+  std::optional<std::vector<std::string>> frame_fields;
 
   std::string health_service;  // kHealth --service: "" (the server) or a service name
 
@@ -105,6 +110,11 @@ struct Invocation {
   std::vector<std::uint64_t> study_seeds;
   bool study_full = false;
 };
+
+// The per-frame fields a study's summaries keep unless --frame-fields says
+// otherwise: the grain counts, of which scripts/study.py reads the composition
+// of any region over time; every field's window averages come with them.
+inline const std::vector<std::string> kStudyFrameFields{"count_large", "count_small"};
 
 // Parses argv[1..] (without the program name). `env_server` is
 // $GRANFLOW_SERVER, or nullopt when unset. Throws UsageError.

@@ -120,13 +120,15 @@ Connection::Connection(const GlobalOptions& options)
 }
 
 FetchedFile download(Connection& connection, const std::string& id, const std::string& file,
-                     const std::filesystem::path& path) {
+                     const std::filesystem::path& path,
+                     const std::vector<std::string>& frame_fields) {
   ResultFile out(path);
   grpc::ClientContext context;  // no deadline: large files take as long as they take
   connection.prepare(context);
   v1::FetchResultRequest request;
   request.set_id(id);
   request.set_file(file);
+  for (const std::string& name : frame_fields) request.add_frame_fields(name);
   std::unique_ptr<grpc::ClientReader<v1::ResultChunk>> reader =
       connection.stub().FetchResult(&context, request);
   v1::ResultChunk chunk;
@@ -142,7 +144,7 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
   grpc::Status status = reader->Finish();
   if (!status.ok()) throw RpcFailure(std::move(status));
   out.commit();
-  return {path.filename().string(), out.bytes(), out.sha256()};
+  return {path.filename().string(), out.bytes(), out.sha256(), frame_fields};
 }
 
 std::string read_file(const std::string& path) {

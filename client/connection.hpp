@@ -78,9 +78,11 @@ class Connection {
   std::unique_ptr<v1::Granflow::Stub> stub_;
 };
 
-// Downloads one result file of job `id` to `path` (verified: fetch.hpp).
+// Downloads one result file of job `id` to `path` (verified: fetch.hpp); a
+// summary with only the per-frame fields `frame_fields` (empty: every one).
 FetchedFile download(Connection& connection, const std::string& id, const std::string& file,
-                     const std::filesystem::path& path);
+                     const std::filesystem::path& path,
+                     const std::vector<std::string>& frame_fields = {});
 
 // The text of a scene file; a Failure (usage) naming it when it cannot be read.
 std::string read_file(const std::string& path);

@@ -57,12 +57,13 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "    Removes a finished job's files (result, checkpoint, logs) from the server; the\n"
      "    job stays listed, with its files marked removed. Prints its id.\n"},
     {"fetch", Command::kFetch,
-     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf|summary]\n"
+     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf|summary [--frame-fields a,b,...]]\n"
      "    Downloads a result file of a succeeded job into FILE.part, checks its size\n"
      "    and SHA-256, then renames it to FILE (replacing FILE). On a mismatch it\n"
      "    removes FILE.part and fails. The XDMF sidecars refer to the HDF5 file as\n"
      "    result.h5: save it under that name beside them for ParaView. --file summary: the\n"
-     "    result without the grains' data (binned fields, averages, observables, escapes).\n"},
+     "    result without the grains' data (binned fields, averages, observables, escapes);\n"
+     "    --frame-fields keeps only those binned fields per frame (all their averages stay).\n"},
     {"health", Command::kHealth,
      "  granflow health [--service NAME]\n"
      "    Asks the server's gRPC health service (grpc.health.v1) whether it serves\n"
@@ -85,7 +86,7 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "  granflow study submit NAME --scene FILE [--scene FILE ...] [--seeds ...] [JOB]\n"
      "      JOB: [--threads N] [--snapshot-fields a,b,...] [--bin-size D] [--average-window T]\n"
      "  granflow study watch NAME       granflow study status NAME\n"
-     "  granflow study fetch NAME -o DIR [--full]\n"
+     "  granflow study fetch NAME -o DIR [--full] [--frame-fields a,b,...|all]\n"
      "    A study is a named set of jobs run and reported together (docs/study.md): the\n"
      "    presets (default: the paper's seven) or scene files, each at every seed\n"
      "    (default 1; a scene file's own), each job with the request id\n"
@@ -93,10 +94,12 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "    server lacks and never a duplicate. watch: one line per job and the study's\n"
      "    time left, until every job has ended (exit 0 when all succeeded, else 1);\n"
      "    status: the same lines once. fetch: every succeeded job's summary (the result\n"
-     "    without its particle frames) as DIR/KEY-seed-S.summary.h5, --full also the\n"
-     "    result as DIR/KEY-seed-S.h5, and DIR/study.json saying which is which (files\n"
-     "    already there with their recorded SHA-256 are kept); exit 1 while some jobs\n"
-     "    have not succeeded. scripts/study.py DIR draws the report.\n"},
+     "    without its particle frames; of the binned fields per frame only the grain\n"
+     "    counts count_large and count_small, unless --frame-fields names others or\n"
+     "    all; every field's window averages) as DIR/KEY-seed-S.summary.h5, --full also\n"
+     "    the result as DIR/KEY-seed-S.h5, and DIR/study.json saying which is which\n"
+     "    (files already there with their recorded SHA-256 and fields are kept); exit 1\n"
+     "    while some jobs have not succeeded. scripts/study.py DIR draws the report.\n"},
 }};
 
 constexpr std::string_view kHelpHead =

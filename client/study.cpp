@@ -230,6 +230,11 @@ Value file_value(const std::optional<FetchedFile>& f) {
   m["name"] = text(f->name);
   m["bytes"] = number(static_cast<double>(f->bytes));
   m["sha256"] = text(f->sha256);
+  if (!f->frame_fields.empty()) {
+    Value list;
+    for (const std::string& name : f->frame_fields) *list.mutable_list_value()->add_values() = text(name);
+    m["frame_fields"] = list;
+  }
   return v;
 }
 
@@ -241,6 +246,8 @@ std::optional<FetchedFile> file_of(const Struct& job, const char* key) {
   if (auto n = f.find("name"); n != f.end()) out.name = n->second.string_value();
   if (auto b = f.find("bytes"); b != f.end()) out.bytes = static_cast<std::uint64_t>(b->second.number_value());
   if (auto s = f.find("sha256"); s != f.end()) out.sha256 = s->second.string_value();
+  if (auto l = f.find("frame_fields"); l != f.end() && l->second.has_list_value())
+    for (const Value& name : l->second.list_value().values()) out.frame_fields.push_back(name.string_value());
   if (out.name.empty() || out.sha256.empty()) return std::nullopt;
   return out;
 }

@@ -97,12 +97,14 @@ bool study_finished(const std::vector<StudyJob>& jobs);
 
 // study.json, written by `study fetch` beside the files it fetched: the study,
 // the server, when, and per job its key, seed, ids, state, times, error and
-// the files fetched (name, bytes, SHA-256; absent until fetched). scripts/
-// study.py reads it to know which file is which case.
+// the files fetched (name, bytes, SHA-256, and for a summary the per-frame
+// fields it keeps, when not all; absent until fetched). scripts/study.py reads
+// it to know which file is which case.
 struct FetchedFile {
   std::string name;  // in the study's directory
   std::uint64_t bytes = 0;
   std::string sha256;
+  std::vector<std::string> frame_fields;  // a summary's, as asked for; empty: every one
 };
 struct FetchedJob {
   StudyJob job;

@@ -220,12 +220,17 @@ int study_fetch(const Invocation& inv) {
   auto still_there = [&](const FetchedFile& f) {
     return f.name.find('/') == std::string::npos && file_sha256(dir / f.name) == f.sha256;
   };
-  // A file fetched before for this job, still there with its SHA-256, is kept.
+  // The summaries' per-frame fields: what the report reads, unless asked.
+  const std::vector<std::string> frame_fields = inv.frame_fields.value_or(kStudyFrameFields);
+  // A file fetched before for this job, still there with its SHA-256 (and a
+  // summary with the same per-frame fields), is kept.
   auto kept = [&](const std::string& id, bool summary,
                   const std::string& name) -> std::optional<FetchedFile> {
     for (const RecordedFiles& r : recorded) {
       const std::optional<FetchedFile>& f = summary ? r.summary : r.result;
-      if (r.job_id == id && f && f->name == name && file_sha256(dir / name) == f->sha256) return f;
+      if (r.job_id == id && f && f->name == name && file_sha256(dir / name) == f->sha256 &&
+          (!summary || f->frame_fields == frame_fields))
+        return f;
     }
     return std::nullopt;
   };
@@ -236,7 +241,8 @@ int study_fetch(const Invocation& inv) {
                   static_cast<unsigned long long>(f->bytes), f->sha256.c_str());
       return *f;
     }
-    const FetchedFile f = download(connection, j.job.id(), summary ? "summary" : "", dir / name);
+    const FetchedFile f = summary ? download(connection, j.job.id(), "summary", dir / name, frame_fields)
+                                  : download(connection, j.job.id(), "", dir / name);
     std::printf("%s: %llu bytes, sha256 %s\n", name.c_str(),
                 static_cast<unsigned long long>(f.bytes), f.sha256.c_str());
     return f;

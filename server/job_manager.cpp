@@ -370,8 +370,9 @@ void JobManager::apply_retention() {
   }
 }
 
-std::string JobManager::result_path(const std::string& id, const std::string& file,
-                                    const Identity& who, v1::Job* job) const {
+JobManager::OpenedFile JobManager::open_result(const std::string& id, const std::string& file,
+                                               const std::string& frame_fields,
+                                               const Identity& who, v1::Job* job) const {
   *job = get(id, who);
   std::string name;
   if (file.empty() || file == "h5") name = "result.h5";
@@ -381,6 +382,10 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
   else
     throw ServerError(Problem::invalid_argument,
                    "file: '" + printable(file) + "' is not one of h5, xdmf, average.xdmf, summary");
+  if (!frame_fields.empty() && file != "summary")
+    throw ServerError(Problem::invalid_argument,
+                      "frame_fields: only with file \"summary\" (per-frame fields are left out of "
+                      "a summary; the result file holds them all)");
   if (job->state() != v1::SUCCEEDED)
     throw ServerError(Problem::failed_precondition,
                    "id: job " + id + " is " + state_name(job->state()) +
@@ -389,19 +394,38 @@ std::string JobManager::result_path(const std::string& id, const std::string& fi
     throw ServerError(Problem::failed_precondition,
                    "id: the files of job " + id + " were removed (DeleteJob, or the server's "
                    "--retention-days); the job's record stays");
-  const std::string path = job_dir(id) + "/" + name;
-  if (file == "summary") make_summary(*job);
-  if (!fs::exists(path))
+  const std::string dir = job_dir(id);
+  OpenedFile out;
+  out.name = name;
+  if (file == "summary") {
+    // One at a time: a second fetcher waits, then finds the summary made.
+    std::lock_guard lock(summary_mu_);
+    if (frame_fields.empty()) {
+      if (!fs::exists(dir + "/" + name)) make_summary(*job, "", name);
+    } else {
+      // Made for this fetch: opened, then removed, before another is made.
+      name = "result.summary-fields.h5";
+      make_summary(*job, frame_fields, name);
+      out.in.open(dir + "/" + name, std::ios::binary);
+      std::error_code ignored;
+      fs::remove(dir + "/" + name, ignored);
+      if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + name);
+      return out;
+    }
+  }
+  if (!fs::exists(dir + "/" + name))
     throw ServerError(Problem::not_found,
                    "file: job " + id + " has no " + name + " (this scene writes none)");
-  return path;
+  out.in.open(dir + "/" + name, std::ios::binary);
+  if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + name);
+  return out;
 }
 
-void JobManager::make_summary(const v1::Job& job) const {
+void JobManager::make_summary(const v1::Job& job, const std::string& frame_fields,
+                              const std::string& name) const {
   const std::string dir = job_dir(job.id());
-  // One at a time: a second fetcher waits, then finds the summary made.
-  std::lock_guard lock(summary_mu_);
-  if (fs::exists(dir + "/result.summary.h5") || !fs::exists(dir + "/result.h5")) return;
+  if (!fs::exists(dir + "/result.h5"))
+    throw ServerError(Problem::not_found, "file: job " + job.id() + " has no result.h5 to summarise");
   // The summary is the result's: check that the result is still the file the
   // job made before deriving anything from it.
   if (!job.result_sha256().empty()) {
@@ -413,15 +437,25 @@ void JobManager::make_summary(const v1::Job& job) const {
                          job.result_sha256() + " (changed on disk); no summary made from it");
   }
   const std::string log = dir + "/summary.log";
-  const RunEnd s = run_to_end({config_.engine, "summary", "result.h5", "-o", "result.summary.h5"}, dir, log);
+  std::error_code ignored;
+  fs::remove(log, ignored);  // this run's words only
+  std::vector<std::string> argv{config_.engine, "summary", "result.h5", "-o", name};
+  if (!frame_fields.empty()) argv.insert(argv.end(), {"--frame-fields", frame_fields});
+  const RunEnd s = run_to_end(argv, dir, log);
+  // Exit 2: the result lacks a field asked for (the engine's message names it).
+  if (s.exited(2) && !frame_fields.empty()) {
+    std::string why = tail_lines(log, 1);
+    if (why.starts_with("error: ")) why.erase(0, 7);
+    while (!why.empty() && (why.back() == '\n' || why.back() == '\r')) why.pop_back();
+    throw ServerError(Problem::invalid_argument, "job " + job.id() + ": " + printable(why, 1024));
+  }
   if (!s.exited(0)) {
     spdlog::error("job {}: granflow-engine summary ended with {}", job.id(), s.describe());
     throw ServerError(Problem::internal, "file: the summary of job " + job.id() +
                                                    " could not be made (" + s.describe() +
                                                    "): " + tail_lines(log, 3));
   }
-  spdlog::info("job {}: summary made ({} bytes)", job.id(),
-               fs::file_size(dir + "/result.summary.h5"));
+  spdlog::info("job {}: summary {} made ({} bytes)", job.id(), name, fs::file_size(dir + "/" + name));
 }
 
 }  // namespace granflow::server

@@ -29,6 +29,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <fstream>
 #include <functional>
 #include <map>
 #include <memory>
@@ -91,13 +92,20 @@ class JobManager {
   std::shared_ptr<Watch> open_watch(const std::string& id, const Identity& who,
                                     std::uint64_t from_sequence, std::function<void()> wake);
 
-  // Path of a succeeded job's result file ("" or "h5", "xdmf",
-  // "average.xdmf", "summary"); *job gets the job. failed_precondition unless
-  // succeeded. The summary (result.summary.h5: granflow-engine summary of
-  // result.h5, after checking result.h5 against its SHA-256) is made by the
-  // first fetch of it, one job at a time, and kept.
-  std::string result_path(const std::string& id, const std::string& file, const Identity& who,
-                          v1::Job* job) const;
+  // A succeeded job's result file ("" or "h5", "xdmf", "average.xdmf",
+  // "summary") opened for reading; *job gets the job. failed_precondition
+  // unless succeeded. The summary (result.summary.h5: granflow-engine summary
+  // of result.h5, after checking result.h5 against its SHA-256) is made by
+  // the first fetch of it, one job at a time, and kept. With `frame_fields`
+  // (the engine's --frame-fields list, from field_list; file "summary" only)
+  // the summary keeping those per-frame fields is made for this fetch, opened,
+  // and removed from disk at once (the open stream still reads it).
+  struct OpenedFile {
+    std::ifstream in;
+    std::string name;  // for messages: "result.h5"
+  };
+  OpenedFile open_result(const std::string& id, const std::string& file,
+                         const std::string& frame_fields, const Identity& who, v1::Job* job) const;
 
   // Stops intake. Runs that outlive the server (Slurm) are left running and
   // detached from; local engines are asked to checkpoint and stop (SIGTERM),
@@ -139,7 +147,10 @@ class JobManager {
 
   // job_manager.cpp
   std::string job_dir(const std::string& id) const;
-  void make_summary(const v1::Job& job) const;  // result_path's, for "summary"
+  // open_result's, for "summary": made as `name` in the job's directory,
+  // with summary_mu_ held (the caller's lock).
+  void make_summary(const v1::Job& job, const std::string& frame_fields,
+                    const std::string& name) const;
   void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
   // Removes the files of jobs finished --retention-days ago (without mu_),
   // at most every minute; erase_files is one job's removal.

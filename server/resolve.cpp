@@ -103,10 +103,10 @@ Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefi
 void check_strings(const v1::SubmitJobRequest& request) {
   check_text("request_id", request.request_id(), kMaxRequestIdBytes);
   check_text("label", request.label(), kMaxLabelBytes);
-  if (request.snapshot_fields_size() > kMaxSnapshotFieldEntries)
+  if (request.snapshot_fields_size() > kMaxFieldListEntries)
     throw invalid("snapshot_fields", std::to_string(request.snapshot_fields_size()) +
                                          " entries; at most " +
-                                         std::to_string(kMaxSnapshotFieldEntries));
+                                         std::to_string(kMaxFieldListEntries));
   for (int i = 0; i < request.snapshot_fields_size(); ++i)
     check_text("snapshot_fields[" + std::to_string(i) + "]", request.snapshot_fields(i), kMaxNameBytes);
   if (request.scene_spec_case() == v1::SubmitJobRequest::kPreset)
@@ -313,24 +313,33 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
     if (!scene.channel) throw invalid("snapshot_fields", "binned fields are measured in channel scenes only");
     if (!measure.fields)
       throw invalid("snapshot_fields", "the scene's measure section has no fields to send");
-    std::string known, list;
-    for (measure::Field f : measure::kAllFields)
-      known += (known.empty() ? "" : ", ") + std::string(measure::field_name(f));
-    std::vector<std::string> seen;  // duplicates are sent once
-    for (int i = 0; i < request.snapshot_fields_size(); ++i) {
-      const std::string& name = request.snapshot_fields(i);
-      bool ok = false;
-      for (measure::Field f : measure::kAllFields) ok = ok || measure::field_name(f) == name;
-      if (!ok)
-        throw invalid("snapshot_fields[" + std::to_string(i) + "]",
-                      "unknown field '" + printable(name) + "'; the fields are " + known);
-      if (std::find(seen.begin(), seen.end(), name) != seen.end()) continue;
-      seen.push_back(name);
-      list += (list.empty() ? "" : ",") + name;
-    }
+    const std::string list = field_list("snapshot_fields", request.snapshot_fields());
     job.engine_flags.insert(job.engine_flags.end(), {"--snapshot-fields", list});
   }
   return job;
+}
+
+std::string field_list(const std::string& field,
+                       const google::protobuf::RepeatedPtrField<std::string>& names) {
+  if (names.size() > kMaxFieldListEntries)
+    throw invalid(field, std::to_string(names.size()) + " entries; at most " +
+                             std::to_string(kMaxFieldListEntries));
+  std::string known, list;
+  for (measure::Field f : measure::kAllFields)
+    known += (known.empty() ? "" : ", ") + std::string(measure::field_name(f));
+  std::vector<std::string> seen;  // duplicates are named once
+  for (int i = 0; i < names.size(); ++i) {
+    const std::string where = field + "[" + std::to_string(i) + "]";
+    const std::string& name = names.Get(i);
+    check_text(where, name, kMaxNameBytes);
+    bool ok = false;
+    for (measure::Field f : measure::kAllFields) ok = ok || measure::field_name(f) == name;
+    if (!ok) throw invalid(where, "unknown field '" + printable(name) + "'; the fields are " + known);
+    if (std::find(seen.begin(), seen.end(), name) != seen.end()) continue;
+    seen.push_back(name);
+    list += (list.empty() ? "" : ",") + name;
+  }
+  return list;
 }
 
 }  // namespace granflow::server

@@ -23,7 +23,7 @@ inline constexpr std::size_t kMaxRequestIdBytes = 128;
 inline constexpr std::size_t kMaxLabelBytes = 256;
 inline constexpr std::size_t kMaxSceneNameBytes = 128;
 inline constexpr std::size_t kMaxNameBytes = 64;  // species, walls, presets, fields
-inline constexpr int kMaxSnapshotFieldEntries = 64;
+inline constexpr int kMaxFieldListEntries = 64;  // snapshot_fields, frame_fields
 inline constexpr std::size_t kMaxJobIdBytes = 64;
 inline constexpr double kMaxBins = 1e6;  // binned-field bins of one job
 
@@ -52,5 +52,14 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config);
 // naming the field: the scene's ("scene.channel.depth: ..."), "quantity",
 // "accuracy".
 v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request);
+
+// A request's list of binned-field names (SubmitJobRequest.snapshot_fields,
+// FetchResultRequest.frame_fields) as the engine's flag takes it: "a,b,c",
+// duplicates once, in the request's order. Throws ServerError invalid_argument
+// naming `field` (or `field`[i]) for more than kMaxFieldListEntries entries,
+// a name over kMaxNameBytes or with control characters, or one that is not
+// one of the engine's fields (the message lists them).
+std::string field_list(const std::string& field,
+                       const google::protobuf::RepeatedPtrField<std::string>& names);
 
 }  // namespace granflow::server

@@ -221,12 +221,16 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
   return guarded("FetchResult", [&] {
     const Identity who = accounts_.identify(*ctx);
     check_id(req->id());
+    const std::string frame_fields = field_list("frame_fields", req->frame_fields());
     v1::Job job;
-    const std::string path = jobs_.result_path(req->id(), req->file(), who, &job);
-    std::ifstream in(path, std::ios::binary | std::ios::ate);
-    if (!in) throw ServerError(Problem::internal, "cannot read " + path);
+    JobManager::OpenedFile opened =
+        jobs_.open_result(req->id(), req->file(), frame_fields, who, &job);
+    std::ifstream& in = opened.in;
+    const std::string& path = opened.name;
+    in.seekg(0, std::ios::end);
     const auto total = static_cast<std::uint64_t>(in.tellg());
     in.seekg(0);
+    if (!in) throw ServerError(Problem::internal, "cannot read " + path);
     Sha256 hash;
     std::vector<char> buf(kChunkBytes);
     std::uint64_t offset = 0;

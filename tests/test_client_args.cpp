@@ -246,6 +246,22 @@ TEST(ClientArgs, ListFetchAndHelp) {
   EXPECT_EQ(refusal({"fetch", "j9", "-o", "x", "--file", "csv"}),
             "--file: expected h5, xdmf, average.xdmf or summary, got 'csv'");
   EXPECT_EQ(parse({"fetch", "j9", "-o", "s.h5", "--file", "summary"}).file, "summary");
+  EXPECT_FALSE(parse({"fetch", "j9", "-o", "s.h5", "--file", "summary"}).frame_fields);
+  EXPECT_EQ(*parse({"fetch", "j9", "-o", "s.h5", "--file", "summary", "--frame-fields", "ux,T"})
+                 .frame_fields,
+            (std::vector<std::string>{"ux", "T"}));
+  EXPECT_EQ(refusal({"fetch", "j9", "-o", "s.h5", "--frame-fields", "ux"}),
+            "--frame-fields: only with --file summary (the result file holds every field)");
+  EXPECT_EQ(refusal({"fetch", "j9", "-o", "s.h5", "--file", "summary", "--frame-fields", "ux,,T"}),
+            "--frame-fields: empty item (item 2 of 'ux,,T')");
+  // study fetch: unset (the report's counts), "all" (every one) or a list.
+  EXPECT_FALSE(parse({"study", "fetch", "paper", "-o", "d"}).frame_fields);
+  EXPECT_TRUE(parse({"study", "fetch", "paper", "-o", "d", "--frame-fields", "all"})
+                  .frame_fields->empty());
+  EXPECT_EQ(*parse({"study", "fetch", "paper", "-o", "d", "--frame-fields", "uy"}).frame_fields,
+            (std::vector<std::string>{"uy"}));
+  EXPECT_EQ(refusal({"study", "status", "paper", "--frame-fields", "uy"}),
+            "--frame-fields: only with 'study fetch'");
 
   const Invocation h = parse({"submit", "--preset", "p", "--help"});
   EXPECT_EQ(h.command, Command::kHelp);  // not a submit without a scene

@@ -249,7 +249,9 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
   const std::vector<StudyJob> jobs =
       study_jobs("s", {job("study:s:a:seed-1", v1::SUCCEEDED, 1),
                        job("study:s:b:seed-2", v1::RUNNING, 2)});
-  std::vector<FetchedJob> fetched = {{jobs[0], FetchedFile{"a-seed-1.summary.h5", 1234, "ab12"},
+  std::vector<FetchedJob> fetched = {{jobs[0],
+                                      FetchedFile{"a-seed-1.summary.h5", 1234, "ab12",
+                                                  {"count_large", "count_small"}},
                                       std::nullopt},
                                      {jobs[1], std::nullopt, std::nullopt}};
   const std::string json = study_manifest_json("s", "127.0.0.1:1", 1.5e9, fetched);
@@ -262,6 +264,7 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
   EXPECT_EQ(back[0].summary->name, "a-seed-1.summary.h5");
   EXPECT_EQ(back[0].summary->bytes, 1234u);
   EXPECT_EQ(back[0].summary->sha256, "ab12");
+  EXPECT_EQ(back[0].summary->frame_fields, (std::vector<std::string>{"count_large", "count_small"}));
   EXPECT_FALSE(back[0].result);
   EXPECT_FALSE(back[1].summary);
   EXPECT_TRUE(study_manifest_files("not json").empty());
@@ -277,15 +280,15 @@ TEST(StudyManifest, KeepsAnEarlierServersJobsWhoseFilesAreThere) {
                        job("study:s:c:seed-1", v1::SUCCEEDED, 3)});
   const std::string earlier = study_manifest_json(
       "s", "old:1", 1e9,
-      {{old_jobs[0], FetchedFile{"a-seed-1.summary.h5", 1, "aa"}, std::nullopt},
-       {old_jobs[1], FetchedFile{"b-seed-1.summary.h5", 2, "bb"}, std::nullopt},
-       {old_jobs[2], FetchedFile{"c-seed-1.summary.h5", 3, "cc"}, std::nullopt}});
+      {{old_jobs[0], FetchedFile{"a-seed-1.summary.h5", 1, "aa", {}}, std::nullopt},
+       {old_jobs[1], FetchedFile{"b-seed-1.summary.h5", 2, "bb", {}}, std::nullopt},
+       {old_jobs[2], FetchedFile{"c-seed-1.summary.h5", 3, "cc", {}}, std::nullopt}});
   const std::vector<StudyJob> new_jobs =
       study_jobs("s", {job("study:s:b:seed-1", v1::SUCCEEDED, 4),
                        job("study:s:d:seed-1", v1::SUCCEEDED, 5)});
   std::vector<FetchedJob> fetched = {
-      {new_jobs[0], FetchedFile{"b-seed-1.summary.h5", 20, "b2"}, std::nullopt},
-      {new_jobs[1], FetchedFile{"d-seed-1.summary.h5", 5, "dd"}, std::nullopt}};
+      {new_jobs[0], FetchedFile{"b-seed-1.summary.h5", 20, "b2", {}}, std::nullopt},
+      {new_jobs[1], FetchedFile{"d-seed-1.summary.h5", 5, "dd", {}}, std::nullopt}};
   auto there = [](const FetchedFile& f) { return f.sha256 != "cc"; };  // c's file is gone
   const std::string json = study_manifest_json("s", "new:2", 2e9, fetched, earlier, there);
   const std::vector<RecordedFiles> back = study_manifest_files(json);

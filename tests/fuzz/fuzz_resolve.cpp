@@ -67,7 +67,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   if (job.threads < 1 || job.threads > config.threads_per_job) broken("accepted threads");
   if (request.label().size() > kMaxLabelBytes || request.request_id().size() > kMaxRequestIdBytes)
     broken("accepted a label or request id over its bound");
-  if (request.snapshot_fields_size() > kMaxSnapshotFieldEntries) broken("accepted snapshot fields");
+  if (request.snapshot_fields_size() > kMaxFieldListEntries) broken("accepted snapshot fields");
   // What the engine will run converts again.
   try {
     (void)scene_from_json(job.scene_json);

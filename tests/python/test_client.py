@@ -84,6 +84,15 @@ def test_submit_snapshots_wait_fetch_load(server, quick, tmp_path):
     with granflow.load(summary) as s:
         assert s.particles.get("position") is None
         np.testing.assert_array_equal(s.fields["T"].values, ds["T"].values)
+    # A summary of some per-frame fields: those only, every average.
+    some = job.fetch(tmp_path / "some.h5", file="summary", frame_fields=["T", "ux"])
+    with granflow.load(some) as s:
+        assert sorted(s.fields.data_vars) == ["T", "ux"]
+        np.testing.assert_array_equal(s.fields["ux"].values, ds["ux"].values)
+        assert "solids_fraction" in s.averages.data_vars
+    with pytest.raises(granflow.GranflowError) as refused:
+        job.fetch(tmp_path / "no.h5", file="summary", frame_fields=["T", "nope"])
+    assert refused.value.field == "frame_fields[1]" and not (tmp_path / "no.h5").exists()
 
     scene = job.scene()  # the resolved scene, from GetJob with_scene
     assert scene["channel"]["width"] == 8 and scene["name"] == "quick-channel"

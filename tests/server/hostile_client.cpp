@@ -72,6 +72,21 @@ grpc::Status submit(v1::Granflow::Stub& stub, grpc::ClientContext& ctx, const v1
   return stub.SubmitJob(&ctx, r, &out);
 }
 
+// A summary fetch of an unknown job with the request changed: the refusal
+// comes before the job is looked up.
+grpc::Status fetch(v1::Granflow::Stub& stub, grpc::ClientContext& ctx,
+                   const std::function<void(v1::FetchResultRequest&)>& change) {
+  v1::FetchResultRequest r;
+  r.set_id("j000000000000");
+  r.set_file("summary");
+  change(r);
+  auto reader = stub.FetchResult(&ctx, r);
+  v1::ResultChunk chunk;
+  while (reader->Read(&chunk)) {
+  }
+  return reader->Finish();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -181,6 +196,26 @@ int main(int argc, char** argv) {
              return s.CancelJob(&c, r, &out);
            },
            C::INVALID_ARGUMENT, "id: 8192 bytes"},
+      Case{"100,000 frame fields in a fetch",
+           [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
+             return fetch(s, c, [](v1::FetchResultRequest& r) {
+               for (int i = 0; i < 100000; ++i) r.add_frame_fields("ux");
+             });
+           },
+           C::INVALID_ARGUMENT, "frame_fields: 100000 entries"},
+      Case{"a frame field of 8 KB in a fetch",
+           [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
+             return fetch(s, c, [](v1::FetchResultRequest& r) {
+               r.add_frame_fields("ux");
+               r.add_frame_fields(std::string(8192, 'u'));
+             });
+           },
+           C::INVALID_ARGUMENT, "frame_fields[1]: 8192 bytes"},
+      Case{"a frame field that is a path",
+           [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
+             return fetch(s, c, [](v1::FetchResultRequest& r) { r.add_frame_fields("../../etc/passwd"); });
+           },
+           C::INVALID_ARGUMENT, "frame_fields[0]: unknown field"},
   };
   int failures = 0;
   for (const Case& k : cases) {

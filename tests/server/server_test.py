@@ -203,6 +203,38 @@ def submit_watch_fetch(t):
         frames = f["fields/solids_fraction/value"].shape[0]
         check(frames == 11, f"{frames} field frames, expected 11 (t = 0, 0.1, ..., 1)")
         check("particles" in f and "h5md" in f, "not an H5MD file")
+    # A summary of two per-frame fields: only they per frame, every average,
+    # made for the fetch and not left on the server.
+    some = os.path.join(t.dir, "some.summary.h5")
+    t.client(s, "fetch", job, "-o", some, "--file", "summary", "--frame-fields",
+             "ux,solids_fraction,ux")
+    with h5py.File(some, "r") as f, h5py.File(out, "r") as r:
+        per_frame = sorted(k for k in f["fields"] if isinstance(f["fields"][k], h5py.Group))
+        check(per_frame == ["solids_fraction", "ux"], f"per-frame fields of the summary: {per_frame}")
+        check(np.array_equal(f["fields/ux/value"][()], r["fields/ux/value"][()], equal_nan=True),
+              "the summary's ux differs from the result's")
+        check(sorted(f["fields_average"]) == sorted(r["fields_average"]),
+              "the summary lost window averages")
+        check("particles/all/position" not in f, "the summary holds particle frames")
+    job_dir = os.path.join(t.dir, "data", "jobs", job)
+    check(not [n for n in os.listdir(job_dir) if n.startswith("result.summary-fields")],
+          f"a per-fetch summary was left in {os.listdir(job_dir)}")
+    for flags, code, says in ((["--file", "summary", "--frame-fields", "ux,nope"], 5,
+                               "frame_fields[1]: unknown field 'nope'"),
+                              (["--frame-fields", "ux"], 2, "--frame-fields: only with --file summary")):
+        _, err = t.client(s, "fetch", job, "-o", os.path.join(t.dir, "refused.h5"), *flags,
+                          expect=code)
+        check(says in err, f"fetch {flags}: {err}")
+    # A result without binned fields: the engine's refusal, as INVALID_ARGUMENT.
+    bare = json.loads(json.dumps(QUICK))
+    bare["measure"] = {"exit": {}}
+    bare_job = t.submit(s, t.scene_file("bare.json", bare))
+    t.wait_state(s, bare_job, {"SUCCEEDED"})
+    _, err = t.client(s, "fetch", bare_job, "-o", os.path.join(t.dir, "refused.h5"), "--file",
+                      "summary", "--frame-fields", "ux", expect=5)
+    check("INVALID_ARGUMENT" in err and "frame_fields: the result has no per-frame field 'ux'" in err,
+          f"a summary of fields the result lacks: {err}")
+    check(not os.path.exists(os.path.join(t.dir, "refused.h5")), "a refused fetch left a file")
     listed, _ = t.client(s, "list")
     check(job in listed, f"list does not show {job}:\n{listed}")
     check(t.client(s, "list", "--state", "queued")[0].count(job) == 0, "list --state queued shows a succeeded job")
@@ -582,8 +614,23 @@ def study(t):
             check("fields" in f and "fields_average" in f and "observables" in f,
                   f"{j['summary']['name']}: not a summary")
             check("particles/all/position" not in f, f"{j['summary']['name']} holds particle frames")
+            # Per frame the grain counts only (what the report reads), every average.
+            check(sorted(f["fields"]) == ["count_large", "count_small"]
+                  and "ux" in f["fields_average"], f"{j['summary']['name']}: per-frame fields "
+                  f"{sorted(f['fields'])}, averages {sorted(f['fields_average'])}")
+        check(j["summary"].get("frame_fields") == ["count_large", "count_small"],
+              f"study.json does not record the summary's fields: {j['summary']}")
     out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched)
     check(out.count(": kept (") == 2, f"second fetch should keep both: {out}")
+    # Other per-frame fields asked for: fetched again, then kept.
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched, "--frame-fields", "all")
+    check(out.count(": kept (") == 0, f"summaries of all fields should be fetched again: {out}")
+    with h5py.File(os.path.join(fetched, manifest["jobs"][0]["summary"]["name"]), "r") as f:
+        check("ux" in f["fields"], f"--frame-fields all: per-frame fields {sorted(f['fields'])}")
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched, "--frame-fields", "all")
+    check(out.count(": kept (") == 2, f"a second fetch of all fields should keep both: {out}")
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", fetched)
+    check(out.count(": kept (") == 0, f"back to the counts: both fetched again: {out}")
     # A damaged local copy is fetched again.
     damaged = os.path.join(fetched, manifest["jobs"][0]["summary"]["name"])
     with open(damaged, "r+b") as f:
