@@ -50,7 +50,7 @@ from study_report.measures import measure  # noqa: E402
 from study_report.plots import (discharge, escape_cdf, exit_difference, exit_stream,  # noqa: E402
                                 free_surface, nl_maps, shear_temperature, streamlines,
                                 temperature_midplane, velocity_profiles)
-from study_report.table import build_table, table_markdown  # noqa: E402
+from study_report.table import build_table, seed_markdown, seed_rows, table_markdown  # noqa: E402
 
 
 def metrics_json(cases, metrics):
@@ -122,7 +122,8 @@ def main(argv=None):
     escape_cdf(cases, fig_dir, written)
     free_surface(cases, fig_dir, written)
     discharge(cases, fig_dir, written)
-    table = table_markdown(build_table(cases, metrics), cases, manifest)
+    table = (table_markdown(build_table(cases, metrics), cases, manifest)
+             + seed_markdown(seed_rows(cases, metrics)))
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write(table)
     with open(os.path.join(out, "metrics.json"), "w") as f:

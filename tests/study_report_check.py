@@ -15,6 +15,9 @@ On the committed study (results/paper-B5):
 - the stream leaving the slot lies above the bed, and last_window_mean is the
   mean of the frames in the last averaging window, with Student's t;
 - Danckwerts' intensity of segregation on made-up bins of known answer;
+- the seed rows (seed_rows) on made-up cases: a difference inside the two
+  CIs in quadrature is "within", one outside "beyond", one without a CI
+  "not measurable", a case at one seed gives no row;
 - saturating_fit's 95% limits hold the true a and b of made-up noisy
   b (1 - e^{-at}) series about 95% of the time, and a series still rising
   linearly gets no plateau.
@@ -28,7 +31,8 @@ import numpy as np
 
 here = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(here, "..", "scripts"))
-from study_report.cases import load_cases, t_quantile  # noqa: E402
+from study_report.cases import Value, load_cases, t_quantile  # noqa: E402
+from study_report.table import SEED_QUANTITIES, seed_rows  # noqa: E402
 from study_report.measures import (STREAM_DEPTH, bed_top, disk_area_in_rect,  # noqa: E402
                                    engine_surface_counts_inserts, exit_stream_series,
                                    intensity_of_segregation,
@@ -40,6 +44,33 @@ def expect(ok, what):
     if not ok:
         print(f"study_report_check: FAILED: {what}", file=sys.stderr)
         sys.exit(1)
+
+
+class FakeCase:
+    def __init__(self, key, seed):
+        self.key, self.seed = key, seed
+
+
+def check_seed_rows():
+    a1, a2, b1 = FakeCase("a", 1), FakeCase("a", 2), FakeCase("b", 1)
+    nan = Value(math.nan)
+    base = {name: nan for name, _ in SEED_QUANTITIES}
+    m = {c: dict(base, fit={"converged": False}) for c in (a1, a2, b1)}
+    # 0.3 apart: within 0.3 + (0.4, 0.3 in quadrature: 0.5); beyond (0.1, 0.1: 0.14).
+    m[a1]["discharge_rate"], m[a2]["discharge_rate"] = Value(10.0, 0.4, 3), Value(10.3, 0.3, 3)
+    m[a1]["theta"], m[a2]["theta"] = Value(16.0, 0.1, 3), Value(16.3, 0.1, 3)
+    m[a1]["nl_wall"], m[a2]["nl_wall"] = Value(0.2, math.nan, 3), Value(0.25, 0.01, 3)
+    m[a1]["fit"] = m[a2]["fit"] = {"converged": True, "b": Value(0.1, 0.02), "a": Value(0.01, 0.001)}
+    rows = {(r[0], r[1]): r for r in seed_rows([b1, a2, a1], m)}
+    expect(all(case == "a seeds 1 and 2" for case, _ in rows) and len(rows) == len(SEED_QUANTITIES),
+           f"seed rows for {sorted({c for c, _ in rows})}, {len(rows)} of them")
+    verdict = {label: r[5] for (_, label), r in rows.items()}
+    expect(verdict["discharge rate"] == "within" and verdict["free-surface angle [deg]"] == "beyond"
+           and verdict["n_l in the wall layers"] == "not measurable"
+           and verdict["fit b (exit region)"] == "within",
+           f"seed verdicts {verdict}")
+    d = rows[("a seeds 1 and 2", "discharge rate")][4]
+    expect(math.isclose(d.value, 0.3) and math.isclose(d.half, 0.5), f"difference {d.value} ± {d.half}")
 
 
 def main():
@@ -93,6 +124,7 @@ def main():
 
     # Danckwerts' intensity: 0 mixed, 1 segregated, 0.6 for bins of n_l 0.8
     # and 0.2 in equal numbers (standard deviation 0.3 about 0.5, over 0.5).
+    check_seed_rows()
     expect(intensity_of_segregation(np.full(6, 3.0), np.full(6, 5.0)) == 0.0, "mixed bins")
     expect(math.isclose(intensity_of_segregation(np.array([4.0, 0, 7, 0]), np.array([0, 9.0, 0, 2])),
                         1.0), "bins of one species each")

@@ -324,6 +324,71 @@ def build_table(cases, metrics):
     return rows
 
 
+# The quantities compared between fill seeds: (metrics key, its name in the
+# table); the fit's b and a are metrics[c]["fit"]'s.
+SEED_QUANTITIES = (
+    ("solids_fraction_bed", "whole-bed solids fraction"),
+    ("discharge_rate", "discharge rate"),
+    ("slot_uy", "u_y on the slot"),
+    ("nl_wall", "n_l in the wall layers"),
+    ("nl_band", "n_l in the bands"),
+    ("segregation_intensity", "intensity of segregation (bulk)"),
+    ("band_contrast", "band contrast"),
+    ("theta", "free-surface angle [deg]"),
+    ("theta_outer", "free-surface angle, outer halves [deg]"),
+    ("theta_inner", "free-surface angle, inner halves [deg]"),
+    ("exit_last", "(n_l - n_s) in the exit region, last window"),
+    ("fit_b", "fit b (exit region)"),
+    ("fit_a", "fit a (exit region)"),
+)
+
+
+def seed_value(metrics, c, name):
+    if name in ("fit_b", "fit_a"):
+        f = metrics[c]["fit"]
+        return f[name[4:]] if f.get("converged") else Value(math.nan)
+    return metrics[c].get(name, Value(math.nan))
+
+
+def seed_rows(cases, metrics):
+    """Per case run at several fill seeds, each quantity of SEED_QUANTITIES at
+    every other seed against the lowest: (case, quantity, first, other,
+    difference, verdict). "within" when the difference lies inside the 95%
+    half-width the two runs' window CIs give it (in quadrature), "beyond"
+    when outside, "not measurable" without a number or a CI on both."""
+    rows = []
+    for key in sorted({c.key for c in cases}):
+        runs = sorted((c for c in cases if c.key == key), key=lambda c: c.seed)
+        for other in runs[1:]:
+            for name, label in SEED_QUANTITIES:
+                a, b = seed_value(metrics, runs[0], name), seed_value(metrics, other, name)
+                d = difference(b, a)
+                if not (d.finite() and math.isfinite(d.half)):
+                    verdict = "not measurable"
+                else:
+                    verdict = "within" if abs(d.value) <= d.half else "beyond"
+                rows.append((f"{key} seeds {runs[0].seed} and {other.seed}", label, a, b, d, verdict))
+    return rows
+
+
+def seed_markdown(rows):
+    """The seed rows as a markdown table, "" without any."""
+    if not rows:
+        return ""
+    within = sum(r[5] == "within" for r in rows)
+    beyond = sum(r[5] == "beyond" for r in rows)
+    head = ("\nBetween fill seeds: each quantity at the second seed against the first. The "
+            "95% half-widths are the windows' (or the fit's limits); the difference's is theirs "
+            "in quadrature. *within*: the two realisations differ by no more than the window CIs "
+            "allow; *beyond*: the spread between realisations exceeds what the windows of one run "
+            f"show. {within} within, {beyond} beyond.\n\n")
+    lines = ["| case | quantity | first seed | second seed | difference | between seeds |",
+             "|---|---|---|---|---|---|"]
+    for case, label, a, b, d, verdict in rows:
+        lines.append(f"| {case} | {label} | {a.text()} | {b.text()} | {d.text(2)} | **{verdict}** |")
+    return head + "\n".join(lines) + "\n"
+
+
 def table_markdown(rows, cases, manifest):
     head = (f"Study `{manifest.get('study', '?')}`: {len(cases)} cases "
             f"({', '.join(sorted({c.key for c in cases}))}); steady windows "
