@@ -652,6 +652,23 @@ def surface_theta(case, w, part=None):
     return tuple(out)
 
 
+def surface_under_inserts(case):
+    """(lowest surface, lowest insert bottom) when, in the last steady window,
+    some side column's surface lies below the lower edge of every insert: the
+    inserts then stand out of the bed, and a line over the columns runs from
+    the bed beside them up onto whatever rests on their tops, not along one
+    surface. None otherwise (and without inserts)."""
+    if not case.inserts or not case.steady:
+        return None
+    _, hgt, side = surface_heights(case, case.steady[-1])
+    on_side = np.array([s is not None for s in side]) & np.isfinite(hgt)
+    if not on_side.any():
+        return None
+    low = float(hgt[on_side].min())
+    bottom = min(y - 0.5 * d for _, y, d in case.inserts)
+    return (low, bottom) if low < bottom else None
+
+
 def theta(case, part=None):
     """The free-surface angle of the steady windows' mean solids fraction, both
     sides averaged per window (surface_theta; for runs without inserts the

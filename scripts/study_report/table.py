@@ -157,8 +157,16 @@ def build_table(cases, metrics):
             parts.pop() if len(parts) == 1 else "not resolved",
             "each part: |theta - 12| <= 2 deg + CI; one agreeing and one not: not resolved")
     if cases:
+        def angle(c):
+            text = f"{c.label()} {metrics[c]['theta'].text()} deg"
+            under = surface_under_inserts(c)
+            if under is not None:
+                text += (f" (not one surface: beside the inserts the bed ends at y = {under[0]:.3g}, "
+                         f"below their lower edges at {under[1]:.3g}; the line runs up onto what "
+                         f"rests on their tops)")
+            return text
         row("free-surface angle, every case", "~12 deg without inserts; no angle given with them",
-            "; ".join(f"{c.label()} {metrics[c]['theta'].text()} deg" for c in cases),
+            "; ".join(angle(c) for c in cases),
             "not measurable", "the paper gives an angle for no insert only (row above; L = 45 below)")
     l45 = by_key.get("one-insert-L45")
     if base is not None and l45 is not None:
@@ -222,6 +230,21 @@ def build_table(cases, metrics):
             row(claim, "the degree of segregation reduces with the depth of the insert from the "
                 "free surface; L = 45 similar to no insert",
                 f"intensity of segregation {a.text()} against {b.text()}, difference {d.text()}", v, crit)
+        if "two-inserts-L45" in by_key:
+            # Sec. 3.2.2: "when the inserts are close to the free surface (L = 45),
+            # they tend to weaken the formation of strong bands of large particles".
+            # Row added with the seventh run's numbers in view.
+            mc = metrics[by_key["two-inserts-L45"]]
+            d = difference(mc["segregation_intensity"], mb["segregation_intensity"])
+            r = ratio(mc["band_contrast"], mb["band_contrast"])
+            row("two inserts at L = 45: weaker bands in the bulk than no insert",
+                "they tend to weaken the formation of strong bands of large particles",
+                f"intensity of segregation {mc['segregation_intensity'].text()} against "
+                f"{mb['segregation_intensity'].text()}, difference {d.text()}; band contrast "
+                f"{mc['band_contrast'].text()} against {mb['band_contrast'].text()}, ratio {r.text(2)}",
+                verdict_sign(d, positive=False),
+                "95% interval of the intensity's difference below 0 (row written after the run's "
+                "numbers were seen)")
         row("intensity of segregation in the bulk, every case", "not given",
             "; ".join(f"{c.label()} {metrics[c]['segregation_intensity'].text()}" for c in cases),
             "not measurable", "Danckwerts: the grain-weighted standard deviation of the bulk bins' "
@@ -269,9 +292,16 @@ def build_table(cases, metrics):
         ("two-inserts-L15", "two-inserts-L30", "two inserts: most at L = 15 (against L = 30)",
          "most enhanced at L = 15", ">"),
         ("two-inserts-L45", "no-insert", "two inserts at L = 45: weaker bands than no insert",
-         "tend to weaken the bands", "<"))
+         "tend to weaken the bands", "<"),
+        # Rows added with the seventh run's numbers in view, from sec. 3.2.2's
+        # "enhanced segregation compared to ... the inserts close to the free surface".
+        ("two-inserts-L30", "two-inserts-L45", "two inserts: enhanced at L = 30 against L = 45",
+         "enhanced compared to the inserts close to the free surface (added after the run)", ">"),
+        ("two-inserts-L15", "two-inserts-L45", "two inserts: enhanced at L = 15 against L = 45",
+         "enhanced compared to the inserts close to the free surface (added after the run)", ">"))
     keyed = [c for c in cases if c.key in by_key and by_key[c.key] is c]
-    paper_order = "two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15 (read from sec. 3.2)"
+    paper_order = ("two-L15 > two-L30 > no ~ one-L45 > one-L30 > one-L15; two-L30 > two-L45, "
+                   "whose bands are weaker than no insert's (read from sec. 3.2)")
     # Each claim read from the engine's exit region, then from the stream
     # leaving the slot (measures.exit_stream), each with its ordering.
     readings = (
