@@ -445,9 +445,11 @@ void JobManager::make_summary(const v1::Job& job, const std::string& frame_field
   // Exit 2: the result lacks a field asked for (the engine's message names it).
   if (s.exited(2) && !frame_fields.empty()) {
     std::string why = tail_lines(log, 1);
-    if (why.starts_with("error: ")) why.erase(0, 7);
+    for (const char* head : {"error: ", "frame_fields: "})
+      if (why.starts_with(head)) why.erase(0, std::string_view(head).size());
     while (!why.empty() && (why.back() == '\n' || why.back() == '\r')) why.pop_back();
-    throw ServerError(Problem::invalid_argument, "job " + job.id() + ": " + printable(why, 1024));
+    throw ServerError(Problem::invalid_argument,
+                      "frame_fields: job " + job.id() + ": " + printable(why, 1024));
   }
   if (!s.exited(0)) {
     spdlog::error("job {}: granflow-engine summary ended with {}", job.id(), s.describe());

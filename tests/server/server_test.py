@@ -232,7 +232,8 @@ def submit_watch_fetch(t):
     t.wait_state(s, bare_job, {"SUCCEEDED"})
     _, err = t.client(s, "fetch", bare_job, "-o", os.path.join(t.dir, "refused.h5"), "--file",
                       "summary", "--frame-fields", "ux", expect=5)
-    check("INVALID_ARGUMENT" in err and "frame_fields: the result has no per-frame field 'ux'" in err,
+    check("INVALID_ARGUMENT" in err and f"frame_fields: job {bare_job}: the result has no "
+          "per-frame field 'ux' (it has no /fields)" in err,
           f"a summary of fields the result lacks: {err}")
     check(not os.path.exists(os.path.join(t.dir, "refused.h5")), "a refused fetch left a file")
     listed, _ = t.client(s, "list")
