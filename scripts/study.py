@@ -24,7 +24,10 @@ files. Writes into OUTDIR (default DIR):
                                   per species, sqrt(g d / 2) marked
   figures/free_surface_angle.png  theta of the window means per case
   figures/discharge.png           discharged mass against time per case
-  table.md                        the paper's statements against the measurement
+  table.md                        the paper's statements against the measurement, and
+                                  for a case run at several fill seeds each quantity
+                                  at every seed against the lowest (within or beyond
+                                  the window CIs)
   metrics.json                    every number of the table, per case
 
 "Steady" is every averaging window that starts at or after --steady-from
