@@ -74,7 +74,7 @@ def metrics_json(cases, metrics):
             entry["escapes"] = {f"{s}/{w}": {k: (x.json() if isinstance(x, Value) else x)
                                              for k, x in e.items()} for (s, w), e in m["escapes"].items()}
         if "heap" in m:
-            entry["heap_ux_uy_over_inflow"] = m["heap"]
+            entry["heap_ux_uy_over_inflow"] = [[v.json() for v in h] for h in m["heap"]]
             entry["stagnant_cap_height_and_descent_speed"] = m["stagnant_cap"]
         out.append(entry)
     return out

@@ -219,12 +219,13 @@ def slot_flow(case, w):
     return float(np.nanmean(phi)), float(np.nanmean(uy))
 
 
-def heap_above(case, x):
-    """Above an insert at x: the steady mean |u_x| and |u_y| in the two bins
+def heap_above(case, x, w=None):
+    """Above an insert at x: window w's mean |u_x| and |u_y| in the two bins
     just above its top, over |u_y| 10-16 d_p higher in the same column (the
     flow arriving). A heap: both small (the material at rest on the insert).
-    Values of the last steady window."""
-    w = case.steady[-1]
+    Default: the last steady window."""
+    if w is None:
+        w = case.steady[-1]
     i = case.run.column(case.x0 + x)
     top = case.L + case.inserts[0][2] / 2.0
     near = case.rows(top, top + 4.0)
@@ -722,7 +723,9 @@ def measure(case):
     m["escapes"] = escape_shares(case)
     m["escape_bands"] = escape_bands(case)
     if case.inserts:
-        m["heap"] = [heap_above(case, x) for x, _, _ in case.inserts]
+        # Per steady window, as Values: (|u_x|, |u_y|) over the inflow.
+        m["heap"] = [case.per_window_each(lambda w, x=x: heap_above(case, x, w))
+                     for x, _, _ in case.inserts]
         m["stagnant_cap"] = [stagnant_cap(case, x) for x, _, _ in case.inserts]
     return m
 

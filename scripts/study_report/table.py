@@ -137,8 +137,8 @@ def build_table(cases, metrics):
                 lo, hi = e["band"]
                 return f"< {hi:g}" if not math.isfinite(lo) else f">= {lo:g}" if not math.isfinite(hi) \
                     else f"{lo:g}-{hi:g}"
-            text = "; ".join(f"{band(e)}: {100 * e['faster'].value:.0f}% of {e['n']} (median {e['median']:.2f})"
-                             for e in rows_ if e["n"])
+            text = "; ".join(f"{band(e)}: {100 * e['faster'].value:.0f}% ± {100 * e['faster'].half:.0f} "
+                             f"of {e['n']} (median {e['median']:.2f})" for e in rows_ if e["n"])
             top = rows_[-1]
             row(f"{species} grains faster than {crit:.2f}, by the crossing's height above the surface "
                 f"[d_p] ({ref.label()}, both edges)", "~50%" if small else "negligible",
@@ -312,14 +312,24 @@ def build_table(cases, metrics):
          "s: (n_l - n_s) in the slot's width, 8 d_p below the plate, the last window's mean "
          "(still changing at the end: no steady mean)"))
     for of, name, suffix, where, how in readings:
+        first = len(rows)
         for a, b, claim, paper, expect in comparisons:
             compare(a, b, claim + suffix, paper, expect, of=of, name=name)
+        # The ordering's verdict is that of the pairwise rows it sums up.
+        pairs = [r[3] for r in rows[first:]]
         if keyed:
             ordered = sorted([c for c in keyed if of(c).finite()], key=lambda c: -of(c).value)
             missing = [c.key for c in keyed if not of(c).finite()]
+            tally = ", ".join(f"{pairs.count(v)} {v}" for v in
+                              ("agrees", "disagrees", "not resolved", "not measurable") if pairs.count(v))
+            verdict = ("disagrees" if "disagrees" in pairs else "not resolved" if "not resolved" in pairs
+                       else "agrees" if "agrees" in pairs else "not measurable")
             row(f"ordering of (n_l - n_s) in {where}, all cases", paper_order,
                 " > ".join(f"{c.key} {of(c).text(2)}" for c in ordered) +
-                (f" (not measurable: {', '.join(missing)})" if missing else ""), "see rows above", how)
+                (f" (not measurable: {', '.join(missing)})" if missing else "") +
+                f"; the pairwise rows above: {tally or 'none'}", verdict,
+                how + "; verdict: disagrees when a pairwise row above disagrees, else not resolved "
+                "when one is, else agrees")
     if keyed:
         def fit_text(c, which):
             f = metrics[c][which]
@@ -344,13 +354,23 @@ def build_table(cases, metrics):
             continue
         c = by_key[key]
         hx, hy = metrics[c]["heap"][0]
-        heap = math.isfinite(hx) and hx < 0.2 and hy < 0.2
+        slack = [v.half if math.isfinite(v.half) else 0.0 for v in (hx, hy)]
+        if not (hx.finite() and hy.finite()):
+            verdict = "not measurable"
+        elif hx.value + slack[0] < 0.2 and hy.value + slack[1] < 0.2:
+            verdict = "agrees" if paper_heap else "disagrees"
+        elif hx.value - slack[0] >= 0.2 or hy.value - slack[1] >= 0.2:
+            verdict = "disagrees" if paper_heap else "agrees"
+        else:
+            verdict = "not resolved"
         row(f"heap above the insert ({key})", "heap" if paper_heap else "no heap (u_x stays finite)",
-            f"|u_x| / u_in {hx:.2g}, |u_y| / u_in {hy:.2g} just above the insert at x = {c.inserts[0][0]:g}; "
+            f"|u_x| / u_in {hx.text(2)}, |u_y| / u_in {hy.text(2)} just above the insert at x = {c.inserts[0][0]:g}; "
             f"material at rest on it (speed < 0.1 u_b, u_b = {metrics[c]['stagnant_cap'][0][1]:.2g} the "
             f"bed's mean descent) {metrics[c]['stagnant_cap'][0][0]:g} d_p high",
-            ("agrees" if heap == paper_heap else "disagrees") if math.isfinite(hx) else "not measurable",
-            "heap: |u_x| and |u_y| within 4 d_p above the insert both < 0.2 x |u_y| 10-16 d_p above")
+            verdict,
+            "heap: |u_x| and |u_y| within 4 d_p above the insert both < 0.2 x |u_y| 10-16 d_p "
+            "above, with their CIs over the steady windows (the last window alone before "
+            "2026-12-22's seventh run; the verdicts did not change)")
     return rows
 
 
