@@ -240,6 +240,8 @@ const std::array kFlags = std::to_array<Flag>({
        for (std::uint64_t seed : parse_unsigned_list(flag, v)) s.inv.study_seeds.push_back(seed);
      }},
     {"--full", "", kStudy, [](ParseState& s, auto, auto) { s.inv.study_full = true; }},
+    {"--partial", "", bit(Command::kFetch) | kStudy,
+     [](ParseState& s, auto, auto) { s.inv.partial = true; }},
     {"--service", "NAME", bit(Command::kHealth),
      [](ParseState& s, auto, auto v) { s.inv.health_service = v; }},
 
@@ -384,6 +386,7 @@ void finish_study(ParseState& s) {
   if (!fetch && !s.inv.output_path.empty()) fail("-o", "only with 'study fetch'");
   if (!fetch && s.inv.study_full) fail("--full", "only with 'study fetch'");
   if (!fetch && s.inv.frame_fields) fail("--frame-fields", "only with 'study fetch'");
+  if (!fetch && s.inv.partial) fail("--partial", "only with 'study fetch'");
 }
 
 }  // namespace
@@ -451,6 +454,9 @@ Invocation parse_command_line(const std::vector<std::string>& args,
       if (s.inv.output_path.empty()) fail("fetch", "missing -o FILE");
       if (s.inv.frame_fields && s.inv.file != "summary")
         fail("--frame-fields", "only with --file summary (the result file holds every field)");
+      if (s.inv.partial && s.inv.file != "summary")
+        fail("--partial", "only with --file summary (a job's other files are whole only once it "
+                          "has succeeded)");
       break;
     case Command::kList:
       if (!s.positionals.empty()) fail("list", "unexpected argument " + quoted(s.positionals[0]));

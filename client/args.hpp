@@ -90,6 +90,9 @@ struct Invocation {
   // every one). Unset (nullopt): fetch keeps every one, study fetch
   // kStudyFrameFields; "all" sets it empty.
   std::optional<std::vector<std::string>> frame_fields;
+  // kFetch with --file summary, and study fetch: --partial, a job not yet
+  // succeeded gives its summary as far as it got (FetchResultRequest.partial).
+  bool partial = false;
 
   std::string health_service;  // kHealth --service: "" (the server) or a service name
 

@@ -121,7 +121,7 @@ Connection::Connection(const GlobalOptions& options)
 
 FetchedFile download(Connection& connection, const std::string& id, const std::string& file,
                      const std::filesystem::path& path,
-                     const std::vector<std::string>& frame_fields) {
+                     const std::vector<std::string>& frame_fields, bool partial) {
   ResultFile out(path);
   grpc::ClientContext context;  // no deadline: large files take as long as they take
   connection.prepare(context);
@@ -129,6 +129,7 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
   request.set_id(id);
   request.set_file(file);
   for (const std::string& name : frame_fields) request.add_frame_fields(name);
+  request.set_partial(partial);
   std::unique_ptr<grpc::ClientReader<v1::ResultChunk>> reader =
       connection.stub().FetchResult(&context, request);
   v1::ResultChunk chunk;
@@ -144,7 +145,7 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
   grpc::Status status = reader->Finish();
   if (!status.ok()) throw RpcFailure(std::move(status));
   out.commit();
-  return {path.filename().string(), out.bytes(), out.sha256(), frame_fields};
+  return {path.filename().string(), out.bytes(), out.sha256(), frame_fields, partial};
 }
 
 std::string read_file(const std::string& path) {

@@ -79,10 +79,11 @@ class Connection {
 };
 
 // Downloads one result file of job `id` to `path` (verified: fetch.hpp); a
-// summary with only the per-frame fields `frame_fields` (empty: every one).
+// summary with only the per-frame fields `frame_fields` (empty: every one);
+// with `partial`, a summary as far as a job not succeeded got.
 FetchedFile download(Connection& connection, const std::string& id, const std::string& file,
                      const std::filesystem::path& path,
-                     const std::vector<std::string>& frame_fields = {});
+                     const std::vector<std::string>& frame_fields = {}, bool partial = false);
 
 // The text of a scene file; a Failure (usage) naming it when it cannot be read.
 std::string read_file(const std::string& path);

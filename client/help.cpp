@@ -57,13 +57,16 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "    Removes a finished job's files (result, checkpoint, logs) from the server; the\n"
      "    job stays listed, with its files marked removed. Prints its id.\n"},
     {"fetch", Command::kFetch,
-     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf|summary [--frame-fields a,b,...]]\n"
+     "  granflow fetch ID -o FILE [--file h5|xdmf|average.xdmf|summary [--frame-fields a,b,...]\n"
+     "                            [--partial]]\n"
      "    Downloads a result file of a succeeded job into FILE.part, checks its size\n"
      "    and SHA-256, then renames it to FILE (replacing FILE). On a mismatch it\n"
      "    removes FILE.part and fails. The XDMF sidecars refer to the HDF5 file as\n"
      "    result.h5: save it under that name beside them for ParaView. --file summary: the\n"
      "    result without the grains' data (binned fields, averages, observables, escapes);\n"
-     "    --frame-fields keeps only those binned fields per frame (all their averages stay).\n"},
+     "    --frame-fields keeps only those binned fields per frame (all their averages stay).\n"
+     "    --partial: of a job not succeeded (running, queued to resume, failed, cancelled),\n"
+     "    the summary as far as it got, as of its last checkpoint of the flow.\n"},
     {"health", Command::kHealth,
      "  granflow health [--service NAME]\n"
      "    Asks the server's gRPC health service (grpc.health.v1) whether it serves\n"
@@ -86,7 +89,7 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "  granflow study submit NAME --scene FILE [--scene FILE ...] [--seeds ...] [JOB]\n"
      "      JOB: [--threads N] [--snapshot-fields a,b,...] [--bin-size D] [--average-window T]\n"
      "  granflow study watch NAME       granflow study status NAME\n"
-     "  granflow study fetch NAME -o DIR [--full] [--frame-fields a,b,...|all]\n"
+     "  granflow study fetch NAME -o DIR [--full] [--frame-fields a,b,...|all] [--partial]\n"
      "    A study is a named set of jobs run and reported together (docs/study.md): the\n"
      "    presets (default: the paper's seven) or scene files, each at every seed\n"
      "    (default 1; a scene file's own), each job with the request id\n"
@@ -99,7 +102,9 @@ constexpr std::array<CommandHelp, 10> kCommands = {{
      "    all; every field's window averages) as DIR/KEY-seed-S.summary.h5, --full also\n"
      "    the result as DIR/KEY-seed-S.h5, and DIR/study.json saying which is which\n"
      "    (files already there with their recorded SHA-256 and fields are kept); exit 1\n"
-     "    while some jobs have not succeeded. scripts/study.py DIR draws the report.\n"},
+     "    while some jobs have not succeeded. --partial: a job not succeeded gives its\n"
+     "    summary as far as it got (\"partial\": true in study.json; fetched again each\n"
+     "    time). scripts/study.py DIR draws the report.\n"},
 }};
 
 constexpr std::string_view kHelpHead =

@@ -235,6 +235,7 @@ Value file_value(const std::optional<FetchedFile>& f) {
     for (const std::string& name : f->frame_fields) *list.mutable_list_value()->add_values() = text(name);
     m["frame_fields"] = list;
   }
+  if (f->partial) m["partial"].set_bool_value(true);
   return v;
 }
 
@@ -248,6 +249,7 @@ std::optional<FetchedFile> file_of(const Struct& job, const char* key) {
   if (auto s = f.find("sha256"); s != f.end()) out.sha256 = s->second.string_value();
   if (auto l = f.find("frame_fields"); l != f.end() && l->second.has_list_value())
     for (const Value& name : l->second.list_value().values()) out.frame_fields.push_back(name.string_value());
+  if (auto p = f.find("partial"); p != f.end()) out.partial = p->second.bool_value();
   if (out.name.empty() || out.sha256.empty()) return std::nullopt;
   return out;
 }

@@ -105,6 +105,9 @@ struct FetchedFile {
   std::uint64_t bytes = 0;
   std::string sha256;
   std::vector<std::string> frame_fields;  // a summary's, as asked for; empty: every one
+  // A summary as far as a job not succeeded got (study fetch --partial):
+  // "partial": true in study.json, and never kept by a later fetch.
+  bool partial = false;
 };
 struct FetchedJob {
   StudyJob job;

@@ -223,13 +223,14 @@ int study_fetch(const Invocation& inv) {
   // The summaries' per-frame fields: what the report reads, unless asked.
   const std::vector<std::string> frame_fields = inv.frame_fields.value_or(kStudyFrameFields);
   // A file fetched before for this job, still there with its SHA-256 (and a
-  // summary with the same per-frame fields), is kept.
+  // summary with the same per-frame fields, and whole), is kept. A partial
+  // summary is fetched again: the job has gone on since, or ended.
   auto kept = [&](const std::string& id, bool summary,
                   const std::string& name) -> std::optional<FetchedFile> {
     for (const RecordedFiles& r : recorded) {
       const std::optional<FetchedFile>& f = summary ? r.summary : r.result;
       if (r.job_id == id && f && f->name == name && file_sha256(dir / name) == f->sha256 &&
-          (!summary || f->frame_fields == frame_fields))
+          !f->partial && (!summary || f->frame_fields == frame_fields))
         return f;
     }
     return std::nullopt;
@@ -247,15 +248,38 @@ int study_fetch(const Invocation& inv) {
                 static_cast<unsigned long long>(f.bytes), f.sha256.c_str());
     return f;
   };
+  // --partial: a job not succeeded gives its summary as far as it got, or
+  // nothing yet (FAILED_PRECONDITION: queued, settling, no checkpoint yet).
+  auto so_far = [&](const StudyJob& j) -> std::optional<FetchedFile> {
+    const std::string name = j.member.file_stem() + ".summary.h5";
+    try {
+      FetchedFile f = download(connection, j.job.id(), "summary", dir / name, frame_fields, true);
+      std::printf("%s: %s, so far: %llu bytes, sha256 %s\n", name.c_str(),
+                  v1::JobState_Name(j.job.state()).c_str(),
+                  static_cast<unsigned long long>(f.bytes), f.sha256.c_str());
+      return f;
+    } catch (const RpcFailure& e) {
+      if (e.status().error_code() != grpc::StatusCode::FAILED_PRECONDITION) throw;
+      std::printf("%s: %s, nothing so far (%s)\n", j.member.file_stem().c_str(),
+                  v1::JobState_Name(j.job.state()).c_str(), e.status().error_message().c_str());
+      return std::nullopt;
+    }
+  };
   std::vector<FetchedJob> fetched;
   for (const StudyJob& j : jobs) fetched.push_back({j, std::nullopt, std::nullopt});
   const double now = static_cast<double>(std::time(nullptr));
-  int missing = 0;
+  int missing = 0, partial = 0;
   for (FetchedJob& f : fetched) {
     if (f.job.job.state() != v1::SUCCEEDED) {
       ++missing;
-      std::printf("%s: %s, nothing to fetch\n", f.job.member.file_stem().c_str(),
-                  v1::JobState_Name(f.job.job.state()).c_str());
+      if (inv.partial && (f.summary = so_far(f.job))) {
+        ++partial;
+        write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched,
+                                                earlier, still_there));
+      } else if (!inv.partial) {
+        std::printf("%s: %s, nothing to fetch\n", f.job.member.file_stem().c_str(),
+                    v1::JobState_Name(f.job.job.state()).c_str());
+      }
       continue;
     }
     f.summary = get(f.job, true);
@@ -266,8 +290,10 @@ int study_fetch(const Invocation& inv) {
   }
   write_manifest(dir, study_manifest_json(inv.study_name, inv.global.server, now, fetched, earlier,
                                           still_there));
-  std::printf("%s: %zu of %zu jobs fetched\n", (dir / "study.json").string().c_str(),
+  std::printf("%s: %zu of %zu jobs fetched", (dir / "study.json").string().c_str(),
               fetched.size() - static_cast<std::size_t>(missing), fetched.size());
+  if (inv.partial) std::printf(", %d as far as they got", partial);
+  std::printf("\n");
   if (missing > 0) {
     std::fprintf(stderr, "granflow: study %s: %d of %zu jobs have not succeeded (yet)\n",
                  inv.study_name.c_str(), missing, fetched.size());

@@ -371,9 +371,8 @@ void JobManager::apply_retention() {
 }
 
 JobManager::OpenedFile JobManager::open_result(const std::string& id, const std::string& file,
-                                               const std::string& frame_fields,
+                                               const std::string& frame_fields, bool partial,
                                                const Identity& who, v1::Job* job) const {
-  *job = get(id, who);
   std::string name;
   if (file.empty() || file == "h5") name = "result.h5";
   else if (file == "xdmf") name = "result.xdmf";
@@ -386,49 +385,65 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
     throw ServerError(Problem::invalid_argument,
                       "frame_fields: only with file \"summary\" (per-frame fields are left out of "
                       "a summary; the result file holds them all)");
-  if (job->state() != v1::SUCCEEDED)
+  if (partial && file != "summary")
+    throw ServerError(Problem::invalid_argument,
+                      "partial: only with file \"summary\" (a job's other files are whole only "
+                      "once it has succeeded)");
+  *job = get(id, who);
+  const std::string dir = job_dir(id);
+  // A job not succeeded, asked for as far as it got: its engine's partial
+  // summary, replaced (renamed over) at each checkpoint; the stream opened
+  // here keeps reading the one it opened.
+  const bool so_far = partial && job->state() != v1::SUCCEEDED;
+  if (job->state() != v1::SUCCEEDED && !so_far)
     throw ServerError(Problem::failed_precondition,
                    "id: job " + id + " is " + state_name(job->state()) +
-                       "; only a succeeded job has a result");
+                       "; only a succeeded job has a result (a summary so far: partial)");
   if (job->files_removed() > 0)
     throw ServerError(Problem::failed_precondition,
                    "id: the files of job " + id + " were removed (DeleteJob, or the server's "
                    "--retention-days); the job's record stays");
-  const std::string dir = job_dir(id);
+  if (so_far && !fs::exists(dir + "/" + kPartialSummary))
+    throw ServerError(Problem::failed_precondition,
+                      "id: job " + id + " is " + state_name(job->state()) +
+                          " and has no summary so far (the engine writes one with each "
+                          "checkpoint of the flow; none yet)");
   OpenedFile out;
-  out.name = name;
+  out.name = so_far ? kPartialSummary : name;
   if (file == "summary") {
     // One at a time: a second fetcher waits, then finds the summary made.
     std::lock_guard lock(summary_mu_);
-    if (frame_fields.empty()) {
-      if (!fs::exists(dir + "/" + name)) make_summary(*job, "", name);
-    } else {
+    if (!frame_fields.empty()) {
       // Made for this fetch: opened, then removed, before another is made.
-      name = "result.summary-fields.h5";
-      make_summary(*job, frame_fields, name);
-      out.in.open(dir + "/" + name, std::ios::binary);
+      out.name = "result.summary-fields.h5";
+      make_summary(*job, so_far ? kPartialSummary : "result.h5", frame_fields, out.name);
+      out.in.open(dir + "/" + out.name, std::ios::binary);
       std::error_code ignored;
-      fs::remove(dir + "/" + name, ignored);
-      if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + name);
+      fs::remove(dir + "/" + out.name, ignored);
+      if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + out.name);
       return out;
     }
+    if (!so_far && !fs::exists(dir + "/" + name)) make_summary(*job, "result.h5", "", name);
   }
-  if (!fs::exists(dir + "/" + name))
+  out.in.open(dir + "/" + out.name, std::ios::binary);
+  if (!out.in && so_far)  // the run ended since: its engine removed the partial summary
+    throw ServerError(Problem::failed_precondition,
+                      "id: job " + id + " ended while its summary so far was asked for; fetch again");
+  if (!out.in && !fs::exists(dir + "/" + out.name))
     throw ServerError(Problem::not_found,
-                   "file: job " + id + " has no " + name + " (this scene writes none)");
-  out.in.open(dir + "/" + name, std::ios::binary);
-  if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + name);
+                   "file: job " + id + " has no " + out.name + " (this scene writes none)");
+  if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + out.name);
   return out;
 }
 
-void JobManager::make_summary(const v1::Job& job, const std::string& frame_fields,
-                              const std::string& name) const {
+void JobManager::make_summary(const v1::Job& job, const std::string& source,
+                              const std::string& frame_fields, const std::string& name) const {
   const std::string dir = job_dir(job.id());
-  if (!fs::exists(dir + "/result.h5"))
-    throw ServerError(Problem::not_found, "file: job " + job.id() + " has no result.h5 to summarise");
+  if (!fs::exists(dir + "/" + source))
+    throw ServerError(Problem::not_found, "file: job " + job.id() + " has no " + source + " to summarise");
   // The summary is the result's: check that the result is still the file the
   // job made before deriving anything from it.
-  if (!job.result_sha256().empty()) {
+  if (source == "result.h5" && !job.result_sha256().empty()) {
     std::uint64_t bytes = 0;
     const std::string sha = sha256_file(dir + "/result.h5", &bytes);
     if (sha != job.result_sha256())
@@ -439,7 +454,7 @@ void JobManager::make_summary(const v1::Job& job, const std::string& frame_field
   const std::string log = dir + "/summary.log";
   std::error_code ignored;
   fs::remove(log, ignored);  // this run's words only
-  std::vector<std::string> argv{config_.engine, "summary", "result.h5", "-o", name};
+  std::vector<std::string> argv{config_.engine, "summary", source, "-o", name};
   if (!frame_fields.empty()) argv.insert(argv.end(), {"--frame-fields", frame_fields});
   const RunEnd s = run_to_end(argv, dir, log);
   // Exit 2: the result lacks a field asked for (the engine's message names it).

@@ -100,12 +100,18 @@ class JobManager {
   // (the engine's --frame-fields list, from field_list; file "summary" only)
   // the summary keeping those per-frame fields is made for this fetch, opened,
   // and removed from disk at once (the open stream still reads it).
+  // With `partial` (file "summary" only): a job not succeeded gives the
+  // summary as far as its engine got, result.partial-summary.h5 (written with
+  // each checkpoint of the flow: kPartialSummary), failed_precondition when it
+  // has none (queued, settling, or not yet checkpointed); a succeeded job its
+  // whole summary.
   struct OpenedFile {
     std::ifstream in;
     std::string name;  // for messages: "result.h5"
   };
   OpenedFile open_result(const std::string& id, const std::string& file,
-                         const std::string& frame_fields, const Identity& who, v1::Job* job) const;
+                         const std::string& frame_fields, bool partial, const Identity& who,
+                         v1::Job* job) const;
 
   // Stops intake. Runs that outlive the server (Slurm) are left running and
   // detached from; local engines are asked to checkpoint and stop (SIGTERM),
@@ -147,10 +153,11 @@ class JobManager {
 
   // job_manager.cpp
   std::string job_dir(const std::string& id) const;
-  // open_result's, for "summary": made as `name` in the job's directory,
-  // with summary_mu_ held (the caller's lock).
-  void make_summary(const v1::Job& job, const std::string& frame_fields,
-                    const std::string& name) const;
+  // open_result's, for "summary": the summary of `source` (result.h5, checked
+  // against its SHA-256, or the partial summary) made as `name` in the job's
+  // directory, with summary_mu_ held (the caller's lock).
+  void make_summary(const v1::Job& job, const std::string& source,
+                    const std::string& frame_fields, const std::string& name) const;
   void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
   // Removes the files of jobs finished --retention-days ago (without mu_),
   // at most every minute; erase_files is one job's removal.

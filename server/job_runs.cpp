@@ -243,7 +243,8 @@ RunRequest JobManager::run_request(const Active& a) const {
   run.job_id = a.job.id();
   run.dir = job_dir(a.job.id());
   run.engine_args = {"run", "scene.json", "-o", "result.h5", "--checkpoint", "checkpoint.bin",
-                     "--checkpoint-interval", std::to_string(config_.checkpoint_interval), "--resume"};
+                     "--checkpoint-interval", std::to_string(config_.checkpoint_interval), "--resume",
+                     "--partial-summary", kPartialSummary};
   run.engine_args.insert(run.engine_args.end(), a.engine_flags.begin(), a.engine_flags.end());
   run.threads = static_cast<int>(std::max<std::uint32_t>(1, a.job.threads()));
   run.memory_limit = a.memory_limit;

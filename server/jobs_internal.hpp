@@ -24,6 +24,10 @@ inline constexpr double kJournalProbeInterval = 2.0;
 // A stalled engine is killed and its job resumed from its checkpoint this many
 // times before the job fails.
 inline constexpr int kStallRestarts = 1;
+// The summary of a running job as far as its engine got (the engine's
+// --partial-summary, written with each checkpoint of the flow, removed when
+// the run ends complete); FetchResult's `partial`.
+inline constexpr const char* kPartialSummary = "result.partial-summary.h5";
 // How often finished jobs are checked against --retention-days, at most [s].
 inline constexpr double kRetentionInterval = 60.0;
 

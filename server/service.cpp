@@ -224,7 +224,7 @@ grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
     const std::string frame_fields = field_list("frame_fields", req->frame_fields());
     v1::Job job;
     JobManager::OpenedFile opened =
-        jobs_.open_result(req->id(), req->file(), frame_fields, who, &job);
+        jobs_.open_result(req->id(), req->file(), frame_fields, req->partial(), who, &job);
     std::ifstream& in = opened.in;
     const std::string& path = opened.name;
     in.seekg(0, std::ios::end);

@@ -262,6 +262,15 @@ TEST(ClientArgs, ListFetchAndHelp) {
             (std::vector<std::string>{"uy"}));
   EXPECT_EQ(refusal({"study", "status", "paper", "--frame-fields", "uy"}),
             "--frame-fields: only with 'study fetch'");
+  // --partial: a summary as far as a job got, with fetch --file summary and study fetch.
+  EXPECT_FALSE(parse({"fetch", "j9", "-o", "s.h5", "--file", "summary"}).partial);
+  EXPECT_TRUE(parse({"fetch", "j9", "-o", "s.h5", "--file", "summary", "--partial"}).partial);
+  EXPECT_EQ(refusal({"fetch", "j9", "-o", "s.h5", "--partial"}),
+            "--partial: only with --file summary (a job's other files are whole only once it has "
+            "succeeded)");
+  EXPECT_TRUE(parse({"study", "fetch", "paper", "-o", "d", "--partial"}).partial);
+  EXPECT_EQ(refusal({"study", "watch", "paper", "--partial"}), "--partial: only with 'study fetch'");
+  EXPECT_EQ(refusal({"list", "--partial"}), "--partial: not an option of 'list'");
 
   const Invocation h = parse({"submit", "--preset", "p", "--help"});
   EXPECT_EQ(h.command, Command::kHelp);  // not a submit without a scene

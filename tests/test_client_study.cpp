@@ -254,7 +254,8 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
                                                   {"count_large", "count_small"}},
                                       std::nullopt},
                                      {jobs[1], std::nullopt, std::nullopt}};
-  const std::string json = study_manifest_json("s", "127.0.0.1:1", 1.5e9, fetched);
+  std::string json = study_manifest_json("s", "127.0.0.1:1", 1.5e9, fetched);
+  EXPECT_EQ(json.find("\"partial\""), std::string::npos) << "only a partial summary says so";
   EXPECT_NE(json.find("\"key\": \"a\""), std::string::npos) << json;
   EXPECT_NE(json.find("\"state\": \"RUNNING\""), std::string::npos) << json;
   const std::vector<RecordedFiles> back = study_manifest_files(json);
@@ -266,8 +267,17 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
   EXPECT_EQ(back[0].summary->sha256, "ab12");
   EXPECT_EQ(back[0].summary->frame_fields, (std::vector<std::string>{"count_large", "count_small"}));
   EXPECT_FALSE(back[0].result);
+  EXPECT_FALSE(back[0].summary->partial);
   EXPECT_FALSE(back[1].summary);
   EXPECT_TRUE(study_manifest_files("not json").empty());
+  // The running job's summary as far as it got (study fetch --partial).
+  fetched[1].summary = FetchedFile{"b-seed-2.summary.h5", 99, "cd34", {"count_large"}, true};
+  json = study_manifest_json("s", "127.0.0.1:1", 1.5e9, fetched);
+  EXPECT_NE(json.find("\"partial\": true"), std::string::npos) << json;
+  const std::vector<RecordedFiles> again = study_manifest_files(json);
+  ASSERT_TRUE(again[1].summary);
+  EXPECT_TRUE(again[1].summary->partial);
+  EXPECT_FALSE(again[0].summary->partial);
 }
 
 // A study fetched from a new server (the old one's journal gone with its

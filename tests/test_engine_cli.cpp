@@ -432,6 +432,48 @@ TEST_F(EngineCli, SigtermCheckpointsAndExits75AndTheCheckpointResumes) {
   expect_same_file(path("a.h5"), path("b.h5"));
 }
 
+// --partial-summary: after each checkpoint of the flow, the summary of the
+// output so far. Stopped at step 1200 (the last checkpoint at 1000), it holds
+// the 10 frames of steps 10 to 910, each the same bytes as in the whole run's
+// file, the windows closed by then, no grains' data; resumed to the end, it is
+// gone and the result is that of a run without it.
+TEST_F(EngineCli, PartialSummaryFollowsTheCheckpointsAndGoesWhenTheRunEnds) {
+  const std::vector<std::string> ck = {"--checkpoint-interval", "0.25"};
+  const Result a =
+      run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("a.ckpt")} + ck);
+  ASSERT_EQ(a.status, 0) << a.log;
+  const std::string partial = path("b.partial.h5");
+  const std::vector<std::string> b_args =
+      run_args(path("b.h5")) + ck +
+      std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--partial-summary", partial};
+  ASSERT_NO_FATAL_FAILURE(kill_at_step(b_args, "1200"));
+  ASSERT_TRUE(fs::exists(partial)) << log();
+  EXPECT_FALSE(fs::exists(partial + ".tmp"));
+  EXPECT_NE(log().find("partial summary " + partial + " at flow t"), std::string::npos) << log();
+  const auto whole = testing::dump_h5(path("a.h5")), part = testing::dump_h5(partial);
+  EXPECT_EQ(part.count("/particles/all/position/value"), 0u);
+  EXPECT_TRUE(std::any_of(part.begin(), part.end(),
+                          [](const auto& kv) { return kv.first.ends_with("@summary_of"); }));
+  // The data after the shape: the partial's frames are the whole run's first.
+  auto data = [](const std::string& v) { return v.substr(v.find(':') + 1); };
+  for (const char* name : {"/fields/count_large/value", "/fields/ux/value", "/fields/count_large/time"}) {
+    ASSERT_EQ(part.count(name), 1u) << name;
+    EXPECT_EQ(part.at(name).substr(0, 4), "[10,") << name;
+    EXPECT_EQ(whole.at(name).substr(0, 4), "[31,") << name;
+    const std::string p = data(part.at(name));
+    EXPECT_EQ(data(whole.at(name)).substr(0, p.size()), p) << name;
+  }
+  const std::string windows = part.at("/fields_average/count_large/mean");
+  EXPECT_EQ(windows.substr(0, 3), "[2,") << "the windows [0, 0.45) and [0.45, 0.9) closed by t = 0.99";
+  EXPECT_EQ(data(whole.at("/fields_average/count_large/mean")).substr(0, data(windows).size()),
+            data(windows));
+
+  const Result b = run(b_args + std::vector<std::string>{"--resume"});
+  ASSERT_EQ(b.status, 0) << b.log;
+  EXPECT_FALSE(fs::exists(partial)) << "the run's end removes it";
+  expect_same_file(path("a.h5"), path("b.h5"));
+}
+
 // --report-file (the Slurm executor's stream, on a shared filesystem): the
 // same reports, appended; a second run (a requeue resuming) goes on after the
 // last whole report of the first, a report cut short at the end (a node that
@@ -607,6 +649,13 @@ TEST_F(EngineCli, UsageErrorsExit2) {
   EXPECT_EQ(r.status, 2) << r.log;
   r = run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint-interval", "1"});
   EXPECT_EQ(r.status, 2) << r.log;
+  r = run(run_args(path("a.h5")) + std::vector<std::string>{"--partial-summary", path("p.h5")});
+  EXPECT_EQ(r.status, 2) << r.log;
+  EXPECT_NE(r.log.find("--partial-summary need --checkpoint"), std::string::npos) << r.log;
+  r = run(run_args(path("a.h5")) + std::vector<std::string>{"--checkpoint", path("c.ckpt"),
+                                                            "--partial-summary", path("a.h5")});
+  EXPECT_EQ(r.status, 2) << r.log;
+  EXPECT_NE(r.log.find("--partial-summary: the same path as -o"), std::string::npos) << r.log;
   r = run(run_args(path("a.h5")) + std::vector<std::string>{"--report-fd", "77"});
   EXPECT_EQ(r.status, 2) << r.log;
   // --resume without a checkpoint file starts afresh, and says so.

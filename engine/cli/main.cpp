@@ -53,6 +53,12 @@
 //                          dropped and recomputed). A run resumed with the same
 //                          flags and thread count writes the same file, bit for
 //                          bit, as a run never stopped (see "Checkpoints" below).
+//   --partial-summary PATH after each checkpoint of the flow, the summary of
+//                          the output as far as it is written (what `summary`
+//                          makes of it, every per-frame field; PATH.tmp, then a
+//                          rename), so that a reader can follow a long run
+//                          without opening a file being written. Removed when
+//                          the run ends complete. Needs --checkpoint.
 //   --debug-stop-at-step N raise SIGSTOP after step N's work (tests use it to
 //                          kill the engine at a known point).
 // SIGTERM or SIGINT: the engine writes a checkpoint (with --checkpoint) at
@@ -111,7 +117,8 @@ int usage() {
       "       granflow-engine run --preset NAME [--depth B] [--duration T]\n"
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
       "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
-      "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]]\n"
+      "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]\n"
+      "                            [--partial-summary PATH]]\n"
       "       granflow-engine check SCENE.json\n"
       "       granflow-engine summary RESULT.h5 -o SUMMARY.h5 [--frame-fields a,b,...]\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
@@ -389,6 +396,8 @@ int main(int argc, char** argv) {
       run_options.run.checkpoint_interval = positive("--checkpoint-interval", argv[++a]);
     } else if (flag == "--resume") {
       run_options.run.resume = true;
+    } else if (flag == "--partial-summary" && has_value) {
+      run_options.run.partial_summary = argv[++a];
     } else if (flag == "--debug-stop-at-step" && has_value) {
       run_options.run.debug_stop_at_step =
           static_cast<std::int64_t>(positive("--debug-stop-at-step", argv[++a]));
@@ -411,8 +420,16 @@ int main(int argc, char** argv) {
     if (cmd == "run") {
       if (out.empty() || scene_path.empty() == preset.empty()) return usage();
       if (run_options.run.checkpoint.empty() &&
-          (run_options.run.resume || run_options.run.checkpoint_interval > 0.0)) {
-        std::fprintf(stderr, "--resume and --checkpoint-interval need --checkpoint PATH\n");
+          (run_options.run.resume || run_options.run.checkpoint_interval > 0.0 ||
+           !run_options.run.partial_summary.empty())) {
+        std::fprintf(stderr,
+                     "--resume, --checkpoint-interval and --partial-summary need --checkpoint PATH\n");
+        return 2;
+      }
+      if (!run_options.run.partial_summary.empty() &&
+          (run_options.run.partial_summary == out ||
+           run_options.run.partial_summary == run_options.run.checkpoint)) {
+        std::fprintf(stderr, "--partial-summary: the same path as -o or --checkpoint\n");
         return 2;
       }
       run_options.run.out_path = out;

@@ -26,6 +26,20 @@ struct CopyOptions {
   std::string root_note;  // an attribute `summary_of` on the root when not empty
 };
 
+// Opens `path` read-only without HDF5's file lock: a copy only reads, and the
+// run driver's own writer holds the output unlocked (h5md_writer.hpp), so that
+// a summary of the output while the run writes it (run::Options::
+// partial_summary) opens the file with the flags the open file has (HDF5
+// shares one open file within a process, and refuses other locking flags).
+hid_t open_source(const std::string& path) {
+  Handle fapl{H5Pcreate(H5P_FILE_ACCESS), H5Pclose};
+  if (fapl.get() < 0) return -1;
+#if H5_VERSION_GE(1, 10, 7)
+  if (H5Pset_file_locking(fapl.get(), false, true) < 0) return -1;
+#endif
+  return H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl.get());
+}
+
 class Copier {
  public:
   Copier(std::string source, std::string target, CopyOptions options)
@@ -33,7 +47,7 @@ class Copier {
 
   void run() {
     const hdf5::QuietErrors quiet;
-    in_ = Handle{check(H5Fopen(source_.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), "open", ""), H5Fclose};
+    in_ = Handle{check(open_source(source_), "open", ""), H5Fclose};
     // The result's format (1.8, superblock v2), so readers of one read the other.
     Handle fapl{check(H5Pcreate(H5P_FILE_ACCESS), "create a file access list for", ""), H5Pclose};
     check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_V18), "set the format of", "");
@@ -263,7 +277,7 @@ void copy_through_tmp(const std::string& from, const std::string& to, CopyOption
 // in name order; empty when the file has no /fields.
 std::vector<std::string> frame_field_names(const std::string& path) {
   const hdf5::QuietErrors quiet;
-  Handle file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
+  Handle file{open_source(path), H5Fclose};
   if (file.get() < 0)
     throw std::runtime_error("summary of " + path + ": cannot open the file: " + hdf5::hdf5_reason());
   std::vector<std::string> names;

@@ -216,6 +216,14 @@ int main(int argc, char** argv) {
              return fetch(s, c, [](v1::FetchResultRequest& r) { r.add_frame_fields("../../etc/passwd"); });
            },
            C::INVALID_ARGUMENT, "frame_fields[0]: unknown field"},
+      Case{"a partial result file that is not the summary",
+           [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
+             return fetch(s, c, [](v1::FetchResultRequest& r) {
+               r.set_file("h5");
+               r.set_partial(true);
+             });
+           },
+           C::INVALID_ARGUMENT, "partial: only with file \"summary\""},
   };
   int failures = 0;
   for (const Case& k : cases) {

@@ -657,6 +657,60 @@ def study(t):
           f"and reported ({len(table.splitlines())} table lines)")
 
 
+def partial_summary(t):
+    """A long run's summary as far as it got (FetchResult partial): none for a
+    queued job, the frames up to the last checkpoint for a running one (the
+    same numbers as the finished result's first frames), refused without
+    --partial, and the whole summary once the job has succeeded, its partial
+    file gone from the server."""
+    s = Server(t, os.path.join(t.dir, "data"), "--checkpoint-interval", "2", "--max-concurrent", "1")
+    job = t.submit(s, t.scene_file("long.json", long_scene(40.0)))
+    queued = t.submit(s, t.scene_file("quick.json", QUICK))
+    part = os.path.join(t.dir, "part.h5")
+    _, err = t.client(s, "fetch", queued, "-o", part, "--file", "summary", "--partial", expect=7)
+    check(f"job {queued} is queued and has no summary so far" in err, f"a queued job: {err}")
+    check(not os.path.exists(part), "a refused fetch left a file")
+    t.wait_state(s, job, {"RUNNING"}, also=lambda j: j.get("progress", {}).get("phase") == "flow"
+                 and float(j["progress"].get("time", 0)) > 5)
+    _, err = t.client(s, "fetch", job, "-o", part, "--file", "summary", expect=7)
+    check("only a succeeded job has a result (a summary so far: partial)" in err, f"running: {err}")
+    _, err = t.client(s, "fetch", job, "-o", part, "--partial", expect=2)
+    check("--partial: only with --file summary" in err, f"--partial of the h5 file: {err}")
+    t.client(s, "fetch", job, "-o", part, "--file", "summary", "--partial")
+    counts = os.path.join(t.dir, "part-counts.h5")
+    t.client(s, "fetch", job, "-o", counts, "--file", "summary", "--partial", "--frame-fields",
+             "count_large")
+    with h5py.File(part, "r") as f, h5py.File(counts, "r") as c:
+        check("particles/all/position" not in f and "summary_of" in f.attrs, "not a summary")
+        times = f["fields/count_large/time"][()]
+        check(2 <= times[-1] < 40, f"the partial summary's frames end at t = {times[-1]}")
+        check(sorted(c["fields"]) == ["count_large"], f"--frame-fields: {sorted(c['fields'])}")
+        # Fetched later: a checkpoint since may have taken it further, never back.
+        n = len(times)
+        check(c["fields/count_large/value"].shape[0] >= n and np.array_equal(
+            c["fields/count_large/value"][:n], f["fields/count_large/value"][()]),
+              "the later partial summary of the counts does not begin with the earlier one's")
+        early = {k: f[f"fields/{k}/value"][()] for k in ("count_large", "ux")}
+    t.wait_state(s, job, {"SUCCEEDED"}, timeout=300)
+    job_dir = os.path.join(t.dir, "data", "jobs", job)
+    check(not os.path.exists(os.path.join(job_dir, "result.partial-summary.h5")),
+          f"the partial summary outlived the run: {os.listdir(job_dir)}")
+    whole = os.path.join(t.dir, "whole.h5")
+    t.client(s, "fetch", job, "-o", whole, "--file", "summary")
+    t.client(s, "fetch", job, "-o", part, "--file", "summary", "--partial")
+    check(open(part, "rb").read() == open(whole, "rb").read(),
+          "--partial of a succeeded job is not its summary")
+    with h5py.File(whole, "r") as f:
+        for k, v in early.items():
+            later = f[f"fields/{k}/value"][: len(v)]
+            check(np.array_equal(later, v, equal_nan=True),
+                  f"{k}: the partial summary's {len(v)} frames differ from the result's")
+        frames = f["fields/count_large/time"].shape[0]
+    check(s.stop() == 0, "server did not exit 0 on SIGTERM")
+    print(f"partial_summary: {len(times)} frames to t = {times[-1]:.1f} while running, "
+          f"the same as the first of the result's {frames}")
+
+
 def make_certificates(directory):
     """A CA, a server certificate for localhost and 127.0.0.1, a client
     certificate (CN carol) signed by the CA, and one signed by another CA.
@@ -1039,7 +1093,7 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
-                                      storage_quota, thousand_watchers)}
+                                      storage_quota, thousand_watchers, partial_summary)}
 
 
 def main():

@@ -269,6 +269,10 @@ void Driver::Impl::finish() {
   // written on) ends with the same bytes as a run never stopped.
   out_.reset();
   rewrite_canonical(options_.out_path);
+  if (!options_.partial_summary.empty()) {
+    std::error_code ignored;  // none written (a run too short to checkpoint) is fine
+    std::filesystem::remove(options_.partial_summary, ignored);
+  }
   finish_report(true, "", false);
 }
 

@@ -12,6 +12,7 @@
 #include <filesystem>
 
 #include "driver_impl.hpp"
+#include "granflow/h5_copy.hpp"
 
 namespace granflow::run {
 namespace {
@@ -84,6 +85,26 @@ void Driver::Impl::write_checkpoint() {
   spdlog::info("checkpoint at step {} ({} t {:.4g}): {} bytes in {:.3f} s", step_,
                phase_ == Phase::flow ? "flow" : "settling", sim_->time(), bytes, seconds);
   observer_.checkpointed(Checkpointed{step_, phase_ == Phase::flow, sim_->time(), bytes});
+  write_partial_summary();
+}
+
+// The summary of the output as far as it is written, read through this
+// process's own handle on the file (HDF5 shares one open file between the
+// writer and this read-only open, so nothing needs flushing and no other
+// process ever reads a file being written). A failure costs the summary, never
+// the run.
+void Driver::Impl::write_partial_summary() {
+  if (options_.partial_summary.empty() || !out_) return;
+  const auto t = std::chrono::steady_clock::now();
+  try {
+    write_summary(options_.out_path, options_.partial_summary);
+  } catch (const std::exception& e) {
+    spdlog::warn("partial summary {} not written: {}", options_.partial_summary, e.what());
+    return;
+  }
+  spdlog::info("partial summary {} at flow t {:.4g} in {:.3f} s", options_.partial_summary,
+               sim_->time(),
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count());
 }
 
 void Driver::Impl::resume() {

@@ -100,6 +100,7 @@ class Driver::Impl {
   // steps, i64 threads (the measurements are the scene's: in its hash). RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
   // output file exists, its layout (H5mdLayout) if it does.
   void write_checkpoint();
+  void write_partial_summary();
 
   static const std::string& section(const CheckpointSections& s, const std::string& tag,
                                     const std::string& path) {

@@ -58,6 +58,11 @@ struct Options {
   std::string checkpoint;            // empty: no checkpoints
   double checkpoint_interval = 0.0;  // simulated time; 0: only when stopped
   bool resume = false;               // from `checkpoint` if it exists
+  // Non-empty (with `checkpoint`): after each checkpoint of the flow, the
+  // summary of the output file as far as it is written (granflow/h5_copy.hpp,
+  // every per-frame field) goes here, through PATH.tmp and a rename; removed
+  // when the run ends complete (the result's own summary supersedes it).
+  std::string partial_summary;
   std::int64_t debug_stop_at_step = -1;  // raise SIGSTOP after this step's work (tests)
 };
 
