@@ -93,6 +93,12 @@ def test_submit_snapshots_wait_fetch_load(server, quick, tmp_path):
     with pytest.raises(granflow.GranflowError) as refused:
         job.fetch(tmp_path / "no.h5", file="summary", frame_fields=["T", "nope"])
     assert refused.value.field == "frame_fields[1]" and not (tmp_path / "no.h5").exists()
+    # partial of a succeeded job: its whole summary; of another file, refused.
+    whole = job.fetch(tmp_path / "whole.h5", file="summary", partial=True)
+    assert whole.read_bytes() == summary.read_bytes()
+    with pytest.raises(granflow.GranflowError) as refused:
+        job.fetch(tmp_path / "no.h5", partial=True)
+    assert refused.value.field == "partial" and not (tmp_path / "no.h5").exists()
 
     scene = job.scene()  # the resolved scene, from GetJob with_scene
     assert scene["channel"]["width"] == 8 and scene["name"] == "quick-channel"

@@ -440,7 +440,7 @@ class Client:
                 call.cancel()
 
     def _download(self, job_id: str, file: str, path: pathlib.Path,
-                  frame_fields: Sequence[str] = ()) -> str:
+                  frame_fields: Sequence[str] = (), partial: bool = False) -> str:
         """Streams one file of a job's result into `path` (via a temporary file
         beside it); returns its SHA-256, checked against the server's."""
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -453,7 +453,8 @@ class Client:
                 try:
                     for chunk in self._stub.FetchResult(
                             service_pb2.FetchResultRequest(id=job_id, file=file,
-                                                           frame_fields=frame_fields),
+                                                           frame_fields=frame_fields,
+                                                           partial=partial),
                             metadata=self._metadata):
                         if chunk.offset != written:
                             raise GranflowError(f"chunk at offset {chunk.offset}, expected "
@@ -567,18 +568,21 @@ class Job:
         return state
 
     def fetch(self, path: Union[str, os.PathLike], file: str = "h5",
-              frame_fields: Optional[Sequence[str]] = None) -> pathlib.Path:
+              frame_fields: Optional[Sequence[str]] = None,
+              partial: bool = False) -> pathlib.Path:
         """Downloads the result ("h5"; "summary": without the particle frames;
         "xdmf", "average.xdmf": the ParaView sidecars) to `path`, its SHA-256
         checked against the server's (and, for "h5", the job's record). A
         summary with `frame_fields` keeps only those binned fields per frame
-        (every field's window averages stay)."""
+        (every field's window averages stay). With `partial` (file "summary"
+        only), a job not yet succeeded gives its summary as far as it got, as
+        of its last checkpoint of the flow (FAILED_PRECONDITION before one)."""
         path = pathlib.Path(path)
         if isinstance(frame_fields, str):
             raise GranflowError("frame_fields: a list of field names, not one string",
                                 field="frame_fields")
         sha = self.client._download(self.id, "" if file == "h5" else file, path,
-                                    list(frame_fields or ()))
+                                    list(frame_fields or ()), partial)
         if file == "h5" and self.refresh().info.result_sha256 not in ("", sha):
             path.unlink(missing_ok=True)
             raise GranflowError(f"{path}: SHA-256 {sha} differs from the job's record "
