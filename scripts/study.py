@@ -3,7 +3,8 @@
 of the paper's statements against what granflow measured.
 
   /usr/bin/python3 scripts/study.py DIR [-o OUTDIR] [--steady-from T]
-                                        [--update-doc docs/study.md]
+                                        [--reference REFDIR]
+                                        [--update-doc docs/study.md [--doc-block NAME]]
 
 DIR is what `granflow study fetch NAME -o DIR` wrote: study.json and one
 summary (or result) file per job. Nothing is run: every number comes from the
@@ -24,10 +25,15 @@ files. Writes into OUTDIR (default DIR):
                                   per species, sqrt(g d / 2) marked
   figures/free_surface_angle.png  theta of the window means per case
   figures/discharge.png           discharged mass against time per case
+  figures/depth_series.png        with --reference: the depth table's quantities per frame,
+                                  the study's case against the reference's runs of it
+  figures/depth_nl_maps.png       with --reference: n_l of the windows both have, per run
   table.md                        the paper's statements against the measurement, and
                                   for a case run at several fill seeds each quantity
                                   at every seed against the lowest (within or beyond
-                                  the window CIs)
+                                  the window CIs), and with --reference each case
+                                  against the reference study's runs of it at another
+                                  depth, window by window (scripts/study_report/depth.py)
   metrics.json                    every number of the table, per case
 
 "Steady" is every averaging window that starts at or after --steady-from
@@ -35,10 +41,16 @@ files. Writes into OUTDIR (default DIR):
 is the 95% half-width over the steady windows (Student t over the window
 values, each window one sample), or the fit's own 95% limits where a fit is
 the number. A statement that the data cannot test says so ("not measurable")
-with the reason, never a guess.
+with the reason, never a guess. A job fetched as far as it got (study fetch
+--partial) is a case with the windows closed by then, and the table says so.
+
+--reference REFDIR: another fetched study (e.g. results/paper-B5 for a run
+at B = 20) whose cases of the same key at another depth the depth table and
+figures compare with, over the averaging windows both have.
 
 --update-doc FILE replaces the text between the lines `<!-- study table begin -->`
-and `<!-- study table end -->` of FILE with table.md.
+and `<!-- study table end -->` of FILE with table.md (`--doc-block NAME`: the lines
+`<!-- NAME begin -->` and `<!-- NAME end -->` instead).
 """
 import argparse
 import json
@@ -53,6 +65,8 @@ from study_report.measures import measure  # noqa: E402
 from study_report.plots import (discharge, escape_cdf, exit_difference, exit_stream,  # noqa: E402
                                 free_surface, nl_maps, shear_temperature, streamlines,
                                 temperature_midplane, velocity_profiles)
+from study_report.depth import depth_markdown, depth_rows  # noqa: E402
+from study_report.plots import depth_figures  # noqa: E402
 from study_report.table import build_table, seed_markdown, seed_rows, table_markdown  # noqa: E402
 
 
@@ -62,7 +76,8 @@ def metrics_json(cases, metrics):
         m = metrics[c]
         entry = {"key": c.key, "seed": c.seed, "file": os.path.basename(c.path),
                  "inserts": c.n_inserts, "L": c.L if math.isfinite(c.L) else None,
-                 "depth": c.depth, "duration": c.duration,
+                 "depth": c.depth, "duration": c.duration, "partial": c.partial,
+                 "reach": c.reach if math.isfinite(c.reach) else None,
                  "steady_windows": [list(map(float, c.spans[w])) for w in c.steady]}
         for name, v in m.items():
             if isinstance(v, Value):
@@ -80,8 +95,8 @@ def metrics_json(cases, metrics):
     return out
 
 
-def update_doc(path, table):
-    begin, end = "<!-- study table begin -->", "<!-- study table end -->"
+def update_doc(path, table, block="study table"):
+    begin, end = f"<!-- {block} begin -->", f"<!-- {block} end -->"
     with open(path) as f:
         text = f.read()
     if begin not in text or end not in text:
@@ -98,7 +113,10 @@ def main(argv=None):
     parser.add_argument("-o", "--out-dir", help="default: DIR")
     parser.add_argument("--steady-from", type=float, default=None,
                         help="windows starting at or after this time are steady (default: the third)")
+    parser.add_argument("--reference", help="a fetched study whose cases at another depth to compare with")
     parser.add_argument("--update-doc", help="write the table into this markdown file's study block")
+    parser.add_argument("--doc-block", default="study table",
+                        help="the block of --update-doc: <!-- NAME begin --> ... <!-- NAME end -->")
     args = parser.parse_args(argv)
     # Empty bins (NaN) are expected in a channel (above the bed, in an insert):
     # a mean over none of them is NaN, said by the table, not by numpy.
@@ -111,6 +129,10 @@ def main(argv=None):
     cases = [c for c in cases if c.run.has_average]
     if not cases:
         raise SystemExit(f"study: {args.dir}: no case has averaging windows")
+    refs = []
+    if args.reference:
+        _, refs = load_cases(args.reference, args.steady_from)
+        refs = [r for r in refs if r.run.has_average]
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     metrics = {c: measure(c) for c in cases}
@@ -125,15 +147,16 @@ def main(argv=None):
     escape_cdf(cases, fig_dir, written)
     free_surface(cases, fig_dir, written)
     discharge(cases, fig_dir, written)
+    depth_figures(cases, refs, fig_dir, written)
     table = (table_markdown(build_table(cases, metrics), cases, manifest)
-             + seed_markdown(seed_rows(cases, metrics)))
+             + seed_markdown(seed_rows(cases, metrics)) + depth_markdown(depth_rows(cases, refs)))
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write(table)
     with open(os.path.join(out, "metrics.json"), "w") as f:
         json.dump(metrics_json(cases, metrics), f, indent=1)
     written += [os.path.join(out, "table.md"), os.path.join(out, "metrics.json")]
     if args.update_doc:
-        update_doc(args.update_doc, table)
+        update_doc(args.update_doc, table, args.doc_block)
         written.append(args.update_doc)
     for p in written:
         print(p)

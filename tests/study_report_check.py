@@ -18,6 +18,12 @@ On the committed study (results/paper-B5):
 - the seed rows (seed_rows) on made-up cases: a difference inside the two
   CIs in quadrature is "within", one outside "beyond", one without a CI
   "not measurable", a case at one seed gives no row;
+- the depth verdict (depth_verdict) on made-up values: beyond only when the
+  difference to every reference fill exceeds both the CIs in quadrature and
+  the fills' own spread; and the depth rows (depth_rows) on the committed
+  no-insert fills, the second read as if at another depth: a row per
+  quantity per common window, whose exit-region and discharge numbers are
+  those of the frames in the window;
 - saturating_fit's 95% limits hold the true a and b of made-up noisy
   b (1 - e^{-at}) series about 95% of the time, and a series still rising
   linearly gets no plateau.
@@ -32,6 +38,7 @@ import numpy as np
 here = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(here, "..", "scripts"))
 from study_report.cases import Value, load_cases, t_quantile  # noqa: E402
+from study_report.depth import DEPTH_QUANTITIES, depth_rows, depth_verdict  # noqa: E402
 from study_report.table import SEED_QUANTITIES, seed_rows  # noqa: E402
 from study_report.measures import (STREAM_DEPTH, bed_top, disk_area_in_rect,  # noqa: E402
                                    engine_surface_counts_inserts, exit_stream_series,
@@ -71,6 +78,50 @@ def check_seed_rows():
            f"seed verdicts {verdict}")
     d = rows[("a seeds 1 and 2", "discharge rate")][4]
     expect(math.isclose(d.value, 0.3) and math.isclose(d.half, 0.5), f"difference {d.value} ± {d.half}")
+
+
+def check_depth_verdict():
+    v = Value
+    fills = [v(10.0, 0.1, 20), v(10.5, 0.1, 20)]  # two fills 0.5 apart
+    expect(depth_verdict(v(10.3, 0.1, 20), fills) == "within", "between the fills")
+    expect(depth_verdict(v(10.8, 0.1, 20), fills) == "within", "0.3 from one fill, within their spread")
+    expect(depth_verdict(v(11.2, 0.1, 20), fills) == "beyond", "past both fills and their spread")
+    expect(depth_verdict(v(10.3, 0.1, 20), fills[:1]) == "beyond", "one fill: 0.3 past 0.14")
+    expect(depth_verdict(v(10.1, 0.1, 20), fills[:1]) == "within", "one fill: 0.1 within 0.14")
+    expect(depth_verdict(v(10.3), fills) == "not measurable", "no half-width")
+    expect(depth_verdict(v(math.nan), fills) == "not measurable", "no number")
+
+
+def check_depth_rows(study_dir):
+    """The second no-insert fill as a run at B = 20 against the first."""
+    _, cases = load_cases(study_dir, None)
+    refs = [c for c in cases if c.key == "no-insert" and c.seed == 1]
+    others = [c for c in cases if c.key == "no-insert" and c.seed == 2]
+    if not (refs and others):
+        return
+    ref, other = refs[0], others[0]
+    true_depth, other.depth = other.depth, 20.0
+    rows = depth_rows([other], [ref])
+    spans = sorted({r[1] for r in rows})
+    expect(len(spans) == other.run.windows() and len(rows) == len(spans) * len(DEPTH_QUANTITIES),
+           f"depth rows: {len(rows)} over {len(spans)} windows")
+    for span in spans:
+        at = {r[2]: r for r in rows if r[1] == span}
+        t, y, _ = other.observable("exit_difference")
+        inside = (t >= span[0] - 1e-9) & (t <= span[1] + 1e-9)
+        got = at["(n_l - n_s) in the exit region"][5]
+        expect(math.isclose(got.value, y[inside].mean()) and got.n == inside.sum(),
+               f"window {span}: exit region {got.value} of {got.n} frames, "
+               f"the observable {y[inside].mean()} of {inside.sum()}")
+        t, m, _ = other.observable("discharged_mass")
+        ends = (t[1:] >= span[0] - 1e-9) & (t[1:] <= span[1] + 1e-9)
+        rate = (np.diff(m) / np.diff(t))[ends].mean() / 20.0
+        got = [r for k, r in at.items() if k.startswith("discharge rate per unit depth")][0][5]
+        expect(math.isclose(got.value, rate), f"window {span}: discharge per depth {got.value}, {rate}")
+        # The same grains' fields at 4 times the depth: a quarter of the rate per depth.
+        ref_rate = [r for k, r in at.items() if k.startswith("discharge rate per unit depth")][0][4][0]
+        expect(0.2 < got.value / ref_rate.value < 0.3, f"window {span}: rates {got.value}, {ref_rate.value}")
+    other.depth = true_depth
 
 
 def main():
@@ -125,6 +176,8 @@ def main():
     # Danckwerts' intensity: 0 mixed, 1 segregated, 0.6 for bins of n_l 0.8
     # and 0.2 in equal numbers (standard deviation 0.3 about 0.5, over 0.5).
     check_seed_rows()
+    check_depth_verdict()
+    check_depth_rows(sys.argv[1])
     expect(intensity_of_segregation(np.full(6, 3.0), np.full(6, 5.0)) == 0.0, "mixed bins")
     expect(math.isclose(intensity_of_segregation(np.array([4.0, 0, 7, 0]), np.array([0, 9.0, 0, 2])),
                         1.0), "bins of one species each")

@@ -84,8 +84,11 @@ class Case:
     """One job of the study: its summary file read through figures.Run (a
     granflow.Result), its scene, and the channel's geometry."""
 
-    def __init__(self, key, seed, path, steady_from):
+    def __init__(self, key, seed, path, steady_from, partial=False):
         self.key, self.seed, self.path = key, seed, path
+        # A summary as far as a job not yet succeeded got (study fetch
+        # --partial): its windows are those closed by then.
+        self.partial = partial
         self.run = fig_lib.Run(path)
         self.run.stem = key  # load_cases adds the seed where a key has several
         self.scene = self.run.scene
@@ -108,9 +111,12 @@ class Case:
         if not self.steady and spans:
             self.steady = [len(spans) - 1]
         self.duration = float(self.scene.get("run", {}).get("duration", math.nan))
+        # How far the file goes: its last frame (the run's end when whole).
+        mass = self.run.observable("discharged_mass")
+        self.reach = float(mass[0][-1]) if mass is not None and len(mass[0]) else math.nan
 
     def label(self):
-        return self.run.stem
+        return self.run.stem + (f" (to t = {self.reach:g})" if self.partial else "")
 
     def field(self, name, w):
         return self.run.mean(name, w)
@@ -156,14 +162,15 @@ def load_cases(study_dir, steady_from):
     cases = []
     for job in manifest.get("jobs", []):
         entry = job.get("summary") or job.get("result")
-        if job.get("state") != "SUCCEEDED" or not entry:
+        partial = bool(entry and entry.get("partial"))
+        if (job.get("state") != "SUCCEEDED" and not partial) or not entry:
             note(f"{job.get('key')} seed {job.get('seed')}: {job.get('state')}, no file: left out")
             continue
         path = os.path.join(study_dir, entry["name"])
         if not os.path.exists(path):
             note(f"{path} is listed in study.json but missing: left out")
             continue
-        cases.append(Case(job["key"], int(job.get("seed", 1)), path, steady_from))
+        cases.append(Case(job["key"], int(job.get("seed", 1)), path, steady_from, partial))
     for c in cases:
         if sum(1 for x in cases if x.key == c.key) > 1:
             c.run.stem = f"{c.key} seed {c.seed}"

@@ -1,5 +1,7 @@
 """The paper's figures across the cases of a study (figures/*.png)."""
 
+import math
+
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -264,3 +266,61 @@ def discharge(cases, out, written):
 
 
 # ---------------------------------------------------------------------------
+
+
+def depth_figures(cases, refs, out, written):
+    """For each case of the study with runs of its key at another depth in
+    the reference study: per-frame series over the case's reach (the depth
+    table's quantities; the discharge per unit depth as the mass per depth),
+    and the n_l maps of the windows both have, one row per run."""
+    from .depth import DEPTH_QUANTITIES, matching_windows, per_frame
+    pairs = [(c, sorted((r for r in refs if r.key == c.key and r.depth != c.depth),
+                        key=lambda r: r.seed)) for c in cases]
+    pairs = [(c, rs) for c, rs in pairs if rs]
+    if not pairs:
+        return
+    c, rs = pairs[0]
+    runs = rs + [c]
+    labels = [f"B = {r.depth:g}, seed {r.seed}" + (f" (to t = {r.reach:g})" if r.partial else "")
+              for r in runs]
+    names = dict(DEPTH_QUANTITIES)
+    panels = ["bulk_solids_fraction", "bed_height", "discharged_mass_per_depth", "theta",
+              "exit_difference", "nl_wall", "nl_band", "intensity"]
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7), layout="constrained")
+    end = c.reach if math.isfinite(c.reach) else None
+    for k, (r, label) in enumerate(zip(runs, labels)):
+        s = per_frame(r)
+        mass = r.observable("discharged_mass")
+        if mass is not None and r.depth > 0:
+            s["discharged_mass_per_depth"] = (mass[0], mass[1] / r.depth)
+        for ax, key in zip(axes.flat, panels):
+            if key in s:
+                t, v = s[key]
+                keep = t <= (end if end is not None else t.max()) + 1e-9
+                ax.plot(t[keep], v[keep], color=f"C{k % 10}", lw=1.4 if r is c else 0.9, label=label)
+    for ax, key in zip(axes.flat, panels):
+        ax.set_title(names.get(key, "mass through the slot per unit depth [m_p / d_p]"), fontsize=8)
+        ax.set_xlabel("t / (d_p / g)^(1/2)", fontsize=8)
+        for _, _, (t0, t1) in matching_windows(c, rs[0]):
+            ax.axvspan(t0, t1, color="grey", alpha=0.06 if int(t0) % 2 == 0 else 0.12)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(f"{c.key}: B = {c.depth:g} against B = {rs[0].depth:g} (shaded: the averaging windows "
+                 "both have)", fontsize=9)
+    fig_lib.save(fig, out, "depth_series.png", written)
+
+    common = matching_windows(c, rs[0])
+    if not common:
+        return
+    fig, axes = plt.subplots(len(runs), len(common), figsize=(2.4 * len(common) + 1, 2.8 * len(runs)),
+                             squeeze=False, layout="constrained")
+    mesh = None
+    for i, (r, label) in enumerate(zip(runs, labels)):
+        for j, (w, _, (t0, t1)) in enumerate(common):
+            wr = next(v for v, (a, b) in enumerate(r.spans) if abs(a - t0) < 1e-6 and abs(b - t1) < 1e-6)
+            ax = axes[i][j]
+            mesh = ax.pcolormesh(r.run.x_edges, r.run.y_edges, r.field("fraction_large_of_counts", wr),
+                                 cmap="viridis", vmin=0.2, vmax=0.8)
+            draw_inserts(ax, r)
+            fig_lib.channel_axes(ax, r.run, f"{label}\nt in [{t0:.4g}, {t1:.4g}]")
+    fig.colorbar(mesh, ax=axes, label="n_l of the window's counts", shrink=0.6)
+    fig_lib.save(fig, out, "depth_nl_maps.png", written)

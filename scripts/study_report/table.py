@@ -444,7 +444,11 @@ def table_markdown(rows, cases, manifest):
             f"({', '.join(sorted({c.key for c in cases}))}); steady windows "
             + ", ".join(sorted({'[{:g}, {:g}]'.format(*c.spans[w]) for c in cases[:1] for w in c.steady}))
             + ". Numbers ± their 95% half-widths over the steady windows (or the fit's limits); "
-            "the exit rows (e, s, the regions) are the last window's mean, 95% over its frames.\n\n")
+            "the exit rows (e, s, the regions) are the last window's mean, 95% over its frames.\n"
+            + "".join(f"{c.run.stem} is partial: its job had not ended, and its summary goes to "
+                      f"t = {c.reach:g} of {c.duration:g}, so its windows are the first "
+                      f"{c.run.windows()}, not the steady state.\n" for c in cases if c.partial)
+            + "\n")
     lines = ["| statement of the paper | paper | granflow | verdict | criterion |",
              "|---|---|---|---|---|"]
     for claim, paper, measured, verdict, criterion in rows:

@@ -587,6 +587,14 @@ def study(t):
     t.wait_state(s, job_b, {"RUNNING"}, timeout=120,
                  also=lambda j: os.path.exists(ckpt) and j.get("progress", {}).get("phase") == "flow"
                  and float(j["progress"].get("time", 0)) > 4)
+    # As far as it got: tiny-b's summary so far, marked partial (exit 1: not all succeeded).
+    so_far = os.path.join(t.dir, "so-far")
+    out, _ = t.client(s, "study", "fetch", "tiny", "-o", so_far, "--partial", expect=1)
+    partial_entry = [j for j in json.load(open(os.path.join(so_far, "study.json")))["jobs"]
+                     if j["key"] == "tiny-b"][0]
+    check(partial_entry["state"] == "RUNNING" and partial_entry["summary"]
+          and partial_entry["summary"].get("partial") is True, f"--partial: {partial_entry}")
+    check(f"{partial_entry['summary']['name']}: RUNNING, so far: " in out, f"--partial: {out}")
     s.stop(signal.SIGKILL)
 
     s = Server(t, data, "--checkpoint-interval", "2")
@@ -653,6 +661,16 @@ def study(t):
     check("| flowing solids fraction (tiny-a)" in table and "tiny-b" in table, f"table: {table}")
     metrics = json.load(open(os.path.join(fetched, "metrics.json")))
     check(sorted(m["key"] for m in metrics) == ["tiny-a", "tiny-b"], f"metrics: {metrics}")
+    # The report of the partial fetch: tiny-b as far as it got, and said so.
+    report = subprocess.run([sys.executable, t.study_script, so_far, "--steady-from", "0",
+                             "--reference", fetched], capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, MPLBACKEND="Agg"))
+    check(report.returncode == 0, f"study.py (partial) exited {report.returncode}: {report.stderr[-3000:]}")
+    table = open(os.path.join(so_far, "table.md")).read()
+    check("tiny-b is partial: its job had not ended" in table, f"partial table: {table[:2000]}")
+    partial_metrics = [m for m in json.load(open(os.path.join(so_far, "metrics.json"))) if m["key"] == "tiny-b"]
+    check(partial_metrics and partial_metrics[0]["partial"] and 4 <= partial_metrics[0]["reach"] < 30,
+          f"partial metrics: {partial_metrics}")
     print(f"study: 2 jobs, submitted 3 times around a kill -9 (no duplicate), watched, fetched "
           f"and reported ({len(table.splitlines())} table lines)")
 
