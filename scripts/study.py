@@ -27,7 +27,7 @@ files. Writes into OUTDIR (default DIR):
   figures/discharge.png           discharged mass against time per case
   figures/depth_series.png        with --reference: the depth table's quantities per frame,
                                   the study's case against the reference's runs of it
-  figures/depth_nl_maps.png       with --reference: n_l of the windows both have, per run
+  figures/depth_nl_maps.png       with --reference: n_l of the windows both have closed, per run
   table.md                        the paper's statements against the measurement, and
                                   for a case run at several fill seeds each quantity
                                   at every seed against the lowest (within or beyond
@@ -46,7 +46,8 @@ with the reason, never a guess. A job fetched as far as it got (study fetch
 
 --reference REFDIR: another fetched study (e.g. results/paper-B5 for a run
 at B = 20) whose cases of the same key at another depth the depth table and
-figures compare with, over the averaging windows both have.
+figures compare with, over the reference's averaging windows up to the case's
+last frame.
 
 --update-doc FILE replaces the text between the lines `<!-- study table begin -->`
 and `<!-- study table end -->` of FILE with table.md (`--doc-block NAME`: the lines

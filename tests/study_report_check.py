@@ -121,7 +121,17 @@ def check_depth_rows(study_dir):
         # The same grains' fields at 4 times the depth: a quarter of the rate per depth.
         ref_rate = [r for k, r in at.items() if k.startswith("discharge rate per unit depth")][0][4][0]
         expect(0.2 < got.value / ref_rate.value < 0.3, f"window {span}: rates {got.value}, {ref_rate.value}")
-    other.depth = true_depth
+    # As if it had got to t = 200 only: the windows cut there, the frames up to it.
+    true_reach, other.reach = other.reach, 200.0
+    rows = depth_rows([other], [ref])
+    spans = sorted({r[1] for r in rows})
+    expect(spans == [ref.spans[0], (ref.spans[1][0], 200.0)], f"spans to t = 200: {spans}")
+    t, y, _ = other.observable("exit_difference")
+    inside = (t >= spans[1][0] - 1e-9) & (t <= 200.0 + 1e-9)
+    got = [r for r in rows if r[1] == spans[1] and r[2].startswith("(n_l - n_s)")][0][5]
+    expect(math.isclose(got.value, y[inside].mean()) and got.n == inside.sum(),
+           f"exit region to t = 200: {got.value} of {got.n}, {y[inside].mean()} of {inside.sum()}")
+    other.depth, other.reach = true_depth, true_reach
 
 
 def main():

@@ -1,14 +1,15 @@
 """The same case at another depth B: a study's cases against a reference
-study's (scripts/study.py --reference), window by window over the averaging
-windows both have, from the frames in each window.
+study's (scripts/study.py --reference), window by window over the reference's
+averaging windows, each cut at how far the case got, from the frames in it.
 
 A run at the paper's depth (B = 20) takes four times as long as one at B = 5,
 so the comparison usually stands on a partial run (a summary as far as the
-job got, FetchResultRequest.partial) and its first windows, which are the
-flow's start, not its steady state. Comparing those windows at both depths
-asks whether the depth changes the answer over the same stretch of the same
-protocol. The numbers are per frame (frames 5 time units apart, taken as
-independent as the exit rows do), so a single window has a 95% half-width.
+job got, FetchResultRequest.partial) and its first stretch of flow, not the
+steady state. Comparing that stretch at both depths asks whether the depth
+changes the answer over the same times of the same protocol. The numbers are
+per frame (frames 5 time units apart, taken as independent as the exit rows
+do), so they need no closed averaging window, and a single stretch has a 95%
+half-width.
 """
 import math
 
@@ -113,6 +114,13 @@ def depth_verdict(other, references):
     return "beyond" if all(judged) else "within"
 
 
+def common_spans(case, ref):
+    """The reference's averaging windows [t0, t1] that start before the case's
+    last frame, each cut at it: [t0, min(t1, reach)]."""
+    reach = case.reach if math.isfinite(case.reach) else math.inf
+    return [(t0, min(t1, reach)) for t0, t1 in ref.spans if t0 < reach - 1e-9]
+
+
 def matching_windows(case, ref):
     """(index in case, index in ref, span) of the averaging windows both have
     (the same first and last times)."""
@@ -126,9 +134,10 @@ def matching_windows(case, ref):
 
 def depth_rows(cases, refs):
     """Per case of the study with reference cases of its key at another depth:
-    per common window, each quantity: (case label, window span, quantity
-    name, [reference Values], the case's Value, verdict). References: every
-    seed of the key at the reference depth, lowest first."""
+    per common span (common_spans of the lowest reference seed), each
+    quantity: (case, span, quantity name, references, [their Values], the
+    case's Value, verdict). References: every seed of the key at the other
+    depth, lowest first (they share the protocol's windows)."""
     rows = []
     series = {}
 
@@ -140,10 +149,7 @@ def depth_rows(cases, refs):
         mine = sorted((r for r in refs if r.key == c.key and r.depth != c.depth), key=lambda r: r.seed)
         if not mine:
             continue
-        # The windows every reference run shares with the case.
-        common = [span for _, _, span in matching_windows(c, mine[0])
-                  if all(any(s == span for _, _, s in matching_windows(c, r)) for r in mine[1:])]
-        for span in common:
+        for span in common_spans(c, mine[0]):
             for key, label in DEPTH_QUANTITIES:
                 ref_values = [window_value(of(r).get(key), span) for r in mine]
                 value = window_value(of(c).get(key), span)
@@ -161,8 +167,9 @@ def depth_markdown(rows):
     ref_heads = " | ".join(f"B = {r.depth:g}, seed {r.seed}" for r in refs)
     reach = f" (partial: to t = {c.reach:g} of {c.duration:g})" if c.partial else ""
     head = (f"\nAt another depth: {c.run.stem} at B = {c.depth:g}{reach} against the reference "
-            f"study's runs of its case at B = {refs[0].depth:g}, over the averaging windows both "
-            "have. Each number is the mean over the window's frames ± its 95% half-width "
+            f"study's runs of its case at B = {refs[0].depth:g}, over the reference's averaging "
+            "windows up to the case's last frame. Each number is the mean over the frames "
+            "of the span ± its 95% half-width "
             "(Student t, frames 5 time units apart taken as independent; the discharge rate "
             "per frame interval, over the depth). *beyond*: the value differs from every "
             "reference fill by more than the two half-widths in quadrature and by more than the "

@@ -273,7 +273,7 @@ def depth_figures(cases, refs, out, written):
     the reference study: per-frame series over the case's reach (the depth
     table's quantities; the discharge per unit depth as the mass per depth),
     and the n_l maps of the windows both have, one row per run."""
-    from .depth import DEPTH_QUANTITIES, matching_windows, per_frame
+    from .depth import DEPTH_QUANTITIES, common_spans, matching_windows, per_frame
     pairs = [(c, sorted((r for r in refs if r.key == c.key and r.depth != c.depth),
                         key=lambda r: r.seed)) for c in cases]
     pairs = [(c, rs) for c, rs in pairs if rs]
@@ -301,11 +301,11 @@ def depth_figures(cases, refs, out, written):
     for ax, key in zip(axes.flat, panels):
         ax.set_title(names.get(key, "mass through the slot per unit depth [m_p / d_p]"), fontsize=8)
         ax.set_xlabel("t / (d_p / g)^(1/2)", fontsize=8)
-        for _, _, (t0, t1) in matching_windows(c, rs[0]):
-            ax.axvspan(t0, t1, color="grey", alpha=0.06 if int(t0) % 2 == 0 else 0.12)
+        for k, (t0, t1) in enumerate(common_spans(c, rs[0])):
+            ax.axvspan(t0, t1, color="grey", alpha=0.06 if k % 2 == 0 else 0.12)
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"{c.key}: B = {c.depth:g} against B = {rs[0].depth:g} (shaded: the averaging windows "
-                 "both have)", fontsize=9)
+    fig.suptitle(f"{c.key}: B = {c.depth:g} against B = {rs[0].depth:g} (shaded: the depth table's "
+                 "spans, the averaging windows up to the last frame)", fontsize=9)
     fig_lib.save(fig, out, "depth_series.png", written)
 
     common = matching_windows(c, rs[0])
