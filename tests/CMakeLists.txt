@@ -106,6 +106,13 @@ add_test(NAME study_report_measures
                  ${PROJECT_SOURCE_DIR}/results/paper-B5)
 set_tests_properties(study_report_measures PROPERTIES ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
 
+# The committed report regenerates from the committed summaries alone (the
+# issue's "scripts/study.py results/paper-B5 on a fresh clone").
+add_test(NAME study_report_regenerates
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/study_regenerates.py
+                 ${PROJECT_SOURCE_DIR}/results/paper-B5)
+set_tests_properties(study_report_regenerates PROPERTIES TIMEOUT 300)
+
 # granflow-engine run end to end on a channel scene small enough to settle at
 # once (60 grains, the settling criterion met at the first check): the fields,
 # windows, exit observables and fit in the file, opened by ParaView and h5py.
