@@ -416,7 +416,27 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
     if (!frame_fields.empty()) {
       // Made for this fetch: opened, then removed, before another is made.
       out.name = "result.summary-fields.h5";
-      make_summary(*job, so_far ? kPartialSummary : "result.h5", frame_fields, out.name);
+      if (so_far) {
+        // A second name for the partial summary of this moment: the engine may
+        // rename a newer one over it, or remove it at the run's end, meanwhile.
+        const std::string held = std::string(kPartialSummary) + ".held";
+        std::error_code ec;
+        fs::remove(dir + "/" + held, ec);
+        fs::create_hard_link(dir + "/" + kPartialSummary, dir + "/" + held, ec);
+        if (ec)
+          throw ServerError(Problem::failed_precondition,
+                            "id: job " + id + " ended while its summary so far was asked for; fetch again");
+        struct Unlink {
+          std::string path;
+          ~Unlink() {
+            std::error_code ignored;
+            fs::remove(path, ignored);
+          }
+        } unlink{dir + "/" + held};
+        make_summary(*job, held, frame_fields, out.name);
+      } else {
+        make_summary(*job, "result.h5", frame_fields, out.name);
+      }
       out.in.open(dir + "/" + out.name, std::ios::binary);
       std::error_code ignored;
       fs::remove(dir + "/" + out.name, ignored);

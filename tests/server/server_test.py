@@ -698,6 +698,9 @@ def partial_summary(t):
     counts = os.path.join(t.dir, "part-counts.h5")
     t.client(s, "fetch", job, "-o", counts, "--file", "summary", "--partial", "--frame-fields",
              "count_large")
+    job_dir = os.path.join(t.dir, "data", "jobs", job)
+    check(not [n for n in os.listdir(job_dir) if n.endswith(".held") or "summary-fields" in n],
+          f"a fetch of the counts so far left files in {os.listdir(job_dir)}")
     with h5py.File(part, "r") as f, h5py.File(counts, "r") as c:
         check("particles/all/position" not in f and "summary_of" in f.attrs, "not a summary")
         times = f["fields/count_large/time"][()]
@@ -710,7 +713,6 @@ def partial_summary(t):
               "the later partial summary of the counts does not begin with the earlier one's")
         early = {k: f[f"fields/{k}/value"][()] for k in ("count_large", "ux")}
     t.wait_state(s, job, {"SUCCEEDED"}, timeout=300)
-    job_dir = os.path.join(t.dir, "data", "jobs", job)
     check(not os.path.exists(os.path.join(job_dir, "result.partial-summary.h5")),
           f"the partial summary outlived the run: {os.listdir(job_dir)}")
     whole = os.path.join(t.dir, "whole.h5")
