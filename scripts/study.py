@@ -61,7 +61,7 @@ import sys
 import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from study_report.cases import Value, load_cases  # noqa: E402
+from study_report.cases import Value, load_cases, note  # noqa: E402
 from study_report.measures import measure  # noqa: E402
 from study_report.plots import (discharge, escape_cdf, exit_difference, exit_stream,  # noqa: E402
                                 free_surface, nl_maps, shear_temperature, streamlines,
@@ -96,6 +96,20 @@ def metrics_json(cases, metrics):
     return out
 
 
+def paper_figures(cases, metrics, fig_dir, written):
+    """The paper's figures across the cases (each needs an averaging window)."""
+    nl_maps(cases, fig_dir, written)
+    streamlines(cases, fig_dir, written)
+    velocity_profiles(cases, fig_dir, written)
+    shear_temperature(cases, fig_dir, written)
+    temperature_midplane(cases, fig_dir, written)
+    exit_difference(cases, metrics, fig_dir, written)
+    exit_stream(cases, metrics, fig_dir, written)
+    escape_cdf(cases, fig_dir, written)
+    free_surface(cases, fig_dir, written)
+    discharge(cases, fig_dir, written)
+
+
 def update_doc(path, table, block="study table"):
     begin, end = f"<!-- {block} begin -->", f"<!-- {block} end -->"
     with open(path) as f:
@@ -127,30 +141,33 @@ def main(argv=None):
     manifest, cases = load_cases(args.dir, args.steady_from)
     if not cases:
         raise SystemExit(f"study: {args.dir}: no succeeded job with a file; nothing to report")
-    cases = [c for c in cases if c.run.has_average]
-    if not cases:
-        raise SystemExit(f"study: {args.dir}: no case has averaging windows")
     refs = []
     if args.reference:
         _, refs = load_cases(args.reference, args.steady_from)
-        refs = [r for r in refs if r.run.has_average]
+        refs = [r for r in refs if r.run.windows() > 0]
+    # The depth table reads frames, so a partial run short of its first
+    # averaging window still compares; the paper's table and figures need one.
+    depth = depth_rows(cases, refs)
+    everything = cases
+    cases = [c for c in cases if c.run.windows() > 0]
+    if not cases and not depth:
+        raise SystemExit(f"study: {args.dir}: no case has averaging windows")
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     metrics = {c: measure(c) for c in cases}
     written = []
-    nl_maps(cases, fig_dir, written)
-    streamlines(cases, fig_dir, written)
-    velocity_profiles(cases, fig_dir, written)
-    shear_temperature(cases, fig_dir, written)
-    temperature_midplane(cases, fig_dir, written)
-    exit_difference(cases, metrics, fig_dir, written)
-    exit_stream(cases, metrics, fig_dir, written)
-    escape_cdf(cases, fig_dir, written)
-    free_surface(cases, fig_dir, written)
-    discharge(cases, fig_dir, written)
-    depth_figures(cases, refs, fig_dir, written)
-    table = (table_markdown(build_table(cases, metrics), cases, manifest)
-             + seed_markdown(seed_rows(cases, metrics)) + depth_markdown(depth_rows(cases, refs)))
+    if cases:
+        paper_figures(cases, metrics, fig_dir, written)
+    depth_figures(everything, refs, fig_dir, written)
+    table = depth_markdown(depth)
+    if cases:
+        table = (table_markdown(build_table(cases, metrics), cases, manifest)
+                 + seed_markdown(seed_rows(cases, metrics)) + table)
+    else:
+        table = (f"Study `{manifest.get('study', '?')}`: no case has closed an averaging window "
+                 "yet (" + ", ".join(c.label() for c in everything) + "), so the paper's "
+                 "table and figures wait for one; the frames so far are compared below.\n" + table)
+        note("no averaging window closed yet: only the depth table and figures")
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write(table)
     with open(os.path.join(out, "metrics.json"), "w") as f:

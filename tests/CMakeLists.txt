@@ -113,6 +113,13 @@ add_test(NAME study_report_regenerates
                  ${PROJECT_SOURCE_DIR}/results/paper-B5)
 set_tests_properties(study_report_regenerates PROPERTIES TIMEOUT 300)
 
+# A partial run at another depth through the report: before its first window
+# closes (the depth table from frames alone) and after (the paper's table too).
+add_test(NAME study_report_depth
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/study_depth_check.py
+                 $<TARGET_FILE:granflow-engine> ${CMAKE_CURRENT_BINARY_DIR}/study_depth)
+set_tests_properties(study_report_depth PROPERTIES TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+
 # granflow-engine run end to end on a channel scene small enough to settle at
 # once (60 grains, the settling criterion met at the first check): the fields,
 # windows, exit observables and fit in the file, opened by ParaView and h5py.
