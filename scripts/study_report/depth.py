@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .cases import Value, over_windows, t_quantile  # noqa: F401
+from .cases import Value, over_windows
 from .measures import engine_bed_is_open_room, bed_top, intensity_of_segregation, zones
 
 # (key, name in the table): the quantities compared per window.
@@ -30,18 +30,6 @@ DEPTH_QUANTITIES = (
     ("nl_centre", "n_l in the central zone"),
     ("intensity", "intensity of segregation (bulk)"),
 )
-
-
-def frame_mean(values):
-    """Mean of per-frame values (NaNs dropped) with its 95% half-width
-    (Student t, the frames as independent samples)."""
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return Value(math.nan, math.nan, 0)
-    if v.size == 1:
-        return Value(v[0], math.nan, 1)
-    return Value(v.mean(), t_quantile(v.size) * v.std(ddof=1) / math.sqrt(v.size), v.size)
 
 
 def per_frame(case):
@@ -86,12 +74,13 @@ def per_frame(case):
 
 
 def window_value(series, span):
-    """frame_mean of a per-frame series (t, v) over the frames in [t0, t1]."""
+    """The mean of a per-frame series (t, v) over the frames in [t0, t1], with
+    its 95% half-width (Student t, each frame one sample: over_windows)."""
     if series is None:
         return Value(math.nan, math.nan, 0)
     t, v = series
     t0, t1 = span
-    return frame_mean(v[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)])
+    return over_windows(v[(t >= t0 - 1e-9) & (t <= t1 + 1e-9)])
 
 
 def depth_verdict(other, references):
