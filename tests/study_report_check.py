@@ -14,7 +14,9 @@ On the committed study (results/paper-B5):
   inserts), and with inserts no column's surface ends at an insert;
 - the stream leaving the slot lies above the bed, and last_window_mean is the
   mean of the frames in the last averaging window, with Student's t;
-- Danckwerts' intensity of segregation on made-up bins of known answer;
+- Danckwerts' intensity of segregation on made-up bins of known answer, and
+  its sampling floor: a random mixture's intensity is 1 / sqrt(grains per
+  bin), and near 0 less the floor;
 - the seed rows (seed_rows) on made-up cases: a difference inside the two
   CIs in quadrature is "within", one outside "beyond", one without a CI
   "not measurable", a case at one seed gives no row;
@@ -193,6 +195,17 @@ def main():
                         1.0), "bins of one species each")
     expect(math.isclose(intensity_of_segregation(np.array([8.0, 2, 8, 2, 0]), np.array([2.0, 8, 2, 8, 0])),
                         0.6), "bins of n_l 0.8 and 0.2 (and one empty)")
+    # A random mixture: 400 bins of 50 grains, each grain large with probability 0.5.
+    # Its intensity is the sampling floor 1 / sqrt(50) = 0.141; less that, near 0.
+    rng = np.random.default_rng(7)
+    large = rng.binomial(50, 0.5, 400).astype(float)
+    raw, less = intensity_of_segregation(large, 50 - large), intensity_of_segregation(large, 50 - large, True)
+    expect(abs(raw - 1 / math.sqrt(50)) < 0.015 and less < 0.05,
+           f"a random mixture: intensity {raw} (floor {1 / math.sqrt(50):.3f}), less the floor {less}")
+    # Segregated bins keep their intensity less the floor: 0.6 of bins of 50.
+    large = np.tile([40.0, 10.0], 200)
+    less = intensity_of_segregation(large, 50 - large, True)
+    expect(math.isclose(less, math.sqrt(0.36 - 1 / 50)), f"bins of n_l 0.8 and 0.2 of 50: {less}")
 
     # The disk's area in a rectangle: a quadrant, a tiling, nothing outside.
     r = 7.5

@@ -29,6 +29,7 @@ DEPTH_QUANTITIES = (
     ("nl_band", "n_l in the bands"),
     ("nl_centre", "n_l in the central zone"),
     ("intensity", "intensity of segregation (bulk)"),
+    ("intensity_less_sampling", "intensity of segregation less its sampling floor (bulk)"),
 )
 
 
@@ -60,7 +61,8 @@ def per_frame(case):
         else:
             tops = np.full(len(t), bed_top(case))
         wall, band, centre = zones(case)
-        series = {"nl_wall": [], "nl_band": [], "nl_centre": [], "intensity": []}
+        series = {"nl_wall": [], "nl_band": [], "nl_centre": [], "intensity": [],
+                  "intensity_less_sampling": []}
         for k in range(len(t)):
             rows = case.rows(2.0 * case.slot, tops[k] - 5.0)
             lk, sk = large[k][rows, :], small[k][rows, :]
@@ -68,6 +70,7 @@ def per_frame(case):
                 nl, ns = np.nansum(lk[:, cols]), np.nansum(sk[:, cols])
                 series[name].append(nl / (nl + ns) if nl + ns > 0 else math.nan)
             series["intensity"].append(intensity_of_segregation(lk, sk))
+            series["intensity_less_sampling"].append(intensity_of_segregation(lk, sk, True))
         for name, v in series.items():
             out[name] = (t, np.asarray(v, float))
     return out

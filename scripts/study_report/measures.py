@@ -92,9 +92,16 @@ def segregation_intensity(case, w):
                                     case.field("count_small", w)[rows, :])
 
 
-def intensity_of_segregation(large, small):
+def intensity_of_segregation(large, small, less_sampling=False):
     """Danckwerts' intensity of bins holding `large` and `small` grains
-    (arrays of one shape; bins without grains left out)."""
+    (arrays of one shape; bins without grains left out).
+
+    A random mixture is not 0: a bin of N grains drawn at random has
+    n_l (1 - n_l) / N of variance about the mean, so the grain-weighted
+    intensity of one frame's counts has a floor of 1 / sqrt(mean N per bin)
+    (0.14 for a 2 x 2 d_p bin at B = 5, half that at B = 20, where a bin holds
+    four times the grains). With less_sampling that floor is taken out in
+    quadrature: sqrt(max(I^2 - bins / grains, 0)), comparable across depths."""
     n = large + small
     keep = np.isfinite(n) & (n > 0)
     if not keep.any():
@@ -103,8 +110,11 @@ def intensity_of_segregation(large, small):
     mean = float(np.sum(large[keep]) / np.sum(weight))
     if not 0 < mean < 1:
         return math.nan
-    return float(math.sqrt(np.sum(weight * (n_l - mean) ** 2) / np.sum(weight)) /
-                 math.sqrt(mean * (1 - mean)))
+    value = float(math.sqrt(np.sum(weight * (n_l - mean) ** 2) / np.sum(weight)) /
+                  math.sqrt(mean * (1 - mean)))
+    if less_sampling:
+        value = math.sqrt(max(value * value - float(keep.sum() / np.sum(weight)), 0.0))
+    return value
 
 
 def zones(case):

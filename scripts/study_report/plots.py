@@ -285,7 +285,7 @@ def depth_figures(cases, refs, out, written):
               for r in runs]
     names = dict(DEPTH_QUANTITIES)
     panels = ["bulk_solids_fraction", "bed_height", "discharged_mass_per_depth", "theta",
-              "exit_difference", "nl_wall", "nl_band", "intensity"]
+              "exit_difference", "nl_wall", "intensity", "intensity_less_sampling"]
     fig, axes = plt.subplots(2, 4, figsize=(16, 7), layout="constrained")
     end = c.reach if math.isfinite(c.reach) else None
     for k, (r, label) in enumerate(zip(runs, labels)):
