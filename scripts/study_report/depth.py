@@ -34,7 +34,14 @@ DEPTH_QUANTITIES = (
 
 
 def per_frame(case):
-    """{quantity: (t, per-frame values)} of DEPTH_QUANTITIES for one case."""
+    """{quantity: (t, per-frame values)} of DEPTH_QUANTITIES for one case,
+    read once per case (the table and the figure read the same series)."""
+    if "_per_frame" not in case.__dict__:
+        case.__dict__["_per_frame"] = frame_series(case)
+    return case.__dict__["_per_frame"]
+
+
+def frame_series(case):
     out = {}
     for key in ("bulk_solids_fraction", "bed_height", "exit_difference"):
         s = case.observable(key)
@@ -131,20 +138,14 @@ def depth_rows(cases, refs):
     case's Value, verdict). References: every seed of the key at the other
     depth, lowest first (they share the protocol's windows)."""
     rows = []
-    series = {}
-
-    def of(c):
-        if c not in series:
-            series[c] = per_frame(c)
-        return series[c]
     for c in cases:
         mine = sorted((r for r in refs if r.key == c.key and r.depth != c.depth), key=lambda r: r.seed)
         if not mine:
             continue
         for span in common_spans(c, mine[0]):
             for key, label in DEPTH_QUANTITIES:
-                ref_values = [window_value(of(r).get(key), span) for r in mine]
-                value = window_value(of(c).get(key), span)
+                ref_values = [window_value(per_frame(r).get(key), span) for r in mine]
+                value = window_value(per_frame(c).get(key), span)
                 rows.append((c, span, label, mine, ref_values, value, depth_verdict(value, ref_values)))
     return rows
 

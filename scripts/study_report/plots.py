@@ -289,7 +289,7 @@ def depth_figures(cases, refs, out, written):
     fig, axes = plt.subplots(2, 4, figsize=(16, 7), layout="constrained")
     end = c.reach if math.isfinite(c.reach) else None
     for k, (r, label) in enumerate(zip(runs, labels)):
-        s = per_frame(r)
+        s = dict(per_frame(r))  # the cached series stay as the table read them
         mass = r.observable("discharged_mass")
         if mass is not None and r.depth > 0:
             s["discharged_mass_per_depth"] = (mass[0], mass[1] / r.depth)
