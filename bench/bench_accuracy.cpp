@@ -138,7 +138,7 @@ Scene channel_scene(const Options& o, double depth, double k_n, double fraction,
   proto.mutable_channel()->set_settle_kinetic_energy(o.settle_ke);
   Scene s = scene_from_proto(proto);
   auto& law = std::get<LinearSpringDashpot>(s.contacts.default_law);
-  law.gamma_n *= std::sqrt(k_n / law.k_n);  // zeta = gamma_n / (2 omega0) kept
+  law.gamma_n = law.gamma_n.value() * std::sqrt(k_n / law.k_n);  // zeta = gamma_n / (2 omega0) kept
   law.k_n = k_n;
   law.k_t = 2.0 / 7.0 * k_n;
   s.run.skin = skin;

@@ -132,6 +132,16 @@ const std::array kFlags = std::to_array<Flag>({
     {"--insert-height", "L", kScene, insert_flag<&ParseState::insert_height, parse_number>},
     {"--insert-x", "x1,x2,...", kScene, insert_flag<&ParseState::insert_x, parse_number_list>},
 
+    // A scene field by its path (SceneSetting), for one job or every job of a study.
+    {"--set", "PATH=VALUE", kScene | kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       if (s.inv.command == Command::kStudy) s.saw_study_submit_flag(flag);
+       const auto [path, value] = parse_assignment(flag, v);
+       v1::SceneSetting& setting = *s.inv.submit.add_settings();
+       setting.set_path(path);
+       setting.set_value(value);
+     }},
+
     // submit: what every submit may say
     {"--request-id", "ID", kSubmit,
      [](ParseState& s, auto, auto v) { s.inv.submit.set_request_id(std::string(v)); }},
@@ -238,6 +248,20 @@ const std::array kFlags = std::to_array<Flag>({
      [](ParseState& s, auto flag, auto v) {
        s.saw_study_submit_flag(flag);
        for (std::uint64_t seed : parse_unsigned_list(flag, v)) s.inv.study_seeds.push_back(seed);
+     }},
+    {"--vary", "PATH=V1,V2,...", kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       s.saw_study_submit_flag(flag);
+       const auto [path, values] = parse_assignment(flag, v);
+       for (const Invocation::Vary& earlier : s.inv.study_vary)
+         if (earlier.path == path) fail(flag, quoted(path) + " is varied twice; give one list");
+       s.inv.study_vary.push_back({path, parse_name_list(flag, values)});
+     }},
+    {"--sets", "FILE", kStudy,
+     [](ParseState& s, auto flag, auto v) {
+       s.saw_study_submit_flag(flag);
+       if (!s.inv.study_sets_path.empty()) fail(flag, "given twice; one file holds every set");
+       s.inv.study_sets_path = parse_nonempty(flag, v, "a parameter set file");
      }},
     {"--full", "", kStudy, [](ParseState& s, auto, auto) { s.inv.study_full = true; }},
     {"--partial", "", bit(Command::kFetch) | kStudy,

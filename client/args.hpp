@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "granflow/v1/scene.pb.h"
@@ -111,6 +112,15 @@ struct Invocation {
   std::vector<std::string> study_presets;
   std::vector<std::string> study_scene_paths;
   std::vector<std::uint64_t> study_seeds;
+  // submit: --vary PATH=V1,V2,... (the product of the lists makes the sets)
+  // and --sets FILE (named sets, read by the caller); every job's own
+  // settings come after the common ones of --set (in submit.settings).
+  struct Vary {
+    std::string path;
+    std::vector<std::string> values;
+  };
+  std::vector<Vary> study_vary;
+  std::string study_sets_path;
   bool study_full = false;
 };
 
@@ -142,6 +152,8 @@ std::uint64_t parse_unsigned(std::string_view flag, std::string_view text);
 std::uint32_t parse_uint32(std::string_view flag, std::string_view text);
 std::vector<double> parse_number_list(std::string_view flag, std::string_view text);
 std::vector<std::string> parse_name_list(std::string_view flag, std::string_view text);
+// "PATH=VALUE" split at its first '=' (PATH not empty).
+std::pair<std::string, std::string> parse_assignment(std::string_view flag, std::string_view text);
 std::vector<std::uint64_t> parse_unsigned_list(std::string_view flag, std::string_view text);
 // "queued,running": JobState names in any case ("canceled" too).
 std::vector<v1::JobState> parse_states(std::string_view flag, std::string_view text);

@@ -244,6 +244,7 @@ int suggest_dt(Invocation& inv) {
     *request.mutable_scene() = inv.submit.scene();
   else
     *request.mutable_preset() = inv.submit.preset();
+  *request.mutable_settings() = inv.submit.settings();
   Connection connection(inv.global);
   const v1::SuggestTimeStepResponse r =
       connection.call(&v1::Granflow::Stub::SuggestTimeStep, request);

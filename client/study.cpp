@@ -24,16 +24,150 @@ bool terminal(v1::JobState s) {
 }
 
 // A queued or running job's planned request: the common one with its scene,
-// request id and label.
+// request id, label and its set's settings (after the common ones).
 v1::SubmitJobRequest member_request(const StudyPlan& plan, const std::string& key,
-                                    std::uint64_t seed) {
+                                    const ParameterSet* set, std::uint64_t seed) {
   v1::SubmitJobRequest r = plan.common;
-  r.set_request_id(study_prefix(plan.name) + key + ":seed-" + seed_text(seed));
-  r.set_label("study " + plan.name + ": " + key + ", seed " + seed_text(seed));
+  const std::string member = set ? key + "@" + set->name : key;
+  r.set_request_id(study_prefix(plan.name) + member + ":seed-" + seed_text(seed));
+  r.set_label("study " + plan.name + ": " + key + (set ? ", set " + set->name : "") + ", seed " +
+              seed_text(seed));
+  if (set)
+    for (const v1::SceneSetting& setting : set->settings) *r.add_settings() = setting;
   return r;
 }
 
+bool word_char(char c) {
+  return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '.' ||
+         c == '_' || c == '-';
+}
+
+// The last field name of a path, without an index: "inserts[1].height" -> "height".
+std::string last_name(const std::string& path) {
+  std::string name = path.substr(path.rfind('.') == std::string::npos ? 0 : path.rfind('.') + 1);
+  return name.substr(0, name.find('['));
+}
+
+// A path or value made a study word's characters: every other character '-'.
+std::string as_word(std::string text) {
+  for (char& c : text)
+    if (!word_char(c)) c = '-';
+  return text;
+}
+
+void check_set_names(const std::vector<ParameterSet>& sets) {
+  if (sets.size() > kMaxStudySets)
+    throw std::invalid_argument(std::to_string(sets.size()) + " parameter sets; at most " +
+                                std::to_string(kMaxStudySets));
+  for (std::size_t i = 0; i < sets.size(); ++i) {
+    check_study_word("parameter set name", sets[i].name);
+    for (std::size_t j = 0; j < i; ++j)
+      if (sets[i].name == sets[j].name)
+        throw std::invalid_argument("two parameter sets are named '" + sets[i].name +
+                                    "'; name each set once");
+  }
+}
+
+// A JSON number in its shortest text that reads back as the same double.
+std::string shortest(double x) {
+  char buf[64];
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, x);
+  return ec == std::errc() ? std::string(buf, end) : std::to_string(x);
+}
+
 }  // namespace
+
+std::vector<ParameterSet> vary_sets(const std::vector<VaryList>& lists) {
+  std::vector<ParameterSet> sets = {{}};
+  std::map<std::string, int> ends;  // how many lists end in each name
+  for (const auto& [path, values] : lists) ++ends[last_name(path)];
+  for (const auto& [path, values] : lists) {
+    if (path.empty()) throw std::invalid_argument("--vary: a path is empty");
+    if (values.empty()) throw std::invalid_argument("--vary " + path + ": no values");
+    const std::string field = ends[last_name(path)] > 1 ? as_word(path) : as_word(last_name(path));
+    std::vector<ParameterSet> next;
+    for (const ParameterSet& base : sets) {
+      for (const std::string& value : values) {
+        ParameterSet s = base;
+        s.name += (s.name.empty() ? "" : "_") + field + "-" + as_word(value);
+        v1::SceneSetting& setting = s.settings.emplace_back();
+        setting.set_path(path);
+        setting.set_value(value);
+        next.push_back(std::move(s));
+      }
+      if (next.size() > kMaxStudySets)
+        throw std::invalid_argument("the --vary lists make more than " +
+                                    std::to_string(kMaxStudySets) + " sets");
+    }
+    sets = std::move(next);
+  }
+  if (lists.empty()) return {};
+  check_set_names(sets);
+  return sets;
+}
+
+std::vector<ParameterSet> parameter_sets_from_json(const std::string& json) {
+  google::protobuf::Struct root;
+  if (const auto status = google::protobuf::util::JsonStringToMessage(json, &root); !status.ok())
+    throw std::invalid_argument("not JSON: " + std::string(status.message()));
+  for (const auto& [key, value] : root.fields())
+    if (key != "sets") throw std::invalid_argument("unknown field '" + key + "' (the file holds \"sets\")");
+  const auto it = root.fields().find("sets");
+  if (it == root.fields().end() || !it->second.has_list_value() ||
+      it->second.list_value().values_size() == 0)
+    throw std::invalid_argument("sets: give a list of {\"name\": ..., \"settings\": {...}}");
+  std::vector<ParameterSet> out;
+  const auto& list = it->second.list_value().values();
+  for (int i = 0; i < list.size(); ++i) {
+    const std::string where = "sets[" + std::to_string(i) + "]";
+    if (!list[i].has_struct_value()) throw std::invalid_argument(where + ": not an object");
+    ParameterSet set;
+    std::map<std::string, std::string> settings;  // in the order of their paths
+    for (const auto& [key, value] : list[i].struct_value().fields()) {
+      if (key == "name") {
+        if (!value.has_string_value()) throw std::invalid_argument(where + ".name: not a string");
+        set.name = value.string_value();
+      } else if (key == "settings") {
+        if (!value.has_struct_value())
+          throw std::invalid_argument(where + ".settings: not an object of path: value");
+        for (const auto& [path, v] : value.struct_value().fields()) {
+          const std::string at = where + ".settings." + path;
+          if (v.has_number_value()) settings[path] = shortest(v.number_value());
+          else if (v.has_bool_value()) settings[path] = v.bool_value() ? "true" : "false";
+          else if (v.has_string_value()) settings[path] = v.string_value();
+          else throw std::invalid_argument(at + ": give a number, true/false or a string");
+        }
+      } else {
+        throw std::invalid_argument(where + ": unknown field '" + key + "' (name, settings)");
+      }
+    }
+    if (set.name.empty()) throw std::invalid_argument(where + ".name: missing");
+    for (const auto& [path, value] : settings) {
+      v1::SceneSetting& setting = set.settings.emplace_back();
+      setting.set_path(path);
+      setting.set_value(value);
+    }
+    out.push_back(std::move(set));
+  }
+  check_set_names(out);
+  return out;
+}
+
+std::vector<ParameterSet> combine_sets(const std::vector<ParameterSet>& a,
+                                       const std::vector<ParameterSet>& b) {
+  if (a.empty()) return b;
+  if (b.empty()) return a;
+  std::vector<ParameterSet> out;
+  for (const ParameterSet& x : a)
+    for (const ParameterSet& y : b) {
+      ParameterSet s = x;
+      s.name += "_" + y.name;
+      s.settings.insert(s.settings.end(), y.settings.begin(), y.settings.end());
+      out.push_back(std::move(s));
+    }
+  check_set_names(out);
+  return out;
+}
 
 const std::vector<std::string>& paper_study_presets() {
   static const std::vector<std::string> presets = {
@@ -65,6 +199,11 @@ std::vector<v1::SubmitJobRequest> study_requests(const StudyPlan& plan) {
     for (std::size_t j = 0; j < i; ++j)
       if (seeds[i] == seeds[j])
         throw std::invalid_argument("seed " + seed_text(seeds[i]) + " is given twice");
+  check_set_names(plan.sets);
+  // No set: one job per key and seed, as the plain request says.
+  std::vector<const ParameterSet*> sets;
+  for (const ParameterSet& set : plan.sets) sets.push_back(&set);
+  if (sets.empty()) sets.push_back(nullptr);
   std::vector<v1::SubmitJobRequest> out;
   std::vector<std::string> keys;
   auto add_key = [&](const std::string& key) {
@@ -81,31 +220,35 @@ std::vector<v1::SubmitJobRequest> study_requests(const StudyPlan& plan) {
         throw std::invalid_argument("scene '" + scene.name() +
                                     "' has no channel: a study measures channel flows");
       const std::vector<std::uint64_t> own = {scene.channel().has_seed() ? scene.channel().seed() : 1};
-      for (std::uint64_t seed : seeds.empty() ? own : seeds) {
-        v1::SubmitJobRequest r = member_request(plan, scene.name(), seed);
-        r.clear_preset();
-        *r.mutable_scene() = scene;
-        r.mutable_scene()->mutable_channel()->set_seed(seed);
-        out.push_back(std::move(r));
-      }
+      for (const ParameterSet* set : sets)
+        for (std::uint64_t seed : seeds.empty() ? own : seeds) {
+          v1::SubmitJobRequest r = member_request(plan, scene.name(), set, seed);
+          r.clear_preset();
+          *r.mutable_scene() = scene;
+          r.mutable_scene()->mutable_channel()->set_seed(seed);
+          out.push_back(std::move(r));
+        }
     }
     return out;
   }
   if (seeds.empty()) seeds = {1};
   for (const std::string& preset : plan.presets.empty() ? paper_study_presets() : plan.presets) {
     add_key(preset);
-    for (std::uint64_t seed : seeds) {
-      v1::SubmitJobRequest r = member_request(plan, preset, seed);
-      v1::PresetSpec& p = *r.mutable_preset();
-      p.set_name(preset);
-      p.set_seed(seed);
-      out.push_back(std::move(r));
-    }
+    for (const ParameterSet* set : sets)
+      for (std::uint64_t seed : seeds) {
+        v1::SubmitJobRequest r = member_request(plan, preset, set, seed);
+        v1::PresetSpec& p = *r.mutable_preset();
+        p.set_name(preset);
+        p.set_seed(seed);
+        out.push_back(std::move(r));
+      }
   }
   return out;
 }
 
-std::string StudyMember::file_stem() const { return key + "-seed-" + seed_text(seed); }
+std::string StudyMember::case_name() const { return set.empty() ? key : key + "@" + set; }
+
+std::string StudyMember::file_stem() const { return case_name() + "-seed-" + seed_text(seed); }
 
 std::optional<StudyMember> study_member(std::string_view name, std::string_view request_id) {
   const std::string prefix = study_prefix(name);
@@ -120,6 +263,11 @@ std::optional<StudyMember> study_member(std::string_view name, std::string_view 
   if (digits.empty() || ec != std::errc() || end != digits.data() + digits.size())
     return std::nullopt;
   if (m.key.find(':') != std::string::npos) return std::nullopt;
+  if (const auto at = m.key.find('@'); at != std::string::npos) {
+    m.set = m.key.substr(at + 1);
+    m.key.resize(at);
+    if (m.key.empty() || m.set.empty() || m.set.find('@') != std::string::npos) return std::nullopt;
+  }
   return m;
 }
 
@@ -136,10 +284,10 @@ std::vector<StudyJob> study_jobs(std::string_view name, const std::vector<v1::Jo
 
 std::vector<std::string> study_lines(const std::vector<StudyJob>& jobs) {
   std::size_t width = 0;
-  for (const StudyJob& j : jobs) width = std::max(width, j.member.key.size());
+  for (const StudyJob& j : jobs) width = std::max(width, j.member.case_name().size());
   std::vector<std::string> lines;
   for (const StudyJob& j : jobs) {
-    std::string key = j.member.key;
+    std::string key = j.member.case_name();
     key.resize(width, ' ');
     char head[64];
     std::snprintf(head, sizeof head, "  seed %-3s %-10s ", seed_text(j.member.seed).c_str(),
@@ -271,6 +419,7 @@ std::string study_manifest_json(std::string_view name, std::string_view server, 
     Value v;
     auto& m = *v.mutable_struct_value()->mutable_fields();
     m["key"] = text(f.job.member.key);
+    if (!f.job.member.set.empty()) m["set"] = text(f.job.member.set);
     m["seed"] = number(static_cast<double>(f.job.member.seed));
     m["id"] = text(j.id());
     m["request_id"] = text(j.request_id());
@@ -299,10 +448,11 @@ std::string study_manifest_json(std::string_view name, std::string_view server, 
       for (const Value& v : it->second.list_value().values()) {
         if (!v.has_struct_value()) continue;
         const auto& f = v.struct_value().fields();
-        const auto key = f.find("key"), seed = f.find("seed");
+        const auto key = f.find("key"), seed = f.find("seed"), set = f.find("set");
         if (key == f.end() || seed == f.end()) continue;
+        const std::string set_name = set == f.end() ? "" : set->second.string_value();
         const bool covered = std::any_of(jobs.begin(), jobs.end(), [&](const FetchedJob& j) {
-          return j.job.member.key == key->second.string_value() &&
+          return j.job.member.key == key->second.string_value() && j.job.member.set == set_name &&
                  static_cast<double>(j.job.member.seed) == seed->second.number_value();
         });
         if (covered) continue;

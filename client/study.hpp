@@ -5,8 +5,13 @@
 // whose request ids say which study, scene and seed they are,
 //
 //   request_id  study:<NAME>:<KEY>:seed-<S>     label  study <NAME>: <KEY>, seed <S>
+//   request_id  study:<NAME>:<KEY>@<SET>:seed-<S>
+//                                label  study <NAME>: <KEY>, set <SET>, seed <S>
 //
-// with KEY the preset's name (or a scene file's scene name). Submitting a
+// with KEY the preset's name (or a scene file's scene name) and SET the name
+// of a parameter set (a parameter study: --vary, --sets), whose scene
+// settings the job's request carries, so that a set submitted again with
+// other values is refused like any other change. Submitting a
 // study submits each job with its request id, so submitting it again (after
 // an interruption, a lost reply, a server restart) submits only what the
 // server does not have and never a duplicate; a study submitted again with
@@ -23,6 +28,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "granflow/v1/scene.pb.h"
@@ -34,6 +40,38 @@ namespace granflow::client {
 // three of the paper's central claim, then the others.
 const std::vector<std::string>& paper_study_presets();
 
+// A parameter set of a parameter study: its name (a study word) and the scene
+// settings (SceneSetting: a field path and its value) that make it.
+struct ParameterSet {
+  std::string name;
+  std::vector<v1::SceneSetting> settings;
+};
+
+// The sets of --vary PATH=V1,V2,... lists: their product, the last list
+// varying fastest, each named by its values, "<field>-<value>" joined by
+// '_' (field: the path's last name, or the whole path where two lists end
+// in the same name), e.g. "restitution-0.7_mu-0.3". Throws
+// std::invalid_argument for an empty list, a name that is not a study word,
+// two sets of one name, or more than kMaxStudySets sets.
+using VaryList = std::pair<std::string, std::vector<std::string>>;
+std::vector<ParameterSet> vary_sets(const std::vector<VaryList>& lists);
+
+// The sets of a parameter set file (docs/study.md):
+//   {"sets": [{"name": "silbert"},
+//             {"name": "e0.7", "settings": {"contacts.default_law.linear.restitution": 0.7,
+//                                            "contacts.default_law.linear.contact_time": 3.6e-3}}]}
+// a value a number (written back in its shortest exact form), true/false or
+// a string; settings in the order of their paths. Throws std::invalid_argument
+// naming the entry for anything else.
+std::vector<ParameterSet> parameter_sets_from_json(const std::string& json);
+
+// The product of two lists of sets, names joined by '_' and settings
+// appended; an empty list is the identity.
+std::vector<ParameterSet> combine_sets(const std::vector<ParameterSet>& a,
+                                       const std::vector<ParameterSet>& b);
+
+inline constexpr std::size_t kMaxStudySets = 256;
+
 // What `granflow study submit` was told. Either presets (with the overrides
 // in `preset`, whose name and seed are set per job) or scene files (already
 // parsed, in `scenes`; their channel seed is set per job).
@@ -42,6 +80,7 @@ struct StudyPlan {
   std::vector<std::string> presets;  // empty with scenes: the paper's seven
   std::vector<v1::Scene> scenes;
   std::vector<std::uint64_t> seeds;  // empty: 1 (presets), the file's seed (scenes)
+  std::vector<ParameterSet> sets;    // empty: none (every job as `common` says)
   // The request every job starts from: snapshot_fields, measure, threads,
   // and for presets the overrides in its preset (depth, duration,
   // output_interval).
@@ -55,16 +94,19 @@ void check_study_word(std::string_view what, std::string_view word);
 // "study:<name>:"
 std::string study_prefix(std::string_view name);
 
-// The jobs' requests, in submission order (per key, its seeds in order).
+// The jobs' requests, in submission order (per key, per set, its seeds in
+// order); a set's settings follow the common ones (common.settings).
 // Throws std::invalid_argument for a bad name, key or seed list.
 std::vector<v1::SubmitJobRequest> study_requests(const StudyPlan& plan);
 
-// Which job of the study a request id is: KEY and seed; nullopt when it is not
-// "study:<name>:<KEY>:seed-<S>".
+// Which job of the study a request id is: KEY, SET and seed; nullopt when it
+// is not "study:<name>:<KEY>[@<SET>]:seed-<S>".
 struct StudyMember {
   std::string key;
+  std::string set;  // empty: the study has no parameter sets
   std::uint64_t seed = 0;
-  std::string file_stem() const;  // "<KEY>-seed-<S>", the fetched files' names
+  std::string case_name() const;  // "<KEY>" or "<KEY>@<SET>"
+  std::string file_stem() const;  // "<KEY>[@<SET>]-seed-<S>", the fetched files' names
 };
 std::optional<StudyMember> study_member(std::string_view name, std::string_view request_id);
 

@@ -69,6 +69,21 @@ int study_submit(Invocation& inv) {
   plan.presets = inv.study_presets;
   plan.seeds = inv.study_seeds;
   plan.common = inv.submit;
+  try {
+    std::vector<VaryList> lists;
+    for (const Invocation::Vary& v : inv.study_vary) lists.emplace_back(v.path, v.values);
+    std::vector<ParameterSet> from_file;
+    if (!inv.study_sets_path.empty()) {
+      try {
+        from_file = parameter_sets_from_json(read_file(inv.study_sets_path));
+      } catch (const std::invalid_argument& e) {
+        throw std::invalid_argument(inv.study_sets_path + ": " + e.what());
+      }
+    }
+    plan.sets = combine_sets(from_file, vary_sets(lists));
+  } catch (const std::invalid_argument& e) {
+    throw Failure(kExitUsage, "study submit: " + std::string(e.what()));
+  }
   for (const std::string& path : inv.study_scene_paths) {
     try {
       plan.scenes.push_back(scene_from_json(read_file(path)));
@@ -85,21 +100,29 @@ int study_submit(Invocation& inv) {
   Connection connection(inv.global);
   std::set<std::string> there;
   for (const StudyJob& j : find_study(connection, plan.name)) there.insert(j.job.request_id());
-  for (const v1::SubmitJobRequest& r : requests) {
-    v1::Job job;
-    try {
-      job = connection.call(&v1::Granflow::Stub::SubmitJob, r);
-    } catch (const RpcFailure& e) {
-      if (e.status().error_code() != grpc::StatusCode::INVALID_ARGUMENT ||
-          !std::string_view(e.what()).starts_with("request_id:"))
-        throw;
-      throw RpcFailure(grpc::Status(
-          e.status().error_code(),
-          std::string(e.what()) + " (study '" + plan.name +
-              "' was submitted before with other settings; keep them, or name another study)"));
-    }
+  // A member's refusal names the member: which preset, set and seed.
+  auto send = [&](v1::SubmitJobRequest r, bool validate_only) {
+    r.set_validate_only(validate_only);
     const std::optional<StudyMember> m = study_member(plan.name, r.request_id());
-    std::printf("%s seed %llu: %s %s (%s)\n", m->key.c_str(),
+    const std::string who = m->case_name() + " seed " + std::to_string(m->seed);
+    try {
+      return connection.call(&v1::Granflow::Stub::SubmitJob, r);
+    } catch (const RpcFailure& e) {
+      std::string message = who + ": " + e.what();
+      if (e.status().error_code() == grpc::StatusCode::INVALID_ARGUMENT &&
+          std::string_view(e.what()).starts_with("request_id:"))
+        message += " (study '" + plan.name +
+                   "' was submitted before with other settings; keep them, or name another study)";
+      throw RpcFailure(grpc::Status(e.status().error_code(), message));
+    }
+  };
+  // Every member checked first (validate_only), so that a study with one bad
+  // member (a set the guard refuses, a path that names no field) submits none.
+  for (const v1::SubmitJobRequest& r : requests) send(r, true);
+  for (const v1::SubmitJobRequest& r : requests) {
+    const v1::Job job = send(r, false);
+    const std::optional<StudyMember> m = study_member(plan.name, r.request_id());
+    std::printf("%s seed %llu: %s %s (%s)\n", m->case_name().c_str(),
                 static_cast<unsigned long long>(m->seed), job.id().c_str(),
                 v1::JobState_Name(job.state()).c_str(),
                 there.count(r.request_id()) ? "already submitted" : "submitted");

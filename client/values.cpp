@@ -106,6 +106,13 @@ std::vector<std::string> parse_name_list(std::string_view flag, std::string_view
   return out;
 }
 
+std::pair<std::string, std::string> parse_assignment(std::string_view flag, std::string_view text) {
+  const auto eq = text.find('=');
+  if (eq == std::string_view::npos || eq == 0)
+    fail(flag, "expected PATH=VALUE (e.g. contacts.default_law.linear.mu=0.3), got " + quoted(text));
+  return {std::string(text.substr(0, eq)), std::string(text.substr(eq + 1))};
+}
+
 std::vector<std::uint64_t> parse_unsigned_list(std::string_view flag, std::string_view text) {
   std::vector<std::uint64_t> out;
   for (const std::string& item : parse_name_list(flag, text)) {

@@ -115,7 +115,14 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
                            const std::function<bool()>& abandoned) {
   if (!accepting())
     throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
-  const std::string bytes = request.SerializeAsString();
+  // What the journal keeps and a retried submit is compared with: the request
+  // as a submit makes it (a validate_only check of it is the same request).
+  const std::string bytes = [&] {
+    if (!request.validate_only()) return request.SerializeAsString();
+    v1::SubmitJobRequest r = request;
+    r.clear_validate_only();
+    return r.SerializeAsString();
+  }();
   if (!request.request_id().empty()) {
     if (std::optional<JobRecord> r = journal_.find_by_request(who.user, request.request_id())) {
       if (!same_request(r->request, bytes))
@@ -144,6 +151,18 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
                    "queue: full with " + std::to_string(queue_.size()) +
                        " jobs waiting (the server's --max-queued); retry when some have started");
   check_quotas(who, resolved);
+  // What the job would be; nothing queued or recorded. (A request id already
+  // used answered above as a submit does: its job, or the refusal.)
+  if (request.validate_only()) {
+    v1::Job j;
+    j.set_label(request.label());
+    j.set_scene_name(resolved.scene_name);
+    j.set_request_id(request.request_id());
+    j.set_owner(who.user);
+    j.set_grains(resolved.grains);
+    j.set_threads(static_cast<std::uint32_t>(resolved.threads));
+    return j;
+  }
   JobRecord rec;
   v1::Job& j = rec.job;
   j.set_id(new_job_id());

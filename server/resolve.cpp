@@ -98,6 +98,27 @@ Scene request_scene(const Request& request, v1::Scene& proto, std::string& prefi
   }
 }
 
+// The request's scene settings (a parameter study's set), checked and put
+// into the scene in order. A bad path or value names the setting and its path;
+// a value out of the field's bounds is the scene validation's to name.
+template <class Request>
+void apply_settings(const Request& request, v1::Scene& proto) {
+  const auto& settings = request.settings();
+  if (settings.size() > kMaxSettings)
+    throw invalid("settings", std::to_string(settings.size()) + " entries; at most " +
+                                  std::to_string(kMaxSettings));
+  for (int i = 0; i < settings.size(); ++i) {
+    const std::string where = "settings[" + std::to_string(i) + "]";
+    check_text(where + ".path", settings[i].path(), kMaxSettingPathBytes);
+    check_text(where + ".value", settings[i].value(), kMaxSettingValueBytes);
+    try {
+      apply_setting(proto, settings[i]);
+    } catch (const SceneError& e) {
+      throw invalid(where + " (" + printable(settings[i].path()) + ")", e.message());
+    }
+  }
+}
+
 // ---- what a request may hold, checked before anything is built from it ----
 
 void check_strings(const v1::SubmitJobRequest& request) {
@@ -189,7 +210,8 @@ void apply_measure(const v1::MeasureSpec& m, v1::Scene& proto) {
 v1::SuggestTimeStepResponse suggest(const v1::SuggestTimeStepRequest& request) {
   v1::Scene proto;
   std::string prefix;
-  const Scene scene = request_scene(request, proto, prefix, [](v1::Scene&) {});
+  const Scene scene =
+      request_scene(request, proto, prefix, [&](v1::Scene& p) { apply_settings(request, p); });
   TimeStepSuggestion s;
   try {
     s = suggest_time_step(scene, request.quantity(), request.accuracy());
@@ -221,8 +243,10 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
       requested_grains(request.scene()) > static_cast<double>(config.max_grains))
     throw over("scene", number(requested_grains(request.scene())) + " grains",
                static_cast<double>(config.max_grains), "--max-grains");
-  const Scene scene = request_scene(request, proto, prefix,
-                                    [&](v1::Scene& p) { apply_measure(request.measure(), p); });
+  const Scene scene = request_scene(request, proto, prefix, [&](v1::Scene& p) {
+    apply_settings(request, p);
+    apply_measure(request.measure(), p);
+  });
 
   ResolvedJob job;
   job.scene_json = scene_to_json(proto);

@@ -24,6 +24,7 @@ inline constexpr std::size_t kMaxLabelBytes = 256;
 inline constexpr std::size_t kMaxSceneNameBytes = 128;
 inline constexpr std::size_t kMaxNameBytes = 64;  // species, walls, presets, fields
 inline constexpr int kMaxFieldListEntries = 64;  // snapshot_fields, frame_fields
+inline constexpr int kMaxSettings = 64;          // settings (scene fields by path)
 inline constexpr std::size_t kMaxJobIdBytes = 64;
 inline constexpr double kMaxBins = 1e6;  // binned-field bins of one job
 

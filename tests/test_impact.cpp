@@ -183,6 +183,53 @@ TEST(LinearImpact, RestitutionAndContactTimeParameterisation) {
   EXPECT_NEAR(rec.restitution / e, 1.0, 1e-3);
 }
 
+// A damping constant xi_n not scaled by the pair's mass (Cundall and Strack):
+// the same law for two large grains, two small ones and a large-small pair,
+// each against the damped oscillator with beta = xi_n / (2 m_eff). xi_n is
+// chosen to give e = 0.7 for the large pair; the lighter pairs are damped
+// more (e = 0.35 for two small grains). A mass-scaled gamma_n does the
+// opposite: beta = gamma_n / 2 for every pair, and a light pair's shorter
+// contact loses less (Silbert's set: e = 0.91 large, 0.97 small).
+TEST(LinearImpact, DampingConstantNotScaledByMass) {
+  const double k = 2e5, v0 = 0.8, m_large = sphere_mass(1.0);
+  // e = exp(-pi beta / omega) = 0.7 for the large pair, solved for beta.
+  const double m_ll = 0.5 * m_large, q = -std::log(0.7) / std::numbers::pi;
+  const double xi = 2.0 * m_ll * q * std::sqrt(k / m_ll) / std::sqrt(1.0 + q * q);
+  LinearSpringDashpot l = linear(k, 0.0);
+  l.gamma_n.reset();  // absent: 0 when xi_n is given
+  l.xi_n = xi;
+  EXPECT_EQ(LinearSpringDashpot::params(l).gamma_n, 0.0);
+  struct Pair {
+    double d_a, d_b, e_expected_approx;
+  };
+  for (const Pair& pair : {Pair{1.0, 1.0, 0.70}, Pair{0.5, 0.5, 0.35}, Pair{1.0, 0.5, 0.46}}) {
+    const double m_a = sphere_mass(pair.d_a), m_b = sphere_mass(pair.d_b);
+    const double m_eff = m_a * m_b / (m_a + m_b);
+    const Expected x = linear_closed_form(k, m_eff, xi / (2.0 * m_eff) / std::sqrt(k / m_eff));
+    Scene s = testing::empty_scene();
+    s.contacts.default_law = l;
+    s.run.time_step = x.t_c / 2000.0;
+    const double gap = 0.5 * (pair.d_a + pair.d_b);
+    s.grains = {grain(Vec3(-0.5 * gap - 1e-4, 0, 0), Vec3(0.5 * v0, 0, 0), pair.d_a),
+                grain(Vec3(0.5 * gap + 1e-4, 0, 0), Vec3(-0.5 * v0, 0, 0), pair.d_b)};
+    Simulation sim(s);
+    const auto rec = run_impact(
+        sim, v0,
+        [gap](const Simulation& m) {
+          return gap - (m.grains().position(at(m, 1)) - m.grains().position(at(m, 0))).norm();
+        },
+        [](const Simulation& m) { return m.grains().vx[at(m, 0)] - m.grains().vx[at(m, 1)]; },
+        [](const Simulation& m) { return std::abs(m.grains().fx[at(m, 0)]); });
+    const std::string what = "d " + std::to_string(pair.d_a) + " with d " + std::to_string(pair.d_b);
+    EXPECT_NEAR(rec.duration / x.t_c, 1.0, 2e-3) << what;
+    EXPECT_NEAR(rec.restitution / x.e, 1.0, 2e-3) << what;
+    EXPECT_NEAR(x.e, pair.e_expected_approx, 0.01) << what;
+  }
+  // xi_n with restitution and contact_time is refused (they set the damping per pair).
+  l.restitution = 0.7, l.contact_time = 3e-3;
+  EXPECT_THROW(LinearSpringDashpot::validate(l, "law"), SceneError);
+}
+
 // ---- limit_force: the clamped normal force ----
 
 // Schwager and Poeschel's closed form, written out here from its derivation
@@ -258,7 +305,7 @@ TEST_P(LimitForceImpact, GrainWallMatchesSchwagerPoeschel) {
   for (double dt : {x.t_c / 1000.0, x.t_c / 2000.0}) {
     const Pushing p = wall_push(law, dt, v0);
     EXPECT_NEAR(p.duration / x.t_c, 1.0, 2.5 * dt / x.t_c) << "dt = " << dt;
-    EXPECT_NEAR(p.restitution / x.e, 1.0, law.gamma_n * dt + 1e-4) << "dt = " << dt;
+    EXPECT_NEAR(p.restitution / x.e, 1.0, *law.gamma_n * dt + 1e-4) << "dt = " << dt;
     EXPECT_GE(p.min_force, 0.0) << "dt = " << dt;
   }
   // And the same law without the clamp pulls at the end (a damped contact),
@@ -268,7 +315,7 @@ TEST_P(LimitForceImpact, GrainWallMatchesSchwagerPoeschel) {
     const Pushing p = wall_push(law, x.t_c / 1000.0, v0);
     EXPECT_LT(p.min_force, 0.0);
     EXPECT_NEAR(p.restitution / linear_closed_form(k, m, zeta).e, 1.0,
-                law.gamma_n * x.t_c / 1000.0 * (1.0 + 1.0 / x.e) + 1e-4);
+                *law.gamma_n * x.t_c / 1000.0 * (1.0 + 1.0 / x.e) + 1e-4);
   }
 }
 

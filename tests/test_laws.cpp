@@ -53,7 +53,7 @@ struct LawCase<LinearSpringDashpot> {
   }
   // exp(-beta pi / omega), LAMMPS's convention.
   static double restitution(const LinearSpringDashpot& l, double m_eff) {
-    const double omega0 = std::sqrt(l.k_n / m_eff), beta = 0.5 * l.gamma_n;
+    const double omega0 = std::sqrt(l.k_n / m_eff), beta = 0.5 * l.gamma_n.value();
     return std::exp(-beta * std::numbers::pi / std::sqrt(omega0 * omega0 - beta * beta));
   }
 };
@@ -73,7 +73,7 @@ struct LawCase<LimitedLinearSpringDashpot> {
   }
   // exp(-beta t_c), t_c = 2 atan(omega / beta) / omega (Schwager and Poeschel).
   static double restitution(const LinearSpringDashpot& l, double m_eff) {
-    const double omega0 = std::sqrt(l.k_n / m_eff), beta = 0.5 * l.gamma_n;
+    const double omega0 = std::sqrt(l.k_n / m_eff), beta = 0.5 * l.gamma_n.value();
     const double omega = std::sqrt(omega0 * omega0 - beta * beta);
     return std::exp(-beta * 2.0 * std::atan2(omega, beta) / omega);
   }

@@ -250,8 +250,11 @@ TEST(SceneFile, AbsentFieldsTakeEngineDefaults) {
   const auto& law = std::get<LinearSpringDashpot>(s.contacts.default_law);
   EXPECT_EQ(law.k_n, 2e5);
   EXPECT_FALSE(law.k_t);
-  EXPECT_EQ(law.gamma_n, 50);
+  EXPECT_FALSE(law.gamma_n);  // 50, or 0 when xi_n is given
+  EXPECT_EQ(LinearSpringDashpot::params(law).gamma_n, 50);
   EXPECT_EQ(law.gamma_t, 0);
+  EXPECT_FALSE(law.xi_n);
+  EXPECT_EQ(law.xi_t, 0);
   EXPECT_EQ(law.mu, 0.5);
   EXPECT_EQ(law.tangential_stiffness_ratio, 2.0 / 7.0);
   EXPECT_FALSE(law.limit_force);  // LAMMPS's convention unless asked

@@ -1,6 +1,13 @@
 // Linear spring-dashpot with Coulomb friction and tangential history, in the
 // convention of LAMMPS pair gran/hooke/history: f_n = k_n delta - m_eff gamma_n v_n,
-// f_t = -k_t xi - m_eff gamma_t v_t, capped at mu |f_n|. By default the normal
+// f_t = -k_t xi - m_eff gamma_t v_t, capped at mu |f_n|. The dampers may also
+// (or instead) be damping constants xi_n, xi_t not scaled by the pair's mass, as
+// in Cundall and Strack (1979) and Debnath's papers: the coefficients are then
+// c_n = xi_n + m_eff gamma_n and c_t = xi_t + m_eff gamma_t (gamma_n defaults
+// to 0 when xi_n is given). One xi_n for every pair makes the restitution
+// depend on the pair: with beta = c_n / (2 m_eff) and omega0^2 = k_n / m_eff,
+// e = exp(-pi beta / sqrt(omega0^2 - beta^2)), so light pairs (small grains)
+// are damped more than heavy ones, the opposite of a mass-scaled gamma_n. By default the normal
 // force may go tensile at the end of a damped contact, as in LAMMPS; the
 // contact ends when the overlap does. With limit_force (LIGGGHTS's limitForce)
 // it is clamped at zero instead, f_n = max(0, ...), and the friction cap is mu
@@ -45,8 +52,10 @@ struct LinearSpringDashpot {
 
   double k_n = 2e5;
   std::optional<double> k_t;  // default 2/7 k_n (Silbert et al. 2001)
-  double gamma_n = 50.0;
+  std::optional<double> gamma_n;  // default 50, or 0 when xi_n is given
   double gamma_t = 0.0;
+  std::optional<double> xi_n;  // normal damping constant, not per mass; default 0
+  double xi_t = 0.0;           // tangential damping constant, not per mass
   double mu = 0.5;
   std::optional<double> restitution;  // with contact_time, replaces k_n and gamma_n
   std::optional<double> contact_time;
@@ -56,11 +65,13 @@ struct LinearSpringDashpot {
   // The parameters as scene.proto's LinearSpringDashpot names them.
   static constexpr auto fields() {
     using S = LinearSpringDashpot;
-    return std::array<LawField<S>, 9>{
+    return std::array<LawField<S>, 11>{
         {{"k_n", &S::k_n},
          {"k_t", &S::k_t},
          {"gamma_n", &S::gamma_n},
          {"gamma_t", &S::gamma_t},
+         {"xi_n", &S::xi_n},
+         {"xi_t", &S::xi_t},
          {"mu", &S::mu},
          {"restitution", &S::restitution},
          {"contact_time", &S::contact_time},
@@ -75,8 +86,10 @@ struct LinearSpringDashpot {
     using namespace field_checks;
     positive(law.k_n, path + ".k_n");
     if (law.k_t) non_negative(*law.k_t, path + ".k_t");
-    non_negative(law.gamma_n, path + ".gamma_n");
+    if (law.gamma_n) non_negative(*law.gamma_n, path + ".gamma_n");
     non_negative(law.gamma_t, path + ".gamma_t");
+    if (law.xi_n) non_negative(*law.xi_n, path + ".xi_n");
+    non_negative(law.xi_t, path + ".xi_t");
     non_negative(law.mu, path + ".mu");
     const std::string together =
         " is given, and restitution and contact_time replace k_n and gamma_n only together";
@@ -85,16 +98,21 @@ struct LinearSpringDashpot {
     check(law.restitution || !law.contact_time, path + ".restitution",
           "missing: contact_time = " + num(law.contact_time.value_or(0.0)) + together);
     if (law.restitution) restitution_range(*law.restitution, path + ".restitution");
+    check(!law.restitution || !law.xi_n, path + ".xi_n",
+          "is given with restitution and contact_time, which set each pair's damping from its "
+          "own mass; give one or the other");
     if (law.contact_time) positive(*law.contact_time, path + ".contact_time");
     non_negative(law.tangential_stiffness_ratio, path + ".tangential_stiffness_ratio");
   }
 
   // k = k_fixed + m_eff k_per_mass: one of the two is zero, so the force is the
-  // same expression for both parameterisations.
+  // same expression for both parameterisations; the dampers likewise, c = xi +
+  // m_eff gamma (xi = 0 unless given).
   struct Params {
     double k_n, k_n_per_mass;
     double k_t, k_t_per_mass;
     double gamma_n, gamma_t;
+    double xi_n, xi_t;
     double mu;
     bool limited;  // limit_force: for timing(); the clamp itself is the law
                    // type's (LimitedLinearSpringDashpot below)
@@ -138,6 +156,8 @@ struct LinearSpringDashpot {
     Params p{};
     p.mu = s.mu;
     p.gamma_t = s.gamma_t;
+    p.xi_n = s.xi_n.value_or(0.0);
+    p.xi_t = s.xi_t;
     p.limited = s.limit_force;
     if (s.restitution && s.contact_time) {
       const double t_c = *s.contact_time;
@@ -154,16 +174,18 @@ struct LinearSpringDashpot {
     } else {
       p.k_n = s.k_n;
       p.k_t = s.k_t.value_or(2.0 / 7.0 * s.k_n);
-      p.gamma_n = s.gamma_n;
+      p.gamma_n = s.gamma_n.value_or(s.xi_n ? 0.0 : 50.0);
     }
     return p;
   }
 
-  // k_n delta and m_eff gamma_n; k_t and m_eff gamma_t (law.hpp composes the force).
+  // k_n delta and xi_n + m_eff gamma_n; k_t and xi_t + m_eff gamma_t (law.hpp
+  // composes the force). With xi = 0 the sum is the product exactly.
   [[gnu::always_inline]] static ContactCoefficients coefficients(const Params& p, double delta,
                                                                  double m_eff, double /*r_eff*/) {
     const double k_n = p.k_n + p.k_n_per_mass * m_eff;
-    return {k_n * delta, m_eff * p.gamma_n, p.k_t + p.k_t_per_mass * m_eff, m_eff * p.gamma_t};
+    return {k_n * delta, p.xi_n + m_eff * p.gamma_n, p.k_t + p.k_t_per_mass * m_eff,
+            p.xi_t + m_eff * p.gamma_t};
   }
 
   static double elastic_energy(const Params& p, const ContactState& s, const Vec3& xi) {
@@ -183,13 +205,14 @@ struct LinearSpringDashpot {
   // omega_t = omega0 and no damping, so the normal mode decides.
   static ContactTiming timing(const Params& p, double m_eff, double /*r_eff*/, double /*speed*/) {
     const double omega0 = std::sqrt((p.k_n + p.k_n_per_mass * m_eff) / m_eff);
-    const double beta = 0.5 * p.gamma_n;
+    const double beta = 0.5 * (p.xi_n / m_eff + p.gamma_n);
     const double t_c = contact_duration(omega0, beta, p.limited);
     double t_limit = stability_time_scale(omega0, beta / omega0);
     const double k_t = p.k_t + p.k_t_per_mass * m_eff;
     if (p.mu > 0.0 && k_t > 0.0) {
       const double omega_t = std::sqrt(kTangentialMassFactor * k_t / m_eff);
-      const double zeta_t = kTangentialMassFactor * p.gamma_t / (2.0 * omega_t);
+      const double zeta_t =
+          kTangentialMassFactor * (p.xi_t / m_eff + p.gamma_t) / (2.0 * omega_t);
       t_limit = std::min(t_limit, stability_time_scale(omega_t, zeta_t));
     }
     return {t_c, t_limit};

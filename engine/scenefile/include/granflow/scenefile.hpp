@@ -13,8 +13,9 @@
 namespace granflow {
 
 namespace v1 {
-class Scene;    // granflow/v1/scene.pb.h
-class Measure;  // granflow/v1/scene.pb.h
+class Scene;         // granflow/v1/scene.pb.h
+class Measure;       // granflow/v1/scene.pb.h
+class SceneSetting;  // granflow/v1/scene.pb.h
 }  // namespace v1
 
 // Converts a proto scene, absent fields taking the engine defaults, and then
@@ -25,6 +26,19 @@ Scene scene_from_proto(const v1::Scene& proto);
 // measurement, each an empty message: what an absent one means), so that a
 // setting can be put into it without leaving the other measurements out.
 v1::Measure& explicit_measure(v1::Scene& proto);
+
+// Sets one field of the proto scene by its path (scene.proto, SceneSetting:
+// "contacts.default_law.linear.mu", "channel.inserts[1].height"), the value's
+// text read as the field's type. A path that names no field, a message or a
+// list entry that is not there, a value that is not of the field's type (or
+// not finite, or out of an integer's range), or a member of a oneof that holds
+// another member is a SceneError whose field() is the path as given. The
+// value's bounds are the scene's to check: scene_from_proto names the field.
+void apply_setting(v1::Scene& proto, const v1::SceneSetting& setting);
+
+// Bounds of a setting's text, checked by apply_setting.
+inline constexpr std::size_t kMaxSettingPathBytes = 256;
+inline constexpr std::size_t kMaxSettingValueBytes = 256;
 
 // Parses the protobuf JSON mapping of a v1.Scene; unknown (misspelt) fields and
 // wrong types are errors, reported with the field path where protobuf gives one.
