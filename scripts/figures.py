@@ -76,8 +76,8 @@ class Run(granflow.Result):
     """One output file as the panels read it: granflow.load's Result with the
     run's name, its bin grid and the channel's half-width W and mid-plane."""
 
-    def __init__(self, path):
-        super().__init__(path)
+    def __init__(self, path, until=None):
+        super().__init__(path, until)
         self.stem = os.path.splitext(os.path.basename(path))[0]
         f = self.file
         self.has_fields = "fields" in f
@@ -398,6 +398,8 @@ def escape_cdfs(run, g):
         outward = -vx
         edges = "left edge (no edge row)"
     keep = np.isfinite(outward)
+    if getattr(run, "until", None) is not None and "time" in g:  # granflow.load(..., until)
+        keep &= g["time"][()] <= run.until * (1 + 1e-9)
     if "species" in g and g["species"].shape == vx.shape:
         species = g["species"][()]
         groups = [(name, d, u, species == k) for k, (name, d, u) in escape_species(run, g).items()]

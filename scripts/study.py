@@ -2,8 +2,9 @@
 """The report of a study: the paper's figures across its cases and the table
 of the paper's statements against what granflow measured.
 
-  /usr/bin/python3 scripts/study.py DIR [-o OUTDIR] [--steady-from T]
-                                        [--reference REFDIR]
+  /usr/bin/python3 scripts/study.py DIR [-o OUTDIR] [--steady-from T] [--until T]
+                                        [--reference REFDIR] [--targets FILE]
+                                        [--add-cases DIR2=SET ...]
                                         [--update-doc docs/study.md [--doc-block NAME]]
 
 DIR is what `granflow study fetch NAME -o DIR` wrote: study.json and one
@@ -44,6 +45,17 @@ the number. A statement that the data cannot test says so ("not measurable")
 with the reason, never a guess. A job fetched as far as it got (study fetch
 --partial) is a case with the windows closed by then, and the table says so.
 
+A parameter study (study submit --vary, --sets: cases KEY@SET) is reported
+set by set (scripts/study_report/calibration.py): every statement of the
+table per set side by side, then each set's own table; with --targets FILE
+the sets ranked against the targets in it (calibration.json beside
+metrics.json) and figures/calibration.png, each target against each scene
+field the sets vary. --add-cases DIR2=SET adds the cases of another fetched
+study (of the keys DIR has) as the set SET, e.g. a study run before with
+the default parameters. --until T reads every case as if its run had
+stopped at T (granflow.load's until), so that runs of other lengths compare
+over the same windows.
+
 --reference REFDIR: another fetched study (e.g. results/paper-B5 for a run
 at B = 20) whose cases of the same key at another depth the depth table and
 figures compare with, over the reference's averaging windows up to the case's
@@ -69,13 +81,14 @@ from study_report.plots import (discharge, escape_cdf, exit_difference, exit_str
 from study_report.depth import depth_markdown, depth_rows  # noqa: E402
 from study_report.plots import depth_figures  # noqa: E402
 from study_report.table import build_table, seed_markdown, seed_rows, table_markdown  # noqa: E402
+from study_report.calibration import calibration_report  # noqa: E402
 
 
 def metrics_json(cases, metrics):
     out = []
     for c in cases:
         m = metrics[c]
-        entry = {"key": c.key, "seed": c.seed, "file": os.path.basename(c.path),
+        entry = {"key": c.key, "set": c.set, "seed": c.seed, "file": os.path.basename(c.path),
                  "inserts": c.n_inserts, "L": c.L if math.isfinite(c.L) else None,
                  "depth": c.depth, "duration": c.duration, "partial": c.partial,
                  "reach": c.reach if math.isfinite(c.reach) else None,
@@ -129,6 +142,11 @@ def main(argv=None):
     parser.add_argument("--steady-from", type=float, default=None,
                         help="windows starting at or after this time are steady (default: the third)")
     parser.add_argument("--reference", help="a fetched study whose cases at another depth to compare with")
+    parser.add_argument("--until", type=float, default=None,
+                        help="read every case as if its run had stopped at this time")
+    parser.add_argument("--targets", help="a parameter study's targets (scripts/study_report/calibration.py)")
+    parser.add_argument("--add-cases", action="append", default=[], metavar="DIR2=SET",
+                        help="the cases of another fetched study, as the parameter set SET")
     parser.add_argument("--update-doc", help="write the table into this markdown file's study block")
     parser.add_argument("--doc-block", default="study table",
                         help="the block of --update-doc: <!-- NAME begin --> ... <!-- NAME end -->")
@@ -138,9 +156,20 @@ def main(argv=None):
     warnings.filterwarnings("ignore", message="Mean of empty slice")
     warnings.filterwarnings("ignore", message="All-NaN slice encountered")
     out = args.out_dir or args.dir
-    manifest, cases = load_cases(args.dir, args.steady_from)
+    manifest, cases = load_cases(args.dir, args.steady_from, args.until)
     if not cases:
         raise SystemExit(f"study: {args.dir}: no succeeded job with a file; nothing to report")
+    for added in args.add_cases:
+        other, sep, set_name = added.rpartition("=")
+        if not sep or not other or not set_name:
+            raise SystemExit(f"study: --add-cases {added}: give DIR=SET")
+        _, extra = load_cases(other, args.steady_from, args.until, as_set=set_name,
+                              keys={c.key for c in cases})
+        if not extra:
+            raise SystemExit(f"study: --add-cases {added}: no case of the keys of {args.dir}")
+        cases = extra + cases
+    if args.targets and not any(c.set for c in cases):
+        raise SystemExit("study: --targets ranks the sets of a parameter study; these cases have none")
     refs = []
     if args.reference:
         _, refs = load_cases(args.reference, args.steady_from)
@@ -160,7 +189,11 @@ def main(argv=None):
         paper_figures(cases, metrics, fig_dir, written)
     depth_figures(everything, refs, fig_dir, written)
     table = depth_markdown(depth)
-    if cases:
+    result = None
+    if cases and any(c.set for c in cases):
+        text, result = calibration_report(cases, metrics, manifest, args.targets, fig_dir, written)
+        table = text + table
+    elif cases:
         table = (table_markdown(build_table(cases, metrics), cases, manifest)
                  + seed_markdown(seed_rows(cases, metrics)) + table)
     else:
@@ -173,6 +206,10 @@ def main(argv=None):
     with open(os.path.join(out, "metrics.json"), "w") as f:
         json.dump(metrics_json(cases, metrics), f, indent=1)
     written += [os.path.join(out, "table.md"), os.path.join(out, "metrics.json")]
+    if result is not None:
+        with open(os.path.join(out, "calibration.json"), "w") as f:
+            json.dump(result, f, indent=1)
+        written.append(os.path.join(out, "calibration.json"))
     if args.update_doc:
         update_doc(args.update_doc, table, args.doc_block)
         written.append(args.update_doc)

@@ -106,6 +106,13 @@ add_test(NAME study_report_measures
                  ${PROJECT_SOURCE_DIR}/results/paper-B5)
 set_tests_properties(study_report_measures PROPERTIES ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
 
+# A parameter study's report: the ranking against targets on made-up numbers
+# of known answer, the varied fields, and granflow.load's until.
+add_test(NAME study_report_calibration
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/calibration_check.py
+                 ${PROJECT_SOURCE_DIR}/results/paper-B5)
+set_tests_properties(study_report_calibration PROPERTIES ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
+
 # The committed report regenerates from the committed summaries alone (the
 # issue's "scripts/study.py results/paper-B5 on a fresh clone").
 add_test(NAME study_report_regenerates

@@ -205,6 +205,115 @@ TEST(StudyMembers, RequestIdsBackToKeyAndSeed) {
   EXPECT_EQ(jobs[1].member.key, "b");
 }
 
+// ---- parameter studies ----
+
+std::vector<std::pair<std::string, std::string>> settings_of(const v1::SubmitJobRequest& r) {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const v1::SceneSetting& s : r.settings()) out.emplace_back(s.path(), s.value());
+  return out;
+}
+
+TEST(ParameterStudy, VaryListsMakeTheProductNamedByTheirValues) {
+  const Invocation inv = parse_command_line(
+      {"study", "submit", "cal", "--presets", "no-insert", "--set", "run.time_step=2.5e-4",
+       "--vary", "contacts.default_law.linear.restitution=0.7,0.9", "--vary",
+       "contacts.default_law.linear.mu=0.3,0.5,0.7"});
+  ASSERT_EQ(inv.study_vary.size(), 2u);
+  std::vector<VaryList> lists;
+  for (const auto& v : inv.study_vary) lists.emplace_back(v.path, v.values);
+  const std::vector<ParameterSet> sets = vary_sets(lists);
+  ASSERT_EQ(sets.size(), 6u);
+  EXPECT_EQ(sets[0].name, "restitution-0.7_mu-0.3");
+  EXPECT_EQ(sets[5].name, "restitution-0.9_mu-0.7");
+  StudyPlan plan = plan_of({"study", "submit", "cal", "--presets", "no-insert", "--set",
+                            "run.time_step=2.5e-4"});
+  plan.sets = sets;
+  const std::vector<v1::SubmitJobRequest> r = study_requests(plan);
+  ASSERT_EQ(r.size(), 6u);
+  EXPECT_EQ(r[1].request_id(), "study:cal:no-insert@restitution-0.7_mu-0.5:seed-1");
+  EXPECT_EQ(r[1].label(), "study cal: no-insert, set restitution-0.7_mu-0.5, seed 1");
+  // The common setting first, then the set's, in the lists' order.
+  EXPECT_EQ(settings_of(r[1]),
+            (std::vector<std::pair<std::string, std::string>>{
+                {"run.time_step", "2.5e-4"},
+                {"contacts.default_law.linear.restitution", "0.7"},
+                {"contacts.default_law.linear.mu", "0.5"}}));
+  const auto m = study_member("cal", r[1].request_id());
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->key, "no-insert");
+  EXPECT_EQ(m->set, "restitution-0.7_mu-0.5");
+  EXPECT_EQ(m->file_stem(), "no-insert@restitution-0.7_mu-0.5-seed-1");
+  // The same plan twice gives the same requests, byte for byte (a study
+  // submitted again is the same requests).
+  EXPECT_EQ(study_requests(plan)[4].SerializeAsString(), r[4].SerializeAsString());
+
+  // Two lists ending in the same name are told apart by their whole paths;
+  // values that are no study word's characters become '-'.
+  const auto same_end = vary_sets({{"channel.inserts[0].height", {"15"}},
+                                   {"channel.inserts[1].height", {"30", "4.5e+1"}}});
+  EXPECT_EQ(same_end[1].name, "channel.inserts-0-.height-15_channel.inserts-1-.height-4.5e-1");
+  EXPECT_THROW(vary_sets({{"a.b", {"1e+1", "1e-1"}}}), std::invalid_argument);  // one name twice
+  EXPECT_THROW(vary_sets({{"a.b", {}}}), std::invalid_argument);
+  std::vector<std::string> many(300, "1");
+  for (std::size_t i = 0; i < many.size(); ++i) many[i] = std::to_string(i);
+  EXPECT_THROW(vary_sets({{"a.b", many}}), std::invalid_argument);
+  EXPECT_EQ(refusal({"study", "submit", "cal", "--vary", "a.b"}),
+            "--vary: expected PATH=VALUE (e.g. contacts.default_law.linear.mu=0.3), got 'a.b'");
+  EXPECT_EQ(refusal({"study", "submit", "cal", "--vary", "a.b=1", "--vary", "a.b=2"}),
+            "--vary: 'a.b' is varied twice; give one list");
+  EXPECT_EQ(refusal({"study", "status", "cal", "--vary", "a.b=1"}),
+            "--vary: only with 'study submit'");
+  EXPECT_EQ(refusal({"study", "status", "cal", "--set", "a.b=1"}),
+            "--set: only with 'study submit'");
+}
+
+TEST(ParameterStudy, SetFilesNameTheirSets) {
+  const std::vector<ParameterSet> sets = parameter_sets_from_json(R"({"sets": [
+      {"name": "silbert"},
+      {"name": "e0.7", "settings": {"run.time_step": 0.00025, "contacts.default_law.linear.restitution": 0.7,
+                                    "contacts.default_law.linear.limit_force": true, "name": "x"}}]})");
+  ASSERT_EQ(sets.size(), 2u);
+  EXPECT_EQ(sets[0].name, "silbert");
+  EXPECT_TRUE(sets[0].settings.empty());
+  ASSERT_EQ(sets[1].settings.size(), 4u);
+  // In the order of their paths, numbers in their shortest exact text.
+  EXPECT_EQ(sets[1].settings[0].path(), "contacts.default_law.linear.limit_force");
+  EXPECT_EQ(sets[1].settings[0].value(), "true");
+  EXPECT_EQ(sets[1].settings[1].value(), "0.7");
+  EXPECT_EQ(sets[1].settings[2].value(), "x");
+  EXPECT_EQ(sets[1].settings[3].value(), "0.00025");
+  // With --vary lists: the product.
+  const auto both = combine_sets(sets, vary_sets({{"contacts.default_law.linear.mu", {"0.3", "0.7"}}}));
+  ASSERT_EQ(both.size(), 4u);
+  EXPECT_EQ(both[3].name, "e0.7_mu-0.7");
+  EXPECT_EQ(both[3].settings.size(), 5u);
+  auto refused = [](const std::string& json) {
+    try {
+      parameter_sets_from_json(json);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_EQ(refused(R"({"sets": []})"), R"(sets: give a list of {"name": ..., "settings": {...}})");
+  EXPECT_EQ(refused(R"({"sets": [{"name": "a"}], "extra": 1})"),
+            R"(unknown field 'extra' (the file holds "sets"))");
+  EXPECT_EQ(refused(R"({"sets": [{"settings": {}}]})"), "sets[0].name: missing");
+  EXPECT_EQ(refused(R"({"sets": [{"name": "a b"}]})"),
+            "parameter set name 'a b' may hold only letters, digits, '.', '_' and '-'");
+  EXPECT_EQ(refused(R"({"sets": [{"name": "a"}, {"name": "a"}]})"),
+            "two parameter sets are named 'a'; name each set once");
+  EXPECT_EQ(refused(R"({"sets": [{"name": "a", "settings": {"x": [1]}}]})"),
+            "sets[0].settings.x: give a number, true/false or a string");
+  EXPECT_EQ(refused(R"({"sets": [{"name": "a", "colour": 1}]})"),
+            "sets[0]: unknown field 'colour' (name, settings)");
+  EXPECT_EQ(refused("{").rfind("not JSON: ", 0), 0u) << refused("{");
+  // Members of a set study, and what is not one.
+  EXPECT_FALSE(study_member("cal", "study:cal:@e0.7:seed-1"));
+  EXPECT_FALSE(study_member("cal", "study:cal:no-insert@:seed-1"));
+  EXPECT_FALSE(study_member("cal", "study:cal:no-insert@a@b:seed-1"));
+}
+
 TEST(StudyProgress, TimeLeftFromRunningJobs) {
   auto running = [](double created, double wall, double eta, std::uint64_t grains) {
     v1::Job j = job(joined("study:s:k", std::to_string(static_cast<int>(created)), ":seed-1"),

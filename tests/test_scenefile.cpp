@@ -631,6 +631,91 @@ void expect_field_tables_match_the_schema() {
   }
 }
 
+// ---- settings: a field by its path (apply_setting) ----
+
+PresetOptions at_depth(double depth) {
+  PresetOptions o;
+  o.depth = depth;
+  return o;
+}
+
+v1::SceneSetting setting(const std::string& path, const std::string& value) {
+  v1::SceneSetting s;
+  s.set_path(path);
+  s.set_value(value);
+  return s;
+}
+
+TEST(SceneSettings, SetFieldsOfEveryKindByPath) {
+  v1::Scene p = preset_scene("two-inserts-L15", at_depth(5.0));
+  apply_setting(p, setting("contacts.default_law.linear.mu", "0.3"));
+  apply_setting(p, setting("contacts.defaultLaw.linear.xiN", "51.6"));  // lowerCamelCase too
+  apply_setting(p, setting("channel.inserts[1].height", "30"));
+  apply_setting(p, setting("channel.seed", "18446744073709551615"));
+  apply_setting(p, setting("run.health.check_interval", "250"));
+  apply_setting(p, setting("contacts.default_law.linear.limit_force", "true"));
+  apply_setting(p, setting("name", "a name"));
+  const auto& law = p.contacts().default_law().linear();
+  EXPECT_EQ(law.mu(), 0.3);
+  EXPECT_EQ(law.xi_n(), 51.6);
+  EXPECT_TRUE(law.limit_force());
+  EXPECT_EQ(p.channel().inserts(1).height(), 30.0);
+  EXPECT_EQ(p.channel().inserts(0).height(), 15.0);
+  EXPECT_EQ(p.channel().seed(), 18446744073709551615ull);
+  EXPECT_EQ(p.run().health().check_interval(), 250);
+  EXPECT_EQ(p.name(), "a name");
+  // A message the scene did not have is made: the first species' density is
+  // there, a wall's normal too; the result converts and validates.
+  apply_setting(p, setting("species[1].density", "2"));
+  EXPECT_EQ(p.species(1).density(), 2.0);
+  EXPECT_NO_THROW(scene_from_proto(p));
+}
+
+TEST(SceneSettings, MeasureSettingKeepsTheOtherMeasurements) {
+  v1::Scene p = preset_scene("no-insert", at_depth(3.0));
+  ASSERT_FALSE(p.has_measure());  // absent: every measurement
+  apply_setting(p, setting("measure.averages.window", "100"));
+  EXPECT_EQ(p.measure().averages().window(), 100.0);
+  EXPECT_TRUE(p.measure().has_fields() && p.measure().has_escapes() && p.measure().has_exit());
+}
+
+TEST(SceneSettings, RefusalsNameThePathAndSayWhat) {
+  using testing::throws_scene_error;
+  const v1::Scene base = preset_scene("one-insert-L15", at_depth(3.0));
+  auto refuses = [&](const std::string& path, const std::string& value,
+                     const std::vector<std::string>& parts) {
+    v1::Scene p = base;
+    return throws_scene_error([&] { apply_setting(p, setting(path, value)); }, path, parts);
+  };
+  EXPECT_TRUE(refuses("contacts.default_law.linear.restitutio", "0.7",
+                      {"no field 'restitutio' in contacts.default_law.linear", "restitution"}));
+  EXPECT_TRUE(refuses("run.time_step", "fast", {"'fast' is not a number"}));
+  EXPECT_TRUE(refuses("run.time_step", "1e-4x", {"is not a number"}));
+  EXPECT_TRUE(refuses("run.time_step", "nan", {"not a finite double"}));
+  EXPECT_TRUE(refuses("run.time_step", "1e999", {"not a finite double"}));
+  EXPECT_TRUE(refuses("channel.seed", "-1", {"is not an integer"}));
+  EXPECT_TRUE(refuses("run.sort_every_rebuilds", "3000000000", {"out of range"}));
+  EXPECT_TRUE(refuses("channel.seed", "2.5", {"is not an integer"}));
+  EXPECT_TRUE(refuses("contacts.default_law.linear.limit_force", "yes", {"is not true or false"}));
+  EXPECT_TRUE(refuses("contacts.default_law.hertz_mindlin.mu", "0.3",
+                      {"the scene's law is linear", "does not replace it with hertz_mindlin"}));
+  EXPECT_TRUE(refuses("channel.inserts[1].height", "20", {"channel.inserts has 1 entries: [1]"}));
+  EXPECT_TRUE(refuses("channel.inserts.height", "20", {"channel.inserts is a list"}));
+  EXPECT_TRUE(refuses("channel.depth[0]", "20", {"channel.depth is not a list"}));
+  EXPECT_TRUE(refuses("channel", "20", {"channel is a message (ChannelScene:", "width"}));
+  EXPECT_TRUE(refuses("channel.depth.x", "20", {"channel.depth is a value, not a message"}));
+  EXPECT_TRUE(refuses("channel..depth", "20", {"empty field name"}));
+  EXPECT_TRUE(refuses("", "20", {"is empty"}));
+  EXPECT_TRUE(refuses("channel.inserts[x].height", "20", {"is not NAME or NAME[INDEX]"}));
+  EXPECT_TRUE(refuses("a.b.c.d.e.f.g.h.i.j.k.l.m.n.o.p.q", "1", {"more than 16 parts"}));
+  EXPECT_TRUE(refuses("name", std::string(300, 'x'), {"300 bytes; at most 256"}));
+  v1::Scene p = base;
+  EXPECT_TRUE(throws_scene_error([&] { apply_setting(p, setting(std::string(300, 'a'), "1")); },
+                                 "settings.path", {"300 bytes; at most 256"}));
+  // A refused setting leaves the scene as it was.
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(p, base));
+}
+
 TEST(SceneFile, LawFieldTablesMatchTheSchema) { expect_field_tables_match_the_schema(); }
 
 }  // namespace

@@ -84,13 +84,17 @@ class Case:
     """One job of the study: its summary file read through figures.Run (a
     granflow.Result), its scene, and the channel's geometry."""
 
-    def __init__(self, key, seed, path, steady_from, partial=False):
+    def __init__(self, key, seed, path, steady_from, partial=False, set_name="", until=None):
         self.key, self.seed, self.path = key, seed, path
+        # The parameter set of a parameter study (study submit --vary, --sets;
+        # "" for none): its cases are compared set by set (calibration.py).
+        self.set = set_name
         # A summary as far as a job not yet succeeded got (study fetch
         # --partial): its windows are those closed by then.
         self.partial = partial
-        self.run = fig_lib.Run(path)
-        self.run.stem = key  # load_cases adds the seed where a key has several
+        # Read as if the run had stopped at `until` (granflow.load's until).
+        self.run = fig_lib.Run(path, until)
+        self.run.stem = self.name()  # load_cases adds the seed where a case has several
         self.scene = self.run.scene
         ch = self.scene.get("channel", {})
         self.width = float(ch.get("width", 2 * self.run.half_width))
@@ -114,6 +118,10 @@ class Case:
         # How far the file goes: its last frame (the run's end when whole).
         mass = self.run.observable("discharged_mass")
         self.reach = float(mass[0][-1]) if mass is not None and len(mass[0]) else math.nan
+
+    def name(self):
+        """KEY, or KEY@SET in a parameter study."""
+        return f"{self.key}@{self.set}" if self.set else self.key
 
     def label(self):
         return self.run.stem + (f" (to t = {self.reach:g})" if self.partial else "")
@@ -155,12 +163,17 @@ class Case:
         return self.per_window(one)
 
 
-def load_cases(study_dir, steady_from):
+def load_cases(study_dir, steady_from, until=None, as_set=None, keys=None):
+    """The study's cases. until: each read as if it had stopped then; as_set:
+    every case taken as of that parameter set (a study run before, beside a
+    parameter study's sets); keys: only the cases of these keys."""
     manifest_path = os.path.join(study_dir, "study.json")
     with open(manifest_path) as f:
         manifest = json.load(f)
     cases = []
     for job in manifest.get("jobs", []):
+        if keys is not None and job.get("key") not in keys:
+            continue
         entry = job.get("summary") or job.get("result")
         partial = bool(entry and entry.get("partial"))
         if (job.get("state") != "SUCCEEDED" and not partial) or not entry:
@@ -170,14 +183,21 @@ def load_cases(study_dir, steady_from):
         if not os.path.exists(path):
             note(f"{path} is listed in study.json but missing: left out")
             continue
-        cases.append(Case(job["key"], int(job.get("seed", 1)), path, steady_from, partial))
-    for c in cases:
-        if sum(1 for x in cases if x.key == c.key) > 1:
-            c.run.stem = f"{c.key} seed {c.seed}"
+        set_name = as_set if as_set is not None else job.get("set", "")
+        cases.append(Case(job["key"], int(job.get("seed", 1)), path, steady_from, partial,
+                          set_name, until))
+    relabel(cases)
     order = {k: i for i, k in enumerate(PAPER_ORDER)}
     cases.sort(key=lambda c: (c.n_inserts, -c.L if math.isfinite(c.L) else 0,
-                              order.get(c.key, 99), c.key, c.seed))
+                              order.get(c.key, 99), c.key, c.set, c.seed))
     return manifest, cases
+
+
+def relabel(cases):
+    """Each case's stem: its name, with its seed where the name has several."""
+    for c in cases:
+        several = sum(1 for x in cases if x.name() == c.name()) > 1
+        c.run.stem = f"{c.name()} seed {c.seed}" if several else c.name()
 
 
 # ---------------------------------------------------------------------------

@@ -207,6 +207,30 @@ def test_presets_with_inserts_and_suggest_time_step(server):
     assert job.wait(check=False) == granflow.JobState.CANCELLED
 
 
+def test_settings_set_scene_fields_by_path(server):
+    c = granflow.Client(server.address)
+    law = "contacts.default_law.linear"
+    # Uniform restitution with a contact time 3x the small pair's: a longer stable step.
+    soft = c.suggest_time_step("restitution", 0.1, preset="no-insert", depth=3,
+                               settings={f"{law}.restitution": 0.7, f"{law}.contact_time": 3.6e-3})
+    stiff = c.suggest_time_step("restitution", 0.1, preset="no-insert", depth=3)
+    assert soft.stability_time_scale > 2 * stiff.stability_time_scale
+    job = c.submit(preset="no-insert", depth=3, duration=1,
+                   settings={f"{law}.mu": 0.25, f"{law}.limit_force": True, "run.time_step": 1e-4})
+    ran = c.job(job.id, with_scene=True).info.scene.contacts.default_law.linear
+    assert ran.mu == 0.25 and ran.limit_force
+    job.cancel()
+    with pytest.raises(granflow.GranflowError) as e:
+        c.submit(preset="no-insert", depth=3, settings={f"{law}.nu": 0.3})
+    assert e.value.field == "settings[0] (contacts.default_law.linear.nu)"
+    with pytest.raises(granflow.GranflowError) as e:
+        c.submit(preset="no-insert", depth=3, settings={f"{law}.mu": -0.3})
+    assert "scene.contacts.default_law.linear.mu" in e.value.field
+    with pytest.raises(granflow.GranflowError) as e:
+        c.submit(preset="no-insert", depth=3, settings={f"{law}.mu": [0.3]})
+    assert e.value.field == "settings"
+
+
 def test_wrong_token_is_unauthenticated(tmp_path):
     tokens = tmp_path / "tokens"
     out = subprocess.run([os.environ["GRANFLOW_SERVER_BIN"], "make-token", "alice", "user",

@@ -675,6 +675,88 @@ def study(t):
           f"and reported ({len(table.splitlines())} table lines)")
 
 
+def parameter_study(t):
+    """A parameter study of two tiny sets (--vary over the friction) through
+    the real server and client: a path that names no field and a value out of
+    its bounds refused at submit, naming them, with nothing submitted; the
+    server killed (kill -9) while the first set runs and the study submitted
+    again with no duplicate; watched, fetched and reported set by set, ranked
+    against targets, the varied field read from the runs' own scenes."""
+    scene = long_scene(12.0)
+    scene["name"] = "tiny"
+    path = t.scene_file("tiny.json", scene)
+    data = os.path.join(t.dir, "data")
+    s = Server(t, data, "--checkpoint-interval", "2", "--max-concurrent", "1")
+    law = "contacts.default_law.linear"
+
+    def submit(server, *extra, expect=0):
+        return t.client(server, "study", "submit", "cal", "--scene", path, "--average-window", "4",
+                        "--vary", f"{law}.mu=0.3,0.6", *extra, expect=expect)
+
+    def jobs(server):
+        out, _ = t.client(server, "list", "--all")
+        return [line.split()[0] for line in out.splitlines()[1:] if "study cal:" in line]
+
+    # Refused before anything is queued: every member is checked first.
+    _, err = submit(s, "--set", f"{law}.restitutio=0.7", expect=5)
+    check("settings[0] (contacts.default_law.linear.restitutio): no field 'restitutio'" in err,
+          f"a misspelt path: {err}")
+    _, err = submit(s, "--vary", f"{law}.k_n=2000,-1", expect=5)
+    check("scene.contacts.default_law.linear.k_n: -1 must be > 0" in err and "tiny@mu-0.3_k_n--1 seed 3" in err,
+          f"an out-of-bounds value: {err}")
+    _, err = submit(s, "--set", "run.time_step=0.5", expect=5)
+    check("exceeds the guard's limit" in err, f"a set that breaks the guard: {err}")
+    check(jobs(s) == [], f"refused studies left jobs: {jobs(s)}")
+
+    out, _ = submit(s)
+    check("tiny@mu-0.3 seed 3: " in out and "tiny@mu-0.6 seed 3: " in out
+          and out.count("(submitted)") == 2, f"first submit: {out}")
+    ids = jobs(s)
+    first = [line.split()[3] for line in out.splitlines() if line.startswith("tiny@mu-0.3")][0]
+    t.wait_state(s, first, {"RUNNING"}, timeout=120,
+                 also=lambda j: j.get("progress", {}).get("phase") == "flow"
+                 and float(j["progress"].get("time", 0)) > 3)
+    s.stop(signal.SIGKILL)
+    s = Server(t, data, "--checkpoint-interval", "2", "--max-concurrent", "1")
+    out, _ = submit(s)
+    check(out.count("(already submitted)") == 2, f"submit after the kill: {out}")
+    check(sorted(jobs(s)) == sorted(ids), f"jobs after the restart: {jobs(s)}, before {ids}")
+    # The same set with another value under the same name is another request.
+    _, err = submit(s, "--set", "run.output_interval=2", expect=5)
+    check("study 'cal' was submitted before with other settings" in err, f"changed settings: {err}")
+    out, _ = t.client(s, "study", "watch", "cal", timeout=300)
+    check("study cal: 2 of 2 succeeded" in out, f"watch: {out[-500:]}")
+    fetched = os.path.join(t.dir, "fetched")
+    t.client(s, "study", "fetch", "cal", "-o", fetched)
+    s.stop()
+    manifest = json.load(open(os.path.join(fetched, "study.json")))
+    check(sorted((j["key"], j.get("set")) for j in manifest["jobs"])
+          == [("tiny", "mu-0.3"), ("tiny", "mu-0.6")], f"study.json: {manifest['jobs']}")
+    for j in manifest["jobs"]:
+        with h5py.File(os.path.join(fetched, j["summary"]["name"]), "r") as f:
+            ran = json.loads(f["parameters/scene"][()])
+        check(ran["contacts"]["default_law"]["linear"]["mu"] == float(j["set"][3:]),
+              f"{j['set']} ran with {ran['contacts']['default_law']['linear']}")
+    targets = os.path.join(t.dir, "targets.json")
+    with open(targets, "w") as f:
+        json.dump({"case": "tiny", "targets": [
+            {"name": "solids fraction", "metric": "solids_fraction_bed", "target": 0.6, "tolerance": 0.1},
+            {"name": "discharge", "metric": "discharge_rate", "above": 0.0, "tolerance": 1.0}]}, f)
+    report = subprocess.run([sys.executable, t.study_script, fetched, "--steady-from", "0",
+                             "--targets", targets], capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, MPLBACKEND="Agg"))
+    check(report.returncode == 0, f"study.py exited {report.returncode}: {report.stderr[-3000:]}")
+    cal = json.load(open(os.path.join(fetched, "calibration.json")))
+    check(sorted(r["set"] for r in cal["ranking"]) == ["mu-0.3", "mu-0.6"], f"ranking: {cal['ranking']}")
+    check(cal["varied"] == {f"{law}.mu": {"mu-0.3": 0.3, "mu-0.6": 0.6}}, f"varied: {cal['varied']}")
+    check(os.path.getsize(os.path.join(fetched, "figures", "calibration.png")) > 5000, "no calibration.png")
+    table = open(os.path.join(fetched, "table.md")).read()
+    check("Parameter study `cal`: 2 sets (`mu-0.3`, `mu-0.6`)" in table
+          and "### Set `mu-0.6`" in table, f"table: {table[:1500]}")
+    print(f"parameter_study: 2 sets, 3 refusals with nothing submitted, resubmitted around a "
+          f"kill -9 with no duplicate, reported and ranked ({len(table.splitlines())} table lines)")
+
+
 def partial_summary(t):
     """A long run's summary as far as it got (FetchResult partial): none for a
     queued job, the frames up to the last checkpoint for a running one (the
@@ -1113,7 +1195,8 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       engine_crash, run_gone_bad, sigterm_resume, suggest_dt, study,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
-                                      storage_quota, thousand_watchers, partial_summary)}
+                                      storage_quota, thousand_watchers, partial_summary,
+                                      parameter_study)}
 
 
 def main():

@@ -37,7 +37,11 @@ _MAX_MESSAGE = 64 * 1024 * 1024
 # A snapshot larger than this many bins is refused rather than allocated.
 _MAX_SNAPSHOT_BINS = 10_000_000
 # "scene.channel.depth: must be ..." -> "scene.channel.depth"
-_FIELD_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?)*): ")
+# "scene.channel.depth: ...", and "preset (scene.run.time_step): ..." or
+# "settings[0] (contacts.default_law.linear.nu): ...": the request's field and,
+# in brackets, the path in the scene it made.
+_FIELD_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?)*"
+                         r"(?: \([^()]*\))?): ")
 
 
 class GranflowError(Exception):
@@ -312,15 +316,20 @@ class Client:
                seed: Optional[int] = None, inserts: Optional[Any] = None,
                request_id: str = "", snapshot_fields: Sequence[str] = (), label: str = "",
                threads: Optional[int] = None, bin_size: Optional[float] = None,
-               average_window: Optional[float] = None) -> "Job":
+               average_window: Optional[float] = None,
+               settings: Optional[Mapping[str, Any]] = None) -> "Job":
         """Submits a scene (a dict as the scene JSON, the path of a scene file, or
         a granflow.v1.Scene) or a preset with overrides (depth, duration,
         output_interval, seed, inserts: a list of {"x", "height", "diameter"}
         sharing one diameter and height, or {"count", "diameter", "height", "x"};
-        [] for none). A request_id already seen returns that job. The server
-        checks everything and refuses with the field named (GranflowError)."""
+        [] for none). settings: scene fields by their path, set on the scene
+        (a preset's once made), e.g. {"contacts.default_law.linear.mu": 0.3,
+        "channel.inserts[1].height": 30}. A request_id already seen returns
+        that job. The server checks everything and refuses with the field
+        named (GranflowError)."""
         request = service_pb2.SubmitJobRequest(request_id=request_id, label=label)
         request.snapshot_fields.extend(snapshot_fields)
+        _add_settings(request, settings)
         if (scene is None) == (preset is None):
             raise GranflowError("give either a scene or a preset", field="scene")
         if scene is not None:
@@ -372,12 +381,14 @@ class Client:
 
     def suggest_time_step(self, quantity: str, accuracy: float,
                           scene: Union[Mapping[str, Any], str, os.PathLike, None] = None, *,
-                          preset: Optional[str] = None, depth: Optional[float] = None
-                          ) -> TimeStepSuggestion:
+                          preset: Optional[str] = None, depth: Optional[float] = None,
+                          settings: Optional[Mapping[str, Any]] = None) -> TimeStepSuggestion:
         """The largest time step whose predicted error in `quantity`
         ("restitution", "contact_duration", "discharge_rate", "exit_difference",
-        "solids_fraction", "uy_profile") stays within `accuracy`."""
+        "solids_fraction", "uy_profile") stays within `accuracy` (settings: as
+        submit's)."""
         request = service_pb2.SuggestTimeStepRequest(quantity=quantity, accuracy=accuracy)
+        _add_settings(request, settings)
         if (scene is None) == (preset is None):
             raise GranflowError("give either a scene or a preset", field="scene")
         if scene is not None:
@@ -588,6 +599,24 @@ class Job:
             raise GranflowError(f"{path}: SHA-256 {sha} differs from the job's record "
                                 f"{self.info.result_sha256}", grpc.StatusCode.DATA_LOSS)
         return path
+
+
+def _setting_text(value: Any) -> str:
+    """A setting's value as the server reads it: true/false, a number in its
+    shortest exact form (repr), or the string itself."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return value
+    raise GranflowError(f"a setting's value must be a number, a bool or a string, got "
+                        f"{type(value).__name__}", field="settings")
+
+
+def _add_settings(request, settings: Optional[Mapping[str, Any]]) -> None:
+    for path, value in (settings or {}).items():
+        request.settings.add(path=path, value=_setting_text(value))
 
 
 def _scene_message(scene) -> scene_pb2.Scene:

@@ -9,6 +9,8 @@
     r.escapes           # pandas DataFrame, one row per escape (channel runs)
     r.scene             # the scene JSON as a dict
 
+    granflow.load("result.h5", until=375)   # the run as if it had stopped at t = 375
+
 Times are in sqrt(d_p/g), lengths in d_p; each variable keeps its unit in
 attrs["unit"]. The file stays open for the particles until close().
 """
@@ -33,10 +35,17 @@ def _centres(edges: np.ndarray) -> np.ndarray:
 
 
 class Result:
-    """A granflow result (or summary) file, opened read-only."""
+    """A granflow result (or summary) file, opened read-only.
 
-    def __init__(self, path: Union[str, os.PathLike]):
+    until: the run read as if it had stopped at that time: the frames, the
+    observables and the escapes up to it, the averaging windows that closed by
+    it (a window whose last frame is later is left out). Attributes computed
+    by the engine over the whole run (an observable's fit) stay as they are.
+    The particle frames are not cut."""
+
+    def __init__(self, path: Union[str, os.PathLike], until: Optional[float] = None):
         self.path = os.fspath(path)
+        self.until = None if until is None else float(until)
         self._file = h5py.File(self.path, "r")
         self._fields = None
         self._averages = None
@@ -90,7 +99,13 @@ class Result:
                               "x_edge": ("x_edge", grid["x_edge"], {"unit": "d_p"}),
                               "y_edge": ("y_edge", grid["y_edge"], {"unit": "d_p"})},
                 attrs={k: _attr(v) for k, v in g.attrs.items() if k not in ("x_edges", "y_edges")})
+            if self.until is not None:
+                self._fields = self._fields.isel(time=self._fields["time"].values <= self._cut())
         return self._fields
+
+    def _cut(self) -> float:
+        # A frame's time is a multiple of dt written in floating point.
+        return self.until + 1e-9 * max(1.0, abs(self.until))
 
     @property
     def averages(self):
@@ -137,6 +152,9 @@ class Result:
             self._averages = xr.Dataset(
                 data, coords=coords,
                 attrs={k: _attr(v) for k, v in g.attrs.items() if k not in ("x_edges", "y_edges")})
+            if self.until is not None and "t_last" in self._averages.coords:
+                closed = self._averages["t_last"].values <= self._cut()
+                self._averages = self._averages.isel(window=closed)
         return self._averages
 
     @property
@@ -165,6 +183,9 @@ class Result:
             if step is not None:
                 df.insert(0, "step", step)
             df.attrs["units"] = units
+            if self.until is not None:
+                df = df[df.index.values <= self._cut()]
+                df.attrs["units"] = units
             self._observables = df
         return self._observables
 
@@ -180,6 +201,8 @@ class Result:
             raise ValueError(f"{self.path}: observables/{name} is not one value per time "
                              f"(value {g['value'].shape}, time {g['time'].shape})")
         s = pd.Series(g["value"][()], index=pd.Index(g["time"][()], name="time"), name=name)
+        if self.until is not None:
+            s = s[s.index.values <= self._cut()]
         s.attrs.update(self.observable_attrs(name))
         s.attrs["unit"] = _unit(g["value"])
         return s
@@ -216,6 +239,8 @@ class Result:
         import pandas as pd
         g = self._file["escapes"]
         df = pd.DataFrame({k: g[k][()] for k in g.keys() if isinstance(g[k], h5py.Dataset)})
+        if self.until is not None and "time" in df:
+            df = df[df["time"].values <= self._cut()].reset_index(drop=True)
         df.attrs.update({k: _attr(v) for k, v in g.attrs.items()})
         return df
 
@@ -230,6 +255,7 @@ def _attr(v):
     return v
 
 
-def load(path: Union[str, os.PathLike]) -> Result:
-    """Opens a result (or summary) file: see Result."""
-    return Result(path)
+def load(path: Union[str, os.PathLike], until: Optional[float] = None) -> Result:
+    """Opens a result (or summary) file: see Result (until: read it as if the
+    run had stopped then)."""
+    return Result(path, until)
