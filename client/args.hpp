@@ -49,7 +49,8 @@ struct GlobalOptions {
   std::string server;  // HOST:PORT (--server, else $GRANFLOW_SERVER, else kDefaultServer)
   double timeout_seconds = kDefaultTimeoutSeconds;  // connecting, and each unary call
   // TLS and identity (flags; main() fills the empty ones from GRANFLOW_TLS_CA,
-  // GRANFLOW_TLS_CERT, GRANFLOW_TLS_KEY, GRANFLOW_TOKEN_FILE and GRANFLOW_TOKEN).
+  // GRANFLOW_CLIENT_CERT, GRANFLOW_CLIENT_KEY, GRANFLOW_CLIENT_TOKEN_FILE and
+  // GRANFLOW_TOKEN).
   std::string tls_ca;               // --tls-ca: CA certificates (PEM): connect with TLS
   std::string tls_cert, tls_key;    // --tls-cert, --tls-key: a client certificate (mTLS)
   std::string token_file;           // --token-file: a file holding the token

@@ -300,11 +300,15 @@ int main(int argc, char** argv) {
     const char* env = std::getenv("GRANFLOW_SERVER");
     inv = parse_command_line(std::vector<std::string>(argv + 1, argv + argc),
                              env ? std::optional<std::string>(env) : std::nullopt);
-    // TLS and identity from the environment, where no flag gave them.
+    // TLS and identity from the environment, where no flag gave them. The
+    // client's own names: a client run in the server's environment (the
+    // image's health check) must not take the server's certificate, key and
+    // accounts (GRANFLOW_TLS_CERT, GRANFLOW_TLS_KEY, GRANFLOW_TOKEN_FILE) for
+    // its own.
     for (auto [value, name] : {std::pair{&inv.global.tls_ca, "GRANFLOW_TLS_CA"},
-                               std::pair{&inv.global.tls_cert, "GRANFLOW_TLS_CERT"},
-                               std::pair{&inv.global.tls_key, "GRANFLOW_TLS_KEY"},
-                               std::pair{&inv.global.token_file, "GRANFLOW_TOKEN_FILE"},
+                               std::pair{&inv.global.tls_cert, "GRANFLOW_CLIENT_CERT"},
+                               std::pair{&inv.global.tls_key, "GRANFLOW_CLIENT_KEY"},
+                               std::pair{&inv.global.token_file, "GRANFLOW_CLIENT_TOKEN_FILE"},
                                std::pair{&inv.global.token, "GRANFLOW_TOKEN"}})
       if (const char* v = std::getenv(name); value->empty() && v != nullptr) *value = v;
   } catch (const UsageError& e) {

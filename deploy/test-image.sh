@@ -261,8 +261,8 @@ if [ $long_flow -eq 1 ]; then
     else
       fail "long job: no checkpoint before the stop, or the second start began afresh (see its engine.log)"
     fi
-    grep -q "job $long stopped for the shutdown" "$work/server-1.log" \
-      && ok "server log: $(grep -m1 "job $long stopped for the shutdown" "$work/server-1.log" | sed 's/^\[[^]]*\] //; s/^\[[^]]*\] //')" \
+    grep -q "job $long: stopped for the shutdown" "$work/server-1.log" \
+      && ok "server log: $(grep -m1 "job $long: stopped for the shutdown" "$work/server-1.log" | sed 's/^\[[^]]*\] //; s/^\[[^]]*\] //')" \
       || fail "the first server's log does not show job $long stopped for the shutdown"
   else
     fail "long job $long after the restart: $lstate, attempts $lattempts (watch exit $lrc): $(G get "$long" | awk '$1 == "error" { $1 = ""; print; exit }')"

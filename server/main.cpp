@@ -56,42 +56,6 @@ std::shared_ptr<grpc::ServerCredentials> credentials(const Config& c) {
   return grpc::SslServerCredentials(o);
 }
 
-// grpc.health.v1 on --health-listen: plaintext, no authentication, nothing
-// but the serving status (the main server's, which this mirrors).
-class HealthOnly final : public grpc::health::v1::Health::Service {
- public:
-  void set(bool serving) { serving_ = serving; }
-  grpc::Status Check(grpc::ServerContext*, const grpc::health::v1::HealthCheckRequest* req,
-                     grpc::health::v1::HealthCheckResponse* out) override {
-    if (!req->service().empty() && req->service() != "granflow.v1.Granflow")
-      return {grpc::StatusCode::NOT_FOUND, "service: unknown"};
-    out->set_status(status());
-    return grpc::Status::OK;
-  }
-  grpc::Status Watch(grpc::ServerContext* ctx, const grpc::health::v1::HealthCheckRequest* req,
-                     grpc::ServerWriter<grpc::health::v1::HealthCheckResponse>* writer) override {
-    grpc::health::v1::HealthCheckResponse r;
-    if (grpc::Status s = Check(ctx, req, &r); !s.ok()) return s;
-    auto last = r.status();
-    if (!writer->Write(r)) return grpc::Status::OK;
-    while (!ctx->IsCancelled()) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(500));
-      if (status() == last) continue;
-      last = status();
-      r.set_status(last);
-      if (!writer->Write(r)) break;
-    }
-    return grpc::Status::OK;
-  }
-
- private:
-  grpc::health::v1::HealthCheckResponse::ServingStatus status() const {
-    return serving_ ? grpc::health::v1::HealthCheckResponse::SERVING
-                    : grpc::health::v1::HealthCheckResponse::NOT_SERVING;
-  }
-  std::atomic<bool> serving_{false};
-};
-
 // Job directories the journal has no row for: the journal (or its WAL) was
 // damaged, replaced or rolled back while the server was stopped. Serving on
 // would show those jobs as never submitted; the server says so and stops.
@@ -198,6 +162,10 @@ int main(int argc, char** argv) {
     GranflowService service(jobs, accounts);
 
     grpc::EnableDefaultHealthCheckService(true);
+    // Made before reflection is switched on, so that the health-only server
+    // (below) has grpc.health.v1 and nothing else: a builder takes the plugins
+    // registered when it is constructed.
+    grpc::ServerBuilder health_builder;
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();
     grpc::ServerBuilder builder;
     int port = 0;
@@ -209,14 +177,17 @@ int main(int argc, char** argv) {
                    config.listen.c_str());
       return 1;
     }
-    HealthOnly health_only;
+    // --health-listen: a second server of grpc.health.v1 alone, plaintext and
+    // without authentication, for probes that cannot do TLS. It registers no
+    // service of its own: the default health service (enabled above for every
+    // server built here) is its one health service, as it is the main
+    // server's, and serving() below sets both.
     std::unique_ptr<grpc::Server> health_server;
     if (!config.health_listen.empty()) {
-      grpc::ServerBuilder b;
       int health_port = 0;
-      b.AddListeningPort(config.health_listen, grpc::InsecureServerCredentials(), &health_port);
-      b.RegisterService(&health_only);
-      health_server = b.BuildAndStart();
+      health_builder.AddListeningPort(config.health_listen, grpc::InsecureServerCredentials(),
+                                      &health_port);
+      health_server = health_builder.BuildAndStart();
       if (!health_server || health_port == 0) {
         std::fprintf(stderr, "granflow-server: --health-listen: cannot listen on '%s'\n",
                      config.health_listen.c_str());
@@ -228,11 +199,18 @@ int main(int argc, char** argv) {
     if (!loopback_address(config.listen) && (!config.tls() || !config.authenticated()))
       spdlog::warn("--insecure: serving {} {}: anyone who reaches it can act on every job",
                    config.listen, !config.tls() ? "without TLS" : "without authentication");
-    grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
+    std::vector<grpc::HealthCheckServiceInterface*> healths = {server->GetHealthCheckService()};
+    if (health_server) healths.push_back(health_server->GetHealthCheckService());
+    for (grpc::HealthCheckServiceInterface* h : healths)
+      if (h == nullptr) {
+        spdlog::critical("granflow-server: a server was built without its health service");
+        return 1;
+      }
     auto serving = [&](bool yes) {
-      health->SetServingStatus(yes);
-      health->SetServingStatus("granflow.v1.Granflow", yes);
-      health_only.set(yes);
+      for (grpc::HealthCheckServiceInterface* h : healths) {
+        h->SetServingStatus(yes);
+        h->SetServingStatus("granflow.v1.Granflow", yes);
+      }
     };
     serving(true);
     // NOT_SERVING while the journal cannot be written (a full disk).

@@ -974,6 +974,80 @@ def identity(t):
           "certificates, the admin, the queue quota and the listen policy")
 
 
+def health_port(t):
+    """TLS and tokens on the main port and --health-listen on another, as the
+    container runs (deploy/Containerfile): the health-only port answers
+    grpc.health.v1 in plaintext to a probe run in the server's own
+    environment (its GRANFLOW_TLS_CERT, GRANFLOW_TLS_KEY and GRANFLOW_TOKEN_FILE
+    set, as the image's HEALTHCHECK is), with the main server's status:
+    SERVING, NOT_SERVING while the journal cannot be written (as the main port
+    says), SERVING again; the main port refuses plaintext; each server has one
+    health service (no duplicate registration) and the health-only port
+    serves nothing else."""
+    certs = make_certificates(os.path.join(t.dir, "certs"))
+    tokens = os.path.join(t.dir, "tokens")
+    r = subprocess.run([t.server_bin, "make-token", "ops", "admin", "--token-file", tokens],
+                       capture_output=True, text=True)
+    check(r.returncode == 0, f"make-token: {r.stderr}")
+    token = os.path.join(t.dir, "ops.token")
+    with open(token, "w") as f:
+        f.write(r.stdout)
+    flag = os.path.join(t.dir, "disk-full")
+    server_env = {"GRANFLOW_TLS_CERT": certs["server.crt"], "GRANFLOW_TLS_KEY": certs["server.key"],
+                  "GRANFLOW_TOKEN_FILE": tokens, "GRANFLOW_HEALTH_LISTEN": "127.0.0.1:0"}
+    s = Server(t, os.path.join(t.dir, "data"),
+               env={**server_env, "LD_PRELOAD": t.fault_inject, "GRANFLOW_FAULT_FLAG": flag,
+                    "GRANFLOW_FAULT_MATCH": "journal.sqlite"})
+    ports = [line.rsplit("port ", 1)[1].rstrip(")") for line in s.log_text().splitlines()
+             if "health only (plaintext) on" in line]
+    check(len(ports) == 1, f"no health-only port in the log:\n{s.log_text()}")
+    probe_at = "127.0.0.1:" + ports[0]
+
+    def probe(*extra, server=probe_at):
+        # The probe as the image runs it: the server's environment, no flags.
+        r = subprocess.run([t.client_bin, "--timeout", "3", "health", "--server", server, *extra],
+                           capture_output=True, text=True, timeout=30,
+                           env=dict(os.environ, **server_env))
+        return r.returncode, r.stdout.strip(), r.stderr.strip()
+
+    def main_port():
+        r = subprocess.run([t.client_bin, "--timeout", "3", "--tls-ca", certs["ca.crt"],
+                            "--token-file", token, "health", "--server", s.address],
+                           capture_output=True, text=True, timeout=30)
+        return r.stdout.strip()
+
+    def both(want):
+        deadline = time.time() + 30
+        while (probe()[1], main_port()) != (want, want):
+            check(time.time() < deadline, f"health did not become {want} on both ports: "
+                  f"probe {probe()}, main port {main_port()}")
+            time.sleep(0.2)
+
+    rc, out, err = probe()
+    check(rc == 0 and out == "SERVING", f"the probe in the server's environment: {rc} {out} {err}")
+    rc, out, _ = probe("--service", "granflow.v1.Granflow")
+    check(rc == 0 and out == "SERVING", f"the probe of granflow.v1.Granflow: {rc} {out}")
+    rc, _, err = probe("--service", "nothing.Else")
+    check(rc == 4 and "NOT_FOUND" in err, f"an unknown service: {rc} {err}")
+    check(main_port() == "SERVING", "the main port over TLS")
+    rc, _, err = probe(server=s.address)
+    check(rc == 3, f"the main port answered plaintext: {rc} {err}")
+    r = subprocess.run([t.client_bin, "--timeout", "3", "list", "--server", probe_at],
+                       capture_output=True, text=True, timeout=30)
+    check(r.returncode != 0 and "UNIMPLEMENTED" in r.stderr, f"the health-only port served ListJobs: {r.stderr}")
+    check("duplicate registration" not in s.log_text(), f"a service registered twice:\n{s.log_text()}")
+
+    open(flag, "w").close()  # the journal's disk is full
+    t.client(s, "--tls-ca", certs["ca.crt"], "--token-file", token, "submit",
+             t.scene_file("quick.json", QUICK), expect=3)
+    both("NOT_SERVING")
+    os.remove(flag)
+    both("SERVING")
+    s.stop()
+    print(f"health_port: plaintext probe in the server's environment on {probe_at} follows the "
+          f"main TLS port: SERVING, NOT_SERVING (journal full), SERVING")
+
+
 def journal_full(t):
     """The journal's disk full (fault_inject.so: writes to journal.sqlite*
     fail with ENOSPC while a flag file exists), running, then at a restart:
@@ -1196,7 +1270,7 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
                                       storage_quota, thousand_watchers, partial_summary,
-                                      parameter_study)}
+                                      parameter_study, health_port)}
 
 
 def main():

@@ -2,9 +2,10 @@
 
 The settings are the C++ client's (docs/client.md): the server from
 $GRANFLOW_SERVER (else 127.0.0.1:50051), TLS from $GRANFLOW_TLS_CA,
-$GRANFLOW_TLS_CERT and $GRANFLOW_TLS_KEY, the token from $GRANFLOW_TOKEN_FILE
-or $GRANFLOW_TOKEN (sent as ``authorization: Bearer ...``, never in plaintext
-beyond loopback).
+$GRANFLOW_CLIENT_CERT and $GRANFLOW_CLIENT_KEY, the token from
+$GRANFLOW_CLIENT_TOKEN_FILE or $GRANFLOW_TOKEN (sent as ``authorization:
+Bearer ...``, never in plaintext beyond loopback). The server's own
+GRANFLOW_TLS_CERT, GRANFLOW_TLS_KEY and GRANFLOW_TOKEN_FILE are not read.
 """
 
 from __future__ import annotations
@@ -259,11 +260,11 @@ class Client:
         self.timeout = float(timeout)
         self.reconnect_timeout = float(reconnect_timeout)
         tls_ca = tls_ca or env.get("GRANFLOW_TLS_CA")
-        tls_cert = tls_cert or env.get("GRANFLOW_TLS_CERT")
-        tls_key = tls_key or env.get("GRANFLOW_TLS_KEY")
+        tls_cert = tls_cert or env.get("GRANFLOW_CLIENT_CERT")
+        tls_key = tls_key or env.get("GRANFLOW_CLIENT_KEY")
         if bool(tls_cert) != bool(tls_key):
             raise GranflowError("tls_cert and tls_key go together", field="tls_cert")
-        token_file = token_file or env.get("GRANFLOW_TOKEN_FILE")
+        token_file = token_file or env.get("GRANFLOW_CLIENT_TOKEN_FILE")
         if token_file:
             lines = _read(token_file, "token_file").decode(errors="replace").splitlines()
             token = lines[0] if lines else ""
