@@ -148,7 +148,9 @@ class ChildProcess final : public EngineRun {
 std::unique_ptr<EngineRun> LocalExecutor::start(const RunRequest& run) {
   std::vector<std::string> argv = {engine_};
   argv.insert(argv.end(), run.engine_args.begin(), run.engine_args.end());
-  argv.insert(argv.end(), {"--report-fd", "3"});
+  // The job's threads (--threads-per-job, or its own): without the flag the
+  // engine takes every core, and concurrent jobs oversubscribe them.
+  argv.insert(argv.end(), {"--threads", std::to_string(run.threads), "--report-fd", "3"});
   return std::make_unique<ChildProcess>(argv, run.dir, run.dir + "/engine.log", run.memory_limit);
 }
 

@@ -219,6 +219,12 @@ def submit_watch_fetch(t):
     job_dir = os.path.join(t.dir, "data", "jobs", job)
     check(not [n for n in os.listdir(job_dir) if n.startswith("result.summary-fields")],
           f"a per-fetch summary was left in {os.listdir(job_dir)}")
+    # The engine ran on the job's threads (the server's --threads-per-job 1),
+    # not on every core.
+    with open(os.path.join(job_dir, "engine.log")) as f:
+        engine_log = f.read()
+    check(", 1 threads" in engine_log and ", 2 threads" not in engine_log,
+          f"the engine's threads: {[l for l in engine_log.splitlines() if 'threads' in l]}")
     for flags, code, says in ((["--file", "summary", "--frame-fields", "ux,nope"], 5,
                                "frame_fields[1]: unknown field 'nope'"),
                               (["--frame-fields", "ux"], 2, "--frame-fields: only with --file summary")):
