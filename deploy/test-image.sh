@@ -22,11 +22,16 @@
 #   5. deploy/compose.yaml with podman-compose: up, SERVING on the published
 #      port, the compose health check healthy, stop (SIGTERM, exit 0), down.
 #
-# usage: deploy/test-image.sh [--build] [--keep] [--no-compose]
-#   --build  build the image first (deploy/build-image.sh) if it is missing
+# usage: deploy/test-image.sh [--build | --rebuild] [--keep] [--no-compose]
+#   --build    build the image first (deploy/build-image.sh) if it is missing
+#   --rebuild  build it in any case, from the tree as it is (buildah's layer
+#              cache keeps what did not change): the test suite's way, so
+#              that an image of an older tree is never the one tested
 #   --keep   leave the container and volume behind (default: removed)
 #   --no-compose  skip step 5
-# env: GRANFLOW_IMAGE (default localhost/granflow:latest)
+# env: GRANFLOW_IMAGE (default localhost/granflow:latest); GRANFLOW_CLIENT, the
+#      host's client to test with (default: build-dp/client/granflow, built if
+#      missing)
 # Exit 0 when every check passed; each check prints one `ok`/`FAIL` line.
 # (No `producer | grep -q`: with pipefail, grep's early exit fails the producer.)
 set -uo pipefail
@@ -43,6 +48,7 @@ compose=1
 for a in "$@"; do
   case "$a" in
     --build) build=1 ;;
+    --rebuild) build=2 ;;
     --keep) keep=1 ;;
     --no-compose) compose=0 ;;
     -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
@@ -50,6 +56,8 @@ for a in "$@"; do
   esac
 done
 [ "$(id -u)" -eq 0 ] || { echo "test-image.sh: run as root (podman)" >&2; exit 2; }
+# Without podman (scripts/setup.sh deploy installs it) the test fails, saying so.
+command -v podman >/dev/null 2>&1 || bash "$root/scripts/setup.sh" deploy >/dev/null   || { echo "test-image.sh: no podman, and scripts/setup.sh deploy could not install it" >&2; exit 2; }
 
 bash "$root/scripts/setup.sh" deploy >/dev/null
 work=$(mktemp -d /var/tmp/granflow-image-test.XXXXXX)
@@ -73,14 +81,19 @@ now() { date +%s.%N; }
 elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f", b - a }'; }
 
 # The host's client.
-client="$root/build-dp/client/granflow"
+client=${GRANFLOW_CLIENT:-$root/build-dp/client/granflow}
+if [ -n "${GRANFLOW_CLIENT:-}" ] && [ ! -x "$client" ]; then
+  echo "test-image.sh: GRANFLOW_CLIENT=$client is not an executable" >&2; exit 2
+fi
 if [ ! -x "$client" ]; then
   log "building the host's client in build-dp"
   cmake -S "$root" -B "$root/build-dp" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
   ninja -C "$root/build-dp" -j2 granflow >/dev/null
 fi
 
-if ! podman image exists "$IMAGE"; then
+if [ $build -eq 2 ]; then
+  bash "$here/build-image.sh" || exit 1
+elif ! podman image exists "$IMAGE"; then
   if [ $build -eq 1 ]; then
     bash "$here/build-image.sh" || exit 1
   else

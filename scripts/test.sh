@@ -2,7 +2,9 @@
 # The whole test suite: set up, build with warnings as errors, run every test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+# The deploy group too: the image and manifest tests (tests/CMakeLists.txt,
+# deploy_*) run podman, buildah, kubectl and node.
+bash scripts/setup.sh deploy
 BUILD_DIR="${BUILD_DIR:-build}" bash scripts/build.sh -DGRANFLOW_WERROR=ON
 # Tests run two at a time on one thread each (the thread test sets its own
 # count); passive waiting keeps idle OpenMP threads off the other test's core.

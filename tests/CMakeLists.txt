@@ -256,3 +256,19 @@ endif()
 add_subdirectory(server)
 add_subdirectory(python)
 add_subdirectory(slurm)
+
+# deploy/: the manifests (Kubernetes and compose, their probes on the
+# health-only port) against the schemas, and the broken ones refused; and the
+# container image end to end (deploy/test-image.sh: built from this tree's
+# sources, TLS and tokens, the image's HEALTHCHECK on the plaintext health
+# port, a job, SIGTERM and resume on the volume, compose). Both need root and
+# scripts/setup.sh's deploy group (podman, buildah, debootstrap; kubectl,
+# node): without them they fail saying what is missing, they never skip.
+add_test(NAME deploy_manifests COMMAND bash ${PROJECT_SOURCE_DIR}/deploy/validate-manifests.sh)
+add_test(NAME deploy_manifests_self_test
+         COMMAND bash ${PROJECT_SOURCE_DIR}/deploy/validate-manifests.sh --self-test)
+set_tests_properties(deploy_manifests deploy_manifests_self_test PROPERTIES TIMEOUT 600
+                     RESOURCE_LOCK deploy_npm)
+add_test(NAME deploy_image COMMAND bash ${PROJECT_SOURCE_DIR}/deploy/test-image.sh --rebuild)
+set_tests_properties(deploy_image PROPERTIES TIMEOUT 3600
+                     ENVIRONMENT "GRANFLOW_CLIENT=$<TARGET_FILE:granflow>")

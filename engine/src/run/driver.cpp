@@ -139,12 +139,35 @@ int Driver::Impl::execute_unguarded() {
   for (;;) {
     if (observer_.stop_signal() != 0 && ready_to_stop()) return interrupt();
     if (phase_ == Phase::flow && flow_step() >= total_) break;
-    sim_->step();
-    ++step_;
+    const std::int64_t n = steps_to_next_boundary();
+    sim_->advance(n);
+    step_ += n;
     boundary();
   }
   finish();
   return 0;
+}
+
+namespace {
+// Steps from `now` to the next multiple of `every` (every > 0).
+std::int64_t to_next(std::int64_t now, std::int64_t every) { return every - now % every; }
+}  // namespace
+
+std::int64_t Driver::Impl::steps_to_next_boundary() const {
+  if (observer_.stop_signal() != 0) return 1;
+  std::int64_t n = std::numeric_limits<std::int64_t>::max();
+  if (phase_ == Phase::settling) {
+    n = to_next(sim_->step_index(), channel_->settle_check_steps());
+  } else {
+    n = std::min({total_ - flow_step(), to_next(flow_step(), every_)});
+    if (measurements_) n = std::min(n, measurements_->steps_to_next_track(flow_step()));
+  }
+  if (checkpoint_every_ > 0) n = std::min(n, to_next(step_, checkpoint_every_));
+  if (options_.debug_stop_at_step > step_) n = std::min(n, options_.debug_stop_at_step - step_);
+  const double rate = particle_step_rate();
+  const double grains = static_cast<double>(std::max<std::size_t>(1, sim_->grains().size()));
+  const double cap = rate > 0.0 ? std::floor(kChunkSeconds * rate / grains) : 1.0;
+  return std::max<std::int64_t>(1, std::min(n, static_cast<std::int64_t>(std::max(1.0, cap))));
 }
 
 void Driver::Impl::boundary() {

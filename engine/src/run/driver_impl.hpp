@@ -54,6 +54,15 @@ class Driver::Impl {
   // the frame), the checkpoint, a progress report if none for 2 s.
   void boundary();
 
+  // Steps to the next boundary where something is due (a settling check, an
+  // escape track, a frame, the flow's end, a checkpoint, the debug stop), so
+  // that the steps between run fused (Simulation::advance: the same bits as
+  // one at a time). At most about kChunkSeconds of steps at the phase's
+  // measured rate, so that progress and a stop signal are seen in time; 1
+  // while a stop waits for a neighbour-list rebuild (ready_to_stop).
+  std::int64_t steps_to_next_boundary() const;
+  static constexpr double kChunkSeconds = 0.25;
+
   void settle_check();
 
   // The flow's start (t = 0): the measurements, the file, frame 0.

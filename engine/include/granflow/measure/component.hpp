@@ -74,6 +74,9 @@ class Measurements {
   // track_steps()); at t = 0 (prime) every tracked one.
   void track(const Simulation& sim, std::int64_t flow_step);
   void prime(const Simulation& sim);
+  // Flow steps from flow_step to the next one at which a component is
+  // tracked; the largest int64 when none is.
+  std::int64_t steps_to_next_track(std::int64_t flow_step) const;
   void sample(const Simulation& sim, Observables& out);
   void write(const Simulation& sim, H5mdWriter& out);
   void finish(H5mdWriter& out);

@@ -3,7 +3,9 @@
 // and checkpointed under their names.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -71,6 +73,14 @@ void Measurements::track(const Simulation& sim, std::int64_t flow_step) {
     const std::int64_t every = e.component->track_steps();
     if (every > 0 && flow_step % every == 0) timed(e, [&] { e.component->track(sim); });
   }
+}
+
+std::int64_t Measurements::steps_to_next_track(std::int64_t flow_step) const {
+  std::int64_t n = std::numeric_limits<std::int64_t>::max();
+  for (const Entry& e : entries_)
+    if (const std::int64_t every = e.component->track_steps(); every > 0)
+      n = std::min(n, every - flow_step % every);
+  return n;
 }
 
 void Measurements::prime(const Simulation& sim) {
