@@ -142,10 +142,9 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   std::lock_guard lock(mu_);
   if (!accepting_)
     throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
-  if (!journal_ok_)
+  if (!storage_ok_)
     throw ServerError(Problem::unavailable,
-                   "the journal cannot be written (" + journal_error_ +
-                       "): submits wait until it can; retry later");
+                      storage_error_ + ": submits wait until it can; retry later");
   if (static_cast<int>(queue_.size()) >= config_.max_queued)
     throw ServerError(Problem::resource_exhausted,
                    "queue: full with " + std::to_string(queue_.size()) +
@@ -163,9 +162,18 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     j.set_threads(static_cast<std::uint32_t>(resolved.threads));
     return j;
   }
+  // The job's directory first: a job the journal records is one whose files
+  // are there, and a refusal records nothing (prepare_job_dir removes what it
+  // made; a failed insert or a lost race removes the directory).
+  const std::string id = new_job_id();
+  prepare_job_dir(id, resolved.scene_json);
+  auto unprepare = [&] {
+    std::error_code ec;
+    fs::remove_all(job_dir(id), ec);
+  };
   JobRecord rec;
   v1::Job& j = rec.job;
-  j.set_id(new_job_id());
+  j.set_id(id);
   j.set_state(v1::QUEUED);
   j.set_label(request.label());
   j.set_scene_name(resolved.scene_name);
@@ -181,11 +189,13 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   try {
     stored = journal_.insert(rec, &inserted);
   } catch (const std::exception& e) {
+    unprepare();
     journal_failed(e.what());
     throw ServerError(Problem::unavailable, std::string("the journal cannot be written (") +
                                                       e.what() + "): nothing submitted; retry later");
   }
   if (!inserted) {  // a concurrent submit with the same request id won
+    unprepare();
     if (!same_request(stored.request, bytes))
       throw ServerError(Problem::invalid_argument,
                      "request_id: '" + printable(request.request_id()) + "' was used for job " +
@@ -193,8 +203,6 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     auto it = active_.find(stored.job.id());
     return it != active_.end() ? it->second->job : stored.job;
   }
-  fs::create_directories(job_dir(j.id()));
-  std::ofstream(job_dir(j.id()) + "/scene.json") << resolved.scene_json;
   const ActivePtr a = make_active(stored, resolved);
   queue_.push_back(j.id());
   v1::JobEvent e;

@@ -140,11 +140,19 @@ class JobManager {
   // was terminal already or the journal failed it.
   bool set_state(Active& a, v1::JobState state, const std::string& message);
   void push_event(Active& a, v1::JobEvent event, std::uint64_t report_offset);  // with mu_ held
-  // The journal's faults (with mu_ held): a failed write marks it unwritable
-  // (health NOT_SERVING, no submits, no new runs); the scheduler tries it
-  // again every few seconds and then journals the changes it could not.
-  void journal_failed(const std::string& why);
-  void journal_retry();
+  // The storage's faults (with mu_ held): a failed write to the journal, or
+  // to the jobs directory where a job is prepared or started, marks the
+  // storage unwritable (health NOT_SERVING, no submits, no new runs: the
+  // queued jobs wait, none fails for it); the scheduler probes both every
+  // few seconds (kJournalProbeInterval), then journals the changes it could
+  // not. `what` is "the journal" or "the jobs directory".
+  void storage_failed(const std::string& what, const std::string& why);
+  void journal_failed(const std::string& why) { storage_failed("the journal", why); }
+  void storage_retry();
+  // A new job's directory (its scene.json), before the job is journaled
+  // (with mu_ held); throws ServerError unavailable (the storage marked
+  // failed) when it cannot be written, having removed what it made.
+  void prepare_job_dir(const std::string& id, const std::string& scene_json);
   // Follows the runs (with mu_ held): QUEUED while the scheduler holds one, RUNNING
   // while it runs; kills engines silent for --stall-timeout.
   void follow_runs();
@@ -185,8 +193,10 @@ class JobManager {
   std::map<std::uint64_t, std::thread> monitors_;
   std::vector<std::uint64_t> finished_monitors_;  // to join
   std::uint64_t next_token_ = 0;
-  bool journal_ok_ = true;
-  std::string journal_error_;
+  bool storage_ok_ = true;
+  std::string storage_error_;  // "the journal cannot be written (...)", while !storage_ok_
+  double storage_backoff_ = 2.0;  // seconds between probes while !storage_ok_ (kJournalProbeInterval at first)
+  double storage_ok_since_ = 0.0;                   // when it last took writes again
   double last_journal_probe_ = 0.0;
   double last_retention_ = 0.0;
   std::map<std::string, v1::Job> pending_;  // failed jobs whose FAILED is not journaled yet

@@ -5,12 +5,15 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
 #include "jobs_internal.hpp"
 #include "granflow/util/sha256.hpp"
+#include "text.hpp"
 
 namespace granflow::server {
 namespace fs = std::filesystem;
@@ -23,6 +26,16 @@ bool out_of_memory(const std::string& error, const std::string& log_tail) {
          log_tail.find("std::bad_alloc") != std::string::npos;
 }
 
+// An engine that failed to write (its output, its checkpoint) because the
+// disk is full or read-only: the storage's fault, not the run's.
+bool storage_fault(const std::string& error, const std::string& log_tail) {
+  for (const char* sign : {"No space left on device", "errno = 28", "Disk quota exceeded",
+                           "Read-only file system"})
+    if (error.find(sign) != std::string::npos || log_tail.find(sign) != std::string::npos)
+      return true;
+  return false;
+}
+
 }  // namespace
 
 JobManager::ActivePtr JobManager::make_active(const JobRecord& r, const ResolvedJob& resolved) {
@@ -32,7 +45,11 @@ JobManager::ActivePtr JobManager::make_active(const JobRecord& r, const Resolved
   a->engine_flags = resolved.engine_flags;
   a->memory_limit = engine_memory_limit(resolved);
   a->output_estimate = resolved.output_bytes_estimate;
-  fs::create_directories(job_dir(r.job.id()));
+  // At a restart on a read-only or full disk this may fail: the job is kept
+  // all the same (its events in memory until they can be written; launch()
+  // waits for the storage).
+  std::error_code ec;
+  fs::create_directories(job_dir(r.job.id()), ec);
   a->events = std::make_unique<EventLog>(job_dir(r.job.id()) + "/events.bin");
   active_[r.job.id()] = a;
   return a;
@@ -139,33 +156,84 @@ bool JobManager::set_state(Active& a, v1::JobState state, const std::string& mes
   return true;
 }
 
-void JobManager::journal_failed(const std::string& why) {
-  if (journal_ok_) {
-    spdlog::error("the journal cannot be written ({}): NOT_SERVING, no submits and no new runs "
-                  "until it can; reads are served", why);
-    journal_error_ = why;
+void JobManager::storage_failed(const std::string& what, const std::string& why) {
+  const std::string error = what + " cannot be written (" + why + ")";
+  if (storage_ok_) {
+    spdlog::error("{}: NOT_SERVING, no submits and no new runs until it can; reads are served",
+                  error);
     if (on_health_) on_health_(false);
+    // Failing again soon after it recovered (a disk that takes the probe but
+    // not a run): each time the probes wait twice as long, up to 5 minutes.
+    const double now = unix_now();
+    storage_backoff_ = now - storage_ok_since_ < kStorageSettle
+                           ? std::min(kStorageBackoffMax, 2.0 * storage_backoff_)
+                           : kJournalProbeInterval;
+    last_journal_probe_ = now;
   }
-  journal_ok_ = false;
+  storage_error_ = error;
+  storage_ok_ = false;
 }
 
-void JobManager::journal_retry() {
+namespace {
+// Creates and removes a file in `dir`: throws what stops a job being written there.
+void probe_directory(const std::string& dir) {
+  const std::string path = dir + "/.write-probe";
+  {
+    std::ofstream out(path, std::ios::trunc);
+    out << "granflow\n";
+    if (!out.flush()) throw std::runtime_error("cannot write " + path + ": " + std::strerror(errno));
+  }
+  std::error_code ec;
+  fs::remove(path, ec);
+}
+}  // namespace
+
+void JobManager::storage_retry() {
   const double now = unix_now();
-  if (journal_ok_ || now - last_journal_probe_ < kJournalProbeInterval) return;
+  if (storage_ok_ || now - last_journal_probe_ < storage_backoff_) return;
   last_journal_probe_ = now;
   try {
     journal_.probe();
+  } catch (const std::exception& e) {
+    storage_error_ = "the journal cannot be written (" + std::string(e.what()) + ")";
+    return;
+  }
+  try {
+    probe_directory(config_.jobs_dir);
+  } catch (const std::exception& e) {
+    storage_error_ = "the jobs directory cannot be written (" + std::string(e.what()) + ")";
+    return;
+  }
+  try {
     for (auto it = pending_.begin(); it != pending_.end();) {
       journal_.transition(it->second, it->second.error());
       it = pending_.erase(it);
     }
   } catch (const std::exception& e) {
-    journal_error_ = e.what();
+    storage_error_ = "the journal cannot be written (" + std::string(e.what()) + ")";
     return;
   }
-  journal_ok_ = true;
-  spdlog::info("the journal takes writes again: SERVING");
+  storage_ok_ = true;
+  storage_ok_since_ = now;
+  spdlog::info("the journal and the jobs directory take writes again: SERVING");
   if (on_health_ && accepting_) on_health_(true);
+  sched_cv_.notify_all();
+}
+
+void JobManager::prepare_job_dir(const std::string& id, const std::string& scene_json) {
+  const std::string dir = job_dir(id);
+  try {
+    fs::create_directories(dir);
+    std::ofstream out(dir + "/scene.json", std::ios::trunc);
+    out << scene_json;
+    if (!out.flush())
+      throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
+  } catch (const std::exception& e) {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+    storage_failed("the jobs directory", e.what());
+    throw ServerError(Problem::unavailable, storage_error_ + ": nothing submitted; retry later");
+  }
 }
 
 void JobManager::follow_runs() {
@@ -196,9 +264,11 @@ void JobManager::follow_runs() {
 void JobManager::scheduler_loop() {
   std::unique_lock lock(mu_);
   for (;;) {
+    // Woken for work it can do: with the storage unwritable no job starts, so
+    // the queue does not wake it (it probes the storage once a second).
     sched_cv_.wait_for(lock, std::chrono::seconds(1), [&] {
       return (stopping_ && running_ == 0) || !finished_monitors_.empty() ||
-             (!stopping_ && running_ < config_.max_concurrent && !queue_.empty());
+             (!stopping_ && storage_ok_ && running_ < config_.max_concurrent && !queue_.empty());
     });
     for (std::uint64_t t : finished_monitors_) {
       auto it = monitors_.find(t);
@@ -216,7 +286,7 @@ void JobManager::scheduler_loop() {
       if (running_ == 0) return;
       continue;
     }
-    journal_retry();
+    storage_retry();
     follow_runs();
     if (config_.retention_days > 0.0 && unix_now() - last_retention_ >= retention_interval()) {
       lock.unlock();
@@ -224,7 +294,7 @@ void JobManager::scheduler_loop() {
       lock.lock();
     }
     // A job started now could not be journaled as running: wait for the journal.
-    while (journal_ok_ && running_ < config_.max_concurrent && !queue_.empty()) {
+    while (storage_ok_ && running_ < config_.max_concurrent && !queue_.empty()) {
       const std::string id = queue_.front();
       queue_.pop_front();
       auto it = active_.find(id);
@@ -255,15 +325,29 @@ RunRequest JobManager::run_request(const Active& a) const {
 void JobManager::launch(const ActivePtr& a) {
   const std::string dir = job_dir(a->job.id());
   const bool resuming = a->job.attempts() > 0;
+  // Its directory, written and checked: one that cannot be written (a full or
+  // read-only disk) is the storage's fault, not the job's: the job goes back
+  // to the head of the queue and starts when the storage takes writes again.
   try {
     fs::create_directories(dir);
     if (!fs::exists(dir + "/scene.json")) {
       std::optional<JobRecord> r = journal_.find(a->job.id());
-      std::ofstream(dir + "/scene.json") << (r ? r->scene_json : std::string());
+      std::ofstream out(dir + "/scene.json");
+      out << (r ? r->scene_json : std::string());
+      if (!out.flush()) throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
     }
-    std::ofstream(dir + "/engine.log", std::ios::app)
-        << "--- granflow-server: start " << (a->job.attempts() + 1) << " of the engine ("
+    std::ofstream log(dir + "/engine.log", std::ios::app);
+    log << "--- granflow-server: start " << (a->job.attempts() + 1) << " of the engine ("
         << executor_->name() << ")\n";
+    if (!log.flush()) throw std::runtime_error("cannot write " + dir + "/engine.log: " + std::strerror(errno));
+  } catch (const std::exception& e) {
+    storage_failed("the jobs directory", e.what());
+    queue_.push_front(a->job.id());
+    spdlog::warn("job {}: not started, its directory cannot be written ({}); it waits for the storage",
+                 a->job.id(), e.what());
+    return;
+  }
+  try {
     a->run = executor_->start(run_request(*a));
   } catch (const std::exception& e) {
     a->job.set_finished(unix_now());
@@ -316,7 +400,7 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report, std::uint6
       *e.mutable_progress() = report.progress();
       push_event(a, e, offset);
       const double now = unix_now();
-      if (journal_ok_ && now - a.last_progress_save > kProgressSaveInterval) {
+      if (storage_ok_ && now - a.last_progress_save > kProgressSaveInterval) {
         // Progress is advisory: a journal that cannot take it marks the
         // server not serving, but the run goes on (its state changes are
         // what must be journaled).
@@ -407,6 +491,19 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
     spdlog::warn("job {}: its stalled engine was killed; resuming from its last checkpoint "
                  "(retry {} of {})", a->job.id(), a->stall_restarts, kStallRestarts);
     queue_.push_front(a->job.id());
+    return;
+  }
+  const std::string engine_error = a->have_finished ? a->finished.error() : "";
+  if (!a->cancel_requested && !stopping_ && !end.exited(0) && a->limit_error.empty() &&
+      storage_fault(engine_error, tail_lines(dir + "/engine.log", 8))) {
+    // Still RUNNING in the journal: it resumes from its last checkpoint once
+    // the storage takes writes again (the probes back off while it does not).
+    storage_failed("the jobs directory",
+                   "job " + a->job.id() + "'s engine could not write" +
+                       (engine_error.empty() ? "" : ": " + printable(engine_error, 300)));
+    queue_.push_front(a->job.id());
+    spdlog::warn("job {}: its engine could not write ({}); it resumes from its checkpoint when the "
+                 "storage takes writes again", a->job.id(), end.describe());
     return;
   }
   if (shutdown_stop) {

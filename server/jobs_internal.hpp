@@ -21,6 +21,10 @@ inline constexpr double kProgressSaveInterval = 5.0;
 inline constexpr int kEngineInterrupted = 75;
 // A journal that failed a write is tried again this often [s].
 inline constexpr double kJournalProbeInterval = 2.0;
+// A storage that fails within kStorageSettle s of recovering doubles the time
+// between probes, up to kStorageBackoffMax.
+inline constexpr double kStorageSettle = 60.0;
+inline constexpr double kStorageBackoffMax = 300.0;
 // A stalled engine is killed and its job resumed from its checkpoint this many
 // times before the job fails.
 inline constexpr int kStallRestarts = 1;

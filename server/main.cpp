@@ -226,8 +226,13 @@ int main(int argc, char** argv) {
         config.data_dir, config.max_concurrent, config.threads_per_job, config.engine);
     if (!config.port_file.empty()) {
       const std::string tmp = config.port_file + ".tmp";
-      std::ofstream(tmp) << port << "\n";
-      std::filesystem::rename(tmp, config.port_file);
+      std::ofstream out(tmp, std::ios::trunc);
+      out << port << "\n";
+      std::error_code ec;
+      if (out.flush()) std::filesystem::rename(tmp, config.port_file, ec);
+      if (!out || ec)
+        spdlog::error("--port-file {}: cannot write it ({})", config.port_file,
+                      ec ? ec.message() : std::strerror(errno));
     }
 
     int sig = 0;

@@ -292,6 +292,7 @@ int check(const std::string& scene_path) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  hdf5_no_close_at_exit();  // a failed write ends with its message, not a crash
   if (argc < 2) return usage();
   const std::string cmd = argv[1];
   std::string scene_path, out, preset;

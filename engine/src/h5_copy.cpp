@@ -349,4 +349,6 @@ void rewrite_canonical(const std::string& path) {
   copy_through_tmp(path, path, std::move(o));
 }
 
+void hdf5_no_close_at_exit() { H5dont_atexit(); }
+
 }  // namespace granflow

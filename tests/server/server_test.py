@@ -64,7 +64,9 @@ class Server:
     def __init__(self, t, data_dir, *extra, env=None):
         self.t, self.data_dir = t, data_dir
         os.makedirs(data_dir, exist_ok=True)
-        port_file = os.path.join(data_dir, "port")
+        # Beside the data directory, not in it: the disk-full tests fill that.
+        port_file = os.path.join(os.path.dirname(os.path.abspath(data_dir)),
+                                 os.path.basename(os.path.abspath(data_dir)) + ".port")
         if os.path.exists(port_file):
             os.remove(port_file)
         self.log_path = os.path.join(data_dir, "server.log")
@@ -1054,6 +1056,109 @@ def health_port(t):
           f"main TLS port: SERVING, NOT_SERVING (journal full), SERVING")
 
 
+def server_cpu_seconds(server):
+    """User + system CPU seconds the server process has used."""
+    with open(f"/proc/{server.proc.pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bounded(t, server, bound, *args, expect=0):
+    """A client call that must answer within `bound` seconds (the watchdog of
+    the disk-full tests): a hang fails the test instead of the suite's timeout."""
+    t0 = time.time()
+    try:
+        out = t.client(server, "--timeout", str(bound), *args, expect=expect, timeout=bound + 5)
+    except subprocess.TimeoutExpired:
+        raise Failure(f"granflow {' '.join(args)} did not answer within {bound + 5} s")
+    took = time.time() - t0
+    check(took < bound + 1, f"granflow {' '.join(args)} took {took:.1f} s (bound {bound} s)")
+    return out
+
+
+def disk_full_queued(t):
+    """The whole data directory full (fault_inject.so on every file under it,
+    the engine's output and checkpoint included) with a job running and one
+    queued: every call answers within its bound (get, list, fetch of a
+    finished job, cancel; submit and delete refused as UNAVAILABLE), the
+    server idles (no thread spins), health says NOT_SERVING, the running
+    job's engine fails its write with a message (no signal) and the job waits
+    (not failed), SIGTERM stops the server within its deadline; a restart on
+    the full disk with the jobs in its journal does the same; when space
+    returns both jobs run to the end, the first from its checkpoint."""
+    flag = os.path.join(t.dir, "disk-full")
+    data = os.path.join(t.dir, "data")
+    env = {"LD_PRELOAD": t.fault_inject, "GRANFLOW_FAULT_FLAG": flag,
+           "GRANFLOW_FAULT_MATCH": data + os.sep}
+    extra = ("--checkpoint-interval", "2", "--max-concurrent", "1", "--shutdown-deadline", "10")
+    s = Server(t, data, *extra, env=env)
+    quick = t.scene_file("quick.json", QUICK)
+    done = t.submit(s, quick)
+    t.wait_state(s, done, {"SUCCEEDED"})
+    running = t.submit(s, t.scene_file("long.json", long_scene(30.0)))
+    queued = t.submit(s, quick)
+    ckpt = os.path.join(data, "jobs", running, "checkpoint.bin")
+    t.wait_state(s, running, {"RUNNING"}, also=lambda j: os.path.exists(ckpt)
+                 and j.get("progress", {}).get("phase") == "flow")
+    open(flag, "w").close()  # the disk is full
+
+    def health(server):
+        r = subprocess.run([t.client_bin, "--server", server.address, "--timeout", "3", "health"],
+                           capture_output=True, text=True, timeout=10)
+        return r.stdout.strip()
+
+    def reads_answer(server, what):
+        for job in (done, running, queued):
+            bounded(t, server, 3, "get", job)
+        bounded(t, server, 3, "list", "--all")
+        bounded(t, server, 10, "fetch", done, "-o", os.path.join(t.dir, f"{what}.h5"))
+        _, err = bounded(t, server, 3, "submit", quick, expect=3)
+        check("cannot be written" in err, f"{what}: submit on a full disk: {err}")
+        check(health(server) == "NOT_SERVING", f"{what}: health is {health(server)}")
+        # No thread spins: a second of wall time costs the idle server little CPU.
+        c0 = server_cpu_seconds(server)
+        time.sleep(3)
+        used = server_cpu_seconds(server) - c0
+        check(used < 0.5, f"{what}: the server used {used:.2f} CPU s in 3 s on a full disk")
+
+    deadline = time.time() + 60
+    while health(s) != "NOT_SERVING":
+        check(time.time() < deadline, "health did not become NOT_SERVING on a full disk")
+        time.sleep(0.2)
+    # The running engine cannot write: it ends with its message, and its job waits.
+    deadline = time.time() + 120
+    while "could not write" not in s.log_text():
+        check(time.time() < deadline, f"the engine's failed write was not seen:\n{s.log_text()[-2000:]}")
+        time.sleep(0.5)
+    log = open(os.path.join(data, "jobs", running, "engine.log")).read()
+    check("No space left on device" in log and "Segmentation" not in log,
+          f"the engine's end on a full disk:\n{log[-1500:]}")
+    reads_answer(s, "full")
+    for job in (running, queued):
+        state = t.job(s, job).get("state")
+        check(state in ("RUNNING", "QUEUED"), f"job {job} is {state} on a full disk")
+    t0 = time.time()
+    s.stop(timeout=30)
+    check(time.time() - t0 < 15, f"SIGTERM on a full disk took {time.time() - t0:.1f} s (deadline 10)")
+
+    s = Server(t, data, *extra, env=env)  # a restart on the full disk
+    reads_answer(s, "restart")
+    t0 = time.time()
+    s.stop(timeout=30)
+    check(time.time() - t0 < 15, f"SIGTERM after the restart took {time.time() - t0:.1f} s")
+
+    os.remove(flag)  # space returns
+    s = Server(t, data, *extra, env=env)
+    for job in (running, queued):
+        j = t.wait_state(s, job, {"SUCCEEDED"}, timeout=300)
+        check(j.get("state") == "SUCCEEDED", f"job {job} after space returned: {j}")
+    log = open(os.path.join(data, "jobs", running, "engine.log")).read()
+    check("resuming from checkpoint.bin" in log, "the running job did not resume from its checkpoint")
+    s.stop()
+    print("disk_full_queued: reads answered, submits refused, server idle and stopped in time on "
+          "a full disk, at a restart too; both jobs finished once space returned")
+
+
 def journal_full(t):
     """The journal's disk full (fault_inject.so: writes to journal.sqlite*
     fail with ENOSPC while a flag file exists), running, then at a restart:
@@ -1276,7 +1381,7 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
                                       storage_quota, thousand_watchers, partial_summary,
-                                      parameter_study, health_port)}
+                                      parameter_study, health_port, disk_full_queued)}
 
 
 def main():

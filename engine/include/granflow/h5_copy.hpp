@@ -70,4 +70,11 @@ void write_summary(const std::string& result, const std::string& summary,
 // The file must not be open for writing. Throws std::runtime_error.
 void rewrite_canonical(const std::string& path);
 
+// Tells HDF5 not to close its open files at exit (H5dont_atexit). A program
+// calls it first thing: a file whose writes failed (a full disk) stays open
+// when the program ends with the error, and HDF5 1.10's exit handler,
+// closing it, flushes again and crashes (SIGSEGV in H5F__close_cb) instead
+// of letting the program exit with its message.
+void hdf5_no_close_at_exit();
+
 }  // namespace granflow
