@@ -1159,6 +1159,67 @@ def disk_full_queued(t):
           "a full disk, at a restart too; both jobs finished once space returned")
 
 
+def read_only_jobs_dir(t):
+    """The jobs directory read-only at a restart (fault_inject.so, EROFS),
+    with a job that was running (its checkpoint there) and two queued: no job
+    fails for it, health says NOT_SERVING, a submit is UNAVAILABLE and records
+    nothing (three retries leave no ghost job), a queued job can be cancelled;
+    once the directory is writable the running job resumes from its
+    checkpoint and the queued one runs, both to the end, and a restart after
+    runs nothing more."""
+    flag = os.path.join(t.dir, "read-only")
+    data = os.path.join(t.dir, "data")
+    jobs_dir = os.path.join(data, "jobs")
+    env = {"LD_PRELOAD": t.fault_inject, "GRANFLOW_FAULT_FLAG": flag,
+           "GRANFLOW_FAULT_MATCH": jobs_dir + os.sep, "GRANFLOW_FAULT_ERRNO": "EROFS"}
+    extra = ("--checkpoint-interval", "2", "--max-concurrent", "1")
+    s = Server(t, data, *extra, env=env)
+    quick = t.scene_file("quick.json", QUICK)
+    running = t.submit(s, t.scene_file("long.json", long_scene(20.0)))
+    queued, doomed = t.submit(s, quick), t.submit(s, quick)
+    ckpt = os.path.join(jobs_dir, running, "checkpoint.bin")
+    t.wait_state(s, running, {"RUNNING"}, also=lambda j: os.path.exists(ckpt)
+                 and j.get("progress", {}).get("phase") == "flow")
+    s.stop(signal.SIGKILL)
+    open(flag, "w").close()  # the jobs directory is read-only now
+
+    s = Server(t, data, *extra, env=env)
+    deadline = time.time() + 30
+    while True:
+        r = subprocess.run([t.client_bin, "--server", s.address, "--timeout", "3", "health"],
+                           capture_output=True, text=True, timeout=10)
+        if r.stdout.strip() == "NOT_SERVING":
+            break
+        check(time.time() < deadline, f"health on a read-only jobs directory: {r.stdout}{r.stderr}")
+        time.sleep(0.2)
+    for _ in range(3):
+        _, err = bounded(t, s, 5, "submit", quick, expect=3)
+        check("cannot be written" in err, f"submit on a read-only jobs directory: {err}")
+    listed = bounded(t, s, 5, "list", "--all")[0]
+    check(len(listed.splitlines()) == 4, f"the refused submits left jobs:\n{listed}")
+    for job in (running, queued):
+        state = t.job(s, job).get("state")
+        check(state in ("RUNNING", "QUEUED"), f"job {job} is {state} on a read-only jobs directory")
+    bounded(t, s, 5, "cancel", doomed)
+    check(t.job(s, doomed).get("state") == "CANCELLED", "a queued job could not be cancelled")
+
+    os.remove(flag)  # writable again, without a restart
+    for job in (running, queued):
+        j = t.wait_state(s, job, {"SUCCEEDED"}, timeout=300)
+        check(j.get("state") == "SUCCEEDED", f"job {job} once writable: {j}")
+    log = open(os.path.join(jobs_dir, running, "engine.log")).read()
+    check("resuming from checkpoint.bin" in log, "the running job did not resume from its checkpoint")
+    s.stop()
+    s = Server(t, data, *extra)
+    time.sleep(2)
+    listed = t.client(s, "list", "--all")[0]
+    check(len(listed.splitlines()) == 4 and "RUNNING" not in listed and "QUEUED" not in listed,
+          f"after a restart:\n{listed}")
+    s.stop()
+    print("read_only_jobs_dir: no job failed or made up while the jobs directory was read-only; "
+          "both ran to the end once it was writable")
+
+
 def journal_full(t):
     """The journal's disk full (fault_inject.so: writes to journal.sqlite*
     fail with ENOSPC while a flag file exists), running, then at a restart:
@@ -1381,7 +1442,8 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       identity, journal_full, stalled_engine,
                                       delete_and_retention, damaged_journal, hostile,
                                       storage_quota, thousand_watchers, partial_summary,
-                                      parameter_study, health_port, disk_full_queued)}
+                                      parameter_study, health_port, disk_full_queued,
+                                      read_only_jobs_dir)}
 
 
 def main():
