@@ -1,5 +1,9 @@
 #include "config.hpp"
 
+#include <arpa/inet.h>
+#include <netdb.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -277,11 +281,36 @@ Config parse_config(int argc, char** argv, bool* help) {
 }
 
 bool loopback_address(const std::string& listen) {
-  if (listen.starts_with("unix:")) return true;
-  std::string host = listen;
-  if (const auto colon = listen.rfind(':'); colon != std::string::npos) host = listen.substr(0, colon);
+  if (listen.starts_with("unix:") || listen.starts_with("unix-abstract:")) return true;
+  // host:port, [v6]:port: the host as the resolver gives it, as gRPC binds it.
+  // Another scheme (dns:, ipv4:, vsock:) is taken as reaching other machines.
+  const auto colon = listen.rfind(':');
+  if (colon == std::string::npos || colon == 0) return false;
+  std::string host = listen.substr(0, colon);
   if (host.starts_with("[") && host.ends_with("]")) host = host.substr(1, host.size() - 2);
-  return host == "localhost" || host == "::1" || host.starts_with("127.");
+  if (host.empty() || host.find_first_of("/[]") != std::string::npos) return false;
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* found = nullptr;
+  if (getaddrinfo(host.c_str(), nullptr, &hints, &found) != 0 || found == nullptr) return false;
+  // Every address the name resolves to must be loopback: 127.0.0.0/8, ::1, or
+  // an IPv4-mapped 127 address. A name resolving to any other is not.
+  bool all = true;
+  for (const addrinfo* a = found; a != nullptr; a = a->ai_next) {
+    if (a->ai_family == AF_INET) {
+      const auto* in = reinterpret_cast<const sockaddr_in*>(a->ai_addr);
+      all = all && (ntohl(in->sin_addr.s_addr) >> 24) == 127;
+    } else if (a->ai_family == AF_INET6) {
+      const auto* in6 = reinterpret_cast<const sockaddr_in6*>(a->ai_addr);
+      const bool mapped_127 = IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr) && in6->sin6_addr.s6_addr[12] == 127;
+      all = all && (IN6_IS_ADDR_LOOPBACK(&in6->sin6_addr) || mapped_127);
+    } else {
+      all = false;
+    }
+  }
+  freeaddrinfo(found);
+  return all;
 }
 
 std::string serving_policy_error(const Config& c) {

@@ -45,8 +45,11 @@ struct Config {
   bool authenticated() const { return !token_file.empty() || !tls_client_ca.empty(); }
 };
 
-// Whether a --listen address reaches only this machine: 127.x.y.z, localhost,
-// [::1], or a unix socket.
+// Whether a --listen address reaches only this machine: a unix socket, or a
+// host every address of which (as the resolver gives them, as gRPC binds
+// them) is loopback: 127.0.0.0/8, ::1. A name is resolved, not read: a name
+// that looks like 127.x but resolves elsewhere, or does not resolve, is not
+// loopback; neither are 0.0.0.0, [::] and other schemes.
 bool loopback_address(const std::string& listen);
 
 // The refusal to serve a non-loopback address without TLS and authentication

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -975,6 +976,20 @@ def identity(t):
     r = subprocess.run([t.server_bin, "--listen", "0.0.0.0:0", "--data-dir",
                         os.path.join(t.dir, "open")], capture_output=True, text=True, timeout=30)
     check(r.returncode == 2 and "--insecure" in r.stderr, f"0.0.0.0 without TLS: {r.stderr}")
+    # The policy reads the addresses a name resolves to, not the name: one that
+    # looks like 127.x but does not resolve there, and this machine's own
+    # non-loopback addresses, are refused in plaintext too.
+    names = ["127.probe.invalid:0", "127.0.0.1.invalid:0", "[::]:0"]
+    try:
+        names += [f"{a}:0" for a in socket.gethostbyname_ex(socket.gethostname())[2]
+                  if not a.startswith("127.")]
+    except OSError:
+        pass
+    for listen in names:
+        r = subprocess.run([t.server_bin, "--listen", listen, "--data-dir", os.path.join(t.dir, "open")],
+                           capture_output=True, text=True, timeout=30)
+        check(r.returncode == 2 and "reaches other machines" in r.stderr,
+              f"--listen {listen} without TLS: exit {r.returncode}: {r.stderr}")
     open_server = Server(t, os.path.join(t.dir, "open"), "--listen", "0.0.0.0:0", "--insecure")
     check("--insecure: serving" in open_server.log_text(), "no warning for --insecure")
     open_server.stop()
