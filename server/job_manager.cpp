@@ -123,9 +123,15 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     r.clear_validate_only();
     return r.SerializeAsString();
   }();
+  const std::string digest = sha256_hex(bytes);
+  // The request a request id was first used with: its SHA-256, or (a row from
+  // before the journal kept it) the request itself.
+  auto same = [&](const JobRecord& r) {
+    return r.request_sha256.empty() ? same_request(r.request, bytes) : r.request_sha256 == digest;
+  };
   if (!request.request_id().empty()) {
     if (std::optional<JobRecord> r = journal_.find_by_request(who.user, request.request_id())) {
-      if (!same_request(r->request, bytes))
+      if (!same(*r))
         throw ServerError(Problem::invalid_argument,
                        "request_id: '" + printable(request.request_id()) + "' was used for job " + r->job.id() +
                            " with a different request; use a new request id");
@@ -182,8 +188,8 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   j.set_created(unix_now());
   j.set_grains(resolved.grains);
   j.set_threads(static_cast<std::uint32_t>(resolved.threads));
-  rec.request = bytes;
-  rec.scene_json = resolved.scene_json;
+  rec.request = bytes;  // the scene once: in the request (and the engine's in JOB/scene.json)
+  rec.request_sha256 = digest;
   bool inserted = false;
   JobRecord stored;
   try {
@@ -196,7 +202,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   }
   if (!inserted) {  // a concurrent submit with the same request id won
     unprepare();
-    if (!same_request(stored.request, bytes))
+    if (!same(stored))
       throw ServerError(Problem::invalid_argument,
                      "request_id: '" + printable(request.request_id()) + "' was used for job " +
                          stored.job.id() + " with a different request; use a new request id");
@@ -234,9 +240,25 @@ v1::Job JobManager::get(const std::string& id, const Identity& who) const {
 
 std::string JobManager::scene_json(const std::string& id, const Identity& who) const {
   get(id, who);  // NOT_FOUND for a job the caller may not see
-  std::optional<JobRecord> r = journal_.find(id);
+  return resolved_scene(id);
+}
+
+std::string JobManager::resolved_scene(const std::string& id) const {
+  if (std::ifstream in(job_dir(id) + "/scene.json"); in) {
+    std::ostringstream text;
+    text << in.rdbuf();
+    if (in.good() || in.eof()) return text.str();
+  }
+  // Not in its directory: the journal's (a row from before), or its request
+  // resolved again (what resolve() made of it then, it makes now).
+  std::optional<JobRecord> r = journal_.find(id, true);
   if (!r) throw not_found(id);
-  return r->scene_json;
+  if (!r->scene_json.empty()) return r->scene_json;
+  v1::SubmitJobRequest request;
+  if (r->request.empty() || !request.ParseFromString(r->request))
+    throw ServerError(Problem::failed_precondition,
+                      "job " + id + ": its scene was removed with its files");
+  return resolve(request, config_).scene_json;
 }
 
 void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const {
@@ -254,13 +276,18 @@ void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const
                    "quota per user (--max-queued-per-user " + std::to_string(config_.max_queued_per_user) +
                    "); retry when some have started");
   if (config_.max_storage_per_user > 0) {
-    const std::int64_t kept = journal_.result_bytes(who.user);
-    if (kept + pending_bytes + job.output_bytes_estimate > config_.max_storage_per_user)
+    // Every job counts whatever its state: a cancelled or failed one keeps
+    // its files (a partial result, a checkpoint) until deleted, and every
+    // one its request (its scene) in the journal.
+    const std::int64_t kept = journal_.stored_bytes(who.user);
+    const std::int64_t mine =
+        job.output_bytes_estimate + static_cast<std::int64_t>(2 * job.scene_json.size());
+    if (kept + pending_bytes + mine > config_.max_storage_per_user)
       throw ServerError(Problem::resource_exhausted,
-                     "storage: your results (" + std::to_string(kept >> 20) + " MiB), your " +
-                         "unfinished jobs' (" + std::to_string(pending_bytes >> 20) +
-                         " MiB estimated) and this job's (" +
-                         std::to_string(job.output_bytes_estimate >> 20) +
+                     "storage: your jobs' files and requests (" + std::to_string(kept >> 20) +
+                         " MiB, whatever their state), your unfinished jobs' results (" +
+                         std::to_string(pending_bytes >> 20) +
+                         " MiB estimated) and this job's (" + std::to_string(mine >> 20) +
                          " MiB) exceed this server's quota per user of " +
                          std::to_string(config_.max_storage_per_user >> 20) +
                          " MiB (--max-storage-per-user); delete finished jobs first");

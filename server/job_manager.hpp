@@ -153,6 +153,12 @@ class JobManager {
   // (with mu_ held); throws ServerError unavailable (the storage marked
   // failed) when it cannot be written, having removed what it made.
   void prepare_job_dir(const std::string& id, const std::string& scene_json);
+  // An ended job's directory measured into the journal (its stored_bytes, which
+  // the storage quota counts until its files are removed).
+  void record_stored_bytes(const std::string& id);
+  // The scene a job's engine runs: JOB/scene.json, else the journal's, else
+  // its request resolved again. Throws ServerError once its files are removed.
+  std::string resolved_scene(const std::string& id) const;
   // Follows the runs (with mu_ held): QUEUED while the scheduler holds one, RUNNING
   // while it runs; kills engines silent for --stall-timeout.
   void follow_runs();

@@ -41,7 +41,6 @@ bool storage_fault(const std::string& error, const std::string& log_tail) {
 JobManager::ActivePtr JobManager::make_active(const JobRecord& r, const ResolvedJob& resolved) {
   auto a = std::make_shared<Active>();
   a->job = r.job;
-  a->request = r.request;
   a->engine_flags = resolved.engine_flags;
   a->memory_limit = engine_memory_limit(resolved);
   a->output_estimate = resolved.output_bytes_estimate;
@@ -64,7 +63,8 @@ void JobManager::start() {
     std::lock_guard lock(mu_);
     journal_failed(e.what());
   }
-  std::vector<JobRecord> unfinished = journal_.list({v1::RUNNING, v1::QUEUED}, 0, 1 << 30);
+  std::vector<JobRecord> unfinished =
+      journal_.list({v1::RUNNING, v1::QUEUED}, 0, 1 << 30, {}, std::nullopt, true);
   // Oldest first; the jobs that were running go first (they had their turn).
   std::reverse(unfinished.begin(), unfinished.end());
   std::stable_partition(unfinished.begin(), unfinished.end(),
@@ -153,6 +153,7 @@ bool JobManager::set_state(Active& a, v1::JobState state, const std::string& mes
   *e.mutable_job() = a.job;
   push_event(a, e, offset);
   spdlog::info("job {} {}{}", a.job.id(), state_name(state), message.empty() ? "" : ": " + message);
+  if (is_terminal(state)) record_stored_bytes(a.job.id());
   return true;
 }
 
@@ -218,6 +219,19 @@ void JobManager::storage_retry() {
   spdlog::info("the journal and the jobs directory take writes again: SERVING");
   if (on_health_ && accepting_) on_health_(true);
   sched_cv_.notify_all();
+}
+
+void JobManager::record_stored_bytes(const std::string& id) {
+  std::uint64_t bytes = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(job_dir(id), ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
+    if (it->is_regular_file(ec)) bytes += it->file_size(ec);
+  try {
+    journal_.set_stored_bytes(id, static_cast<std::int64_t>(bytes));
+  } catch (const std::exception& e) {
+    journal_failed(e.what());  // the quota then counts its result bytes alone
+  }
 }
 
 void JobManager::prepare_job_dir(const std::string& id, const std::string& scene_json) {
@@ -331,9 +345,9 @@ void JobManager::launch(const ActivePtr& a) {
   try {
     fs::create_directories(dir);
     if (!fs::exists(dir + "/scene.json")) {
-      std::optional<JobRecord> r = journal_.find(a->job.id());
+      const std::string scene = resolved_scene(a->job.id());
       std::ofstream out(dir + "/scene.json");
-      out << (r ? r->scene_json : std::string());
+      out << scene;
       if (!out.flush()) throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
     }
     std::ofstream log(dir + "/engine.log", std::ios::app);

@@ -37,7 +37,6 @@ inline constexpr double kRetentionInterval = 60.0;
 
 struct JobManager::Active {
   v1::Job job;
-  std::string request;  // serialized SubmitJobRequest
   std::vector<std::string> engine_flags;
   std::uint64_t memory_limit = 0;    // the engine's address space [bytes]
   std::int64_t output_estimate = 0;  // the result's size estimated at submit [bytes]

@@ -60,10 +60,19 @@ std::string column_blob(sqlite3_stmt* st, int i) {
   return p ? std::string(p, static_cast<std::size_t>(sqlite3_column_bytes(st, i))) : std::string();
 }
 
+// A job's columns. The request and the resolved scene (megabytes for a scene
+// of explicit grains) are read only where asked for (kWithRequest); the other
+// reads leave them NULL, except the request of a row from before
+// request_sha256, which the comparison of a retried submit needs.
+#define GRANFLOW_JOB_COLUMNS(request, scene)                                             \
+  "seq, id, request_id, state, label, scene_name, " request ", " scene ", created, started, " \
+  "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, " \
+  "files_removed, slurm_job_id, request_sha256, stored_bytes"
 constexpr const char* kColumns =
-    "seq, id, request_id, state, label, scene_name, request, scene_json, created, started, "
-    "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, "
-    "files_removed, slurm_job_id";
+    GRANFLOW_JOB_COLUMNS("CASE WHEN request_sha256 = '' THEN request END", "NULL");
+constexpr const char* kWithRequest = GRANFLOW_JOB_COLUMNS("request", "scene_json");
+#undef GRANFLOW_JOB_COLUMNS
+const char* columns(bool with_request) { return with_request ? kWithRequest : kColumns; }
 
 // BEGIN IMMEDIATE ... COMMIT, rolled back if an exception leaves the scope.
 class Transaction {
@@ -156,6 +165,8 @@ Journal::Journal(const std::string& path) {
   add_column("owner", "TEXT NOT NULL DEFAULT ''");
   add_column("files_removed", "REAL NOT NULL DEFAULT 0");
   add_column("slurm_job_id", "TEXT NOT NULL DEFAULT ''");
+  add_column("request_sha256", "TEXT NOT NULL DEFAULT ''");
+  add_column("stored_bytes", "INTEGER NOT NULL DEFAULT -1");
   // Request ids unique per owner (they were unique on the server).
   exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
@@ -215,6 +226,8 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   j.set_owner(column_text(st, 18));
   j.set_files_removed(sqlite3_column_double(st, 19));
   j.set_slurm_job_id(column_text(st, 20));
+  r.request_sha256 = column_text(st, 21);
+  r.stored_bytes = sqlite3_column_int64(st, 22);
   return r;
 }
 
@@ -233,7 +246,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
   }
   Statement ins(db_,
                 "INSERT INTO jobs (id, request_id, state, label, scene_name, request, scene_json,"
-                " created, grains, threads, owner) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                " created, grains, threads, owner, request_sha256)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
   ins.text(1, j.id())
       .text(2, j.request_id())
       .integer(3, j.state())
@@ -244,7 +258,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
       .real(8, j.created())
       .integer(9, static_cast<std::int64_t>(j.grains()))
       .integer(10, j.threads())
-      .text(11, j.owner());
+      .text(11, j.owner())
+      .text(12, record.request_sha256);
   ins.step();
   const std::int64_t seq = sqlite3_last_insert_rowid(db_);
   Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");
@@ -257,9 +272,9 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
   return out;
 }
 
-std::optional<JobRecord> Journal::find(const std::string& id) const {
+std::optional<JobRecord> Journal::find(const std::string& id, bool with_request) const {
   std::lock_guard lock(mutex_);
-  Statement q(db_, (std::string("SELECT ") + kColumns + " FROM jobs WHERE id = ?").c_str());
+  Statement q(db_, (std::string("SELECT ") + columns(with_request) + " FROM jobs WHERE id = ?").c_str());
   q.text(1, id);
   if (!q.step()) return std::nullopt;
   return read_row(q.get());
@@ -322,9 +337,10 @@ void Journal::save_progress(const std::string& id, const v1::Progress& progress)
 std::vector<JobRecord> Journal::list(const std::vector<v1::JobState>& states,
                                      std::int64_t before_seq, int limit,
                                      const std::string& request_id_prefix,
-                                     const std::optional<std::string>& owner) const {
+                                     const std::optional<std::string>& owner,
+                                     bool with_request) const {
   std::lock_guard lock(mutex_);
-  std::string sql = std::string("SELECT ") + kColumns + " FROM jobs WHERE seq < ?";
+  std::string sql = std::string("SELECT ") + columns(with_request) + " FROM jobs WHERE seq < ?";
   if (!states.empty()) {
     sql += " AND state IN (";
     for (std::size_t i = 0; i < states.size(); ++i) sql += i ? ", ?" : "?";
@@ -378,18 +394,32 @@ std::vector<std::string> Journal::expired(double finished_before) const {
 
 void Journal::set_files_removed(const std::string& id, double when) {
   std::lock_guard lock(mutex_);
-  Statement up(db_, "UPDATE jobs SET files_removed = ? WHERE id = ?");
+  // The request and the scene go with the files: the row keeps the request's
+  // SHA-256, which a retried submit is compared with.
+  Statement up(db_, "UPDATE jobs SET files_removed = ?, request = X'', scene_json = '' WHERE id = ?");
   up.real(1, when).text(2, id);
   up.step();
 }
 
-std::int64_t Journal::result_bytes(const std::string& owner) const {
+std::int64_t Journal::stored_bytes(const std::string& owner) const {
   std::lock_guard lock(mutex_);
-  Statement q(db_, "SELECT COALESCE(SUM(result_bytes), 0) FROM jobs WHERE owner = ? "
-                   "AND files_removed = 0");
+  // A job's files (what it left in its directory when it ended; its result
+  // for a row from before stored_bytes) until they are removed, and its rows
+  // here whatever its state.
+  Statement q(db_,
+              "SELECT COALESCE(SUM(CASE WHEN files_removed = 0 THEN"
+              " (CASE WHEN stored_bytes >= 0 THEN stored_bytes ELSE result_bytes END) ELSE 0 END"
+              " + length(request) + length(scene_json)), 0) FROM jobs WHERE owner = ?");
   q.text(1, owner);
   q.step();
   return sqlite3_column_int64(q.get(), 0);
+}
+
+void Journal::set_stored_bytes(const std::string& id, std::int64_t bytes) {
+  std::lock_guard lock(mutex_);
+  Statement up(db_, "UPDATE jobs SET stored_bytes = ? WHERE id = ?");
+  up.integer(1, bytes).text(2, id);
+  up.step();
 }
 
 std::vector<Journal::Transition> Journal::transitions(const std::string& id) const {

@@ -34,9 +34,14 @@ namespace granflow::server {
 // A job as journaled: the public Job plus what only the server needs.
 struct JobRecord {
   v1::Job job;
-  std::string request;     // serialized v1::SubmitJobRequest
-  std::string scene_json;  // the resolved scene
-  std::int64_t seq = 0;    // insertion order (paging)
+  // The serialized v1::SubmitJobRequest and the resolved scene: read only
+  // where asked for (with_request), empty once the job's files are removed.
+  // (A row from before request_sha256 has its request in every read.)
+  std::string request;
+  std::string scene_json;  // empty for the jobs since the scene lives in JOB/scene.json
+  std::string request_sha256;  // of the request as the server serializes it
+  std::int64_t stored_bytes = -1;  // its directory's bytes when it ended; -1: not yet
+  std::int64_t seq = 0;            // insertion order (paging)
 };
 
 class Journal {
@@ -53,7 +58,7 @@ class Journal {
   // or the existing one (`inserted` tells which).
   JobRecord insert(const JobRecord& record, bool* inserted);
 
-  std::optional<JobRecord> find(const std::string& id) const;
+  std::optional<JobRecord> find(const std::string& id, bool with_request = false) const;
   std::optional<JobRecord> find_by_request(const std::string& owner,
                                            const std::string& request_id) const;
 
@@ -75,13 +80,17 @@ class Journal {
   // newest first, `limit` of them below `before_seq` (0: from the newest).
   std::vector<JobRecord> list(const std::vector<v1::JobState>& states, std::int64_t before_seq,
                               int limit, const std::string& request_id_prefix = {},
-                              const std::optional<std::string>& owner = std::nullopt) const;
+                              const std::optional<std::string>& owner = std::nullopt,
+                              bool with_request = false) const;
 
   // Counts jobs in the given state.
   int count(v1::JobState state) const;
 
-  // The bytes of the results an owner's jobs keep (not removed).
-  std::int64_t result_bytes(const std::string& owner) const;
+  // The bytes an owner's jobs keep: each ended job's files until they are
+  // removed, and every job's request and scene in the journal.
+  std::int64_t stored_bytes(const std::string& owner) const;
+  // What a job's directory holds now that it has ended.
+  void set_stored_bytes(const std::string& id, std::int64_t bytes);
 
   // Of `ids`, those with no row: job directories the journal does not know.
   std::vector<std::string> unknown(const std::vector<std::string>& ids) const;

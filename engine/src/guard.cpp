@@ -1,5 +1,6 @@
 #include "granflow/guard.hpp"
 
+#include <cmath>
 #include <cstdio>
 #include <numbers>
 
@@ -12,6 +13,19 @@ double TimeStepReport::stable_dt_max() const {
 }
 
 void enforce_time_step(const TimeStepReport& r) {
+  // A time scale that is not a finite number > 0 (parameters whose products
+  // overflow, or underflow to nothing) admits no step: NaN compares false
+  // with everything, so it is refused here by name, not by a comparison.
+  for (const PairTiming& p : r.pairs)
+    if (!(std::isfinite(p.t_limit) && p.t_limit > 0.0)) {
+      char msg[640];
+      std::snprintf(msg, sizeof msg,
+                    "the stability time scale of %s-%s contacts is %g (m_eff = %.4g): the contact "
+                    "parameters or the grain sizes are out of the range where a time step can be "
+                    "set; no step is stable",
+                    p.a.c_str(), p.b.c_str(), p.t_limit, p.m_eff);
+      throw SceneError("run.time_step", msg);
+    }
   if (r.pairs.empty() || r.dt <= r.dt_max()) return;
   const PairTiming& p = r.pairs[r.shortest];
   char msg[640];

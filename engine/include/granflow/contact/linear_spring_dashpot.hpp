@@ -205,14 +205,16 @@ struct LinearSpringDashpot {
   // omega_t = omega0 and no damping, so the normal mode decides.
   static ContactTiming timing(const Params& p, double m_eff, double /*r_eff*/, double /*speed*/) {
     const double omega0 = std::sqrt((p.k_n + p.k_n_per_mass * m_eff) / m_eff);
-    const double beta = 0.5 * (p.xi_n / m_eff + p.gamma_n);
+    // (xi_n / m_eff only where there is an xi_n: 0 / 0 for a mass that
+    // underflows would make the time scale NaN, which no comparison refuses.)
+    const double beta = 0.5 * (p.gamma_n + (p.xi_n > 0.0 ? p.xi_n / m_eff : 0.0));
     const double t_c = contact_duration(omega0, beta, p.limited);
     double t_limit = stability_time_scale(omega0, beta / omega0);
     const double k_t = p.k_t + p.k_t_per_mass * m_eff;
     if (p.mu > 0.0 && k_t > 0.0) {
       const double omega_t = std::sqrt(kTangentialMassFactor * k_t / m_eff);
-      const double zeta_t =
-          kTangentialMassFactor * (p.xi_t / m_eff + p.gamma_t) / (2.0 * omega_t);
+      const double rate_t = p.gamma_t + (p.xi_t > 0.0 ? p.xi_t / m_eff : 0.0);
+      const double zeta_t = kTangentialMassFactor * rate_t / (2.0 * omega_t);
       t_limit = std::min(t_limit, stability_time_scale(omega_t, zeta_t));
     }
     return {t_c, t_limit};
