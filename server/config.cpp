@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <thread>
@@ -19,6 +20,10 @@
 
 namespace granflow::server {
 namespace {
+
+// Engines report at least every 2 s (kProgressSeconds): a stall timeout below
+// that kills engines that are working.
+constexpr double kMinStallTimeout = 2.0;
 
 struct Setting {
   const char* flag;
@@ -43,7 +48,8 @@ bool parse_switch(const std::string& name, const std::string& v) {
   throw std::invalid_argument(name + ": expected 1 or 0, got '" + v + "'");
 }
 
-std::int64_t parse_int(const std::string& name, const std::string& v, std::int64_t min) {
+std::int64_t parse_int(const std::string& name, const std::string& v, std::int64_t min,
+                       std::int64_t max = std::numeric_limits<std::int64_t>::max()) {
   errno = 0;
   char* end = nullptr;
   const long long x = std::strtoll(v.c_str(), &end, 10);
@@ -51,7 +57,14 @@ std::int64_t parse_int(const std::string& name, const std::string& v, std::int64
     throw std::invalid_argument(name + ": expected an integer, got '" + v + "'");
   if (x < min)
     throw std::invalid_argument(name + ": must be at least " + std::to_string(min) + ", got " + v);
+  if (x > max)
+    throw std::invalid_argument(name + ": must be at most " + std::to_string(max) + ", got " + v);
   return x;
+}
+
+// An int setting: bounded so that the int it becomes holds it.
+int parse_count(const std::string& name, const std::string& v, int min) {
+  return static_cast<int>(parse_int(name, v, min, std::numeric_limits<int>::max()));
 }
 
 double parse_positive(const std::string& name, const std::string& v) {
@@ -77,17 +90,17 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string&, const std::string& v) { c.jobs_dir = v; }},
       {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1); with --executor slurm, jobs handed to Slurm at once",
        [](Config& c, const std::string& n, const std::string& v) {
-         c.max_concurrent = static_cast<int>(parse_int(n, v, 1));
+         c.max_concurrent = parse_count(n, v, 1);
        }},
       {"--threads-per-job", "GRANFLOW_THREADS_PER_JOB",
        "engine threads per job, and the most a job may ask (default cores / max-concurrent)",
        [](Config& c, const std::string& n, const std::string& v) {
-         c.threads_per_job = static_cast<int>(parse_int(n, v, 1));
+         c.threads_per_job = parse_count(n, v, 1);
        }},
       {"--max-queued", "GRANFLOW_MAX_QUEUED",
        "queued jobs beyond which a submit is RESOURCE_EXHAUSTED (default 100)",
        [](Config& c, const std::string& n, const std::string& v) {
-         c.max_queued = static_cast<int>(parse_int(n, v, 1));
+         c.max_queued = parse_count(n, v, 1);
        }},
       {"--max-grains", "GRANFLOW_MAX_GRAINS", "most grains in one job (default 2000000)",
        [](Config& c, const std::string& n, const std::string& v) { c.max_grains = parse_int(n, v, 1); }},
@@ -127,6 +140,9 @@ const std::vector<Setting>& settings() {
        "every 2 s)",
        [](Config& c, const std::string& n, const std::string& v) {
          c.stall_timeout = parse_non_negative(n, v);
+         if (c.stall_timeout != 0.0 && c.stall_timeout < kMinStallTimeout)
+           throw std::invalid_argument(n + ": " + v + " s is shorter than the engines' 2 s between reports; give 0 "
+                                       "(never) or at least " + std::to_string(static_cast<int>(kMinStallTimeout)) + " s");
        }},
       {"--engine", "GRANFLOW_ENGINE",
        "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",
@@ -173,7 +189,7 @@ const std::vector<Setting>& settings() {
        "seconds before an allocation's time limit at which the engine is told to checkpoint "
        "and stop (it then requeues itself; default 120)",
        [](Config& c, const std::string& n, const std::string& v) {
-         c.slurm.signal_lead = static_cast<int>(parse_int(n, v, 1));
+         c.slurm.signal_lead = parse_count(n, v, 1);
        }},
       {"--slurm-poll", "GRANFLOW_SLURM_POLL",
        "seconds between Slurm state queries of a run while it sends no report (default 2)",
@@ -206,12 +222,30 @@ const std::vector<Setting>& settings() {
       {"--max-queued-per-user", "GRANFLOW_MAX_QUEUED_PER_USER",
        "queued jobs one user may have (0: no quota; default 20)",
        [](Config& c, const std::string& n, const std::string& v) {
-         c.max_queued_per_user = static_cast<int>(parse_int(n, v, 0));
+         c.max_queued_per_user = parse_count(n, v, 0);
        }},
       {"--max-storage-per-user", "GRANFLOW_MAX_STORAGE_PER_USER",
-       "bytes of results one user may keep, their jobs' estimates included (0: no quota)",
+       "bytes one user's jobs may keep, whatever their state: their files, their requests in "
+       "the journal, and the estimates of the unfinished ones' results (0: no quota)",
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_storage_per_user = parse_int(n, v, 0);
+       }},
+      {"--max-fetches-per-user", "GRANFLOW_MAX_FETCHES_PER_USER",
+       "FetchResult streams one user (or, without accounts, everyone) may have open at once "
+       "(default 4); beyond, RESOURCE_EXHAUSTED",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_fetches_per_user = parse_count(n, v, 1);
+       }},
+      {"--max-watches-per-user", "GRANFLOW_MAX_WATCHES_PER_USER",
+       "WatchJob streams one user may have open at once (default 4096; each costs no thread, its events a few kB)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_watches_per_user = parse_count(n, v, 1);
+       }},
+      {"--max-summaries", "GRANFLOW_MAX_SUMMARIES",
+       "summaries (FetchResult file summary) made at once, server-wide, each a granflow-engine "
+       "process; one user's wait only behind their own and these (default 2)",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_summaries = parse_count(n, v, 1);
        }},
   };
   return s;

@@ -36,6 +36,9 @@ struct Config {
   std::string health_listen;                // --health-listen: plaintext grpc.health.v1 only (probes)
   int max_queued_per_user = 20;             // --max-queued-per-user (0: no quota)
   std::int64_t max_storage_per_user = 0;    // --max-storage-per-user [bytes] (0: no quota)
+  int max_fetches_per_user = 4;             // --max-fetches-per-user: FetchResult streams at once
+  int max_watches_per_user = 4096;          // --max-watches-per-user: WatchJob streams at once
+  int max_summaries = 2;                    // --max-summaries: summaries made at once, server-wide
 
   // Where runs happen (executor.hpp): "local" child processes, or "slurm" batch jobs.
   std::string executor = "local";           // --executor, GRANFLOW_EXECUTOR

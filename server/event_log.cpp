@@ -18,7 +18,14 @@ EventLog::EventLog(std::string path, bool read_only)
                    : ::open(path_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd_ < 0 && read_only_) return;  // no events on disk (removed, or never written)
   if (fd_ < 0) {
-    spdlog::error("events: cannot open {}: {}; events kept in memory only", path_, std::strerror(errno));
+    // A read-only or full disk at a restart: the events so far are loaded (so
+    // that the numbers go on), and the new ones kept in memory.
+    spdlog::error("events: cannot open {} for writing: {}; events kept in memory only", path_,
+                  std::strerror(errno));
+    fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
+    read_only_ = true;
+    if (fd_ >= 0) load();
+    write_failed_ = true;
     return;
   }
   load();
@@ -51,13 +58,9 @@ void EventLog::load() {
     whole = p;
     next_ = e.sequence() + 1;
     report_offset_ = offset;
-    kept_bytes_ += e.ByteSizeLong();
-    kept_.push_back(std::move(e));
-    while (kept_.size() > kKept || (kept_.size() > 1 && kept_bytes_ > kKeptBytes)) {
-      kept_bytes_ -= kept_.front().ByteSizeLong();
-      kept_.pop_front();
-    }
+    keep(std::move(e));
   }
+  file_bytes_ = whole;
   if (read_only_) {
     write_failed_ = true;  // append() keeps to memory
     return;
@@ -68,6 +71,61 @@ void EventLog::load() {
     if (::ftruncate(fd_, static_cast<off_t>(whole)) != 0)
       spdlog::error("events: cannot cut {} back: {}", path_, std::strerror(errno));
   }
+  if (file_bytes_ > kCompactBytes) compact();  // a log from before the bound
+}
+
+void EventLog::keep(v1::JobEvent event) {
+  kept_bytes_ += event.ByteSizeLong();
+  kept_.push_back(std::move(event));
+  while (kept_.size() > kKept || (kept_.size() > 1 && kept_bytes_ > kKeptBytes)) {
+    kept_bytes_ -= kept_.front().ByteSizeLong();
+    kept_.pop_front();
+  }
+}
+
+namespace {
+void put_record(std::string& out, const v1::JobEvent& event, std::uint64_t report_offset) {
+  put_varint(out, event.ByteSizeLong());
+  event.AppendToString(&out);
+  for (int k = 0; k < 8; ++k) out.push_back(static_cast<char>((report_offset >> (8 * k)) & 0xff));
+}
+
+bool write_all(int fd, const std::string& bytes) {
+  const char* data = bytes.data();
+  std::size_t left = bytes.size();
+  while (left > 0) {
+    const ssize_t w = ::write(fd, data, left);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) return false;
+    data += w, left -= static_cast<std::size_t>(w);
+  }
+  return true;
+}
+}  // namespace
+
+void EventLog::compact() {
+  // Every kept record with the last report offset: at a load only the last
+  // record's offset is read (where the reports go on from).
+  std::string bytes;
+  for (const v1::JobEvent& e : kept_) put_record(bytes, e, report_offset_);
+  const std::string tmp = path_ + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0 || !write_all(fd, bytes) || ::fsync(fd) != 0 || ::rename(tmp.c_str(), path_.c_str()) != 0) {
+    spdlog::error("events: cannot compact {}: {}; it stays as it is", path_, std::strerror(errno));
+    if (fd >= 0) ::close(fd);
+    ::unlink(tmp.c_str());
+    return;
+  }
+  ::close(fd_);
+  fd_ = ::open(path_.c_str(), O_RDWR | O_APPEND | O_CLOEXEC);
+  if (fd_ < 0) {
+    spdlog::error("events: cannot reopen {}: {}; events kept in memory only", path_, std::strerror(errno));
+    write_failed_ = true;
+    return;
+  }
+  spdlog::info("events: {}: {} bytes compacted to the {} events kept ({} bytes)", path_, file_bytes_,
+               kept_.size(), bytes.size());
+  file_bytes_ = bytes.size();
 }
 
 std::uint64_t EventLog::append(v1::JobEvent event, std::uint64_t report_offset) {
@@ -75,29 +133,17 @@ std::uint64_t EventLog::append(v1::JobEvent event, std::uint64_t report_offset) 
   report_offset_ = report_offset;
   if (fd_ >= 0 && !write_failed_) {
     buffer_.clear();
-    put_varint(buffer_, event.ByteSizeLong());
-    event.AppendToString(&buffer_);
-    for (int k = 0; k < 8; ++k) buffer_.push_back(static_cast<char>((report_offset >> (8 * k)) & 0xff));
-    const char* data = buffer_.data();
-    std::size_t left = buffer_.size();
-    while (left > 0) {
-      const ssize_t w = ::write(fd_, data, left);
-      if (w < 0 && errno == EINTR) continue;
-      if (w <= 0) {
-        spdlog::error("events: cannot write {}: {}; events kept in memory only", path_,
-                      std::strerror(errno));
-        write_failed_ = true;
-        break;
-      }
-      data += w, left -= static_cast<std::size_t>(w);
+    put_record(buffer_, event, report_offset);
+    if (!write_all(fd_, buffer_)) {
+      spdlog::error("events: cannot write {}: {}; events kept in memory only", path_,
+                    std::strerror(errno));
+      write_failed_ = true;
+    } else {
+      file_bytes_ += buffer_.size();
     }
   }
-  kept_bytes_ += event.ByteSizeLong();
-  kept_.push_back(std::move(event));
-  while (kept_.size() > kKept || (kept_.size() > 1 && kept_bytes_ > kKeptBytes)) {
-    kept_bytes_ -= kept_.front().ByteSizeLong();
-    kept_.pop_front();
-  }
+  keep(std::move(event));
+  if (!write_failed_ && file_bytes_ > kCompactBytes) compact();
   return next_ - 1;
 }
 

@@ -13,6 +13,15 @@
 // Record: varint length, the JobEvent, 8 bytes (little endian) of report
 // offset. A record cut short at the end (a server killed while writing it) is
 // dropped when the file is loaded, and the file cut back to the last whole one.
+//
+// The file is bounded: what a watcher coming back can be sent is what is kept
+// (the last kKept events, at most kKeptBytes), so when the file passes
+// kCompactBytes it is written again with those alone (through a temporary
+// file and a rename), and a restart or a late watcher reads at most that. A
+// job's events are its state changes (a few), a progress report every 2 s
+// (~150 bytes: a 6-hour run makes 1.6 MB) and, if it sends snapshots, each
+// frame's fields in parts (bins x fields x 8 bytes per frame): the snapshots
+// are what made a log of 143 MB, and they are what the bound drops first.
 // Not thread-safe: the job manager calls it with its lock held.
 #pragma once
 
@@ -28,7 +37,8 @@ namespace granflow::server {
 class EventLog {
  public:
   static constexpr std::size_t kKept = 2048;
-  static constexpr std::size_t kKeptBytes = 64u << 20;
+  static constexpr std::size_t kKeptBytes = 16u << 20;
+  static constexpr std::uint64_t kCompactBytes = 2 * kKeptBytes + (1u << 20);
 
   // Opens (creating) `path` and loads what it holds. An empty path: memory only.
   // read_only: a finished job's log, loaded to be read (not created when
@@ -51,7 +61,10 @@ class EventLog {
 
  private:
   void load();
+  void compact();  // the file written again with the kept events alone
+  void keep(v1::JobEvent event);  // into kept_, within kKept and kKeptBytes
   std::string path_;
+  std::uint64_t file_bytes_ = 0;
   bool read_only_ = false;
   int fd_ = -1;
   bool write_failed_ = false;

@@ -465,8 +465,9 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
   OpenedFile out;
   out.name = so_far ? kPartialSummary : name;
   if (file == "summary") {
-    // One at a time: a second fetcher waits, then finds the summary made.
-    std::lock_guard lock(summary_mu_);
+    // One at a time per job and per user, a few at once server-wide: a second
+    // fetcher of the same job waits, then finds the summary made.
+    const std::unique_ptr<SummaryLock> lock = summary_lock(id, who.user);
     if (!frame_fields.empty()) {
       // Made for this fetch: opened, then removed, before another is made.
       out.name = "result.summary-fields.h5";
@@ -508,6 +509,79 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
                    "file: job " + id + " has no " + out.name + " (this scene writes none)");
   if (!out.in) throw ServerError(Problem::internal, "cannot read " + dir + "/" + out.name);
   return out;
+}
+
+// The lock a named thing (a job, a user) has while anyone holds it.
+namespace {
+std::shared_ptr<std::mutex> named_lock(std::map<std::string, std::weak_ptr<std::mutex>>& locks,
+                                       const std::string& name) {
+  for (auto it = locks.begin(); it != locks.end();)  // the ones nobody holds go
+    it = it->second.expired() ? locks.erase(it) : std::next(it);
+  std::weak_ptr<std::mutex>& slot = locks[name];
+  std::shared_ptr<std::mutex> lock = slot.lock();
+  if (!lock) slot = lock = std::make_shared<std::mutex>();
+  return lock;
+}
+}  // namespace
+
+class JobManager::SummaryLock {
+ public:
+  SummaryLock(const JobManager& m, std::shared_ptr<std::mutex> user, std::shared_ptr<std::mutex> job)
+      : m_(m), user_(std::move(user)), job_(std::move(job)), held_(*user_, *job_) {
+    std::unique_lock lock(m_.locks_mu_);
+    m_.summary_cv_.wait(lock, [&] { return m_.summaries_running_ < m_.config_.max_summaries; });
+    ++m_.summaries_running_;
+  }
+  ~SummaryLock() {
+    {
+      std::lock_guard lock(m_.locks_mu_);
+      --m_.summaries_running_;
+    }
+    m_.summary_cv_.notify_one();
+  }
+
+ private:
+  const JobManager& m_;
+  std::shared_ptr<std::mutex> user_, job_;
+  std::scoped_lock<std::mutex, std::mutex> held_;  // both, in a deadlock-free order
+};
+
+std::unique_ptr<JobManager::SummaryLock> JobManager::summary_lock(const std::string& job_id,
+                                                                  const std::string& user) const {
+  std::shared_ptr<std::mutex> u, j;
+  {
+    std::lock_guard lock(locks_mu_);
+    u = named_lock(user_summary_locks_, user);
+    j = named_lock(job_summary_locks_, job_id);
+  }
+  return std::make_unique<SummaryLock>(*this, std::move(u), std::move(j));
+}
+
+JobManager::StreamSlot::StreamSlot(const JobManager& m, Stream kind, std::string user)
+    : m_(m), kind_(kind), user_(std::move(user)) {}
+
+JobManager::StreamSlot::~StreamSlot() {
+  std::lock_guard lock(m_.locks_mu_);
+  auto it = m_.streams_.find({user_, static_cast<int>(kind_)});
+  if (it != m_.streams_.end() && --it->second <= 0) m_.streams_.erase(it);
+}
+
+std::unique_ptr<JobManager::StreamSlot> JobManager::stream_slot(Stream kind, const Identity& who) const {
+  const bool fetch = kind == Stream::fetch;
+  const int bound = fetch ? config_.max_fetches_per_user : config_.max_watches_per_user;
+  std::lock_guard lock(locks_mu_);
+  int& open = streams_[{who.user, static_cast<int>(kind)}];
+  if (open >= bound) {
+    if (open == 0) streams_.erase({who.user, static_cast<int>(kind)});
+    throw ServerError(Problem::resource_exhausted,
+                      std::string(fetch ? "FetchResult" : "WatchJob") + ": " + std::to_string(open) +
+                          " of your " + (fetch ? "fetches" : "watches") +
+                          " are open, this server's bound per user (" +
+                          (fetch ? "--max-fetches-per-user " : "--max-watches-per-user ") +
+                          std::to_string(bound) + "); retry when one has ended");
+  }
+  ++open;
+  return std::make_unique<StreamSlot>(*this, kind, who.user);
 }
 
 void JobManager::make_summary(const v1::Job& job, const std::string& source,

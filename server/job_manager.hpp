@@ -31,6 +31,7 @@
 #include <deque>
 #include <fstream>
 #include <functional>
+#include <list>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -46,6 +47,8 @@
 #include "resolve.hpp"
 
 namespace granflow::server {
+
+class EventLog;
 
 class JobManager {
  public:
@@ -113,6 +116,24 @@ class JobManager {
                          const std::string& frame_fields, bool partial, const Identity& who,
                          v1::Job* job) const;
 
+  // A stream one user holds open (FetchResult, WatchJob), counted against
+  // --max-fetches-per-user / --max-watches-per-user while it lives.
+  // stream_slot() throws ServerError resource_exhausted beyond the bound.
+  enum class Stream : std::uint8_t { fetch, watch };
+  class StreamSlot {
+   public:
+    StreamSlot(const JobManager& m, Stream kind, std::string user);
+    ~StreamSlot();
+    StreamSlot(const StreamSlot&) = delete;
+    StreamSlot& operator=(const StreamSlot&) = delete;
+
+   private:
+    const JobManager& m_;
+    Stream kind_;
+    std::string user_;
+  };
+  std::unique_ptr<StreamSlot> stream_slot(Stream kind, const Identity& who) const;
+
   // Stops intake. Runs that outlive the server (Slurm) are left running and
   // detached from; local engines are asked to checkpoint and stop (SIGTERM),
   // given up to `deadline` seconds, then killed (their last checkpoint
@@ -169,7 +190,12 @@ class JobManager {
   std::string job_dir(const std::string& id) const;
   // open_result's, for "summary": the summary of `source` (result.h5, checked
   // against its SHA-256, or the partial summary) made as `name` in the job's
-  // directory, with summary_mu_ held (the caller's lock).
+  // directory, with the job's summary lock held (the caller's: summary_lock).
+  // Summaries are made one at a time per job and per user, and at most
+  // --max-summaries at once server-wide, so that one user's large summary
+  // keeps no other user's waiting but behind the server-wide bound.
+  class SummaryLock;
+  std::unique_ptr<SummaryLock> summary_lock(const std::string& job_id, const std::string& user) const;
   void make_summary(const v1::Job& job, const std::string& source,
                     const std::string& frame_fields, const std::string& name) const;
   void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
@@ -187,7 +213,23 @@ class JobManager {
   Journal& journal_;
   std::unique_ptr<Executor> executor_;
   mutable std::mutex mu_;
-  mutable std::mutex summary_mu_;  // one summary made at a time (make_summary)
+  // The per-user and per-job summary locks, and the streams open per user
+  // (their counts), under locks_mu_; summaries_running_ against --max-summaries.
+  mutable std::mutex locks_mu_;
+  mutable std::condition_variable summary_cv_;
+  mutable std::map<std::string, std::weak_ptr<std::mutex>> user_summary_locks_, job_summary_locks_;
+  mutable int summaries_running_ = 0;
+  mutable std::map<std::pair<std::string, int>, int> streams_;  // (user, kind) -> open
+  // The event logs of finished jobs that watchers came back to (under mu_),
+  // most recent first: loaded once, shared, kFinishedLogsKept of them.
+  struct FinishedLog {
+    std::string id;
+    std::uintmax_t bytes;
+    std::shared_ptr<EventLog> log;
+  };
+  mutable std::list<FinishedLog> finished_logs_;
+  static constexpr std::size_t kFinishedLogsKept = 8;
+  std::shared_ptr<EventLog> finished_events(const std::string& id) const;
   std::condition_variable sched_cv_;  // queue or running count changed, or stopping
   std::map<std::string, ActivePtr> active_;  // queued and running jobs
   std::deque<std::string> queue_;            // ids waiting to start, in order

@@ -49,7 +49,7 @@ JobManager::ActivePtr JobManager::make_active(const JobRecord& r, const Resolved
   // waits for the storage).
   std::error_code ec;
   fs::create_directories(job_dir(r.job.id()), ec);
-  a->events = std::make_unique<EventLog>(job_dir(r.job.id()) + "/events.bin");
+  a->events = std::make_shared<EventLog>(job_dir(r.job.id()) + "/events.bin");
   active_[r.job.id()] = a;
   return a;
 }

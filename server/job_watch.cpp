@@ -4,6 +4,8 @@
 // service.cpp, writes its events from gRPC's callback threads).
 #include <spdlog/spdlog.h>
 
+#include <filesystem>
+
 #include "jobs_internal.hpp"
 
 namespace granflow::server {
@@ -51,12 +53,30 @@ std::shared_ptr<JobManager::Watch> JobManager::open_watch(const std::string& id,
   // the last of them its final state, as a running job's watcher gets them.
   auto a = std::make_shared<Active>();
   a->job = r->job;
-  a->events = std::make_unique<EventLog>(job_dir(id) + "/events.bin", /*read_only=*/true);
+  a->events = finished_events(id);
   const EventLog& log = *a->events;
   first.set_sequence(log.next() - 1);
   const bool resume = from_sequence >= log.first_kept() && from_sequence <= log.next();
   return std::make_shared<JobWatch>(*this, a, first, resume ? from_sequence : log.next(),
                                     std::function<void()>(), !resume);
+}
+
+std::shared_ptr<EventLog> JobManager::finished_events(const std::string& id) const {
+  const std::string path = job_dir(id) + "/events.bin";
+  std::error_code ec;
+  const std::uintmax_t bytes = std::filesystem::file_size(path, ec);
+  std::lock_guard lock(mu_);
+  for (auto it = finished_logs_.begin(); it != finished_logs_.end(); ++it)
+    if (it->id == id && it->bytes == bytes) {
+      finished_logs_.splice(finished_logs_.begin(), finished_logs_, it);  // most recent first
+      return it->log;
+    }
+  // Loaded once (a bounded file: EventLog keeps it within kCompactBytes) and
+  // shared by every watcher of the job coming back; the last few are kept.
+  auto log = std::make_shared<EventLog>(path, /*read_only=*/true);
+  finished_logs_.push_front({id, ec ? 0 : bytes, log});
+  while (finished_logs_.size() > kFinishedLogsKept) finished_logs_.pop_back();
+  return log;
 }
 
 JobManager::Watch::Next JobManager::JobWatch::next(v1::JobEvent* event) {

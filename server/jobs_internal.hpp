@@ -40,7 +40,7 @@ struct JobManager::Active {
   std::vector<std::string> engine_flags;
   std::uint64_t memory_limit = 0;    // the engine's address space [bytes]
   std::int64_t output_estimate = 0;  // the result's size estimated at submit [bytes]
-  std::unique_ptr<EventLog> events;  // DIR/events.bin
+  std::shared_ptr<EventLog> events;  // DIR/events.bin (a finished job's: shared, read-only)
   std::unique_ptr<EngineRun> run;    // while a run is started or attached
   bool cancel_requested = false;
   bool killed_for_shutdown = false;

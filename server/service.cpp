@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <mutex>
+#include <thread>
 #include <vector>
 
 #include "resolve.hpp"
@@ -126,6 +127,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
     try {
       const Identity who = accounts.identify(*ctx);
       check_id(req.id());
+      slot_ = jobs.stream_slot(JobManager::Stream::watch, who);
       watch_ = jobs.open_watch(req.id(), who, req.from_sequence(), [this] { pump(); });
     } catch (const ServerError& e) {
       Finish({status_code(e.kind()), e.what()});
@@ -200,6 +202,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
     StartWrite(&event_);
   }
 
+  std::unique_ptr<JobManager::StreamSlot> slot_;  // counted against --max-watches-per-user
   std::shared_ptr<JobManager::Watch> watch_;
   std::mutex mu_;
   v1::JobEvent event_;  // the one write in flight
@@ -215,49 +218,158 @@ grpc::ServerWriteReactor<v1::JobEvent>* GranflowService::WatchJob(grpc::Callback
   return new WatchReactor(jobs_, accounts_, ctx, *req);
 }
 
-grpc::Status GranflowService::FetchResult(grpc::ServerContext* ctx,
-                                          const v1::FetchResultRequest* req,
-                                          grpc::ServerWriter<v1::ResultChunk>* writer) {
-  return guarded("FetchResult", [&] {
-    const Identity who = accounts_.identify(*ctx);
-    check_id(req->id());
-    const std::string frame_fields = field_list("frame_fields", req->frame_fields());
-    v1::Job job;
-    JobManager::OpenedFile opened =
-        jobs_.open_result(req->id(), req->file(), frame_fields, req->partial(), who, &job);
-    std::ifstream& in = opened.in;
-    const std::string& path = opened.name;
-    in.seekg(0, std::ios::end);
-    const auto total = static_cast<std::uint64_t>(in.tellg());
-    in.seekg(0);
-    if (!in) throw ServerError(Problem::internal, "cannot read " + path);
-    Sha256 hash;
-    std::vector<char> buf(kChunkBytes);
-    std::uint64_t offset = 0;
-    do {
-      in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
-      const auto n = static_cast<std::size_t>(in.gcount());
-      if (n == 0 && offset < total)
-        throw ServerError(Problem::data_loss, path + " shrank while being sent");
-      hash.update(buf.data(), n);
-      v1::ResultChunk chunk;
-      chunk.set_data(buf.data(), n);
-      chunk.set_offset(offset);
-      chunk.set_total_bytes(total);
-      offset += n;
-      if (offset >= total) {
-        chunk.set_last(true);
-        chunk.set_sha256(hash.hex());
-        // The stored checksum guards against a file changed on disk since.
-        if ((req->file().empty() || req->file() == "h5") && !job.result_sha256().empty() &&
-            chunk.sha256() != job.result_sha256())
-          throw ServerError(Problem::data_loss,
-                         "result.h5 of job " + job.id() + " no longer matches its checksum " +
-                             job.result_sha256() + " (changed on disk)");
+namespace {
+
+// One fetch's stream (gRPC's callback API): the file opened on a thread of its
+// own (opening may make a summary, seconds of an engine's work: no callback
+// thread waits for it), then sent one chunk at a time, the next read when the
+// last write is done, so that a reader who stops reading holds no thread and
+// at most one chunk of memory. A mutex orders the reactions, the opening
+// thread's end and a cancel; no gRPC call is made while it is held.
+class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
+ public:
+  FetchReactor(JobManager& jobs, const Accounts& accounts, grpc::CallbackServerContext* ctx,
+               const v1::FetchResultRequest& req)
+      : req_(req) {
+    try {
+      who_ = accounts.identify(*ctx);
+      check_id(req_.id());
+      frame_fields_ = field_list("frame_fields", req_.frame_fields());
+      slot_ = jobs.stream_slot(JobManager::Stream::fetch, who_);
+    } catch (const ServerError& e) {
+      Finish({status_code(e.kind()), e.what()});
+      return;
+    } catch (const std::exception& e) {
+      Finish({grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()});
+      return;
+    }
+    opening_ = true;
+    std::thread([this, &jobs] { open(jobs); }).detach();
+  }
+
+  void OnWriteDone(bool ok) override {
+    {
+      std::lock_guard lock(mu_);
+      writing_ = false;
+      if (!ok) {
+        if (finished_) return;
+        finished_ = true;
       }
-      if (!writer->Write(chunk) || ctx->IsCancelled()) return;
-    } while (offset < total);
-  });
+    }
+    if (!ok) return Finish({grpc::StatusCode::CANCELLED, "the fetcher has gone"});
+    pump();
+  }
+
+  void OnCancel() override {
+    {
+      std::lock_guard lock(mu_);
+      cancelled_ = true;  // the opening thread or a write in flight finishes
+      if (finished_ || writing_ || opening_) return;
+      finished_ = true;
+    }
+    Finish({grpc::StatusCode::CANCELLED, "the fetcher cancelled"});
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void open(JobManager& jobs) {
+    grpc::Status failed;
+    try {
+      opened_ = jobs.open_result(req_.id(), req_.file(), frame_fields_, req_.partial(), who_, &job_);
+      opened_.in.seekg(0, std::ios::end);
+      total_ = static_cast<std::uint64_t>(opened_.in.tellg());
+      opened_.in.seekg(0);
+      if (!opened_.in) throw ServerError(Problem::internal, "cannot read " + opened_.name);
+    } catch (const ServerError& e) {
+      failed = {status_code(e.kind()), e.what()};
+    } catch (const std::exception& e) {
+      spdlog::error("FetchResult: {}", e.what());
+      failed = {grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()};
+    }
+    {
+      std::lock_guard lock(mu_);
+      opening_ = false;
+      if (!failed.ok()) finished_ = true;
+    }
+    if (!failed.ok()) return Finish(failed);
+    pump();
+  }
+
+  // The next chunk written, or the end.
+  void pump() {
+    grpc::Status finish;
+    bool end = false;
+    {
+      std::lock_guard lock(mu_);
+      if (writing_ || finished_ || opening_) return;
+      try {
+        if (cancelled_) throw ServerError(Problem::cancelled, "the fetcher cancelled");
+        if (sent_last_) {
+          end = true;
+        } else {
+          next_chunk();
+          writing_ = true;
+        }
+      } catch (const ServerError& e) {
+        finish = {status_code(e.kind()), e.what()};
+        end = true;
+      } catch (const std::exception& e) {
+        finish = {grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()};
+        end = true;
+      }
+      if (end) finished_ = true;
+    }
+    if (end) return Finish(finish);
+    StartWrite(&chunk_);
+  }
+
+  // Reads the next chunk into chunk_ (with mu_ held); the last carries the
+  // file's SHA-256, checked against the job's for its result.
+  void next_chunk() {
+    buf_.resize(kChunkBytes);
+    opened_.in.read(buf_.data(), static_cast<std::streamsize>(buf_.size()));
+    const auto n = static_cast<std::size_t>(opened_.in.gcount());
+    if (n == 0 && offset_ < total_)
+      throw ServerError(Problem::data_loss, opened_.name + " shrank while being sent");
+    hash_.update(buf_.data(), n);
+    chunk_.Clear();
+    chunk_.set_data(buf_.data(), n);
+    chunk_.set_offset(offset_);
+    chunk_.set_total_bytes(total_);
+    offset_ += n;
+    if (offset_ >= total_) {
+      chunk_.set_last(true);
+      chunk_.set_sha256(hash_.hex());
+      sent_last_ = true;
+      // The stored checksum guards against a file changed on disk since.
+      if ((req_.file().empty() || req_.file() == "h5") && !job_.result_sha256().empty() &&
+          chunk_.sha256() != job_.result_sha256())
+        throw ServerError(Problem::data_loss,
+                          "result.h5 of job " + job_.id() + " no longer matches its checksum " +
+                              job_.result_sha256() + " (changed on disk)");
+    }
+  }
+
+  const v1::FetchResultRequest req_;
+  Identity who_;
+  std::string frame_fields_;
+  std::unique_ptr<JobManager::StreamSlot> slot_;  // counted against --max-fetches-per-user
+  JobManager::OpenedFile opened_;
+  v1::Job job_;
+  std::uint64_t total_ = 0, offset_ = 0;
+  Sha256 hash_;
+  std::vector<char> buf_;
+  v1::ResultChunk chunk_;  // the one write in flight
+  std::mutex mu_;
+  bool opening_ = false, writing_ = false, finished_ = false, cancelled_ = false, sent_last_ = false;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::ResultChunk>* GranflowService::FetchResult(
+    grpc::CallbackServerContext* ctx, const v1::FetchResultRequest* req) {
+  return new FetchReactor(jobs_, accounts_, ctx, *req);
 }
 
 grpc::Status GranflowService::SuggestTimeStep(grpc::ServerContext* ctx,

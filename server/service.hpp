@@ -14,9 +14,11 @@ namespace granflow::server {
 // The gRPC status code of a Problem.
 grpc::StatusCode status_code(Problem p);
 
-// WatchJob on gRPC's callback API (a reactor per stream, fed from the job's
-// event log: no thread blocked per watcher); the other methods synchronous.
-class GranflowService final : public v1::Granflow::WithCallbackMethod_WatchJob<v1::Granflow::Service> {
+// WatchJob and FetchResult on gRPC's callback API (a reactor per stream: no
+// thread blocked per watcher or per slow reader); the other methods synchronous.
+class GranflowService final
+    : public v1::Granflow::WithCallbackMethod_WatchJob<
+          v1::Granflow::WithCallbackMethod_FetchResult<v1::Granflow::Service>> {
  public:
   GranflowService(JobManager& jobs, const Accounts& accounts) : jobs_(jobs), accounts_(accounts) {}
 
@@ -28,8 +30,8 @@ class GranflowService final : public v1::Granflow::WithCallbackMethod_WatchJob<v
   grpc::Status DeleteJob(grpc::ServerContext*, const v1::DeleteJobRequest*, v1::Job*) override;
   grpc::ServerWriteReactor<v1::JobEvent>* WatchJob(grpc::CallbackServerContext*,
                                                    const v1::WatchJobRequest*) override;
-  grpc::Status FetchResult(grpc::ServerContext*, const v1::FetchResultRequest*,
-                           grpc::ServerWriter<v1::ResultChunk>*) override;
+  grpc::ServerWriteReactor<v1::ResultChunk>* FetchResult(grpc::CallbackServerContext*,
+                                                        const v1::FetchResultRequest*) override;
   grpc::Status SuggestTimeStep(grpc::ServerContext*, const v1::SuggestTimeStepRequest*,
                                v1::SuggestTimeStepResponse*) override;
 

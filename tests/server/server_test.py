@@ -1430,6 +1430,67 @@ def server_threads(server):
         return int(next(line for line in f if line.startswith("Threads:")).split()[1])
 
 
+def cheap_calls(t):
+    """Calls that are cheap to make cost the server little: FetchResult
+    streams nobody reads hold no thread each (the callback API), and past
+    --max-fetches-per-user one more is RESOURCE_EXHAUSTED; a job whose
+    snapshots would make a large event log keeps its log within the bound
+    (EventLog::kCompactBytes), and watchers coming back to it from sequence 1
+    share one load of it (their CPU cost stays small)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(t.client_bin))),
+                                    "python"))
+    import grpc
+    from granflow.v1 import service_pb2, service_pb2_grpc
+    s = Server(t, os.path.join(t.dir, "data"), "--max-fetches-per-user", "8")
+    # Every field as a snapshot, on bins of 0.05 d: about 3 MB a frame, 41 frames.
+    fields = "fraction_large,solids_fraction,ux,uy,speed,T,count_large,count_small"
+    scene = json.loads(json.dumps(QUICK))
+    scene["run"].update({"duration": 2.0, "output_interval": 0.05})
+    job = t.submit(s, t.scene_file("snap.json", scene), "--snapshot-fields", fields, "--bin-size", "0.05")
+    t.wait_state(s, job, {"SUCCEEDED"}, timeout=300)
+    events = os.path.join(t.dir, "data", "jobs", job, "events.bin")
+    bound = 2 * (16 << 20) + (1 << 20)
+    check(os.path.getsize(events) <= bound, f"events.bin is {os.path.getsize(events)} bytes, over {bound}")
+    check("compacted" in s.log_text(), "the event log was never compacted: the test did not test it")
+
+    channel = grpc.insecure_channel(s.address)
+    stub = service_pb2_grpc.GranflowStub(channel)
+    # Watchers coming back from sequence 1: one load of the log, shared.
+    c0 = server_cpu_seconds(s)
+    for _ in range(32):
+        for _ in stub.WatchJob(service_pb2.WatchJobRequest(id=job, from_sequence=1), timeout=30):
+            pass
+    used = server_cpu_seconds(s) - c0
+    check(used < 3.0, f"32 watches from sequence 1 of a finished job took {used:.2f} CPU s")
+    # Fetches nobody reads: no thread each, and a bound per user.
+    idle = server_threads(s)
+    calls = [stub.FetchResult(service_pb2.FetchResultRequest(id=job), timeout=60) for _ in range(8)]
+    for c in calls:
+        next(c)  # the first chunk is sent; then nobody reads
+    time.sleep(1)
+    held = server_threads(s)
+    check(held <= idle + 4, f"8 unread fetches took the server from {idle} to {held} threads")
+    try:
+        next(stub.FetchResult(service_pb2.FetchResultRequest(id=job), timeout=30))
+        raise Failure("a ninth fetch was served past --max-fetches-per-user 8")
+    except grpc.RpcError as e:
+        check(e.code() == grpc.StatusCode.RESOURCE_EXHAUSTED and "--max-fetches-per-user" in e.details(),
+              f"the ninth fetch: {e.code()} {e.details()}")
+    r = subprocess.run([t.client_bin, "--server", s.address, "--timeout", "3", "health"],
+                       capture_output=True, text=True, timeout=10)
+    check(r.stdout.strip() == "SERVING", f"health with the fetches open: {r.stdout}{r.stderr}")
+    for c in calls:
+        c.cancel()
+    time.sleep(1)
+    # Their slots are free again once they ended.
+    out = os.path.join(t.dir, "again.h5")
+    t.client(s, "fetch", job, "-o", out)
+    channel.close()
+    s.stop()
+    print(f"cheap_calls: events.bin {os.path.getsize(events)} bytes, 32 replays {used:.2f} CPU s, "
+          f"8 unread fetches {held - idle} more threads, the ninth refused")
+
+
 def thousand_watchers(t):
     """1,000 watchers of one running job: each gets the job to its end (the
     same last event), and the server's threads stay bounded (a reactor per
@@ -1458,7 +1519,7 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       delete_and_retention, damaged_journal, hostile,
                                       storage_quota, thousand_watchers, partial_summary,
                                       parameter_study, health_port, disk_full_queued,
-                                      read_only_jobs_dir)}
+                                      read_only_jobs_dir, cheap_calls)}
 
 
 def main():
