@@ -20,6 +20,14 @@ constexpr std::size_t kChunkBytes = 1u << 20;
 
 }  // namespace
 
+grpc::Status bounded_status(grpc::StatusCode code, const std::string& message) {
+  if (message.size() <= kMaxStatusBytes) return {code, message};
+  // Cut where no UTF-8 sequence is split; the field comes first in every message.
+  std::size_t cut = kMaxStatusBytes - 64;
+  while (cut > 0 && (static_cast<unsigned char>(message[cut]) & 0xC0) == 0x80) --cut;
+  return {code, message.substr(0, cut) + " ... (" + std::to_string(message.size()) + " bytes in all)"};
+}
+
 grpc::StatusCode status_code(Problem p) {
   switch (p) {
     case Problem::invalid_argument: return grpc::StatusCode::INVALID_ARGUMENT;
@@ -45,10 +53,10 @@ grpc::Status guarded(const char* method, F&& body) {
     body();
     return grpc::Status::OK;
   } catch (const ServerError& e) {
-    return {status_code(e.kind()), e.what()};
+    return bounded_status(status_code(e.kind()), e.what());
   } catch (const std::exception& e) {
-    spdlog::error("{}: {}", method, e.what());
-    return {grpc::StatusCode::INTERNAL, std::string(method) + ": " + e.what()};
+    spdlog::error("{}: {}", method, printable(e.what(), 400));
+    return bounded_status(grpc::StatusCode::INTERNAL, std::string(method) + ": " + e.what());
   }
 }
 
@@ -130,7 +138,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
       slot_ = jobs.stream_slot(JobManager::Stream::watch, who);
       watch_ = jobs.open_watch(req.id(), who, req.from_sequence(), [this] { pump(); });
     } catch (const ServerError& e) {
-      Finish({status_code(e.kind()), e.what()});
+      Finish(bounded_status(status_code(e.kind()), e.what()));
       return;
     } catch (const std::exception& e) {
       Finish({grpc::StatusCode::INTERNAL, std::string("WatchJob: ") + e.what()});
@@ -237,7 +245,7 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
       frame_fields_ = field_list("frame_fields", req_.frame_fields());
       slot_ = jobs.stream_slot(JobManager::Stream::fetch, who_);
     } catch (const ServerError& e) {
-      Finish({status_code(e.kind()), e.what()});
+      Finish(bounded_status(status_code(e.kind()), e.what()));
       return;
     } catch (const std::exception& e) {
       Finish({grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()});
@@ -282,7 +290,7 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
       opened_.in.seekg(0);
       if (!opened_.in) throw ServerError(Problem::internal, "cannot read " + opened_.name);
     } catch (const ServerError& e) {
-      failed = {status_code(e.kind()), e.what()};
+      failed = bounded_status(status_code(e.kind()), e.what());
     } catch (const std::exception& e) {
       spdlog::error("FetchResult: {}", e.what());
       failed = {grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()};
@@ -312,7 +320,7 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
           writing_ = true;
         }
       } catch (const ServerError& e) {
-        finish = {status_code(e.kind()), e.what()};
+        finish = bounded_status(status_code(e.kind()), e.what());
         end = true;
       } catch (const std::exception& e) {
         finish = {grpc::StatusCode::INTERNAL, std::string("FetchResult: ") + e.what()};

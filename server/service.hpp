@@ -14,6 +14,12 @@ namespace granflow::server {
 // The gRPC status code of a Problem.
 grpc::StatusCode status_code(Problem p);
 
+// A status whose message is at most kMaxStatusBytes: a message travels in the
+// response's trailing metadata, which clients bound (8 KiB by default), so a
+// longer one would reach them as "metadata size exceeds limit" instead.
+inline constexpr std::size_t kMaxStatusBytes = 2048;
+grpc::Status bounded_status(grpc::StatusCode code, const std::string& message);
+
 // WatchJob and FetchResult on gRPC's callback API (a reactor per stream: no
 // thread blocked per watcher or per slow reader); the other methods synchronous.
 class GranflowService final

@@ -78,9 +78,15 @@ void validate_law(const ContactLawSpec& law, const std::string& path) {
              law);
 }
 
+// The first few species names (a refusal stays short whatever the scene:
+// 256 species of 64-byte names made a 17 kB message).
 std::string species_list(const Scene& scene) {
+  constexpr std::size_t kListed = 8;
   std::string out;
-  for (const Species& s : scene.species) out += (out.empty() ? "" : ", ") + quoted(s.name);
+  for (std::size_t i = 0; i < scene.species.size() && i < kListed; ++i)
+    out += (i ? ", " : "") + quoted(scene.species[i].name);
+  if (scene.species.size() > kListed)
+    out += " and " + std::to_string(scene.species.size() - kListed) + " more";
   return out;
 }
 

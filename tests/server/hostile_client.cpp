@@ -177,6 +177,26 @@ int main(int argc, char** argv) {
                    s.mutable_contacts()->mutable_default_law()->mutable_linear()->set_k_n(1e300);
                  },
                  C::INVALID_ARGUMENT, "scene.run.time_step: "),
+      scene_case("256 species of 64-byte names and one unknown (a 17 kB refusal)",
+                 [](v1::Scene& s) {
+                   for (int i = 0; i < 254; ++i) {
+                     auto* sp = s.add_species();
+                     std::string name = std::to_string(i);
+                     sp->set_name(name.append(64 - name.size(), 'x'));
+                   }
+                   s.mutable_channel()->mutable_counts(0)->set_species(std::string(64, 'u'));
+                 },
+                 C::INVALID_ARGUMENT, "scene.channel.counts[0].species: "),
+      scene_case("Hertz-Mindlin youngs_modulus 5e307 (the guard overflowed: NaN at step 100)",
+                 [](v1::Scene& s) {
+                   s.mutable_contacts()->mutable_default_law()->mutable_hertz_mindlin()->set_youngs_modulus(5e307);
+                 },
+                 C::INVALID_ARGUMENT, "scene.run.time_step: "),
+      scene_case("Hertz-Mindlin youngs_modulus 1.5e308",
+                 [](v1::Scene& s) {
+                   s.mutable_contacts()->mutable_default_law()->mutable_hertz_mindlin()->set_youngs_modulus(1.5e308);
+                 },
+                 C::INVALID_ARGUMENT, "scene.run.time_step: "),
       scene_case("diameter 1e-300 (accepted, queued, then failed)",
                  [](v1::Scene& s) { s.mutable_species(1)->set_diameter(1e-300); }, C::INVALID_ARGUMENT,
                  "scene."),
