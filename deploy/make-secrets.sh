@@ -28,12 +28,15 @@ printf 'subjectAltName=%s\n' "$san" > "$out/tls/ext.cnf"
 openssl x509 -req -in "$out/tls/tls.csr" -CA "$out/tls/ca.crt" -CAkey "$out/tls/ca.key" \
   -CAcreateserial -days 825 -extfile "$out/tls/ext.cnf" -out "$out/tls/tls.crt" 2>/dev/null
 rm -f "$out/tls/tls.csr" "$out/tls/ext.cnf" "$out/tls/ca.srl"
-# The container runs as uid 10001: the key and the token file must be readable
-# to it through the bind mount (in Kubernetes, the Secret's mode and fsGroup).
-chmod 0644 "$out/tls/tls.key"
+# The container runs as uid 10001: the key and the token file are its, owner
+# only, through the bind mount (the server refuses a token file others may
+# read or change; in Kubernetes the Secret's mode 0440 and fsGroup).
+chown 10001:10001 "$out/tls/tls.key" 2>/dev/null || echo "make-secrets: cannot chown to uid 10001 (not root): the container cannot read the key" >&2
+chmod 0600 "$out/tls/tls.key"
 token="gft_$(openssl rand -hex 32)"
 printf '%s\n' "$token" > "$out/admin.token"
 printf 'token %s admin admin\n' "$(printf '%s' "$token" | sha256sum | cut -d' ' -f1)" > "$out/tokens/tokens"
-chmod 0644 "$out/tokens/tokens"
+chown 10001:10001 "$out/tokens/tokens" 2>/dev/null || echo "make-secrets: cannot chown to uid 10001 (not root): the container cannot read the token file" >&2
+chmod 0600 "$out/tokens/tokens"
 chmod 0600 "$out/admin.token" "$out/tls/ca.key"
 echo "make-secrets: $out (ca.crt, tls.crt for $san; tokens; admin.token)"

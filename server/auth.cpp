@@ -1,5 +1,9 @@
 #include "auth.hpp"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cctype>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -27,6 +31,34 @@ ServerError unauthenticated(const std::string& why) {
 
 }  // namespace
 
+std::string user_name_error(const std::string& user) {
+  if (user.empty()) return "a user name is empty";
+  if (user.size() > kMaxNameBytes)
+    return "the user name has " + std::to_string(user.size()) + " bytes; at most " +
+           std::to_string(kMaxNameBytes);
+  for (char c : user)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-' && c != '@')
+      return "the user name '" + printable(user) + "' may hold only letters, digits and . _ - @";
+  return {};
+}
+
+std::string token_file_permission_error(const std::string& path) {
+  struct stat st{};
+  if (::stat(path.c_str(), &st) != 0) return {};  // the read that follows says it is missing
+  char mode[8];
+  std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
+  if ((st.st_mode & (S_IWGRP | S_IWOTH | S_IROTH)) != 0)
+    return "--token-file " + path + " has mode " + mode + ": " +
+           ((st.st_mode & (S_IWGRP | S_IWOTH)) ? "users other than its owner may change it"
+                                               : "every user may read it") +
+           " (and so add an account or learn who has one); chmod 600 " + path;
+  if (st.st_uid != ::geteuid() && st.st_uid != 0)
+    return "--token-file " + path + " belongs to uid " + std::to_string(st.st_uid) +
+           ", neither this server's user (uid " + std::to_string(::geteuid()) +
+           ") nor root: its owner could change the accounts; chown it";
+  return {};
+}
+
 std::string token_hash(const std::string& token) {
   Sha256 h;
   h.update(token.data(), token.size());
@@ -53,6 +85,8 @@ Accounts::Accounts(std::string token_file, bool client_certificates)
 }
 
 std::shared_ptr<const Accounts::Table> Accounts::load(const std::string& path) {
+  if (const std::string refusal = token_file_permission_error(path); !refusal.empty())
+    throw std::runtime_error(refusal);
   std::ifstream in(path);
   if (!in) throw std::runtime_error("--token-file: cannot read '" + path + "'");
   auto table = std::make_shared<Table>();
@@ -66,9 +100,8 @@ std::shared_ptr<const Accounts::Table> Accounts::load(const std::string& path) {
       throw std::runtime_error(where + "expected '<token|cert> <key> <user> <user|admin>'");
     if (role != "user" && role != "admin")
       throw std::runtime_error(where + "role '" + printable(role) + "' is neither user nor admin");
-    if (user.size() > kMaxNameBytes)
-      throw std::runtime_error(where + "user names have at most " + std::to_string(kMaxNameBytes) +
-                               " bytes");
+    if (const std::string bad = user_name_error(user); !bad.empty())
+      throw std::runtime_error(where + bad);
     const Account account{user, role == "admin"};
     if (kind == "token") {
       if (!hex64(key))
@@ -94,13 +127,26 @@ void Accounts::reload() {
   table_ = std::move(fresh);
 }
 
+bool Accounts::still_valid(const Identity& who) const {
+  if (who.credential.empty()) return open();
+  std::shared_ptr<const Table> table;
+  {
+    std::lock_guard lock(mu_);
+    table = table_;
+  }
+  const bool token = who.credential.starts_with("token ");
+  const auto& accounts = token ? table->tokens : table->certs;
+  const auto it = accounts.find(who.credential.substr(token ? 6 : 5));
+  return it != accounts.end() && it->second.user == who.user && it->second.admin == who.admin;
+}
+
 std::size_t Accounts::size() const {
   std::lock_guard lock(mu_);
   return table_->tokens.size() + table_->certs.size();
 }
 
 Identity Accounts::identify(const grpc::ServerContextBase& context) const {
-  if (open()) return {"", true};
+  if (open()) return {"", true, ""};
   std::shared_ptr<const Table> table;
   {
     std::lock_guard lock(mu_);
@@ -113,10 +159,11 @@ Identity Accounts::identify(const grpc::ServerContextBase& context) const {
       throw unauthenticated("authorization: expected 'Bearer <token>'");
     if (token_file_.empty())
       throw unauthenticated("authorization: this server takes no tokens (it checks client certificates)");
-    const auto account = table->tokens.find(token_hash(value.substr(kBearer.size())));
+    const std::string hash = token_hash(value.substr(kBearer.size()));
+    const auto account = table->tokens.find(hash);
     if (account == table->tokens.end())
       throw unauthenticated("authorization: the token matches no account on this server");
-    return {account->second.user, account->second.admin};
+    return {account->second.user, account->second.admin, "token " + hash};
   }
   if (client_certificates_) {
     const std::shared_ptr<const grpc::AuthContext> auth = context.auth_context();
@@ -128,7 +175,7 @@ Identity Accounts::identify(const grpc::ServerContextBase& context) const {
         throw ServerError(Problem::permission_denied,
                        "the client certificate (CN '" + printable(cn) +
                            "') was verified but has no account on this server");
-      return {account->second.user, account->second.admin};
+      return {account->second.user, account->second.admin, "cert " + cn};
     }
   }
   throw unauthenticated(token_file_.empty()

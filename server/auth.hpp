@@ -37,6 +37,9 @@ namespace granflow::server {
 struct Identity {
   std::string user;    // the account; "" for the anonymous caller of an open server
   bool admin = false;  // sees and acts on every user's jobs
+  // What authenticated the call: "token <sha-256>" or "cert <CN>"; empty on
+  // an open server. A stream keeps it to be closed if a reload revokes it.
+  std::string credential;
 };
 
 class Accounts {
@@ -48,6 +51,9 @@ class Accounts {
 
   // Reads the token file again; on an error keeps what it had and throws.
   void reload();
+  // Whether an identity still stands: its credential names the same account
+  // (user and role) in the accounts loaded now.
+  bool still_valid(const Identity& who) const;
 
   // The identity of a call, from its metadata and TLS peer; throws ServerError
   // (resolve.hpp) UNAUTHENTICATED or PERMISSION_DENIED.
@@ -72,6 +78,19 @@ class Accounts {
   mutable std::mutex mu_;
   std::shared_ptr<const Table> table_;
 };
+
+// A user name as accounts have them: 1-64 bytes of letters, digits and
+// . _ - @ (make-token and the token file's lines both check it). Empty when
+// it is one, else what is wrong.
+std::string user_name_error(const std::string& user);
+
+// The token file may be changed by its owner alone (the server's user or
+// root) and read by no other user: a file others could write could give them
+// an admin account (as sshd's StrictModes refuses an authorized_keys file
+// others may write). Reading by its group is allowed: a Kubernetes Secret is
+// mounted owned by root, readable by the pod's fsGroup. Empty when the file
+// passes, else the refusal, naming the file, its mode and what to do.
+std::string token_file_permission_error(const std::string& path);
 
 // SHA-256 of a token, as its line in the token file holds it.
 std::string token_hash(const std::string& token);

@@ -91,11 +91,12 @@ int make_token(int argc, char** argv) {
     std::fprintf(stderr, "usage: granflow-server make-token USER user|admin --token-file FILE\n");
     return 2;
   }
-  for (char c : user)
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-' && c != '@') {
-      std::fprintf(stderr, "granflow-server make-token: USER may hold letters, digits and . _ - @\n");
-      return 2;
-    }
+  // The server's own check of the token file's lines: a name it takes here,
+  // it takes there.
+  if (const std::string bad = user_name_error(user); !bad.empty()) {
+    std::fprintf(stderr, "granflow-server make-token: USER: %s\n", bad.c_str());
+    return 2;
+  }
   const std::string token = new_token();
   const int fd = ::open(file.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0600);
   if (fd < 0) {
@@ -241,8 +242,10 @@ int main(int argc, char** argv) {
       if (sig != SIGHUP) break;
       try {
         accounts.reload();
-        spdlog::info("SIGHUP: {} accounts from {}", accounts.size(),
-                     config.token_file.empty() ? "(no token file)" : config.token_file);
+        const int closed = service.revoke_stale_streams();
+        spdlog::info("SIGHUP: {} accounts from {}; {} open streams of revoked credentials closed",
+                     accounts.size(),
+                     config.token_file.empty() ? "(no token file)" : config.token_file, closed);
       } catch (const std::exception& e) {
         spdlog::error("SIGHUP: {}; the accounts loaded before stay", e.what());
       }

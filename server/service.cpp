@@ -124,19 +124,29 @@ grpc::Status GranflowService::DeleteJob(grpc::ServerContext* ctx, const v1::Dele
 
 namespace {
 
+grpc::Status revoked_status() {
+  return {grpc::StatusCode::UNAUTHENTICATED,
+          "the credential of this stream was revoked (the server reloaded its accounts): "
+          "the stream is closed"};
+}
+
 // One watcher's stream (gRPC's callback API): the job's events written one at
 // a time as they come, from the Watch cursor, with no thread held while it
 // waits. Its reactions and the notifier's wake may come on different threads;
 // a mutex orders them, and no gRPC call is made while it is held.
-class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
+class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent>,
+                           public GranflowService::Revocable {
  public:
-  WatchReactor(JobManager& jobs, const Accounts& accounts, grpc::CallbackServerContext* ctx,
-               const v1::WatchJobRequest& req) {
+  WatchReactor(GranflowService& service, JobManager& jobs, const Accounts& accounts,
+               grpc::CallbackServerContext* ctx, const v1::WatchJobRequest& req)
+      : service_(service) {
     try {
       const Identity who = accounts.identify(*ctx);
       check_id(req.id());
       slot_ = jobs.stream_slot(JobManager::Stream::watch, who);
       watch_ = jobs.open_watch(req.id(), who, req.from_sequence(), [this] { pump(); });
+      service_.open_stream(this, who);
+      registered_ = true;
     } catch (const ServerError& e) {
       Finish(bounded_status(status_code(e.kind()), e.what()));
       return;
@@ -173,8 +183,20 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
   }
 
   void OnDone() override {
+    if (registered_) service_.close_stream(this);
     if (watch_) watch_->close();
     delete this;
+  }
+
+  void revoke() override {
+    {
+      std::lock_guard lock(mu_);
+      if (finished_) return;
+      revoked_ = true;
+      if (writing_) return;  // OnWriteDone finishes it
+      finished_ = true;
+    }
+    Finish(revoked_status());
   }
 
  private:
@@ -184,7 +206,10 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
     {
       std::lock_guard lock(mu_);
       if (writing_ || finished_) return;
-      if (cancelled_) {
+      if (revoked_) {
+        finished_ = true;
+        finish = revoked_status();
+      } else if (cancelled_) {
         finished_ = true;
         finish = {grpc::StatusCode::CANCELLED, "the watcher cancelled"};
       } else {
@@ -210,6 +235,8 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
     StartWrite(&event_);
   }
 
+  GranflowService& service_;
+  bool registered_ = false;  // with the service, for revocation
   std::unique_ptr<JobManager::StreamSlot> slot_;  // counted against --max-watches-per-user
   std::shared_ptr<JobManager::Watch> watch_;
   std::mutex mu_;
@@ -217,13 +244,14 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::JobEvent> {
   bool writing_ = false;
   bool finished_ = false;
   bool cancelled_ = false;
+  bool revoked_ = false;
 };
 
 }  // namespace
 
 grpc::ServerWriteReactor<v1::JobEvent>* GranflowService::WatchJob(grpc::CallbackServerContext* ctx,
                                                                 const v1::WatchJobRequest* req) {
-  return new WatchReactor(jobs_, accounts_, ctx, *req);
+  return new WatchReactor(*this, jobs_, accounts_, ctx, *req);
 }
 
 namespace {
@@ -234,16 +262,19 @@ namespace {
 // last write is done, so that a reader who stops reading holds no thread and
 // at most one chunk of memory. A mutex orders the reactions, the opening
 // thread's end and a cancel; no gRPC call is made while it is held.
-class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
+class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk>,
+                           public GranflowService::Revocable {
  public:
-  FetchReactor(JobManager& jobs, const Accounts& accounts, grpc::CallbackServerContext* ctx,
-               const v1::FetchResultRequest& req)
-      : req_(req) {
+  FetchReactor(GranflowService& service, JobManager& jobs, const Accounts& accounts,
+               grpc::CallbackServerContext* ctx, const v1::FetchResultRequest& req)
+      : service_(service), req_(req) {
     try {
       who_ = accounts.identify(*ctx);
       check_id(req_.id());
       frame_fields_ = field_list("frame_fields", req_.frame_fields());
       slot_ = jobs.stream_slot(JobManager::Stream::fetch, who_);
+      service_.open_stream(this, who_);
+      registered_ = true;
     } catch (const ServerError& e) {
       Finish(bounded_status(status_code(e.kind()), e.what()));
       return;
@@ -278,7 +309,21 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
     Finish({grpc::StatusCode::CANCELLED, "the fetcher cancelled"});
   }
 
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    if (registered_) service_.close_stream(this);
+    delete this;
+  }
+
+  void revoke() override {
+    {
+      std::lock_guard lock(mu_);
+      if (finished_) return;
+      revoked_ = true;
+      if (writing_ || opening_) return;  // OnWriteDone, or the opening's end, finishes it
+      finished_ = true;
+    }
+    Finish(revoked_status());
+  }
 
  private:
   void open(JobManager& jobs) {
@@ -312,6 +357,7 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
       std::lock_guard lock(mu_);
       if (writing_ || finished_ || opening_) return;
       try {
+        if (revoked_) throw ServerError(Problem::unauthenticated, revoked_status().error_message());
         if (cancelled_) throw ServerError(Problem::cancelled, "the fetcher cancelled");
         if (sent_last_) {
           end = true;
@@ -359,6 +405,8 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
     }
   }
 
+  GranflowService& service_;
+  bool registered_ = false;  // with the service, for revocation
   const v1::FetchResultRequest req_;
   Identity who_;
   std::string frame_fields_;
@@ -371,13 +419,34 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk> {
   v1::ResultChunk chunk_;  // the one write in flight
   std::mutex mu_;
   bool opening_ = false, writing_ = false, finished_ = false, cancelled_ = false, sent_last_ = false;
+  bool revoked_ = false;
 };
 
 }  // namespace
 
 grpc::ServerWriteReactor<v1::ResultChunk>* GranflowService::FetchResult(
     grpc::CallbackServerContext* ctx, const v1::FetchResultRequest* req) {
-  return new FetchReactor(jobs_, accounts_, ctx, *req);
+  return new FetchReactor(*this, jobs_, accounts_, ctx, *req);
+}
+
+void GranflowService::open_stream(Revocable* stream, const Identity& who) {
+  std::lock_guard lock(streams_mu_);
+  streams_[stream] = who;
+}
+
+void GranflowService::close_stream(Revocable* stream) {
+  std::lock_guard lock(streams_mu_);
+  streams_.erase(stream);
+}
+
+int GranflowService::revoke_stale_streams() {
+  std::lock_guard lock(streams_mu_);
+  std::vector<Revocable*> stale;
+  for (const auto& [stream, who] : streams_)
+    if (!accounts_.still_valid(who)) stale.push_back(stream);
+  for (Revocable* stream : stale)
+    if (streams_.count(stream)) stream->revoke();  // may end it, and close_stream run, here
+  return static_cast<int>(stale.size());
 }
 
 grpc::Status GranflowService::SuggestTimeStep(grpc::ServerContext* ctx,

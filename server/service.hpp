@@ -5,6 +5,9 @@
 // touches no job, but is identified all the same: only accounts use a server.
 #pragma once
 
+#include <map>
+#include <mutex>
+
 #include "granflow/v1/service.grpc.pb.h"
 #include "auth.hpp"
 #include "job_manager.hpp"
@@ -28,6 +31,21 @@ class GranflowService final
  public:
   GranflowService(JobManager& jobs, const Accounts& accounts) : jobs_(jobs), accounts_(accounts) {}
 
+  // A stream that a revoked credential must end: each WatchJob and
+  // FetchResult reactor registers itself while it is open.
+  class Revocable {
+   public:
+    virtual ~Revocable() = default;
+    // Ends the stream with UNAUTHENTICATED (at its next chance: a write in
+    // flight completes first). Called with the registry's lock held.
+    virtual void revoke() = 0;
+  };
+  void open_stream(Revocable* stream, const Identity& who);
+  void close_stream(Revocable* stream);
+  // After the accounts were reloaded (SIGHUP): ends every open stream whose
+  // credential no longer names its account. Returns how many.
+  int revoke_stale_streams();
+
   grpc::Status SubmitJob(grpc::ServerContext*, const v1::SubmitJobRequest*, v1::Job*) override;
   grpc::Status GetJob(grpc::ServerContext*, const v1::GetJobRequest*, v1::Job*) override;
   grpc::Status ListJobs(grpc::ServerContext*, const v1::ListJobsRequest*,
@@ -44,6 +62,10 @@ class GranflowService final
  private:
   JobManager& jobs_;
   const Accounts& accounts_;  // who each call is (auth.hpp)
+  // Recursive: a stream revoked may finish, and gRPC may end it (close_stream)
+  // on the same thread.
+  std::recursive_mutex streams_mu_;
+  std::map<Revocable*, Identity> streams_;
 };
 
 }  // namespace granflow::server

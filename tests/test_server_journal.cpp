@@ -184,7 +184,7 @@ TEST(JobManager, WatchersBeforeStartComeBackForUnfinishedJobs) {
   config.data_dir = std::filesystem::path(db).parent_path().string();
   config.jobs_dir = config.data_dir + "/jobs";
   JobManager jobs(config, journal);  // not started
-  const Identity admin{"", true};
+  const Identity admin{"", true, ""};
   try {
     jobs.open_watch("running", admin, 0, [] {});
     ADD_FAILURE() << "a watcher of a running job was served before the jobs were taken up";

@@ -931,7 +931,18 @@ def identity(t):
                        capture_output=True, text=True, env=dict(os.environ, GRANFLOW_TOKEN=env_token))
     check(r.returncode == 0, f"GRANFLOW_TOKEN: {r.stderr}")
 
-    # Rotation: alice's line replaced by a new token's, SIGHUP.
+    # Rotation: alice's line replaced by a new token's, SIGHUP. Her watch
+    # open with the old token is closed by it, UNAUTHENTICATED (exit 9).
+    alices_long = as_(alice, "submit", t.scene_file("alice-long.json", long_scene(1000.0)))[0].strip()
+    watcher = subprocess.Popen([t.client_bin, "--server", s.address, *tls, "--token-file", alice,
+                                "watch", alices_long, "--no-reconnect"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while json.loads(as_(alice, "get", alices_long, "--json")[0]).get("state") != "RUNNING":
+        check(time.time() < deadline, "alice's long job did not start")
+        time.sleep(0.1)
+    time.sleep(0.5)
+    check(watcher.poll() is None, "alice's watch ended before the revocation")
     with open(tokens) as f:
         lines = [line for line in f if f" alice " not in line]
     with open(tokens, "w") as f:
@@ -942,9 +953,34 @@ def identity(t):
     while "SIGHUP: " not in s.log_text():
         check(time.time() < deadline, "no SIGHUP line in the log")
         time.sleep(0.05)
+    try:
+        _, err = watcher.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        watcher.kill()
+        raise Failure("the revoked token's watch went on after SIGHUP")
+    check(watcher.returncode == 9 and "revoked" in err, f"the revoked watch: {watcher.returncode} {err}")
+    check("1 open streams of revoked credentials closed" in s.log_text(), "the SIGHUP line does not count it")
     _, err = as_(alice, "get", job, expect=9)
     as_(new_alice, "get", job)
+    as_(new_alice, "cancel", alices_long)
     as_(bob, "get", bobs)
+    # make-token takes only the user names the server takes.
+    r = subprocess.run([t.server_bin, "make-token", "u" * 200, "user", "--token-file", tokens],
+                       capture_output=True, text=True)
+    check(r.returncode == 2 and "at most 64" in r.stderr, f"make-token of a 200-byte user: {r.stderr}")
+    with open(tokens) as f:
+        check("u" * 200 not in f.read(), "make-token wrote the 200-byte user")
+    # A token file others may change or read is refused at the start (and at a SIGHUP).
+    loose = os.path.join(t.dir, "loose-tokens")
+    shutil.copy(tokens, loose)
+    for mode in (0o666, 0o604, 0o620):
+        os.chmod(loose, mode)
+        r = subprocess.run([t.server_bin, "--listen", "127.0.0.1:0", "--data-dir",
+                            os.path.join(t.dir, "loose"), "--token-file", loose],
+                           capture_output=True, text=True, timeout=30)
+        said = r.stdout + r.stderr
+        check(r.returncode != 0 and f"has mode {mode:04o}" in said and "chmod 600" in said,
+              f"a token file of mode {mode:o}: exit {r.returncode}: {said}")
 
     # The per-user queue quota: one waiting job each.
     t.client(s, *tls, *carol, "watch", cj)
