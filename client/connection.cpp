@@ -4,7 +4,9 @@
 #include <grpcpp/grpcpp.h>
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <fcntl.h>
 #include <sys/ioctl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -43,12 +45,7 @@ constexpr int kKeepaliveTimeMs = 6 * 60 * 1000;
 constexpr int kKeepaliveTimeoutMs = 20 * 1000;
 
 std::string read_text_file(const std::string& flag, const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in)
-    throw Failure(kExitUsage, flag + ": cannot read '" + path + "': " + std::strerror(errno));
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
+  return read_bounded_file(flag, path, kMaxCredentialFileBytes);
 }
 
 // Whether a target reaches only this machine (a token may go there in plaintext).
@@ -148,15 +145,38 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
   return {path.filename().string(), out.bytes(), out.sha256(), frame_fields, partial};
 }
 
-std::string read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    throw Failure(kExitUsage, "cannot read scene file '" + path + "': " + std::strerror(errno));
+std::string read_bounded_file(const std::string& what, const std::string& path, std::size_t max_bytes) {
+  // Non-blocking, so that a FIFO nobody writes to does not hang the open; then
+  // a regular file only (not a FIFO, a device such as /dev/zero, a directory).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOCTTY);
+  if (fd < 0) throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st{};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode))
+    throw Failure(kExitUsage, what + ": '" + path + "' is not a regular file (a directory, a FIFO "
+                                     "or a device); give a file");
+  if (static_cast<std::uint64_t>(st.st_size) > max_bytes)
+    throw Failure(kExitUsage, what + ": '" + path + "' has " + std::to_string(st.st_size) +
+                                  " bytes; at most " + std::to_string(max_bytes));
+  std::string text;
+  char buf[1 << 16];
+  for (;;) {
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
+    if (n == 0) break;
+    text.append(buf, static_cast<std::size_t>(n));
+    if (text.size() > max_bytes)  // it grew while read
+      throw Failure(kExitUsage, what + ": '" + path + "' has more than " + std::to_string(max_bytes) + " bytes");
   }
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw Failure(kExitUsage, "cannot read scene file '" + path + "'");
-  return text.str();
+  return text;
+}
+
+std::string read_file(const std::string& path) {
+  return read_bounded_file("scene file", path, kMaxSceneFileBytes);
 }
 
 }  // namespace granflow::client

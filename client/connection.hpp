@@ -85,7 +85,15 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
                      const std::filesystem::path& path,
                      const std::vector<std::string>& frame_fields = {}, bool partial = false);
 
-// The text of a scene file; a Failure (usage) naming it when it cannot be read.
+// The text of a file the client is given: a regular file (a FIFO, a device
+// such as /dev/zero or a directory is refused at once, never read or waited
+// on) of at most max_bytes; a Failure (usage) naming `what` and the path
+// otherwise.
+std::string read_bounded_file(const std::string& what, const std::string& path, std::size_t max_bytes);
+// A scene file (or a parameter set file), at most kMaxSceneFileBytes: its
+// request must pass gRPC's 4 MiB, which a JSON text many times that cannot.
+inline constexpr std::size_t kMaxSceneFileBytes = 64u << 20;
+inline constexpr std::size_t kMaxCredentialFileBytes = 1u << 20;  // tokens, certificates
 std::string read_file(const std::string& path);
 
 }  // namespace granflow::client

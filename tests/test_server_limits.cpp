@@ -284,6 +284,15 @@ TEST(Limits, PrintableEscapesAndCuts) {
   EXPECT_EQ(printable(std::string("a\0b", 3)), "a\\x00b");
   EXPECT_EQ(printable(std::string(100, 'x'), 10), "xxxxxxxxxx... (100 bytes)");
   EXPECT_EQ(printable("plain"), "plain");
+  // What ends a line beyond ASCII is escaped too: U+2028, U+2029 and the C1
+  // controls (U+0085 NEL); other UTF-8 stays; bytes that are no UTF-8 are
+  // escaped, as is a sequence the bound cuts short.
+  EXPECT_EQ(printable("a\u2028b\u2029c"), "a\\u2028b\\u2029c");
+  EXPECT_EQ(printable("x\u0085y\u009bz"), "x\\u0085y\\u009bz");
+  EXPECT_EQ(printable("gr\u00e4n \u2013 \u6d41"), "gr\u00e4n \u2013 \u6d41");
+  EXPECT_EQ(printable("a\xff\xc3"), "a\\xff\\xc3");
+  EXPECT_EQ(printable("\xed\xa0\x80"), "\\xed\\xa0\\x80");  // a surrogate: no UTF-8
+  EXPECT_EQ(printable("\u00e4\u00e4", 3), "\u00e4\\xc3... (4 bytes)");
 }
 
 }  // namespace

@@ -339,6 +339,19 @@ def errors(t):
     check("INVALID_ARGUMENT" in err and "channel.depth" in err, f"bad depth: {err}")
     _, err = t.client(s, "submit", "--preset", "no-such-preset", expect=5)
     check("INVALID_ARGUMENT" in err and "preset" in err, f"unknown preset: {err}")
+    # Not a file: refused at once, never read to the end (/dev/zero) or waited on (a FIFO).
+    fifo = os.path.join(t.dir, "scene.fifo")
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", fifo, t.dir):
+        _, err = t.client(s, "submit", path, expect=2, timeout=10)
+        check("is not a regular file" in err, f"submit {path}: {err}")
+    # What ends a line beyond ASCII is escaped in the log (U+2028, U+0085).
+    label = "line\u2028break\u0085next"
+    quick_job = t.submit(s, t.scene_file("labelled.json", QUICK), "--label", label)
+    t.wait_state(s, quick_job, {"SUCCEEDED"})
+    log = s.log_text()
+    check("\\u2028" in log and "\\u0085" in log and "\u2028" not in log and "\u0085" not in log,
+          "a label's U+2028 or U+0085 reached the log unescaped")
     _, err = t.client(s, "submit", "--preset", "no-insert", expect=6)  # 1e5 grains
     check("RESOURCE_EXHAUSTED" in err and "--max-grains" in err, f"over the grain limit: {err}")
     _, err = t.client(s, "submit", t.scene_file("q.json", QUICK), "--snapshot-fields", "nope",
