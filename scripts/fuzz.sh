@@ -26,7 +26,10 @@ for f in engine/scenes/*.json; do
   { printf 'J{"scene": '; cat "$f"; printf '}'; } > "$work/scene-$(basename "$f")"
 done
 export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1" UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
-common=(-timeout=10 -rss_limit_mb=4096 -max_len=262144 -artifact_prefix="$artifacts/")
+# The dictionary puts the doubles' edges (the largest finite, subnormals, the
+# values that overflowed the guard) into the mutations.
+common=(-timeout=10 -rss_limit_mb=4096 -max_len=262144 -artifact_prefix="$artifacts/"
+        -dict=tests/fuzz/edges.dict)
 # libFuzzer's running commentary goes to a log; on a failure its end is shown.
 log="$build/fuzz.log"
 run() {

@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -76,11 +77,20 @@ class EngineRun {
   virtual bool waiting() const { return false; }
 };
 
+// The scheduler could not be asked to start a run now (sbatch failed: the
+// controller down, a timeout): the job waits and is started again later,
+// rather than failing for a moment's outage.
+class ExecutorUnavailable : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 class Executor {
  public:
   virtual ~Executor() = default;
   virtual const char* name() const = 0;  // "local", "slurm"
-  // Starts a run; throws std::runtime_error when it cannot.
+  // Starts a run; throws ExecutorUnavailable when the scheduler cannot take
+  // it now, std::runtime_error when it cannot be started at all.
   virtual std::unique_ptr<EngineRun> start(const RunRequest& run) = 0;
   // The run `external_id` started before this server started, its reports
   // read up to `report_offset` (every one before was handled); nullptr when

@@ -184,6 +184,9 @@ class JobManager {
   // while it runs; kills engines silent for --stall-timeout.
   void follow_runs();
   RunRequest run_request(const Active& a) const;
+  // The first queued job that may start at `now` (with mu_ held): not one
+  // waiting to be tried again (Active::start_after); queue_.end() if none.
+  std::deque<std::string>::iterator next_startable(double now);
   ActivePtr make_active(const JobRecord& r, const ResolvedJob& resolved);  // with mu_ held
 
   // job_manager.cpp

@@ -278,11 +278,13 @@ void JobManager::follow_runs() {
 void JobManager::scheduler_loop() {
   std::unique_lock lock(mu_);
   for (;;) {
-    // Woken for work it can do: with the storage unwritable no job starts, so
-    // the queue does not wake it (it probes the storage once a second).
+    // Woken for work it can do: with the storage unwritable, or every queued
+    // job waiting to be tried again, no job starts, so the queue does not
+    // wake it (it looks again once a second).
     sched_cv_.wait_for(lock, std::chrono::seconds(1), [&] {
       return (stopping_ && running_ == 0) || !finished_monitors_.empty() ||
-             (!stopping_ && storage_ok_ && running_ < config_.max_concurrent && !queue_.empty());
+             (!stopping_ && storage_ok_ && running_ < config_.max_concurrent &&
+              next_startable(unix_now()) != queue_.end());
     });
     for (std::uint64_t t : finished_monitors_) {
       auto it = monitors_.find(t);
@@ -308,9 +310,14 @@ void JobManager::scheduler_loop() {
       lock.lock();
     }
     // A job started now could not be journaled as running: wait for the journal.
+    // The first job in the queue that may start now (one waiting to be tried
+    // again after its executor could not take it waits its turn).
+    const double now = unix_now();
     while (storage_ok_ && running_ < config_.max_concurrent && !queue_.empty()) {
-      const std::string id = queue_.front();
-      queue_.pop_front();
+      const auto next = next_startable(now);
+      if (next == queue_.end()) break;
+      const std::string id = *next;
+      queue_.erase(next);
       auto it = active_.find(id);
       if (it == active_.end()) continue;
       try {
@@ -320,6 +327,13 @@ void JobManager::scheduler_loop() {
       }
     }
   }
+}
+
+std::deque<std::string>::iterator JobManager::next_startable(double now) {
+  return std::find_if(queue_.begin(), queue_.end(), [&](const std::string& id) {
+    auto it = active_.find(id);
+    return it == active_.end() || it->second->start_after <= now;
+  });
 }
 
 RunRequest JobManager::run_request(const Active& a) const {
@@ -363,6 +377,25 @@ void JobManager::launch(const ActivePtr& a) {
   }
   try {
     a->run = executor_->start(run_request(*a));
+  } catch (const ExecutorUnavailable& e) {
+    // The scheduler is away for now: the job waits and is tried again, with
+    // a growing wait, for up to kStartRetryFor s.
+    const double now = unix_now();
+    if (a->start_retry_since == 0.0) a->start_retry_since = now;
+    if (now - a->start_retry_since < kStartRetryFor) {
+      a->start_retry_wait = std::clamp(2.0 * a->start_retry_wait, kStartRetryFirst, kStartRetryMax);
+      a->start_after = now + a->start_retry_wait;
+      queue_.push_front(a->job.id());
+      spdlog::warn("job {}: {} could not take it ({}); trying again in {:.0f} s", a->job.id(),
+                   executor_->name(), printable(e.what(), 300), a->start_retry_wait);
+      return;
+    }
+    a->job.set_finished(unix_now());
+    a->job.set_error(std::string("the engine could not be started: ") + e.what() + " (for " +
+                     std::to_string(static_cast<int>(now - a->start_retry_since)) + " s)");
+    set_state(*a, v1::FAILED, a->job.error());
+    active_.erase(a->job.id());
+    return;
   } catch (const std::exception& e) {
     a->job.set_finished(unix_now());
     a->job.set_error(std::string("the engine could not be started: ") + e.what());
@@ -370,6 +403,7 @@ void JobManager::launch(const ActivePtr& a) {
     active_.erase(a->job.id());
     return;
   }
+  a->start_retry_since = a->start_retry_wait = a->start_after = 0.0;
   a->job.set_attempts(a->job.attempts() + 1);
   a->job.set_slurm_job_id(a->run->external_id());
   // A run the scheduler holds (Slurm's PENDING) leaves the job QUEUED, with
@@ -508,6 +542,21 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
     return;
   }
   const std::string engine_error = a->have_finished ? a->finished.error() : "";
+  if (end.bad_report && !a->cancel_requested && !stopping_ &&
+      a->damaged_report_restarts < kDamagedReportRestarts) {
+    // Its reports are damaged (a report file written over, a garbled pipe):
+    // the run was stopped; the job resumes from its checkpoint with a new
+    // report stream, the damaged one kept beside it.
+    ++a->damaged_report_restarts;
+    std::error_code ec;
+    fs::rename(dir + "/reports.bin",
+               dir + "/reports.bin.damaged-" + std::to_string(a->damaged_report_restarts), ec);
+    spdlog::warn("job {}: a malformed report in its report stream ({}); resuming it from its "
+                 "checkpoint (retry {} of {})", a->job.id(), end.detail, a->damaged_report_restarts,
+                 kDamagedReportRestarts);
+    queue_.push_front(a->job.id());
+    return;
+  }
   if (!a->cancel_requested && !stopping_ && !end.exited(0) && a->limit_error.empty() &&
       storage_fault(engine_error, tail_lines(dir + "/engine.log", 8))) {
     // Still RUNNING in the journal: it resumes from its last checkpoint once

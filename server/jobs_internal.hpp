@@ -28,6 +28,15 @@ inline constexpr double kStorageBackoffMax = 300.0;
 // A stalled engine is killed and its job resumed from its checkpoint this many
 // times before the job fails.
 inline constexpr int kStallRestarts = 1;
+// A run whose reports are damaged (a report file written over on a node) is
+// stopped and its job resumed from its checkpoint this many times.
+inline constexpr int kDamagedReportRestarts = 2;
+// A job the executor cannot start now (ExecutorUnavailable) is tried again
+// after kStartRetryFirst s, doubling up to kStartRetryMax, and fails when it
+// has not started within kStartRetryFor s of the first try.
+inline constexpr double kStartRetryFirst = 2.0;
+inline constexpr double kStartRetryMax = 120.0;
+inline constexpr double kStartRetryFor = 1800.0;
 // The summary of a running job as far as its engine got (the engine's
 // --partial-summary, written with each checkpoint of the flow, removed when
 // the run ends complete); FetchResult's `partial`.
@@ -49,6 +58,10 @@ struct JobManager::Active {
   double last_report = 0.0;  // when the engine last reported (the stall watchdog) [unix s]
   bool stalled = false;      // killed by the watchdog
   int stall_restarts = 0;
+  int damaged_report_restarts = 0;
+  double start_after = 0.0;         // not started before this (a retry after ExecutorUnavailable)
+  double start_retry_since = 0.0;   // the first try that failed; 0: none failed
+  double start_retry_wait = 0.0;    // the wait before the next try [s]
   int starts_seen = 0;  // `started` reports of this run (a Slurm requeue starts the engine again)
   v1::EngineFinished finished;  // the engine's last word, if it had one
   bool have_finished = false;

@@ -82,11 +82,17 @@ Output capture(const std::vector<std::string>& argv) {
 }
 
 // `scontrol show job -o ID` as key=value pairs; empty when Slurm does not
-// know the job (any more).
-std::map<std::string, std::string> job_fields(const std::string& scontrol, const std::string& id) {
+// know the job (any more); nullopt when Slurm could not be asked (the
+// controller down or too slow: scontrol fails without saying the job is
+// unknown), so that an outage is not taken for the job's end.
+std::optional<std::map<std::string, std::string>> job_fields(const std::string& scontrol,
+                                                             const std::string& id) {
   const Output o = capture({scontrol, "show", "job", "-o", id});
   std::map<std::string, std::string> fields;
-  if (o.status != 0) return fields;
+  if (o.status != 0) {
+    if (o.text.find("Invalid job id") != std::string::npos) return fields;
+    return std::nullopt;
+  }
   std::istringstream words(o.text);
   for (std::string w; words >> w;)
     if (const auto eq = w.find('='); eq != std::string::npos) fields.emplace(w.substr(0, eq), w.substr(eq + 1));
@@ -159,9 +165,18 @@ class SlurmRun final : public EngineRun {
   bool waiting() const override { return pending_; }
 
  private:
-  // The run's end when Slurm says it has ended; nothing while it goes on.
+  // The run's end when Slurm says it has ended; nothing while it goes on, or
+  // while Slurm cannot be asked (its reports are read on meanwhile).
   std::optional<RunEnd> ended() {
-    const auto f = job_fields(scontrol_, job_);
+    const auto asked = job_fields(scontrol_, job_);
+    if (!asked) {
+      if (!unreachable_) spdlog::warn("{}: Slurm cannot be asked about it (scontrol fails); waiting", where());
+      unreachable_ = true;
+      return std::nullopt;
+    }
+    if (unreachable_) spdlog::info("{}: Slurm answers again", where());
+    unreachable_ = false;
+    const auto& f = *asked;
     RunEnd end;
     if (f.empty()) {  // purged from Slurm's memory: the script's word
       if (read_exit(dir_, end)) return end;
@@ -196,6 +211,7 @@ class SlurmRun final : public EngineRun {
   std::atomic<std::uint64_t> consumed_;  // bytes of reports.bin in whole reports handled
   std::atomic<bool> detached_{false};
   std::atomic<bool> pending_;
+  bool unreachable_ = false;  // the last query of Slurm failed
 
   enum class Drained { nothing, reports, broken };
 
@@ -294,7 +310,7 @@ std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
   // --parsable: "JOBID" or "JOBID;CLUSTER".
   std::string id = o.text.substr(0, o.text.find_first_of(";\n"));
   if (o.status != 0 || id.empty() || id.find_first_not_of("0123456789") != std::string::npos)
-    throw std::runtime_error("sbatch failed (exit " + std::to_string(o.status) + "): " + o.text.substr(0, 500));
+    throw ExecutorUnavailable("sbatch failed (exit " + std::to_string(o.status) + "): " + o.text.substr(0, 500));
   spdlog::info("job {}: submitted to Slurm as job {}", run.job_id, id);
   return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll, 0, true);
 }
@@ -303,7 +319,10 @@ std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run, const st
                                                  std::uint64_t report_offset) {
   if (external_id.empty()) return nullptr;
   RunEnd ignored;
-  if (job_fields(tool("scontrol"), external_id).empty() && !read_exit(run.dir, ignored)) return nullptr;
+  // Slurm unreachable: the run is taken to go on (its reports say so, its end
+  // is asked for again at each poll).
+  const auto fields = job_fields(tool("scontrol"), external_id);
+  if (fields && fields->empty() && !read_exit(run.dir, ignored)) return nullptr;
   return std::make_unique<SlurmRun>(external_id, run.dir, tool("scancel"), tool("scontrol"),
                                     settings_.poll, report_offset, false);
 }

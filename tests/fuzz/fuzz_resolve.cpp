@@ -11,12 +11,15 @@
 // ServerError, and when an accepted scene does not convert back.
 #include <google/protobuf/util/json_util.h>
 
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <string>
 
 #include "config.hpp"
+#include "granflow/accuracy.hpp"
+#include "granflow/guard.hpp"
 #include "granflow/scenefile.hpp"
 #include "resolve.hpp"
 
@@ -68,9 +71,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   if (request.label().size() > kMaxLabelBytes || request.request_id().size() > kMaxRequestIdBytes)
     broken("accepted a label or request id over its bound");
   if (request.snapshot_fields_size() > kMaxFieldListEntries) broken("accepted snapshot fields");
-  // What the engine will run converts again.
+  // What the engine will run converts again, and every contact of it has a
+  // time scale the guard could measure the step against (finite, > 0).
   try {
-    (void)scene_from_json(job.scene_json);
+    const Scene scene = scene_from_json(job.scene_json);
+    for (const PairTiming& p : guard_time_scales(scene).pairs)
+      if (!(std::isfinite(p.t_limit) && p.t_limit > 0.0))
+        broken("accepted a contact whose time scale is", std::to_string(p.t_limit) + " (" + p.a + "-" + p.b + ")");
   } catch (const std::exception& e) {
     broken("the resolved scene does not convert back:", e.what());
   }

@@ -1470,8 +1470,38 @@ def storage_quota(t):
     t.client(s, "--token-file", dana, "delete", first)
     second = t.client(s, "--token-file", dana, "submit", quick)[0].strip()
     t.client(s, "--token-file", dana, "watch", second)
+    t.client(s, "--token-file", dana, "delete", second)
     s.stop()
-    print("storage_quota: refused over --max-storage-per-user, accepted after a delete")
+
+    # Submitting and cancelling a big scene: cancelled jobs count too (their
+    # requests in the journal, their directories), and each scene is kept once.
+    s = Server(t, os.path.join(t.dir, "data2"), "--token-file", tokens,
+               "--max-storage-per-user", str(40 << 20), "--max-concurrent", "1")
+    big = json.loads(json.dumps(QUICK))
+    big["name"] = "big-" + "x" * 100
+    big["channel"].pop("counts")
+    del big["channel"]  # a scene of explicit grains: 3 MB of JSON
+    big["box"] = {"lo": {"x": 0, "y": 0, "z": 0}, "hi": {"x": 40, "y": 40, "z": 40}}
+    big["grains"] = [{"position": {"x": 0.5 + (i % 39), "y": 0.5 + (i // 39) % 39, "z": 0.5 + i // 1521}}
+                     for i in range(30000)]
+    big["run"].update({"duration": 1000.0, "output_interval": 500.0})
+    big_path = t.scene_file("big.json", big)
+    journal = os.path.join(t.dir, "data2", "journal.sqlite")
+    submitted = 0
+    for _ in range(40):
+        out, err = t.client(s, "--token-file", dana, "submit", big_path, expect=None)
+        if "--max-storage-per-user" in err:
+            break
+        check(out.strip(), f"submit: {err}")
+        t.client(s, "--token-file", dana, "cancel", out.strip())
+        submitted += 1
+    check(0 < submitted < 40, f"{submitted} big submits and cancels were taken under a 40 MiB quota")
+    journal_bytes = sum(os.path.getsize(journal + x) for x in ("", "-wal") if os.path.exists(journal + x))
+    check(journal_bytes < submitted * 1.5 * os.path.getsize(big_path) + (4 << 20),
+          f"the journal holds {journal_bytes} bytes for {submitted} scenes of {os.path.getsize(big_path)}")
+    s.stop()
+    print(f"storage_quota: refused over --max-storage-per-user, accepted after a delete; "
+          f"{submitted} cancelled big scenes filled the quota, the journal {journal_bytes >> 20} MiB")
 
 
 def server_threads(server):

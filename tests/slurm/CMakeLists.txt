@@ -1,6 +1,7 @@
 # granflow-server's Slurm executor against a real single-node Slurm started by
 # each scenario (slurm_test.py, slurm_cluster.py; label "slurm": ctest -L slurm).
-set(granflow_slurm_scenarios submit_fetch cancel requeue time_limit server_kill engine_crash node_down)
+set(granflow_slurm_scenarios submit_fetch cancel requeue time_limit server_kill engine_crash node_down
+                              sbatch_fails controller_down damaged_reports)
 
 foreach(s ${granflow_slurm_scenarios})
   add_test(NAME slurm_${s}

@@ -128,11 +128,22 @@ PartitionName=test Nodes={self.node} Default=YES MaxTime=INFINITE State=UP
                       f"--log-file={self.root}/log/munged.log",
                       f"--seed-file={self.root}/munge/munged.seed"], "munged")
         self._wait(lambda: os.path.exists(self.socket), timeout, "munged did not open its socket")
-        self._daemon([f"{SBIN}/slurmctld", "-D", "-i", "-f", self.conf], "slurmctld")
-        self._wait(lambda: self.run("scontrol", "ping").returncode == 0, timeout,
-                   "slurmctld does not answer")
+        self.start_controller(timeout)
         self._daemon([f"{SBIN}/slurmd", "-D", "-f", self.conf, "-N", self.node], "slurmd")
         self._wait(lambda: self.node_state() == "idle", timeout, "the node did not become idle")
+
+    def start_controller(self, timeout=60):
+        """slurmctld (again, after stop_controller: it takes its state up from
+        StateSaveLocation, the jobs that ran on meanwhile included)."""
+        self.ctld = self._daemon([f"{SBIN}/slurmctld", "-D", "-i", "-f", self.conf], "slurmctld")
+        self._wait(lambda: self.run("scontrol", "ping").returncode == 0, timeout,
+                   "slurmctld does not answer")
+
+    def stop_controller(self):
+        """The controller down (SIGTERM: it saves its state); the node and its jobs run on."""
+        os.killpg(self.ctld.pid, signal.SIGTERM)
+        self.ctld.wait(timeout=30)
+        self.procs.remove(self.ctld)
 
     def _wait(self, cond, timeout, what):
         deadline = time.time() + timeout

@@ -335,8 +335,124 @@ def node_down(t):
         h.stop()
 
 
+def sbatch_fails(t):
+    """sbatch failing (the controller away when a job is handed over): the job
+    waits and is handed over again, and runs to the end; hostile text in its
+    label never reaches sbatch or the batch script."""
+    count = os.path.join(t.dir, "sbatch-calls")
+    # Fails the first three calls as sbatch does with its controller down.
+    wrapper = slurm_tools(t, sbatch_body=f"""n=$(cat {count} 2>/dev/null || echo 0); echo $((n + 1)) > {count}
+if [ "$n" -lt 3 ]; then
+  echo "sbatch: error: Batch job submission failed: Unable to contact slurm controller (connect failure)" >&2
+  exit 1
+fi
+""")
+    h = Harness(t, "--slurm-bin-dir", wrapper)
+    try:
+        scene = t.scene_file("quick.json", st.QUICK)
+        reference = h.reference_sha(scene)
+        label = "$(touch /tmp/granflow-pwned) `id` \"; rm -rf x #"
+        job = t.submit(h.server, scene, "--label", label)
+        j = same_result(h, job, reference, "sbatch_fails")
+        check(int(open(count).read()) == 4, f"sbatch was called {open(count).read().strip()} times")
+        log = h.server.log_text()
+        check(log.count("could not take it") == 3, f"the retries in the log:\n{log[-2000:]}")
+        script = open(os.path.join(h.job_dir(job), "engine.sbatch")).read()
+        check("pwned" not in script and "rm -rf" not in script, "the label reached the batch script")
+        check(not os.path.exists("/tmp/granflow-pwned"), "the label was run by a shell")
+        print(f"sbatch_fails: 3 failed hand-overs waited out, the 4th ran; sha256 as the local "
+              f"run's; the label stayed out of sbatch")
+    finally:
+        h.stop()
+
+
+def slurm_tools(t, sbatch_body=None, scontrol_down_flag=None):
+    """A --slurm-bin-dir of Slurm's own tools, sbatch or scontrol wrapped: a
+    script to run before sbatch, or scontrol failing as it does while the
+    controller is down, for as long as `scontrol_down_flag` exists."""
+    wrapper = os.path.join(t.dir, "bin")
+    os.makedirs(wrapper, exist_ok=True)
+    real = {tool: subprocess.run(["which", tool], capture_output=True, text=True).stdout.strip()
+            for tool in ("sbatch", "scancel", "scontrol")}
+    bodies = {}
+    if sbatch_body:
+        bodies["sbatch"] = sbatch_body + f'exec {real["sbatch"]} "$@"\n'
+    if scontrol_down_flag:
+        bodies["scontrol"] = (f'if [ -e {scontrol_down_flag} ]; then\n'
+                              '  echo "slurm_load_jobs error: Unable to contact slurm controller '
+                              '(connect failure)" >&2; exit 1\nfi\n'
+                              f'exec {real["scontrol"]} "$@"\n')
+    for tool, path in real.items():
+        target = os.path.join(wrapper, tool)
+        if tool in bodies:
+            with open(target, "w") as f:
+                f.write("#!/bin/bash\n" + bodies[tool])
+            os.chmod(target, 0o755)
+        else:
+            os.symlink(path, target)
+    return wrapper
+
+
+def controller_down(t):
+    """slurmctld down for a while as the job runs (stopped for real, and
+    scontrol failing as it does then): the server does not take the failed
+    queries for the job's end; the job runs on and its result is the
+    uninterrupted local run's."""
+    down = os.path.join(t.dir, "controller-down")
+    h = Harness(t, "--slurm-bin-dir", slurm_tools(t, scontrol_down_flag=down))
+    try:
+        scene = t.scene_file("long.json", st.long_scene(250.0))
+        reference = h.reference_sha(scene)
+        job = t.submit(h.server, scene)
+        h.wait_progress(job, 40.0)
+        engines = engines_under(h.job_dir(job))
+        check(len(engines) == 1, f"engines: {engines}")
+        # The engine held still too, so that the server, hearing no report,
+        # asks Slurm (which cannot answer) rather than only reading reports.
+        os.kill(engines[0], signal.SIGSTOP)
+        h.cluster.stop_controller()
+        open(down, "w").close()
+        time.sleep(6)
+        check(t.job(h.server, job).get("state") == "RUNNING",
+              f"with slurmctld down the job is {t.job(h.server, job).get('state')}")
+        os.kill(engines[0], signal.SIGCONT)
+        os.remove(down)
+        h.cluster.start_controller()
+        j = same_result(h, job, reference, "controller_down")
+        log = h.server.log_text()
+        check("Slurm cannot be asked" in log, f"the outage was not seen:\n{log[-2000:]}")
+        print(f"controller_down: slurmctld down 6 s mid-run; the job ran on (attempts "
+              f"{j['attempts']}), sha256 as the local run's")
+    finally:
+        h.stop()
+
+
+def damaged_reports(t):
+    """The report file damaged on the shared filesystem while the job runs
+    (garbage appended where the next report goes): the run is stopped and
+    the job resumes from its checkpoint with a new report file, the damaged
+    one kept; its result is the uninterrupted local run's."""
+    h = Harness(t)
+    try:
+        scene = t.scene_file("long.json", st.long_scene(250.0))
+        reference = h.reference_sha(scene)
+        job = t.submit(h.server, scene)
+        h.wait_progress(job, 40.0)
+        with open(os.path.join(h.job_dir(job), "reports.bin"), "ab") as f:
+            f.write(b"\xff" * 12)  # a length no report has
+        j = same_result(h, job, reference, "damaged_reports")
+        check(os.path.exists(os.path.join(h.job_dir(job), "reports.bin.damaged-1")),
+              "the damaged report file was not kept")
+        check(j["attempts"] >= 2, f"attempts {j['attempts']}: the job did not resume")
+        print(f"damaged_reports: the report file damaged mid-run; resumed from its checkpoint "
+              f"({j['attempts']} starts), sha256 as the local run's")
+    finally:
+        h.stop()
+
+
 SCENARIOS = {f.__name__: f for f in (submit_fetch, cancel, requeue, time_limit, server_kill,
-                                      engine_crash, node_down)}
+                                      engine_crash, node_down, sbatch_fails, controller_down,
+                                      damaged_reports)}
 
 
 def main():
