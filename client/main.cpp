@@ -127,6 +127,7 @@ int get(const Invocation& inv) {
   row("grains", std::to_string(job.grains()));
   row("threads", std::to_string(job.threads()));
   if (!job.slurm_job_id().empty()) row("slurm job", job.slurm_job_id());
+  if (!job.bed().empty()) row("bed", job.bed());
   if (job.has_progress()) row("progress", progress_line(job.progress()));
   if (job.result_bytes() > 0 || !job.result_sha256().empty()) {
     row("result", std::to_string(job.result_bytes()) + " bytes, sha256 " + job.result_sha256());

@@ -53,7 +53,9 @@ target_link_libraries(granflow_sha256 PRIVATE OpenSSL::Crypto granflow_warnings)
 add_subdirectory(scenefile)
 
 add_executable(granflow-engine cli/main.cpp cli/report.cpp)
-target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_warnings)
+# granflow_sha256: the settled-bed cache's keys (the engine library itself needs none).
+target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_sha256
+                                              granflow_warnings)
 
 # granflow-stair: the rolling-and-bouncing stair model of the paper (sec. 3.1.1).
 add_executable(granflow-stair cli/stair_main.cpp)

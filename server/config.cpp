@@ -241,6 +241,16 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_watches_per_user = parse_count(n, v, 1);
        }},
+      {"--bed-cache", "GRANFLOW_BED_CACHE",
+       "the settled-bed cache: jobs whose scenes settle alike (the presets of a study at one "
+       "depth and fill seed) settle the bed once and reuse it, results bit for bit the same "
+       "(default: beside the jobs directory, JOBS_DIR/../beds; with --executor slurm on the "
+       "filesystem the nodes share)",
+       [](Config& c, const std::string&, const std::string& v) { c.bed_cache = v; }},
+      {"--bed-cache-bytes", "GRANFLOW_BED_CACHE_BYTES",
+       "bytes of beds the cache keeps, the least recently used removed first (default 4 GiB; "
+       "0: no cache)",
+       [](Config& c, const std::string& n, const std::string& v) { c.bed_cache_bytes = parse_int(n, v, 0); }},
       {"--max-summaries", "GRANFLOW_MAX_SUMMARIES",
        "summaries (FetchResult file summary) made at once, server-wide, each a granflow-engine "
        "process; one user's wait only behind their own and these (default 2)",
@@ -303,6 +313,9 @@ Config parse_config(int argc, char** argv, bool* help) {
   c.jobs_dir = std::filesystem::absolute(c.jobs_dir.empty() ? c.data_dir + "/jobs" : c.jobs_dir)
                    .lexically_normal()
                    .string();
+  if (c.bed_cache.empty())
+    c.bed_cache = (std::filesystem::path(c.jobs_dir).parent_path() / "beds").string();
+  c.bed_cache = std::filesystem::absolute(c.bed_cache).lexically_normal().string();
   if (c.engine.empty()) {
     // Installed side by side; in the build tree, server/ beside engine/.
     const std::string dir = own_directory();

@@ -39,6 +39,10 @@ struct Config {
   int max_fetches_per_user = 4;             // --max-fetches-per-user: FetchResult streams at once
   int max_watches_per_user = 4096;          // --max-watches-per-user: WatchJob streams at once
   int max_summaries = 2;                    // --max-summaries: summaries made at once, server-wide
+  // The settled-bed cache (engine --bed-cache): where, and how many bytes of
+  // beds it keeps (the least recently used go first); 0: no cache.
+  std::string bed_cache;                    // --bed-cache (default: JOBS_DIR/../beds)
+  std::int64_t bed_cache_bytes = 4LL << 30; // --bed-cache-bytes
 
   // Where runs happen (executor.hpp): "local" child processes, or "slurm" batch jobs.
   std::string executor = "local";           // --executor, GRANFLOW_EXECUTOR

@@ -174,6 +174,9 @@ class JobManager {
   // (with mu_ held); throws ServerError unavailable (the storage marked
   // failed) when it cannot be written, having removed what it made.
   void prepare_job_dir(const std::string& id, const std::string& scene_json);
+  // The bed cache kept under --bed-cache-bytes: the least recently used
+  // beds removed (after each run's end, with mu_ held).
+  void prune_beds() const;
   // An ended job's directory measured into the journal (its stored_bytes, which
   // the storage quota counts until its files are removed).
   void record_stored_bytes(const std::string& id);

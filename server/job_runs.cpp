@@ -344,6 +344,7 @@ RunRequest JobManager::run_request(const Active& a) const {
                      "--checkpoint-interval", std::to_string(config_.checkpoint_interval), "--resume",
                      "--partial-summary", kPartialSummary};
   run.engine_args.insert(run.engine_args.end(), a.engine_flags.begin(), a.engine_flags.end());
+  if (config_.bed_cache_bytes > 0) run.engine_args.insert(run.engine_args.end(), {"--bed-cache", config_.bed_cache});
   run.threads = static_cast<int>(std::max<std::uint32_t>(1, a.job.threads()));
   run.memory_limit = a.memory_limit;
   run.attempt = static_cast<int>(a.job.attempts()) + 1;
@@ -484,6 +485,10 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report, std::uint6
     case v1::EngineReport::kFinished:
       a.finished = report.finished();
       a.have_finished = true;
+      break;
+    case v1::EngineReport::kBed:
+      a.job.set_bed((report.bed().reused() ? "reused " : "settled, cached as ") + report.bed().key());
+      spdlog::info("job {}: bed {}", a.job.id(), a.job.bed());
       break;
     default:
       break;
@@ -627,6 +632,37 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
     set_state(*a, v1::FAILED, why);
   }
   active_.erase(a->job.id());
+  prune_beds();
+}
+
+void JobManager::prune_beds() const {
+  if (config_.bed_cache_bytes <= 0) return;
+  struct Bed {
+    fs::path path;
+    std::uintmax_t bytes;
+    fs::file_time_type used;  // the engine touches a bed it reuses
+  };
+  std::vector<Bed> beds;
+  std::uintmax_t total = 0;
+  std::error_code ec;
+  for (auto it = fs::directory_iterator(config_.bed_cache, ec); !ec && it != fs::directory_iterator();
+       it.increment(ec)) {
+    if (it->path().extension() != ".bed") continue;
+    Bed b{it->path(), it->file_size(ec), it->last_write_time(ec)};
+    if (ec) continue;
+    total += b.bytes;
+    beds.push_back(std::move(b));
+  }
+  std::sort(beds.begin(), beds.end(), [](const Bed& x, const Bed& y) { return x.used < y.used; });
+  for (const Bed& b : beds) {
+    if (total <= static_cast<std::uintmax_t>(config_.bed_cache_bytes)) break;
+    // A run reading it keeps its open file; one about to start settles again.
+    if (fs::remove(b.path, ec)) {
+      total -= b.bytes;
+      spdlog::info("bed cache: removed {} ({} bytes; the cache is kept under {} bytes)",
+                   b.path.filename().string(), b.bytes, config_.bed_cache_bytes);
+    }
+  }
 }
 
 void JobManager::shutdown(double deadline) {

@@ -67,7 +67,7 @@ std::string column_blob(sqlite3_stmt* st, int i) {
 #define GRANFLOW_JOB_COLUMNS(request, scene)                                             \
   "seq, id, request_id, state, label, scene_name, " request ", " scene ", created, started, " \
   "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, " \
-  "files_removed, slurm_job_id, request_sha256, stored_bytes"
+  "files_removed, slurm_job_id, request_sha256, stored_bytes, bed"
 constexpr const char* kColumns =
     GRANFLOW_JOB_COLUMNS("CASE WHEN request_sha256 = '' THEN request END", "NULL");
 constexpr const char* kWithRequest = GRANFLOW_JOB_COLUMNS("request", "scene_json");
@@ -167,6 +167,7 @@ Journal::Journal(const std::string& path) {
   add_column("slurm_job_id", "TEXT NOT NULL DEFAULT ''");
   add_column("request_sha256", "TEXT NOT NULL DEFAULT ''");
   add_column("stored_bytes", "INTEGER NOT NULL DEFAULT -1");
+  add_column("bed", "TEXT NOT NULL DEFAULT ''");
   // Request ids unique per owner (they were unique on the server).
   exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
@@ -228,6 +229,7 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   j.set_slurm_job_id(column_text(st, 20));
   r.request_sha256 = column_text(st, 21);
   r.stored_bytes = sqlite3_column_int64(st, 22);
+  j.set_bed(column_text(st, 23));
   return r;
 }
 
@@ -295,8 +297,8 @@ bool Journal::transition(const v1::Job& j, const std::string& message) {
   Transaction tx(db_);
   Statement up(db_,
                "UPDATE jobs SET state = ?, started = ?, finished = ?, error = ?, attempts = ?,"
-               " threads = ?, result_bytes = ?, result_sha256 = ?, progress = ?, slurm_job_id = ?"
-               " WHERE id = ? AND state NOT IN (3, 4, 5)");
+               " threads = ?, result_bytes = ?, result_sha256 = ?, progress = ?, slurm_job_id = ?,"
+               " bed = ? WHERE id = ? AND state NOT IN (3, 4, 5)");
   static_assert(v1::SUCCEEDED == 3 && v1::FAILED == 4 && v1::CANCELLED == 5);
   up.integer(1, j.state())
       .real(2, j.started())
@@ -308,7 +310,8 @@ bool Journal::transition(const v1::Job& j, const std::string& message) {
       .text(8, j.result_sha256())
       .blob(9, j.progress().SerializeAsString())
       .text(10, j.slurm_job_id())
-      .text(11, j.id());
+      .text(11, j.bed())
+      .text(12, j.id());
   up.step();
   if (sqlite3_changes(db_) == 0) return false;
   Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");

@@ -61,6 +61,12 @@
 //                          the run ends complete. Needs --checkpoint.
 //   --debug-stop-at-step N raise SIGSTOP after step N's work (tests use it to
 //                          kill the engine at a known point).
+//   --bed-cache DIR        the settled-bed cache of a channel scene (run/driver.hpp,
+//                          "Settled beds"): reuse DIR/KEY.bed if another run
+//                          settled this scene's bed, else settle it and store it
+//                          there; reported as `bed` (reused, or stored). KEY is the
+//                          SHA-256 of the scene as its settling sees it, this
+//                          engine's binary, the threads and the checkpoint interval.
 // SIGTERM or SIGINT: the engine writes a checkpoint (with --checkpoint) at
 // the first step boundary where the last step rebuilt the neighbour lists
 // (tens of steps while grains move; at most 5 s of wall time later, then at
@@ -102,6 +108,7 @@
 #include "granflow/run/driver.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
+#include "granflow/util/sha256.hpp"
 #include "report.hpp"
 
 using namespace granflow;
@@ -118,7 +125,7 @@ int usage() {
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
       "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]\n"
-      "                            [--partial-summary PATH]]\n"
+      "                            [--partial-summary PATH]] [--bed-cache DIR]\n"
       "       granflow-engine check SCENE.json\n"
       "       granflow-engine summary RESULT.h5 -o SUMMARY.h5 [--frame-fields a,b,...]\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
@@ -227,6 +234,13 @@ class ReportObserver final : public run::Observer {
     reporter_.send(r);
   }
 
+  void bed(const run::BedUsed& b) override {
+    v1::EngineReport r;
+    r.mutable_bed()->set_key(b.key);
+    r.mutable_bed()->set_reused(b.reused);
+    reporter_.send(r);
+  }
+
   void finished(const run::Finished& f) override {
     v1::EngineReport r;
     v1::EngineFinished& e = *r.mutable_finished();
@@ -260,6 +274,21 @@ class ReportObserver final : public run::Observer {
   std::vector<measure::Field> snapshot_fields_;
 };
 
+// The settled-bed cache's key (run/driver.hpp, "Settled beds"): the SHA-256
+// of the scene as its settling sees it, this engine (its binary's SHA-256),
+// the threads (the force sums' order) and the checkpoint schedule (scheduled
+// checkpoints rebuild the lists: part of every attempt's trajectory).
+std::string bed_key(const std::string& json, const run::Options& run) {
+  const int threads = run.threads > 0 ? run.threads : omp_get_max_threads();
+  std::string text = settling_scene_json(json);
+  text += "\nengine " + sha256_file("/proc/self/exe");
+  text += "\nthreads " + std::to_string(threads);
+  char interval[64];
+  std::snprintf(interval, sizeof interval, "%.17g", run.checkpoint.empty() ? 0.0 : run.checkpoint_interval);
+  text += "\ncheckpoint_interval " + std::string(interval) + "\n";
+  return sha256_hex(text);
+}
+
 int run_scene(const std::string& json, const CliRunOptions& options) {
   ReportObserver observer(options.report_fd, options.snapshot_fields);
   Scene scene;
@@ -271,7 +300,9 @@ int run_scene(const std::string& json, const CliRunOptions& options) {
   }
   if (!options.snapshot_fields.empty() && !scene.channel)
     spdlog::warn("--snapshot-fields: a scene without a channel has no binned fields");
-  run::Driver driver(std::move(scene), json, options.run, observer);
+  run::Options run = options.run;
+  if (!run.bed_cache.empty() && scene.channel) run.bed_key = bed_key(json, run);
+  run::Driver driver(std::move(scene), json, run, observer);
   const int code = driver.execute();
   if (code == 0) {
     std::printf("output: %s\n", options.run.out_path.c_str());
@@ -399,6 +430,8 @@ int main(int argc, char** argv) {
       run_options.run.resume = true;
     } else if (flag == "--partial-summary" && has_value) {
       run_options.run.partial_summary = argv[++a];
+    } else if (flag == "--bed-cache" && has_value) {
+      run_options.run.bed_cache = argv[++a];
     } else if (flag == "--debug-stop-at-step" && has_value) {
       run_options.run.debug_stop_at_step =
           static_cast<std::int64_t>(positive("--debug-stop-at-step", argv[++a]));

@@ -4,7 +4,7 @@ set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel er
                               engine_crash run_gone_bad sigterm_resume suggest_dt study identity journal_full stalled_engine
                               delete_and_retention damaged_journal hostile storage_quota
                               thousand_watchers partial_summary parameter_study health_port
-                              disk_full_queued read_only_jobs_dir cheap_calls)
+                              disk_full_queued read_only_jobs_dir cheap_calls bed_cache)
 
 # A full disk on demand (fault_inject.c, LD_PRELOAD), for journal_full.
 add_library(granflow_fault_inject SHARED fault_inject.c)

@@ -1570,6 +1570,53 @@ def cheap_calls(t):
           f"8 unread fetches {held - idle} more threads, the ninth refused")
 
 
+def bed_cache(t):
+    """The settled-bed cache: a scene with an insert settles its bed and
+    stores it; the same scene without the insert (another preset of the same
+    depth and seed) reuses it, and `granflow get` says which did what; the
+    reusing job's result is, bit for bit, that of the job settling its own bed
+    on a server without the cache."""
+    with_insert = long_scene(4.0)
+    with_insert["name"] = "insert"
+    with_insert["channel"].update({"settle_kinetic_energy": 2e-3, "settle_check_interval": 0.25,
+                                   "inserts": [{"x": 8, "height": 6, "diameter": 4}]})
+    plain = json.loads(json.dumps(with_insert))
+    plain["name"] = "plain"
+    plain["channel"].pop("inserts")
+    paths = [t.scene_file("insert.json", with_insert), t.scene_file("plain.json", plain)]
+    s = Server(t, os.path.join(t.dir, "data"), "--checkpoint-interval", "2")
+    first = t.submit(s, paths[0])
+    j1 = t.wait_state(s, first, {"SUCCEEDED"}, timeout=300)
+    check(j1.get("bed", "").startswith("settled, cached as "), f"the first job's bed: {j1.get('bed')}")
+    key = j1["bed"].rsplit(" ", 1)[1]
+    check(os.path.exists(os.path.join(t.dir, "data", "beds", key + ".bed")), "no bed in the cache")
+    second = t.submit(s, paths[1])
+    j2 = t.wait_state(s, second, {"SUCCEEDED"}, timeout=300)
+    check(j2.get("bed") == "reused " + key, f"the second job's bed: {j2.get('bed')}")
+    out, _ = t.client(s, "get", second)
+    check(f"reused {key}" in out, f"granflow get does not say the bed was reused:\n{out}")
+    s.stop()
+    # Two jobs of a new bed (another fill seed) at once: one settles it, the
+    # other waits for it (the bed's lock) and reuses it.
+    s = Server(t, os.path.join(t.dir, "data"), "--checkpoint-interval", "2", "--max-concurrent", "2")
+    for scene in (with_insert, plain):
+        scene["channel"]["seed"] = "4"
+    both = [t.submit(s, t.scene_file(f"seed4-{i}.json", sc)) for i, sc in enumerate((with_insert, plain))]
+    beds = sorted(t.wait_state(s, j, {"SUCCEEDED"}, timeout=300).get("bed", "") for j in both)
+    check(len(beds) == 2 and beds[0].startswith("reused ") and beds[1].startswith("settled, cached as ")
+          and beds[0].split()[-1] == beds[1].split()[-1] != key, f"two jobs of one new bed at once: {beds}")
+    s.stop()
+    own = Server(t, os.path.join(t.dir, "own"), "--checkpoint-interval", "2", "--bed-cache-bytes", "0")
+    third = t.submit(own, paths[1])
+    j3 = t.wait_state(own, third, {"SUCCEEDED"}, timeout=300)
+    check(not j3.get("bed"), f"a server without the cache reported a bed: {j3.get('bed')}")
+    check(j3["result_sha256"] == j2["result_sha256"],
+          f"the reusing job's result {j2['result_sha256'][:12]} differs from a job settling its own "
+          f"bed {j3['result_sha256'][:12]}")
+    own.stop()
+    print(f"bed_cache: bed {key[:12]} settled once, reused, result sha256 as a job settling its own")
+
+
 def thousand_watchers(t):
     """1,000 watchers of one running job: each gets the job to its end (the
     same last event), and the server's threads stay bounded (a reactor per
@@ -1598,7 +1645,7 @@ SCENARIOS = {f.__name__: f for f in (submit_watch_fetch, big_snapshot, watchers,
                                       delete_and_retention, damaged_journal, hostile,
                                       storage_quota, thousand_watchers, partial_summary,
                                       parameter_study, health_port, disk_full_queued,
-                                      read_only_jobs_dir, cheap_calls)}
+                                      read_only_jobs_dir, cheap_calls, bed_cache)}
 
 
 def main():

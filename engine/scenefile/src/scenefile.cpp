@@ -307,6 +307,17 @@ Scene load_scene_file(const std::string& path) {
   return scene_from_json(text.str());
 }
 
+std::string settling_scene_json(const std::string& scene_json) {
+  v1::Scene p = parse_scene_json(scene_json);
+  p.clear_name();
+  p.mutable_run()->clear_duration();
+  p.mutable_run()->clear_output_interval();
+  p.mutable_channel()->clear_inserts();
+  p.mutable_channel()->clear_removal_margin();
+  p.clear_measure();
+  return scene_to_json(p);
+}
+
 std::string scene_to_json(const v1::Scene& proto) {
   google::protobuf::util::JsonPrintOptions options;
   options.add_whitespace = true;

@@ -124,7 +124,10 @@ int Driver::Impl::execute_unguarded() {
   s.scene_name = scene().name;
   observer_.started(s);
 
-  if (!resumed) {
+  // A bed another run settled (the cache), resumed from as a settling
+  // checkpoint: the run repeats the settling's last steps and goes on.
+  const bool bed_reused = !resumed && scene().channel && using_bed_cache() && take_bed();
+  if (!resumed && !bed_reused) {
     if (scene().channel) {
       channel_ = std::make_unique<ChannelProtocol>(*sim_);
       phase_ = Phase::settling;
@@ -154,7 +157,8 @@ std::int64_t to_next(std::int64_t now, std::int64_t every) { return every - now 
 }  // namespace
 
 std::int64_t Driver::Impl::steps_to_next_boundary() const {
-  if (observer_.stop_signal() != 0) return 1;
+  // A stop, or a bed snapshot, waits for a step that rebuilds the lists.
+  if (observer_.stop_signal() != 0 || bed_snapshot_due_) return 1;
   std::int64_t n = std::numeric_limits<std::int64_t>::max();
   if (phase_ == Phase::settling) {
     n = to_next(sim_->step_index(), channel_->settle_check_steps());
@@ -173,6 +177,9 @@ std::int64_t Driver::Impl::steps_to_next_boundary() const {
 void Driver::Impl::boundary() {
   if (phase_ == Phase::settling) {
     if (sim_->step_index() % channel_->settle_check_steps() == 0) settle_check();
+    // The bed's snapshot where the lists were just rebuilt (no rebuild of its
+    // own: the trajectory is the same with or without the cache).
+    if (phase_ == Phase::settling && bed_snapshot_due_ && sim_->lists_fresh()) snapshot_bed();
   } else {
     if (measurements_) measurements_->track(*sim_, flow_step());
     if (flow_step() % every_ == 0 || flow_step() == total_) frame();
@@ -198,11 +205,19 @@ void Driver::Impl::settle_check() {
     spdlog::info("settle t {:.4g}  kinetic energy per grain {:.3g}  ({:.0f} s)", sim_->time(),
                  rep.kinetic_per_grain, wall());
   }
-  if (!settled) return;
+  if (!settled) {
+    // Near the threshold (the roof closed): a bed snapshot at the next step
+    // that rebuilds the lists, so that the one stored is at most a check or
+    // two before the settling ends.
+    if (bed_wanted_ && rep.covered && rep.kinetic_per_grain < 10.0 * rep.threshold)
+      bed_snapshot_due_ = true;
+    return;
+  }
   spdlog::info(
       "settled after {:.4g}: bed height {:.2f} d_p, {} grains, kinetic energy per grain {:.3g} "
       "< {:.3g}",
       rep.time, rep.bed_height, rep.grains, rep.kinetic_per_grain, rep.threshold);
+  store_bed();
   const std::size_t removed = channel_->place_inserts();
   if (!scene().channel->inserts.empty())
     spdlog::info("placed {} inserts, removed {} grains; {} grains flow",

@@ -41,8 +41,7 @@ void lock_checkpoint(const std::string& checkpoint) {
   // fd stays open: the lock lives as long as the process.
 }
 
-void Driver::Impl::write_checkpoint() {
-  const auto t = std::chrono::steady_clock::now();
+CheckpointSections Driver::Impl::checkpoint_sections() {
   CheckpointSections sections;
   {
     StateWriter w;
@@ -78,6 +77,12 @@ void Driver::Impl::write_checkpoint() {
     measurements_->save_state(w);
     sections["MEAS"] = w.take();
   }
+  return sections;
+}
+
+void Driver::Impl::write_checkpoint() {
+  const auto t = std::chrono::steady_clock::now();
+  const CheckpointSections sections = checkpoint_sections();
   const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
   last_checkpoint_step_ = step_;
   const double seconds =
@@ -183,6 +188,121 @@ void Driver::Impl::resume() {
       out_ ? fmt::format(": {} frames, {} field frames, {} windows kept in {}", out_->frames(),
                          out_->field_frames(), out_->average_windows(), options_.out_path)
            : std::string());
+}
+
+// ---------------------------------------------------------------- settled beds
+
+namespace {
+constexpr std::uint32_t kBedVersion = 1;
+}  // namespace
+
+bool Driver::Impl::take_bed() {
+  std::error_code ec;
+  std::filesystem::create_directories(options_.bed_cache, ec);
+  const std::string lock = options_.bed_cache + "/" + options_.bed_key + ".lock";
+  bed_lock_fd_ = ::open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (bed_lock_fd_ < 0) {
+    spdlog::warn("bed cache: cannot open {}: {}; settling without the cache", lock, std::strerror(errno));
+    return false;
+  }
+  // Another run settling this bed holds the lock: wait for its bed (or for it
+  // to end without one), unless this run is asked to stop meanwhile.
+  for (bool said = false; ::flock(bed_lock_fd_, LOCK_EX | LOCK_NB) != 0;) {
+    if (errno != EWOULDBLOCK && errno != EINTR) {
+      spdlog::warn("bed cache: cannot lock {}: {}; settling without the cache", lock, std::strerror(errno));
+      ::close(bed_lock_fd_);
+      bed_lock_fd_ = -1;
+      return false;
+    }
+    if (observer_.stop_signal() != 0) {
+      ::close(bed_lock_fd_);
+      bed_lock_fd_ = -1;
+      return false;
+    }
+    if (!said) spdlog::info("bed cache: another run settles bed {}; waiting for it", options_.bed_key);
+    said = true;
+    ::usleep(200000);
+  }
+  const std::string path = bed_path();
+  if (!std::filesystem::exists(path)) {
+    bed_wanted_ = true;  // this run settles it, and stores it once settled
+    spdlog::info("bed cache: no bed {} yet: settling it here", options_.bed_key);
+    return false;
+  }
+  try {
+    const CheckpointSections sections = read_checkpoint_file(path);
+    const std::string where = "bed " + path;
+    {
+      StateReader r(section(sections, "BED ", path), where + ", BED");
+      if (const std::uint32_t v = r.u32(); v != kBedVersion) r.fail("bed version " + std::to_string(v));
+      if (r.str() != options_.bed_key) r.fail("a bed of another key");
+    }
+    {
+      StateReader r(section(sections, "RUN ", path), where + ", RUN");
+      if (const std::uint32_t v = r.u32(); v != kRunStateVersion) r.fail("run state version " + std::to_string(v));
+      step_ = r.i64();
+      if (r.u8() != static_cast<std::uint8_t>(Phase::settling)) r.fail("not a settling state");
+      open_step_ = r.i64();
+      if (r.boolean()) r.fail("a settling state with an output file");
+      r.expect_end();
+    }
+    {
+      StateReader r(section(sections, "SIM ", path), where + ", SIM");
+      sim_->restore_state(r);
+    }
+    channel_ = std::make_unique<ChannelProtocol>(*sim_);
+    StateReader r(section(sections, "CHAN", path), where + ", CHAN");
+    channel_->restore_state(r);
+  } catch (const std::exception& e) {
+    // A bed that does not read is settled again (and stored anew) rather
+    // than trusted; the run starts from its own fill.
+    spdlog::warn("bed cache: {} cannot be used ({}); settling here", path, e.what());
+    sim_.emplace(Scene(sim_->scene()));
+    channel_.reset();
+    step_ = 0;
+    bed_wanted_ = true;
+    return false;
+  }
+  ::close(bed_lock_fd_);  // nothing to store: the lock is for the run that settles
+  bed_lock_fd_ = -1;
+  phase_ = Phase::settling;
+  last_checkpoint_step_ = step_;
+  std::filesystem::last_write_time(path, std::filesystem::file_time_type::clock::now(), ec);  // in use
+  spdlog::info("bed cache: reusing bed {} (settling from step {}, t {:.4g})", options_.bed_key, step_,
+               sim_->time());
+  observer_.bed(BedUsed{options_.bed_key, true});
+  return true;
+}
+
+void Driver::Impl::snapshot_bed() {
+  bed_snapshot_due_ = false;
+  bed_snapshot_ = checkpoint_sections();  // lists fresh: no rebuild, the trajectory untouched
+  StateWriter w;
+  w.u32(kBedVersion);
+  w.str(options_.bed_key);
+  w.i64(step_);
+  bed_snapshot_["BED "] = w.take();
+  bed_snapshot_step_ = step_;
+}
+
+void Driver::Impl::store_bed() {
+  if (!bed_wanted_) return;
+  bed_wanted_ = false;
+  if (bed_snapshot_.empty()) {
+    spdlog::info("bed cache: settled before a snapshot was due; no bed stored");
+  } else {
+    try {
+      const std::uint64_t bytes = write_checkpoint_file(bed_path(), bed_snapshot_);
+      spdlog::info("bed cache: stored bed {} ({} bytes, from step {})", options_.bed_key, bytes,
+                   bed_snapshot_step_);
+      observer_.bed(BedUsed{options_.bed_key, false});
+    } catch (const std::exception& e) {
+      spdlog::warn("bed cache: the bed was not stored ({}); the run goes on", e.what());
+    }
+  }
+  bed_snapshot_.clear();
+  if (bed_lock_fd_ >= 0) ::close(bed_lock_fd_);
+  bed_lock_fd_ = -1;
 }
 
 }  // namespace granflow::run

@@ -120,6 +120,21 @@ class Driver::Impl {
 
   void resume();
 
+  // Settled beds (driver.hpp): take DIR/KEY.lock and resume from DIR/KEY.bed
+  // if it is there (true); the snapshot kept while settling near the
+  // threshold, and the bed written from it once settled.
+  bool take_bed();
+  void snapshot_bed();
+  void store_bed();
+  bool using_bed_cache() const { return !options_.bed_cache.empty() && !options_.bed_key.empty(); }
+  std::string bed_path() const { return options_.bed_cache + "/" + options_.bed_key + ".bed"; }
+  int bed_lock_fd_ = -1;           // DIR/KEY.lock, held while this run settles the bed
+  bool bed_wanted_ = false;        // this run settles a bed for the cache
+  bool bed_snapshot_due_ = false;  // at the next step that rebuilt the lists
+  CheckpointSections bed_snapshot_;
+  std::int64_t bed_snapshot_step_ = -1;
+  CheckpointSections checkpoint_sections();  // what a checkpoint (and a bed) holds
+
   const std::string json_;
   const Options options_;
   Observer& observer_;

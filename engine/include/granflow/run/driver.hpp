@@ -25,6 +25,20 @@
 // another scene (the measurements are part of it) is refused (UsageError), one
 // of an earlier format with its version named; an
 // exclusive lock on PATH.lock keeps two runs off one checkpoint.
+//
+// Settled beds (Options::bed_cache, bed_key): every preset of a study at one
+// depth and fill seed settles the same bed (the paper places the inserts by
+// removing grains from it), so a run settles it once and the others reuse
+// it. The key is everything that determines the settling (bed_key(): the
+// scene less what only acts after it, the engine, the threads, the checkpoint
+// schedule). A run with a key takes DIR/KEY.lock (waiting while another run
+// settles that bed), and if DIR/KEY.bed is there resumes from it; else it
+// settles and, once settled, stores DIR/KEY.bed (through a rename). A bed is
+// a settling checkpoint taken where the lists were just rebuilt at the first
+// such step after a settling check near the threshold, so that a run resumed
+// from it repeats the settling from there, bit for bit, up to the check that
+// settles it: a run that reused a bed writes the same file as one that settled
+// its own.
 #pragma once
 
 #include <cstdint>
@@ -64,6 +78,10 @@ struct Options {
   // when the run ends complete (the result's own summary supersedes it).
   std::string partial_summary;
   std::int64_t debug_stop_at_step = -1;  // raise SIGSTOP after this step's work (tests)
+  // The settled-bed cache of a channel scene ("Settled beds" below): a
+  // directory shared by the runs, and the key of this run's settling.
+  std::string bed_cache;
+  std::string bed_key;
 };
 
 struct Started {
@@ -92,6 +110,12 @@ struct Checkpointed {
   std::uint64_t bytes = 0;
 };
 
+// The settled bed: reused from the cache, or settled here and stored in it.
+struct BedUsed {
+  std::string key;
+  bool reused = false;
+};
+
 struct Finished {
   bool ok = false;
   std::string error;
@@ -113,6 +137,7 @@ class Observer {
   // A flow frame's binned fields (field frame `frame` of the output file).
   virtual void fields(std::uint64_t /*frame*/, double /*time*/, const measure::FieldSample&) {}
   virtual void checkpointed(const Checkpointed&) {}
+  virtual void bed(const BedUsed&) {}
   // Once, last; also before execute() throws.
   virtual void finished(const Finished&) {}
   // Non-zero (a signal number) when the run should checkpoint and stop at

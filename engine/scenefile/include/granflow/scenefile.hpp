@@ -54,6 +54,13 @@ Scene load_scene_file(const std::string& path);
 // readable back by parse_scene_json.
 std::string scene_to_json(const v1::Scene& proto);
 
+// A channel scene's JSON as far as its settling sees it: the scene less what
+// acts only once it has settled (its name, run.duration, run.output_interval,
+// the inserts and their removal margin, the measure section), in one form.
+// Two scenes with the same text settle the same bed (the run driver's
+// settled-bed cache keys on it).
+std::string settling_scene_json(const std::string& scene_json);
+
 // The paper's scenes (Debnath, sec. 2), shared by the server and the CLI: the
 // channel 2W x H x B = 50 x 60 x 20 with an exit slot d_E = 10; inserts of
 // D = 15 at height L in {15, 30, 45}, one at x = W = 25 or two at W/2 = 12.5
