@@ -73,7 +73,7 @@ import sys
 import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from study_report.cases import Value, load_cases, note  # noqa: E402
+from study_report.cases import Value, load_cases, note, relabel  # noqa: E402
 from study_report.measures import measure  # noqa: E402
 from study_report.plots import (discharge, escape_cdf, exit_difference, exit_stream,  # noqa: E402
                                 free_surface, nl_maps, shear_temperature, streamlines,
@@ -165,8 +165,11 @@ def main(argv=None):
             raise SystemExit(f"study: --add-cases {added}: give DIR=SET")
         _, extra = load_cases(other, args.steady_from, args.until, as_set=set_name,
                               keys={c.key for c in cases})
+        # The (key, seed) pairs the study has: a set is compared case by case.
+        extra = [c for c in extra if any(x.key == c.key and x.seed == c.seed for x in cases)]
+        relabel(extra)
         if not extra:
-            raise SystemExit(f"study: --add-cases {added}: no case of the keys of {args.dir}")
+            raise SystemExit(f"study: --add-cases {added}: no case of the keys and seeds of {args.dir}")
         cases = extra + cases
     if args.targets and not any(c.set for c in cases):
         raise SystemExit("study: --targets ranks the sets of a parameter study; these cases have none")
