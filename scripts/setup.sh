@@ -24,6 +24,8 @@ packages=(
   # The Python package (client/python) and its tests: gRPC, protobuf, xarray
   # (with pandas) for load(), tqdm for the progress bar, pytest.
   python3-grpcio python3-protobuf python3-xarray python3-tqdm python3-pytest
+  # pip install ./client/python in a virtual environment (tests/python/package_check.sh).
+  python3-venv python3-pip
   # The browser view (granflow-view) and its test in headless Chromium.
   python3-aiohttp chromium chromium-driver python3-selenium
   # ParaView and its pvpython (python3-paraview), for the test that opens the
