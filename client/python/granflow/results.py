@@ -1,4 +1,4 @@
-"""Opening a result file (README, "The output file"; docs/measurements.md).
+"""Opening a result file (docs/output.md; docs/measurements.md).
 
     r = granflow.load("result.h5")
     r.fields            # xarray Dataset: every binned field over (time, y, x)

@@ -2,7 +2,7 @@
 // contact/bodies/: its description (what a layout lists: the body's names,
 // each with its own material row; the effective radius of a grain's contact
 // for the time-step guard; its checkpoint form) and its geometry for
-// StaticBodyTerm (contact/static_bodies.hpp). The README's "Add a static body
+// StaticBodyTerm (contact/static_bodies.hpp). docs/architecture.md's "Add a static body
 // kind" says what else a new kind touches.
 #pragma once
 

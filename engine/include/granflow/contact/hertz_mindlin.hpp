@@ -24,7 +24,7 @@ namespace granflow {
 struct HertzMindlin {
   static constexpr const char* name = "hertz_mindlin";
   static constexpr bool kClampNormal = false;
-  // The row loop (README, "Adding a contact law": its cost against the lanes).
+  // The row loop (docs/architecture.md, "Add a contact law": its cost against the lanes).
   static constexpr bool kVectorised = true;
 
   double youngs_modulus = 1e7;

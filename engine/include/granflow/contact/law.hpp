@@ -84,8 +84,8 @@ struct ContactCoefficients {
 // (`history` is the tangential spring displacement, carried by the loop when
 // friction is on), its time scales and its friction coefficient, and says
 // whether its normal force is clamped at zero (kClampNormal) and whether the
-// pair loop runs it vectorised (kVectorised; else the row loop, README
-// "Adding a contact law" gives the cost).
+// pair loop runs it vectorised (kVectorised; else the row loop, docs/architecture.md
+// "Add a contact law" gives the cost).
 template <class L>
 concept ContactLaw = requires(const L& spec, const typename L::Params& p, const ContactState& s,
                               Vec3& history, double delta, double m_eff, double r_eff, double speed) {
