@@ -23,6 +23,7 @@
 
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/measure/output.hpp"
 
 using namespace granflow;
 
@@ -49,10 +50,11 @@ double run(const std::string& path, int grains, int frames, bool every_frame) {
   const auto t0 = std::chrono::steady_clock::now();
   {
     H5mdWriter w(path, box, "{}", H5mdOptions{.xdmf = true, .lock_file = false});
+    measure::FieldsOutput fields(box, sample.grid);
     for (int f = 0; f < frames; ++f) {
       for (std::size_t i = 0; i < g.size(); ++i) g.set_position(i, Vec3(1.0 + i, 2.0 + 0.01 * f, 2.5));
       w.write_frame(f, 0.01 * f, g, {});
-      w.write_fields(f, 0.01 * f, sample);
+      fields.write(w, f, 0.01 * f, sample);
       if (every_frame) w.close();
     }
     w.close();

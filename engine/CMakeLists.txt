@@ -12,8 +12,7 @@ add_library(granflow_engine
   src/random_fill.cpp
   src/h5md/writer.cpp
   src/h5md/hdf5_helpers.cpp
-  src/h5md/fields.cpp
-  src/h5md/escapes.cpp
+  src/h5md/rows.cpp
   src/h5md/sidecar.cpp
   src/h5md/resume.cpp
   src/channel.cpp

@@ -27,6 +27,7 @@
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/exponential_fit.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/measure/output.hpp"
 
 using namespace granflow;
 
@@ -94,6 +95,8 @@ void write_sample(const std::string& path, double b, double a) {
   measure::FieldSampler sampler(measure::make_bin_grid(box), classes, kDepth);
   measure::FieldAverager averager(sampler.grid());
   H5mdWriter out(path, box, "{\"name\": \"make_sample_output\"}", H5mdOptions{.xdmf = true});
+  measure::FieldsOutput fields(box, sampler.grid());
+  measure::AveragesOutput averages(box, sampler.grid());
   std::vector<double> times, differences;
   double window_end = kWindow;
   for (int f = 0; f < kFrames; ++f) {
@@ -110,18 +113,19 @@ void write_sample(const std::string& path, double b, double a) {
     const std::int64_t step = 10000 * f;
     out.write_frame(step, t, g, obs);
     const measure::FieldSample& sample = sampler.sample(g, t);
-    out.write_fields(step, t, sample);
+    fields.write(out, step, t, sample);
     averager.add(sample);
     if (t >= window_end) {
-      out.write_field_average(averager.average());
+      averages.write(out, averager.average());
       averager.reset();
       window_end += kWindow;
     }
   }
-  if (averager.samples() > 0) out.write_field_average(averager.average());
+  if (averager.samples() > 0) averages.write(out, averager.average());
   out.set_observable_attributes("exit_difference", fit_attributes(fit::fit_saturating_exponential(times, differences)));
-  std::printf("wrote %s, %s, %s\n", path.c_str(), out.xdmf_path().c_str(),
-              out.xdmf_average_path().c_str());
+  std::string sidecars;
+  for (const std::string& s : out.sidecar_paths()) sidecars += ", " + s;
+  std::printf("wrote %s%s\n", path.c_str(), sidecars.c_str());
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "granflow/channel.hpp"
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/measure/output.hpp"
 #include "granflow/parallel.hpp"
 #include "granflow/state_io.hpp"
 #include "granflow/xdmf.hpp"
@@ -499,15 +500,22 @@ TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
   }
   // Frame k: grains, observables, fields; a window ends at frames 2 and 5;
   // the fit-like attributes at the end.
-  auto write = [&](H5mdWriter& w, measure::FieldAverager& avg, int from, int to) {
+  // A writer with the measurements' outputs beside it.
+  struct Out {
+    H5mdWriter& w;
+    measure::FieldsOutput fields;
+    measure::AveragesOutput averages;
+  };
+  auto write = [&](Out& o, measure::FieldAverager& avg, int from, int to) {
+    H5mdWriter& w = o.w;
     for (int k = from; k < to; ++k) {
       const Grains& g = states[static_cast<std::size_t>(k)];
       w.write_frame(100 * k, 0.1 * k, g, {{"a", 1.0 * k}, {"b", g.y[0]}});
       const measure::FieldSample& f = sampler.sample(g, 0.1 * k);
-      w.write_fields(100 * k, 0.1 * k, f);
+      o.fields.write(w, 100 * k, 0.1 * k, f);
       avg.add(f);
       if (k == 2 || k == 5) {
-        w.write_field_average(avg.average());
+        o.averages.write(w, avg.average());
         avg.reset();
       }
     }
@@ -518,33 +526,38 @@ TEST_F(CheckpointFile, OutputFileCutBackAndWrittenOnEqualsStraightThrough) {
   const std::string straight = path_ + ".straight.h5", resumed = path_ + ".resumed.h5";
   {
     H5mdWriter w(straight, sim.box(), "{}", {.xdmf = true, .lock_file = false});
+    Out o{w, {sim.box(), grid}, {sim.box(), grid}};
     measure::FieldAverager avg(grid);
-    write(w, avg, 0, 7);
+    write(o, avg, 0, 7);
     finish(w, "b (1 - exp(-a t))");
   }
   H5mdLayout layout;
   std::string averager;
   {
     H5mdWriter w(resumed, sim.box(), "{}", {.xdmf = true, .lock_file = false});
+    Out o{w, {sim.box(), grid}, {sim.box(), grid}};
     measure::FieldAverager avg(grid);
-    write(w, avg, 0, 4);  // a checkpoint after frame 3: window 0 written, frame 3 in the next
+    write(o, avg, 0, 4);  // a checkpoint after frame 3: window 0 written, frame 3 in the next
     layout = w.layout();
     StateWriter sw;
     avg.save_state(sw);
     averager = sw.take();
-    write(w, avg, 4, 7);  // then the run goes on, and dies after finishing
+    write(o, avg, 4, 7);  // then the run goes on, and dies after finishing
     finish(w, "another model");
     w.set_observable_attributes("b", {{{"stray", 1.0}}, {}});
   }
   {
     auto w = H5mdWriter::reopen(resumed, layout, {.xdmf = true, .lock_file = false});
+    Out o{*w, {sim.box(), grid}, {sim.box(), grid}};
+    o.fields.open(*w);
+    o.averages.open(*w);
     EXPECT_EQ(w->frames(), 4);
-    EXPECT_EQ(w->field_frames(), 4);
-    EXPECT_EQ(w->average_windows(), 1);
+    EXPECT_EQ(o.fields.frames(), 4);
+    EXPECT_EQ(o.averages.windows(), 1);
     measure::FieldAverager avg(grid);
     StateReader sr(averager, "MEAS");
     avg.restore_state(sr);
-    write(*w, avg, 4, 7);
+    write(o, avg, 4, 7);
     finish(*w, "b (1 - exp(-a t))");
   }
   const auto a = testing::dump_h5(straight), b = testing::dump_h5(resumed);

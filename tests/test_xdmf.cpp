@@ -40,9 +40,9 @@ Content sample_content() {
   FieldSeries f;
   f.name = "fields";
   f.grid.x0 = -1.0;
-  f.grid.x1 = 7.0;
+  f.grid.dx = 2.0;
   f.grid.y0 = 2.0;
-  f.grid.y1 = 8.0;
+  f.grid.dy = 2.0;
   f.grid.nx = 4;
   f.grid.ny = 3;
   f.z0 = 0.5;

@@ -306,8 +306,7 @@ int run_scene(const std::string& json, const CliRunOptions& options) {
   const int code = driver.execute();
   if (code == 0) {
     std::printf("output: %s\n", options.run.out_path.c_str());
-    std::printf("xdmf: %s\n", driver.xdmf_path().c_str());
-    if (!driver.xdmf_average_path().empty()) std::printf("xdmf: %s\n", driver.xdmf_average_path().c_str());
+    for (const std::string& p : driver.xdmf_paths()) std::printf("xdmf: %s\n", p.c_str());
     std::fflush(stdout);
   }
   return code;

@@ -1,6 +1,9 @@
 #include "scene_measure.hpp"
 
+#include <algorithm>
+
 #include "granflow/field_checks.hpp"
+#include "granflow/measure/component.hpp"
 #include "granflow/measure/fields.hpp"
 
 namespace granflow {
@@ -24,21 +27,23 @@ void validate_measure(const Scene& scene) {
           num(bin) + " makes " + num(bins) + " bins of the channel's " + num(c.width) + " x " +
               num(c.height) + "; at most " + num(kMaxBins));
   }
-  const auto needs = [](bool ok, const char* field, const char* input, const char* why) {
-    check(ok, field, std::string("needs measure.") + input + " too (" + why + ")");
-  };
+  // Each measurement's inputs, from the registry.
+  const std::vector<std::string> names = measure::asked(m);
+  for (const measure::MeasurementInfo& r : measure::registry()) {
+    const auto has = [&](const char* n) {
+      return std::find(names.begin(), names.end(), n) != names.end();
+    };
+    if (r.needs && has(r.name))
+      check(has(r.needs), std::string("measure.") + r.name,
+            std::string("needs measure.") + r.needs + " too (" + r.why + ")");
+  }
   if (m.averages) {
-    needs(m.fields.has_value(), "measure.averages", "fields", "it averages them");
     const double w = m.averages->window;
     positive(w, "measure.averages.window");
     check(w >= scene.run.output_interval, "measure.averages.window",
           num(w) + " is shorter than run.output_interval " + num(scene.run.output_interval) +
               ": a window would hold no frame");
   }
-  if (m.free_surface) needs(m.fields.has_value(), "measure.free_surface", "fields",
-                          "it is found in their solids fraction");
-  if (m.escapes)
-    needs(m.free_surface, "measure.escapes", "free_surface", "escapes are counted above it");
   if (m.exit) {
     const MeasureSpec::Exit& e = *m.exit;
     for (const auto& [bound, name] : {std::pair{e.x0, "x0"}, {e.x1, "x1"}, {e.y0, "y0"}, {e.y1, "y1"}})

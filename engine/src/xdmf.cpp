@@ -120,7 +120,7 @@ void particle_grid(Buffer& b, const std::string& file, const ParticleSeries& p, 
 }
 
 void field_grid(Buffer& b, const std::string& file, const FieldSeries& s, std::size_t f) {
-  const measure::BinGrid& g = s.grid;
+  const CellGrid& g = s.grid;
   const auto frames = static_cast<std::int64_t>(s.times.size());
   const auto row = static_cast<std::int64_t>(f);
   // XDMF orders axes z, y, x (slowest first), in the topology, origin and spacing.
@@ -134,7 +134,7 @@ void field_grid(Buffer& b, const std::string& file, const FieldSeries& s, std::s
                  "        <DataItem Dimensions=\"3\" NumberType=\"Float\" Precision=\"8\" "
                  "Format=\"XML\">{:.17g} {:.17g} {:.17g}</DataItem>\n"
                  "      </Geometry>\n",
-                 s.name, s.times[f], g.ny + 1, g.nx + 1, s.z0, g.y0, g.x0, s.depth, g.dy(), g.dx());
+                 s.name, s.times[f], g.ny + 1, g.nx + 1, s.z0, g.y0, g.x0, s.depth, g.dy, g.dx);
   const std::string cells = dims({1, g.ny, g.nx});
   for (const auto& [name, dataset] : s.arrays) {
     fmt::format_to(std::back_inserter(b),

@@ -8,8 +8,8 @@
 
 namespace granflow {
 
-inline ObservableAttributes fit_attributes(const fit::ExponentialFit& f) {
-  ObservableAttributes a;
+inline Attributes fit_attributes(const fit::ExponentialFit& f) {
+  Attributes a;
   a.texts = {{"fit_model", "b (1 - exp(-a t))"}};
   a.numbers = {{"fit_a", f.a},
                {"fit_b", f.b},

@@ -24,54 +24,13 @@
 //     value                       float64[F], attr unit = "reduced"
 //   /parameters/scene             scalar variable-length UTF-8 string: the JSON
 //
-// Binned fields (measure/fields.hpp; written only when asked for), G frames of
-// nx x ny bins, W averaging windows:
-//
-//   /fields                       attrs x_edges: float64[nx + 1], y_edges:
-//                                   float64[ny + 1] (bin edges), bin_size:
-//                                   float64[2] = {dx, dy}, depth: float64 (B, the
-//                                   z extent every bin spans = the box's)
-//     <field>                     one group per measure::Field, by field_name():
-//       step, time                int64[G], float64[G], as above
-//       value                     float64[G][ny][nx], attr unit; bin (i, j) is
-//                                   value[g][j][i] (y outer, as in FieldSample)
-//   /fields_average               attrs x_edges, y_edges, bin_size, depth as
-//                                   /fields; confidence: float64 (of half_width)
-//     <field>                     one group per measure::Field:
-//       t_first, t_last           float64[W], times of a window's first and last
-//                                   sample, attr unit
-//       samples                   int64[W], samples added in the window
-//       mean, sem, half_width     float64[W][ny][nx], attr unit (FieldAverage)
-//       count                     int64[W][ny][nx], samples with a finite value
-//     shear_rate_of_mean,         t_first, t_last, samples and mean only: the
-//     fraction_large_of_counts,   FieldAverage members of those names
-//     fraction_small_of_counts
-//
-// Units of fields: counts, fractions, solids fraction "1"; u_x, u_y, u_z, S
-// "sqrt(g d_p)"; T_x, T_y, T_z, T, T_y - T_x "g d_p"; shear rate "sqrt(g/d_p)".
-//
-// Scalars derived from a window's average (AverageScalars; the CLI writes the
-// free surface of the mean solids fraction this way), beside that average:
-//
-//   /fields_average/<field>/<group>   attrs as given (AverageScalars::attributes)
-//     <name>                      float64[W], attr unit; row w is window w of
-//                                   /fields_average/<field> (its t_first, t_last)
-//
-// Escapes from the feed stream (measure::EscapeTracker's records; written only
-// when asked for), E rows so far, one per escape, appended by append_escapes:
-//
-//   /escapes                      attrs species_names: string[S], species_diameters:
-//                                   float64[S], critical_speeds: float64[S] (by
-//                                   species index), edge_names: string[2] =
-//                                   {"left", "right"}, and those of EscapeTable
-//     time                        float64[E], attr unit (the tracker call that saw it)
-//     id                          int64[E], the grain's id (its row in /particles/all)
-//     species                     int32[E], species index
-//     edge                        int8[E], 0 left, 1 right
-//     x, y                        float64[E], position at that call, attr unit
-//     vx                          float64[E], signed horizontal velocity, attr unit
-//     surface                     float64[E], the surface height y was compared
-//                                   with (-inf: every crossing counted), attr unit
+// Measurements write their own groups beside these (/fields, /fields_average,
+// /escapes: docs/measurements.md has their layout, each measurement's file in
+// engine/src/measure/components/ the code) through the narrow interface below:
+// groups with attributes, groups of columns that grow by rows together (a
+// series' step, time and value; a window's statistics; a table of events),
+// and XDMF collections of cell data over a grid. The writer knows no
+// measurement.
 //
 // Units are the engine's reduced units (d_p = 1, rho_p = 1, g = 1); the `unit`
 // attributes spell them: length "d_p", time "sqrt(d_p/g)", velocity
@@ -80,29 +39,31 @@
 // bytes); the file uses the HDF5 1.8 format (superblock v2), which H5MD
 // recommends and which, unlike 1.10's, does not mark a file as open for writing.
 //
-// XDMF sidecar (xdmf.hpp; with H5mdOptions::xdmf): OUT.xdmf beside OUT.h5 is
-// rewritten, atomically and after the HDF5 flush, whenever the frames it lists
-// (particle and field frames) have doubled or 10 s of wall time have passed
-// (at least 100 times what a rewrite takes), and by close(); OUT.average.xdmf
-// after every write_field_average. A sidecar never names a frame that the file
-// lacks, and lists at least half of those written (a run killed meanwhile
-// leaves a sidecar ParaView opens; the frames after it are in the file); after
-// close() it lists every frame. A rewrite costs O(frames written), about 8 KB
-// of XML per frame with fields, so the schedule keeps the total O(frames). A
-// sidecar that cannot be written throws after the HDF5 data is safe; the
-// writer stays usable.
+// XDMF sidecars (xdmf.hpp; with H5mdOptions::xdmf): OUT.xdmf beside OUT.h5
+// lists the particle frames and the frames of every grid collection of the
+// main document; it is rewritten, atomically and after the HDF5 flush,
+// whenever the frames it lists have doubled or 10 s of wall time have passed
+// (at least 100 times what a rewrite takes), and by close(). A collection of
+// another document (OUT<suffix>.xdmf, e.g. the window averages' ".average")
+// is rewritten with each of its frames. A sidecar never names a frame that
+// the file lacks, and lists at least half of those written (a run killed
+// meanwhile leaves a sidecar ParaView opens; the frames after it are in the
+// file); after close() it lists every frame. A rewrite costs O(frames
+// written), about 8 KB of XML per frame with fields, so the schedule keeps
+// the total O(frames). A sidecar that cannot be written throws after the HDF5
+// data is safe; the writer stays usable.
 //
 // Crash safety: step, time and value datasets are extendible along frames (the
 // grain axis is fixed) and chunked: step, time and scalar values 1024 frames a
 // chunk; per-grain values in equal slices of at most 32768 grains, one frame a
-// chunk, or up to ~64 KiB of frames when a frame is smaller; field values one
-// frame of bins a chunk, or up to ~64 KiB of frames; derived window scalars
-// and escape columns 1024 rows a chunk. Every write_frame (and write_fields,
-// write_field_average, create_escapes, append_escapes,
-// set_observable_attributes) appends to all of its datasets and then flushes
-// the whole file. A process killed after
-// write_frame returns (even by SIGKILL) leaves a file that opens and holds every
-// frame written. One killed inside write_frame may leave a damaged file: HDF5
+// chunk, or up to ~64 KiB of frames when a frame is smaller; a column's rows
+// up to ~64 KiB a chunk (1024 rows of one value), or one row when a row is
+// larger, split along its first axis beyond 768 KiB. write_frame and the
+// observables' attribute setters append or set and then flush the whole file;
+// a measurement's appends and attributes are flushed by flush(), which the
+// run driver calls after each measurement's writes. A process killed after a
+// flush returns (even by SIGKILL) leaves a file that opens and holds every
+// row flushed. One killed inside a write may leave a damaged file: HDF5
 // 1.10 without SWMR promises nothing about an interrupted write.
 //
 // Errors: every HDF5 failure throws std::runtime_error naming the file, the
@@ -127,8 +88,10 @@
 // and attributes made since are deleted, extendible datasets truncated to
 // their rows (the frames written after the checkpoint, which the resumed run
 // recomputes), and the writer goes on appending as if it had never stopped.
-// The grid of the binned fields and the observables' order are taken from the
-// first write after reopening, checked against the file. HDF5 does not give
+// The observables' order is taken from the first frame after reopening,
+// checked against the file; a measurement opens its groups again with
+// open_rows() and adds its grid collections and their frames again (read
+// back with read_column()). HDF5 does not give
 // the space of deleted or truncated data back: a file cut back and written
 // again may be larger than one written straight through, with the same data,
 // until rewrite_canonical (h5_copy.hpp; the engine's run does it at the end)
@@ -140,13 +103,10 @@
 
 #include <cstdint>
 #include <memory>
-#include <span>
 #include <string>
 #include <utility>
 #include <vector>
 
-#include "granflow/measure/fields.hpp"
-#include "granflow/measure/free_surface.hpp"
 #include "granflow/scene.hpp"
 #include "granflow/state_io.hpp"
 #include "granflow/world.hpp"
@@ -154,17 +114,21 @@
 namespace granflow {
 
 struct H5mdOptions {
-  // Keep the XDMF sidecars (xdmf::sidecar_path(path), ".xdmf" and
-  // ".average.xdmf") up to date with the file.
+  // Keep the XDMF sidecars (xdmf::sidecar_path(path), OUT.xdmf and those of
+  // the grid collections' documents) up to date with the file.
   bool xdmf = false;
   // Lock the file while it is written (HDF5's default); see "File lock" above.
   bool lock_file = true;
 };
 
-// Attributes set on an observable's group: numbers (float64 scalars) and texts.
-struct ObservableAttributes {
+// Attributes of a group or a dataset, written in this order: float64 arrays,
+// string arrays, float64 scalars, strings (an attribute of the same name is
+// replaced, whatever its type was).
+struct Attributes {
   std::vector<std::pair<std::string, double>> numbers;
   std::vector<std::pair<std::string, std::string>> texts;
+  std::vector<std::pair<std::string, std::vector<double>>> arrays = {};
+  std::vector<std::pair<std::string, std::vector<std::string>>> text_arrays = {};
 };
 
 // A named scalar with its unit (a `unit` attribute string).
@@ -174,21 +138,33 @@ struct UnitScalar {
   std::string unit;
 };
 
-// Scalars computed from one window's average of a field, written beside it as
-// /fields_average/<field>/<group>/<name>, one row per window.
-struct AverageScalars {
-  measure::Field field = measure::Field::solids_fraction;
-  std::string group;                // an HDF5 name: non-empty, no '/', not "."
-  std::vector<UnitScalar> values;   // names: HDF5 names, unique in the group
-  ObservableAttributes attributes;  // set on the group by the first window
+// A column of a group of rows (H5mdWriter::create_rows): an extendible
+// dataset `name` whose rows have `shape` ({} one value per row, {ny, nx} a
+// frame of bins). Integer columns take int64 from memory (HDF5 converts).
+enum class ColumnType { f64, i64, i32, i8 };
+struct Column {
+  std::string name;
+  ColumnType type = ColumnType::f64;
+  std::vector<std::size_t> shape;
+  std::string unit;  // the dataset's `unit` attribute; empty: none
 };
 
-// What /escapes says beside its rows: the species table, by species index.
-struct EscapeTable {
-  std::vector<std::string> species_names;
-  std::vector<double> species_diameters;  // [d_p]
-  std::vector<double> critical_speeds;    // sqrt(g d / 2) [sqrt(g d_p)]
-  ObservableAttributes attributes;        // more attributes of /escapes
+// One column's rows in memory: f64 for a float column, i64 for an integer one.
+struct ColumnData {
+  const double* f64 = nullptr;
+  const std::int64_t* i64 = nullptr;
+};
+
+// The frames of a group of rows as an XDMF collection of cell data over a
+// grid of nx x ny cells one cell deep in z (xdmf.hpp's FieldSeries).
+struct GridSeries {
+  std::string document;  // "" the main sidecar; else a suffix, ".average": OUT.average.xdmf
+  std::string name;      // the collection's name
+  double x0 = 0.0, y0 = 0.0, dx = 1.0, dy = 1.0;
+  int nx = 0, ny = 0;
+  double z0 = 0.0, depth = 1.0;
+  // (attribute name, HDF5 dataset path): datasets of frames x ny x nx.
+  std::vector<std::pair<std::string, std::string>> arrays;
 };
 
 // Named scalars recorded with each frame: (name, value in reduced units). A
@@ -236,44 +212,48 @@ class H5mdWriter {
   void write_frame(std::int64_t step, double time, const Grains& grains,
                    const Observables& observables);
 
-  // Appends one frame of binned fields (every measure::Field) to /fields and
-  // flushes. The first call fixes the grid; later samples must have the same
-  // grid, else std::invalid_argument before anything is written. `time` in
-  // sqrt(d_p/g) (sample.time is not used). Independent of write_frame: fields
-  // may be sampled at other steps than particle frames.
-  void write_fields(std::int64_t step, double time, const measure::FieldSample& sample);
+  // Measurements' groups. A path is absolute ("/fields/ux"); its parent
+  // must exist. Each throws std::invalid_argument for a name HDF5 cannot take
+  // or an object that exists (create) or is missing (open), before anything
+  // is written, and std::runtime_error for an HDF5 failure.
+  //
+  // A group with attributes.
+  void create_group(const std::string& path, const Attributes& attributes = {});
+  // A group of columns (the group at `path` is made unless it exists), empty;
+  // returns its handle for append_rows.
+  std::size_t create_rows(const std::string& path, const std::vector<Column>& columns);
+  // After reopen(): the group of columns at `path` as create_rows made it (the
+  // columns exist, of these types and shapes, with equal rows).
+  std::size_t open_rows(const std::string& path, const std::vector<Column>& columns);
+  // Appends n rows to every column of `rows` (data[c] holds n rows of column
+  // c). Not flushed until flush().
+  void append_rows(std::size_t rows, std::size_t n, const std::vector<ColumnData>& data);
+  std::int64_t row_count(std::size_t rows) const;
+  // A float column's rows, read back (a resumed measurement's times).
+  std::vector<double> read_column(std::size_t rows, const std::string& column) const;
+  bool exists(const std::string& path) const;
+  // Sets (or replaces) attributes of the group or dataset at `path`.
+  void set_attributes(const std::string& path, const Attributes& attributes);
+  // Flushes the file.
+  void flush();
 
-  // Appends one averaging window to /fields_average and flushes. The grid is
-  // fixed as for write_fields (and must equal its grid if both are written).
-  // `beside`: scalars derived from this window's average (see the layout);
-  // the first window fixes their fields, groups and names (in order), and
-  // every later window must give the same, else std::invalid_argument before
-  // anything is written.
-  void write_field_average(const measure::FieldAverage& average,
-                           const std::vector<AverageScalars>& beside = {});
-
-  // Creates the empty /escapes group with its attributes and flushes. Once
-  // per file (a second call throws std::logic_error); the three species
-  // vectors must have one length (else std::invalid_argument).
-  void create_escapes(const EscapeTable& table);
-  // Appends rows to every /escapes dataset and flushes (no rows: nothing is
-  // written). Throws std::logic_error before create_escapes.
-  void append_escapes(std::span<const measure::Escape> escapes);
+  // A collection of the XDMF sidecars (with H5mdOptions::xdmf; otherwise
+  // nothing is written), and its frames: grid_frame() after the frame's rows
+  // are appended and flushed.
+  std::size_t add_grid_series(const GridSeries& series);
+  void grid_frame(std::size_t series, double time);
 
   // Sets (or replaces) attributes of /observables/<name>, e.g. a fit of its
   // series, and flushes. Throws std::invalid_argument for an observable that
   // no frame has written or an attribute name that is empty.
-  void set_observable_attributes(const std::string& name, const ObservableAttributes& attributes);
+  void set_observable_attributes(const std::string& name, const Attributes& attributes);
   // Replaces the `unit` attribute of /observables/<name>/value ("reduced" by
   // default), e.g. with "deg" for an angle, and flushes. Throws
   // std::invalid_argument as set_observable_attributes, or for an empty unit.
   void set_observable_unit(const std::string& name, const std::string& unit);
 
-  // Frames written so far (particle frames; field frames, windows).
+  // Particle frames written so far.
   std::int64_t frames() const;
-  std::int64_t field_frames() const;
-  std::int64_t average_windows() const;
-  std::int64_t escape_rows() const;  // rows of /escapes so far
 
   // The file's objects now (after a flush every write does).
   H5mdLayout layout() const;
@@ -283,9 +263,9 @@ class H5mdWriter {
   void close();
 
   const std::string& path() const;
-  // The sidecars' paths; empty without H5mdOptions::xdmf.
-  const std::string& xdmf_path() const;
-  const std::string& xdmf_average_path() const;
+  // The sidecars' paths: the main one and those of collections with frames;
+  // none without H5mdOptions::xdmf.
+  std::vector<std::string> sidecar_paths() const;
 
  private:
   H5mdWriter();

@@ -43,7 +43,6 @@
 #include <utility>
 #include <vector>
 
-#include "granflow/measure/fields.hpp"
 
 namespace granflow::xdmf {
 
@@ -54,10 +53,16 @@ struct ParticleSeries {
   std::vector<double> times;  // one per frame [sqrt(d_p/g)]
 };
 
+// A uniform grid of nx x ny cells from (x0, y0), cells dx x dy.
+struct CellGrid {
+  double x0 = 0.0, y0 = 0.0, dx = 1.0, dy = 1.0;
+  int nx = 0, ny = 0;
+};
+
 // One collection of binned fields: arrays of times.size() frames x ny x nx.
 struct FieldSeries {
   std::string name;  // the collection's grid name: "fields", "fields_average"
-  measure::BinGrid grid;
+  CellGrid grid;
   double z0 = 0.0;     // lower z of the bins
   double depth = 1.0;  // B, the bins' extent in z
   // (attribute name, HDF5 dataset path), e.g. ("ux", "/fields/ux/value").

@@ -74,13 +74,15 @@ Handle H5mdWriter::Impl::extendible(hid_t group, const std::string& group_path, 
                                     hid_t file_type, int rank, const hsize_t* row_dims,
                                     const hsize_t* chunk) const {
   const std::string full = group_path + "/" + name;
-  hsize_t dims[3] = {0, 0, 0}, maxdims[3] = {H5S_UNLIMITED, 0, 0};
-  for (int r = 1; r < rank; ++r) {
+  std::vector<hsize_t> dims(static_cast<std::size_t>(rank), 0), maxdims(dims.size(), 0);
+  maxdims[0] = H5S_UNLIMITED;
+  for (std::size_t r = 1; r < dims.size(); ++r) {
     dims[r] = row_dims[r];
     maxdims[r] = row_dims[r] == 0 ? H5S_UNLIMITED : row_dims[r];
   }
-  Handle space{check_id(H5Screate_simple(rank, dims, maxdims), "create dataspace for", full),
-               H5Sclose};
+  Handle space{
+      check_id(H5Screate_simple(rank, dims.data(), maxdims.data()), "create dataspace for", full),
+      H5Sclose};
   const Handle dcpl = untimed(H5P_DATASET_CREATE, full);
   check(H5Pset_chunk(dcpl.get(), rank, chunk), "set chunking of", full);
   return {check_id(
@@ -95,17 +97,6 @@ Handle H5mdWriter::Impl::series_dataset(const Element& e, const char* name, hid_
   const hsize_t row_dims[3] = {0, n, 3};
   const hsize_t chunk[3] = {rank == 1 ? kStepChunk : frame_chunk(rows), rows, 3};
   return extendible(e.group.get(), e.path, name, file_type, rank, row_dims, chunk);
-}
-
-Handle H5mdWriter::Impl::bins_dataset(hid_t group, const std::string& group_path, const char* name,
-                                      hid_t file_type, const measure::BinGrid& g,
-                                      const char* unit) const {
-  const auto ny = static_cast<hsize_t>(g.ny), nx = static_cast<hsize_t>(g.nx);
-  const hsize_t row_dims[3] = {0, ny, nx};
-  const std::array<hsize_t, 3> chunk = bins_chunk(ny, nx, 8);
-  Handle ds = extendible(group, group_path, name, file_type, 3, row_dims, chunk.data());
-  if (unit != nullptr) string_attribute(ds.get(), group_path + "/" + name, "unit", unit);
-  return ds;
 }
 
 Handle H5mdWriter::Impl::scalar_series(hid_t group, const std::string& group_path, const char* name,
@@ -134,40 +125,29 @@ Element H5mdWriter::Impl::element(hid_t parent, const std::string& parent_path,
 void H5mdWriter::Impl::append(const Handle& ds, hsize_t row, std::string_view object,
                               std::string_view leaf, int row_rank, const hsize_t* row_dims,
                               hid_t mem_type, const void* data) const {
-  hsize_t dims[3] = {row + 1, 0, 0};
-  hsize_t start[3] = {row, 0, 0};
-  hsize_t count[3] = {1, 0, 0};
-  hsize_t elements = 1;
-  for (int r = 0; r < row_rank; ++r) {
-    dims[r + 1] = count[r + 1] = row_dims[r];
-    elements *= row_dims[r];
-  }
-  const int rank = row_rank + 1;
-  check(H5Dset_extent(ds.get(), dims), "extend", object, leaf);
-  if (elements == 0) return;  // a frame of no grains: the extent is all there is
-  Handle file_space{check_id(H5Dget_space(ds.get()), "get dataspace of", object, leaf), H5Sclose};
-  check(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr),
-        "select frame in", object, leaf);
-  Handle mem_space{
-      check_id(H5Screate_simple(rank, count, nullptr), "create memory space for", object, leaf),
-      H5Sclose};
-  check(H5Dwrite(ds.get(), mem_type, mem_space.get(), file_space.get(), H5P_DEFAULT, data), "write",
-        object, leaf);
+  append_rows(ds, row, 1, std::vector<hsize_t>(row_dims, row_dims + row_rank), object, leaf,
+              mem_type, data);
 }
 
 void H5mdWriter::Impl::append_rows(const Handle& ds, hsize_t first, hsize_t n,
-                                   std::string_view object, std::string_view leaf, hid_t mem_type,
-                                   const void* data) const {
-  const hsize_t dims[1] = {first + n};
-  check(H5Dset_extent(ds.get(), dims), "extend", object, leaf);
-  if (n == 0) return;
+                                   const std::vector<hsize_t>& row_dims, std::string_view object,
+                                   std::string_view leaf, hid_t mem_type, const void* data) const {
+  std::vector<hsize_t> dims{first + n}, start{first}, count{n};
+  hsize_t elements = n;
+  for (const hsize_t d : row_dims) {
+    dims.push_back(d), start.push_back(0), count.push_back(d);
+    elements *= d;
+  }
+  const int rank = static_cast<int>(dims.size());
+  check(H5Dset_extent(ds.get(), dims.data()), "extend", object, leaf);
+  if (elements == 0) return;  // no rows, or rows of no grains: the extent is all there is
   Handle file_space{check_id(H5Dget_space(ds.get()), "get dataspace of", object, leaf), H5Sclose};
-  const hsize_t start[1] = {first}, count[1] = {n};
-  check(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr),
+  check(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(),
+                            nullptr),
         "select rows in", object, leaf);
-  Handle mem_space{
-      check_id(H5Screate_simple(1, count, nullptr), "create memory space for", object, leaf),
-      H5Sclose};
+  Handle mem_space{check_id(H5Screate_simple(rank, count.data(), nullptr),
+                            "create memory space for", object, leaf),
+                   H5Sclose};
   check(H5Dwrite(ds.get(), mem_type, mem_space.get(), file_space.get(), H5P_DEFAULT, data), "write",
         object, leaf);
 }
@@ -181,7 +161,17 @@ void H5mdWriter::Impl::clear_attribute(hid_t object, const std::string& object_p
 }
 
 void H5mdWriter::Impl::set_attributes(hid_t object, const std::string& object_path,
-                                      const ObservableAttributes& attributes) const {
+                                      const Attributes& attributes) const {
+  for (const auto& [key, values] : attributes.arrays) {
+    clear_attribute(object, object_path, key);
+    const hsize_t n = values.size();
+    attribute(object, object_path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 1, &n,
+              values.data());
+  }
+  for (const auto& [key, values] : attributes.text_arrays) {
+    clear_attribute(object, object_path, key);
+    string_array_attribute(object, object_path, key.c_str(), values);
+  }
   for (const auto& [key, value] : attributes.numbers) {
     clear_attribute(object, object_path, key);
     attribute(object, object_path, key.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, nullptr,
@@ -197,12 +187,6 @@ void H5mdWriter::Impl::append_time(const Element& e, hsize_t row, std::int64_t s
                                    double time) const {
   append(e.step, row, e.path, "/step", 0, nullptr, H5T_NATIVE_INT64, &step);
   append(e.time, row, e.path, "/time", 0, nullptr, H5T_NATIVE_DOUBLE, &time);
-}
-
-void H5mdWriter::Impl::append_bins(const Handle& ds, hsize_t row, std::string_view object,
-                                   std::string_view leaf, hid_t mem_type, const void* data) const {
-  const hsize_t bins[2] = {static_cast<hsize_t>(grid->ny), static_cast<hsize_t>(grid->nx)};
-  append(ds, row, object, leaf, 2, bins, mem_type, data);
 }
 
 void H5mdWriter::Impl::fixed_dataset(const char* name, hid_t file_type, hid_t mem_type, hsize_t n,
@@ -255,18 +239,6 @@ std::vector<double> H5mdWriter::Impl::read_doubles(const Handle& ds,
   if (n > 0)
     check(H5Dread(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), "read",
           full);
-  return v;
-}
-
-std::vector<double> H5mdWriter::Impl::read_double_attribute(hid_t object, const std::string& full,
-                                                            const char* name) const {
-  const std::string where = full + "@" + name;
-  Handle attr{check_id(H5Aopen(object, name, H5P_DEFAULT), "open attribute", where), H5Aclose};
-  Handle space{check_id(H5Aget_space(attr.get()), "get dataspace of", where), H5Sclose};
-  const hssize_t n = H5Sget_simple_extent_npoints(space.get());
-  if (n < 0) fail("count", where, "");
-  std::vector<double> v(static_cast<std::size_t>(n));
-  if (n > 0) check(H5Aread(attr.get(), H5T_NATIVE_DOUBLE, v.data()), "read", where);
   return v;
 }
 

@@ -3,8 +3,7 @@
 // by the writer's parts in this directory:
 //   hdf5_helpers.cpp  datasets, attributes, appends and reads on the HDF5 C API
 //   writer.cpp        the file, its header, particle frames and observables
-//   fields.cpp        binned fields, their window averages and the scalars beside them
-//   escapes.cpp       the /escapes table
+//   rows.cpp          measurements' groups: attributes, columns that grow by rows
 //   sidecar.cpp       the XDMF sidecars
 //   resume.cpp        the layout of a checkpointed file, cutting back and reloading
 // Internal to the engine library.
@@ -29,6 +28,7 @@
 
 #include "../hdf5_util.hpp"
 #include "granflow/h5md_writer.hpp"
+#include "granflow/units.hpp"
 #include "granflow/xdmf.hpp"
 
 namespace granflow {
@@ -43,25 +43,30 @@ inline constexpr hsize_t kMaxGrainChunk = 32768;    // grains per chunk of a val
                                                     // fits the default 1 MiB chunk cache
 inline constexpr hsize_t kSmallChunkBytes = 65536;  // per-grain value chunks of few grains: frames
                                                     // are grouped up to this size
-inline constexpr const char* kLength = "d_p";
-inline constexpr const char* kTime = "sqrt(d_p/g)";
-inline constexpr const char* kVelocity = "sqrt(g d_p)";
-inline constexpr const char* kAngularVelocity = "sqrt(g/d_p)";
-inline constexpr const char* kMass = "rho_p d_p^3";
-inline constexpr const char* kRate = "sqrt(g/d_p)";
-inline constexpr const char* kOne = "1";
+using units::kAngularVelocity;
+using units::kLength;
+using units::kMass;
+using units::kTime;
+using units::kVelocity;
 inline constexpr hsize_t kMaxChunkBytes = 786432;  // 768 KiB: a chunk fits the 1 MiB chunk cache
 
-using measure::field_unit;
-
-// Chunk of a frames x ny x nx dataset of `bytes`-sized elements: whole frames
-// grouped up to kSmallChunkBytes, or one frame split into rows of y when a
-// frame is larger than kMaxChunkBytes.
-inline std::array<hsize_t, 3> bins_chunk(hsize_t ny, hsize_t nx, hsize_t bytes) {
-  const hsize_t frame = ny * nx * bytes;
-  if (frame <= kSmallChunkBytes)
-    return {std::clamp<hsize_t>(kSmallChunkBytes / frame, 1, kStepChunk), ny, nx};
-  return {1, std::clamp<hsize_t>(kMaxChunkBytes / (nx * bytes), 1, ny), nx};
+// Chunk of a column whose rows have `shape`, of 8-byte elements (an int8
+// column is chunked as an int64 one): whole rows grouped up to
+// kSmallChunkBytes (at most kStepChunk), or one row split along its first
+// axis when a row is larger than kMaxChunkBytes.
+inline std::vector<hsize_t> row_chunk(const std::vector<hsize_t>& shape) {
+  hsize_t row = 8, inner = 8;
+  for (std::size_t k = 0; k < shape.size(); ++k) {
+    row *= std::max<hsize_t>(shape[k], 1);
+    if (k > 0) inner *= std::max<hsize_t>(shape[k], 1);
+  }
+  std::vector<hsize_t> chunk{1};
+  for (const hsize_t d : shape) chunk.push_back(std::max<hsize_t>(d, 1));
+  if (row <= kSmallChunkBytes)
+    chunk[0] = std::clamp<hsize_t>(kSmallChunkBytes / row, 1, kStepChunk);
+  else
+    chunk[1] = std::clamp<hsize_t>(kMaxChunkBytes / inner, 1, chunk[1]);
+  return chunk;
 }
 
 // Grains per chunk for n grains: n split into equal chunks of at most
@@ -87,24 +92,21 @@ struct Element {
   Handle group, step, time, value;
 };
 
-// One field's group in /fields_average: a row per window in each dataset. The
-// derived fields have no sem, half_width, count (their handles stay empty).
-struct AverageElement {
-  std::string path;  // e.g. "/fields_average/ux"
-  Handle group, t_first, t_last, samples, mean, sem, half_width, count;
-};
-
-// A group of scalars beside one field's average (AverageScalars), a row per window.
-struct BesideElement {
-  std::string path;  // e.g. "/fields_average/solids_fraction/free_surface"
-  std::vector<std::string> names;
+// A group of columns (H5mdWriter::create_rows): a dataset per column, all
+// of `rows` rows.
+struct RowsElement {
+  std::string path;  // e.g. "/fields/ux"
+  std::vector<Column> columns;
+  std::vector<std::vector<hsize_t>> shapes;  // each column's row shape
   Handle group;
-  std::vector<Handle> values;  // in the order of names
+  std::vector<Handle> datasets;  // in the order of columns
+  hsize_t rows = 0;
 };
 
-// /escapes: one row per escape in each dataset.
-struct EscapeElement {
-  Handle group, time, id, species, edge, x, y, vx, surface;
+// A grid collection of the sidecars with the times of its frames.
+struct SeriesElement {
+  GridSeries spec;
+  std::vector<double> times;
 };
 
 // Non-empty, no '/', not ".": a name HDF5 takes for a link.
@@ -112,22 +114,17 @@ inline bool hdf5_name(const std::string& name) {
   return !name.empty() && name != "." && name.find('/') == std::string::npos;
 }
 
-// "/fields_average/<field>/<name>" of a group of scalars beside a field's average.
-std::string beside_path(const AverageScalars& b);
-
 }  // namespace h5md
 
 struct H5mdWriter::Impl {
   using Element = h5md::Element;
-  using AverageElement = h5md::AverageElement;
-  using BesideElement = h5md::BesideElement;
-  using EscapeElement = h5md::EscapeElement;
+  using RowsElement = h5md::RowsElement;
+  using SeriesElement = h5md::SeriesElement;
   using Handle = hdf5::Handle;
 
   std::string path;
-  Box file_box;  // as given to the constructor: the fields' depth and z origin
   H5mdOptions options;
-  std::string xdmf_path, xdmf_average_path;  // empty without options.xdmf
+  std::string xdmf_path;  // the main sidecar; empty without options.xdmf
   // Declared before the handles of the objects in it, so closed after them.
   Handle file;
   Handle particles;  // /particles/all
@@ -138,19 +135,10 @@ struct H5mdWriter::Impl {
   hsize_t frames = 0;
   bool broken = false;          // an HDF5 error left the datasets in an unknown state
   std::vector<double> scratch;  // 3 N doubles, reused by every frame
-  // Binned fields: the grid fixed by the first write_fields or
-  // write_field_average, the elements, and the rows written.
-  std::optional<measure::BinGrid> grid;
-  std::vector<Element> field_elements;           // in kAllFields order
-  std::vector<AverageElement> average_elements;  // kAllFields order, then the derived
-  hsize_t field_frames = 0, windows = 0;
-  std::vector<BesideElement> beside_elements;  // fixed by the first window
-  std::optional<EscapeElement> escapes;        // from create_escapes
-  hsize_t escape_rows = 0;
-  std::vector<double> escape_doubles;  // one column of a batch of escapes, reused
-  std::vector<std::int64_t> escape_ints;
-  // What the XDMF sidecars describe: times of every row written.
-  std::vector<double> frame_times, field_times, window_times;
+  std::vector<RowsElement> row_groups;  // measurements' groups of columns, by handle
+  std::vector<SeriesElement> series;  // grid collections of the sidecars, by handle
+  std::vector<double> frame_times;    // what the particle collection describes
+  std::vector<std::int64_t> int_scratch;  // an integer column converted, reused
 
   // `object` + `leaf` is the HDF5 path of the object; they are joined only on
   // failure so that the per-frame path allocates no strings.
@@ -188,13 +176,14 @@ struct H5mdWriter::Impl {
     }
   }
   // An attribute set with an empty key is refused before anything is written.
-  void check_attribute_names(const ObservableAttributes& attributes) const {
-    for (const auto& n : attributes.numbers)
-      if (n.first.empty())
-        throw std::invalid_argument("H5mdWriter: " + path + ": empty attribute name");
-    for (const auto& t : attributes.texts)
-      if (t.first.empty())
-        throw std::invalid_argument("H5mdWriter: " + path + ": empty attribute name");
+  void check_attribute_names(const Attributes& attributes) const {
+    auto refuse_empty = [&](const auto& list) {
+      for (const auto& entry : list)
+        if (entry.first.empty())
+          throw std::invalid_argument("H5mdWriter: " + path + ": empty attribute name");
+    };
+    refuse_empty(attributes.arrays), refuse_empty(attributes.text_arrays);
+    refuse_empty(attributes.numbers), refuse_empty(attributes.texts);
   }
 
   // Creation properties of class `cls` (file, group, dataset) without object
@@ -227,11 +216,7 @@ struct H5mdWriter::Impl {
   Handle series_dataset(const Element& e, const char* name, hid_t file_type, int rank,
                         hsize_t n) const;
 
-  // A frames x ny x nx dataset of the bins of `grid`.
-  Handle bins_dataset(hid_t group, const std::string& group_path, const char* name, hid_t file_type,
-                      const measure::BinGrid& g, const char* unit) const;
-
-  // A rank-1 series (one value per window) in `group`.
+  // A rank-1 series (one value per row) in `group`: step, time, an observable's value.
   Handle scalar_series(hid_t group, const std::string& group_path, const char* name,
                        hid_t file_type, const char* unit) const;
 
@@ -246,22 +231,19 @@ struct H5mdWriter::Impl {
   void append(const Handle& ds, hsize_t row, std::string_view object, std::string_view leaf,
               int row_rank, const hsize_t* row_dims, hid_t mem_type, const void* data) const;
 
-  // Appends `n` values (`data`) to the rank-1 dataset `ds`, which holds
+  // Appends `n` rows of `row_dims` (`data`) to the dataset `ds`, which holds
   // `first` rows so far.
-  void append_rows(const Handle& ds, hsize_t first, hsize_t n, std::string_view object,
-                   std::string_view leaf, hid_t mem_type, const void* data) const;
+  void append_rows(const Handle& ds, hsize_t first, hsize_t n, const std::vector<hsize_t>& row_dims,
+                   std::string_view object, std::string_view leaf, hid_t mem_type,
+                   const void* data) const;
 
   // Replaces the attribute `key` of `object` (path `object_path`), whatever
   // its type was, with a float64 or a string.
   void clear_attribute(hid_t object, const std::string& object_path, const std::string& key) const;
   void set_attributes(hid_t object, const std::string& object_path,
-                      const ObservableAttributes& attributes) const;
+                      const Attributes& attributes) const;
 
   void append_time(const Element& e, hsize_t row, std::int64_t step, double time) const;
-
-  // Appends one frame of bins (ny x nx values in `data`) as row `row`.
-  void append_bins(const Handle& ds, hsize_t row, std::string_view object, std::string_view leaf,
-                   hid_t mem_type, const void* data) const;
 
   // A time-independent per-grain dataset /particles/all/<name> of n values.
   void fixed_dataset(const char* name, hid_t file_type, hid_t mem_type, hsize_t n, const void* data,
@@ -269,9 +251,6 @@ struct H5mdWriter::Impl {
 
   // Reopening (see "Resuming" in the header).
   bool observables_pending = false;  // /observables exists; opened by the next frame's names
-  bool beside_pending = false;       // windows exist; the next window's scalars open theirs
-  bool grid_from_file = false;       // grid was read from the file's edges; the next
-                                     // write's grid replaces it once its edges agree
   Handle file_access() const;
   H5mdLayout walk() const;
   void cut_back(const H5mdLayout& saved);
@@ -281,30 +260,27 @@ struct H5mdWriter::Impl {
   bool exists(const std::string& full) const;
   std::vector<hsize_t> dims(const Handle& ds, const std::string& full) const;
   std::vector<double> read_doubles(const Handle& ds, const std::string& full) const;
-  std::vector<double> read_double_attribute(hid_t object, const std::string& full,
-                                            const char* name) const;
   Element open_element(const std::string& full) const;
-  void adopt_grid(const measure::BinGrid& g);
+  void check_path(const std::string& full, const char* what) const;
+  const RowsElement& rows_at(std::size_t handle) const;
 
   void write_header(const Box& box, const std::string& scene_json);
   void first_frame(const Grains& grains, const Observables& observables);
   void validate(const Grains& grains, const Observables& observables) const;
-  void check_grid(const measure::BinGrid& g, const char* what) const;
-  void grid_attributes(hid_t group, const std::string& group_path) const;
-  void create_fields();
-  void create_averages(double confidence);
-  void create_beside(const std::vector<AverageScalars>& beside);
-  void check_beside(const std::vector<AverageScalars>& beside) const;
   void flush() const { check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flush file", ""); }
-  void write_sidecars(bool average) const;
-  // The particle sidecar (particle and field frames) is rewritten when the
+  // The frames the main sidecar lists (particle frames and those of its grid
+  // collections).
+  hsize_t main_frames() const;
+  // The document `suffix` ("" the main one) with every frame so far.
+  void write_sidecar(const std::string& suffix) const;
+  // The main sidecar (particle and grid frames) is rewritten when the
   // frames it lists have doubled, when kSidecarSeconds of wall time have
   // passed (and at least 100 times what the last rewrite took, so it never
   // costs more than 1% of the run), and at close(): O(frames) in all, where
   // a rewrite after every frame was O(frames^2). `force`: now.
   void update_sidecar(bool force);
   static constexpr double kSidecarSeconds = 10.0;
-  hsize_t sidecar_listed = 0;  // frames + field frames in the sidecar
+  hsize_t sidecar_listed = 0;  // main_frames() in the main sidecar
   std::chrono::steady_clock::time_point sidecar_written{};
   double sidecar_cost = 0.0;  // seconds the last rewrite took
   void append_vectors(const Element& e, const Grains& g, const std::vector<double>& a,

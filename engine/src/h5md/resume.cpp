@@ -116,33 +116,10 @@ void H5mdWriter::Impl::cut_back(const H5mdLayout& saved) {
   flush();
 }
 
-// The writer's state from the file as cut back: handles, counts and times.
+// The writer's state from the file as cut back: handles, counts and times of
+// the particle frames and observables (the measurements open their own groups).
 void H5mdWriter::Impl::load() {
-  const std::string box_path = "/particles/all/box";
   particles = open_group("/particles/all");
-  {
-    const Handle box_group = open_group(box_path);
-    const std::vector<double> lo = read_double_attribute(box_group.get(), box_path, "lo");
-    const Handle edges_ds = open_dataset(box_path + "/edges");
-    const std::vector<double> edges = read_doubles(edges_ds, box_path + "/edges");
-    if (lo.size() != 3 || edges.size() != 3)
-      throw std::runtime_error("H5mdWriter: " + path + ": " + box_path + " is not a 3-D box");
-    const std::string where = box_path + "@boundary";
-    Handle attr{
-        check_id(H5Aopen(box_group.get(), "boundary", H5P_DEFAULT), "open attribute", where),
-        H5Aclose};
-    Handle type{check_id(H5Aget_type(attr.get()), "get type of", where), H5Tclose};
-    const std::size_t width = H5Tget_size(type.get());
-    std::vector<char> text(3 * width + 1, '\0');
-    check(H5Aread(attr.get(), type.get(), text.data()), "read", where);
-    for (int a = 0; a < 3; ++a) {
-      file_box.lo[a] = lo[static_cast<std::size_t>(a)];
-      file_box.hi[a] = lo[static_cast<std::size_t>(a)] + edges[static_cast<std::size_t>(a)];
-      file_box.periodic[static_cast<std::size_t>(a)] =
-          std::string(text.data() + a * width, strnlen(text.data() + a * width, width)) ==
-          "periodic";
-    }
-  }
   if (exists("/particles/all/position")) {
     position = open_element("/particles/all/position");
     velocity = open_element("/particles/all/velocity");
@@ -152,70 +129,6 @@ void H5mdWriter::Impl::load() {
     grain_count = dims(position.value, position.path + "/value").at(1);
     scratch.assign(3 * grain_count, 0.0);
     observables_pending = exists("/observables");
-  }
-  auto grid_of = [&](const std::string& group_path) {
-    const Handle g = open_group(group_path);
-    const std::vector<double> x = read_double_attribute(g.get(), group_path, "x_edges");
-    const std::vector<double> y = read_double_attribute(g.get(), group_path, "y_edges");
-    if (x.size() < 2 || y.size() < 2)
-      throw std::runtime_error("H5mdWriter: " + path + ": " + group_path + " has no bin edges");
-    measure::BinGrid b;
-    b.x0 = x.front(), b.x1 = x.back(), b.y0 = y.front(), b.y1 = y.back();
-    b.nx = static_cast<int>(x.size() - 1), b.ny = static_cast<int>(y.size() - 1);
-    b.periodic_x = file_box.periodic[0], b.periodic_y = file_box.periodic[1];
-    grid = b;
-    grid_from_file = true;
-  };
-  if (exists("/fields")) {
-    grid_of("/fields");
-    for (const measure::Field f : measure::kAllFields)
-      field_elements.push_back(open_element("/fields/" + std::string(measure::field_name(f))));
-    field_times = read_doubles(field_elements[0].time, field_elements[0].path + "/time");
-    field_frames = field_times.size();
-  }
-  if (exists("/fields_average")) {
-    if (!grid) grid_of("/fields_average");
-    auto open = [&](const std::string& name, bool full) {
-      AverageElement e;
-      e.path = "/fields_average/" + name;
-      e.group = open_group(e.path);
-      e.t_first = open_dataset(e.path + "/t_first");
-      e.t_last = open_dataset(e.path + "/t_last");
-      e.samples = open_dataset(e.path + "/samples");
-      e.mean = open_dataset(e.path + "/mean");
-      if (full) {
-        e.sem = open_dataset(e.path + "/sem");
-        e.half_width = open_dataset(e.path + "/half_width");
-        e.count = open_dataset(e.path + "/count");
-      }
-      average_elements.push_back(std::move(e));
-    };
-    for (const measure::Field f : measure::kAllFields)
-      open(std::string(measure::field_name(f)), true);
-    open("shear_rate_of_mean", false);
-    open("fraction_large_of_counts", false);
-    open("fraction_small_of_counts", false);
-    const AverageElement& e = average_elements[0];
-    const std::vector<double> first = read_doubles(e.t_first, e.path + "/t_first");
-    const std::vector<double> last = read_doubles(e.t_last, e.path + "/t_last");
-    for (std::size_t k = 0; k < first.size() && k < last.size(); ++k)
-      window_times.push_back(0.5 * (first[k] + last[k]));
-    windows = window_times.size();
-    beside_pending = windows > 0;
-  }
-  if (exists("/escapes")) {
-    EscapeElement e;
-    e.group = open_group("/escapes");
-    e.time = open_dataset("/escapes/time");
-    e.id = open_dataset("/escapes/id");
-    e.species = open_dataset("/escapes/species");
-    e.edge = open_dataset("/escapes/edge");
-    e.x = open_dataset("/escapes/x");
-    e.y = open_dataset("/escapes/y");
-    e.vx = open_dataset("/escapes/vx");
-    e.surface = open_dataset("/escapes/surface");
-    escape_rows = dims(e.time, "/escapes/time").at(0);
-    escapes = std::move(e);
   }
 }
 
@@ -228,20 +141,13 @@ std::unique_ptr<H5mdWriter> H5mdWriter::reopen(const std::string& path, const H5
   m.options = options;
   if (options.xdmf) {
     m.xdmf_path = xdmf::sidecar_path(path, ".xdmf");
-    m.xdmf_average_path = xdmf::sidecar_path(path, ".average.xdmf");
   }
   const Handle fapl = m.file_access();
   m.file = Handle{m.check_id(H5Fopen(path.c_str(), H5F_ACC_RDWR, fapl.get()), "reopen file", ""),
                   H5Fclose};
   m.cut_back(layout);
   m.load();
-  m.update_sidecar(true);
-  if (m.windows > 0) {
-    m.write_sidecars(true);
-  } else if (options.xdmf) {
-    std::error_code ec;  // a sidecar of windows that are gone
-    std::filesystem::remove(m.xdmf_average_path, ec);
-  }
+  m.update_sidecar(true);  // the measurements add their collections again
   return w;
 }
 

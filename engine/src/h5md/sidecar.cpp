@@ -1,4 +1,5 @@
-// H5mdWriter: the XDMF sidecars (impl.hpp).
+// H5mdWriter: the XDMF sidecars (impl.hpp): the particle frames and the grid
+// collections measurements add (add_grid_series), a document per suffix.
 #include <hdf5.h>
 
 #include "impl.hpp"
@@ -6,9 +7,16 @@
 namespace granflow {
 using namespace h5md;
 
+hsize_t H5mdWriter::Impl::main_frames() const {
+  hsize_t n = frames;
+  for (const SeriesElement& s : series)
+    if (s.spec.document.empty()) n += s.times.size();
+  return n;
+}
+
 void H5mdWriter::Impl::update_sidecar(bool force) {
   if (!options.xdmf) return;
-  const hsize_t total = frames + field_frames;
+  const hsize_t total = main_frames();
   const auto now = std::chrono::steady_clock::now();
   if (!force) {
     if (total == sidecar_listed) return;
@@ -16,44 +24,77 @@ void H5mdWriter::Impl::update_sidecar(bool force) {
     if (total < 2 * sidecar_listed && since < std::max(kSidecarSeconds, 100.0 * sidecar_cost))
       return;
   }
-  write_sidecars(false);
+  write_sidecar("");
   const auto done = std::chrono::steady_clock::now();
   sidecar_cost = std::chrono::duration<double>(done - now).count();
   sidecar_written = done;
   sidecar_listed = total;
 }
 
-void H5mdWriter::Impl::write_sidecars(bool average) const {
+void H5mdWriter::Impl::write_sidecar(const std::string& suffix) const {
   if (!options.xdmf) return;
-  const std::string h5 = xdmf::file_name(path);
-  xdmf::FieldSeries fields;
-  if (grid) {
-    fields.grid = *grid;
-    fields.z0 = file_box.lo.z();
-    fields.depth = file_box.length().z();
-  }
-  // One series of binned fields: each element's dataset `leaf` at `times`.
-  auto series = [&](const char* name, const auto& elements, const char* leaf,
-                    const std::vector<double>& times) {
-    xdmf::FieldSeries s = fields;
-    s.name = name;
-    for (const auto& e : elements)
-      s.arrays.emplace_back(e.path.substr(e.path.rfind('/') + 1), e.path + leaf);
-    s.times = times;
-    return s;
-  };
   xdmf::Content c;
-  c.h5_file = h5;
-  if (!average) {
+  c.h5_file = xdmf::file_name(path);
+  if (suffix.empty()) {
     c.particles.grains = static_cast<std::int64_t>(grain_count);
     c.particles.times = frame_times;
-    if (!field_times.empty())
-      c.fields.push_back(series("fields", field_elements, "/value", field_times));
-    xdmf::write_atomically(xdmf_path, xdmf::document(c));
-    return;
   }
-  c.fields.push_back(series("fields_average", average_elements, "/mean", window_times));
-  xdmf::write_atomically(xdmf_average_path, xdmf::document(c));
+  for (const SeriesElement& s : series) {
+    if (s.spec.document != suffix || s.times.empty()) continue;
+    xdmf::FieldSeries f;
+    f.name = s.spec.name;
+    f.grid = {s.spec.x0, s.spec.y0, s.spec.dx, s.spec.dy, s.spec.nx, s.spec.ny};
+    f.z0 = s.spec.z0;
+    f.depth = s.spec.depth;
+    f.arrays = s.spec.arrays;
+    f.times = s.times;
+    c.fields.push_back(std::move(f));
+  }
+  xdmf::write_atomically(xdmf::sidecar_path(path, suffix + ".xdmf"), xdmf::document(c));
+}
+
+std::size_t H5mdWriter::add_grid_series(const GridSeries& spec) {
+  Impl& m = *impl_;
+  if (!spec.document.empty() && !hdf5_name(spec.document))
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": add_grid_series: document suffix '" +
+                                spec.document + "' is not a file name part");
+  if (spec.nx < 1 || spec.ny < 1)
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": add_grid_series: " + spec.name +
+                                ": a grid of no cells");
+  m.series.push_back({spec, {}});
+  // A document of another collection lists no frame yet: one left from
+  // before a resume would name rows that are gone.
+  if (m.options.xdmf && !spec.document.empty()) {
+    std::error_code ec;
+    std::filesystem::remove(xdmf::sidecar_path(m.path, spec.document + ".xdmf"), ec);
+  }
+  return m.series.size() - 1;
+}
+
+void H5mdWriter::grid_frame(std::size_t handle, double time) {
+  Impl& m = *impl_;
+  if (handle >= m.series.size())
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": no grid collection " +
+                                std::to_string(handle));
+  m.series[handle].times.push_back(time);
+  const std::string& document = m.series[handle].spec.document;
+  if (document.empty())
+    m.update_sidecar(false);
+  else
+    m.write_sidecar(document);
+}
+
+std::vector<std::string> H5mdWriter::sidecar_paths() const {
+  const Impl& m = *impl_;
+  std::vector<std::string> out;
+  if (!m.options.xdmf) return out;
+  out.push_back(m.xdmf_path);
+  for (const SeriesElement& s : m.series) {
+    if (s.spec.document.empty() || s.times.empty()) continue;
+    const std::string p = xdmf::sidecar_path(m.path, s.spec.document + ".xdmf");
+    if (std::find(out.begin(), out.end(), p) == out.end()) out.push_back(p);
+  }
+  return out;
 }
 
 }  // namespace granflow

@@ -195,11 +195,9 @@ H5mdWriter::H5mdWriter(const std::string& path, const Box& box, const std::strin
     : impl_(std::make_unique<Impl>()) {
   const QuietErrors quiet;
   impl_->path = path;
-  impl_->file_box = box;
   impl_->options = options;
   if (options.xdmf) {
     impl_->xdmf_path = xdmf::sidecar_path(path, ".xdmf");
-    impl_->xdmf_average_path = xdmf::sidecar_path(path, ".average.xdmf");
   }
   impl_->write_header(box, scene_json);
   impl_->update_sidecar(true);  // an empty Domain until the first frame
@@ -209,7 +207,7 @@ H5mdWriter::~H5mdWriter() {
   // Closing reports nothing useful to a destructor; keep HDF5 from printing.
   const QuietErrors quiet;
   // close() not called: the sidecar as close() leaves it, if it can be.
-  if (impl_ && !impl_->broken && impl_->sidecar_listed != impl_->frames + impl_->field_frames) {
+  if (impl_ && !impl_->broken && impl_->sidecar_listed != impl_->main_frames()) {
     try {
       impl_->update_sidecar(true);
     } catch (...) {
@@ -223,7 +221,7 @@ void H5mdWriter::close() {
   Impl& m = *impl_;
   const QuietErrors quiet;
   m.flush();
-  if (m.sidecar_listed != m.frames + m.field_frames) m.update_sidecar(true);
+  if (m.sidecar_listed != m.main_frames()) m.update_sidecar(true);
 }
 
 void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grains,
@@ -277,7 +275,7 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const Grains& grain
 }
 
 void H5mdWriter::set_observable_attributes(const std::string& name,
-                                           const ObservableAttributes& attributes) {
+                                           const Attributes& attributes) {
   Impl& m = *impl_;
   m.refuse_if_broken("attributes");
   std::size_t index = m.observable_names.size();
@@ -313,15 +311,7 @@ void H5mdWriter::set_observable_unit(const std::string& name, const std::string&
 }
 
 std::int64_t H5mdWriter::frames() const { return static_cast<std::int64_t>(impl_->frames); }
-std::int64_t H5mdWriter::field_frames() const {
-  return static_cast<std::int64_t>(impl_->field_frames);
-}
-std::int64_t H5mdWriter::average_windows() const {
-  return static_cast<std::int64_t>(impl_->windows);
-}
 
 const std::string& H5mdWriter::path() const { return impl_->path; }
-const std::string& H5mdWriter::xdmf_path() const { return impl_->xdmf_path; }
-const std::string& H5mdWriter::xdmf_average_path() const { return impl_->xdmf_average_path; }
 
 }  // namespace granflow

@@ -66,8 +66,7 @@ Driver::Driver(Scene scene, std::string scene_json, Options options, Observer& o
     : impl_(std::make_unique<Impl>(std::move(scene), std::move(scene_json), std::move(options), observer)) {}
 Driver::~Driver() = default;
 int Driver::execute() { return impl_->execute(); }
-const std::string& Driver::xdmf_path() const { return impl_->xdmf_path; }
-const std::string& Driver::xdmf_average_path() const { return impl_->xdmf_average_path; }
+const std::vector<std::string>& Driver::xdmf_paths() const { return impl_->xdmf_paths; }
 
 int Driver::Impl::execute() {
   try {
@@ -245,7 +244,7 @@ void Driver::Impl::frame() {
   out_->write_frame(sim_->step_index(), sim_->time(), sim_->grains(), obs);
   if (measurements_) measurements_->write(*sim_, *out_);
   if (measurements_ && observer_.wants_fields() && measurements_->last_sample())
-    observer_.fields(static_cast<std::uint64_t>(out_->field_frames() - 1), sim_->time(),
+    observer_.fields(static_cast<std::uint64_t>(measurements_->field_frames() - 1), sim_->time(),
                      *measurements_->last_sample());
   progress(obs[0].second, obs[6].second);
   const double rate = particle_step_rate();
@@ -300,8 +299,7 @@ void Driver::Impl::finish() {
     spdlog::info("seconds in measurements: {}", profile.empty() ? "none measured" : profile);
   }
   out_->close();
-  xdmf_path = out_->xdmf_path();
-  xdmf_average_path = out_->average_windows() > 0 ? out_->xdmf_average_path() : std::string();
+  xdmf_paths = out_->sidecar_paths();
   // Closed, then written again object by object, so that the file is a
   // function of its content: a resumed run (whose file was cut back and
   // written on) ends with the same bytes as a run never stopped.

@@ -180,13 +180,13 @@ void Driver::Impl::resume() {
       throw std::runtime_error("cannot resume: the output file " + options_.out_path +
                                " of the checkpoint's run is missing");
     out_ = H5mdWriter::reopen(options_.out_path, layout, writer_options());
+    if (measurements_) measurements_->open(*out_);
   }
   last_checkpoint_step_ = step_;
   spdlog::info(
       "resuming from {} at step {} ({}, t {:.4g}){}", path, step_,
       phase_ == Phase::flow ? "flow" : "settling", sim_->time(),
-      out_ ? fmt::format(": {} frames, {} field frames, {} windows kept in {}", out_->frames(),
-                         out_->field_frames(), out_->average_windows(), options_.out_path)
+      out_ ? fmt::format(": {} frames kept in {}", out_->frames(), options_.out_path)
            : std::string());
 }
 

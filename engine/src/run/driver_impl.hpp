@@ -37,7 +37,7 @@ class Driver::Impl {
 
   int execute();  // Driver::execute()
 
-  std::string xdmf_path, xdmf_average_path;  // set by finish()
+  std::vector<std::string> xdmf_paths;  // set by finish()
 
  private:
   enum class Phase : std::uint8_t { settling, flow };

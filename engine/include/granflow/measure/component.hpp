@@ -33,12 +33,28 @@ namespace granflow::measure {
 
 class FieldsComponent;  // engine/src/measure/components/components.hpp
 
+// A row of the registry of measurements (components/measurements.cpp).
+struct MeasurementInfo {
+  const char* name;   // its member of the scene's measure section, and its checkpoint entry
+  const char* what;   // what it records, one line (docs/measurements.md)
+  const char* needs;  // the measurement it uses, which the scene must ask for too; or null
+  const char* why;    // why it needs it
+};
+
+// Every measurement, in the order they are built and called.
+std::vector<MeasurementInfo> registry();
+// The names of those a measure section asks for, in that order.
+std::vector<std::string> asked(const MeasureSpec& measure);
+
 // One measurement. Each call is made on the run's thread, at a step boundary.
 class Component {
  public:
   virtual ~Component() = default;
   // Its member of the scene's measure section, and its entry in checkpoints.
   virtual const char* name() const = 0;
+  // When the output file was reopened (a resumed run), before the next
+  // frame: finds its groups written before the checkpoint.
+  virtual void open(H5mdWriter&) {}
   // Flow steps between track() calls; 0: it is not tracked between frames.
   virtual std::int64_t track_steps() const { return 0; }
   // At flow steps that are multiples of track_steps() (before that step's
@@ -77,13 +93,17 @@ class Measurements {
   // Flow steps from flow_step to the next one at which a component is
   // tracked; the largest int64 when none is.
   std::int64_t steps_to_next_track(std::int64_t flow_step) const;
+  void open(H5mdWriter& out);  // the output file reopened
   void sample(const Simulation& sim, Observables& out);
+  // Each component's writes, then a flush of the file.
   void write(const Simulation& sim, H5mdWriter& out);
   void finish(H5mdWriter& out);
 
   // The last frame's binned fields (valid after sample(), until the next);
   // null when the scene does not measure fields.
   const FieldSample* last_sample() const;
+  // Frames of binned fields in the output so far (0 when not measured).
+  std::int64_t field_frames() const;
 
   // The MEAS section: the count of components, then each one's name and its
   // state as a string. restore_state() refuses a section whose components are

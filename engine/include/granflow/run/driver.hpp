@@ -159,10 +159,9 @@ class Driver {
   // after observer.finished() has carried them.
   int execute();
 
-  // The output's paths when execute() returned 0 (the average sidecar empty
-  // when there are no windows).
-  const std::string& xdmf_path() const;
-  const std::string& xdmf_average_path() const;
+  // The output's XDMF sidecars when execute() returned 0: the main one and
+  // those of the measurements' collections with frames.
+  const std::vector<std::string>& xdmf_paths() const;
 
  private:
   class Impl;

@@ -20,7 +20,7 @@ void BedComponent::sample(const Simulation& sim, Observables& out) {
 // engines divided by the whole slab; the study report reads this).
 void BedComponent::write(const Simulation& sim, H5mdWriter& out) {
   if (out.frames() != 1 || sim.scene().channel->inserts.empty()) return;
-  ObservableAttributes a;
+  Attributes a;
   a.numbers = {{"open_room", 1.0}};
   a.texts = {{"definition",
               "over the channel's width and depth less the inserts' cross-sections (to their "

@@ -5,13 +5,31 @@
 #pragma once
 
 #include <cstddef>
+#include <initializer_list>
+#include <string>
 #include <vector>
 
 #include "granflow/measure/component.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/measure/free_surface.hpp"
+#include "granflow/measure/output.hpp"
 
 namespace granflow::measure {
+
+// What the outputs of binned data share (fields.cpp): the grid as attributes
+// of a group (x_edges, y_edges, bin_size, depth), as a sidecar collection,
+// the check that a sample is of the output's grid, and the columns of a
+// group of rows, each a value or a frame of bins per row.
+Attributes grid_attributes(const Box& box, const BinGrid& grid);
+GridSeries grid_series(const Box& box, const BinGrid& grid, std::string document, std::string name);
+void check_grid(const H5mdWriter& out, const BinGrid& ours, const BinGrid& given, const char* what);
+struct BinsColumn {
+  const char* name;
+  ColumnType type;
+  bool bins;         // a frame of bins per row, else one value
+  const char* unit;  // null: none
+};
+std::vector<Column> bins_columns(const BinGrid& grid, std::initializer_list<BinsColumn> columns);
 
 // bed_height and bulk_solids_fraction per frame (channel.hpp's bed_height
 // and slab_solids_fraction), over the room the inserts leave.
@@ -47,6 +65,7 @@ class FieldsComponent final : public Component {
  public:
   FieldsComponent(const Scene& scene, const Box& box, const SpeciesClasses& classes);
   const char* name() const override { return "fields"; }
+  void open(H5mdWriter& out) override { output_.open(out); }
   void sample(const Simulation& sim, Observables& out) override;
   void write(const Simulation& sim, H5mdWriter& out) override;
 
@@ -54,9 +73,11 @@ class FieldsComponent final : public Component {
   // next); null before the first.
   const FieldSample* last() const { return sample_; }
   const BinGrid& grid() const { return sampler_.grid(); }
+  std::int64_t frames() const { return output_.frames(); }
 
  private:
   FieldSampler sampler_;
+  FieldsOutput output_;
   const FieldSample* sample_ = nullptr;
 };
 
@@ -75,7 +96,7 @@ class FreeSurfaceComponent final : public Component {
   // the stream's edges (what the escape criterion uses; NaN when not fitted).
   std::vector<UnitScalar> scalars(const FreeSurface& s) const;
   // How the free surface is found, as attributes of the groups holding it.
-  ObservableAttributes attributes() const;
+  Attributes attributes() const;
   const FreeSurfaceOptions& options() const { return options_; }
   // This frame's surface (valid from sample() on).
   const FreeSurface& surface() const { return surface_; }
@@ -98,6 +119,7 @@ class EscapesComponent final : public Component {
   EscapesComponent(const Scene& scene, const Box& box, const FreeSurfaceComponent& surface);
   const char* name() const override { return "escapes"; }
   std::int64_t track_steps() const override { return Measurements::kEscapeSteps; }
+  void open(H5mdWriter& out) override { output_.open(out); }
   void track(const Simulation& sim) override { tracker_.observe(sim.grains(), sim.time()); }
   void sample(const Simulation& sim, Observables& out) override;
   // The escapes seen since the last frame; then the tracker compares with
@@ -116,7 +138,7 @@ class EscapesComponent final : public Component {
 
   // The fitted line's height at an edge; the plate where the fit is NaN.
   double edge_height(const LineFit& line, double x) const;
-  void describe(H5mdWriter& out) const;
+  void describe(H5mdWriter& out);
 
   const FreeSurfaceComponent& surface_;
   std::vector<Species> species_;
@@ -124,6 +146,7 @@ class EscapesComponent final : public Component {
   double plate_;    // height of the bottom plate (the box's floor)
   double interval_;  // between tracker calls, kEscapeSteps dt
   EscapeTracker tracker_;
+  EscapesOutput output_;
   std::size_t written_left_ = 0, written_right_ = 0;  // rows of /escapes per edge
   // Escapes per species and edge, at [2 species + edge] (edge 0 left, 1 right).
   std::vector<Tally> tally_;
@@ -136,8 +159,9 @@ class AveragesComponent final : public Component {
  public:
   // surface: null when the scene does not measure the free surface.
   AveragesComponent(const Scene& scene, const FieldsComponent& fields,
-                    const FreeSurfaceComponent* surface);
+                    const FreeSurfaceComponent* surface, const Box& box);
   const char* name() const override { return "averages"; }
+  void open(H5mdWriter& out) override;
   // Adds the frame's sample; writes the window this sample ends.
   void write(const Simulation& sim, H5mdWriter& out) override;
   // The partial last window, if it has samples.
@@ -152,6 +176,7 @@ class AveragesComponent final : public Component {
   const FieldsComponent& fields_;
   const FreeSurfaceComponent* surface_;
   FieldAverager averager_;
+  AveragesOutput output_;
   double window_, window_end_;
 };
 

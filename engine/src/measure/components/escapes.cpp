@@ -1,4 +1,5 @@
-// The escapes component: grains leaving the feed stream above the free surface.
+// The escapes measurement: grains leaving the feed stream above the free
+// surface, rows of /escapes (measure/output.hpp has the layout).
 //
 // The tracker is called every Measurements::kEscapeSteps = 10 steps. It sees
 // positions only at its calls (free_surface.hpp, "Sampling"): a grain that
@@ -18,8 +19,74 @@
 
 #include "components.hpp"
 #include "granflow/measure/stair_model.hpp"
+#include "granflow/units.hpp"
 
 namespace granflow::measure {
+namespace {
+
+const std::vector<Column>& escape_columns() {
+  static const std::vector<Column> columns{{"time", ColumnType::f64, {}, units::kTime},
+                                           {"id", ColumnType::i64, {}, ""},
+                                           {"species", ColumnType::i32, {}, ""},
+                                           {"edge", ColumnType::i8, {}, ""},
+                                           {"x", ColumnType::f64, {}, units::kLength},
+                                           {"y", ColumnType::f64, {}, units::kLength},
+                                           {"vx", ColumnType::f64, {}, units::kVelocity},
+                                           {"surface", ColumnType::f64, {}, units::kLength}};
+  return columns;
+}
+
+}  // namespace
+
+void EscapesOutput::open(H5mdWriter& out) {
+  if (!out.exists("/escapes")) return;
+  rows_ = out.open_rows("/escapes", escape_columns());
+  count_ = out.row_count(*rows_);
+}
+
+void EscapesOutput::create(H5mdWriter& out, const EscapeTable& table) {
+  if (rows_) throw std::logic_error(out.path() + ": /escapes exists already");
+  const std::size_t n = table.species_names.size();
+  if (table.species_diameters.size() != n || table.critical_speeds.size() != n)
+    throw std::invalid_argument(out.path() +
+                                ": /escapes: species names, diameters and critical speeds "
+                                "differ in number");
+  Attributes species;
+  species.text_arrays = {{"species_names", table.species_names}};
+  Attributes rest = table.attributes;
+  rest.arrays.insert(rest.arrays.begin(), {{"species_diameters", table.species_diameters},
+                                           {"critical_speeds", table.critical_speeds}});
+  rest.text_arrays.insert(rest.text_arrays.begin(), {"edge_names", {"left", "right"}});
+  out.create_group("/escapes", species);
+  out.set_attributes("/escapes", rest);
+  rows_ = out.create_rows("/escapes", escape_columns());
+  out.flush();
+}
+
+void EscapesOutput::append(H5mdWriter& out, std::span<const Escape> rows) {
+  if (!rows_)
+    throw std::logic_error(out.path() + ": /escapes: rows appended before the group was made");
+  if (rows.empty()) return;
+  for (auto& d : doubles_) d.resize(rows.size());
+  for (auto& i : ints_) i.resize(rows.size());
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const Escape& e = rows[k];
+    doubles_[0][k] = e.time, doubles_[1][k] = e.x, doubles_[2][k] = e.y;
+    doubles_[3][k] = e.vx, doubles_[4][k] = e.surface;
+    ints_[0][k] = e.id, ints_[1][k] = e.species, ints_[2][k] = e.edge == Edge::left ? 0 : 1;
+  }
+  out.append_rows(*rows_, rows.size(),
+                  {{doubles_[0].data(), nullptr},
+                   {nullptr, ints_[0].data()},
+                   {nullptr, ints_[1].data()},
+                   {nullptr, ints_[2].data()},
+                   {doubles_[1].data(), nullptr},
+                   {doubles_[2].data(), nullptr},
+                   {doubles_[3].data(), nullptr},
+                   {doubles_[4].data(), nullptr}});
+  out.flush();
+  count_ += static_cast<std::int64_t>(rows.size());
+}
 
 EscapesComponent::EscapesComponent(const Scene& scene, const Box& box,
                                    const FreeSurfaceComponent& surface)
@@ -43,9 +110,9 @@ void EscapesComponent::sample(const Simulation&, Observables& out) {
 }
 
 void EscapesComponent::write(const Simulation&, H5mdWriter& out) {
-  if (out.frames() == 1) describe(out);
+  if (!output_.created()) describe(out);
   const std::vector<Escape>& rows = tracker_.escapes();
-  out.append_escapes(rows);
+  output_.append(out, rows);
   for (const Escape& e : rows) {
     const bool left = e.edge == Edge::left;
     ++(left ? written_left_ : written_right_);
@@ -100,8 +167,8 @@ double EscapesComponent::edge_height(const LineFit& line, double x) const {
 
 // The counts' units and definition, and the empty /escapes group: once, at
 // the first frame.
-void EscapesComponent::describe(H5mdWriter& out) const {
-  ObservableAttributes counts;
+void EscapesComponent::describe(H5mdWriter& out) {
+  Attributes counts;
   counts.texts = {{"definition", "rows of /escapes of this edge up to this frame"}};
   for (const char* name : {"escapes_left", "escapes_right"}) {
     out.set_observable_attributes(name, counts);
@@ -125,7 +192,7 @@ void EscapesComponent::describe(H5mdWriter& out) const {
        "frame's fitted line at the edge, the plate where that is NaN; kept per row in "
        "surface), likewise right; time, x, y, vx at the call after the crossing "
        "(docs/measurements.md)"}};
-  out.create_escapes(table);
+  output_.create(out, table);
 }
 
 }  // namespace granflow::measure

@@ -32,7 +32,7 @@ void ExitComponent::sample(const Simulation& sim, Observables& out) {
 // classified grain in the region. The limits treat frames as independent;
 // successive frames are correlated, so they are optimistic.
 void ExitComponent::finish(H5mdWriter& out) {
-  ObservableAttributes a;
+  Attributes a;
   try {
     const fit::ExponentialFit f = fit::fit_saturating_exponential(times_, difference_);
     a = fit_attributes(f);

@@ -16,7 +16,7 @@ void FreeSurfaceComponent::sample(const Simulation&, Observables& out) {
 
 void FreeSurfaceComponent::write(const Simulation&, H5mdWriter& out) {
   if (out.frames() != 1) return;
-  const ObservableAttributes a = attributes();
+  const Attributes a = attributes();
   for (const UnitScalar& v : scalars(surface_)) {
     out.set_observable_attributes(v.name, a);
     out.set_observable_unit(v.name, v.unit);
@@ -32,9 +32,9 @@ std::vector<UnitScalar> FreeSurfaceComponent::scalars(const FreeSurface& s) cons
           {"surface_right", s.right.at(right_edge_), "d_p"}};
 }
 
-ObservableAttributes FreeSurfaceComponent::attributes() const {
+Attributes FreeSurfaceComponent::attributes() const {
   const FreeSurfaceOptions& o = options_;
-  ObservableAttributes a;
+  Attributes a;
   a.numbers = {{"threshold", o.threshold},
                {"y_min", o.y_min},
                {"wall_left", o.wall_left},
