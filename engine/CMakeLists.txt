@@ -3,6 +3,7 @@ add_library(granflow_engine
   src/world.cpp
   src/scene.cpp
   src/scene_measure.cpp
+  src/scene_fields.cpp
   src/assemble.cpp
   src/neighbor.cpp
   src/simulation.cpp

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "resolve.hpp"
+#include "granflow/scenefile.hpp"
 #include "granflow/util/sha256.hpp"
 #include "text.hpp"
 
@@ -95,6 +96,7 @@ grpc::Status GranflowService::GetJob(grpc::ServerContext* ctx, const v1::GetJobR
       if (!parsed.ok())
         throw ServerError(Problem::internal, "job " + req->id() + ": its stored scene does not parse: " +
                                                  std::string(parsed.message()));
+      granflow::fill_defaults(*out->mutable_scene());  // every number as the engine runs it
     }
   });
 }

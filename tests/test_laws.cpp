@@ -17,6 +17,7 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <tuple>
 
 #include "granflow/parallel.hpp"
 #include "scene_builders.hpp"
@@ -109,7 +110,14 @@ struct LawCase<HertzMindlin> {
 
 template <class L>
 class Law : public ::testing::Test {};
-using Laws = ::testing::Types<LinearSpringDashpot, LimitedLinearSpringDashpot, HertzMindlin>;
+// Every law type of the registry (contact/laws.hpp), and each needs its LawCase.
+template <class Tuple>
+struct TypesOf;
+template <class... L>
+struct TypesOf<std::tuple<L...>> {
+  using type = ::testing::Types<L...>;
+};
+using Laws = TypesOf<LawTypes>::type;
 TYPED_TEST_SUITE(Law, Laws);
 
 // Two unit grains at `offset` apart along x (plus `side` across), closing at

@@ -6,13 +6,17 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <string>
 
+#include "granflow/measure/component.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/scene_fields.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
 
@@ -717,6 +721,129 @@ TEST(SceneSettings, RefusalsNameThePathAndSayWhat) {
 }
 
 TEST(SceneFile, LawFieldTablesMatchTheSchema) { expect_field_tables_match_the_schema(); }
+
+// A section's field table (scene_fields.hpp) against its message: each row a
+// field of its kind, and each number field of the message a row.
+template <class Spec, std::size_t N>
+void expect_table_matches(const std::array<SceneField<Spec>, N>& table,
+                          const google::protobuf::Descriptor* message) {
+  using google::protobuf::FieldDescriptor;
+  std::set<std::string> names;
+  for (const SceneField<Spec>& f : table) {
+    names.insert(f.name);
+    const FieldDescriptor* fd = message->FindFieldByName(f.name);
+    ASSERT_NE(fd, nullptr) << f.name << " is not in " << message->full_name();
+    const FieldDescriptor::CppType want = std::visit(
+        [](auto member) {
+          using T = std::remove_reference_t<decltype(std::declval<Spec&>().*member)>;
+          if constexpr (std::is_same_v<T, std::int64_t>) return FieldDescriptor::CPPTYPE_INT64;
+          else if constexpr (std::is_same_v<T, int>) return FieldDescriptor::CPPTYPE_INT32;
+          else if constexpr (std::is_same_v<T, std::uint64_t>) return FieldDescriptor::CPPTYPE_UINT64;
+          else return FieldDescriptor::CPPTYPE_DOUBLE;
+        },
+        f.member);
+    EXPECT_EQ(fd->cpp_type(), want) << message->full_name() << "." << f.name;
+    EXPECT_FALSE(std::string(f.unit).empty()) << f.name;
+    EXPECT_FALSE(std::string(f.doc).empty()) << f.name;
+  }
+  for (int k = 0; k < message->field_count(); ++k) {
+    const FieldDescriptor* fd = message->field(k);
+    if (fd->is_repeated() || fd->cpp_type() == FieldDescriptor::CPPTYPE_MESSAGE) continue;
+    EXPECT_TRUE(names.count(fd->name()))
+        << message->full_name() << "." << fd->name() << " is in no field table";
+  }
+}
+
+TEST(SceneFile, SceneFieldTablesMatchTheSchema) {
+  expect_table_matches(kRunFields, v1::Run::descriptor());
+  expect_table_matches(kHealthFields, v1::RunHealth::descriptor());
+  expect_table_matches(kChannelFields, v1::ChannelScene::descriptor());
+  expect_table_matches(kInsertFields, v1::Insert::descriptor());
+  expect_table_matches(kMeasureFieldsFields, v1::MeasureFields::descriptor());
+  expect_table_matches(kMeasureAveragesFields, v1::MeasureAverages::descriptor());
+  expect_table_matches(kMeasureExitFields, v1::MeasureExit::descriptor());
+}
+
+// Measure's members are the registry's measurements, in its order.
+TEST(SceneFile, MeasureMembersAreTheRegistrysMeasurements) {
+  const google::protobuf::Descriptor* m = v1::Measure::descriptor();
+  const std::vector<measure::MeasurementInfo> rows = measure::registry();
+  std::vector<std::string> members, registered;
+  for (int k = 0; k < m->field_count(); ++k) members.push_back(m->field(k)->name());
+  for (const auto& r : rows) registered.emplace_back(r.name);
+  std::sort(members.begin(), members.end());
+  std::sort(registered.begin(), registered.end());
+  EXPECT_EQ(members, registered);
+}
+
+// An absent field takes the struct's default, a given one its value, through the table.
+TEST(SceneFile, TablesFillGivenFieldsAndKeepDefaults) {
+  v1::Scene p = preset_scene("no-insert", at_depth(3.0));
+  p.mutable_run()->set_skin(0.25);
+  p.mutable_run()->mutable_health()->set_check_interval(7);
+  p.mutable_channel()->set_settle_max_time(123.0);
+  const Scene s = scene_from_proto(p);
+  EXPECT_EQ(s.run.skin, 0.25);
+  EXPECT_EQ(s.run.health.check_interval, 7);
+  EXPECT_EQ(s.run.health.max_overlap, HealthSpec{}.max_overlap);
+  EXPECT_EQ(s.channel->settle_max_time, 123.0);
+  EXPECT_EQ(s.channel->settle_check_interval, ChannelSpec{}.settle_check_interval);
+  v1::Scene bad = p;
+  bad.mutable_run()->mutable_health()->set_max_overlap(1.5);
+  EXPECT_TRUE(testing::throws_scene_error([&] { scene_from_proto(bad); },
+                                          "run.health.max_overlap",
+                                          {"1.5 must be in (0, 1]", "smaller diameter"}));
+  bad = p;
+  bad.mutable_channel()->set_removal_margin(-1.0);
+  EXPECT_TRUE(testing::throws_scene_error([&] { scene_from_proto(bad); }, "channel.removal_margin",
+                                          {"-1 must be >= 0"}));
+}
+
+// fill_defaults gives every absent number the default the engine would take:
+// the filled scene runs as the original.
+TEST(SceneFile, FillDefaultsGivesWhatTheEngineTakes) {
+  v1::Scene p;
+  p.add_species()->set_name("a");
+  v1::ChannelScene& c = *p.mutable_channel();
+  c.add_counts()->set_species("a");
+  c.mutable_counts(0)->set_count(100);
+  c.set_width(20.0);
+  c.add_inserts()->set_height(9.0);
+  v1::Scene filled = p;
+  fill_defaults(filled);
+  EXPECT_EQ(filled.channel().width(), 20.0);  // given: kept
+  EXPECT_TRUE(filled.channel().has_slot_width());
+  EXPECT_EQ(filled.channel().slot_width(), ChannelSpec{}.slot_width);
+  EXPECT_EQ(filled.channel().inserts(0).x(), Insert{}.x);
+  EXPECT_EQ(filled.channel().inserts(0).height(), 9.0);
+  EXPECT_EQ(filled.run().time_step(), RunSpec{}.time_step);
+  EXPECT_EQ(filled.run().health().check_interval(), HealthSpec{}.check_interval);
+  EXPECT_EQ(filled.channel().seed(), ChannelSpec{}.seed);
+  c.mutable_inserts(0)->set_x(10.0), c.mutable_inserts(0)->set_diameter(5.0);
+  filled = p;
+  fill_defaults(filled);
+  EXPECT_EQ(scene_to_json(filled), scene_to_json([&] {
+              v1::Scene again = filled;
+              fill_defaults(again);  // twice: the same
+              return again;
+            }()));
+  const Scene a = scene_from_proto(p), b = scene_from_proto(filled);
+  EXPECT_EQ(a.channel->slot_width, b.channel->slot_width);
+  EXPECT_EQ(a.run.skin, b.run.skin);
+  EXPECT_EQ(a.channel->settle_max_time, b.channel->settle_max_time);
+}
+
+// docs/scene-fields.md is what `granflow-engine fields` prints.
+TEST(SceneFile, SceneFieldsDocIsTheTables) {
+  const char* source = std::getenv("GRANFLOW_SOURCE_DIR");
+  if (source == nullptr) GTEST_SKIP() << "GRANFLOW_SOURCE_DIR not set";
+  std::ifstream in(std::string(source) + "/docs/scene-fields.md");
+  ASSERT_TRUE(in) << "docs/scene-fields.md";
+  std::stringstream text;
+  text << in.rdbuf();
+  EXPECT_EQ(text.str(), scene_fields_markdown())
+      << "docs/scene-fields.md is stale: build/engine/granflow-engine fields > docs/scene-fields.md";
+}
 
 }  // namespace
 }  // namespace granflow

@@ -11,6 +11,8 @@
 //                                          the per-frame fields named (all by default)
 //   granflow-engine preset NAME [--depth B] [--duration T]   print the preset's scene JSON
 //   granflow-engine presets                list the presets
+//   granflow-engine fields                 the scene's number fields, their defaults,
+//                                          bounds and units (docs/scene-fields.md)
 //
 // A channel scene runs its protocol: fill and settle with the slot closed,
 // place the inserts, open the slot, then flow for run.duration (the output
@@ -106,6 +108,7 @@
 
 #include "granflow/h5_copy.hpp"
 #include "granflow/run/driver.hpp"
+#include "granflow/scene_fields.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/util/sha256.hpp"
@@ -129,7 +132,8 @@ int usage() {
       "       granflow-engine check SCENE.json\n"
       "       granflow-engine summary RESULT.h5 -o SUMMARY.h5 [--frame-fields a,b,...]\n"
       "       granflow-engine preset NAME [--depth B] [--duration T]\n"
-      "       granflow-engine presets\n");
+      "       granflow-engine presets\n"
+      "       granflow-engine fields\n");
   return 2;
 }
 
@@ -441,6 +445,10 @@ int main(int argc, char** argv) {
   }
   const std::string what = !preset.empty() ? "preset " + preset : "scene " + scene_path;
   try {
+    if (cmd == "fields") {
+      std::printf("%s", scene_fields_markdown().c_str());
+      return 0;
+    }
     if (cmd == "presets") {
       for (const std::string& name : preset_names()) std::printf("%s\n", name.c_str());
       return 0;

@@ -14,6 +14,7 @@
 #include <utility>
 
 #include "granflow/field_checks.hpp"
+#include "granflow/scene_fields.hpp"
 #include "scene_measure.hpp"
 
 namespace granflow {
@@ -115,31 +116,14 @@ void step_count(double time, double dt, const std::string& field) {
             " steps; at most 1e15 (a step count must be exact in a double)");
 }
 
+// Each field's bound from its table (scene_fields.hpp), then the checks across them.
 void validate_run(const RunSpec& run) {
-  positive(run.time_step, "run.time_step");
-  non_negative(run.duration, "run.duration");
-  positive(run.output_interval, "run.output_interval");
+  check_fields(run, kRunFields, "run");
+  check_fields(run.health, kHealthFields, "run.health");
   step_count(run.duration, run.time_step, "run.duration");
   check(run.output_interval >= run.time_step, "run.output_interval",
         num(run.output_interval) + " is shorter than run.time_step " + num(run.time_step) +
             ": frames come at most once a step");
-  positive(run.skin, "run.skin");
-  finite(run.time_step_fraction, "run.time_step_fraction");
-  check(run.time_step_fraction > 0.0 && run.time_step_fraction <= 1.0, "run.time_step_fraction",
-        num(run.time_step_fraction) + " must be in (0, 1]");
-  positive(run.guard_impact_speed, "run.guard_impact_speed");
-  check(run.sort_every_rebuilds >= 0, "run.sort_every_rebuilds",
-        std::to_string(run.sort_every_rebuilds) + " must be >= 0 (0: never sort)");
-  const HealthSpec& h = run.health;
-  check(h.check_interval >= 0, "run.health.check_interval",
-        std::to_string(h.check_interval) + " must be >= 0 (steps between checks; 0: never)");
-  finite(h.max_overlap, "run.health.max_overlap");
-  check(h.max_overlap > 0.0 && h.max_overlap <= 1.0, "run.health.max_overlap",
-        num(h.max_overlap) + " must be in (0, 1] (a fraction of the smaller diameter)");
-  finite(h.energy_growth, "run.health.energy_growth");
-  check(h.energy_growth > 1.0, "run.health.energy_growth",
-        num(h.energy_growth) + " must be > 1 (the factor by which the mechanical energy may grow "
-                               "without input)");
 }
 
 void validate_box(const Box& box) {
@@ -386,9 +370,7 @@ void validate_inserts(const ChannelSpec& c) {
     const Insert& in = c.inserts[i];
     const std::string path = at("channel.inserts", i);
     const std::string name = "insert " + std::to_string(i);
-    finite(in.x, path + ".x");
-    finite(in.height, path + ".height");
-    finite(in.diameter, path + ".diameter");
+    check_fields(in, kInsertFields, path);
     check(in.diameter > c.coating_diameter, path + ".diameter",
           num(in.diameter) + " must exceed channel.coating_diameter = " + num(c.coating_diameter) +
               ": the coating spheres sit on the insert's surface, centres at radius D/2 - "
@@ -446,20 +428,11 @@ void validate_channel_body_names(const SpeciesNames& names) {
 // them: the proto converter does.
 void validate_channel(const Scene& scene, const SpeciesNames& names) {
   const ChannelSpec& c = *scene.channel;
-  positive(c.width, "channel.width");
-  positive(c.height, "channel.height");
-  positive(c.depth, "channel.depth");
-  positive(c.slot_width, "channel.slot_width");
+  check_fields(c, kChannelFields, "channel");
   check(c.slot_width < c.width, "channel.slot_width",
         num(c.slot_width) + " must be < channel.width = " + num(c.width) +
             ": the exit slot lies in the bottom plate between the walls");
-  positive(c.coating_diameter, "channel.coating_diameter");
-  non_negative(c.removal_margin, "channel.removal_margin");
-  non_negative(c.fill_height, "channel.fill_height");
-  positive(c.settle_kinetic_energy, "channel.settle_kinetic_energy");
-  positive(c.settle_max_time, "channel.settle_max_time");
   step_count(c.settle_max_time, scene.run.time_step, "channel.settle_max_time");
-  positive(c.settle_check_interval, "channel.settle_check_interval");
 
   bool any = false;
   double grain_volume = 0.0;

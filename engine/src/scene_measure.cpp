@@ -5,6 +5,7 @@
 #include "granflow/field_checks.hpp"
 #include "granflow/measure/component.hpp"
 #include "granflow/measure/fields.hpp"
+#include "granflow/scene_fields.hpp"
 
 namespace granflow {
 
@@ -20,8 +21,8 @@ void validate_measure(const Scene& scene) {
   const MeasureSpec& m = *scene.measure;
   const ChannelSpec& c = *scene.channel;
   if (m.fields) {
+    check_fields(*m.fields, kMeasureFieldsFields, "measure.fields");
     const double bin = m.fields->bin_size;
-    positive(bin, "measure.fields.bin_size");
     const double bins = measure::channel_bin_count(c.width, c.height, bin);
     check(bins <= kMaxBins, "measure.fields.bin_size",
           num(bin) + " makes " + num(bins) + " bins of the channel's " + num(c.width) + " x " +
@@ -38,16 +39,14 @@ void validate_measure(const Scene& scene) {
             std::string("needs measure.") + r.needs + " too (" + r.why + ")");
   }
   if (m.averages) {
+    check_fields(*m.averages, kMeasureAveragesFields, "measure.averages");
     const double w = m.averages->window;
-    positive(w, "measure.averages.window");
     check(w >= scene.run.output_interval, "measure.averages.window",
           num(w) + " is shorter than run.output_interval " + num(scene.run.output_interval) +
               ": a window would hold no frame");
   }
   if (m.exit) {
-    const MeasureSpec::Exit& e = *m.exit;
-    for (const auto& [bound, name] : {std::pair{e.x0, "x0"}, {e.x1, "x1"}, {e.y0, "y0"}, {e.y1, "y1"}})
-      if (bound) finite(*bound, std::string("measure.exit.") + name);
+    check_fields(*m.exit, kMeasureExitFields, "measure.exit");
     const measure::Region r = measure::exit_region(scene);
     check(r.x0 < r.x1, "measure.exit",
           "x0 " + num(r.x0) + " must be < x1 " + num(r.x1) + " (an absent bound is the default region's)");

@@ -63,17 +63,18 @@ def job_json(info) -> Dict[str, Any]:
 
 def geometry(scene: Dict[str, Any]) -> Optional[Dict[str, Any]]:
     """What the page draws over the maps: the channel's walls (x = 0, 2W),
-    its plate at y = 0 with the slot, and the inserts' cross-sections. An
-    absent field is the engine's default (scene.hpp, ChannelSpec)."""
+    its plate at y = 0 with the slot, and the inserts' cross-sections. The
+    server gives the job's scene with every number field (GetJob with_scene
+    fills in the engine's defaults), so none is assumed here."""
     c = scene.get("channel")
     if not c:
         return None
-    width = float(c.get("width", 50.0))
-    return {"width": width, "height": float(c.get("height", 60.0)),
-            "slot_width": float(c.get("slot_width", 10.0)),
+    width = float(c["width"])
+    return {"width": width, "height": float(c["height"]),
+            "slot_width": float(c["slot_width"]),
             "slot_centre": 0.5 * width,
-            "inserts": [{"x": float(i.get("x", 25.0)), "height": float(i.get("height", 15.0)),
-                         "diameter": float(i.get("diameter", 15.0))}
+            "inserts": [{"x": float(i["x"]), "height": float(i["height"]),
+                         "diameter": float(i["diameter"])}
                         for i in c.get("inserts", [])]}
 
 

@@ -17,6 +17,8 @@
 #include <utility>
 #include <variant>
 
+#include "granflow/measure/component.hpp"
+#include "granflow/scene_fields.hpp"
 #include "granflow/v1/scene.pb.h"
 
 namespace granflow {
@@ -106,63 +108,62 @@ Box to_box(const v1::Scene& p) {
   return box;
 }
 
+// A section's number fields from its message, through its field table
+// (scene_fields.hpp): an absent field keeps the struct's default.
+template <class Spec, std::size_t N>
+void fill(Spec& spec, const google::protobuf::Message& m,
+          const std::array<SceneField<Spec>, N>& fields) {
+  const google::protobuf::Descriptor* d = m.GetDescriptor();
+  const google::protobuf::Reflection* r = m.GetReflection();
+  for (const SceneField<Spec>& f : fields) {
+    const google::protobuf::FieldDescriptor* fd = d->FindFieldByName(f.name);
+    if (!fd) throw std::logic_error(std::string("no field ") + f.name + " in " + d->full_name());
+    if (fd->has_presence() && !r->HasField(m, fd)) continue;
+    std::visit(
+        [&](auto member) {
+          using T = std::remove_reference_t<decltype(spec.*member)>;
+          if constexpr (std::is_same_v<T, std::int64_t>)
+            spec.*member = r->GetInt64(m, fd);
+          else if constexpr (std::is_same_v<T, int>)
+            spec.*member = r->GetInt32(m, fd);
+          else if constexpr (std::is_same_v<T, std::uint64_t>)
+            spec.*member = r->GetUInt64(m, fd);
+          else
+            spec.*member = r->GetDouble(m, fd);
+        },
+        f.member);
+  }
+}
+
 RunSpec to_run(const v1::Scene& p) {
   RunSpec run;
-  const v1::Run& r = p.run();
-  if (r.has_time_step()) run.time_step = r.time_step();
-  if (r.has_duration()) run.duration = r.duration();
-  if (r.has_output_interval()) run.output_interval = r.output_interval();
-  if (r.has_skin()) run.skin = r.skin();
-  if (r.has_time_step_fraction()) run.time_step_fraction = r.time_step_fraction();
-  if (r.has_guard_impact_speed()) run.guard_impact_speed = r.guard_impact_speed();
-  if (r.has_sort_every_rebuilds()) run.sort_every_rebuilds = r.sort_every_rebuilds();
-  const v1::RunHealth& h = r.health();
-  if (h.has_check_interval()) run.health.check_interval = h.check_interval();
-  if (h.has_max_overlap()) run.health.max_overlap = h.max_overlap();
-  if (h.has_energy_growth()) run.health.energy_growth = h.energy_growth();
+  fill(run, p.run(), kRunFields);
+  fill(run.health, p.run().health(), kHealthFields);
   return run;
 }
 
 ChannelSpec to_channel(const v1::ChannelScene& c) {
   ChannelSpec out;
-  if (c.has_width()) out.width = c.width();
-  if (c.has_height()) out.height = c.height();
-  if (c.has_depth()) out.depth = c.depth();
-  if (c.has_slot_width()) out.slot_width = c.slot_width();
+  fill(out, c, kChannelFields);
   for (const v1::Insert& i : c.inserts()) {
     Insert insert;
-    if (i.has_x()) insert.x = i.x();
-    if (i.has_height()) insert.height = i.height();
-    if (i.has_diameter()) insert.diameter = i.diameter();
+    fill(insert, i, kInsertFields);
     out.inserts.push_back(insert);
   }
-  if (c.has_coating_diameter()) out.coating_diameter = c.coating_diameter();
-  if (c.has_removal_margin()) out.removal_margin = c.removal_margin();
   for (const v1::SpeciesCount& n : c.counts()) out.counts.emplace_back(n.species(), n.count());
-  out.fill_height = c.fill_height();
-  if (c.has_seed()) out.seed = c.seed();
-  if (c.has_settle_kinetic_energy()) out.settle_kinetic_energy = c.settle_kinetic_energy();
-  if (c.has_settle_max_time()) out.settle_max_time = c.settle_max_time();
-  if (c.has_settle_check_interval()) out.settle_check_interval = c.settle_check_interval();
   return out;
 }
 
-// Only the measurements given, each with its given settings.
+// Only the measurements given (every member of Measure is one, by the
+// registry's name), each with its given settings.
 MeasureSpec to_measure(const v1::Measure& m) {
   MeasureSpec out;
   if (!m.has_fields()) out.fields.reset();
-  else if (m.fields().has_bin_size()) out.fields->bin_size = m.fields().bin_size();
+  else fill(*out.fields, m.fields(), kMeasureFieldsFields);
   if (!m.has_averages()) out.averages.reset();
-  else if (m.averages().has_window()) out.averages->window = m.averages().window();
-  if (!m.has_exit()) {
-    out.exit.reset();
-  } else {
-    const v1::MeasureExit& e = m.exit();
-    if (e.has_x0()) out.exit->x0 = e.x0();
-    if (e.has_x1()) out.exit->x1 = e.x1();
-    if (e.has_y0()) out.exit->y0 = e.y0();
-    if (e.has_y1()) out.exit->y1 = e.y1();
-  }
+  else fill(*out.averages, m.averages(), kMeasureAveragesFields);
+  if (!m.has_exit()) out.exit.reset();
+  else fill(*out.exit, m.exit(), kMeasureExitFields);
   out.free_surface = m.has_free_surface();
   out.escapes = m.has_escapes();
   out.bed = m.has_bed();
@@ -274,11 +275,62 @@ Scene scene_from_proto(const v1::Scene& p) {
   return scene;
 }
 
+namespace {
+
+// Each absent field of the table set to the struct's default. (GCC 12 warns
+// of members read through pointers of alternatives the constant table never
+// holds: scene_fields.cpp says the same.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Warray-bounds"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+template <class Spec, std::size_t N>
+void give_defaults(google::protobuf::Message& m, const std::array<SceneField<Spec>, N>& fields) {
+  const Spec defaults{};
+  const google::protobuf::Descriptor* d = m.GetDescriptor();
+  const google::protobuf::Reflection* r = m.GetReflection();
+  for (const SceneField<Spec>& f : fields) {
+    const google::protobuf::FieldDescriptor* fd = d->FindFieldByName(f.name);
+    if (!fd) throw std::logic_error(std::string("no field ") + f.name + " in " + d->full_name());
+    if (!fd->has_presence() || r->HasField(m, fd)) continue;
+    if (const auto* p = std::get_if<double Spec::*>(&f.member)) {
+      r->SetDouble(&m, fd, defaults.**p);
+    } else if (const auto* i = std::get_if<std::int64_t Spec::*>(&f.member)) {
+      r->SetInt64(&m, fd, defaults.**i);
+    } else if (const auto* n = std::get_if<int Spec::*>(&f.member)) {
+      r->SetInt32(&m, fd, defaults.**n);
+    } else if (const auto* u = std::get_if<std::uint64_t Spec::*>(&f.member)) {
+      r->SetUInt64(&m, fd, defaults.**u);
+    }
+    // an absent optional<double> stays absent: its absence has a meaning
+  }
+}
+#pragma GCC diagnostic pop
+
+}  // namespace
+
+void fill_defaults(v1::Scene& p) {
+  give_defaults(*p.mutable_run(), kRunFields);
+  give_defaults(*p.mutable_run()->mutable_health(), kHealthFields);
+  if (p.has_channel()) {
+    give_defaults(*p.mutable_channel(), kChannelFields);
+    for (v1::Insert& i : *p.mutable_channel()->mutable_inserts()) give_defaults(i, kInsertFields);
+  }
+  if (p.has_measure()) {
+    v1::Measure& m = *p.mutable_measure();
+    if (m.has_fields()) give_defaults(*m.mutable_fields(), kMeasureFieldsFields);
+    if (m.has_averages()) give_defaults(*m.mutable_averages(), kMeasureAveragesFields);
+  }
+}
+
 v1::Measure& explicit_measure(v1::Scene& proto) {
   if (proto.has_measure()) return *proto.mutable_measure();
   v1::Measure& m = *proto.mutable_measure();
-  m.mutable_fields(), m.mutable_averages(), m.mutable_exit();
-  m.mutable_free_surface(), m.mutable_escapes(), m.mutable_bed();
+  // Every measurement of the registry, each its message in Measure.
+  for (const measure::MeasurementInfo& r : measure::registry()) {
+    const google::protobuf::FieldDescriptor* fd = m.GetDescriptor()->FindFieldByName(r.name);
+    if (!fd) throw std::logic_error(std::string("Measure has no member ") + r.name);
+    m.GetReflection()->MutableMessage(&m, fd);
+  }
   return m;
 }
 

@@ -198,50 +198,6 @@ SizeClass SpeciesClasses::of(std::int32_t species) const {
 // ---------------------------------------------------------------------------
 // Fields
 
-const char* field_unit(Field f) {
-  switch (f) {
-    case Field::ux:
-    case Field::uy:
-    case Field::uz:
-    case Field::speed:
-      return "sqrt(g d_p)";
-    case Field::Tx:
-    case Field::Ty:
-    case Field::Tz:
-    case Field::T:
-    case Field::Ty_minus_Tx:
-      return "g d_p";
-    case Field::shear_rate:
-    case Field::wz:
-      return "sqrt(g/d_p)";
-    default:
-      return "1";  // counts, number fractions, solids fraction
-  }
-}
-
-std::string_view field_name(Field f) {
-  switch (f) {
-    case Field::count_large: return "count_large";
-    case Field::count_small: return "count_small";
-    case Field::count_all: return "count_all";
-    case Field::fraction_large: return "fraction_large";
-    case Field::fraction_small: return "fraction_small";
-    case Field::solids_fraction: return "solids_fraction";
-    case Field::ux: return "ux";
-    case Field::uy: return "uy";
-    case Field::uz: return "uz";
-    case Field::speed: return "speed";
-    case Field::Tx: return "Tx";
-    case Field::Ty: return "Ty";
-    case Field::Tz: return "Tz";
-    case Field::T: return "T";
-    case Field::Ty_minus_Tx: return "Ty_minus_Tx";
-    case Field::shear_rate: return "shear_rate";
-    case Field::wz: return "wz";
-  }
-  return "unknown";
-}
-
 // ---------------------------------------------------------------------------
 // Geometry
 

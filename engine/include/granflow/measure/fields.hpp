@@ -41,6 +41,7 @@
 
 #include "granflow/scene.hpp"
 #include "granflow/state_io.hpp"
+#include "granflow/units.hpp"
 #include "granflow/world.hpp"
 
 namespace granflow::measure {
@@ -148,18 +149,64 @@ enum class Field : int {
   shear_rate,       // gamma_dot, see shear_rate() [1 / time]
   wz,               // w_z = sum m omega_z / sum m: the grains' mean spin about z [1 / time]
 };
+// One row per field, in enum order: its name (snake_case, for files and logs)
+// and its unit in the reduced units as the output file spells it. A row must
+// give all three (FieldRow has no default), so raising kFieldCount without a
+// row, or a row without a unit, does not compile; the static_asserts below
+// keep the rows in enum order with units that are not empty.
+struct FieldRow {
+  Field field;
+  std::string_view name;
+  std::string_view unit;
+  constexpr FieldRow(Field f, std::string_view n, std::string_view u) : field(f), name(n), unit(u) {}
+};
 inline constexpr std::size_t kFieldCount = 17;
-inline constexpr std::array<Field, kFieldCount> kAllFields{
-    Field::count_large, Field::count_small, Field::count_all, Field::fraction_large,
-    Field::fraction_small, Field::solids_fraction, Field::ux, Field::uy, Field::uz, Field::speed,
-    Field::Tx, Field::Ty, Field::Tz, Field::T, Field::Ty_minus_Tx, Field::shear_rate, Field::wz};
+inline constexpr std::array<FieldRow, kFieldCount> kFieldRows{{
+    {Field::count_large, "count_large", units::kOne},
+    {Field::count_small, "count_small", units::kOne},
+    {Field::count_all, "count_all", units::kOne},
+    {Field::fraction_large, "fraction_large", units::kOne},
+    {Field::fraction_small, "fraction_small", units::kOne},
+    {Field::solids_fraction, "solids_fraction", units::kOne},
+    {Field::ux, "ux", units::kVelocity},
+    {Field::uy, "uy", units::kVelocity},
+    {Field::uz, "uz", units::kVelocity},
+    {Field::speed, "speed", units::kVelocity},
+    {Field::Tx, "Tx", units::kEnergy},
+    {Field::Ty, "Ty", units::kEnergy},
+    {Field::Tz, "Tz", units::kEnergy},
+    {Field::T, "T", units::kEnergy},
+    {Field::Ty_minus_Tx, "Ty_minus_Tx", units::kEnergy},
+    {Field::shear_rate, "shear_rate", units::kRate},
+    {Field::wz, "wz", units::kAngularVelocity},
+}};
+static_assert(Field::wz == kFieldRows.back().field, "a Field after wz needs its row");
+static_assert(
+    [] {
+      for (std::size_t k = 0; k < kFieldCount; ++k)
+        if (static_cast<std::size_t>(kFieldRows[k].field) != k || kFieldRows[k].name.empty() ||
+            kFieldRows[k].unit.empty())
+          return false;
+      return true;
+    }(),
+    "kFieldRows: row k is Field k, with a name and a unit");
+
+inline constexpr std::array<Field, kFieldCount> kAllFields = [] {
+  std::array<Field, kFieldCount> out{};
+  for (std::size_t k = 0; k < kFieldCount; ++k) out[k] = kFieldRows[k].field;
+  return out;
+}();
 
 // Short snake_case name ("solids_fraction", "Ty_minus_Tx"): for files and logs.
-std::string_view field_name(Field f);
-// Its unit in the reduced units, as the output file spells it: "1" (counts,
-// fractions, solids fraction), "sqrt(g d_p)" (u_x, u_y, u_z, S), "g d_p"
-// (temperatures), "sqrt(g/d_p)" (shear rate, spin).
-const char* field_unit(Field f);
+constexpr std::string_view field_name(Field f) {
+  return kFieldRows[static_cast<std::size_t>(f)].name;
+}
+// Its unit: "1" (counts, fractions, solids fraction), "sqrt(g d_p)" (u_x,
+// u_y, u_z, S), "g d_p" (temperatures), "sqrt(g/d_p)" (shear rate, spin);
+// null-terminated (the rows are string literals).
+constexpr const char* field_unit(Field f) {
+  return kFieldRows[static_cast<std::size_t>(f)].unit.data();
+}
 
 struct FieldSample {
   BinGrid grid;

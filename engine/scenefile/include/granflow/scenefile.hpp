@@ -27,6 +27,12 @@ Scene scene_from_proto(const v1::Scene& proto);
 // setting can be put into it without leaving the other measurements out.
 v1::Measure& explicit_measure(v1::Scene& proto);
 
+// Gives every absent number field of the scene's run (and its health), its
+// channel, each insert and the measure sections it has the engine's default
+// (the field tables, scene_fields.hpp): the scene as the engine runs it, for
+// readers that should not need the defaults (the browser view).
+void fill_defaults(v1::Scene& proto);
+
 // Sets one field of the proto scene by its path (scene.proto, SceneSetting:
 // "contacts.default_law.linear.mu", "channel.inserts[1].height"), the value's
 // text read as the field's type. A path that names no field, a message or a
