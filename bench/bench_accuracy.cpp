@@ -93,6 +93,7 @@
 #include "collision_probe.hpp"
 #include "granflow/accuracy.hpp"
 #include "granflow/channel.hpp"
+#include "granflow/measure/bed.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"

@@ -17,6 +17,8 @@ add_library(granflow_engine
   src/h5md/sidecar.cpp
   src/h5md/resume.cpp
   src/channel.cpp
+  src/channel_geometry.cpp
+  src/measure/bed.cpp
   src/sphere_set.cpp
   src/layout.cpp
   src/simulation_state.cpp

@@ -12,6 +12,8 @@
 #include <vector>
 
 #include "granflow/channel.hpp"
+#include "granflow/channel_geometry.hpp"
+#include "granflow/measure/bed.hpp"
 #include "scene_builders.hpp"
 
 namespace granflow {

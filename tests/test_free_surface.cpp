@@ -16,7 +16,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "granflow/channel.hpp"
+#include "granflow/channel_geometry.hpp"
 #include "granflow/measure/fields.hpp"
 #include "granflow/measure/free_surface.hpp"
 #include "granflow/measure/stair_model.hpp"

@@ -40,6 +40,7 @@
 #include <vector>
 
 #include "granflow/channel.hpp"
+#include "granflow/channel_geometry.hpp"
 #include "scene_builders.hpp"
 #include "stability_probe.hpp"
 

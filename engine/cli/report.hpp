@@ -9,8 +9,13 @@
 // ignored for that (main() does it), or the failing write would kill the run.
 #pragma once
 
+#include <csignal>
+#include <cstdint>
 #include <string>
+#include <vector>
 
+#include "granflow/measure/fields.hpp"
+#include "granflow/run/driver.hpp"
 #include "granflow/v1/engine_report.pb.h"
 
 namespace granflow::cli {
@@ -39,6 +44,33 @@ class Reporter {
   int fd_;
   std::string failure_;
   std::string buffer_;
+};
+
+// The run's events as granflow.v1.EngineReport messages on --report-fd or
+// --report-file (engine_report.proto), and the stop signal main() records
+// (SIGTERM, SIGINT) as the run's stop.
+class ReportObserver final : public run::Observer {
+ public:
+  ReportObserver(int fd, std::vector<measure::Field> snapshot_fields,
+                 const volatile std::sig_atomic_t* stop_signal)
+      : reporter_(fd), snapshot_fields_(std::move(snapshot_fields)), stop_signal_(stop_signal) {}
+
+  bool wants_progress() const override { return reporter_.active(); }
+  bool wants_fields() const override { return !snapshot_fields_.empty(); }
+  int stop_signal() const override { return *stop_signal_; }
+
+  void started(const run::Started& s) override;
+  void progress(const run::Progress& p) override;
+  // A snapshot of the asked fields, whole (the server splits it into parts).
+  void fields(std::uint64_t frame, double time, const measure::FieldSample& sample) override;
+  void checkpointed(const run::Checkpointed& c) override;
+  void bed(const run::BedUsed& b) override;
+  void finished(const run::Finished& f) override;
+
+ private:
+  Reporter reporter_;
+  std::vector<measure::Field> snapshot_fields_;
+  const volatile std::sig_atomic_t* stop_signal_;
 };
 
 }  // namespace granflow::cli

@@ -3,7 +3,6 @@
 #include <limits>
 #include <variant>
 
-#include "granflow/channel.hpp"
 #include "granflow/bodies.hpp"
 #include "granflow/simulation.hpp"
 

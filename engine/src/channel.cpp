@@ -6,100 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "granflow/channel_geometry.hpp"
+#include "granflow/measure/bed.hpp"
+
 namespace granflow {
-namespace {
-
-// Volume of the sphere (centre yc, radius r) between the planes y0 < y1:
-// pi * integral of (r^2 - u^2) du over the overlap, u = y - yc.
-double sphere_slab_volume(double yc, double r, double y0, double y1) {
-  const double a = std::max(y0, yc - r) - yc, b = std::min(y1, yc + r) - yc;
-  if (b <= a) return 0.0;
-  return std::numbers::pi * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0);
-}
-
-}  // namespace
-
-double largest_species_diameter(const Scene& s) {
-  double d = 0.0;
-  for (const Species& sp : s.species) d = std::max(d, sp.diameter);
-  return d;
-}
-
-std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
-  const double rc = 0.5 * insert.diameter - 0.5 * d;
-  const int nz = std::max(1, static_cast<int>(std::floor(depth / d + 1e-9)));
-  const double a = depth / nz;
-  // Adjacent rows are a/2 apart in z, so their chord must be >= sqrt(d^2 - a^2/4).
-  const double chord = std::sqrt(std::max(0.0, d * d - 0.25 * a * a));
-  int rows = 2 * static_cast<int>(std::floor(std::numbers::pi / (2.0 * std::asin(std::min(1.0, chord / (2.0 * rc))))));
-  rows = std::max(rows, 2);
-  while (rows > 2 && 2.0 * rc * std::sin(std::numbers::pi / rows) < chord - 1e-12) rows -= 2;
-  std::vector<Vec3> out;
-  out.reserve(static_cast<std::size_t>(rows) * nz);
-  for (int j = 0; j < rows; ++j) {
-    const double phi = 2.0 * std::numbers::pi * j / rows;
-    const double z0 = (j % 2) ? 0.5 * a : 0.0;
-    for (int k = 0; k < nz; ++k)
-      out.emplace_back(insert.x + rc * std::cos(phi), insert.height + rc * std::sin(phi), z0 + k * a);
-  }
-  return out;
-}
-
-double disk_area_in_slab(double r, double yc, double y0, double y1) {
-  // Integral of the chord 2 sqrt(r^2 - u^2) over u in [y0 - yc, y1 - yc] within [-r, r].
-  auto F = [r](double u) {
-    u = std::clamp(u, -r, r);
-    return u * std::sqrt(std::max(r * r - u * u, 0.0)) + r * r * std::asin(u / r);
-  };
-  return y1 > y0 ? std::max(F(y1 - yc) - F(y0 - yc), 0.0) : 0.0;
-}
-
-namespace {
-
-// The inserts' cross-sections between heights y0 and y1, times the depth.
-double blocked_volume(std::span<const Insert> inserts, double depth, double y0, double y1) {
-  double area = 0.0;
-  for (const Insert& in : inserts) area += disk_area_in_slab(0.5 * in.diameter, in.height, y0, y1);
-  return area * depth;
-}
-
-}  // namespace
-
-double slab_solids_fraction(const Simulation& sim, double y0, double y1,
-                            std::span<const Insert> inserts) {
-  const Grains& g = sim.grains();
-  const Vec3 len = sim.box().length();
-  double v = 0.0;
-  for (std::size_t i = 0; i < g.size(); ++i) v += sphere_slab_volume(g.y[i], g.radius[i], y0, y1);
-  return v / (len.x() * len.z() * (y1 - y0) - blocked_volume(inserts, len.z(), y0, y1));
-}
-
-double bed_height(const Simulation& sim, std::span<const Insert> inserts) {
-  const Grains& g = sim.grains();
-  if (g.size() == 0) return 0.0;
-  const double top = *std::max_element(g.y.begin(), g.y.end()) + 1.0;
-  const int n = std::max(1, static_cast<int>(std::ceil(top)));
-  const Vec3 len = sim.box().length();
-  std::vector<double> phi(n, 0.0);
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    const double r = g.radius[i];
-    for (int k = std::max(0, static_cast<int>(std::floor(g.y[i] - r)));
-         k <= std::min(n - 1, static_cast<int>(std::floor(g.y[i] + r))); ++k)
-      phi[k] += sphere_slab_volume(g.y[i], r, k, k + 1.0);
-  }
-  for (int k = 0; k < n; ++k)
-    phi[k] /= len.x() * len.z() - blocked_volume(inserts, len.z(), k, k + 1.0);
-  std::vector<double> filled;
-  for (double p : phi)
-    if (p > 0.05) filled.push_back(p);
-  if (filled.empty()) return 0.0;
-  std::nth_element(filled.begin(), filled.begin() + filled.size() / 2, filled.end());
-  const double half = 0.5 * filled[filled.size() / 2];
-  for (int k = 1; k < n; ++k)
-    if (phi[k] < half && phi[k - 1] >= half)
-      return (k - 0.5) + (phi[k - 1] - half) / (phi[k - 1] - phi[k]);
-  return n;
-}
 
 double settle_energy_unit(const Scene& s) {
   const Species* largest = nullptr;

@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <numbers>
 
-#include "granflow/channel.hpp"
+#include "granflow/channel_geometry.hpp"
 
 namespace granflow {
 namespace {

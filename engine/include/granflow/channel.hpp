@@ -1,12 +1,12 @@
-// The channel scene of the paper and its protocol: fill with the slot closed,
+// The protocol of the paper's channel scene: fill with the slot closed,
 // close the roof once the fill has come down below H (the height becomes
 // periodic, the closed plate is floor and roof), settle, place the inserts,
-// open the slot, flow.
+// open the slot, flow. Its geometry: channel_geometry.hpp; the bed's
+// measures: measure/bed.hpp.
 #pragma once
 
 #include <cstdint>
 #include <functional>
-#include <span>
 #include <vector>
 
 #include "granflow/scene.hpp"
@@ -14,29 +14,6 @@
 #include "granflow/state_io.hpp"
 
 namespace granflow {
-
-// Centres of the coating spheres of one insert: a close-packed hexagonal
-// lattice of spheres of diameter d wrapped on the cylinder of radius
-// D/2 - d/2 about the axis (x, L), rows along z. The lattice closes without a
-// seam both ways: n_z spheres per row with n_z = floor(B / d) (spacing
-// a = B / n_z >= d), and an even number of rows around, the largest for which
-// neighbours in adjacent rows are at least d apart.
-std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d);
-
-// The height of the free surface: the y at which the solids fraction of
-// horizontal slabs one d_p thick (over the channel's width and depth, less the
-// cross-sections of `inserts` in the slab: the room open to grains) first
-// falls below half the bed's median slab fraction, interpolated in the slab.
-double bed_height(const Simulation& sim, std::span<const Insert> inserts = {});
-
-// Solids fraction of the material between heights y0 and y1: grain volume in
-// the slab (exact sphere-slab parts) over the slab's volume less the
-// cross-sections of `inserts` (to their outer diameter) in it.
-double slab_solids_fraction(const Simulation& sim, double y0, double y1,
-                            std::span<const Insert> inserts = {});
-
-// The area of a disk of radius r centred at height yc between heights y0 and y1.
-double disk_area_in_slab(double r, double yc, double y0, double y1);
 
 struct SettleReport {
   double time = 0.0;                // settling time [sqrt(d_p/g)]
@@ -46,9 +23,6 @@ struct SettleReport {
   std::size_t grains = 0;
   bool covered = false;             // the roof is closed (see ChannelProtocol::settle_check)
 };
-
-// The largest diameter of the scene's species (0 without species).
-double largest_species_diameter(const Scene& scene);
 
 // The unit of the settling criterion and of kinetic energy per grain in
 // reports: m g d_p of a grain of the largest species (m from its diameter and

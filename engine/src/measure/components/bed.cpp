@@ -2,7 +2,7 @@
 #include <limits>
 
 #include "components.hpp"
-#include "granflow/channel.hpp"
+#include "granflow/measure/bed.hpp"
 
 namespace granflow::measure {
 
