@@ -82,7 +82,8 @@
 // (exit 2); a damaged one is an error (exit 1). An exclusive lock on
 // PATH.lock, held while the run lives, keeps two engines off one checkpoint
 // (a second waits up to 60 s for it, then fails). This file holds the command
-// line and the reports (report.hpp, ReportObserver: the driver's events as EngineReports).
+// line; the reports are report.cpp's (ReportObserver: the driver's events as
+// EngineReports).
 //
 // Exit codes: 0 success, 1 the run failed, 2 bad command line or scene,
 // 3 the run went bad (the health check, granflow/health.hpp: a non-finite
