@@ -14,20 +14,21 @@ import dataclasses
 import enum
 import hashlib
 import ipaddress
-import json
 import os
 import pathlib
-import re
 import tempfile
 import threading
 import time
 from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Union
 
 import grpc
-import numpy as np
 from google.protobuf import json_format
 
 from granflow.v1 import scene_pb2, service_pb2, service_pb2_grpc
+
+from .errors import GranflowError, _read
+from .messages import _add_settings, _inserts_message, _scene_message
+from .snapshots import Snapshot, SnapshotAssembler
 
 DEFAULT_SERVER = "127.0.0.1:50051"
 # Keepalive pings on an idle stream (a queued job's watch can be quiet for
@@ -35,41 +36,6 @@ DEFAULT_SERVER = "127.0.0.1:50051"
 _KEEPALIVE_MS = 6 * 60 * 1000
 # Results and snapshots are larger than gRPC's default 4 MiB receive limit allows.
 _MAX_MESSAGE = 64 * 1024 * 1024
-# A snapshot larger than this many bins is refused rather than allocated.
-_MAX_SNAPSHOT_BINS = 10_000_000
-# "scene.channel.depth: must be ..." -> "scene.channel.depth"
-# "scene.channel.depth: ...", and "preset (scene.run.time_step): ..." or
-# "settings[0] (contacts.default_law.linear.nu): ...": the request's field and,
-# in brackets, the path in the scene it made.
-_FIELD_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?)*"
-                         r"(?: \([^()]*\))?): ")
-
-
-class GranflowError(Exception):
-    """A refusal or failure: `code` is the gRPC status code (None for one found
-    in this process, before any call), `field` the request field the message
-    names (e.g. "scene.channel.depth"), or None."""
-
-    def __init__(self, message: str, code: Optional[grpc.StatusCode] = None,
-                 field: Optional[str] = None):
-        super().__init__(message)
-        self.message = message
-        self.code = code
-        if field is None:
-            m = _FIELD_PATH.match(message)
-            field = m.group(1) if m else None
-        self.field = field
-
-    def __str__(self) -> str:
-        return f"{self.code.name}: {self.message}" if self.code is not None else self.message
-
-    @classmethod
-    def from_rpc(cls, error: grpc.RpcError) -> "GranflowError":
-        code = error.code() if hasattr(error, "code") else None
-        details = error.details() if hasattr(error, "details") else str(error)
-        return cls(details or str(code), code)
-
-
 class JobState(enum.IntEnum):
     QUEUED = service_pb2.QUEUED
     RUNNING = service_pb2.RUNNING
@@ -80,110 +46,6 @@ class JobState(enum.IntEnum):
     @property
     def finished(self) -> bool:
         return self in (JobState.SUCCEEDED, JobState.FAILED, JobState.CANCELLED)
-
-
-@dataclasses.dataclass
-class Snapshot:
-    """The binned fields of one frame, whole: each field ny x nx (y outer), the
-    bin edges in d_p, the time in sqrt(d_p/g)."""
-
-    frame: int
-    time: float
-    x_edges: np.ndarray
-    y_edges: np.ndarray
-    fields: Dict[str, np.ndarray]
-    units: Dict[str, str]
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.fields[name]
-
-    @property
-    def x(self) -> np.ndarray:
-        """Bin centres in x."""
-        return 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
-
-    @property
-    def y(self) -> np.ndarray:
-        return 0.5 * (self.y_edges[1:] + self.y_edges[:-1])
-
-    def to_dataset(self):
-        """The snapshot as an xarray Dataset (coordinates y, x; units as attributes)."""
-        import xarray as xr
-        data = {name: (("y", "x"), v, {"unit": self.units.get(name, "")})
-                for name, v in self.fields.items()}
-        return xr.Dataset(data, coords={"x": self.x, "y": self.y},
-                          attrs={"frame": self.frame, "time": self.time})
-
-
-class SnapshotAssembler:
-    """Puts snapshots back together from their parts (a field too large for one
-    message comes in row ranges over several events, the bin edges on part 0).
-    feed() returns a Snapshot once every part of its frame has come, in any
-    order, and every field's rows are covered once; a frame left incomplete
-    when a later frame completes, or one whose parts do not fit together, is
-    dropped (counted in `dropped`, the reason in `last_problem`), never
-    returned half-assembled."""
-
-    def __init__(self) -> None:
-        self._pending: Dict[int, Dict[int, Any]] = {}
-        self.dropped = 0
-        self.last_problem = ""
-
-    def feed(self, part) -> Optional[Snapshot]:
-        count = part.part_count or 1
-        if part.part_index >= count:
-            return self._drop(part.frame, f"part {part.part_index} of {count}")
-        parts = self._pending.setdefault(part.frame, {})
-        parts[part.part_index] = part
-        if len(parts) < count:
-            return None
-        del self._pending[part.frame]
-        # Frames before this one that are still incomplete will not complete.
-        for frame in [f for f in self._pending if f < part.frame]:
-            self._drop(frame, "incomplete when a later frame completed")
-        try:
-            return self._assemble(parts, count)
-        except ValueError as e:
-            return self._drop(part.frame, str(e))
-
-    def _drop(self, frame: int, why: str) -> None:
-        self._pending.pop(frame, None)
-        self.dropped += 1
-        self.last_problem = f"snapshot of frame {frame} dropped: {why}"
-        return None
-
-    @staticmethod
-    def _assemble(parts: Mapping[int, Any], count: int) -> Snapshot:
-        first = parts[0]
-        nx, ny = first.nx, first.ny
-        if nx == 0 or ny == 0 or nx * ny > _MAX_SNAPSHOT_BINS:
-            raise ValueError(f"{nx} x {ny} bins")
-        if len(first.x_edges) != nx + 1 or len(first.y_edges) != ny + 1:
-            raise ValueError("bin edges do not fit nx, ny")
-        fields: Dict[str, np.ndarray] = {}
-        covered: Dict[str, np.ndarray] = {}
-        units: Dict[str, str] = {}
-        for k in range(count):
-            p = parts[k]
-            if p.nx != nx or p.ny != ny or p.time != first.time:
-                raise ValueError(f"part {k} has another grid or time")
-            for f in p.fields:
-                if f.row_begin + f.rows > ny or len(f.values) != f.rows * nx:
-                    raise ValueError(f"field {f.name!r}: rows {f.row_begin}+{f.rows} of {ny}, "
-                                     f"{len(f.values)} values")
-                if f.name not in fields:
-                    fields[f.name] = np.full((ny, nx), np.nan)
-                    covered[f.name] = np.zeros(ny, dtype=np.int32)
-                    units[f.name] = f.unit
-                rows = slice(f.row_begin, f.row_begin + f.rows)
-                fields[f.name][rows] = np.asarray(f.values, dtype=np.float64).reshape(f.rows, nx)
-                covered[f.name][rows] += 1
-        for name, c in covered.items():
-            if not np.all(c == 1):
-                raise ValueError(f"field {name!r}: rows {np.flatnonzero(c != 1).tolist()[:5]} "
-                                 "missing or sent twice")
-        return Snapshot(int(first.frame), float(first.time), np.asarray(first.x_edges),
-                        np.asarray(first.y_edges), fields, units)
 
 
 @dataclasses.dataclass
@@ -214,13 +76,6 @@ def _loopback(target: str) -> bool:
         return ipaddress.ip_address(host).is_loopback  # not a name like 127.example.org
     except ValueError:
         return False
-
-
-def _read(path: str, what: str) -> bytes:
-    try:
-        return pathlib.Path(path).read_bytes()
-    except OSError as e:
-        raise GranflowError(f"{what}: cannot read {path!r}: {e.strerror}", field=what) from None
 
 
 class Stop:
@@ -600,66 +455,3 @@ class Job:
             raise GranflowError(f"{path}: SHA-256 {sha} differs from the job's record "
                                 f"{self.info.result_sha256}", grpc.StatusCode.DATA_LOSS)
         return path
-
-
-def _setting_text(value: Any) -> str:
-    """A setting's value as the server reads it: true/false, a number in its
-    shortest exact form (repr), or the string itself."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return value
-    raise GranflowError(f"a setting's value must be a number, a bool or a string, got "
-                        f"{type(value).__name__}", field="settings")
-
-
-def _add_settings(request, settings: Optional[Mapping[str, Any]]) -> None:
-    for path, value in (settings or {}).items():
-        request.settings.add(path=path, value=_setting_text(value))
-
-
-def _scene_message(scene) -> scene_pb2.Scene:
-    if isinstance(scene, scene_pb2.Scene):
-        return scene
-    if isinstance(scene, (str, os.PathLike)):
-        text = _read(os.fspath(scene), "scene").decode("utf-8", errors="replace")
-        try:
-            scene = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise GranflowError(f"scene: {os.fspath(scene)} is not JSON: {e}",
-                                field="scene") from None
-    if not isinstance(scene, Mapping):
-        raise GranflowError(f"scene: a dict, a path or a granflow.v1.Scene, not "
-                            f"{type(scene).__name__}", field="scene")
-    try:
-        return json_format.ParseDict(scene, scene_pb2.Scene())
-    except json_format.ParseError as e:
-        raise GranflowError(f"scene: {e}", field="scene") from None
-
-
-def _inserts_message(inserts) -> service_pb2.InsertOverride:
-    m = service_pb2.InsertOverride()
-    if isinstance(inserts, Mapping):
-        m.count = int(inserts.get("count", len(inserts.get("x", ()))))
-        if "diameter" in inserts:
-            m.diameter = inserts["diameter"]
-        if "height" in inserts:
-            m.height = inserts["height"]
-        m.x.extend(inserts.get("x", ()))
-        return m
-    inserts = list(inserts)
-    m.count = len(inserts)
-    for key in ("diameter", "height"):
-        values = {i[key] for i in inserts if key in i}
-        if len(values) > 1:
-            raise GranflowError(f"inserts: every insert of a preset has the same {key}, "
-                                f"not {sorted(values)}", field="inserts")
-        if values:
-            setattr(m, key, values.pop())
-    xs = [i["x"] for i in inserts if "x" in i]
-    if xs and len(xs) != len(inserts):
-        raise GranflowError("inserts: give x for every insert or for none", field="inserts")
-    m.x.extend(xs)
-    return m
