@@ -3,9 +3,9 @@
 # no physics (scenes are resolved by granflow_scenefile, runs are granflow-engine
 # child processes).
 add_library(granflow_server_lib STATIC
-  auth.cpp config.cpp errors.cpp event_log.cpp executor.cpp job_manager.cpp job_runs.cpp
-  job_watch.cpp journal.cpp local_executor.cpp report_reader.cpp resolve.cpp service.cpp
-  slurm_executor.cpp text.cpp)
+  auth.cpp config.cpp errors.cpp event_log.cpp executor.cpp job_manager.cpp job_results.cpp
+  job_runs.cpp job_storage.cpp job_watch.cpp journal.cpp local_executor.cpp report_reader.cpp
+  resolve.cpp service.cpp slurm_executor.cpp text.cpp)
 target_include_directories(granflow_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(granflow_server_lib
   PUBLIC granflow_grpc granflow_scenefile granflow_sha256 spdlog::spdlog SQLite::SQLite3

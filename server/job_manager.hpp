@@ -21,9 +21,12 @@
 // numbered and logged (event_log.hpp), so every watcher sees the same
 // numbers, from where it joined or from where it asks to resume.
 //
-// The code is in three files: job_manager.cpp (the API: submit, get, list,
-// cancel, delete, results), job_runs.cpp (the scheduler, the runs and their
-// reports, faults, shutdown), job_watch.cpp (watchers).
+// The code is in five files: job_manager.cpp (the API: submit, get, list,
+// cancel), job_runs.cpp (the scheduler, the runs and their reports,
+// shutdown), job_storage.cpp (job folders, stored bytes, the storage's faults
+// and retries, deleting files, retention, the bed cache's bound),
+// job_results.cpp (downloads, summaries, stream slots), job_watch.cpp
+// (watchers).
 #pragma once
 
 #include <condition_variable>
@@ -151,7 +154,7 @@ class JobManager {
   class JobWatch;
   using ActivePtr = std::shared_ptr<Active>;
 
-  // job_runs.cpp
+  // job_runs.cpp and job_storage.cpp
   void scheduler_loop();
   void launch(const ActivePtr& a);  // with mu_ held
   void monitor(ActivePtr a, std::uint64_t token);
@@ -192,7 +195,7 @@ class JobManager {
   std::deque<std::string>::iterator next_startable(double now);
   ActivePtr make_active(const JobRecord& r, const ResolvedJob& resolved);  // with mu_ held
 
-  // job_manager.cpp
+  // job_manager.cpp, job_results.cpp and job_storage.cpp
   std::string job_dir(const std::string& id) const;
   // open_result's, for "summary": the summary of `source` (result.h5, checked
   // against its SHA-256, or the partial summary) made as `name` in the job's

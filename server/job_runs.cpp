@@ -1,6 +1,6 @@
 // The job manager's runs (job_manager.hpp): the scheduler, starting and
-// re-attaching runs through the executor, their reports and ends, the
-// journal's faults, the stall watchdog, shutdown.
+// re-attaching runs through the executor, their reports and ends, the stall
+// watchdog, shutdown.
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
@@ -155,99 +155,6 @@ bool JobManager::set_state(Active& a, v1::JobState state, const std::string& mes
   spdlog::info("job {} {}{}", a.job.id(), state_name(state), message.empty() ? "" : ": " + message);
   if (is_terminal(state)) record_stored_bytes(a.job.id());
   return true;
-}
-
-void JobManager::storage_failed(const std::string& what, const std::string& why) {
-  const std::string error = what + " cannot be written (" + why + ")";
-  if (storage_ok_) {
-    spdlog::error("{}: NOT_SERVING, no submits and no new runs until it can; reads are served",
-                  error);
-    if (on_health_) on_health_(false);
-    // Failing again soon after it recovered (a disk that takes the probe but
-    // not a run): each time the probes wait twice as long, up to 5 minutes.
-    const double now = unix_now();
-    storage_backoff_ = now - storage_ok_since_ < kStorageSettle
-                           ? std::min(kStorageBackoffMax, 2.0 * storage_backoff_)
-                           : kJournalProbeInterval;
-    last_journal_probe_ = now;
-  }
-  storage_error_ = error;
-  storage_ok_ = false;
-}
-
-namespace {
-// Creates and removes a file in `dir`: throws what stops a job being written there.
-void probe_directory(const std::string& dir) {
-  const std::string path = dir + "/.write-probe";
-  {
-    std::ofstream out(path, std::ios::trunc);
-    out << "granflow\n";
-    if (!out.flush()) throw std::runtime_error("cannot write " + path + ": " + std::strerror(errno));
-  }
-  std::error_code ec;
-  fs::remove(path, ec);
-}
-}  // namespace
-
-void JobManager::storage_retry() {
-  const double now = unix_now();
-  if (storage_ok_ || now - last_journal_probe_ < storage_backoff_) return;
-  last_journal_probe_ = now;
-  try {
-    journal_.probe();
-  } catch (const std::exception& e) {
-    storage_error_ = "the journal cannot be written (" + std::string(e.what()) + ")";
-    return;
-  }
-  try {
-    probe_directory(config_.jobs_dir);
-  } catch (const std::exception& e) {
-    storage_error_ = "the jobs directory cannot be written (" + std::string(e.what()) + ")";
-    return;
-  }
-  try {
-    for (auto it = pending_.begin(); it != pending_.end();) {
-      journal_.transition(it->second, it->second.error());
-      it = pending_.erase(it);
-    }
-  } catch (const std::exception& e) {
-    storage_error_ = "the journal cannot be written (" + std::string(e.what()) + ")";
-    return;
-  }
-  storage_ok_ = true;
-  storage_ok_since_ = now;
-  spdlog::info("the journal and the jobs directory take writes again: SERVING");
-  if (on_health_ && accepting_) on_health_(true);
-  sched_cv_.notify_all();
-}
-
-void JobManager::record_stored_bytes(const std::string& id) {
-  std::uint64_t bytes = 0;
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(job_dir(id), ec);
-       !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
-    if (it->is_regular_file(ec)) bytes += it->file_size(ec);
-  try {
-    journal_.set_stored_bytes(id, static_cast<std::int64_t>(bytes));
-  } catch (const std::exception& e) {
-    journal_failed(e.what());  // the quota then counts its result bytes alone
-  }
-}
-
-void JobManager::prepare_job_dir(const std::string& id, const std::string& scene_json) {
-  const std::string dir = job_dir(id);
-  try {
-    fs::create_directories(dir);
-    std::ofstream out(dir + "/scene.json", std::ios::trunc);
-    out << scene_json;
-    if (!out.flush())
-      throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
-  } catch (const std::exception& e) {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    storage_failed("the jobs directory", e.what());
-    throw ServerError(Problem::unavailable, storage_error_ + ": nothing submitted; retry later");
-  }
 }
 
 void JobManager::follow_runs() {
@@ -633,36 +540,6 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
   }
   active_.erase(a->job.id());
   prune_beds();
-}
-
-void JobManager::prune_beds() const {
-  if (config_.bed_cache_bytes <= 0) return;
-  struct Bed {
-    fs::path path;
-    std::uintmax_t bytes;
-    fs::file_time_type used;  // the engine touches a bed it reuses
-  };
-  std::vector<Bed> beds;
-  std::uintmax_t total = 0;
-  std::error_code ec;
-  for (auto it = fs::directory_iterator(config_.bed_cache, ec); !ec && it != fs::directory_iterator();
-       it.increment(ec)) {
-    if (it->path().extension() != ".bed") continue;
-    Bed b{it->path(), it->file_size(ec), it->last_write_time(ec)};
-    if (ec) continue;
-    total += b.bytes;
-    beds.push_back(std::move(b));
-  }
-  std::sort(beds.begin(), beds.end(), [](const Bed& x, const Bed& y) { return x.used < y.used; });
-  for (const Bed& b : beds) {
-    if (total <= static_cast<std::uintmax_t>(config_.bed_cache_bytes)) break;
-    // A run reading it keeps its open file; one about to start settles again.
-    if (fs::remove(b.path, ec)) {
-      total -= b.bytes;
-      spdlog::info("bed cache: removed {} ({} bytes; the cache is kept under {} bytes)",
-                   b.path.filename().string(), b.bytes, config_.bed_cache_bytes);
-    }
-  }
 }
 
 void JobManager::shutdown(double deadline) {

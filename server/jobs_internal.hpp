@@ -1,4 +1,4 @@
-// What job_manager.cpp, job_runs.cpp and job_watch.cpp share: a job the
+// What the job manager's files (job_manager.hpp) share: a job the
 // manager holds (queued or running), a watcher's state, the constants.
 // Internal to the server library.
 #pragma once
