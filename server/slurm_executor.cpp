@@ -36,6 +36,11 @@ std::string quoted(const std::string& s) {
   return out.append("'");
 }
 
+// The file that tells Slurm job `id`'s batch script that granflow-server
+// cancelled it (no requeue); one per Slurm job, so that a later submission
+// of the same granflow job is not taken for cancelled.
+std::string cancel_marker(const std::string& id) { return "cancel-requested." + id; }
+
 struct Output {
   int status = -1;  // the exit code; -1 when it did not run or was killed
   std::string text;  // stdout and stderr
@@ -95,7 +100,8 @@ std::optional<std::map<std::string, std::string>> job_fields(const std::string& 
   }
   std::istringstream words(o.text);
   for (std::string w; words >> w;)
-    if (const auto eq = w.find('='); eq != std::string::npos) fields.emplace(w.substr(0, eq), w.substr(eq + 1));
+    if (const auto eq = w.find('='); eq != std::string::npos)
+      fields.emplace(w.substr(0, eq), w.substr(eq + 1));
   return fields;
 }
 
@@ -129,7 +135,11 @@ class SlurmRun final : public EngineRun {
     for (;;) {
       const Drained got = drain(on_report);
       if (got == Drained::broken) {
+        // Stopped, and waited for: a run started while this one still goes
+        // on would share its checkpoint and result (and its batch script
+        // would read the next run's cancel marker as its own).
         kill();
+        while (!ended()) std::this_thread::sleep_for(std::chrono::duration<double>(poll_));
         RunEnd end;
         end.bad_report = true;
         end.detail = "a malformed report in reports.bin";
@@ -155,7 +165,7 @@ class SlurmRun final : public EngineRun {
 
   void stop() override { capture({scancel_, "--batch", "--signal=TERM", job_}); }
   void kill() override {
-    std::ofstream(dir_ + "/cancel-requested") << "cancelled by granflow-server\n";
+    std::ofstream(dir_ + "/" + cancel_marker(job_)) << "cancelled by granflow-server\n";
     capture({scancel_, job_});
   }
   void detach() override { detached_ = true; }
@@ -170,7 +180,8 @@ class SlurmRun final : public EngineRun {
   std::optional<RunEnd> ended() {
     const auto asked = job_fields(scontrol_, job_);
     if (!asked) {
-      if (!unreachable_) spdlog::warn("{}: Slurm cannot be asked about it (scontrol fails); waiting", where());
+      if (!unreachable_)
+        spdlog::warn("{}: Slurm cannot be asked about it (scontrol fails); waiting", where());
       unreachable_ = true;
       return std::nullopt;
     }
@@ -195,7 +206,8 @@ class SlurmRun final : public EngineRun {
       // ExitCode=a:b: the batch script's exit code a, or the signal b.
       const std::string code = f.count("ExitCode") ? f.at("ExitCode") : "0:0";
       const int a = std::atoi(code.c_str());
-      const int b = code.find(':') != std::string::npos ? std::atoi(code.c_str() + code.find(':') + 1) : 0;
+      const int b =
+          code.find(':') != std::string::npos ? std::atoi(code.c_str() + code.find(':') + 1) : 0;
       if (b != 0) end.how = RunEnd::How::signalled, end.signal = b;
       else end.how = RunEnd::How::exited, end.code = a;
       return end;
@@ -232,7 +244,9 @@ class SlurmRun final : public EngineRun {
       if (n <= 0) break;
       at += static_cast<std::uint64_t>(n);
       if (!reader.feed(buf, static_cast<std::size_t>(n),
-                       [&](const v1::EngineReport& r, std::uint64_t consumed) { on_report(r, base + consumed); }))
+                       [&](const v1::EngineReport& r, std::uint64_t consumed) {
+                         on_report(r, base + consumed);
+                       }))
         break;
     }
     ::close(fd);
@@ -246,7 +260,8 @@ class SlurmRun final : public EngineRun {
 
 }  // namespace
 
-SlurmExecutor::SlurmExecutor(const Config& config) : engine_(config.engine), settings_(config.slurm) {}
+SlurmExecutor::SlurmExecutor(const Config& config)
+    : engine_(config.engine), settings_(config.slurm) {}
 
 std::string SlurmExecutor::tool(const char* name) const {
   return settings_.bin_dir.empty() ? std::string(name) : settings_.bin_dir + "/" + name;
@@ -260,13 +275,15 @@ std::string SlurmExecutor::script(const RunRequest& run) const {
     << "# granflow-server: job " << run.job_id << ", written for each submission of it to Slurm.\n"
     << "# The engine resumes from its checkpoint; stopped after a checkpoint (exit 75:\n"
     << "# Slurm's signal before the time limit, a preemption) it requeues this job,\n"
-    << "# unless granflow-server asked for a cancel (cancel-requested).\n"
+    << "# unless granflow-server asked for a cancel (cancel-requested.<Slurm job id>).\n"
     << "cd " << quoted(run.dir) << " || exit 1\n"
     << "rm -f engine.exit\n"
-    << "echo \"--- granflow-server: Slurm job ${SLURM_JOB_ID}, start $((${SLURM_RESTART_COUNT:-0} + 1)) "
+    << "echo \"--- granflow-server: Slurm job ${SLURM_JOB_ID}, start $((${SLURM_RESTART_COUNT:-0} "
+       "+ 1)) "
        "on $(hostname)\"\n";
   if (run.memory_limit > 0) s << "ulimit -v " << (run.memory_limit >> 10) << "\n";
-  s << engine << " --threads \"${SLURM_CPUS_PER_TASK:-" << run.threads << "}\" --report-file reports.bin &\n"
+  s << engine << " --threads \"${SLURM_CPUS_PER_TASK:-" << run.threads
+    << "}\" --report-file reports.bin &\n"
     << "engine=$!\n"
     << "trap 'kill -TERM \"$engine\" 2>/dev/null' TERM\n"
     << "while :; do\n"
@@ -276,7 +293,7 @@ std::string SlurmExecutor::script(const RunRequest& run) const {
     << "if [ \"$rc\" -gt 128 ]; then echo \"signal $((rc - 128))\" > engine.exit.tmp;\n"
     << "else echo \"exit $rc\" > engine.exit.tmp; fi\n"
     << "mv engine.exit.tmp engine.exit\n"
-    << "if [ \"$rc\" -eq 75 ] && [ ! -e cancel-requested ]; then\n"
+    << "if [ \"$rc\" -eq 75 ] && [ ! -e " << cancel_marker("\"$SLURM_JOB_ID\"") << " ]; then\n"
     << "  " << quoted(tool("scontrol")) << " requeue \"$SLURM_JOB_ID\" && exit 0\n"
     << "fi\n"
     << "exit \"$rc\"\n";
@@ -290,7 +307,6 @@ std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
     out << script(run);
     if (!out.flush()) throw std::runtime_error("cannot write " + path);
   }
-  fs::remove(run.dir + "/cancel-requested");
   std::vector<std::string> argv = {tool("sbatch"), "--parsable",
                                    "--job-name=granflow-" + run.job_id,
                                    "--ntasks=1",
@@ -310,12 +326,15 @@ std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
   // --parsable: "JOBID" or "JOBID;CLUSTER".
   std::string id = o.text.substr(0, o.text.find_first_of(";\n"));
   if (o.status != 0 || id.empty() || id.find_first_not_of("0123456789") != std::string::npos)
-    throw ExecutorUnavailable("sbatch failed (exit " + std::to_string(o.status) + "): " + o.text.substr(0, 500));
+    throw ExecutorUnavailable("sbatch failed (exit " + std::to_string(o.status) +
+                              "): " + o.text.substr(0, 500));
   spdlog::info("job {}: submitted to Slurm as job {}", run.job_id, id);
-  return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll, 0, true);
+  return std::make_unique<SlurmRun>(id, run.dir, tool("scancel"), tool("scontrol"), settings_.poll,
+                                    0, true);
 }
 
-std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run, const std::string& external_id,
+std::unique_ptr<EngineRun> SlurmExecutor::attach(const RunRequest& run,
+                                                 const std::string& external_id,
                                                  std::uint64_t report_offset) {
   if (external_id.empty()) return nullptr;
   RunEnd ignored;
