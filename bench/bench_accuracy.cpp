@@ -183,7 +183,8 @@ void restore_bed(const Bed& bed, Simulation& sim, ChannelProtocol& protocol) {
   std::string state = bed.sim;
   double old_dt;
   std::memcpy(&old_dt, state.data() + kDtOffset, sizeof old_dt);
-  if (old_dt != bed.dt) throw std::runtime_error("the SIM section's layout changed: no dt at byte 24");
+  if (old_dt != bed.dt)
+    throw std::runtime_error("the SIM section's layout changed: no dt at byte 24");
   const double dt = sim.dt();
   std::memcpy(state.data() + kDtOffset, &dt, sizeof dt);
   StateReader in(state, "settled bed, SIM");
@@ -361,7 +362,8 @@ CollisionFit collision_section() {
     std::vector<double> xf, ef, tf, xd, ed, td;
     for (double ratio : ratios) {
       const collision::Errors e = collision::errors(p, ratio);
-      if (ratio <= 0.01) xf.push_back(ratio), ef.push_back(e.restitution_rms), tf.push_back(e.duration_rms);
+      if (ratio <= 0.01)
+        xf.push_back(ratio), ef.push_back(e.restitution_rms), tf.push_back(e.duration_rms);
       if (ratio >= 0.02 && ratio <= 0.1)
         xd.push_back(ratio), ed.push_back(e.restitution_rms), td.push_back(e.duration_rms);
     }
@@ -439,7 +441,8 @@ int main(int argc, char** argv) {
     axis("depth", o.depths, &Setting::depth);
     axis("skin", o.skins, &Setting::skin);
     if (o.groups.count("floor"))
-      groups.emplace_back("floor", std::vector<Setting>{base, with([](Setting& s) { s.perturbed = true; })});
+      groups.emplace_back("floor",
+                          std::vector<Setting>{base, with([](Setting& s) { s.perturbed = true; })});
 
     std::printf("\n== reduced channel (no-insert), fill seed 1; flow: %.3g warmup + %.3g measured, "
                 "samples every %.3g; u_y profile rows y in [%g, %g]\n",
@@ -477,7 +480,8 @@ int main(int argc, char** argv) {
     int n = 0;
     for (const Row& row : rows)
       if ((row.group == "floor" || row.group == "skin") && row.run != row.ref) {
-        floors[0] += row.err.discharge * row.err.discharge, floors[1] += row.err.exit * row.err.exit;
+        floors[0] += row.err.discharge * row.err.discharge,
+            floors[1] += row.err.exit * row.err.exit;
         floors[2] += row.err.phi * row.err.phi, floors[3] += row.err.uy * row.err.uy;
         ++n;
       }
@@ -516,7 +520,9 @@ int main(int argc, char** argv) {
   }
 
   if (o.fit) {
-    std::printf("\n== error models, error = max(floor, a1 f + a2 f^q), f = dt/t_s (engine/src/accuracy.cpp)\n");
+    std::printf(
+        "\n== error models, error = max(floor, a1 f + a2 f^q), f = dt/t_s "
+        "(engine/src/accuracy.cpp)\n");
     if (o.collision)
       std::printf("    restitution:      a1 %.4g, a2 %.4g, q 2, f in [%.4g, %.4g], floor 0\n"
                   "    contact_duration: a1 %.4g, a2 %.4g, q 2, f in [%.4g, %.4g], floor 0\n",

@@ -29,7 +29,8 @@ struct Figures {
   std::map<std::string, std::size_t> contacts;
 };
 
-Figures measure(const std::string& preset, double depth, double settle_ke, long steps, double warmup) {
+Figures measure(const std::string& preset, double depth, double settle_ke, long steps,
+                double warmup) {
   PresetOptions opts;
   opts.depth = depth;
   v1::Scene proto = preset_scene(preset, opts);
@@ -75,8 +76,9 @@ int main(int argc, char** argv) {
     return n;
   };
   for (const auto* f : {&a, &b}) {
-    std::printf("%-16s %7zu grains %9.3g s/step %9.3g p-s/s  contacts:", f == &a ? "no-insert" : with.c_str(),
-                f->grains, f->seconds_per_step, f->grains / f->seconds_per_step);
+    std::printf("%-16s %7zu grains %9.3g s/step %9.3g p-s/s  contacts:",
+                f == &a ? "no-insert" : with.c_str(), f->grains, f->seconds_per_step,
+                f->grains / f->seconds_per_step);
     for (const auto& [name, c] : f->contacts) std::printf(" %s %zu", name.c_str(), c);
     std::printf("  (%.3g s per contact)\n", f->seconds_per_step / total(*f));
   }

@@ -42,7 +42,8 @@ double run(const std::string& path, int grains, int frames, bool every_frame) {
   box.periodic = {false, true, true};
   Grains g;
   for (int k = 0; k < grains; ++k)
-    g.add(Vec3(1.0 + k, 2.0, 2.5), Vec3(0.0, -1.0, 0.0), Vec3(0.0, 0.0, 0.1), k % 2 ? 0.5 : 1.0, 1.0, k % 2);
+    g.add(Vec3(1.0 + k, 2.0, 2.5), Vec3(0.0, -1.0, 0.0), Vec3(0.0, 0.0, 0.1), k % 2 ? 0.5 : 1.0,
+          1.0, k % 2);
   measure::FieldSample sample;
   sample.grid.x0 = 0.0, sample.grid.x1 = 40.0, sample.grid.y0 = 0.0, sample.grid.y1 = 60.0;
   sample.grid.nx = 20, sample.grid.ny = 30;
@@ -52,7 +53,8 @@ double run(const std::string& path, int grains, int frames, bool every_frame) {
     H5mdWriter w(path, box, "{}", H5mdOptions{.xdmf = true, .lock_file = false});
     measure::FieldsOutput fields(box, sample.grid);
     for (int f = 0; f < frames; ++f) {
-      for (std::size_t i = 0; i < g.size(); ++i) g.set_position(i, Vec3(1.0 + i, 2.0 + 0.01 * f, 2.5));
+      for (std::size_t i = 0; i < g.size(); ++i)
+        g.set_position(i, Vec3(1.0 + i, 2.0 + 0.01 * f, 2.5));
       w.write_frame(f, 0.01 * f, g, {});
       fields.write(w, f, 0.01 * f, sample);
       if (every_frame) w.close();
@@ -81,7 +83,8 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[a], "--every-frame")) every_frame = true;
     else {
       std::fprintf(stderr,
-                   "usage: bench_output [--grains N] [--max-frames F] [--repeats R] [--every-frame] [--dir D]\n");
+                   "usage: bench_output [--grains N] [--max-frames F] [--repeats R] "
+                   "[--every-frame] [--dir D]\n");
       return 2;
     }
   }
@@ -90,8 +93,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   const std::string path = dir + "/bench_output_" + std::to_string(::getpid()) + ".h5";
-  std::printf("H5mdWriter + XDMF sidecar, %d grains and a 20 x 30 field grid per frame, sidecar %s\n",
-              grains, every_frame ? "after every frame (close() each frame)" : "on its doubling schedule");
+  std::printf(
+      "H5mdWriter + XDMF sidecar, %d grains and a 20 x 30 field grid per frame, sidecar %s\n",
+      grains, every_frame ? "after every frame (close() each frame)" : "on its doubling schedule");
   std::printf("%8s %10s %12s %8s\n", "frames", "total_s", "us_per_frame", "ratio");
   double first = 0.0;
   for (int frames = 10; frames <= max_frames; frames *= 10) {

@@ -83,11 +83,11 @@ int main(int argc, char** argv) {
   Simulation sim(packing_scene(grains, health_interval, hertz));
   omp_set_num_threads(std::min(2, omp_get_num_procs()));
   const auto settle_steps = static_cast<std::int64_t>(settle / sim.dt());
-  std::printf("bench_packing: %zu grains, law %s (%s pair loop), settling %g time units (%lld steps)\n",
-              sim.grains().size(), hertz ? "hertz_mindlin" : "linear",
-              (hertz ? HertzMindlin::kVectorised : LinearSpringDashpot::kVectorised) ? "vectorised"
-                                                                                      : "row",
-              settle, static_cast<long long>(settle_steps));
+  std::printf(
+      "bench_packing: %zu grains, law %s (%s pair loop), settling %g time units (%lld steps)\n",
+      sim.grains().size(), hertz ? "hertz_mindlin" : "linear",
+      (hertz ? HertzMindlin::kVectorised : LinearSpringDashpot::kVectorised) ? "vectorised" : "row",
+      settle, static_cast<long long>(settle_steps));
   sim.advance(settle_steps);
   const Energies e = sim.energies();
   std::printf("settled: kinetic energy per grain %.3g, contacts %zu\n",

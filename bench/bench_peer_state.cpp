@@ -126,36 +126,41 @@ double wrap(double v, double lo, double len) {
   return w;
 }
 
-void write_data(const std::string& path, const std::string& variant, double depth, const Simulation& sim) {
+void write_data(const std::string& path, const std::string& variant, double depth,
+                const Simulation& sim) {
   const Grains& g = sim.grains();
   const ChannelSpec& c = *sim.scene().channel;
   const FixedSpheres* coat = coating_of(sim);
-  if (!c.inserts.empty() && !coat) throw std::runtime_error("insert coating not found in " + variant);
+  if (!c.inserts.empty() && !coat)
+    throw std::runtime_error("insert coating not found in " + variant);
   const std::size_t nfixed = coat ? coat->centres().size() : 0;
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (!f) throw std::runtime_error("cannot write " + path);
-  std::fprintf(f, "granflow peer state: preset=%s depth=%.17g time=%.17g\n\n", variant.c_str(), depth,
-               sim.time());
+  std::fprintf(f, "granflow peer state: preset=%s depth=%.17g time=%.17g\n\n", variant.c_str(),
+               depth, sim.time());
   std::fprintf(f, "%zu atoms\n3 atom types\n\n", g.size() + nfixed);
-  std::fprintf(f, "0 %.17g xlo xhi\n0 %.17g ylo yhi\n0 %.17g zlo zhi\n\n", c.width, c.height, c.depth);
+  std::fprintf(f, "0 %.17g xlo xhi\n0 %.17g ylo yhi\n0 %.17g zlo zhi\n\n", c.width, c.height,
+               c.depth);
   std::fprintf(f, "Atoms # sphere\n\n");
   // Grains in id order, so that the file does not depend on the cell sort.
   std::vector<std::size_t> order(g.size());
   for (std::size_t i = 0; i < g.size(); ++i) order[g.id[i]] = i;
   long id = 1;
   for (std::size_t i : order)
-    std::fprintf(f, "%ld %d %.17g %.17g %.17g %.17g %.17g 0 0 0\n", id++, g.species[i] + 1, 2.0 * g.radius[i],
-                 g.mass[i] / (std::numbers::pi / 6.0 * 8.0 * g.radius[i] * g.radius[i] * g.radius[i]), g.x[i],
-                 wrap(g.y[i], 0.0, c.height), wrap(g.z[i], 0.0, c.depth));
+    std::fprintf(
+        f, "%ld %d %.17g %.17g %.17g %.17g %.17g 0 0 0\n", id++, g.species[i] + 1,
+        2.0 * g.radius[i],
+        g.mass[i] / (std::numbers::pi / 6.0 * 8.0 * g.radius[i] * g.radius[i] * g.radius[i]),
+        g.x[i], wrap(g.y[i], 0.0, c.height), wrap(g.z[i], 0.0, c.depth));
   if (coat)
     for (const Vec3& p : coat->centres())
-      std::fprintf(f, "%ld %d %.17g 1 %.17g %.17g %.17g 0 0 0\n", id++, kCoatingType, 2.0 * coat->radius(),
-                   p.x(), p.y(), wrap(p.z(), 0.0, c.depth));
+      std::fprintf(f, "%ld %d %.17g 1 %.17g %.17g %.17g 0 0 0\n", id++, kCoatingType,
+                   2.0 * coat->radius(), p.x(), p.y(), wrap(p.z(), 0.0, c.depth));
   std::fprintf(f, "\nVelocities\n\n");
   id = 1;
   for (std::size_t i : order)
-    std::fprintf(f, "%ld %.17g %.17g %.17g %.17g %.17g %.17g\n", id++, g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i],
-                 g.wz[i]);
+    std::fprintf(f, "%ld %.17g %.17g %.17g %.17g %.17g %.17g\n", id++, g.vx[i], g.vy[i], g.vz[i],
+                 g.wx[i], g.wy[i], g.wz[i]);
   for (std::size_t k = 0; k < nfixed; ++k) std::fprintf(f, "%ld 0 0 0 0 0 0\n", id++);
   std::fclose(f);
 }
@@ -182,7 +187,8 @@ Data read_data(const std::string& path) {
     if (kv.rfind("preset=", 0) == 0) data.preset = kv.substr(7);
     if (kv.rfind("depth=", 0) == 0) data.depth = std::atof(kv.c_str() + 6);
   }
-  if (data.preset.empty() || data.depth <= 0.0) throw std::runtime_error(path + ": not a bench_peer_state file");
+  if (data.preset.empty() || data.depth <= 0.0)
+    throw std::runtime_error(path + ": not a bench_peer_state file");
   std::map<long, std::size_t> index;
   enum { kHeader, kAtoms, kVelocities } section = kHeader;
   while (std::getline(in, line)) {
@@ -216,7 +222,8 @@ std::vector<std::int64_t> load_grains(const Data& data, Grains& g) {
     if (a.type == kCoatingType) continue;
     const int sp = a.type - 1;
     const std::size_t j = slots.at(sp).at(next[sp]++);
-    if (std::abs(2.0 * g.radius[j] - a.d) > 1e-12) throw std::runtime_error("diameter mismatch for a grain");
+    if (std::abs(2.0 * g.radius[j] - a.d) > 1e-12)
+      throw std::runtime_error("diameter mismatch for a grain");
     g.set_position(j, a.x);
     g.set_velocity(j, a.v);
     g.set_angular_velocity(j, a.w);
@@ -243,10 +250,12 @@ int prepare(const std::map<std::string, std::string>& opt) {
   if (opt.count("--bed")) {
     // A bed settled before (DIR/bed.data of an earlier prepare at this depth).
     const Data data = read_data(opt.at("--bed"));
-    if (data.depth != depth) throw std::runtime_error(opt.at("--bed") + ": depth differs from --depth");
+    if (data.depth != depth)
+      throw std::runtime_error(opt.at("--bed") + ": depth differs from --depth");
     load_grains(data, bed->grains());
     bed->rebuild_neighbors();
-    std::printf("settled bed read from %s: %zu grains\n", opt.at("--bed").c_str(), bed->grains().size());
+    std::printf("settled bed read from %s: %zu grains\n", opt.at("--bed").c_str(),
+                bed->grains().size());
   } else {
     ChannelProtocol protocol(*bed);
     const auto t0 = std::chrono::steady_clock::now();
@@ -254,8 +263,10 @@ int prepare(const std::map<std::string, std::string>& opt) {
       std::printf("  settling: t = %.0f, kinetic energy per grain %.3g\n", s.time(), ke);
       std::fflush(stdout);
     });
-    std::printf("settled: %zu grains in %.1f time units (%.0f s), bed height %.2f\n", rep.grains, rep.time,
-                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), rep.bed_height);
+    std::printf("settled: %zu grains in %.1f time units (%.0f s), bed height %.2f\n", rep.grains,
+                rep.time,
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
+                rep.bed_height);
     write_data(out + "/bed.data", "no-insert", depth, *bed);
     std::printf("wrote %s/bed.data (reuse it with --bed)\n", out.c_str());
   }
@@ -271,18 +282,20 @@ int prepare(const std::map<std::string, std::string>& opt) {
     const int windows = static_cast<int>(std::llround(flow / window));
     std::vector<long> counts;
     long before = 0;
-    std::printf("%s: %zu grains (%zu removed for the inserts), flowing %g time units\n", variant.c_str(),
-                sim.grains().size(), removed, flow);
+    std::printf("%s: %zu grains (%zu removed for the inserts), flowing %g time units\n",
+                variant.c_str(), sim.grains().size(), removed, flow);
     const auto t0 = std::chrono::steady_clock::now();
     for (int k = 0; k < windows; ++k) {
       sim.advance(per_window);
       sim.rebuild_neighbors();  // wraps grains below the plate: the counter is exact
       counts.push_back(protocol.discharged() - before);
       before = protocol.discharged();
-      std::printf("  t = %5.1f: %ld grains through the slot in the last %g\n", sim.time(), counts.back(), window);
+      std::printf("  t = %5.1f: %ld grains through the slot in the last %g\n", sim.time(),
+                  counts.back(), window);
       std::fflush(stdout);
     }
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double secs =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     // Steadiness: mean and spread of the window counts in each half.
     auto stats = [&](std::size_t a, std::size_t b, double& mean, double& sd) {
       mean = 0.0, sd = 0.0;
@@ -295,22 +308,25 @@ int prepare(const std::map<std::string, std::string>& opt) {
     double m1, s1, m2, s2;
     stats(0, half, m1, s1);
     stats(half, counts.size(), m2, s2);
-    std::printf("%s: discharge per window of %g: first half %.1f +- %.1f (sd), second half %.1f +- %.1f; "
-                "rate %.1f grains per time unit in the second half (%.0f s of flow)\n",
-                variant.c_str(), window, m1, s1, m2, s2, m2 / window, secs);
+    std::printf(
+        "%s: discharge per window of %g: first half %.1f +- %.1f (sd), second half %.1f +- %.1f; "
+        "rate %.1f grains per time unit in the second half (%.0f s of flow)\n",
+        variant.c_str(), window, m1, s1, m2, s2, m2 / window, secs);
 
     const std::string data_path = out + "/" + variant + ".data";
     write_data(data_path, variant, depth, sim);
     const FixedSpheres* coat = coating_of(sim);
     long large = 0, small = 0;
-    for (std::size_t i = 0; i < sim.grains().size(); ++i) (sim.grains().species[i] == 0 ? large : small)++;
+    for (std::size_t i = 0; i < sim.grains().size(); ++i)
+      (sim.grains().species[i] == 0 ? large : small)++;
     std::ofstream meta(out + "/" + variant + ".meta");
     meta << "preset = " << variant << "\ndepth = " << depth << "\ngrains = " << sim.grains().size()
-         << "\nlarge = " << large << "\nsmall = " << small << "\nfixed = " << (coat ? coat->centres().size() : 0)
-         << "\nflow_time = " << sim.time() << "\nwindow = " << window << "\nwindow_counts =";
+         << "\nlarge = " << large << "\nsmall = " << small
+         << "\nfixed = " << (coat ? coat->centres().size() : 0) << "\nflow_time = " << sim.time()
+         << "\nwindow = " << window << "\nwindow_counts =";
     for (long c : counts) meta << ' ' << c;
-    meta << "\nsecond_half_mean = " << m2 << "\nsecond_half_sd = " << s2 << "\nfirst_half_mean = " << m1
-         << "\nfirst_half_sd = " << s1 << "\n";
+    meta << "\nsecond_half_mean = " << m2 << "\nsecond_half_sd = " << s2
+         << "\nfirst_half_mean = " << m1 << "\nfirst_half_sd = " << s1 << "\n";
     std::printf("wrote %s\n", data_path.c_str());
 
     if (continue_steps > 0) {
@@ -319,8 +335,8 @@ int prepare(const std::map<std::string, std::string>& opt) {
       sim.rebuild_neighbors();
       std::printf("CONTINUED preset=%s steps=%ld discharged=%ld\n", variant.c_str(), continue_steps,
                   protocol.discharged() - at);
-      meta << "continued_steps = " << continue_steps << "\ncontinued_discharged = " << protocol.discharged() - at
-           << "\n";
+      meta << "continued_steps = " << continue_steps
+           << "\ncontinued_discharged = " << protocol.discharged() - at << "\n";
     }
   }
   return 0;
@@ -343,7 +359,8 @@ int run(const std::map<std::string, std::string>& opt) {
   Scene scene = preset(data.preset, data.depth, 1e-2, skin);
   // Species i + 1 in the file is species i of the preset ("large", "small").
   scene.channel->counts.clear();
-  for (const auto& [type, n] : per_type) scene.channel->counts.emplace_back(scene.species.at(type - 1).name, n);
+  for (const auto& [type, n] : per_type)
+    scene.channel->counts.emplace_back(scene.species.at(type - 1).name, n);
   Simulation sim(std::move(scene));
   Grains& g = sim.grains();
   const std::vector<std::int64_t> ids = load_grains(data, g);
@@ -361,10 +378,13 @@ int run(const std::map<std::string, std::string>& opt) {
   for (const auto& t : sim.terms()) listed += t->list_size();
   const std::size_t touching = sim.contact_stats().contacts;
   sim.rebuild_neighbors();  // wraps the grains below the plate, outside the timing
-  std::printf("RESULT grains=%zu fixed=%zu steps=%ld seconds=%.6f discharged=%ld rebuilds=%ld threads=%d skin=%g"
-              " neighbor=%.6f force=%.6f integrate=%.6f listed=%zu touching=%zu\n",
-              g.size(), coating.size(), steps, secs, protocol.discharged(), sim.neighbor_rebuilds(), threads, skin,
-              after.neighbor - before.neighbor, after.force - before.force, after.integrate - before.integrate, listed, touching);
+  std::printf(
+      "RESULT grains=%zu fixed=%zu steps=%ld seconds=%.6f discharged=%ld rebuilds=%ld threads=%d "
+      "skin=%g"
+      " neighbor=%.6f force=%.6f integrate=%.6f listed=%zu touching=%zu\n",
+      g.size(), coating.size(), steps, secs, protocol.discharged(), sim.neighbor_rebuilds(),
+      threads, skin, after.neighbor - before.neighbor, after.force - before.force,
+      after.integrate - before.integrate, listed, touching);
   if (opt.count("--dump")) {
     // The final state, one line per grain in the data file's order (atom id
     // k is line k): "id x y z vx vy vz wx wy wz", y in [0, H).
@@ -372,8 +392,8 @@ int run(const std::map<std::string, std::string>& opt) {
     if (!f) throw std::runtime_error("cannot write " + opt.at("--dump"));
     for (std::size_t k = 0; k < ids.size(); ++k) {
       const std::size_t i = g.index_of_id[ids[k]];
-      std::fprintf(f, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", k + 1, g.x[i], g.y[i], g.z[i],
-                   g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]);
+      std::fprintf(f, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", k + 1, g.x[i],
+                   g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]);
     }
     std::fclose(f);
   }
@@ -384,7 +404,9 @@ int run(const std::map<std::string, std::string>& opt) {
 
 int main(int argc, char** argv) {
   if (argc < 2 || (std::strcmp(argv[1], "prepare") && std::strcmp(argv[1], "run"))) {
-    std::fprintf(stderr, "usage: bench_peer_state prepare --out DIR [options] | run --data FILE [options]\n");
+    std::fprintf(
+        stderr,
+        "usage: bench_peer_state prepare --out DIR [options] | run --data FILE [options]\n");
     return 2;
   }
   std::map<std::string, std::string> opt = {
@@ -394,8 +416,9 @@ int main(int argc, char** argv) {
       {"--continue-steps", "0"}, {"--steps", "5000"},
       {"--skin", "0.1"}};
   for (int a = 2; a < argc; a += 2) {
-    if (a + 1 >= argc || (!opt.count(argv[a]) && std::strcmp(argv[a], "--out") && std::strcmp(argv[a], "--data") &&
-                          std::strcmp(argv[a], "--bed") && std::strcmp(argv[a], "--dump"))) {
+    if (a + 1 >= argc ||
+        (!opt.count(argv[a]) && std::strcmp(argv[a], "--out") && std::strcmp(argv[a], "--data") &&
+         std::strcmp(argv[a], "--bed") && std::strcmp(argv[a], "--dump"))) {
       std::fprintf(stderr, "bench_peer_state: unknown option or missing value: %s\n", argv[a]);
       return 2;
     }

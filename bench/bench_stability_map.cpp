@@ -35,14 +35,16 @@ int main(int argc, char** argv) {
   std::printf("undamped theory: dt / t_c0 < 2 / pi = %.5f\n\n", 2.0 / std::numbers::pi);
   std::printf("%6s %8s %10s %12s %12s %9s %10s %12s\n", "zeta", "e", "t_c/t_c0",
               "measured", "theory", "meas/th", "dt/t_c", "guard/meas");
-  const double zetas[] = {0.0, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0};
+  const double zetas[] = {0.0, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7,
+                          0.9, 1.0,  1.5,  2.0, 3.0, 5.0, 10.0};
   for (const double zeta : zetas) {
     probe.zeta = zeta;
     const stability::Limit m = stability::largest_stable_ratio(probe, iterations);
     const double theory = stability::theory_ratio(zeta);
     const bool rebounds = zeta < 1.0;
     const double tc = rebounds ? 1.0 / std::sqrt(1.0 - zeta * zeta) : INFINITY;
-    const double e = rebounds ? std::exp(-zeta * std::numbers::pi / std::sqrt(1.0 - zeta * zeta)) : 0.0;
+    const double e =
+        rebounds ? std::exp(-zeta * std::numbers::pi / std::sqrt(1.0 - zeta * zeta)) : 0.0;
     const double guard = 0.1 / (std::sqrt(1.0 + zeta * zeta) + zeta);  // 0.1 t_s / t_c0
     char per_tc[16] = "         -";  // no rebound: no finite contact duration
     if (rebounds) std::snprintf(per_tc, sizeof per_tc, "%10.4f", m.ratio / tc);

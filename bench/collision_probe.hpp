@@ -180,7 +180,8 @@ inline TwoTermFit fit_two_term(const std::vector<double>& x, const std::vector<d
     const TwoTermFit one{s11 > 0 ? b1 / s11 : 0.0, 0.0, q}, two{0.0, s22 > 0 ? b2 / s22 : 0.0, q};
     auto residual = [&](const TwoTermFit& m) {
       double r = 0;
-      for (std::size_t k = 0; k < x.size(); ++k) r += (m.at(x[k]) / y[k] - 1) * (m.at(x[k]) / y[k] - 1);
+      for (std::size_t k = 0; k < x.size(); ++k)
+        r += (m.at(x[k]) / y[k] - 1) * (m.at(x[k]) / y[k] - 1);
       return r;
     };
     f = residual(one) <= residual(two) ? one : two;

@@ -237,7 +237,8 @@ const std::array kFlags = std::to_array<Flag>({
     {"--presets", "P1,P2,...", kStudy,
      [](ParseState& s, auto flag, auto v) {
        s.saw_study_submit_flag(flag);
-       for (std::string& name : parse_name_list(flag, v)) s.inv.study_presets.push_back(std::move(name));
+       for (std::string& name : parse_name_list(flag, v))
+         s.inv.study_presets.push_back(std::move(name));
      }},
     {"--scene", "FILE", kStudy,
      [](ParseState& s, auto flag, auto v) {

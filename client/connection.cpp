@@ -145,11 +145,13 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
   return {path.filename().string(), out.bytes(), out.sha256(), frame_fields, partial};
 }
 
-std::string read_bounded_file(const std::string& what, const std::string& path, std::size_t max_bytes) {
+std::string read_bounded_file(const std::string& what, const std::string& path,
+                              std::size_t max_bytes) {
   // Non-blocking, so that a FIFO nobody writes to does not hang the open; then
   // a regular file only (not a FIFO, a device such as /dev/zero, a directory).
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOCTTY);
-  if (fd < 0) throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
+  if (fd < 0)
+    throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
   struct Closer {
     int fd;
     ~Closer() { ::close(fd); }
@@ -166,11 +168,13 @@ std::string read_bounded_file(const std::string& what, const std::string& path, 
   for (;;) {
     const ssize_t n = ::read(fd, buf, sizeof buf);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0) throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
+    if (n < 0)
+      throw Failure(kExitUsage, what + ": cannot read '" + path + "': " + std::strerror(errno));
     if (n == 0) break;
     text.append(buf, static_cast<std::size_t>(n));
     if (text.size() > max_bytes)  // it grew while read
-      throw Failure(kExitUsage, what + ": '" + path + "' has more than " + std::to_string(max_bytes) + " bytes");
+      throw Failure(kExitUsage, what + ": '" + path + "' has more than " +
+                                    std::to_string(max_bytes) + " bytes");
   }
   return text;
 }

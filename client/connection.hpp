@@ -89,7 +89,8 @@ FetchedFile download(Connection& connection, const std::string& id, const std::s
 // such as /dev/zero or a directory is refused at once, never read or waited
 // on) of at most max_bytes; a Failure (usage) naming `what` and the path
 // otherwise.
-std::string read_bounded_file(const std::string& what, const std::string& path, std::size_t max_bytes);
+std::string read_bounded_file(const std::string& what, const std::string& path,
+                              std::size_t max_bytes);
 // A scene file (or a parameter set file), at most kMaxSceneFileBytes: its
 // request must pass gRPC's 4 MiB, which a JSON text many times that cannot.
 inline constexpr std::size_t kMaxSceneFileBytes = 64u << 20;

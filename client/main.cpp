@@ -230,8 +230,9 @@ int health(const Invocation& inv) {
 
 int fetch(const Invocation& inv) {
   Connection connection(inv.global);
-  const FetchedFile f = download(connection, inv.job_id, inv.file, inv.output_path,
-                                   inv.frame_fields.value_or(std::vector<std::string>{}), inv.partial);
+  const FetchedFile f =
+      download(connection, inv.job_id, inv.file, inv.output_path,
+               inv.frame_fields.value_or(std::vector<std::string>{}), inv.partial);
   std::printf("%s: %llu bytes, sha256 %s\n", inv.output_path.c_str(),
               static_cast<unsigned long long>(f.bytes), f.sha256.c_str());
   return kExitOk;

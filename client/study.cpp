@@ -111,7 +111,8 @@ std::vector<ParameterSet> parameter_sets_from_json(const std::string& json) {
   if (const auto status = google::protobuf::util::JsonStringToMessage(json, &root); !status.ok())
     throw std::invalid_argument("not JSON: " + std::string(status.message()));
   for (const auto& [key, value] : root.fields())
-    if (key != "sets") throw std::invalid_argument("unknown field '" + key + "' (the file holds \"sets\")");
+    if (key != "sets")
+      throw std::invalid_argument("unknown field '" + key + "' (the file holds \"sets\")");
   const auto it = root.fields().find("sets");
   if (it == root.fields().end() || !it->second.has_list_value() ||
       it->second.list_value().values_size() == 0)
@@ -219,7 +220,8 @@ std::vector<v1::SubmitJobRequest> study_requests(const StudyPlan& plan) {
       if (!scene.has_channel())
         throw std::invalid_argument("scene '" + scene.name() +
                                     "' has no channel: a study measures channel flows");
-      const std::vector<std::uint64_t> own = {scene.channel().has_seed() ? scene.channel().seed() : 1};
+      const std::vector<std::uint64_t> own = {scene.channel().has_seed() ? scene.channel().seed()
+                                                                         : 1};
       for (const ParameterSet* set : sets)
         for (std::uint64_t seed : seeds.empty() ? own : seeds) {
           v1::SubmitJobRequest r = member_request(plan, scene.name(), set, seed);
@@ -380,7 +382,8 @@ Value file_value(const std::optional<FetchedFile>& f) {
   m["sha256"] = text(f->sha256);
   if (!f->frame_fields.empty()) {
     Value list;
-    for (const std::string& name : f->frame_fields) *list.mutable_list_value()->add_values() = text(name);
+    for (const std::string& name : f->frame_fields)
+      *list.mutable_list_value()->add_values() = text(name);
     m["frame_fields"] = list;
   }
   if (f->partial) m["partial"].set_bool_value(true);
@@ -393,10 +396,12 @@ std::optional<FetchedFile> file_of(const Struct& job, const char* key) {
   const auto& f = it->second.struct_value().fields();
   FetchedFile out;
   if (auto n = f.find("name"); n != f.end()) out.name = n->second.string_value();
-  if (auto b = f.find("bytes"); b != f.end()) out.bytes = static_cast<std::uint64_t>(b->second.number_value());
+  if (auto b = f.find("bytes"); b != f.end())
+    out.bytes = static_cast<std::uint64_t>(b->second.number_value());
   if (auto s = f.find("sha256"); s != f.end()) out.sha256 = s->second.string_value();
   if (auto l = f.find("frame_fields"); l != f.end() && l->second.has_list_value())
-    for (const Value& name : l->second.list_value().values()) out.frame_fields.push_back(name.string_value());
+    for (const Value& name : l->second.list_value().values())
+      out.frame_fields.push_back(name.string_value());
   if (auto p = f.find("partial"); p != f.end()) out.partial = p->second.bool_value();
   if (out.name.empty() || out.sha256.empty()) return std::nullopt;
   return out;
@@ -459,7 +464,8 @@ std::string study_manifest_json(std::string_view name, std::string_view server, 
         const std::optional<FetchedFile> summary = file_of(v.struct_value(), "summary");
         const std::optional<FetchedFile> result = file_of(v.struct_value(), "result");
         if (!summary && !result) continue;
-        if (still_there && ((summary && !still_there(*summary)) || (result && !still_there(*result))))
+        if (still_there &&
+            ((summary && !still_there(*summary)) || (result && !still_there(*result))))
           continue;
         Value kept = v;
         auto& m = *kept.mutable_struct_value()->mutable_fields();
@@ -489,7 +495,8 @@ std::vector<RecordedFiles> study_manifest_files(const std::string& json) {
     if (!v.has_struct_value()) continue;
     const Struct& job = v.struct_value();
     RecordedFiles r;
-    if (auto id = job.fields().find("id"); id != job.fields().end()) r.job_id = id->second.string_value();
+    if (auto id = job.fields().find("id"); id != job.fields().end())
+      r.job_id = id->second.string_value();
     r.summary = file_of(job, "summary");
     r.result = file_of(job, "result");
     if (!r.job_id.empty()) out.push_back(std::move(r));

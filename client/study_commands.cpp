@@ -265,8 +265,9 @@ int study_fetch(const Invocation& inv) {
                   static_cast<unsigned long long>(f->bytes), f->sha256.c_str());
       return *f;
     }
-    const FetchedFile f = summary ? download(connection, j.job.id(), "summary", dir / name, frame_fields)
-                                  : download(connection, j.job.id(), "", dir / name);
+    const FetchedFile f =
+        summary ? download(connection, j.job.id(), "summary", dir / name, frame_fields)
+                : download(connection, j.job.id(), "", dir / name);
     std::printf("%s: %llu bytes, sha256 %s\n", name.c_str(),
                 static_cast<unsigned long long>(f.bytes), f.sha256.c_str());
     return f;

@@ -109,7 +109,8 @@ std::vector<std::string> parse_name_list(std::string_view flag, std::string_view
 std::pair<std::string, std::string> parse_assignment(std::string_view flag, std::string_view text) {
   const auto eq = text.find('=');
   if (eq == std::string_view::npos || eq == 0)
-    fail(flag, "expected PATH=VALUE (e.g. contacts.default_law.linear.mu=0.3), got " + quoted(text));
+    fail(flag,
+         "expected PATH=VALUE (e.g. contacts.default_law.linear.mu=0.3), got " + quoted(text));
   return {std::string(text.substr(0, eq)), std::string(text.substr(eq + 1))};
 }
 

@@ -28,6 +28,7 @@ add_library(granflow_engine
   src/measure/fields.cpp
   src/measure/field_average.cpp
   src/measure/free_surface.cpp
+  src/measure/coordination.cpp
   src/measure/components/measurements.cpp
   src/measure/components/bed.cpp
   src/measure/components/exit.cpp
@@ -35,6 +36,7 @@ add_library(granflow_engine
   src/measure/components/free_surface.cpp
   src/measure/components/escapes.cpp
   src/measure/components/averages.cpp
+  src/measure/components/coordination.cpp
   src/run/driver.cpp
   src/run/driver_checkpoint.cpp
   src/xdmf.cpp

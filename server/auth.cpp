@@ -37,7 +37,8 @@ std::string user_name_error(const std::string& user) {
     return "the user name has " + std::to_string(user.size()) + " bytes; at most " +
            std::to_string(kMaxNameBytes);
   for (char c : user)
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-' && c != '@')
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-' &&
+        c != '@')
       return "the user name '" + printable(user) + "' may hold only letters, digits and . _ - @";
   return {};
 }
@@ -158,7 +159,8 @@ Identity Accounts::identify(const grpc::ServerContextBase& context) const {
     if (!value.starts_with(kBearer))
       throw unauthenticated("authorization: expected 'Bearer <token>'");
     if (token_file_.empty())
-      throw unauthenticated("authorization: this server takes no tokens (it checks client certificates)");
+      throw unauthenticated(
+          "authorization: this server takes no tokens (it checks client certificates)");
     const std::string hash = token_hash(value.substr(kBearer.size()));
     const auto account = table->tokens.find(hash);
     if (account == table->tokens.end())
@@ -169,7 +171,8 @@ Identity Accounts::identify(const grpc::ServerContextBase& context) const {
     const std::shared_ptr<const grpc::AuthContext> auth = context.auth_context();
     if (auth && auth->IsPeerAuthenticated()) {
       const auto names = auth->FindPropertyValues("x509_common_name");
-      const std::string cn = names.empty() ? std::string() : std::string(names[0].data(), names[0].size());
+      const std::string cn =
+          names.empty() ? std::string() : std::string(names[0].data(), names[0].size());
       const auto account = table->certs.find(cn);
       if (account == table->certs.end())
         throw ServerError(Problem::permission_denied,
@@ -178,10 +181,11 @@ Identity Accounts::identify(const grpc::ServerContextBase& context) const {
       return {account->second.user, account->second.admin, "cert " + cn};
     }
   }
-  throw unauthenticated(token_file_.empty()
-                            ? "this server needs a client certificate (--tls-cert and --tls-key)"
-                            : "this server needs a token: the metadata 'authorization: Bearer <token>' "
-                              "(granflow --token-file, or GRANFLOW_TOKEN)");
+  throw unauthenticated(
+      token_file_.empty()
+          ? "this server needs a client certificate (--tls-cert and --tls-key)"
+          : "this server needs a token: the metadata 'authorization: Bearer <token>' "
+            "(granflow --token-file, or GRANFLOW_TOKEN)");
 }
 
 }  // namespace granflow::server

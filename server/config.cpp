@@ -88,7 +88,8 @@ const std::vector<Setting>& settings() {
        "directory on the filesystem the server and the nodes share (the journal stays in "
        "--data-dir: SQLite wants a local disk)",
        [](Config& c, const std::string&, const std::string& v) { c.jobs_dir = v; }},
-      {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT", "jobs running at once (default 1); with --executor slurm, jobs handed to Slurm at once",
+      {"--max-concurrent", "GRANFLOW_MAX_CONCURRENT",
+       "jobs running at once (default 1); with --executor slurm, jobs handed to Slurm at once",
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_concurrent = parse_count(n, v, 1);
        }},
@@ -103,10 +104,14 @@ const std::vector<Setting>& settings() {
          c.max_queued = parse_count(n, v, 1);
        }},
       {"--max-grains", "GRANFLOW_MAX_GRAINS", "most grains in one job (default 2000000)",
-       [](Config& c, const std::string& n, const std::string& v) { c.max_grains = parse_int(n, v, 1); }},
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_grains = parse_int(n, v, 1);
+       }},
       {"--max-steps", "GRANFLOW_MAX_STEPS",
        "most time steps in one job, settling (at its limit) and flow (default 2e9)",
-       [](Config& c, const std::string& n, const std::string& v) { c.max_steps = parse_int(n, v, 1); }},
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_steps = parse_int(n, v, 1);
+       }},
       {"--max-output-bytes", "GRANFLOW_MAX_OUTPUT_BYTES",
        "largest result file, estimated at submit and enforced while running (default 64 GiB)",
        [](Config& c, const std::string& n, const std::string& v) {
@@ -141,15 +146,19 @@ const std::vector<Setting>& settings() {
        [](Config& c, const std::string& n, const std::string& v) {
          c.stall_timeout = parse_non_negative(n, v);
          if (c.stall_timeout != 0.0 && c.stall_timeout < kMinStallTimeout)
-           throw std::invalid_argument(n + ": " + v + " s is shorter than the engines' 2 s between reports; give 0 "
-                                       "(never) or at least " + std::to_string(static_cast<int>(kMinStallTimeout)) + " s");
+           throw std::invalid_argument(
+               n + ": " + v +
+               " s is shorter than the engines' 2 s between reports; give 0 "
+               "(never) or at least " +
+               std::to_string(static_cast<int>(kMinStallTimeout)) + " s");
        }},
       {"--engine", "GRANFLOW_ENGINE",
        "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",
        [](Config& c, const std::string&, const std::string& v) { c.engine = v; }},
       {"--log-level", "GRANFLOW_LOG_LEVEL", "trace, debug, info, warn, error (default info)",
        [](Config& c, const std::string& n, const std::string& v) {
-         static const char* levels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};
+         static const char* levels[] = {"trace", "debug",    "info", "warn",
+                                        "error", "critical", "off"};
          for (const char* l : levels)
            if (v == l) {
              c.log_level = v;
@@ -193,7 +202,9 @@ const std::vector<Setting>& settings() {
        }},
       {"--slurm-poll", "GRANFLOW_SLURM_POLL",
        "seconds between Slurm state queries of a run while it sends no report (default 2)",
-       [](Config& c, const std::string& n, const std::string& v) { c.slurm.poll = parse_positive(n, v); }},
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.slurm.poll = parse_positive(n, v);
+       }},
       {"--slurm-bin-dir", "GRANFLOW_SLURM_BIN_DIR",
        "where sbatch, scancel and scontrol are (default: PATH)",
        [](Config& c, const std::string&, const std::string& v) { c.slurm.bin_dir = v; }},
@@ -213,7 +224,9 @@ const std::vector<Setting>& settings() {
       {"--insecure", "GRANFLOW_INSECURE",
        "serve a non-loopback address without TLS or without authentication (anyone who reaches "
        "the port can act on every job; logged as a warning)",
-       [](Config& c, const std::string& n, const std::string& v) { c.insecure = parse_switch(n, v); },
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.insecure = parse_switch(n, v);
+       },
        false},
       {"--health-listen", "GRANFLOW_HEALTH_LISTEN",
        "a second address serving only grpc.health.v1, in plaintext and without auth, for "
@@ -237,7 +250,8 @@ const std::vector<Setting>& settings() {
          c.max_fetches_per_user = parse_count(n, v, 1);
        }},
       {"--max-watches-per-user", "GRANFLOW_MAX_WATCHES_PER_USER",
-       "WatchJob streams one user may have open at once (default 4096; each costs no thread, its events a few kB)",
+       "WatchJob streams one user may have open at once (default 4096; each costs no thread, its "
+       "events a few kB)",
        [](Config& c, const std::string& n, const std::string& v) {
          c.max_watches_per_user = parse_count(n, v, 1);
        }},
@@ -250,7 +264,9 @@ const std::vector<Setting>& settings() {
       {"--bed-cache-bytes", "GRANFLOW_BED_CACHE_BYTES",
        "bytes of beds the cache keeps, the least recently used removed first (default 4 GiB; "
        "0: no cache)",
-       [](Config& c, const std::string& n, const std::string& v) { c.bed_cache_bytes = parse_int(n, v, 0); }},
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.bed_cache_bytes = parse_int(n, v, 0);
+       }},
       {"--max-summaries", "GRANFLOW_MAX_SUMMARIES",
        "summaries (FetchResult file summary) made at once, server-wide, each a granflow-engine "
        "process; one user's wait only behind their own and these (default 2)",
@@ -350,7 +366,8 @@ bool loopback_address(const std::string& listen) {
       all = all && (ntohl(in->sin_addr.s_addr) >> 24) == 127;
     } else if (a->ai_family == AF_INET6) {
       const auto* in6 = reinterpret_cast<const sockaddr_in6*>(a->ai_addr);
-      const bool mapped_127 = IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr) && in6->sin6_addr.s6_addr[12] == 127;
+      const bool mapped_127 =
+          IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr) && in6->sin6_addr.s6_addr[12] == 127;
       all = all && (IN6_IS_ADDR_LOOPBACK(&in6->sin6_addr) || mapped_127);
     } else {
       all = false;

@@ -13,27 +13,28 @@ namespace granflow::server {
 struct Config {
   std::string listen = "127.0.0.1:50051";   // --listen, GRANFLOW_LISTEN (port 0: any free)
   std::string data_dir = "granflow-data";   // --data-dir, GRANFLOW_DATA_DIR
-  std::string jobs_dir;                     // --jobs-dir, GRANFLOW_JOBS_DIR (default DATA_DIR/jobs; absolute)
+  std::string jobs_dir;  // --jobs-dir, GRANFLOW_JOBS_DIR (default DATA_DIR/jobs; absolute)
   int max_concurrent = 1;                   // --max-concurrent, GRANFLOW_MAX_CONCURRENT
-  int threads_per_job = 0;                  // --threads-per-job, GRANFLOW_THREADS_PER_JOB (0: cores / concurrent)
+  int threads_per_job = 0;  // --threads-per-job, GRANFLOW_THREADS_PER_JOB (0: cores / concurrent)
   int max_queued = 100;                     // --max-queued, GRANFLOW_MAX_QUEUED
   std::int64_t max_grains = 2000000;        // --max-grains, GRANFLOW_MAX_GRAINS
   std::int64_t max_steps = 2000000000;      // --max-steps, GRANFLOW_MAX_STEPS
   std::int64_t max_output_bytes = 64LL << 30;  // --max-output-bytes, GRANFLOW_MAX_OUTPUT_BYTES
   std::int64_t max_memory_bytes = 16LL << 30;  // --max-memory-bytes, GRANFLOW_MAX_MEMORY_BYTES
-  double checkpoint_interval = 10.0;        // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
+  double checkpoint_interval =
+      10.0;  // --checkpoint-interval, GRANFLOW_CHECKPOINT_INTERVAL [sqrt(d_p/g)]
   double shutdown_deadline = 30.0;          // --shutdown-deadline, GRANFLOW_SHUTDOWN_DEADLINE [s]
-  double stall_timeout = 300.0;             // --stall-timeout, GRANFLOW_STALL_TIMEOUT [s] (0: never)
-  double retention_days = 0.0;              // --retention-days, GRANFLOW_RETENTION_DAYS (0: keep for ever)
-  std::string engine;                       // --engine, GRANFLOW_ENGINE (default: beside the server)
+  double stall_timeout = 300.0;  // --stall-timeout, GRANFLOW_STALL_TIMEOUT [s] (0: never)
+  double retention_days = 0.0;   // --retention-days, GRANFLOW_RETENTION_DAYS (0: keep for ever)
+  std::string engine;            // --engine, GRANFLOW_ENGINE (default: beside the server)
   std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
   std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port
   // Identity (auth.hpp): TLS, client certificates, tokens.
   std::string tls_cert, tls_key;            // --tls-cert, --tls-key: PEM files; TLS when given
   std::string tls_client_ca;                // --tls-client-ca: verify client certificates (mTLS)
   std::string token_file;                   // --token-file, GRANFLOW_TOKEN_FILE
-  bool insecure = false;                    // --insecure: serve a non-loopback address without TLS and auth
-  std::string health_listen;                // --health-listen: plaintext grpc.health.v1 only (probes)
+  bool insecure = false;      // --insecure: serve a non-loopback address without TLS and auth
+  std::string health_listen;  // --health-listen: plaintext grpc.health.v1 only (probes)
   int max_queued_per_user = 20;             // --max-queued-per-user (0: no quota)
   std::int64_t max_storage_per_user = 0;    // --max-storage-per-user [bytes] (0: no quota)
   int max_fetches_per_user = 4;             // --max-fetches-per-user: FetchResult streams at once

@@ -24,7 +24,8 @@ enum class Problem {
 
 class ServerError : public std::runtime_error {
  public:
-  ServerError(Problem kind, const std::string& message) : std::runtime_error(message), kind_(kind) {}
+  ServerError(Problem kind, const std::string& message)
+      : std::runtime_error(message), kind_(kind) {}
   Problem kind() const { return kind_; }
 
  private:

@@ -110,7 +110,8 @@ void EventLog::compact() {
   for (const v1::JobEvent& e : kept_) put_record(bytes, e, report_offset_);
   const std::string tmp = path_ + ".tmp";
   const int fd = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0 || !write_all(fd, bytes) || ::fsync(fd) != 0 || ::rename(tmp.c_str(), path_.c_str()) != 0) {
+  if (fd < 0 || !write_all(fd, bytes) || ::fsync(fd) != 0 ||
+      ::rename(tmp.c_str(), path_.c_str()) != 0) {
     spdlog::error("events: cannot compact {}: {}; it stays as it is", path_, std::strerror(errno));
     if (fd >= 0) ::close(fd);
     ::unlink(tmp.c_str());
@@ -119,12 +120,13 @@ void EventLog::compact() {
   ::close(fd_);
   fd_ = ::open(path_.c_str(), O_RDWR | O_APPEND | O_CLOEXEC);
   if (fd_ < 0) {
-    spdlog::error("events: cannot reopen {}: {}; events kept in memory only", path_, std::strerror(errno));
+    spdlog::error("events: cannot reopen {}: {}; events kept in memory only", path_,
+                  std::strerror(errno));
     write_failed_ = true;
     return;
   }
-  spdlog::info("events: {}: {} bytes compacted to the {} events kept ({} bytes)", path_, file_bytes_,
-               kept_.size(), bytes.size());
+  spdlog::info("events: {}: {} bytes compacted to the {} events kept ({} bytes)", path_,
+               file_bytes_, kept_.size(), bytes.size());
   file_bytes_ = bytes.size();
 }
 

@@ -15,7 +15,8 @@ std::string RunEnd::describe() const {
   switch (how) {
     case How::exited: return "exit code " + std::to_string(code);
     case How::signalled: return "signal " + std::to_string(signal) + " (" + strsignal(signal) + ")";
-    case How::lost: return "ended by the scheduler: " + (detail.empty() ? std::string("unknown") : detail);
+    case How::lost:
+      return "ended by the scheduler: " + (detail.empty() ? std::string("unknown") : detail);
     case How::detached: return "detached (the run goes on)";
   }
   return "unknown";

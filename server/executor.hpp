@@ -54,7 +54,8 @@ struct RunEnd {
   bool bad_report = false;  // the engine wrote something that is not a report: stopped
   std::string detail;       // the scheduler's word: "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY", ...
   bool exited(int c) const { return how == How::exited && code == c; }
-  std::string describe() const;  // "exit code 1", "signal 11 (Segmentation fault)", "Slurm: NODE_FAIL"
+  std::string describe()
+      const;  // "exit code 1", "signal 11 (Segmentation fault)", "Slurm: NODE_FAIL"
 };
 
 // One run, started or re-attached.

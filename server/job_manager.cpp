@@ -27,7 +27,9 @@ std::string new_job_id() {
   return buf;
 }
 
-bool visible(const v1::Job& job, const Identity& who) { return who.admin || job.owner() == who.user; }
+bool visible(const v1::Job& job, const Identity& who) {
+  return who.admin || job.owner() == who.user;
+}
 
 ServerError not_found(const std::string& id) {
   return {Problem::not_found, "id: no job '" + printable(id) + "'"};
@@ -114,7 +116,8 @@ bool JobManager::accepting() const {
 v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& who,
                            const std::function<bool()>& abandoned) {
   if (!accepting())
-    throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
+    throw ServerError(Problem::unavailable,
+                      "the server is shutting down; submit elsewhere or later");
   // What the journal keeps and a retried submit is compared with: the request
   // as a submit makes it (a validate_only check of it is the same request).
   const std::string bytes = [&] {
@@ -133,8 +136,9 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     if (std::optional<JobRecord> r = journal_.find_by_request(who.user, request.request_id())) {
       if (!same(*r))
         throw ServerError(Problem::invalid_argument,
-                       "request_id: '" + printable(request.request_id()) + "' was used for job " + r->job.id() +
-                           " with a different request; use a new request id");
+                          "request_id: '" + printable(request.request_id()) +
+                              "' was used for job " + r->job.id() +
+                              " with a different request; use a new request id");
       return get(r->job.id(), who);
     }
   }
@@ -142,12 +146,14 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   // The caller gave up (its deadline passed, it cancelled) while the scene was
   // checked: nothing is queued for an answer nobody reads.
   if (abandoned && abandoned())
-    throw ServerError(Problem::cancelled,
-                   "the call ended (deadline or cancel) before the job was queued; nothing submitted");
+    throw ServerError(
+        Problem::cancelled,
+        "the call ended (deadline or cancel) before the job was queued; nothing submitted");
 
   std::lock_guard lock(mu_);
   if (!accepting_)
-    throw ServerError(Problem::unavailable, "the server is shutting down; submit elsewhere or later");
+    throw ServerError(Problem::unavailable,
+                      "the server is shutting down; submit elsewhere or later");
   if (!storage_ok_)
     throw ServerError(Problem::unavailable,
                       storage_error_ + ": submits wait until it can; retry later");
@@ -198,7 +204,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     unprepare();
     journal_failed(e.what());
     throw ServerError(Problem::unavailable, std::string("the journal cannot be written (") +
-                                                      e.what() + "): nothing submitted; retry later");
+                                                e.what() + "): nothing submitted; retry later");
   }
   if (!inserted) {  // a concurrent submit with the same request id won
     unprepare();
@@ -271,10 +277,11 @@ void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const
     pending_bytes += a->output_estimate;
   }
   if (config_.max_queued_per_user > 0 && queued >= config_.max_queued_per_user)
-    throw ServerError(Problem::resource_exhausted,
-                   "queue: " + std::to_string(queued) + " of your jobs are waiting, this server's "
-                   "quota per user (--max-queued-per-user " + std::to_string(config_.max_queued_per_user) +
-                   "); retry when some have started");
+    throw ServerError(Problem::resource_exhausted, "queue: " + std::to_string(queued) +
+                                                       " of your jobs are waiting, this server's "
+                                                       "quota per user (--max-queued-per-user " +
+                                                       std::to_string(config_.max_queued_per_user) +
+                                                       "); retry when some have started");
   if (config_.max_storage_per_user > 0) {
     // Every job counts whatever its state: a cancelled or failed one keeps
     // its files (a partial result, a checkpoint) until deleted, and every
@@ -294,7 +301,8 @@ void JobManager::check_quotas(const Identity& who, const ResolvedJob& job) const
   }
 }
 
-v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const Identity& who) const {
+v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request,
+                                      const Identity& who) const {
   if (request.page_size() > 1000)
     throw ServerError(Problem::invalid_argument,
                    "page_size: at most 1000, got " + std::to_string(request.page_size()));
@@ -333,7 +341,8 @@ v1::ListJobsResponse JobManager::list(const v1::ListJobsRequest& request, const 
                       : failed != pending_.end() ? failed->second
                                                  : rows[i].job;
   }
-  if (static_cast<int>(rows.size()) > size) out.set_next_page_token(std::to_string(rows[size - 1].seq));
+  if (static_cast<int>(rows.size()) > size)
+    out.set_next_page_token(std::to_string(rows[size - 1].seq));
   return out;
 }
 

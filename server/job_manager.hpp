@@ -204,7 +204,8 @@ class JobManager {
   // --max-summaries at once server-wide, so that one user's large summary
   // keeps no other user's waiting but behind the server-wide bound.
   class SummaryLock;
-  std::unique_ptr<SummaryLock> summary_lock(const std::string& job_id, const std::string& user) const;
+  std::unique_ptr<SummaryLock> summary_lock(const std::string& job_id,
+                                            const std::string& user) const;
   void make_summary(const v1::Job& job, const std::string& source,
                     const std::string& frame_fields, const std::string& name) const;
   void check_quotas(const Identity& who, const ResolvedJob& job) const;  // with mu_ held
@@ -252,7 +253,8 @@ class JobManager {
   std::uint64_t next_token_ = 0;
   bool storage_ok_ = true;
   std::string storage_error_;  // "the journal cannot be written (...)", while !storage_ok_
-  double storage_backoff_ = 2.0;  // seconds between probes while !storage_ok_ (kJournalProbeInterval at first)
+  double storage_backoff_ =
+      2.0;  // seconds between probes while !storage_ok_ (kJournalProbeInterval at first)
   double storage_ok_since_ = 0.0;                   // when it last took writes again
   double last_journal_probe_ = 0.0;
   double last_retention_ = 0.0;

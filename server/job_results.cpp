@@ -74,8 +74,9 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
         fs::remove(dir + "/" + held, ec);
         fs::create_hard_link(dir + "/" + kPartialSummary, dir + "/" + held, ec);
         if (ec)
-          throw ServerError(Problem::failed_precondition,
-                            "id: job " + id + " ended while its summary so far was asked for; fetch again");
+          throw ServerError(
+              Problem::failed_precondition,
+              "id: job " + id + " ended while its summary so far was asked for; fetch again");
         struct Unlink {
           std::string path;
           ~Unlink() {
@@ -97,8 +98,9 @@ JobManager::OpenedFile JobManager::open_result(const std::string& id, const std:
   }
   out.in.open(dir + "/" + out.name, std::ios::binary);
   if (!out.in && so_far)  // the run ended since: its engine removed the partial summary
-    throw ServerError(Problem::failed_precondition,
-                      "id: job " + id + " ended while its summary so far was asked for; fetch again");
+    throw ServerError(
+        Problem::failed_precondition,
+        "id: job " + id + " ended while its summary so far was asked for; fetch again");
   if (!out.in && !fs::exists(dir + "/" + out.name))
     throw ServerError(Problem::not_found,
                    "file: job " + id + " has no " + out.name + " (this scene writes none)");
@@ -121,7 +123,8 @@ std::shared_ptr<std::mutex> named_lock(std::map<std::string, std::weak_ptr<std::
 
 class JobManager::SummaryLock {
  public:
-  SummaryLock(const JobManager& m, std::shared_ptr<std::mutex> user, std::shared_ptr<std::mutex> job)
+  SummaryLock(const JobManager& m, std::shared_ptr<std::mutex> user,
+              std::shared_ptr<std::mutex> job)
       : m_(m), user_(std::move(user)), job_(std::move(job)), held_(*user_, *job_) {
     std::unique_lock lock(m_.locks_mu_);
     m_.summary_cv_.wait(lock, [&] { return m_.summaries_running_ < m_.config_.max_summaries; });
@@ -161,7 +164,8 @@ JobManager::StreamSlot::~StreamSlot() {
   if (it != m_.streams_.end() && --it->second <= 0) m_.streams_.erase(it);
 }
 
-std::unique_ptr<JobManager::StreamSlot> JobManager::stream_slot(Stream kind, const Identity& who) const {
+std::unique_ptr<JobManager::StreamSlot> JobManager::stream_slot(Stream kind,
+                                                                const Identity& who) const {
   const bool fetch = kind == Stream::fetch;
   const int bound = fetch ? config_.max_fetches_per_user : config_.max_watches_per_user;
   std::lock_guard lock(locks_mu_);
@@ -169,8 +173,8 @@ std::unique_ptr<JobManager::StreamSlot> JobManager::stream_slot(Stream kind, con
   if (open >= bound) {
     if (open == 0) streams_.erase({who.user, static_cast<int>(kind)});
     throw ServerError(Problem::resource_exhausted,
-                      std::string(fetch ? "FetchResult" : "WatchJob") + ": " + std::to_string(open) +
-                          " of your " + (fetch ? "fetches" : "watches") +
+                      std::string(fetch ? "FetchResult" : "WatchJob") + ": " +
+                          std::to_string(open) + " of your " + (fetch ? "fetches" : "watches") +
                           " are open, this server's bound per user (" +
                           (fetch ? "--max-fetches-per-user " : "--max-watches-per-user ") +
                           std::to_string(bound) + "); retry when one has ended");
@@ -183,7 +187,8 @@ void JobManager::make_summary(const v1::Job& job, const std::string& source,
                               const std::string& frame_fields, const std::string& name) const {
   const std::string dir = job_dir(job.id());
   if (!fs::exists(dir + "/" + source))
-    throw ServerError(Problem::not_found, "file: job " + job.id() + " has no " + source + " to summarise");
+    throw ServerError(Problem::not_found,
+                      "file: job " + job.id() + " has no " + source + " to summarise");
   // The summary is the result's: check that the result is still the file the
   // job made before deriving anything from it.
   if (source == "result.h5" && !job.result_sha256().empty()) {
@@ -215,7 +220,8 @@ void JobManager::make_summary(const v1::Job& job, const std::string& source,
                                                    " could not be made (" + s.describe() +
                                                    "): " + tail_lines(log, 3));
   }
-  spdlog::info("job {}: summary {} made ({} bytes)", job.id(), name, fs::file_size(dir + "/" + name));
+  spdlog::info("job {}: summary {} made ({} bytes)", job.id(), name,
+               fs::file_size(dir + "/" + name));
 }
 
 }  // namespace granflow::server

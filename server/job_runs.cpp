@@ -81,7 +81,8 @@ void JobManager::start() {
     } catch (const ServerError& e) {
       const ActivePtr a = make_active(r, resolved);
       a->job.set_finished(unix_now());
-      a->job.set_error(std::string("cannot be restarted under this server's settings: ") + e.what());
+      a->job.set_error(std::string("cannot be restarted under this server's settings: ") +
+                       e.what());
       set_state(*a, v1::FAILED, a->job.error());
       active_.erase(r.job.id());
       continue;
@@ -94,11 +95,13 @@ void JobManager::start() {
       try {
         run = executor_->attach(run_request(*a), r.job.slurm_job_id(), a->events->report_offset());
       } catch (const std::exception& e) {
-        spdlog::error("job {}: cannot re-attach to {}: {}", r.job.id(), r.job.slurm_job_id(), e.what());
+        spdlog::error("job {}: cannot re-attach to {}: {}", r.job.id(), r.job.slurm_job_id(),
+                      e.what());
       }
       if (run) {
-        spdlog::info("job {} running from the journal: re-attached to {}, its reports read from byte {}",
-                     r.job.id(), run->where(), a->events->report_offset());
+        spdlog::info(
+            "job {} running from the journal: re-attached to {}, its reports read from byte {}",
+            r.job.id(), run->where(), a->events->report_offset());
         a->run = std::move(run);
         a->last_report = unix_now();
         ++running_;
@@ -110,8 +113,9 @@ void JobManager::start() {
                    r.job.id(), r.job.slurm_job_id());
     }
     queue_.push_back(r.job.id());
-    spdlog::info("job {} {} from the journal: {}", r.job.id(), state_name(r.job.state()),
-                 r.job.state() == v1::RUNNING ? "resumes from its last checkpoint" : "stays queued");
+    spdlog::info(
+        "job {} {} from the journal: {}", r.job.id(), state_name(r.job.state()),
+        r.job.state() == v1::RUNNING ? "resumes from its last checkpoint" : "stays queued");
   }
   started_ = true;
   scheduler_ = std::thread([this] { scheduler_loop(); });
@@ -176,8 +180,9 @@ void JobManager::follow_runs() {
     if (a->run->waiting()) a->last_report = now;
     if (now - a->last_report < config_.stall_timeout) continue;
     a->stalled = true;
-    spdlog::warn("job {}: no report from its engine ({}) for {:.0f} s (--stall-timeout): killing it",
-                 id, a->run->where(), now - a->last_report);
+    spdlog::warn(
+        "job {}: no report from its engine ({}) for {:.0f} s (--stall-timeout): killing it", id,
+        a->run->where(), now - a->last_report);
     a->run->kill();
   }
 }
@@ -247,11 +252,20 @@ RunRequest JobManager::run_request(const Active& a) const {
   RunRequest run;
   run.job_id = a.job.id();
   run.dir = job_dir(a.job.id());
-  run.engine_args = {"run", "scene.json", "-o", "result.h5", "--checkpoint", "checkpoint.bin",
-                     "--checkpoint-interval", std::to_string(config_.checkpoint_interval), "--resume",
-                     "--partial-summary", kPartialSummary};
+  run.engine_args = {"run",
+                     "scene.json",
+                     "-o",
+                     "result.h5",
+                     "--checkpoint",
+                     "checkpoint.bin",
+                     "--checkpoint-interval",
+                     std::to_string(config_.checkpoint_interval),
+                     "--resume",
+                     "--partial-summary",
+                     kPartialSummary};
   run.engine_args.insert(run.engine_args.end(), a.engine_flags.begin(), a.engine_flags.end());
-  if (config_.bed_cache_bytes > 0) run.engine_args.insert(run.engine_args.end(), {"--bed-cache", config_.bed_cache});
+  if (config_.bed_cache_bytes > 0)
+    run.engine_args.insert(run.engine_args.end(), {"--bed-cache", config_.bed_cache});
   run.threads = static_cast<int>(std::max<std::uint32_t>(1, a.job.threads()));
   run.memory_limit = a.memory_limit;
   run.attempt = static_cast<int>(a.job.attempts()) + 1;
@@ -270,17 +284,20 @@ void JobManager::launch(const ActivePtr& a) {
       const std::string scene = resolved_scene(a->job.id());
       std::ofstream out(dir + "/scene.json");
       out << scene;
-      if (!out.flush()) throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
+      if (!out.flush())
+        throw std::runtime_error("cannot write " + dir + "/scene.json: " + std::strerror(errno));
     }
     std::ofstream log(dir + "/engine.log", std::ios::app);
     log << "--- granflow-server: start " << (a->job.attempts() + 1) << " of the engine ("
         << executor_->name() << ")\n";
-    if (!log.flush()) throw std::runtime_error("cannot write " + dir + "/engine.log: " + std::strerror(errno));
+    if (!log.flush())
+      throw std::runtime_error("cannot write " + dir + "/engine.log: " + std::strerror(errno));
   } catch (const std::exception& e) {
     storage_failed("the jobs directory", e.what());
     queue_.push_front(a->job.id());
-    spdlog::warn("job {}: not started, its directory cannot be written ({}); it waits for the storage",
-                 a->job.id(), e.what());
+    spdlog::warn(
+        "job {}: not started, its directory cannot be written ({}); it waits for the storage",
+        a->job.id(), e.what());
     return;
   }
   try {
@@ -369,10 +386,12 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report, std::uint6
       }
       std::error_code ec;
       const auto size = fs::file_size(job_dir(a.job.id()) + "/result.h5", ec);
-      if (!ec && static_cast<std::int64_t>(size) > config_.max_output_bytes && a.limit_error.empty()) {
+      if (!ec && static_cast<std::int64_t>(size) > config_.max_output_bytes &&
+          a.limit_error.empty()) {
         a.limit_error = "the result file grew to " + std::to_string(size >> 20) +
                         " MiB, over this server's limit of " +
-                        std::to_string(config_.max_output_bytes >> 20) + " MiB (--max-output-bytes)";
+                        std::to_string(config_.max_output_bytes >> 20) +
+                        " MiB (--max-output-bytes)";
         if (a.run) a.run->kill();
       }
       break;
@@ -394,7 +413,8 @@ void JobManager::on_report(Active& a, const v1::EngineReport& report, std::uint6
       a.have_finished = true;
       break;
     case v1::EngineReport::kBed:
-      a.job.set_bed((report.bed().reused() ? "reused " : "settled, cached as ") + report.bed().key());
+      a.job.set_bed((report.bed().reused() ? "reused " : "settled, cached as ") +
+                    report.bed().key());
       spdlog::info("job {}: bed {}", a.job.id(), a.job.bed());
       break;
     default:
@@ -407,7 +427,8 @@ void JobManager::monitor(ActivePtr a, std::uint64_t token) {
   // scheduler always learns that the monitor is done.
   RunEnd end;
   try {
-    end = a->run->wait([&](const v1::EngineReport& r, std::uint64_t offset) { on_report(*a, r, offset); });
+    end = a->run->wait(
+        [&](const v1::EngineReport& r, std::uint64_t offset) { on_report(*a, r, offset); });
   } catch (const std::exception& e) {
     spdlog::error("job {}: reading its engine's reports failed: {}", a->job.id(), e.what());
     a->run->kill();
@@ -440,9 +461,9 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
   --running_;
   const std::string where = a->run ? a->run->where() : "its run";
   a->run.reset();
-  const bool shutdown_stop =
-      stopping_ && !a->cancel_requested &&
-      (end.exited(kEngineInterrupted) || a->killed_for_shutdown || end.how == RunEnd::How::detached);
+  const bool shutdown_stop = stopping_ && !a->cancel_requested &&
+                             (end.exited(kEngineInterrupted) || a->killed_for_shutdown ||
+                              end.how == RunEnd::How::detached);
   const bool retry_stall =
       a->stalled && !a->cancel_requested && !stopping_ && a->stall_restarts < kStallRestarts;
   if (retry_stall) {
@@ -483,9 +504,10 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
   }
   if (shutdown_stop) {
     // Still RUNNING in the journal: the next start resumes or re-attaches it.
-    spdlog::info("job {}: {} for the shutdown ({}); {} at the next start", a->job.id(),
-                 end.how == RunEnd::How::detached ? "left running" : "stopped", end.describe(),
-                 end.how == RunEnd::How::detached ? "re-attached to" : "resumes from its checkpoint");
+    spdlog::info(
+        "job {}: {} for the shutdown ({}); {} at the next start", a->job.id(),
+        end.how == RunEnd::How::detached ? "left running" : "stopped", end.describe(),
+        end.how == RunEnd::How::detached ? "re-attached to" : "resumes from its checkpoint");
     return;
   }
   a->job.set_finished(unix_now());
@@ -531,7 +553,8 @@ void JobManager::finish_run(const ActivePtr& a, const RunEnd& end) {
                  : "") +
             "; last lines of its log:\n" + tail_lines(dir + "/engine.log", 8);
     else if (end.exited(kEngineInterrupted))
-      why = "the engine was interrupted (SIGTERM not sent by this server); its checkpoint is in " + dir;
+      why = "the engine was interrupted (SIGTERM not sent by this server); its checkpoint is in " +
+            dir;
     else
       why = "the engine died (" + end.describe() + "); last lines of its log:\n" +
             tail_lines(dir + "/engine.log", 8);
@@ -555,7 +578,8 @@ void JobManager::shutdown(double deadline) {
     wake_watchers(*a);  // they see the server stopping
     if (!a->run) continue;
     if (detach) {
-      spdlog::info("job {}: leaving {} to run; re-attached to at the next start", id, a->run->where());
+      spdlog::info("job {}: leaving {} to run; re-attached to at the next start", id,
+                   a->run->where());
       a->run->detach();
     } else {
       spdlog::info("job {}: asking the engine ({}) to checkpoint and stop", id, a->run->where());
@@ -565,11 +589,13 @@ void JobManager::shutdown(double deadline) {
   sched_cv_.notify_all();
   const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(deadline);
   // The monitors notify sched_cv_ as each run ends.
-  while (running_ > 0 && std::chrono::steady_clock::now() < until) sched_cv_.wait_until(lock, until);
+  while (running_ > 0 && std::chrono::steady_clock::now() < until)
+    sched_cv_.wait_until(lock, until);
   for (auto& [id, a] : active_) {
     if (a->run && !detach) {
-      spdlog::warn("job {}: the engine did not stop within {:.3g} s; killed (its last checkpoint stays)",
-                   id, deadline);
+      spdlog::warn(
+          "job {}: the engine did not stop within {:.3g} s; killed (its last checkpoint stays)", id,
+          deadline);
       a->killed_for_shutdown = true;
       a->run->kill();
     }

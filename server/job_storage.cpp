@@ -45,7 +45,8 @@ void probe_directory(const std::string& dir) {
   {
     std::ofstream out(path, std::ios::trunc);
     out << "granflow\n";
-    if (!out.flush()) throw std::runtime_error("cannot write " + path + ": " + std::strerror(errno));
+    if (!out.flush())
+      throw std::runtime_error("cannot write " + path + ": " + std::strerror(errno));
   }
   std::error_code ec;
   fs::remove(path, ec);
@@ -123,8 +124,8 @@ void JobManager::prune_beds() const {
   std::vector<Bed> beds;
   std::uintmax_t total = 0;
   std::error_code ec;
-  for (auto it = fs::directory_iterator(config_.bed_cache, ec); !ec && it != fs::directory_iterator();
-       it.increment(ec)) {
+  for (auto it = fs::directory_iterator(config_.bed_cache, ec);
+       !ec && it != fs::directory_iterator(); it.increment(ec)) {
     if (it->path().extension() != ".bed") continue;
     Bed b{it->path(), it->file_size(ec), it->last_write_time(ec)};
     if (ec) continue;
@@ -162,7 +163,8 @@ void JobManager::erase_files(const std::string& id, const std::string& why) {
   const auto removed = fs::remove_all(job_dir(id), ec);
   if (ec) {
     spdlog::error("job {}: cannot remove its files: {}", id, ec.message());
-    throw ServerError(Problem::internal, "cannot remove the files of job " + id + ": " + ec.message());
+    throw ServerError(Problem::internal,
+                      "cannot remove the files of job " + id + ": " + ec.message());
   }
   try {
     journal_.set_files_removed(id, unix_now());

@@ -10,7 +10,8 @@
 
 namespace granflow::server {
 
-std::shared_ptr<JobManager::Watch> JobManager::open_watch(const std::string& id, const Identity& who,
+std::shared_ptr<JobManager::Watch> JobManager::open_watch(const std::string& id,
+                                                          const Identity& who,
                                                           std::uint64_t from_sequence,
                                                           std::function<void()> wake) {
   {

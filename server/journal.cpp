@@ -276,7 +276,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
 
 std::optional<JobRecord> Journal::find(const std::string& id, bool with_request) const {
   std::lock_guard lock(mutex_);
-  Statement q(db_, (std::string("SELECT ") + columns(with_request) + " FROM jobs WHERE id = ?").c_str());
+  Statement q(db_,
+              (std::string("SELECT ") + columns(with_request) + " FROM jobs WHERE id = ?").c_str());
   q.text(1, id);
   if (!q.step()) return std::nullopt;
   return read_row(q.get());
@@ -399,7 +400,8 @@ void Journal::set_files_removed(const std::string& id, double when) {
   std::lock_guard lock(mutex_);
   // The request and the scene go with the files: the row keeps the request's
   // SHA-256, which a retried submit is compared with.
-  Statement up(db_, "UPDATE jobs SET files_removed = ?, request = X'', scene_json = '' WHERE id = ?");
+  Statement up(db_,
+               "UPDATE jobs SET files_removed = ?, request = X'', scene_json = '' WHERE id = ?");
   up.real(1, when).text(2, id);
   up.step();
 }

@@ -46,7 +46,8 @@ std::string read_pem(const std::string& flag, const std::string& path) {
 std::shared_ptr<grpc::ServerCredentials> credentials(const Config& c) {
   if (!c.tls()) return grpc::InsecureServerCredentials();
   grpc::SslServerCredentialsOptions o;
-  o.pem_key_cert_pairs.push_back({read_pem("--tls-key", c.tls_key), read_pem("--tls-cert", c.tls_cert)});
+  o.pem_key_cert_pairs.push_back(
+      {read_pem("--tls-key", c.tls_key), read_pem("--tls-cert", c.tls_cert)});
   if (!c.tls_client_ca.empty()) {
     o.pem_root_certs = read_pem("--tls-client-ca", c.tls_client_ca);
     o.client_certificate_request =
@@ -70,7 +71,8 @@ std::string unknown_job_directories(const Journal& journal, const Config& config
   for (std::size_t i = 0; i < unknown.size() && i < 10; ++i) list += (i ? ", " : "") + unknown[i];
   if (unknown.size() > 10) list += ", ...";
   return config.data_dir + "/journal.sqlite has no record of " + std::to_string(unknown.size()) +
-         " of the " + std::to_string(ids.size()) + " job directories under " + config.jobs_dir + " (" + list +
+         " of the " + std::to_string(ids.size()) + " job directories under " + config.jobs_dir +
+         " (" + list +
          "): the journal or its WAL (journal.sqlite-wal) was damaged, replaced or rolled back "
          "while the server was stopped. Restore it from a backup, or move those directories out "
          "of it to serve the journal as it is";
@@ -86,7 +88,8 @@ int make_token(int argc, char** argv) {
     else if (a.rfind("--token-file=", 0) == 0) file = a.substr(13);
     else words.push_back(a);
   }
-  const std::string user = words.size() == 2 ? words[0] : "", role = words.size() == 2 ? words[1] : "";
+  const std::string user = words.size() == 2 ? words[0] : "",
+                    role = words.size() == 2 ? words[1] : "";
   if (user.empty() || (role != "user" && role != "admin") || file.empty()) {
     std::fprintf(stderr, "usage: granflow-server make-token USER user|admin --token-file FILE\n");
     return 2;

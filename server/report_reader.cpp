@@ -4,8 +4,9 @@
 
 namespace granflow::server {
 
-bool ReportReader::feed(const char* data, std::size_t size,
-                        const std::function<void(const v1::EngineReport&, std::uint64_t)>& on_report) {
+bool ReportReader::feed(
+    const char* data, std::size_t size,
+    const std::function<void(const v1::EngineReport&, std::uint64_t)>& on_report) {
   if (broken_) return false;
   buffer_.append(data, size);
   std::size_t at = 0;  // the start of the next report in buffer_

@@ -25,7 +25,8 @@ ServerError invalid(const std::string& field, const std::string& message) {
 
 // The preset with its overrides, as a proto scene.
 v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
-  if (p.name().empty()) throw invalid("preset.name", "is empty; give one of granflow-engine presets");
+  if (p.name().empty())
+    throw invalid("preset.name", "is empty; give one of granflow-engine presets");
   PresetOptions o;
   if (p.has_depth()) o.depth = p.depth();
   if (p.has_duration()) o.duration = p.duration();
@@ -46,7 +47,9 @@ v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
     const double d = in.has_diameter() ? in.diameter()
                      : ch.inserts_size() ? ch.inserts(0).diameter()
                                          : 15.0;
-    const double l = in.has_height() ? in.height() : ch.inserts_size() ? ch.inserts(0).height() : 15.0;
+    const double l = in.has_height()     ? in.height()
+                     : ch.inserts_size() ? ch.inserts(0).height()
+                                         : 15.0;
     const double width = ch.has_width() ? ch.width() : 50.0, w = 0.5 * width;
     std::vector<double> xs(in.x().begin(), in.x().end());
     if (xs.empty()) {
@@ -129,7 +132,8 @@ void check_strings(const v1::SubmitJobRequest& request) {
                                          " entries; at most " +
                                          std::to_string(kMaxFieldListEntries));
   for (int i = 0; i < request.snapshot_fields_size(); ++i)
-    check_text("snapshot_fields[" + std::to_string(i) + "]", request.snapshot_fields(i), kMaxNameBytes);
+    check_text("snapshot_fields[" + std::to_string(i) + "]", request.snapshot_fields(i),
+               kMaxNameBytes);
   if (request.scene_spec_case() == v1::SubmitJobRequest::kPreset)
     check_text("preset.name", request.preset().name(), kMaxNameBytes);
   if (request.scene_spec_case() != v1::SubmitJobRequest::kScene) return;
@@ -139,7 +143,8 @@ void check_strings(const v1::SubmitJobRequest& request) {
   // names in them here, before any of them is copied.
   if (static_cast<std::size_t>(s.species_size()) <= kMaxSpecies)
     for (int i = 0; i < s.species_size(); ++i)
-      check_text("scene.species[" + std::to_string(i) + "].name", s.species(i).name(), kMaxNameBytes);
+      check_text("scene.species[" + std::to_string(i) + "].name", s.species(i).name(),
+                 kMaxNameBytes);
   if (static_cast<std::size_t>(s.walls_size()) <= kMaxWalls)
     for (int i = 0; i < s.walls_size(); ++i)
       check_text("scene.walls[" + std::to_string(i) + "].name", s.walls(i).name(), kMaxNameBytes);
@@ -156,9 +161,10 @@ double requested_grains(const v1::Scene& s) {
   return n;
 }
 
-ServerError over(const std::string& field, const std::string& what, double limit, const char* flag) {
-  return {Problem::resource_exhausted,
-          field + ": " + what + ", over this server's limit of " + number(limit) + " (" + flag + ")"};
+ServerError over(const std::string& field, const std::string& what, double limit,
+                 const char* flag) {
+  return {Problem::resource_exhausted, field + ": " + what + ", over this server's limit of " +
+                                           number(limit) + " (" + flag + ")"};
 }
 
 // The request's MeasureSpec put into the scene's measure section, its values
@@ -192,15 +198,17 @@ void apply_measure(const v1::MeasureSpec& m, v1::Scene& proto) {
     const double w = m.average_window();
     if (!(w > 0.0) || !std::isfinite(w))
       throw invalid("measure.average_window", "must be a finite number > 0, got " + number(w));
-    const double interval =
-        proto.run().has_output_interval() ? proto.run().output_interval() : RunSpec{}.output_interval;
+    const double interval = proto.run().has_output_interval() ? proto.run().output_interval()
+                                                              : RunSpec{}.output_interval;
     if (w < interval)
       throw invalid("measure.average_window", number(w) + " is shorter than run.output_interval " +
-                                                  number(interval) + ": a window would hold no frame");
+                                                  number(interval) +
+                                                  ": a window would hold no frame");
     if (!section.has_averages())
       throw invalid("measure.average_window", "the scene's measure section has no averages");
     if (section.averages().has_window())
-      throw invalid("measure.average_window", "the scene sets measure.averages.window too; give one");
+      throw invalid("measure.average_window",
+                    "the scene sets measure.averages.window too; give one");
     section.mutable_averages()->set_window(w);
   }
 }
@@ -268,8 +276,9 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
                       "): the job would run no step");
   const double settle = scene.channel ? scene.channel->settle_max_time / dt : 0.0;
   if (flow_steps + settle > static_cast<double>(config.max_steps))
-    throw over(prefix, "up to " + number(flow_steps + settle) + " steps (run.duration" +
-                           (scene.channel ? " + channel.settle_max_time" : "") + " over run.time_step)",
+    throw over(prefix,
+               "up to " + number(flow_steps + settle) + " steps (run.duration" +
+                   (scene.channel ? " + channel.settle_max_time" : "") + " over run.time_step)",
                static_cast<double>(config.max_steps), "--max-steps");
   job.steps = static_cast<std::int64_t>(std::ceil(flow_steps + settle));
 
@@ -317,7 +326,8 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   job.threads = config.threads_per_job;
   if (request.has_threads()) {
     // Compared as the unsigned number it is: 2^31 cast to int is negative.
-    if (request.threads() < 1 || request.threads() > static_cast<std::uint32_t>(config.threads_per_job))
+    if (request.threads() < 1 ||
+        request.threads() > static_cast<std::uint32_t>(config.threads_per_job))
       throw invalid("threads", "must be between 1 and this server's --threads-per-job " +
                                    std::to_string(config.threads_per_job) + ", got " +
                                    std::to_string(request.threads()));
@@ -334,7 +344,8 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   }
 
   if (request.snapshot_fields_size() > 0) {
-    if (!scene.channel) throw invalid("snapshot_fields", "binned fields are measured in channel scenes only");
+    if (!scene.channel)
+      throw invalid("snapshot_fields", "binned fields are measured in channel scenes only");
     if (!measure.fields)
       throw invalid("snapshot_fields", "the scene's measure section has no fields to send");
     const std::string list = field_list("snapshot_fields", request.snapshot_fields());
@@ -358,7 +369,8 @@ std::string field_list(const std::string& field,
     check_text(where, name, kMaxNameBytes);
     bool ok = false;
     for (measure::Field f : measure::kAllFields) ok = ok || measure::field_name(f) == name;
-    if (!ok) throw invalid(where, "unknown field '" + printable(name) + "'; the fields are " + known);
+    if (!ok)
+      throw invalid(where, "unknown field '" + printable(name) + "'; the fields are " + known);
     if (std::find(seen.begin(), seen.end(), name) != seen.end()) continue;
     seen.push_back(name);
     list += (list.empty() ? "" : ",") + name;

@@ -26,7 +26,8 @@ grpc::Status bounded_status(grpc::StatusCode code, const std::string& message) {
   // Cut where no UTF-8 sequence is split; the field comes first in every message.
   std::size_t cut = kMaxStatusBytes - 64;
   while (cut > 0 && (static_cast<unsigned char>(message[cut]) & 0xC0) == 0x80) --cut;
-  return {code, message.substr(0, cut) + " ... (" + std::to_string(message.size()) + " bytes in all)"};
+  return {code,
+          message.substr(0, cut) + " ... (" + std::to_string(message.size()) + " bytes in all)"};
 }
 
 grpc::StatusCode status_code(Problem p) {
@@ -94,7 +95,8 @@ grpc::Status GranflowService::GetJob(grpc::ServerContext* ctx, const v1::GetJobR
       const google::protobuf::util::Status parsed = google::protobuf::util::JsonStringToMessage(
           jobs_.scene_json(req->id(), who), out->mutable_scene(), lenient);
       if (!parsed.ok())
-        throw ServerError(Problem::internal, "job " + req->id() + ": its stored scene does not parse: " +
+        throw ServerError(Problem::internal, "job " + req->id() +
+                                                 ": its stored scene does not parse: " +
                                                  std::string(parsed.message()));
       granflow::fill_defaults(*out->mutable_scene());  // every number as the engine runs it
     }
@@ -331,7 +333,8 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk>,
   void open(JobManager& jobs) {
     grpc::Status failed;
     try {
-      opened_ = jobs.open_result(req_.id(), req_.file(), frame_fields_, req_.partial(), who_, &job_);
+      opened_ =
+          jobs.open_result(req_.id(), req_.file(), frame_fields_, req_.partial(), who_, &job_);
       opened_.in.seekg(0, std::ios::end);
       total_ = static_cast<std::uint64_t>(opened_.in.tellg());
       opened_.in.seekg(0);
@@ -420,7 +423,8 @@ class FetchReactor final : public grpc::ServerWriteReactor<v1::ResultChunk>,
   std::vector<char> buf_;
   v1::ResultChunk chunk_;  // the one write in flight
   std::mutex mu_;
-  bool opening_ = false, writing_ = false, finished_ = false, cancelled_ = false, sent_last_ = false;
+  bool opening_ = false, writing_ = false, finished_ = false, cancelled_ = false,
+       sent_last_ = false;
   bool revoked_ = false;
 };
 

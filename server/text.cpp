@@ -88,8 +88,9 @@ void check_text(std::string_view field, std::string_view value, std::size_t max_
   for (std::size_t i = 0; i < value.size(); ++i)
     if (control(static_cast<unsigned char>(value[i])))
       throw ServerError(Problem::invalid_argument,
-                     std::string(field) + ": '" + printable(value) + "' holds a control character (byte " +
-                         std::to_string(i) + "); text fields take printable characters only");
+                        std::string(field) + ": '" + printable(value) +
+                            "' holds a control character (byte " + std::to_string(i) +
+                            "); text fields take printable characters only");
 }
 
 }  // namespace granflow::server

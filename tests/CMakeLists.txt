@@ -272,3 +272,17 @@ set_tests_properties(deploy_manifests deploy_manifests_self_test PROPERTIES TIME
 add_test(NAME deploy_image COMMAND bash ${PROJECT_SOURCE_DIR}/deploy/test-image.sh --rebuild)
 set_tests_properties(deploy_image PROPERTIES TIMEOUT 3600
                      ENVIRONMENT "GRANFLOW_CLIENT=$<TARGET_FILE:granflow>")
+
+# The column limit of .clang-format on every C and C++ source, and the check
+# itself shown to fail on a line one column over.
+add_test(NAME line_length COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/line_length_check.py
+                                  ${PROJECT_SOURCE_DIR})
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/line_length_over.cpp
+     "// ${PROJECT_NAME}: one line of 101 columns follows\nint x = 0;  //")
+string(REPEAT "." 87 granflow_dots)
+file(APPEND ${CMAKE_CURRENT_BINARY_DIR}/line_length_over.cpp "${granflow_dots}\n")
+add_test(NAME line_length_self_test
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/line_length_check.py
+                 ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/line_length_over.cpp)
+set_tests_properties(line_length_self_test PROPERTIES PASS_REGULAR_EXPRESSION
+                     "line_length_over.cpp:2: 101 columns")

@@ -122,7 +122,8 @@ void write_sample(const std::string& path, double b, double a) {
     }
   }
   if (averager.samples() > 0) averages.write(out, averager.average());
-  out.set_observable_attributes("exit_difference", fit_attributes(fit::fit_saturating_exponential(times, differences)));
+  out.set_observable_attributes(
+      "exit_difference", fit_attributes(fit::fit_saturating_exponential(times, differences)));
   std::string sidecars;
   for (const std::string& s : out.sidecar_paths()) sidecars += ", " + s;
   std::printf("wrote %s%s\n", path.c_str(), sidecars.c_str());

@@ -81,7 +81,8 @@ TEST(ErrorModels, CollisionModelsMatchTheProbe) {
   const double t_s = stability_time_scale(collision::omega0(p), collision::zeta(p));
   for (double f : {0.01, 0.1}) {
     const collision::Errors e = collision::errors(p, f * t_s / t_c);
-    const double me = error_model("restitution").error(f), mt = error_model("contact_duration").error(f);
+    const double me = error_model("restitution").error(f),
+                 mt = error_model("contact_duration").error(f);
     EXPECT_GT(me / e.restitution_rms, 1 / 1.5) << "f = " << f;
     EXPECT_LT(me / e.restitution_rms, 1.5) << "f = " << f;
     EXPECT_GT(mt / e.duration_rms, 1 / 1.5) << "f = " << f;
@@ -167,7 +168,8 @@ void expect_refused(const Scene& s, std::string_view quantity, double accuracy,
 TEST(SuggestTimeStep, RefusesBadInputNamingTheField) {
   const Scene s = channel();
   const double inf = std::numeric_limits<double>::infinity();
-  for (double a : {0.0, -0.01, std::nan(""), inf, -inf}) expect_refused(s, "restitution", a, "accuracy");
+  for (double a : {0.0, -0.01, std::nan(""), inf, -inf})
+    expect_refused(s, "restitution", a, "accuracy");
   expect_refused(s, "no-such-quantity", 0.01, "quantity");
   for (const ErrorModel& m : error_models())
     expect_refused(s, m.quantity, 0.5 * m.tightest(), "accuracy");

@@ -259,7 +259,8 @@ TEST(Insert, StaysPutAndKeepsTheFlowOut) {
   const Insert ins = s.channel->inserts[0];
   // Removal: no grain centre within D/2 + 0.5 of the axis.
   for (std::size_t i = 0; i < sim.grains().size(); ++i)
-    ASSERT_GE(std::hypot(sim.grains().x[i] - ins.x, sim.grains().y[i] - ins.height), 0.5 * ins.diameter + 0.5);
+    ASSERT_GE(std::hypot(sim.grains().x[i] - ins.x, sim.grains().y[i] - ins.height),
+              0.5 * ins.diameter + 0.5);
   const std::vector<Vec3> coating = coat_cylinder(ins, s.channel->depth, 1.0);
   protocol.open();
   sim.advance(50000);
@@ -312,7 +313,8 @@ TEST(Layout, ChannelIsExpandedOnceAndTheSceneIsNotChanged) {
   ASSERT_EQ(layout.fills.size(), 1u);
   // The fill at a solids fraction of 0.25: 50 grains of each size, volume
   // 50 pi/6 (1 + 1/8), over 16 x 3; the box at least H high.
-  EXPECT_NEAR(layout.fills[0].hi.y(), 50.0 * std::numbers::pi / 6.0 * 1.125 / (0.25 * 16 * 3), 1e-12);
+  EXPECT_NEAR(layout.fills[0].hi.y(), 50.0 * std::numbers::pi / 6.0 * 1.125 / (0.25 * 16 * 3),
+              1e-12);
   EXPECT_EQ(layout.box.hi, Vec3(16, 30, 3));
   EXPECT_EQ(layout.box.periodic, (std::array<bool, 3>{false, false, true}));
   ASSERT_TRUE(layout.covered_box && layout.inserts);

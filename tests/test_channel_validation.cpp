@@ -313,7 +313,8 @@ TEST(ChannelValidation, PeriodicHeightMustExceedTwiceTheCutoff) {
 
 TEST(ChannelValidation, ConverterRefusesWhatTheChannelDerives) {
   const std::string channel_json =
-      R"("species": [{"name": "large"}], "channel": {"counts": [{"species": "large", "count": 100}]})";
+      R"("species": [{"name": "large"}], )"
+      R"("channel": {"counts": [{"species": "large", "count": 100}]})";
   EXPECT_NO_THROW(scene_from_json("{" + channel_json + "}"));
   EXPECT_TRUE(json_refuses(R"({"box": {}, )" + channel_json + "}", "box",
                            "box: a channel scene derives its box from channel; remove box"));

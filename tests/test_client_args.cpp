@@ -207,8 +207,11 @@ TEST(ClientArgs, FlagsBelongToTheirCommands) {
   EXPECT_EQ(refusal({"get", "j1", "--bogus"}), "--bogus: unknown option of 'get'");
   EXPECT_EQ(refusal({"--depth", "3", "submit"}), "--depth: goes after the command");
   EXPECT_EQ(refusal({"frobnicate"}),
-            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, delete, fetch, health, suggest-dt, study)");
-  EXPECT_EQ(refusal({}), "no command given (commands: submit, watch, get, list, cancel, delete, fetch, health, suggest-dt, study)");
+            "unknown command 'frobnicate' (commands: submit, watch, get, list, cancel, delete, "
+            "fetch, health, suggest-dt, study)");
+  EXPECT_EQ(refusal({}),
+            "no command given (commands: submit, watch, get, list, cancel, delete, fetch, health, "
+            "suggest-dt, study)");
   EXPECT_EQ(refusal({"watch"}), "watch: missing the job ID");
   EXPECT_EQ(refusal({"cancel", "a", "b"}), "cancel: unexpected argument 'b'");
   EXPECT_EQ(refusal({"list", "--watch"}), "--watch: not an option of 'list'");
@@ -269,7 +272,8 @@ TEST(ClientArgs, ListFetchAndHelp) {
             "--partial: only with --file summary (a job's other files are whole only once it has "
             "succeeded)");
   EXPECT_TRUE(parse({"study", "fetch", "paper", "-o", "d", "--partial"}).partial);
-  EXPECT_EQ(refusal({"study", "watch", "paper", "--partial"}), "--partial: only with 'study fetch'");
+  EXPECT_EQ(refusal({"study", "watch", "paper", "--partial"}),
+            "--partial: only with 'study fetch'");
   EXPECT_EQ(refusal({"list", "--partial"}), "--partial: not an option of 'list'");
 
   const Invocation h = parse({"submit", "--preset", "p", "--help"});
@@ -280,7 +284,8 @@ TEST(ClientArgs, ListFetchAndHelp) {
   EXPECT_NE(help_text().find("7  FAILED_PRECONDITION"), std::string::npos);
   EXPECT_NE(help_text("fetch").find("granflow fetch ID -o FILE"), std::string::npos);
   EXPECT_EQ(refusal({"help", "nope"}),
-            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, delete, fetch, health, suggest-dt, study)");
+            "help: unknown command 'nope' (commands: submit, watch, get, list, cancel, delete, "
+            "fetch, health, suggest-dt, study)");
 }
 
 TEST(ClientArgs, DoubleDashEndsOptions) {

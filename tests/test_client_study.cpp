@@ -73,7 +73,8 @@ TEST(StudyArgs, SubmitWatchStatusFetch) {
   EXPECT_TRUE(f.study_full);
   EXPECT_EQ(parse_command_line({"study", "watch", "x"}).study_action, StudyAction::kWatch);
   EXPECT_EQ(parse_command_line({"study", "status", "x"}).study_action, StudyAction::kStatus);
-  const Invocation sc = parse_command_line({"study", "submit", "x", "--scene", "a.json", "--scene=b.json"});
+  const Invocation sc =
+      parse_command_line({"study", "submit", "x", "--scene", "a.json", "--scene=b.json"});
   EXPECT_EQ(sc.study_scene_paths, (std::vector<std::string>{"a.json", "b.json"}));
 }
 
@@ -179,7 +180,8 @@ TEST(StudyRequests, SeedsPerKeyAndChecks) {
   scenes.scenes[1].clear_channel();
   EXPECT_EQ(refused(scenes), "scene 'tiny-b' has no channel: a study measures channel flows");
   scenes.scenes[1].set_name("has space");
-  EXPECT_EQ(refused(scenes), "scene key 'has space' may hold only letters, digits, '.', '_' and '-'");
+  EXPECT_EQ(refused(scenes),
+            "scene key 'has space' may hold only letters, digits, '.', '_' and '-'");
 }
 
 TEST(StudyMembers, RequestIdsBackToKeyAndSeed) {
@@ -270,8 +272,10 @@ TEST(ParameterStudy, VaryListsMakeTheProductNamedByTheirValues) {
 TEST(ParameterStudy, SetFilesNameTheirSets) {
   const std::vector<ParameterSet> sets = parameter_sets_from_json(R"({"sets": [
       {"name": "silbert"},
-      {"name": "e0.7", "settings": {"run.time_step": 0.00025, "contacts.default_law.linear.restitution": 0.7,
-                                    "contacts.default_law.linear.limit_force": true, "name": "x"}}]})");
+      {"name": "e0.7", "settings": {"run.time_step": 0.00025,
+                                    "contacts.default_law.linear.restitution": 0.7,
+                                    "contacts.default_law.linear.limit_force": true,
+                                    "name": "x"}}]})");
   ASSERT_EQ(sets.size(), 2u);
   EXPECT_EQ(sets[0].name, "silbert");
   EXPECT_TRUE(sets[0].settings.empty());
@@ -283,7 +287,8 @@ TEST(ParameterStudy, SetFilesNameTheirSets) {
   EXPECT_EQ(sets[1].settings[2].value(), "x");
   EXPECT_EQ(sets[1].settings[3].value(), "0.00025");
   // With --vary lists: the product.
-  const auto both = combine_sets(sets, vary_sets({{"contacts.default_law.linear.mu", {"0.3", "0.7"}}}));
+  const auto both =
+      combine_sets(sets, vary_sets({{"contacts.default_law.linear.mu", {"0.3", "0.7"}}}));
   ASSERT_EQ(both.size(), 4u);
   EXPECT_EQ(both[3].name, "e0.7_mu-0.7");
   EXPECT_EQ(both[3].settings.size(), 5u);
@@ -330,7 +335,8 @@ TEST(StudyProgress, TimeLeftFromRunningJobs) {
             job("study:s:d:seed-1", v1::SUCCEEDED, 0)});
   ASSERT_EQ(jobs.size(), 3u);
   EXPECT_DOUBLE_EQ(*study_time_left(jobs), 1100.0);
-  EXPECT_EQ(study_summary("s", jobs), "study s: 1 of 3 succeeded, 1 running, 1 queued; time left ~18m20s");
+  EXPECT_EQ(study_summary("s", jobs),
+            "study s: 1 of 3 succeeded, 1 running, 1 queued; time left ~18m20s");
   EXPECT_FALSE(study_finished(jobs));
 
   // Two running at once: the work left is shared by two.
@@ -374,7 +380,8 @@ TEST(StudyManifest, RecordsTheFilesFetched) {
   EXPECT_EQ(back[0].summary->name, "a-seed-1.summary.h5");
   EXPECT_EQ(back[0].summary->bytes, 1234u);
   EXPECT_EQ(back[0].summary->sha256, "ab12");
-  EXPECT_EQ(back[0].summary->frame_fields, (std::vector<std::string>{"count_large", "count_small"}));
+  EXPECT_EQ(back[0].summary->frame_fields,
+            (std::vector<std::string>{"count_large", "count_small"}));
   EXPECT_FALSE(back[0].result);
   EXPECT_FALSE(back[0].summary->partial);
   EXPECT_FALSE(back[1].summary);

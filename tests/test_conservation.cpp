@@ -30,8 +30,8 @@ double worst_energy_error(double dt_fraction) {
   for (int i = 0; i < 4; ++i)
     for (int j = 0; j < 4; ++j)
       for (int k = 0; k < 4; ++k) {
-        auto gr = grain(Vec3(-2.25 + 1.5 * i, -2.25 + 1.5 * j, -2.25 + 1.5 * k), Vec3(v(rng), v(rng), v(rng)),
-                        (i + j + k) % 2 ? 1.0 : 0.5);
+        auto gr = grain(Vec3(-2.25 + 1.5 * i, -2.25 + 1.5 * j, -2.25 + 1.5 * k),
+                        Vec3(v(rng), v(rng), v(rng)), (i + j + k) % 2 ? 1.0 : 0.5);
         gr.species = (i + j + k) % 2 ? "large" : "small";
         s.grains.push_back(gr);
       }

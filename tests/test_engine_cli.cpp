@@ -322,7 +322,7 @@ TEST_F(EngineCli, ResumedAfterSigkillEqualsTheRunNeverKilled) {
 TEST_F(EngineCli, TheSceneChoosesItsMeasurements) {
   std::string scene = kScene;
   const std::size_t at = scene.find("\"measure\"");
-  scene = scene.substr(0, at) + "\"measure\": {\"exit\": {\"y1\": 4}}}";
+  scene = scene.substr(0, at) + "\"measure\": {\"exit\": {\"y1\": 4}, \"coordination\": {}}}";
   scene_ = write("exit-only.json", scene);
   const std::vector<std::string> ck = {"--checkpoint-interval", "0.25"};
   const Result a =
@@ -332,6 +332,8 @@ TEST_F(EngineCli, TheSceneChoosesItsMeasurements) {
   EXPECT_EQ(a.log.find("fields averaged"), std::string::npos) << a.log;
   const auto dump = testing::dump_h5(path("a.h5"));
   EXPECT_EQ(dump.count("/observables/exit_difference/value"), 1u);
+  EXPECT_EQ(dump.count("/observables/coordination_number/value"), 1u);
+  EXPECT_EQ(dump.count("/observables/body_contacts_per_grain/value"), 1u);
   for (const char* absent : {"/fields/ux/value", "/observables/theta_left_deg/value",
                              "/observables/bed_height/value", "/observables/escapes_left/value"})
     EXPECT_EQ(dump.count(absent), 0u) << absent;
@@ -456,7 +458,8 @@ TEST_F(EngineCli, PartialSummaryFollowsTheCheckpointsAndGoesWhenTheRunEnds) {
                           [](const auto& kv) { return kv.first.ends_with("@summary_of"); }));
   // The data after the shape: the partial's frames are the whole run's first.
   auto data = [](const std::string& v) { return v.substr(v.find(':') + 1); };
-  for (const char* name : {"/fields/count_large/value", "/fields/ux/value", "/fields/count_large/time"}) {
+  for (const char* name :
+       {"/fields/count_large/value", "/fields/ux/value", "/fields/count_large/time"}) {
     ASSERT_EQ(part.count(name), 1u) << name;
     EXPECT_EQ(part.at(name).substr(0, 4), "[10,") << name;
     EXPECT_EQ(whole.at(name).substr(0, 4), "[31,") << name;
@@ -464,7 +467,8 @@ TEST_F(EngineCli, PartialSummaryFollowsTheCheckpointsAndGoesWhenTheRunEnds) {
     EXPECT_EQ(data(whole.at(name)).substr(0, p.size()), p) << name;
   }
   const std::string windows = part.at("/fields_average/count_large/mean");
-  EXPECT_EQ(windows.substr(0, 3), "[2,") << "the windows [0, 0.45) and [0.45, 0.9) closed by t = 0.99";
+  EXPECT_EQ(windows.substr(0, 3), "[2,")
+      << "the windows [0, 0.45) and [0.45, 0.9) closed by t = 0.99";
   EXPECT_EQ(data(whole.at("/fields_average/count_large/mean")).substr(0, data(windows).size()),
             data(windows));
 
@@ -481,7 +485,8 @@ TEST_F(EngineCli, PartialSummaryFollowsTheCheckpointsAndGoesWhenTheRunEnds) {
 TEST_F(EngineCli, ReportFileAppendsWholeReportsAcrossRunsAndCutsAShortTail) {
   const std::string file = path("reports.bin");
   const std::vector<std::string> first =
-      run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--report-file", file,
+      run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint",         path("b.ckpt"),
+                                                        "--report-file",        file,
                                                         "--debug-stop-at-step", "1500"};
   int unused = -1;
   pid_t pid = start(first, &unused, /*close_reports=*/true);
@@ -509,8 +514,8 @@ TEST_F(EngineCli, ReportFileAppendsWholeReportsAcrossRunsAndCutsAShortTail) {
     std::ofstream out(file, std::ios::app | std::ios::binary);
     out.write("\xc8\x01\x0a\x02\x08", 5);
   }
-  pid = start(run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt"), "--resume",
-                                                                "--report-file", file},
+  pid = start(run_args(path("b.h5")) + std::vector<std::string>{"--checkpoint", path("b.ckpt"),
+                                                                "--resume", "--report-file", file},
               &unused, /*close_reports=*/true);
   ASSERT_EQ(wait_status(pid), 0) << log();
   EXPECT_NE(log().find("report cut short; cut off"), std::string::npos) << log();
@@ -601,7 +606,8 @@ TEST_F(EngineCli, BadCheckpointsAreRefused) {
 // default fraction the same step is refused as a bad scene (exit 2).
 TEST_F(EngineCli, RunGoneBadExits3WithTheDiagnosticInFinished) {
   std::string bad = kScene;
-  bad.replace(bad.find("\"time_step\": 0.001"), 18, "\"time_step\": 0.011, \"time_step_fraction\": 1");
+  bad.replace(bad.find("\"time_step\": 0.001"), 18,
+              "\"time_step\": 0.011, \"time_step_fraction\": 1");
   bad.replace(bad.find("\"duration\": 3.0"), 15, "\"duration\": 20.0");
   std::vector<std::string> args = run_args(path("a.h5"));
   args[1] = write("bad.json", bad);

@@ -37,7 +37,8 @@ double fitted_acceleration(Simulation& sim, double t0, double t1) {
   std::vector<double> t, x;
   while (sim.time() < t1) {
     sim.step();
-    if (sim.time() >= t0 && sim.step_index() % 10 == 0) t.push_back(sim.time()), x.push_back(sim.grains().x[0]);
+    if (sim.time() >= t0 && sim.step_index() % 10 == 0)
+      t.push_back(sim.time()), x.push_back(sim.grains().x[0]);
   }
   // Normal equations of the quadratic fit, centred for conditioning.
   const double tm = (t0 + t1) / 2.0;

@@ -220,7 +220,8 @@ TEST(LinearImpact, DampingConstantNotScaledByMass) {
         },
         [](const Simulation& m) { return m.grains().vx[at(m, 0)] - m.grains().vx[at(m, 1)]; },
         [](const Simulation& m) { return std::abs(m.grains().fx[at(m, 0)]); });
-    const std::string what = "d " + std::to_string(pair.d_a) + " with d " + std::to_string(pair.d_b);
+    const std::string what =
+        "d " + std::to_string(pair.d_a) + " with d " + std::to_string(pair.d_b);
     EXPECT_NEAR(rec.duration / x.t_c, 1.0, 2e-3) << what;
     EXPECT_NEAR(rec.restitution / x.e, 1.0, 2e-3) << what;
     EXPECT_NEAR(x.e, pair.e_expected_approx, 0.01) << what;

@@ -38,7 +38,8 @@ Pairs brute_force(const Simulation& sim, double extra) {
       for (int a = 0; a < 3; ++a)
         if (box.periodic[a]) d[a] -= len[a] * std::round(d[a] / len[a]);
       const double cut = g.radius[i] + g.radius[j] + extra;
-      if (d.squaredNorm() < cut * cut) out.insert({std::min(g.id[i], g.id[j]), std::max(g.id[i], g.id[j])});
+      if (d.squaredNorm() < cut * cut)
+        out.insert({std::min(g.id[i], g.id[j]), std::max(g.id[i], g.id[j])});
     }
   return out;
 }
@@ -99,7 +100,8 @@ TEST_P(NeighborList, EqualsBruteForceAcrossPeriodicFacesAndRebuilds) {
       // Between rebuilds: every touching pair is in the list.
       const Pairs have = listed(sim);
       for (const auto& p : brute_force(sim, 0.0))
-        ASSERT_TRUE(have.count(p)) << "touching pair " << p.first << "-" << p.second << " missing at step " << k;
+        ASSERT_TRUE(have.count(p))
+            << "touching pair " << p.first << "-" << p.second << " missing at step " << k;
     }
   }
   // v ~ 3 sqrt(3), 0.6 time units: every grain travels ~3 box lengths' worth of skins.
@@ -130,7 +132,8 @@ std::vector<double> state_by_id(const Simulation& sim) {
   std::vector<double> out;
   for (std::size_t id = 0; id < sim.grains().size(); ++id) {
     const std::size_t i = testing::at(sim, static_cast<std::int64_t>(id));
-    for (const Vec3& v : {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
+    for (const Vec3& v :
+         {sim.grains().position(i), sim.grains().velocity(i), sim.grains().angular_velocity(i)})
       out.insert(out.end(), {v.x(), v.y(), v.z()});
   }
   return out;
@@ -152,7 +155,8 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     const double a = 0.98;
     s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(20 * a, 16 * a, 14 * a);
     s.box.periodic = {x_periodic, true, true};
-    if (!x_periodic) s.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)}, {"right", s.box.hi, Vec3(-1, 0, 0)}};
+    if (!x_periodic)
+      s.walls = {{"left", Vec3(0, 0, 0), Vec3(1, 0, 0)}, {"right", s.box.hi, Vec3(-1, 0, 0)}};
     LinearSpringDashpot l;
     l.k_n = 1e4, l.gamma_n = 5, l.mu = 0.3;
     s.contacts.default_law = l;
@@ -163,7 +167,8 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     for (int i = 0; i < 20; ++i)
       for (int j = 0; j < 16; ++j)
         for (int k = 0; k < 14; ++k)
-          s.grains.push_back(testing::grain(Vec3(i + 0.5, j + 0.5, k + 0.5) * a, Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng)), 1.0, 1.0,
+          s.grains.push_back(testing::grain(Vec3(i + 0.5, j + 0.5, k + 0.5) * a,
+                                            Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng)), 1.0, 1.0,
                                             Vec3(3 * u(rng), 3 * u(rng), 3 * u(rng))));
     Simulation sim(s);
     EXPECT_EQ(threads_for(sim.grains().size()), threads) << "the loops must really split";
@@ -181,7 +186,8 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     const auto one = run(1, x_periodic), two = run(2, x_periodic);
     omp_set_num_threads(1);
     ASSERT_EQ(one.size(), two.size());
-    for (std::size_t k = 0; k < one.size(); ++k) ASSERT_EQ(one[k], two[k]) << "entry " << k << ", x periodic " << x_periodic;
+    for (std::size_t k = 0; k < one.size(); ++k)
+      ASSERT_EQ(one[k], two[k]) << "entry " << k << ", x periodic " << x_periodic;
   }
 }
 
@@ -207,7 +213,8 @@ TEST(Threads, HertzMindlinOneAndTwoThreadsAgreeToRoundOff) {
     EXPECT_GT(sim.neighbor_rebuilds(), 2);
     EXPECT_GT(contacts, 1000u) << "the grains collide";
     std::vector<Vec3> x(sim.grains().size());
-    for (std::size_t id = 0; id < x.size(); ++id) x[id] = sim.grains().position(testing::at(sim, id));
+    for (std::size_t id = 0; id < x.size(); ++id)
+      x[id] = sim.grains().position(testing::at(sim, id));
     omp_set_num_threads(1);
     return x;
   };
@@ -258,9 +265,10 @@ void expect_wall_contacts_bit_for_bit(const L& law, double dt) {
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     for (int a = 0; a < 64; ++a)
       for (int b = 0; b < 64; ++b)
-        s.grains.push_back(testing::grain(Vec3(1.5 * a + 0.75, 1.5 * b + 0.75, 0.45 + 0.02 * u(rng)),
-                                          Vec3(0.2 * u(rng), 0.2 * u(rng), 0.0), 1.0, 1.0,
-                                          Vec3(5 * u(rng), 5 * u(rng), 5 * u(rng))));
+        s.grains.push_back(
+            testing::grain(Vec3(1.5 * a + 0.75, 1.5 * b + 0.75, 0.45 + 0.02 * u(rng)),
+                           Vec3(0.2 * u(rng), 0.2 * u(rng), 0.0), 1.0, 1.0,
+                           Vec3(5 * u(rng), 5 * u(rng), 5 * u(rng))));
     s.run.time_step = dt;
     Simulation sim(s);
     std::size_t wall_contacts = 0;

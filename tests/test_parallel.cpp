@@ -56,7 +56,8 @@ TEST(BlockDealer, RacingThreadsGetEachBlockOnce) {
   int stolen = 0;
   for (int round = 0; round < 300; ++round) {
     std::vector<std::int32_t> first{0};
-    for (int t = 0; t < kThreads; ++t) first.push_back(first.back() + static_cast<std::int32_t>(rng() % 40));
+    for (int t = 0; t < kThreads; ++t)
+      first.push_back(first.back() + static_cast<std::int32_t>(rng() % 40));
     dealer.reset(first);
     std::vector<std::vector<std::int32_t>> got(kThreads);
 #pragma omp parallel num_threads(kThreads)
@@ -79,7 +80,8 @@ TEST(BlockDealer, RacingThreadsGetEachBlockOnce) {
         }
       }
     }
-    for (std::size_t b = 0; b < dealt.size(); ++b) ASSERT_EQ(dealt[b], 1) << "block " << b << ", round " << round;
+    for (std::size_t b = 0; b < dealt.size(); ++b)
+      ASSERT_EQ(dealt[b], 1) << "block " << b << ", round " << round;
   }
   // (Whether any thread stole depends on the timing: recorded, not required.)
   RecordProperty("stolen", stolen);

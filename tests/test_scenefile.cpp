@@ -523,7 +523,8 @@ TEST(SceneFile, MeasureSectionChoosesTheMeasurements) {
   const auto refused = [&](const std::string& measure, const char* field, const char* what) {
     return refuses("{" + channel + ", \"measure\": " + measure + "}", field, what);
   };
-  EXPECT_TRUE(refused(R"({"fields": {"bin_size": 0}})", "measure.fields.bin_size", "0 must be > 0"));
+  EXPECT_TRUE(
+      refused(R"({"fields": {"bin_size": 0}})", "measure.fields.bin_size", "0 must be > 0"));
   EXPECT_TRUE(refused(R"({"fields": {"bin_size": 1e-5}})", "measure.fields.bin_size",
                       "bins of the channel's 50 x 60; at most"));
   EXPECT_TRUE(refused(R"({"fields": {}, "averages": {"window": 0.01}})", "measure.averages.window",
@@ -618,7 +619,8 @@ void expect_field_tables_match_the_schema() {
     for (const LawField<Spec>& f : Spec::fields()) {
       table.insert(f.name);
       const auto* fd = message->FindFieldByName(f.name);
-      ASSERT_NE(fd, nullptr) << Spec::name << "." << f.name << " is not in " << message->full_name();
+      ASSERT_NE(fd, nullptr) << Spec::name << "." << f.name << " is not in "
+                             << message->full_name();
       const bool is_bool = std::holds_alternative<bool Spec::*>(f.member);
       EXPECT_EQ(fd->cpp_type() == google::protobuf::FieldDescriptor::CPPTYPE_BOOL, is_bool)
           << Spec::name << "." << f.name;
@@ -738,7 +740,8 @@ void expect_table_matches(const std::array<SceneField<Spec>, N>& table,
           using T = std::remove_reference_t<decltype(std::declval<Spec&>().*member)>;
           if constexpr (std::is_same_v<T, std::int64_t>) return FieldDescriptor::CPPTYPE_INT64;
           else if constexpr (std::is_same_v<T, int>) return FieldDescriptor::CPPTYPE_INT32;
-          else if constexpr (std::is_same_v<T, std::uint64_t>) return FieldDescriptor::CPPTYPE_UINT64;
+          else if constexpr (std::is_same_v<T, std::uint64_t>)
+            return FieldDescriptor::CPPTYPE_UINT64;
           else return FieldDescriptor::CPPTYPE_DOUBLE;
         },
         f.member);
@@ -842,7 +845,8 @@ TEST(SceneFile, SceneFieldsDocIsTheTables) {
   std::stringstream text;
   text << in.rdbuf();
   EXPECT_EQ(text.str(), scene_fields_markdown())
-      << "docs/scene-fields.md is stale: build/engine/granflow-engine fields > docs/scene-fields.md";
+      << "docs/scene-fields.md is stale: build/engine/granflow-engine fields > "
+         "docs/scene-fields.md";
 }
 
 }  // namespace

@@ -146,8 +146,8 @@ Record watch(Simulation& sim, long steps, const Watch& w) {
     const double gain = e.total() - e0 - rec.wrap_work;
     rec.max_gain = std::max(rec.max_gain, gain);
     rec.max_overlap = std::max(rec.max_overlap, c.max_overlap_ratio);
-    const double slack =
-        0.1 * (e.kinetic() + e.elastic) + 1e-9 * (std::abs(e0) + std::abs(e.potential) + e.kinetic());
+    const double slack = 0.1 * (e.kinetic() + e.elastic) +
+                         1e-9 * (std::abs(e0) + std::abs(e.potential) + e.kinetic());
     if (gain > slack) {
       ADD_FAILURE() << "energy grew by " << gain << " without input (slack " << slack
                     << ") at step " << sim.step_index();
@@ -197,8 +197,8 @@ void expect_guard_protects(Scene s, double t_s, std::string pair, double unstabl
   Simulation sim(s);
   try {
     sim.advance(steps);
-    ADD_FAILURE() << "a run at 1.02 x the stability limit " << unstable_limit << " did not go bad in "
-                  << steps << " steps";
+    ADD_FAILURE() << "a run at 1.02 x the stability limit " << unstable_limit
+                  << " did not go bad in " << steps << " steps";
   } catch (const HealthError& e) {
     const HealthDiagnostic& d = e.diagnostic();
     EXPECT_EQ(d.step % s.run.health.check_interval, 0);
@@ -496,7 +496,8 @@ TEST(Stability, HeadOnImpactsAtHighSpeed) {
     watch(sim, 200, w);
     EXPECT_LT(overlap(sim), 0.0) << "still in contact after 200 steps";
     ASSERT_TRUE(touched);
-    const double w0 = std::sqrt(k / m_eff), beta = 0.5 * gamma_n, omega = std::sqrt(w0 * w0 - beta * beta);
+    const double w0 = std::sqrt(k / m_eff), beta = 0.5 * gamma_n,
+                 omega = std::sqrt(w0 * w0 - beta * beta);
     const double ts = std::atan(omega / beta) / omega;
     const double expect_peak = v0 / omega * std::exp(-beta * ts) * std::sin(omega * ts);
     const double e = std::exp(-beta * kPi / omega);
@@ -559,7 +560,8 @@ TEST(Stability, DensePackingUnderALargeOverburden) {
       for (int c = 0; c < 3; ++c) {
         const double x = std::fmod(c + 0.5 * (row % 2) + sx + 0.25, 3.0);
         const double z = std::fmod(row * std::sqrt(3.0) / 2.0 + sz + 0.1, 2.0 * std::sqrt(3.0));
-        s.grains.push_back(grain(Vec3(x, 0.5 + l * h, z), Vec3::Zero(), 1.0, l == layers - 1 ? heavy : 1.0));
+        s.grains.push_back(
+            grain(Vec3(x, 0.5 + l * h, z), Vec3::Zero(), 1.0, l == layers - 1 ? heavy : 1.0));
       }
   }
   const double t_s = time_scale(k, gamma_n, m / 2.0);
@@ -676,7 +678,8 @@ TEST(Stability, GrainsOnTheRimOfTheSlot) {
   }
   protocol.open();
   Watch w;
-  w.max_overlap = 0.01;  // resting: m g / k_n = 2.6e-4 d_p; falling through the slot touches nothing
+  w.max_overlap =
+      0.01;  // resting: m g / k_n = 2.6e-4 d_p; falling through the slot touches nothing
   w.every = 20;
   w.inside = [](const Grains& gr, std::size_t i) { return gr.x[i] > 0.0 && gr.x[i] < 8.0; };
   const Record r = watch(sim, static_cast<long>(8.0 / sim.dt()), w);
@@ -866,7 +869,8 @@ TEST(Health, OverlapPastTheBoundNamesThePair) {
       std::sort(pair.begin(), pair.end());
       EXPECT_EQ(pair, (std::vector<std::int64_t>{0, 1}));
       EXPECT_NE(std::string(e.what()).find("grains "), std::string::npos) << e.what();
-      EXPECT_NE(std::string(e.what()).find("run.health.max_overlap = 0.2"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("run.health.max_overlap = 0.2"), std::string::npos)
+          << e.what();
     }
   }
   s.run.health.max_overlap = 0.5;
@@ -923,8 +927,8 @@ TEST(Health, EnergyCheckCountsTheWrapAndCatchesAGain) {
     // v grows to 20 in 20 time units, the fall is 200 = 20 wraps.
     EXPECT_NO_THROW(sim.advance(static_cast<long>(20.0 / 3e-4) / 10 * 10));  // ends at a check
     EXPECT_GE(sim.neighbor_search().wrap_counts()[1][0], 19);
-    EXPECT_NEAR(sim.health().wrap_work(), sphere_mass(1.0) * 10.0 * sim.neighbor_search().wrap_counts()[1][0],
-                1e-9);
+    EXPECT_NEAR(sim.health().wrap_work(),
+                sphere_mass(1.0) * 10.0 * sim.neighbor_search().wrap_counts()[1][0], 1e-9);
   }
   Simulation sim(s);
   sim.advance(static_cast<long>(5.0 / 3e-4) / 10 * 10);  // v = 5, at a check
@@ -936,7 +940,8 @@ TEST(Health, EnergyCheckCountsTheWrapAndCatchesAGain) {
     EXPECT_EQ(e.diagnostic().quantity, HealthQuantity::energy);
     EXPECT_NEAR(e.diagnostic().value, 4.0, 0.05);  // M now / (M - G) = 4 KE / KE
     EXPECT_EQ(e.diagnostic().grains, (std::vector<std::int64_t>{0}));
-    EXPECT_NE(std::string(e.what()).find("run.health.energy_growth = 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("run.health.energy_growth = 2"), std::string::npos)
+        << e.what();
   }
 }
 

@@ -127,7 +127,8 @@ int usage() {
       "usage: granflow-engine run SCENE.json -o OUT.h5 [--threads N]\n"
       "       granflow-engine run --preset NAME [--depth B] [--duration T]\n"
       "                           [--output-interval DT] [--seed S] -o OUT.h5 [--threads N]\n"
-      "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields a,b,...]\n"
+      "       server flags of run: [--report-fd N | --report-file PATH] [--snapshot-fields "
+      "a,b,...]\n"
       "                           [--checkpoint PATH [--checkpoint-interval T] [--resume]\n"
       "                            [--partial-summary PATH]] [--bed-cache DIR]\n"
       "       granflow-engine check SCENE.json\n"
@@ -177,7 +178,8 @@ std::string bed_key(const std::string& json, const run::Options& run) {
   text += "\nengine " + sha256_file("/proc/self/exe");
   text += "\nthreads " + std::to_string(threads);
   char interval[64];
-  std::snprintf(interval, sizeof interval, "%.17g", run.checkpoint.empty() ? 0.0 : run.checkpoint_interval);
+  std::snprintf(interval, sizeof interval, "%.17g",
+                run.checkpoint.empty() ? 0.0 : run.checkpoint_interval);
   text += "\ncheckpoint_interval " + std::string(interval) + "\n";
   return sha256_hex(text);
 }
@@ -352,8 +354,9 @@ int main(int argc, char** argv) {
       if (run_options.run.checkpoint.empty() &&
           (run_options.run.resume || run_options.run.checkpoint_interval > 0.0 ||
            !run_options.run.partial_summary.empty())) {
-        std::fprintf(stderr,
-                     "--resume, --checkpoint-interval and --partial-summary need --checkpoint PATH\n");
+        std::fprintf(
+            stderr,
+            "--resume, --checkpoint-interval and --partial-summary need --checkpoint PATH\n");
         return 2;
       }
       if (!run_options.run.partial_summary.empty() &&

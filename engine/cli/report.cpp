@@ -18,11 +18,13 @@ namespace granflow::cli {
 
 int open_report_file(const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error("--report-file: cannot open '" + path + "': " + std::strerror(errno));
+  if (fd < 0)
+    throw std::runtime_error("--report-file: cannot open '" + path + "': " + std::strerror(errno));
   // Where the last whole report ends: from the start, read each size (a
   // varint) and step over its report.
   const off_t end = ::lseek(fd, 0, SEEK_END);
-  if (end < 0) throw std::runtime_error("--report-file: cannot seek '" + path + "': " + std::strerror(errno));
+  if (end < 0)
+    throw std::runtime_error("--report-file: cannot seek '" + path + "': " + std::strerror(errno));
   const auto size = static_cast<std::uint64_t>(end);
   std::uint64_t whole = 0;
   for (;;) {
@@ -46,9 +48,11 @@ int open_report_file(const std::string& path) {
     whole += static_cast<std::uint64_t>(used) + length;
   }
   if (whole < size) {
-    spdlog::warn("--report-file {}: the last {} bytes are a report cut short; cut off", path, size - whole);
+    spdlog::warn("--report-file {}: the last {} bytes are a report cut short; cut off", path,
+                 size - whole);
     if (::ftruncate(fd, static_cast<off_t>(whole)) != 0)
-      throw std::runtime_error("--report-file: cannot cut '" + path + "' back: " + std::strerror(errno));
+      throw std::runtime_error("--report-file: cannot cut '" + path +
+                               "' back: " + std::strerror(errno));
   }
   return fd;
 }

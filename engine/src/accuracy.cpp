@@ -10,10 +10,10 @@ namespace granflow {
 namespace {
 
 // MODELS-BEGIN
-// Fitted on 2026-12-14 by `bench_accuracy --no-channel --fit` (the collision
-// rows) and by `bench_accuracy --no-collision --csv docs/accuracy.csv` then
-// `scripts/accuracy.py docs/accuracy.csv` (the flow rows, from the ladder's
-// CSV), on the project's 2-core machine; docs/accuracy.md has the tables.
+// Fitted by `bench_accuracy --no-channel --fit` (the collision rows) and by
+// `bench_accuracy --no-collision --csv docs/accuracy.csv` then
+// `scripts/accuracy.py docs/accuracy.csv` (the flow rows); docs/accuracy.md
+// has the tables, the runs and when they were made.
 // {quantity, definition, a1, a2, q, f_min, f_max, floor}
 constexpr ErrorModel kModels[] = {
     {"restitution",
@@ -24,11 +24,10 @@ constexpr ErrorModel kModels[] = {
      0.00101, 0.202, 0.0},
     // The flow of the reduced channel (no-insert, B = 2.5, 12,500 grains, 0.5 + 2
     // time units of flow after the slot opens), dt = 0.025 .. 0.2 t_s against
-    // 0.025 t_s, measured on an idle machine at commit 8da3784's engine: no
-    // quantity's error grew with the step (they are chaos, which the floor of
-    // three chaos-only runs underestimates), so each model is flat: the larger
-    // of the statistical floor and the largest error the dt group measured
-    // (scripts/accuracy.py, docs/accuracy.md).
+    // 0.025 t_s: no quantity's error grew with the step (they are chaos, which
+    // the floor of three chaos-only runs underestimates), so each model is
+    // flat: the larger of the statistical floor and the largest error the dt
+    // group measured (scripts/accuracy.py, docs/accuracy.md).
     {"discharge_rate",
      "|Q - Q_ref| / Q_ref, Q the grains through the slot per unit time and depth over the "
      "window",
@@ -100,10 +99,12 @@ TimeStepReport guard_time_scales(const Scene& scene) {
     // scale below 1e-300 (a vanishing mass or radius, a stiffness past what
     // doubles hold), and no step can be stable.
     if (e.field() != "run.time_step") throw;
-    throw SceneError("run.time_step",
-                     num(scene.run.time_step) + " cannot be stable: the stiffest contact's stability "
-                     "time scale is below 1e-300 (a grain's mass or radius vanishes, or a stiffness "
-                     "is past what doubles hold)");
+    throw SceneError(
+        "run.time_step",
+        num(scene.run.time_step) +
+            " cannot be stable: the stiffest contact's stability "
+            "time scale is below 1e-300 (a grain's mass or radius vanishes, or a stiffness "
+            "is past what doubles hold)");
   }
   r.dt = scene.run.time_step;
   return r;
@@ -113,7 +114,8 @@ TimeStepSuggestion suggest_time_step(const Scene& scene, std::string_view quanti
                                      double relative_error) {
   const ErrorModel& m = error_model(quantity);
   if (!std::isfinite(relative_error) || !(relative_error > 0.0))
-    throw SceneError("accuracy", num(relative_error) + " must be a finite number > 0 (the relative error of " +
+    throw SceneError("accuracy", num(relative_error) +
+                                     " must be a finite number > 0 (the relative error of " +
                                      std::string(quantity) + ")");
   if (relative_error < m.tightest())
     throw SceneError(

@@ -19,7 +19,8 @@ std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
   const double a = depth / nz;
   // Adjacent rows are a/2 apart in z, so their chord must be >= sqrt(d^2 - a^2/4).
   const double chord = std::sqrt(std::max(0.0, d * d - 0.25 * a * a));
-  int rows = 2 * static_cast<int>(std::floor(std::numbers::pi / (2.0 * std::asin(std::min(1.0, chord / (2.0 * rc))))));
+  int rows = 2 * static_cast<int>(std::floor(std::numbers::pi /
+                                             (2.0 * std::asin(std::min(1.0, chord / (2.0 * rc))))));
   rows = std::max(rows, 2);
   while (rows > 2 && 2.0 * rc * std::sin(std::numbers::pi / rows) < chord - 1e-12) rows -= 2;
   std::vector<Vec3> out;
@@ -28,7 +29,8 @@ std::vector<Vec3> coat_cylinder(const Insert& insert, double depth, double d) {
     const double phi = 2.0 * std::numbers::pi * j / rows;
     const double z0 = (j % 2) ? 0.5 * a : 0.0;
     for (int k = 0; k < nz; ++k)
-      out.emplace_back(insert.x + rc * std::cos(phi), insert.height + rc * std::sin(phi), z0 + k * a);
+      out.emplace_back(insert.x + rc * std::cos(phi), insert.height + rc * std::sin(phi),
+                       z0 + k * a);
   }
   return out;
 }

@@ -50,7 +50,8 @@ class Copier {
     in_ = Handle{check(open_source(source_), "open", ""), H5Fclose};
     // The result's format (1.8, superblock v2), so readers of one read the other.
     Handle fapl{check(H5Pcreate(H5P_FILE_ACCESS), "create a file access list for", ""), H5Pclose};
-    check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_V18), "set the format of", "");
+    check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_V18), "set the format of",
+          "");
     const Handle fcpl = untimed(H5P_FILE_CREATE, "");  // the root group's
     out_ = Handle{check(H5Fcreate(target_.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()),
                         "create", ""),
@@ -106,7 +107,8 @@ class Copier {
 
   void copy_group(const std::string& path) {
     const Handle gcpl = untimed(H5P_GROUP_CREATE, path);
-    Handle from{check(H5Gopen2(in_.get(), path.c_str(), H5P_DEFAULT), "open group", path), H5Gclose};
+    Handle from{check(H5Gopen2(in_.get(), path.c_str(), H5P_DEFAULT), "open group", path),
+                H5Gclose};
     Handle to{check(H5Gcreate2(out_.get(), path.c_str(), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT),
                     "create group", path),
               H5Gclose};
@@ -125,7 +127,8 @@ class Copier {
     if (options_.deflate && H5Pget_layout(own.get()) == H5D_CHUNKED) {
       const int rank = H5Pget_chunk(own.get(), 0, nullptr);
       std::vector<hsize_t> chunk(static_cast<std::size_t>(std::max(rank, 1)));
-      if (rank < 1 || H5Pget_chunk(own.get(), rank, chunk.data()) < 0) fail("read the chunks of", path);
+      if (rank < 1 || H5Pget_chunk(own.get(), rank, chunk.data()) < 0)
+        fail("read the chunks of", path);
       Handle dcpl = untimed(H5P_DATASET_CREATE, path);
       check(H5Pset_chunk(dcpl.get(), rank, chunk.data()), "set the chunks of", path);
       check(H5Pset_shuffle(dcpl.get()), "set the shuffle filter of", path);
@@ -157,13 +160,16 @@ class Copier {
     const std::size_t element = H5Tget_size(type.get());
     if (n > 0 && (variable || rank < 1)) {
       std::vector<unsigned char> buf(static_cast<std::size_t>(n) * element);
-      check(H5Dread(from.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "read", path);
-      const herr_t written = H5Dwrite(to.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data());
+      check(H5Dread(from.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "read",
+            path);
+      const herr_t written =
+          H5Dwrite(to.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data());
       if (variable) H5Dvlen_reclaim(type.get(), space.get(), H5P_DEFAULT, buf.data());
       check(written, "write", path);
     } else if (n > 0) {
       std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
-      check(H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr), "read the shape of", path);
+      check(H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr), "read the shape of",
+            path);
       const hsize_t row = static_cast<hsize_t>(n) / dims[0] * element;  // bytes per first-axis row
       const hsize_t rows = std::max<hsize_t>(1, kSlabBytes / std::max<hsize_t>(row, 1));
       std::vector<unsigned char> buf(static_cast<std::size_t>(std::min(rows, dims[0]) * row));
@@ -174,8 +180,8 @@ class Copier {
         Handle mem{check(H5Screate_simple(rank, count.data(), nullptr), "make a slab for", path),
                    H5Sclose};
         Handle in_slab{check(H5Scopy(space.get()), "copy the shape of", path), H5Sclose};
-        check(H5Sselect_hyperslab(in_slab.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(),
-                                  nullptr),
+        check(H5Sselect_hyperslab(in_slab.get(), H5S_SELECT_SET, start.data(), nullptr,
+                                  count.data(), nullptr),
               "select a slab of", path);
         check(H5Dread(from.get(), type.get(), mem.get(), in_slab.get(), H5P_DEFAULT, buf.data()),
               "read", path);
@@ -195,7 +201,8 @@ class Copier {
   };
 
   // Every attribute of `from` but the one named `skip`.
-  void copy_attributes(hid_t from, hid_t to, const std::string& path, const std::string& skip = "") {
+  void copy_attributes(hid_t from, hid_t to, const std::string& path,
+                       const std::string& skip = "") {
     AttributeCopy copy{this, to, &path, &skip, {}};
     hsize_t index = 0;
     const herr_t rc = H5Aiterate2(
@@ -279,24 +286,28 @@ std::vector<std::string> frame_field_names(const std::string& path) {
   const hdf5::QuietErrors quiet;
   Handle file{open_source(path), H5Fclose};
   if (file.get() < 0)
-    throw std::runtime_error("summary of " + path + ": cannot open the file: " + hdf5::hdf5_reason());
+    throw std::runtime_error("summary of " + path +
+                             ": cannot open the file: " + hdf5::hdf5_reason());
   std::vector<std::string> names;
   if (H5Lexists(file.get(), "fields", H5P_DEFAULT) <= 0) return names;
   Handle group{H5Gopen2(file.get(), "fields", H5P_DEFAULT), H5Gclose};
   if (group.get() < 0)
-    throw std::runtime_error("summary of " + path + ": cannot open /fields: " + hdf5::hdf5_reason());
+    throw std::runtime_error("summary of " + path +
+                             ": cannot open /fields: " + hdf5::hdf5_reason());
   hsize_t index = 0;
   const herr_t rc = H5Literate(
       group.get(), H5_INDEX_NAME, H5_ITER_INC, &index,
       [](hid_t g, const char* name, const H5L_info_t*, void* data) -> herr_t {
         H5O_info_t info;
         if (H5Oget_info_by_name2(g, name, &info, H5O_INFO_BASIC, H5P_DEFAULT) < 0) return -1;
-        if (info.type == H5O_TYPE_GROUP) static_cast<std::vector<std::string>*>(data)->push_back(name);
+        if (info.type == H5O_TYPE_GROUP)
+          static_cast<std::vector<std::string>*>(data)->push_back(name);
         return 0;
       },
       &names);
   if (rc < 0)
-    throw std::runtime_error("summary of " + path + ": cannot list /fields: " + hdf5::hdf5_reason());
+    throw std::runtime_error("summary of " + path +
+                             ": cannot list /fields: " + hdf5::hdf5_reason());
   return names;
 }
 

@@ -34,8 +34,9 @@ std::string ids(const std::vector<std::int64_t>& v) {
 
 std::string what_of(const HealthDiagnostic& d) {
   std::string s = "the run went bad at step " + std::to_string(d.step) + " (t = " + num(d.time);
-  s += d.last_good_step >= 0 ? "; the last good check was at step " + std::to_string(d.last_good_step)
-                             : std::string("; the first check since the world was set up");
+  s += d.last_good_step >= 0
+           ? "; the last good check was at step " + std::to_string(d.last_good_step)
+           : std::string("; the first check since the world was set up");
   return s + "): " + health_quantity_name(d.quantity) + ": " + d.detail;
 }
 
@@ -92,7 +93,8 @@ void HealthMonitor::check(const Simulation& sim) {
     magnitude += std::abs(pe);
     if (ke > fastest[2].first) {
       fastest[2] = {ke, g.id[i]};
-      std::sort(fastest.begin(), fastest.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+      std::sort(fastest.begin(), fastest.end(),
+                [](const auto& a, const auto& b) { return a.first > b.first; });
     }
   }
   if (bad_count > 0) {
@@ -101,8 +103,8 @@ void HealthMonitor::check(const Simulation& sim) {
     d.value = static_cast<double>(bad_count);
     d.grains = bad;
     d.detail = std::to_string(bad_count) + (bad_count == 1 ? " grain has" : " grains have") +
-               " a state that is NaN or infinite (ids " + ids(bad) + (bad_count > bad.size() ? ", ..." : "") +
-               "); " + first_bad;
+               " a state that is NaN or infinite (ids " + ids(bad) +
+               (bad_count > bad.size() ? ", ..." : "") + "); " + first_bad;
     fail(sim, std::move(d));
   }
 
@@ -121,8 +123,8 @@ void HealthMonitor::check(const Simulation& sim) {
       who += " and a static body";
     }
     d.detail = "the overlap of " + who + " (" + (c.worst_term ? c.worst_term : "?") + ") is " +
-               num(c.max_overlap_ratio) + " of the smaller diameter, above run.health.max_overlap = " +
-               num(spec_.max_overlap);
+               num(c.max_overlap_ratio) +
+               " of the smaller diameter, above run.health.max_overlap = " + num(spec_.max_overlap);
     fail(sim, std::move(d));
   }
 

@@ -20,9 +20,9 @@ Layout channel_layout(const Scene& scene) {
   }
   // Random placement stalls near a solids fraction of 0.3: fill at 0.25.
   // (At least one largest grain high, for scenes of a few grains.)
-  const double fill_height = c.fill_height > 0.0
-                                 ? c.fill_height
-                                 : std::max(volume / (0.25 * c.width * c.depth), largest_species_diameter(scene));
+  const double fill_height = c.fill_height > 0.0 ? c.fill_height
+                                                 : std::max(volume / (0.25 * c.width * c.depth),
+                                                            largest_species_diameter(scene));
   out.box.lo = Vec3(0, 0, 0);
   out.box.hi = Vec3(c.width, std::max(c.height, fill_height), c.depth);
   out.box.periodic = {false, false, true};

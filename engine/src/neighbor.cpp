@@ -104,10 +104,8 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
   // (the first such in x, y, z order) and the other two in x, y, z order: a
   // range of grain indices is then a slab across the longest extent, so the
   // grains a thread takes (contiguous ranges, PairTerm) have few neighbours
-  // in another thread's range. (bench_peer_state on the B = 5 channel, 25,000
-  // grains: 2 threads 1.19x faster than with x fastest and z slowest, which
-  // splits the thin periodic depth between the threads; 1 thread unchanged.
-  // Making the fewest-cells axis fastest instead cost 1 thread 5%.)
+  // in another thread's range (docs/engine.md, "What the parts cost", has
+  // what the other orders cost).
   if (allow_sort && sort_every_ > 0 && rebuilds_ % sort_every_ == 0 && n > 0) {
     const std::size_t ncells = static_cast<std::size_t>(ncell_[0]) * ncell_[1] * ncell_[2];
     int slow = 0;
@@ -129,7 +127,8 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
     for (std::size_t i = 0; i < n; ++i) ++cursor_[item_cell_[i] + 1];
     for (std::size_t c = 0; c < ncells; ++c) cursor_[c + 1] += cursor_[c];
     order_.resize(n);
-    for (std::size_t i = 0; i < n; ++i) order_[cursor_[item_cell_[i]]++] = static_cast<std::int32_t>(i);
+    for (std::size_t i = 0; i < n; ++i)
+      order_[cursor_[item_cell_[i]]++] = static_cast<std::int32_t>(i);
     g.permute(order_);
   }
 
@@ -155,7 +154,8 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
     const std::size_t begin = n * t / threads, end = n * (t + 1) / threads;
     std::array<int, 3> smin, smax;
     std::size_t count = 0;
-    for (std::size_t i = begin; i < end; ++i) count += static_cast<std::size_t>(images_of(i, smin, smax));
+    for (std::size_t i = begin; i < end; ++i)
+      count += static_cast<std::size_t>(images_of(i, smin, smax));
     start[t + 1] = count;
 #pragma omp barrier
 #pragma omp single
@@ -173,7 +173,8 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
         for (int sy = smin[1]; sy <= smax[1]; ++sy)
           for (int sx = smin[0]; sx <= smax[0]; ++sx) {
             if (sx == 0 && sy == 0 && sz == 0) continue;
-            const std::uint8_t code = static_cast<std::uint8_t>((sx + 1) + 3 * (sy + 1) + 9 * (sz + 1));
+            const std::uint8_t code =
+                static_cast<std::uint8_t>((sx + 1) + 3 * (sy + 1) + 9 * (sz + 1));
             const Vec3 q = p + shifts_[code];
             image_owner_[e] = static_cast<std::int32_t>(i), image_code_[e] = code;
             image_x_[e] = q.x(), image_y_[e] = q.y(), image_z_[e] = q.z();
@@ -244,14 +245,16 @@ void NeighborSearch::bin(const Grains& g) {
     const double px = p < n ? g.x[p] : image_x_[p - n];
     const double py = p < n ? g.y[p] : image_y_[p - n];
     const double pz = p < n ? g.z[p] : image_z_[p - n];
-    item_cell_[p] = cell_coord(px, 0) + ncell_[0] * (cell_coord(py, 1) + ncell_[1] * cell_coord(pz, 2));
+    item_cell_[p] =
+        cell_coord(px, 0) + ncell_[0] * (cell_coord(py, 1) + ncell_[1] * cell_coord(pz, 2));
   }
   cell_start_.assign(ncells + 1, 0);
   for (std::size_t p = 0; p < n + m; ++p) ++cell_start_[item_cell_[p] + 1];
   for (std::size_t c = 0; c < ncells; ++c) cell_start_[c + 1] += cell_start_[c];
   cursor_.assign(cell_start_.begin(), cell_start_.end() - 1);
   cell_items_.resize(n + m);
-  for (std::size_t p = 0; p < n + m; ++p) cell_items_[cursor_[item_cell_[p]]++] = static_cast<std::int32_t>(p);
+  for (std::size_t p = 0; p < n + m; ++p)
+    cell_items_[cursor_[item_cell_[p]]++] = static_cast<std::int32_t>(p);
 }
 
 }  // namespace granflow

@@ -115,7 +115,8 @@ void place_grains(const Scene& scene, const Layout& layout, Grains& g) {
       for (int attempt = 0; attempt < kAttempts && !done; ++attempt) {
         const Vec3 p(ux(rng), uy(rng), uz(rng));
         if (grid.overlaps(g, p, r)) continue;
-        const std::size_t i = g.add(p, Vec3::Zero(), Vec3::Zero(), sp.diameter, sp.density, todo[placed]);
+        const std::size_t i =
+            g.add(p, Vec3::Zero(), Vec3::Zero(), sp.diameter, sp.density, todo[placed]);
         grid.insert(p, static_cast<std::int32_t>(i));
         done = true;
       }

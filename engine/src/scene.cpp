@@ -75,8 +75,9 @@ const char* law_name(const ContactLawSpec& law) {
 // Each law validates its own parameters (Law::validate, in its file); `path`
 // ends in the law's oneof name, which is Law::name.
 void validate_law(const ContactLawSpec& law, const std::string& path) {
-  std::visit([&](const auto& l) { std::decay_t<decltype(l)>::validate(l, path + "." + law_name(law)); },
-             law);
+  std::visit(
+      [&](const auto& l) { std::decay_t<decltype(l)>::validate(l, path + "." + law_name(law)); },
+      law);
 }
 
 // The first few species names (a refusal stays short whatever the scene:
@@ -146,8 +147,8 @@ SpeciesNames validate_species(Scene& scene) {
     check(s.name != kWall, path + ".name",
           "\"wall\" is reserved: contact pairs use it for the walls");
     if (const auto [it, fresh] = names.emplace(s.name, i); !fresh) {
-      throw SceneError(path + ".name", quoted(s.name) + " is taken by " + at("species", it->second) +
-                                           "; names must be unique");
+      throw SceneError(path + ".name", quoted(s.name) + " is taken by " +
+                                           at("species", it->second) + "; names must be unique");
     }
     positive(s.diameter, path + ".diameter");
     positive(s.density, path + ".density");
@@ -386,8 +387,8 @@ void validate_inserts(const ChannelSpec& c) {
     if (in.height - r <= 0.0) {
       const bool blocks_slot = in.x - r < slot_hi && in.x + r > slot_lo;
       throw SceneError(path + ".height",
-                       num(in.height) + " puts the bottom of " + name + " (L - D/2 = " + num(in.height - r) +
-                           ") through the bottom plate at y = 0" +
+                       num(in.height) + " puts the bottom of " + name + " (L - D/2 = " +
+                           num(in.height - r) + ") through the bottom plate at y = 0" +
                            (blocks_slot ? ", where it blocks the exit slot x in [" + num(slot_lo) +
                                               ", " + num(slot_hi) + "]"
                                         : std::string()) +

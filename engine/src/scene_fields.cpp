@@ -76,8 +76,8 @@ template <class Spec, std::size_t N>
 void table(std::string& out, const std::string& path,
            const std::array<SceneField<Spec>, N>& fields) {
   const Spec defaults{};
-  out += fmt::format("\n### `{}`\n\n| field | default | bound | unit | what |\n|---|---|---|---|---|\n",
-                     path);
+  out += fmt::format(
+      "\n### `{}`\n\n| field | default | bound | unit | what |\n|---|---|---|---|---|\n", path);
   for (const SceneField<Spec>& f : fields) {
     std::string value;
     if (const auto* d = std::get_if<double Spec::*>(&f.member)) {
@@ -92,8 +92,8 @@ void table(std::string& out, const std::string& path,
     } else if (const auto* u = std::get_if<std::uint64_t Spec::*>(&f.member)) {
       value = std::to_string(defaults.**u);
     }
-    out += fmt::format("| `{}.{}` | {} | {} | {} | {} |\n", path, f.name, value, bound_text(f.bound),
-                       f.unit, f.doc);
+    out += fmt::format("| `{}.{}` | {} | {} | {} | {} |\n", path, f.name, value,
+                       bound_text(f.bound), f.unit, f.doc);
   }
 }
 #pragma GCC diagnostic pop

@@ -49,9 +49,11 @@ void validate_measure(const Scene& scene) {
     check_fields(*m.exit, kMeasureExitFields, "measure.exit");
     const measure::Region r = measure::exit_region(scene);
     check(r.x0 < r.x1, "measure.exit",
-          "x0 " + num(r.x0) + " must be < x1 " + num(r.x1) + " (an absent bound is the default region's)");
+          "x0 " + num(r.x0) + " must be < x1 " + num(r.x1) +
+              " (an absent bound is the default region's)");
     check(r.y0 < r.y1, "measure.exit",
-          "y0 " + num(r.y0) + " must be < y1 " + num(r.y1) + " (an absent bound is the default region's)");
+          "y0 " + num(r.y0) + " must be < y1 " + num(r.y1) +
+              " (an absent bound is the default region's)");
   }
 }
 

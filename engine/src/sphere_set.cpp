@@ -8,7 +8,10 @@ namespace granflow {
 
 FixedSpheres::FixedSpheres(std::vector<Vec3> centres, double radius, const Box& box,
                            double max_grain_radius)
-    : centres_(std::move(centres)), radius_(radius), box_(box), max_grain_radius_(max_grain_radius) {
+    : centres_(std::move(centres)),
+      radius_(radius),
+      box_(box),
+      max_grain_radius_(max_grain_radius) {
   build_grid();
 }
 
@@ -56,7 +59,8 @@ void FixedSpheres::build_grid() {
   for (std::size_t c = 0; c < ncells; ++c) start[c + 1] += start[c];
   std::vector<std::int32_t> cursor(start.begin(), start.end() - 1);
   std::vector<std::int32_t> items(image_.size());
-  for (std::size_t f = 0; f < image_.size(); ++f) items[cursor[cell_of(image_[f])]++] = static_cast<std::int32_t>(f);
+  for (std::size_t f = 0; f < image_.size(); ++f)
+    items[cursor[cell_of(image_[f])]++] = static_cast<std::int32_t>(f);
 
   // Each cell's neighbourhood (its 27 cells) gathered once, for the cells
   // and a layer around the grid: candidates() then reads one short list per
@@ -75,14 +79,17 @@ void FixedSpheres::build_grid() {
               const int kx = cx + dx, ky = cy + dy, kz = cz + dz;
               if (kx < 0 || ky < 0 || kz < 0 || kx >= n_[0] || ky >= n_[1] || kz >= n_[2]) continue;
               const int cell = kx + n_[0] * (ky + n_[1] * kz);
-              near_items_.insert(near_items_.end(), items.begin() + start[cell], items.begin() + start[cell + 1]);
+              near_items_.insert(near_items_.end(), items.begin() + start[cell],
+                                 items.begin() + start[cell + 1]);
             }
-        near_start_[(cx + 1) + px * ((cy + 1) + py * (cz + 1)) + 1] = static_cast<std::int32_t>(near_items_.size());
+        near_start_[(cx + 1) + px * ((cy + 1) + py * (cz + 1)) + 1] =
+            static_cast<std::int32_t>(near_items_.size());
       }
 }
 
 void FixedSpheres::candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
-                              std::vector<std::int32_t>& grain, std::vector<std::int32_t>& feature) const {
+                              std::vector<std::int32_t>& grain,
+                              std::vector<std::int32_t>& feature) const {
   const int px = n_[0] + 2, py = n_[1] + 2;
   for (std::size_t i = begin; i < end; ++i) {
     const Vec3 p = g.position(i);
@@ -95,7 +102,8 @@ void FixedSpheres::candidates(const Grains& g, std::size_t begin, std::size_t en
     }
     if (outside) continue;
     const double reach = g.radius[i] + radius_ + skin;
-    const std::size_t cell = static_cast<std::size_t>((c[0] + 1) + px * ((c[1] + 1) + py * (c[2] + 1)));
+    const std::size_t cell =
+        static_cast<std::size_t>((c[0] + 1) + px * ((c[1] + 1) + py * (c[2] + 1)));
     for (std::int32_t s = near_start_[cell]; s < near_start_[cell + 1]; ++s) {
       const std::int32_t f = near_items_[s];
       if ((p - image_[f]).squaredNorm() < reach * reach) {

@@ -38,8 +38,9 @@ void apply(std::vector<T>& v, const std::vector<std::int32_t>& order, std::vecto
 
 // The arrays dealt round the threads, each thread with its scratch.
 void Grains::permute(const std::vector<std::int32_t>& order) {
-  std::vector<double>* const doubles[] = {&x,  &y,  &z,  &vx, &vy, &vz,     &wx,   &wy,       &wz,         &fx,
-                                          &fy, &fz, &tx, &ty, &tz, &radius, &mass, &inv_mass, &inv_inertia};
+  std::vector<double>* const doubles[] = {&x,  &y,      &z,    &vx,       &vy,         &vz, &wx,
+                                          &wy, &wz,     &fx,   &fy,       &fz,         &tx, &ty,
+                                          &tz, &radius, &mass, &inv_mass, &inv_inertia};
   constexpr int kDoubles = sizeof doubles / sizeof doubles[0];
   const int threads = threads_for(order.size());
   if (scratch_d_.size() < static_cast<std::size_t>(threads)) scratch_d_.resize(threads);

@@ -53,7 +53,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     job = resolve(request, config);
   } catch (const ServerError& e) {
     // A refusal names its field in a message of bounded size, whatever the input.
-    if (std::strlen(e.what()) > 4096) broken("an error message of", std::to_string(std::strlen(e.what())) + " bytes");
+    if (std::strlen(e.what()) > 4096)
+      broken("an error message of", std::to_string(std::strlen(e.what())) + " bytes");
     if (e.kind() == Problem::internal) broken("a refusal of kind", problem_name(e.kind()));
     return 0;
   } catch (const std::exception& e) {
@@ -62,7 +63,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   // Accepted: every limit holds.
   if (job.grains < 1 || job.grains > static_cast<std::uint64_t>(config.max_grains))
     broken("accepted grains", std::to_string(job.grains));
-  if (job.steps < 1 || job.steps > config.max_steps) broken("accepted steps", std::to_string(job.steps));
+  if (job.steps < 1 || job.steps > config.max_steps)
+    broken("accepted steps", std::to_string(job.steps));
   if (job.output_bytes_estimate < 0 || job.output_bytes_estimate > config.max_output_bytes)
     broken("accepted output bytes", std::to_string(job.output_bytes_estimate));
   if (job.memory_estimate < 0 || job.memory_estimate > config.max_memory_bytes)
@@ -77,7 +79,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const Scene scene = scene_from_json(job.scene_json);
     for (const PairTiming& p : guard_time_scales(scene).pairs)
       if (!(std::isfinite(p.t_limit) && p.t_limit > 0.0))
-        broken("accepted a contact whose time scale is", std::to_string(p.t_limit) + " (" + p.a + "-" + p.b + ")");
+        broken("accepted a contact whose time scale is",
+               std::to_string(p.t_limit) + " (" + p.a + "-" + p.b + ")");
   } catch (const std::exception& e) {
     broken("the resolved scene does not convert back:", e.what());
   }

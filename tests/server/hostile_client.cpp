@@ -67,7 +67,8 @@ struct Case {
   std::string field;  // the message's start
 };
 
-grpc::Status submit(v1::Granflow::Stub& stub, grpc::ClientContext& ctx, const v1::SubmitJobRequest& r) {
+grpc::Status submit(v1::Granflow::Stub& stub, grpc::ClientContext& ctx,
+                    const v1::SubmitJobRequest& r) {
   v1::Job out;
   return stub.SubmitJob(&ctx, r, &out);
 }
@@ -100,11 +101,13 @@ int main(int argc, char** argv) {
   auto scene_case = [](std::string finding, std::function<void(v1::Scene&)> change, C code,
                        std::string field) {
     return Case{std::move(finding),
-                [change](v1::Granflow::Stub& s, grpc::ClientContext& c) { return submit(s, c, with_scene(change)); },
+                [change](v1::Granflow::Stub& s, grpc::ClientContext& c) {
+                  return submit(s, c, with_scene(change));
+                },
                 code, std::move(field)};
   };
-  auto request_case = [](std::string finding, std::function<void(v1::SubmitJobRequest&)> change, C code,
-                         std::string field) {
+  auto request_case = [](std::string finding, std::function<void(v1::SubmitJobRequest&)> change,
+                         C code, std::string field) {
     return Case{std::move(finding),
                 [change](v1::Granflow::Stub& s, grpc::ClientContext& c) {
                   v1::SubmitJobRequest r = with_scene([](v1::Scene&) {});
@@ -114,92 +117,119 @@ int main(int argc, char** argv) {
                 code, std::move(field)};
   };
   const std::vector<Case> cases = {
-      scene_case("run.duration 1e16", [](v1::Scene& s) { s.mutable_run()->set_duration(1e16); },
-                 C::INVALID_ARGUMENT, "scene.run.duration: "),
-      scene_case("run.duration 1e300 (\"done: 10 steps\")",
-                 [](v1::Scene& s) { s.mutable_run()->set_duration(1e300); }, C::INVALID_ARGUMENT,
-                 "scene.run.duration: "),
-      scene_case("run.time_step 1e-300 (\"done: 1 steps\")",
-                 [](v1::Scene& s) { s.mutable_run()->set_time_step(1e-300); }, C::INVALID_ARGUMENT,
-                 "scene.run.duration: "),
-      request_case("a preset depth >= 1e18",
-                   [](v1::SubmitJobRequest& r) {
-                     r.mutable_preset()->set_name("no-insert");
-                     r.mutable_preset()->set_depth(1e18);
-                   },
-                   C::INVALID_ARGUMENT, "preset.depth: "),
-      scene_case("grain counts summing past 2^64",
-                 [](v1::Scene& s) {
-                   for (auto& n : *s.mutable_channel()->mutable_counts()) n.set_count(UINT64_MAX);
-                 },
-                 C::RESOURCE_EXHAUSTED, "scene: "),
-      scene_case("output_interval 1e-300 (a frame every step)",
-                 [](v1::Scene& s) { s.mutable_run()->set_output_interval(1e-300); }, C::INVALID_ARGUMENT,
-                 "scene.run.output_interval: "),
-      request_case("threads 2^31", [](v1::SubmitJobRequest& r) { r.set_threads(2147483648u); },
-                   C::INVALID_ARGUMENT, "threads: "),
-      request_case("threads 2^32 - 1", [](v1::SubmitJobRequest& r) { r.set_threads(4294967295u); },
-                   C::INVALID_ARGUMENT, "threads: "),
-      request_case("an empty Scene {} (0 grains, SUCCEEDED)",
-                   [](v1::SubmitJobRequest& r) { r.mutable_scene()->Clear(); }, C::INVALID_ARGUMENT,
-                   "scene: the scene holds no grain"),
-      request_case("measure.bin_size 0.0003 on a small channel (5 GB in 20 s)",
-                   [](v1::SubmitJobRequest& r) { r.mutable_measure()->set_bin_size(0.0003); },
-                   C::RESOURCE_EXHAUSTED, "measure.bin_size: "),
-      scene_case("20,000 species in a 400 KB request (20 CPU-s)",
-                 [](v1::Scene& s) {
-                   for (int i = 0; i < 20000; ++i) {
-                     auto* sp = s.add_species();
-                     sp->set_name(std::string("s").append(std::to_string(i)));
-                     sp->set_diameter(0.5);
-                   }
-                 },
-                 C::INVALID_ARGUMENT, "scene.species: "),
-      request_case("a label of ~4 MB (stored twice, logged whole)",
-                   [](v1::SubmitJobRequest& r) { r.set_label(std::string(4000000, 'x')); },
-                   C::INVALID_ARGUMENT, "label: 4000000 bytes"),
-      request_case("a label with a newline (a forged log line)",
-                   [](v1::SubmitJobRequest& r) { r.set_label("x\n[info] job j0 succeeded"); },
-                   C::INVALID_ARGUMENT, "label: "),
-      request_case("a label with an ANSI escape and a NUL",
-                   [](v1::SubmitJobRequest& r) { r.set_label(std::string("\x1b[2J\0", 5)); },
-                   C::INVALID_ARGUMENT, "label: "),
-      request_case("a request id of 8 KB",
-                   [](v1::SubmitJobRequest& r) { r.set_request_id(std::string(8192, 'r')); },
-                   C::INVALID_ARGUMENT, "request_id: "),
-      request_case("100,000 snapshot fields (the engine's exec failed)",
-                   [](v1::SubmitJobRequest& r) {
-                     for (int i = 0; i < 100000; ++i) r.add_snapshot_fields("ux");
-                   },
-                   C::INVALID_ARGUMENT, "snapshot_fields: "),
-      scene_case("k_n 1e300 (accepted, queued, then failed)",
-                 [](v1::Scene& s) {
-                   s.mutable_contacts()->mutable_default_law()->mutable_linear()->set_k_n(1e300);
-                 },
-                 C::INVALID_ARGUMENT, "scene.run.time_step: "),
-      scene_case("256 species of 64-byte names and one unknown (a 17 kB refusal)",
-                 [](v1::Scene& s) {
-                   for (int i = 0; i < 254; ++i) {
-                     auto* sp = s.add_species();
-                     std::string name = std::to_string(i);
-                     sp->set_name(name.append(64 - name.size(), 'x'));
-                   }
-                   s.mutable_channel()->mutable_counts(0)->set_species(std::string(64, 'u'));
-                 },
-                 C::INVALID_ARGUMENT, "scene.channel.counts[0].species: "),
-      scene_case("Hertz-Mindlin youngs_modulus 5e307 (the guard overflowed: NaN at step 100)",
-                 [](v1::Scene& s) {
-                   s.mutable_contacts()->mutable_default_law()->mutable_hertz_mindlin()->set_youngs_modulus(5e307);
-                 },
-                 C::INVALID_ARGUMENT, "scene.run.time_step: "),
-      scene_case("Hertz-Mindlin youngs_modulus 1.5e308",
-                 [](v1::Scene& s) {
-                   s.mutable_contacts()->mutable_default_law()->mutable_hertz_mindlin()->set_youngs_modulus(1.5e308);
-                 },
-                 C::INVALID_ARGUMENT, "scene.run.time_step: "),
-      scene_case("diameter 1e-300 (accepted, queued, then failed)",
-                 [](v1::Scene& s) { s.mutable_species(1)->set_diameter(1e-300); }, C::INVALID_ARGUMENT,
-                 "scene."),
+      scene_case(
+          "run.duration 1e16", [](v1::Scene& s) { s.mutable_run()->set_duration(1e16); },
+          C::INVALID_ARGUMENT, "scene.run.duration: "),
+      scene_case(
+          "run.duration 1e300 (\"done: 10 steps\")",
+          [](v1::Scene& s) { s.mutable_run()->set_duration(1e300); }, C::INVALID_ARGUMENT,
+          "scene.run.duration: "),
+      scene_case(
+          "run.time_step 1e-300 (\"done: 1 steps\")",
+          [](v1::Scene& s) { s.mutable_run()->set_time_step(1e-300); }, C::INVALID_ARGUMENT,
+          "scene.run.duration: "),
+      request_case(
+          "a preset depth >= 1e18",
+          [](v1::SubmitJobRequest& r) {
+            r.mutable_preset()->set_name("no-insert");
+            r.mutable_preset()->set_depth(1e18);
+          },
+          C::INVALID_ARGUMENT, "preset.depth: "),
+      scene_case(
+          "grain counts summing past 2^64",
+          [](v1::Scene& s) {
+            for (auto& n : *s.mutable_channel()->mutable_counts()) n.set_count(UINT64_MAX);
+          },
+          C::RESOURCE_EXHAUSTED, "scene: "),
+      scene_case(
+          "output_interval 1e-300 (a frame every step)",
+          [](v1::Scene& s) { s.mutable_run()->set_output_interval(1e-300); }, C::INVALID_ARGUMENT,
+          "scene.run.output_interval: "),
+      request_case(
+          "threads 2^31", [](v1::SubmitJobRequest& r) { r.set_threads(2147483648u); },
+          C::INVALID_ARGUMENT, "threads: "),
+      request_case(
+          "threads 2^32 - 1", [](v1::SubmitJobRequest& r) { r.set_threads(4294967295u); },
+          C::INVALID_ARGUMENT, "threads: "),
+      request_case(
+          "an empty Scene {} (0 grains, SUCCEEDED)",
+          [](v1::SubmitJobRequest& r) { r.mutable_scene()->Clear(); }, C::INVALID_ARGUMENT,
+          "scene: the scene holds no grain"),
+      request_case(
+          "measure.bin_size 0.0003 on a small channel (5 GB in 20 s)",
+          [](v1::SubmitJobRequest& r) { r.mutable_measure()->set_bin_size(0.0003); },
+          C::RESOURCE_EXHAUSTED, "measure.bin_size: "),
+      scene_case(
+          "20,000 species in a 400 KB request (20 CPU-s)",
+          [](v1::Scene& s) {
+            for (int i = 0; i < 20000; ++i) {
+              auto* sp = s.add_species();
+              sp->set_name(std::string("s").append(std::to_string(i)));
+              sp->set_diameter(0.5);
+            }
+          },
+          C::INVALID_ARGUMENT, "scene.species: "),
+      request_case(
+          "a label of ~4 MB (stored twice, logged whole)",
+          [](v1::SubmitJobRequest& r) { r.set_label(std::string(4000000, 'x')); },
+          C::INVALID_ARGUMENT, "label: 4000000 bytes"),
+      request_case(
+          "a label with a newline (a forged log line)",
+          [](v1::SubmitJobRequest& r) { r.set_label("x\n[info] job j0 succeeded"); },
+          C::INVALID_ARGUMENT, "label: "),
+      request_case(
+          "a label with an ANSI escape and a NUL",
+          [](v1::SubmitJobRequest& r) { r.set_label(std::string("\x1b[2J\0", 5)); },
+          C::INVALID_ARGUMENT, "label: "),
+      request_case(
+          "a request id of 8 KB",
+          [](v1::SubmitJobRequest& r) { r.set_request_id(std::string(8192, 'r')); },
+          C::INVALID_ARGUMENT, "request_id: "),
+      request_case(
+          "100,000 snapshot fields (the engine's exec failed)",
+          [](v1::SubmitJobRequest& r) {
+            for (int i = 0; i < 100000; ++i) r.add_snapshot_fields("ux");
+          },
+          C::INVALID_ARGUMENT, "snapshot_fields: "),
+      scene_case(
+          "k_n 1e300 (accepted, queued, then failed)",
+          [](v1::Scene& s) {
+            s.mutable_contacts()->mutable_default_law()->mutable_linear()->set_k_n(1e300);
+          },
+          C::INVALID_ARGUMENT, "scene.run.time_step: "),
+      scene_case(
+          "256 species of 64-byte names and one unknown (a 17 kB refusal)",
+          [](v1::Scene& s) {
+            for (int i = 0; i < 254; ++i) {
+              auto* sp = s.add_species();
+              std::string name = std::to_string(i);
+              sp->set_name(name.append(64 - name.size(), 'x'));
+            }
+            s.mutable_channel()->mutable_counts(0)->set_species(std::string(64, 'u'));
+          },
+          C::INVALID_ARGUMENT, "scene.channel.counts[0].species: "),
+      scene_case(
+          "Hertz-Mindlin youngs_modulus 5e307 (the guard overflowed: NaN at step 100)",
+          [](v1::Scene& s) {
+            s.mutable_contacts()
+                ->mutable_default_law()
+                ->mutable_hertz_mindlin()
+                ->set_youngs_modulus(5e307);
+          },
+          C::INVALID_ARGUMENT, "scene.run.time_step: "),
+      scene_case(
+          "Hertz-Mindlin youngs_modulus 1.5e308",
+          [](v1::Scene& s) {
+            s.mutable_contacts()
+                ->mutable_default_law()
+                ->mutable_hertz_mindlin()
+                ->set_youngs_modulus(1.5e308);
+          },
+          C::INVALID_ARGUMENT, "scene.run.time_step: "),
+      scene_case(
+          "diameter 1e-300 (accepted, queued, then failed)",
+          [](v1::Scene& s) { s.mutable_species(1)->set_diameter(1e-300); }, C::INVALID_ARGUMENT,
+          "scene."),
       Case{"an id of 8 KB (RESOURCE_EXHAUSTED on metadata, not NOT_FOUND)",
            [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
              v1::GetJobRequest r;
@@ -233,7 +263,8 @@ int main(int argc, char** argv) {
            C::INVALID_ARGUMENT, "frame_fields[1]: 8192 bytes"},
       Case{"a frame field that is a path",
            [](v1::Granflow::Stub& s, grpc::ClientContext& c) {
-             return fetch(s, c, [](v1::FetchResultRequest& r) { r.add_frame_fields("../../etc/passwd"); });
+             return fetch(
+                 s, c, [](v1::FetchResultRequest& r) { r.add_frame_fields("../../etc/passwd"); });
            },
            C::INVALID_ARGUMENT, "frame_fields[0]: unknown field"},
       Case{"a partial result file that is not the summary",
@@ -251,12 +282,13 @@ int main(int argc, char** argv) {
     ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
     const auto t0 = std::chrono::steady_clock::now();
     const grpc::Status s = k.call(*stub, ctx);
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const std::string& m = s.error_message();
     const bool ok = s.error_code() == k.code && m.rfind(k.field, 0) == 0 && m.size() < 1200;
     failures += ok ? 0 : 1;
-    std::printf("%s %s -> %d %s (%.3f s)\n", ok ? "ok  " : "FAIL", k.finding.c_str(), s.error_code(),
-                m.substr(0, 160).c_str(), seconds);
+    std::printf("%s %s -> %d %s (%.3f s)\n", ok ? "ok  " : "FAIL", k.finding.c_str(),
+                s.error_code(), m.substr(0, 160).c_str(), seconds);
   }
   // Nothing was queued, and the server serves on.
   grpc::ClientContext ctx;
@@ -267,7 +299,7 @@ int main(int argc, char** argv) {
     std::printf("FAIL after the cases: ListJobs %d, %d jobs\n", s.error_code(), list.jobs_size());
     ++failures;
   }
-  std::printf("%d of %zu cases refused as they should be\n", static_cast<int>(cases.size()) - failures,
-              cases.size());
+  std::printf("%d of %zu cases refused as they should be\n",
+              static_cast<int>(cases.size()) - failures, cases.size());
   return failures == 0 ? 0 : 1;
 }

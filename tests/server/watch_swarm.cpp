@@ -92,17 +92,21 @@ int main(int argc, char** argv) {
   std::vector<std::unique_ptr<Watcher>> watchers;
   watchers.reserve(static_cast<std::size_t>(n));
   const auto t0 = std::chrono::steady_clock::now();
-  for (int i = 0; i < n; ++i) watchers.push_back(std::make_unique<Watcher>(stub.get(), argv[2], tally));
+  for (int i = 0; i < n; ++i)
+    watchers.push_back(std::make_unique<Watcher>(stub.get(), argv[2], tally));
   std::unique_lock lock(tally.mu);
   tally.cv.wait_for(lock, std::chrono::minutes(10), [&] { return tally.done == n; });
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const auto [lo, hi] = tally.counts.empty()
-                            ? std::pair<long, long>{0, 0}
-                            : std::pair<long, long>{*std::min_element(tally.counts.begin(), tally.counts.end()),
-                                                    *std::max_element(tally.counts.begin(), tally.counts.end())};
-  std::printf("watchers %d, ended %d, ok %d, events %ld..%ld, last events %zu, at the end %s, %.2f s\n", n,
-              tally.done, tally.ok, lo, hi, tally.last_sequences.size(),
-              tally.all_ended_terminal ? "yes" : "no", seconds);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const auto [lo, hi] =
+      tally.counts.empty()
+          ? std::pair<long, long>{0, 0}
+          : std::pair<long, long>{*std::min_element(tally.counts.begin(), tally.counts.end()),
+                                  *std::max_element(tally.counts.begin(), tally.counts.end())};
+  std::printf(
+      "watchers %d, ended %d, ok %d, events %ld..%ld, last events %zu, at the end %s, %.2f s\n", n,
+      tally.done, tally.ok, lo, hi, tally.last_sequences.size(),
+      tally.all_ended_terminal ? "yes" : "no", seconds);
   const bool good = tally.done == n && tally.ok == n && tally.last_sequences.size() == 1 &&
                     tally.all_ended_terminal;
   lock.unlock();

@@ -20,7 +20,8 @@ namespace granflow {
 // (+0 is the one double whose bits are all zero; the test on the bits has no
 // branch, so a loop of it vectorises.)
 inline bool carries_history(double x, double y, double z) {
-  return (std::bit_cast<std::uint64_t>(x) | std::bit_cast<std::uint64_t>(y) | std::bit_cast<std::uint64_t>(z)) != 0;
+  return (std::bit_cast<std::uint64_t>(x) | std::bit_cast<std::uint64_t>(y) |
+          std::bit_cast<std::uint64_t>(z)) != 0;
 }
 
 class HistoryStash {
@@ -36,7 +37,9 @@ class HistoryStash {
   // Or, for a stash filled by threads at once: room for `entries` after
   // begin(), then set() each (a disjoint range per thread), then seal().
   void resize(std::size_t entries) { a_.resize(entries), b_.resize(entries), h_.resize(entries); }
-  void set(std::size_t e, std::int64_t a, std::int64_t b, const Vec3& xi) { a_[e] = a, b_[e] = b, h_[e] = xi; }
+  void set(std::size_t e, std::int64_t a, std::int64_t b, const Vec3& xi) {
+    a_[e] = a, b_[e] = b, h_[e] = xi;
+  }
   // Groups the entries by a (a counting sort) so that find() scans a's few.
   void seal() {
     start_.assign(id_count_ + 1, 0);
@@ -44,7 +47,8 @@ class HistoryStash {
     for (std::size_t k = 0; k < id_count_; ++k) start_[k + 1] += start_[k];
     slot_.resize(a_.size());
     cursor_.assign(start_.begin(), start_.end() - 1);
-    for (std::size_t e = 0; e < a_.size(); ++e) slot_[cursor_[a_[e]]++] = static_cast<std::int32_t>(e);
+    for (std::size_t e = 0; e < a_.size(); ++e)
+      slot_[cursor_[a_[e]]++] = static_cast<std::int32_t>(e);
   }
   // The stored displacement of pair (a, b), as seen from a; zero if none.
   Vec3 find(std::int64_t a, std::int64_t b) const {

@@ -54,15 +54,18 @@ class BlockDealer {
     std::atomic<std::uint64_t> span{0};
   };
   static std::uint64_t pack(std::int32_t front, std::int32_t back) {
-    return static_cast<std::uint32_t>(front) | static_cast<std::uint64_t>(static_cast<std::uint32_t>(back)) << 32;
+    return static_cast<std::uint32_t>(front) |
+           static_cast<std::uint64_t>(static_cast<std::uint32_t>(back)) << 32;
   }
   static std::int32_t take(Range& r, bool from_front) {
     std::uint64_t span = r.span.load(std::memory_order_relaxed);
     for (;;) {
-      const auto front = static_cast<std::int32_t>(span & 0xffffffffu), back = static_cast<std::int32_t>(span >> 32);
+      const auto front = static_cast<std::int32_t>(span & 0xffffffffu),
+                 back = static_cast<std::int32_t>(span >> 32);
       if (front >= back) return -1;
       const std::uint64_t rest = from_front ? pack(front + 1, back) : pack(front, back - 1);
-      if (r.span.compare_exchange_weak(span, rest, std::memory_order_relaxed)) return from_front ? front : back - 1;
+      if (r.span.compare_exchange_weak(span, rest, std::memory_order_relaxed))
+        return from_front ? front : back - 1;
     }
   }
   std::unique_ptr<Range[]> ranges_;

@@ -168,6 +168,8 @@ struct MeasureSpec {
   bool free_surface = true;  // needs fields
   bool escapes = true;       // needs free_surface
   bool bed = true;           // bed height and bulk solids fraction per frame
+  // Contacts per grain per frame; not in the paper, so only when asked for.
+  bool coordination = false;
 };
 
 struct Scene {

@@ -36,7 +36,11 @@ struct Grains {
   Vec3 torque(std::size_t i) const { return {tx[i], ty[i], tz[i]}; }
   void set_position(std::size_t i, const Vec3& p) { x[i] = p.x(); y[i] = p.y(); z[i] = p.z(); }
   void set_velocity(std::size_t i, const Vec3& v) { vx[i] = v.x(); vy[i] = v.y(); vz[i] = v.z(); }
-  void set_angular_velocity(std::size_t i, const Vec3& w) { wx[i] = w.x(); wy[i] = w.y(); wz[i] = w.z(); }
+  void set_angular_velocity(std::size_t i, const Vec3& w) {
+    wx[i] = w.x();
+    wy[i] = w.y();
+    wz[i] = w.z();
+  }
 
   // Appends a grain; returns its index. Ids are assigned in order of addition.
   std::size_t add(const Vec3& pos, const Vec3& vel, const Vec3& omega, double diameter,

@@ -167,6 +167,7 @@ MeasureSpec to_measure(const v1::Measure& m) {
   out.free_surface = m.has_free_surface();
   out.escapes = m.has_escapes();
   out.bed = m.has_bed();
+  out.coordination = m.has_coordination();
   return out;
 }
 
@@ -325,10 +326,11 @@ void fill_defaults(v1::Scene& p) {
 v1::Measure& explicit_measure(v1::Scene& proto) {
   if (proto.has_measure()) return *proto.mutable_measure();
   v1::Measure& m = *proto.mutable_measure();
-  // Every measurement of the registry, each its message in Measure.
-  for (const measure::MeasurementInfo& r : measure::registry()) {
-    const google::protobuf::FieldDescriptor* fd = m.GetDescriptor()->FindFieldByName(r.name);
-    if (!fd) throw std::logic_error(std::string("Measure has no member ") + r.name);
+  // The measurements an absent section means (those a default MeasureSpec
+  // asks for), each its message in Measure.
+  for (const std::string& name : measure::asked(MeasureSpec{})) {
+    const google::protobuf::FieldDescriptor* fd = m.GetDescriptor()->FindFieldByName(name);
+    if (!fd) throw std::logic_error("Measure has no member " + name);
     m.GetReflection()->MutableMessage(&m, fd);
   }
   return m;

@@ -76,8 +76,8 @@ std::string field_names(const Descriptor* d) {
   return out;
 }
 
-const FieldDescriptor* find_field(const Descriptor* d, std::string_view name, const std::string& where,
-                                  const std::string& parent) {
+const FieldDescriptor* find_field(const Descriptor* d, std::string_view name,
+                                  const std::string& where, const std::string& parent) {
   const std::string n(name);
   const FieldDescriptor* f = d->FindFieldByName(n);
   if (!f) f = d->FindFieldByCamelcaseName(n);
@@ -187,7 +187,7 @@ void apply_setting(v1::Scene& proto, const v1::SceneSetting& setting) {
     throw SceneError(where, "the value has " + std::to_string(setting.value().size()) +
                                 " bytes; at most " + std::to_string(kMaxSettingValueBytes));
   const std::vector<Segment> segments = split(path, where);
-  // An absent measure section means every measurement: made explicit before
+  // An absent measure section means the paper's measurements: made explicit before
   // one of its settings goes in, so that the others stay.
   if (segments.front().name == "measure" && !proto.has_measure()) explicit_measure(proto);
   Message* m = &proto;

@@ -63,7 +63,8 @@ void H5mdWriter::create_group(const std::string& full, const Attributes& attribu
   m.refuse_if_broken("groups");
   const QuietErrors quiet;
   m.check_path(full, "create_group");
-  if (m.exists(full)) throw std::invalid_argument("H5mdWriter: " + m.path + ": " + full + " exists");
+  if (m.exists(full))
+    throw std::invalid_argument("H5mdWriter: " + m.path + ": " + full + " exists");
   m.check_attribute_names(attributes);
   m.write_or_break([&] {
     const auto [parent, name] = split(full);

@@ -233,7 +233,8 @@ FieldSampler::FieldSampler(const BinGrid& grid, SpeciesClasses classes, double d
   const std::size_t n = grid_.size();
   out_.grid = grid_;
   for (auto& v : out_.values) v.assign(n, 0.0);
-  for (auto* v : {&mass_, &px_, &py_, &pz_, &spin_z_, &fxx_, &fyy_, &fzz_, &volume_}) v->assign(n, 0.0);
+  for (auto* v : {&mass_, &px_, &py_, &pz_, &spin_z_, &fxx_, &fyy_, &fzz_, &volume_})
+    v->assign(n, 0.0);
 }
 
 void FieldSampler::deposit_volume(double xc, double yc, double r) {

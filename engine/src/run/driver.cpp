@@ -63,7 +63,8 @@ void log_time_scales(const Simulation& sim) {
 }
 
 Driver::Driver(Scene scene, std::string scene_json, Options options, Observer& observer)
-    : impl_(std::make_unique<Impl>(std::move(scene), std::move(scene_json), std::move(options), observer)) {}
+    : impl_(std::make_unique<Impl>(std::move(scene), std::move(scene_json), std::move(options),
+                                   observer)) {}
 Driver::~Driver() = default;
 int Driver::execute() { return impl_->execute(); }
 const std::vector<std::string>& Driver::xdmf_paths() const { return impl_->xdmf_paths; }
@@ -275,7 +276,8 @@ void Driver::Impl::progress(double kinetic, double overlap) {
   const double rate = particle_step_rate();
   // Steps left over the measured step rate; unknown while settling (its end
   // is not known) and before any step of the flow.
-  p.eta_seconds = p.flow && rate > 0.0 ? static_cast<double>(total_ - flow_step()) * n / rate : -1.0;
+  p.eta_seconds =
+      p.flow && rate > 0.0 ? static_cast<double>(total_ - flow_step()) * n / rate : -1.0;
   p.particle_steps_per_second = rate;
   p.grains = sim_->grains().size();
   p.max_overlap_ratio = overlap;

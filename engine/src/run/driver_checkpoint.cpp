@@ -202,14 +202,16 @@ bool Driver::Impl::take_bed() {
   const std::string lock = options_.bed_cache + "/" + options_.bed_key + ".lock";
   bed_lock_fd_ = ::open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (bed_lock_fd_ < 0) {
-    spdlog::warn("bed cache: cannot open {}: {}; settling without the cache", lock, std::strerror(errno));
+    spdlog::warn("bed cache: cannot open {}: {}; settling without the cache", lock,
+                 std::strerror(errno));
     return false;
   }
   // Another run settling this bed holds the lock: wait for its bed (or for it
   // to end without one), unless this run is asked to stop meanwhile.
   for (bool said = false; ::flock(bed_lock_fd_, LOCK_EX | LOCK_NB) != 0;) {
     if (errno != EWOULDBLOCK && errno != EINTR) {
-      spdlog::warn("bed cache: cannot lock {}: {}; settling without the cache", lock, std::strerror(errno));
+      spdlog::warn("bed cache: cannot lock {}: {}; settling without the cache", lock,
+                   std::strerror(errno));
       ::close(bed_lock_fd_);
       bed_lock_fd_ = -1;
       return false;
@@ -219,7 +221,8 @@ bool Driver::Impl::take_bed() {
       bed_lock_fd_ = -1;
       return false;
     }
-    if (!said) spdlog::info("bed cache: another run settles bed {}; waiting for it", options_.bed_key);
+    if (!said)
+      spdlog::info("bed cache: another run settles bed {}; waiting for it", options_.bed_key);
     said = true;
     ::usleep(200000);
   }
@@ -234,12 +237,14 @@ bool Driver::Impl::take_bed() {
     const std::string where = "bed " + path;
     {
       StateReader r(section(sections, "BED ", path), where + ", BED");
-      if (const std::uint32_t v = r.u32(); v != kBedVersion) r.fail("bed version " + std::to_string(v));
+      if (const std::uint32_t v = r.u32(); v != kBedVersion)
+        r.fail("bed version " + std::to_string(v));
       if (r.str() != options_.bed_key) r.fail("a bed of another key");
     }
     {
       StateReader r(section(sections, "RUN ", path), where + ", RUN");
-      if (const std::uint32_t v = r.u32(); v != kRunStateVersion) r.fail("run state version " + std::to_string(v));
+      if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+        r.fail("run state version " + std::to_string(v));
       step_ = r.i64();
       if (r.u8() != static_cast<std::uint8_t>(Phase::settling)) r.fail("not a settling state");
       open_step_ = r.i64();
@@ -267,9 +272,10 @@ bool Driver::Impl::take_bed() {
   bed_lock_fd_ = -1;
   phase_ = Phase::settling;
   last_checkpoint_step_ = step_;
-  std::filesystem::last_write_time(path, std::filesystem::file_time_type::clock::now(), ec);  // in use
-  spdlog::info("bed cache: reusing bed {} (settling from step {}, t {:.4g})", options_.bed_key, step_,
-               sim_->time());
+  std::filesystem::last_write_time(path, std::filesystem::file_time_type::clock::now(),
+                                   ec);  // in use
+  spdlog::info("bed cache: reusing bed {} (settling from step {}, t {:.4g})", options_.bed_key,
+               step_, sim_->time());
   observer_.bed(BedUsed{options_.bed_key, true});
   return true;
 }

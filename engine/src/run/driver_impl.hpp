@@ -106,8 +106,8 @@ class Driver::Impl {
   // --------------------------------------------------------------- checkpoints
 
   // META: u32 version, u64 scene hash, str scene name, i64 interval in
-  // steps, i64 threads (the measurements are the scene's: in its hash). RUN: u32 version, i64 step, u8 phase, i64 step at open, bool
-  // output file exists, its layout (H5mdLayout) if it does.
+  // steps, i64 threads (the measurements are the scene's: in its hash). RUN: u32 version, i64 step,
+  // u8 phase, i64 step at open, bool output file exists, its layout (H5mdLayout) if it does.
   void write_checkpoint();
   void write_partial_summary();
 

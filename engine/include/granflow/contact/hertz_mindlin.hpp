@@ -24,7 +24,7 @@ namespace granflow {
 struct HertzMindlin {
   static constexpr const char* name = "hertz_mindlin";
   static constexpr bool kClampNormal = false;
-  // The row loop (docs/architecture.md, "Add a contact law": its cost against the lanes).
+  // Runs in the vectorised loop (pair_term_lanes.hpp), as the linear law does.
   static constexpr bool kVectorised = true;
 
   double youngs_modulus = 1e7;

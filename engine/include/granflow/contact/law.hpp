@@ -88,7 +88,8 @@ struct ContactCoefficients {
 // "Add a contact law" gives the cost).
 template <class L>
 concept ContactLaw = requires(const L& spec, const typename L::Params& p, const ContactState& s,
-                              Vec3& history, double delta, double m_eff, double r_eff, double speed) {
+                              Vec3& history, double delta, double m_eff, double r_eff,
+                              double speed) {
   typename L::Params;
   { L::name } -> std::convertible_to<const char*>;
   { L::kClampNormal } -> std::convertible_to<bool>;

@@ -127,6 +127,7 @@ class PairTerm final : public ContactTerm {
   // (the largest overlap the first of its value in list order, as on one
   // thread; the energy's last bits depend on the thread count).
   ContactStats stats(const Grains& g) const override;
+  bool between_grains() const override { return true; }
 
  private:
   ContactStats stats_rows(const Grains& g, std::size_t begin, std::size_t end) const;
@@ -152,8 +153,7 @@ class PairTerm final : public ContactTerm {
 
   // One per thread, each on cache lines of its own: a thread's push_back
   // writes its vectors' ends, which must not share a line with another
-  // thread's (bench_peer_state, two inserts, 2 threads: the listing 1.2x
-  // faster than with the chunks packed).
+  // thread's (docs/engine.md, "What the parts cost").
   struct alignas(64) Chunk {
     std::vector<std::int32_t> partner, count;
     std::vector<std::uint8_t> image;

@@ -84,6 +84,9 @@ class ContactTerm {
     return {};
   }
   virtual ContactStats stats(const Grains& g) const = 0;
+  // Whether its contacts are between two grains (the pair term) rather than
+  // between a grain and a static body.
+  virtual bool between_grains() const { return false; }
   // Candidate contacts in the list (touching or within the skin).
   virtual std::size_t list_size() const = 0;
   // Tangential history entries held (0 when the scene is frictionless).

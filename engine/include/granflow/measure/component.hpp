@@ -10,6 +10,7 @@
 //   escapes       the grains leaving the feed stream, tracked between frames;
 //                 counted above the free surface's lines
 //   averages      the fields averaged over windows
+//   coordination  contacts per grain, per frame (only when asked for)
 //
 // The run driver (granflow/run/driver.hpp) calls them in that order at every
 // frame of the flow; a measurement the scene leaves out is not built, so it

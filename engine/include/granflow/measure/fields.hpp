@@ -158,7 +158,8 @@ struct FieldRow {
   Field field;
   std::string_view name;
   std::string_view unit;
-  constexpr FieldRow(Field f, std::string_view n, std::string_view u) : field(f), name(n), unit(u) {}
+  constexpr FieldRow(Field f, std::string_view n, std::string_view u)
+      : field(f), name(n), unit(u) {}
 };
 inline constexpr std::size_t kFieldCount = 17;
 inline constexpr std::array<FieldRow, kFieldCount> kFieldRows{{
@@ -222,7 +223,7 @@ struct FieldSample {
 // allocates only when the number of grains (or the most bins one grain
 // spans) exceeds every earlier call's. Single-threaded, two passes over the
 // grains (counts, velocity sums and volumes; then the fluctuations),
-// O(N + bins); about 8 ms of CPU for 1e5 grains on a 2-core VM under load.
+// O(N + bins) (docs/engine.md, "What the parts cost").
 // Not safe to share between threads.
 class FieldSampler {
  public:

@@ -49,9 +49,8 @@
 // grid is the output's (given when it is made); a sample or an average of
 // another grid, or of arrays that do not fit it, throws std::invalid_argument
 // before anything is written, and the output stays usable; so do scalars
-// beside an average that differ from the first window's. After the writer is reopened (a resumed run),
-// open() finds the groups written before the checkpoint and goes on after
-// their last row.
+// beside an average that differ from the first window's. After the writer is reopened (a resumed
+// run), open() finds the groups written before the checkpoint and goes on after their last row.
 #pragma once
 
 #include <cstdint>

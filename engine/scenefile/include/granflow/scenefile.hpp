@@ -22,8 +22,9 @@ class SceneSetting;  // granflow/v1/scene.pb.h
 // validate()s the result.
 Scene scene_from_proto(const v1::Scene& proto);
 
-// The scene's measure section, made explicit where it is absent (every
-// measurement, each an empty message: what an absent one means), so that a
+// The scene's measure section, made explicit where it is absent (the
+// measurements an absent section means, those of the paper, each an empty
+// message; coordination is not one), so that a
 // setting can be put into it without leaving the other measurements out.
 v1::Measure& explicit_measure(v1::Scene& proto);
 

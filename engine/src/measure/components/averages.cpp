@@ -70,7 +70,8 @@ void AveragesOutput::open(H5mdWriter& out, const std::vector<AverageScalars>& be
   if (!out.exists("/fields_average")) return;
   rows_.clear();
   for (const AveragedGroup& a : averaged_groups())
-    rows_.push_back(out.open_rows("/fields_average/" + a.name, average_columns(grid_, a.unit, a.full)));
+    rows_.push_back(
+        out.open_rows("/fields_average/" + a.name, average_columns(grid_, a.unit, a.full)));
   windows_ = out.row_count(rows_[0]);
   for (const AverageScalars& b : beside) {
     beside_.push_back(out.open_rows(beside_path(b), beside_columns(b)));

@@ -12,8 +12,9 @@ void BedComponent::sample(const Simulation& sim, Observables& out) {
   out.emplace_back("bed_height", h);
   // Bulk solids fraction: between 5 d_p above the plate and 5 d_p below the
   // surface; NaN for a bed too shallow to have that slab 2 d_p thick.
-  out.emplace_back("bulk_solids_fraction", h > 12.0 ? slab_solids_fraction(sim, 5.0, h - 5.0, inserts)
-                                                    : std::numeric_limits<double>::quiet_NaN());
+  out.emplace_back("bulk_solids_fraction", h > 12.0
+                                               ? slab_solids_fraction(sim, 5.0, h - 5.0, inserts)
+                                               : std::numeric_limits<double>::quiet_NaN());
 }
 
 // With inserts, says that both are over the room the inserts leave (earlier
@@ -25,7 +26,8 @@ void BedComponent::write(const Simulation& sim, H5mdWriter& out) {
   a.texts = {{"definition",
               "over the channel's width and depth less the inserts' cross-sections (to their "
               "outer diameter): the room open to grains"}};
-  for (const char* name : {"bed_height", "bulk_solids_fraction"}) out.set_observable_attributes(name, a);
+  for (const char* name : {"bed_height", "bulk_solids_fraction"})
+    out.set_observable_attributes(name, a);
 }
 
 }  // namespace granflow::measure

@@ -40,6 +40,15 @@ class BedComponent final : public Component {
   void write(const Simulation& sim, H5mdWriter& out) override;
 };
 
+// coordination_number (Z = 2 C / N) and body_contacts_per_grain per frame
+// (granflow/measure/coordination.hpp); their definitions as attributes.
+class CoordinationComponent final : public Component {
+ public:
+  const char* name() const override { return "coordination"; }
+  void sample(const Simulation& sim, Observables& out) override;
+  void write(const Simulation& sim, H5mdWriter& out) override;
+};
+
 // exit_n_large, exit_n_small, exit_difference per frame; at the end the fit
 // of (n_l - n_s)(t) = b (1 - e^{-a t}) as attributes of exit_difference.
 class ExitComponent final : public Component {

@@ -90,7 +90,8 @@ void FieldsOutput::open(H5mdWriter& out) {
   if (!out.exists("/fields")) return;
   rows_.clear();
   for (const Field f : kAllFields)
-    rows_.push_back(out.open_rows("/fields/" + std::string(field_name(f)), field_columns(grid_, f)));
+    rows_.push_back(
+        out.open_rows("/fields/" + std::string(field_name(f)), field_columns(grid_, f)));
   series_ = out.add_grid_series(fields_series(box_, grid_));
   for (const double t : out.read_column(rows_[0], "time")) out.grid_frame(*series_, t);
   frames_ = out.row_count(rows_[0]);

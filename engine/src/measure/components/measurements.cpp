@@ -95,6 +95,14 @@ const Row kRows[] = {
                                                   b.find<FreeSurfaceComponent>("free_surface"),
                                                   b.box);
      }},
+    {{"coordination",
+      "coordination_number (Z = 2 C / N) and body_contacts_per_grain per frame; not in the paper, "
+      "so only when asked for",
+      nullptr, nullptr},
+     [](const MeasureSpec& m) { return m.coordination; },
+     [](const Built&) -> std::unique_ptr<Component> {
+       return std::make_unique<CoordinationComponent>();
+     }},
 };
 
 }  // namespace
@@ -131,7 +139,8 @@ Measurements::Measurements(const Scene& scene, const Box& box) {
     entries_.push_back({std::move(c), 0.0});
   }
   std::string names;
-  for (const Entry& e : entries_) names += (names.empty() ? "" : ", ") + std::string(e.component->name());
+  for (const Entry& e : entries_)
+    names += (names.empty() ? "" : ", ") + std::string(e.component->name());
   spdlog::info("measurements: {}", names.empty() ? "none" : names);
 }
 
@@ -208,7 +217,8 @@ void Measurements::save_state(StateWriter& out) const {
 
 void Measurements::restore_state(StateReader& in) {
   std::string ours, saved;
-  for (const Entry& e : entries_) ours += (ours.empty() ? "" : ", ") + std::string(e.component->name());
+  for (const Entry& e : entries_)
+    ours += (ours.empty() ? "" : ", ") + std::string(e.component->name());
   const std::uint64_t n = in.u64();
   if (n != entries_.size())
     in.fail(std::to_string(n) + " measurements, this scene has " +

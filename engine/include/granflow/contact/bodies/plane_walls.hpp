@@ -55,7 +55,8 @@ class PlaneWalls {
     std::string name;  // the wall's (empty: unnamed)
   };
   PlaneWalls(const PlaneWallsBody& body, const Box&, double) {
-    for (const PlaneWall& w : body.walls) planes_.push_back({w.normal, w.normal.dot(w.point), w.name});
+    for (const PlaneWall& w : body.walls)
+      planes_.push_back({w.normal, w.normal.dot(w.point), w.name});
   }
 
   void candidates(const Grains& g, std::size_t begin, std::size_t end, double skin,
