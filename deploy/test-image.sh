@@ -9,7 +9,7 @@
 #      the image's non-root user, with a read-only root file system and no
 #      capabilities (as deploy/k8s asks);
 #   2. submit a reduced scene (deploy/quick-scene.json, the quick channel of
-#      tests/server/server_test.py) with a request id, watch it to the end,
+#      tests/server/harness.py) with a request id, watch it to the end,
 #      fetch the result (the client checks its SHA-256);
 #   3. submit a longer scene (deploy/long-scene.json) and, while it runs,
 #      stop the container with SIGTERM (podman stop, timeout above the

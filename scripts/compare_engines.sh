@@ -27,7 +27,7 @@ here="$(cd "$(dirname "$0")/.." && pwd)"
 /usr/bin/python3 - "$work" "$here/tests/server" <<'EOF'
 import json, sys
 sys.path.insert(0, sys.argv[2])
-import server_test as st
+import harness as st
 work = sys.argv[1]
 s = st.long_scene(20.0)
 json.dump(s, open(f"{work}/no-insert.json", "w"))

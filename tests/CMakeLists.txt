@@ -14,8 +14,8 @@ foreach(src ${granflow_test_sources})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "GRANFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
-# test_stability checks the stability map's probe (bench/stability_probe.hpp).
-target_include_directories(test_stability PRIVATE ${PROJECT_SOURCE_DIR}/bench)
+# test_health checks the stability map's probe (bench/stability_probe.hpp).
+target_include_directories(test_health PRIVATE ${PROJECT_SOURCE_DIR}/bench)
 # test_accuracy asserts the orders of bench/collision_probe.hpp's single collision.
 target_include_directories(test_accuracy PRIVATE ${PROJECT_SOURCE_DIR}/bench)
 # The client's tests link its libraries too (client/CMakeLists.txt).

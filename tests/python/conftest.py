@@ -15,10 +15,10 @@ import pytest
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "server"))
-import server_test  # noqa: E402  (the quick channel scenes)
+import harness  # noqa: E402  (the quick channel scenes)
 
-QUICK = server_test.QUICK
-long_scene = server_test.long_scene
+QUICK = harness.QUICK
+long_scene = harness.long_scene
 
 
 class Server:

@@ -27,6 +27,7 @@ SHA-256, whatever Slurm did to the run on the way. Scenarios:
                  resumes
 """
 import argparse
+import hashlib
 import os
 import signal
 import subprocess
@@ -35,7 +36,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "server"))
-import server_test as st  # noqa: E402  (Server, the client helpers, the scenes)
+import harness as st  # noqa: E402  (Server, the client helpers, the scenes)
 import slurm_cluster  # noqa: E402
 
 check = st.check
@@ -166,7 +167,7 @@ def submit_fetch(t):
         check(h.cluster.job_state(sid) == "COMPLETED", f"Slurm says {h.cluster.job_state(sid)}")
         path = os.path.join(t.dir, "result.h5")
         t.client(h.server, "fetch", job, "-o", path)
-        check(st.hashlib.sha256(open(path, "rb").read()).hexdigest() == reference,
+        check(hashlib.sha256(open(path, "rb").read()).hexdigest() == reference,
               "the fetched file's sha256 differs")
         # --max-concurrent 2: three jobs, at most two in Slurm at once.
         quick = t.scene_file("quick.json", st.QUICK)

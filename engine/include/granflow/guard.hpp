@@ -8,7 +8,7 @@
 // sqrt(1 + zeta^2) - zeta by which damping narrows the integrator's stable
 // region: velocity Verlet as the step loop runs it is stable on a linear
 // contact exactly when dt < (2 / pi) t_s, at every damping ratio zeta
-// (bench/bench_stability_map measures it, tests/test_stability checks it).
+// (bench/bench_stability_map measures it, tests/test_health checks it).
 // Past critical damping (zeta > 1) the contact never rebounds (t_c is
 // infinite) and the limit is set by the damping rate: dt < ~1 / (zeta omega0)
 // = 2 / gamma_n for the linear law.

@@ -59,7 +59,7 @@ struct ContactTiming {
 // the undamped contact duration when zeta = 0, so that for every damping the
 // integrator is stable for dt < (2 / pi) t_s, and a time_step_fraction of
 // t_s keeps the same margin from that limit (bench/bench_stability_map.cpp
-// measures it; tests/test_stability.cpp checks it).
+// measures it; tests/test_health.cpp checks it).
 inline double stability_time_scale(double omega0, double zeta) {
   return std::numbers::pi / omega0 / (std::sqrt(1.0 + zeta * zeta) + zeta);
 }
