@@ -29,6 +29,7 @@ add_library(granflow_engine
   src/measure/field_average.cpp
   src/measure/free_surface.cpp
   src/measure/coordination.cpp
+  src/domain/decomposition.cpp
   src/measure/components/measurements.cpp
   src/measure/components/bed.cpp
   src/measure/components/exit.cpp
