@@ -10,7 +10,9 @@ Simulation::advance alone) for the same scene on the same machine.
 
 The job's figure is its engine's own over the flow phase (the rate the engine
 reports in its last progress: grains x flow steps / wall seconds since the
-slot opened), so the settling, which both leave out, does not count. Each
+slot opened), so the settling, which both leave out, does not count; the
+jobs share one settled-bed cache, so only the first settles its bed (results
+are bit for bit those of a job that settles its own). Each
 repeat runs the kernel and the job one after the other, per thread count;
 the figures are medians over the repeats, with their spread (min-max), and
 the ratio job / kernel. Run it on an otherwise idle machine.
@@ -47,7 +49,7 @@ def job(args, work, threads, repeat):
     port_file = data + ".port"
     proc = subprocess.Popen([server, "--listen", "127.0.0.1:0", "--data-dir", data, "--port-file", port_file,
                              "--threads-per-job", str(threads), "--checkpoint-interval", "10",
-                             "--bed-cache-bytes", "0"],
+                             "--bed-cache", os.path.join(work, "beds")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 30
