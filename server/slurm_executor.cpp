@@ -138,9 +138,16 @@ class SlurmRun final : public EngineRun {
         // Stopped, and waited for: a run started while this one still goes
         // on would share its checkpoint and result (and its batch script
         // would read the next run's cancel marker as its own).
+        // A shutdown meanwhile leaves it to the next start, which attaches
+        // to it, reads the same malformed report and comes here again.
         kill();
-        while (!ended()) std::this_thread::sleep_for(std::chrono::duration<double>(poll_));
+        while (!detached_ && !ended())
+          std::this_thread::sleep_for(std::chrono::duration<double>(poll_));
         RunEnd end;
+        if (detached_) {
+          end.how = RunEnd::How::detached;
+          return end;
+        }
         end.bad_report = true;
         end.detail = "a malformed report in reports.bin";
         return end;
