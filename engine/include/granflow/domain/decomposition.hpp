@@ -6,8 +6,10 @@
 // density: the channel's dense bed gets thin sub-domains, its nearly empty
 // top a wide one. A cut keeps each side at least `min_width` per rank along
 // the cut axis (the interaction range plus the skin, so that a sub-domain's
-// ghosts come from its face neighbours only); a box too small for that cuts
-// at the nearest allowed place, and the imbalance says what it cost.
+// ghosts come only from the sub-domains that touch it), moving the cut as
+// little as that needs; a side too short for min_width on both sides is cut
+// in proportion to the ranks on each side. The imbalance says what either
+// cost.
 //
 // The sub-domains tile the box: every point of it is in exactly one (lo
 // inclusive, hi exclusive, the box's own hi in the last sub-domain of each
