@@ -23,11 +23,12 @@ target_link_libraries(test_client_args PRIVATE granflow_client_args)
 target_link_libraries(test_client_streams PRIVATE granflow_client_streams)
 target_link_libraries(test_client_study PRIVATE granflow_client_args granflow_client_streams)
 
-# test_engine_cli runs the engine binary as the server does (a child process
-# with a report pipe, killed and resumed).
-target_compile_definitions(test_engine_cli PRIVATE
-                           GRANFLOW_ENGINE_EXE="$<TARGET_FILE:granflow-engine>")
-add_dependencies(test_engine_cli granflow-engine)
+# test_engine_cli and test_engine_cli_errors run the engine binary as the server
+# does (a child process with a report pipe, killed and resumed).
+foreach(t test_engine_cli test_engine_cli_errors)
+  target_compile_definitions(${t} PRIVATE GRANFLOW_ENGINE_EXE="$<TARGET_FILE:granflow-engine>")
+  add_dependencies(${t} granflow-engine)
+endforeach()
 
 # ---- output files opened by their consumers: ParaView and the figure script ----
 # make_sample_output writes small output files through the real writer, XDMF
