@@ -411,14 +411,17 @@ def controller_down(t):
         # The engine held still too, so that the server, hearing no report,
         # asks Slurm (which cannot answer) rather than only reading reports.
         os.kill(engines[0], signal.SIGSTOP)
-        h.cluster.stop_controller()
+        # The flag first, so that no query started while slurmctld stops
+        # waits on it for Slurm's message timeout (and sees no outage); it
+        # goes when slurmctld answers again, for the same reason.
         open(down, "w").close()
+        h.cluster.stop_controller()
         time.sleep(6)
         check(t.job(h.server, job).get("state") == "RUNNING",
               f"with slurmctld down the job is {t.job(h.server, job).get('state')}")
         os.kill(engines[0], signal.SIGCONT)
-        os.remove(down)
         h.cluster.start_controller()
+        os.remove(down)
         j = same_result(h, job, reference, "controller_down")
         log = h.server.log_text()
         check("Slurm cannot be asked" in log, f"the outage was not seen:\n{log[-2000:]}")
