@@ -5,9 +5,12 @@
 
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <csignal>
 #include <cstdio>
+#include <functional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -15,6 +18,29 @@
 #include "granflow/h5md_writer.hpp"
 
 namespace granflow::h5md_testing {
+
+// Runs `write` in a child process, which must end it with
+// std::raise(SIGKILL) while its writer is still open (no destructor, no
+// H5Fclose, no atexit): the file a killed run leaves. `write` makes no gtest
+// assertion (the child's would be lost); one that throws or returns makes the
+// child exit 1, which fails the check here. Call it under
+// ASSERT_NO_FATAL_FAILURE.
+inline void write_then_sigkill(const std::function<void()>& write) {
+  std::fflush(nullptr);  // nothing buffered is written twice by the child
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      write();
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
+  ASSERT_EQ(WTERMSIG(status), SIGKILL);
+}
 
 // ---- reading helpers: throw on any HDF5 failure, which gtest reports ----------
 
@@ -80,7 +106,7 @@ inline std::size_t stored_type_size(const File& file, const std::string& path) {
 
 // Fixed-length string attribute (scalar or 1-D), as the writer stores them.
 inline std::vector<std::string> string_attribute(const File& file, const std::string& object,
-                                          const std::string& name) {
+                                                 const std::string& name) {
   const std::string what = object + "@" + name;
   Id attr(H5Aopen_by_name(file.get(), object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
           H5Aclose, "open " + what);
@@ -102,7 +128,7 @@ inline std::vector<std::string> string_attribute(const File& file, const std::st
 
 template <class T>
 inline std::vector<T> numeric_attribute(const File& file, const std::string& object,
-                                 const std::string& name, hid_t mem_type) {
+                                        const std::string& name, hid_t mem_type) {
   const std::string what = object + "@" + name;
   Id attr(H5Aopen_by_name(file.get(), object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
           H5Aclose, "open " + what);

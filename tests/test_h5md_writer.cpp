@@ -125,24 +125,12 @@ TEST_F(H5mdWriterTest, EmptySceneJsonIsAnEmptyString) {
 }
 
 TEST_F(H5mdWriterTest, KilledRunLeavesAFileWithEveryFlushedFrame) {
-  std::fflush(nullptr);  // nothing buffered is written twice by the child
-  const pid_t child = ::fork();
-  ASSERT_GE(child, 0);
-  if (child == 0) {
-    // No gtest assertions here: a child that fails exits 1, which the parent sees.
-    try {
-      Grains g = make_grains(4);
-      H5mdWriter w(path_, test_box(), kSceneJson);
-      write_run(w, g, 2);
-      std::raise(SIGKILL);  // no destructor, no H5Fclose, no atexit
-    } catch (...) {
-    }
-    ::_exit(1);
-  }
-  int status = 0;
-  ASSERT_EQ(::waitpid(child, &status, 0), child);
-  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
-  ASSERT_EQ(WTERMSIG(status), SIGKILL);
+  ASSERT_NO_FATAL_FAILURE(write_then_sigkill([&] {
+    Grains g = make_grains(4);
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    write_run(w, g, 2);
+    std::raise(SIGKILL);  // the writer still open
+  }));
   expect_frames(path_, 4, 2);
   File file(path_);
   EXPECT_EQ(vlen_string(file, "/parameters/scene"), kSceneJson);

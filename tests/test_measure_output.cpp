@@ -235,29 +235,18 @@ TEST_F(MeasureOutputTest, FieldAveragesRoundTripExactly) {
 }
 
 TEST_F(MeasureOutputTest, KilledRunAfterAFieldsFrameLeavesEveryFrame) {
-  std::fflush(nullptr);
-  const pid_t child = ::fork();
-  ASSERT_GE(child, 0);
-  if (child == 0) {
-    try {
-      Grains g = make_grains(4);
-      H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.xdmf = true});
-      Outputs o;
-      for (int k = 0; k < 2; ++k) {
-        set_frame_state(g, k);
-        w.write_frame(step_of(k), time_of(k), g, observables_of(k));
-        o.fields.write(w, step_of(k), field_time(k), make_sample(k));
-      }
-      o.averages.write(w, make_average(0));
-      std::raise(SIGKILL);
-    } catch (...) {
+  ASSERT_NO_FATAL_FAILURE(write_then_sigkill([&] {
+    Grains g = make_grains(4);
+    H5mdWriter w(path_, test_box(), kSceneJson, H5mdOptions{.xdmf = true});
+    Outputs o;
+    for (int k = 0; k < 2; ++k) {
+      set_frame_state(g, k);
+      w.write_frame(step_of(k), time_of(k), g, observables_of(k));
+      o.fields.write(w, step_of(k), field_time(k), make_sample(k));
     }
-    ::_exit(1);
-  }
-  int status = 0;
-  ASSERT_EQ(::waitpid(child, &status, 0), child);
-  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
-  ASSERT_EQ(WTERMSIG(status), SIGKILL);
+    o.averages.write(w, make_average(0));
+    std::raise(SIGKILL);  // the writer still open
+  }));
   expect_frames(path_, 4, 2);
   File file(path_);
   expect_fields(file, 2);
@@ -503,26 +492,16 @@ TEST_F(MeasureOutputTest, EscapesAreAppendedRowsWithTheSpeciesTable) {
 }
 
 TEST_F(MeasureOutputTest, KilledRunKeepsTheEscapesAppendedBeforeIt) {
-  std::fflush(nullptr);
-  const pid_t child = ::fork();
-  ASSERT_GE(child, 0);
-  if (child == 0) {
-    try {
-      Grains g = make_grains(4);
-      H5mdWriter w(path_, test_box(), kSceneJson);
-      Outputs o;
-      o.escapes.create(w, escape_table());
-      w.write_frame(step_of(0), time_of(0), g, observables_of(0));
-      const std::vector<measure::Escape> rows = {escape_of(0), escape_of(1), escape_of(2)};
-      o.escapes.append(w, rows);
-      std::raise(SIGKILL);
-    } catch (...) {
-    }
-    ::_exit(1);
-  }
-  int status = 0;
-  ASSERT_EQ(::waitpid(child, &status, 0), child);
-  ASSERT_TRUE(WIFSIGNALED(status)) << "child exited with " << WEXITSTATUS(status);
+  ASSERT_NO_FATAL_FAILURE(write_then_sigkill([&] {
+    Grains g = make_grains(4);
+    H5mdWriter w(path_, test_box(), kSceneJson);
+    Outputs o;
+    o.escapes.create(w, escape_table());
+    w.write_frame(step_of(0), time_of(0), g, observables_of(0));
+    const std::vector<measure::Escape> rows = {escape_of(0), escape_of(1), escape_of(2)};
+    o.escapes.append(w, rows);
+    std::raise(SIGKILL);  // the writer still open
+  }));
   File file(path_);
   expect_escapes(file, 3);
 }
