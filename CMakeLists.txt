@@ -56,6 +56,22 @@ find_package(SQLite3 REQUIRED)
 find_package(OpenSSL REQUIRED)
 find_package(GTest REQUIRED)
 find_package(benchmark QUIET)
+# One run over MPI ranks (issue 36): ON, OFF, or AUTO (on when MPI's C++
+# bindings are found: libopenmpi-dev, scripts/setup.sh). Without it the
+# engine and everything else build and run as before; only the MPI parts
+# (granflow_domain_mpi and its tests) are left out.
+set(GRANFLOW_MPI AUTO CACHE STRING "Build the MPI parts: ON, OFF or AUTO")
+set_property(CACHE GRANFLOW_MPI PROPERTY STRINGS ON OFF AUTO)
+set(GRANFLOW_HAVE_MPI OFF)
+if(NOT GRANFLOW_MPI STREQUAL "OFF")
+  find_package(MPI COMPONENTS CXX)
+  if(MPI_CXX_FOUND)
+    set(GRANFLOW_HAVE_MPI ON)
+  elseif(GRANFLOW_MPI STREQUAL "ON")
+    message(FATAL_ERROR "GRANFLOW_MPI=ON but no MPI for C++ was found (apt-get install libopenmpi-dev)")
+  endif()
+endif()
+message(STATUS "granflow: MPI parts ${GRANFLOW_HAVE_MPI}")
 
 enable_testing()
 

@@ -30,6 +30,7 @@ add_library(granflow_engine
   src/measure/free_surface.cpp
   src/measure/coordination.cpp
   src/domain/decomposition.cpp
+  src/domain/halo.cpp
   src/measure/components/measurements.cpp
   src/measure/components/bed.cpp
   src/measure/components/exit.cpp
@@ -47,6 +48,14 @@ target_include_directories(granflow_engine PUBLIC include)
 target_link_libraries(granflow_engine
   PUBLIC Eigen3::Eigen spdlog::spdlog OpenMP::OpenMP_CXX
   PRIVATE granflow_warnings HDF5::HDF5)
+
+# granflow_domain_mpi: the messages of a run split over MPI ranks
+# (domain/exchange.hpp); MPI stays out of granflow_engine.
+if(GRANFLOW_HAVE_MPI)
+  add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp)
+  target_link_libraries(granflow_domain_mpi PUBLIC granflow_engine MPI::MPI_CXX
+                                            PRIVATE granflow_warnings)
+endif()
 
 # granflow_sha256: SHA-256 for the client and the server (OpenSSL), kept out of
 # the engine library.

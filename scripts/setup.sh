@@ -12,6 +12,8 @@ packages=(
   libgrpc++-dev protobuf-compiler-grpc
   libsqlite3-dev libssl-dev
   procps  # pgrep, for the server tests
+  # One run over MPI ranks (GRANFLOW_MPI; tests/mpi under mpiexec).
+  libopenmpi-dev openmpi-bin
   openssl  # certificates made at test time (server_identity), deploy/make-secrets.sh
   # The fuzz test (scripts/fuzz.sh): clang with libFuzzer and the sanitizers'
   # runtimes; OpenMP for clang (the engine links it).

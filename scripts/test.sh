@@ -5,7 +5,9 @@ cd "$(dirname "$0")/.."
 # The deploy group too: the image and manifest tests (tests/CMakeLists.txt,
 # deploy_*) run podman, buildah, kubectl and node.
 bash scripts/setup.sh deploy
-BUILD_DIR="${BUILD_DIR:-build}" bash scripts/build.sh -DGRANFLOW_WERROR=ON
+# MPI asked for, so that a machine without it fails the build instead of
+# leaving out the MPI tests (tests/CMakeLists.txt, mpi_*).
+BUILD_DIR="${BUILD_DIR:-build}" bash scripts/build.sh -DGRANFLOW_WERROR=ON -DGRANFLOW_MPI=ON
 # Tests run two at a time on one thread each (the thread test sets its own
 # count); passive waiting keeps idle OpenMP threads off the other test's core.
 export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive

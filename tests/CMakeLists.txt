@@ -287,3 +287,22 @@ add_test(NAME line_length_self_test
                  ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/line_length_over.cpp)
 set_tests_properties(line_length_self_test PROPERTIES PASS_REGULAR_EXPRESSION
                      "line_length_over.cpp:2: 101 columns")
+
+# ---- one run over MPI ranks (issue 36) ----
+# The messages between ranks (domain/exchange.hpp) at 1, 2 and 3 ranks, under
+# mpiexec, oversubscribed on a 2-core machine; as root Open MPI needs its two
+# consent variables, and in a container the shared-memory transport its
+# single-copy mechanism off. Built where MPI is (GRANFLOW_MPI; the test
+# command asks for it, so that a machine without MPI fails rather than skips).
+if(GRANFLOW_HAVE_MPI)
+  add_executable(mpi_test_exchange mpi/test_exchange.cpp)
+  target_link_libraries(mpi_test_exchange PRIVATE granflow_domain_mpi granflow_warnings
+                                                  GTest::gtest)
+  foreach(ranks 1 2 3)
+    add_test(NAME mpi_exchange_${ranks}
+             COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe
+                     --bind-to none $<TARGET_FILE:mpi_test_exchange>)
+    set_tests_properties(mpi_exchange_${ranks} PROPERTIES TIMEOUT 300 ENVIRONMENT
+      "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1")
+  endforeach()
+endif()

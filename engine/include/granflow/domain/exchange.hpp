@@ -1,0 +1,76 @@
+// The messages of one run split over MPI ranks (issue 36), built only with
+// GRANFLOW_MPI (library granflow_domain_mpi; the engine library itself has no
+// MPI in it): the grains that migrate to their new owner with every array
+// they carry, and the ghosts, copies of grains within reach of another rank's
+// sub-domain, sent once per rebuild with all a force needs (id, species,
+// radius, masses, shifted position, velocity, angular velocity) and then
+// refreshed each step with their new state only, in the same order
+// (domain/halo.hpp plans both).
+//
+// A rank's grains keep their run-wide ids: index_of_id is sized by the
+// largest id any rank holds, with -1 for the ids held elsewhere.
+#pragma once
+
+#include <mpi.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "granflow/domain/halo.hpp"
+#include "granflow/world.hpp"
+
+namespace granflow::domain {
+
+class Exchange {
+ public:
+  // Works on a duplicate of `comm`, so that its messages meet no others.
+  explicit Exchange(MPI_Comm comm);
+  ~Exchange();
+  Exchange(const Exchange&) = delete;
+  Exchange& operator=(const Exchange&) = delete;
+
+  int rank() const { return rank_; }
+  int size() const { return size_; }
+  MPI_Comm comm() const { return comm_; }
+
+  // Sends send[r] to rank r (send.size() == size()); returns what each rank
+  // sent this one, by rank. Collective.
+  std::vector<std::vector<std::byte>> all_to_all(
+      const std::vector<std::vector<std::byte>>& send) const;
+
+  // Moves the grains go[r] (local indices, as migrants() lists them) to rank
+  // r: removes them from g, keeping the others in order, and appends what the
+  // other ranks send, by rank and in their order, every array bit for bit.
+  // Collective. Throws std::invalid_argument for an index out of range or
+  // listed twice, or an id a rank already holds.
+  void migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>& go) const;
+
+  // Sends rank r copies of the grains plan[r] (ghosts() lists them), each
+  // position shifted by its image code times `box_length` per axis, and
+  // returns the ghosts the other ranks (and this one, for its own images)
+  // sent here, by rank and in their order; forces and torques zero. Keeps
+  // the plan for refresh_ghosts(). Collective.
+  Grains build_ghosts(const Grains& g, const std::vector<std::vector<Ghost>>& plan,
+                      const Vec3& box_length);
+  // The same grains' current positions (shifted as before), velocities and
+  // angular velocities into `ghosts`, as build_ghosts() returned it. The
+  // grains must be where they were at build_ghosts() (no migration or sort
+  // since). Collective.
+  void refresh_ghosts(const Grains& g, Grains& ghosts) const;
+
+  // Reductions over the ranks.
+  double max(double v) const;
+  double sum(double v) const;
+  std::int64_t sum(std::int64_t v) const;
+
+ private:
+  MPI_Comm comm_ = MPI_COMM_NULL;
+  int rank_ = 0, size_ = 1;
+  // The last plan, flattened per rank with the shifts as vectors.
+  std::vector<std::vector<std::uint32_t>> ghost_index_;
+  std::vector<std::vector<Vec3>> ghost_shift_;
+  std::vector<std::size_t> ghost_from_;  // ghosts received from each rank
+};
+
+}  // namespace granflow::domain

@@ -1,0 +1,98 @@
+#include "granflow/domain/halo.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace granflow::domain {
+namespace {
+
+void check_lengths(std::span<const double> x, std::span<const double> y,
+                   std::span<const double> z) {
+  if (x.size() != y.size() || x.size() != z.size())
+    throw std::invalid_argument("positions: x, y and z of different lengths");
+}
+
+// The distance from c to [lo, hi] along one axis.
+double gap(double c, double lo, double hi) { return c < lo ? lo - c : c > hi ? c - hi : 0.0; }
+
+}  // namespace
+
+std::array<bool, 3> uncut_axes(const Decomposition& d) {
+  std::array<bool, 3> uncut{true, true, true};
+  for (const SubDomain& s : d.domains)
+    for (int a = 0; a < 3; ++a)
+      if (s.lo[a] != d.box.lo[a] || s.hi[a] != d.box.hi[a]) uncut[a] = false;
+  return uncut;
+}
+
+std::vector<std::vector<std::uint32_t>> migrants(const Decomposition& d, int self,
+                                                 std::span<const double> x,
+                                                 std::span<const double> y,
+                                                 std::span<const double> z) {
+  check_lengths(x, y, z);
+  std::vector<std::vector<std::uint32_t>> out(d.domains.size());
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    int r;
+    try {
+      r = d.owner(Vec3(x[i], y[i], z[i]));
+    } catch (const std::out_of_range& e) {
+      throw std::invalid_argument("grain " + std::to_string(i) + ": " + e.what());
+    }
+    if (r != self) out[static_cast<std::size_t>(r)].push_back(static_cast<std::uint32_t>(i));
+  }
+  return out;
+}
+
+std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::span<const double> x,
+                                       std::span<const double> y, std::span<const double> z,
+                                       double reach) {
+  check_lengths(x, y, z);
+  if (!std::isfinite(reach) || reach < 0.0)
+    throw std::invalid_argument("reach " + std::to_string(reach) + " must be finite and >= 0");
+  const std::array<bool, 3> uncut = uncut_axes(d);
+  const Vec3 len = d.box.length();
+  // The shifts to try per axis: -1, 0, 1 on a cut periodic axis, 0 elsewhere.
+  std::array<int, 3> smin{}, smax{};
+  for (int a = 0; a < 3; ++a)
+    if (d.box.periodic[a] && !uncut[a]) smin[a] = -1, smax[a] = 1;
+  const double reach2 = reach * reach;
+  std::vector<std::vector<Ghost>> out(d.domains.size());
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const Vec3 p(x[i], y[i], z[i]);
+    for (std::size_t r = 0; r < d.domains.size(); ++r) {
+      const SubDomain& s = d.domains[r];
+      int found = -1;
+      for (int sz = smin[2]; sz <= smax[2]; ++sz)
+        for (int sy = smin[1]; sy <= smax[1]; ++sy)
+          for (int sx = smin[0]; sx <= smax[0]; ++sx) {
+            const std::array<int, 3> sh{sx, sy, sz};
+            const bool none = sx == 0 && sy == 0 && sz == 0;
+            if (none && static_cast<int>(r) == self) continue;  // the grain itself
+            double dist2 = 0.0;
+            for (int a = 0; a < 3; ++a) {
+              const double g = gap(p[a] + sh[a] * len[a], s.lo[a], s.hi[a]);
+              dist2 += g * g;
+            }
+            if (!(dist2 < reach2)) continue;
+            const int code = (sx + 1) + 3 * (sy + 1) + 9 * (sz + 1);
+            if (found >= 0) {
+              const std::array<int, 3> other = shift_of(static_cast<std::uint8_t>(found));
+              int axis = 0;
+              while (axis < 2 && other[axis] == sh[axis]) ++axis;
+              throw std::invalid_argument(
+                  "grain " + std::to_string(i) + " reaches rank " + std::to_string(r) +
+                  "'s sub-domain through two periodic images along " + "xyz"[axis] +
+                  ": the sub-domain is within " + std::to_string(reach) +
+                  " of both ends of the axis (use fewer cuts across it or a longer box)");
+            }
+            found = code;
+          }
+      if (found >= 0)
+        out[r].push_back({static_cast<std::uint32_t>(i), static_cast<std::uint8_t>(found)});
+    }
+  }
+  return out;
+}
+
+}  // namespace granflow::domain
