@@ -52,7 +52,7 @@ target_link_libraries(granflow_engine
 # granflow_domain_mpi: the messages of a run split over MPI ranks
 # (domain/exchange.hpp); MPI stays out of granflow_engine.
 if(GRANFLOW_HAVE_MPI)
-  add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp)
+  add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp src/domain/distributed.cpp)
   target_link_libraries(granflow_domain_mpi PUBLIC granflow_engine MPI::MPI_CXX
                                             PRIVATE granflow_warnings)
 endif()

@@ -294,15 +294,19 @@ set_tests_properties(line_length_self_test PROPERTIES PASS_REGULAR_EXPRESSION
 # consent variables, and in a container the shared-memory transport its
 # single-copy mechanism off. Built where MPI is (GRANFLOW_MPI; the test
 # command asks for it, so that a machine without MPI fails rather than skips).
+# And one simulation over the ranks (domain/distributed.hpp) against one process.
 if(GRANFLOW_HAVE_MPI)
-  add_executable(mpi_test_exchange mpi/test_exchange.cpp)
-  target_link_libraries(mpi_test_exchange PRIVATE granflow_domain_mpi granflow_warnings
-                                                  GTest::gtest)
-  foreach(ranks 1 2 3)
-    add_test(NAME mpi_exchange_${ranks}
-             COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe
-                     --bind-to none $<TARGET_FILE:mpi_test_exchange>)
-    set_tests_properties(mpi_exchange_${ranks} PROPERTIES TIMEOUT 300 ENVIRONMENT
-      "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1")
+  foreach(t exchange distributed)
+    add_executable(mpi_test_${t} mpi/test_${t}.cpp)
+    target_include_directories(mpi_test_${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+    target_link_libraries(mpi_test_${t} PRIVATE granflow_domain_mpi granflow_warnings
+                                                GTest::gtest)
+    foreach(ranks 1 2 3)
+      add_test(NAME mpi_${t}_${ranks}
+               COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe
+                       --bind-to none $<TARGET_FILE:mpi_test_${t}>)
+      set_tests_properties(mpi_${t}_${ranks} PROPERTIES TIMEOUT 300 ENVIRONMENT
+        "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1")
+    endforeach()
   endforeach()
 endif()

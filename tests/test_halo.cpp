@@ -1,9 +1,8 @@
 // What a rank sends the others at a rebuild (granflow/domain/halo.hpp): the
 // migrants to their owners, and ghosts such that every pair of grains within
-// reach is seen by the owner of each (as its own grain, a ghost, or an image
-// its own neighbour search makes on an uncut periodic axis), with the shift
-// that gives the nearest image; and the refusal of a split where one grain
-// would reach a sub-domain twice.
+// reach across ranks is seen by the owner of each, with the shift of the
+// nearest image; a rank's own far side and a second image left to its own
+// neighbour search.
 #include <gtest/gtest.h>
 
 #include <array>
@@ -76,27 +75,25 @@ TEST(Halo, MigrantsGoToTheSubDomainHoldingThem) {
       std::invalid_argument);  // outside the walls in x
 }
 
-TEST(Halo, ASubDomainWithinReachOfItsOwnFarSideGetsItsOwnImages) {
+TEST(Halo, ASubDomainWithinReachOfItsOwnFarSideImagesItsOwnGrains) {
   const Box box = box_of(Vec3(0, 0, 0), Vec3(10, 10, 10), {false, true, false});
   const Decomposition d = split_y(box, {9.5});
   const auto g =
       ghosts(d, 0, std::vector<double>{5}, std::vector<double>{0.2}, std::vector<double>{5}, 1.1);
-  // y = 10.2 lies 0.7 from rank 0's [0, 9.5] and 0.2 from rank 1's [9.5, 10].
-  EXPECT_EQ(g[0], (std::vector<Ghost>{{0, code(0, 1, 0)}}));
+  // y = 10.2 lies 0.7 from rank 0's [0, 9.5] (rank 0's own search images
+  // it: no ghost to itself) and 0.2 from rank 1's [9.5, 10].
+  EXPECT_TRUE(g[0].empty());
   EXPECT_EQ(g[1], (std::vector<Ghost>{{0, code(0, 1, 0)}}));
 }
 
-TEST(Halo, OneGrainReachingASubDomainTwiceIsRefused) {
+TEST(Halo, AGrainReachingASubDomainThroughTwoImagesIsSentOnce) {
   const Box box = box_of(Vec3(0, 0, 0), Vec3(10, 3, 10), {false, true, false});
   const Decomposition d = split_y(box, {1.0});
-  // y = 0.5 is 0.5 below rank 1's [1, 3] and, shifted by 3, 0.5 above it.
-  try {
-    ghosts(d, 0, std::vector<double>{5}, std::vector<double>{0.5}, std::vector<double>{5}, 1.1);
-    FAIL() << "not refused";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("rank 1"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("along y"), std::string::npos) << e.what();
-  }
+  // y = 0.5 is 0.5 below rank 1's [1, 3] and, shifted by 3, 0.5 above it:
+  // one ghost, the first image in code order; rank 1 images it itself.
+  const auto g =
+      ghosts(d, 0, std::vector<double>{5}, std::vector<double>{0.5}, std::vector<double>{5}, 1.1);
+  EXPECT_EQ(g[1], (std::vector<Ghost>{{0, code(0, 0, 0)}}));
   EXPECT_THROW(ghosts(d, 0, std::vector<double>{5}, std::vector<double>{0.5},
                       std::vector<double>{5}, std::nan("")),
                std::invalid_argument);
@@ -172,7 +169,8 @@ TEST(Halo, EveryPairWithinReachIsSeenByTheOwnerOfEachGrain) {
         std::array<int, 3> needed = s;  // the shift a ghost must carry
         for (int a = 0; a < 3; ++a)
           if (uncut[a]) needed[a] = 0;
-        if (owner[j] == owner[i] && needed == std::array<int, 3>{0, 0, 0}) continue;
+        // The same rank's pair: its own search lists it, across a face too.
+        if (owner[j] == owner[i]) continue;
         ++across;
         const std::uint8_t want = code(needed[0], needed[1], needed[2]);
         bool seen = false;

@@ -64,8 +64,7 @@ void NeighborSearch::rebuild(Grains& g, bool allow_sort) {
         const int side = c[i] < lo ? 0 : 1;
         ++wraps_[a][side];
         wrap_mass_[a][side] += g.mass[i];
-        c[i] -= l * std::floor((c[i] - lo) / l);
-        if (c[i] >= lo + l) c[i] = lo;  // floor round-off at the top face
+        c[i] = wrapped_into(c[i], lo, l);
       }
     }
   }

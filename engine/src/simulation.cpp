@@ -30,7 +30,10 @@ void Simulation::advance(std::int64_t steps) {
   for (std::int64_t s = 0; s < steps; ++s) {
     lists_fresh_ = false;
     t0 = Clock::now();
-    if (search_->needs_rebuild(grains_)) rebuild_lists();
+    if (hooks_) hooks_->before_forces(grains_);
+    bool rebuild = search_->needs_rebuild(grains_);
+    if (hooks_) rebuild = hooks_->rebuild_due(rebuild);
+    if (rebuild) rebuild_lists();
     times_.neighbor += seconds_since(t0);
 
     // Onto the zeros the first half kick left; then the second half kick
@@ -60,9 +63,17 @@ void Simulation::advance(std::int64_t steps) {
 
 void Simulation::rebuild_lists() {
   for (auto& t : terms_) t->stash(grains_);
+  if (hooks_ && hooks_->redistribute(*this)) health_.rebase();
   search_->rebuild(grains_);
   for (auto& t : terms_) t->rebuild(grains_, *search_);
   lists_fresh_ = true;
+}
+
+void Simulation::relist() {
+  search_->rebuild(grains_);
+  for (auto& t : terms_) t->rebuild(grains_, *search_);
+  lists_fresh_ = true;
+  health_.rebase();
 }
 
 void Simulation::rebuild_neighbors() {
@@ -70,12 +81,17 @@ void Simulation::rebuild_neighbors() {
   health_.rebase();
 }
 
-void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
+void Simulation::set_boundaries(const Box& box, const BoundaryState& state, bool recompute_forces) {
   box_ = box;
   boundary_ = state;
   search_->set_box(box);
   for (auto& t : terms_) t->reconfigure(box, state);
-  refresh_forces();
+  if (recompute_forces) {
+    refresh_forces();
+  } else {
+    rebuild_lists();
+    health_.rebase();
+  }
 }
 
 void Simulation::remove_grains(const std::vector<char>& drop) {

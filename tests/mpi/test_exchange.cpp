@@ -1,8 +1,8 @@
 // The messages of a run split over MPI ranks (granflow/domain/exchange.hpp),
 // run by ctest under mpiexec at 1, 2 and 3 ranks: grains dealt to the wrong
 // ranks migrate to their owners with every array bit for bit; each rank's
-// ghosts are those the serial plan (domain/halo.hpp) gives for it, shifted
-// across the periodic faces, and a refresh brings their new state; the
+// ghosts are those the serial plan (domain/halo.hpp) gives for it, where
+// their owners have them, and a refresh brings their new state; the
 // reductions. Every rank builds the same run-wide grains from one seed and
 // checks its own part against them.
 #include <gtest/gtest.h>
@@ -108,15 +108,13 @@ TEST_F(Fixture, MigrantsReachTheirOwnersWithEveryArray) {
   EXPECT_EQ(absent, g.index_of_id.size() - g.size());
 }
 
-// The ghosts this rank gets, as the serial plan of every rank gives them:
-// each one's id and shift (box lengths times its image code).
+// The ids of the ghosts this rank gets, as the serial plan of every rank
+// gives them.
 struct Expected {
   std::vector<std::int64_t> id;
-  std::vector<Vec3> shift;
 };
 Expected expected_ghosts(const Decomposition& d, const Grains& all, int self) {
   Expected e;
-  const Vec3 len = d.box.length();
   for (std::size_t q = 0; q < d.domains.size(); ++q) {
     std::vector<std::size_t> owned;
     std::vector<double> x, y, z;
@@ -124,18 +122,15 @@ Expected expected_ghosts(const Decomposition& d, const Grains& all, int self) {
       if (d.owner(all.position(i)) == static_cast<int>(q))
         owned.push_back(i), x.push_back(all.x[i]), y.push_back(all.y[i]), z.push_back(all.z[i]);
     const std::vector<std::vector<Ghost>> plan = ghosts(d, static_cast<int>(q), x, y, z, 1.1);
-    for (const Ghost& h : plan[static_cast<std::size_t>(self)]) {
-      const std::array<int, 3> s = shift_of(h.shift);
+    for (const Ghost& h : plan[static_cast<std::size_t>(self)])
       e.id.push_back(all.id[owned[h.index]]);
-      e.shift.push_back(Vec3(s[0] * len.x(), s[1] * len.y(), s[2] * len.z()));
-    }
   }
   return e;
 }
 
 TEST_F(Fixture, GhostsAreTheSerialPlansAndARefreshBringsTheirNewState) {
   Grains g = migrated();
-  Grains gh = ex.build_ghosts(g, ghosts(d, ex.rank(), g.x, g.y, g.z, 1.1), box.length());
+  Grains gh = ex.build_ghosts(g, ghosts(d, ex.rank(), g.x, g.y, g.z, 1.1), box);
   const Expected e = expected_ghosts(d, all, ex.rank());
   ASSERT_EQ(gh.size(), e.id.size());
   if (ex.size() > 1) {
@@ -148,9 +143,8 @@ TEST_F(Fixture, GhostsAreTheSerialPlansAndARefreshBringsTheirNewState) {
       const auto a = static_cast<std::size_t>(e.id[k]);
       const std::int32_t i = gh.index_of_id.at(a);
       ASSERT_GE(i, 0) << "ghost " << a << " missing";
-      // The sender adds the shift to its grain's current position.
-      const Vec3 p =
-          Vec3(all.x[a] + step[a].x(), all.y[a] + step[a].y(), all.z[a] + step[a].z()) + e.shift[k];
+      // Where the owner has it, not shifted (these all lie in the box).
+      const Vec3 p(all.x[a] + step[a].x(), all.y[a] + step[a].y(), all.z[a] + step[a].z());
       EXPECT_TRUE(same(gh.x[i], p.x()) && same(gh.y[i], p.y()) && same(gh.z[i], p.z()))
           << "ghost " << a;
       EXPECT_TRUE(same(gh.radius[i], all.radius[a]) && same(gh.mass[i], all.mass[a]) &&
@@ -167,7 +161,7 @@ TEST_F(Fixture, GhostsAreTheSerialPlansAndARefreshBringsTheirNewState) {
   check(std::vector<Vec3>(all.size(), Vec3::Zero()), 1.0);
 
   // A step later: every grain moved by an amount of its own and its
-  // velocities doubled; the ghosts follow with the same shifts.
+  // velocities doubled; the ghosts follow.
   std::vector<Vec3> step(all.size());
   for (std::size_t i = 0; i < all.size(); ++i) step[i] = 1e-3 * all.velocity(i);
   for (std::size_t i = 0; i < g.size(); ++i) {

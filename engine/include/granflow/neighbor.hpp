@@ -15,6 +15,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -27,6 +28,14 @@ namespace granflow {
 // Image shift code: (sx + 1) + 3 (sy + 1) + 9 (sz + 1), s in {-1, 0, 1};
 // kNoShift = 13 is the grain itself.
 inline constexpr std::uint8_t kNoShift = 13;
+
+// A coordinate outside [lo, lo + l) on a periodic axis of length l, brought
+// into it as every rebuild does (a run split over ranks wraps its ghosts so,
+// bit for bit what their owners' rebuilds give).
+inline double wrapped_into(double c, double lo, double l) {
+  c -= l * std::floor((c - lo) / l);
+  return c >= lo + l ? lo : c;  // floor round-off at the top face
+}
 
 class NeighborSearch {
  public:

@@ -33,6 +33,28 @@ struct PhaseTimes {
   double integrate = 0.0;
 };
 
+class Simulation;
+
+// What a run split over ranks (domain/distributed.hpp) adds to the step
+// loop; a Simulation without hooks (the engine alone) pays one test of a
+// null pointer per step.
+class StepHooks {
+ public:
+  virtual ~StepHooks() = default;
+  // Each step after the drift, before the rebuild test and the forces: the
+  // ghosts take their owners' new state.
+  virtual void before_forces(Grains& g) = 0;
+  // Whether to rebuild the lists, given this process's own test (every rank
+  // must answer alike).
+  virtual bool rebuild_due(bool here) = 0;
+  // At a rebuild, after the terms stashed their history by grain id and
+  // before the lists are rebuilt at the grains' new order: grains may leave
+  // and arrive (the terms' import_history() then gives the stash the next
+  // rebuild restores from). Returns whether they did: the health check then
+  // takes a new energy reference.
+  virtual bool redistribute(Simulation& sim) = 0;
+};
+
 class Simulation {
  public:
   // Validates the scene, expands it once into its layout (layout_of), places
@@ -82,7 +104,18 @@ class Simulation {
   // Changes of the world during a protocol. Each rebuilds the lists and
   // recomputes the forces, keeping every surviving contact's history.
   // A new box (periodicity, height) and boundary state (the slot open).
-  void set_boundaries(const Box& box, const BoundaryState& state);
+  // With recompute_forces false, only the lists are rebuilt and the forces
+  // kept (a split over ranks changes the box's periodicity on each rank, and
+  // a rank's own grains keep the forces the whole run's set gave them).
+  void set_boundaries(const Box& box, const BoundaryState& state, bool recompute_forces = true);
+  // After the grains were replaced by hand (another count, another order)
+  // and each term given its history by grain id (import_history): the lists
+  // rebuilt at the grains as they are, restoring from that history, with no
+  // stash of the old lists (which no longer fit the grains) and the forces
+  // kept.
+  void relist();
+  // The step loop's hooks (nullptr: none); not owned.
+  void set_hooks(StepHooks* hooks) { hooks_ = hooks; }
   // Removes the grains with drop[index] set; ids are renumbered in order.
   void remove_grains(const std::vector<char>& drop);
   // Adds a static body (an insert's coating), a new contact term; its names
@@ -151,9 +184,10 @@ class Simulation {
   BoundaryState boundary_;
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;
-  std::vector<ContactTerm*> by_grain_;  // add_forces()'s scratch: the terms with by_grain()
+  std::vector<ContactTerm*> by_grain_;    // add_forces()'s scratch: the terms with by_grain()
   std::vector<StaticBody> added_bodies_;  // by add_body(), for checkpoints
   TimeStepReport timing_;
+  StepHooks* hooks_ = nullptr;
   HealthMonitor health_;
   PhaseTimes times_;
 };

@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "granflow/neighbor.hpp"
+
 namespace granflow::domain {
 namespace {
 
@@ -142,22 +144,7 @@ void Exchange::migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>&
   }
   const std::vector<std::vector<std::byte>> in = all_to_all(send);
 
-  // The grains that stay, in order.
-  std::size_t kept = 0;
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    if (leaving[i]) {
-      g.index_of_id[static_cast<std::size_t>(g.id[i])] = -1;
-      continue;
-    }
-    for (auto m : kMigrantDoubles) (g.*m)[kept] = (g.*m)[i];
-    g.species[kept] = g.species[i];
-    g.id[kept] = g.id[i];
-    g.index_of_id[static_cast<std::size_t>(g.id[i])] = static_cast<std::int32_t>(kept);
-    ++kept;
-  }
-  for (auto m : kMigrantDoubles) (g.*m).resize(kept);
-  g.species.resize(kept), g.id.resize(kept);
-
+  drop_grains(g, leaving);  // the grains that stay, in order
   for (int r = 0; r < size_; ++r) {
     Reader rd(in[r]);
     while (!rd.done()) {
@@ -170,13 +157,12 @@ void Exchange::migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>&
 }
 
 Grains Exchange::build_ghosts(const Grains& g, const std::vector<std::vector<Ghost>>& plan,
-                              const Vec3& box_length) {
+                              const Box& box) {
   if (plan.size() != static_cast<std::size_t>(size_))
     throw std::invalid_argument("Exchange::build_ghosts: a plan for " +
                                 std::to_string(plan.size()) + " ranks, not " +
                                 std::to_string(size_));
-  ghost_index_.assign(size_, {});
-  ghost_shift_.assign(size_, {});
+  ghost_id_.assign(size_, {});
   std::vector<std::vector<std::byte>> send(size_);
   for (int r = 0; r < size_; ++r) {
     Writer w(send[r]);
@@ -185,21 +171,21 @@ Grains Exchange::build_ghosts(const Grains& g, const std::vector<std::vector<Gho
         throw std::invalid_argument("Exchange::build_ghosts: ghost of grain " +
                                     std::to_string(h.index) + " (shift " +
                                     std::to_string(int{h.shift}) + ") out of range");
-      const std::array<int, 3> s = shift_of(h.shift);
-      const Vec3 shift(s[0] * box_length.x(), s[1] * box_length.y(), s[2] * box_length.z());
-      ghost_index_[r].push_back(h.index);
-      ghost_shift_[r].push_back(shift);
+      ghost_id_[r].push_back(g.id[h.index]);
       w.put(g.id[h.index]);
       w.put(g.species[h.index]);
       for (auto m : kGhostConstants) w.put((g.*m)[h.index]);
-      const Vec3 p = g.position(h.index) + shift;
+      Vec3 p = g.position(h.index);
+      for (int a = 0; a < 3; ++a)
+        if (box.periodic[a] && (p[a] < box.lo[a] || p[a] >= box.hi[a]))
+          p[a] = wrapped_into(p[a], box.lo[a], box.length()[a]);
       w.put(p.x()), w.put(p.y()), w.put(p.z());
       for (auto m : kGhostMotion) w.put((g.*m)[h.index]);
     }
   }
   const std::vector<std::vector<std::byte>> in = all_to_all(send);
   Grains ghosts;
-  ghost_from_.assign(size_, 0);
+  received_id_.assign(size_, {});
   for (int r = 0; r < size_; ++r) {
     Reader rd(in[r]);
     while (!rd.done()) {
@@ -212,32 +198,36 @@ Grains Exchange::build_ghosts(const Grains& g, const std::vector<std::vector<Gho
       ghosts.x[i] = rd.get<double>(), ghosts.y[i] = rd.get<double>();
       ghosts.z[i] = rd.get<double>();
       for (auto m : kGhostMotion) (ghosts.*m)[i] = rd.get<double>();
-      ++ghost_from_[r];
+      received_id_[r].push_back(id);
     }
   }
   return ghosts;
 }
 
 void Exchange::refresh_ghosts(const Grains& g, Grains& ghosts) const {
+  // By id on both sides: the neighbour search may have sorted either set
+  // since build_ghosts() (the ids, and which grains are here, stay).
+  auto index = [](const Grains& of, std::int64_t id) {
+    const auto u = static_cast<std::size_t>(id);
+    if (u >= of.index_of_id.size() || of.index_of_id[u] < 0)
+      throw std::invalid_argument("Exchange::refresh_ghosts: grain " + std::to_string(id) +
+                                  " is no longer here (the grains changed since the plan)");
+    return static_cast<std::size_t>(of.index_of_id[u]);
+  };
   std::vector<std::vector<std::byte>> send(size_);
   for (int r = 0; r < size_; ++r) {
     Writer w(send[r]);
-    for (std::size_t k = 0; k < ghost_index_[r].size(); ++k) {
-      const std::uint32_t i = ghost_index_[r][k];
-      if (i >= g.size())
-        throw std::invalid_argument("Exchange::refresh_ghosts: the grains changed since the plan");
-      const Vec3 p = g.position(i) + ghost_shift_[r][k];
-      w.put(p.x()), w.put(p.y()), w.put(p.z());
+    for (std::size_t k = 0; k < ghost_id_[r].size(); ++k) {
+      const std::size_t i = index(g, ghost_id_[r][k]);
+      w.put(g.x[i]), w.put(g.y[i]), w.put(g.z[i]);
       for (auto m : kGhostMotion) w.put((g.*m)[i]);
     }
   }
   const std::vector<std::vector<std::byte>> in = all_to_all(send);
-  std::size_t i = 0;
   for (int r = 0; r < size_; ++r) {
     Reader rd(in[r]);
-    for (std::size_t k = 0; k < ghost_from_[r]; ++k, ++i) {
-      if (i >= ghosts.size())
-        throw std::invalid_argument("Exchange::refresh_ghosts: fewer ghosts than built");
+    for (const std::int64_t id : received_id_[r]) {
+      const std::size_t i = index(ghosts, id);
       ghosts.x[i] = rd.get<double>(), ghosts.y[i] = rd.get<double>();
       ghosts.z[i] = rd.get<double>();
       for (auto m : kGhostMotion) (ghosts.*m)[i] = rd.get<double>();

@@ -1,5 +1,6 @@
 #include "granflow/domain/halo.hpp"
 
+#include <array>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -61,38 +62,72 @@ std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::sp
   for (std::size_t i = 0; i < x.size(); ++i) {
     const Vec3 p(x[i], y[i], z[i]);
     for (std::size_t r = 0; r < d.domains.size(); ++r) {
+      if (static_cast<int>(r) == self) continue;  // its own images are its search's
       const SubDomain& s = d.domains[r];
       int found = -1;
-      for (int sz = smin[2]; sz <= smax[2]; ++sz)
-        for (int sy = smin[1]; sy <= smax[1]; ++sy)
-          for (int sx = smin[0]; sx <= smax[0]; ++sx) {
+      for (int sz = smin[2]; sz <= smax[2] && found < 0; ++sz)
+        for (int sy = smin[1]; sy <= smax[1] && found < 0; ++sy)
+          for (int sx = smin[0]; sx <= smax[0] && found < 0; ++sx) {
             const std::array<int, 3> sh{sx, sy, sz};
-            const bool none = sx == 0 && sy == 0 && sz == 0;
-            if (none && static_cast<int>(r) == self) continue;  // the grain itself
             double dist2 = 0.0;
             for (int a = 0; a < 3; ++a) {
               const double g = gap(p[a] + sh[a] * len[a], s.lo[a], s.hi[a]);
               dist2 += g * g;
             }
-            if (!(dist2 < reach2)) continue;
-            const int code = (sx + 1) + 3 * (sy + 1) + 9 * (sz + 1);
-            if (found >= 0) {
-              const std::array<int, 3> other = shift_of(static_cast<std::uint8_t>(found));
-              int axis = 0;
-              while (axis < 2 && other[axis] == sh[axis]) ++axis;
-              throw std::invalid_argument(
-                  "grain " + std::to_string(i) + " reaches rank " + std::to_string(r) +
-                  "'s sub-domain through two periodic images along " + "xyz"[axis] +
-                  ": the sub-domain is within " + std::to_string(reach) +
-                  " of both ends of the axis (use fewer cuts across it or a longer box)");
-            }
-            found = code;
+            if (dist2 < reach2) found = (sx + 1) + 3 * (sy + 1) + 9 * (sz + 1);
           }
       if (found >= 0)
         out[r].push_back({static_cast<std::uint32_t>(i), static_cast<std::uint8_t>(found)});
     }
   }
   return out;
+}
+
+namespace {
+
+// Every per-grain array of doubles.
+constexpr std::array<std::vector<double> Grains::*, 19> kDoubles{
+    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
+    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
+    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
+    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
+
+}  // namespace
+
+void drop_grains(Grains& g, const std::vector<char>& drop) {
+  if (drop.size() != g.size())
+    throw std::invalid_argument("drop_grains: a mask of " + std::to_string(drop.size()) + " for " +
+                                std::to_string(g.size()) + " grains");
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    const auto id = static_cast<std::size_t>(g.id[i]);
+    if (drop[i]) {
+      g.index_of_id[id] = -1;
+      continue;
+    }
+    for (auto m : kDoubles) (g.*m)[kept] = (g.*m)[i];
+    g.species[kept] = g.species[i];
+    g.id[kept] = g.id[i];
+    g.index_of_id[id] = static_cast<std::int32_t>(kept);
+    ++kept;
+  }
+  for (auto m : kDoubles) (g.*m).resize(kept);
+  g.species.resize(kept), g.id.resize(kept);
+}
+
+void append_grains(Grains& g, const Grains& more) {
+  for (std::size_t k = 0; k < more.size(); ++k) {
+    const std::int64_t id = more.id[k];
+    const auto u = static_cast<std::size_t>(id);
+    if (id < 0 || (u < g.index_of_id.size() && g.index_of_id[u] >= 0))
+      throw std::invalid_argument("append_grains: grain id " + std::to_string(id) +
+                                  (id < 0 ? " < 0" : " is here already"));
+    if (u >= g.index_of_id.size()) g.index_of_id.resize(u + 1, -1);
+    g.index_of_id[u] = static_cast<std::int32_t>(g.size());
+    for (auto m : kDoubles) (g.*m).push_back((more.*m)[k]);
+    g.species.push_back(more.species[k]);
+    g.id.push_back(id);
+  }
 }
 
 }  // namespace granflow::domain

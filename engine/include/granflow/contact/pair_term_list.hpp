@@ -26,7 +26,7 @@ void PairTerm<L, kFriction>::export_history(const Grains& g, HistoryStash& out) 
   const int threads = threads_for(n);
   auto rows = [&](int t) { return std::pair{n * t / threads, n * (t + 1) / threads}; };
   history_.export_to(
-      out, g.size(), threads,
+      out, g.index_of_id.size(), threads,
       [&](int t) {
         const auto [begin, end] = rows(t);
         return std::pair<std::size_t, std::size_t>(offsets_[begin], offsets_[end]);

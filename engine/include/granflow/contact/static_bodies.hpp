@@ -75,7 +75,7 @@ class StaticBodyTerm final : public ContactTerm {
 
   void export_history(const Grains& g, HistoryStash& out) const override {
     history_.export_to(
-        out, g.size(), 1,
+        out, g.index_of_id.size(), 1,
         [&](int) { return std::pair<std::size_t, std::size_t>(0, grain_.size()); },
         [&](int, auto emit) {
           for (std::size_t k = 0; k < grain_.size(); ++k)

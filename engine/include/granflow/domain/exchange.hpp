@@ -3,7 +3,7 @@
 // MPI in it): the grains that migrate to their new owner with every array
 // they carry, and the ghosts, copies of grains within reach of another rank's
 // sub-domain, sent once per rebuild with all a force needs (id, species,
-// radius, masses, shifted position, velocity, angular velocity) and then
+// radius, masses, position, velocity, angular velocity) and then
 // refreshed each step with their new state only, in the same order
 // (domain/halo.hpp plans both).
 //
@@ -46,18 +46,23 @@ class Exchange {
   // listed twice, or an id a rank already holds.
   void migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>& go) const;
 
-  // Sends rank r copies of the grains plan[r] (ghosts() lists them), each
-  // position shifted by its image code times `box_length` per axis, and
-  // returns the ghosts the other ranks (and this one, for its own images)
+  // Sends rank r copies of the grains plan[r] (ghosts() lists them, r not
+  // this rank), each at its own position wrapped into `box` on its periodic
+  // axes as a rebuild wraps it (neighbor.hpp), not shifted: the receiving
+  // rank keeps the box periodic and its own neighbour search makes the
+  // images across the faces, each pair's separation then formed as one
+  // process forms it (x_i - x_j - shift). Returns the ghosts the other ranks
   // sent here, by rank and in their order; forces and torques zero. Keeps
   // the plan for refresh_ghosts(). Collective.
-  Grains build_ghosts(const Grains& g, const std::vector<std::vector<Ghost>>& plan,
-                      const Vec3& box_length);
-  // The same grains' current positions (shifted as before), velocities and
-  // angular velocities into `ghosts`, as build_ghosts() returned it. The
-  // grains must be where they were at build_ghosts() (no migration or sort
-  // since). Collective.
+  Grains build_ghosts(const Grains& g, const std::vector<std::vector<Ghost>>& plan, const Box& box);
+  // The same grains' current positions, velocities and angular velocities
+  // into `ghosts`: the grains build_ghosts() returned, by
+  // id, wherever they are now (a sort may have moved them; `ghosts` may be
+  // `g` itself, holding its ghosts beside its own grains). Throws
+  // std::invalid_argument when a grain of the plan is gone. Collective.
   void refresh_ghosts(const Grains& g, Grains& ghosts) const;
+  // The ids of the ghosts received from each rank, in their order.
+  const std::vector<std::vector<std::int64_t>>& received_ids() const { return received_id_; }
 
   // Reductions over the ranks.
   double max(double v) const;
@@ -67,10 +72,9 @@ class Exchange {
  private:
   MPI_Comm comm_ = MPI_COMM_NULL;
   int rank_ = 0, size_ = 1;
-  // The last plan, flattened per rank with the shifts as vectors.
-  std::vector<std::vector<std::uint32_t>> ghost_index_;
-  std::vector<std::vector<Vec3>> ghost_shift_;
-  std::vector<std::size_t> ghost_from_;  // ghosts received from each rank
+  // The last plan by rank: the ids sent, the ids received.
+  std::vector<std::vector<std::int64_t>> ghost_id_;
+  std::vector<std::vector<std::int64_t>> received_id_;
 };
 
 }  // namespace granflow::domain

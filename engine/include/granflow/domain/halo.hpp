@@ -6,11 +6,11 @@
 // state, as the neighbour search's own periodic images are (neighbor.hpp):
 // the skin keeps every pair within the interaction range among them.
 //
-// Periodic axes that no cut splits (every sub-domain spans the whole box
-// along them) stay periodic on each rank: its own neighbour search makes the
-// images there, so ghosts carry no shift on those axes. On a periodic axis
-// that is cut, a rank sees the far side only through ghosts shifted by the
-// box length.
+// On a periodic axis that no cut splits (every sub-domain spans the whole
+// box along it) no image decides anything: every rank holds the whole axis.
+// On one that a cut splits, a grain near one face is a ghost of the ranks
+// whose sub-domains touch the other; they receive it where it is and image
+// it themselves.
 #pragma once
 
 #include <array>
@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "granflow/domain/decomposition.hpp"
+#include "granflow/world.hpp"
 
 namespace granflow::domain {
 
@@ -46,15 +47,24 @@ struct Ghost {
 // For the grains rank `self` owns (every centre in its sub-domain, after the
 // migrants left): [r] lists, in index order, each grain whose centre, or a
 // periodic image of it on a cut axis, lies within `reach` of rank r's
-// sub-domain (the distance from the point to the box), for every r but self;
-// for self, only the images (a sub-domain within reach of its own far side).
-// Throws std::invalid_argument when a grain reaches one sub-domain through
-// two images (a sub-domain within reach of both ends of a cut periodic axis:
-// the grain would meet two copies of a partner there), naming the rank and
-// the axis, and for a reach that is negative or not finite.
+// sub-domain (the distance from the point to the box), for every r but self
+// (empty for self), with the shift of the first such image in code order.
+// A rank keeps the box periodic (Exchange sends ghosts unshifted): its own
+// neighbour search makes every image of a ghost, and of its own grains,
+// that lies within reach. Throws std::invalid_argument for a reach that is
+// negative or not finite.
 std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::span<const double> x,
                                        std::span<const double> y, std::span<const double> z,
                                        double reach);
+
+// A rank's grains keep their run-wide ids (index_of_id sized by the run's
+// grain count, -1 for the grains held elsewhere). drop_grains() removes the
+// grains with drop[i] set, keeping the others in order and their ids;
+// append_grains() adds `more` after them, every array, ids kept. Throws
+// std::invalid_argument for a drop mask of another length, or an id that is
+// negative or already here.
+void drop_grains(Grains& g, const std::vector<char>& drop);
+void append_grains(Grains& g, const Grains& more);
 
 // The shift of an image code, in box lengths per axis.
 inline std::array<int, 3> shift_of(std::uint8_t code) {

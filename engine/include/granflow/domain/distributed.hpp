@@ -1,0 +1,91 @@
+// One simulation over MPI ranks (issue 36; library granflow_domain_mpi):
+// each rank steps the grains of its sub-domain (domain/decomposition.hpp)
+// with the ghosts within reach of it (domain/halo.hpp), through the engine's
+// own Simulation and its step hooks:
+//   - every step, after the drift, the ghosts take their owners' new
+//     positions and velocities (Exchange::refresh_ghosts);
+//   - the lists are rebuilt when any rank's grains have moved half the skin
+//     (the same test as one process's, over the same grains);
+//   - at a rebuild the ghosts are dropped, the grains that left the
+//     sub-domain migrate to their new owner with the tangential history of
+//     their contacts, and the ghosts are planned and sent again.
+// A rank computes the forces on its own grains from every pair within
+// reach (its own and its ghosts); the forces on its ghosts it discards (their
+// owners compute them), so no force crosses ranks. A contact's history is
+// kept by every rank that lists it, and a rank that owns one of its grains
+// has it exactly; a migrant brings its contacts' history from its old owner.
+//
+// Not yet: the channel protocol (fill, settle, inserts, the slot), the
+// measurements, output and checkpoints over ranks, a health check over the
+// ranks (each rank checks its own grains and ghosts), and rebalancing.
+#pragma once
+
+#include <mpi.h>
+
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "granflow/domain/decomposition.hpp"
+#include "granflow/domain/exchange.hpp"
+#include "granflow/simulation.hpp"
+
+namespace granflow::domain {
+
+class DistributedRun final : public StepHooks {
+ public:
+  // Every rank builds `scene` whole (the same grains, forces and lists as
+  // one process), splits the box over the ranks of `comm` by grain count
+  // (min_width: the interaction range plus the skin), keeps its own grains
+  // with the forces the whole set gave them and takes its ghosts; the box
+  // stays periodic on every rank. Throws what Simulation's constructor
+  // throws (SceneError).
+  DistributedRun(Scene scene, MPI_Comm comm);
+  ~DistributedRun() override;
+  DistributedRun(const DistributedRun&) = delete;
+  DistributedRun& operator=(const DistributedRun&) = delete;
+
+  // Collective, on every rank alike. An error on a rank (the health check,
+  // a grain leaving the box) ends every rank: MPI_Abort after the message,
+  // so that none waits for ever on the one that stopped.
+  void advance(std::int64_t steps);
+
+  const Simulation& simulation() const { return sim_; }
+  const Decomposition& decomposition() const { return d_; }
+  int rank() const { return ex_.rank(); }
+  int ranks() const { return ex_.size(); }
+  // This rank's own grains and its ghosts now.
+  std::size_t owned() const;
+  std::size_t ghost_count() const { return sim_.grains().size() - owned(); }
+  long migrations() const { return migrations_; }  // grains this rank sent so far
+
+  // Every rank's own grains (positions, velocities, angular velocities,
+  // masses, radii, species, ids), on every rank, in id order. Collective.
+  Grains gather() const;
+  // Over every rank's own grains: sum m v, and sum 1/2 m v^2 + 1/2 I w^2.
+  // Collective.
+  Vec3 momentum() const;
+  double kinetic_energy() const;
+
+  // The step hooks (simulation.hpp).
+  void before_forces(Grains& g) override;
+  bool rebuild_due(bool here) override;
+  bool redistribute(Simulation& sim) override;
+
+ private:
+  void agree(const std::function<void()>& plan) const;
+  void add_ghosts();
+  bool is_ghost(std::size_t i) const {
+    return ghost_[static_cast<std::size_t>(sim_.grains().id[i])] != 0;
+  }
+
+  Exchange ex_;
+  Simulation sim_;
+  Box box_;  // the whole run's
+  Decomposition d_;
+  double reach_;
+  std::vector<char> ghost_;  // by id: a ghost here
+  long migrations_ = 0;
+};
+
+}  // namespace granflow::domain

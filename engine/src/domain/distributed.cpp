@@ -1,0 +1,251 @@
+#include "granflow/domain/distributed.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <functional>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+#include "granflow/domain/halo.hpp"
+
+namespace granflow::domain {
+namespace {
+
+template <class T>
+void put(std::vector<std::byte>& out, const T& v) {
+  const std::size_t at = out.size();
+  out.resize(at + sizeof(T));
+  std::memcpy(out.data() + at, &v, sizeof(T));
+}
+
+template <class T>
+T get(const std::vector<std::byte>& in, std::size_t& at) {
+  if (at + sizeof(T) > in.size()) throw std::runtime_error("DistributedRun: a message ends early");
+  T v;
+  std::memcpy(&v, in.data() + at, sizeof(T));
+  at += sizeof(T);
+  return v;
+}
+
+}  // namespace
+
+DistributedRun::DistributedRun(Scene scene, MPI_Comm comm)
+    : ex_(comm),
+      sim_(std::move(scene)),
+      box_(sim_.box()),
+      reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()) {
+  Grains& g = sim_.grains();
+  d_ = bisect(box_, g.x, g.y, g.z, ex_.size(), reach_);
+  ghost_.assign(g.index_of_id.size(), 0);
+  // The whole set's history by id, before its lists change.
+  const auto& terms = sim_.terms();
+  std::vector<HistoryStash> hist(terms.size());
+  for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->export_history(g, hist[t]);
+  // This rank's own grains (with the forces the whole set gave them), then
+  // its ghosts; every term restores the whole set's history.
+  std::vector<char> drop(g.size());
+  for (std::size_t i = 0; i < g.size(); ++i) drop[i] = d_.owner(g.position(i)) != ex_.rank();
+  drop_grains(g, drop);
+  add_ghosts();
+  for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->import_history(std::move(hist[t]));
+  sim_.set_hooks(this);
+  sim_.relist();
+}
+
+DistributedRun::~DistributedRun() { sim_.set_hooks(nullptr); }
+
+void DistributedRun::advance(std::int64_t steps) {
+  try {
+    sim_.advance(steps);
+  } catch (const std::exception& e) {
+    // The other ranks are in (or on their way to) a collective this one will
+    // not join: end them all, as one process's run ends on the error.
+    std::fprintf(stderr, "granflow rank %d of %d: %s\n", ex_.rank(), ex_.size(), e.what());
+    std::fflush(stderr);
+    MPI_Abort(ex_.comm(), 1);
+  }
+}
+
+std::size_t DistributedRun::owned() const {
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < sim_.grains().size(); ++i) n += !is_ghost(i);
+  return n;
+}
+
+void DistributedRun::before_forces(Grains& g) { ex_.refresh_ghosts(g, g); }
+
+// Runs `plan` (this rank's part of a decision every rank makes) and throws on
+// every rank when it threw on any, so that no rank waits in a collective for
+// one that gave up: its own error, or which rank failed.
+void DistributedRun::agree(const std::function<void()>& plan) const {
+  std::string error;
+  try {
+    plan();
+  } catch (const std::invalid_argument& e) {
+    error = e.what();
+  }
+  const double failed = ex_.max(error.empty() ? -1.0 : ex_.rank());
+  if (failed >= 0.0)
+    throw std::invalid_argument(
+        !error.empty() ? error : "rank " + std::to_string(static_cast<int>(failed)) + " failed");
+}
+
+bool DistributedRun::rebuild_due(bool here) { return ex_.max(here ? 1.0 : 0.0) > 0.5; }
+
+bool DistributedRun::redistribute(Simulation& sim) {
+  Grains& g = sim.grains();
+  const auto& terms = sim.terms();
+  // The terms' history by id: what their stash() has just kept.
+  std::vector<HistoryStash> hist(terms.size());
+  for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->export_history(g, hist[t]);
+
+  // The ghosts go. (The own grains past a periodic face wrap in the
+  // neighbour search's rebuild after this, as in one process; migrants()
+  // wraps to find their owner.)
+  std::vector<char> drop(g.size());
+  for (std::size_t i = 0; i < g.size(); ++i) drop[i] = is_ghost(i);
+  drop_grains(g, drop);
+  std::fill(ghost_.begin(), ghost_.end(), 0);
+
+  // The migrants, and the history of their contacts to go with them.
+  std::vector<std::vector<std::uint32_t>> go;
+  agree([&] { go = migrants(d_, ex_.rank(), g.x, g.y, g.z); });
+  std::vector<int> dest(g.index_of_id.size(), -1);
+  for (std::size_t r = 0; r < go.size(); ++r)
+    for (std::uint32_t i : go[r]) dest[static_cast<std::size_t>(g.id[i])] = static_cast<int>(r);
+  std::vector<std::vector<std::byte>> send(static_cast<std::size_t>(ex_.size()));
+  for (std::size_t t = 0; t < terms.size(); ++t) {
+    std::vector<std::vector<std::byte>> part(send.size());
+    std::vector<std::uint64_t> count(send.size(), 0);
+    const HistoryStash& h = hist[t];
+    for (std::size_t e = 0; e < h.size(); ++e) {
+      const std::int64_t a = h.keys_a()[e], b = h.keys_b()[e];
+      const int ra = dest[static_cast<std::size_t>(a)];
+      const int rb = b >= 0 ? dest[static_cast<std::size_t>(b)] : -1;
+      auto emit = [&](int r) {
+        auto& out = part[static_cast<std::size_t>(r)];
+        put(out, a), put(out, b);
+        put(out, h.values()[e].x()), put(out, h.values()[e].y()), put(out, h.values()[e].z());
+        ++count[static_cast<std::size_t>(r)];
+      };
+      if (ra >= 0) emit(ra);
+      if (rb >= 0 && rb != ra) emit(rb);
+    }
+    for (std::size_t r = 0; r < send.size(); ++r) {
+      put(send[r], count[r]);
+      send[r].insert(send[r].end(), part[r].begin(), part[r].end());
+    }
+  }
+  for (const auto& list : go) migrations_ += static_cast<long>(list.size());
+  std::vector<char> was_here(g.index_of_id.size(), 0);
+  for (std::int64_t id : g.id) was_here[static_cast<std::size_t>(id)] = 1;
+  ex_.migrate(g, go);
+  const std::vector<std::vector<std::byte>> in = ex_.all_to_all(send);
+  std::vector<char> arrived(g.index_of_id.size(), 0);
+  for (std::int64_t id : g.id)
+    if (!was_here[static_cast<std::size_t>(id)]) arrived[static_cast<std::size_t>(id)] = 1;
+
+  // Each term's new stash: its own entries but those of an arrived grain,
+  // whose old owner's come instead.
+  std::vector<std::size_t> at(in.size(), 0);
+  for (std::size_t t = 0; t < terms.size(); ++t) {
+    const HistoryStash& h = hist[t];
+    std::vector<std::int64_t> ka, kb;
+    std::vector<Vec3> kv;
+    for (std::size_t e = 0; e < h.size(); ++e) {
+      const std::int64_t a = h.keys_a()[e], b = h.keys_b()[e];
+      if (arrived[static_cast<std::size_t>(a)] || (b >= 0 && arrived[static_cast<std::size_t>(b)]))
+        continue;
+      ka.push_back(a), kb.push_back(b), kv.push_back(h.values()[e]);
+    }
+    for (std::size_t r = 0; r < in.size(); ++r) {
+      const auto n = get<std::uint64_t>(in[r], at[r]);
+      for (std::uint64_t k = 0; k < n; ++k) {
+        const auto a = get<std::int64_t>(in[r], at[r]);
+        const auto b = get<std::int64_t>(in[r], at[r]);
+        const double x = get<double>(in[r], at[r]), y = get<double>(in[r], at[r]);
+        const double z = get<double>(in[r], at[r]);
+        ka.push_back(a), kb.push_back(b), kv.emplace_back(x, y, z);
+      }
+    }
+    HistoryStash stash;
+    stash.assign(g.index_of_id.size(), std::move(ka), std::move(kb), std::move(kv));
+    terms[t]->import_history(std::move(stash));
+  }
+
+  add_ghosts();
+  return true;  // the ghosts at least are others
+}
+
+// The ghosts of this rank's own grains, planned and sent, after them.
+void DistributedRun::add_ghosts() {
+  Grains& g = sim_.grains();
+  std::vector<std::vector<Ghost>> plan;
+  plan = ghosts(d_, ex_.rank(), g.x, g.y, g.z, reach_);
+  const Grains gh = ex_.build_ghosts(g, plan, box_);
+  append_grains(g, gh);
+  for (std::int64_t id : gh.id) ghost_[static_cast<std::size_t>(id)] = 1;
+}
+
+Grains DistributedRun::gather() const {
+  const Grains& g = sim_.grains();
+  std::vector<std::byte> mine;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    if (is_ghost(i)) continue;
+    put(mine, g.id[i]);
+    put(mine, g.species[i]);
+    for (double v : {g.x[i], g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i],
+                     g.radius[i], g.mass[i], g.inv_mass[i], g.inv_inertia[i]})
+      put(mine, v);
+  }
+  const auto in = ex_.all_to_all(
+      std::vector<std::vector<std::byte>>(static_cast<std::size_t>(ex_.size()), mine));
+  std::map<std::int64_t, std::pair<std::int32_t, std::array<double, 13>>> by_id;
+  for (const auto& msg : in) {
+    std::size_t at = 0;
+    while (at < msg.size()) {
+      const auto id = get<std::int64_t>(msg, at);
+      auto& row = by_id[id];
+      row.first = get<std::int32_t>(msg, at);
+      for (double& v : row.second) v = get<double>(msg, at);
+    }
+  }
+  Grains all;
+  for (const auto& [id, row] : by_id) {
+    const auto& v = row.second;
+    all.x.push_back(v[0]), all.y.push_back(v[1]), all.z.push_back(v[2]);
+    all.vx.push_back(v[3]), all.vy.push_back(v[4]), all.vz.push_back(v[5]);
+    all.wx.push_back(v[6]), all.wy.push_back(v[7]), all.wz.push_back(v[8]);
+    all.radius.push_back(v[9]), all.mass.push_back(v[10]), all.inv_mass.push_back(v[11]);
+    all.inv_inertia.push_back(v[12]);
+    all.species.push_back(row.first);
+    all.id.push_back(id);
+    all.index_of_id.push_back(static_cast<std::int32_t>(all.id.size() - 1));
+  }
+  for (auto m : {&Grains::fx, &Grains::fy, &Grains::fz, &Grains::tx, &Grains::ty, &Grains::tz})
+    (all.*m).assign(all.size(), 0.0);
+  return all;
+}
+
+Vec3 DistributedRun::momentum() const {
+  const Grains& g = sim_.grains();
+  Vec3 p = Vec3::Zero();
+  for (std::size_t i = 0; i < g.size(); ++i)
+    if (!is_ghost(i)) p += g.mass[i] * g.velocity(i);
+  return Vec3(ex_.sum(p.x()), ex_.sum(p.y()), ex_.sum(p.z()));
+}
+
+double DistributedRun::kinetic_energy() const {
+  const Grains& g = sim_.grains();
+  double e = 0.0;
+  for (std::size_t i = 0; i < g.size(); ++i)
+    if (!is_ghost(i))
+      e += 0.5 * g.mass[i] * g.velocity(i).squaredNorm() +
+           0.5 / g.inv_inertia[i] * g.angular_velocity(i).squaredNorm();
+  return ex_.sum(e);
+}
+
+}  // namespace granflow::domain

@@ -1,0 +1,187 @@
+// One simulation over MPI ranks (granflow/domain/distributed.hpp), run by
+// ctest under mpiexec at 1, 2 and 3 ranks, against the same scene in one
+// process (a plain Simulation, built on every rank):
+//   - two grains pressed together and onto a wall by gravity, sliding and
+//     spinning along the periodic height across the cut between two ranks,
+//     one migrating with its contacts' history, then across the periodic
+//     face: bit for bit one process's, every 2,500 steps;
+//   - a gas of 400 grains in a box periodic on every axis: the grains and the
+//     momentum conserved to round-off over the ranks, and the state after
+//     2,000 steps one process's to round-off.
+#include <gtest/gtest.h>
+#include <mpi.h>
+
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <string>
+
+#include "granflow/domain/distributed.hpp"
+#include "scene_builders.hpp"
+
+namespace granflow::domain {
+namespace {
+
+using testing::grain;
+
+bool same(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
+
+// Grain by grain (ids), every coordinate: bit for bit when tol == 0, else
+// within tol of the largest magnitude of each array.
+void expect_state(const Grains& got, const Simulation& ref, double tol, const std::string& when) {
+  const Grains& r = ref.grains();
+  ASSERT_EQ(got.size(), r.size()) << when;
+  double scale_x = 0.0, scale_v = 0.0, scale_w = 0.0;
+  for (std::size_t i = 0; i < r.size(); ++i) {
+    scale_x = std::max(scale_x, r.position(i).cwiseAbs().maxCoeff());
+    scale_v = std::max(scale_v, r.velocity(i).cwiseAbs().maxCoeff());
+    scale_w = std::max(scale_w, r.angular_velocity(i).cwiseAbs().maxCoeff());
+  }
+  int reported = 0;
+  for (std::size_t k = 0; k < got.size() && reported < 5; ++k) {
+    const auto i = static_cast<std::size_t>(r.index_of_id[static_cast<std::size_t>(got.id[k])]);
+    const Vec3 a[3] = {got.position(k), got.velocity(k), got.angular_velocity(k)};
+    const Vec3 b[3] = {r.position(i), r.velocity(i), r.angular_velocity(i)};
+    const double scale[3] = {scale_x, scale_v, scale_w};
+    for (int q = 0; q < 3; ++q)
+      for (int c = 0; c < 3; ++c) {
+        const bool ok =
+            tol == 0.0 ? same(a[q][c], b[q][c]) : std::abs(a[q][c] - b[q][c]) <= tol * scale[q];
+        if (!ok && reported++ < 5)
+          ADD_FAILURE() << when << ": grain " << got.id[k] << " "
+                        << "xvw"[q] << "xyz"[c] << " " << a[q][c] << " against one process's "
+                        << b[q][c];
+      }
+  }
+}
+
+// A wall at x = 0 with gravity towards it; the box periodic in y (12, the
+// longest: the cut goes across it) and z. Grain 0 rests on the wall, grain 1
+// presses on grain 0 from beside it, 0.2 higher; both slide along +y at 3
+// and spin. The cut falls between their heights (6.0), so their contact is
+// across the rank boundary until grain 0 crosses it, bringing its contacts'
+// history; both then pass the periodic face y = 12.
+Scene sliding_pair() {
+  Scene s = testing::empty_scene();
+  s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(6, 12, 4);
+  s.box.periodic = {false, true, true};
+  s.gravity = Vec3(-1, 0, 0);
+  s.walls = {{"wall", Vec3(0, 0, 0), Vec3(1, 0, 0)}};
+  // A slippery wall (its friction still keeps history), so that the pair's
+  // own friction holds them together as they slide.
+  LinearSpringDashpot slippery;
+  slippery.mu = 0.05;
+  s.contacts.pairs = {{"grain", "wall", slippery}};
+  s.run.time_step = 1e-4;
+  // Overlaps near their weights' (m g / k_n ~ 3e-6): pressed, not launched.
+  const Vec3 a(0.5 - 5e-6, 5.9, 2.0);
+  const double dy = 0.05, dz = 0.03, gap = 1.0 - 3e-6;
+  const Vec3 b = a + Vec3(std::sqrt(gap * gap - dy * dy - dz * dz), dy, dz);
+  s.grains.push_back(grain(a, Vec3(0, 3.0, 0.0), 1.0, 1.0, Vec3(0, 0, 1)));
+  s.grains.push_back(grain(b, Vec3(0.0, 3.0, -0.1), 1.0, 1.0, Vec3(1, 0, -1)));
+  return s;
+}
+
+TEST(Distributed, TwoGrainsSlidingAcrossTheCutAndThePeriodicFaceAreOneProcesssBitForBit) {
+  DistributedRun run(sliding_pair(), MPI_COMM_WORLD);
+  Simulation ref(sliding_pair());
+  long migrated = 0;
+  int touching = 0;  // checks at which the two grains touch each other
+  for (int k = 1; k <= 10; ++k) {
+    run.advance(2500);
+    ref.advance(2500);
+    const Grains all = run.gather();
+    expect_state(all, ref, 0.0, "after " + std::to_string(2500 * k) + " steps");
+    Vec3 sep = all.position(1) - all.position(0);
+    sep.y() -= 12.0 * std::round(sep.y() / 12.0);  // the nearest image
+    touching += sep.norm() < 1.0;
+  }
+  // They did touch, cross the cut and wrap across the face.
+  EXPECT_GE(touching, 8) << "of 10 checks";  // they part in the last 0.5
+  const Grains all = run.gather();
+  EXPECT_LT(all.y[0], 6.0);  // past y = 12, wrapped
+  long sent = run.migrations();
+  MPI_Allreduce(&sent, &migrated, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+  if (run.ranks() > 1) {
+    EXPECT_GE(migrated, 2) << "no grain changed rank";
+  }
+}
+
+// 400 grains of two sizes at random in a box periodic on every axis, with
+// random velocities and spins, elastic and frictional.
+Scene gas() {
+  Scene s = testing::empty_scene();
+  s.box.lo = Vec3(0, 0, 0), s.box.hi = Vec3(14, 10, 8);
+  s.box.periodic = {true, true, true};
+  s.species = {{"large", 1.0, 1.0}, {"small", 0.6, 1.0}};
+  s.run.time_step = 5e-5;
+  std::mt19937_64 rng(36);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<Vec3> placed;
+  while (s.grains.size() < 400) {
+    const Vec3 p(14 * u(rng), 10 * u(rng), 8 * u(rng));
+    bool free = true;
+    for (const Vec3& q : placed) {
+      Vec3 d = p - q;
+      for (int a = 0; a < 3; ++a) d[a] -= s.box.hi[a] * std::round(d[a] / s.box.hi[a]);
+      free = free && d.norm() > 1.0;
+    }
+    if (!free) continue;
+    placed.push_back(p);
+    const bool large = s.grains.size() % 2 == 0;
+    ExplicitGrain g = grain(p, Vec3(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5) * 4.0,
+                            large ? 1.0 : 0.6, 1.0, Vec3(u(rng), u(rng), u(rng)));
+    g.species = large ? "large" : "small";
+    s.grains.push_back(g);
+  }
+  return s;
+}
+
+TEST(Distributed, AGasKeepsItsGrainsAndMomentumAndIsOneProcesssToRoundOff) {
+  DistributedRun run(gas(), MPI_COMM_WORLD);
+  Simulation ref(gas());
+  const Vec3 p0 = run.momentum();
+  double scale = 0.0;
+  for (std::size_t i = 0; i < ref.grains().size(); ++i)
+    scale += ref.grains().mass[i] * ref.grains().velocity(i).norm();
+  const Grains start = ref.grains();
+  long owned = static_cast<long>(run.owned()), total = 0;
+  for (int k = 0; k < 8; ++k) {
+    run.advance(250);
+    ref.advance(250);
+    owned = static_cast<long>(run.owned());
+    MPI_Allreduce(&owned, &total, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+    EXPECT_EQ(total, 400);
+    EXPECT_LT((run.momentum() - p0).norm(), 1e-13 * scale) << "after " << 250 * (k + 1);
+  }
+  // The gas does collide: grains whose velocity changed.
+  int collided = 0;
+  for (std::size_t i = 0; i < start.size(); ++i) {
+    const std::size_t j = testing::at(ref, start.id[i]);
+    collided += (ref.grains().velocity(j) - start.velocity(i)).norm() > 1e-6;
+  }
+  EXPECT_GT(collided, 20);
+  // Sums in another order on ranks: the trajectories part in the last bits.
+  expect_state(run.gather(), ref, 1e-9, "after 2000 steps");
+  long ghosts = static_cast<long>(run.ghost_count()), all_ghosts = 0;
+  MPI_Allreduce(&ghosts, &all_ghosts, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+  if (run.ranks() > 1) {
+    EXPECT_GT(all_ghosts, 20);
+  }
+}
+
+}  // namespace
+}  // namespace granflow::domain
+
+// Every rank runs every test; the exit status is the worst rank's.
+int main(int argc, char** argv) {
+  MPI_Init(&argc, &argv);
+  ::testing::InitGoogleTest(&argc, argv);
+  int failed = RUN_ALL_TESTS() != 0 ? 1 : 0, any = 0;
+  MPI_Allreduce(&failed, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+  MPI_Finalize();
+  return any;
+}
