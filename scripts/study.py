@@ -52,7 +52,8 @@ the sets ranked against the targets in it (calibration.json beside
 metrics.json) and figures/calibration.png, each target against each scene
 field the sets vary. --add-cases DIR2=SET adds the cases of another fetched
 study (of the keys DIR has) as the set SET, e.g. a study run before with
-the default parameters. --until T reads every case as if its run had
+the default parameters; --add-cases DIR2 adds those of another parameter
+study with their own sets (a stage submitted as a study of its own). --until T reads every case as if its run had
 stopped at T (granflow.load's until), so that runs of other lengths compare
 over the same windows.
 
@@ -145,8 +146,9 @@ def main(argv=None):
     parser.add_argument("--until", type=float, default=None,
                         help="read every case as if its run had stopped at this time")
     parser.add_argument("--targets", help="a parameter study's targets (scripts/study_report/calibration.py)")
-    parser.add_argument("--add-cases", action="append", default=[], metavar="DIR2=SET",
-                        help="the cases of another fetched study, as the parameter set SET")
+    parser.add_argument("--add-cases", action="append", default=[], metavar="DIR2[=SET]",
+                        help="the cases of another fetched study, as the parameter set SET "
+                             "(without =SET: with the sets its own jobs carry)")
     parser.add_argument("--update-doc", help="write the table into this markdown file's study block")
     parser.add_argument("--doc-block", default="study table",
                         help="the block of --update-doc: <!-- NAME begin --> ... <!-- NAME end -->")
@@ -161,8 +163,10 @@ def main(argv=None):
         raise SystemExit(f"study: {args.dir}: no succeeded job with a file; nothing to report")
     for added in args.add_cases:
         other, sep, set_name = added.rpartition("=")
-        if not sep or not other or not set_name:
-            raise SystemExit(f"study: --add-cases {added}: give DIR=SET")
+        if not sep:
+            other, set_name = added, None  # the other study's own sets
+        if not other or set_name == "":
+            raise SystemExit(f"study: --add-cases {added}: give DIR or DIR=SET")
         _, extra = load_cases(other, args.steady_from, args.until, as_set=set_name,
                               keys={c.key for c in cases})
         # The (key, seed) pairs the study has: a set is compared case by case.
