@@ -27,3 +27,11 @@ add_executable(bench_output bench_output.cpp)
 target_link_libraries(bench_output PRIVATE granflow_engine granflow_warnings)
 add_executable(bench_decomposition bench_decomposition.cpp)
 target_link_libraries(bench_decomposition PRIVATE granflow_engine granflow_warnings)
+
+# The peer benchmark's channel over MPI ranks (domain/distributed.hpp) against
+# one process: mpiexec -n R bench_ranks --data out/peer/B5/no-insert.data.
+if(GRANFLOW_HAVE_MPI)
+  add_executable(bench_ranks bench_ranks.cpp)
+  target_link_libraries(bench_ranks PRIVATE granflow_domain_mpi granflow_scenefile
+                                            granflow_warnings)
+endif()

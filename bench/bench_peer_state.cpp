@@ -64,35 +64,16 @@
 #include <string>
 #include <vector>
 
-#include "granflow/channel.hpp"
 #include "granflow/bodies.hpp"
+#include "granflow/channel.hpp"
 #include "granflow/scenefile.hpp"
 #include "granflow/v1/scene.pb.h"
+#include "peer_state.hpp"
 
 using namespace granflow;
+using namespace granflow::peer;
 
 namespace {
-
-constexpr int kCoatingType = 3;  // LAMMPS atom type of the coating spheres
-
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream in(s);
-  for (std::string item; std::getline(in, item, sep);)
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
-// The preset as an engine scene with the given settling threshold and skin.
-Scene preset(const std::string& name, double depth, double settle_ke, double skin) {
-  PresetOptions opts;
-  opts.depth = depth;
-  v1::Scene proto = preset_scene(name, opts);
-  proto.mutable_channel()->set_settle_kinetic_energy(settle_ke);
-  Scene s = scene_from_proto(proto);
-  s.run.skin = skin;
-  return s;
-}
 
 // Copies the grain state of `from` into `to`, species by species (both hold
 // the same number of grains of each species, of equal diameter and density).
@@ -163,75 +144,6 @@ void write_data(const std::string& path, const std::string& variant, double dept
                  g.wx[i], g.wy[i], g.wz[i]);
   for (std::size_t k = 0; k < nfixed; ++k) std::fprintf(f, "%ld 0 0 0 0 0 0\n", id++);
   std::fclose(f);
-}
-
-struct Data {
-  std::string preset;
-  double depth = 0.0;
-  // Per atom type (1 large, 2 small, 3 coating): positions etc. in file order.
-  struct Atom {
-    int type;
-    double d, rho;
-    Vec3 x, v, w;
-  };
-  std::vector<Atom> atoms;
-};
-
-Data read_data(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot read " + path);
-  Data data;
-  std::string line;
-  std::getline(in, line);
-  for (const std::string& kv : split(line, ' ')) {
-    if (kv.rfind("preset=", 0) == 0) data.preset = kv.substr(7);
-    if (kv.rfind("depth=", 0) == 0) data.depth = std::atof(kv.c_str() + 6);
-  }
-  if (data.preset.empty() || data.depth <= 0.0)
-    throw std::runtime_error(path + ": not a bench_peer_state file");
-  std::map<long, std::size_t> index;
-  enum { kHeader, kAtoms, kVelocities } section = kHeader;
-  while (std::getline(in, line)) {
-    if (line.rfind("Atoms", 0) == 0) { section = kAtoms; continue; }
-    if (line.rfind("Velocities", 0) == 0) { section = kVelocities; continue; }
-    std::istringstream s(line);
-    long id;
-    if (section == kHeader || !(s >> id)) continue;
-    if (section == kAtoms) {
-      Data::Atom a{};
-      s >> a.type >> a.d >> a.rho >> a.x.x() >> a.x.y() >> a.x.z();
-      index[id] = data.atoms.size();
-      data.atoms.push_back(a);
-    } else {
-      Data::Atom& a = data.atoms.at(index.at(id));
-      s >> a.v.x() >> a.v.y() >> a.v.z() >> a.w.x() >> a.w.y() >> a.w.z();
-    }
-  }
-  return data;
-}
-
-// Gives the grains of `g` (the preset's random fill, with the file's counts
-// per species) the state of the file's grains, species by species. Returns
-// the granflow id of each of the file's grains, in file order.
-std::vector<std::int64_t> load_grains(const Data& data, Grains& g) {
-  std::vector<std::int64_t> ids;
-  std::map<int, std::vector<std::size_t>> slots;
-  for (std::size_t i = 0; i < g.size(); ++i) slots[g.species[i]].push_back(i);
-  std::map<int, std::size_t> next;
-  for (const auto& a : data.atoms) {
-    if (a.type == kCoatingType) continue;
-    const int sp = a.type - 1;
-    const std::size_t j = slots.at(sp).at(next[sp]++);
-    if (std::abs(2.0 * g.radius[j] - a.d) > 1e-12)
-      throw std::runtime_error("diameter mismatch for a grain");
-    g.set_position(j, a.x);
-    g.set_velocity(j, a.v);
-    g.set_angular_velocity(j, a.w);
-    ids.push_back(g.id[j]);
-  }
-  for (const auto& [sp, used] : next)
-    if (used != slots[sp].size()) throw std::runtime_error("grain count mismatch");
-  return ids;
 }
 
 int prepare(const std::map<std::string, std::string>& opt) {
@@ -349,25 +261,12 @@ int run(const std::map<std::string, std::string>& opt) {
   const double skin = std::atof(opt.at("--skin").c_str());
   omp_set_num_threads(threads);
 
-  std::map<int, std::uint64_t> per_type;
-  std::vector<Vec3> coating;
-  double coating_d = 1.0;
-  for (const auto& a : data.atoms) {
-    if (a.type == kCoatingType) coating.push_back(a.x), coating_d = a.d;
-    else per_type[a.type]++;
-  }
-  Scene scene = preset(data.preset, data.depth, 1e-2, skin);
-  // Species i + 1 in the file is species i of the preset ("large", "small").
-  scene.channel->counts.clear();
-  for (const auto& [type, n] : per_type)
-    scene.channel->counts.emplace_back(scene.species.at(type - 1).name, n);
-  Simulation sim(std::move(scene));
+  Simulation sim(restart_scene(data, skin));
   Grains& g = sim.grains();
-  const std::vector<std::int64_t> ids = load_grains(data, g);
-  sim.rebuild_neighbors();
-  if (!coating.empty()) sim.add_body(SphereSetBody{"inserts", coating, 0.5 * coating_d});
-  ChannelProtocol protocol(sim);
-  protocol.open();
+  const std::vector<std::int64_t> ids = restart(data, sim);
+  const std::size_t ncoating = coating_count(data);
+  // The grains through the slot from here: the wraps across the bottom face.
+  const long wraps0 = sim.neighbor_search().wrap_counts()[1][0];
 
   const PhaseTimes before = sim.phase_times();
   const auto t0 = std::chrono::steady_clock::now();
@@ -382,9 +281,9 @@ int run(const std::map<std::string, std::string>& opt) {
       "RESULT grains=%zu fixed=%zu steps=%ld seconds=%.6f discharged=%ld rebuilds=%ld threads=%d "
       "skin=%g"
       " neighbor=%.6f force=%.6f integrate=%.6f listed=%zu touching=%zu\n",
-      g.size(), coating.size(), steps, secs, protocol.discharged(), sim.neighbor_rebuilds(),
-      threads, skin, after.neighbor - before.neighbor, after.force - before.force,
-      after.integrate - before.integrate, listed, touching);
+      g.size(), ncoating, steps, secs, sim.neighbor_search().wrap_counts()[1][0] - wraps0,
+      sim.neighbor_rebuilds(), threads, skin, after.neighbor - before.neighbor,
+      after.force - before.force, after.integrate - before.integrate, listed, touching);
   if (opt.count("--dump")) {
     // The final state, one line per grain in the data file's order (atom id
     // k is line k): "id x y z vx vy vz wx wy wz", y in [0, H).
@@ -410,9 +309,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   std::map<std::string, std::string> opt = {
-      {"--depth", "5"},     {"--variants", "no-insert,two-inserts-L15"},
-      {"--settle-ke", "1e-2"}, {"--flow", "10"},
-      {"--window", "0.5"},  {"--threads", std::strcmp(argv[1], "run") ? "2" : "1"},
+      {"--depth", "5"},          {"--variants", "no-insert,two-inserts-L15"},
+      {"--settle-ke", "1e-2"},   {"--flow", "10"},
+      {"--window", "0.5"},       {"--threads", std::strcmp(argv[1], "run") ? "2" : "1"},
       {"--continue-steps", "0"}, {"--steps", "5000"},
       {"--skin", "0.1"}};
   for (int a = 2; a < argc; a += 2) {

@@ -32,14 +32,20 @@ T get(const std::vector<std::byte>& in, std::size_t& at) {
 
 }  // namespace
 
-DistributedRun::DistributedRun(Scene scene, MPI_Comm comm)
+DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
+                               const std::function<void(Simulation&)>& prepare)
     : ex_(comm),
       sim_(std::move(scene)),
-      box_(sim_.box()),
       reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()) {
+  if (prepare) prepare(sim_);
+  box_ = sim_.box();
   Grains& g = sim_.grains();
   d_ = bisect(box_, g.x, g.y, g.z, ex_.size(), reach_);
   ghost_.assign(g.index_of_id.size(), 0);
+  sim_.set_hooks(this);
+  // One rank keeps the whole set, lists and all: one process's run, bit for
+  // bit (a rebuild here would sort the grains at another step).
+  if (ex_.size() == 1) return;
   // The whole set's history by id, before its lists change.
   const auto& terms = sim_.terms();
   std::vector<HistoryStash> hist(terms.size());
@@ -51,7 +57,6 @@ DistributedRun::DistributedRun(Scene scene, MPI_Comm comm)
   drop_grains(g, drop);
   add_ghosts();
   for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->import_history(std::move(hist[t]));
-  sim_.set_hooks(this);
   sim_.relist();
 }
 

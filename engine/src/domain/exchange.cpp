@@ -82,6 +82,8 @@ Exchange::Exchange(MPI_Comm comm) {
   check(MPI_Comm_dup(comm, &comm_), "MPI_Comm_dup");
   MPI_Comm_rank(comm_, &rank_);
   MPI_Comm_size(comm_, &size_);
+  ghost_id_.assign(size_, {});  // no ghosts until build_ghosts()
+  received_id_.assign(size_, {});
 }
 
 Exchange::~Exchange() {

@@ -40,7 +40,11 @@ class DistributedRun final : public StepHooks {
   // with the forces the whole set gave them and takes its ghosts; the box
   // stays periodic on every rank. Throws what Simulation's constructor
   // throws (SceneError).
-  DistributedRun(Scene scene, MPI_Comm comm);
+  // `prepare`, when given, runs on every rank on the whole set before the
+  // split (a state read back, the slot opened: whatever a protocol does
+  // before the flow), and must do the same on each.
+  DistributedRun(Scene scene, MPI_Comm comm,
+                 const std::function<void(Simulation&)>& prepare = nullptr);
   ~DistributedRun() override;
   DistributedRun(const DistributedRun&) = delete;
   DistributedRun& operator=(const DistributedRun&) = delete;
