@@ -7,7 +7,7 @@
 //     face: bit for bit one process's, every 2,500 steps;
 //   - a gas of 400 grains in a box periodic on every axis: the grains and the
 //     momentum conserved to round-off over the ranks, and the state after
-//     2,000 steps one process's to round-off.
+//     2,000 steps one process's to round-off (on one rank bit for bit).
 #include <gtest/gtest.h>
 #include <mpi.h>
 
@@ -165,7 +165,8 @@ TEST(Distributed, AGasKeepsItsGrainsAndMomentumAndIsOneProcesssToRoundOff) {
   }
   EXPECT_GT(collided, 20);
   // Sums in another order on ranks: the trajectories part in the last bits.
-  expect_state(run.gather(), ref, 1e-9, "after 2000 steps");
+  // One rank is one process, bit for bit.
+  expect_state(run.gather(), ref, run.ranks() == 1 ? 0.0 : 1e-9, "after 2000 steps");
   long ghosts = static_cast<long>(run.ghost_count()), all_ghosts = 0;
   MPI_Allreduce(&ghosts, &all_ghosts, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
   if (run.ranks() > 1) {
