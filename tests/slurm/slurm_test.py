@@ -416,16 +416,24 @@ def controller_down(t):
         # goes when slurmctld answers again, for the same reason.
         open(down, "w").close()
         h.cluster.stop_controller()
-        time.sleep(6)
+        # Down until the server has met the outage (a query every 0.5 s; on a
+        # loaded machine its first may come late), and 6 s at least.
+        start = time.monotonic()
+        while time.monotonic() - start < 60.0:
+            if time.monotonic() - start >= 6.0 and "Slurm cannot be asked" in h.server.log_text():
+                break
+            time.sleep(0.5)
+        outage = time.monotonic() - start
+        log = h.server.log_text()
+        check("Slurm cannot be asked" in log,
+              f"the outage was not seen in {outage:.0f} s:\n{log[-2000:]}")
         check(t.job(h.server, job).get("state") == "RUNNING",
               f"with slurmctld down the job is {t.job(h.server, job).get('state')}")
         os.kill(engines[0], signal.SIGCONT)
         h.cluster.start_controller()
         os.remove(down)
         j = same_result(h, job, reference, "controller_down")
-        log = h.server.log_text()
-        check("Slurm cannot be asked" in log, f"the outage was not seen:\n{log[-2000:]}")
-        print(f"controller_down: slurmctld down 6 s mid-run; the job ran on (attempts "
+        print(f"controller_down: slurmctld down {outage:.0f} s mid-run; the job ran on (attempts "
               f"{j['attempts']}), sha256 as the local run's")
     finally:
         h.stop()
