@@ -81,17 +81,12 @@ void Simulation::rebuild_neighbors() {
   health_.rebase();
 }
 
-void Simulation::set_boundaries(const Box& box, const BoundaryState& state, bool recompute_forces) {
+void Simulation::set_boundaries(const Box& box, const BoundaryState& state) {
   box_ = box;
   boundary_ = state;
   search_->set_box(box);
   for (auto& t : terms_) t->reconfigure(box, state);
-  if (recompute_forces) {
-    refresh_forces();
-  } else {
-    rebuild_lists();
-    health_.rebase();
-  }
+  refresh_forces();
 }
 
 void Simulation::remove_grains(const std::vector<char>& drop) {

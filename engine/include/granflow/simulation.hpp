@@ -104,10 +104,7 @@ class Simulation {
   // Changes of the world during a protocol. Each rebuilds the lists and
   // recomputes the forces, keeping every surviving contact's history.
   // A new box (periodicity, height) and boundary state (the slot open).
-  // With recompute_forces false, only the lists are rebuilt and the forces
-  // kept (a split over ranks changes the box's periodicity on each rank, and
-  // a rank's own grains keep the forces the whole run's set gave them).
-  void set_boundaries(const Box& box, const BoundaryState& state, bool recompute_forces = true);
+  void set_boundaries(const Box& box, const BoundaryState& state);
   // After the grains were replaced by hand (another count, another order)
   // and each term given its history by grain id (import_history): the lists
   // rebuilt at the grains as they are, restoring from that history, with no
