@@ -49,8 +49,9 @@ target_link_libraries(granflow_engine
   PUBLIC Eigen3::Eigen spdlog::spdlog OpenMP::OpenMP_CXX
   PRIVATE granflow_warnings HDF5::HDF5)
 
-# granflow_domain_mpi: the messages of a run split over MPI ranks
-# (domain/exchange.hpp); MPI stays out of granflow_engine.
+# granflow_domain_mpi: one run split over MPI ranks, its messages
+# (domain/exchange.hpp) and its step loop (domain/distributed.hpp); MPI stays
+# out of granflow_engine.
 if(GRANFLOW_HAVE_MPI)
   add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp src/domain/distributed.cpp)
   target_link_libraries(granflow_domain_mpi PUBLIC granflow_engine MPI::MPI_CXX
