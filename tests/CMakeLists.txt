@@ -297,7 +297,7 @@ set_tests_properties(line_length_self_test PROPERTIES PASS_REGULAR_EXPRESSION
 # And one simulation over the ranks (domain/distributed.hpp) against one process.
 if(GRANFLOW_HAVE_MPI)
   foreach(t exchange distributed)
-    add_executable(mpi_test_${t} mpi/test_${t}.cpp)
+    add_executable(mpi_test_${t} mpi/test_${t}.cpp mpi/gtest_mpi_main.cpp)
     target_include_directories(mpi_test_${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_link_libraries(mpi_test_${t} PRIVATE granflow_domain_mpi granflow_warnings
                                                 GTest::gtest)

@@ -36,11 +36,6 @@ std::vector<Vec3> unflatten(const std::vector<double>& v, StateReader& in, const
 }
 
 using DoubleArray = std::vector<double> Grains::*;
-constexpr DoubleArray kDoubleArrays[] = {
-    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
-    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
-    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
-    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
 
 }  // namespace
 
@@ -57,7 +52,7 @@ void Simulation::save_state(StateWriter& out) {
   out.vec3(box.lo), out.vec3(box.hi);
   for (const bool p : box.periodic) out.boolean(p);
   out.boolean(boundary_.slot_open);
-  for (const DoubleArray a : kDoubleArrays) out.array(g.*a);
+  for (const DoubleArray a : kGrainDoubles) out.array(g.*a);
   out.array(g.species);
   out.array(g.id);
   out.array(g.index_of_id);
@@ -103,7 +98,7 @@ void Simulation::restore_state(StateReader& in) {
   boundary.slot_open = in.boolean();
 
   Grains g;
-  for (const DoubleArray a : kDoubleArrays) g.*a = in.array<double>(n, "a grain array");
+  for (const DoubleArray a : kGrainDoubles) g.*a = in.array<double>(n, "a grain array");
   g.species = in.array<std::int32_t>(n, "species");
   g.id = in.array<std::int64_t>(n, "id");
   g.index_of_id = in.array<std::int32_t>(ids, "index_of_id");
@@ -169,7 +164,7 @@ void Simulation::restore_state(StateReader& in) {
   // The grains in the order the saving rebuild left them; rebuilding at the
   // same positions without a sort gives the same images, cells and lists, and
   // each term takes its history from the imported stash by grain id.
-  for (const DoubleArray a : kDoubleArrays) grains_.*a = std::move(g.*a);
+  for (const DoubleArray a : kGrainDoubles) grains_.*a = std::move(g.*a);
   grains_.species = std::move(g.species);
   grains_.id = std::move(g.id);
   grains_.index_of_id = std::move(g.index_of_id);

@@ -176,13 +176,3 @@ TEST(Distributed, AGasKeepsItsGrainsAndMomentumAndIsOneProcesssToRoundOff) {
 
 }  // namespace
 }  // namespace granflow::domain
-
-// Every rank runs every test; the exit status is the worst rank's.
-int main(int argc, char** argv) {
-  MPI_Init(&argc, &argv);
-  ::testing::InitGoogleTest(&argc, argv);
-  int failed = RUN_ALL_TESTS() != 0 ? 1 : 0, any = 0;
-  MPI_Allreduce(&failed, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-  MPI_Finalize();
-  return any;
-}

@@ -193,14 +193,3 @@ TEST_F(Fixture, ABadListIsRefusedBeforeAnyMessage) {
 
 }  // namespace
 }  // namespace granflow::domain
-
-// Every rank runs every test; the exit status is the worst rank's, so that
-// mpiexec fails when any rank does.
-int main(int argc, char** argv) {
-  MPI_Init(&argc, &argv);
-  ::testing::InitGoogleTest(&argc, argv);
-  int failed = RUN_ALL_TESTS() != 0 ? 1 : 0, any = 0;
-  MPI_Allreduce(&failed, &any, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-  MPI_Finalize();
-  return any;
-}

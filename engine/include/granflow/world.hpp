@@ -4,6 +4,7 @@
 // own immovable set and never enter the integrator.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -34,8 +35,16 @@ struct Grains {
   Vec3 angular_velocity(std::size_t i) const { return {wx[i], wy[i], wz[i]}; }
   Vec3 force(std::size_t i) const { return {fx[i], fy[i], fz[i]}; }
   Vec3 torque(std::size_t i) const { return {tx[i], ty[i], tz[i]}; }
-  void set_position(std::size_t i, const Vec3& p) { x[i] = p.x(); y[i] = p.y(); z[i] = p.z(); }
-  void set_velocity(std::size_t i, const Vec3& v) { vx[i] = v.x(); vy[i] = v.y(); vz[i] = v.z(); }
+  void set_position(std::size_t i, const Vec3& p) {
+    x[i] = p.x();
+    y[i] = p.y();
+    z[i] = p.z();
+  }
+  void set_velocity(std::size_t i, const Vec3& v) {
+    vx[i] = v.x();
+    vy[i] = v.y();
+    vz[i] = v.z();
+  }
   void set_angular_velocity(std::size_t i, const Vec3& w) {
     wx[i] = w.x();
     wy[i] = w.y();
@@ -62,5 +71,14 @@ struct Grains {
   std::vector<std::int32_t> scratch_i_;
   std::vector<std::int64_t> scratch_l_;
 };
+
+// Every per-grain array of doubles, in one order: a checkpoint writes them so
+// (simulation_state.cpp), and a run over ranks moves grains with all of them
+// (domain/).
+inline constexpr std::array<std::vector<double> Grains::*, 19> kGrainDoubles{
+    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
+    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
+    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
+    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
 
 }  // namespace granflow

@@ -1,6 +1,6 @@
 #include "granflow/domain/distributed.hpp"
 
-#include <cmath>
+#include <array>
 #include <cstdio>
 #include <cstring>
 #include <functional>

@@ -11,12 +11,6 @@
 namespace granflow::domain {
 namespace {
 
-// Every per-grain array of doubles, in the order a migrant's record holds them.
-constexpr std::array<std::vector<double> Grains::*, 19> kMigrantDoubles{
-    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
-    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
-    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
-    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
 // What a ghost needs beyond its position, velocity and angular velocity.
 constexpr std::array<std::vector<double> Grains::*, 4> kGhostConstants{
     &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
@@ -68,7 +62,7 @@ std::size_t append(Grains& g, std::int64_t id, std::int32_t species) {
     throw std::invalid_argument("Exchange: grain id " + std::to_string(id) +
                                 " arrives at a rank that holds it already");
   const std::size_t i = g.size();
-  for (auto m : kMigrantDoubles) (g.*m).push_back(0.0);
+  for (auto m : kGrainDoubles) (g.*m).push_back(0.0);
   g.species.push_back(species);
   g.id.push_back(id);
   if (u >= g.index_of_id.size()) g.index_of_id.resize(u + 1, -1);
@@ -141,7 +135,7 @@ void Exchange::migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>&
       leaving[i] = 1;
       w.put(g.id[i]);
       w.put(g.species[i]);
-      for (auto m : kMigrantDoubles) w.put((g.*m)[i]);
+      for (auto m : kGrainDoubles) w.put((g.*m)[i]);
     }
   }
   const std::vector<std::vector<std::byte>> in = all_to_all(send);
@@ -153,7 +147,7 @@ void Exchange::migrate(Grains& g, const std::vector<std::vector<std::uint32_t>>&
       const auto id = rd.get<std::int64_t>();
       const auto species = rd.get<std::int32_t>();
       const std::size_t i = append(g, id, species);
-      for (auto m : kMigrantDoubles) (g.*m)[i] = rd.get<double>();
+      for (auto m : kGrainDoubles) (g.*m)[i] = rd.get<double>();
     }
   }
 }

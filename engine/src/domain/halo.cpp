@@ -83,17 +83,6 @@ std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::sp
   return out;
 }
 
-namespace {
-
-// Every per-grain array of doubles.
-constexpr std::array<std::vector<double> Grains::*, 19> kDoubles{
-    &Grains::x,      &Grains::y,    &Grains::z,        &Grains::vx,         &Grains::vy,
-    &Grains::vz,     &Grains::wx,   &Grains::wy,       &Grains::wz,         &Grains::fx,
-    &Grains::fy,     &Grains::fz,   &Grains::tx,       &Grains::ty,         &Grains::tz,
-    &Grains::radius, &Grains::mass, &Grains::inv_mass, &Grains::inv_inertia};
-
-}  // namespace
-
 void drop_grains(Grains& g, const std::vector<char>& drop) {
   if (drop.size() != g.size())
     throw std::invalid_argument("drop_grains: a mask of " + std::to_string(drop.size()) + " for " +
@@ -105,13 +94,13 @@ void drop_grains(Grains& g, const std::vector<char>& drop) {
       g.index_of_id[id] = -1;
       continue;
     }
-    for (auto m : kDoubles) (g.*m)[kept] = (g.*m)[i];
+    for (auto m : kGrainDoubles) (g.*m)[kept] = (g.*m)[i];
     g.species[kept] = g.species[i];
     g.id[kept] = g.id[i];
     g.index_of_id[id] = static_cast<std::int32_t>(kept);
     ++kept;
   }
-  for (auto m : kDoubles) (g.*m).resize(kept);
+  for (auto m : kGrainDoubles) (g.*m).resize(kept);
   g.species.resize(kept), g.id.resize(kept);
 }
 
@@ -124,7 +113,7 @@ void append_grains(Grains& g, const Grains& more) {
                                   (id < 0 ? " < 0" : " is here already"));
     if (u >= g.index_of_id.size()) g.index_of_id.resize(u + 1, -1);
     g.index_of_id[u] = static_cast<std::int32_t>(g.size());
-    for (auto m : kDoubles) (g.*m).push_back((more.*m)[k]);
+    for (auto m : kGrainDoubles) (g.*m).push_back((more.*m)[k]);
     g.species.push_back(more.species[k]);
     g.id.push_back(id);
   }
