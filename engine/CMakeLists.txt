@@ -53,7 +53,8 @@ target_link_libraries(granflow_engine
 # (domain/exchange.hpp) and its step loop (domain/distributed.hpp); MPI stays
 # out of granflow_engine.
 if(GRANFLOW_HAVE_MPI)
-  add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp src/domain/distributed.cpp)
+  add_library(granflow_domain_mpi STATIC src/domain/exchange.cpp src/domain/distributed.cpp
+                                        src/domain/mpi_ranks.cpp)
   target_link_libraries(granflow_domain_mpi PUBLIC granflow_engine MPI::MPI_CXX
                                             PRIVATE granflow_warnings)
 endif()
@@ -71,6 +72,15 @@ add_executable(granflow-engine cli/main.cpp cli/report.cpp)
 # granflow_sha256: the settled-bed cache's keys (the engine library itself needs none).
 target_link_libraries(granflow-engine PRIVATE granflow_engine granflow_scenefile granflow_sha256
                                               granflow_warnings)
+
+# granflow-engine-mpi: the same command line, its runs split over the ranks of
+# mpiexec (run/ranks.hpp); only with MPI.
+if(GRANFLOW_HAVE_MPI)
+  add_executable(granflow-engine-mpi cli/main.cpp cli/report.cpp)
+  target_compile_definitions(granflow-engine-mpi PRIVATE GRANFLOW_ENGINE_MPI)
+  target_link_libraries(granflow-engine-mpi PRIVATE granflow_domain_mpi granflow_scenefile
+                                                    granflow_sha256 granflow_warnings)
+endif()
 
 # granflow-stair: the rolling-and-bouncing stair model of the paper (sec. 3.1.1).
 add_executable(granflow-stair cli/stair_main.cpp)

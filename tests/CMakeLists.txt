@@ -309,4 +309,13 @@ if(GRANFLOW_HAVE_MPI)
         "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1")
     endforeach()
   endforeach()
+  # The channel's whole protocol over 1, 2 and 3 ranks (granflow-engine-mpi)
+  # against one process's seeds, and a 2-rank checkpoint resumed on 3 ranks
+  # and in one process.
+  add_test(NAME mpi_channel_ranks
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mpi/channel_ranks.py
+                   $<TARGET_FILE:granflow-engine> $<TARGET_FILE:granflow-engine-mpi>
+                   ${MPIEXEC_EXECUTABLE} ${CMAKE_CURRENT_BINARY_DIR}/mpi_channel_ranks)
+  set_tests_properties(mpi_channel_ranks PROPERTIES TIMEOUT 900 ENVIRONMENT
+    "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1;OMPI_MCA_mpi_yield_when_idle=1")
 endif()

@@ -115,6 +115,12 @@
 #include "granflow/util/sha256.hpp"
 #include "report.hpp"
 
+#ifdef GRANFLOW_ENGINE_MPI
+#include <mpi.h>
+
+#include "granflow/domain/mpi_ranks.hpp"
+#endif
+
 using namespace granflow;
 
 namespace {
@@ -184,6 +190,10 @@ std::string bed_key(const std::string& json, const run::Options& run) {
   return sha256_hex(text);
 }
 
+// This process's rank and the ranks' count (granflow-engine-mpi; 0 and 1 in
+// granflow-engine).
+[[maybe_unused]] int g_rank = 0, g_ranks = 1;
+
 int run_scene(const std::string& json, const CliRunOptions& options) {
   cli::ReportObserver observer(options.report_fd, options.snapshot_fields, &g_stop_signal);
   Scene scene;
@@ -197,9 +207,14 @@ int run_scene(const std::string& json, const CliRunOptions& options) {
     spdlog::warn("--snapshot-fields: a scene without a channel has no binned fields");
   run::Options run = options.run;
   if (!run.bed_cache.empty() && scene.channel) run.bed_key = bed_key(json, run);
+#ifdef GRANFLOW_ENGINE_MPI
+  domain::MpiRanks ranks(MPI_COMM_WORLD);
+  run::Driver driver(std::move(scene), json, run, observer, &ranks);
+#else
   run::Driver driver(std::move(scene), json, run, observer);
+#endif
   const int code = driver.execute();
-  if (code == 0) {
+  if (code == 0 && g_rank == 0) {
     std::printf("output: %s\n", options.run.out_path.c_str());
     for (const std::string& p : driver.xdmf_paths()) std::printf("xdmf: %s\n", p.c_str());
     std::fflush(stdout);
@@ -216,7 +231,30 @@ int check(const std::string& scene_path) {
 
 }  // namespace
 
+#ifdef GRANFLOW_ENGINE_MPI
+// granflow-engine-mpi: the same commands; `run` under mpiexec splits the flow
+// over the ranks (run/driver.hpp, "Over ranks"). Rank 0 writes the output,
+// the checkpoints and the reports; the other ranks log warnings only. An
+// error on one rank ends them all (MPI_Abort with the exit code).
+int main_of_rank(int argc, char** argv);
+
 int main(int argc, char** argv) {
+  MPI_Init(&argc, &argv);
+  MPI_Comm_rank(MPI_COMM_WORLD, &g_rank);
+  MPI_Comm_size(MPI_COMM_WORLD, &g_ranks);
+  if (g_rank != 0) spdlog::set_level(spdlog::level::warn);
+  const int code = main_of_rank(argc, argv);
+  // A failure, or a stop, that not every rank saw ends them all; a rank
+  // that ends well waits for the others.
+  if (code != 0 && code != run::kInterrupted && g_ranks > 1) MPI_Abort(MPI_COMM_WORLD, code);
+  MPI_Finalize();
+  return code;
+}
+
+int main_of_rank(int argc, char** argv) {
+#else
+int main(int argc, char** argv) {
+#endif
   hdf5_no_close_at_exit();  // a failed write ends with its message, not a crash
   if (argc < 2) return usage();
   const std::string cmd = argv[1];
@@ -272,6 +310,8 @@ int main(int argc, char** argv) {
                    "(docs/measurements.md)\n",
                    flag.c_str());
       return 2;
+    } else if ((flag == "--report-fd" || flag == "--report-file") && has_value && g_rank != 0) {
+      ++a;  // rank 0 reports for every rank
     } else if (flag == "--report-fd" && has_value) {
       const double fd = number("--report-fd", argv[++a]);
       if (fd < 0 || fd != std::floor(fd) || fd > 1e6 ||

@@ -120,6 +120,14 @@ class Simulation {
   void add_body(const StaticBody& body);
   // Restarts the clock at t = 0, step 0 (the flow starts when the slot opens).
   void reset_clock();
+  // A mirror of a run stepped elsewhere (a run over ranks, run/ranks.hpp,
+  // gathers its grains into one Simulation that does not step): the clock at
+  // `step`, and the neighbour search's counters (the wraps: the discharge).
+  void set_clock(std::int64_t step) {
+    step_ = step;
+    time_ = static_cast<double>(step) * dt_;
+  }
+  void set_search_counters(const NeighborSearch::Counters& c) { search_->set_counters(c); }
   const BoundaryState& boundary_state() const { return boundary_; }
   // Recomputes forces at the current state (after grains were moved by hand).
   void refresh_forces();

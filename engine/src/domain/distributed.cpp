@@ -5,11 +5,13 @@
 #include <cstring>
 #include <functional>
 #include <map>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <utility>
 
 #include "granflow/domain/halo.hpp"
+#include "granflow/history.hpp"
 
 namespace granflow::domain {
 namespace {
@@ -38,6 +40,7 @@ DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
       sim_(std::move(scene)),
       reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()) {
   if (prepare) prepare(sim_);
+  start_counters_ = sim_.neighbor_search().counters();
   box_ = sim_.box();
   Grains& g = sim_.grains();
   d_ = bisect(box_, g.x, g.y, g.z, ex_.size(), reach_);
@@ -251,6 +254,115 @@ double DistributedRun::kinetic_energy() const {
       e += 0.5 * g.mass[i] * g.velocity(i).squaredNorm() +
            0.5 / g.inv_inertia[i] * g.angular_velocity(i).squaredNorm();
   return ex_.sum(e);
+}
+
+void DistributedRun::gather_into(Simulation& whole, bool lists, int root) const {
+  const Grains& g = sim_.grains();
+  const auto ranks = static_cast<std::size_t>(ex_.size());
+  const bool here = ex_.rank() == root;
+  std::vector<std::vector<std::byte>> send(ranks);
+  std::vector<std::byte>& out = send[static_cast<std::size_t>(root)];
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    if (is_ghost(i)) continue;
+    put(out, g.id[i]);
+    put(out, g.species[i]);
+    for (auto member : kGrainDoubles) put(out, (g.*member)[i]);
+  }
+  std::vector<std::vector<std::byte>> in = ex_.all_to_all(send);
+  if (here) {
+    Grains& w = whole.grains();
+    for (const auto& msg : in) {
+      std::size_t at = 0;
+      while (at < msg.size()) {
+        const auto id = get<std::int64_t>(msg, at);
+        const auto species = get<std::int32_t>(msg, at);
+        if (id < 0 || static_cast<std::size_t>(id) >= w.index_of_id.size() ||
+            w.index_of_id[static_cast<std::size_t>(id)] < 0)
+          throw std::invalid_argument("gather_into: grain id " + std::to_string(id) +
+                                      " is not in the whole set");
+        const auto i = static_cast<std::size_t>(w.index_of_id[static_cast<std::size_t>(id)]);
+        if (w.species[i] != species)
+          throw std::invalid_argument("gather_into: grain id " + std::to_string(id) +
+                                      " has another species in the whole set");
+        for (auto member : kGrainDoubles) (w.*member)[i] = get<double>(msg, at);
+      }
+    }
+  }
+
+  // The wraps: each rank's since the split, onto the count every rank began with.
+  const NeighborSearch::Counters mine = sim_.neighbor_search().counters();
+  NeighborSearch::Counters total = start_counters_;
+  total.rebuilds = mine.rebuilds;
+  for (std::size_t a = 0; a < 3; ++a)
+    for (std::size_t s = 0; s < 2; ++s) {
+      total.wraps[a][s] += static_cast<long>(
+          ex_.sum(static_cast<std::int64_t>(mine.wraps[a][s] - start_counters_.wraps[a][s])));
+      total.wrap_mass[a][s] += ex_.sum(mine.wrap_mass[a][s] - start_counters_.wrap_mass[a][s]);
+    }
+
+  if (lists) {
+    // Every contact one of whose grains this rank owns, by term.
+    const auto& terms = sim_.terms();
+    std::vector<std::vector<std::byte>> hsend(ranks);
+    std::vector<std::byte>& hout = hsend[static_cast<std::size_t>(root)];
+    auto owned_id = [&](std::int64_t id) {
+      return id >= 0 && g.index_of_id[static_cast<std::size_t>(id)] >= 0 &&
+             !ghost_[static_cast<std::size_t>(id)];
+    };
+    for (const auto& term : terms) {
+      HistoryStash h;
+      term->export_history(g, h);
+      std::vector<std::size_t> keep;
+      for (std::size_t e = 0; e < h.size(); ++e)
+        if (owned_id(h.keys_a()[e]) || owned_id(h.keys_b()[e])) keep.push_back(e);
+      put(hout, static_cast<std::uint64_t>(keep.size()));
+      for (std::size_t e : keep) {
+        put(hout, h.keys_a()[e]), put(hout, h.keys_b()[e]);
+        const Vec3& v = h.values()[e];
+        put(hout, v.x()), put(hout, v.y()), put(hout, v.z());
+      }
+    }
+    in = ex_.all_to_all(hsend);
+    if (here) {
+      const auto& whole_terms = whole.terms();
+      if (whole_terms.size() != terms.size())
+        throw std::invalid_argument("gather_into: the whole set has " +
+                                    std::to_string(whole_terms.size()) + " contact terms, a rank " +
+                                    std::to_string(terms.size()));
+      std::vector<std::size_t> at(in.size(), 0);
+      const std::size_t ids = whole.grains().index_of_id.size();
+      for (std::size_t t = 0; t < terms.size(); ++t) {
+        // A pair two ranks own a grain each of is listed by both, with the
+        // same history (seen from either grain): the first one kept.
+        std::set<std::pair<std::int64_t, std::int64_t>> seen;
+        std::vector<std::int64_t> ka, kb;
+        std::vector<Vec3> kv;
+        for (std::size_t r = 0; r < in.size(); ++r) {
+          const auto n = get<std::uint64_t>(in[r], at[r]);
+          for (std::uint64_t k = 0; k < n; ++k) {
+            const auto a = get<std::int64_t>(in[r], at[r]);
+            const auto b = get<std::int64_t>(in[r], at[r]);
+            const double x = get<double>(in[r], at[r]), y = get<double>(in[r], at[r]);
+            const double z = get<double>(in[r], at[r]);
+            const auto key = b >= 0 ? std::pair{std::min(a, b), std::max(a, b)} : std::pair{a, b};
+            if (!seen.insert(key).second) continue;
+            ka.push_back(a), kb.push_back(b), kv.emplace_back(x, y, z);
+          }
+        }
+        HistoryStash stash;
+        stash.assign(ids, std::move(ka), std::move(kb), std::move(kv));
+        whole_terms[t]->import_history(std::move(stash));
+      }
+    }
+  }
+  if (!here) return;
+  whole.set_clock(sim_.step_index());
+  if (lists) whole.relist();  // wraps what drifted past a periodic face: counted by its owner
+  whole.set_search_counters(total);
+}
+
+double DistributedRun::max_overlap_ratio() const {
+  return ex_.max(sim_.contact_stats().max_overlap_ratio);
 }
 
 }  // namespace granflow::domain

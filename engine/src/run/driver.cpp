@@ -62,9 +62,10 @@ void log_time_scales(const Simulation& sim) {
     spdlog::warn("run.health.check_interval 0: no health check");
 }
 
-Driver::Driver(Scene scene, std::string scene_json, Options options, Observer& observer)
+Driver::Driver(Scene scene, std::string scene_json, Options options, Observer& observer,
+               Ranks* ranks)
     : impl_(std::make_unique<Impl>(std::move(scene), std::move(scene_json), std::move(options),
-                                   observer)) {}
+                                   observer, ranks)) {}
 Driver::~Driver() = default;
 int Driver::execute() { return impl_->execute(); }
 const std::vector<std::string>& Driver::xdmf_paths() const { return impl_->xdmf_paths; }
@@ -104,7 +105,7 @@ int Driver::Impl::execute_unguarded() {
 
   bool resumed = false;
   if (checkpointing()) {
-    lock_checkpoint(options_.checkpoint);
+    if (lead()) lock_checkpoint(options_.checkpoint);
     if (options_.resume && std::filesystem::exists(options_.checkpoint)) {
       resume();
       resumed = true;
@@ -126,7 +127,11 @@ int Driver::Impl::execute_unguarded() {
 
   // A bed another run settled (the cache), resumed from as a settling
   // checkpoint: the run repeats the settling's last steps and goes on.
-  const bool bed_reused = !resumed && scene().channel && using_bed_cache() && take_bed();
+  if (ranks_ && using_bed_cache())
+    spdlog::info("bed cache: not used over ranks; the run settles its own bed");
+  const bool bed_reused =
+      !resumed && scene().channel && using_bed_cache() && !ranks_ && take_bed();
+  if (resumed && phase_ == Phase::flow && ranks_) split();
   if (!resumed && !bed_reused) {
     if (scene().channel) {
       channel_ = std::make_unique<ChannelProtocol>(*sim_);
@@ -140,11 +145,11 @@ int Driver::Impl::execute_unguarded() {
   phase_wall_ = wall(), phase_step_ = step_, last_progress_ = wall();
 
   for (;;) {
-    if (observer_.stop_signal() != 0 && ready_to_stop()) return interrupt();
+    decision_ = decide();
+    if (decision_.stop) return interrupt();
     if (phase_ == Phase::flow && flow_step() >= total_) break;
-    const std::int64_t n = steps_to_next_boundary();
-    sim_->advance(n);
-    step_ += n;
+    advance(decision_.steps);
+    step_ += decision_.steps;
     boundary();
   }
   finish();
@@ -155,6 +160,36 @@ namespace {
 // Steps from `now` to the next multiple of `every` (every > 0).
 std::int64_t to_next(std::int64_t now, std::int64_t every) { return every - now % every; }
 }  // namespace
+
+Driver::Impl::Decision Driver::Impl::decide() {
+  Decision d;
+  d.stop = observer_.stop_signal() != 0 && ready_to_stop();
+  d.steps = steps_to_next_boundary();
+  if (!ranks_) return d;  // progress and tracks: boundary() sees to them
+  d.progress = wall() - last_progress_ >= kProgressSeconds;
+  d.track = phase_ == Phase::flow && measurements_ &&
+            measurements_->steps_to_next_track(flow_step()) == d.steps;
+  const std::vector<std::int64_t> v = ranks_->broadcast(
+      {d.stop ? 1 : 0, d.steps, d.progress ? 1 : 0, d.track ? 1 : 0});
+  return Decision{v[0] != 0, v[1], v[2] != 0, v[3] != 0};
+}
+
+void Driver::Impl::advance(std::int64_t steps) {
+  if (!split_) {
+    sim_->advance(steps);
+    return;
+  }
+  ranks_->advance(steps);
+  sim_->set_clock(ranks_->local().step_index());
+}
+
+void Driver::Impl::split() {
+  ranks_->split(*sim_);
+  split_ = true;
+  const double imbalance = ranks_->imbalance();
+  spdlog::info("flow split over {} ranks: {} grains, imbalance {:.3f} (max / mean grains)",
+               ranks_->size(), sim_->grains().size(), imbalance);
+}
 
 std::int64_t Driver::Impl::steps_to_next_boundary() const {
   // A stop, or a bed snapshot, waits for a step that rebuilds the lists.
@@ -179,13 +214,18 @@ void Driver::Impl::boundary() {
     if (sim_->step_index() % channel_->settle_check_steps() == 0) settle_check();
     // The bed's snapshot where the lists were just rebuilt (no rebuild of its
     // own: the trajectory is the same with or without the cache).
-    if (phase_ == Phase::settling && bed_snapshot_due_ && sim_->lists_fresh()) snapshot_bed();
+    if (phase_ == Phase::settling && bed_snapshot_due_ && lists_fresh()) snapshot_bed();
   } else {
-    if (measurements_) measurements_->track(*sim_, flow_step());
+    if (!split_) {
+      if (measurements_) measurements_->track(*sim_, flow_step());
+    } else if (decision_.track) {
+      gather(false);
+      if (measurements_) measurements_->track(*sim_, flow_step());
+    }
     if (flow_step() % every_ == 0 || flow_step() == total_) frame();
   }
   if (checkpoint_every_ > 0 && step_ % checkpoint_every_ == 0) write_checkpoint();
-  if (wall() - last_progress_ >= kProgressSeconds) progress();
+  if (ranks_ ? decision_.progress : wall() - last_progress_ >= kProgressSeconds) progress();
   if (step_ == options_.debug_stop_at_step) {
     spdlog::info("--debug-stop-at-step {}: stopping (SIGSTOP)", step_);
     std::raise(SIGSTOP);
@@ -231,15 +271,20 @@ void Driver::Impl::settle_check() {
 
 void Driver::Impl::start_flow() {
   phase_ = Phase::flow;
+  if (ranks_) split();
   phase_wall_ = wall(), phase_step_ = step_;
-  if (channel_) measurements_ = std::make_unique<measure::Measurements>(scene(), sim_->box());
-  // Unlocked, so that ParaView and h5py open the file while the run goes on.
-  out_ = std::make_unique<H5mdWriter>(options_.out_path, sim_->box(), json_, writer_options());
+  if (lead()) {
+    if (channel_) measurements_ = std::make_unique<measure::Measurements>(scene(), sim_->box());
+    // Unlocked, so that ParaView and h5py open the file while the run goes on.
+    out_ = std::make_unique<H5mdWriter>(options_.out_path, sim_->box(), json_, writer_options());
+  }
   frame();
   if (measurements_) measurements_->prime(*sim_);  // the trackers' positions at t = 0
 }
 
 void Driver::Impl::frame() {
+  gather(true);
+  if (!lead()) return;
   Observables obs = observe(*sim_, channel_.get());
   if (measurements_) measurements_->sample(*sim_, obs);
   out_->write_frame(sim_->step_index(), sim_->time(), sim_->grains(), obs);
@@ -263,7 +308,11 @@ double Driver::Impl::particle_step_rate() const {
 
 void Driver::Impl::progress(double kinetic, double overlap) {
   last_progress_ = wall();
-  if (!observer_.wants_progress()) return;
+  // Over ranks, what the caller has not measured is gathered on every rank
+  // alike, whoever reports.
+  if (split_ && kinetic < 0.0) gather(false);
+  if (split_ && overlap < 0.0) overlap = ranks_->max_overlap_ratio();
+  if (!lead() || !observer_.wants_progress()) return;
   if (kinetic < 0.0) kinetic = sim_->energies().kinetic();
   if (overlap < 0.0) overlap = sim_->contact_stats().max_overlap_ratio;
   const double n = static_cast<double>(sim_->grains().size());
@@ -289,16 +338,23 @@ void Driver::Impl::progress(double kinetic, double overlap) {
 
 void Driver::Impl::finish() {
   if (measurements_) measurements_->finish(*out_);
-  const PhaseTimes& t = sim_->phase_times();
+  // Over ranks: the flow's loop is rank 0's share's (its settling went into
+  // the whole set's).
+  const Simulation& stepped = split_ ? ranks_->local() : *sim_;
+  const PhaseTimes& t = stepped.phase_times();
   spdlog::info(
       "done: {} steps, {} neighbour rebuilds; seconds in neighbour {:.2f}, force {:.2f}, "
       "integrate {:.2f}",
-      step_, sim_->neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
+      step_, stepped.neighbor_rebuilds(), t.neighbor, t.force, t.integrate);
   if (measurements_) {
     std::string profile;
     for (const auto& [name, seconds] : measurements_->seconds())
       profile += fmt::format("{}{} {:.2f}", profile.empty() ? "" : ", ", name, seconds);
     spdlog::info("seconds in measurements: {}", profile.empty() ? "none measured" : profile);
+  }
+  if (!lead()) {
+    finish_report(true, "", false);
+    return;
   }
   out_->close();
   xdmf_paths = out_->sidecar_paths();
@@ -315,7 +371,7 @@ void Driver::Impl::finish() {
 }
 
 bool Driver::Impl::ready_to_stop() {
-  if (!checkpointing() || last_checkpoint_step_ == step_ || sim_->lists_fresh()) return true;
+  if (!checkpointing() || last_checkpoint_step_ == step_ || lists_fresh()) return true;
   if (stop_requested_at_ < 0.0) {
     stop_requested_at_ = wall();
     spdlog::info("signal at step {}: stopping at the next neighbour-list rebuild", step_);

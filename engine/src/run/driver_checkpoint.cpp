@@ -82,6 +82,17 @@ CheckpointSections Driver::Impl::checkpoint_sections() {
 
 void Driver::Impl::write_checkpoint() {
   const auto t = std::chrono::steady_clock::now();
+  gather(true);  // over ranks: the whole set, its history and its lists, on rank 0
+  if (!lead()) {
+    last_checkpoint_step_ = step_;
+    // Settling, every rank's whole set takes the rebuild rank 0's save_state()
+    // may make, so that they stay alike.
+    if (!split_) {
+      StateWriter w;
+      sim_->save_state(w);
+    }
+    return;
+  }
   const CheckpointSections sections = checkpoint_sections();
   const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
   last_checkpoint_step_ = step_;
@@ -170,7 +181,7 @@ void Driver::Impl::resume() {
     if ((channel_->phase() == ChannelPhase::flowing) != (phase_ == Phase::flow))
       r.fail("the channel's phase differs from the run's");
   }
-  if (phase_ == Phase::flow) {
+  if (phase_ == Phase::flow && lead()) {
     if (channel_) {
       measurements_ = std::make_unique<measure::Measurements>(scene(), sim_->box());
       StateReader r(section(sections, "MEAS", path), where + ", MEAS");

@@ -13,6 +13,7 @@
 #include "granflow/h5md_writer.hpp"
 #include "granflow/measure/component.hpp"
 #include "granflow/run/driver.hpp"
+#include "granflow/run/ranks.hpp"
 #include "granflow/simulation.hpp"
 #include "granflow/state_io.hpp"
 
@@ -28,10 +29,11 @@ void lock_checkpoint(const std::string& checkpoint);
 
 class Driver::Impl {
  public:
-  Impl(Scene scene, std::string json, Options options, Observer& observer)
+  Impl(Scene scene, std::string json, Options options, Observer& observer, Ranks* ranks)
       : json_(std::move(json)),
         options_(std::move(options)),
         observer_(observer),
+        ranks_(ranks != nullptr && ranks->size() > 1 ? ranks : nullptr),
         t0_(std::chrono::steady_clock::now()),
         scene_(std::move(scene)) {}
 
@@ -44,6 +46,29 @@ class Driver::Impl {
 
   double wall() const;
   bool checkpointing() const { return !options_.checkpoint.empty(); }
+  // Over ranks (driver.hpp): rank 0 writes, measures and reports; split_
+  // once the flow is split.
+  bool lead() const { return ranks_ == nullptr || ranks_->rank() == 0; }
+  // The split run's step, or the whole set's.
+  void advance(std::int64_t steps);
+  // The lists were built at the current positions: the split run's, or the
+  // whole set's.
+  bool lists_fresh() const { return split_ ? ranks_->local().lists_fresh() : sim_->lists_fresh(); }
+  // The split run into the whole set (rank 0's mirror); nothing in one process.
+  void gather(bool lists) {
+    if (split_) ranks_->gather(*sim_, lists);
+  }
+  // Splits the flow over the ranks (a run over ranks at the flow's start).
+  void split();
+  // Rank 0's decisions at the top of the step loop, on every rank (over
+  // ranks; in one process, its own).
+  struct Decision {
+    bool stop = false;
+    std::int64_t steps = 1;
+    bool progress = false;  // a progress report at the boundary after the steps
+    bool track = false;     // a measurement tracked there
+  };
+  Decision decide();
   const Scene& scene() const { return sim_->scene(); }
   std::int64_t flow_step() const { return sim_->step_index(); }  // in the flow phase
 
@@ -138,6 +163,9 @@ class Driver::Impl {
   const std::string json_;
   const Options options_;
   Observer& observer_;
+  Ranks* const ranks_;  // null in one process (or on one rank)
+  bool split_ = false;
+  Decision decision_;
   const std::chrono::steady_clock::time_point t0_;
   std::optional<Scene> scene_;  // until execute() builds the simulation from it
   std::optional<Simulation> sim_;

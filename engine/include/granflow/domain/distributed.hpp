@@ -15,9 +15,11 @@
 // kept by every rank that lists it, and a rank that owns one of its grains
 // has it exactly; a migrant brings its contacts' history from its old owner.
 //
-// Not yet: the channel protocol (fill, settle, inserts, the slot), the
-// measurements, output and checkpoints over ranks, a health check over the
-// ranks (each rank checks its own grains and ghosts), and rebalancing.
+// The channel protocol, the measurements, the output and the checkpoints
+// over ranks are the run driver's (run/ranks.hpp: the protocol settles on
+// every rank on the whole set, then splits; gather_into() brings the grains
+// back for the rest). Not yet: a health check over the ranks (each rank
+// checks its own grains and ghosts), and rebalancing.
 #pragma once
 
 #include <mpi.h>
@@ -71,6 +73,21 @@ class DistributedRun final : public StepHooks {
   Vec3 momentum() const;
   double kinetic_energy() const;
 
+  // The run into `whole` on rank `root` (a Simulation of the same scene that
+  // does not step: the mirror run/ranks.hpp describes): each own grain's
+  // every array by id, the clock, and the neighbour search's counters, wraps
+  // summed over the ranks from where the split began (those of `whole` at
+  // the split being every rank's start); with `lists`, the tangential history
+  // of every contact one of whose grains a rank owns (the owner has it
+  // exactly), then whole.relist(). The other ranks leave `whole` alone.
+  // Collective. Throws std::invalid_argument for a grain `whole` does not
+  // hold.
+  void gather_into(Simulation& whole, bool lists, int root = 0) const;
+  // The largest overlap ratio of this rank's contacts (its own grains and its
+  // ghosts, all real grains at their current places), over the ranks.
+  // Collective.
+  double max_overlap_ratio() const;
+
   // The step hooks (simulation.hpp).
   void before_forces(Grains& g) override;
   bool rebuild_due(bool here) override;
@@ -88,6 +105,7 @@ class DistributedRun final : public StepHooks {
   Box box_;  // the whole run's
   Decomposition d_;
   double reach_;
+  NeighborSearch::Counters start_counters_;  // at the split, on every rank alike
   std::vector<char> ghost_;  // by id: a ghost here
   long migrations_ = 0;
 };

@@ -39,6 +39,19 @@
 // from it repeats the settling from there, bit for bit, up to the check that
 // settles it: a run that reused a bed writes the same file as one that settled
 // its own.
+//
+// Over ranks (run/ranks.hpp; granflow-engine-mpi): every rank settles the
+// whole set alike, and the flow is split over the ranks when it starts (or
+// when a checkpoint of the flow is resumed); the whole Simulation is then
+// rank 0's mirror of the split run, gathered wherever it is read (an escape
+// track, a frame, a progress report, a checkpoint), so that the measurements,
+// the output and the checkpoints are the one-process code's. A checkpoint is
+// the whole set's, as one process writes it: it resumes on any number of
+// ranks, or in granflow-engine without MPI. The steps between boundaries, a
+// progress report and a stop are rank 0's decisions, broadcast. Not yet over
+// ranks: the settling itself (every rank does all of it), the settled-bed
+// cache (a run over ranks settles its own bed), and a resumed run's bits
+// (the split sums each grain's forces in another order than one process).
 #pragma once
 
 #include <cstdint>
@@ -145,11 +158,17 @@ class Observer {
   virtual int stop_signal() const { return 0; }
 };
 
+class Ranks;  // run/ranks.hpp
+
 class Driver {
  public:
   // `scene_json`: the scene's text, written into the output file and hashed
-  // into checkpoints.
-  Driver(Scene scene, std::string scene_json, Options options, Observer& observer);
+  // into checkpoints. `ranks` (not owned; null or one rank: one process):
+  // the run over MPI ranks ("Over ranks" above); every rank makes its Driver
+  // alike, and rank 0's does the output, the measurements, the checkpoints
+  // and the reports.
+  Driver(Scene scene, std::string scene_json, Options options, Observer& observer,
+         Ranks* ranks = nullptr);
   ~Driver();
   Driver(const Driver&) = delete;
   Driver& operator=(const Driver&) = delete;

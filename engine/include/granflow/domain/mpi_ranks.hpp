@@ -1,0 +1,44 @@
+// The run driver's ranks (run/ranks.hpp) over MPI: a DistributedRun made at
+// the split from the whole set's state, and rank 0's decisions broadcast.
+#pragma once
+
+#include <mpi.h>
+
+#include <memory>
+
+#include "granflow/domain/distributed.hpp"
+#include "granflow/run/ranks.hpp"
+
+namespace granflow::domain {
+
+class MpiRanks final : public run::Ranks {
+ public:
+  // Works on a duplicate of `comm`.
+  explicit MpiRanks(MPI_Comm comm);
+  ~MpiRanks() override;
+  MpiRanks(const MpiRanks&) = delete;
+  MpiRanks& operator=(const MpiRanks&) = delete;
+
+  int rank() const override { return rank_; }
+  int size() const override { return size_; }
+  std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const override;
+  // The whole set's state (Simulation::save_state) restored into each rank's
+  // DistributedRun of the same scene, which splits it.
+  void split(Simulation& whole) override;
+  void advance(std::int64_t steps) override;
+  void gather(Simulation& whole, bool lists) override;
+  double max_overlap_ratio() const override;
+  const Simulation& local() const override;
+  double imbalance() const override;
+
+  const DistributedRun* run() const { return run_.get(); }
+
+ private:
+  const DistributedRun& split_run() const;
+
+  MPI_Comm comm_ = MPI_COMM_NULL;
+  int rank_ = 0, size_ = 1;
+  std::unique_ptr<DistributedRun> run_;
+};
+
+}  // namespace granflow::domain

@@ -1,0 +1,57 @@
+// A run split over MPI ranks as the run driver sees it (issue 36). The
+// engine library has no MPI in it: granflow_domain_mpi implements this
+// (domain/mpi_ranks.hpp) and granflow-engine-mpi hands it to the Driver.
+//
+// How the driver uses it (driver.hpp, "Over ranks"): every rank runs the
+// protocol's settling on the whole set, alike (the same steps, the same
+// bits), and holds the whole Simulation throughout; when the flow starts (or
+// a checkpoint of the flow is resumed) split() hands the whole set to the
+// ranks, each of which steps its own sub-domain from then on. The whole
+// Simulation stays as the ranks' mirror: gather() brings the split run's
+// grains back into it on rank 0 wherever a measurement, a frame, a progress
+// report or a checkpoint reads them, so that every measurement and the
+// output are the one-process code over the same grains. Every decision taken
+// from wall time (the steps to the next boundary, a progress report, a stop
+// signal) is rank 0's, broadcast, so that every rank reaches the same
+// collectives in the same order.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "granflow/simulation.hpp"
+
+namespace granflow::run {
+
+class Ranks {
+ public:
+  virtual ~Ranks() = default;
+  virtual int rank() const = 0;
+  virtual int size() const = 0;
+
+  // Rank 0's `values` on every rank (the same count on each). Collective.
+  virtual std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const = 0;
+
+  // The whole set `whole` (the same on every rank) split over the ranks: each
+  // steps its share from here. Collective; once.
+  virtual void split(Simulation& whole) = 0;
+  // After split(): steps every rank's share. Collective. An error on any rank
+  // ends every rank (MPI_Abort after its message).
+  virtual void advance(std::int64_t steps) = 0;
+  // After split(): the split run into `whole` on rank 0: every grain's arrays
+  // by id and the wrap counters summed over the ranks (the grains the slot
+  // discharged); with `lists`, also every contact's tangential history and
+  // the lists rebuilt at the grains' positions (the contact observables and a
+  // checkpoint read them). On the other ranks `whole` is left as it is.
+  // Collective.
+  virtual void gather(Simulation& whole, bool lists) = 0;
+  // After split(): the largest overlap over every rank's contacts (the same
+  // on every rank). Collective.
+  virtual double max_overlap_ratio() const = 0;
+  // After split(): this rank's share (its lists, its phase times).
+  virtual const Simulation& local() const = 0;
+  // After split(): max / mean grains over the ranks now (1: even).
+  virtual double imbalance() const = 0;
+};
+
+}  // namespace granflow::run

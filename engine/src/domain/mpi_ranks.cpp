@@ -1,0 +1,73 @@
+#include "granflow/domain/mpi_ranks.hpp"
+
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+#include "granflow/state_io.hpp"
+
+namespace granflow::domain {
+
+MpiRanks::MpiRanks(MPI_Comm comm) {
+  MPI_Comm_dup(comm, &comm_);
+  MPI_Comm_rank(comm_, &rank_);
+  MPI_Comm_size(comm_, &size_);
+}
+
+MpiRanks::~MpiRanks() {
+  run_.reset();
+  if (comm_ != MPI_COMM_NULL) MPI_Comm_free(&comm_);
+}
+
+std::vector<std::int64_t> MpiRanks::broadcast(std::vector<std::int64_t> values) const {
+  if (!values.empty())
+    MPI_Bcast(values.data(), static_cast<int>(values.size()), MPI_INT64_T, 0, comm_);
+  return values;
+}
+
+void MpiRanks::split(Simulation& whole) {
+  if (run_) throw std::logic_error("MpiRanks::split: split already");
+  StateWriter w;
+  whole.save_state(w);  // rebuilds the whole set's lists unless fresh, alike on every rank
+  const std::string state = w.take();
+  // Every rank settled the same set: a rank whose bits went another way
+  // (another build, another thread count) would split another set.
+  std::uint64_t lo = fnv1a64(state), hi = lo;
+  MPI_Allreduce(MPI_IN_PLACE, &lo, 1, MPI_UINT64_T, MPI_MIN, comm_);
+  MPI_Allreduce(MPI_IN_PLACE, &hi, 1, MPI_UINT64_T, MPI_MAX, comm_);
+  if (lo != hi)
+    throw std::runtime_error(
+        "the ranks' whole sets differ at the split (their settling went apart: every rank "
+        "must run the same engine with the same --threads)");
+  run_ = std::make_unique<DistributedRun>(Scene(whole.scene()), comm_, [&](Simulation& s) {
+    StateReader r(state, "the whole set at the split");
+    s.restore_state(r);
+  });
+}
+
+const DistributedRun& MpiRanks::split_run() const {
+  if (!run_) throw std::logic_error("MpiRanks: not split yet");
+  return *run_;
+}
+
+void MpiRanks::advance(std::int64_t steps) {
+  if (!run_) throw std::logic_error("MpiRanks: not split yet");
+  run_->advance(steps);
+}
+
+void MpiRanks::gather(Simulation& whole, bool lists) { split_run().gather_into(whole, lists, 0); }
+
+double MpiRanks::max_overlap_ratio() const { return split_run().max_overlap_ratio(); }
+
+const Simulation& MpiRanks::local() const { return split_run().simulation(); }
+
+double MpiRanks::imbalance() const {
+  const DistributedRun& r = split_run();
+  const auto own = static_cast<double>(r.owned());
+  double most = own, sum = own;
+  MPI_Allreduce(MPI_IN_PLACE, &most, 1, MPI_DOUBLE, MPI_MAX, comm_);
+  MPI_Allreduce(MPI_IN_PLACE, &sum, 1, MPI_DOUBLE, MPI_SUM, comm_);
+  return sum > 0.0 ? most / (sum / size_) : 1.0;
+}
+
+}  // namespace granflow::domain

@@ -1,0 +1,174 @@
+#!/usr/bin/python3
+"""The channel's whole protocol over MPI ranks (granflow-engine-mpi, run/ranks.hpp).
+
+A small channel (600 grains, B = 3) is run to t = 12:
+  - in one process (granflow-engine) from four fill seeds, with and without
+    checkpoints: the spread (at every frame, the mean +- 3 standard deviations,
+    at least +- 10%);
+  - on 1 rank of granflow-engine-mpi: the very file of one process, byte for byte;
+  - on 2 and 3 ranks: the discharge at every frame within the seeds' spread, the
+    grains all there once each in every frame;
+  - on 2 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
+    then resumed from copies of that checkpoint on 3 ranks and in one process
+    without MPI: both end with every frame, the discharge within the spread.
+
+usage: channel_ranks.py ENGINE ENGINE_MPI MPIEXEC WORKDIR
+"""
+import json
+import os
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+import h5py
+
+ENGINE, ENGINE_MPI, MPIEXEC, WORK = sys.argv[1:5]
+DURATION, EVERY = 12.0, 2.0
+FRAMES = int(DURATION / EVERY) + 1
+GRAINS = 600
+failures = []
+
+
+def check(ok, what):
+    print(("ok   " if ok else "FAIL ") + what, flush=True)
+    if not ok:
+        failures.append(what)
+
+
+def scene(seed):
+    text = subprocess.run([ENGINE, "preset", "no-insert", "--depth", "3"], check=True,
+                          capture_output=True, text=True).stdout
+    s = json.loads(text)
+    s["name"] = "channel-ranks"
+    s["channel"].update(width=16, height=20, slot_width=4, seed=seed)
+    s["channel"]["counts"] = [{"species": "large", "count": GRAINS // 2},
+                              {"species": "small", "count": GRAINS // 2}]
+    s["run"].update(duration=DURATION, output_interval=EVERY)
+    path = os.path.join(WORK, f"seed{seed}.json")
+    with open(path, "w") as f:
+        json.dump(s, f)
+    return path
+
+
+def mpi(ranks, *args):
+    return [MPIEXEC, "-n", str(ranks), "--oversubscribe", "--bind-to", "none", ENGINE_MPI, *args]
+
+
+def run(cmd, cwd, log):
+    with open(os.path.join(cwd, log), "w") as out:
+        rc = subprocess.run(cmd, cwd=cwd, stdout=out, stderr=subprocess.STDOUT).returncode
+    if rc != 0:
+        with open(os.path.join(cwd, log)) as f:
+            print(f.read()[-3000:])
+    return rc
+
+
+def discharge(path):
+    with h5py.File(path, "r") as f:
+        return list(f["observables/discharged_grains/value"][:])
+
+
+def every_grain_once(path):
+    """The file's grains are its ids 0..N-1, each with a finite position in every frame."""
+    with h5py.File(path, "r") as f:
+        ids = list(f["particles/all/id"][:])
+        x = f["particles/all/position/value"][:]
+    return ids == list(range(GRAINS)) and x.shape == (FRAMES, GRAINS, 3) and bool((abs(x) < 1e3).all())
+
+
+def main():
+    shutil.rmtree(WORK, ignore_errors=True)
+    os.makedirs(WORK)
+    # The spread: four fill seeds, each without and with checkpoints every 2
+    # (a checkpoint's rebuild moves a run's last bits, and this small channel
+    # is chaotic enough that its early discharge then differs by 20%).
+    one = []
+    flags = ["--threads", "1", "--checkpoint", "ck", "--checkpoint-interval", "2"]
+    for seed in (1, 2, 3, 4):
+        for checkpoints in (False, True):
+            d = os.path.join(WORK, f"one-seed{seed}" + ("-checkpoints" if checkpoints else ""))
+            os.makedirs(d)
+            cmd = [ENGINE, "run", scene(seed), "-o", "out.h5"]
+            rc = run(cmd + (flags if checkpoints else ["--threads", "1"]), d, "log")
+            check(rc == 0, f"one process, seed {seed}{', checkpoints' if checkpoints else ''}: "
+                           f"exit {rc}")
+            one.append(discharge(os.path.join(d, "out.h5")))
+    check(all(len(s) == FRAMES for s in one), f"one process: {FRAMES} frames each")
+    band = []
+    for k in range(FRAMES):
+        values = [s[k] for s in one]
+        mean = statistics.mean(values)
+        half = max(3.0 * statistics.stdev(values), 0.1 * mean, 5.0)
+        band.append((mean - half, mean + half))
+    print("discharge of the seeds by frame:", [[int(v) for v in s] for s in one])
+
+    def within_spread(path, what):
+        got = discharge(path)
+        check(len(got) == FRAMES, f"{what}: {FRAMES} frames (got {len(got)})")
+        outside = [(k, got[k], band[k]) for k in range(min(len(got), FRAMES))
+                   if not band[k][0] <= got[k] <= band[k][1]]
+        check(not outside, f"{what}: discharge {[int(v) for v in got]} within the seeds' "
+                           f"spread at every frame (outside: {outside})")
+        check(every_grain_once(path), f"{what}: every grain once in every frame")
+
+    seed1 = scene(1)
+    d = os.path.join(WORK, "mpi-1")
+    os.makedirs(d)
+    rc = run(mpi(1, "run", seed1, "-o", "out.h5", "--threads", "1"), d, "log")
+    check(rc == 0, f"1 rank: exit {rc}")
+    with open(os.path.join(d, "out.h5"), "rb") as a, \
+            open(os.path.join(WORK, "one-seed1", "out.h5"), "rb") as b:
+        check(a.read() == b.read(), "1 rank: the file of one process, byte for byte")
+
+    for ranks in (2, 3):
+        d = os.path.join(WORK, f"mpi-{ranks}")
+        os.makedirs(d)
+        rc = run(mpi(ranks, "run", seed1, "-o", "out.h5", "--threads", "1"), d, "log")
+        check(rc == 0, f"{ranks} ranks: exit {rc}")
+        with open(os.path.join(d, "log")) as f:
+            check(f"flow split over {ranks} ranks" in f.read(), f"{ranks} ranks: the flow split")
+        within_spread(os.path.join(d, "out.h5"), f"{ranks} ranks")
+
+    # Killed after a checkpoint of the flow, every rank at once.
+    d = os.path.join(WORK, "killed")
+    os.makedirs(d)
+    with open(os.path.join(d, "log"), "w") as out:
+        p = subprocess.Popen(mpi(2, "run", seed1, "-o", "out.h5", *flags), cwd=d, stdout=out,
+                             stderr=subprocess.STDOUT, start_new_session=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and p.poll() is None:
+        with open(os.path.join(d, "log")) as f:
+            if "(flow t " in f.read():
+                break
+        time.sleep(0.2)
+    check(p.poll() is None, "2 ranks: still running after a checkpoint of the flow")
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    p.wait()
+    for name, cmd in (("3 ranks", mpi(3, "run", seed1, "-o", "out.h5", *flags, "--resume")),
+                      ("one process", [ENGINE, "run", seed1, "-o", "out.h5", *flags,
+                                       "--resume"])):
+        r = os.path.join(WORK, "resumed-" + name.replace(" ", "-"))
+        os.makedirs(r)
+        for f in ("out.h5", "ck"):
+            shutil.copy(os.path.join(d, f), r)
+        rc = run(cmd, r, "log")
+        check(rc == 0, f"2-rank checkpoint resumed on {name}: exit {rc}")
+        with open(os.path.join(r, "log")) as f:
+            check("resuming from ck" in f.read(), f"2-rank checkpoint resumed on {name}: resumed")
+        within_spread(os.path.join(r, "out.h5"), f"2-rank checkpoint resumed on {name}")
+
+    if failures:
+        print(f"{len(failures)} failed")
+        return 1
+    print("all passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
