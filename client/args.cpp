@@ -158,6 +158,13 @@ const std::array kFlags = std::to_array<Flag>({
        if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
        s.inv.submit.set_threads(n);
      }},
+    {"--ranks", "N", kJob,
+     [](ParseState& s, auto flag, auto v) {
+       s.saw_job_flag(flag);
+       const std::uint32_t n = parse_uint32(flag, v);
+       if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
+       s.inv.submit.set_ranks(n);
+     }},
     {"--label", "TEXT", kSubmit,
      [](ParseState& s, auto, auto v) { s.inv.submit.set_label(std::string(v)); }},
     {"--bin-size", "D", kJob,

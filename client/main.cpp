@@ -126,6 +126,7 @@ int get(const Invocation& inv) {
   row("attempts", std::to_string(job.attempts()));
   row("grains", std::to_string(job.grains()));
   row("threads", std::to_string(job.threads()));
+  if (job.ranks() > 1) row("ranks", std::to_string(job.ranks()));
   if (!job.slurm_job_id().empty()) row("slurm job", job.slurm_job_id());
   if (!job.bed().empty()) row("bed", job.bed());
   if (job.has_progress()) row("progress", progress_line(job.progress()));

@@ -155,6 +155,17 @@ const std::vector<Setting>& settings() {
       {"--engine", "GRANFLOW_ENGINE",
        "path of granflow-engine (default: beside the server, or ../engine/ in the build tree)",
        [](Config& c, const std::string&, const std::string& v) { c.engine = v; }},
+      {"--max-ranks-per-job", "GRANFLOW_MAX_RANKS_PER_JOB",
+       "the most MPI ranks a job may ask (default 1: every job one process); above 1 needs "
+       "granflow-engine-mpi and mpiexec",
+       [](Config& c, const std::string& n, const std::string& v) {
+         c.max_ranks_per_job = parse_count(n, v, 1);
+       }},
+      {"--engine-mpi", "GRANFLOW_ENGINE_MPI",
+       "path of granflow-engine-mpi, for jobs over ranks (default: beside the engine)",
+       [](Config& c, const std::string&, const std::string& v) { c.engine_mpi = v; }},
+      {"--mpiexec", "GRANFLOW_MPIEXEC", "path of mpiexec, for jobs over ranks (default: in PATH)",
+       [](Config& c, const std::string&, const std::string& v) { c.mpiexec = v; }},
       {"--log-level", "GRANFLOW_LOG_LEVEL", "trace, debug, info, warn, error (default info)",
        [](Config& c, const std::string& n, const std::string& v) {
          static const char* levels[] = {"trace", "debug",    "info", "warn",
@@ -277,6 +288,19 @@ const std::vector<Setting>& settings() {
   return s;
 }
 
+// The first PATH directory holding an executable `name`; empty if none.
+std::string find_in_path(const std::string& name) {
+  const char* path = std::getenv("PATH");
+  std::string dirs = path ? path : "/usr/bin:/bin";
+  for (std::size_t at = 0; at <= dirs.size();) {
+    const std::size_t end = std::min(dirs.find(':', at), dirs.size());
+    const std::string dir = dirs.substr(at, end - at);
+    if (!dir.empty() && ::access((dir + "/" + name).c_str(), X_OK) == 0) return dir + "/" + name;
+    at = end + 1;
+  }
+  return {};
+}
+
 // The directory of this executable, from /proc/self/exe.
 std::string own_directory() {
   char buf[4096];
@@ -339,6 +363,20 @@ Config parse_config(int argc, char** argv, bool* help) {
     if (::access(c.engine.c_str(), X_OK) != 0 &&
         ::access((dir + "/../engine/granflow-engine").c_str(), X_OK) == 0)
       c.engine = dir + "/../engine/granflow-engine";
+  }
+  if (c.max_ranks_per_job > 1) {
+    if (c.engine_mpi.empty())
+      c.engine_mpi =
+          (std::filesystem::path(c.engine).parent_path() / "granflow-engine-mpi").string();
+    if (::access(c.engine_mpi.c_str(), X_OK) != 0)
+      throw std::invalid_argument("--max-ranks-per-job " + std::to_string(c.max_ranks_per_job) +
+                                  ": no granflow-engine-mpi at " + c.engine_mpi +
+                                  " (--engine-mpi; build with -DGRANFLOW_MPI=ON)");
+    if (c.mpiexec.empty()) c.mpiexec = find_in_path("mpiexec");
+    if (c.mpiexec.empty() || ::access(c.mpiexec.c_str(), X_OK) != 0)
+      throw std::invalid_argument("--max-ranks-per-job " + std::to_string(c.max_ranks_per_job) +
+                                  ": no mpiexec" + (c.mpiexec.empty() ? " in PATH" : " at " + c.mpiexec) +
+                                  " (--mpiexec; apt-get install openmpi-bin)");
   }
   return c;
 }

@@ -27,6 +27,12 @@ struct Config {
   double stall_timeout = 300.0;  // --stall-timeout, GRANFLOW_STALL_TIMEOUT [s] (0: never)
   double retention_days = 0.0;   // --retention-days, GRANFLOW_RETENTION_DAYS (0: keep for ever)
   std::string engine;            // --engine, GRANFLOW_ENGINE (default: beside the server)
+  // Runs over MPI ranks (a job's `ranks`): the most a job may ask (1: none),
+  // granflow-engine-mpi (default: beside the engine) and mpiexec (default:
+  // found in PATH).
+  int max_ranks_per_job = 1;     // --max-ranks-per-job, GRANFLOW_MAX_RANKS_PER_JOB
+  std::string engine_mpi;        // --engine-mpi, GRANFLOW_ENGINE_MPI
+  std::string mpiexec;           // --mpiexec, GRANFLOW_MPIEXEC
   std::string log_level = "info";           // --log-level, GRANFLOW_LOG_LEVEL
   std::string port_file;                    // --port-file, GRANFLOW_PORT_FILE: write the bound port
   // Identity (auth.hpp): TLS, client certificates, tokens.

@@ -24,7 +24,7 @@ std::string RunEnd::describe() const {
 
 std::unique_ptr<Executor> make_executor(const Config& config) {
   if (config.executor == "slurm") return std::make_unique<SlurmExecutor>(config);
-  return std::make_unique<LocalExecutor>(config.engine);
+  return std::make_unique<LocalExecutor>(config.engine, config.engine_mpi, config.mpiexec);
 }
 
 std::string tail_lines(const std::string& path, int max_lines) {

@@ -36,6 +36,7 @@ struct RunRequest {
   std::string dir;  // the job directory (for Slurm, on the shared filesystem)
   std::vector<std::string> engine_args;
   int threads = 1;
+  int ranks = 1;  // above 1: granflow-engine-mpi under mpiexec
   std::uint64_t memory_limit = 0;  // bytes of address space; 0: none
   int attempt = 1;                 // 1 for the first start
 };

@@ -172,6 +172,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
     j.set_owner(who.user);
     j.set_grains(resolved.grains);
     j.set_threads(static_cast<std::uint32_t>(resolved.threads));
+    j.set_ranks(static_cast<std::uint32_t>(resolved.ranks));
     return j;
   }
   // The job's directory first: a job the journal records is one whose files
@@ -194,6 +195,7 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   j.set_created(unix_now());
   j.set_grains(resolved.grains);
   j.set_threads(static_cast<std::uint32_t>(resolved.threads));
+  j.set_ranks(static_cast<std::uint32_t>(resolved.ranks));
   rec.request = bytes;  // the scene once: in the request (and the engine's in JOB/scene.json)
   rec.request_sha256 = digest;
   bool inserted = false;
@@ -220,8 +222,9 @@ v1::Job JobManager::submit(const v1::SubmitJobRequest& request, const Identity& 
   v1::JobEvent e;
   *e.mutable_job() = j;
   push_event(*a, e, 0);
-  spdlog::info("job {} queued: scene '{}', {} grains, {} threads{}{}", j.id(),
+  spdlog::info("job {} queued: scene '{}', {} grains, {} threads{}{}{}", j.id(),
                printable(j.scene_name(), 200), j.grains(), j.threads(),
+               j.ranks() > 1 ? " x " + std::to_string(j.ranks()) + " ranks" : std::string(),
                j.label().empty() ? "" : ", label " + printable(j.label(), 200),
                j.request_id().empty() ? "" : ", request id " + printable(j.request_id(), 200));
   sched_cv_.notify_all();

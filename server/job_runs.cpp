@@ -267,6 +267,7 @@ RunRequest JobManager::run_request(const Active& a) const {
   if (config_.bed_cache_bytes > 0)
     run.engine_args.insert(run.engine_args.end(), {"--bed-cache", config_.bed_cache});
   run.threads = static_cast<int>(std::max<std::uint32_t>(1, a.job.threads()));
+  run.ranks = static_cast<int>(std::max<std::uint32_t>(1, a.job.ranks()));
   run.memory_limit = a.memory_limit;
   run.attempt = static_cast<int>(a.job.attempts()) + 1;
   return run;

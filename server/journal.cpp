@@ -67,7 +67,7 @@ std::string column_blob(sqlite3_stmt* st, int i) {
 #define GRANFLOW_JOB_COLUMNS(request, scene)                                             \
   "seq, id, request_id, state, label, scene_name, " request ", " scene ", created, started, " \
   "finished, error, attempts, grains, threads, result_bytes, result_sha256, progress, owner, " \
-  "files_removed, slurm_job_id, request_sha256, stored_bytes, bed"
+  "files_removed, slurm_job_id, request_sha256, stored_bytes, bed, ranks"
 constexpr const char* kColumns =
     GRANFLOW_JOB_COLUMNS("CASE WHEN request_sha256 = '' THEN request END", "NULL");
 constexpr const char* kWithRequest = GRANFLOW_JOB_COLUMNS("request", "scene_json");
@@ -168,6 +168,7 @@ Journal::Journal(const std::string& path) {
   add_column("request_sha256", "TEXT NOT NULL DEFAULT ''");
   add_column("stored_bytes", "INTEGER NOT NULL DEFAULT -1");
   add_column("bed", "TEXT NOT NULL DEFAULT ''");
+  add_column("ranks", "INTEGER NOT NULL DEFAULT 1");
   // Request ids unique per owner (they were unique on the server).
   exec("DROP INDEX IF EXISTS jobs_request_id");
   exec(
@@ -230,6 +231,7 @@ JobRecord Journal::read_row(sqlite3_stmt* st) const {
   r.request_sha256 = column_text(st, 21);
   r.stored_bytes = sqlite3_column_int64(st, 22);
   j.set_bed(column_text(st, 23));
+  j.set_ranks(static_cast<std::uint32_t>(sqlite3_column_int(st, 24)));
   return r;
 }
 
@@ -248,8 +250,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
   }
   Statement ins(db_,
                 "INSERT INTO jobs (id, request_id, state, label, scene_name, request, scene_json,"
-                " created, grains, threads, owner, request_sha256)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                " created, grains, threads, owner, request_sha256, ranks)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
   ins.text(1, j.id())
       .text(2, j.request_id())
       .integer(3, j.state())
@@ -261,7 +263,8 @@ JobRecord Journal::insert(const JobRecord& record, bool* inserted) {
       .integer(9, static_cast<std::int64_t>(j.grains()))
       .integer(10, j.threads())
       .text(11, j.owner())
-      .text(12, record.request_sha256);
+      .text(12, record.request_sha256)
+      .integer(13, j.ranks());
   ins.step();
   const std::int64_t seq = sqlite3_last_insert_rowid(db_);
   Statement tr(db_, "INSERT INTO transitions (job_id, state, time, message) VALUES (?, ?, ?, ?)");

@@ -9,25 +9,59 @@
 
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
+#include <filesystem>
 #include <stdexcept>
+#include <thread>
 
 #include "report_reader.hpp"
 
 namespace granflow::server {
 namespace {
 
-// One child process: forked with the report pipe as its fd 3, reaped once.
+// How a run's status reads: exited with its code, or killed by a signal.
+RunEnd end_of(pid_t reaped, pid_t pid, int status) {
+  RunEnd end;
+  if (reaped == pid && WIFEXITED(status)) {
+    end.how = RunEnd::How::exited;
+    end.code = WEXITSTATUS(status);
+  } else if (reaped == pid && WIFSIGNALED(status)) {
+    end.how = RunEnd::How::signalled;
+    end.signal = WTERMSIG(status);
+  } else {
+    end.how = RunEnd::How::exited;
+    end.code = -1;
+  }
+  return end;
+}
+
+// One child process, reaped once: forked with the report pipe as its fd 3;
+// or, with `report_file` (a run over MPI ranks: mpiexec passes no fd 3 to
+// its ranks, and rank 0 reports), following the reports the engine appends to
+// that file. `env` is added to the server's environment.
 class ChildProcess final : public EngineRun {
  public:
   ChildProcess(const std::vector<std::string>& argv, const std::string& work_dir,
-               const std::string& log_path, std::uint64_t memory_limit) {
+               const std::string& log_path, std::uint64_t memory_limit,
+               std::string report_file = {}, const std::vector<std::string>& env = {})
+      : report_file_(std::move(report_file)) {
     // Everything the child needs is prepared before fork: after it, in a
     // multithreaded process, only async-signal-safe calls are allowed.
     std::vector<char*> args;
     args.reserve(argv.size() + 1);
     for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
     args.push_back(nullptr);
+    std::vector<std::string> env_text;
+    for (char** e = environ; *e != nullptr; ++e) env_text.emplace_back(*e);
+    env_text.insert(env_text.end(), env.begin(), env.end());
+    std::vector<char*> envp;
+    for (const std::string& e : env_text) envp.push_back(const_cast<char*>(e.c_str()));
+    envp.push_back(nullptr);
+    if (!report_file_.empty()) {
+      std::error_code ignored;  // a file of an earlier start: this one's reports only
+      std::filesystem::remove(report_file_, ignored);
+    }
     const int log_fd = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
     if (log_fd < 0)
       throw std::runtime_error("cannot open engine log '" + log_path + "': " + strerror(errno));
@@ -61,8 +95,8 @@ class ChildProcess final : public EngineRun {
       ::dup2(log_fd, STDERR_FILENO);
       const int null_fd = ::open("/dev/null", O_RDONLY);
       if (null_fd >= 0) ::dup2(null_fd, STDIN_FILENO);
-      ::dup2(fds[1], 3);  // dup2 clears FD_CLOEXEC on the copy
-      ::execv(args[0], args.data());
+      if (report_file_.empty()) ::dup2(fds[1], 3);  // dup2 clears FD_CLOEXEC on the copy
+      ::execve(args[0], args.data(), envp.data());
       static const char msg[] = "granflow-server: exec of the engine failed\n";
       [[maybe_unused]] ssize_t w = ::write(STDERR_FILENO, msg, sizeof msg - 1);
       ::_exit(127);
@@ -84,6 +118,7 @@ class ChildProcess final : public EngineRun {
   }
 
   RunEnd wait(const OnReport& on_report) override {
+    if (!report_file_.empty()) return follow(on_report);
     ReportReader reader;
     char buf[1 << 16];
     for (;;) {
@@ -109,21 +144,65 @@ class ChildProcess final : public EngineRun {
     while ((r = ::waitpid(pid_, &status, 0)) < 0 && errno == EINTR) {
     }
     reaped_ = true;
+    return end_of(r, pid_, status);
+  }
+
+  // The reports of report_file_ as they are appended, until the child has
+  // exited and its last bytes are read. mpiexec signalled to stop passes the
+  // signal to its ranks and exits 1 itself once they have checkpointed: the
+  // engine's own word (finished, interrupted) makes that the exit 75 of a
+  // stop.
+  RunEnd follow(const OnReport& on_report) {
+    ReportReader reader;
+    std::uint64_t at = 0;
+    bool interrupted = false;
+    auto handle = [&](const v1::EngineReport& r, std::uint64_t consumed) {
+      if (r.has_finished()) interrupted = r.finished().interrupted();
+      on_report(r, consumed);
+    };
+    auto drain = [&] {
+      const int fd = ::open(report_file_.c_str(), O_RDONLY | O_CLOEXEC);
+      if (fd < 0) return;  // not written yet
+      char buf[1 << 16];
+      while (!reader.broken()) {
+        const ssize_t n = ::pread(fd, buf, sizeof buf, static_cast<off_t>(at));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) break;
+        at += static_cast<std::uint64_t>(n);
+        reader.feed(buf, static_cast<std::size_t>(n), handle);
+      }
+      ::close(fd);
+      consumed_ = reader.consumed();
+    };
     RunEnd end;
-    if (r == pid_ && WIFEXITED(status)) {
+    for (;;) {
+      drain();
+      if (reader.broken()) {
+        ::kill(pid_, SIGKILL);  // garbage: the run cannot be trusted to finish
+        end = reap();
+        break;
+      }
+      int status = 0;
+      const pid_t r = ::waitpid(pid_, &status, WNOHANG);
+      if (r == pid_ || (r < 0 && errno != EINTR)) {
+        reaped_ = true;
+        drain();  // what it wrote before it ended
+        end = end_of(r, pid_, status);
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    end.bad_report = reader.broken();
+    if (interrupted && !end.bad_report && !end.exited(0)) {
       end.how = RunEnd::How::exited;
-      end.code = WEXITSTATUS(status);
-    } else if (r == pid_ && WIFSIGNALED(status)) {
-      end.how = RunEnd::How::signalled;
-      end.signal = WTERMSIG(status);
-    } else {
-      end.how = RunEnd::How::exited;
-      end.code = -1;
+      end.code = 75;
     }
     return end;
   }
 
-  void stop() override { signal(SIGTERM); }
+  // mpiexec passes SIGUSR1 on to its ranks, which stop as on SIGTERM, and
+  // exits with their 75.
+  void stop() override { signal(report_file_.empty() ? SIGTERM : SIGUSR1); }
   void kill() override { signal(SIGKILL); }
   // A local run cannot go on without the server: detaching is killing it
   // (its checkpoint stays, and the next start resumes from it).
@@ -137,6 +216,7 @@ class ChildProcess final : public EngineRun {
     if (pid_ > 0 && !reaped_) ::kill(pid_, sig);
   }
 
+  const std::string report_file_;
   pid_t pid_ = -1;
   int read_fd_ = -1;
   std::atomic<bool> reaped_{false};
@@ -146,6 +226,27 @@ class ChildProcess final : public EngineRun {
 }  // namespace
 
 std::unique_ptr<EngineRun> LocalExecutor::start(const RunRequest& run) {
+  if (run.ranks > 1) {
+    // granflow-engine-mpi under mpiexec, one slot per rank wherever the cores
+    // are (the server's limits bound ranks x threads, not mpiexec's count of
+    // cores), the shared-memory transport without its single-copy mechanism
+    // (which a container's ptrace rules refuse), and as root where the server
+    // runs as root (Open MPI asks for both consents).
+    if (engine_mpi_.empty() || mpiexec_.empty())
+      throw std::runtime_error("a run over " + std::to_string(run.ranks) +
+                               " ranks, and this server has no granflow-engine-mpi or mpiexec");
+    std::vector<std::string> argv = {mpiexec_, "-n", std::to_string(run.ranks), "--oversubscribe",
+                                     "--bind-to", "none", engine_mpi_};
+    argv.insert(argv.end(), run.engine_args.begin(), run.engine_args.end());
+    argv.insert(argv.end(),
+                {"--threads", std::to_string(run.threads), "--report-file", "reports.bin"});
+    std::vector<std::string> env = {"OMPI_MCA_btl_vader_single_copy_mechanism=none",
+                                    "OMPI_MCA_mpi_yield_when_idle=1"};
+    if (::geteuid() == 0)
+      env.insert(env.end(), {"OMPI_ALLOW_RUN_AS_ROOT=1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1"});
+    return std::make_unique<ChildProcess>(argv, run.dir, run.dir + "/engine.log",
+                                          run.memory_limit, run.dir + "/reports.bin", env);
+  }
   std::vector<std::string> argv = {engine_};
   argv.insert(argv.end(), run.engine_args.begin(), run.engine_args.end());
   // The job's threads (--threads-per-job, or its own): without the flag the

@@ -16,7 +16,14 @@ namespace granflow::server {
 
 class LocalExecutor final : public Executor {
  public:
-  explicit LocalExecutor(std::string engine) : engine_(std::move(engine)) {}
+  // `engine_mpi` and `mpiexec`: for runs over ranks (RunRequest::ranks > 1;
+  // the child is mpiexec, its ranks die with it, PR_SET_PDEATHSIG in
+  // granflow-engine-mpi), empty where the server allows none.
+  explicit LocalExecutor(std::string engine, std::string engine_mpi = {},
+                         std::string mpiexec = {})
+      : engine_(std::move(engine)),
+        engine_mpi_(std::move(engine_mpi)),
+        mpiexec_(std::move(mpiexec)) {}
   const char* name() const override { return "local"; }
   std::unique_ptr<EngineRun> start(const RunRequest& run) override;
   // Local runs die with the server: there is nothing to re-attach to.
@@ -26,7 +33,7 @@ class LocalExecutor final : public Executor {
   bool runs_outlive_server() const override { return false; }
 
  private:
-  std::string engine_;
+  std::string engine_, engine_mpi_, mpiexec_;
 };
 
 // `argv` (argv[0] the program) run in `work_dir` as the executor runs the

@@ -312,10 +312,22 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
                        std::to_string(config.max_output_bytes >> 20) +
                        " MiB (--max-output-bytes); raise run.output_interval");
   job.output_bytes_estimate = static_cast<std::int64_t>(bytes);
+  if (request.has_ranks()) {
+    if (request.ranks() < 1 ||
+        request.ranks() > static_cast<std::uint32_t>(config.max_ranks_per_job))
+      throw invalid("ranks", "must be between 1 and this server's --max-ranks-per-job " +
+                                 std::to_string(config.max_ranks_per_job) + ", got " +
+                                 std::to_string(request.ranks()));
+    job.ranks = static_cast<int>(request.ranks());
+  }
   // Memory: the grains' arrays, neighbour lists and contact history (measured:
   // ~3 kB per grain in the paper's channel, 4 kB taken), the fields' sampler
   // and averager (~6 copies of the fields per bin), and the process itself.
-  const double memory = grains * 4096.0 + bins * fields * 8.0 * 6.0 + 256.0 * 1048576.0;
+  // Over ranks, every rank holds the whole set (rank 0's mirror, and what each
+  // settles) beside its share: twice one process's, on each.
+  const double per_process =
+      grains * 4096.0 * (job.ranks > 1 ? 2.0 : 1.0) + bins * fields * 8.0 * 6.0 + 256.0 * 1048576.0;
+  const double memory = per_process * job.ranks;
   if (memory > static_cast<double>(config.max_memory_bytes))
     throw ServerError(Problem::resource_exhausted,
                    prefix + ": the engine would need about " + number(memory / 1048576.0) +

@@ -36,6 +36,7 @@ struct ResolvedJob {
   std::int64_t output_bytes_estimate = 0;
   std::int64_t memory_estimate = 0;       // of the engine process [bytes]
   int threads = 1;
+  int ranks = 1;  // MPI ranks (granflow-engine-mpi under mpiexec above 1)
   std::vector<std::string> engine_flags;  // the snapshot flag of `run`, if any
 };
 

@@ -268,14 +268,24 @@ class SlurmRun final : public EngineRun {
 }  // namespace
 
 SlurmExecutor::SlurmExecutor(const Config& config)
-    : engine_(config.engine), settings_(config.slurm) {}
+    : engine_(config.engine),
+      engine_mpi_(config.engine_mpi),
+      mpiexec_(config.mpiexec),
+      settings_(config.slurm) {}
 
 std::string SlurmExecutor::tool(const char* name) const {
   return settings_.bin_dir.empty() ? std::string(name) : settings_.bin_dir + "/" + name;
 }
 
 std::string SlurmExecutor::script(const RunRequest& run) const {
-  std::string engine = quoted(engine_);
+  // Over ranks: granflow-engine-mpi under mpiexec in the allocation of
+  // --ntasks ranks (Open MPI starts them through Slurm), stopped by SIGUSR1,
+  // which mpiexec passes on to every rank and then exits with their 75.
+  const bool ranks = run.ranks > 1;
+  std::string engine =
+      ranks ? quoted(mpiexec_) + " -n " + std::to_string(run.ranks) +
+                  " --oversubscribe --bind-to none " + quoted(engine_mpi_)
+            : quoted(engine_);
   for (const std::string& a : run.engine_args) engine.append(" ").append(quoted(a));
   std::ostringstream s;
   s << "#!/bin/bash\n"
@@ -289,10 +299,15 @@ std::string SlurmExecutor::script(const RunRequest& run) const {
        "+ 1)) "
        "on $(hostname)\"\n";
   if (run.memory_limit > 0) s << "ulimit -v " << (run.memory_limit >> 10) << "\n";
+  if (ranks) {
+    s << "export OMPI_MCA_btl_vader_single_copy_mechanism=none OMPI_MCA_mpi_yield_when_idle=1\n";
+    if (::geteuid() == 0)
+      s << "export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1\n";
+  }
   s << engine << " --threads \"${SLURM_CPUS_PER_TASK:-" << run.threads
     << "}\" --report-file reports.bin &\n"
     << "engine=$!\n"
-    << "trap 'kill -TERM \"$engine\" 2>/dev/null' TERM\n"
+    << "trap 'kill -" << (ranks ? "USR1" : "TERM") << " \"$engine\" 2>/dev/null' TERM\n"
     << "while :; do\n"
     << "  wait \"$engine\"; rc=$?\n"
     << "  kill -0 \"$engine\" 2>/dev/null || break  # alive: the wait was cut short by the trap\n"
@@ -316,7 +331,7 @@ std::unique_ptr<EngineRun> SlurmExecutor::start(const RunRequest& run) {
   }
   std::vector<std::string> argv = {tool("sbatch"), "--parsable",
                                    "--job-name=granflow-" + run.job_id,
-                                   "--ntasks=1",
+                                   "--ntasks=" + std::to_string(std::max(1, run.ranks)),
                                    "--cpus-per-task=" + std::to_string(run.threads),
                                    "--requeue",
                                    "--signal=B:TERM@" + std::to_string(settings_.signal_lead),

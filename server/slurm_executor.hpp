@@ -61,6 +61,7 @@ class SlurmExecutor final : public Executor {
  private:
   std::string tool(const char* name) const;  // bin_dir/name, or name
   std::string engine_;
+  std::string engine_mpi_, mpiexec_;  // runs over ranks (RunRequest::ranks > 1)
   SlurmSettings settings_;
 };
 

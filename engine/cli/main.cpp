@@ -117,6 +117,7 @@
 
 #ifdef GRANFLOW_ENGINE_MPI
 #include <mpi.h>
+#include <sys/prctl.h>
 
 #include "granflow/domain/mpi_ranks.hpp"
 #endif
@@ -170,6 +171,11 @@ void install_signal_handlers() {
   sa.sa_flags = SA_RESTART;  // writes and HDF5 calls carry on; the loop looks at the flag
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
+#ifdef GRANFLOW_ENGINE_MPI
+  // mpiexec passes SIGUSR1 on to every rank and stays to report their exit
+  // (75); a SIGTERM it passes on too, but then exits 1 itself.
+  sigaction(SIGUSR1, &sa, nullptr);
+#endif
   // A reader of --report-fd that has gone must not kill the run (Reporter).
   std::signal(SIGPIPE, SIG_IGN);
 }
@@ -239,14 +245,20 @@ int check(const std::string& scene_path) {
 int main_of_rank(int argc, char** argv);
 
 int main(int argc, char** argv) {
+  // mpiexec leaves its ranks running when it is killed (SIGKILL: a server's
+  // kill, a node's OOM killer): each rank dies with it instead.
+  ::prctl(PR_SET_PDEATHSIG, SIGKILL);
   MPI_Init(&argc, &argv);
   MPI_Comm_rank(MPI_COMM_WORLD, &g_rank);
   MPI_Comm_size(MPI_COMM_WORLD, &g_ranks);
   if (g_rank != 0) spdlog::set_level(spdlog::level::warn);
   const int code = main_of_rank(argc, argv);
   // A failure, or a stop, that not every rank saw ends them all; a rank
-  // that ends well waits for the others.
+  // that ends well (or stopped) waits for the others, so that none exits
+  // while rank 0 still writes (mpiexec ends the others when one exits
+  // non-zero, 75 included).
   if (code != 0 && code != run::kInterrupted && g_ranks > 1) MPI_Abort(MPI_COMM_WORLD, code);
+  MPI_Barrier(MPI_COMM_WORLD);
   MPI_Finalize();
   return code;
 }

@@ -5,6 +5,10 @@ set(granflow_server_scenarios submit_watch_fetch big_snapshot watchers cancel er
                               delete_and_retention damaged_journal hostile storage_quota
                               thousand_watchers partial_summary parameter_study health_port
                               disk_full_queued read_only_jobs_dir cheap_calls bed_cache)
+# A job over MPI ranks, where granflow-engine-mpi is built.
+if(GRANFLOW_HAVE_MPI)
+  list(APPEND granflow_server_scenarios ranks)
+endif()
 
 # A full disk on demand (fault_inject.c, LD_PRELOAD), for journal_full.
 add_library(granflow_fault_inject SHARED fault_inject.c)

@@ -409,5 +409,71 @@ def suggest_dt(t):
           "guard; bad accuracy, unknown quantity and bad scene refused with the field")
 
 
+def ranks(t):
+    """A job over MPI ranks (its `ranks`: granflow-engine-mpi under mpiexec).
+
+    Refused where the server allows none or fewer; on a server that allows 2,
+    a 2-rank job stopped by the server's SIGTERM (mpiexec passes the stop on as
+    SIGUSR1) checkpoints and, after the restart, resumes over 2 ranks and
+    succeeds with every frame; a rank killed (SIGKILL) fails its job as an
+    engine crash does, and the server runs the next one."""
+    plain = Server(t, os.path.join(t.dir, "plain"))
+    _, err = t.client(plain, "submit", t.scene_file("quick.json", QUICK), "--ranks", "2",
+                      expect=5)
+    check("ranks: must be between 1 and this server's --max-ranks-per-job 1, got 2" in err,
+          f"refusal: {err}")
+    plain.stop()
+
+    data = os.path.join(t.dir, "data")
+    flags = ("--max-ranks-per-job", "2", "--checkpoint-interval", "3", "--shutdown-deadline", "60")
+    s = Server(t, data, *flags)
+    _, err = t.client(s, "submit", t.scene_file("quick.json", QUICK), "--ranks", "3", expect=5)
+    check("ranks: must be between 1 and this server's --max-ranks-per-job 2, got 3" in err,
+          f"refusal: {err}")
+    job = t.submit(s, t.scene_file("long.json", long_scene(30.0)), "--ranks", "2")
+    check(t.job(s, job).get("ranks") == 2, f"the job's ranks: {t.job(s, job).get('ranks')}")
+    t.wait_state(s, job, {"RUNNING", "running"}, timeout=120,
+                 also=lambda j: j.get("progress", {}).get("phase") == "flow"
+                 and float(j["progress"].get("time", 0)) > 4)
+    code = s.stop(signal.SIGTERM)
+    check(code == 0, f"server exit {code} on SIGTERM")
+    log = open(os.path.join(data, "jobs", job, "engine.log")).read()
+    check("flow split over 2 ranks" in log, "the engine's log has no split over 2 ranks")
+    check("SIGUSR1 at step" in log and "checkpoint" in log, "the ranks did not stop on SIGUSR1")
+    s = Server(t, data, *flags)
+    events = t.watch_events(s, job)
+    check(events[-1]["state"].lower() == "succeeded", f"ended {events[-1]['line']}")
+    j = t.job(s, job)
+    check(int(j.get("attempts", 0)) == 2, f"attempts {j.get('attempts')}, not resumed once")
+    result = os.path.join(t.dir, "ranks.h5")
+    t.client(s, "fetch", job, "-o", result)
+    with h5py.File(result, "r") as f:
+        frames = f["particles/all/position/value"].shape[0]
+        discharged = f["observables/discharged_grains/value"][-1]
+    check(frames == 31, f"{frames} frames, not 31")
+    check(discharged > 0, "nothing discharged")
+
+    crash = t.submit(s, t.scene_file("long2.json", long_scene(1000.0)), "--ranks", "2")
+    t.wait_state(s, crash, {"RUNNING", "running"}, timeout=120,
+                 also=lambda j: j.get("progress", {}).get("phase") == "flow")
+    mpiexec = s.children()
+    check(len(mpiexec) == 1, f"the server's children: {mpiexec}")
+    ranks_now = [int(p) for p in subprocess.run(["pgrep", "-P", str(mpiexec[0])],
+                                                capture_output=True, text=True).stdout.split()]
+    check(len(ranks_now) == 2, f"mpiexec's children: {ranks_now}")
+    os.kill(ranks_now[1], signal.SIGKILL)
+    j = t.wait_state(s, crash, {"FAILED", "failed"}, timeout=60)
+    deadline = time.time() + 30
+    while time.time() < deadline and any(os.path.exists(f"/proc/{p}") for p in ranks_now):
+        time.sleep(0.2)
+    check(not any(os.path.exists(f"/proc/{p}") for p in ranks_now), "a rank outlived its job")
+    ok = t.submit(s, t.scene_file("quick.json", QUICK), "--ranks", "2")
+    check(t.watch_events(s, ok)[-1]["state"].lower() == "succeeded", "the next job failed")
+    s.stop()
+    print(f"ranks: job {job} over 2 ranks stopped with the server, resumed over 2 ranks and "
+          f"succeeded ({frames} frames, {int(discharged)} discharged); a rank killed failed job "
+          f"{crash} ({j.get('error', '').splitlines()[0] if j.get('error') else ''}); the next job ran")
+
+
 SCENARIOS = (submit_watch_fetch, big_snapshot, watchers, cancel, errors, kill_restart, engine_crash,
-             run_gone_bad, sigterm_resume, suggest_dt)
+             run_gone_bad, sigterm_resume, suggest_dt, ranks)

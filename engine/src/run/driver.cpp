@@ -383,7 +383,8 @@ bool Driver::Impl::ready_to_stop() {
 }
 
 int Driver::Impl::interrupt() {
-  const char* name = observer_.stop_signal() == SIGINT ? "SIGINT" : "SIGTERM";
+  const int sig = observer_.stop_signal();
+  const char* name = sig == SIGINT ? "SIGINT" : sig == SIGUSR1 ? "SIGUSR1" : "SIGTERM";
   spdlog::warn("{} at step {}: stopping", name, step_);
   std::string what = std::string("interrupted by ") + name + " at step " + std::to_string(step_);
   if (checkpointing()) {
