@@ -2,6 +2,9 @@
 # each scenario (slurm_test.py, slurm_cluster.py; label "slurm": ctest -L slurm).
 set(granflow_slurm_scenarios submit_fetch cancel requeue time_limit server_kill engine_crash node_down
                               sbatch_fails controller_down damaged_reports)
+if(GRANFLOW_HAVE_MPI)
+  list(APPEND granflow_slurm_scenarios ranks)
+endif()
 
 foreach(s ${granflow_slurm_scenarios})
   add_test(NAME slurm_${s}

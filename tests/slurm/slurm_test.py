@@ -25,6 +25,8 @@ SHA-256, whatever Slurm did to the run on the way. Scenarios:
   engine_crash   SIGSEGV in the engine on the node: the job fails saying so
   node_down      the node set DOWN mid-run and back: Slurm requeues the job, it
                  resumes
+  ranks          a job over 2 MPI ranks (--ntasks=2, mpiexec in the allocation),
+                 requeued mid-run: it resumes over 2 ranks
 """
 import argparse
 import hashlib
@@ -462,7 +464,35 @@ def damaged_reports(t):
         h.stop()
 
 
-SCENARIOS = {f.__name__: f for f in (submit_fetch, cancel, requeue, time_limit, server_kill,
+def ranks(t):
+    """A job over 2 MPI ranks: sbatch --ntasks=2, mpiexec in the allocation;
+    requeued mid-run, it resumes over 2 ranks and succeeds with every frame."""
+    h = Harness(t, "--max-ranks-per-job", "2")
+    try:
+        job = t.submit(h.server, t.scene_file("long.json", st.long_scene(60.0)), "--ranks", "2")
+        h.wait_progress(job, 10.0)
+        sid = h.slurm_id(job)
+        fields = h.cluster.job_fields(sid)
+        check(fields.get("NumTasks") == "2", f"Slurm job {sid}: NumTasks {fields.get('NumTasks')}")
+        h.cluster.scontrol("requeue", sid)
+        j = t.wait_state(h.server, job, TERMINAL, timeout=600)
+        check(j["state"] == "SUCCEEDED", f"{j['state']}: {j.get('error')}")
+        check(j["attempts"] >= 2, f"attempts {j['attempts']} after a requeue")
+        log = open(os.path.join(h.job_dir(job), "engine.log")).read()
+        check(log.count("flow split over 2 ranks") >= 2, "engine.log: not split over 2 ranks twice")
+        path = os.path.join(t.dir, "ranks.h5")
+        t.client(h.server, "fetch", job, "-o", path)
+        import h5py
+        with h5py.File(path, "r") as f:
+            frames = f["particles/all/position/value"].shape[0]
+        check(frames == 61, f"{frames} frames, not 61")
+        print(f"ranks: Slurm job {sid} with 2 tasks, requeued mid-run, resumed over 2 ranks, "
+              f"{j['attempts']} starts, {frames} frames")
+    finally:
+        h.stop()
+
+
+SCENARIOS = {f.__name__: f for f in (ranks, submit_fetch, cancel, requeue, time_limit, server_kill,
                                       engine_crash, node_down, sbatch_fails, controller_down,
                                       damaged_reports)}
 
