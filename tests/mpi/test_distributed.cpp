@@ -13,6 +13,7 @@
 
 #include <bit>
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 #include <random>
 #include <string>
@@ -172,6 +173,55 @@ TEST(Distributed, AGasKeepsItsGrainsAndMomentumAndIsOneProcesssToRoundOff) {
   if (run.ranks() > 1) {
     EXPECT_GT(all_ghosts, 20);
   }
+}
+
+// The gas's grains in a box 20 high, floor and roof walls, periodic in y and
+// z, under a strong gravity: they start spread over the height (the cut goes
+// across it, each rank half the grains) and fall onto the floor, so that the
+// upper sub-domain empties.
+Scene falling_gas() {
+  Scene s = gas();
+  s.box.hi = Vec3(20, 10, 8);
+  s.box.periodic = {false, true, true};
+  s.gravity = Vec3(-50, 0, 0);
+  s.walls = {{"floor", Vec3(0, 0, 0), Vec3(1, 0, 0)}, {"roof", Vec3(20, 0, 0), Vec3(-1, 0, 0)}};
+  for (ExplicitGrain& g : s.grains) g.position.x() = 0.6 + g.position.x() * 18.8 / 14.0;
+  return s;
+}
+
+TEST(Distributed, AFallingGasIsCutAgainAsItSettlesAndStaysOneProcesss) {
+  DistributedRun run(falling_gas(), MPI_COMM_WORLD);
+  DistributedRun fixed(falling_gas(), MPI_COMM_WORLD, nullptr, 0.0);  // never cut again
+  Simulation ref(falling_gas());
+  const double start = run.imbalance();
+  EXPECT_LT(start, 1.1);
+  for (int k = 0; k < 6; ++k) {
+    run.advance(2000);
+    fixed.advance(2000);
+    ref.advance(2000);
+  }
+  // Without a new cut the upper ranks empty; with it the counts stay even.
+  const double drifted = fixed.imbalance(), kept = run.imbalance();
+  long recut = run.recuts();
+  if (run.rank() == 0)
+    std::printf("falling gas on %d ranks: imbalance %.3f at the start, %.3f after 12,000 steps "
+                "without a new cut, %.3f with %ld new cuts\n",
+                run.ranks(), start, drifted, kept, recut);
+  if (run.ranks() > 1) {
+    EXPECT_GT(drifted, 1.3) << "the gas did not fall away from its cut";
+    EXPECT_GE(recut, 1);
+    EXPECT_LT(kept, 1.1 + 0.05) << "recut " << recut << " times";
+    EXPECT_EQ(fixed.recuts(), 0);
+  } else {
+    EXPECT_EQ(recut, 0);
+  }
+  long total = static_cast<long>(run.owned()), all = 0;
+  MPI_Allreduce(&total, &all, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+  EXPECT_EQ(all, 400);
+  // The grains that moved rank by a new cut kept everything (their history
+  // included): the pile is one process's to round-off, grown over 12,000
+  // steps of a falling, colliding pile.
+  expect_state(run.gather(), ref, run.ranks() == 1 ? 0.0 : 1e-6, "after 12,000 steps");
 }
 
 }  // namespace

@@ -35,10 +35,12 @@ T get(const std::vector<std::byte>& in, std::size_t& at) {
 }  // namespace
 
 DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
-                               const std::function<void(Simulation&)>& prepare)
+                               const std::function<void(Simulation&)>& prepare,
+                               double recut_above)
     : ex_(comm),
       sim_(std::move(scene)),
-      reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()) {
+      reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()),
+      recut_above_(recut_above) {
   if (prepare) prepare(sim_);
   start_counters_ = sim_.neighbor_search().counters();
   box_ = sim_.box();
@@ -118,6 +120,15 @@ bool DistributedRun::redistribute(Simulation& sim) {
   drop_grains(g, drop);
   std::fill(ghost_.begin(), ghost_.end(), 0);
 
+  // Every kRecutEvery rebuilds, the counts compared and the box cut again
+  // where they have drifted apart: migrants() below then sends the grains to
+  // their new owners.
+  if (ex_.size() > 1 && recut_above_ > 0.0 && ++rebuilds_ % kRecutEvery == 0) {
+    const double own = static_cast<double>(g.size());
+    const double most = ex_.max(own), mean = ex_.sum(own) / ex_.size();
+    if (mean > 0.0 && most > recut_above_ * mean) recut(g);
+  }
+
   // The migrants, and the history of their contacts to go with them.
   std::vector<std::vector<std::uint32_t>> go;
   agree([&] { go = migrants(d_, ex_.rank(), g.x, g.y, g.z); });
@@ -186,6 +197,28 @@ bool DistributedRun::redistribute(Simulation& sim) {
 
   add_ghosts();
   return true;  // the ghosts at least are others
+}
+
+void DistributedRun::recut(const Grains& g) {
+  std::vector<std::byte> mine;
+  for (std::size_t i = 0; i < g.size(); ++i) put(mine, g.x[i]), put(mine, g.y[i]), put(mine, g.z[i]);
+  const auto in = ex_.all_to_all(
+      std::vector<std::vector<std::byte>>(static_cast<std::size_t>(ex_.size()), mine));
+  std::vector<double> x, y, z;
+  for (const auto& msg : in)
+    for (std::size_t at = 0; at < msg.size();) {
+      x.push_back(get<double>(msg, at));
+      y.push_back(get<double>(msg, at));
+      z.push_back(get<double>(msg, at));
+    }
+  agree([&] { d_ = bisect(box_, x, y, z, ex_.size(), reach_); });
+  ++recuts_;
+}
+
+double DistributedRun::imbalance() const {
+  const auto own = static_cast<double>(owned());
+  const double most = ex_.max(own), mean = ex_.sum(own) / ex_.size();
+  return mean > 0.0 ? most / mean : 1.0;
 }
 
 // The ghosts of this rank's own grains, planned and sent, after them.

@@ -61,13 +61,8 @@ double MpiRanks::max_overlap_ratio() const { return split_run().max_overlap_rati
 
 const Simulation& MpiRanks::local() const { return split_run().simulation(); }
 
-double MpiRanks::imbalance() const {
-  const DistributedRun& r = split_run();
-  const auto own = static_cast<double>(r.owned());
-  double most = own, sum = own;
-  MPI_Allreduce(MPI_IN_PLACE, &most, 1, MPI_DOUBLE, MPI_MAX, comm_);
-  MPI_Allreduce(MPI_IN_PLACE, &sum, 1, MPI_DOUBLE, MPI_SUM, comm_);
-  return sum > 0.0 ? most / (sum / size_) : 1.0;
-}
+double MpiRanks::imbalance() const { return split_run().imbalance(); }
+
+long MpiRanks::recuts() const { return split_run().recuts(); }
 
 }  // namespace granflow::domain

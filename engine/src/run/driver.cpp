@@ -352,6 +352,12 @@ void Driver::Impl::finish() {
       profile += fmt::format("{}{} {:.2f}", profile.empty() ? "" : ", ", name, seconds);
     spdlog::info("seconds in measurements: {}", profile.empty() ? "none measured" : profile);
   }
+  if (split_) {
+    const double imbalance = ranks_->imbalance();  // collective
+    spdlog::info("over {} ranks: imbalance {:.3f} at the end (max / mean grains), the box cut "
+                 "again {} times",
+                 ranks_->size(), imbalance, ranks_->recuts());
+  }
   if (!lead()) {
     finish_report(true, "", false);
     return;

@@ -19,7 +19,7 @@
 // over ranks are the run driver's (run/ranks.hpp: the protocol settles on
 // every rank on the whole set, then splits; gather_into() brings the grains
 // back for the rest). Not yet: a health check over the ranks (each rank
-// checks its own grains and ghosts), and rebalancing.
+// checks its own grains and ghosts).
 #pragma once
 
 #include <mpi.h>
@@ -45,8 +45,18 @@ class DistributedRun final : public StepHooks {
   // `prepare`, when given, runs on every rank on the whole set before the
   // split (a state read back, the slot opened: whatever a protocol does
   // before the flow), and must do the same on each.
+  //
+  // Rebalancing: every kRecutEvery rebuilds the ranks compare their grain
+  // counts, and where the most exceeds the mean by `recut_above` (a bed that
+  // settles away from its cut, a flow that moves its grains), the box is cut
+  // again from every grain's position (the same bisection, on every rank
+  // alike) and the grains migrate to their new owners at that rebuild, with
+  // their history. 0: never.
+  static constexpr long kRecutEvery = 20;
+  static constexpr double kRecutAbove = 1.1;
   DistributedRun(Scene scene, MPI_Comm comm,
-                 const std::function<void(Simulation&)>& prepare = nullptr);
+                 const std::function<void(Simulation&)>& prepare = nullptr,
+                 double recut_above = kRecutAbove);
   ~DistributedRun() override;
   DistributedRun(const DistributedRun&) = delete;
   DistributedRun& operator=(const DistributedRun&) = delete;
@@ -64,6 +74,9 @@ class DistributedRun final : public StepHooks {
   std::size_t owned() const;
   std::size_t ghost_count() const { return sim_.grains().size() - owned(); }
   long migrations() const { return migrations_; }  // grains this rank sent so far
+  long recuts() const { return recuts_; }          // times the box was cut again
+  // max / mean own grains over the ranks now (1: even). Collective.
+  double imbalance() const;
 
   // Every rank's own grains (positions, velocities, angular velocities,
   // masses, radii, species, ids), on every rank, in id order. Collective.
@@ -96,6 +109,8 @@ class DistributedRun final : public StepHooks {
  private:
   void agree(const std::function<void()>& plan) const;
   void add_ghosts();
+  // The box cut again from every rank's own grains (collective).
+  void recut(const Grains& g);
   bool is_ghost(std::size_t i) const {
     return ghost_[static_cast<std::size_t>(sim_.grains().id[i])] != 0;
   }
@@ -108,6 +123,8 @@ class DistributedRun final : public StepHooks {
   NeighborSearch::Counters start_counters_;  // at the split, on every rank alike
   std::vector<char> ghost_;  // by id: a ghost here
   long migrations_ = 0;
+  double recut_above_;
+  long rebuilds_ = 0, recuts_ = 0;
 };
 
 }  // namespace granflow::domain

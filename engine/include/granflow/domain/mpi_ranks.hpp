@@ -30,6 +30,7 @@ class MpiRanks final : public run::Ranks {
   double max_overlap_ratio() const override;
   const Simulation& local() const override;
   double imbalance() const override;
+  long recuts() const override;
 
   const DistributedRun* run() const { return run_.get(); }
 

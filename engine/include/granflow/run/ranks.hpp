@@ -52,6 +52,8 @@ class Ranks {
   virtual const Simulation& local() const = 0;
   // After split(): max / mean grains over the ranks now (1: even).
   virtual double imbalance() const = 0;
+  // After split(): how often the box was cut again as the grains moved.
+  virtual long recuts() const = 0;
 };
 
 }  // namespace granflow::run
