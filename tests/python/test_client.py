@@ -142,6 +142,10 @@ def test_errors_keep_the_code_and_the_field(server, quick, tmp_path):
     assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
     assert e.value.field == "snapshot_fields[0]", e.value.message
     with pytest.raises(granflow.GranflowError) as e:
+        c.submit(quick, ranks=2)  # this server allows one process per job
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+    assert e.value.field == "ranks" and "--max-ranks-per-job 1" in e.value.message, e.value.message
+    with pytest.raises(granflow.GranflowError) as e:
         c.submit(preset="no-insert", depth=-3)
     assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "depth" in e.value.field
     with pytest.raises(granflow.GranflowError) as e:

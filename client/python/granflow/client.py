@@ -173,15 +173,17 @@ class Client:
                request_id: str = "", snapshot_fields: Sequence[str] = (), label: str = "",
                threads: Optional[int] = None, bin_size: Optional[float] = None,
                average_window: Optional[float] = None,
-               settings: Optional[Mapping[str, Any]] = None) -> "Job":
+               settings: Optional[Mapping[str, Any]] = None,
+               ranks: Optional[int] = None) -> "Job":
         """Submits a scene (a dict as the scene JSON, the path of a scene file, or
         a granflow.v1.Scene) or a preset with overrides (depth, duration,
         output_interval, seed, inserts: a list of {"x", "height", "diameter"}
         sharing one diameter and height, or {"count", "diameter", "height", "x"};
         [] for none). settings: scene fields by their path, set on the scene
         (a preset's once made), e.g. {"contacts.default_law.linear.mu": 0.3,
-        "channel.inserts[1].height": 30}. A request_id already seen returns
-        that job. The server checks everything and refuses with the field
+        "channel.inserts[1].height": 30}. ranks: MPI ranks the flow is split
+        over (at most the server's --max-ranks-per-job). A request_id already
+        seen returns that job. The server checks everything and refuses with the field
         named (GranflowError)."""
         request = service_pb2.SubmitJobRequest(request_id=request_id, label=label)
         request.snapshot_fields.extend(snapshot_fields)
@@ -208,6 +210,8 @@ class Client:
             request.measure.average_window = average_window
         if threads is not None:
             request.threads = threads
+        if ranks is not None:
+            request.ranks = ranks
         return Job(self, self._call("SubmitJob", request))
 
     def job(self, job_id: str, with_scene: bool = False) -> "Job":
