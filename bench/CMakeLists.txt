@@ -34,4 +34,7 @@ if(GRANFLOW_HAVE_MPI)
   add_executable(bench_ranks bench_ranks.cpp)
   target_link_libraries(bench_ranks PRIVATE granflow_domain_mpi granflow_scenefile
                                             granflow_warnings)
+  # One message and one reduction between two ranks (bench/scaling.py's model).
+  add_executable(bench_pingpong bench_pingpong.cpp)
+  target_link_libraries(bench_pingpong PRIVATE MPI::MPI_CXX granflow_warnings)
 endif()

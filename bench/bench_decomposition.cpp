@@ -10,12 +10,19 @@
 // rank's own grains. The flow's boundaries: walls in x, periodic in y (the
 // height, once the slot is open) and z (the depth).
 //
-//   bench_decomposition DATA [--ranks 1,2,3,4,6,8] [--range 1] [--skin 0.1]
+//   bench_decomposition DATA [--ranks 1,2,3,4,6,8] [--range 1] [--skin 0.1] [--replicate K]
+//
+// --replicate K: the bed K times along its periodic depth (z), a channel K
+// times deeper (weak scaling: K times the grains, bench/scaling.py).
+// Each RESULT line also gives, over the ranks, the most grains a rank steps
+// (its own and its ghosts: work_max) and the most ranks one receives ghosts
+// from (neighbours_max: its messages per step).
 //
 // --range: the largest distance between centres of touching grains (the
 // large grains' diameter); --skin: the Verlet skin in the same unit (the
 // engine's default run.skin, 0.1 of the largest diameter). Each sub-domain is
 // kept at least range + skin wide per rank along each cut.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -93,6 +100,7 @@ int main(int argc, char** argv) {
   }
   std::vector<int> ranks = {1, 2, 3, 4, 6, 8};
   double range = 1.0, skin = 0.1;
+  int replicate = 1;
   for (int i = 2; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--ranks"))
       ranks = parse_list(argv[i + 1]);
@@ -100,12 +108,24 @@ int main(int argc, char** argv) {
       range = std::atof(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--skin"))
       skin = std::atof(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--replicate"))
+      replicate = std::atoi(argv[i + 1]);
     else {
       std::fprintf(stderr, "bench_decomposition: unknown flag %s\n", argv[i]);
       return 2;
     }
   }
-  const Bed bed = read_data(argv[1]);
+  Bed bed = read_data(argv[1]);
+  if (replicate > 1) {
+    const double depth = bed.box.length().z();
+    const std::size_t n = bed.x.size();
+    for (int k = 1; k < replicate; ++k)
+      for (std::size_t i = 0; i < n; ++i) {
+        bed.x.push_back(bed.x[i]), bed.y.push_back(bed.y[i]);
+        bed.z.push_back(bed.z[i] + k * depth);
+      }
+    bed.box.hi.z() = bed.box.lo.z() + replicate * depth;
+  }
   const double reach = range + skin;
   std::printf("%zu grains, box [%g, %g] x [%g, %g] x [%g, %g], ghosts within %g\n", bed.x.size(),
               bed.box.lo.x(), bed.box.hi.x(), bed.box.lo.y(), bed.box.hi.y(), bed.box.lo.z(),
@@ -126,11 +146,38 @@ int main(int argc, char** argv) {
         worst_share = std::max(worst_share, static_cast<double>(g[k]) / d.domains[k].grains);
     }
     const double mean = static_cast<double>(total) / r;
+    std::size_t work = 0;
+    for (std::size_t k = 0; k < g.size(); ++k) work = std::max(work, d.domains[k].grains + g[k]);
+    // The sub-domains within reach of each other (across periodic faces too):
+    // each one's ghosts come from those.
+    std::size_t neighbours = 0;
+    const Vec3 len = bed.box.length();
+    for (std::size_t a = 0; a < d.domains.size(); ++a) {
+      std::size_t near = 0;
+      for (std::size_t b = 0; b < d.domains.size(); ++b) {
+        if (a == b) continue;
+        double gap2 = 0.0;
+        for (int ax = 0; ax < 3; ++ax) {
+          const double lo_a = d.domains[a].lo[ax], hi_a = d.domains[a].hi[ax];
+          double best = 1e300;
+          for (int shift = -1; shift <= 1; ++shift) {
+            if (shift != 0 && !bed.box.periodic[ax]) continue;
+            const double lo_b = d.domains[b].lo[ax] + shift * len[ax];
+            const double hi_b = d.domains[b].hi[ax] + shift * len[ax];
+            best = std::min(best, std::max({0.0, lo_b - hi_a, lo_a - hi_b}));
+          }
+          gap2 += best * best;
+        }
+        near += gap2 < reach * reach;
+      }
+      neighbours = std::max(neighbours, near);
+    }
     std::printf("%6d %10.0f %10.3f %12zu %12.0f %12.3f %14.0f %10.2f\n", r,
                 static_cast<double>(bed.x.size()) / r, d.imbalance(), most, mean, worst_share,
                 13.0 * 8.0 * static_cast<double>(most), ms);
-    std::printf("RESULT ranks=%d imbalance=%.4f ghosts_max=%zu ghosts_mean=%.1f\n", r,
-                d.imbalance(), most, mean);
+    std::printf("RESULT ranks=%d grains=%zu imbalance=%.4f ghosts_max=%zu ghosts_mean=%.1f "
+                "work_max=%zu neighbours_max=%zu\n",
+                r, bed.x.size(), d.imbalance(), most, mean, work, neighbours);
   }
   return 0;
 }
