@@ -25,6 +25,10 @@ target_link_libraries(bench_accuracy PRIVATE granflow_engine granflow_scenefile 
 # schedule, issue 21).
 add_executable(bench_output bench_output.cpp)
 target_link_libraries(bench_output PRIVATE granflow_engine granflow_warnings)
+# This core's ceilings for the pair loop's roofline (docs/engine.md, "The roofline").
+add_executable(roofline_peak roofline_peak.cpp)
+target_link_libraries(roofline_peak PRIVATE granflow_warnings)
+
 add_executable(bench_decomposition bench_decomposition.cpp)
 target_link_libraries(bench_decomposition PRIVATE granflow_engine granflow_warnings)
 

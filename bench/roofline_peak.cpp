@@ -1,9 +1,9 @@
-// This core's ceilings for the pair loop's roofline (docs: issue 33): one
-// thread, no dependencies beyond the standard library, not built by CMake.
+// This core's ceilings for the pair loop's roofline (docs/engine.md, "The
+// roofline"): one thread, no dependencies beyond the standard library, built
+// with the engine's flags (-O3 -march=native -fno-math-errno: without the
+// last the sqrt lines of (b) are scalar).
 //
-//   g++ -O3 -march=native -fno-math-errno -std=c++17 bench/roofline_peak.cpp -o /tmp/roofline_peak
-//   (-fno-math-errno as the engine builds: without it the sqrt lines of (b) are scalar)
-//   taskset -c 0 /tmp/roofline_peak   (under 20 s; on an idle machine, pinned)
+//   taskset -c 0 build/bench/roofline_peak   (under 20 s; on an idle machine, pinned)
 //
 // Measures, each as the median [min, max] of 7 repeats:
 //   (a) peak double-precision FMA throughput: kAcc independent chains
