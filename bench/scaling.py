@@ -117,9 +117,9 @@ def main():
     p.add_argument("--rate1", type=float, default=17.78e6,
                    help="one thread's particle-steps/s at this size (B = 20: 17.78e6)")
     p.add_argument("--cores-per-node", type=int, default=64)
-    p.add_argument("--latency-us", type=float, default=0.6, help="one message, shared memory")
-    p.add_argument("--bandwidth-gbs", type=float, default=10.0, help="shared memory")
-    p.add_argument("--allreduce-us", type=float, default=0.5, help="2 ranks, shared memory")
+    p.add_argument("--latency-us", type=float, default=0.41, help="one message, shared memory")
+    p.add_argument("--bandwidth-gbs", type=float, default=23.8, help="shared memory")
+    p.add_argument("--allreduce-us", type=float, default=0.47, help="2 ranks, shared memory")
     p.add_argument("--net-latency-us", type=float, default=1.5)
     p.add_argument("--net-bandwidth-gbs", type=float, default=12.0)
     p.add_argument("--measure", action="store_true", help="run bench_pingpong here first")

@@ -26,7 +26,8 @@ SHA-256, whatever Slurm did to the run on the way. Scenarios:
   node_down      the node set DOWN mid-run and back: Slurm requeues the job, it
                  resumes
   ranks          a job over 2 MPI ranks (--ntasks=2, mpiexec in the allocation),
-                 requeued mid-run: it resumes over 2 ranks
+                 requeued mid-run: it resumes over 2 ranks; a rank killed fails
+                 its job, and no rank is left
 """
 import argparse
 import hashlib
@@ -486,8 +487,18 @@ def ranks(t):
         with h5py.File(path, "r") as f:
             frames = f["particles/all/position/value"].shape[0]
         check(frames == 61, f"{frames} frames, not 61")
+        # A rank killed: mpiexec ends the other, the job fails as an engine crash.
+        crash = t.submit(h.server, t.scene_file("long2.json", st.long_scene(2000.0)), "--ranks", "2")
+        h.wait_progress(crash, 1.0)
+        engines = engines_under(h.job_dir(crash))
+        check(len(engines) == 2, f"ranks on the node: {engines}")
+        os.kill(engines[1], signal.SIGKILL)
+        k = t.wait_state(h.server, crash, TERMINAL, timeout=120)
+        check(k["state"] == "FAILED", f"{k['state']} after a rank was killed: {k.get('error')}")
+        wait_no_engine(h.job_dir(crash))
         print(f"ranks: Slurm job {sid} with 2 tasks, requeued mid-run, resumed over 2 ranks, "
-              f"{j['attempts']} starts, {frames} frames")
+              f"{j['attempts']} starts, {frames} frames; a rank killed failed job {crash} "
+              f"({k.get('error', '').splitlines()[0]}) and left no rank")
     finally:
         h.stop()
 
