@@ -80,6 +80,13 @@ struct Flag {
 };
 
 // The TLS and token files: a path, not empty.
+// A count: an integer >= 1 (--threads, --ranks, --page-size).
+std::uint32_t parse_count(std::string_view flag, std::string_view v) {
+  const std::uint32_t n = parse_uint32(flag, v);
+  if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
+  return n;
+}
+
 template <auto Member>
 void global_file(ParseState& s, std::string_view flag, std::string_view v) {
   s.inv.global.*Member = parse_nonempty(flag, v, "a file");
@@ -154,16 +161,12 @@ const std::array kFlags = std::to_array<Flag>({
     {"--threads", "N", kJob,
      [](ParseState& s, auto flag, auto v) {
        s.saw_job_flag(flag);
-       const std::uint32_t n = parse_uint32(flag, v);
-       if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
-       s.inv.submit.set_threads(n);
+       s.inv.submit.set_threads(parse_count(flag, v));
      }},
     {"--ranks", "N", kJob,
      [](ParseState& s, auto flag, auto v) {
        s.saw_job_flag(flag);
-       const std::uint32_t n = parse_uint32(flag, v);
-       if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
-       s.inv.submit.set_ranks(n);
+       s.inv.submit.set_ranks(parse_count(flag, v));
      }},
     {"--label", "TEXT", kSubmit,
      [](ParseState& s, auto, auto v) { s.inv.submit.set_label(std::string(v)); }},
@@ -205,11 +208,7 @@ const std::array kFlags = std::to_array<Flag>({
        for (v1::JobState state : parse_states(flag, v)) s.inv.list.add_states(state);
      }},
     {"--page-size", "N", bit(Command::kList),
-     [](ParseState& s, auto flag, auto v) {
-       const std::uint32_t n = parse_uint32(flag, v);
-       if (n < 1) fail(flag, "expected an integer >= 1, got " + quoted(v));
-       s.inv.list.set_page_size(n);
-     }},
+     [](ParseState& s, auto flag, auto v) { s.inv.list.set_page_size(parse_count(flag, v)); }},
     {"--page-token", "TOKEN", bit(Command::kList),
      [](ParseState& s, auto, auto v) { s.inv.list.set_page_token(std::string(v)); }},
     {"--all", "", bit(Command::kList), [](ParseState& s, auto, auto) { s.inv.all_pages = true; }},

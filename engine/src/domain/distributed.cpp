@@ -32,6 +32,25 @@ T get(const std::vector<std::byte>& in, std::size_t& at) {
   return v;
 }
 
+// One tangential-history entry in a message: the ids a and b, then the three
+// components.
+void put_entry(std::vector<std::byte>& out, std::int64_t a, std::int64_t b, const Vec3& v) {
+  put(out, a), put(out, b);
+  put(out, v.x()), put(out, v.y()), put(out, v.z());
+}
+
+struct Entry {
+  std::int64_t a, b;
+  Vec3 v;
+};
+
+Entry get_entry(const std::vector<std::byte>& in, std::size_t& at) {
+  const auto a = get<std::int64_t>(in, at);
+  const auto b = get<std::int64_t>(in, at);
+  const double x = get<double>(in, at), y = get<double>(in, at), z = get<double>(in, at);
+  return {a, b, Vec3(x, y, z)};
+}
+
 }  // namespace
 
 DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
@@ -145,9 +164,7 @@ bool DistributedRun::redistribute(Simulation& sim) {
       const int ra = dest[static_cast<std::size_t>(a)];
       const int rb = b >= 0 ? dest[static_cast<std::size_t>(b)] : -1;
       auto emit = [&](int r) {
-        auto& out = part[static_cast<std::size_t>(r)];
-        put(out, a), put(out, b);
-        put(out, h.values()[e].x()), put(out, h.values()[e].y()), put(out, h.values()[e].z());
+        put_entry(part[static_cast<std::size_t>(r)], a, b, h.values()[e]);
         ++count[static_cast<std::size_t>(r)];
       };
       if (ra >= 0) emit(ra);
@@ -183,11 +200,8 @@ bool DistributedRun::redistribute(Simulation& sim) {
     for (std::size_t r = 0; r < in.size(); ++r) {
       const auto n = get<std::uint64_t>(in[r], at[r]);
       for (std::uint64_t k = 0; k < n; ++k) {
-        const auto a = get<std::int64_t>(in[r], at[r]);
-        const auto b = get<std::int64_t>(in[r], at[r]);
-        const double x = get<double>(in[r], at[r]), y = get<double>(in[r], at[r]);
-        const double z = get<double>(in[r], at[r]);
-        ka.push_back(a), kb.push_back(b), kv.emplace_back(x, y, z);
+        const Entry e = get_entry(in[r], at[r]);
+        ka.push_back(e.a), kb.push_back(e.b), kv.push_back(e.v);
       }
     }
     HistoryStash stash;
@@ -349,11 +363,7 @@ void DistributedRun::gather_into(Simulation& whole, bool lists, int root) const 
       for (std::size_t e = 0; e < h.size(); ++e)
         if (owned_id(h.keys_a()[e]) || owned_id(h.keys_b()[e])) keep.push_back(e);
       put(hout, static_cast<std::uint64_t>(keep.size()));
-      for (std::size_t e : keep) {
-        put(hout, h.keys_a()[e]), put(hout, h.keys_b()[e]);
-        const Vec3& v = h.values()[e];
-        put(hout, v.x()), put(hout, v.y()), put(hout, v.z());
-      }
+      for (std::size_t e : keep) put_entry(hout, h.keys_a()[e], h.keys_b()[e], h.values()[e]);
     }
     in = ex_.all_to_all(hsend);
     if (here) {
@@ -373,13 +383,11 @@ void DistributedRun::gather_into(Simulation& whole, bool lists, int root) const 
         for (std::size_t r = 0; r < in.size(); ++r) {
           const auto n = get<std::uint64_t>(in[r], at[r]);
           for (std::uint64_t k = 0; k < n; ++k) {
-            const auto a = get<std::int64_t>(in[r], at[r]);
-            const auto b = get<std::int64_t>(in[r], at[r]);
-            const double x = get<double>(in[r], at[r]), y = get<double>(in[r], at[r]);
-            const double z = get<double>(in[r], at[r]);
-            const auto key = b >= 0 ? std::pair{std::min(a, b), std::max(a, b)} : std::pair{a, b};
+            const Entry e = get_entry(in[r], at[r]);
+            const auto key = e.b >= 0 ? std::pair{std::min(e.a, e.b), std::max(e.a, e.b)}
+                                      : std::pair{e.a, e.b};
             if (!seen.insert(key).second) continue;
-            ka.push_back(a), kb.push_back(b), kv.emplace_back(x, y, z);
+            ka.push_back(e.a), kb.push_back(e.b), kv.push_back(e.v);
           }
         }
         HistoryStash stash;
