@@ -152,8 +152,8 @@ ROOFLINE_KERNEL void divide_by_root(long reps, const double* __restrict x,
 }
 
 // (c), (d) STREAM triad over n elements per array.
-ROOFLINE_KERNEL void triad(long reps, double* __restrict a, const double* __restrict b, const double* __restrict c,
-           std::size_t n) {
+ROOFLINE_KERNEL void triad(long reps, double* __restrict a, const double* __restrict b,
+                           const double* __restrict c, std::size_t n) {
   const double s = 1.0000001;
   for (long r = 0; r < reps; ++r) {
     for (std::size_t i = 0; i < n; ++i) a[i] = b[i] + s * c[i];

@@ -374,9 +374,10 @@ Config parse_config(int argc, char** argv, bool* help) {
                                   " (--engine-mpi; build with -DGRANFLOW_MPI=ON)");
     if (c.mpiexec.empty()) c.mpiexec = find_in_path("mpiexec");
     if (c.mpiexec.empty() || ::access(c.mpiexec.c_str(), X_OK) != 0)
-      throw std::invalid_argument("--max-ranks-per-job " + std::to_string(c.max_ranks_per_job) +
-                                  ": no mpiexec" + (c.mpiexec.empty() ? " in PATH" : " at " + c.mpiexec) +
-                                  " (--mpiexec; apt-get install openmpi-bin)");
+      throw std::invalid_argument(
+          "--max-ranks-per-job " + std::to_string(c.max_ranks_per_job) + ": no mpiexec" +
+          (c.mpiexec.empty() ? " in PATH" : " at " + c.mpiexec) +
+          " (--mpiexec; apt-get install openmpi-bin)");
   }
   return c;
 }

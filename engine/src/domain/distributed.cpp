@@ -215,7 +215,8 @@ bool DistributedRun::redistribute(Simulation& sim) {
 
 void DistributedRun::recut(const Grains& g) {
   std::vector<std::byte> mine;
-  for (std::size_t i = 0; i < g.size(); ++i) put(mine, g.x[i]), put(mine, g.y[i]), put(mine, g.z[i]);
+  for (std::size_t i = 0; i < g.size(); ++i)
+    put(mine, g.x[i]), put(mine, g.y[i]), put(mine, g.z[i]);
   const auto in = ex_.all_to_all(
       std::vector<std::vector<std::byte>>(static_cast<std::size_t>(ex_.size()), mine));
   std::vector<double> x, y, z;
