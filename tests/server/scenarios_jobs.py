@@ -417,6 +417,13 @@ def ranks(t):
     SIGUSR1) checkpoints and, after the restart, resumes over 2 ranks and
     succeeds with every frame; a rank killed (SIGKILL) fails its job as an
     engine crash does, and the server runs the next one."""
+    # A server asked for ranks without granflow-engine-mpi refuses to start, naming it.
+    r = subprocess.run([t.server_bin, "--listen", "127.0.0.1:0", "--data-dir",
+                        os.path.join(t.dir, "nompi"), "--max-ranks-per-job", "2",
+                        "--engine-mpi", os.path.join(t.dir, "no-such-engine")],
+                       capture_output=True, text=True, timeout=30)
+    check(r.returncode != 0 and "--max-ranks-per-job 2: no granflow-engine-mpi at" in r.stderr,
+          f"a server without granflow-engine-mpi: exit {r.returncode}, {r.stderr[-500:]}")
     plain = Server(t, os.path.join(t.dir, "plain"))
     _, err = t.client(plain, "submit", t.scene_file("quick.json", QUICK), "--ranks", "2",
                       expect=5)
