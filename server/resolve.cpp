@@ -23,6 +23,16 @@ ServerError invalid(const std::string& field, const std::string& message) {
   return {Problem::invalid_argument, field + ": " + message};
 }
 
+// A count the request asks for (threads, ranks), within 1 and the server's
+// `flag` limit; compared as the unsigned number it is (2^31 cast to int is
+// negative).
+int bounded_count(const char* field, std::uint32_t asked, int most, const char* flag) {
+  if (asked < 1 || asked > static_cast<std::uint32_t>(most))
+    throw invalid(field, std::string("must be between 1 and this server's ") + flag + " " +
+                             std::to_string(most) + ", got " + std::to_string(asked));
+  return static_cast<int>(asked);
+}
+
 // The preset with its overrides, as a proto scene.
 v1::Scene preset_with_overrides(const v1::PresetSpec& p) {
   if (p.name().empty())
@@ -312,14 +322,9 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
                        std::to_string(config.max_output_bytes >> 20) +
                        " MiB (--max-output-bytes); raise run.output_interval");
   job.output_bytes_estimate = static_cast<std::int64_t>(bytes);
-  if (request.has_ranks()) {
-    if (request.ranks() < 1 ||
-        request.ranks() > static_cast<std::uint32_t>(config.max_ranks_per_job))
-      throw invalid("ranks", "must be between 1 and this server's --max-ranks-per-job " +
-                                 std::to_string(config.max_ranks_per_job) + ", got " +
-                                 std::to_string(request.ranks()));
-    job.ranks = static_cast<int>(request.ranks());
-  }
+  if (request.has_ranks())
+    job.ranks = bounded_count("ranks", request.ranks(), config.max_ranks_per_job,
+                              "--max-ranks-per-job");
   // Memory: the grains' arrays, neighbour lists and contact history (measured:
   // ~3 kB per grain in the paper's channel, 4 kB taken), the fields' sampler
   // and averager (~6 copies of the fields per bin), and the process itself.
@@ -336,15 +341,9 @@ ResolvedJob resolve(const v1::SubmitJobRequest& request, const Config& config) {
   job.memory_estimate = static_cast<std::int64_t>(memory);
 
   job.threads = config.threads_per_job;
-  if (request.has_threads()) {
-    // Compared as the unsigned number it is: 2^31 cast to int is negative.
-    if (request.threads() < 1 ||
-        request.threads() > static_cast<std::uint32_t>(config.threads_per_job))
-      throw invalid("threads", "must be between 1 and this server's --threads-per-job " +
-                                   std::to_string(config.threads_per_job) + ", got " +
-                                   std::to_string(request.threads()));
-    job.threads = static_cast<int>(request.threads());
-  }
+  if (request.has_threads())
+    job.threads = bounded_count("threads", request.threads(), config.threads_per_job,
+                                "--threads-per-job");
 
   // The engine's own refusals, at submit rather than after the queue: the
   // time-step guard (granflow/guard.hpp) on the scene's stiffest contact.

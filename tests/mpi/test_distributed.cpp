@@ -194,7 +194,7 @@ TEST(Distributed, AFallingGasIsCutAgainAsItSettlesAndStaysOneProcesss) {
   DistributedRun fixed(falling_gas(), MPI_COMM_WORLD, nullptr, 0.0);  // never cut again
   Simulation ref(falling_gas());
   const double start = run.imbalance();
-  EXPECT_LT(start, 1.1);
+  EXPECT_LT(start, DistributedRun::kRecutAbove);
   for (int k = 0; k < 6; ++k) {
     run.advance(2000);
     fixed.advance(2000);
@@ -210,7 +210,7 @@ TEST(Distributed, AFallingGasIsCutAgainAsItSettlesAndStaysOneProcesss) {
   if (run.ranks() > 1) {
     EXPECT_GT(drifted, 1.3) << "the gas did not fall away from its cut";
     EXPECT_GE(recut, 1);
-    EXPECT_LT(kept, 1.1 + 0.05) << "recut " << recut << " times";
+    EXPECT_LT(kept, DistributedRun::kRecutAbove + 0.05) << "recut " << recut << " times";
     EXPECT_EQ(fixed.recuts(), 0);
   } else {
     EXPECT_EQ(recut, 0);

@@ -1,11 +1,13 @@
 #include "granflow/domain/distributed.hpp"
 
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <functional>
 #include <map>
 #include <set>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -43,6 +45,28 @@ struct Entry {
   std::int64_t a, b;
   Vec3 v;
 };
+
+using Members = std::span<std::vector<double> Grains::* const>;
+
+// What a grain's state between frames is: where it is and how it moves (the
+// rest changes only with the forces, or never).
+constexpr std::array<std::vector<double> Grains::*, 9> kMoving{
+    &Grains::x, &Grains::y, &Grains::z, &Grains::vx, &Grains::vy,
+    &Grains::vz, &Grains::wx, &Grains::wy, &Grains::wz};
+
+// The grains of `g` that `own` picks, for a gather: each one's id and
+// species, then its arrays `members`, in that order.
+template <class Own>
+std::vector<std::byte> pack(const Grains& g, Own own, Members members) {
+  std::vector<std::byte> out;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    if (!own(i)) continue;
+    put(out, g.id[i]);
+    put(out, g.species[i]);
+    for (auto member : members) put(out, (g.*member)[i]);
+  }
+  return out;
+}
 
 Entry get_entry(const std::vector<std::byte>& in, std::size_t& at) {
   const auto a = get<std::int64_t>(in, at);
@@ -142,11 +166,9 @@ bool DistributedRun::redistribute(Simulation& sim) {
   // Every kRecutEvery rebuilds, the counts compared and the box cut again
   // where they have drifted apart: migrants() below then sends the grains to
   // their new owners.
-  if (ex_.size() > 1 && recut_above_ > 0.0 && ++rebuilds_ % kRecutEvery == 0) {
-    const double own = static_cast<double>(g.size());
-    const double most = ex_.max(own), mean = ex_.sum(own) / ex_.size();
-    if (mean > 0.0 && most > recut_above_ * mean) recut(g);
-  }
+  if (ex_.size() > 1 && recut_above_ > 0.0 && ++rebuilds_ % kRecutEvery == 0 &&
+      imbalance() > recut_above_)
+    recut(g);
 
   // The migrants, and the history of their contacts to go with them.
   std::vector<std::vector<std::uint32_t>> go;
@@ -247,19 +269,11 @@ void DistributedRun::add_ghosts() {
 }
 
 Grains DistributedRun::gather() const {
-  const Grains& g = sim_.grains();
-  std::vector<std::byte> mine;
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    if (is_ghost(i)) continue;
-    put(mine, g.id[i]);
-    put(mine, g.species[i]);
-    for (double v : {g.x[i], g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i],
-                     g.radius[i], g.mass[i], g.inv_mass[i], g.inv_inertia[i]})
-      put(mine, v);
-  }
+  const std::vector<std::byte> mine =
+      pack(sim_.grains(), [&](std::size_t i) { return !is_ghost(i); }, kGrainDoubles);
   const auto in = ex_.all_to_all(
       std::vector<std::vector<std::byte>>(static_cast<std::size_t>(ex_.size()), mine));
-  std::map<std::int64_t, std::pair<std::int32_t, std::array<double, 13>>> by_id;
+  std::map<std::int64_t, std::pair<std::int32_t, std::array<double, kGrainDoubles.size()>>> by_id;
   for (const auto& msg : in) {
     std::size_t at = 0;
     while (at < msg.size()) {
@@ -271,18 +285,12 @@ Grains DistributedRun::gather() const {
   }
   Grains all;
   for (const auto& [id, row] : by_id) {
-    const auto& v = row.second;
-    all.x.push_back(v[0]), all.y.push_back(v[1]), all.z.push_back(v[2]);
-    all.vx.push_back(v[3]), all.vy.push_back(v[4]), all.vz.push_back(v[5]);
-    all.wx.push_back(v[6]), all.wy.push_back(v[7]), all.wz.push_back(v[8]);
-    all.radius.push_back(v[9]), all.mass.push_back(v[10]), all.inv_mass.push_back(v[11]);
-    all.inv_inertia.push_back(v[12]);
+    for (std::size_t k = 0; k < kGrainDoubles.size(); ++k)
+      (all.*kGrainDoubles[k]).push_back(row.second[k]);
     all.species.push_back(row.first);
     all.id.push_back(id);
     all.index_of_id.push_back(static_cast<std::int32_t>(all.id.size() - 1));
   }
-  for (auto m : {&Grains::fx, &Grains::fy, &Grains::fz, &Grains::tx, &Grains::ty, &Grains::tz})
-    (all.*m).assign(all.size(), 0.0);
   return all;
 }
 
@@ -308,14 +316,13 @@ void DistributedRun::gather_into(Simulation& whole, bool lists, int root) const 
   const Grains& g = sim_.grains();
   const auto ranks = static_cast<std::size_t>(ex_.size());
   const bool here = ex_.rank() == root;
+  // Between frames (an escape track, a progress report) the grains' motion;
+  // at a frame or a checkpoint, every array (the forces the next half kick
+  // uses, for a checkpoint).
+  const Members members = lists ? Members(kGrainDoubles) : Members(kMoving);
   std::vector<std::vector<std::byte>> send(ranks);
-  std::vector<std::byte>& out = send[static_cast<std::size_t>(root)];
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    if (is_ghost(i)) continue;
-    put(out, g.id[i]);
-    put(out, g.species[i]);
-    for (auto member : kGrainDoubles) put(out, (g.*member)[i]);
-  }
+  send[static_cast<std::size_t>(root)] =
+      pack(g, [&](std::size_t i) { return !is_ghost(i); }, members);
   std::vector<std::vector<std::byte>> in = ex_.all_to_all(send);
   if (here) {
     Grains& w = whole.grains();
@@ -332,20 +339,27 @@ void DistributedRun::gather_into(Simulation& whole, bool lists, int root) const 
         if (w.species[i] != species)
           throw std::invalid_argument("gather_into: grain id " + std::to_string(id) +
                                       " has another species in the whole set");
-        for (auto member : kGrainDoubles) (w.*member)[i] = get<double>(msg, at);
+        for (auto member : members) (w.*member)[i] = get<double>(msg, at);
       }
     }
   }
 
   // The wraps: each rank's since the split, onto the count every rank began with.
+  // (One reduction of the twelve: counts far below 2^53 sum exactly as doubles.)
   const NeighborSearch::Counters mine = sim_.neighbor_search().counters();
+  std::vector<double> since(12);
+  for (std::size_t a = 0; a < 3; ++a)
+    for (std::size_t s = 0; s < 2; ++s) {
+      since[4 * a + 2 * s] = static_cast<double>(mine.wraps[a][s] - start_counters_.wraps[a][s]);
+      since[4 * a + 2 * s + 1] = mine.wrap_mass[a][s] - start_counters_.wrap_mass[a][s];
+    }
+  since = ex_.sum(since);
   NeighborSearch::Counters total = start_counters_;
   total.rebuilds = mine.rebuilds;
   for (std::size_t a = 0; a < 3; ++a)
     for (std::size_t s = 0; s < 2; ++s) {
-      total.wraps[a][s] += static_cast<long>(
-          ex_.sum(static_cast<std::int64_t>(mine.wraps[a][s] - start_counters_.wraps[a][s])));
-      total.wrap_mass[a][s] += ex_.sum(mine.wrap_mass[a][s] - start_counters_.wrap_mass[a][s]);
+      total.wraps[a][s] += std::lround(since[4 * a + 2 * s]);
+      total.wrap_mass[a][s] += since[4 * a + 2 * s + 1];
     }
 
   if (lists) {

@@ -244,6 +244,13 @@ double Exchange::sum(double v) const {
   return out;
 }
 
+std::vector<double> Exchange::sum(std::vector<double> v) const {
+  check(MPI_Allreduce(MPI_IN_PLACE, v.data(), static_cast<int>(v.size()), MPI_DOUBLE, MPI_SUM,
+                      comm_),
+        "MPI_Allreduce");
+  return v;
+}
+
 std::int64_t Exchange::sum(std::int64_t v) const {
   std::int64_t out = 0;
   check(MPI_Allreduce(&v, &out, 1, MPI_INT64_T, MPI_SUM, comm_), "MPI_Allreduce");

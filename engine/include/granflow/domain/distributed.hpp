@@ -78,8 +78,8 @@ class DistributedRun final : public StepHooks {
   // max / mean own grains over the ranks now (1: even). Collective.
   double imbalance() const;
 
-  // Every rank's own grains (positions, velocities, angular velocities,
-  // masses, radii, species, ids), on every rank, in id order. Collective.
+  // Every rank's own grains (every array of kGrainDoubles, species, ids), on
+  // every rank, in id order. Collective.
   Grains gather() const;
   // Over every rank's own grains: sum m v, and sum 1/2 m v^2 + 1/2 I w^2.
   // Collective.
@@ -88,7 +88,8 @@ class DistributedRun final : public StepHooks {
 
   // The run into `whole` on rank `root` (a Simulation of the same scene that
   // does not step: the mirror run/ranks.hpp describes): each own grain's
-  // every array by id, the clock, and the neighbour search's counters, wraps
+  // position, velocity and angular velocity by id (with `lists`, every array),
+  // the clock, and the neighbour search's counters, wraps
   // summed over the ranks from where the split began (those of `whole` at
   // the split being every rank's start); with `lists`, the tangential history
   // of every contact one of whose grains a rank owns (the owner has it

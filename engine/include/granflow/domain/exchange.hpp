@@ -68,6 +68,7 @@ class Exchange {
   double max(double v) const;
   double sum(double v) const;
   std::int64_t sum(std::int64_t v) const;
+  std::vector<double> sum(std::vector<double> v) const;  // element by element
 
  private:
   MPI_Comm comm_ = MPI_COMM_NULL;
