@@ -256,8 +256,12 @@ int main(int argc, char** argv) {
   // A failure, or a stop, that not every rank saw ends them all; a rank
   // that ends well (or stopped) waits for the others, so that none exits
   // while rank 0 still writes (mpiexec ends the others when one exits
-  // non-zero, 75 included).
-  if (code != 0 && code != run::kInterrupted && g_ranks > 1) MPI_Abort(MPI_COMM_WORLD, code);
+  // non-zero, 75 included). A run gone bad fails the health check on every
+  // rank at the same check (the settling steps the same set on each, the
+  // flow's check is the whole run's: DistributedRun::combine_health), so
+  // they wait for rank 0's report of it too.
+  if (code != 0 && code != run::kInterrupted && code != kExitUnhealthy && g_ranks > 1)
+    MPI_Abort(MPI_COMM_WORLD, code);
   MPI_Barrier(MPI_COMM_WORLD);
   MPI_Finalize();
   return code;

@@ -220,10 +220,10 @@ Energies Simulation::energies() const {
   return e;
 }
 
-ContactStats Simulation::contact_stats() const {
+ContactStats Simulation::contact_stats(const std::vector<char>* own) const {
   ContactStats total;
   for (const auto& t : terms_) {
-    const ContactStats s = t->stats(grains_);
+    const ContactStats s = t->stats(grains_, own);
     total.contacts += s.contacts;
     total.elastic_energy += s.elastic_energy;
     if (s.max_overlap_ratio > total.max_overlap_ratio)

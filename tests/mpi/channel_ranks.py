@@ -8,9 +8,13 @@ A small channel (600 grains, B = 3) is run to t = 12:
   - on 1 rank of granflow-engine-mpi: the very file of one process, byte for byte;
   - on 2 and 3 ranks: the discharge at every frame within the seeds' spread, the
     grains all there once each in every frame;
+  - on 2 ranks from the bed the first 2-rank run stored in a bed cache: that
+    run's file, byte for byte;
   - on 2 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
     then resumed from copies of that checkpoint on 3 ranks and in one process
-    without MPI: both end with every frame, the discharge within the spread.
+    without MPI: both end with every frame, the discharge within the spread;
+  - on 2 ranks with a step above the integrator's limit: the health check's
+    exit code and diagnostic on every rank alike, no MPI_Abort.
 
 usage: channel_ranks.py ENGINE ENGINE_MPI MPIEXEC WORKDIR
 """
@@ -123,14 +127,32 @@ def main():
             open(os.path.join(WORK, "one-seed1", "out.h5"), "rb") as b:
         check(a.read() == b.read(), "1 rank: the file of one process, byte for byte")
 
+    # The 2-rank run settles its bed into a cache (which changes nothing of
+    # its trajectory); a second 2-rank run reuses that bed and writes the same
+    # file, byte for byte.
+    beds = os.path.join(WORK, "beds")
     for ranks in (2, 3):
         d = os.path.join(WORK, f"mpi-{ranks}")
         os.makedirs(d)
-        rc = run(mpi(ranks, "run", seed1, "-o", "out.h5", "--threads", "1"), d, "log")
+        cache = ["--bed-cache", beds] if ranks == 2 else []
+        rc = run(mpi(ranks, "run", seed1, "-o", "out.h5", "--threads", "1", *cache), d, "log")
         check(rc == 0, f"{ranks} ranks: exit {rc}")
         with open(os.path.join(d, "log")) as f:
-            check(f"flow split over {ranks} ranks" in f.read(), f"{ranks} ranks: the flow split")
+            log = f.read()
+        check(f"flow split over {ranks} ranks" in log, f"{ranks} ranks: the flow split")
+        if cache:
+            check("bed cache: stored bed" in log, f"{ranks} ranks: the bed stored in the cache")
         within_spread(os.path.join(d, "out.h5"), f"{ranks} ranks")
+    d = os.path.join(WORK, "mpi-2-bed")
+    os.makedirs(d)
+    rc = run(mpi(2, "run", seed1, "-o", "out.h5", "--threads", "1", "--bed-cache", beds), d, "log")
+    with open(os.path.join(d, "log")) as f:
+        log = f.read()
+    check(rc == 0 and "bed cache: reusing bed" in log, f"2 ranks again: the bed reused (exit {rc})")
+    with open(os.path.join(d, "out.h5"), "rb") as a, \
+            open(os.path.join(WORK, "mpi-2", "out.h5"), "rb") as b:
+        check(a.read() == b.read(), "2 ranks from the cached bed: the file of the run that "
+                                    "settled it, byte for byte")
 
     # Killed after a checkpoint of the flow, every rank at once.
     d = os.path.join(WORK, "killed")
@@ -162,6 +184,25 @@ def main():
         with open(os.path.join(r, "log")) as f:
             check("resuming from ck" in f.read(), f"2-rank checkpoint resumed on {name}: resumed")
         within_spread(os.path.join(r, "out.h5"), f"2-rank checkpoint resumed on {name}")
+
+    # Gone bad on 2 ranks: a step above the integrator's limit (the guard let
+    # through with run.time_step_fraction 1) fails the health check on every
+    # rank at the same check, so the run ends with the check's exit code and
+    # rank 0's diagnostic, not an MPI_Abort.
+    with open(seed1) as f:
+        s = json.load(f)
+    s["run"].update(time_step=1e-3, time_step_fraction=1.0)
+    bad = os.path.join(WORK, "unstable.json")
+    with open(bad, "w") as f:
+        json.dump(s, f)
+    d = os.path.join(WORK, "unstable")
+    os.makedirs(d)
+    rc = run(mpi(2, "run", bad, "-o", "out.h5", "--threads", "1"), d, "log")
+    with open(os.path.join(d, "log")) as f:
+        log = f.read()
+    check(rc == 3, f"2 ranks, unstable step: the health check's exit code 3 (got {rc})")
+    check("the run went bad at step" in log and "MPI_ABORT" not in log,
+          "2 ranks, unstable step: the diagnostic, and no MPI_Abort")
 
     if failures:
         print(f"{len(failures)} failed")

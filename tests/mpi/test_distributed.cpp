@@ -7,7 +7,9 @@
 //     face: bit for bit one process's, every 2,500 steps;
 //   - a gas of 400 grains in a box periodic on every axis: the grains and the
 //     momentum conserved to round-off over the ranks, and the state after
-//     2,000 steps one process's to round-off (on one rank bit for bit).
+//     2,000 steps one process's to round-off (on one rank bit for bit);
+//   - the health check over the ranks: one process's energy bookkeeping, and
+//     a run gone bad failing the same check on every rank.
 #include <gtest/gtest.h>
 #include <mpi.h>
 
@@ -222,6 +224,75 @@ TEST(Distributed, AFallingGasIsCutAgainAsItSettlesAndStaysOneProcesss) {
   // included): the pile is one process's to round-off, grown over 12,000
   // steps of a falling, colliding pile.
   expect_state(run.gather(), ref, run.ranks() == 1 ? 0.0 : 1e-6, "after 12,000 steps");
+}
+
+// The gas falling through its periodic height under gravity: the wraps feed
+// it energy the health check must count, and grains change rank all the
+// while. The check over the ranks is the whole run's: the same energy
+// bookkeeping as one process's (to the round-off the trajectories part by),
+// with no new reference at each migration.
+TEST(Distributed, TheHealthCheckOverTheRanksIsTheWholeRunsEnergyBookkeeping) {
+  Scene s = gas();
+  s.gravity = Vec3(0, -20, 0);
+  s.run.health.check_interval = 50;
+  DistributedRun run(s, MPI_COMM_WORLD);
+  Simulation ref(std::move(s));
+  run.advance(4000);
+  ref.advance(4000);
+  const HealthMonitor &got = run.simulation().health(), &want = ref.health();
+  long sent = run.migrations(), migrated = 0;
+  MPI_Allreduce(&sent, &migrated, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+  if (run.ranks() > 1) {
+    EXPECT_GT(migrated, 10) << "too few grains changed rank to test the reference";
+  }
+  EXPECT_EQ(got.checks(), want.checks());
+  if (run.rank() == 0)
+    std::printf("wrap work %.6g, energy %.9g against one process's %.6g, %.9g\n", got.wrap_work(),
+                got.adjusted_energy(), want.wrap_work(), want.adjusted_energy());
+  EXPECT_GT(std::abs(want.wrap_work()), 300.0) << "the gas did not wrap";
+  const double scale = std::abs(want.adjusted_energy()) + std::abs(want.wrap_work());
+  const double tol = run.ranks() == 1 ? 0.0 : 1e-8 * scale;
+  EXPECT_NEAR(got.wrap_work(), want.wrap_work(), tol);
+  EXPECT_NEAR(got.adjusted_energy(), want.adjusted_energy(), tol);
+  // A reference taken again at a migration would hold a later, lower minimum.
+  EXPECT_NEAR(got.lowest_energy(), want.lowest_energy(), tol);
+}
+
+// The falling gas piled on its floor with a step 1.3 times the integrator's
+// stability limit: the pile's contacts across the cut go unstable, and every
+// rank fails the same check with the same HealthError (thrown on each, not
+// an MPI_Abort), naming grains the whole run holds.
+TEST(Distributed, ARunGoneBadFailsTheSameCheckOnEveryRank) {
+  Scene s = falling_gas();
+  s.run.health.check_interval = 50;
+  const double limit = Simulation(falling_gas()).time_step_report().stable_dt_max();
+  s.run.time_step = 1.3 * limit;
+  s.run.time_step_fraction = 1.0;
+  DistributedRun run(std::move(s), MPI_COMM_WORLD);
+  long step = -1;
+  int quantity = -1;
+  try {
+    for (int k = 0; k < 400; ++k) run.advance(500);
+  } catch (const HealthError& e) {
+    step = static_cast<long>(e.diagnostic().step);
+    quantity = static_cast<int>(e.diagnostic().quantity);
+    ASSERT_FALSE(e.diagnostic().grains.empty()) << e.what();
+    for (std::int64_t id : e.diagnostic().grains) {
+      EXPECT_GE(id, 0) << e.what();
+      EXPECT_LT(id, 400) << e.what();
+    }
+    if (run.rank() == 0) std::printf("on %d ranks: %s\n", run.ranks(), e.what());
+  }
+  ASSERT_GE(step, 0) << "the unstable run was not stopped";
+  EXPECT_EQ(step % 50, 0);
+  long lo = 0, hi = 0;
+  MPI_Allreduce(&step, &lo, 1, MPI_LONG, MPI_MIN, MPI_COMM_WORLD);
+  MPI_Allreduce(&step, &hi, 1, MPI_LONG, MPI_MAX, MPI_COMM_WORLD);
+  EXPECT_EQ(lo, hi) << "the ranks failed at different checks";
+  int qlo = 0, qhi = 0;
+  MPI_Allreduce(&quantity, &qlo, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD);
+  MPI_Allreduce(&quantity, &qhi, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+  EXPECT_EQ(qlo, qhi) << "the ranks failed on different quantities";
 }
 
 }  // namespace

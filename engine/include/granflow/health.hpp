@@ -48,6 +48,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "granflow/scene.hpp"
@@ -84,6 +85,24 @@ class HealthError : public std::runtime_error {
   HealthDiagnostic d_;
 };
 
+// What one check measures, over the grains a process counts (all of them,
+// or a rank's own: StepHooks::health_share); StepHooks::combine_health makes
+// it the whole run's over the ranks before the verdict.
+struct HealthTally {
+  double kinetic = 0.0, potential = 0.0;  // as Simulation::energies()
+  double magnitude = 0.0;                 // sum m |g . x| (the round-off's scale)
+  double elastic = 0.0;                   // the contacts' springs (ContactStats)
+  std::array<std::array<double, 2>, 3> wrapped{};  // NeighborSearch::wrap_masses()
+  std::int64_t bad_count = 0;           // grains whose state is not finite
+  std::vector<std::int64_t> bad;        // the first of them (ids, at most 5)
+  std::string first_bad;                // "grain 7 has velocity (nan, 0, 0)"
+  double max_overlap_ratio = 0.0;       // the largest overlap (ContactStats)
+  std::int64_t worst_a = -1, worst_b = -1;
+  std::string worst_term;               // the term of that contact
+  std::array<std::pair<double, std::int64_t>, 3> fastest{};  // largest kinetic energies, ids
+  static constexpr std::size_t kBadListed = 5;
+};
+
 class HealthMonitor {
  public:
   HealthMonitor() = default;
@@ -105,6 +124,8 @@ class HealthMonitor {
   double wrap_work() const { return wrap_work_; }            // W
 
  private:
+  // This process's figures (its own grains over ranks), then combined.
+  static HealthTally tally(const Simulation& sim);
   [[noreturn]] void fail(const Simulation& sim, HealthDiagnostic d) const;
 
   HealthSpec spec_;

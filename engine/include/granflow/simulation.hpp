@@ -50,9 +50,17 @@ class StepHooks {
   // At a rebuild, after the terms stashed their history by grain id and
   // before the lists are rebuilt at the grains' new order: grains may leave
   // and arrive (the terms' import_history() then gives the stash the next
-  // rebuild restores from). Returns whether they did: the health check then
-  // takes a new energy reference.
+  // rebuild restores from). Returns whether the health check must take a new
+  // energy reference: whether the grains it counts changed other than by
+  // moving (not over ranks, whose check counts the whole run's grains).
   virtual bool redistribute(Simulation& sim) = 0;
+  // The health check over the ranks (health.hpp): whether it is one, with
+  // `own` set to the grains this rank counts (1 its own, 0 a ghost another
+  // rank owns; by index), and then every rank's tally combined into the
+  // whole run's, alike on every rank, so that all reach the same verdict at
+  // the same check. The defaults are one process's.
+  virtual bool health_share(const Grains& /*g*/, std::vector<char>& /*own*/) const { return false; }
+  virtual void combine_health(HealthTally& /*t*/) const {}
 };
 
 class Simulation {
@@ -84,7 +92,7 @@ class Simulation {
   double dt() const { return dt_; }
 
   Energies energies() const;
-  ContactStats contact_stats() const;
+  ContactStats contact_stats(const std::vector<char>* own = nullptr) const;  // ContactTerm::stats
   const TimeStepReport& time_step_report() const { return timing_; }
   // The health check now, whatever the interval (throws HealthError).
   void check_health() { health_.check(*this); }
@@ -113,6 +121,7 @@ class Simulation {
   void relist();
   // The step loop's hooks (nullptr: none); not owned.
   void set_hooks(StepHooks* hooks) { hooks_ = hooks; }
+  const StepHooks* hooks() const { return hooks_; }
   // Removes the grains with drop[index] set; ids are renumbered in order.
   void remove_grains(const std::vector<char>& drop);
   // Adds a static body (an insert's coating), a new contact term; its names

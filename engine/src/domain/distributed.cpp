@@ -1,5 +1,6 @@
 #include "granflow/domain/distributed.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -113,6 +114,8 @@ DistributedRun::~DistributedRun() { sim_.set_hooks(nullptr); }
 void DistributedRun::advance(std::int64_t steps) {
   try {
     sim_.advance(steps);
+  } catch (const HealthError&) {
+    throw;  // the whole run's verdict, on every rank (combine_health)
   } catch (const std::exception& e) {
     // The other ranks are in (or on their way to) a collective this one will
     // not join: end them all, as one process's run ends on the error.
@@ -232,7 +235,74 @@ bool DistributedRun::redistribute(Simulation& sim) {
   }
 
   add_ghosts();
-  return true;  // the ghosts at least are others
+  return false;  // the health check's tally is the whole run's: migrants change nothing of it
+}
+
+bool DistributedRun::health_share(const Grains& g, std::vector<char>& own) const {
+  own.resize(g.size());
+  for (std::size_t i = 0; i < g.size(); ++i) own[i] = !is_ghost(i);
+  return true;
+}
+
+namespace {
+// One rank's HealthTally as doubles (ids below 2^53 are exact), in a slot of
+// its own: the slots of every rank summed are every rank's tally on each.
+constexpr std::size_t kTallySlot = 4 + 6 + 1 + HealthTally::kBadListed + 4 + 6;
+}  // namespace
+
+void DistributedRun::combine_health(HealthTally& t) const {
+  const std::vector<std::string> terms = sim_.term_names();
+  std::vector<double> all(kTallySlot * static_cast<std::size_t>(ex_.size()), 0.0);
+  {
+    double* p = all.data() + kTallySlot * static_cast<std::size_t>(ex_.rank());
+    *p++ = t.kinetic, *p++ = t.potential, *p++ = t.magnitude, *p++ = t.elastic;
+    for (const auto& axis : t.wrapped) *p++ = axis[0], *p++ = axis[1];
+    *p++ = static_cast<double>(t.bad_count);
+    for (std::size_t k = 0; k < HealthTally::kBadListed; ++k)
+      *p++ = k < t.bad.size() ? static_cast<double>(t.bad[k]) : -1.0;
+    const auto term = std::find(terms.begin(), terms.end(), t.worst_term);
+    *p++ = t.max_overlap_ratio, *p++ = static_cast<double>(t.worst_a);
+    *p++ = static_cast<double>(t.worst_b), *p++ = static_cast<double>(term - terms.begin());
+    for (const auto& [e, id] : t.fastest) *p++ = e, *p++ = static_cast<double>(id);
+  }
+  all = ex_.sum(std::move(all));
+
+  const std::string first_bad = t.bad_count > 0 ? t.first_bad : std::string();
+  HealthTally w;  // the whole run's
+  w.fastest.fill({-1.0, -1});
+  int first_bad_rank = -1;
+  for (int r = 0; r < ex_.size(); ++r) {
+    const double* p = all.data() + kTallySlot * static_cast<std::size_t>(r);
+    w.kinetic += *p++, w.potential += *p++, w.magnitude += *p++, w.elastic += *p++;
+    for (auto& axis : w.wrapped) axis[0] += *p++, axis[1] += *p++;
+    const auto bad = static_cast<std::int64_t>(*p++);
+    if (bad > 0 && first_bad_rank < 0) first_bad_rank = r;
+    w.bad_count += bad;
+    for (std::size_t k = 0; k < HealthTally::kBadListed; ++k, ++p)
+      if (*p >= 0.0 && w.bad.size() < HealthTally::kBadListed)
+        w.bad.push_back(static_cast<std::int64_t>(*p));
+    const double overlap = *p++;
+    const auto a = static_cast<std::int64_t>(*p++), b = static_cast<std::int64_t>(*p++);
+    const auto term = static_cast<std::size_t>(*p++);
+    if (overlap > w.max_overlap_ratio) {
+      w.max_overlap_ratio = overlap, w.worst_a = a, w.worst_b = b;
+      w.worst_term = term < terms.size() ? terms[term] : "?";
+    }
+    for (int k = 0; k < 3; ++k, p += 2) {
+      const std::pair<double, std::int64_t> f{p[0], static_cast<std::int64_t>(p[1])};
+      if (f.first > w.fastest[2].first) {
+        w.fastest[2] = f;
+        std::sort(w.fastest.begin(), w.fastest.end(),
+                  [](const auto& x, const auto& y) { return x.first > y.first; });
+      }
+    }
+  }
+  if (first_bad_rank >= 0)
+    w.first_bad = first_bad_rank == ex_.rank()
+                      ? first_bad
+                      : "grain " + std::to_string(w.bad.front()) + " is on rank " +
+                            std::to_string(first_bad_rank);
+  t = std::move(w);
 }
 
 void DistributedRun::recut(const Grains& g) {

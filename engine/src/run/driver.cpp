@@ -127,10 +127,8 @@ int Driver::Impl::execute_unguarded() {
 
   // A bed another run settled (the cache), resumed from as a settling
   // checkpoint: the run repeats the settling's last steps and goes on.
-  if (ranks_ && using_bed_cache())
-    spdlog::info("bed cache: not used over ranks; the run settles its own bed");
-  const bool bed_reused =
-      !resumed && scene().channel && using_bed_cache() && !ranks_ && take_bed();
+  const bool bed_reused = !resumed && scene().channel && using_bed_cache() &&
+                          (ranks_ ? take_bed_over_ranks() : take_bed());
   if (resumed && phase_ == Phase::flow && ranks_) split();
   if (!resumed && !bed_reused) {
     if (scene().channel) {

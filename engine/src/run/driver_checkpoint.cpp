@@ -244,31 +244,7 @@ bool Driver::Impl::take_bed() {
     return false;
   }
   try {
-    const CheckpointSections sections = read_checkpoint_file(path);
-    const std::string where = "bed " + path;
-    {
-      StateReader r(section(sections, "BED ", path), where + ", BED");
-      if (const std::uint32_t v = r.u32(); v != kBedVersion)
-        r.fail("bed version " + std::to_string(v));
-      if (r.str() != options_.bed_key) r.fail("a bed of another key");
-    }
-    {
-      StateReader r(section(sections, "RUN ", path), where + ", RUN");
-      if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
-        r.fail("run state version " + std::to_string(v));
-      step_ = r.i64();
-      if (r.u8() != static_cast<std::uint8_t>(Phase::settling)) r.fail("not a settling state");
-      open_step_ = r.i64();
-      if (r.boolean()) r.fail("a settling state with an output file");
-      r.expect_end();
-    }
-    {
-      StateReader r(section(sections, "SIM ", path), where + ", SIM");
-      sim_->restore_state(r);
-    }
-    channel_ = std::make_unique<ChannelProtocol>(*sim_);
-    StateReader r(section(sections, "CHAN", path), where + ", CHAN");
-    channel_->restore_state(r);
+    read_bed(path);
   } catch (const std::exception& e) {
     // A bed that does not read is settled again (and stored anew) rather
     // than trusted; the run starts from its own fill.
@@ -281,13 +257,58 @@ bool Driver::Impl::take_bed() {
   }
   ::close(bed_lock_fd_);  // nothing to store: the lock is for the run that settles
   bed_lock_fd_ = -1;
-  phase_ = Phase::settling;
-  last_checkpoint_step_ = step_;
   std::filesystem::last_write_time(path, std::filesystem::file_time_type::clock::now(),
                                    ec);  // in use
   spdlog::info("bed cache: reusing bed {} (settling from step {}, t {:.4g})", options_.bed_key,
                step_, sim_->time());
   observer_.bed(BedUsed{options_.bed_key, true});
+  return true;
+}
+
+void Driver::Impl::read_bed(const std::string& path) {
+  const CheckpointSections sections = read_checkpoint_file(path);
+  const std::string where = "bed " + path;
+  {
+    StateReader r(section(sections, "BED ", path), where + ", BED");
+    if (const std::uint32_t v = r.u32(); v != kBedVersion)
+      r.fail("bed version " + std::to_string(v));
+    if (r.str() != options_.bed_key) r.fail("a bed of another key");
+  }
+  {
+    StateReader r(section(sections, "RUN ", path), where + ", RUN");
+    if (const std::uint32_t v = r.u32(); v != kRunStateVersion)
+      r.fail("run state version " + std::to_string(v));
+    step_ = r.i64();
+    if (r.u8() != static_cast<std::uint8_t>(Phase::settling)) r.fail("not a settling state");
+    open_step_ = r.i64();
+    if (r.boolean()) r.fail("a settling state with an output file");
+    r.expect_end();
+  }
+  {
+    StateReader r(section(sections, "SIM ", path), where + ", SIM");
+    sim_->restore_state(r);
+  }
+  channel_ = std::make_unique<ChannelProtocol>(*sim_);
+  StateReader r(section(sections, "CHAN", path), where + ", CHAN");
+  channel_->restore_state(r);
+  phase_ = Phase::settling;
+  last_checkpoint_step_ = step_;
+}
+
+bool Driver::Impl::take_bed_over_ranks() {
+  // Rank 0 takes the bed (or the lock to settle it) as one process does; the
+  // others read the bed it took (a shared file system, as the checkpoints
+  // need), or settle alike when it took none.
+  const bool taken = lead() && take_bed();
+  if (ranks_->broadcast({taken ? 1 : 0})[0] == 0) return false;
+  if (lead()) return true;
+  try {
+    read_bed(bed_path());
+  } catch (const std::exception& e) {
+    throw std::runtime_error("bed cache: rank " + std::to_string(ranks_->rank()) +
+                             " cannot read the bed rank 0 took (" + e.what() +
+                             "): the ranks need the bed cache on a file system they share");
+  }
   return true;
 }
 

@@ -149,6 +149,10 @@ class Driver::Impl {
   // if it is there (true); the snapshot kept while settling near the
   // threshold, and the bed written from it once settled.
   bool take_bed();
+  // Over ranks: rank 0's take_bed(), and the bed it took read on every rank.
+  bool take_bed_over_ranks();
+  // The bed at `path` into the run (throws what a checkpoint's reading throws).
+  void read_bed(const std::string& path);
   void snapshot_bed();
   void store_bed();
   bool using_bed_cache() const { return !options_.bed_cache.empty() && !options_.bed_key.empty(); }

@@ -126,11 +126,12 @@ class PairTerm final : public ContactTerm {
   // Each thread sums a range of rows; the ranges' results are merged in order
   // (the largest overlap the first of its value in list order, as on one
   // thread; the energy's last bits depend on the thread count).
-  ContactStats stats(const Grains& g) const override;
+  ContactStats stats(const Grains& g, const std::vector<char>* own = nullptr) const override;
   bool between_grains() const override { return true; }
 
  private:
-  ContactStats stats_rows(const Grains& g, std::size_t begin, std::size_t end) const;
+  ContactStats stats_rows(const Grains& g, const std::vector<char>* own, std::size_t begin,
+                          std::size_t end) const;
 
   // Splits the grains into `threads` contiguous ranges of about equal work,
   // work being the listed pairs plus one per grain (a grain's own loads and

@@ -104,14 +104,14 @@ void PairTerm<L, kFriction>::add_queued(Grains& g, int threads) const {
 }
 
 template <ContactLaw L, bool kFriction>
-ContactStats PairTerm<L, kFriction>::stats(const Grains& g) const {
+ContactStats PairTerm<L, kFriction>::stats(const Grains& g, const std::vector<char>* own) const {
   const std::size_t n = offsets_.size() - 1;
   const int threads = threads_for(n);
   std::vector<ContactStats> part(threads);
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
-    part[t] = stats_rows(g, n * t / threads, n * (t + 1) / threads);
+    part[t] = stats_rows(g, own, n * t / threads, n * (t + 1) / threads);
   }
   ContactStats out;
   for (const ContactStats& p : part) {
@@ -125,12 +125,14 @@ ContactStats PairTerm<L, kFriction>::stats(const Grains& g) const {
 }
 
 template <ContactLaw L, bool kFriction>
-ContactStats PairTerm<L, kFriction>::stats_rows(const Grains& g, std::size_t begin,
-                                                std::size_t end) const {
+ContactStats PairTerm<L, kFriction>::stats_rows(const Grains& g, const std::vector<char>* own,
+                                                std::size_t begin, std::size_t end) const {
   ContactStats out;
   for (std::size_t i = begin; i < end; ++i)
     for (std::int32_t k = offsets_[i]; k < offsets_[i + 1]; ++k) {
       const std::int32_t j = partner_[k];
+      const int owners = own ? (*own)[i] + (*own)[static_cast<std::size_t>(j)] : 2;
+      if (owners == 0) continue;
       const Vec3 d = g.position(i) - g.position(j) - shifts_[image_[k]];
       const double rs = g.radius[i] + g.radius[j];
       const double r = d.norm();
@@ -141,7 +143,8 @@ ContactStats PairTerm<L, kFriction>::stats_rows(const Grains& g, std::size_t beg
       s.r_eff = g.radius[i] * g.radius[j] / rs;
       const Vec3 h = kFriction ? history_.at(k) : Vec3::Zero();
       ++out.contacts;
-      out.elastic_energy += L::elastic_energy(table_.between(g.species[i], g.species[j]), s, h);
+      out.elastic_energy += 0.5 * owners *
+                            L::elastic_energy(table_.between(g.species[i], g.species[j]), s, h);
       const double ratio = s.delta / (2.0 * std::min(g.radius[i], g.radius[j]));
       if (ratio > out.max_overlap_ratio)
         out.max_overlap_ratio = ratio, out.worst_a = g.id[i], out.worst_b = g.id[j];

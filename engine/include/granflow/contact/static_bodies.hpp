@@ -166,10 +166,11 @@ class StaticBodyTerm final : public ContactTerm {
     }
   }
 
-  ContactStats stats(const Grains& g) const override {
+  ContactStats stats(const Grains& g, const std::vector<char>* own = nullptr) const override {
     ContactStats out;
     for (std::size_t k = 0; k < grain_.size(); ++k) {
       const std::int32_t i = grain_[k];
+      if (own && !(*own)[static_cast<std::size_t>(i)]) continue;
       Touch t;
       if (!geo_.touch(g, i, feature_[k], t)) continue;
       ContactState s;

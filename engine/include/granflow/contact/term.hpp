@@ -83,7 +83,13 @@ class ContactTerm {
     compute(g, dt);
     return {};
   }
-  virtual ContactStats stats(const Grains& g) const = 0;
+  // The contacts now. With `own` (by grain index; a run split over ranks,
+  // whose ghosts are another rank's grains), the elastic energy counts each
+  // contact by its grains' shares: a pair half for each grain it owns, a
+  // grain on a static body whole when it owns it, so that the ranks' sums are
+  // one process's; the largest overlap is taken over the contacts with a
+  // grain it owns.
+  virtual ContactStats stats(const Grains& g, const std::vector<char>* own = nullptr) const = 0;
   // Whether its contacts are between two grains (the pair term) rather than
   // between a grain and a static body.
   virtual bool between_grains() const { return false; }

@@ -18,8 +18,9 @@
 // The channel protocol, the measurements, the output and the checkpoints
 // over ranks are the run driver's (run/ranks.hpp: the protocol settles on
 // every rank on the whole set, then splits; gather_into() brings the grains
-// back for the rest). Not yet: a health check over the ranks (each rank
-// checks its own grains and ghosts).
+// back for the rest). The health check is the whole run's (combine_health):
+// every rank reaches the same verdict at the same check, so a run gone bad
+// throws the same HealthError on every rank rather than ending them.
 #pragma once
 
 #include <mpi.h>
@@ -61,9 +62,10 @@ class DistributedRun final : public StepHooks {
   DistributedRun(const DistributedRun&) = delete;
   DistributedRun& operator=(const DistributedRun&) = delete;
 
-  // Collective, on every rank alike. An error on a rank (the health check,
-  // a grain leaving the box) ends every rank: MPI_Abort after the message,
-  // so that none waits for ever on the one that stopped.
+  // Collective, on every rank alike. The health check's HealthError comes
+  // on every rank alike and is thrown; another error on a rank (a grain
+  // leaving the box) ends every rank: MPI_Abort after the message, so that
+  // none waits for ever on the one that stopped.
   void advance(std::int64_t steps);
 
   const Simulation& simulation() const { return sim_; }
@@ -106,6 +108,11 @@ class DistributedRun final : public StepHooks {
   void before_forces(Grains& g) override;
   bool rebuild_due(bool here) override;
   bool redistribute(Simulation& sim) override;
+  // The health check over the ranks: each rank tallies its own grains, and
+  // the tallies are summed (energies, the wraps, the non-finite grains) or
+  // the largest taken (the overlap, the fastest grains), in one reduction.
+  bool health_share(const Grains& g, std::vector<char>& own) const override;
+  void combine_health(HealthTally& t) const override;
 
  private:
   void agree(const std::function<void()>& plan) const;

@@ -48,10 +48,14 @@
 // the output and the checkpoints are the one-process code's. A checkpoint is
 // the whole set's, as one process writes it: it resumes on any number of
 // ranks, or in granflow-engine without MPI. The steps between boundaries, a
-// progress report and a stop are rank 0's decisions, broadcast. Not yet over
-// ranks: the settling itself (every rank does all of it), the settled-bed
-// cache (a run over ranks settles its own bed), and a resumed run's bits
-// (the split sums each grain's forces in another order than one process).
+// progress report and a stop are rank 0's decisions, broadcast. The
+// settled-bed cache: rank 0 takes the bed (or settles and stores it) as one
+// process does, and the other ranks read the bed it took (the cache on a file
+// system the ranks share, as the checkpoints need); the settling does not
+// depend on the number of ranks, so a bed serves any, though not the engine
+// without MPI (another binary: another key). Not yet over ranks: the
+// settling itself (every rank does all of it), and a resumed run's bits (the
+// split sums each grain's forces in another order than one process).
 #pragma once
 
 #include <cstdint>
