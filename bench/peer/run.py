@@ -112,18 +112,37 @@ def read_meta(path):
     return meta
 
 
-def count_fixed(data_path):
+def count_types(data_path):
+    """The data file's atoms by type: {"1": large, "2": small, "3": coating}."""
+    counts = {}
     with open(data_path) as f:
-        n, section = 0, None
+        section = None
         for line in f:
             s = line.split()
             if line.startswith("Atoms"):
                 section = "atoms"
             elif line.startswith("Velocities"):
                 break
-            elif section == "atoms" and len(s) >= 7 and s[1] == "3":
-                n += 1
-    return n
+            elif section == "atoms" and len(s) >= 7:
+                counts[s[1]] = counts.get(s[1], 0) + 1
+    return counts
+
+
+def count_fixed(data_path):
+    return count_types(data_path).get("3", 0)
+
+
+def state_meta(state, variant):
+    """The state's .meta (bench_peer_state prepare); for a state without one
+    (bench/sizes.py writes none), the counts from its data file and no
+    discharge statistics."""
+    path = os.path.join(state, variant + ".meta")
+    if os.path.exists(path):
+        return read_meta(path)
+    c = count_types(os.path.join(state, variant + ".data"))
+    large, small, fixed = c.get("1", 0), c.get("2", 0), c.get("3", 0)
+    return {"grains": str(large + small), "large": str(large), "small": str(small),
+            "fixed": str(fixed), "window": "-", "window_counts": "not known (no .meta)"}
 
 
 # ---------------------------------------------------------------- inputs
@@ -373,7 +392,7 @@ def main():
         out = sh(cmd, log=os.path.join(state, "prepare-" + "-".join(missing) + ".log"))
         print("\n".join(l for l in out.splitlines() if not l.startswith("  ")))
         print(f"prepared in {time.time() - t0:.0f} s", flush=True)
-    metas = {v: read_meta(os.path.join(state, v + ".meta")) for v in variants}
+    metas = {v: state_meta(state, v) for v in variants}
     for v in variants:
         m = metas[v]
         print(f"state {v}: {m['grains']} grains ({m['large']} large, {m['small']} small), {m['fixed']} fixed "
@@ -488,6 +507,12 @@ def main():
               "2 sqrt(2) sd of its window counts over the second half of the flow)")
         for v in variants:
             m = metas[v]
+            if "second_half_sd" not in m:
+                for w in workers:
+                    row = [f"{c} {med[(v, c, w)][2]:g}" for c in codes]
+                    print(f"{v:16s} x{w}: " + ", ".join(row) + "; no .meta: granflow's spread not known, "
+                          "not judged")
+                continue
             sd = float(m["second_half_sd"])
             band = 2 * math.sqrt(2) * sd
             cont = m.get("continued_discharged", "-")
