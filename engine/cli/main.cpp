@@ -445,7 +445,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return kExitUsage;
   } catch (const HealthError& e) {
-    std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());
+    // Over ranks every rank fails the same check: rank 0 says it.
+    if (g_rank == 0) std::fprintf(stderr, "error in %s: %s\n", what.c_str(), e.what());
     return kExitUnhealthy;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
