@@ -13,9 +13,11 @@ mkdir -p "$out"
 data="$out/server"
 mkdir -p "$data"
 rm -f "$data/port"
-# Passive waiting: an OpenMP thread that spins while the other core is busy
-# elsewhere stalls the step loop.
-export OMP_WAIT_POLICY=passive
+# OpenMP's wait policy is left to libgomp's default (spin a while, then
+# sleep): passive waiting, tried here before, made two engine threads 11%
+# slower on the idle machine and 68% slower beside a busy core (B = 5, 2,000
+# steps, medians: 1.58 s against 1.43, and 2.50 against 1.49 beside a nice 19
+# spinner; docs/engine.md, "Two threads").
 ./build/server/granflow-server --listen 127.0.0.1:0 --data-dir "$data" --port-file "$data/port" \
   --threads-per-job "$(nproc)" >>"$data/server.log" 2>&1 &
 server_pid=$!
