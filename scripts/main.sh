@@ -17,7 +17,7 @@ rm -f "$data/port"
 # sleep): passive waiting, tried here before, made two engine threads 11%
 # slower on the idle machine and 68% slower beside a busy core (B = 5, 2,000
 # steps, medians: 1.58 s against 1.43, and 2.50 against 1.49 beside a nice 19
-# spinner; docs/engine.md, "Two threads").
+# spinner; docs/engine.md, "What the parts cost").
 ./build/server/granflow-server --listen 127.0.0.1:0 --data-dir "$data" --port-file "$data/port" \
   --threads-per-job "$(nproc)" >>"$data/server.log" 2>&1 &
 server_pid=$!
