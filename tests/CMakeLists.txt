@@ -114,6 +114,14 @@ add_test(NAME study_report_calibration
                  ${PROJECT_SOURCE_DIR}/results/paper-B5)
 set_tests_properties(study_report_calibration PROPERTIES ENVIRONMENT "MPLBACKEND=Agg" TIMEOUT 120)
 
+# scripts/escape_profile.py (the surface layer's outward speeds by distance from
+# the feed stream) on a made-up result file of known answer.
+add_test(NAME escape_profile
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/escape_profile_check.py
+                 ${PROJECT_SOURCE_DIR}/scripts/escape_profile.py
+                 ${CMAKE_CURRENT_BINARY_DIR}/escape_profile)
+set_tests_properties(escape_profile PROPERTIES TIMEOUT 60)
+
 # The committed report regenerates from the committed summaries alone (the
 # issue's "scripts/study.py results/paper-B5 on a fresh clone").
 add_test(NAME study_report_regenerates
