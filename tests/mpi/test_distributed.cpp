@@ -254,7 +254,8 @@ TEST(Distributed, TheHealthCheckOverTheRanksIsTheWholeRunsEnergyBookkeeping) {
   const double tol = run.ranks() == 1 ? 0.0 : 1e-8 * scale;
   EXPECT_NEAR(got.wrap_work(), want.wrap_work(), tol);
   EXPECT_NEAR(got.adjusted_energy(), want.adjusted_energy(), tol);
-  // A reference taken again at a migration would hold a later, lower minimum.
+  // A reference taken again at each migration counts the wraps from there
+  // only: its minimum differs by the wrap work before (599.8 here).
   EXPECT_NEAR(got.lowest_energy(), want.lowest_energy(), tol);
 }
 
@@ -276,18 +277,20 @@ TEST(Distributed, ARunGoneBadFailsTheSameCheckOnEveryRank) {
   } catch (const HealthError& e) {
     step = static_cast<long>(e.diagnostic().step);
     quantity = static_cast<int>(e.diagnostic().quantity);
-    ASSERT_FALSE(e.diagnostic().grains.empty()) << e.what();
+    // EXPECT, not ASSERT, up to the reductions below: a rank that left the
+    // test early would leave the others waiting in them.
+    EXPECT_FALSE(e.diagnostic().grains.empty()) << e.what();
     for (std::int64_t id : e.diagnostic().grains) {
       EXPECT_GE(id, 0) << e.what();
       EXPECT_LT(id, 400) << e.what();
     }
     if (run.rank() == 0) std::printf("on %d ranks: %s\n", run.ranks(), e.what());
   }
-  ASSERT_GE(step, 0) << "the unstable run was not stopped";
-  EXPECT_EQ(step % 50, 0);
   long lo = 0, hi = 0;
   MPI_Allreduce(&step, &lo, 1, MPI_LONG, MPI_MIN, MPI_COMM_WORLD);
   MPI_Allreduce(&step, &hi, 1, MPI_LONG, MPI_MAX, MPI_COMM_WORLD);
+  EXPECT_GE(step, 0) << "the unstable run was not stopped";
+  EXPECT_EQ(step % 50, 0);
   EXPECT_EQ(lo, hi) << "the ranks failed at different checks";
   int qlo = 0, qhi = 0;
   MPI_Allreduce(&quantity, &qlo, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD);
