@@ -254,7 +254,8 @@ void DistributedRun::combine_health(HealthTally& t) const {
   const std::vector<std::string> terms = sim_.term_names();
   std::vector<double> all(kTallySlot * static_cast<std::size_t>(ex_.size()), 0.0);
   {
-    double* p = all.data() + kTallySlot * static_cast<std::size_t>(ex_.rank());
+    double* const slot = all.data() + kTallySlot * static_cast<std::size_t>(ex_.rank());
+    double* p = slot;
     *p++ = t.kinetic, *p++ = t.potential, *p++ = t.magnitude, *p++ = t.elastic;
     for (const auto& axis : t.wrapped) *p++ = axis[0], *p++ = axis[1];
     *p++ = static_cast<double>(t.bad_count);
@@ -264,6 +265,8 @@ void DistributedRun::combine_health(HealthTally& t) const {
     *p++ = t.max_overlap_ratio, *p++ = static_cast<double>(t.worst_a);
     *p++ = static_cast<double>(t.worst_b), *p++ = static_cast<double>(term - terms.begin());
     for (const auto& [e, id] : t.fastest) *p++ = e, *p++ = static_cast<double>(id);
+    if (p != slot + kTallySlot)
+      throw std::logic_error("combine_health: kTallySlot is not the size of the tally packed");
   }
   all = ex_.sum(std::move(all));
 
