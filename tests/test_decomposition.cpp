@@ -179,11 +179,48 @@ TEST(Decomposition, BadInputIsRefusedSayingWhat) {
   std::vector<double> shorter(p.y.begin(), p.y.end() - 1);
   EXPECT_NE(message([&] { bisect(b, p.x, shorter, p.z, 2, 1.0); }).find("different lengths"),
             std::string::npos);
-  p.x[3] = 12.0;
+  p.x[3] = std::numeric_limits<double>::quiet_NaN();
   const std::string out = message([&] { bisect(b, p.x, p.y, p.z, 2, 1.0); });
   EXPECT_NE(out.find("grain 3"), std::string::npos) << out;
   EXPECT_NE(out.find("axis x"), std::string::npos) << out;
+  EXPECT_NE(out.find("not a finite position"), std::string::npos) << out;
   EXPECT_TRUE(std::isnan(bisect(b, {}, {}, {}, 3, 1.0).imbalance()));
+}
+
+// The settling's fill can throw a grain above the box (its top is open, and
+// one process's search takes such a grain as it comes): beyond an open face
+// a grain is the sub-domain's at that face, for the split, the owner and the
+// ghost count alike.
+TEST(Decomposition, BeyondAnOpenFaceIsTheSubDomainAtTheFace) {
+  const Box b = box_of(Vec3(0, 0, 0), Vec3(10, 10, 10), {false, false, true});
+  Positions p = uniform(b, 400, 11);
+  const Decomposition d = bisect(b, p.x, p.y, p.z, 4, 1.0);
+  for (std::size_t r = 0; r < d.domains.size(); ++r) {
+    const SubDomain& s = d.domains[r];
+    const Vec3 mid = 0.5 * (s.lo + s.hi);
+    for (int a = 0; a < 2; ++a) {
+      Vec3 beyond = mid;
+      if (s.hi[a] == b.hi[a]) {
+        beyond[a] = b.hi[a] + 3.0;
+        EXPECT_EQ(d.owner(beyond), static_cast<int>(r)) << "axis " << a;
+      }
+      if (s.lo[a] == b.lo[a]) {
+        beyond[a] = b.lo[a] - 1e9;
+        EXPECT_EQ(d.owner(beyond), static_cast<int>(r)) << "axis " << a;
+      }
+    }
+  }
+  // A grain far above the top counts as a ghost only of the sub-domains at
+  // the top within range of it across, as one at the top would.
+  p.y.push_back(25.0), p.x.push_back(5.0), p.z.push_back(5.0);
+  Positions at_top = p;
+  at_top.y.back() = 10.0;
+  EXPECT_EQ(ghost_counts(d, p.x, p.y, p.z, 1.1), ghost_counts(d, at_top.x, at_top.y, at_top.z, 1.1));
+  p.y.push_back(12.0);  // and one more past it, still on the x-z grid
+  p.x.push_back(0.2), p.z.push_back(9.9);
+  EXPECT_NO_THROW(bisect(b, p.x, p.y, p.z, 3, 1.0));
+  p.y.back() = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(bisect(b, p.x, p.y, p.z, 3, 1.0), std::invalid_argument);
 }
 
 }  // namespace

@@ -180,25 +180,27 @@ void install_signal_handlers() {
   std::signal(SIGPIPE, SIG_IGN);
 }
 
+// This process's rank and the ranks' count (granflow-engine-mpi; 0 and 1 in
+// granflow-engine).
+[[maybe_unused]] int g_rank = 0, g_ranks = 1;
+
 // The settled-bed cache's key (run/driver.hpp, "Settled beds"): the SHA-256
 // of the scene as its settling sees it, this engine (its binary's SHA-256),
-// the threads (the force sums' order) and the checkpoint schedule (scheduled
+// the threads and the ranks over more than one (the force sums' order: the
+// settling is split over the ranks) and the checkpoint schedule (scheduled
 // checkpoints rebuild the lists: part of every attempt's trajectory).
 std::string bed_key(const std::string& json, const run::Options& run) {
   const int threads = run.threads > 0 ? run.threads : omp_get_max_threads();
   std::string text = settling_scene_json(json);
   text += "\nengine " + sha256_file("/proc/self/exe");
   text += "\nthreads " + std::to_string(threads);
+  if (g_ranks > 1) text += "\nranks " + std::to_string(g_ranks);
   char interval[64];
   std::snprintf(interval, sizeof interval, "%.17g",
                 run.checkpoint.empty() ? 0.0 : run.checkpoint_interval);
   text += "\ncheckpoint_interval " + std::string(interval) + "\n";
   return sha256_hex(text);
 }
-
-// This process's rank and the ranks' count (granflow-engine-mpi; 0 and 1 in
-// granflow-engine).
-[[maybe_unused]] int g_rank = 0, g_ranks = 1;
 
 int run_scene(const std::string& json, const CliRunOptions& options) {
   cli::ReportObserver observer(options.report_fd, options.snapshot_fields, &g_stop_signal);

@@ -33,9 +33,10 @@ Box ChannelProtocol::covered_box() const { return *sim_.layout().covered_box; }
 
 void ChannelProtocol::cover() { sim_.set_boundaries(covered_box(), sim_.boundary_state()); }
 
-bool ChannelProtocol::settle_check(SettleReport& rep) {
+SettleReport ChannelProtocol::assess() const {
   const Scene& s = sim_.scene();
   const double d = largest_species_diameter(s);
+  SettleReport rep;
   rep.threshold = spec_.settle_kinetic_energy * settle_energy_unit(s);
   rep.grains = sim_.grains().size();
   rep.time = sim_.time() - settle_start_;
@@ -44,15 +45,24 @@ bool ChannelProtocol::settle_check(SettleReport& rep) {
   if (!covered()) {
     const Grains& g = sim_.grains();
     const double top = g.size() ? *std::max_element(g.y.begin(), g.y.end()) : 0.0;
-    if (top < spec_.height - d) cover();
+    rep.cover_due = top < spec_.height - d;
   }
-  rep.covered = covered();
+  rep.covered = covered() || rep.cover_due;
   rep.kinetic_per_grain = sim_.energies().kinetic() / static_cast<double>(rep.grains);
-  if (rep.covered && rep.kinetic_per_grain < rep.threshold) {
-    rep.bed_height = bed_height(sim_);
-    return true;
+  rep.settled = rep.covered && rep.kinetic_per_grain < rep.threshold;
+  if (rep.settled && !rep.cover_due) rep.bed_height = bed_height(sim_);
+  rep.timed_out = !rep.settled && rep.time > spec_.settle_max_time;
+  return rep;
+}
+
+bool ChannelProtocol::settle_check(SettleReport& rep) {
+  rep = assess();
+  if (rep.cover_due) {
+    cover();
+    if (rep.settled) rep.bed_height = bed_height(sim_);  // in the covered box's grain order
   }
-  if (rep.time > spec_.settle_max_time)
+  if (rep.settled) return true;
+  if (rep.timed_out)
     throw std::runtime_error(
         "channel.settle_max_time: the bed did not settle within " +
         std::to_string(spec_.settle_max_time) + ": mean kinetic energy per grain " +

@@ -2,12 +2,13 @@
 """The channel's whole protocol over MPI ranks (granflow-engine-mpi, run/ranks.hpp).
 
 A small channel (600 grains, B = 3) is run to t = 12:
-  - in one process (granflow-engine) from four fill seeds, with and without
-    checkpoints: the spread (at every frame, the mean +- 3 standard deviations,
-    at least +- 10%);
+  - in one process (granflow-engine) from eight fill seeds, the first four also
+    with checkpoints: the spread (at every frame, the 99.5% prediction interval
+    of one more run from those twelve, at least +- 10%);
   - on 1 rank of granflow-engine-mpi: the very file of one process, byte for byte;
-  - on 2 and 3 ranks: the discharge at every frame within the seeds' spread, the
-    grains all there once each in every frame;
+  - on 2 and 3 ranks (the settling and the flow split over them): the discharge
+    at every frame within the seeds' spread, the grains all there once each in
+    every frame;
   - on 2 ranks from the bed the first 2-rank run stored in a bed cache: that
     run's file, byte for byte;
   - on 2 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
@@ -86,13 +87,17 @@ def every_grain_once(path):
 def main():
     shutil.rmtree(WORK, ignore_errors=True)
     os.makedirs(WORK)
-    # The spread: four fill seeds, each without and with checkpoints every 2
-    # (a checkpoint's rebuild moves a run's last bits, and this small channel
-    # is chaotic enough that its early discharge then differs by 20%).
+    # The spread: eight fill seeds, the first four also with checkpoints
+    # every 2 (a checkpoint's rebuild moves a run's last bits, and this small
+    # channel is chaotic enough that its early discharge then differs by 20%).
+    # The runs over ranks settle their own beds (another sum order, so
+    # another bed): each is one more draw of what the seeds give, so the band
+    # is the prediction interval of one more run, mean +- t s sqrt(1 + 1/n)
+    # (t: Student's 99.75% quantile at n - 1 = 11 degrees of freedom).
     one = []
     flags = ["--threads", "1", "--checkpoint", "ck", "--checkpoint-interval", "2"]
-    for seed in (1, 2, 3, 4):
-        for checkpoints in (False, True):
+    for seed in range(1, 9):
+        for checkpoints in (False, True) if seed <= 4 else (False,):
             d = os.path.join(WORK, f"one-seed{seed}" + ("-checkpoints" if checkpoints else ""))
             os.makedirs(d)
             cmd = [ENGINE, "run", scene(seed), "-o", "out.h5"]
@@ -102,10 +107,12 @@ def main():
             one.append(discharge(os.path.join(d, "out.h5")))
     check(all(len(s) == FRAMES for s in one), f"one process: {FRAMES} frames each")
     band = []
+    n, t = len(one), 3.497
+    assert n == 12, n
     for k in range(FRAMES):
         values = [s[k] for s in one]
         mean = statistics.mean(values)
-        half = max(3.0 * statistics.stdev(values), 0.1 * mean, 5.0)
+        half = max(t * statistics.stdev(values) * (1.0 + 1.0 / n) ** 0.5, 0.1 * mean, 5.0)
         band.append((mean - half, mean + half))
     print("discharge of the seeds by frame:", [[int(v) for v in s] for s in one])
 
@@ -127,9 +134,10 @@ def main():
             open(os.path.join(WORK, "one-seed1", "out.h5"), "rb") as b:
         check(a.read() == b.read(), "1 rank: the file of one process, byte for byte")
 
-    # The 2-rank run settles its bed into a cache (which changes nothing of
-    # its trajectory); a second 2-rank run reuses that bed and writes the same
-    # file, byte for byte.
+    # The 2-rank run settles its bed into a cache (over ranks each snapshot
+    # joins and splits the run again, so its trajectory is not that of a run
+    # without the cache); a second 2-rank run reuses that bed and writes the
+    # same file, byte for byte.
     beds = os.path.join(WORK, "beds")
     for ranks in (2, 3):
         d = os.path.join(WORK, f"mpi-{ranks}")
@@ -139,6 +147,7 @@ def main():
         check(rc == 0, f"{ranks} ranks: exit {rc}")
         with open(os.path.join(d, "log")) as f:
             log = f.read()
+        check(f"settling split over {ranks} ranks" in log, f"{ranks} ranks: the settling split")
         check(f"flow split over {ranks} ranks" in log, f"{ranks} ranks: the flow split")
         if cache:
             check("bed cache: stored bed" in log, f"{ranks} ranks: the bed stored in the cache")

@@ -22,6 +22,9 @@ struct SettleReport {
   double bed_height = 0.0;          // settled bed height [d_p]
   std::size_t grains = 0;
   bool covered = false;             // the roof is closed (see ChannelProtocol::settle_check)
+  // What the check does (ChannelProtocol::assess): closes the roof, finds
+  // the bed settled, or throws (settle_max_time passed).
+  bool cover_due = false, settled = false, timed_out = false;
 };
 
 // The unit of the settling criterion and of kinetic energy per grain in
@@ -69,6 +72,11 @@ class ChannelProtocol {
   // unsettled.
   std::int64_t settle_check_steps() const;
   bool settle_check(SettleReport& report);
+  // What settle_check() would find and do at the current state, changing
+  // nothing (bed_height only when settled with the roof closed already):
+  // over MPI ranks the driver asks it of rank 0's gathered mirror, and only
+  // when the check would change the world does every rank run it.
+  SettleReport assess() const;
   // The roof is closed: the box has the height H, periodic.
   bool covered() const;
   // Places the inserts: removes grains within D/2 + removal_margin of each

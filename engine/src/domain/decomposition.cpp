@@ -88,13 +88,13 @@ bool inside(const SubDomain& d, const Box& box, const Vec3& p) {
 Vec3 in_box(const Box& box, const Vec3& p, std::size_t grain) {
   Vec3 q = p;
   for (int a = 0; a < 3; ++a) {
-    if (box.periodic[a]) {
-      q[a] = wrapped(p[a], box.lo[a], box.hi[a]);
-    } else if (!(p[a] >= box.lo[a] && p[a] <= box.hi[a])) {
+    if (!std::isfinite(p[a]))
       throw std::out_of_range("grain " + std::to_string(grain) + " at " + std::to_string(p[a]) +
-                              " is outside the box's [" + std::to_string(box.lo[a]) + ", " +
-                              std::to_string(box.hi[a]) + "] on axis " + "xyz"[a]);
-    }
+                              " on axis " + "xyz"[a] + ": not a finite position");
+    if (box.periodic[a])
+      q[a] = wrapped(p[a], box.lo[a], box.hi[a]);
+    else
+      q[a] = std::clamp(p[a], box.lo[a], box.hi[a]);  // beyond an open face: the face's
   }
   return q;
 }
@@ -147,8 +147,12 @@ std::vector<std::size_t> ghost_counts(const Decomposition& d, std::span<const do
   std::vector<std::size_t> out(d.domains.size(), 0);
   const Vec3 len = d.box.length();
   for (std::size_t i = 0; i < x.size(); ++i) {
-    const Vec3 p = in_box(d.box, Vec3(x[i], y[i], z[i]), i);
-    const int own = d.owner(p);
+    const Vec3 raw(x[i], y[i], z[i]);
+    const Vec3 q = in_box(d.box, raw, i);
+    const int own = d.owner(q);
+    Vec3 p = q;  // wrapped on periodic axes; beyond an open face where it is
+    for (int a = 0; a < 3; ++a)
+      if (!d.box.periodic[a]) p[a] = raw[a];
     for (std::size_t r = 0; r < d.domains.size(); ++r) {
       if (static_cast<int>(r) == own) continue;
       const SubDomain& s = d.domains[r];
@@ -158,7 +162,11 @@ std::vector<std::size_t> ghost_counts(const Decomposition& d, std::span<const do
         for (int image = -1; image <= 1; ++image) {
           if (image != 0 && !d.box.periodic[a]) continue;
           const double c = p[a] + image * len[a];
-          best = std::min(best, std::max({s.lo[a] - c, 0.0, c - s.hi[a]}));
+          // Beyond an open face the sub-domains at it reach on.
+          const bool open = !d.box.periodic[a];
+          const double lo = open && s.lo[a] == d.box.lo[a] ? c : s.lo[a];
+          const double hi = open && s.hi[a] == d.box.hi[a] ? c : s.hi[a];
+          best = std::min(best, std::max({lo - c, 0.0, c - hi}));
         }
         dist2 += best * best;
       }

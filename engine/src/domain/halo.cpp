@@ -2,6 +2,8 @@
 
 #include <array>
 #include <cmath>
+#include <limits>
+#include <utility>
 #include <stdexcept>
 #include <string>
 
@@ -16,6 +18,14 @@ void check_lengths(std::span<const double> x, std::span<const double> y,
 
 // The distance from c to [lo, hi] along one axis.
 double gap(double c, double lo, double hi) { return c < lo ? lo - c : c > hi ? c - hi : 0.0; }
+
+// Along an open axis, sub-domain s reaches on beyond the box's faces it lies
+// at (Decomposition): its extent there.
+std::pair<double, double> extent(const Decomposition& d, const SubDomain& s, int a) {
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  if (d.box.periodic[a]) return {s.lo[a], s.hi[a]};
+  return {s.lo[a] == d.box.lo[a] ? -inf : s.lo[a], s.hi[a] == d.box.hi[a] ? inf : s.hi[a]};
+}
 
 }  // namespace
 
@@ -61,6 +71,10 @@ std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::sp
   std::vector<std::vector<Ghost>> out(d.domains.size());
   for (std::size_t i = 0; i < x.size(); ++i) {
     const Vec3 p(x[i], y[i], z[i]);
+    for (int a = 0; a < 3; ++a)
+      if (!std::isfinite(p[a]))
+        throw std::invalid_argument("grain " + std::to_string(i) + " at " + std::to_string(p[a]) +
+                                    " on axis " + "xyz"[a] + ": not a finite position");
     for (std::size_t r = 0; r < d.domains.size(); ++r) {
       if (static_cast<int>(r) == self) continue;  // its own images are its search's
       const SubDomain& s = d.domains[r];
@@ -71,7 +85,8 @@ std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::sp
             const std::array<int, 3> sh{sx, sy, sz};
             double dist2 = 0.0;
             for (int a = 0; a < 3; ++a) {
-              const double g = gap(p[a] + sh[a] * len[a], s.lo[a], s.hi[a]);
+              const auto [lo, hi] = extent(d, s, a);
+              const double g = gap(p[a] + sh[a] * len[a], lo, hi);
               dist2 += g * g;
             }
             if (dist2 < reach2) found = (sx + 1) + 3 * (sy + 1) + 9 * (sz + 1);

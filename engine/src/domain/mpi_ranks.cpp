@@ -1,5 +1,6 @@
 #include "granflow/domain/mpi_ranks.hpp"
 
+#include <algorithm>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -26,7 +27,7 @@ std::vector<std::int64_t> MpiRanks::broadcast(std::vector<std::int64_t> values) 
 }
 
 void MpiRanks::split(Simulation& whole) {
-  if (run_) throw std::logic_error("MpiRanks::split: split already");
+  if (run_) throw std::logic_error("MpiRanks::split: split already (join() first)");
   StateWriter w;
   whole.save_state(w);  // rebuilds the whole set's lists unless fresh, alike on every rank
   const std::string state = w.take();
@@ -43,6 +44,28 @@ void MpiRanks::split(Simulation& whole) {
     StateReader r(state, "the whole set at the split");
     s.restore_state(r);
   });
+}
+
+void MpiRanks::join(Simulation& whole) {
+  split_run().gather_into(whole, true, 0);
+  std::string state;
+  if (rank_ == 0) {
+    StateWriter w;
+    whole.save_state(w);  // the lists fresh from the gather: no rebuild
+    state = w.take();
+  }
+  // The size, then the bytes in pieces that fit an int count.
+  std::uint64_t size = state.size();
+  MPI_Bcast(&size, 1, MPI_UINT64_T, 0, comm_);
+  state.resize(size);
+  constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
+  for (std::uint64_t at = 0; at < size; at += kPiece)
+    MPI_Bcast(state.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0,
+              comm_);
+  // On rank 0 too, so that every rank's whole set is the same restored one.
+  StateReader r(state, "the whole set joined from the ranks");
+  whole.restore_state(r);
+  run_.reset();
 }
 
 const DistributedRun& MpiRanks::split_run() const {

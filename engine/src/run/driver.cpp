@@ -129,7 +129,6 @@ int Driver::Impl::execute_unguarded() {
   // checkpoint: the run repeats the settling's last steps and goes on.
   const bool bed_reused = !resumed && scene().channel && using_bed_cache() &&
                           (ranks_ ? take_bed_over_ranks() : take_bed());
-  if (resumed && phase_ == Phase::flow && ranks_) split();
   if (!resumed && !bed_reused) {
     if (scene().channel) {
       channel_ = std::make_unique<ChannelProtocol>(*sim_);
@@ -140,6 +139,7 @@ int Driver::Impl::execute_unguarded() {
       start_flow();
     }
   }
+  if (ranks_ && !split_) split();  // the settling (or the resumed flow) over the ranks
   phase_wall_ = wall(), phase_step_ = step_, last_progress_ = wall();
 
   for (;;) {
@@ -185,8 +185,14 @@ void Driver::Impl::split() {
   ranks_->split(*sim_);
   split_ = true;
   const double imbalance = ranks_->imbalance();
-  spdlog::info("flow split over {} ranks: {} grains, imbalance {:.3f} (max / mean grains)",
-               ranks_->size(), sim_->grains().size(), imbalance);
+  spdlog::info("{} split over {} ranks: {} grains, imbalance {:.3f} (max / mean grains)",
+               phase_ == Phase::flow ? "flow" : "settling", ranks_->size(),
+               sim_->grains().size(), imbalance);
+}
+
+void Driver::Impl::join() {
+  ranks_->join(*sim_);
+  split_ = false;
 }
 
 std::int64_t Driver::Impl::steps_to_next_boundary() const {
@@ -233,7 +239,21 @@ void Driver::Impl::boundary() {
 void Driver::Impl::settle_check() {
   SettleReport rep;
   const bool was_covered = channel_->covered();
-  const bool settled = channel_->settle_check(rep);
+  bool settled = false;
+  if (!split_) {
+    settled = channel_->settle_check(rep);
+  } else {
+    // Rank 0 assesses its gathered mirror; where the check would change the
+    // world (the roof, the settled bed, the time-out's error), the ranks
+    // join and every rank runs it alike on the whole set.
+    gather(false);
+    if (lead()) rep = channel_->assess();
+    const bool acts = rep.cover_due || rep.settled || rep.timed_out;
+    if (ranks_->broadcast({acts ? 1 : 0})[0] != 0) {
+      join();
+      settled = channel_->settle_check(rep);
+    }
+  }
   if (rep.covered && !was_covered)
     spdlog::info("settle t {:.4g}: the fill is below H - d; roof closed (height {} periodic)",
                  sim_->time(), scene().channel->height);
@@ -247,8 +267,17 @@ void Driver::Impl::settle_check() {
     // Near the threshold (the roof closed): a bed snapshot at the next step
     // that rebuilds the lists, so that the one stored is at most a check or
     // two before the settling ends.
-    if (bed_wanted_ && rep.covered && rep.kinetic_per_grain < 10.0 * rep.threshold)
-      bed_snapshot_due_ = true;
+    bool due = bed_wanted_ && rep.covered && rep.kinetic_per_grain < 10.0 * rep.threshold;
+    if (ranks_) {
+      due = ranks_->broadcast({due ? 1 : 0})[0] != 0;  // rank 0 keeps the cache
+      // A snapshot over ranks joins and splits the run again (snapshot_bed):
+      // at the first check near the threshold, then every
+      // kBedSnapshotChecksOverRanks (a count of checks, not of seconds, so
+      // that the run's bits do not depend on the machine's speed).
+      if (due) due = bed_checks_++ % kBedSnapshotChecksOverRanks == 0;
+    }
+    if (due) bed_snapshot_due_ = true;
+    if (ranks_ && !split_) split();  // joined for the roof: the settling goes on over the ranks
     return;
   }
   spdlog::info(
@@ -336,8 +365,7 @@ void Driver::Impl::progress(double kinetic, double overlap) {
 
 void Driver::Impl::finish() {
   if (measurements_) measurements_->finish(*out_);
-  // Over ranks: the flow's loop is rank 0's share's (its settling went into
-  // the whole set's).
+  // Over ranks: rank 0's share's since the last split (the flow's).
   const Simulation& stepped = split_ ? ranks_->local() : *sim_;
   const PhaseTimes& t = stepped.phase_times();
   spdlog::info(

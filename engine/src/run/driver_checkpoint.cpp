@@ -314,6 +314,15 @@ bool Driver::Impl::take_bed_over_ranks() {
 
 void Driver::Impl::snapshot_bed() {
   bed_snapshot_due_ = false;
+  // Over ranks the split run joins and splits again from the very state the
+  // bed holds, as a run that reuses the bed splits it: the two go on alike,
+  // bit for bit.
+  const bool over_ranks = split_;
+  if (over_ranks) join();
+  if (over_ranks && !lead()) {
+    split();
+    return;
+  }
   bed_snapshot_ = checkpoint_sections();  // lists fresh: no rebuild, the trajectory untouched
   StateWriter w;
   w.u32(kBedVersion);
@@ -321,6 +330,7 @@ void Driver::Impl::snapshot_bed() {
   w.i64(step_);
   bed_snapshot_["BED "] = w.take();
   bed_snapshot_step_ = step_;
+  if (over_ranks) split();
 }
 
 void Driver::Impl::store_bed() {

@@ -47,7 +47,7 @@ class Driver::Impl {
   double wall() const;
   bool checkpointing() const { return !options_.checkpoint.empty(); }
   // Over ranks (driver.hpp): rank 0 writes, measures and reports; split_
-  // once the flow is split.
+  // while the ranks step their shares (join() ends it).
   bool lead() const { return ranks_ == nullptr || ranks_->rank() == 0; }
   // The split run's step, or the whole set's.
   void advance(std::int64_t steps);
@@ -58,8 +58,10 @@ class Driver::Impl {
   void gather(bool lists) {
     if (split_) ranks_->gather(*sim_, lists);
   }
-  // Splits the flow over the ranks (a run over ranks at the flow's start).
+  // Splits the whole set over the ranks (run/ranks.hpp), and joins it back
+  // onto every rank where the protocol changes the world.
   void split();
+  void join();
   // Rank 0's decisions at the top of the step loop, on every rank (over
   // ranks; in one process, its own).
   struct Decision {
@@ -160,6 +162,11 @@ class Driver::Impl {
   int bed_lock_fd_ = -1;           // DIR/KEY.lock, held while this run settles the bed
   bool bed_wanted_ = false;        // this run settles a bed for the cache
   bool bed_snapshot_due_ = false;  // at the next step that rebuilt the lists
+  // Over ranks: the settling checks near the threshold so far, and how many
+  // of them go between two snapshots (each costs a join and a split: a whole
+  // state broadcast and every rank's lists built anew).
+  std::int64_t bed_checks_ = 0;
+  static constexpr std::int64_t kBedSnapshotChecksOverRanks = 20;
   CheckpointSections bed_snapshot_;
   std::int64_t bed_snapshot_step_ = -1;
   CheckpointSections checkpoint_sections();  // what a checkpoint (and a bed) holds

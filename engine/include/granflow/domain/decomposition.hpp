@@ -13,7 +13,10 @@
 //
 // The sub-domains tile the box: every point of it is in exactly one (lo
 // inclusive, hi exclusive, the box's own hi in the last sub-domain of each
-// cut). The decomposition is a pure function of the positions, the box and
+// cut). A sub-domain at an open face (an axis that is not periodic) reaches
+// on beyond it: a grain past the face (one the settling's fill throws above
+// the box, which one process's search takes as it comes) is the one at the
+// face's. The decomposition is a pure function of the positions, the box and
 // R, so every rank computes the same one from the same gathered positions.
 #pragma once
 
@@ -34,9 +37,9 @@ struct Decomposition {
   Box box;
   std::vector<SubDomain> domains;  // one per rank, in rank order
 
-  // The sub-domain holding point p (p in the box, periodic axes wrapped
-  // first). Throws std::out_of_range for a point outside the box on an axis
-  // that is not periodic.
+  // The sub-domain holding point p (periodic axes wrapped first; beyond an
+  // open face, the sub-domain at the face). Throws std::out_of_range for a
+  // coordinate that is not finite.
   int owner(const Vec3& p) const;
   // max / mean grains over the sub-domains: 1 for a perfect split; NaN with
   // no grains.
@@ -44,14 +47,15 @@ struct Decomposition {
 };
 
 // Throws std::invalid_argument for ranks < 1, arrays of different lengths, a
-// min_width that is negative or not finite, or a position outside the box on
-// an axis that is not periodic (naming the grain).
+// min_width that is negative or not finite, or a position that is not finite
+// (naming the grain).
 Decomposition bisect(const Box& box, std::span<const double> x, std::span<const double> y,
                      std::span<const double> z, int ranks, double min_width);
 
 // What each sub-domain must receive from the others at a step: the grains
-// of other sub-domains whose centres lie within `range` of its box (across
-// periodic faces too), i.e. its ghosts, counted per sub-domain.
+// of other sub-domains whose centres lie within `range` of it (across
+// periodic faces too, and reaching on beyond open ones), i.e. its ghosts,
+// counted per sub-domain.
 std::vector<std::size_t> ghost_counts(const Decomposition& d, std::span<const double> x,
                                       std::span<const double> y, std::span<const double> z,
                                       double range);

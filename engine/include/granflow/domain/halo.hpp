@@ -29,7 +29,7 @@ std::array<bool, 3> uncut_axes(const Decomposition& d);
 // For the grains a rank holds (centres x, y, z, by local index): [r] lists,
 // in index order, those whose centre lies in rank r's sub-domain, for every
 // r but `self` (empty for self). Throws std::invalid_argument as bisect()
-// does for a centre outside the box on an axis that is not periodic.
+// does for a centre that is not finite.
 std::vector<std::vector<std::uint32_t>> migrants(const Decomposition& d, int self,
                                                  std::span<const double> x,
                                                  std::span<const double> y,
@@ -47,12 +47,13 @@ struct Ghost {
 // For the grains rank `self` owns (every centre in its sub-domain, after the
 // migrants left): [r] lists, in index order, each grain whose centre, or a
 // periodic image of it on a cut axis, lies within `reach` of rank r's
-// sub-domain (the distance from the point to the box), for every r but self
+// sub-domain (the distance from the point to it, the sub-domain reaching on
+// beyond the box's open faces it lies at: Decomposition), for every r but self
 // (empty for self), with the shift of the first such image in code order.
 // A rank keeps the box periodic (Exchange sends ghosts unshifted): its own
 // neighbour search makes every image of a ghost, and of its own grains,
 // that lies within reach. Throws std::invalid_argument for a reach that is
-// negative or not finite.
+// negative or not finite, or a centre that is not finite.
 std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::span<const double> x,
                                        std::span<const double> y, std::span<const double> z,
                                        double reach);

@@ -25,6 +25,9 @@ class MpiRanks final : public run::Ranks {
   // The whole set's state (Simulation::save_state) restored into each rank's
   // DistributedRun of the same scene, which splits it.
   void split(Simulation& whole) override;
+  // gather() with the lists, rank 0's whole state broadcast and restored
+  // on every rank.
+  void join(Simulation& whole) override;
   void advance(std::int64_t steps) override;
   void gather(Simulation& whole, bool lists) override;
   double max_overlap_ratio() const override;

@@ -40,22 +40,27 @@
 // settles it: a run that reused a bed writes the same file as one that settled
 // its own.
 //
-// Over ranks (run/ranks.hpp; granflow-engine-mpi): every rank settles the
-// whole set alike, and the flow is split over the ranks when it starts (or
-// when a checkpoint of the flow is resumed); the whole Simulation is then
-// rank 0's mirror of the split run, gathered wherever it is read (an escape
-// track, a frame, a progress report, a checkpoint), so that the measurements,
-// the output and the checkpoints are the one-process code's. A checkpoint is
-// the whole set's, as one process writes it: it resumes on any number of
-// ranks, or in granflow-engine without MPI. The steps between boundaries, a
-// progress report and a stop are rank 0's decisions, broadcast. The
-// settled-bed cache: rank 0 takes the bed (or settles and stores it) as one
-// process does, and the other ranks read the bed it took (the cache on a file
-// system the ranks share, as the checkpoints need); the settling does not
-// depend on the number of ranks, so a bed serves any, though not the engine
-// without MPI (another binary: another key). Not yet over ranks: the
-// settling itself (every rank does all of it), and a resumed run's bits (the
-// split sums each grain's forces in another order than one process).
+// Over ranks (run/ranks.hpp; granflow-engine-mpi): every rank builds the
+// whole set (the fill), and the settling and the flow are split over the
+// ranks; the whole Simulation is rank 0's mirror of the split run, gathered
+// wherever it is read (a settling check, an escape track, a frame, a
+// progress report, a checkpoint), so that the measurements, the output and
+// the checkpoints are the one-process code's. Where the protocol changes the
+// world (the roof closes, the bed is settled and the inserts placed, the
+// slot opens, a bed is snapshotted for the cache) the split run is joined
+// back onto every rank, the one-process code does it, and the set is split
+// again. A checkpoint is the whole set's, as one process writes it: it
+// resumes on any number of ranks, or in granflow-engine without MPI. The
+// steps between boundaries, a progress report, a stop and what a settling
+// check finds are rank 0's decisions, broadcast. The settled-bed cache: rank
+// 0 takes the bed (or settles and stores it) as one process does, and the
+// other ranks read the bed it took (the cache on a file system the ranks
+// share, as the checkpoints need); the bed depends on the number of ranks
+// (its key has it), and a run that reuses one splits it as the run that
+// stored it did at the snapshot, so the two go on bit for bit. Not bit for
+// bit: a resumed run over ranks (the split sums each grain's forces in
+// another order than one process, and a split made afresh in another order
+// than the run that went on).
 #pragma once
 
 #include <cstdint>

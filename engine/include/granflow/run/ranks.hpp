@@ -2,18 +2,21 @@
 // engine library has no MPI in it: granflow_domain_mpi implements this
 // (domain/mpi_ranks.hpp) and granflow-engine-mpi hands it to the Driver.
 //
-// How the driver uses it (driver.hpp, "Over ranks"): every rank runs the
-// protocol's settling on the whole set, alike (the same steps, the same
-// bits), and holds the whole Simulation throughout; when the flow starts (or
-// a checkpoint of the flow is resumed) split() hands the whole set to the
-// ranks, each of which steps its own sub-domain from then on. The whole
-// Simulation stays as the ranks' mirror: gather() brings the split run's
-// grains back into it on rank 0 wherever a measurement, a frame, a progress
-// report or a checkpoint reads them, so that every measurement and the
-// output are the one-process code over the same grains. Every decision taken
-// from wall time (the steps to the next boundary, a progress report, a stop
-// signal) is rank 0's, broadcast, so that every rank reaches the same
-// collectives in the same order.
+// How the driver uses it (driver.hpp, "Over ranks"): every rank builds the
+// whole Simulation (the fill), and split() hands it to the ranks, each of
+// which steps its own sub-domain from then on: the settling and the flow
+// alike. The whole Simulation stays as the ranks' mirror: gather() brings
+// the split run's grains back into it on rank 0 wherever a measurement, a
+// settling check, a frame, a progress report or a checkpoint reads them, so
+// that every measurement and the output are the one-process code over the
+// same grains. Where the protocol changes the world (the roof closes, the
+// bed is snapshotted for the cache, the bed is settled and the inserts
+// placed, the slot opened), join() brings the split run back whole onto
+// every rank, the one-process code does it on each alike, and split()
+// follows again. Every decision taken from wall time (the steps to the next
+// boundary, a progress report, a stop signal) or from the gathered grains is
+// rank 0's, broadcast, so that every rank reaches the same collectives in the
+// same order.
 #pragma once
 
 #include <cstdint>
@@ -33,8 +36,15 @@ class Ranks {
   virtual std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const = 0;
 
   // The whole set `whole` (the same on every rank) split over the ranks: each
-  // steps its share from here. Collective; once.
+  // steps its share from here. Collective; not while split (join() first).
   virtual void split(Simulation& whole) = 0;
+  // After split(): the split run back into `whole` on every rank, complete
+  // and the same bits on each (every array, every contact's history, the
+  // lists rebuilt, the clock and the counters: rank 0's gathered state,
+  // restored on every rank), and the split ended. `whole` must have had no
+  // body added since the split (the settling's protocol adds none).
+  // Collective.
+  virtual void join(Simulation& whole) = 0;
   // After split(): steps every rank's share. Collective. An error on any rank
   // ends every rank (MPI_Abort after its message).
   virtual void advance(std::int64_t steps) = 0;
