@@ -9,6 +9,7 @@
 
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -225,7 +226,14 @@ class ChildProcess final : public EngineRun {
 
 }  // namespace
 
+std::vector<std::string> engine_environment(const char* (*get)(const char*)) {
+  if (get("OMP_WAIT_POLICY") != nullptr || get("GOMP_SPINCOUNT") != nullptr) return {};
+  return {"GOMP_SPINCOUNT=1000"};
+}
+
 std::unique_ptr<EngineRun> LocalExecutor::start(const RunRequest& run) {
+  const auto getenv = [](const char* name) -> const char* { return std::getenv(name); };
+  std::vector<std::string> env = engine_environment(getenv);
   if (run.ranks > 1) {
     // granflow-engine-mpi under mpiexec, one slot per rank wherever the cores
     // are (the server's limits bound ranks x threads, not mpiexec's count of
@@ -240,8 +248,8 @@ std::unique_ptr<EngineRun> LocalExecutor::start(const RunRequest& run) {
     argv.insert(argv.end(), run.engine_args.begin(), run.engine_args.end());
     argv.insert(argv.end(),
                 {"--threads", std::to_string(run.threads), "--report-file", "reports.bin"});
-    std::vector<std::string> env = {"OMPI_MCA_btl_vader_single_copy_mechanism=none",
-                                    "OMPI_MCA_mpi_yield_when_idle=1"};
+    env.insert(env.end(), {"OMPI_MCA_btl_vader_single_copy_mechanism=none",
+                           "OMPI_MCA_mpi_yield_when_idle=1"});
     if (::geteuid() == 0)
       env.insert(env.end(), {"OMPI_ALLOW_RUN_AS_ROOT=1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1"});
     return std::make_unique<ChildProcess>(argv, run.dir, run.dir + "/engine.log",
@@ -252,7 +260,8 @@ std::unique_ptr<EngineRun> LocalExecutor::start(const RunRequest& run) {
   // The job's threads (--threads-per-job, or its own): without the flag the
   // engine takes every core, and concurrent jobs oversubscribe them.
   argv.insert(argv.end(), {"--threads", std::to_string(run.threads), "--report-fd", "3"});
-  return std::make_unique<ChildProcess>(argv, run.dir, run.dir + "/engine.log", run.memory_limit);
+  return std::make_unique<ChildProcess>(argv, run.dir, run.dir + "/engine.log", run.memory_limit,
+                                        std::string(), env);
 }
 
 RunEnd run_to_end(const std::vector<std::string>& argv, const std::string& work_dir,

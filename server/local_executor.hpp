@@ -10,6 +10,9 @@
 // as long as the server (JobManager's scheduler thread).
 #pragma once
 
+#include <string>
+#include <vector>
+
 #include "executor.hpp"
 
 namespace granflow::server {
@@ -35,6 +38,19 @@ class LocalExecutor final : public Executor {
  private:
   std::string engine_, engine_mpi_, mpiexec_;
 };
+
+// What a job's engine gets in its environment beyond the server's own (both
+// the engine and mpiexec's ranks): OpenMP's threads spin at most about 10 us
+// at a barrier before they sleep (GOMP_SPINCOUNT=1000, the figure libgomp
+// itself takes for threads that outnumber the cores), unless the server's
+// environment chooses (OMP_WAIT_POLICY or GOMP_SPINCOUNT set: nothing
+// added). libgomp's default spins about 3 ms: beside another busy process (a
+// second job, or another session's work, which the kernel's autogroups give
+// an equal share whatever its nice) a thread spins out its time slices
+// waiting for a partner that is descheduled, and two threads ran 22x slower
+// than with the bound; idle, the bound costs 0-3% (docs/engine.md, "What the
+// parts cost"). `get` reads the server's environment (getenv).
+std::vector<std::string> engine_environment(const char* (*get)(const char*));
 
 // `argv` (argv[0] the program) run in `work_dir` as the executor runs the
 // engine, without reports: what the server runs that is not a job's engine
