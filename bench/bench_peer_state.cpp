@@ -27,6 +27,9 @@
 //     --steps steps and prints one line
 //       RESULT grains=N fixed=M steps=S seconds=T discharged=D rebuilds=R threads=P skin=K
 //              neighbor=TN force=TF integrate=TI listed=L touching=C
+//     then, for the pair term, one line per thread of where its pair-loop time
+//     went over the timed steps (ContactTerm::ThreadTimes, seconds)
+//       THREAD t by_grain=.. pairs=.. wait=.. reactions=.. onto=.. kick=..
 //     where T covers the steps only (TN, TF, TI: its neighbour, force and
 //     integration phases), D counts the grains that left through the slot
 //     during them, and L and C are the contacts listed (all terms, within the
@@ -269,6 +272,9 @@ int run(const std::map<std::string, std::string>& opt) {
   const long wraps0 = sim.neighbor_search().wrap_counts()[1][0];
 
   const PhaseTimes before = sim.phase_times();
+  std::vector<ContactTerm::ThreadTimes> times_before;
+  for (const auto& term : sim.terms())
+    if (!term->thread_times().empty()) times_before = term->thread_times();
   const auto t0 = std::chrono::steady_clock::now();
   sim.advance(steps);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -284,6 +290,22 @@ int run(const std::map<std::string, std::string>& opt) {
       g.size(), ncoating, steps, secs, sim.neighbor_search().wrap_counts()[1][0] - wraps0,
       sim.neighbor_rebuilds(), threads, skin, after.neighbor - before.neighbor,
       after.force - before.force, after.integrate - before.integrate, listed, touching);
+  // Where each thread's pair-loop time went (ContactTerm::ThreadTimes), over
+  // the timed steps: one line per thread.
+  for (const auto& term : sim.terms()) {
+    const std::vector<ContactTerm::ThreadTimes> now = term->thread_times();
+    for (std::size_t t = 0; t < now.size(); ++t) {
+      ContactTerm::ThreadTimes d = now[t];
+      if (t < times_before.size()) {
+        const ContactTerm::ThreadTimes& b = times_before[t];
+        d.by_grain -= b.by_grain, d.pairs -= b.pairs, d.wait -= b.wait;
+        d.reactions -= b.reactions, d.onto -= b.onto, d.kick -= b.kick;
+      }
+      std::printf("THREAD %zu by_grain=%.6f pairs=%.6f wait=%.6f reactions=%.6f onto=%.6f "
+                  "kick=%.6f\n",
+                  t, d.by_grain, d.pairs, d.wait, d.reactions, d.onto, d.kick);
+    }
+  }
   if (opt.count("--dump")) {
     // The final state, one line per grain in the data file's order (atom id
     // k is line k): "id x y z vx vy vz wx wy wz", y in [0, H).

@@ -176,7 +176,32 @@ TEST(Threads, PairContactsAreTheSameBitForBitOnOneAndTwoThreads) {
     // across x when it is walled) and each end layer on its wall.
     const std::size_t squeezed = x_periodic ? 3 * 4480u : 3 * 4480u - 224u + 2 * 224u;
     EXPECT_EQ(sim.contact_stats().contacts, squeezed);
+    const ContactTerm* pairs = nullptr;
+    for (const auto& t : sim.terms())
+      if (t->between_grains()) pairs = t.get();
+    EXPECT_NE(pairs, nullptr);
+    if (pairs == nullptr) return state_by_id(sim);
+    const auto spent = [&] {
+      std::vector<double> total;
+      for (const ContactTerm::ThreadTimes& t : pairs->thread_times()) {
+        for (const double v : {t.by_grain, t.pairs, t.wait, t.reactions, t.onto, t.kick})
+          EXPECT_GE(v, 0.0);
+        total.push_back(t.by_grain + t.pairs + t.wait + t.reactions + t.onto + t.kick);
+      }
+      return total;
+    };
+    const std::vector<double> spent0 = spent();
+    const double force0 = sim.phase_times().force;
     sim.advance(300);
+    // Each thread's account of the pair loop (bench_peer_state prints it):
+    // one per thread, within the force phase's time.
+    const std::vector<double> spent1 = spent();
+    EXPECT_EQ(spent1.size(), static_cast<std::size_t>(threads));
+    EXPECT_EQ(spent0.size(), spent1.size());
+    for (std::size_t t = 0; t < std::min(spent0.size(), spent1.size()); ++t) {
+      EXPECT_GT(spent1[t] - spent0[t], 0.0) << "thread " << t;
+      EXPECT_LE(spent1[t] - spent0[t], sim.phase_times().force - force0) << "thread " << t;
+    }
     EXPECT_GT(sim.neighbor_rebuilds(), 1);
     // The fixed box holds the squeeze: the grains rattle in their cages.
     EXPECT_GT(sim.contact_stats().contacts, squeezed / 2);

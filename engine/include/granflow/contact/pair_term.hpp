@@ -31,6 +31,13 @@ class PairTerm final : public ContactTerm {
   explicit PairTerm(LawTable<L> table) : table_(std::move(table)) {}
 
   const char* name() const override { return "grain-grain"; }
+  // Kept by compute_lanes() (a law with kVectorised): omp_get_wtime at each
+  // of its phases, six calls per thread per step.
+  std::vector<ThreadTimes> thread_times() const override {
+    std::vector<ThreadTimes> out;
+    for (int t = 0; t < timed_threads_; ++t) out.push_back(pass3_[t].times);
+    return out;
+  }
   std::size_t list_size() const override { return partner_.size(); }
   std::size_t history_size() const override { return history_.size(); }
 
@@ -196,8 +203,10 @@ class PairTerm final : public ContactTerm {
   struct alignas(64) Pass3 {  // per thread: its last pass 3's time, and scratch
     double seconds = 0.0;
     std::vector<std::pair<std::int32_t, std::int32_t>> far;
+    ThreadTimes times;  // summed over the steps (thread_times)
   };
   std::vector<Pass3> pass3_;
+  int timed_threads_ = 0;  // the threads of the last compute_lanes() (thread_times)
   std::vector<std::int32_t> long_,
       long_block_;  // list entries with partner - row > long_span_, and their blocks
   std::int32_t long_span_ = 0, short_reach_ = 0;

@@ -43,7 +43,11 @@ void PairTerm<L, kFriction>::compute_lanes(Grains& g, double dt, const GrainWork
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
+    ThreadTimes& spent = pass3_[t].times;
+    const double began = omp_get_wtime();
     if (by_grain) by_grain(n * t / threads, n * (t + 1) / threads);
+    const double paired = omp_get_wtime();
+    spent.by_grain += paired - began;
     for (std::int32_t b; (b = dealer_.next(t)) >= 0;) {
       const std::int32_t kb = block[b], ke = block[b + 1];
       // 1. Which listed pairs touch; the others' history is cleared.
@@ -87,12 +91,17 @@ void PairTerm<L, kFriction>::compute_lanes(Grains& g, double dt, const GrainWork
         onz[q] = nx * t1 - ny * t0;  // n x f_t
       }
     }
+    const double arrived = omp_get_wtime();
+    spent.pairs += arrived - paired;
 #pragma omp barrier
     // 3. Onto the grains [lo, hi), contact by contact in list order.
     const double start = omp_get_wtime();
+    spent.wait += start - arrived;
     const std::int32_t b0 = pass3_blocks_[t], b1 = pass3_blocks_[t + 1];
     const std::int32_t lo = block_row_[b0], hi = block_row_[b1];
     if (t > 0) add_reactions_from_before(g, t, lo, hi);
+    const double reacted = omp_get_wtime();
+    spent.reactions += reacted - start;
     for (std::int32_t b = b0; b < b1; ++b)
       for (std::int32_t q = block[b]; q < block[b] + block_touch[b]; ++q) {
         const std::int32_t k = touch[q], i = row[k], j = partner[k];
@@ -110,10 +119,15 @@ void PairTerm<L, kFriction>::compute_lanes(Grains& g, double dt, const GrainWork
           if constexpr (kFriction) tx[j] -= t0, ty[j] -= t1, tz[j] -= t2;
         }
       }
+    const double added = omp_get_wtime();
+    spent.onto += added - reacted;
     if (on_complete) on_complete(static_cast<std::size_t>(lo), static_cast<std::size_t>(hi));
-    pass3_[t].seconds = omp_get_wtime() - start;
+    const double done = omp_get_wtime();
+    spent.kick += done - added;
+    pass3_[t].seconds = done - start;
   }
   rebalance_pass3(threads);
+  timed_threads_ = threads;
 }
 
 template <ContactLaw L, bool kFriction>

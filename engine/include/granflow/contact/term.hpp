@@ -93,6 +93,18 @@ class ContactTerm {
   // Whether its contacts are between two grains (the pair term) rather than
   // between a grain and a static body.
   virtual bool between_grains() const { return false; }
+  // Where each thread's time in the pair loop went, summed over the steps
+  // (seconds, one entry per thread; empty for a term that does not keep
+  // them): what bench_peer_state prints to find where a second thread loses.
+  struct ThreadTimes {
+    double by_grain = 0.0;   // the by-grain terms it hosts (the static bodies)
+    double pairs = 0.0;      // passes 1-2: which pairs touch, their forces
+    double wait = 0.0;       // at the barrier after them
+    double reactions = 0.0;  // pass 3: the reactions from earlier threads' rows
+    double onto = 0.0;       // pass 3: its rows' forces onto its grains
+    double kick = 0.0;       // the kick on its grains (on_complete)
+  };
+  virtual std::vector<ThreadTimes> thread_times() const { return {}; }
   // Candidate contacts in the list (touching or within the skin).
   virtual std::size_t list_size() const = 0;
   // Tangential history entries held (0 when the scene is frictionless).
