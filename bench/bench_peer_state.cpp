@@ -301,9 +301,10 @@ int run(const std::map<std::string, std::string>& opt) {
         d.by_grain -= b.by_grain, d.pairs -= b.pairs, d.wait -= b.wait;
         d.reactions -= b.reactions, d.onto -= b.onto, d.kick -= b.kick;
       }
-      std::printf("THREAD %zu by_grain=%.6f pairs=%.6f wait=%.6f reactions=%.6f onto=%.6f "
-                  "kick=%.6f\n",
-                  t, d.by_grain, d.pairs, d.wait, d.reactions, d.onto, d.kick);
+      std::printf(
+          "THREAD %zu by_grain=%.6f pairs=%.6f wait=%.6f reactions=%.6f onto=%.6f "
+          "kick=%.6f\n",
+          t, d.by_grain, d.pairs, d.wait, d.reactions, d.onto, d.kick);
     }
   }
   if (opt.count("--dump")) {

@@ -72,9 +72,9 @@ TEST(Halo, MigrantsGoToTheSubDomainHoldingThem) {
   // y = 61 is y = 1: rank 0's own, not a migrant. Past the wall at x = 0
   // (an open face) a grain is the sub-domain's at the face: rank 1's at
   // y = 25; a position that is not finite is refused.
-  EXPECT_EQ(migrants(d, 0, std::vector<double>{-1}, std::vector<double>{25},
-                     std::vector<double>{1})[1],
-            (std::vector<std::uint32_t>{0}));
+  EXPECT_EQ(
+      migrants(d, 0, std::vector<double>{-1}, std::vector<double>{25}, std::vector<double>{1})[1],
+      (std::vector<std::uint32_t>{0}));
   EXPECT_THROW(migrants(d, 0, std::vector<double>{std::nan("")}, std::vector<double>{5},
                         std::vector<double>{1}),
                std::invalid_argument);
@@ -84,11 +84,11 @@ TEST(Halo, MigrantsGoToTheSubDomainHoldingThem) {
 // there near the cut is a ghost of the rank across it, as it is at the face.
 TEST(Halo, BeyondAnOpenFaceTheSubDomainsReachOn) {
   const Decomposition d = split_y(kChannel, {20.0});
-  const auto far = ghosts(d, 0, std::vector<double>{80}, std::vector<double>{19.5},
-                          std::vector<double>{2}, 1.1);
+  const auto far =
+      ghosts(d, 0, std::vector<double>{80}, std::vector<double>{19.5}, std::vector<double>{2}, 1.1);
   EXPECT_EQ(far[1], (std::vector<Ghost>{{0, code(0, 0, 0)}}));
-  const auto inside = ghosts(d, 0, std::vector<double>{80}, std::vector<double>{18.5},
-                             std::vector<double>{2}, 1.1);
+  const auto inside =
+      ghosts(d, 0, std::vector<double>{80}, std::vector<double>{18.5}, std::vector<double>{2}, 1.1);
   EXPECT_TRUE(inside[1].empty());
   EXPECT_THROW(ghosts(d, 0, std::vector<double>{INFINITY}, std::vector<double>{5},
                       std::vector<double>{2}, 1.1),

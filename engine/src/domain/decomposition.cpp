@@ -85,12 +85,18 @@ bool inside(const SubDomain& d, const Box& box, const Vec3& p) {
   return true;
 }
 
+// A point wrapped on the periodic axes and brought onto the face it lies
+// beyond on the open ones. `grain` names it in the error (kPoint: no grain).
+constexpr std::size_t kPoint = static_cast<std::size_t>(-1);
 Vec3 in_box(const Box& box, const Vec3& p, std::size_t grain) {
   Vec3 q = p;
   for (int a = 0; a < 3; ++a) {
-    if (!std::isfinite(p[a]))
-      throw std::out_of_range("grain " + std::to_string(grain) + " at " + std::to_string(p[a]) +
-                              " on axis " + "xyz"[a] + ": not a finite position");
+    if (!std::isfinite(p[a])) {
+      const std::string what =
+          grain == kPoint ? std::string("a point") : "grain " + std::to_string(grain);
+      throw std::out_of_range(what + " at " + std::to_string(p[a]) + " on axis " + "xyz"[a] +
+                              ": not a finite position");
+    }
     if (box.periodic[a])
       q[a] = wrapped(p[a], box.lo[a], box.hi[a]);
     else
@@ -102,7 +108,7 @@ Vec3 in_box(const Box& box, const Vec3& p, std::size_t grain) {
 }  // namespace
 
 int Decomposition::owner(const Vec3& p) const {
-  const Vec3 q = in_box(box, p, 0);
+  const Vec3 q = in_box(box, p, kPoint);
   for (std::size_t r = 0; r < domains.size(); ++r)
     if (inside(domains[r], box, q)) return static_cast<int>(r);
   throw std::out_of_range("no sub-domain holds the point");  // the sub-domains tile the box

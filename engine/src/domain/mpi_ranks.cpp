@@ -60,8 +60,7 @@ void MpiRanks::join(Simulation& whole) {
   state.resize(size);
   constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
   for (std::uint64_t at = 0; at < size; at += kPiece)
-    MPI_Bcast(state.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0,
-              comm_);
+    MPI_Bcast(state.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0, comm_);
   // On rank 0 too, so that every rank's whole set is the same restored one.
   StateReader r(state, "the whole set joined from the ranks");
   whole.restore_state(r);

@@ -186,8 +186,8 @@ void Driver::Impl::split() {
   split_ = true;
   const double imbalance = ranks_->imbalance();
   spdlog::info("{} split over {} ranks: {} grains, imbalance {:.3f} (max / mean grains)",
-               phase_ == Phase::flow ? "flow" : "settling", ranks_->size(),
-               sim_->grains().size(), imbalance);
+               phase_ == Phase::flow ? "flow" : "settling", ranks_->size(), sim_->grains().size(),
+               imbalance);
 }
 
 void Driver::Impl::join() {
