@@ -2,6 +2,7 @@
 // (server/local_executor.hpp, engine_environment): OpenMP's spin at a barrier
 // bounded, unless the server's own environment chooses.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
