@@ -13,11 +13,11 @@ mkdir -p "$out"
 data="$out/server"
 mkdir -p "$data"
 rm -f "$data/port"
-# OpenMP's wait policy is left to libgomp's default (spin a while, then
-# sleep): passive waiting, tried here before, made two engine threads 11%
-# slower on the idle machine and 68% slower beside a busy core (B = 5, 2,000
-# steps, medians: 1.58 s against 1.43, and 2.50 against 1.49 beside a nice 19
-# spinner; docs/engine.md, "What the parts cost").
+# OpenMP's wait is the server's to set: it gives its engines a bounded spin
+# (GOMP_SPINCOUNT=1000, server/local_executor.hpp) unless this environment
+# sets OMP_WAIT_POLICY or GOMP_SPINCOUNT. Idle, passive waiting made two
+# engine threads 8% slower; beside another session's busy job, libgomp's
+# default 3 ms spin made them 22x slower (docs/engine.md, "What the parts cost").
 ./build/server/granflow-server --listen 127.0.0.1:0 --data-dir "$data" --port-file "$data/port" \
   --threads-per-job "$(nproc)" >>"$data/server.log" 2>&1 &
 server_pid=$!
