@@ -217,7 +217,7 @@ TEST(Decomposition, BeyondAnOpenFaceIsTheSubDomainAtTheFace) {
   at_top.y.back() = 10.0;
   EXPECT_EQ(ghost_counts(d, p.x, p.y, p.z, 1.1),
             ghost_counts(d, at_top.x, at_top.y, at_top.z, 1.1));
-  p.y.push_back(12.0);  // and one more past it, still on the x-z grid
+  p.y.push_back(12.0);  // and one more above the box, near a corner of its x-z face
   p.x.push_back(0.2), p.z.push_back(9.9);
   EXPECT_NO_THROW(bisect(b, p.x, p.y, p.z, 3, 1.0));
   p.y.back() = std::numeric_limits<double>::infinity();
