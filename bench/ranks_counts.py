@@ -21,10 +21,11 @@ import re
 import subprocess
 import sys
 
+import ranks  # bench/ranks.py, beside this one
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
-           "OMPI_MCA_btl_vader_single_copy_mechanism": "none", "OMPI_MCA_mpi_yield_when_idle": "1",
-           "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "passive"}
+# ranks.py's, and oversubscribed: the waiting ranks yield, the threads sleep.
+MPI_ENV = dict(ranks.MPI_ENV, OMPI_MCA_mpi_yield_when_idle="1", OMP_WAIT_POLICY="passive")
 GHOST_BYTES = 72  # 9 doubles: position, velocity, angular velocity (Exchange::refresh_ghosts)
 
 

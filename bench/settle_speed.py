@@ -23,8 +23,9 @@ import sys
 import tempfile
 import time
 
-ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
-       "OMPI_MCA_btl_vader_single_copy_mechanism": "none", "OMPI_MCA_mpi_yield_when_idle": "1"}
+import ranks  # bench/ranks.py, beside this one
+
+ENV = dict(ranks.MPI_ENV, OMPI_MCA_mpi_yield_when_idle="1")  # bench/ranks.py's
 STAMP = re.compile(r"^\[(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d\.\d+)\]")
 
 
@@ -88,7 +89,7 @@ def main():
         "1 process x 1 thread": ([engine, *run, "--threads", "1"], {"OMP_NUM_THREADS": "1"}),
         "1 process x 2 threads": ([engine, *run, "--threads", "2"], {"OMP_NUM_THREADS": "2"}),
         "2 ranks x 1 thread": (["mpiexec", "-n", "2", "--bind-to", "none", engine_mpi, *run,
-                                "--threads", "1"], dict(ENV, OMP_NUM_THREADS="1")),
+                                "--threads", "1"], ENV),
     }
     seconds = {k: [] for k in layouts}
     for r in range(args.repeats):

@@ -114,6 +114,13 @@ int Decomposition::owner(const Vec3& p) const {
   throw std::out_of_range("no sub-domain holds the point");  // the sub-domains tile the box
 }
 
+double Decomposition::gap(const SubDomain& s, int a, double c) const {
+  const bool open = !box.periodic[a];
+  if (c < s.lo[a]) return open && s.lo[a] == box.lo[a] ? 0.0 : s.lo[a] - c;
+  if (c > s.hi[a]) return open && s.hi[a] == box.hi[a] ? 0.0 : c - s.hi[a];
+  return 0.0;
+}
+
 double Decomposition::imbalance() const {
   std::size_t total = 0, most = 0;
   for (const SubDomain& d : domains) total += d.grains, most = std::max(most, d.grains);
@@ -167,12 +174,7 @@ std::vector<std::size_t> ghost_counts(const Decomposition& d, std::span<const do
         double best = std::numeric_limits<double>::infinity();
         for (int image = -1; image <= 1; ++image) {
           if (image != 0 && !d.box.periodic[a]) continue;
-          const double c = p[a] + image * len[a];
-          // Beyond an open face the sub-domains at it reach on.
-          const bool open = !d.box.periodic[a];
-          const double lo = open && s.lo[a] == d.box.lo[a] ? c : s.lo[a];
-          const double hi = open && s.hi[a] == d.box.hi[a] ? c : s.hi[a];
-          best = std::min(best, std::max({lo - c, 0.0, c - hi}));
+          best = std::min(best, d.gap(s, a, p[a] + image * len[a]));
         }
         dist2 += best * best;
       }

@@ -2,10 +2,8 @@
 
 #include <array>
 #include <cmath>
-#include <limits>
 #include <stdexcept>
 #include <string>
-#include <utility>
 
 namespace granflow::domain {
 namespace {
@@ -14,17 +12,6 @@ void check_lengths(std::span<const double> x, std::span<const double> y,
                    std::span<const double> z) {
   if (x.size() != y.size() || x.size() != z.size())
     throw std::invalid_argument("positions: x, y and z of different lengths");
-}
-
-// The distance from c to [lo, hi] along one axis.
-double gap(double c, double lo, double hi) { return c < lo ? lo - c : c > hi ? c - hi : 0.0; }
-
-// Along an open axis, sub-domain s reaches on beyond the box's faces it lies
-// at (Decomposition): its extent there.
-std::pair<double, double> extent(const Decomposition& d, const SubDomain& s, int a) {
-  constexpr double inf = std::numeric_limits<double>::infinity();
-  if (d.box.periodic[a]) return {s.lo[a], s.hi[a]};
-  return {s.lo[a] == d.box.lo[a] ? -inf : s.lo[a], s.hi[a] == d.box.hi[a] ? inf : s.hi[a]};
 }
 
 }  // namespace
@@ -85,8 +72,7 @@ std::vector<std::vector<Ghost>> ghosts(const Decomposition& d, int self, std::sp
             const std::array<int, 3> sh{sx, sy, sz};
             double dist2 = 0.0;
             for (int a = 0; a < 3; ++a) {
-              const auto [lo, hi] = extent(d, s, a);
-              const double g = gap(p[a] + sh[a] * len[a], lo, hi);
+              const double g = d.gap(s, a, p[a] + sh[a] * len[a]);
               dist2 += g * g;
             }
             if (dist2 < reach2) found = (sx + 1) + 3 * (sy + 1) + 9 * (sz + 1);

@@ -41,6 +41,10 @@ struct Decomposition {
   // open face, the sub-domain at the face). Throws std::out_of_range for a
   // coordinate that is not finite.
   int owner(const Vec3& p) const;
+  // The distance from coordinate c to sub-domain s along axis a (0 within
+  // it), s reaching on beyond the box's open faces it lies at: what ghost
+  // planning and the ghost count measure.
+  double gap(const SubDomain& s, int a, double c) const;
   // max / mean grains over the sub-domains: 1 for a perfect split; NaN with
   // no grains.
   double imbalance() const;
