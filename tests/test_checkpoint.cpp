@@ -230,6 +230,44 @@ TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
   ASSERT_EQ(a.terms().size(), 4u) << "grain-grain, walls, plate, insert";
 }
 
+// A world released (a rank's whole set while a run over ranks steps it) keeps
+// its clock, box, bodies added and counters, holds no grain, and restored from
+// the state of the world it was goes on as that one does, bit for bit.
+TEST(Checkpoint, ReleasedThenRestoredContinuesBitForBit) {
+  const Scene scene = small_channel();
+  Simulation a(scene);
+  ChannelProtocol pa(a);
+  pa.settle();
+  ASSERT_GT(pa.place_inserts(), 0u);
+  pa.open();
+  a.advance(2000);
+  ASSERT_EQ(a.terms().size(), 4u) << "grain-grain, walls, plate, insert";
+  StateWriter sw;
+  a.save_state(sw);
+
+  Simulation b(scene);
+  ChannelProtocol pb(b);
+  pb.settle();
+  pb.place_inserts();
+  pb.open();
+  b.advance(1000);  // another state, then released
+  const auto wraps = b.neighbor_search().wrap_counts();
+  const Box box = b.box();
+  b.release();
+  EXPECT_EQ(b.grains().size(), 0u);
+  EXPECT_EQ(b.step_index(), 1000);
+  EXPECT_EQ(b.box().periodic, box.periodic);
+  EXPECT_EQ(b.neighbor_search().wrap_counts(), wraps) << "the counters are the world's";
+  ASSERT_EQ(b.terms().size(), 4u) << "the insert's term built again";
+  for (const auto& t : b.terms()) EXPECT_EQ(t->list_size(), 0u) << t->name();
+
+  StateReader sr(sw.bytes(), "SIM");
+  b.restore_state(sr);
+  a.advance(2000);
+  b.advance(2000);
+  EXPECT_GT(expect_same_world(a, b), 50u);
+}
+
 // Saved while settling (slot closed, no insert yet): the restored run goes on
 // to place the insert and open the slot exactly as the original.
 TEST(Checkpoint, ChannelWhileSettlingRestoredThenOpened) {

@@ -2,6 +2,9 @@
 #include <algorithm>
 #include <limits>
 #include <variant>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "granflow/bodies.hpp"
 #include "granflow/simulation.hpp"
@@ -145,16 +148,11 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   for (double r : grains_.radius) dmax = std::max(dmax, 2.0 * r);
   if (dmax == 0.0) dmax = 1.0;  // no grains: any positive range will do
   max_diameter_ = dmax;
-  search_ = std::make_unique<NeighborSearch>(box_, dmax, scene_.run.skin * dmax,
-                                             scene_.run.sort_every_rebuilds);
-
+  placed_ = grains_.size();
+  assemble_terms();
   with_law_type(scene_.contacts.default_law, [&](auto law_type) {
         using L = typename decltype(law_type)::type;
-        const LawTable<L> table = make_table<L>(scene_);
-        frictional_ = table.frictional();
-        if (frictional_) add_terms<L, true>(layout_, table, box_, 0.5 * max_diameter_, terms_);
-        else add_terms<L, false>(layout_, table, box_, 0.5 * max_diameter_, terms_);
-        timing_ = time_scales<L>(scene_, layout_, grains_, table);
+        timing_ = time_scales<L>(scene_, layout_, grains_, make_table<L>(scene_));
       });
   enforce_time_step(timing_);
   health_ = HealthMonitor(scene_.run.health);
@@ -162,6 +160,38 @@ Simulation::Simulation(Scene scene) : scene_(std::move(scene)) {
   for (auto& t : terms_) t->reconfigure(box_, boundary_);
   rebuild_lists();
   compute_forces();
+}
+
+// The neighbour search and the contact terms of the layout on its box, empty
+// (the constructor's; release() builds them again).
+void Simulation::assemble_terms() {
+  search_ = std::make_unique<NeighborSearch>(layout_.box, max_diameter_,
+                                             scene_.run.skin * max_diameter_,
+                                             scene_.run.sort_every_rebuilds);
+  terms_.clear();
+  by_grain_.clear();
+  with_law_type(scene_.contacts.default_law, [&](auto law_type) {
+        using L = typename decltype(law_type)::type;
+        const LawTable<L> table = make_table<L>(scene_);
+        frictional_ = table.frictional();
+        const double r = 0.5 * max_diameter_;
+        if (frictional_) add_terms<L, true>(layout_, table, layout_.box, r, terms_);
+        else add_terms<L, false>(layout_, table, layout_.box, r, terms_);
+      });
+}
+
+void Simulation::release() {
+  grains_ = Grains();
+  const NeighborSearch::Counters counters = search_->counters();
+  assemble_terms();  // new and empty: the old ones' storage freed
+  search_->set_box(box_);
+  search_->set_counters(counters);
+  for (const StaticBody& b : added_bodies_) add_body_term(b);
+  for (auto& t : terms_) t->reconfigure(box_, boundary_);
+  lists_fresh_ = false;
+#if defined(__GLIBC__)
+  malloc_trim(0);  // the freed arrays back to the system, not kept in the heap
+#endif
 }
 
 Simulation::~Simulation() = default;

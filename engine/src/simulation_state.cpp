@@ -85,9 +85,9 @@ void Simulation::restore_state(StateReader& in) {
   if (dt != dt_)
     in.fail("the state's time step " + std::to_string(dt) + " differs from the scene's " +
             std::to_string(dt_));
-  if (n > grains_.size() || ids != n)
+  if (n > placed_ || ids != n)
     in.fail("the state has " + std::to_string(n) + " grains and " + std::to_string(ids) +
-            " ids; the scene places " + std::to_string(grains_.size()) +
+            " ids; the scene places " + std::to_string(placed_) +
             " (grains are only ever removed, ids renumbered 0..n-1)");
   const std::int64_t step = in.i64();
   const double time = in.f64();

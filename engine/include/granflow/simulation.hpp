@@ -163,11 +163,20 @@ class Simulation {
   // The neighbour lists were built at the current positions (no drift since).
   bool lists_fresh() const { return lists_fresh_; }
   // Into a Simulation freshly built from the same scene (its own grains are
-  // replaced); throws StateError when the state does not fit the scene (grain
-  // or species counts, time step, contact terms).
+  // replaced), or one released; throws StateError when the state does not fit
+  // the scene (grain or species counts, time step, contact terms).
   void restore_state(StateReader& in);
+  // Frees the grains and all that is sized by them (the neighbour search's
+  // cells, every term's lists and history: new empty ones take their place),
+  // keeping the world (the box, the boundary state, the bodies added, the
+  // clock). A placeholder for a whole set held elsewhere, as a rank's whole
+  // set is while a run over ranks steps it (run/ranks.hpp), until
+  // restore_state() brings a state back; nothing may step or save it
+  // meanwhile.
+  void release();
 
  private:
+  void assemble_terms();
   void add_body_term(const StaticBody& body);
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()
@@ -195,6 +204,7 @@ class Simulation {
   bool lists_fresh_ = false;
   bool frictional_ = false;
   double max_diameter_ = 1.0;
+  std::size_t placed_ = 0;  // the grains the scene placed (a state has at most these)
   BoundaryState boundary_;
   std::unique_ptr<NeighborSearch> search_;
   std::vector<std::unique_ptr<ContactTerm>> terms_;

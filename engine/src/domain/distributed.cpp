@@ -104,6 +104,11 @@ DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
   std::vector<char> drop(g.size());
   for (std::size_t i = 0; i < g.size(); ++i) drop[i] = d_.owner(g.position(i)) != ex_.rank();
   drop_grains(g, drop);
+  // The arrays and lists built for the whole set freed: the share is built
+  // anew at its own size (a copy allocates no more than it holds).
+  Grains own = g;
+  sim_.release();
+  sim_.grains() = std::move(own);
   add_ghosts();
   for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->import_history(std::move(hist[t]));
   sim_.relist();

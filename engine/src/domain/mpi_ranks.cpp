@@ -4,6 +4,9 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "granflow/state_io.hpp"
 
@@ -26,8 +29,23 @@ std::vector<std::int64_t> MpiRanks::broadcast(std::vector<std::int64_t> values) 
   return values;
 }
 
+namespace {
+// The heap's free pages back to the system after a split or a join, whose
+// copies of the whole set are gone by then (glibc keeps them otherwise).
+void trim_heap() {
+#if defined(__GLIBC__)
+  malloc_trim(0);
+#endif
+}
+}  // namespace
+
 void MpiRanks::split(Simulation& whole) {
   if (run_) throw std::logic_error("MpiRanks::split: split already (join() first)");
+  split_from_state(whole);
+  trim_heap();
+}
+
+void MpiRanks::split_from_state(Simulation& whole) {
   StateWriter w;
   whole.save_state(w);  // rebuilds the whole set's lists unless fresh, alike on every rank
   const std::string state = w.take();
@@ -40,6 +58,9 @@ void MpiRanks::split(Simulation& whole) {
     throw std::runtime_error(
         "the ranks' whole sets differ at the split (their settling went apart: every rank "
         "must run the same engine with the same --threads)");
+  // The whole set is rank 0's alone while split (its mirror; join() brings
+  // it back on every rank): the others free theirs before their share is cut.
+  if (rank_ != 0) whole.release();
   run_ = std::make_unique<DistributedRun>(Scene(whole.scene()), comm_, [&](Simulation& s) {
     StateReader r(state, "the whole set at the split");
     s.restore_state(r);
@@ -65,6 +86,7 @@ void MpiRanks::join(Simulation& whole) {
   StateReader r(state, "the whole set joined from the ranks");
   whole.restore_state(r);
   run_.reset();
+  trim_heap();
 }
 
 const DistributedRun& MpiRanks::split_run() const {

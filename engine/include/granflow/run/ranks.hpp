@@ -5,7 +5,8 @@
 // How the driver uses it (driver.hpp, "Over ranks"): every rank builds the
 // whole Simulation (the fill), and split() hands it to the ranks, each of
 // which steps its own sub-domain from then on: the settling and the flow
-// alike. The whole Simulation stays as the ranks' mirror: gather() brings
+// alike. The whole Simulation stays on rank 0 as the ranks' mirror (the
+// other ranks release theirs until the next join): gather() brings
 // the split run's grains back into it on rank 0 wherever a measurement, a
 // settling check, a frame, a progress report or a checkpoint reads them, so
 // that every measurement and the output are the one-process code over the
@@ -36,7 +37,10 @@ class Ranks {
   virtual std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const = 0;
 
   // The whole set `whole` (the same on every rank) split over the ranks: each
-  // steps its share from here. Collective; not while split (join() first).
+  // steps its share from here. While split, `whole` is rank 0's mirror; on
+  // the other ranks it is released (Simulation::release: no grains, no lists)
+  // until join() restores it, so that a rank holds its share, not the whole
+  // set. Collective; not while split (join() first).
   virtual void split(Simulation& whole) = 0;
   // After split(): the split run back into `whole` on every rank, complete
   // and the same bits on each (every array, every contact's history, the
