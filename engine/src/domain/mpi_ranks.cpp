@@ -63,6 +63,7 @@ void MpiRanks::split_from_state(Simulation& whole) {
   if (rank_ != 0) whole.release();
   run_ = std::make_unique<DistributedRun>(Scene(whole.scene()), comm_, [&](Simulation& s) {
     StateReader r(state, "the whole set at the split");
+    s.release();  // the scene's own fill freed before the state's is built
     s.restore_state(r);
   });
 }
