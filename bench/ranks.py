@@ -11,8 +11,10 @@ layout (median, min, max), 2 ranks over 2 threads, the ghosts per rank, and the
 bytes a step's ghost refresh sends.
 """
 import argparse
+import json
 import os
 import re
+import signal
 import statistics
 import subprocess
 import sys
@@ -20,6 +22,25 @@ import sys
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_btl_vader_single_copy_mechanism": "none", "OMP_NUM_THREADS": "1"}
+
+
+def write_preset(engine, preset, depth, work):
+    """The engine's preset at that depth as work/scene.json: its path and the scene."""
+    scene = json.loads(subprocess.run([engine, "preset", preset, "--depth", str(depth)],
+                                      check=True, capture_output=True, text=True).stdout)
+    path = os.path.join(work, "scene.json")
+    with open(path, "w") as f:
+        json.dump(scene, f)
+    return path, scene
+
+
+def end_session(p):
+    """Kills what the Popen `p` started in a session of its own (mpiexec and its ranks)."""
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    p.wait()
 
 
 def run(cmd, env):

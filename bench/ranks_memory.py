@@ -14,9 +14,7 @@ and kills the run. Memory does not depend on the cores' speed, so the machine ne
 idle.
 """
 import argparse
-import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -82,11 +80,7 @@ def measure(cmd, env, count, work, timeout=1800):
                     return sorted((s[3] or 0, s[0], s[1]) for s in seen)
             time.sleep(0.5)
     finally:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
+        ranks.end_session(p)
 
 
 def main():
@@ -102,11 +96,7 @@ def main():
         if not os.access(exe, os.X_OK):
             sys.exit(f"ranks_memory.py: no {exe} (granflow-engine-mpi needs -DGRANFLOW_MPI=ON)")
     work = tempfile.mkdtemp(prefix="ranks-memory-")
-    scene = json.loads(subprocess.run([engine, "preset", "no-insert", "--depth", args.depth],
-                                      check=True, capture_output=True, text=True).stdout)
-    scene_path = os.path.join(work, "scene.json")
-    with open(scene_path, "w") as f:
-        json.dump(scene, f)
+    scene_path, scene = ranks.write_preset(engine, "no-insert", args.depth, work)
     run = ["run", scene_path, "-o", "out.h5", "--threads", "1", "--debug-stop-at-step",
            str(args.steps)]
     env = dict(ranks.MPI_ENV, OMPI_MCA_mpi_yield_when_idle="1")

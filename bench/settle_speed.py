@@ -13,10 +13,8 @@ Run it on an idle machine (pause any study server).
 """
 import argparse
 import datetime
-import json
 import os
 import re
-import signal
 import statistics
 import subprocess
 import sys
@@ -52,11 +50,7 @@ def timed(cmd, env, steps, work):
                     break
             time.sleep(0.2)
     finally:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
+        ranks.end_session(p)
     with open(log_path) as f:
         log = f.read()
     a, b = stamp(log, "settling: slot closed"), stamp(log, stop)
@@ -79,11 +73,7 @@ def main():
             sys.exit(f"settle_speed.py: no {exe} (granflow-engine-mpi needs -DGRANFLOW_MPI=ON)")
     engine, engine_mpi = os.path.abspath(engine), os.path.abspath(engine_mpi)
     work = tempfile.mkdtemp(prefix="settle-speed-")
-    scene = json.loads(subprocess.run([engine, "preset", "no-insert", "--depth", args.depth],
-                                      check=True, capture_output=True, text=True).stdout)
-    scene_path = os.path.join(work, "scene.json")
-    with open(scene_path, "w") as f:
-        json.dump(scene, f)
+    scene_path, scene = ranks.write_preset(engine, "no-insert", args.depth, work)
     run = ["run", scene_path, "-o", "out.h5"]
     layouts = {
         "1 process x 1 thread": ([engine, *run, "--threads", "1"], {"OMP_NUM_THREADS": "1"}),
