@@ -11,8 +11,9 @@ A small channel (600 grains, B = 3) is run to t = 12:
     every frame;
   - on 2 ranks from the bed the first 2-rank run stored in a bed cache: that
     run's file, byte for byte;
-  - on 2 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
-    then resumed from copies of that checkpoint on 3 ranks and in one process
+  - on 3 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
+    then resumed from copies of that checkpoint: on 3 ranks the file of the
+    3-rank run never stopped, byte for byte; on 2 ranks and in one process
     without MPI: both end with every frame, the discharge within the spread;
   - on 2 ranks with a step above the integrator's limit: the health check's
     exit code and diagnostic on every rank alike, no MPI_Abort.
@@ -163,11 +164,20 @@ def main():
         check(a.read() == b.read(), "2 ranks from the cached bed: the file of the run that "
                                     "settled it, byte for byte")
 
-    # Killed after a checkpoint of the flow, every rank at once.
+    # Killed after a checkpoint of the flow, every rank at once; resumed on
+    # 3 ranks it writes the file of the 3-rank run never stopped, byte for
+    # byte (at every checkpoint the run joins and splits again from the state
+    # the checkpoint holds, as the resumed run splits it; without that this
+    # one differed, while a 2-rank one happened to agree), and on 2 ranks and
+    # in one process a file within the spread.
+    straight = os.path.join(WORK, "mpi-3-checkpoints")
+    os.makedirs(straight)
+    rc = run(mpi(3, "run", seed1, "-o", "out.h5", *flags), straight, "log")
+    check(rc == 0, f"3 ranks with checkpoints: exit {rc}")
     d = os.path.join(WORK, "killed")
     os.makedirs(d)
     with open(os.path.join(d, "log"), "w") as out:
-        p = subprocess.Popen(mpi(2, "run", seed1, "-o", "out.h5", *flags), cwd=d, stdout=out,
+        p = subprocess.Popen(mpi(3, "run", seed1, "-o", "out.h5", *flags), cwd=d, stdout=out,
                              stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.time() + 600
     while time.time() < deadline and p.poll() is None:
@@ -175,13 +185,14 @@ def main():
             if "(flow t " in f.read():
                 break
         time.sleep(0.2)
-    check(p.poll() is None, "2 ranks: still running after a checkpoint of the flow")
+    check(p.poll() is None, "3 ranks: still running after a checkpoint of the flow")
     try:
         os.killpg(p.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
     p.wait()
     for name, cmd in (("3 ranks", mpi(3, "run", seed1, "-o", "out.h5", *flags, "--resume")),
+                      ("2 ranks", mpi(2, "run", seed1, "-o", "out.h5", *flags, "--resume")),
                       ("one process", [ENGINE, "run", seed1, "-o", "out.h5", *flags,
                                        "--resume"])):
         r = os.path.join(WORK, "resumed-" + name.replace(" ", "-"))
@@ -189,10 +200,15 @@ def main():
         for f in ("out.h5", "ck"):
             shutil.copy(os.path.join(d, f), r)
         rc = run(cmd, r, "log")
-        check(rc == 0, f"2-rank checkpoint resumed on {name}: exit {rc}")
+        check(rc == 0, f"3-rank checkpoint resumed on {name}: exit {rc}")
         with open(os.path.join(r, "log")) as f:
-            check("resuming from ck" in f.read(), f"2-rank checkpoint resumed on {name}: resumed")
-        within_spread(os.path.join(r, "out.h5"), f"2-rank checkpoint resumed on {name}")
+            check("resuming from ck" in f.read(), f"3-rank checkpoint resumed on {name}: resumed")
+        within_spread(os.path.join(r, "out.h5"), f"3-rank checkpoint resumed on {name}")
+        if name == "3 ranks":
+            with open(os.path.join(r, "out.h5"), "rb") as a, \
+                    open(os.path.join(straight, "out.h5"), "rb") as b:
+                check(a.read() == b.read(), "3-rank checkpoint resumed on 3 ranks: the file of "
+                                            "the 3-rank run never stopped, byte for byte")
 
     # Gone bad on 2 ranks: a step above the integrator's limit (the guard let
     # through with run.time_step_fraction 1) fails the health check on every

@@ -82,18 +82,26 @@ CheckpointSections Driver::Impl::checkpoint_sections() {
 
 void Driver::Impl::write_checkpoint() {
   const auto t = std::chrono::steady_clock::now();
-  gather(true);  // over ranks: the whole set, its history and its lists, on rank 0
+  // Over ranks the split run joins (the whole set, its history and its lists
+  // on every rank) and splits again from the very state the checkpoint holds,
+  // as a run resumed from it on as many ranks splits it: the two go on alike,
+  // bit for bit.
+  const bool over_ranks = split_;
+  if (over_ranks) join();
   if (!lead()) {
     last_checkpoint_step_ = step_;
-    // Settling, every rank's whole set takes the rebuild rank 0's save_state()
-    // may make, so that they stay alike.
-    if (!split_) {
+    // Not split (one process's settling on every rank alike), every rank's
+    // whole set takes the rebuild rank 0's save_state() may make, so that they
+    // stay alike.
+    if (!over_ranks) {
       StateWriter w;
       sim_->save_state(w);
     }
+    if (over_ranks) split();
     return;
   }
   const CheckpointSections sections = checkpoint_sections();
+  if (over_ranks) split();
   const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
   last_checkpoint_step_ = step_;
   const double seconds =
