@@ -132,6 +132,10 @@ add_test(NAME study_report_regenerates_B20
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/study_regenerates.py
                  ${PROJECT_SOURCE_DIR}/results/paper-B20 --reference ${PROJECT_SOURCE_DIR}/results/paper-B5)
 set_tests_properties(study_report_regenerates_B20 PROPERTIES TIMEOUT 300)
+add_test(NAME study_report_regenerates_calibrated
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/study_regenerates.py
+                 ${PROJECT_SOURCE_DIR}/results/calibrated-B5)
+set_tests_properties(study_report_regenerates_calibrated PROPERTIES TIMEOUT 300)
 
 # A partial run at another depth through the report: before its first window
 # closes (the depth table from frames alone) and after (the paper's table too).
