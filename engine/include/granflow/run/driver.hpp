@@ -42,15 +42,17 @@
 //
 // Over ranks (run/ranks.hpp; granflow-engine-mpi): every rank builds the
 // whole set (the fill), and the settling and the flow are split over the
-// ranks; the whole Simulation is rank 0's mirror of the split run, gathered
-// wherever it is read (a settling check, an escape track, a frame, a
-// progress report, a checkpoint), so that the measurements, the output and
-// the checkpoints are the one-process code's. Where the protocol changes the
-// world (the roof closes, the bed is settled and the inserts placed, the
-// slot opens, a bed is snapshotted for the cache) the split run is joined
-// back onto every rank, the one-process code does it, and the set is split
-// again. A checkpoint is the whole set's, as one process writes it: it
-// resumes on any number of ranks, or in granflow-engine without MPI. The
+// ranks; the whole Simulation is rank 0's mirror of the split run (the
+// other ranks release theirs while split), gathered wherever it is read (a
+// settling check, an escape track, a frame, a progress report), so that the
+// measurements and the output are the one-process code's. Where the protocol
+// changes the world (the roof closes, the bed is settled and the inserts
+// placed, the slot opens, a bed is snapshotted for the cache) the split run
+// is joined back onto every rank, the one-process code does it, and the set
+// is split again. A checkpoint joins and splits again too: it is the whole
+// set's, as one process writes it, and resumes on any number of ranks, or in
+// granflow-engine without MPI; on as many ranks, the resumed run goes on bit
+// for bit as the run that wrote it, which split again from the same state. The
 // steps between boundaries, a progress report, a stop and what a settling
 // check finds are rank 0's decisions, broadcast. The settled-bed cache: rank
 // 0 takes the bed (or settles and stores it) as one process does, and the
@@ -58,9 +60,8 @@
 // share, as the checkpoints need); the bed depends on the number of ranks
 // (its key has it), and a run that reuses one splits it as the run that
 // stored it did at the snapshot, so the two go on bit for bit. Not bit for
-// bit: a resumed run over ranks (the split sums each grain's forces in
-// another order than one process, and a split made afresh in another order
-// than the run that went on).
+// bit: a run resumed on another number of ranks, or in one process (each
+// split sums a grain's forces in another order).
 #pragma once
 
 #include <cstdint>

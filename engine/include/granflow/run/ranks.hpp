@@ -8,12 +8,12 @@
 // alike. The whole Simulation stays on rank 0 as the ranks' mirror (the
 // other ranks release theirs until the next join): gather() brings
 // the split run's grains back into it on rank 0 wherever a measurement, a
-// settling check, a frame, a progress report or a checkpoint reads them, so
-// that every measurement and the output are the one-process code over the
-// same grains. Where the protocol changes the world (the roof closes, the
-// bed is snapshotted for the cache, the bed is settled and the inserts
-// placed, the slot opened), join() brings the split run back whole onto
-// every rank, the one-process code does it on each alike, and split()
+// settling check, a frame or a progress report reads them, so that every
+// measurement and the output are the one-process code over the same grains.
+// Where the protocol changes the world (the roof closes, the bed is
+// snapshotted for the cache, the bed is settled and the inserts placed, the
+// slot opened), and at a checkpoint, join() brings the split run back whole
+// onto every rank, the one-process code does it on each alike, and split()
 // follows again. Every decision taken from wall time (the steps to the next
 // boundary, a progress report, a stop signal) or from the gathered grains is
 // rank 0's, broadcast, so that every rank reaches the same collectives in the
