@@ -123,6 +123,13 @@ Scene small_channel() {
   return s;
 }
 
+// The protocol up to the flow: settled, the insert placed, the slot open.
+void settle_insert_open(ChannelProtocol& p) {
+  p.settle();
+  ASSERT_GT(p.place_inserts(), 0u);
+  p.open();
+}
+
 TEST(Checkpoint, PackingRestoredContinuesBitForBit) {
   const Scene scene = packing();
   Simulation a(scene);
@@ -196,9 +203,7 @@ TEST(Checkpoint, ChannelAfterTheSlotOpenedRestoredContinuesBitForBit) {
   const Scene scene = small_channel();
   Simulation a(scene);
   ChannelProtocol pa(a);
-  pa.settle();
-  ASSERT_GT(pa.place_inserts(), 0u);
-  pa.open();
+  ASSERT_NO_FATAL_FAILURE(settle_insert_open(pa));
   a.advance(3000);  // grains leave through the slot and re-enter at the top
   StateWriter sw, cw;
   a.save_state(sw);
@@ -237,9 +242,7 @@ TEST(Checkpoint, ReleasedThenRestoredContinuesBitForBit) {
   const Scene scene = small_channel();
   Simulation a(scene);
   ChannelProtocol pa(a);
-  pa.settle();
-  ASSERT_GT(pa.place_inserts(), 0u);
-  pa.open();
+  ASSERT_NO_FATAL_FAILURE(settle_insert_open(pa));
   a.advance(2000);
   ASSERT_EQ(a.terms().size(), 4u) << "grain-grain, walls, plate, insert";
   StateWriter sw;
@@ -247,9 +250,7 @@ TEST(Checkpoint, ReleasedThenRestoredContinuesBitForBit) {
 
   Simulation b(scene);
   ChannelProtocol pb(b);
-  pb.settle();
-  pb.place_inserts();
-  pb.open();
+  ASSERT_NO_FATAL_FAILURE(settle_insert_open(pb));
   b.advance(1000);  // another state, then released
   const auto wraps = b.neighbor_search().wrap_counts();
   const Box box = b.box();
