@@ -39,9 +39,30 @@ using DoubleArray = std::vector<double> Grains::*;
 
 }  // namespace
 
+// (Here, not in assemble.cpp: code added to that file changes how GCC inlines
+// the contact kernels it instantiates, and with them the last bits of a run.)
+Simulation::Simulation(const Simulation& like, WithoutGrains)
+    : scene_(like.scene_),
+      layout_(like.layout_),
+      box_(like.layout_.box),
+      gravity_(like.gravity_),
+      dt_(like.dt_),
+      max_diameter_(like.max_diameter_),
+      placed_(like.placed_),
+      timing_(like.timing_),
+      health_(scene_.run.health) {
+  assemble_terms();
+  for (auto& t : terms_) t->reconfigure(box_, boundary_);
+}
+
 void Simulation::save_state(StateWriter& out) {
   if (!lists_fresh_) rebuild_lists();
-  const Grains& g = grains_;
+  write_state(out, grains_, true);
+}
+
+void Simulation::save_world(StateWriter& out) const { write_state(out, Grains(), false); }
+
+void Simulation::write_state(StateWriter& out, const Grains& g, bool history) const {
   out.u64(g.size());
   out.u64(g.index_of_id.size());
   out.u64(scene_.species.size());
@@ -67,7 +88,7 @@ void Simulation::save_state(StateWriter& out) {
   out.u64(terms_.size());
   HistoryStash h;
   for (const auto& t : terms_) {
-    t->export_history(g, h);
+    if (history) t->export_history(g, h);
     out.str(t->name());
     out.u64(h.id_count());
     out.array(h.keys_a());

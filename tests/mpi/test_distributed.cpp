@@ -15,10 +15,12 @@
 
 #include <bit>
 #include <cmath>
-#include <cstdio>
+#include <cstddef>
 #include <cstdint>
+#include <cstdio>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "granflow/domain/distributed.hpp"
 #include "scene_builders.hpp"
@@ -224,6 +226,92 @@ TEST(Distributed, AFallingGasIsCutAgainAsItSettlesAndStaysOneProcesss) {
   // included): the pile is one process's to round-off, grown over 12,000
   // steps of a falling, colliding pile.
   expect_state(run.gather(), ref, run.ranks() == 1 ? 0.0 : 1e-6, "after 12,000 steps");
+}
+
+// The falling gas part way down (colliding, its contacts carrying history),
+// split two ways: by every rank from the whole set it built (the
+// constructor from the scene), and by rank 0 alone, which cuts every rank's
+// share (Shares) and sends it, the others holding no grain of the whole set
+// (a released Simulation of the scene). The two runs are the same, bit for
+// bit, 2,000 steps on.
+TEST(Distributed, SharesSentFromRankZeroStepAsTheRunEveryRankCutFromTheWholeSet) {
+  auto settle_part_way = [](Simulation& s) {
+    s.advance(16000);
+    s.rebuild_neighbors();  // the lists at the positions, as a split wants them
+  };
+  DistributedRun cut_here(falling_gas(), MPI_COMM_WORLD, settle_part_way);
+  Simulation whole(falling_gas());
+  int rank = 0, ranks = 1;
+  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
+  MPI_Comm_size(MPI_COMM_WORLD, &ranks);
+  std::vector<std::byte> mine;
+  std::size_t history = 0;
+  if (rank == 0) {
+    settle_part_way(whole);
+    for (const auto& t : whole.terms()) {
+      HistoryStash h;
+      t->export_history(whole.grains(), h);
+      history += h.size();
+    }
+    const Shares shares(whole, ranks);
+    for (int r = 1; r < ranks; ++r) {
+      const std::vector<std::byte> share = shares.share(r);
+      const auto size = static_cast<long>(share.size());
+      MPI_Send(&size, 1, MPI_LONG, r, 0, MPI_COMM_WORLD);
+      MPI_Send(share.data(), static_cast<int>(size), MPI_BYTE, r, 0, MPI_COMM_WORLD);
+    }
+    mine = shares.share(0);
+  } else {
+    whole.release();
+    long size = 0;
+    MPI_Recv(&size, 1, MPI_LONG, 0, 0, MPI_COMM_WORLD, MPI_STATUS_IGNORE);
+    mine.resize(static_cast<std::size_t>(size));
+    MPI_Recv(mine.data(), static_cast<int>(size), MPI_BYTE, 0, 0, MPI_COMM_WORLD,
+             MPI_STATUS_IGNORE);
+    EXPECT_EQ(whole.grains().size(), 0U);
+  }
+  DistributedRun sent(whole, MPI_COMM_WORLD, mine);
+  if (rank == 0) {
+    EXPECT_GT(history, 50U) << "few contacts carry history: the test would hardly see it travel";
+  }
+  EXPECT_EQ(sent.owned(), cut_here.owned());
+  EXPECT_EQ(sent.ghost_count(), cut_here.ghost_count());
+  EXPECT_EQ(sent.simulation().step_index(), 16000);
+  for (int k = 0; k < 4; ++k) {
+    sent.advance(500);
+    cut_here.advance(500);
+  }
+  const Grains a = sent.gather(), b = cut_here.gather();
+  ASSERT_EQ(a.size(), 400U);
+  ASSERT_EQ(b.size(), 400U);
+  int differ = 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    for (auto member : kGrainDoubles)
+      differ += !same((a.*member)[i], (b.*member)[i]) || a.id[i] != b.id[i];
+  EXPECT_EQ(differ, 0) << "values differ between the run cut on every rank and the shares sent";
+}
+
+// A share that does not fit the ranks it is given to is refused alike on
+// every rank, before any collective: one cut for another number of ranks, and
+// one cut short.
+TEST(Distributed, AShareOfAnotherCutOrCutShortIsRefusedOnEveryRank) {
+  const Simulation whole(falling_gas());
+  int ranks = 1;
+  MPI_Comm_size(MPI_COMM_WORLD, &ranks);
+  const Shares other(whole, ranks + 1);
+  EXPECT_THROW(
+      {
+        try {
+          DistributedRun run(whole, MPI_COMM_WORLD, other.share(0));
+        } catch (const std::runtime_error& e) {
+          EXPECT_NE(std::string(e.what()).find("ranks"), std::string::npos) << e.what();
+          throw;
+        }
+      },
+      std::runtime_error);
+  std::vector<std::byte> short_share = Shares(whole, ranks).share(0);
+  short_share.resize(short_share.size() / 2);
+  EXPECT_THROW(DistributedRun(whole, MPI_COMM_WORLD, short_share), std::runtime_error);
 }
 
 // The gas falling through its periodic height under gravity: the wraps feed

@@ -71,6 +71,15 @@ class Simulation {
   // is not changed afterwards: what a protocol changes (the box, bodies
   // added) is the world's (box(), add_body()).
   explicit Simulation(Scene scene);
+  // The world `like` was built as, without its grains: what Simulation(
+  // like.scene()) would be before any protocol change, but with no grain
+  // placed (the layout, the box, the time step and its report, the range
+  // and count of the grains the scene places are `like`'s), and no body
+  // added. restore_state() then brings a world into it, as into one
+  // released: a rank's share of a run over ranks (domain/distributed.hpp)
+  // is built so, without the whole fill a Simulation of the scene places.
+  struct WithoutGrains {};
+  Simulation(const Simulation& like, WithoutGrains);
   ~Simulation();
   Simulation(const Simulation&) = delete;
   Simulation& operator=(const Simulation&) = delete;
@@ -160,6 +169,11 @@ class Simulation {
   // nothing. Either way, with the same thread count a restored run is
   // bitwise identical to one that never stopped (tests/test_checkpoint.cpp).
   void save_state(StateWriter& out);
+  // save_state()'s layout with no grain and no history: the world alone
+  // (the clock, the box and boundary state, the bodies added, the search's
+  // counters), which restore_state() brings into a Simulation of the same
+  // scene with no grains. Saves the world as it is (no rebuild).
+  void save_world(StateWriter& out) const;
   // The neighbour lists were built at the current positions (no drift since).
   bool lists_fresh() const { return lists_fresh_; }
   // Into a Simulation freshly built from the same scene (its own grains are
@@ -177,6 +191,7 @@ class Simulation {
 
  private:
   void assemble_terms();
+  void write_state(StateWriter& out, const Grains& g, bool history) const;
   void add_body_term(const StaticBody& body);
   void rebuild_lists();
   void compute_forces();  // clears the forces, then add_forces()

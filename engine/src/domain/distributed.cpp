@@ -86,28 +86,183 @@ DistributedRun::DistributedRun(Scene scene, MPI_Comm comm,
       reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()),
       recut_above_(recut_above) {
   if (prepare) prepare(sim_);
-  start_counters_ = sim_.neighbor_search().counters();
-  box_ = sim_.box();
-  Grains& g = sim_.grains();
-  d_ = bisect(box_, g.x, g.y, g.z, ex_.size(), reach_);
-  ghost_.assign(g.index_of_id.size(), 0);
-  sim_.set_hooks(this);
   // One rank keeps the whole set, lists and all: one process's run, bit for
   // bit (a rebuild here would sort the grains at another step).
-  if (ex_.size() == 1) return;
-  // The whole set's history by id, before its lists change.
+  if (ex_.size() == 1) {
+    start_counters_ = sim_.neighbor_search().counters();
+    box_ = sim_.box();
+    const Grains& g = sim_.grains();
+    d_ = bisect(box_, g.x, g.y, g.z, 1, reach_);
+    ghost_.assign(g.index_of_id.size(), 0);
+    sim_.set_hooks(this);
+    return;
+  }
+  // Every rank holds the whole set here: each cuts its own share from it,
+  // as the rank that holds a whole set cuts everyone's (Shares).
+  std::vector<std::byte> mine = Shares(sim_, ex_.size()).share(ex_.rank());
+  sim_.release();  // the arrays and lists built for the whole set freed
+  take_share(mine);
+}
+
+DistributedRun::DistributedRun(const Simulation& like, MPI_Comm comm,
+                               const std::vector<std::byte>& share, double recut_above)
+    : ex_(comm),
+      sim_(like, Simulation::WithoutGrains{}),
+      reach_(sim_.neighbor_search().range() + sim_.neighbor_search().skin()),
+      recut_above_(recut_above) {
+  take_share(share);
+}
+
+namespace {
+
+void put_vec(std::vector<std::byte>& out, const Vec3& v) { put(out, v.x()), put(out, v.y()), put(out, v.z()); }
+
+Vec3 get_vec(const std::vector<std::byte>& in, std::size_t& at) {
+  const double x = get<double>(in, at), y = get<double>(in, at), z = get<double>(in, at);
+  return {x, y, z};
+}
+
+// A decomposition in a message: the box, then each sub-domain's corners and
+// count (exact: the doubles' bits).
+void put_decomposition(std::vector<std::byte>& out, const Decomposition& d) {
+  put_vec(out, d.box.lo), put_vec(out, d.box.hi);
+  for (const bool p : d.box.periodic) put(out, static_cast<std::uint8_t>(p));
+  put(out, static_cast<std::uint64_t>(d.domains.size()));
+  for (const SubDomain& s : d.domains) {
+    put_vec(out, s.lo), put_vec(out, s.hi);
+    put(out, static_cast<std::uint64_t>(s.grains));
+  }
+}
+
+Decomposition get_decomposition(const std::vector<std::byte>& in, std::size_t& at) {
+  Decomposition d;
+  d.box.lo = get_vec(in, at), d.box.hi = get_vec(in, at);
+  for (bool& p : d.box.periodic) p = get<std::uint8_t>(in, at) != 0;
+  const auto n = get<std::uint64_t>(in, at);
+  if (n > in.size() - at) throw std::runtime_error("DistributedRun: a share's cut does not read");
+  d.domains.resize(n);
+  for (SubDomain& s : d.domains) {
+    s.lo = get_vec(in, at), s.hi = get_vec(in, at);
+    s.grains = get<std::uint64_t>(in, at);
+  }
+  return d;
+}
+
+}  // namespace
+
+Shares::Shares(const Simulation& whole, int ranks) : whole_(whole) {
+  const Grains& g = whole.grains();
+  const double reach = whole.neighbor_search().range() + whole.neighbor_search().skin();
+  d_ = bisect(whole.box(), g.x, g.y, g.z, ranks, reach);
+  owner_.resize(g.size());
+  std::vector<std::vector<std::uint32_t>> own(static_cast<std::size_t>(ranks));
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    owner_[i] = d_.owner(g.position(i));
+    own[static_cast<std::size_t>(owner_[i])].push_back(static_cast<std::uint32_t>(i));
+  }
+  // Each rank's ghosts, as its neighbours will plan them from their own
+  // grains (add_ghosts).
+  ghost_ids_.resize(own.size());
+  for (std::size_t r = 0; r < own.size(); ++r) {
+    std::vector<double> x, y, z;
+    for (std::uint32_t i : own[r]) x.push_back(g.x[i]), y.push_back(g.y[i]), z.push_back(g.z[i]);
+    const auto plan = ghosts(d_, static_cast<int>(r), x, y, z, reach);
+    for (std::size_t to = 0; to < plan.size(); ++to)
+      for (const Ghost& h : plan[to]) ghost_ids_[to].push_back(g.id[own[r][h.index]]);
+  }
+  history_.resize(whole.terms().size());
+  for (std::size_t t = 0; t < history_.size(); ++t) whole.terms()[t]->export_history(g, history_[t]);
+  StateWriter w;
+  whole.save_world(w);
+  const std::string world = w.take();
+  put(world_, static_cast<std::uint64_t>(world.size()));
+  const auto* bytes = reinterpret_cast<const std::byte*>(world.data());
+  world_.insert(world_.end(), bytes, bytes + world.size());
+}
+
+std::vector<std::byte> Shares::share(int rank) const {
+  const Grains& g = whole_.grains();
+  std::vector<std::byte> out = world_;
+  put_decomposition(out, d_);
+  put(out, static_cast<std::uint64_t>(g.index_of_id.size()));
+  std::vector<char> held(g.index_of_id.size(), 0);  // by id: own or a ghost of `rank`
+  std::uint64_t owned = 0;
+  for (std::size_t i = 0; i < g.size(); ++i)
+    if (owner_[i] == rank) held[static_cast<std::size_t>(g.id[i])] = 1, ++owned;
+  for (std::int64_t id : ghost_ids_[static_cast<std::size_t>(rank)])
+    held[static_cast<std::size_t>(id)] = 1;
+  put(out, owned);
+  const std::vector<std::byte> grains =
+      pack(g, [&](std::size_t i) { return owner_[i] == rank; }, kGrainDoubles);
+  out.insert(out.end(), grains.begin(), grains.end());
+  for (const HistoryStash& h : history_) {
+    std::vector<std::size_t> keep;
+    for (std::size_t e = 0; e < h.size(); ++e) {
+      const std::int64_t a = h.keys_a()[e], b = h.keys_b()[e];
+      if (held[static_cast<std::size_t>(a)] && (b < 0 || held[static_cast<std::size_t>(b)]))
+        keep.push_back(e);
+    }
+    put(out, static_cast<std::uint64_t>(keep.size()));
+    for (std::size_t e : keep) put_entry(out, h.keys_a()[e], h.keys_b()[e], h.values()[e]);
+  }
+  return out;
+}
+
+void DistributedRun::take_share(const std::vector<std::byte>& share) {
+  std::size_t at = 0;
+  const auto world_size = get<std::uint64_t>(share, at);
+  if (world_size > share.size() - at)
+    throw std::runtime_error("DistributedRun: a share's world does not read");
+  {
+    const std::string world(reinterpret_cast<const char*>(share.data() + at), world_size);
+    at += world_size;
+    StateReader r(world, "the world at the split");
+    sim_.restore_state(r);
+  }
+  start_counters_ = sim_.neighbor_search().counters();
+  box_ = sim_.box();
+  d_ = get_decomposition(share, at);
+  if (d_.domains.size() != static_cast<std::size_t>(ex_.size()))
+    throw std::runtime_error("DistributedRun: a share cut for " +
+                             std::to_string(d_.domains.size()) + " ranks, not " +
+                             std::to_string(ex_.size()));
+  const auto ids = get<std::uint64_t>(share, at);
+  const auto owned = get<std::uint64_t>(share, at);
+  if (owned > ids || ids > share.size())
+    throw std::runtime_error("DistributedRun: a share of " + std::to_string(owned) +
+                             " grains and " + std::to_string(ids) + " ids");
+  Grains own;
+  own.index_of_id.assign(ids, -1);
+  for (std::uint64_t k = 0; k < owned; ++k) {
+    const auto id = get<std::int64_t>(share, at);
+    if (id < 0 || static_cast<std::uint64_t>(id) >= ids ||
+        own.index_of_id[static_cast<std::size_t>(id)] >= 0)
+      throw std::runtime_error("DistributedRun: a share holds grain id " + std::to_string(id) +
+                               " out of range or twice");
+    own.species.push_back(get<std::int32_t>(share, at));
+    for (auto member : kGrainDoubles) (own.*member).push_back(get<double>(share, at));
+    own.index_of_id[static_cast<std::size_t>(id)] = static_cast<std::int32_t>(own.id.size());
+    own.id.push_back(id);
+  }
   const auto& terms = sim_.terms();
   std::vector<HistoryStash> hist(terms.size());
-  for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->export_history(g, hist[t]);
-  // This rank's own grains (with the forces the whole set gave them), then
-  // its ghosts; every term restores the whole set's history.
-  std::vector<char> drop(g.size());
-  for (std::size_t i = 0; i < g.size(); ++i) drop[i] = d_.owner(g.position(i)) != ex_.rank();
-  drop_grains(g, drop);
-  // The arrays and lists built for the whole set freed: the share is built
-  // anew at its own size (a copy allocates no more than it holds).
-  Grains own = g;
-  sim_.release();
+  for (HistoryStash& h : hist) {
+    const auto n = get<std::uint64_t>(share, at);
+    if (n > share.size()) throw std::runtime_error("DistributedRun: a share's history does not read");
+    std::vector<std::int64_t> ka, kb;
+    std::vector<Vec3> kv;
+    for (std::uint64_t k = 0; k < n; ++k) {
+      const Entry e = get_entry(share, at);
+      ka.push_back(e.a), kb.push_back(e.b), kv.push_back(e.v);
+    }
+    h.assign(ids, std::move(ka), std::move(kb), std::move(kv));
+  }
+  if (at != share.size()) throw std::runtime_error("DistributedRun: a share runs on past its end");
+
+  // The own grains, then the ghosts; every term takes the history of the
+  // pairs among them.
+  ghost_.assign(ids, 0);
+  sim_.set_hooks(this);
   sim_.grains() = std::move(own);
   add_ghosts();
   for (std::size_t t = 0; t < terms.size(); ++t) terms[t]->import_history(std::move(hist[t]));

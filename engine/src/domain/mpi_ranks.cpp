@@ -39,33 +39,57 @@ void trim_heap() {
 }
 }  // namespace
 
+namespace {
+// Bytes from one rank to another: the size, then pieces that fit an int count.
+constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
+
+void send_bytes(const std::vector<std::byte>& bytes, int to, MPI_Comm comm) {
+  const std::uint64_t size = bytes.size();
+  MPI_Send(&size, 1, MPI_UINT64_T, to, 0, comm);
+  for (std::uint64_t at = 0; at < size; at += kPiece)
+    MPI_Send(bytes.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, to, 0,
+             comm);
+}
+
+std::vector<std::byte> receive_bytes(int from, MPI_Comm comm) {
+  std::uint64_t size = 0;
+  MPI_Recv(&size, 1, MPI_UINT64_T, from, 0, comm, MPI_STATUS_IGNORE);
+  std::vector<std::byte> bytes(size);
+  for (std::uint64_t at = 0; at < size; at += kPiece)
+    MPI_Recv(bytes.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, from, 0,
+             comm, MPI_STATUS_IGNORE);
+  return bytes;
+}
+}  // namespace
+
 void MpiRanks::split(Simulation& whole) {
   if (run_) throw std::logic_error("MpiRanks::split: split already (join() first)");
-  split_from_state(whole);
+  split_from_root(whole);
   trim_heap();
 }
 
-void MpiRanks::split_from_state(Simulation& whole) {
-  StateWriter w;
-  whole.save_state(w);  // rebuilds the whole set's lists unless fresh, alike on every rank
-  const std::string state = w.take();
-  // Every rank settled the same set: a rank whose bits went another way
-  // (another build, another thread count) would split another set.
-  std::uint64_t lo = fnv1a64(state), hi = lo;
-  MPI_Allreduce(MPI_IN_PLACE, &lo, 1, MPI_UINT64_T, MPI_MIN, comm_);
-  MPI_Allreduce(MPI_IN_PLACE, &hi, 1, MPI_UINT64_T, MPI_MAX, comm_);
-  if (lo != hi)
-    throw std::runtime_error(
-        "the ranks' whole sets differ at the split (their settling went apart: every rank "
-        "must run the same engine with the same --threads)");
-  // The whole set is rank 0's alone while split (its mirror; join() brings
-  // it back on every rank): the others free theirs before their share is cut.
-  if (rank_ != 0) whole.release();
-  run_ = std::make_unique<DistributedRun>(Scene(whole.scene()), comm_, [&](Simulation& s) {
-    StateReader r(state, "the whole set at the split");
-    s.release();  // the scene's own fill freed before the state's is built
-    s.restore_state(r);
-  });
+void MpiRanks::resplit(Simulation& whole) {
+  split_run();  // split now
+  run_.reset();
+  split(whole);
+}
+
+void MpiRanks::split_from_root(Simulation& whole) {
+  // Rank 0's whole set is the one split: it cuts every rank's share and
+  // sends it, one at a time; the others free theirs, and hold their share
+  // only. (The lists first, where they are not those of the positions, as
+  // a state saved here would have them.)
+  std::vector<std::byte> mine;
+  if (rank_ == 0) {
+    if (!whole.lists_fresh()) whole.rebuild_neighbors();
+    const Shares shares(whole, size_);
+    for (int r = 1; r < size_; ++r) send_bytes(shares.share(r), r, comm_);
+    mine = shares.share(0);
+  } else {
+    whole.release();
+    mine = receive_bytes(0, comm_);
+  }
+  run_ = std::make_unique<DistributedRun>(whole, comm_, mine);
 }
 
 void MpiRanks::join(Simulation& whole) {
@@ -80,7 +104,6 @@ void MpiRanks::join(Simulation& whole) {
   std::uint64_t size = state.size();
   MPI_Bcast(&size, 1, MPI_UINT64_T, 0, comm_);
   state.resize(size);
-  constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
   for (std::uint64_t at = 0; at < size; at += kPiece)
     MPI_Bcast(state.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0, comm_);
   // On rank 0 too, so that every rank's whole set is the same restored one.

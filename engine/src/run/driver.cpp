@@ -190,6 +190,8 @@ void Driver::Impl::split() {
                imbalance);
 }
 
+void Driver::Impl::resplit() { ranks_->resplit(*sim_); }
+
 void Driver::Impl::join() {
   ranks_->join(*sim_);
   split_ = false;

@@ -82,12 +82,12 @@ CheckpointSections Driver::Impl::checkpoint_sections() {
 
 void Driver::Impl::write_checkpoint() {
   const auto t = std::chrono::steady_clock::now();
-  // Over ranks the split run joins (the whole set, its history and its lists
-  // on every rank) and splits again from the very state the checkpoint holds,
-  // as a run resumed from it on as many ranks splits it: the two go on alike,
-  // bit for bit.
+  // Over ranks the split run is gathered into rank 0's whole set (its
+  // history and its lists too), which rank 0 saves, and split again from it,
+  // as a run resumed from the checkpoint on as many ranks splits it: the two
+  // go on alike, bit for bit.
   const bool over_ranks = split_;
-  if (over_ranks) join();
+  if (over_ranks) gather(true);
   if (!lead()) {
     last_checkpoint_step_ = step_;
     // Not split (one process's settling on every rank alike), every rank's
@@ -97,11 +97,11 @@ void Driver::Impl::write_checkpoint() {
       StateWriter w;
       sim_->save_state(w);
     }
-    if (over_ranks) split();
+    if (over_ranks) resplit();
     return;
   }
   const CheckpointSections sections = checkpoint_sections();
-  if (over_ranks) split();
+  if (over_ranks) resplit();
   const std::uint64_t bytes = write_checkpoint_file(options_.checkpoint, sections);
   last_checkpoint_step_ = step_;
   const double seconds =
@@ -322,13 +322,13 @@ bool Driver::Impl::take_bed_over_ranks() {
 
 void Driver::Impl::snapshot_bed() {
   bed_snapshot_due_ = false;
-  // Over ranks the split run joins and splits again from the very state the
-  // bed holds, as a run that reuses the bed splits it: the two go on alike,
-  // bit for bit.
+  // Over ranks the split run is gathered into rank 0's whole set and split
+  // again from the very state the bed holds, as a run that reuses the bed
+  // splits it: the two go on alike, bit for bit.
   const bool over_ranks = split_;
-  if (over_ranks) join();
+  if (over_ranks) gather(true);
   if (over_ranks && !lead()) {
-    split();
+    resplit();
     return;
   }
   bed_snapshot_ = checkpoint_sections();  // lists fresh: no rebuild, the trajectory untouched
@@ -338,7 +338,7 @@ void Driver::Impl::snapshot_bed() {
   w.i64(step_);
   bed_snapshot_["BED "] = w.take();
   bed_snapshot_step_ = step_;
-  if (over_ranks) split();
+  if (over_ranks) resplit();
 }
 
 void Driver::Impl::store_bed() {

@@ -59,8 +59,10 @@ class Driver::Impl {
     if (split_) ranks_->gather(*sim_, lists);
   }
   // Splits the whole set over the ranks (run/ranks.hpp), and joins it back
-  // onto every rank where the protocol changes the world.
+  // onto every rank where the protocol changes the world; resplit() after a
+  // gather with the lists, where rank 0 alone read the whole set.
   void split();
+  void resplit();
   void join();
   // Rank 0's decisions at the top of the step loop, on every rank (over
   // ranks; in one process, its own).

@@ -15,22 +15,25 @@
 // kept by every rank that lists it, and a rank that owns one of its grains
 // has it exactly; a migrant brings its contacts' history from its old owner.
 //
-// The channel protocol, the measurements, the output and the checkpoints
-// over ranks are the run driver's (run/ranks.hpp: the protocol settles on
-// every rank on the whole set, then splits; gather_into() brings the grains
-// back for the rest). The health check is the whole run's (combine_health):
+// A run starts from a share of a whole set that one rank holds (Shares,
+// below), or from a scene every rank builds whole. The channel protocol, the
+// measurements, the output and the checkpoints over ranks are the run
+// driver's (run/ranks.hpp: rank 0 sends every rank its share at a split;
+// gather_into() brings the grains back for the rest). The health check is the whole run's (combine_health):
 // every rank reaches the same verdict at the same check, so a run gone bad
 // throws the same HealthError on every rank rather than ending them.
 #pragma once
 
 #include <mpi.h>
 
+#include <cstddef>
 #include <cstdint>
 #include <functional>
 #include <vector>
 
 #include "granflow/domain/decomposition.hpp"
 #include "granflow/domain/exchange.hpp"
+#include "granflow/history.hpp"
 #include "granflow/simulation.hpp"
 
 namespace granflow::domain {
@@ -57,6 +60,14 @@ class DistributedRun final : public StepHooks {
   static constexpr double kRecutAbove = 1.1;
   DistributedRun(Scene scene, MPI_Comm comm,
                  const std::function<void(Simulation&)>& prepare = nullptr,
+                 double recut_above = kRecutAbove);
+  // This rank's share of a whole set held elsewhere (Shares::share on the
+  // rank that holds it), in a world built as `like` was (a Simulation of the
+  // same scene, released or not: Simulation::WithoutGrains), placing no
+  // fill: the same run as the constructor above gives from that whole set.
+  // Collective (the ghosts). Throws std::runtime_error for a share that does
+  // not read, StateError for a world that does not fit `like`'s scene.
+  DistributedRun(const Simulation& like, MPI_Comm comm, const std::vector<std::byte>& share,
                  double recut_above = kRecutAbove);
   ~DistributedRun() override;
   DistributedRun(const DistributedRun&) = delete;
@@ -115,6 +126,9 @@ class DistributedRun final : public StepHooks {
   void combine_health(HealthTally& t) const override;
 
  private:
+  // The share's world, cut, own grains and history into sim_, then the
+  // ghosts and the lists (collective).
+  void take_share(const std::vector<std::byte>& share);
   void agree(const std::function<void()>& plan) const;
   void add_ghosts();
   // The box cut again from every rank's own grains (collective).
@@ -133,6 +147,32 @@ class DistributedRun final : public StepHooks {
   long migrations_ = 0;
   double recut_above_;
   long rebuilds_ = 0, recuts_ = 0;
+};
+
+// A whole set cut into its ranks' shares, on the one rank that holds it:
+// the split (the box cut by grain count, as DistributedRun's constructor
+// cuts it), then for each rank r its share: the world (Simulation::
+// save_world), the cut, r's own grains (every array, in the whole set's
+// order, with the forces the whole set gave them) and the tangential
+// history of every contact among r's own grains and its ghosts (the grains
+// of the others within reach), which is all r's lists can hold. A rank
+// needs only its share to step (DistributedRun(like, comm, share)): none but
+// the holder ever holds the whole set. `whole` is read as it is: its lists
+// must be those of its positions (lists_fresh(), or the history is of other
+// pairs) and it must outlive the Shares.
+class Shares {
+ public:
+  Shares(const Simulation& whole, int ranks);
+  std::vector<std::byte> share(int rank) const;
+  const Decomposition& decomposition() const { return d_; }
+
+ private:
+  const Simulation& whole_;
+  Decomposition d_;
+  std::vector<int> owner_;                           // by index into the whole set
+  std::vector<std::vector<std::int64_t>> ghost_ids_;  // by rank: its ghosts' ids
+  std::vector<HistoryStash> history_;                 // by term
+  std::vector<std::byte> world_;
 };
 
 }  // namespace granflow::domain

@@ -22,11 +22,12 @@ class MpiRanks final : public run::Ranks {
   int rank() const override { return rank_; }
   int size() const override { return size_; }
   std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const override;
-  // The whole set's state (Simulation::save_state) restored into each rank's
-  // DistributedRun of the same scene, which splits it. On ranks other than
-  // 0, `whole` is released first (Simulation::release): only rank 0 keeps the
-  // whole set while split, as its mirror.
+  // Rank 0's whole set cut into shares (Shares), each sent to its rank,
+  // whose DistributedRun is built from it alone; on the other ranks `whole`
+  // is released (Simulation::release): only rank 0 holds the whole set,
+  // before the split and while split, as its mirror.
   void split(Simulation& whole) override;
+  void resplit(Simulation& whole) override;
   // gather() with the lists, rank 0's whole state broadcast and restored
   // on every rank.
   void join(Simulation& whole) override;
@@ -41,7 +42,7 @@ class MpiRanks final : public run::Ranks {
 
  private:
   const DistributedRun& split_run() const;
-  void split_from_state(Simulation& whole);  // split()'s work, its copies freed on return
+  void split_from_root(Simulation& whole);  // split()'s work, its copies freed on return
 
   MPI_Comm comm_ = MPI_COMM_NULL;
   int rank_ = 0, size_ = 1;

@@ -47,10 +47,12 @@
 // settling check, an escape track, a frame, a progress report), so that the
 // measurements and the output are the one-process code's. Where the protocol
 // changes the world (the roof closes, the bed is settled and the inserts
-// placed, the slot opens, a bed is snapshotted for the cache) the split run
-// is joined back onto every rank, the one-process code does it, and the set
-// is split again. A checkpoint joins and splits again too: it is the whole
-// set's, as one process writes it, and resumes on any number of ranks, or in
+// placed, the slot opens) the split run is joined back onto every rank, the
+// one-process code does it, and rank 0's set is split again (rank 0 sends
+// each rank its share). A checkpoint, and a bed snapshotted for the cache,
+// gather the split run onto rank 0, which saves it, and split again from it
+// (Ranks::resplit). A checkpoint is the whole set's, as one process writes
+// it, and resumes on any number of ranks, or in
 // granflow-engine without MPI; on as many ranks, the resumed run goes on bit
 // for bit as the run that wrote it, which split again from the same state. The
 // steps between boundaries, a progress report, a stop and what a settling

@@ -12,9 +12,11 @@
 // measurement and the output are the one-process code over the same grains.
 // Where the protocol changes the world (the roof closes, the bed is
 // snapshotted for the cache, the bed is settled and the inserts placed, the
-// slot opened), and at a checkpoint, join() brings the split run back whole
-// onto every rank, the one-process code does it on each alike, and split()
-// follows again. Every decision taken from wall time (the steps to the next
+// slot opened), join() brings the split run back whole onto every rank,
+// the one-process code does it on each alike, and split() follows again. A
+// checkpoint (and the bed's snapshot) needs the whole set on rank 0 only: it
+// gathers it there with the lists, rank 0 saves it, and resplit() cuts the
+// shares again from it. Every decision taken from wall time (the steps to the next
 // boundary, a progress report, a stop signal) or from the gathered grains is
 // rank 0's, broadcast, so that every rank reaches the same collectives in the
 // same order.
@@ -36,12 +38,19 @@ class Ranks {
   // Rank 0's `values` on every rank (the same count on each). Collective.
   virtual std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const = 0;
 
-  // The whole set `whole` (the same on every rank) split over the ranks: each
-  // steps its share from here. While split, `whole` is rank 0's mirror; on
-  // the other ranks it is released (Simulation::release: no grains, no lists)
-  // until join() restores it, so that a rank holds its share, not the whole
-  // set. Collective; not while split (join() first).
+  // Rank 0's whole set `whole` split over the ranks: each steps its share
+  // from here, given it by rank 0 (what the other ranks' `whole` holds does
+  // not count). While split, `whole` is rank 0's mirror; on the other ranks
+  // it is released (Simulation::release: no grains, no lists) until join()
+  // restores it, so that a rank holds its share, not the whole set.
+  // Collective; not while split (join() first).
   virtual void split(Simulation& whole) = 0;
+  // After split() and gather(whole, true): the split ended and begun again
+  // from rank 0's `whole` as it is (split()), the other ranks' staying
+  // released: what a checkpoint over ranks does after rank 0 saved the whole
+  // state, so that the run goes on as one resumed from that state splits it,
+  // bit for bit, without the whole set on every rank (join()). Collective.
+  virtual void resplit(Simulation& whole) = 0;
   // After split(): the split run back into `whole` on every rank, complete
   // and the same bits on each (every array, every contact's history, the
   // lists rebuilt, the clock and the counters: rank 0's gathered state,
