@@ -269,6 +269,42 @@ TEST(Checkpoint, ReleasedThenRestoredContinuesBitForBit) {
   EXPECT_GT(expect_same_world(a, b), 50u);
 }
 
+// A world the scene builds without placing its grains (the ranks of a run
+// over MPI but the one that fills): the range, the time step's report and
+// the grains it would place are the scene's, it holds no grain, and a state
+// of the scene's world restored into it (the insert added on the way) goes on
+// bit for bit as the world it came from.
+TEST(Checkpoint, WorldWithoutGrainsTakesTheScenesStateAndContinuesBitForBit) {
+  const Scene scene = small_channel();
+  Simulation a(scene);
+  Simulation b(scene, Simulation::WithoutGrains{});
+  EXPECT_EQ(b.grains().size(), 0u);
+  EXPECT_EQ(b.neighbor_search().range(), a.neighbor_search().range());
+  EXPECT_EQ(b.neighbor_search().skin(), a.neighbor_search().skin());
+  const TimeStepReport& ta = a.time_step_report();
+  const TimeStepReport& tb = b.time_step_report();
+  ASSERT_EQ(tb.pairs.size(), ta.pairs.size());
+  EXPECT_EQ(tb.shortest, ta.shortest);
+  EXPECT_EQ(tb.dt_max(), ta.dt_max());
+  for (std::size_t k = 0; k < ta.pairs.size(); ++k) {
+    EXPECT_EQ(tb.pairs[k].a, ta.pairs[k].a);
+    EXPECT_EQ(tb.pairs[k].b, ta.pairs[k].b);
+    EXPECT_EQ(tb.pairs[k].t_limit, ta.pairs[k].t_limit) << tb.pairs[k].a << "-" << tb.pairs[k].b;
+  }
+  EXPECT_EQ(b.term_names(), a.term_names());
+  ChannelProtocol pa(a);
+  ASSERT_NO_FATAL_FAILURE(settle_insert_open(pa));
+  a.advance(500);
+  StateWriter sw;
+  a.save_state(sw);
+  StateReader sr(sw.bytes(), "SIM");
+  b.restore_state(sr);
+  EXPECT_EQ(b.grains().size(), a.grains().size());
+  a.advance(2000);
+  b.advance(2000);
+  EXPECT_GT(expect_same_world(a, b), 50u);
+}
+
 // Saved while settling (slot closed, no insert yet): the restored run goes on
 // to place the insert and open the slot exactly as the original.
 TEST(Checkpoint, ChannelWhileSettlingRestoredThenOpened) {

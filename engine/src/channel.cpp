@@ -57,6 +57,10 @@ SettleReport ChannelProtocol::assess() const {
 
 bool ChannelProtocol::settle_check(SettleReport& rep) {
   rep = assess();
+  return apply(rep);
+}
+
+bool ChannelProtocol::apply(SettleReport& rep) {
   if (rep.cover_due) {
     cover();
     if (rep.settled) rep.bed_height = bed_height(sim_);  // in the covered box's grain order

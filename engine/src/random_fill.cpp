@@ -132,4 +132,11 @@ void place_grains(const Scene& scene, const Layout& layout, Grains& g) {
   }
 }
 
+std::size_t placed_count(const Layout& layout) {
+  std::size_t n = layout.grains.size();
+  for (const RandomFill& f : layout.fills)
+    for (const auto& [name, count] : f.counts) n += count;
+  return n;
+}
+
 }  // namespace granflow

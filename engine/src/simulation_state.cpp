@@ -55,6 +55,41 @@ Simulation::Simulation(const Simulation& like, WithoutGrains)
   for (auto& t : terms_) t->reconfigure(box_, boundary_);
 }
 
+namespace {
+// The scene with every fill cut to one grain of each of its species (none
+// where it had none): the same species, explicit grains, bodies and time
+// step, so the same range and time step report (accuracy.cpp's guard probes
+// a scene so too).
+Scene one_of_each(Scene scene) {
+  auto one_each = [](std::vector<std::pair<std::string, std::uint64_t>>& counts) {
+    for (auto& [name, n] : counts) n = std::min<std::uint64_t>(n, 1);
+  };
+  if (scene.channel) {
+    one_each(scene.channel->counts);
+    scene.channel->fill_height = 0.0;
+  }
+  for (RandomFill& f : scene.fills) one_each(f.counts);
+  return scene;
+}
+}  // namespace
+
+Simulation::Simulation(Scene scene, WithoutGrains)
+    : Simulation(scene, Simulation(one_of_each(scene))) {}
+
+Simulation::Simulation(Scene scene, const Simulation& probe) : scene_(std::move(scene)) {
+  validate(scene_);
+  layout_ = layout_of(scene_);
+  box_ = layout_.box;
+  gravity_ = scene_.gravity;
+  dt_ = scene_.run.time_step;
+  max_diameter_ = probe.max_diameter_;
+  placed_ = placed_count(layout_);
+  timing_ = probe.timing_;
+  health_ = HealthMonitor(scene_.run.health);
+  assemble_terms();
+  for (auto& t : terms_) t->reconfigure(box_, boundary_);
+}
+
 void Simulation::save_state(StateWriter& out) {
   if (!lists_fresh_) rebuild_lists();
   write_state(out, grains_, true);

@@ -77,6 +77,12 @@ class ChannelProtocol {
   // over MPI ranks the driver asks it of rank 0's gathered mirror, and only
   // when the check would change the world does every rank run it.
   SettleReport assess() const;
+  // What settle_check() does with what assess() found: closes the roof when
+  // due (the bed height then taken in the covered box's grain order, where
+  // settled), throws when timed out, returns whether settled. Over ranks the
+  // other ranks apply rank 0's report to their world, which holds no grain
+  // meanwhile.
+  bool apply(SettleReport& report);
   // The roof is closed: the box has the height H, periodic.
   bool covered() const;
   // Places the inserts: removes grains within D/2 + removal_margin of each

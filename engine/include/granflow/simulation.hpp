@@ -80,6 +80,14 @@ class Simulation {
   // is built so, without the whole fill a Simulation of the scene places.
   struct WithoutGrains {};
   Simulation(const Simulation& like, WithoutGrains);
+  // The world `scene` builds, with none of its grains placed: the range, the
+  // count and the time step's report are those of the grains it would place
+  // (taken from a probe of the scene that places one grain of each species a
+  // fill places, and the explicit grains), so restore_state() and a share of
+  // a run over ranks fit it as they fit Simulation(scene). Where the fill is
+  // another process's (the ranks of a run but the one that places it).
+  // Throws what Simulation(scene) throws but a fill too dense to place.
+  Simulation(Scene scene, WithoutGrains);
   ~Simulation();
   Simulation(const Simulation&) = delete;
   Simulation& operator=(const Simulation&) = delete;
@@ -191,6 +199,7 @@ class Simulation {
 
  private:
   void assemble_terms();
+  Simulation(Scene scene, const Simulation& probe);
   void write_state(StateWriter& out, const Grains& g, bool history) const;
   void add_body_term(const StaticBody& body);
   void rebuild_lists();
@@ -235,5 +244,7 @@ class Simulation {
 // species) into `grains`; throws SceneError naming the fill that cannot be
 // placed.
 void place_grains(const Scene& scene, const Layout& layout, Grains& grains);
+// How many grains place_grains() places (it places every one, or throws).
+std::size_t placed_count(const Layout& layout);
 
 }  // namespace granflow

@@ -8,7 +8,6 @@
 #include <malloc.h>
 #endif
 
-#include "granflow/state_io.hpp"
 
 namespace granflow::domain {
 
@@ -94,21 +93,6 @@ void MpiRanks::split_from_root(Simulation& whole) {
 
 void MpiRanks::join(Simulation& whole) {
   split_run().gather_into(whole, true, 0);
-  std::string state;
-  if (rank_ == 0) {
-    StateWriter w;
-    whole.save_state(w);  // the lists fresh from the gather: no rebuild
-    state = w.take();
-  }
-  // The size, then the bytes in pieces that fit an int count.
-  std::uint64_t size = state.size();
-  MPI_Bcast(&size, 1, MPI_UINT64_T, 0, comm_);
-  state.resize(size);
-  for (std::uint64_t at = 0; at < size; at += kPiece)
-    MPI_Bcast(state.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0, comm_);
-  // On rank 0 too, so that every rank's whole set is the same restored one.
-  StateReader r(state, "the whole set joined from the ranks");
-  whole.restore_state(r);
   run_.reset();
   trim_heap();
 }

@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <csignal>
 #include <filesystem>
@@ -88,7 +89,12 @@ double Driver::Impl::wall() const {
 
 int Driver::Impl::execute_unguarded() {
   if (options_.threads > 0) omp_set_num_threads(options_.threads);
-  sim_.emplace(std::move(*scene_));
+  // Over ranks the fill is rank 0's: the others hold a world without grains
+  // until the split sends them their share (run/ranks.hpp).
+  if (lead())
+    sim_.emplace(std::move(*scene_));
+  else
+    sim_.emplace(std::move(*scene_), Simulation::WithoutGrains{});
   scene_.reset();
   spdlog::info(
       "scene '{}': {} grains, {} static bodies{}, law {}, friction {}, {} threads", scene().name,
@@ -157,6 +163,21 @@ int Driver::Impl::execute_unguarded() {
 namespace {
 // Steps from `now` to the next multiple of `every` (every > 0).
 std::int64_t to_next(std::int64_t now, std::int64_t every) { return every - now % every; }
+
+// Rank 0's settling report on every rank (its doubles' bits as integers).
+SettleReport broadcast_report(const Ranks& ranks, const SettleReport& r) {
+  auto bits = [](double v) { return std::bit_cast<std::int64_t>(v); };
+  const std::vector<std::int64_t> v = ranks.broadcast(
+      {bits(r.time), bits(r.kinetic_per_grain), bits(r.threshold), bits(r.bed_height),
+       static_cast<std::int64_t>(r.grains), r.covered, r.cover_due, r.settled, r.timed_out});
+  auto real = [](std::int64_t b) { return std::bit_cast<double>(b); };
+  SettleReport out;
+  out.time = real(v[0]), out.kinetic_per_grain = real(v[1]), out.threshold = real(v[2]);
+  out.bed_height = real(v[3]), out.grains = static_cast<std::size_t>(v[4]);
+  out.covered = v[5] != 0, out.cover_due = v[6] != 0, out.settled = v[7] != 0;
+  out.timed_out = v[8] != 0;
+  return out;
+}
 }  // namespace
 
 Driver::Impl::Decision Driver::Impl::decide() {
@@ -247,13 +268,17 @@ void Driver::Impl::settle_check() {
   } else {
     // Rank 0 assesses its gathered mirror; where the check would change the
     // world (the roof, the settled bed, the time-out's error), the ranks
-    // join and every rank runs it alike on the whole set.
+    // join onto rank 0, which assesses the whole set again, and every rank
+    // applies what it found: rank 0 to the whole set, the others to their
+    // world without grains (the next split sends them rank 0's).
     gather(false);
     if (lead()) rep = channel_->assess();
     const bool acts = rep.cover_due || rep.settled || rep.timed_out;
     if (ranks_->broadcast({acts ? 1 : 0})[0] != 0) {
       join();
-      settled = channel_->settle_check(rep);
+      if (lead()) rep = channel_->assess();
+      rep = broadcast_report(*ranks_, rep);
+      settled = channel_->apply(rep);
     }
   }
   if (rep.covered && !was_covered)

@@ -178,7 +178,9 @@ void Driver::Impl::resume() {
     if (scene().channel.has_value() == (sections.count("CHAN") == 0))
       r.fail("a channel section that does not fit the scene");
   }
-  {
+  // Over ranks the whole set is rank 0's (the split that follows sends the
+  // others their share).
+  if (lead()) {
     StateReader r(section(sections, "SIM ", path), where + ", SIM");
     sim_->restore_state(r);
   }
@@ -292,7 +294,7 @@ void Driver::Impl::read_bed(const std::string& path) {
     if (r.boolean()) r.fail("a settling state with an output file");
     r.expect_end();
   }
-  {
+  if (lead()) {  // over ranks, rank 0's alone (as at a resume)
     StateReader r(section(sections, "SIM ", path), where + ", SIM");
     sim_->restore_state(r);
   }

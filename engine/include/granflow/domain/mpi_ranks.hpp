@@ -28,8 +28,7 @@ class MpiRanks final : public run::Ranks {
   // before the split and while split, as its mirror.
   void split(Simulation& whole) override;
   void resplit(Simulation& whole) override;
-  // gather() with the lists, rank 0's whole state broadcast and restored
-  // on every rank.
+  // gather() with the lists onto rank 0, and the split ended.
   void join(Simulation& whole) override;
   void advance(std::int64_t steps) override;
   void gather(Simulation& whole, bool lists) override;

@@ -2,18 +2,20 @@
 // engine library has no MPI in it: granflow_domain_mpi implements this
 // (domain/mpi_ranks.hpp) and granflow-engine-mpi hands it to the Driver.
 //
-// How the driver uses it (driver.hpp, "Over ranks"): every rank builds the
-// whole Simulation (the fill), and split() hands it to the ranks, each of
+// How the driver uses it (driver.hpp, "Over ranks"): rank 0 builds the
+// whole Simulation (the fill; the other ranks a world without grains,
+// Simulation::WithoutGrains), and split() hands it to the ranks, each of
 // which steps its own sub-domain from then on: the settling and the flow
-// alike. The whole Simulation stays on rank 0 as the ranks' mirror (the
-// other ranks release theirs until the next join): gather() brings
+// alike. The whole Simulation stays on rank 0 as the ranks' mirror (no other
+// rank ever holds the whole set): gather() brings
 // the split run's grains back into it on rank 0 wherever a measurement, a
 // settling check, a frame or a progress report reads them, so that every
 // measurement and the output are the one-process code over the same grains.
 // Where the protocol changes the world (the roof closes, the bed is
 // snapshotted for the cache, the bed is settled and the inserts placed, the
-// slot opened), join() brings the split run back whole onto every rank,
-// the one-process code does it on each alike, and split() follows again. A
+// slot opened), join() brings the split run back whole onto rank 0, the
+// one-process code does it there (the others apply rank 0's decision to
+// their world without grains), and split() follows again. A
 // checkpoint (and the bed's snapshot) needs the whole set on rank 0 only: it
 // gathers it there with the lists, rank 0 saves it, and resplit() cuts the
 // shares again from it. Every decision taken from wall time (the steps to the next
@@ -51,12 +53,13 @@ class Ranks {
   // state, so that the run goes on as one resumed from that state splits it,
   // bit for bit, without the whole set on every rank (join()). Collective.
   virtual void resplit(Simulation& whole) = 0;
-  // After split(): the split run back into `whole` on every rank, complete
-  // and the same bits on each (every array, every contact's history, the
-  // lists rebuilt, the clock and the counters: rank 0's gathered state,
-  // restored on every rank), and the split ended. `whole` must have had no
-  // body added since the split (the settling's protocol adds none).
-  // Collective.
+  // After split(): the split run back into rank 0's `whole`, complete (every
+  // array, every contact's history, the lists rebuilt, the clock and the
+  // counters: gather(whole, true)), and the split ended. The other ranks'
+  // `whole` stays released: they apply the protocol's change to a world
+  // without grains, and the next split() sends them their share of rank 0's.
+  // `whole` must have had no body added since the split (the settling's
+  // protocol adds none). Collective.
   virtual void join(Simulation& whole) = 0;
   // After split(): steps every rank's share. Collective. An error on any rank
   // ends every rank (MPI_Abort after its message).
