@@ -54,7 +54,8 @@ def checkpoint_seconds(build, scene_path, args, work):
             time.sleep(0.5)
     finally:
         ranks.end_session(p)
-    seconds = [float(s) for s in re.findall(r"checkpoint at step \d+ .*? bytes in ([\d.]+) s", text)]
+    found = re.findall(r"checkpoint at step \d+ .*? bytes in ([\d.]+) s", text)
+    seconds = [float(s) for s in found]
     if not seconds:
         sys.exit(f"ranks_checkpoint.py: no checkpoint logged by {' '.join(cmd)}")
     return seconds, os.path.join(work, "ck")

@@ -115,7 +115,9 @@ DistributedRun::DistributedRun(const Simulation& like, MPI_Comm comm,
 
 namespace {
 
-void put_vec(std::vector<std::byte>& out, const Vec3& v) { put(out, v.x()), put(out, v.y()), put(out, v.z()); }
+void put_vec(std::vector<std::byte>& out, const Vec3& v) {
+  put(out, v.x()), put(out, v.y()), put(out, v.z());
+}
 
 Vec3 get_vec(const std::vector<std::byte>& in, std::size_t& at) {
   const double x = get<double>(in, at), y = get<double>(in, at), z = get<double>(in, at);
@@ -171,7 +173,8 @@ Shares::Shares(const Simulation& whole, int ranks) : whole_(whole) {
       for (const Ghost& h : plan[to]) ghost_ids_[to].push_back(g.id[own[r][h.index]]);
   }
   history_.resize(whole.terms().size());
-  for (std::size_t t = 0; t < history_.size(); ++t) whole.terms()[t]->export_history(g, history_[t]);
+  for (std::size_t t = 0; t < history_.size(); ++t)
+    whole.terms()[t]->export_history(g, history_[t]);
   StateWriter w;
   whole.save_world(w);
   const std::string world = w.take();
@@ -248,7 +251,8 @@ void DistributedRun::take_share(const std::vector<std::byte>& share) {
   std::vector<HistoryStash> hist(terms.size());
   for (HistoryStash& h : hist) {
     const auto n = get<std::uint64_t>(share, at);
-    if (n > share.size()) throw std::runtime_error("DistributedRun: a share's history does not read");
+    if (n > share.size())
+      throw std::runtime_error("DistributedRun: a share's history does not read");
     std::vector<std::int64_t> ka, kb;
     std::vector<Vec3> kv;
     for (std::uint64_t k = 0; k < n; ++k) {

@@ -19,9 +19,10 @@
 // below), or from a scene every rank builds whole. The channel protocol, the
 // measurements, the output and the checkpoints over ranks are the run
 // driver's (run/ranks.hpp: rank 0 sends every rank its share at a split;
-// gather_into() brings the grains back for the rest). The health check is the whole run's (combine_health):
-// every rank reaches the same verdict at the same check, so a run gone bad
-// throws the same HealthError on every rank rather than ending them.
+// gather_into() brings the grains back for the rest). The health check is
+// the whole run's (combine_health): every rank reaches the same verdict at
+// the same check, so a run gone bad throws the same HealthError on every
+// rank rather than ending them.
 #pragma once
 
 #include <mpi.h>

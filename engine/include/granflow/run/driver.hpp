@@ -40,33 +40,32 @@
 // settles it: a run that reused a bed writes the same file as one that settled
 // its own.
 //
-// Over ranks (run/ranks.hpp; granflow-engine-mpi): rank 0 builds the whole
-// set (the fill; the other ranks a world without grains, and none of them
-// ever holds the whole set), and the settling and the flow are split over
-// the ranks; the whole Simulation is rank 0's mirror of the split run,
-// gathered wherever it is read (a
-// settling check, an escape track, a frame, a progress report), so that the
-// measurements and the output are the one-process code's. Where the protocol
-// changes the world (the roof closes, the bed is settled and the inserts
-// placed, the slot opens) the split run is joined back onto rank 0, the
+// Over ranks (run/ranks.hpp; granflow-engine-mpi): rank 0 builds the whole set
+// (the fill; the other ranks a world without grains, and none of them ever
+// holds the whole set), and the settling and the flow are split over the ranks;
+// the whole Simulation is rank 0's mirror of the split run, gathered wherever
+// it is read (a settling check, an escape track, a frame, a progress report),
+// so that the measurements and the output are the one-process code's. Where the
+// protocol changes the world (the roof closes, the bed is settled and the
+// inserts placed, the slot opens) the split run is joined back onto rank 0, the
 // one-process code does it there (the other ranks apply rank 0's settling
 // report to their world), and rank 0's set is split again (rank 0 sends each
-// rank its share); a resume, and a bed reused from the cache, restore the
-// whole set on rank 0 alone. A checkpoint, and a bed snapshotted for the cache,
+// rank its share); a resume, and a bed reused from the cache, restore the whole
+// set on rank 0 alone. A checkpoint, and a bed snapshotted for the cache,
 // gather the split run onto rank 0, which saves it, and split again from it
-// (Ranks::resplit). A checkpoint is the whole set's, as one process writes
-// it, and resumes on any number of ranks, or in
-// granflow-engine without MPI; on as many ranks, the resumed run goes on bit
-// for bit as the run that wrote it, which split again from the same state. The
-// steps between boundaries, a progress report, a stop and what a settling
-// check finds are rank 0's decisions, broadcast. The settled-bed cache: rank
-// 0 takes the bed (or settles and stores it) as one process does, and the
-// other ranks read the bed's run and channel state (the cache on a file
-// system the ranks share, as the checkpoints need); the bed depends on the number of ranks
-// (its key has it), and a run that reuses one splits it as the run that
-// stored it did at the snapshot, so the two go on bit for bit. Not bit for
-// bit: a run resumed on another number of ranks, or in one process (each
-// split sums a grain's forces in another order).
+// (Ranks::resplit). A checkpoint is the whole set's, as one process writes it,
+// and resumes on any number of ranks, or in granflow-engine without MPI; on as
+// many ranks, the resumed run goes on bit for bit as the run that wrote it,
+// which split again from the same state. The steps between boundaries, a
+// progress report, a stop and what a settling check finds are rank 0's
+// decisions, broadcast. The settled-bed cache: rank 0 takes the bed (or settles
+// and stores it) as one process does, and the other ranks read the bed's run
+// and channel state (the cache on a file system the ranks share, as the
+// checkpoints need); the bed depends on the number of ranks (its key has it),
+// and a run that reuses one splits it as the run that stored it did at the
+// snapshot, so the two go on bit for bit. Not bit for bit: a run resumed on
+// another number of ranks, or in one process (each split sums a grain's forces
+// in another order).
 #pragma once
 
 #include <cstdint>

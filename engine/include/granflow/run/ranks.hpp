@@ -7,18 +7,18 @@
 // Simulation::WithoutGrains), and split() hands it to the ranks, each of
 // which steps its own sub-domain from then on: the settling and the flow
 // alike. The whole Simulation stays on rank 0 as the ranks' mirror (no other
-// rank ever holds the whole set): gather() brings
-// the split run's grains back into it on rank 0 wherever a measurement, a
+// rank ever holds the whole set): gather() brings the split run's grains
+// back into it on rank 0 wherever a measurement, a
 // settling check, a frame or a progress report reads them, so that every
 // measurement and the output are the one-process code over the same grains.
 // Where the protocol changes the world (the roof closes, the bed is
 // snapshotted for the cache, the bed is settled and the inserts placed, the
 // slot opened), join() brings the split run back whole onto rank 0, the
 // one-process code does it there (the others apply rank 0's decision to
-// their world without grains), and split() follows again. A
-// checkpoint (and the bed's snapshot) needs the whole set on rank 0 only: it
-// gathers it there with the lists, rank 0 saves it, and resplit() cuts the
-// shares again from it. Every decision taken from wall time (the steps to the next
+// their world without grains), and split() follows again. A checkpoint (and
+// the bed's snapshot) needs the whole set on rank 0 only: it gathers it
+// there with the lists, rank 0 saves it, and resplit() cuts the shares again
+// from it. Every decision taken from wall time (the steps to the next
 // boundary, a progress report, a stop signal) or from the gathered grains is
 // rank 0's, broadcast, so that every rank reaches the same collectives in the
 // same order.
@@ -43,9 +43,9 @@ class Ranks {
   // Rank 0's whole set `whole` split over the ranks: each steps its share
   // from here, given it by rank 0 (what the other ranks' `whole` holds does
   // not count). While split, `whole` is rank 0's mirror; on the other ranks
-  // it is released (Simulation::release: no grains, no lists) until join()
-  // restores it, so that a rank holds its share, not the whole set.
-  // Collective; not while split (join() first).
+  // it holds no grain (released: Simulation::release), so that a rank holds
+  // its share, never the whole set. Collective; not while split (join()
+  // first).
   virtual void split(Simulation& whole) = 0;
   // After split() and gather(whole, true): the split ended and begun again
   // from rank 0's `whole` as it is (split()), the other ranks' staying
