@@ -9,14 +9,17 @@ A small channel (600 grains, B = 3) is run to t = 12:
   - on 2 and 3 ranks (the settling and the flow split over them): the discharge
     at every frame within the seeds' spread, the grains all there once each in
     every frame;
-  - on 2 ranks from the bed the first 2-rank run stored in a bed cache: that
-    run's file, byte for byte;
+  - on 2 ranks from the bed the first 2-rank run stored in a bed cache, rank 1
+    working where it cannot see the cache: that run's file, byte for byte;
   - on 3 ranks killed (SIGKILL to every rank) after a checkpoint of the flow,
-    then resumed from copies of that checkpoint: on 3 ranks the file of the
-    3-rank run never stopped, byte for byte; on 2 ranks and in one process
+    then resumed from copies of that checkpoint: on 3 ranks (ranks 1 and 2
+    working where they cannot see it) the file of the 3-rank run never
+    stopped, byte for byte; on 2 ranks and in one process
     without MPI: both end with every frame, the discharge within the spread;
   - on 2 ranks with a step above the integrator's limit: the health check's
-    exit code and diagnostic on every rank alike, no MPI_Abort.
+    exit code and diagnostic on every rank alike, no MPI_Abort;
+  - on 2 ranks with a settling that runs out of time: every rank fails, with
+    channel.settle_max_time named.
 
 usage: channel_ranks.py ENGINE ENGINE_MPI MPIEXEC WORKDIR
 """
@@ -61,6 +64,15 @@ def scene(seed):
 
 def mpi(ranks, *args):
     return [MPIEXEC, "-n", str(ranks), "--oversubscribe", "--bind-to", "none", ENGINE_MPI, *args]
+
+
+def mpi_apart(ranks, lead_dir, other_dir, *args):
+    """`ranks` ranks, rank 0 working in lead_dir and the others in other_dir: with
+    relative paths for the files, the others see none of rank 0's (no shared file
+    system but the scene's)."""
+    return [MPIEXEC, "--oversubscribe", "--bind-to", "none",
+            "-n", "1", "-wdir", lead_dir, ENGINE_MPI, *args, ":",
+            "-n", str(ranks - 1), "-wdir", other_dir, ENGINE_MPI, *args]
 
 
 def run(cmd, cwd, log):
@@ -153,9 +165,14 @@ def main():
         if cache:
             check("bed cache: stored bed" in log, f"{ranks} ranks: the bed stored in the cache")
         within_spread(os.path.join(d, "out.h5"), f"{ranks} ranks")
+    # Rank 1 works where it sees no bed (the cache path is relative): rank 0
+    # takes the bed and sends it what it needs.
     d = os.path.join(WORK, "mpi-2-bed")
     os.makedirs(d)
-    rc = run(mpi(2, "run", seed1, "-o", "out.h5", "--threads", "1", "--bed-cache", beds), d, "log")
+    elsewhere = os.path.join(WORK, "elsewhere", "empty")
+    os.makedirs(elsewhere)
+    rc = run(mpi_apart(2, d, elsewhere, "run", seed1, "-o", "out.h5", "--threads", "1",
+                       "--bed-cache", os.path.join("..", "beds")), d, "log")
     with open(os.path.join(d, "log")) as f:
         log = f.read()
     check(rc == 0 and "bed cache: reusing bed" in log, f"2 ranks again: the bed reused (exit {rc})")
@@ -199,6 +216,10 @@ def main():
         os.makedirs(r)
         for f in ("out.h5", "ck"):
             shutil.copy(os.path.join(d, f), r)
+        if name == "3 ranks":
+            # Ranks 1 and 2 work where there is no checkpoint: rank 0 reads it,
+            # and sends them what they need of it.
+            cmd = mpi_apart(3, r, elsewhere, *cmd[cmd.index(ENGINE_MPI) + 1:])
         rc = run(cmd, r, "log")
         check(rc == 0, f"3-rank checkpoint resumed on {name}: exit {rc}")
         with open(os.path.join(r, "log")) as f:
@@ -228,6 +249,30 @@ def main():
     check(rc == 3, f"2 ranks, unstable step: the health check's exit code 3 (got {rc})")
     check("the run went bad at step" in log and "MPI_ABORT" not in log,
           "2 ranks, unstable step: the diagnostic, and no MPI_Abort")
+
+    # A settling that runs out of time: rank 0 finds it at a check of the
+    # joined set, and the other ranks, which hold no grain, take the time-out
+    # from its report and fail alike; a rank left out would wait for ever in
+    # the split that follows.
+    s["run"].update(time_step=1e-4, time_step_fraction=0.1)
+    s["channel"]["settle_max_time"] = 0.6
+    late = os.path.join(WORK, "late.json")
+    with open(late, "w") as f:
+        json.dump(s, f)
+    d = os.path.join(WORK, "late")
+    os.makedirs(d)
+    began = time.time()
+    with open(os.path.join(d, "log"), "w") as out:
+        try:
+            rc = subprocess.run(mpi(2, "run", late, "-o", "out.h5", "--threads", "1"), cwd=d,
+                                stdout=out, stderr=subprocess.STDOUT, timeout=300).returncode
+        except subprocess.TimeoutExpired:
+            rc = None
+    with open(os.path.join(d, "log")) as f:
+        log = f.read()
+    check(rc not in (None, 0), f"2 ranks, settling out of time: a failure (exit {rc}, "
+          f"{time.time() - began:.0f} s; None: still running after 300 s)")
+    check("channel.settle_max_time" in log, "2 ranks, settling out of time: the error named")
 
     if failures:
         print(f"{len(failures)} failed")

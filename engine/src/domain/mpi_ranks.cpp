@@ -8,8 +8,11 @@
 #include <malloc.h>
 #endif
 
-
 namespace granflow::domain {
+namespace {
+// The largest piece of one message (its count an int).
+constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
+}  // namespace
 
 MpiRanks::MpiRanks(MPI_Comm comm) {
   MPI_Comm_dup(comm, &comm_);
@@ -28,6 +31,16 @@ std::vector<std::int64_t> MpiRanks::broadcast(std::vector<std::int64_t> values) 
   return values;
 }
 
+std::string MpiRanks::broadcast_bytes(std::string bytes) const {
+  // The size, then the bytes in pieces that fit an int count.
+  std::uint64_t size = bytes.size();
+  MPI_Bcast(&size, 1, MPI_UINT64_T, 0, comm_);
+  bytes.resize(size);
+  for (std::uint64_t at = 0; at < size; at += kPiece)
+    MPI_Bcast(bytes.data() + at, static_cast<int>(std::min(kPiece, size - at)), MPI_BYTE, 0, comm_);
+  return bytes;
+}
+
 namespace {
 // The heap's free pages back to the system after a split or a join, whose
 // copies of the whole set are gone by then (glibc keeps them otherwise).
@@ -40,7 +53,6 @@ void trim_heap() {
 
 namespace {
 // Bytes from one rank to another: the size, then pieces that fit an int count.
-constexpr std::uint64_t kPiece = std::uint64_t{1} << 30;
 
 void send_bytes(const std::vector<std::byte>& bytes, int to, MPI_Comm comm) {
   const std::uint64_t size = bytes.size();

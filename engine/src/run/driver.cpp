@@ -112,12 +112,16 @@ int Driver::Impl::execute_unguarded() {
   bool resumed = false;
   if (checkpointing()) {
     if (lead()) lock_checkpoint(options_.checkpoint);
-    if (options_.resume && std::filesystem::exists(options_.checkpoint)) {
+    // Over ranks the checkpoint is rank 0's to find and read (the others
+    // read no file but the scene).
+    bool found = lead() && std::filesystem::exists(options_.checkpoint);
+    if (ranks_) found = ranks_->broadcast({found ? 1 : 0})[0] != 0;
+    if (options_.resume && found) {
       resume();
       resumed = true;
     } else if (options_.resume) {
       spdlog::info("no checkpoint at {}: starting afresh", options_.checkpoint);
-    } else if (std::filesystem::exists(options_.checkpoint)) {
+    } else if (found) {
       spdlog::warn("{} exists; without --resume the run starts afresh and overwrites it",
                    options_.checkpoint);
     }

@@ -131,9 +131,35 @@ void Driver::Impl::write_partial_summary() {
                std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count());
 }
 
+CheckpointSections Driver::Impl::from_lead(const CheckpointSections& sections,
+                                           std::initializer_list<const char*> tags) const {
+  if (!ranks_) return sections;
+  std::string bytes;
+  if (lead()) {
+    StateWriter w;
+    for (const char* tag : tags)
+      if (const auto at = sections.find(tag); at != sections.end()) w.str(tag), w.str(at->second);
+    bytes = w.take();
+  }
+  bytes = ranks_->broadcast_bytes(std::move(bytes));
+  if (lead()) return sections;
+  CheckpointSections out;
+  StateReader r(bytes, "the sections rank 0 read");
+  while (r.remaining() > 0) {
+    std::string tag = r.str();
+    out[tag] = r.str();
+  }
+  return out;
+}
+
 void Driver::Impl::resume() {
   const std::string& path = options_.checkpoint;
-  const CheckpointSections sections = read_checkpoint_file(path);
+  // Over ranks rank 0 reads the file, and the others take the sections they
+  // need from it: the whole set (SIM) and the measurements (MEAS) are rank
+  // 0's alone.
+  const CheckpointSections sections =
+      from_lead(lead() ? read_checkpoint_file(path) : CheckpointSections(),
+                {"META", "RUN ", "CHAN"});
   const std::string where = "checkpoint " + path;
   {
     StateReader r(section(sections, "META", path), where + ", META");
@@ -254,7 +280,11 @@ bool Driver::Impl::take_bed() {
     return false;
   }
   try {
-    read_bed(path);
+    const CheckpointSections sections = read_checkpoint_file(path);
+    read_bed(sections, path);
+    // Over ranks the others take what they need of the bed from this rank.
+    if (ranks_)
+      for (const char* tag : {"BED ", "RUN ", "CHAN"}) bed_sections_[tag] = sections.at(tag);
   } catch (const std::exception& e) {
     // A bed that does not read is settled again (and stored anew) rather
     // than trusted; the run starts from its own fill.
@@ -275,8 +305,7 @@ bool Driver::Impl::take_bed() {
   return true;
 }
 
-void Driver::Impl::read_bed(const std::string& path) {
-  const CheckpointSections sections = read_checkpoint_file(path);
+void Driver::Impl::read_bed(const CheckpointSections& sections, const std::string& path) {
   const std::string where = "bed " + path;
   {
     StateReader r(section(sections, "BED ", path), where + ", BED");
@@ -307,18 +336,13 @@ void Driver::Impl::read_bed(const std::string& path) {
 
 bool Driver::Impl::take_bed_over_ranks() {
   // Rank 0 takes the bed (or the lock to settle it) as one process does; the
-  // others read the bed it took (a shared file system, as the checkpoints
-  // need), or settle alike when it took none.
+  // others take the bed's run and channel state from it (they read no file),
+  // or settle alike when it took none.
   const bool taken = lead() && take_bed();
   if (ranks_->broadcast({taken ? 1 : 0})[0] == 0) return false;
-  if (lead()) return true;
-  try {
-    read_bed(bed_path());
-  } catch (const std::exception& e) {
-    throw std::runtime_error("bed cache: rank " + std::to_string(ranks_->rank()) +
-                             " cannot read the bed rank 0 took (" + e.what() +
-                             "): the ranks need the bed cache on a file system they share");
-  }
+  const CheckpointSections sections = from_lead(bed_sections_, {"BED ", "RUN ", "CHAN"});
+  bed_sections_.clear();
+  if (!lead()) read_bed(sections, bed_path());
   return true;
 }
 

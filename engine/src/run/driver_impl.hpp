@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <initializer_list>
 #include <memory>
 #include <optional>
 #include <string>
@@ -148,15 +149,21 @@ class Driver::Impl {
   }
 
   void resume();
+  // Over ranks: rank 0's `sections` with the given tags on every rank (the
+  // others read no checkpoint or bed file); in one process, `sections`.
+  CheckpointSections from_lead(const CheckpointSections& sections,
+                               std::initializer_list<const char*> tags) const;
 
   // Settled beds (driver.hpp): take DIR/KEY.lock and resume from DIR/KEY.bed
   // if it is there (true); the snapshot kept while settling near the
   // threshold, and the bed written from it once settled.
   bool take_bed();
-  // Over ranks: rank 0's take_bed(), and the bed it took read on every rank.
+  // Over ranks: rank 0's take_bed(), and the bed's run and channel state,
+  // which it sends, taken on every other rank.
   bool take_bed_over_ranks();
-  // The bed at `path` into the run (throws what a checkpoint's reading throws).
-  void read_bed(const std::string& path);
+  // A bed's sections (read from `path`) into the run; the grains (SIM) on
+  // rank 0 alone (throws what a checkpoint's reading throws).
+  void read_bed(const CheckpointSections& sections, const std::string& path);
   void snapshot_bed();
   void store_bed();
   bool using_bed_cache() const { return !options_.bed_cache.empty() && !options_.bed_key.empty(); }
@@ -164,9 +171,11 @@ class Driver::Impl {
   int bed_lock_fd_ = -1;           // DIR/KEY.lock, held while this run settles the bed
   bool bed_wanted_ = false;        // this run settles a bed for the cache
   bool bed_snapshot_due_ = false;  // at the next step that rebuilt the lists
+  // Over ranks: the sections of the bed rank 0 took that the others need.
+  CheckpointSections bed_sections_;
   // Over ranks: the settling checks near the threshold so far, and how many
-  // of them go between two snapshots (each costs a join and a split: a whole
-  // state broadcast and every rank's lists built anew).
+  // of them go between two snapshots (each costs a gather onto rank 0 and a
+  // split: every rank's lists built anew).
   std::int64_t bed_checks_ = 0;
   static constexpr std::int64_t kBedSnapshotChecksOverRanks = 20;
   CheckpointSections bed_snapshot_;

@@ -22,6 +22,7 @@ class MpiRanks final : public run::Ranks {
   int rank() const override { return rank_; }
   int size() const override { return size_; }
   std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const override;
+  std::string broadcast_bytes(std::string bytes) const override;
   // Rank 0's whole set cut into shares (Shares), each sent to its rank,
   // whose DistributedRun is built from it alone; on the other ranks `whole`
   // is released (Simulation::release): only rank 0 holds the whole set,

@@ -59,9 +59,9 @@
 // which split again from the same state. The steps between boundaries, a
 // progress report, a stop and what a settling check finds are rank 0's
 // decisions, broadcast. The settled-bed cache: rank 0 takes the bed (or settles
-// and stores it) as one process does, and the other ranks read the bed's run
-// and channel state (the cache on a file system the ranks share, as the
-// checkpoints need); the bed depends on the number of ranks (its key has it),
+// and stores it) as one process does, and sends the other ranks the bed's run
+// and channel state (they read no file but the scene: the cache, the
+// checkpoints and the output need only be where rank 0 runs); the bed depends on the number of ranks (its key has it),
 // and a run that reuses one splits it as the run that stored it did at the
 // snapshot, so the two go on bit for bit. Not bit for bit: a run resumed on
 // another number of ranks, or in one process (each split sums a grain's forces

@@ -25,6 +25,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "granflow/simulation.hpp"
@@ -39,6 +40,9 @@ class Ranks {
 
   // Rank 0's `values` on every rank (the same count on each). Collective.
   virtual std::vector<std::int64_t> broadcast(std::vector<std::int64_t> values) const = 0;
+  // Rank 0's `bytes` on every rank, of any size (what the others pass is
+  // ignored). Collective.
+  virtual std::string broadcast_bytes(std::string bytes) const = 0;
 
   // Rank 0's whole set `whole` split over the ranks: each steps its share
   // from here, given it by rank 0 (what the other ranks' `whole` holds does
