@@ -61,11 +61,11 @@
 // decisions, broadcast. The settled-bed cache: rank 0 takes the bed (or settles
 // and stores it) as one process does, and sends the other ranks the bed's run
 // and channel state (they read no file but the scene: the cache, the
-// checkpoints and the output need only be where rank 0 runs); the bed depends on the number of ranks (its key has it),
-// and a run that reuses one splits it as the run that stored it did at the
-// snapshot, so the two go on bit for bit. Not bit for bit: a run resumed on
-// another number of ranks, or in one process (each split sums a grain's forces
-// in another order).
+// checkpoints and the output need only be where rank 0 runs); the bed depends
+// on the number of ranks (its key has it), and a run that reuses one splits it
+// as the run that stored it did at the snapshot, so the two go on bit for bit.
+// Not bit for bit: a run resumed on another number of ranks, or in one process
+// (each split sums a grain's forces in another order).
 #pragma once
 
 #include <cstdint>
