@@ -41,6 +41,9 @@ using DoubleArray = std::vector<double> Grains::*;
 
 // (Here, not in assemble.cpp: code added to that file changes how GCC inlines
 // the contact kernels it instantiates, and with them the last bits of a run.)
+// It copies `like`'s validated scene and layout rather than validating again:
+// validate() divides each wall's normal by its length, which need not leave a
+// normal already divided the same to the last bit.
 Simulation::Simulation(const Simulation& like, WithoutGrains)
     : scene_(like.scene_),
       layout_(like.layout_),

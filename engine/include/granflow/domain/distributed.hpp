@@ -165,7 +165,6 @@ class Shares {
  public:
   Shares(const Simulation& whole, int ranks);
   std::vector<std::byte> share(int rank) const;
-  const Decomposition& decomposition() const { return d_; }
 
  private:
   const Simulation& whole_;
